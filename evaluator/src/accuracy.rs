@@ -1,0 +1,115 @@
+//! Map accuracy against a reference (the ground truth or the optimum), after
+//! the best rigid alignment over all vertices: MSE_xy over all vertices,
+//! MSE_theta over poses, their square roots, and the largest errors.
+
+use serde::Serialize;
+
+use crate::alignment::{align2, align3};
+use crate::error::EvalError;
+use crate::geometry::angle_between2;
+use crate::graph::{Planar, Spatial, Value};
+
+/// How far an aligned estimate is from a reference.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Accuracy {
+    /// Mean over vertices (poses and landmarks) of |R p_i + t - p*_i|^2, m^2.
+    pub mse_xy: f64,
+    /// Mean over poses of angle(R R_i, R*_i)^2, rad^2.
+    pub mse_theta: f64,
+    pub rmse_xy: f64,
+    pub rmse_theta: f64,
+    /// The largest position error |R p_i + t - p*_i|, m, and the id of its vertex.
+    pub max_error_xy: f64,
+    pub max_error_xy_id: u64,
+    /// The largest angle error over poses, rad, and the id of its pose.
+    pub max_error_theta: f64,
+    pub max_error_theta_id: u64,
+    /// The rotation angle of the alignment (about z in 2D; the geodesic angle in 3D), rad.
+    pub alignment_angle: f64,
+    /// The alignment's translation (z = 0 in 2D), m.
+    pub alignment_translation: [f64; 3],
+}
+
+struct Sums {
+    sq_xy: f64,
+    sq_theta: f64,
+    max_xy: (f64, u64),
+    max_theta: (f64, u64),
+    vertices: usize,
+    poses: usize,
+}
+
+impl Sums {
+    fn new() -> Self {
+        Sums { sq_xy: 0.0, sq_theta: 0.0, max_xy: (0.0, 0), max_theta: (0.0, 0), vertices: 0, poses: 0 }
+    }
+    fn position(&mut self, id: u64, d2: f64) {
+        self.sq_xy += d2;
+        self.vertices += 1;
+        let d = d2.sqrt();
+        if d > self.max_xy.0 || self.vertices == 1 {
+            self.max_xy = (d, id);
+        }
+    }
+    fn angle(&mut self, id: u64, a: f64) {
+        self.sq_theta += a * a;
+        self.poses += 1;
+        if a.abs() > self.max_theta.0 || self.poses == 1 {
+            self.max_theta = (a.abs(), id);
+        }
+    }
+    fn finish(self, alignment_angle: f64, alignment_translation: [f64; 3]) -> Accuracy {
+        let mse_xy = self.sq_xy / self.vertices.max(1) as f64;
+        let mse_theta = if self.poses == 0 { 0.0 } else { self.sq_theta / self.poses as f64 };
+        Accuracy {
+            mse_xy,
+            mse_theta,
+            rmse_xy: mse_xy.sqrt(),
+            rmse_theta: mse_theta.sqrt(),
+            max_error_xy: self.max_xy.0,
+            max_error_xy_id: self.max_xy.1,
+            max_error_theta: self.max_theta.0,
+            max_error_theta_id: self.max_theta.1,
+            alignment_angle,
+            alignment_translation,
+        }
+    }
+}
+
+/// Accuracy of planar `estimate` against `reference`: the same vertices, in
+/// the same order, of the same kinds (the caller matched them to one problem).
+pub fn accuracy2(ids: &[u64], estimate: &[Value<Planar>], reference: &[Value<Planar>]) -> Result<Accuracy, EvalError> {
+    let a: Vec<_> = estimate.iter().map(Value::position).collect();
+    let b: Vec<_> = reference.iter().map(Value::position).collect();
+    let al = align2(&a, &b)?;
+    let mut sums = Sums::new();
+    for (k, (e, r)) in estimate.iter().zip(reference).enumerate() {
+        let p = al.rotation * e.position() + al.translation;
+        sums.position(ids[k], (p - r.position()).norm_squared());
+        if let (Value::Pose(pe), Value::Pose(pr)) = (e, r) {
+            sums.angle(ids[k], angle_between2(&pr.rotation, &(al.rotation * pe.rotation)));
+        }
+    }
+    Ok(sums.finish(al.angle(), [al.translation.x, al.translation.y, 0.0]))
+}
+
+/// Accuracy of spatial `estimate` against `reference` (see [`accuracy2`]).
+pub fn accuracy3(
+    ids: &[u64],
+    estimate: &[Value<Spatial>],
+    reference: &[Value<Spatial>],
+) -> Result<Accuracy, EvalError> {
+    let a: Vec<_> = estimate.iter().map(Value::position).collect();
+    let b: Vec<_> = reference.iter().map(Value::position).collect();
+    let al = align3(&a, &b)?;
+    let mut sums = Sums::new();
+    for (k, (e, r)) in estimate.iter().zip(reference).enumerate() {
+        let p = al.rotation * e.position() + al.translation;
+        sums.position(ids[k], (p - r.position()).norm_squared());
+        if let (Value::Pose(pe), Value::Pose(pr)) = (e, r) {
+            sums.angle(ids[k], pr.rotation.angle_to(&(al.rotation * pe.rotation)));
+        }
+    }
+    let t = al.translation;
+    Ok(sums.finish(al.rotation.angle(), [t.x, t.y, t.z]))
+}

@@ -1,0 +1,83 @@
+//! chi2 = sum_i e_i^T Omega_i e_i over a problem's edges (the paper's eq. 2),
+//! with g2o's residuals, split by the kind of edge.
+
+use serde::Serialize;
+
+use crate::graph::{Graph, Space, Value};
+
+/// chi2 in total and by kind of edge.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct Chi2 {
+    pub total: f64,
+    /// Pose-pose edges between consecutive poses (adjacent in id order).
+    pub odometry: f64,
+    /// All other pose-pose edges.
+    pub loop_closure: f64,
+    /// Pose-landmark edges.
+    pub landmark: f64,
+}
+
+/// How many edges of each kind a problem has.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub struct EdgeCounts {
+    pub odometry: usize,
+    pub loop_closure: usize,
+    pub landmark: usize,
+}
+
+/// The rank of each pose among the poses in id order (landmarks get `u32::MAX`),
+/// so that "consecutive" skips landmark ids that share the pose id space.
+fn pose_ranks<S: Space>(g: &Graph<S>) -> Vec<u32> {
+    let mut rank = 0u32;
+    g.vertices
+        .values
+        .iter()
+        .map(|v| {
+            if v.is_pose() {
+                rank += 1;
+                rank - 1
+            } else {
+                u32::MAX
+            }
+        })
+        .collect()
+}
+
+fn is_odometry(ranks: &[u32], from: u32, to: u32) -> bool {
+    let (a, b) = (ranks[from as usize], ranks[to as usize]);
+    a.abs_diff(b) == 1
+}
+
+/// Counts the edges of each kind.
+pub fn edge_counts<S: Space>(g: &Graph<S>) -> EdgeCounts {
+    let ranks = pose_ranks(g);
+    let odometry = g.pose_edges.iter().filter(|e| is_odometry(&ranks, e.from, e.to)).count();
+    EdgeCounts { odometry, loop_closure: g.pose_edges.len() - odometry, landmark: g.landmark_edges.len() }
+}
+
+/// chi2 of `values` (one per vertex of `g`, in `g`'s order, kinds matching) on `g`'s edges.
+pub fn chi2<S: Space>(g: &Graph<S>, values: &[Value<S>]) -> Chi2 {
+    assert_eq!(values.len(), g.vertices.len(), "one value per vertex");
+    let ranks = pose_ranks(g);
+    let pose = |i: u32| match &values[i as usize] {
+        Value::Pose(p) => p,
+        Value::Landmark(_) => unreachable!("the graph's edges were checked against vertex kinds"),
+    };
+    let mut out = Chi2::default();
+    for e in &g.pose_edges {
+        let c = S::pose_edge_chi2(pose(e.from), pose(e.to), &e.measurement, &e.information);
+        if is_odometry(&ranks, e.from, e.to) {
+            out.odometry += c;
+        } else {
+            out.loop_closure += c;
+        }
+    }
+    for e in &g.landmark_edges {
+        let Value::Landmark(l) = &values[e.landmark as usize] else {
+            unreachable!("the graph's edges were checked against vertex kinds")
+        };
+        out.landmark += S::point_edge_chi2(pose(e.pose), &e.offset, l, &e.measurement, &e.information);
+    }
+    out.total = out.odometry + out.loop_closure + out.landmark;
+    out
+}

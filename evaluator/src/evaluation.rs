@@ -1,0 +1,317 @@
+//! The scores of one estimate on one problem (DESIGN.md section 3), and the
+//! public numbers of a problem. `mapbench score` prints exactly this, and the
+//! server stores exactly this: local evaluation equals official evaluation.
+
+use serde::Serialize;
+
+use crate::accuracy::{Accuracy, accuracy2, accuracy3};
+use crate::chi2::{Chi2, chi2, edge_counts};
+use crate::error::{EvalError, ParseError};
+use crate::graph::{Estimate, Graph, PoseGraph, Space, Value, Vertices};
+
+/// A problem's public numbers.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ProblemStats {
+    /// 2 or 3.
+    pub dim: u8,
+    pub poses: usize,
+    pub landmarks: usize,
+    /// Poses and landmarks.
+    pub vertices: usize,
+    /// All edges: pose-pose and pose-landmark.
+    pub edges: usize,
+    pub odometry_edges: usize,
+    pub loop_closure_edges: usize,
+    pub landmark_edges: usize,
+    /// 2 * edges / vertices (landmarks count as vertices).
+    pub avg_degree: f64,
+    /// chi2 of the problem's own initial estimate.
+    pub chi2_initial: f64,
+    /// Vertices held fixed by FIX lines.
+    pub fixed: usize,
+    /// TORO EQUIV pairs (not part of chi2).
+    pub equivalences: usize,
+    /// Whether the initial estimate was composed from the edges (the file had no vertex lines).
+    pub initial_from_edges: bool,
+}
+
+fn stats_of<S: Space>(g: &Graph<S>) -> ProblemStats {
+    let counts = edge_counts(g);
+    let poses = g.vertices.poses();
+    let vertices = g.vertices.len();
+    let edges = g.edge_count();
+    ProblemStats {
+        dim: S::DIM.as_number(),
+        poses,
+        landmarks: vertices - poses,
+        vertices,
+        edges,
+        odometry_edges: counts.odometry,
+        loop_closure_edges: counts.loop_closure,
+        landmark_edges: counts.landmark,
+        avg_degree: if vertices == 0 { 0.0 } else { 2.0 * edges as f64 / vertices as f64 },
+        chi2_initial: chi2(g, &g.vertices.values).total,
+        fixed: g.fixed.len(),
+        equivalences: g.equivalences.len(),
+        initial_from_edges: g.estimate_from_edges,
+    }
+}
+
+/// The public numbers of a problem.
+pub fn problem_stats(problem: &PoseGraph) -> ProblemStats {
+    match problem {
+        PoseGraph::Planar(g) => stats_of(g),
+        PoseGraph::Spatial(g) => stats_of(g),
+    }
+}
+
+/// How many offending ids a mismatch message lists.
+const LIST: usize = 10;
+
+fn id_list(ids: &[u64]) -> String {
+    let shown: Vec<String> = ids.iter().take(LIST).map(u64::to_string).collect();
+    let more = if ids.len() > LIST { format!(", ... ({} in all)", ids.len()) } else { String::new() };
+    format!("{}{more}", shown.join(", "))
+}
+
+/// The estimate's values in the problem's vertex order, or why they do not fit:
+/// missing ids, extra ids, or a pose where the problem has a landmark (or the reverse).
+pub fn match_estimate<S: Space>(
+    file: &str,
+    problem: &Graph<S>,
+    estimate: &Vertices<S>,
+) -> Result<Vec<Value<S>>, ParseError> {
+    let mut extra = Vec::new();
+    let mut first_extra_line = 0;
+    let mut values: Vec<Option<Value<S>>> = vec![None; problem.vertices.len()];
+    for (k, (&id, value)) in estimate.ids.iter().zip(&estimate.values).enumerate() {
+        match problem.vertices.index_of(id) {
+            None => {
+                if extra.is_empty() {
+                    first_extra_line = estimate.lines[k] as usize;
+                }
+                extra.push(id);
+            }
+            Some(ix) => {
+                let want = problem.vertices.values[ix as usize].kind();
+                if value.kind() != want {
+                    return Err(ParseError::new(
+                        file,
+                        estimate.lines[k] as usize,
+                        format!("vertex {id} is a {} here but a {} in the problem", value.kind().name(), want.name()),
+                    ));
+                }
+                values[ix as usize] = Some(*value);
+            }
+        }
+    }
+    if !extra.is_empty() {
+        return Err(ParseError::new(
+            file,
+            first_extra_line,
+            format!("{} vertices are not in the problem: ids {}", extra.len(), id_list(&extra)),
+        ));
+    }
+    let missing: Vec<u64> =
+        values.iter().zip(&problem.vertices.ids).filter(|(v, _)| v.is_none()).map(|(_, &id)| id).collect();
+    if !missing.is_empty() {
+        return Err(ParseError::new(
+            file,
+            0,
+            format!("{} vertices of the problem are missing: ids {}", missing.len(), id_list(&missing)),
+        ));
+    }
+    Ok(values.into_iter().flatten().collect())
+}
+
+/// Scores against one reference map (the ground truth or the optimum).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Comparison {
+    /// chi2 of the reference itself on the problem's edges.
+    pub chi2_reference: f64,
+    /// chi2 / chi2_reference.
+    pub chi2_ratio: f64,
+    pub accuracy: Accuracy,
+}
+
+/// The scores of one estimate on one problem.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Evaluation {
+    pub problem: ProblemStats,
+    /// chi2 of the estimate on the problem's edges, by kind.
+    pub chi2: Chi2,
+    pub truth: Option<Comparison>,
+    pub optimum: Option<Comparison>,
+    pub evaluator_version: &'static str,
+}
+
+/// An estimate with the name of the file it came from (for messages).
+#[derive(Debug, Clone, Copy)]
+pub struct Named<'a> {
+    pub name: &'a str,
+    pub estimate: &'a Estimate,
+}
+
+fn dim_error(name: &str, estimate: &Estimate, problem: &PoseGraph) -> EvalError {
+    EvalError::Mismatch(ParseError::new(
+        name,
+        0,
+        format!("the estimate is {}D but the problem is {}D", estimate.dim().as_number(), problem.dim().as_number()),
+    ))
+}
+
+/// [`accuracy2`] or [`accuracy3`].
+type AccuracyFn<S> = fn(&[u64], &[Value<S>], &[Value<S>]) -> Result<Accuracy, EvalError>;
+
+fn evaluate_in<S: Space>(
+    g: &Graph<S>,
+    estimate: (&str, &Vertices<S>),
+    references: [Option<(&str, &Vertices<S>)>; 2],
+    accuracy: AccuracyFn<S>,
+) -> Result<(Chi2, [Option<Comparison>; 2]), EvalError> {
+    let values = match_estimate(estimate.0, g, estimate.1).map_err(EvalError::Mismatch)?;
+    let c = chi2(g, &values);
+    let mut out = [None, None];
+    for (slot, reference) in out.iter_mut().zip(references) {
+        if let Some((name, r)) = reference {
+            let rv = match_estimate(name, g, r).map_err(EvalError::Mismatch)?;
+            let chi2_reference = chi2(g, &rv).total;
+            *slot = Some(Comparison {
+                chi2_reference,
+                chi2_ratio: c.total / chi2_reference,
+                accuracy: accuracy(&g.vertices.ids, &values, &rv)?,
+            });
+        }
+    }
+    Ok((c, out))
+}
+
+/// Scores `estimate` on `problem`, against the ground truth and the optimum where given.
+pub fn evaluate(
+    problem: &PoseGraph,
+    estimate: Named<'_>,
+    truth: Option<Named<'_>>,
+    optimum: Option<Named<'_>>,
+) -> Result<Evaluation, EvalError> {
+    let stats = problem_stats(problem);
+    let refs = [truth, optimum];
+    let (chi2, [truth, optimum]) = match problem {
+        PoseGraph::Planar(g) => {
+            let Estimate::Planar(e) = estimate.estimate else {
+                return Err(dim_error(estimate.name, estimate.estimate, problem));
+            };
+            let mut rs = [None, None];
+            for (slot, r) in rs.iter_mut().zip(refs) {
+                if let Some(r) = r {
+                    let Estimate::Planar(v) = r.estimate else { return Err(dim_error(r.name, r.estimate, problem)) };
+                    *slot = Some((r.name, v));
+                }
+            }
+            evaluate_in(g, (estimate.name, e), rs, accuracy2)?
+        }
+        PoseGraph::Spatial(g) => {
+            let Estimate::Spatial(e) = estimate.estimate else {
+                return Err(dim_error(estimate.name, estimate.estimate, problem));
+            };
+            let mut rs = [None, None];
+            for (slot, r) in rs.iter_mut().zip(refs) {
+                if let Some(r) = r {
+                    let Estimate::Spatial(v) = r.estimate else { return Err(dim_error(r.name, r.estimate, problem)) };
+                    *slot = Some((r.name, v));
+                }
+            }
+            evaluate_in(g, (estimate.name, e), rs, accuracy3)?
+        }
+    };
+    Ok(Evaluation { problem: stats, chi2, truth, optimum, evaluator_version: crate::VERSION })
+}
+
+/// The flat JSON form of an evaluation: the problem's numbers, then the
+/// estimate's chi2, then the comparisons (keys suffixed `_optimum` for the
+/// optimum; truth keys bare, as `mapbench score` has always printed them).
+#[derive(Serialize)]
+struct FlatEvaluation<'a> {
+    #[serde(flatten)]
+    problem: &'a ProblemStats,
+    chi2: f64,
+    chi2_odometry: f64,
+    chi2_loop_closure: f64,
+    chi2_landmark: f64,
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
+    truth: Option<FlatComparison>,
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
+    optimum: Option<FlatOptimum>,
+    evaluator_version: &'a str,
+}
+
+#[derive(Serialize)]
+struct FlatComparison {
+    chi2_truth: f64,
+    chi2_ratio: f64,
+    mse_xy: f64,
+    mse_theta: f64,
+    rmse_xy: f64,
+    rmse_theta: f64,
+    max_error_xy: f64,
+    max_error_xy_id: u64,
+    max_error_theta: f64,
+    max_error_theta_id: u64,
+    alignment_angle: f64,
+    alignment_translation: [f64; 3],
+}
+
+#[derive(Serialize)]
+struct FlatOptimum {
+    chi2_optimum: f64,
+    chi2_ratio_optimum: f64,
+    mse_xy_optimum: f64,
+    mse_theta_optimum: f64,
+    rmse_xy_optimum: f64,
+    rmse_theta_optimum: f64,
+    max_error_xy_optimum: f64,
+    max_error_theta_optimum: f64,
+}
+
+impl Serialize for Evaluation {
+    fn serialize<Ser: serde::Serializer>(&self, s: Ser) -> Result<Ser::Ok, Ser::Error> {
+        FlatEvaluation {
+            problem: &self.problem,
+            chi2: self.chi2.total,
+            chi2_odometry: self.chi2.odometry,
+            chi2_loop_closure: self.chi2.loop_closure,
+            chi2_landmark: self.chi2.landmark,
+            truth: self.truth.map(|c| {
+                let a = c.accuracy;
+                FlatComparison {
+                    chi2_truth: c.chi2_reference,
+                    chi2_ratio: c.chi2_ratio,
+                    mse_xy: a.mse_xy,
+                    mse_theta: a.mse_theta,
+                    rmse_xy: a.rmse_xy,
+                    rmse_theta: a.rmse_theta,
+                    max_error_xy: a.max_error_xy,
+                    max_error_xy_id: a.max_error_xy_id,
+                    max_error_theta: a.max_error_theta,
+                    max_error_theta_id: a.max_error_theta_id,
+                    alignment_angle: a.alignment_angle,
+                    alignment_translation: a.alignment_translation,
+                }
+            }),
+            optimum: self.optimum.map(|c| {
+                let a = c.accuracy;
+                FlatOptimum {
+                    chi2_optimum: c.chi2_reference,
+                    chi2_ratio_optimum: c.chi2_ratio,
+                    mse_xy_optimum: a.mse_xy,
+                    mse_theta_optimum: a.mse_theta,
+                    rmse_xy_optimum: a.rmse_xy,
+                    rmse_theta_optimum: a.rmse_theta,
+                    max_error_xy_optimum: a.max_error_xy,
+                    max_error_theta_optimum: a.max_error_theta,
+                }
+            }),
+            evaluator_version: self.evaluator_version,
+        }
+        .serialize(s)
+    }
+}

@@ -1,0 +1,176 @@
+//! Splitting a text file into significant lines and fields.
+
+use crate::error::ParseError;
+
+/// The most fields a line of any supported tag has (EDGE_SE3:QUAT: tag + 30).
+pub const MAX_FIELDS: usize = 32;
+
+/// One significant line: its 1-based number and its whitespace-separated fields.
+#[derive(Debug)]
+pub struct Line<'a> {
+    pub number: usize,
+    pub fields: [&'a str; MAX_FIELDS],
+    pub len: usize,
+}
+
+impl<'a> Line<'a> {
+    pub fn tag(&self) -> &'a str {
+        self.fields[0]
+    }
+    /// The fields after the tag.
+    pub fn args(&self) -> &[&'a str] {
+        &self.fields[1..self.len]
+    }
+}
+
+/// The bytes as text, or an error naming the line of the first byte that is
+/// not UTF-8; the bytes start at line `first_line` of the file.
+pub fn as_text<'a>(file: &str, bytes: &'a [u8], first_line: usize) -> Result<&'a str, ParseError> {
+    std::str::from_utf8(bytes).map_err(|e| {
+        let at = e.valid_up_to();
+        let line = bytes[..at].iter().filter(|&&b| b == b'\n').count() + first_line;
+        ParseError::new(file, line, "not a text file: invalid UTF-8")
+    })
+}
+
+/// Splits a stream of chunks into whole lines: bytes after the last newline
+/// wait for the next chunk.
+#[derive(Debug, Default)]
+pub struct LineChunks {
+    carry: Vec<u8>,
+    /// The file's line number of the next line to be handed out.
+    pub next_line: usize,
+}
+
+impl LineChunks {
+    pub fn new() -> Self {
+        LineChunks { carry: Vec::new(), next_line: 1 }
+    }
+
+    /// Calls `f` with the whole lines that `chunk` completes (and their first line number).
+    pub fn feed<E>(&mut self, chunk: &[u8], mut f: impl FnMut(&[u8], usize) -> Result<(), E>) -> Result<(), E> {
+        let Some(last_nl) = chunk.iter().rposition(|&b| b == b'\n') else {
+            self.carry.extend_from_slice(chunk);
+            return Ok(());
+        };
+        let (whole, rest) = chunk.split_at(last_nl + 1);
+        let first = self.next_line;
+        self.next_line += memchr_count(whole);
+        if self.carry.is_empty() {
+            f(whole, first)?;
+        } else {
+            let mut joined = std::mem::take(&mut self.carry);
+            joined.extend_from_slice(whole);
+            f(&joined, first)?;
+        }
+        self.carry.extend_from_slice(rest);
+        Ok(())
+    }
+
+    /// Hands out the last line if the stream did not end with a newline.
+    pub fn finish<E>(&mut self, mut f: impl FnMut(&[u8], usize) -> Result<(), E>) -> Result<(), E> {
+        if !self.carry.is_empty() {
+            let rest = std::mem::take(&mut self.carry);
+            f(&rest, self.next_line)?;
+            self.next_line += 1;
+        }
+        Ok(())
+    }
+}
+
+fn memchr_count(bytes: &[u8]) -> usize {
+    bytes.iter().filter(|&&b| b == b'\n').count()
+}
+
+/// Calls `f` for every line that is not blank and not a `#` comment; the
+/// first line of `text` is line `first_line` of the file.
+/// CRLF line ends are fine. A line with more than [`MAX_FIELDS`] fields is an error.
+pub fn for_each_line<'a>(
+    file: &str,
+    text: &'a str,
+    first_line: usize,
+    mut f: impl FnMut(&Line<'a>) -> Result<(), ParseError>,
+) -> Result<(), ParseError> {
+    let mut line = Line { number: 0, fields: [""; MAX_FIELDS], len: 0 };
+    for (i, raw) in text.split('\n').enumerate() {
+        let mut it = raw.split_ascii_whitespace();
+        let Some(tag) = it.next() else { continue };
+        if tag.starts_with('#') {
+            continue;
+        }
+        line.number = first_line + i;
+        line.fields[0] = tag;
+        line.len = 1;
+        for field in it {
+            if line.len == MAX_FIELDS {
+                return Err(ParseError::new(file, line.number, format!("{tag}: too many fields")));
+            }
+            line.fields[line.len] = field;
+            line.len += 1;
+        }
+        f(&line)?;
+    }
+    Ok(())
+}
+
+/// Reads the fields of one line with errors that say which field and why.
+#[derive(Debug)]
+pub struct Fields<'l, 'a> {
+    file: &'l str,
+    line: &'l Line<'a>,
+}
+
+impl<'l, 'a> Fields<'l, 'a> {
+    /// Checks the field count: `expected` values after the tag.
+    pub fn exact(file: &'l str, line: &'l Line<'a>, expected: usize) -> Result<Self, ParseError> {
+        let got = line.len - 1;
+        if got != expected {
+            return Err(ParseError::new(
+                file,
+                line.number,
+                format!("{} needs {expected} fields after the tag, found {got}", line.tag()),
+            ));
+        }
+        Ok(Fields { file, line })
+    }
+
+    pub fn error(&self, reason: impl Into<String>) -> ParseError {
+        ParseError::new(self.file, self.line.number, reason)
+    }
+
+    /// Field `k` (1-based, after the tag) as a vertex id.
+    pub fn id(&self, k: usize) -> Result<u64, ParseError> {
+        let s = self.line.fields[k];
+        s.parse::<u64>().map_err(|_| {
+            self.error(format!(
+                "{} field {k} ('{}') is not a vertex id (a non-negative integer)",
+                self.line.tag(),
+                clip(s)
+            ))
+        })
+    }
+
+    /// Field `k` (1-based, after the tag) as a finite number.
+    pub fn num(&self, k: usize) -> Result<f64, ParseError> {
+        let s = self.line.fields[k];
+        match s.parse::<f64>() {
+            Ok(v) if v.is_finite() => Ok(v),
+            Ok(_) => Err(self.error(format!("{} field {k} ('{}') is not finite", self.line.tag(), clip(s)))),
+            Err(_) => Err(self.error(format!("{} field {k} ('{}') is not a number", self.line.tag(), clip(s)))),
+        }
+    }
+
+    /// `N` numbers starting at field `k`.
+    pub fn nums<const N: usize>(&self, k: usize) -> Result<[f64; N], ParseError> {
+        let mut out = [0.0; N];
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = self.num(k + i)?;
+        }
+        Ok(out)
+    }
+}
+
+/// A field as it may be quoted in a message: at most 40 characters.
+fn clip(s: &str) -> String {
+    if s.chars().count() <= 40 { s.to_owned() } else { format!("{}...", s.chars().take(40).collect::<String>()) }
+}

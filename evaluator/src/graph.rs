@@ -1,0 +1,373 @@
+//! The pose/feature graph: vertices (poses and landmarks) with an estimate,
+//! and edges (uncertain relative measurements with information matrices).
+//!
+//! One generic [`Graph`] serves the plane and space through the [`Space`]
+//! trait; [`PoseGraph`] is the enum a caller holds when the dimension is only
+//! known after reading a file.
+
+use std::collections::HashMap;
+use std::fmt::Debug;
+
+use nalgebra::{Matrix2, Matrix3, Matrix6, Vector2, Vector3, Vector6};
+
+use crate::geometry::{Point2, Point3, Pose2, Pose3, compact_quaternion};
+
+/// The two dimensions a problem can live in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Dim {
+    Two,
+    Three,
+}
+
+impl Dim {
+    pub fn as_number(self) -> u8 {
+        match self {
+            Dim::Two => 2,
+            Dim::Three => 3,
+        }
+    }
+}
+
+/// The types and residuals of one dimension (g2o's edge types, DESIGN.md section 3).
+pub trait Space: Copy + Debug + Send + Sync + 'static {
+    const DIM: Dim;
+    /// Degrees of freedom of a pose (3 in the plane, 6 in space).
+    const POSE_DOF: usize;
+    /// Degrees of freedom of a landmark (2 or 3).
+    const POINT_DOF: usize;
+    type Pose: Copy + Debug + PartialEq + Send + Sync;
+    type Point: Copy + Debug + PartialEq + Send + Sync;
+    type PoseInfo: Copy + Debug + PartialEq + Send + Sync;
+    type PointInfo: Copy + Debug + PartialEq + Send + Sync;
+
+    fn identity() -> Self::Pose;
+    fn compose(a: &Self::Pose, b: &Self::Pose) -> Self::Pose;
+    fn inverse(a: &Self::Pose) -> Self::Pose;
+    /// `pose * point`.
+    fn transform_point(pose: &Self::Pose, point: &Self::Point) -> Self::Point;
+    fn position(pose: &Self::Pose) -> Self::Point;
+
+    /// e^T Omega e of a pose-pose edge with measurement `z` from `xi` to `xj`.
+    fn pose_edge_chi2(xi: &Self::Pose, xj: &Self::Pose, z: &Self::Pose, info: &Self::PoseInfo) -> f64;
+    /// e^T Omega e of a pose-landmark edge: e = (X_i * offset)^-1 * l - z.
+    fn point_edge_chi2(
+        xi: &Self::Pose,
+        offset: &Self::Pose,
+        l: &Self::Point,
+        z: &Self::Point,
+        info: &Self::PointInfo,
+    ) -> f64;
+}
+
+/// The plane: SE(2) poses, 2D points.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Planar;
+
+/// Space: SE(3) poses, 3D points.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Spatial;
+
+impl Space for Planar {
+    const DIM: Dim = Dim::Two;
+    const POSE_DOF: usize = 3;
+    const POINT_DOF: usize = 2;
+    type Pose = Pose2;
+    type Point = Point2;
+    type PoseInfo = Matrix3<f64>;
+    type PointInfo = Matrix2<f64>;
+
+    fn identity() -> Pose2 {
+        Pose2::identity()
+    }
+    fn compose(a: &Pose2, b: &Pose2) -> Pose2 {
+        a * b
+    }
+    fn inverse(a: &Pose2) -> Pose2 {
+        a.inverse()
+    }
+    fn transform_point(pose: &Pose2, point: &Point2) -> Point2 {
+        pose.rotation * point + pose.translation.vector
+    }
+    fn position(pose: &Pose2) -> Point2 {
+        pose.translation.vector
+    }
+
+    fn pose_edge_chi2(xi: &Pose2, xj: &Pose2, z: &Pose2, info: &Matrix3<f64>) -> f64 {
+        let e = se2_residual(xi, xj, z);
+        e.dot(&(info * e))
+    }
+
+    fn point_edge_chi2(xi: &Pose2, offset: &Pose2, l: &Point2, z: &Point2, info: &Matrix2<f64>) -> f64 {
+        let sensor = xi * offset;
+        let e: Vector2<f64> = sensor.inverse_transform_vector(&(l - sensor.translation.vector)) - z;
+        e.dot(&(info * e))
+    }
+}
+
+/// g2o's EDGE_SE2 residual: t2v(Z^-1 (X_i^-1 X_j)), angle wrapped to (-pi, pi].
+pub fn se2_residual(xi: &Pose2, xj: &Pose2, z: &Pose2) -> Vector3<f64> {
+    let delta = z.inv_mul(&xi.inv_mul(xj));
+    Vector3::new(delta.translation.x, delta.translation.y, delta.rotation.angle())
+}
+
+impl Space for Spatial {
+    const DIM: Dim = Dim::Three;
+    const POSE_DOF: usize = 6;
+    const POINT_DOF: usize = 3;
+    type Pose = Pose3;
+    type Point = Point3;
+    type PoseInfo = Matrix6<f64>;
+    type PointInfo = Matrix3<f64>;
+
+    fn identity() -> Pose3 {
+        Pose3::identity()
+    }
+    fn compose(a: &Pose3, b: &Pose3) -> Pose3 {
+        a * b
+    }
+    fn inverse(a: &Pose3) -> Pose3 {
+        a.inverse()
+    }
+    fn transform_point(pose: &Pose3, point: &Point3) -> Point3 {
+        pose.rotation * point + pose.translation.vector
+    }
+    fn position(pose: &Pose3) -> Point3 {
+        pose.translation.vector
+    }
+
+    fn pose_edge_chi2(xi: &Pose3, xj: &Pose3, z: &Pose3, info: &Matrix6<f64>) -> f64 {
+        let e = se3_residual(xi, xj, z);
+        e.dot(&(info * e))
+    }
+
+    fn point_edge_chi2(xi: &Pose3, offset: &Pose3, l: &Point3, z: &Point3, info: &Matrix3<f64>) -> f64 {
+        let sensor = xi * offset;
+        let e: Vector3<f64> = sensor.inverse_transform_vector(&(l - sensor.translation.vector)) - z;
+        e.dot(&(info * e))
+    }
+}
+
+/// g2o's EDGE_SE3:QUAT residual: D = Z^-1 (X_i^-1 X_j); e = [t(D); q(D).xyz] with w >= 0.
+pub fn se3_residual(xi: &Pose3, xj: &Pose3, z: &Pose3) -> Vector6<f64> {
+    let delta = z.inv_mul(&xi.inv_mul(xj));
+    let q = compact_quaternion(&delta.rotation);
+    let t = delta.translation.vector;
+    Vector6::new(t[0], t[1], t[2], q[0], q[1], q[2])
+}
+
+/// What a vertex is, and its value in an estimate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Value<S: Space> {
+    Pose(S::Pose),
+    Landmark(S::Point),
+}
+
+impl<S: Space> Value<S> {
+    pub fn is_pose(&self) -> bool {
+        matches!(self, Value::Pose(_))
+    }
+    pub fn kind(&self) -> VertexKind {
+        match self {
+            Value::Pose(_) => VertexKind::Pose,
+            Value::Landmark(_) => VertexKind::Landmark,
+        }
+    }
+    pub fn position(&self) -> S::Point {
+        match self {
+            Value::Pose(p) => S::position(p),
+            Value::Landmark(l) => *l,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum VertexKind {
+    Pose,
+    Landmark,
+}
+
+impl VertexKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            VertexKind::Pose => "pose",
+            VertexKind::Landmark => "landmark",
+        }
+    }
+}
+
+/// Maps file ids to dense vertex indices: a table when ids are dense (the
+/// common case: 0..n), a hash map otherwise.
+#[derive(Debug, Clone, Default)]
+pub struct IdIndex {
+    table: Vec<u32>,
+    map: HashMap<u64, u32>,
+}
+
+impl IdIndex {
+    const NONE: u32 = u32::MAX;
+
+    pub fn build(ids: &[u64]) -> Self {
+        let max = ids.iter().copied().max().unwrap_or(0);
+        let dense_limit = (ids.len() as u64).saturating_mul(4).saturating_add(1024);
+        if max < dense_limit {
+            let mut table = vec![Self::NONE; max as usize + 1];
+            for (i, &id) in ids.iter().enumerate() {
+                table[id as usize] = i as u32;
+            }
+            IdIndex { table, map: HashMap::new() }
+        } else {
+            let map = ids.iter().enumerate().map(|(i, &id)| (id, i as u32)).collect();
+            IdIndex { table: Vec::new(), map }
+        }
+    }
+
+    pub fn get(&self, id: u64) -> Option<u32> {
+        if self.table.is_empty() {
+            self.map.get(&id).copied()
+        } else {
+            match self.table.get(usize::try_from(id).ok()?) {
+                Some(&i) if i != Self::NONE => Some(i),
+                _ => None,
+            }
+        }
+    }
+}
+
+/// Vertices with their file ids, values and the line each came from.
+///
+/// This is both the vertex set of a problem (with its initial estimate) and a
+/// whole posterior (an estimate file is vertices only).
+#[derive(Debug, Clone)]
+pub struct Vertices<S: Space> {
+    pub ids: Vec<u64>,
+    pub values: Vec<Value<S>>,
+    /// 1-based line of each vertex in its file; 0 when it was not read from a line
+    /// (built from the edges of a problem without vertex lines).
+    pub lines: Vec<u32>,
+    index: IdIndex,
+}
+
+impl<S: Space> Vertices<S> {
+    /// Vertices sorted by id. `ids` must be unique (the parsers check).
+    pub fn new(mut entries: Vec<(u64, Value<S>, u32)>) -> Self {
+        entries.sort_unstable_by_key(|e| e.0);
+        let mut ids = Vec::with_capacity(entries.len());
+        let mut values = Vec::with_capacity(entries.len());
+        let mut lines = Vec::with_capacity(entries.len());
+        for (id, v, line) in entries {
+            ids.push(id);
+            values.push(v);
+            lines.push(line);
+        }
+        let index = IdIndex::build(&ids);
+        Vertices { ids, values, lines, index }
+    }
+
+    pub fn len(&self) -> usize {
+        self.ids.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.ids.is_empty()
+    }
+    pub fn index_of(&self, id: u64) -> Option<u32> {
+        self.index.get(id)
+    }
+    pub fn poses(&self) -> usize {
+        self.values.iter().filter(|v| v.is_pose()).count()
+    }
+    pub fn landmarks(&self) -> usize {
+        self.len() - self.poses()
+    }
+}
+
+/// A relative pose measurement from vertex `from` to vertex `to` (dense indices).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoseEdge<S: Space> {
+    pub from: u32,
+    pub to: u32,
+    pub measurement: S::Pose,
+    pub information: S::PoseInfo,
+}
+
+/// A landmark position measured in the frame of pose `pose` (times `offset`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LandmarkEdge<S: Space> {
+    pub pose: u32,
+    pub landmark: u32,
+    pub measurement: S::Point,
+    pub information: S::PointInfo,
+    /// The sensor offset of g2o's PARAMS_SE3OFFSET (identity unless given).
+    pub offset: S::Pose,
+}
+
+/// One problem: vertices with the initial estimate, and the edges.
+#[derive(Debug, Clone)]
+pub struct Graph<S: Space> {
+    pub vertices: Vertices<S>,
+    pub pose_edges: Vec<PoseEdge<S>>,
+    pub landmark_edges: Vec<LandmarkEdge<S>>,
+    /// Vertices held fixed (g2o FIX lines), dense indices.
+    pub fixed: Vec<u32>,
+    /// TORO EQUIV pairs: the two vertices are the same place. They carry no
+    /// information matrix and so take no part in chi2.
+    pub equivalences: Vec<(u32, u32)>,
+    /// Whether the initial estimate was composed from the edges (no vertex lines).
+    pub estimate_from_edges: bool,
+}
+
+impl<S: Space> Graph<S> {
+    pub fn edge_count(&self) -> usize {
+        self.pose_edges.len() + self.landmark_edges.len()
+    }
+}
+
+/// A problem of either dimension.
+#[derive(Debug, Clone)]
+pub enum PoseGraph {
+    Planar(Graph<Planar>),
+    Spatial(Graph<Spatial>),
+}
+
+impl PoseGraph {
+    pub fn dim(&self) -> Dim {
+        match self {
+            PoseGraph::Planar(_) => Dim::Two,
+            PoseGraph::Spatial(_) => Dim::Three,
+        }
+    }
+}
+
+/// An estimate (a posterior, a truth, an optimum) of either dimension.
+#[derive(Debug, Clone)]
+pub enum Estimate {
+    Planar(Vertices<Planar>),
+    Spatial(Vertices<Spatial>),
+}
+
+impl Estimate {
+    pub fn dim(&self) -> Dim {
+        match self {
+            Estimate::Planar(_) => Dim::Two,
+            Estimate::Spatial(_) => Dim::Three,
+        }
+    }
+    pub fn len(&self) -> usize {
+        match self {
+            Estimate::Planar(v) => v.len(),
+            Estimate::Spatial(v) => v.len(),
+        }
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+impl PoseGraph {
+    /// The problem's own initial estimate.
+    pub fn initial_estimate(&self) -> Estimate {
+        match self {
+            PoseGraph::Planar(g) => Estimate::Planar(g.vertices.clone()),
+            PoseGraph::Spatial(g) => Estimate::Spatial(g.vertices.clone()),
+        }
+    }
+}

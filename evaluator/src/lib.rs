@@ -1,0 +1,21 @@
+//! mapbench's evaluator: a pure library (no I/O beyond the bytes it is
+//! handed) that reads pose-graph problems and estimates, and computes the
+//! scores of DESIGN.md section 3 (chi2 with g2o's residuals, rigid alignment,
+//! MSE against a reference).
+
+pub mod accuracy;
+pub mod alignment;
+pub mod chi2;
+pub mod error;
+pub mod evaluation;
+pub mod formats;
+pub mod geometry;
+pub mod graph;
+
+pub use error::{EvalError, ParseError};
+pub use evaluation::{Evaluation, Named, ProblemStats, evaluate, problem_stats};
+pub use formats::{Format, read_estimate, read_problem};
+pub use graph::{Dim, Estimate, PoseGraph};
+
+/// The evaluator's version, stored with every evaluation so that a score can be traced to the code.
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");

@@ -1,0 +1,184 @@
+//! Command-line interface. Exit codes: 0 success, 2 bad input (the message on
+//! stderr is "FILE:LINE: reason"), 1 anything else.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use mapbench_evaluator::{EvalError, Evaluation, Format, Named, ParseError, ProblemStats, evaluate, problem_stats};
+
+use crate::files;
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "mapbench",
+    version,
+    about = "Evaluation server and tools for map optimization (pose-graph SLAM back-ends)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Print a problem's public numbers: dimension, vertices, edges, average degree, initial chi2.
+    Info {
+        /// The problem file (g2o, TORO or iSAM).
+        file: PathBuf,
+        /// The problem's format, when its tags do not tell (EDGE2/EDGE3-only files).
+        #[arg(long)]
+        format: Option<Format>,
+        /// Print one JSON object instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Score an estimate on a problem (and against the ground truth): the same numbers the server stores.
+    Score {
+        /// The problem file: its edges define chi2.
+        #[arg(long)]
+        problem: PathBuf,
+        /// The estimate (posterior) to score: vertex lines with the problem's ids; edge lines are ignored.
+        #[arg(long)]
+        estimate: PathBuf,
+        /// The ground truth (vertex lines with the problem's ids).
+        #[arg(long)]
+        truth: Option<PathBuf>,
+        /// The problem's format, when its tags do not tell.
+        #[arg(long)]
+        format: Option<Format>,
+        /// Print one JSON object instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// A failure, sorted by whose fault it is.
+enum Failure {
+    Input(String),
+    Internal(String),
+}
+
+impl From<ParseError> for Failure {
+    fn from(e: ParseError) -> Self {
+        Failure::Input(e.to_string())
+    }
+}
+
+impl From<EvalError> for Failure {
+    fn from(e: EvalError) -> Self {
+        Failure::Input(e.to_string())
+    }
+}
+
+pub fn run() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Info { file, format, json } => info(file, format, json),
+        Command::Score { problem, estimate, truth, format, json } => score(problem, estimate, truth, format, json),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(Failure::Input(msg)) => {
+            eprintln!("{msg}");
+            ExitCode::from(2)
+        }
+        Err(Failure::Internal(msg)) => {
+            eprintln!("mapbench: {msg}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn print(text: &str) -> Result<(), Failure> {
+    let mut out = std::io::stdout().lock();
+    out.write_all(text.as_bytes())
+        .and_then(|_| out.flush())
+        .map_err(|e| Failure::Internal(format!("writing output: {e}")))
+}
+
+fn json<T: serde::Serialize>(value: &T) -> Result<String, Failure> {
+    serde_json::to_string_pretty(value).map(|s| s + "\n").map_err(|e| Failure::Internal(e.to_string()))
+}
+
+fn info(file: PathBuf, format: Option<Format>, as_json: bool) -> Result<(), Failure> {
+    let problem = files::read_problem(&file, format)?;
+    let stats = problem_stats(&problem);
+    let text = if as_json { json(&stats)? } else { stats_table(&stats) };
+    print(&text)
+}
+
+fn score(
+    problem: PathBuf,
+    estimate: PathBuf,
+    truth: Option<PathBuf>,
+    format: Option<Format>,
+    as_json: bool,
+) -> Result<(), Failure> {
+    let problem_graph = files::read_problem(&problem, format)?;
+    let estimate_name = estimate.display().to_string();
+    let estimate = files::read_estimate(&estimate, None)?;
+    let truth_named = match &truth {
+        Some(t) => Some((t.display().to_string(), files::read_estimate(t, None)?)),
+        None => None,
+    };
+    let evaluation = evaluate(
+        &problem_graph,
+        Named { name: &estimate_name, estimate: &estimate },
+        truth_named.as_ref().map(|(name, e)| Named { name, estimate: e }),
+        None,
+    )?;
+    let text = if as_json { json(&evaluation)? } else { evaluation_table(&evaluation) };
+    print(&text)
+}
+
+fn row(out: &mut String, key: &str, value: impl std::fmt::Display) {
+    out.push_str(&format!("{key:<22} {value}\n"));
+}
+
+fn stats_table(s: &ProblemStats) -> String {
+    let mut out = String::new();
+    row(&mut out, "dimension", format!("{}D", s.dim));
+    row(&mut out, "poses", s.poses);
+    row(&mut out, "landmarks", s.landmarks);
+    row(&mut out, "vertices", s.vertices);
+    row(&mut out, "edges", s.edges);
+    row(&mut out, "  odometry", s.odometry_edges);
+    row(&mut out, "  loop closures", s.loop_closure_edges);
+    row(&mut out, "  landmark", s.landmark_edges);
+    row(&mut out, "average node degree", format!("{:.4}", s.avg_degree));
+    row(&mut out, "chi2 initial", format!("{:.6}", s.chi2_initial));
+    if s.fixed > 0 {
+        row(&mut out, "fixed vertices", s.fixed);
+    }
+    if s.equivalences > 0 {
+        row(&mut out, "EQUIV pairs", s.equivalences);
+    }
+    if s.initial_from_edges {
+        row(&mut out, "initial estimate", "composed from the edges (no vertex lines)");
+    }
+    out
+}
+
+fn evaluation_table(e: &Evaluation) -> String {
+    let mut out = stats_table(&e.problem);
+    out.push('\n');
+    row(&mut out, "chi2", format!("{:.6}", e.chi2.total));
+    row(&mut out, "  odometry", format!("{:.6}", e.chi2.odometry));
+    row(&mut out, "  loop closures", format!("{:.6}", e.chi2.loop_closure));
+    row(&mut out, "  landmark", format!("{:.6}", e.chi2.landmark));
+    if let Some(t) = &e.truth {
+        let a = &t.accuracy;
+        row(&mut out, "chi2 truth", format!("{:.6}", t.chi2_reference));
+        row(&mut out, "chi2 / chi2 truth", format!("{:.6}", t.chi2_ratio));
+        row(&mut out, "MSE xy (m^2)", format!("{:.9}", a.mse_xy));
+        row(&mut out, "RMSE xy (m)", format!("{:.9}", a.rmse_xy));
+        row(&mut out, "MSE theta (rad^2)", format!("{:.9}", a.mse_theta));
+        row(&mut out, "RMSE theta (rad)", format!("{:.9}", a.rmse_theta));
+        row(&mut out, "max error xy (m)", format!("{:.6} (vertex {})", a.max_error_xy, a.max_error_xy_id));
+        row(&mut out, "max error theta (rad)", format!("{:.6} (pose {})", a.max_error_theta, a.max_error_theta_id));
+    }
+    row(&mut out, "evaluator version", e.evaluator_version);
+    out
+}
