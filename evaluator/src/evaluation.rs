@@ -2,12 +2,14 @@
 //! public numbers of a problem. `mapbench score` prints exactly this, and the
 //! server stores exactly this: local evaluation equals official evaluation.
 
+use std::borrow::Cow;
+
 use serde::Serialize;
 
 use crate::accuracy::{Accuracy, accuracy2, accuracy3};
 use crate::chi2::{Chi2, chi2, edge_counts};
 use crate::error::{EvalError, ParseError};
-use crate::graph::{Estimate, Graph, PoseGraph, Space, Value, Vertices};
+use crate::graph::{Estimate, Graph, PoseGraph, Space, Value, VertexKind, Vertices};
 
 /// A problem's public numbers.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -76,11 +78,19 @@ fn id_list(ids: &[u64]) -> String {
 
 /// The estimate's values in the problem's vertex order, or why they do not fit:
 /// missing ids, extra ids, or a pose where the problem has a landmark (or the reverse).
-pub fn match_estimate<S: Space>(
+pub fn match_estimate<'e, S: Space>(
     file: &str,
     problem: &Graph<S>,
-    estimate: &Vertices<S>,
-) -> Result<Vec<Value<S>>, ParseError> {
+    estimate: &'e Vertices<S>,
+) -> Result<Cow<'e, [Value<S>]>, ParseError> {
+    // The common case: the same ids (both are in id order), so the values are
+    // already in the problem's order and need no copy.
+    if estimate.ids == problem.vertices.ids {
+        if let Some(k) = (0..estimate.len()).find(|&k| estimate.values[k].kind() != problem.vertices.values[k].kind()) {
+            return Err(kind_mismatch(file, estimate, k, problem.vertices.values[k].kind()));
+        }
+        return Ok(Cow::Borrowed(&estimate.values));
+    }
     let mut extra = Vec::new();
     let mut first_extra_line = 0;
     let mut values: Vec<Option<Value<S>>> = vec![None; problem.vertices.len()];
@@ -95,11 +105,7 @@ pub fn match_estimate<S: Space>(
             Some(ix) => {
                 let want = problem.vertices.values[ix as usize].kind();
                 if value.kind() != want {
-                    return Err(ParseError::new(
-                        file,
-                        estimate.lines[k] as usize,
-                        format!("vertex {id} is a {} here but a {} in the problem", value.kind().name(), want.name()),
-                    ));
+                    return Err(kind_mismatch(file, estimate, k, want));
                 }
                 values[ix as usize] = Some(*value);
             }
@@ -121,7 +127,20 @@ pub fn match_estimate<S: Space>(
             format!("{} vertices of the problem are missing: ids {}", missing.len(), id_list(&missing)),
         ));
     }
-    Ok(values.into_iter().flatten().collect())
+    Ok(Cow::Owned(values.into_iter().flatten().collect()))
+}
+
+fn kind_mismatch<S: Space>(file: &str, estimate: &Vertices<S>, k: usize, want: VertexKind) -> ParseError {
+    ParseError::new(
+        file,
+        estimate.lines[k] as usize,
+        format!(
+            "vertex {} is a {} here but a {} in the problem",
+            estimate.ids[k],
+            estimate.values[k].kind().name(),
+            want.name()
+        ),
+    )
 }
 
 /// Scores against one reference map (the ground truth or the optimum).

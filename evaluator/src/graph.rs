@@ -248,17 +248,22 @@ pub struct Vertices<S: Space> {
 }
 
 impl<S: Space> Vertices<S> {
-    /// Vertices sorted by id. `ids` must be unique (the parsers check).
-    pub fn new(mut entries: Vec<(u64, Value<S>, u32)>) -> Self {
-        entries.sort_unstable_by_key(|e| e.0);
-        let mut ids = Vec::with_capacity(entries.len());
-        let mut values = Vec::with_capacity(entries.len());
-        let mut lines = Vec::with_capacity(entries.len());
-        for (id, v, line) in entries {
-            ids.push(id);
-            values.push(v);
-            lines.push(line);
-        }
+    /// Vertices from parallel columns, put in id order (a file in id order,
+    /// the common case, is taken as it is, without a copy).
+    /// Ids must be unique; the parsers check that on the result.
+    pub fn from_columns(ids: Vec<u64>, values: Vec<Value<S>>, lines: Vec<u32>) -> Self {
+        assert!(ids.len() == values.len() && ids.len() == lines.len(), "columns of one length");
+        let (ids, values, lines) = if ids.is_sorted() {
+            (ids, values, lines)
+        } else {
+            let mut order: Vec<u32> = (0..ids.len() as u32).collect();
+            order.sort_by_key(|&k| ids[k as usize]);
+            (
+                order.iter().map(|&k| ids[k as usize]).collect(),
+                order.iter().map(|&k| values[k as usize]).collect(),
+                order.iter().map(|&k| lines[k as usize]).collect(),
+            )
+        };
         let index = IdIndex::build(&ids);
         Vertices { ids, values, lines, index }
     }

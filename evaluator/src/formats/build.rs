@@ -19,7 +19,9 @@ pub enum Mode {
 /// Edges and vertices of one dimension as read, with file ids and lines.
 #[derive(Debug)]
 struct Parts<S: Space> {
-    vertices: Vec<(u64, Value<S>, u32)>,
+    vertex_ids: Vec<u64>,
+    vertex_values: Vec<Value<S>>,
+    vertex_lines: Vec<u32>,
     pose_edges: Vec<PoseEdge<S>>,
     pose_ends: Vec<[u64; 2]>,
     pose_lines: Vec<u32>,
@@ -34,7 +36,9 @@ struct Parts<S: Space> {
 impl<S: Space> Default for Parts<S> {
     fn default() -> Self {
         Parts {
-            vertices: Vec::new(),
+            vertex_ids: Vec::new(),
+            vertex_values: Vec::new(),
+            vertex_lines: Vec::new(),
             pose_edges: Vec::new(),
             pose_ends: Vec::new(),
             pose_lines: Vec::new(),
@@ -116,10 +120,10 @@ impl<'f> Builder<'f> {
     pub fn push(&mut self, record: Record, line: usize) -> Result<(), ParseError> {
         let l = line as u32;
         match record {
-            Record::Pose2 { id, pose } => self.planar(line)?.vertices.push((id, Value::Pose(pose), l)),
-            Record::Landmark2 { id, position } => self.planar(line)?.vertices.push((id, Value::Landmark(position), l)),
-            Record::Pose3 { id, pose } => self.spatial(line)?.vertices.push((id, Value::Pose(pose), l)),
-            Record::Landmark3 { id, position } => self.spatial(line)?.vertices.push((id, Value::Landmark(position), l)),
+            Record::Pose2 { id, pose } => self.planar(line)?.push_vertex(id, Value::Pose(pose), l),
+            Record::Landmark2 { id, position } => self.planar(line)?.push_vertex(id, Value::Landmark(position), l),
+            Record::Pose3 { id, pose } => self.spatial(line)?.push_vertex(id, Value::Pose(pose), l),
+            Record::Landmark3 { id, position } => self.spatial(line)?.push_vertex(id, Value::Landmark(position), l),
             Record::Edge2 { from, to, measurement, information } => {
                 self.planar(line)?.push_pose_edge(from, to, measurement, information, l)
             }
@@ -169,13 +173,29 @@ impl<'f> Builder<'f> {
     pub fn finish_estimate(self) -> Result<Estimate, ParseError> {
         match self.parts {
             Dimensional::Unknown => Err(self.err(0, "no vertex lines: an estimate lists its vertices")),
-            Dimensional::Planar(parts) => Ok(Estimate::Planar(finish_vertices(self.file, parts.vertices)?)),
-            Dimensional::Spatial(parts) => Ok(Estimate::Spatial(finish_vertices(self.file, parts.vertices)?)),
+            Dimensional::Planar(mut parts) => Ok(Estimate::Planar(parts.finish_vertices(self.file)?)),
+            Dimensional::Spatial(mut parts) => Ok(Estimate::Spatial(parts.finish_vertices(self.file)?)),
         }
     }
 }
 
 impl<S: Space> Parts<S> {
+    fn push_vertex(&mut self, id: u64, value: Value<S>, line: u32) {
+        self.vertex_ids.push(id);
+        self.vertex_values.push(value);
+        self.vertex_lines.push(line);
+    }
+
+    /// Takes the vertex columns out as [`Vertices`], checking that ids are unique.
+    fn finish_vertices(&mut self, file: &str) -> Result<Vertices<S>, ParseError> {
+        let vertices = Vertices::from_columns(
+            std::mem::take(&mut self.vertex_ids),
+            std::mem::take(&mut self.vertex_values),
+            std::mem::take(&mut self.vertex_lines),
+        );
+        check_unique(file, vertices)
+    }
+
     fn push_pose_edge(&mut self, from: u64, to: u64, measurement: S::Pose, information: S::PoseInfo, line: u32) {
         self.pose_edges.push(PoseEdge { from: 0, to: 0, measurement, information });
         self.pose_ends.push([from, to]);
@@ -209,8 +229,7 @@ impl<S: Space> Parts<S> {
     }
 }
 
-fn finish_vertices<S: Space>(file: &str, entries: Vec<(u64, Value<S>, u32)>) -> Result<Vertices<S>, ParseError> {
-    let vertices = Vertices::new(entries);
+fn check_unique<S: Space>(file: &str, vertices: Vertices<S>) -> Result<Vertices<S>, ParseError> {
     for k in 1..vertices.len() {
         if vertices.ids[k] == vertices.ids[k - 1] {
             let (a, b) = (vertices.lines[k - 1].min(vertices.lines[k]), vertices.lines[k - 1].max(vertices.lines[k]));
@@ -233,11 +252,13 @@ fn finish_graph<S: Space>(
     offset_of: impl Fn(&Pose3) -> S::Pose,
 ) -> Result<Graph<S>, ParseError> {
     resolve_isam_landmark_ids(&mut parts);
-    let estimate_from_edges = parts.vertices.is_empty();
+    let estimate_from_edges = parts.vertex_ids.is_empty();
     if estimate_from_edges {
-        parts.vertices = vertices_from_edges(file, &parts)?;
+        for (id, value) in vertices_from_edges(file, &parts)? {
+            parts.push_vertex(id, value, 0);
+        }
     }
-    let vertices = finish_vertices(file, std::mem::take(&mut parts.vertices))?;
+    let vertices = parts.finish_vertices(file)?;
 
     let resolve = |id: u64, line: u32, what: &str| {
         vertices.index_of(id).ok_or_else(|| {
@@ -317,7 +338,7 @@ fn resolve_isam_landmark_ids<S: Space>(parts: &mut Parts<S>) {
 }
 
 /// The vertex set of a problem without vertex lines: every edge endpoint.
-fn vertices_from_edges<S: Space>(file: &str, parts: &Parts<S>) -> Result<Vec<(u64, Value<S>, u32)>, ParseError> {
+fn vertices_from_edges<S: Space>(file: &str, parts: &Parts<S>) -> Result<Vec<(u64, Value<S>)>, ParseError> {
     let mut kinds: HashMap<u64, (bool, u32)> = HashMap::new();
     let mut note = |id: u64, pose: bool, line: u32| -> Result<(), ParseError> {
         match kinds.get(&id) {
@@ -349,7 +370,7 @@ fn vertices_from_edges<S: Space>(file: &str, parts: &Parts<S>) -> Result<Vec<(u6
         .into_iter()
         .map(|(id, (pose, _))| {
             let v = if pose { Value::Pose(S::identity()) } else { Value::Landmark(S::position(&S::identity())) };
-            (id, v, 0)
+            (id, v)
         })
         .collect())
 }

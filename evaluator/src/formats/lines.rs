@@ -153,7 +153,9 @@ impl<'l, 'a> Fields<'l, 'a> {
     /// Field `k` (1-based, after the tag) as a finite number.
     pub fn num(&self, k: usize) -> Result<f64, ParseError> {
         let s = self.line.fields[k];
-        match s.parse::<f64>() {
+        // fast-float2 reads the same numbers as str::parse (shortest round-trip
+        // decimal in, the nearest f64 out), several times faster.
+        match fast_float2::parse::<f64, _>(s) {
             Ok(v) if v.is_finite() => Ok(v),
             Ok(_) => Err(self.error(format!("{} field {k} ('{}') is not finite", self.line.tag(), clip(s)))),
             Err(_) => Err(self.error(format!("{} field {k} ('{}') is not a number", self.line.tag(), clip(s)))),
