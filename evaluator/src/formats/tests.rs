@@ -1,1 +1,162 @@
+//! Reading rules: what each format means, and a clear error for every kind of bad input.
 
+use nalgebra::Matrix3;
+
+use super::*;
+use crate::geometry::pose2;
+use crate::graph::{PoseGraph, Value};
+
+fn problem(text: &str) -> Result<PoseGraph, ParseError> {
+    read_problem("f.g2o", text.as_bytes(), None)
+}
+
+fn planar(text: &str, format: Option<Format>) -> crate::graph::Graph<crate::graph::Planar> {
+    match read_problem("f", text.as_bytes(), format) {
+        Ok(PoseGraph::Planar(g)) => g,
+        other => panic!("expected a 2D graph, got {other:?}"),
+    }
+}
+
+fn error(text: &str) -> ParseError {
+    problem(text).expect_err("must be refused")
+}
+
+const TWO_POSES: &str = "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nEDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\n";
+
+#[test]
+fn blank_lines_comments_and_crlf_are_fine() {
+    let text = "# a comment\r\n\r\nVERTEX_SE2 0 0 0 0\r\n   \r\nVERTEX_SE2 1 1 0 0\r\n# more\nEDGE_SE2 0 1 1 0 0 1 0 0 1 0 1";
+    let g = planar(text, None);
+    assert_eq!(g.vertices.len(), 2);
+    assert_eq!(g.pose_edges.len(), 1);
+}
+
+#[test]
+fn each_bad_input_names_file_line_and_reason() {
+    let cases: &[(&str, usize, &str)] = &[
+        ("VERTEX_SE2 0 0 0 0\nFOO 1 2\n", 2, "unknown tag 'FOO'"),
+        ("VERTEX_SE2 0 0 0\n", 1, "VERTEX_SE2 needs 4 fields after the tag, found 3"),
+        ("VERTEX_SE2 0 0 0 0 5\n", 1, "needs 4 fields"),
+        ("VERTEX_SE2 0 nan 0 0\n", 1, "is not finite"),
+        ("VERTEX_SE2 0 inf 0 0\n", 1, "is not finite"),
+        ("VERTEX_SE2 0 1e400 0 0\n", 1, "is not finite"),
+        ("VERTEX_SE2 0 abc 0 0\n", 1, "('abc') is not a number"),
+        ("VERTEX_SE2 -1 0 0 0\n", 1, "is not a vertex id"),
+        ("VERTEX_SE2 0 0 0 0\nVERTEX_SE2 0 1 1 1\n", 2, "duplicate vertex id 0 (first defined on line 1)"),
+        ("VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 0 0 0\nEDGE_SE2 0 7 1 0 0 1 0 0 1 0 1\n", 3, "refers to vertex 7"),
+        ("VERTEX_SE3:QUAT 0 0 0 0 0 0 0 0\n", 1, "zero quaternion"),
+        ("VERTEX_SE2 0 0 0 0\nVERTEX_SE3:QUAT 1 0 0 0 0 0 0 1\n", 2, "a 3D line in a 2D file"),
+        ("VERTEX_SE2 0 0 0 0\nVERTEX_XY 1 0 0\nEDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\n", 3, "vertex 1 is a landmark"),
+        ("VERTEX_SE2 0 0 0 0\nVERTEX2 1 0 0 0\n", 2, "one file, one format"),
+        ("VERTEX_SE2 0 0 0 0\nFIX 9\n", 2, "FIX refers to vertex 9"),
+    ];
+    for (text, line, reason) in cases {
+        let e = error(text);
+        assert_eq!(e.file, "f.g2o", "{text:?}");
+        assert_eq!(e.line, *line, "{text:?}: {e}");
+        assert!(e.reason.contains(reason), "{text:?}: got '{e}', want '{reason}'");
+        assert!(e.to_string().starts_with(&format!("f.g2o:{line}: ")), "{e}");
+    }
+}
+
+#[test]
+fn empty_and_binary_files_are_refused() {
+    assert!(error("").reason.contains("empty file"));
+    assert!(error("\n\n# only a comment\n").reason.contains("empty file"));
+    let e = read_problem("bin", &[0x89, b'P', b'N', b'G', 0xff, 0xfe, b'\n'], None).expect_err("binary");
+    assert!(e.reason.contains("not a text file"), "{e}");
+    let e = read_problem("nul", b"\0\0\0\0", None).expect_err("NULs");
+    assert!(e.reason.contains("unknown tag"), "{e}");
+}
+
+#[test]
+fn edge_only_toro_or_isam_files_need_a_format() {
+    let text = "EDGE2 0 1 1 0 0 1 0 1 1 0 0\n";
+    let e = read_problem("f.txt", text.as_bytes(), None).expect_err("ambiguous");
+    assert!(e.reason.contains("--format toro or --format isam"), "{e}");
+    assert_eq!(planar(text, Some(Format::Toro)).pose_edges.len(), 1);
+    assert_eq!(planar(text, Some(Format::Isam)).pose_edges.len(), 1);
+    // A tag of another format under an explicit format is unknown there.
+    let e = read_problem("f", b"VERTEX2 0 0 0 0\n", Some(Format::Isam)).expect_err("not iSAM");
+    assert!(e.reason.contains("unknown tag 'VERTEX2' for the isam format"), "{e}");
+}
+
+#[test]
+fn toro_information_order_is_xx_xy_yy_tt_xt_yt() {
+    let g = planar("VERTEX2 0 0 0 0\nVERTEX2 1 1 0 0\nEDGE2 0 1 1 0 0 1 2 3 4 5 6\n", None);
+    let want = Matrix3::new(1.0, 2.0, 5.0, 2.0, 3.0, 6.0, 5.0, 6.0, 4.0);
+    assert_eq!(g.pose_edges[0].information, want);
+}
+
+#[test]
+fn isam_information_is_the_square_of_the_square_root() {
+    let g = planar("ODOMETRY 0 1 1 0 0 1 2 3 4 5 6\n", None);
+    let r = Matrix3::new(1.0, 2.0, 3.0, 0.0, 4.0, 5.0, 0.0, 0.0, 6.0);
+    assert_eq!(g.pose_edges[0].information, r.transpose() * r);
+}
+
+#[test]
+fn problems_without_vertex_lines_compose_along_a_spanning_tree() {
+    // 0 -> 1 -> 2 by odometry, 2 -> 3 written backwards (3 seen from 2 is given as 2 seen from 3).
+    let text = "ODOMETRY 0 1 1 0 1.5707963267948966 1 0 0 1 0 1\n\
+                ODOMETRY 1 2 2 0 0 1 0 0 1 0 1\n\
+                EDGE2 3 2 1 0 0 1 0 0 1 0 1\n\
+                LANDMARK 2 9 0 1 1 0 1\n";
+    let g = planar(text, Some(Format::Isam));
+    assert!(g.estimate_from_edges);
+    let at = |id: u64| g.vertices.values[g.vertices.index_of(id).expect("vertex") as usize];
+    let close = |a: crate::geometry::Pose2, b: crate::geometry::Pose2| {
+        (a.translation.vector - b.translation.vector).norm() < 1e-12 && a.rotation.angle_to(&b.rotation).abs() < 1e-12
+    };
+    let Value::Pose(p2) = at(2) else { panic!("pose") };
+    assert!(close(p2, pose2(1.0, 2.0, std::f64::consts::FRAC_PI_2)), "{p2:?}");
+    let Value::Pose(p3) = at(3) else { panic!("pose") };
+    assert!(close(p3, pose2(1.0, 1.0, std::f64::consts::FRAC_PI_2)), "{p3:?}");
+    let Value::Landmark(l) = at(9) else { panic!("landmark") };
+    assert!((l - nalgebra::Vector2::new(0.0, 2.0)).norm() < 1e-12, "{l:?}");
+    // Composed from the edges, the initial estimate fits the spanning-tree edges exactly.
+    let stats = crate::evaluation::problem_stats(&PoseGraph::Planar(g));
+    assert!(stats.chi2_initial < 1e-20, "{}", stats.chi2_initial);
+}
+
+#[test]
+fn fix_and_equiv_are_kept() {
+    let g = planar(&format!("{TWO_POSES}FIX 1\n"), None);
+    assert_eq!(g.fixed, vec![1]);
+    let g = planar("VERTEX2 0 0 0 0\nVERTEX2 1 0 0 0\nEQUIV 0 1\n", None);
+    assert_eq!(g.equivalences, vec![(0, 1)]);
+}
+
+#[test]
+fn quaternions_are_normalised_on_read() {
+    let text = "VERTEX_SE3:QUAT 0 0 0 0 0 0 0 2\nVERTEX_SE3:QUAT 1 1 0 0 0 0 0.6 0.8\n";
+    let Ok(PoseGraph::Spatial(g)) = problem(text) else { panic!("3D") };
+    for v in &g.vertices.values {
+        let Value::Pose(p) = v else { panic!("pose") };
+        assert!((p.rotation.as_ref().norm() - 1.0).abs() < 1e-15);
+    }
+}
+
+#[test]
+fn estimates_skip_edge_lines_but_not_unknown_tags() {
+    let e = read_estimate("e", format!("{TWO_POSES}EDGE_SE2 0 1 garbage\n").as_bytes(), None).expect("edges unread");
+    assert_eq!(e.len(), 2);
+    let err = read_estimate("e", b"VERTEX_SE2 0 0 0 0\nBOGUS\n", None).expect_err("unknown tag");
+    assert_eq!(err.line, 2);
+    let err = read_estimate("e", b"EDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\n", None).expect_err("no vertices");
+    assert!(err.reason.contains("no vertex lines"), "{err}");
+}
+
+#[test]
+fn written_g2o_reads_back_to_the_same_graph() {
+    let text = "VERTEX_SE2 0 0.1 0.2 0.30000000000000004\nVERTEX_SE2 1 1e-7 -3.5 3.141592653589793\n\
+                VERTEX_XY 2 0.1 0.7\nEDGE_SE2 0 1 1 0 0.25 11 1 2 22 3 33\nEDGE_SE2_XY 1 2 0.5 0.5 5 1 7\nFIX 0\n";
+    let PoseGraph::Planar(a) = problem(text).expect("reads") else { panic!("2D") };
+    let written = write_problem(&PoseGraph::Planar(a.clone()));
+    let PoseGraph::Planar(b) = problem(&written).expect("reads back") else { panic!("2D") };
+    assert_eq!(a.vertices.ids, b.vertices.ids);
+    assert_eq!(a.vertices.values, b.vertices.values);
+    assert_eq!(a.pose_edges, b.pose_edges);
+    assert_eq!(a.landmark_edges, b.landmark_edges);
+    assert_eq!(a.fixed, b.fixed);
+}
