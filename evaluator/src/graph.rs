@@ -136,7 +136,7 @@ impl Space for Spatial {
     }
 
     fn pose_edge_chi2(xi: &Pose3, xj: &Pose3, z: &Pose3, info: &Matrix6<f64>) -> f64 {
-        let e = se3_residual(xi, xj, z);
+        let e = se3_residual(xi, xj, z).residual;
         e.dot(&(info * e))
     }
 
@@ -147,12 +147,20 @@ impl Space for Spatial {
     }
 }
 
+/// g2o's EDGE_SE3:QUAT residual and the relative pose it is taken of.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Se3Residual {
+    pub residual: Vector6<f64>,
+    /// D = Z^-1 (X_i^-1 X_j).
+    pub delta: Pose3,
+}
+
 /// g2o's EDGE_SE3:QUAT residual: D = Z^-1 (X_i^-1 X_j); e = [t(D); q(D).xyz] with w >= 0.
-pub fn se3_residual(xi: &Pose3, xj: &Pose3, z: &Pose3) -> Vector6<f64> {
+pub fn se3_residual(xi: &Pose3, xj: &Pose3, z: &Pose3) -> Se3Residual {
     let delta = z.inv_mul(&xi.inv_mul(xj));
     let q = compact_quaternion(&delta.rotation);
     let t = delta.translation.vector;
-    Vector6::new(t[0], t[1], t[2], q[0], q[1], q[2])
+    Se3Residual { residual: Vector6::new(t[0], t[1], t[2], q[0], q[1], q[2]), delta }
 }
 
 /// What a vertex is, and its value in an estimate.
@@ -323,6 +331,58 @@ pub struct Graph<S: Space> {
 impl<S: Space> Graph<S> {
     pub fn edge_count(&self) -> usize {
         self.pose_edges.len() + self.landmark_edges.len()
+    }
+
+    /// The edges at each vertex, in edge order.
+    pub fn incidence(&self) -> Incidence {
+        let n = self.vertices.len();
+        let mut start = vec![0usize; n + 1];
+        for e in &self.pose_edges {
+            start[e.from as usize + 1] += 1;
+            start[e.to as usize + 1] += 1;
+        }
+        for e in &self.landmark_edges {
+            start[e.pose as usize + 1] += 1;
+            start[e.landmark as usize + 1] += 1;
+        }
+        for v in 0..n {
+            start[v + 1] += start[v];
+        }
+        let mut fill = start.clone();
+        let mut entries = vec![IncidentEdge::Pose(0); start[n]];
+        let mut put = |v: u32, e: IncidentEdge| {
+            entries[fill[v as usize]] = e;
+            fill[v as usize] += 1;
+        };
+        for (k, e) in self.pose_edges.iter().enumerate() {
+            put(e.from, IncidentEdge::Pose(k as u32));
+            put(e.to, IncidentEdge::Pose(k as u32));
+        }
+        for (k, e) in self.landmark_edges.iter().enumerate() {
+            put(e.pose, IncidentEdge::Landmark(k as u32));
+            put(e.landmark, IncidentEdge::Landmark(k as u32));
+        }
+        Incidence { start, entries }
+    }
+}
+
+/// An edge at a vertex: an index into `pose_edges` or `landmark_edges`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum IncidentEdge {
+    Pose(u32),
+    Landmark(u32),
+}
+
+/// The edges at each vertex, in compressed form.
+#[derive(Debug, Clone)]
+pub struct Incidence {
+    start: Vec<usize>,
+    entries: Vec<IncidentEdge>,
+}
+
+impl Incidence {
+    pub fn at(&self, vertex: usize) -> &[IncidentEdge] {
+        &self.entries[self.start[vertex]..self.start[vertex + 1]]
     }
 }
 

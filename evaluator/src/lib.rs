@@ -11,6 +11,7 @@ pub mod evaluation;
 pub mod formats;
 pub mod geometry;
 pub mod graph;
+pub mod solve;
 
 pub use error::{EvalError, ParseError};
 pub use evaluation::{Evaluation, Named, ProblemStats, evaluate, problem_stats};

@@ -87,7 +87,10 @@ fn every_dataset_parses_with_the_listed_counts() {
         let got = (s.poses, s.landmarks, s.edges - s.landmark_edges, s.landmark_edges);
         let want = (row.poses, row.landmarks, row.edges, row.landmark_edges);
         if got != want {
-            failures.push(format!("{}: (poses, landmarks, edges, landmark edges) = {got:?}, SOURCES.md says {want:?}", row.file));
+            failures.push(format!(
+                "{}: (poses, landmarks, edges, landmark edges) = {got:?}, SOURCES.md says {want:?}",
+                row.file
+            ));
         }
         if let Some(d) = row.avg_degree {
             if (s.avg_degree - d).abs() > 0.0051 {
@@ -135,7 +138,8 @@ fn isam_landmarks_in_their_own_id_space_follow_the_poses() {
     let problem = read_problem("citytrees", &bytes, Some(Format::Isam)).expect("parses");
     let mapbench_evaluator::PoseGraph::Planar(g) = &problem else { panic!("2D") };
     // Landmark j of the file is vertex 10000 + j, as in citytrees10000_groundtruth.g2o.
-    let lm: Vec<u64> = g.vertices.ids.iter().zip(&g.vertices.values).filter(|(_, v)| !v.is_pose()).map(|(id, _)| *id).collect();
+    let lm: Vec<u64> =
+        g.vertices.ids.iter().zip(&g.vertices.values).filter(|(_, v)| !v.is_pose()).map(|(id, _)| *id).collect();
     assert_eq!(lm.first(), Some(&10000));
     assert_eq!(lm.last(), Some(&10099));
     // Victoria Park's landmarks share the pose id space: ids stay as written.

@@ -58,7 +58,8 @@ fn chi2_and_mse_agree_with_g2o_and_evo() {
         let mut check = |key: &str, ours: f64| {
             let theirs = case[key].as_f64().unwrap_or_else(|| panic!("{name}: {key}"));
             if !close(ours, theirs) {
-                failures.push(format!("{name} {key}: ours {ours:e}, peer {theirs:e}, rel {:e}", (ours - theirs) / theirs));
+                failures
+                    .push(format!("{name} {key}: ours {ours:e}, peer {theirs:e}, rel {:e}", (ours - theirs) / theirs));
             }
         };
         check("chi2", e.chi2.total);

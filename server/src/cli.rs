@@ -6,7 +6,10 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use mapbench_evaluator::{EvalError, Evaluation, Format, Named, ParseError, ProblemStats, evaluate, problem_stats};
+use mapbench_evaluator::solve::{Method, Options, Report, reference_options};
+use mapbench_evaluator::{
+    EvalError, Evaluation, Format, Named, ParseError, ProblemStats, evaluate, formats, problem_stats, solve,
+};
 
 use crate::files;
 
@@ -52,10 +55,40 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Run a reference solver on a problem; prints the time and chi2.
+    Solve(SolveArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct SolveArgs {
+    /// The problem file.
+    problem: PathBuf,
+    /// gn (Gauss-Newton), lm (Levenberg-Marquardt) or gauss-seidel; all on the problem's chi2.
+    #[arg(long, default_value = "gn", conflicts_with = "reference")]
+    method: Method,
+    /// Stop after this many iterations (default: 100 for gn and lm, 1000 for gauss-seidel).
+    #[arg(long)]
+    max_iters: Option<usize>,
+    /// Stop after this many seconds of solver time.
+    #[arg(long)]
+    time_limit: Option<f64>,
+    /// Write the posterior (vertex lines, full precision) here.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// The problem's format, when its tags do not tell.
+    #[arg(long)]
+    format: Option<Format>,
+    /// Print one JSON object instead of a summary.
+    #[arg(long)]
+    json: bool,
+    /// Run the fixed reference configuration that submitters time on their own
+    /// machines, and print the seconds to report.
+    #[arg(long)]
+    reference: bool,
 }
 
 /// A failure, sorted by whose fault it is.
-enum Failure {
+pub(crate) enum Failure {
     Input(String),
     Internal(String),
 }
@@ -77,6 +110,7 @@ pub fn run() -> ExitCode {
     let result = match cli.command {
         Command::Info { file, format, json } => info(file, format, json),
         Command::Score { problem, estimate, truth, format, json } => score(problem, estimate, truth, format, json),
+        Command::Solve(args) => solve(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -180,5 +214,50 @@ fn evaluation_table(e: &Evaluation) -> String {
         row(&mut out, "max error theta (rad)", format!("{:.6} (pose {})", a.max_error_theta, a.max_error_theta_id));
     }
     row(&mut out, "evaluator version", e.evaluator_version);
+    out
+}
+
+fn solve(args: SolveArgs) -> Result<(), Failure> {
+    let problem = files::read_problem(&args.problem, args.format)?;
+    let mut options = if args.reference { reference_options() } else { Options::new(args.method) };
+    if let Some(n) = args.max_iters {
+        options.max_iterations = n;
+    }
+    if let Some(t) = args.time_limit {
+        if !(t.is_finite() && t > 0.0) {
+            return Err(Failure::Input(format!("--time-limit must be a positive number of seconds, not {t}")));
+        }
+        options.time_limit = Some(std::time::Duration::from_secs_f64(t));
+    }
+    let solution = solve::solve(&problem, &options);
+    if let Some(out) = &args.out {
+        std::fs::write(out, formats::write_estimate(&solution.estimate))
+            .map_err(|e| Failure::Internal(format!("writing {}: {e}", out.display())))?;
+    }
+    let report = &solution.report;
+    let text = if args.json {
+        json(report)?
+    } else if args.reference {
+        format!(
+            "reference seconds: {:.6}\n(the reference solver, {} for at most {} iterations, on {}; report this number as reference_seconds)\n",
+            report.seconds,
+            report.method.name(),
+            options.max_iterations,
+            args.problem.display()
+        )
+    } else {
+        report_table(report)
+    };
+    print(&text)
+}
+
+fn report_table(r: &Report) -> String {
+    let mut out = String::new();
+    row(&mut out, "method", r.method.name());
+    row(&mut out, "iterations", r.iterations);
+    row(&mut out, "chi2 initial", format!("{:.6}", r.chi2_initial));
+    row(&mut out, "chi2", format!("{:.6}", r.chi2));
+    row(&mut out, "seconds", format!("{:.6}", r.seconds));
+    row(&mut out, "stop", format!("{:?}", r.stop));
     out
 }

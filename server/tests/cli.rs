@@ -61,7 +61,8 @@ fn info_without_json_is_a_table() {
 
 #[test]
 fn score_json_has_chi2_and_with_truth_the_accuracy() {
-    let (p, e, t) = (golden("landmarks2d_problem.g2o"), golden("landmarks2d_estimate.g2o"), golden("landmarks2d_truth.g2o"));
+    let (p, e, t) =
+        (golden("landmarks2d_problem.g2o"), golden("landmarks2d_estimate.g2o"), golden("landmarks2d_truth.g2o"));
     let v = json_of(&mapbench(&["score", "--problem", &p, "--estimate", &e, "--json"]));
     for k in INFO_KEYS.iter().chain(&["chi2", "evaluator_version"]) {
         assert!(v.get(k).is_some(), "key {k} in {v}");
@@ -104,7 +105,11 @@ fn bad_input_exits_2_with_file_line_and_reason() {
     let out = mapbench(&["score", "--problem", &p, "--estimate", &extra]);
     assert_eq!(out.status.code(), Some(2));
     let line = text.lines().count() + 1;
-    assert!(stderr(&out).starts_with(&format!("{extra}:{line}: 1 vertices are not in the problem: ids 99999")), "{}", stderr(&out));
+    assert!(
+        stderr(&out).starts_with(&format!("{extra}:{line}: 1 vertices are not in the problem: ids 99999")),
+        "{}",
+        stderr(&out)
+    );
 
     // An estimate of the other dimension.
     let out = mapbench(&["score", "--problem", &p, "--estimate", &golden("landmarks3d_estimate.g2o")]);

@@ -8,7 +8,9 @@ use std::collections::{HashMap, HashSet, VecDeque};
 use super::records::Record;
 use crate::error::ParseError;
 use crate::geometry::Pose3;
-use crate::graph::{Estimate, Graph, LandmarkEdge, Planar, PoseEdge, PoseGraph, Space, Spatial, Value, Vertices};
+use crate::graph::{
+    Estimate, Graph, IncidentEdge, LandmarkEdge, Planar, PoseEdge, PoseGraph, Space, Spatial, Value, Vertices,
+};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Mode {
@@ -381,34 +383,7 @@ fn vertices_from_edges<S: Space>(file: &str, parts: &Parts<S>) -> Result<Vec<(u6
 /// A part of the graph that no pose edge reaches starts again at the identity.
 fn compose_along_spanning_tree<S: Space>(g: &mut Graph<S>) {
     let n = g.vertices.len();
-    // Incidence lists in compressed form: for each vertex, (edge index, kind).
-    let mut degree = vec![0u32; n + 1];
-    for e in &g.pose_edges {
-        degree[e.from as usize] += 1;
-        degree[e.to as usize] += 1;
-    }
-    for e in &g.landmark_edges {
-        degree[e.pose as usize] += 1;
-    }
-    let mut start = vec![0usize; n + 1];
-    for v in 0..n {
-        start[v + 1] = start[v] + degree[v] as usize;
-    }
-    let mut fill = start.clone();
-    // Entry: edge index, with landmark edges marked by the top bit.
-    const LANDMARK: usize = 1 << (usize::BITS - 1);
-    let mut incident = vec![0usize; start[n]];
-    for (k, e) in g.pose_edges.iter().enumerate() {
-        for v in [e.from, e.to] {
-            incident[fill[v as usize]] = k;
-            fill[v as usize] += 1;
-        }
-    }
-    for (k, e) in g.landmark_edges.iter().enumerate() {
-        incident[fill[e.pose as usize]] = k | LANDMARK;
-        fill[e.pose as usize] += 1;
-    }
-
+    let incidence = g.incidence();
     let mut placed = vec![false; n];
     let mut queue = VecDeque::new();
     let roots: Vec<u32> = g.fixed.iter().copied().chain(0..n as u32).collect();
@@ -422,26 +397,29 @@ fn compose_along_spanning_tree<S: Space>(g: &mut Graph<S>) {
         queue.push_back(r);
         while let Some(u) = queue.pop_front() {
             let Value::Pose(xu) = g.vertices.values[u] else { continue };
-            for &entry in &incident[start[u]..start[u + 1]] {
-                if entry & LANDMARK != 0 {
-                    let e = &g.landmark_edges[entry & !LANDMARK];
-                    let l = e.landmark as usize;
-                    if !placed[l] {
-                        placed[l] = true;
-                        let sensor = S::compose(&xu, &e.offset);
-                        g.vertices.values[l] = Value::Landmark(S::transform_point(&sensor, &e.measurement));
+            for &incident in incidence.at(u) {
+                match incident {
+                    IncidentEdge::Landmark(k) => {
+                        let e = &g.landmark_edges[k as usize];
+                        let l = e.landmark as usize;
+                        if !placed[l] {
+                            placed[l] = true;
+                            let sensor = S::compose(&xu, &e.offset);
+                            g.vertices.values[l] = Value::Landmark(S::transform_point(&sensor, &e.measurement));
+                        }
                     }
-                } else {
-                    let e = &g.pose_edges[entry];
-                    let (other, x) = if e.from as usize == u {
-                        (e.to as usize, S::compose(&xu, &e.measurement))
-                    } else {
-                        (e.from as usize, S::compose(&xu, &S::inverse(&e.measurement)))
-                    };
-                    if !placed[other] {
-                        placed[other] = true;
-                        g.vertices.values[other] = Value::Pose(x);
-                        queue.push_back(other);
+                    IncidentEdge::Pose(k) => {
+                        let e = &g.pose_edges[k as usize];
+                        let (other, x) = if e.from as usize == u {
+                            (e.to as usize, S::compose(&xu, &e.measurement))
+                        } else {
+                            (e.from as usize, S::compose(&xu, &S::inverse(&e.measurement)))
+                        };
+                        if !placed[other] {
+                            placed[other] = true;
+                            g.vertices.values[other] = Value::Pose(x);
+                            queue.push_back(other);
+                        }
                     }
                 }
             }

@@ -25,7 +25,8 @@ const TWO_POSES: &str = "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nEDGE_SE2 0 1 1 
 
 #[test]
 fn blank_lines_comments_and_crlf_are_fine() {
-    let text = "# a comment\r\n\r\nVERTEX_SE2 0 0 0 0\r\n   \r\nVERTEX_SE2 1 1 0 0\r\n# more\nEDGE_SE2 0 1 1 0 0 1 0 0 1 0 1";
+    let text =
+        "# a comment\r\n\r\nVERTEX_SE2 0 0 0 0\r\n   \r\nVERTEX_SE2 1 1 0 0\r\n# more\nEDGE_SE2 0 1 1 0 0 1 0 0 1 0 1";
     let g = planar(text, None);
     assert_eq!(g.vertices.len(), 2);
     assert_eq!(g.pose_edges.len(), 1);

@@ -1,0 +1,223 @@
+//! Residuals and their Jacobians for the solvers, per dimension.
+//!
+//! The residuals are exactly those of [`crate::graph::Space`] (g2o's), so the
+//! solvers minimise the chi2 that the metrics report. Poses are updated the way
+//! g2o updates them: in the plane additively on (x, y, theta); in space by a
+//! right perturbation X * (exp(phi), rho). Landmarks are updated additively.
+
+use nalgebra::{Matrix3, SMatrix, SVector, Translation3, UnitQuaternion, Vector2, Vector3};
+
+use crate::geometry::{Point2, Point3, Pose2, Pose3, pose2};
+use crate::graph::{Planar, Se3Residual, Space, Spatial, se2_residual, se3_residual};
+
+/// A dimension the solvers can work in: `P` degrees of freedom per pose, `L` per landmark.
+pub trait Linearize<const P: usize, const L: usize>: Space {
+    /// e, de/dx_i, de/dx_j of a pose-pose edge.
+    fn pose_edge(
+        xi: &Self::Pose,
+        xj: &Self::Pose,
+        z: &Self::Pose,
+    ) -> (SVector<f64, P>, SMatrix<f64, P, P>, SMatrix<f64, P, P>);
+    /// e, de/dx_i, de/dl of a pose-landmark edge.
+    fn landmark_edge(
+        xi: &Self::Pose,
+        offset: &Self::Pose,
+        l: &Self::Point,
+        z: &Self::Point,
+    ) -> (SVector<f64, L>, SMatrix<f64, L, P>, SMatrix<f64, L, L>);
+    fn retract_pose(x: &Self::Pose, d: &[f64]) -> Self::Pose;
+    fn retract_point(l: &Self::Point, d: &[f64]) -> Self::Point;
+    fn pose_information(info: &Self::PoseInfo) -> SMatrix<f64, P, P>;
+    fn point_information(info: &Self::PointInfo) -> SMatrix<f64, L, L>;
+}
+
+/// d(R(theta)^T v)/dtheta.
+fn d_rot_t(theta: f64, v: &Vector2<f64>) -> Vector2<f64> {
+    let (s, c) = theta.sin_cos();
+    Vector2::new(-s * v.x + c * v.y, -c * v.x - s * v.y)
+}
+
+impl Linearize<3, 2> for Planar {
+    fn pose_edge(xi: &Pose2, xj: &Pose2, z: &Pose2) -> (SVector<f64, 3>, SMatrix<f64, 3, 3>, SMatrix<f64, 3, 3>) {
+        let e = se2_residual(xi, xj, z);
+        let rzt = z.rotation.inverse().to_rotation_matrix().into_inner();
+        let rit = xi.rotation.inverse().to_rotation_matrix().into_inner();
+        let a = rzt * rit;
+        let dt = xj.translation.vector - xi.translation.vector;
+        let dth = rzt * d_rot_t(xi.rotation.angle(), &dt);
+        let mut ji = SMatrix::<f64, 3, 3>::zeros();
+        ji.fixed_view_mut::<2, 2>(0, 0).copy_from(&(-a));
+        ji[(0, 2)] = dth.x;
+        ji[(1, 2)] = dth.y;
+        ji[(2, 2)] = -1.0;
+        let mut jj = SMatrix::<f64, 3, 3>::zeros();
+        jj.fixed_view_mut::<2, 2>(0, 0).copy_from(&a);
+        jj[(2, 2)] = 1.0;
+        (e, ji, jj)
+    }
+
+    fn landmark_edge(
+        xi: &Pose2,
+        _offset: &Pose2,
+        l: &Point2,
+        z: &Point2,
+    ) -> (SVector<f64, 2>, SMatrix<f64, 2, 3>, SMatrix<f64, 2, 2>) {
+        // 2D files have no sensor offset (it is always the identity).
+        let d = l - xi.translation.vector;
+        let rit = xi.rotation.inverse().to_rotation_matrix().into_inner();
+        let e = rit * d - z;
+        let dth = d_rot_t(xi.rotation.angle(), &d);
+        let mut ji = SMatrix::<f64, 2, 3>::zeros();
+        ji.fixed_view_mut::<2, 2>(0, 0).copy_from(&(-rit));
+        ji[(0, 2)] = dth.x;
+        ji[(1, 2)] = dth.y;
+        (e, ji, rit)
+    }
+
+    fn retract_pose(x: &Pose2, d: &[f64]) -> Pose2 {
+        pose2(x.translation.x + d[0], x.translation.y + d[1], x.rotation.angle() + d[2])
+    }
+    fn retract_point(l: &Point2, d: &[f64]) -> Point2 {
+        Vector2::new(l.x + d[0], l.y + d[1])
+    }
+    fn pose_information(info: &Matrix3<f64>) -> SMatrix<f64, 3, 3> {
+        *info
+    }
+    fn point_information(info: &nalgebra::Matrix2<f64>) -> SMatrix<f64, 2, 2> {
+        *info
+    }
+}
+
+fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
+}
+
+/// The adjoint of T = (R, t) for increments (rho, phi): [[R, [t]x R], [0, R]].
+fn adjoint(t: &Pose3) -> SMatrix<f64, 6, 6> {
+    let r = t.rotation.to_rotation_matrix().into_inner();
+    let mut a = SMatrix::<f64, 6, 6>::zeros();
+    a.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
+    a.fixed_view_mut::<3, 3>(0, 3).copy_from(&(skew(&t.translation.vector) * r));
+    a.fixed_view_mut::<3, 3>(3, 3).copy_from(&r);
+    a
+}
+
+impl Linearize<6, 3> for Spatial {
+    fn pose_edge(xi: &Pose3, xj: &Pose3, z: &Pose3) -> (SVector<f64, 6>, SMatrix<f64, 6, 6>, SMatrix<f64, 6, 6>) {
+        let Se3Residual { residual: e, delta } = se3_residual(xi, xj, z);
+        let q = delta.rotation.as_ref().coords; // x, y, z, w
+        let s = if q[3] < 0.0 { -0.5 } else { 0.5 };
+        let (w, v) = (q[3], Vector3::new(q[0], q[1], q[2]));
+        let wi = Matrix3::identity() * w;
+        // D * Exp(dj): translation t + R rho, rotation q (1, phi/2).
+        let mut right = SMatrix::<f64, 6, 6>::zeros();
+        right.fixed_view_mut::<3, 3>(0, 0).copy_from(&delta.rotation.to_rotation_matrix().into_inner());
+        right.fixed_view_mut::<3, 3>(3, 3).copy_from(&((wi + skew(&v)) * s));
+        // Exp(eps) * D: translation t - [t]x phi + rho, rotation (1, phi/2) q.
+        let mut left = SMatrix::<f64, 6, 6>::zeros();
+        left.fixed_view_mut::<3, 3>(0, 0).copy_from(&Matrix3::identity());
+        left.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-skew(&delta.translation.vector)));
+        left.fixed_view_mut::<3, 3>(3, 3).copy_from(&((wi - skew(&v)) * s));
+        // Z^-1 Exp(-di) = Exp(-Ad(Z^-1) di) Z^-1.
+        let ji = -(left * adjoint(&z.inverse()));
+        (e, ji, right)
+    }
+
+    fn landmark_edge(
+        xi: &Pose3,
+        offset: &Pose3,
+        l: &Point3,
+        z: &Point3,
+    ) -> (SVector<f64, 3>, SMatrix<f64, 3, 6>, SMatrix<f64, 3, 3>) {
+        let sensor = xi * offset;
+        let rst = sensor.rotation.inverse().to_rotation_matrix().into_inner();
+        let p = rst * (l - sensor.translation.vector);
+        let e = p - z;
+        // X Exp(d) O = S Exp(Ad(O^-1) d); S'^-1 l = p - rho + [p]x phi.
+        let mut de = SMatrix::<f64, 3, 6>::zeros();
+        de.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-Matrix3::identity()));
+        de.fixed_view_mut::<3, 3>(0, 3).copy_from(&skew(&p));
+        let ji = de * adjoint(&offset.inverse());
+        (e, ji, rst)
+    }
+
+    fn retract_pose(x: &Pose3, d: &[f64]) -> Pose3 {
+        let step = Pose3::from_parts(
+            Translation3::new(d[0], d[1], d[2]),
+            UnitQuaternion::from_scaled_axis(Vector3::new(d[3], d[4], d[5])),
+        );
+        x * step
+    }
+    fn retract_point(l: &Point3, d: &[f64]) -> Point3 {
+        Vector3::new(l.x + d[0], l.y + d[1], l.z + d[2])
+    }
+    fn pose_information(info: &nalgebra::Matrix6<f64>) -> SMatrix<f64, 6, 6> {
+        *info
+    }
+    fn point_information(info: &Matrix3<f64>) -> SMatrix<f64, 3, 3> {
+        *info
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! The analytic Jacobians against central differences of the residuals.
+
+    use super::*;
+    use crate::geometry::{pose3, rotation_from_rpy};
+
+    fn numeric<const N: usize, const M: usize>(f: impl Fn(&[f64]) -> SVector<f64, N>) -> SMatrix<f64, N, M> {
+        let h = 1e-6;
+        let mut j = SMatrix::<f64, N, M>::zeros();
+        for k in 0..M {
+            let mut plus = [0.0; M];
+            let mut minus = [0.0; M];
+            plus[k] = h;
+            minus[k] = -h;
+            j.set_column(k, &((f(&plus) - f(&minus)) / (2.0 * h)));
+        }
+        j
+    }
+
+    #[test]
+    fn planar_jacobians_match_differences() {
+        let xi = pose2(1.0, 2.0, 0.7);
+        let xj = pose2(2.5, 1.0, -2.9);
+        let z = pose2(1.1, -0.8, 2.6);
+        let (_, ji, jj) = Planar::pose_edge(&xi, &xj, &z);
+        let ni = numeric::<3, 3>(|d| Planar::pose_edge(&Planar::retract_pose(&xi, d), &xj, &z).0);
+        let nj = numeric::<3, 3>(|d| Planar::pose_edge(&xi, &Planar::retract_pose(&xj, d), &z).0);
+        assert!((ji - ni).norm() < 1e-7, "{ji} {ni}");
+        assert!((jj - nj).norm() < 1e-7, "{jj} {nj}");
+        let l = Vector2::new(4.0, -1.0);
+        let zl = Vector2::new(0.3, 0.2);
+        let id = Pose2::identity();
+        let (_, ji, jl) = Planar::landmark_edge(&xi, &id, &l, &zl);
+        let ni = numeric::<2, 3>(|d| Planar::landmark_edge(&Planar::retract_pose(&xi, d), &id, &l, &zl).0);
+        let nl = numeric::<2, 2>(|d| Planar::landmark_edge(&xi, &id, &Planar::retract_point(&l, d), &zl).0);
+        assert!((ji - ni).norm() < 1e-7 && (jl - nl).norm() < 1e-7);
+    }
+
+    #[test]
+    fn spatial_jacobians_match_differences() {
+        let xi = pose3([1.0, 2.0, 3.0], rotation_from_rpy(0.3, -0.5, 2.0));
+        let xj = pose3([-1.0, 0.5, 2.0], rotation_from_rpy(-1.0, 0.2, -2.5));
+        // A measurement whose delta has w < 0 exercises the sign of the compact quaternion.
+        let z = pose3([0.5, 0.1, -0.3], rotation_from_rpy(2.8, 0.1, 0.4));
+        for z in [z, xi.inv_mul(&xj) * pose3([0.01, 0.0, 0.02], rotation_from_rpy(0.01, -0.02, 0.03))] {
+            let (_, ji, jj) = Spatial::pose_edge(&xi, &xj, &z);
+            let ni = numeric::<6, 6>(|d| Spatial::pose_edge(&Spatial::retract_pose(&xi, d), &xj, &z).0);
+            let nj = numeric::<6, 6>(|d| Spatial::pose_edge(&xi, &Spatial::retract_pose(&xj, d), &z).0);
+            assert!((ji - ni).norm() < 1e-6, "{ji} {ni}");
+            assert!((jj - nj).norm() < 1e-6, "{jj} {nj}");
+        }
+        let offset = pose3([0.1, -0.05, 0.3], rotation_from_rpy(0.5, 1.0, -0.3));
+        let l = Vector3::new(4.0, -1.0, 2.0);
+        let zl = Vector3::new(0.3, 0.2, 0.1);
+        let (_, ji, jl) = Spatial::landmark_edge(&xi, &offset, &l, &zl);
+        let ni = numeric::<3, 6>(|d| Spatial::landmark_edge(&Spatial::retract_pose(&xi, d), &offset, &l, &zl).0);
+        let nl = numeric::<3, 3>(|d| Spatial::landmark_edge(&xi, &offset, &Spatial::retract_point(&l, d), &zl).0);
+        assert!((ji - ni).norm() < 1e-6, "{ji} {ni}");
+        assert!((jl - nl).norm() < 1e-6);
+    }
+}
