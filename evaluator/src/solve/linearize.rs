@@ -25,6 +25,10 @@ pub trait Linearize<const P: usize, const L: usize>: Space {
         l: &Self::Point,
         z: &Self::Point,
     ) -> (SVector<f64, L>, SMatrix<f64, L, P>, SMatrix<f64, L, L>);
+    /// The residual alone (what [`Self::pose_edge`] returns first).
+    fn pose_residual(xi: &Self::Pose, xj: &Self::Pose, z: &Self::Pose) -> SVector<f64, P>;
+    /// The residual alone (what [`Self::landmark_edge`] returns first).
+    fn landmark_residual(xi: &Self::Pose, offset: &Self::Pose, l: &Self::Point, z: &Self::Point) -> SVector<f64, L>;
     fn retract_pose(x: &Self::Pose, d: &[f64]) -> Self::Pose;
     fn retract_point(l: &Self::Point, d: &[f64]) -> Self::Point;
     fn pose_information(info: &Self::PoseInfo) -> SMatrix<f64, P, P>;
@@ -74,6 +78,12 @@ impl Linearize<3, 2> for Planar {
         (e, ji, rit)
     }
 
+    fn pose_residual(xi: &Pose2, xj: &Pose2, z: &Pose2) -> SVector<f64, 3> {
+        se2_residual(xi, xj, z)
+    }
+    fn landmark_residual(xi: &Pose2, _offset: &Pose2, l: &Point2, z: &Point2) -> SVector<f64, 2> {
+        xi.inverse_transform_vector(&(l - xi.translation.vector)) - z
+    }
     fn retract_pose(x: &Pose2, d: &[f64]) -> Pose2 {
         pose2(x.translation.x + d[0], x.translation.y + d[1], x.rotation.angle() + d[2])
     }
@@ -141,6 +151,13 @@ impl Linearize<6, 3> for Spatial {
         (e, ji, rst)
     }
 
+    fn pose_residual(xi: &Pose3, xj: &Pose3, z: &Pose3) -> SVector<f64, 6> {
+        se3_residual(xi, xj, z).residual
+    }
+    fn landmark_residual(xi: &Pose3, offset: &Pose3, l: &Point3, z: &Point3) -> SVector<f64, 3> {
+        let sensor = xi * offset;
+        sensor.inverse_transform_vector(&(l - sensor.translation.vector)) - z
+    }
     fn retract_pose(x: &Pose3, d: &[f64]) -> Pose3 {
         let step = Pose3::from_parts(
             Translation3::new(d[0], d[1], d[2]),

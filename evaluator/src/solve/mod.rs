@@ -114,6 +114,9 @@ pub struct Report {
     pub seconds: f64,
     pub converged: bool,
     pub stop: Stop,
+    /// Edges whose information matrix is indefinite, so that the solver
+    /// weighed them with its nearest positive semi-definite matrix instead.
+    pub projected_information: usize,
     pub trace: Vec<TracePoint>,
 }
 
@@ -181,6 +184,76 @@ fn fixed_vertices<S: crate::graph::Space>(g: &Graph<S>) -> Vec<bool> {
     fixed
 }
 
+/// The information matrices the solvers weigh residuals with: the problem's
+/// own, except that an indefinite one (some datasets have them: cubicle's
+/// edges, for one) is replaced by its nearest positive semi-definite matrix,
+/// its negative eigenvalues set to zero. With an indefinite matrix chi2 is not
+/// bounded below and no minimum exists; the reported chi2 is always the
+/// problem's own.
+struct Weights<const P: usize, const L: usize> {
+    pose: Vec<SMatrix<f64, P, P>>,
+    landmark: Vec<SMatrix<f64, L, L>>,
+    /// How many edges' matrices were replaced.
+    projected: usize,
+}
+
+/// The nearest positive semi-definite matrix (in the Frobenius norm), and whether it differs.
+fn nearest_psd<const N: usize>(m: SMatrix<f64, N, N>) -> (SMatrix<f64, N, N>, bool) {
+    // Positive definite (the usual case) is cheap to recognise.
+    if m.cholesky().is_some() {
+        return (m, false);
+    }
+    let symmetric = nalgebra::DMatrix::from_column_slice(N, N, ((m + m.transpose()) * 0.5).as_slice());
+    let eigen = symmetric.symmetric_eigen();
+    if eigen.eigenvalues.iter().all(|&v| v >= 0.0) {
+        return (m, false);
+    }
+    let clamped = eigen.eigenvalues.map(|v| v.max(0.0));
+    let v = &eigen.eigenvectors;
+    let psd = v * nalgebra::DMatrix::from_diagonal(&clamped) * v.transpose();
+    (SMatrix::<f64, N, N>::from_column_slice(psd.as_slice()), true)
+}
+
+impl<const P: usize, const L: usize> Weights<P, L> {
+    fn new<S: Linearize<P, L>>(g: &Graph<S>) -> Self {
+        let mut projected = 0;
+        let mut pose = Vec::with_capacity(g.pose_edges.len());
+        for e in &g.pose_edges {
+            let (m, changed) = nearest_psd(S::pose_information(&e.information));
+            projected += usize::from(changed);
+            pose.push(m);
+        }
+        let mut landmark = Vec::with_capacity(g.landmark_edges.len());
+        for e in &g.landmark_edges {
+            let (m, changed) = nearest_psd(S::point_information(&e.information));
+            projected += usize::from(changed);
+            landmark.push(m);
+        }
+        Weights { pose, landmark, projected }
+    }
+
+    /// What the solvers minimise: chi2 itself unless some matrices were replaced.
+    fn objective<S: Linearize<P, L>>(&self, g: &Graph<S>, values: &[Value<S>]) -> f64 {
+        if self.projected == 0 {
+            return chi2(g, values).total;
+        }
+        let mut total = 0.0;
+        for (e, w) in g.pose_edges.iter().zip(&self.pose) {
+            if let (Value::Pose(xi), Value::Pose(xj)) = (&values[e.from as usize], &values[e.to as usize]) {
+                let r = S::pose_residual(xi, xj, &e.measurement);
+                total += r.dot(&(w * r));
+            }
+        }
+        for (e, w) in g.landmark_edges.iter().zip(&self.landmark) {
+            if let (Value::Pose(xi), Value::Landmark(l)) = (&values[e.pose as usize], &values[e.landmark as usize]) {
+                let r = S::landmark_residual(xi, &e.offset, l, &e.measurement);
+                total += r.dot(&(w * r));
+            }
+        }
+        total
+    }
+}
+
 /// The block pair and its place in the pattern, per edge.
 #[derive(Debug, Clone, Copy)]
 struct Slot {
@@ -189,15 +262,16 @@ struct Slot {
     offset: usize,
 }
 
-struct Normal<'g, S: crate::graph::Space> {
+struct Normal<'g, S: Linearize<P, L>, const P: usize, const L: usize> {
     g: &'g Graph<S>,
+    weights: Weights<P, L>,
     system: System,
     pose_slots: Vec<Slot>,
     landmark_slots: Vec<Slot>,
 }
 
-impl<'g, S: crate::graph::Space> Normal<'g, S> {
-    fn new<const P: usize, const L: usize>(g: &'g Graph<S>, fixed: &[bool]) -> Result<Self, LinearError> {
+impl<'g, S: Linearize<P, L>, const P: usize, const L: usize> Normal<'g, S, P, L> {
+    fn new(g: &'g Graph<S>, fixed: &[bool], weights: Weights<P, L>) -> Result<Self, LinearError> {
         let sizes = g.vertices.values.iter().map(|v| if v.is_pose() { P } else { L });
         let layout = Layout::new(sizes, fixed);
         let b = |v: u32| layout.block_of[v as usize];
@@ -214,7 +288,11 @@ impl<'g, S: crate::graph::Space> Normal<'g, S> {
         };
         let pose_slots = couplings[..g.pose_edges.len()].iter().map(slot).collect();
         let landmark_slots = couplings[g.pose_edges.len()..].iter().map(slot).collect();
-        Ok(Normal { g, system, pose_slots, landmark_slots })
+        Ok(Normal { g, weights, system, pose_slots, landmark_slots })
+    }
+
+    fn objective(&self, values: &[Value<S>]) -> f64 {
+        self.weights.objective(self.g, values)
     }
 
     /// Adds J_a^T W J_b to the block (a, b), whichever of a and b comes first.
@@ -236,12 +314,8 @@ impl<'g, S: crate::graph::Space> Normal<'g, S> {
         }
     }
 
-    /// Linearises at `values`: fills H and -b, and returns chi2 there (by
-    /// [`crate::chi2`], the metrics' one definition, not by the linearisation's sums).
-    fn linearize<const P: usize, const L: usize>(&mut self, values: &[Value<S>]) -> f64
-    where
-        S: Linearize<P, L>,
-    {
+    /// Linearises at `values`: fills H and -b, and returns the objective there.
+    fn linearize(&mut self, values: &[Value<S>]) -> f64 {
         self.system.clear();
         let g = self.g;
         for (k, e) in g.pose_edges.iter().enumerate() {
@@ -249,7 +323,7 @@ impl<'g, S: crate::graph::Space> Normal<'g, S> {
                 continue;
             };
             let (r, ji, jj) = S::pose_edge(xi, xj, &e.measurement);
-            let w = S::pose_information(&e.information);
+            let w = self.weights.pose[k];
             let wr = w * r;
             let (wji, wjj) = (w * ji, w * jj);
             let slot = self.pose_slots[k];
@@ -267,7 +341,7 @@ impl<'g, S: crate::graph::Space> Normal<'g, S> {
                 continue;
             };
             let (r, ji, jl) = S::landmark_edge(xi, &e.offset, l, &e.measurement);
-            let w = S::point_information(&e.information);
+            let w = self.weights.landmark[k];
             let wr = w * r;
             let (wji, wjl) = (w * ji, w * jl);
             let slot = self.landmark_slots[k];
@@ -275,7 +349,7 @@ impl<'g, S: crate::graph::Space> Normal<'g, S> {
             self.accumulate(slot.b, &jl, &wjl, &wr);
             self.couple(slot, &ji, &wjl, &wji, &jl);
         }
-        chi2(g, values).total
+        self.objective(values)
     }
 
     fn accumulate<const N: usize, const E: usize>(
@@ -316,18 +390,23 @@ fn retract<S: Linearize<P, L>, const P: usize, const L: usize>(
         .collect()
 }
 
-/// Keeps the trace, the clock and the limits of one run.
-struct Run {
+/// Keeps the trace (of chi2, the metric), the clock and the limits of one run.
+struct Run<'g, S: crate::graph::Space> {
+    g: &'g Graph<S>,
     options: Options,
     started: Instant,
     trace: Vec<TracePoint>,
+    projected: usize,
 }
 
-impl Run {
-    fn new(options: &Options, chi2: f64, started: Instant) -> Self {
-        Run { options: *options, started, trace: vec![TracePoint { iteration: 0, chi2, seconds: 0.0 }] }
+impl<'g, S: crate::graph::Space> Run<'g, S> {
+    fn new(g: &'g Graph<S>, options: &Options, start: &[Value<S>], started: Instant, projected: usize) -> Self {
+        let chi2 = chi2(g, start).total;
+        Run { g, options: *options, started, trace: vec![TracePoint { iteration: 0, chi2, seconds: 0.0 }], projected }
     }
-    fn record(&mut self, iteration: usize, chi2: f64) {
+    /// Records chi2 after an iteration (the objective itself when no matrix was replaced).
+    fn record(&mut self, iteration: usize, values: &[Value<S>], objective: f64) {
+        let chi2 = if self.projected == 0 { objective } else { chi2(self.g, values).total };
         self.trace.push(TracePoint { iteration, chi2, seconds: self.started.elapsed().as_secs_f64() });
     }
     fn small_decrease(&self, before: f64, after: f64) -> bool {
@@ -337,15 +416,16 @@ impl Run {
     fn out_of_time(&self) -> bool {
         self.options.time_limit.is_some_and(|t| self.started.elapsed() >= t)
     }
-    fn report(self, chi2_initial: f64, chi2: f64, iterations: usize, stop: Stop) -> Report {
+    fn report(self, values: &[Value<S>], iterations: usize, stop: Stop) -> Report {
         Report {
             method: self.options.method,
             iterations,
-            chi2_initial,
-            chi2,
+            chi2_initial: self.trace[0].chi2,
+            chi2: chi2(self.g, values).total,
             seconds: self.started.elapsed().as_secs_f64(),
             converged: stop == Stop::Converged,
             stop,
+            projected_information: self.projected,
             trace: self.trace,
         }
     }
@@ -358,37 +438,36 @@ fn solve_graph<S: Linearize<P, L>, const P: usize, const L: usize>(
 ) -> (Vec<Value<S>>, Report) {
     let started = Instant::now();
     let fixed = fixed_vertices(g);
+    let weights = Weights::<P, L>::new(g);
+    let run = Run::new(g, options, &start, started, weights.projected);
     if options.method == Method::GaussSeidel {
-        return gauss_seidel::<S, P, L>(g, start, &fixed, options, started);
+        return gauss_seidel(g, start, &fixed, &weights, run);
     }
-    let chi2_initial = chi2(g, &start).total;
-    let mut normal = match Normal::new::<P, L>(g, &fixed) {
+    let mut normal = match Normal::new(g, &fixed, weights) {
         Ok(n) => n,
         Err(_) => {
-            let run = Run::new(options, chi2_initial, started);
-            return (start, run.report(chi2_initial, chi2_initial, 0, Stop::LinearSolveFailed));
+            let report = run.report(&start, 0, Stop::LinearSolveFailed);
+            return (start, report);
         }
     };
     match options.method {
-        Method::GaussNewton => gauss_newton::<S, P, L>(&mut normal, start, options, started),
-        _ => levenberg_marquardt::<S, P, L>(&mut normal, start, options, started),
+        Method::GaussNewton => gauss_newton(&mut normal, start, run),
+        _ => levenberg_marquardt(&mut normal, start, run),
     }
 }
 
 fn gauss_newton<S: Linearize<P, L>, const P: usize, const L: usize>(
-    normal: &mut Normal<'_, S>,
+    normal: &mut Normal<'_, S, P, L>,
     start: Vec<Value<S>>,
-    options: &Options,
-    started: Instant,
+    mut run: Run<'_, S>,
 ) -> (Vec<Value<S>>, Report) {
     let mut values = start;
-    let mut current = normal.linearize::<P, L>(&values);
-    let chi2_initial = current;
-    let mut run = Run::new(options, current, started);
-    let (mut best, mut best_chi2) = (values.clone(), current);
+    let mut current = normal.linearize(&values);
+    let (mut best, mut best_objective) = (values.clone(), current);
     let mut iterations = 0;
+    let mut rising = 0;
     let stop = loop {
-        if iterations >= options.max_iterations {
+        if iterations >= run.options.max_iterations {
             break Stop::MaxIterations;
         }
         if run.out_of_time() {
@@ -398,54 +477,50 @@ fn gauss_newton<S: Linearize<P, L>, const P: usize, const L: usize>(
             break Stop::LinearSolveFailed;
         }
         let next = retract::<S, P, L>(&values, &normal.system.layout, normal.system.step());
-        let next_chi2 = normal.linearize::<P, L>(&next);
+        let next_objective = normal.linearize(&next);
         iterations += 1;
-        run.record(iterations, next_chi2);
-        if !next_chi2.is_finite() {
+        run.record(iterations, &next, next_objective);
+        if !next_objective.is_finite() {
             break Stop::Diverged;
         }
         let previous = current;
         values = next;
-        current = next_chi2;
-        if current < best_chi2 {
-            best_chi2 = current;
+        current = next_objective;
+        if current < best_objective {
+            best_objective = current;
             best.clone_from(&values);
         }
         if run.small_decrease(previous, current) {
             break Stop::Converged;
         }
-        // Plain Gauss-Newton has no step control: growing for several iterations in a row is divergence.
-        let tail = &run.trace[run.trace.len().saturating_sub(4)..];
-        if tail.len() == 4 && tail.windows(2).all(|w| w[1].chi2 > w[0].chi2) {
+        // Plain Gauss-Newton has no step control: growing three times in a row is divergence.
+        rising = if current > previous { rising + 1 } else { 0 };
+        if rising >= 3 {
             break Stop::Diverged;
         }
     };
-    let report = run.report(chi2_initial, best_chi2, iterations, stop);
+    let report = run.report(&best, iterations, stop);
     (best, report)
 }
 
 fn levenberg_marquardt<S: Linearize<P, L>, const P: usize, const L: usize>(
-    normal: &mut Normal<'_, S>,
+    normal: &mut Normal<'_, S, P, L>,
     start: Vec<Value<S>>,
-    options: &Options,
-    started: Instant,
+    mut run: Run<'_, S>,
 ) -> (Vec<Value<S>>, Report) {
     let mut values = start;
-    let mut current = normal.linearize::<P, L>(&values);
-    let chi2_initial = current;
-    let mut run = Run::new(options, current, started);
+    let mut current = normal.linearize(&values);
     let mut diagonal = normal.system.diagonal();
     // Marquardt's scaling: damp each variable by its own curvature (bounded away from 0).
-    let scale_of = |d: &[f64]| -> Vec<f64> {
-        let max = d.iter().copied().fold(0.0f64, f64::max).max(1e-300);
-        d.iter().map(|&x| x.max(max * 1e-12)).collect()
-    };
-    let mut scale = scale_of(&diagonal);
+    // Levenberg's damping, lambda * I (as GTSAM's default): on the datasets here it
+    // reached the better minimum (cubicle) in fewer iterations than Marquardt's
+    // lambda * diag(H), which creeps along valleys where curvatures differ widely.
+    let scale = vec![1.0; diagonal.len()];
     let mut lambda = 1e-5;
     let mut nu = 2.0;
     let mut iterations = 0;
     let stop = loop {
-        if iterations >= options.max_iterations {
+        if iterations >= run.options.max_iterations {
             break Stop::MaxIterations;
         }
         if run.out_of_time() {
@@ -463,19 +538,18 @@ fn levenberg_marquardt<S: Linearize<P, L>, const P: usize, const L: usize>(
             continue;
         }
         let step = normal.system.step().to_vec();
-        // Decrease the quadratic model predicts: rhs . step + lambda * sum scale_i step_i^2.
+        // Decrease the quadratic model predicts: rhs . step + lambda * |step|^2.
         let predicted: f64 = normal.system.rhs.iter().zip(&step).map(|(r, s)| r * s).sum::<f64>()
             + lambda * scale.iter().zip(&step).map(|(d, s)| d * s * s).sum::<f64>();
         let next = retract::<S, P, L>(&values, &normal.system.layout, &step);
-        let next_chi2 = chi2(normal.g, &next).total;
-        let rho = (current - next_chi2) / predicted;
-        if next_chi2.is_finite() && next_chi2 < current && rho > 0.0 {
+        let next_objective = normal.objective(&next);
+        let rho = (current - next_objective) / predicted;
+        if next_objective.is_finite() && next_objective < current && rho > 0.0 {
             let previous = current;
             values = next;
-            current = normal.linearize::<P, L>(&values);
+            current = normal.linearize(&values);
             diagonal = normal.system.diagonal();
-            scale = scale_of(&diagonal);
-            run.record(iterations, current);
+            run.record(iterations, &values, current);
             lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
             nu = 2.0;
             if run.small_decrease(previous, current) {
@@ -483,12 +557,12 @@ fn levenberg_marquardt<S: Linearize<P, L>, const P: usize, const L: usize>(
             }
         } else {
             normal.system.set_diagonal(&diagonal, 0.0, &scale);
-            run.record(iterations, current);
+            run.record(iterations, &values, current);
             lambda *= nu;
             nu *= 2.0;
         }
     };
-    let report = run.report(chi2_initial, current, iterations, stop);
+    let report = run.report(&values, iterations, stop);
     (values, report)
 }
 
@@ -499,50 +573,48 @@ fn gauss_seidel<S: Linearize<P, L>, const P: usize, const L: usize>(
     g: &Graph<S>,
     start: Vec<Value<S>>,
     fixed: &[bool],
-    options: &Options,
-    started: Instant,
+    weights: &Weights<P, L>,
+    mut run: Run<'_, S>,
 ) -> (Vec<Value<S>>, Report) {
     let incidence = g.incidence();
     let mut values = start;
-    let mut current = chi2(g, &values).total;
-    let chi2_initial = current;
-    let mut run = Run::new(options, current, started);
-    let (mut best, mut best_chi2) = (values.clone(), current);
+    let mut current = weights.objective(g, &values);
+    let (mut best, mut best_objective) = (values.clone(), current);
     let mut iterations = 0;
     let stop = loop {
-        if iterations >= options.max_iterations {
+        if iterations >= run.options.max_iterations {
             break Stop::MaxIterations;
         }
         if run.out_of_time() {
             break Stop::TimeLimit;
         }
         for v in 0..values.len() {
-            if fixed[v] {
-                continue;
+            if !fixed[v] {
+                values[v] = relax_vertex(g, weights, &values, v, incidence.at(v));
             }
-            values[v] = relax_vertex::<S, P, L>(g, &values, v, incidence.at(v));
         }
         iterations += 1;
         let previous = current;
-        current = chi2(g, &values).total;
-        run.record(iterations, current);
+        current = weights.objective(g, &values);
+        run.record(iterations, &values, current);
         if !current.is_finite() {
             break Stop::Diverged;
         }
-        if current < best_chi2 {
-            best_chi2 = current;
+        if current < best_objective {
+            best_objective = current;
             best.clone_from(&values);
         }
         if run.small_decrease(previous, current) {
             break Stop::Converged;
         }
     };
-    let report = run.report(chi2_initial, best_chi2, iterations, stop);
+    let report = run.report(&best, iterations, stop);
     (best, report)
 }
 
 fn relax_vertex<S: Linearize<P, L>, const P: usize, const L: usize>(
     g: &Graph<S>,
+    weights: &Weights<P, L>,
     values: &[Value<S>],
     v: usize,
     edges: &[IncidentEdge],
@@ -560,9 +632,14 @@ fn relax_vertex<S: Linearize<P, L>, const P: usize, const L: usize>(
                             continue;
                         };
                         let (r, ji, jj) = S::pose_edge(xi, xj, &e.measurement);
-                        let w = S::pose_information(&e.information);
-                        let j = if e.from as usize == v { ji } else { jj };
-                        let j = if e.from == e.to { ji + jj } else { j };
+                        let w = weights.pose[k as usize];
+                        let j = if e.from == e.to {
+                            ji + jj
+                        } else if e.from as usize == v {
+                            ji
+                        } else {
+                            jj
+                        };
                         h += j.transpose() * w * j;
                         b += j.transpose() * (w * r);
                     }
@@ -570,17 +647,14 @@ fn relax_vertex<S: Linearize<P, L>, const P: usize, const L: usize>(
                         let e = &g.landmark_edges[k as usize];
                         let Value::Landmark(l) = &values[e.landmark as usize] else { continue };
                         let (r, ji, _) = S::landmark_edge(&x, &e.offset, l, &e.measurement);
-                        let w = S::point_information(&e.information);
+                        let w = weights.landmark[k as usize];
                         h += ji.transpose() * w * ji;
                         b += ji.transpose() * (w * r);
                     }
                 }
             }
             match h.cholesky() {
-                Some(c) => {
-                    let d = -c.solve(&b);
-                    Value::Pose(S::retract_pose(&x, d.as_slice()))
-                }
+                Some(c) => Value::Pose(S::retract_pose(&x, (-c.solve(&b)).as_slice())),
                 None => values[v],
             }
         }
@@ -592,7 +666,7 @@ fn relax_vertex<S: Linearize<P, L>, const P: usize, const L: usize>(
                     let e = &g.landmark_edges[k as usize];
                     let Value::Pose(xi) = &values[e.pose as usize] else { continue };
                     let (r, _, jl) = S::landmark_edge(xi, &e.offset, &l, &e.measurement);
-                    let w = S::point_information(&e.information);
+                    let w = weights.landmark[k as usize];
                     h += jl.transpose() * w * jl;
                     b += jl.transpose() * (w * r);
                 }

@@ -1,0 +1,86 @@
+#!/usr/bin/env python3
+"""Reference solvers against GTSAM, side by side in one run.
+
+For each dataset: `mapbench solve --method gn|lm --json` (solver seconds, file
+I/O excluded) and ../shared/peers/gtsam_solve.py (optimize() seconds), each
+run --repeat times as separate processes, medians compared. chi2 is compared
+in g2o's convention: ours is g2o's chi2 by construction, GTSAM's result is
+re-scored by the peer script (chi2_g2o_convention_final).
+
+  python3 scripts/compare_gtsam.py --peers-python /tmp/mapbench-peers/bin/python \
+      --datasets ../shared/datasets --repeat 3 [--markdown]
+"""
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+GN_SETS = ["2d/m3500_carlone.g2o", "2d/city10000.g2o", "2d/intel_sesync.g2o", "3d/sphere2500.g2o", "3d/parking_garage.g2o"]
+LM_SETS = ["3d/cubicle.g2o", "3d/torus3d.g2o"]
+
+
+def run_json(cmd):
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    return json.loads(out[out.index("{"):])
+
+
+def ours(binary, path, method, repeat):
+    runs = [run_json([binary, "solve", "--method", method, "--json", str(path)]) for _ in range(repeat)]
+    return {
+        "chi2": runs[0]["chi2"],
+        "iterations": runs[0]["iterations"],
+        "stop": runs[0]["stop"],
+        "seconds": statistics.median(r["seconds"] for r in runs),
+    }
+
+
+def gtsam(python, peers, path, method, repeat):
+    r = run_json([python, str(peers / "gtsam_solve.py"), str(path), "--method", method, "--repeat", str(repeat)])
+    return {
+        "chi2": r["chi2_g2o_convention_final"],
+        "chi2_initial": r["chi2_g2o_convention_initial"],
+        "iterations": r["iterations"],
+        "seconds": r["optimize_s"],
+    }
+
+
+def main():
+    here = Path(__file__).resolve().parent.parent
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--peers-python", default="/tmp/mapbench-peers/bin/python")
+    ap.add_argument("--datasets", default=str(here.parent / "shared" / "datasets"))
+    ap.add_argument("--peers", default=str(here.parent / "shared" / "peers"))
+    ap.add_argument("--binary", default=str(here / "target" / "release" / "mapbench"))
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--markdown", action="store_true")
+    args = ap.parse_args()
+    datasets, peers = Path(args.datasets), Path(args.peers)
+    rows = []
+    for method, sets in (("gn", GN_SETS), ("lm", LM_SETS)):
+        for name in sets:
+            path = datasets / name
+            a = ours(args.binary, path, method, args.repeat)
+            b = gtsam(args.peers_python, peers, path, method, args.repeat)
+            # GN for GTSAM on the LM sets, to show where plain GN fails from the same start.
+            extra = gtsam(args.peers_python, peers, path, "gn", 1) if method == "lm" else None
+            rows.append((method, name, a, b, extra))
+            print(f"{method} {name}: ours {a}  gtsam {b}  gtsam-gn {extra}", file=sys.stderr)
+    print("| solver | dataset | mapbench chi2 | GTSAM chi2 (g2o convention) | chi2 rel. diff | mapbench s (iters) | GTSAM s (iters) | time ratio |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|")
+    for method, name, a, b, extra in rows:
+        rel = (a["chi2"] - b["chi2"]) / b["chi2"]
+        ratio = a["seconds"] / b["seconds"]
+        note = ""
+        if extra is not None:
+            note = f" (GTSAM GN: chi2 {extra['chi2']:.6g} after {extra['iterations']} iterations)"
+        print(
+            f"| {method} | {name}{note} | {a['chi2']:.9g} | {b['chi2']:.9g} | {rel:+.2e} | "
+            f"{a['seconds']:.4f} ({a['iterations']}) | {b['seconds']:.4f} ({b['iterations']}) | {ratio:.2f} |"
+        )
+
+
+if __name__ == "__main__":
+    main()
