@@ -3,15 +3,19 @@
 //! scores of DESIGN.md section 3 (chi2 with g2o's residuals, rigid alignment,
 //! MSE against a reference).
 
+#![cfg_attr(test, allow(clippy::panic, clippy::unwrap_used))]
+
 pub mod accuracy;
 pub mod alignment;
 pub mod chi2;
 pub mod error;
 pub mod evaluation;
 pub mod formats;
+pub mod generate;
 pub mod geometry;
 pub mod graph;
 pub mod solve;
+pub mod studies;
 
 pub use error::{EvalError, ParseError};
 pub use evaluation::{Evaluation, Named, ProblemStats, evaluate, problem_stats};

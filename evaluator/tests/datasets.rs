@@ -1,6 +1,8 @@
 //! Every problem file in the shared datasets parses, with the counts that
 //! SOURCES.md lists for it; every listed ground truth fits its problem.
 
+#![allow(clippy::panic)]
+
 mod common;
 
 use std::path::Path;
@@ -92,10 +94,10 @@ fn every_dataset_parses_with_the_listed_counts() {
                 row.file
             ));
         }
-        if let Some(d) = row.avg_degree {
-            if (s.avg_degree - d).abs() > 0.0051 {
-                failures.push(format!("{}: average degree {} but SOURCES.md says {d}", row.file, s.avg_degree));
-            }
+        if let Some(d) = row.avg_degree
+            && (s.avg_degree - d).abs() > 0.0051
+        {
+            failures.push(format!("{}: average degree {} but SOURCES.md says {d}", row.file, s.avg_degree));
         }
         assert!(s.chi2_initial.is_finite(), "{}: chi2 of the initial estimate", row.file);
     }

@@ -5,6 +5,8 @@
 //! its "generated_by" field (tests/golden/make_golden.py, run in the peers'
 //! virtualenv; see ../shared/peers/README.md).
 
+#![allow(clippy::panic)]
+
 mod common;
 
 use std::path::PathBuf;

@@ -57,6 +57,11 @@ enum Command {
     },
     /// Run a reference solver on a problem; prints the time and chi2.
     Solve(SolveArgs),
+    /// Generate a synthetic problem and its ground truth (deterministic: the same seed gives the same bytes).
+    Generate {
+        #[command(subcommand)]
+        cmd: crate::generate_cmd::GenerateCommand,
+    },
 }
 
 #[derive(Debug, clap::Args)]
@@ -111,6 +116,7 @@ pub fn run() -> ExitCode {
         Command::Info { file, format, json } => info(file, format, json),
         Command::Score { problem, estimate, truth, format, json } => score(problem, estimate, truth, format, json),
         Command::Solve(args) => solve(args),
+        Command::Generate { cmd } => crate::generate_cmd::run(cmd),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -3,6 +3,7 @@
 
 mod cli;
 mod files;
+mod generate_cmd;
 
 use std::process::ExitCode;
 

@@ -1,6 +1,8 @@
 //! `mapbench info` and `mapbench score` as a user runs them: the real binary,
 //! real files, exit codes and messages.
 
+#![allow(clippy::panic)]
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 

@@ -1,0 +1,180 @@
+//! Two experiments of the paper, reproduced on generated problems.
+//!
+//! - Overfitting (the paper's Fig. 5): the numerical minimum of chi2 lies below
+//!   the chi2 of the ground truth, by a fraction that the average node degree
+//!   predicts. With m measurement dimensions and n free variables, the minimum
+//!   of a linear(ised) least-squares problem with Gaussian noise of the declared
+//!   covariance is chi2 with m - n degrees of freedom, the truth's chi2 with m:
+//!   the ratio is (m - n) / m. A 2D pose graph has m = 3E and n = 3(N - 1), and
+//!   d = 2E/N, so the ratio is 1 - 2/d (up to 2/(dN)). At d = 5 that is 0.6,
+//!   where the paper's text says "about 40%": we follow the theory.
+//! - A local minimum (the paper's Fig. 7): on a grid world, Gauss-Seidel
+//!   relaxation ends far from the optimum that Gauss-Newton reaches.
+
+use serde::Serialize;
+
+use crate::generate::{LoopClosures, ManhattanConfig, manhattan, se2_information};
+use crate::solve::{Method, Options, solve, solve_from};
+use crate::{Named, evaluate};
+
+/// One point of the overfitting curve.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct OverfittingRow {
+    /// The degree asked of the generator.
+    pub target_degree: f64,
+    /// The mean average node degree of the generated graphs.
+    pub avg_degree: f64,
+    /// Mean over the graphs of chi2_min / chi2_truth.
+    pub ratio: f64,
+    /// Standard deviation of that ratio over the graphs.
+    pub ratio_std: f64,
+    /// The prediction 1 - 2/d at the graphs' mean degree.
+    pub theory: f64,
+    /// The exact degrees-of-freedom prediction, mean over the graphs of (m - n) / m.
+    pub theory_exact: f64,
+    pub graphs: usize,
+    pub poses: usize,
+}
+
+/// Settings of the overfitting study.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OverfittingStudy {
+    pub degrees: Vec<f64>,
+    /// Graphs averaged per point (the paper: 15).
+    pub graphs: usize,
+    pub poses: usize,
+    pub seed: u64,
+}
+
+impl Default for OverfittingStudy {
+    fn default() -> Self {
+        OverfittingStudy {
+            degrees: vec![3.0, 4.0, 5.0, 6.0, 8.0, 10.0, 12.0, 14.0, 16.0, 18.0, 20.0],
+            graphs: 15,
+            poses: 300,
+            seed: 1,
+        }
+    }
+}
+
+/// Why a study could not run.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct StudyError(pub String);
+
+/// Runs the overfitting study: for each degree, `graphs` generated Manhattan
+/// worlds, each solved by Gauss-Newton from its ground truth (the minimum in the
+/// truth's basin), chi2_min / chi2_truth averaged.
+pub fn overfitting(study: &OverfittingStudy) -> Result<Vec<OverfittingRow>, StudyError> {
+    let mut rows = Vec::with_capacity(study.degrees.len());
+    for (k, &degree) in study.degrees.iter().enumerate() {
+        let (mut ratios, mut degrees, mut exact) = (Vec::new(), Vec::new(), Vec::new());
+        for graph in 0..study.graphs {
+            let config = ManhattanConfig {
+                poses: study.poses,
+                seed: study.seed.wrapping_mul(1_000_003).wrapping_add((k * 1000 + graph) as u64),
+                loop_closures: LoopClosures::AvgDegree { avg_degree: degree, min_radius: 0 },
+                information: se2_information(0.1, 0.02),
+                ..ManhattanConfig::default()
+            };
+            let generated = manhattan(&config).map_err(|e| StudyError(format!("degree {degree}: {e}")))?;
+            let summary = generated.summary();
+            let minimum = solve_from(&generated.problem, &generated.truth, &Options::new(Method::GaussNewton))
+                .map_err(|e| StudyError(e.to_string()))?;
+            if !minimum.report.converged {
+                return Err(StudyError(format!(
+                    "degree {degree}, graph {graph}: Gauss-Newton {:?}",
+                    minimum.report.stop
+                )));
+            }
+            ratios.push(minimum.report.chi2 / summary.chi2_truth);
+            degrees.push(summary.avg_degree);
+            let m = summary.dimensions as f64;
+            let n = 3.0 * (summary.poses as f64 - 1.0);
+            exact.push((m - n) / m);
+        }
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        let ratio = mean(&ratios);
+        let var = ratios.iter().map(|r| (r - ratio).powi(2)).sum::<f64>() / (ratios.len().max(2) - 1) as f64;
+        let avg_degree = mean(&degrees);
+        rows.push(OverfittingRow {
+            target_degree: degree,
+            avg_degree,
+            ratio,
+            ratio_std: var.sqrt(),
+            theory: 1.0 - 2.0 / avg_degree,
+            theory_exact: mean(&exact),
+            graphs: study.graphs,
+            poses: study.poses,
+        });
+    }
+    Ok(rows)
+}
+
+/// One method's result in the local-minimum study.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LocalMinimumRow {
+    pub method: Method,
+    pub iterations: usize,
+    pub converged: bool,
+    pub chi2: f64,
+    pub chi2_truth: f64,
+    /// Against the ground truth, after the best rigid alignment.
+    pub mse_xy: f64,
+    pub mse_theta: f64,
+}
+
+/// Settings of the local-minimum study.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LocalMinimumStudy {
+    pub poses: usize,
+    pub seed: u64,
+    pub sigma_xy: f64,
+    pub sigma_theta: f64,
+    /// Gauss-Seidel sweeps.
+    pub sweeps: usize,
+}
+
+impl Default for LocalMinimumStudy {
+    fn default() -> Self {
+        LocalMinimumStudy { poses: 1000, seed: 7, sigma_xy: 0.1, sigma_theta: 0.05, sweeps: 2000 }
+    }
+}
+
+/// Runs Gauss-Seidel relaxation and Gauss-Newton from the same dead-reckoning
+/// start on one grid world and scores both against its ground truth.
+pub fn local_minimum(study: &LocalMinimumStudy) -> Result<Vec<LocalMinimumRow>, StudyError> {
+    let config = ManhattanConfig {
+        poses: study.poses,
+        seed: study.seed,
+        information: se2_information(study.sigma_xy, study.sigma_theta),
+        ..ManhattanConfig::default()
+    };
+    let generated = manhattan(&config).map_err(|e| StudyError(e.to_string()))?;
+    let mut rows = Vec::new();
+    for method in [Method::GaussSeidel, Method::GaussNewton, Method::LevenbergMarquardt] {
+        let mut options = Options::new(method);
+        if method == Method::GaussSeidel {
+            options.max_iterations = study.sweeps;
+        }
+        let solution = solve(&generated.problem, &options);
+        let e = evaluate(
+            &generated.problem,
+            Named { name: method.name(), estimate: &solution.estimate },
+            Some(Named { name: "truth", estimate: &generated.truth }),
+            None,
+        )
+        .map_err(|e| StudyError(e.to_string()))?;
+        let Some(t) = e.truth else { return Err(StudyError("no truth scores".into())) };
+        rows.push(LocalMinimumRow {
+            method,
+            iterations: solution.report.iterations,
+            converged: solution.report.converged,
+            chi2: e.chi2.total,
+            chi2_truth: t.chi2_reference,
+            mse_xy: t.accuracy.mse_xy,
+            mse_theta: t.accuracy.mse_theta,
+        });
+    }
+    Ok(rows)
+}
