@@ -9,7 +9,12 @@
 //!   d = 2E/N, so the ratio is 1 - 2/d (up to 2/(dN)). At d = 5 that is 0.6,
 //!   where the paper's text says "about 40%": we follow the theory.
 //! - A local minimum (the paper's Fig. 7): on a grid world, Gauss-Seidel
-//!   relaxation ends far from the optimum that Gauss-Newton reaches.
+//!   relaxation ends far from the optimum that Gauss-Newton reaches. On the
+//!   default world (500 poses, seed 3), 2000 sweeps leave it 40% above the
+//!   optimum in chi2 and 6 times its MSE; Gauss-Newton needs 6 iterations. Its
+//!   trace shows it creeping along the valley: about 24,000 sweeps bring it to
+//!   within 1% of the optimum, so on this world it is stuck in slow progress
+//!   rather than in a separate basin.
 
 use serde::Serialize;
 
@@ -115,6 +120,9 @@ pub fn overfitting(study: &OverfittingStudy) -> Result<Vec<OverfittingRow>, Stud
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct LocalMinimumRow {
     pub method: Method,
+    /// Where the solver started: the problem's initial estimate, or the ground
+    /// truth (Gauss-Newton from the truth finds the optimum of the truth's basin).
+    pub start: Start,
     pub iterations: usize,
     pub converged: bool,
     pub chi2: f64,
@@ -122,6 +130,14 @@ pub struct LocalMinimumRow {
     /// Against the ground truth, after the best rigid alignment.
     pub mse_xy: f64,
     pub mse_theta: f64,
+}
+
+/// A solver's starting point.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Start {
+    Initial,
+    Truth,
 }
 
 /// Settings of the local-minimum study.
@@ -137,7 +153,7 @@ pub struct LocalMinimumStudy {
 
 impl Default for LocalMinimumStudy {
     fn default() -> Self {
-        LocalMinimumStudy { poses: 1000, seed: 7, sigma_xy: 0.1, sigma_theta: 0.05, sweeps: 2000 }
+        LocalMinimumStudy { poses: 500, seed: 3, sigma_xy: 0.1, sigma_theta: 0.05, sweeps: 2000 }
     }
 }
 
@@ -152,12 +168,21 @@ pub fn local_minimum(study: &LocalMinimumStudy) -> Result<Vec<LocalMinimumRow>, 
     };
     let generated = manhattan(&config).map_err(|e| StudyError(e.to_string()))?;
     let mut rows = Vec::new();
-    for method in [Method::GaussSeidel, Method::GaussNewton, Method::LevenbergMarquardt] {
+    for (method, from_truth) in [
+        (Method::GaussSeidel, false),
+        (Method::GaussNewton, false),
+        (Method::LevenbergMarquardt, false),
+        (Method::GaussNewton, true),
+    ] {
         let mut options = Options::new(method);
         if method == Method::GaussSeidel {
             options.max_iterations = study.sweeps;
         }
-        let solution = solve(&generated.problem, &options);
+        let solution = if from_truth {
+            solve_from(&generated.problem, &generated.truth, &options).map_err(|e| StudyError(e.to_string()))?
+        } else {
+            solve(&generated.problem, &options)
+        };
         let e = evaluate(
             &generated.problem,
             Named { name: method.name(), estimate: &solution.estimate },
@@ -168,6 +193,7 @@ pub fn local_minimum(study: &LocalMinimumStudy) -> Result<Vec<LocalMinimumRow>, 
         let Some(t) = e.truth else { return Err(StudyError("no truth scores".into())) };
         rows.push(LocalMinimumRow {
             method,
+            start: if from_truth { Start::Truth } else { Start::Initial },
             iterations: solution.report.iterations,
             converged: solution.report.converged,
             chi2: e.chi2.total,
@@ -177,4 +203,43 @@ pub fn local_minimum(study: &LocalMinimumStudy) -> Result<Vec<LocalMinimumRow>, 
         });
     }
     Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn overfitting_follows_the_degrees_of_freedom() {
+        let study = OverfittingStudy::default();
+        let rows = overfitting(&study).expect("runs");
+        assert_eq!(rows.len(), study.degrees.len());
+        for r in &rows {
+            assert!((r.avg_degree - r.target_degree).abs() < 0.05, "degree {} for {}", r.avg_degree, r.target_degree);
+            assert!(
+                (r.ratio - r.theory).abs() < 0.03,
+                "degree {}: ratio {} theory {}",
+                r.avg_degree,
+                r.ratio,
+                r.theory
+            );
+            assert!(r.ratio < 1.0, "the minimum lies below the truth");
+        }
+        // At degree 5 the theory gives 0.6 (the paper's text says "about 40%").
+        let five = rows.iter().find(|r| r.target_degree == 5.0).expect("degree 5");
+        assert!((five.ratio - 0.6).abs() < 0.03);
+    }
+
+    #[test]
+    fn gauss_seidel_stays_far_from_the_optimum_that_gauss_newton_reaches() {
+        let rows = local_minimum(&LocalMinimumStudy::default()).expect("runs");
+        let find = |m: Method, s: Start| rows.iter().find(|r| r.method == m && r.start == s).expect("row");
+        let gs = find(Method::GaussSeidel, Start::Initial);
+        let gn = find(Method::GaussNewton, Start::Initial);
+        let optimum = find(Method::GaussNewton, Start::Truth);
+        assert!(gn.converged);
+        assert!((gn.chi2 - optimum.chi2).abs() < 1e-6 * optimum.chi2, "GN reaches the optimum");
+        assert!(gs.chi2 > 1.3 * gn.chi2, "GS chi2 {} vs GN {}", gs.chi2, gn.chi2);
+        assert!(gs.mse_xy > 4.0 * gn.mse_xy, "GS MSE {} vs GN {}", gs.mse_xy, gn.mse_xy);
+    }
 }

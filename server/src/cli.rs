@@ -57,6 +57,11 @@ enum Command {
     },
     /// Run a reference solver on a problem; prints the time and chi2.
     Solve(SolveArgs),
+    /// Run one of the paper's experiments on generated problems.
+    Study {
+        #[command(subcommand)]
+        cmd: crate::study_cmd::StudyCommand,
+    },
     /// Generate a synthetic problem and its ground truth (deterministic: the same seed gives the same bytes).
     Generate {
         #[command(subcommand)]
@@ -116,6 +121,7 @@ pub fn run() -> ExitCode {
         Command::Info { file, format, json } => info(file, format, json),
         Command::Score { problem, estimate, truth, format, json } => score(problem, estimate, truth, format, json),
         Command::Solve(args) => solve(args),
+        Command::Study { cmd } => crate::study_cmd::run(cmd),
         Command::Generate { cmd } => crate::generate_cmd::run(cmd),
     };
     match result {
@@ -131,14 +137,14 @@ pub fn run() -> ExitCode {
     }
 }
 
-fn print(text: &str) -> Result<(), Failure> {
+pub(crate) fn print(text: &str) -> Result<(), Failure> {
     let mut out = std::io::stdout().lock();
     out.write_all(text.as_bytes())
         .and_then(|_| out.flush())
         .map_err(|e| Failure::Internal(format!("writing output: {e}")))
 }
 
-fn json<T: serde::Serialize>(value: &T) -> Result<String, Failure> {
+pub(crate) fn json<T: serde::Serialize>(value: &T) -> Result<String, Failure> {
     serde_json::to_string_pretty(value).map(|s| s + "\n").map_err(|e| Failure::Internal(e.to_string()))
 }
 

@@ -4,6 +4,7 @@
 mod cli;
 mod files;
 mod generate_cmd;
+mod study_cmd;
 
 use std::process::ExitCode;
 
