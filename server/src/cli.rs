@@ -241,10 +241,19 @@ fn solve(args: SolveArgs) -> Result<(), Failure> {
         }
         options.time_limit = Some(std::time::Duration::from_secs_f64(t));
     }
-    let solution = solve::solve(&problem, &options);
+    let mut solution = solve::solve(&problem, &options);
+    // Report the chi2 of the posterior as written: the file holds each angle and
+    // quaternion as text, and reading it back can move a value by an ulp, so this
+    // is the number `mapbench score` gives for the file, to the last digit.
+    let written = formats::write_estimate(&solution.estimate);
+    let reread = formats::read_estimate("posterior", written.as_bytes(), Some(Format::G2o))
+        .map_err(|e| Failure::Internal(format!("reading back the posterior: {e}")))?;
+    solution.report.chi2 = evaluate(&problem, Named { name: "posterior", estimate: &reread }, None, None)
+        .map_err(|e| Failure::Internal(format!("scoring the posterior: {e}")))?
+        .chi2
+        .total;
     if let Some(out) = &args.out {
-        std::fs::write(out, formats::write_estimate(&solution.estimate))
-            .map_err(|e| Failure::Internal(format!("writing {}: {e}", out.display())))?;
+        std::fs::write(out, written).map_err(|e| Failure::Internal(format!("writing {}: {e}", out.display())))?;
     }
     let report = &solution.report;
     let text = if args.json {

@@ -24,6 +24,129 @@ pub enum GenerateCommand {
     Sphere(SphereArgs),
     /// 2D poses with point landmarks like Victoria Park: odometry and EDGE_SE2_XY observations within range.
     Landmarks(LandmarksArgs),
+    /// The robustness suite: noise levels x problems of a few hundred poses, each with its truth and
+    /// reference optimum, and an index.json describing them.
+    Robustness(RobustnessArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct RobustnessArgs {
+    /// The folder to write the suite into (created; files in it are overwritten).
+    #[arg(long, value_name = "DIR")]
+    out_dir: PathBuf,
+    /// Number of noise levels; level k has rotation noise k * --sigma-theta-step.
+    #[arg(long, default_value_t = 10)]
+    levels: usize,
+    /// Problems per level.
+    #[arg(long, default_value_t = 100)]
+    per_level: usize,
+    /// Poses per problem.
+    #[arg(long, default_value_t = 300)]
+    poses: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Translation noise of every edge, metres.
+    #[arg(long, default_value_t = 0.1, allow_negative_numbers = true)]
+    sigma_xy: f64,
+    /// Rotation noise of level 1, radians.
+    #[arg(long, default_value_t = 0.01, allow_negative_numbers = true)]
+    sigma_theta_step: f64,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(Serialize)]
+struct RobustnessIndex<'a> {
+    suite: &'static str,
+    generator: &'static str,
+    seed: u64,
+    levels: usize,
+    per_level: usize,
+    poses: usize,
+    sigma_xy: f64,
+    sigma_theta_step: f64,
+    /// How "solved" is decided against these optima.
+    solved: &'static str,
+    problems: &'a [generate::robustness::RobustnessEntry],
+}
+
+/// chi2 of the problem's initial estimate and of two estimates, all as written in text.
+fn chi2_of_texts(problem: &str, estimates: [&str; 2]) -> Result<[f64; 3], Failure> {
+    use mapbench_evaluator::{Format, Named, evaluate, problem_stats, read_estimate, read_problem};
+    let internal = |e: mapbench_evaluator::ParseError| Failure::Internal(format!("reading back a written file: {e}"));
+    let problem = read_problem("problem", problem.as_bytes(), Some(Format::G2o)).map_err(internal)?;
+    let mut out = [problem_stats(&problem).chi2_initial, 0.0, 0.0];
+    for (slot, text) in out[1..].iter_mut().zip(estimates) {
+        let estimate = read_estimate("estimate", text.as_bytes(), Some(Format::G2o)).map_err(internal)?;
+        *slot = evaluate(&problem, Named { name: "estimate", estimate: &estimate }, None, None)
+            .map_err(|e| Failure::Internal(format!("scoring a written file: {e}")))?
+            .chi2
+            .total;
+    }
+    Ok(out)
+}
+
+fn robustness(a: &RobustnessArgs) -> Result<(), Failure> {
+    use generate::robustness::{RobustnessConfig, problem_name, robustness_problem};
+    let config = RobustnessConfig {
+        levels: a.levels,
+        per_level: a.per_level,
+        poses: a.poses,
+        seed: a.seed,
+        sigma_xy: sigma("--sigma-xy", a.sigma_xy)?,
+        sigma_theta_step: sigma("--sigma-theta-step", a.sigma_theta_step)?,
+    };
+    config.check().map_err(generate_error)?;
+    let total = (config.levels * config.per_level) as u64;
+    let bar = if a.quiet { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new(total) };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} problems, {elapsed} ({eta} left) {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let mut entries = Vec::with_capacity(total as usize);
+    for level in 1..=config.levels {
+        let dir = a.out_dir.join(format!("level{level:02}"));
+        std::fs::create_dir_all(&dir).map_err(|e| Failure::Input(format!("{}: cannot create: {e}", dir.display())))?;
+        bar.set_message(format!("level {level}, sigma_theta {:.3}", config.sigma_theta(level)));
+        for index in 0..config.per_level {
+            let p = robustness_problem(&config, level, index).map_err(generate_error)?;
+            let name = problem_name(level, index);
+            let mut entry = p.entry(&config, &name);
+            let (problem, truth, optimum) =
+                (write_problem(&p.generated.problem), write_estimate(&p.generated.truth), write_estimate(&p.optimum));
+            // The index holds the numbers of the files as written (reading text back can move a value
+            // by an ulp), so that `mapbench score` on the files reproduces them to the last digit.
+            [entry.chi2_initial, entry.chi2_truth, entry.chi2_optimum] = chi2_of_texts(&problem, [&truth, &optimum])?;
+            write(&a.out_dir.join(&entry.problem), &problem)?;
+            write(&a.out_dir.join(&entry.truth), &truth)?;
+            write(&a.out_dir.join(&entry.optimum), &optimum)?;
+            entries.push(entry);
+            bar.inc(1);
+        }
+    }
+    bar.finish_and_clear();
+    let index = RobustnessIndex {
+        suite: "robustness-2d",
+        generator: "manhattan",
+        seed: config.seed,
+        levels: config.levels,
+        per_level: config.per_level,
+        poses: config.poses,
+        sigma_xy: config.sigma_xy,
+        sigma_theta_step: config.sigma_theta_step,
+        solved: "chi2 <= (1 + eps) * chi2_optimum, eps 0.01 unless the suite says otherwise",
+        problems: &entries,
+    };
+    let text = serde_json::to_string_pretty(&index).map_err(|e| Failure::Internal(format!("index: {e}")))?;
+    write(&a.out_dir.join("index.json"), &(text + "\n"))?;
+    let line = format!(
+        "{{\"suite\":\"{}\",\"problems\":{},\"index\":\"{}\"}}",
+        index.suite,
+        entries.len(),
+        a.out_dir.join("index.json").display()
+    );
+    writeln!(std::io::stdout().lock(), "{line}").map_err(|e| Failure::Internal(format!("writing the summary: {e}")))
 }
 
 /// Flags every generator takes.
@@ -280,6 +403,7 @@ fn write(path: &Path, text: &str) -> Result<(), Failure> {
 /// Runs one `mapbench generate` subcommand.
 pub fn run(cmd: GenerateCommand) -> Result<(), Failure> {
     let (generator, common, generated) = match &cmd {
+        GenerateCommand::Robustness(a) => return robustness(a),
         GenerateCommand::Manhattan(a) => ("manhattan", &a.common, manhattan(a)),
         GenerateCommand::Sphere(a) => ("sphere", &a.common, sphere(a)),
         GenerateCommand::Landmarks(a) => ("landmarks", &a.common, landmarks(a)),

@@ -39,6 +39,8 @@ use crate::chi2::{chi2, edge_counts};
 use crate::geometry::{Point2, Pose2, Pose3, pose2};
 use crate::graph::{Estimate, Graph, LandmarkEdge, Planar, PoseEdge, PoseGraph, Space, Spatial, Value, Vertices};
 
+pub mod robustness;
+
 pub use landmarks::{LandmarksConfig, landmarks};
 pub use manhattan::{LoopClosures, ManhattanConfig, manhattan};
 pub use sphere::{SphereConfig, sphere};
