@@ -253,7 +253,7 @@ fn finish_graph<S: Space>(
     offsets: &HashMap<u64, Pose3>,
     offset_of: impl Fn(&Pose3) -> S::Pose,
 ) -> Result<Graph<S>, ParseError> {
-    resolve_isam_landmark_ids(&mut parts);
+    resolve_isam_landmark_ids(file, &mut parts)?;
     let estimate_from_edges = parts.vertex_ids.is_empty();
     if estimate_from_edges {
         for (id, value) in vertices_from_edges(file, &parts)? {
@@ -324,19 +324,40 @@ fn finish_graph<S: Space>(
 /// and in their own in others (CityTrees10000, torus2000points). When any
 /// landmark id is also a pose id, the landmarks get ids after the largest
 /// pose id: landmark j becomes max_pose_id + 1 + j.
-fn resolve_isam_landmark_ids<S: Space>(parts: &mut Parts<S>) {
+fn resolve_isam_landmark_ids<S: Space>(file: &str, parts: &mut Parts<S>) -> Result<(), ParseError> {
     if parts.isam_landmarks.is_empty() {
-        return;
+        return Ok(());
     }
-    let pose_ids: HashSet<u64> = parts.pose_ends.iter().flatten().copied().collect();
+    let pose_ids: HashSet<u64> = parts
+        .pose_ends
+        .iter()
+        .flatten()
+        .copied()
+        .chain(parts.isam_landmarks.iter().map(|&k| parts.landmark_ends[k][0]))
+        .collect();
     let collides = parts.isam_landmarks.iter().any(|&k| pose_ids.contains(&parts.landmark_ends[k][1]));
     if !collides {
-        return;
+        return Ok(());
     }
-    let shift = pose_ids.iter().copied().max().map_or(0, |m| m + 1);
+    let largest = pose_ids.iter().copied().max().unwrap_or(0);
+    let overflow = |line: u32, landmark: u64| {
+        ParseError::new(
+            file,
+            line as usize,
+            format!(
+                "landmark {landmark} shares its id with a pose, and ids past the largest pose id ({largest}) overflow"
+            ),
+        )
+    };
+    let first = parts.isam_landmarks[0];
+    let shift =
+        largest.checked_add(1).ok_or_else(|| overflow(parts.landmark_lines[first], parts.landmark_ends[first][1]))?;
     for &k in &parts.isam_landmarks {
-        parts.landmark_ends[k][1] = parts.landmark_ends[k][1].saturating_add(shift);
+        let landmark = parts.landmark_ends[k][1];
+        parts.landmark_ends[k][1] =
+            landmark.checked_add(shift).ok_or_else(|| overflow(parts.landmark_lines[k], landmark))?;
     }
+    Ok(())
 }
 
 /// The vertex set of a problem without vertex lines: every edge endpoint.
