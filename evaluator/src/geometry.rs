@@ -34,7 +34,35 @@ pub fn pose2(x: f64, y: f64, theta: f64) -> Pose2 {
 
 /// (x, y, theta) of a planar pose, theta in (-pi, pi].
 pub fn pose2_to_vector(p: &Pose2) -> [f64; 3] {
-    [p.translation.x, p.translation.y, p.rotation.angle()]
+    [p.translation.x, p.translation.y, written_angle(&p.rotation)]
+}
+
+/// The angle to write for a planar rotation: one whose cosine and sine are
+/// exactly the rotation's when there is one within a few ulps of
+/// atan2(sin, cos), so that reading it back gives the same rotation bit for
+/// bit (atan2 alone misses in about 4% of cases). A rotation that is not the
+/// cosine and sine of any number (a product of rotations) gets atan2.
+pub fn written_angle(r: &UnitComplex<f64>) -> f64 {
+    let a = r.angle();
+    let target = (r.re, r.im);
+    let fits = |b: f64| {
+        let (s, c) = b.sin_cos();
+        (c, s) == target
+    };
+    if fits(a) {
+        return a;
+    }
+    let (mut up, mut down) = (a, a);
+    for _ in 0..4 {
+        up = up.next_up();
+        down = down.next_down();
+        for b in [up, down] {
+            if b > -PI && b <= PI && fits(b) {
+                return b;
+            }
+        }
+    }
+    a
 }
 
 /// Why a quaternion could not become a rotation.
@@ -53,6 +81,12 @@ pub fn unit_quaternion(qx: f64, qy: f64, qz: f64, qw: f64) -> Result<UnitQuatern
     let norm = q.norm();
     if norm.is_nan() || norm <= 1e-12 || norm.is_infinite() {
         return Err(QuaternionError::Zero);
+    }
+    // A quaternion already of unit norm to the precision of the arithmetic is
+    // kept as written: dividing by a norm of 1 +- an ulp would move it by an ulp
+    // at every write and read, and a posterior would not read back as written.
+    if (norm - 1.0).abs() <= 4.0 * f64::EPSILON {
+        return Ok(UnitQuaternion::new_unchecked(q));
     }
     Ok(UnitQuaternion::new_unchecked(q / norm))
 }

@@ -17,9 +17,9 @@ fn num(out: &mut String, v: f64) {
 }
 
 fn pose2(out: &mut String, p: &Pose2) {
-    num(out, p.translation.x);
-    num(out, p.translation.y);
-    num(out, p.rotation.angle());
+    for v in crate::geometry::pose2_to_vector(p) {
+        num(out, v);
+    }
 }
 
 fn pose3(out: &mut String, p: &Pose3) {

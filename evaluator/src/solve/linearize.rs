@@ -7,7 +7,7 @@
 
 use nalgebra::{Matrix3, SMatrix, SVector, Translation3, UnitQuaternion, Vector2, Vector3};
 
-use crate::geometry::{Point2, Point3, Pose2, Pose3, pose2};
+use crate::geometry::{Point2, Point3, Pose2, Pose3, pose2, wrap_angle};
 use crate::graph::{Planar, Se3Residual, Space, Spatial, se2_residual, se3_residual};
 
 /// A dimension the solvers can work in: `P` degrees of freedom per pose, `L` per landmark.
@@ -85,7 +85,9 @@ impl Linearize<3, 2> for Planar {
         xi.inverse_transform_vector(&(l - xi.translation.vector)) - z
     }
     fn retract_pose(x: &Pose2, d: &[f64]) -> Pose2 {
-        pose2(x.translation.x + d[0], x.translation.y + d[1], x.rotation.angle() + d[2])
+        // The angle is wrapped before the rotation is built, so that the rotation
+        // is the cosine and sine of a number in (-pi, pi] and writes exactly.
+        pose2(x.translation.x + d[0], x.translation.y + d[1], wrap_angle(x.rotation.angle() + d[2]))
     }
     fn retract_point(l: &Point2, d: &[f64]) -> Point2 {
         Vector2::new(l.x + d[0], l.y + d[1])
