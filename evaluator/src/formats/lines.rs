@@ -78,8 +78,11 @@ impl LineChunks {
     }
 }
 
+/// The number of newlines in `bytes`. Counted in blocks of 255 bytes into a
+/// `u8` (which cannot overflow there), which the compiler turns into vector
+/// code: several times faster than a plain `filter().count()`.
 fn memchr_count(bytes: &[u8]) -> usize {
-    bytes.iter().filter(|&&b| b == b'\n').count()
+    bytes.chunks(255).map(|block| block.iter().fold(0u8, |n, &b| n + u8::from(b == b'\n')) as usize).sum()
 }
 
 /// Calls `f` for every line that is not blank and not a `#` comment; the
@@ -91,26 +94,74 @@ pub fn for_each_line<'a>(
     first_line: usize,
     mut f: impl FnMut(&Line<'a>) -> Result<(), ParseError>,
 ) -> Result<(), ParseError> {
+    // One pass over the bytes: the same lines and fields as splitting at
+    // '\n' and then with `split_ascii_whitespace`, without reading every byte twice.
+    let bytes = text.as_bytes();
+    let end = bytes.len();
     let mut line = Line { number: 0, fields: [""; MAX_FIELDS], len: 0 };
-    for (i, raw) in text.split('\n').enumerate() {
-        let mut it = raw.split_ascii_whitespace();
-        let Some(tag) = it.next() else { continue };
-        if tag.starts_with('#') {
-            continue;
-        }
-        line.number = first_line + i;
-        line.fields[0] = tag;
-        line.len = 1;
-        for field in it {
+    let mut number = first_line;
+    let mut i = 0;
+    while i < end {
+        // At the start of line `number`.
+        line.len = 0;
+        loop {
+            while i < end && bytes[i] != b'\n' && bytes[i].is_ascii_whitespace() {
+                i += 1;
+            }
+            if i == end || bytes[i] == b'\n' {
+                break;
+            }
+            let start = i;
+            i = field_end(bytes, i);
+            // Both ends are at ASCII bytes (or the end), so on character boundaries.
+            let field = &text[start..i];
+            if line.len == 0 && field.starts_with('#') {
+                // A comment: the rest of the line does not matter.
+                i += bytes[i..].iter().position(|&b| b == b'\n').unwrap_or(end - i);
+                break;
+            }
             if line.len == MAX_FIELDS {
-                return Err(ParseError::new(file, line.number, format!("{tag}: too many fields")));
+                return Err(ParseError::new(file, number, format!("{}: too many fields", line.fields[0])));
             }
             line.fields[line.len] = field;
             line.len += 1;
         }
-        f(&line)?;
+        if line.len > 0 {
+            line.number = number;
+            f(&line)?;
+        }
+        // Past the '\n' (or the end).
+        i += 1;
+        number += 1;
     }
     Ok(())
+}
+
+/// The index of the first ASCII whitespace byte at or after `i` (or the
+/// length): the end of a field. Eight bytes at a time: a word flags its bytes
+/// below 0x21, and the lowest flag is exact (borrows only move upwards); a
+/// flagged byte that is not whitespace (a control character) is part of the
+/// field, and the search goes on after it.
+fn field_end(bytes: &[u8], mut i: usize) -> usize {
+    const ONES: u64 = 0x0101_0101_0101_0101;
+    const HIGH: u64 = 0x8080_8080_8080_8080;
+    while let Some(word) = bytes.get(i..).and_then(<[u8]>::first_chunk::<8>) {
+        let w = u64::from_le_bytes(*word);
+        let below = w.wrapping_sub(0x21 * ONES) & !w & HIGH;
+        if below == 0 {
+            i += 8;
+            continue;
+        }
+        let k = i + (below.trailing_zeros() / 8) as usize;
+        if bytes[k].is_ascii_whitespace() {
+            return k;
+        }
+        i = k + 1;
+    }
+    while i < bytes.len() && !bytes[i].is_ascii_whitespace() {
+        i += 1;
+    }
+    i
 }
 
 /// Reads the fields of one line with errors that say which field and why.

@@ -125,13 +125,16 @@ impl Linearize<6, 3> for Spatial {
         let mut right = SMatrix::<f64, 6, 6>::zeros();
         right.fixed_view_mut::<3, 3>(0, 0).copy_from(&delta.rotation.to_rotation_matrix().into_inner());
         right.fixed_view_mut::<3, 3>(3, 3).copy_from(&((wi + skew(&v)) * s));
-        // Exp(eps) * D: translation t - [t]x phi + rho, rotation (1, phi/2) q.
-        let mut left = SMatrix::<f64, 6, 6>::zeros();
-        left.fixed_view_mut::<3, 3>(0, 0).copy_from(&Matrix3::identity());
-        left.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-skew(&delta.translation.vector)));
-        left.fixed_view_mut::<3, 3>(3, 3).copy_from(&((wi - skew(&v)) * s));
-        // Z^-1 Exp(-di) = Exp(-Ad(Z^-1) di) Z^-1.
-        let ji = -(left * adjoint(&z.inverse()));
+        // Exp(eps) * D moves D's translation by rho - [t_D]x phi and its rotation by
+        // (1, phi/2) q; and Z^-1 Exp(-di) = Exp(-Ad(Z^-1) di) Z^-1. Multiplied out by
+        // 3x3 blocks, with Z^-1 = (R, t):
+        // J_i = -[[R, [t - t_D]x R], [0, s (w I - [v]x) R]].
+        let zi = z.inverse();
+        let r = zi.rotation.to_rotation_matrix().into_inner();
+        let mut ji = SMatrix::<f64, 6, 6>::zeros();
+        ji.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-r));
+        ji.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-(skew(&(zi.translation.vector - delta.translation.vector)) * r)));
+        ji.fixed_view_mut::<3, 3>(3, 3).copy_from(&(-((wi - skew(&v)) * s * r)));
         (e, ji, right)
     }
 
