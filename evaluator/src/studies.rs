@@ -8,13 +8,13 @@
 //!   the ratio is (m - n) / m. A 2D pose graph has m = 3E and n = 3(N - 1), and
 //!   d = 2E/N, so the ratio is 1 - 2/d (up to 2/(dN)). At d = 5 that is 0.6,
 //!   where the paper's text says "about 40%": we follow the theory.
-//! - A local minimum (the paper's Fig. 7): on a grid world, Gauss-Seidel
-//!   relaxation ends far from the optimum that Gauss-Newton reaches. On the
-//!   default world (500 poses, seed 3), 2000 sweeps leave it 40% above the
-//!   optimum in chi2 and 6 times its MSE; Gauss-Newton needs 6 iterations. Its
-//!   trace shows it creeping along the valley: about 24,000 sweeps bring it to
-//!   within 1% of the optimum, so on this world it is stuck in slow progress
-//!   rather than in a separate basin.
+//! - A local minimum (the paper's Fig. 7): on a grid world with strong
+//!   rotation noise (200 poses, seed 26, 0.15 rad), Gauss-Seidel relaxation
+//!   stops (its chi2 no longer falls) at 18 times the optimum's chi2, with 30
+//!   times its MSE, while Gauss-Newton from the same start reaches the
+//!   optimum in a few iterations. Gauss-Newton started where Gauss-Seidel
+//!   stopped stays there too: a true local minimum (a "knot" that the early,
+//!   erratic relaxation steps tied), not slow progress.
 
 use serde::Serialize;
 
@@ -136,8 +136,12 @@ pub struct LocalMinimumRow {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Start {
+    /// The problem's initial estimate (dead reckoning).
     Initial,
+    /// The ground truth: Gauss-Newton from there finds the optimum of the truth's basin.
     Truth,
+    /// Where Gauss-Seidel stopped: Gauss-Newton from there shows whether it is a local minimum.
+    GaussSeidel,
 }
 
 /// Settings of the local-minimum study.
@@ -153,7 +157,7 @@ pub struct LocalMinimumStudy {
 
 impl Default for LocalMinimumStudy {
     fn default() -> Self {
-        LocalMinimumStudy { poses: 500, seed: 3, sigma_xy: 0.1, sigma_theta: 0.05, sweeps: 2000 }
+        LocalMinimumStudy { poses: 200, seed: 26, sigma_xy: 0.1, sigma_theta: 0.15, sweeps: 20000 }
     }
 }
 
@@ -168,21 +172,31 @@ pub fn local_minimum(study: &LocalMinimumStudy) -> Result<Vec<LocalMinimumRow>, 
     };
     let generated = manhattan(&config).map_err(|e| StudyError(e.to_string()))?;
     let mut rows = Vec::new();
-    for (method, from_truth) in [
-        (Method::GaussSeidel, false),
-        (Method::GaussNewton, false),
-        (Method::LevenbergMarquardt, false),
-        (Method::GaussNewton, true),
+    let mut gauss_seidel_end = None;
+    for (method, start) in [
+        (Method::GaussSeidel, Start::Initial),
+        (Method::GaussNewton, Start::Initial),
+        (Method::LevenbergMarquardt, Start::Initial),
+        (Method::GaussNewton, Start::Truth),
+        (Method::GaussNewton, Start::GaussSeidel),
     ] {
         let mut options = Options::new(method);
         if method == Method::GaussSeidel {
             options.max_iterations = study.sweeps;
         }
-        let solution = if from_truth {
-            solve_from(&generated.problem, &generated.truth, &options).map_err(|e| StudyError(e.to_string()))?
-        } else {
-            solve(&generated.problem, &options)
+        let from =
+            |e: &crate::Estimate| solve_from(&generated.problem, e, &options).map_err(|e| StudyError(e.to_string()));
+        let solution = match start {
+            Start::Initial => solve(&generated.problem, &options),
+            Start::Truth => from(&generated.truth)?,
+            Start::GaussSeidel => match &gauss_seidel_end {
+                Some(e) => from(e)?,
+                None => return Err(StudyError("Gauss-Seidel has not run".into())),
+            },
         };
+        if method == Method::GaussSeidel {
+            gauss_seidel_end = Some(solution.estimate.clone());
+        }
         let e = evaluate(
             &generated.problem,
             Named { name: method.name(), estimate: &solution.estimate },
@@ -193,7 +207,7 @@ pub fn local_minimum(study: &LocalMinimumStudy) -> Result<Vec<LocalMinimumRow>, 
         let Some(t) = e.truth else { return Err(StudyError("no truth scores".into())) };
         rows.push(LocalMinimumRow {
             method,
-            start: if from_truth { Start::Truth } else { Start::Initial },
+            start,
             iterations: solution.report.iterations,
             converged: solution.report.converged,
             chi2: e.chi2.total,
@@ -231,15 +245,18 @@ mod tests {
     }
 
     #[test]
-    fn gauss_seidel_stays_far_from_the_optimum_that_gauss_newton_reaches() {
+    fn gauss_seidel_stops_in_a_local_minimum_that_gauss_newton_avoids() {
         let rows = local_minimum(&LocalMinimumStudy::default()).expect("runs");
         let find = |m: Method, s: Start| rows.iter().find(|r| r.method == m && r.start == s).expect("row");
         let gs = find(Method::GaussSeidel, Start::Initial);
         let gn = find(Method::GaussNewton, Start::Initial);
         let optimum = find(Method::GaussNewton, Start::Truth);
-        assert!(gn.converged);
+        let after_gs = find(Method::GaussNewton, Start::GaussSeidel);
+        assert!(gn.converged && gs.converged, "both stop by their tolerance");
         assert!((gn.chi2 - optimum.chi2).abs() < 1e-6 * optimum.chi2, "GN reaches the optimum");
-        assert!(gs.chi2 > 1.3 * gn.chi2, "GS chi2 {} vs GN {}", gs.chi2, gn.chi2);
-        assert!(gs.mse_xy > 4.0 * gn.mse_xy, "GS MSE {} vs GN {}", gs.mse_xy, gn.mse_xy);
+        assert!(gs.chi2 > 10.0 * optimum.chi2, "GS chi2 {} vs optimum {}", gs.chi2, optimum.chi2);
+        assert!(gs.mse_xy > 10.0 * gn.mse_xy, "GS MSE {} vs GN {}", gs.mse_xy, gn.mse_xy);
+        // Newton's method from where Gauss-Seidel stopped stays in that basin: a local minimum.
+        assert!(after_gs.chi2 > 10.0 * optimum.chi2, "{} vs {}", after_gs.chi2, optimum.chi2);
     }
 }

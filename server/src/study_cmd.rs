@@ -85,15 +85,16 @@ pub fn run(cmd: StudyCommand) -> Result<(), Failure> {
                 return print(&json(&Rows { rows })?);
             }
             let mut out = format!(
-                "{:<14} {:>6} {:>10} {:>14} {:>12} {:>12}\n",
+                "{:<16} {:>6} {:>10} {:>14} {:>12} {:>12}\n",
                 "method", "iters", "converged", "chi2", "mse_xy", "mse_theta"
             );
             for r in &rows {
                 out.push_str(&format!(
-                    "{:<14} {:>6} {:>10} {:>14.4} {:>12.6} {:>12.6}\n",
+                    "{:<16} {:>6} {:>10} {:>14.4} {:>12.6} {:>12.6}\n",
                     match r.start {
                         studies::Start::Initial => r.method.name().to_owned(),
                         studies::Start::Truth => format!("{} (truth)", r.method.name()),
+                        studies::Start::GaussSeidel => format!("{} (gs end)", r.method.name()),
                     },
                     r.iterations,
                     r.converged,
@@ -105,6 +106,9 @@ pub fn run(cmd: StudyCommand) -> Result<(), Failure> {
             if let Some(r) = rows.first() {
                 out.push_str(&format!("chi2 of the ground truth: {:.4}\n", r.chi2_truth));
             }
+            out.push_str(
+                "(truth): started from the ground truth, the optimum; (gs end): started where Gauss-Seidel stopped\n",
+            );
             print(&out)
         }
     }

@@ -62,7 +62,7 @@ fn studies_print_rows() {
         assert!(r["avg_degree"].is_f64());
         assert!((ratio - theory).abs() < 0.05, "{r}");
     }
-    let v = json_of(&mapbench(&["study", "local-minimum", "--poses", "200", "--sweeps", "50", "--json"]));
+    let v = json_of(&mapbench(&["study", "local-minimum", "--poses", "100", "--sweeps", "50", "--json"]));
     let rows = v["rows"].as_array().expect("rows");
     assert!(rows.iter().any(|r| r["method"] == "gauss-seidel"));
     assert!(rows.iter().all(|r| r["chi2"].is_f64() && r["mse_xy"].is_f64()));
