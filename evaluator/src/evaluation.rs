@@ -35,6 +35,11 @@ pub struct ProblemStats {
     pub equivalences: usize,
     /// Whether the initial estimate was composed from the edges (the file had no vertex lines).
     pub initial_from_edges: bool,
+    /// Edges whose information matrix is not positive definite. With any that
+    /// are indefinite chi2 is unbounded below and the problem has no minimum
+    /// (cubicle has 5021); the solvers then weigh them with the nearest
+    /// positive semi-definite matrix.
+    pub non_positive_definite_information: usize,
 }
 
 fn stats_of<S: Space>(g: &Graph<S>) -> ProblemStats {
@@ -56,6 +61,7 @@ fn stats_of<S: Space>(g: &Graph<S>) -> ProblemStats {
         fixed: g.fixed.len(),
         equivalences: g.equivalences.len(),
         initial_from_edges: g.estimate_from_edges,
+        non_positive_definite_information: crate::graph::non_positive_definite_edges(g),
     }
 }
 

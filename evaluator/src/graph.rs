@@ -41,6 +41,9 @@ pub trait Space: Copy + Debug + Send + Sync + 'static {
     type PointInfo: Copy + Debug + PartialEq + Send + Sync;
 
     fn identity() -> Self::Pose;
+    /// Whether an information matrix is positive definite (its Cholesky factor exists).
+    fn pose_information_is_positive_definite(info: &Self::PoseInfo) -> bool;
+    fn point_information_is_positive_definite(info: &Self::PointInfo) -> bool;
     fn compose(a: &Self::Pose, b: &Self::Pose) -> Self::Pose;
     fn inverse(a: &Self::Pose) -> Self::Pose;
     /// `pose * point`.
@@ -78,6 +81,12 @@ impl Space for Planar {
 
     fn identity() -> Pose2 {
         Pose2::identity()
+    }
+    fn pose_information_is_positive_definite(info: &Matrix3<f64>) -> bool {
+        info.cholesky().is_some()
+    }
+    fn point_information_is_positive_definite(info: &Matrix2<f64>) -> bool {
+        info.cholesky().is_some()
     }
     fn compose(a: &Pose2, b: &Pose2) -> Pose2 {
         a * b
@@ -121,6 +130,12 @@ impl Space for Spatial {
 
     fn identity() -> Pose3 {
         Pose3::identity()
+    }
+    fn pose_information_is_positive_definite(info: &Matrix6<f64>) -> bool {
+        info.cholesky().is_some()
+    }
+    fn point_information_is_positive_definite(info: &Matrix3<f64>) -> bool {
+        info.cholesky().is_some()
     }
     fn compose(a: &Pose3, b: &Pose3) -> Pose3 {
         a * b
@@ -364,6 +379,12 @@ impl<S: Space> Graph<S> {
         }
         Incidence { start, entries }
     }
+}
+
+/// How many of a graph's edges have an information matrix that is not positive definite.
+pub fn non_positive_definite_edges<S: Space>(g: &Graph<S>) -> usize {
+    g.pose_edges.iter().filter(|e| !S::pose_information_is_positive_definite(&e.information)).count()
+        + g.landmark_edges.iter().filter(|e| !S::point_information_is_positive_definite(&e.information)).count()
 }
 
 /// An edge at a vertex: an index into `pose_edges` or `landmark_edges`.

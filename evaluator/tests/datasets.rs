@@ -100,6 +100,14 @@ fn every_dataset_parses_with_the_listed_counts() {
             failures.push(format!("{}: average degree {} but SOURCES.md says {d}", row.file, s.avg_degree));
         }
         assert!(s.chi2_initial.is_finite(), "{}: chi2 of the initial estimate", row.file);
+        // Only cubicle carries information matrices that are not positive definite.
+        let want_bad = if row.file == "3d/cubicle.g2o" { 5021 } else { 0 };
+        if s.non_positive_definite_information != want_bad {
+            failures.push(format!(
+                "{}: {} edges with information not positive definite, expected {want_bad}",
+                row.file, s.non_positive_definite_information
+            ));
+        }
     }
     assert!(failures.is_empty(), "{} of {} files:\n{}", failures.len(), rows.len(), failures.join("\n"));
 }

@@ -201,6 +201,13 @@ fn stats_table(s: &ProblemStats) -> String {
     if s.equivalences > 0 {
         row(&mut out, "EQUIV pairs", s.equivalences);
     }
+    if s.non_positive_definite_information > 0 {
+        row(
+            &mut out,
+            "not positive definite",
+            format!("{} edges' information matrices (chi2 may have no minimum)", s.non_positive_definite_information),
+        );
+    }
     if s.initial_from_edges {
         row(&mut out, "initial estimate", "composed from the edges (no vertex lines)");
     }
