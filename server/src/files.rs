@@ -10,7 +10,8 @@ use mapbench_evaluator::{Estimate, Format, ParseError, PoseGraph};
 
 const CHUNK: usize = 1 << 20;
 
-fn stream(path: &Path, name: &str, mut feed: impl FnMut(&[u8]) -> Result<(), ParseError>) -> Result<(), ParseError> {
+/// Feeds the file to `feed` chunk by chunk until the end, or until `feed` answers `Ok(false)`.
+fn stream(path: &Path, name: &str, mut feed: impl FnMut(&[u8]) -> Result<bool, ParseError>) -> Result<(), ParseError> {
     let mut file = File::open(path).map_err(|e| ParseError::new(name, 0, format!("cannot open: {e}")))?;
     let mut buf = vec![0u8; CHUNK];
     loop {
@@ -20,7 +21,9 @@ fn stream(path: &Path, name: &str, mut feed: impl FnMut(&[u8]) -> Result<(), Par
             Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
             Err(e) => return Err(ParseError::new(name, 0, format!("cannot read: {e}"))),
         };
-        feed(&buf[..n])?;
+        if !feed(&buf[..n])? {
+            return Ok(());
+        }
     }
 }
 
@@ -29,9 +32,19 @@ pub fn format_of(path: &Path, name: &str, format: Option<Format>) -> Result<Form
     if let Some(f) = format {
         return Ok(f);
     }
+    // Usually the first chunk decides (a g2o file's first line does), so a large
+    // file is not read twice.
     let mut detector = Detector::new(name);
-    stream(path, name, |chunk| detector.feed(chunk))?;
-    detector.finish()
+    let mut decided = None;
+    stream(path, name, |chunk| {
+        detector.feed(chunk)?;
+        decided = detector.decided();
+        Ok(decided.is_none())
+    })?;
+    match decided {
+        Some(f) => Ok(f),
+        None => detector.finish(),
+    }
 }
 
 /// Reads a problem file.
@@ -39,7 +52,7 @@ pub fn read_problem(path: &Path, format: Option<Format>) -> Result<PoseGraph, Pa
     let name = path.display().to_string();
     let format = format_of(path, &name, format)?;
     let mut reader = Reader::problem(&name, format);
-    stream(path, &name, |chunk| reader.feed(chunk))?;
+    stream(path, &name, |chunk| reader.feed(chunk).map(|()| true))?;
     reader.finish_problem()
 }
 
@@ -54,6 +67,6 @@ pub fn read_estimate(path: &Path, format: Option<Format>) -> Result<Estimate, Pa
         }
     })?;
     let mut reader = Reader::estimate(&name, format);
-    stream(path, &name, |chunk| reader.feed(chunk))?;
+    stream(path, &name, |chunk| reader.feed(chunk).map(|()| true))?;
     reader.finish_estimate()
 }

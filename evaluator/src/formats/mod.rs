@@ -88,6 +88,19 @@ impl<'f> Detector<'f> {
         chunks.feed(chunk, |bytes, first| scan_tags(file, bytes, first, own, shared))
     }
 
+    /// The format, as soon as a tag of exactly one format has been seen. A
+    /// caller streaming a large file may stop feeding here: a tag of another
+    /// format further down is still refused, by the reader of this format,
+    /// as an unknown tag on its line.
+    pub fn decided(&self) -> Option<Format> {
+        match self.own {
+            [Some(_), None, None] => Some(Format::G2o),
+            [None, Some(_), None] => Some(Format::Toro),
+            [None, None, Some(_)] => Some(Format::Isam),
+            _ => None,
+        }
+    }
+
     pub fn finish(mut self) -> Result<Format, ParseError> {
         let Detector { file, chunks, own, shared } = &mut self;
         chunks.finish(|bytes, first| scan_tags(file, bytes, first, own, shared))?;
