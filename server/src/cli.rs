@@ -48,6 +48,9 @@ enum Command {
         /// The ground truth (vertex lines with the problem's ids).
         #[arg(long)]
         truth: Option<PathBuf>,
+        /// The optimum (the best chi2 minimum known, e.g. from `mapbench solve`): adds the `*_optimum` scores.
+        #[arg(long)]
+        optimum: Option<PathBuf>,
         /// The problem's format, when its tags do not tell.
         #[arg(long)]
         format: Option<Format>,
@@ -119,7 +122,9 @@ pub fn run() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Info { file, format, json } => info(file, format, json),
-        Command::Score { problem, estimate, truth, format, json } => score(problem, estimate, truth, format, json),
+        Command::Score { problem, estimate, truth, optimum, format, json } => {
+            score(problem, estimate, [truth, optimum], format, json)
+        }
         Command::Solve(args) => solve(args),
         Command::Study { cmd } => crate::study_cmd::run(cmd),
         Command::Generate { cmd } => crate::generate_cmd::run(cmd),
@@ -158,23 +163,22 @@ fn info(file: PathBuf, format: Option<Format>, as_json: bool) -> Result<(), Fail
 fn score(
     problem: PathBuf,
     estimate: PathBuf,
-    truth: Option<PathBuf>,
+    references: [Option<PathBuf>; 2],
     format: Option<Format>,
     as_json: bool,
 ) -> Result<(), Failure> {
     let problem_graph = files::read_problem(&problem, format)?;
     let estimate_name = estimate.display().to_string();
     let estimate = files::read_estimate(&estimate, None)?;
-    let truth_named = match &truth {
-        Some(t) => Some((t.display().to_string(), files::read_estimate(t, None)?)),
-        None => None,
-    };
-    let evaluation = evaluate(
-        &problem_graph,
-        Named { name: &estimate_name, estimate: &estimate },
-        truth_named.as_ref().map(|(name, e)| Named { name, estimate: e }),
-        None,
-    )?;
+    let [truth, optimum] = references.map(|path| {
+        path.map(|p| Ok::<_, ParseError>((p.display().to_string(), files::read_estimate(&p, None)?))).transpose()
+    });
+    let (truth, optimum) = (truth?, optimum?);
+    fn named(r: &Option<(String, mapbench_evaluator::Estimate)>) -> Option<Named<'_>> {
+        r.as_ref().map(|(name, estimate)| Named { name: name.as_str(), estimate })
+    }
+    let evaluation =
+        evaluate(&problem_graph, Named { name: &estimate_name, estimate: &estimate }, named(&truth), named(&optimum))?;
     let text = if as_json { json(&evaluation)? } else { evaluation_table(&evaluation) };
     print(&text)
 }
@@ -231,6 +235,13 @@ fn evaluation_table(e: &Evaluation) -> String {
         row(&mut out, "RMSE theta (rad)", format!("{:.9}", a.rmse_theta));
         row(&mut out, "max error xy (m)", format!("{:.6} (vertex {})", a.max_error_xy, a.max_error_xy_id));
         row(&mut out, "max error theta (rad)", format!("{:.6} (pose {})", a.max_error_theta, a.max_error_theta_id));
+    }
+    if let Some(o) = &e.optimum {
+        let a = &o.accuracy;
+        row(&mut out, "chi2 optimum", format!("{:.6}", o.chi2_reference));
+        row(&mut out, "chi2 / chi2 optimum", format!("{:.6}", o.chi2_ratio));
+        row(&mut out, "MSE xy vs optimum", format!("{:.9}", a.mse_xy));
+        row(&mut out, "MSE theta vs optimum", format!("{:.9}", a.mse_theta));
     }
     row(&mut out, "evaluator version", e.evaluator_version);
     out

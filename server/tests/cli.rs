@@ -79,6 +79,14 @@ fn score_json_has_chi2_and_with_truth_the_accuracy() {
     let f = |k: &str| v[k].as_f64().expect("number");
     assert!((f("chi2_ratio") - f("chi2") / f("chi2_truth")).abs() <= 1e-12 * f("chi2_ratio"));
     assert!((f("rmse_xy") - f("mse_xy").sqrt()).abs() < 1e-15);
+    // Against an optimum too: the `_optimum` keys (here the g2o Gauss-Newton result as the optimum).
+    let o = golden("landmarks2d_g2o_gn.g2o");
+    let v = json_of(&mapbench(&["score", "--problem", &p, "--estimate", &e, "--truth", &t, "--optimum", &o, "--json"]));
+    for k in ["chi2_optimum", "chi2_ratio_optimum", "mse_xy_optimum", "mse_theta_optimum", "chi2_truth"] {
+        assert!(v[k].is_f64(), "key {k} in {v}");
+    }
+    let v_opt = json_of(&mapbench(&["score", "--problem", &p, "--estimate", &o, "--json"]));
+    assert_eq!(v["chi2_optimum"], v_opt["chi2"]);
     // The table names the same numbers.
     let out = mapbench(&["score", "--problem", &p, "--estimate", &e, "--truth", &t]);
     let text = String::from_utf8_lossy(&out.stdout);
