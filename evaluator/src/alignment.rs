@@ -2,7 +2,7 @@
 //! that best maps an estimate's positions onto a reference's, in closed form
 //! (Horn / Umeyama): it minimises sum_i |R p_i + t - p*_i|^2 over all vertices.
 
-use nalgebra::{Matrix3, Rotation2, UnitComplex, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{Matrix3, UnitComplex, UnitQuaternion, Vector2, Vector3};
 
 use crate::error::EvalError;
 
@@ -108,11 +108,6 @@ pub fn align3(estimate: &[Vector3<f64>], reference: &[Vector3<f64>]) -> Result<A
 impl Alignment2 {
     pub fn angle(&self) -> f64 {
         self.rotation.angle()
-    }
-    pub fn matrix(&self) -> [[f64; 2]; 2] {
-        let m = Rotation2::from(self.rotation);
-        let m = m.matrix();
-        [[m[(0, 0)], m[(0, 1)]], [m[(1, 0)], m[(1, 1)]]]
     }
 }
 

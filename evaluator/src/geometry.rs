@@ -6,9 +6,7 @@
 
 use std::f64::consts::PI;
 
-use nalgebra::{
-    Isometry2, Isometry3, Matrix3, Quaternion, Rotation3, Translation3, UnitComplex, UnitQuaternion, Vector2, Vector3,
-};
+use nalgebra::{Isometry2, Isometry3, Quaternion, Translation3, UnitComplex, UnitQuaternion, Vector2, Vector3};
 
 pub type Pose2 = Isometry2<f64>;
 pub type Pose3 = Isometry3<f64>;
@@ -109,19 +107,9 @@ pub fn compact_quaternion(q: &UnitQuaternion<f64>) -> Vector3<f64> {
     if v[3] < 0.0 { Vector3::new(-v[0], -v[1], -v[2]) } else { Vector3::new(v[0], v[1], v[2]) }
 }
 
-/// The geodesic angle of a rotation, in [0, pi].
-pub fn rotation_angle3(q: &UnitQuaternion<f64>) -> f64 {
-    q.angle()
-}
-
 /// The angle between two planar rotations, wrapped into (-pi, pi].
 pub fn angle_between2(a: &UnitComplex<f64>, b: &UnitComplex<f64>) -> f64 {
     a.rotation_to(b).angle()
-}
-
-/// The 3x3 rotation matrix of a unit quaternion.
-pub fn rotation_matrix(q: &UnitQuaternion<f64>) -> Matrix3<f64> {
-    *Rotation3::from(*q).matrix()
 }
 
 #[cfg(test)]
