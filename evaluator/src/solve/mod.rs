@@ -143,15 +143,14 @@ pub fn solve(problem: &PoseGraph, options: &Options) -> Solution {
 
 /// Solves `problem` starting from `start` (for instance from the ground truth, to find the optimum near it).
 pub fn solve_from(problem: &PoseGraph, start: &Estimate, options: &Options) -> Result<Solution, crate::EvalError> {
-    let named = crate::Named { name: "start", estimate: start };
     match (problem, start) {
         (PoseGraph::Planar(g), Estimate::Planar(s)) => {
-            let values = crate::evaluation::match_estimate(named.name, g, s).map_err(crate::EvalError::Mismatch)?;
+            let values = crate::evaluation::match_estimate("start", g, s).map_err(crate::EvalError::Mismatch)?;
             let (v, r) = solve_graph::<_, 3, 2>(g, values.into_owned(), options);
             Ok(Solution { estimate: Estimate::Planar(with_values(&g.vertices, v)), report: r })
         }
         (PoseGraph::Spatial(g), Estimate::Spatial(s)) => {
-            let values = crate::evaluation::match_estimate(named.name, g, s).map_err(crate::EvalError::Mismatch)?;
+            let values = crate::evaluation::match_estimate("start", g, s).map_err(crate::EvalError::Mismatch)?;
             let (v, r) = solve_graph::<_, 6, 3>(g, values.into_owned(), options);
             Ok(Solution { estimate: Estimate::Spatial(with_values(&g.vertices, v)), report: r })
         }
