@@ -611,6 +611,23 @@ fn gauss_seidel<S: Linearize<P, L>, const P: usize, const L: usize>(
     (best, report)
 }
 
+/// h += J^T W J and b += J^T W r for one edge's term at one vertex.
+fn add_term<const N: usize, const E: usize>(
+    h: &mut SMatrix<f64, N, N>,
+    b: &mut SVector<f64, N>,
+    j: &SMatrix<f64, E, N>,
+    w: &SMatrix<f64, E, E>,
+    r: &SVector<f64, E>,
+) {
+    *h += j.transpose() * w * j;
+    *b += j.transpose() * (w * r);
+}
+
+/// The step -h^-1 b, or none when h is not positive definite (the vertex is not determined by its edges).
+fn newton_step<const N: usize>(h: SMatrix<f64, N, N>, b: &SVector<f64, N>) -> Option<SVector<f64, N>> {
+    h.cholesky().map(|c| -c.solve(b))
+}
+
 fn relax_vertex<S: Linearize<P, L>, const P: usize, const L: usize>(
     g: &Graph<S>,
     weights: &Weights<P, L>,
@@ -639,21 +656,19 @@ fn relax_vertex<S: Linearize<P, L>, const P: usize, const L: usize>(
                         } else {
                             jj
                         };
-                        h += j.transpose() * w * j;
-                        b += j.transpose() * (w * r);
+                        add_term(&mut h, &mut b, &j, &w, &r);
                     }
                     IncidentEdge::Landmark(k) => {
                         let e = &g.landmark_edges[k as usize];
                         let Value::Landmark(l) = &values[e.landmark as usize] else { continue };
                         let (r, ji, _) = S::landmark_edge(&x, &e.offset, l, &e.measurement);
                         let w = weights.landmark[k as usize];
-                        h += ji.transpose() * w * ji;
-                        b += ji.transpose() * (w * r);
+                        add_term(&mut h, &mut b, &ji, &w, &r);
                     }
                 }
             }
-            match h.cholesky() {
-                Some(c) => Value::Pose(S::retract_pose(&x, (-c.solve(&b)).as_slice())),
+            match newton_step(h, &b) {
+                Some(d) => Value::Pose(S::retract_pose(&x, d.as_slice())),
                 None => values[v],
             }
         }
@@ -666,12 +681,11 @@ fn relax_vertex<S: Linearize<P, L>, const P: usize, const L: usize>(
                     let Value::Pose(xi) = &values[e.pose as usize] else { continue };
                     let (r, _, jl) = S::landmark_edge(xi, &e.offset, &l, &e.measurement);
                     let w = weights.landmark[k as usize];
-                    h += jl.transpose() * w * jl;
-                    b += jl.transpose() * (w * r);
+                    add_term(&mut h, &mut b, &jl, &w, &r);
                 }
             }
-            match h.cholesky() {
-                Some(c) => Value::Landmark(S::retract_point(&l, (-c.solve(&b)).as_slice())),
+            match newton_step(h, &b) {
+                Some(d) => Value::Landmark(S::retract_point(&l, d.as_slice())),
                 None => values[v],
             }
         }

@@ -140,7 +140,8 @@ impl System {
             SymmetricOrdering::Custom(perm),
             // Pose graphs have dense 3x3 / 6x6 blocks: the supernodal factorisation
             // works on them with dense kernels, which faer's automatic choice
-            // does not always see (parking_garage: 1.6x faster forced).
+            // does not always see (on parking_garage it picks the simplicial one: 0.087 s
+            // against 0.049 s forced, BENCHMARKS.md section 4).
             CholeskySymbolicParams {
                 supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
                 ..Default::default()
