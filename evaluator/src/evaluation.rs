@@ -211,6 +211,23 @@ fn evaluate_in<S: Space>(
     Ok((c, out))
 }
 
+/// Whether `estimate` fits `problem`: the same dimension, the same ids, each a
+/// pose or a landmark as in the problem. The check a submission passes before
+/// it is queued; the message names the file, the line and the first offending ids.
+pub fn check_estimate(problem: &PoseGraph, estimate: Named<'_>) -> Result<(), EvalError> {
+    match (problem, estimate.estimate) {
+        (PoseGraph::Planar(g), Estimate::Planar(e)) => match_estimate(estimate.name, g, e).map(drop),
+        (PoseGraph::Spatial(g), Estimate::Spatial(e)) => match_estimate(estimate.name, g, e).map(drop),
+        _ => return Err(dim_error(estimate.name, estimate.estimate, problem)),
+    }
+    .map_err(EvalError::Mismatch)
+}
+
+/// DESIGN.md section 3's "solved" (robustness suites): chi2 <= (1 + epsilon) * chi2_optimum.
+pub fn solved(chi2: f64, chi2_optimum: f64, epsilon: f64) -> bool {
+    chi2 <= (1.0 + epsilon) * chi2_optimum
+}
+
 /// Scores `estimate` on `problem`, against the ground truth and the optimum where given.
 pub fn evaluate(
     problem: &PoseGraph,

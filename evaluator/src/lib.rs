@@ -7,6 +7,7 @@
 
 pub mod accuracy;
 pub mod alignment;
+pub mod baselines;
 pub mod chi2;
 pub mod error;
 pub mod evaluation;
@@ -18,7 +19,7 @@ pub mod solve;
 pub mod studies;
 
 pub use error::{EvalError, ParseError};
-pub use evaluation::{Evaluation, Named, ProblemStats, evaluate, problem_stats};
+pub use evaluation::{Evaluation, Named, ProblemStats, check_estimate, evaluate, problem_stats, solved};
 pub use formats::{Format, read_estimate, read_problem};
 pub use graph::{Dim, Estimate, PoseGraph};
 

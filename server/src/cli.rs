@@ -70,6 +70,20 @@ enum Command {
         #[command(subcommand)]
         cmd: crate::generate_cmd::GenerateCommand,
     },
+    /// Run the evaluation server (HTTP and an in-process worker); creates the default suites on the first start.
+    Serve(crate::server_cmd::ServeArgs),
+    /// Run a worker process on the same database as a server.
+    Worker(crate::server_cmd::WorkerArgs),
+    /// Manage datasets.
+    Dataset {
+        #[command(subcommand)]
+        cmd: crate::server_cmd::DatasetCommand,
+    },
+    /// Manage API tokens.
+    Token {
+        #[command(subcommand)]
+        cmd: crate::server_cmd::TokenCommand,
+    },
 }
 
 #[derive(Debug, clap::Args)]
@@ -101,7 +115,8 @@ struct SolveArgs {
 }
 
 /// A failure, sorted by whose fault it is.
-pub(crate) enum Failure {
+#[derive(Debug)]
+pub enum Failure {
     Input(String),
     Internal(String),
 }
@@ -128,6 +143,10 @@ pub fn run() -> ExitCode {
         Command::Solve(args) => solve(args),
         Command::Study { cmd } => crate::study_cmd::run(cmd),
         Command::Generate { cmd } => crate::generate_cmd::run(cmd),
+        Command::Serve(args) => crate::server_cmd::serve(args),
+        Command::Worker(args) => crate::server_cmd::worker(args),
+        Command::Dataset { cmd } => crate::server_cmd::dataset(cmd),
+        Command::Token { cmd } => crate::server_cmd::token(cmd),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,13 +1,7 @@
-//! `mapbench`: the one binary. Today: `info` and `score` (the evaluator on the
-//! command line); the server, worker and client commands join it later.
-
-mod cli;
-mod files;
-mod generate_cmd;
-mod study_cmd;
+//! `mapbench`: the one binary (see the library's `cli` module).
 
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    cli::run()
+    mapbench::cli::run()
 }

@@ -1,0 +1,305 @@
+//! Submission archives: zip, tar.gz, or one bare posterior file. Unpacked in
+//! memory within limits (entries, total decompressed size, name length), and
+//! every name checked: no absolute paths, no `..`, no links. Pure: bytes in,
+//! entries or a clear refusal out.
+
+use std::io::Read;
+
+/// How much an archive may hold.
+#[derive(Debug, Clone, Copy)]
+pub struct Limits {
+    pub max_entries: usize,
+    /// Sum of the decompressed sizes.
+    pub max_total_bytes: u64,
+    pub max_name_len: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits { max_entries: 10_000, max_total_bytes: 1 << 30, max_name_len: 255 }
+    }
+}
+
+/// One file of an archive.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Entry {
+    /// Relative, `/`-separated, without a leading `./`.
+    pub path: String,
+    pub content: Vec<u8>,
+}
+
+/// Why an archive was refused. Each message says what and where.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct ArchiveError(pub String);
+
+fn refuse(msg: impl Into<String>) -> ArchiveError {
+    ArchiveError(msg.into())
+}
+
+/// What kind of upload this is, by its first bytes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kind {
+    Zip,
+    TarGz,
+    /// A single posterior file.
+    Plain,
+}
+
+pub fn kind(bytes: &[u8]) -> Kind {
+    if bytes.starts_with(b"PK\x03\x04") || bytes.starts_with(b"PK\x05\x06") {
+        Kind::Zip
+    } else if bytes.starts_with(&[0x1f, 0x8b]) {
+        Kind::TarGz
+    } else {
+        Kind::Plain
+    }
+}
+
+/// A checked entry name: relative, no `..`, no empty or `.` components (but a
+/// leading `./`), no backslashes or control characters.
+fn checked_name(raw: &str, limits: &Limits) -> Result<String, ArchiveError> {
+    let shown: String = raw.chars().take(80).flat_map(char::escape_debug).collect();
+    if raw.len() > limits.max_name_len {
+        return Err(refuse(format!("archive entry '{shown}...': name longer than {} bytes", limits.max_name_len)));
+    }
+    if raw.starts_with('/') || raw.contains('\\') || raw.chars().any(char::is_control) || raw.contains(':') {
+        return Err(refuse(format!("archive entry '{shown}': not a plain relative path")));
+    }
+    let name = raw.strip_prefix("./").unwrap_or(raw);
+    let parts: Vec<&str> = name.split('/').collect();
+    if parts.iter().any(|p| p.is_empty() || *p == "." || *p == "..") {
+        return Err(refuse(format!("archive entry '{shown}': the path may not contain '..', '.' or empty parts")));
+    }
+    Ok(name.to_owned())
+}
+
+struct Budget<'l> {
+    limits: &'l Limits,
+    entries: usize,
+    bytes: u64,
+}
+
+impl Budget<'_> {
+    fn entry(&mut self) -> Result<(), ArchiveError> {
+        self.entries += 1;
+        if self.entries > self.limits.max_entries {
+            return Err(refuse(format!("the archive has more than {} entries", self.limits.max_entries)));
+        }
+        Ok(())
+    }
+
+    /// Reads one entry, refusing as soon as the running total passes the limit
+    /// (whatever sizes the headers claim).
+    fn read(&mut self, name: &str, reader: impl Read) -> Result<Vec<u8>, ArchiveError> {
+        let left = self.limits.max_total_bytes.saturating_sub(self.bytes);
+        let mut content = Vec::new();
+        reader
+            .take(left.saturating_add(1))
+            .read_to_end(&mut content)
+            .map_err(|e| refuse(format!("archive entry '{name}': cannot decompress: {e}")))?;
+        self.bytes += content.len() as u64;
+        if self.bytes > self.limits.max_total_bytes {
+            return Err(refuse(format!("the archive decompresses to more than {} bytes", self.limits.max_total_bytes)));
+        }
+        Ok(content)
+    }
+}
+
+/// Unpacks an upload. A plain file becomes one entry named `plain_name`.
+pub fn unpack(bytes: &[u8], plain_name: &str, limits: &Limits) -> Result<Vec<Entry>, ArchiveError> {
+    let mut budget = Budget { limits, entries: 0, bytes: 0 };
+    let mut entries = match kind(bytes) {
+        Kind::Plain => {
+            if bytes.len() as u64 > limits.max_total_bytes {
+                return Err(refuse(format!("the file is larger than {} bytes", limits.max_total_bytes)));
+            }
+            return Ok(vec![Entry { path: plain_name.to_owned(), content: bytes.to_vec() }]);
+        }
+        Kind::Zip => unzip(bytes, &mut budget)?,
+        Kind::TarGz => untar(bytes, &mut budget)?,
+    };
+    if entries.is_empty() {
+        return Err(refuse("the archive holds no files"));
+    }
+    strip_common_folder(&mut entries);
+    entries.sort_by(|a, b| a.path.cmp(&b.path));
+    if let Some(w) = entries.windows(2).find(|w| w[0].path == w[1].path) {
+        return Err(refuse(format!("archive entry '{}' appears twice", w[0].path)));
+    }
+    Ok(entries)
+}
+
+fn unzip(bytes: &[u8], budget: &mut Budget<'_>) -> Result<Vec<Entry>, ArchiveError> {
+    let mut zip = zip::ZipArchive::new(std::io::Cursor::new(bytes))
+        .map_err(|e| refuse(format!("not a readable zip archive: {e}")))?;
+    if zip.len() > budget.limits.max_entries {
+        return Err(refuse(format!("the archive has more than {} entries", budget.limits.max_entries)));
+    }
+    let mut out = Vec::new();
+    for i in 0..zip.len() {
+        let file = zip.by_index(i).map_err(|e| refuse(format!("zip entry {i}: {e}")))?;
+        let raw = String::from_utf8_lossy(file.name_raw()).into_owned();
+        if file.is_dir() {
+            continue;
+        }
+        budget.entry()?;
+        let path = checked_name(&raw, budget.limits)?;
+        if file.is_symlink() {
+            return Err(refuse(format!("archive entry '{path}': links are not accepted")));
+        }
+        let content = budget.read(&path, file)?;
+        out.push(Entry { path, content });
+    }
+    Ok(out)
+}
+
+fn untar(bytes: &[u8], budget: &mut Budget<'_>) -> Result<Vec<Entry>, ArchiveError> {
+    let gz = flate2::read::GzDecoder::new(bytes);
+    let mut tar = tar::Archive::new(gz);
+    let mut out = Vec::new();
+    let entries = tar.entries().map_err(|e| refuse(format!("not a readable tar.gz archive: {e}")))?;
+    for entry in entries {
+        let entry = entry.map_err(|e| refuse(format!("not a readable tar.gz archive: {e}")))?;
+        let raw = String::from_utf8_lossy(&entry.path_bytes()).into_owned();
+        let kind = entry.header().entry_type();
+        if kind.is_dir() || kind.is_pax_global_extensions() || kind.is_pax_local_extensions() {
+            continue;
+        }
+        budget.entry()?;
+        let path = checked_name(&raw, budget.limits)?;
+        if !kind.is_file() {
+            return Err(refuse(format!(
+                "archive entry '{path}': only regular files are accepted (no links or devices)"
+            )));
+        }
+        let content = budget.read(&path, entry)?;
+        out.push(Entry { path, content });
+    }
+    Ok(out)
+}
+
+/// "results/a.g2o, results/b.g2o" becomes "a.g2o, b.g2o": archives made by
+/// zipping a folder are common.
+fn strip_common_folder(entries: &mut [Entry]) {
+    let Some(first) = entries.first() else { return };
+    let Some((folder, _)) = first.path.split_once('/') else { return };
+    let prefix = format!("{folder}/");
+    // The folder must not itself be a dataset's trace folder.
+    if folder.ends_with(".trace") || !entries.iter().all(|e| e.path.starts_with(&prefix)) {
+        return;
+    }
+    for e in entries.iter_mut() {
+        e.path = e.path[prefix.len()..].to_owned();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Write;
+
+    fn zip_of(files: &[(&str, &[u8])]) -> Vec<u8> {
+        let mut w = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
+        for (name, content) in files {
+            w.start_file(*name, zip::write::SimpleFileOptions::default()).unwrap();
+            w.write_all(content).unwrap();
+        }
+        w.finish().unwrap().into_inner()
+    }
+
+    fn targz_of(files: &[(&str, &[u8])]) -> Vec<u8> {
+        let gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+        let mut t = tar::Builder::new(gz);
+        for (name, content) in files {
+            let mut h = tar::Header::new_gnu();
+            h.set_size(content.len() as u64);
+            h.set_mode(0o644);
+            h.set_cksum();
+            t.append_data(&mut h, name, *content).unwrap();
+        }
+        t.into_inner().unwrap().finish().unwrap()
+    }
+
+    #[test]
+    fn zip_and_tar_gz_give_the_same_entries() {
+        let files: &[(&str, &[u8])] = &[("b.g2o", b"VERTEX_SE2 0 0 0 0\n"), ("a.g2o", b"x")];
+        let z = unpack(&zip_of(files), "x.g2o", &Limits::default()).unwrap();
+        let t = unpack(&targz_of(files), "x.g2o", &Limits::default()).unwrap();
+        assert_eq!(z, t);
+        assert_eq!(z[0].path, "a.g2o");
+        assert_eq!(z[1].content, b"VERTEX_SE2 0 0 0 0\n");
+    }
+
+    #[test]
+    fn a_plain_file_is_one_entry() {
+        let e = unpack(b"VERTEX_SE2 0 0 0 0\n", "only.g2o", &Limits::default()).unwrap();
+        assert_eq!(e, vec![Entry { path: "only.g2o".into(), content: b"VERTEX_SE2 0 0 0 0\n".to_vec() }]);
+    }
+
+    #[test]
+    fn a_common_folder_is_stripped() {
+        let e = unpack(&zip_of(&[("out/a.g2o", b"1"), ("out/b.trace/x.g2o", b"2")]), "", &Limits::default()).unwrap();
+        assert_eq!(e.iter().map(|e| e.path.as_str()).collect::<Vec<_>>(), ["a.g2o", "b.trace/x.g2o"]);
+    }
+
+    #[test]
+    fn traversal_and_absolute_names_are_refused() {
+        for bad in ["../a.g2o", "x/../../a.g2o", "/etc/passwd", "a//b.g2o", "C:\\a.g2o"] {
+            let err = unpack(&zip_of(&[(bad, b"1")]), "", &Limits::default()).unwrap_err();
+            assert!(err.0.contains("archive entry"), "{bad}: {err}");
+        }
+        // The tar builder refuses to write '..' itself; write the header by hand.
+        let gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+        let mut t = tar::Builder::new(gz);
+        let mut h = tar::Header::new_old();
+        h.as_old_mut().name[..9].copy_from_slice(b"../x.g2o\0");
+        h.set_size(1);
+        h.set_cksum();
+        t.append(&h, &b"1"[..]).unwrap();
+        let bytes = t.into_inner().unwrap().finish().unwrap();
+        let err = unpack(&bytes, "", &Limits::default()).unwrap_err();
+        assert!(err.0.contains(".."), "{err}");
+    }
+
+    #[test]
+    fn links_are_refused() {
+        let gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+        let mut t = tar::Builder::new(gz);
+        let mut h = tar::Header::new_gnu();
+        h.set_entry_type(tar::EntryType::Symlink);
+        h.set_size(0);
+        t.append_link(&mut h, "a.g2o", "/etc/passwd").unwrap();
+        let bytes = t.into_inner().unwrap().finish().unwrap();
+        let err = unpack(&bytes, "", &Limits::default()).unwrap_err();
+        assert!(err.0.contains("only regular files"), "{err}");
+    }
+
+    #[test]
+    fn limits_hold_whatever_the_headers_say() {
+        let big = vec![b'0'; 10_000];
+        let limits = Limits { max_total_bytes: 5_000, ..Limits::default() };
+        let err = unpack(&zip_of(&[("a.g2o", &big)]), "", &limits).unwrap_err();
+        assert!(err.0.contains("more than 5000 bytes"), "{err}");
+        let err = unpack(&targz_of(&[("a.g2o", &big)]), "", &limits).unwrap_err();
+        assert!(err.0.contains("more than 5000 bytes"), "{err}");
+        let many: Vec<(String, Vec<u8>)> = (0..5).map(|i| (format!("{i}.g2o"), vec![])).collect();
+        let refs: Vec<(&str, &[u8])> = many.iter().map(|(n, c)| (n.as_str(), c.as_slice())).collect();
+        let err = unpack(&zip_of(&refs), "", &Limits { max_entries: 4, ..Limits::default() }).unwrap_err();
+        assert!(err.0.contains("more than 4 entries"), "{err}");
+    }
+
+    #[test]
+    fn garbage_that_looks_like_an_archive_is_refused_cleanly() {
+        let err = unpack(b"PK\x03\x04garbage", "", &Limits::default()).unwrap_err();
+        assert!(err.0.contains("zip"), "{err}");
+        let err = unpack(&[0x1f, 0x8b, 1, 2, 3], "", &Limits::default()).unwrap_err();
+        assert!(err.0.contains("tar.gz"), "{err}");
+    }
+
+    #[test]
+    fn duplicates_are_refused() {
+        let err = unpack(&targz_of(&[("a.g2o", b"1"), ("./a.g2o", b"2")]), "", &Limits::default()).unwrap_err();
+        assert!(err.0.contains("twice"), "{err}");
+    }
+}

@@ -1,0 +1,306 @@
+//! The REST API under /api/v1 (JSON; CSV for leaderboards on request).
+
+use std::sync::Arc;
+
+use axum::Json;
+use axum::Router;
+use axum::extract::{Multipart, Path, Query, State};
+use axum::http::{HeaderMap, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use serde::{Deserialize, Serialize};
+use serde_json::{Value, json};
+
+use super::{AppState, HttpError, bearer, load_leaderboard, pick_metric, read_submission_form, submit};
+use crate::db::{self, Dataset, Suite};
+use crate::leaderboard::{self, Leaderboard};
+use crate::truth::{self, Hidden};
+
+type Shared = State<Arc<AppState>>;
+
+pub fn routes() -> Router<Arc<AppState>> {
+    Router::new()
+        .route("/healthz", get(healthz))
+        .route("/api/v1/healthz", get(healthz))
+        .route("/api/v1/suites", get(suites))
+        .route("/api/v1/suites/{slug}", get(suite))
+        .route("/api/v1/suites/{slug}/leaderboard", get(leaderboard))
+        .route("/api/v1/datasets/{slug}", get(dataset))
+        .route("/api/v1/datasets/{slug}/problem", get(problem))
+        .route("/api/v1/datasets/{slug}/truth", get(truth_file))
+        .route("/api/v1/submissions", post(create_submission))
+        .route("/api/v1/submissions/{id}", get(submission))
+}
+
+async fn healthz(State(state): Shared) -> Result<Json<Value>, HttpError> {
+    let jobs = crate::queue::counts(&state.pool).await?;
+    Ok(Json(json!({ "status": "ok", "jobs": jobs, "evaluator_version": mapbench_evaluator::VERSION })))
+}
+
+/// A dataset's public numbers: nothing hidden but aggregate chi2 values.
+#[derive(Debug, Serialize)]
+pub struct DatasetView {
+    pub slug: String,
+    pub suite: String,
+    pub description: String,
+    pub training: bool,
+    pub dim: i64,
+    pub poses: i64,
+    pub landmarks: i64,
+    pub edges: i64,
+    pub avg_degree: f64,
+    pub chi2_initial: f64,
+    pub chi2_truth: Option<f64>,
+    pub chi2_optimum: Option<f64>,
+    pub has_truth: bool,
+    pub noise_level: Option<f64>,
+    /// The optimum and baselines are computed.
+    pub ready: bool,
+    pub source_format: String,
+    pub problem_url: String,
+    pub problem_sha256: String,
+    pub problem_bytes: i64,
+    /// Training datasets only.
+    pub truth_url: Option<String>,
+}
+
+impl DatasetView {
+    pub fn new(d: &Dataset, suite: &str) -> Self {
+        DatasetView {
+            slug: d.slug.clone(),
+            suite: suite.to_owned(),
+            description: d.description.clone(),
+            training: d.training,
+            dim: d.dim,
+            poses: d.poses,
+            landmarks: d.landmarks,
+            edges: d.edges,
+            avg_degree: d.avg_degree,
+            chi2_initial: d.chi2_initial,
+            chi2_truth: d.chi2_truth,
+            chi2_optimum: d.chi2_optimum,
+            has_truth: d.has_truth,
+            noise_level: d.noise_level,
+            ready: d.ready_at.is_some(),
+            source_format: d.source_format.clone(),
+            problem_url: format!("/api/v1/datasets/{}/problem", d.slug),
+            problem_sha256: d.problem_sha256.clone(),
+            problem_bytes: d.problem_bytes,
+            truth_url: (d.training && d.has_truth).then(|| format!("/api/v1/datasets/{}/truth", d.slug)),
+        }
+    }
+}
+
+#[derive(Debug, Serialize)]
+pub struct SuiteView {
+    pub slug: String,
+    pub name: String,
+    pub description: String,
+    pub kind: String,
+    pub solved_epsilon: f64,
+    pub leaderboard_url: String,
+    pub datasets: Vec<DatasetView>,
+}
+
+impl SuiteView {
+    pub fn new(s: &Suite, datasets: &[Dataset]) -> Self {
+        SuiteView {
+            slug: s.slug.clone(),
+            name: s.name.clone(),
+            description: s.description.clone(),
+            kind: s.kind.clone(),
+            solved_epsilon: s.solved_epsilon,
+            leaderboard_url: format!("/api/v1/suites/{}/leaderboard", s.slug),
+            datasets: datasets.iter().map(|d| DatasetView::new(d, &s.slug)).collect(),
+        }
+    }
+}
+
+pub async fn suite_views(state: &AppState) -> Result<Vec<SuiteView>, sqlx::Error> {
+    let suites = db::suites(&state.pool).await?;
+    let datasets = db::all_datasets(&state.pool).await?;
+    Ok(suites
+        .iter()
+        .map(|s| {
+            let mine: Vec<Dataset> = datasets.iter().filter(|d| d.suite_id == s.id).cloned().collect();
+            SuiteView::new(s, &mine)
+        })
+        .collect())
+}
+
+async fn suites(State(state): Shared) -> Result<Json<Value>, HttpError> {
+    Ok(Json(json!({ "suites": suite_views(&state).await? })))
+}
+
+pub async fn find_suite(state: &AppState, slug: &str) -> Result<Suite, HttpError> {
+    let mut conn = state.pool.acquire().await?;
+    db::suite_by_slug(&mut conn, slug).await?.ok_or_else(|| HttpError::not_found(format!("there is no suite '{slug}'")))
+}
+
+pub async fn find_dataset(state: &AppState, slug: &str) -> Result<(Dataset, Suite), HttpError> {
+    let mut conn = state.pool.acquire().await?;
+    let d = db::dataset_by_slug(&mut conn, slug)
+        .await?
+        .ok_or_else(|| HttpError::not_found(format!("there is no dataset '{slug}'")))?;
+    let s = db::suite_by_id(&mut conn, d.suite_id).await?;
+    Ok((d, s))
+}
+
+async fn suite(State(state): Shared, Path(slug): Path<String>) -> Result<Json<SuiteView>, HttpError> {
+    let s = find_suite(&state, &slug).await?;
+    let mut conn = state.pool.acquire().await?;
+    let datasets = db::datasets_of_suite(&mut conn, s.id).await?;
+    Ok(Json(SuiteView::new(&s, &datasets)))
+}
+
+async fn dataset(State(state): Shared, Path(slug): Path<String>) -> Result<Json<DatasetView>, HttpError> {
+    let (d, s) = find_dataset(&state, &slug).await?;
+    Ok(Json(DatasetView::new(&d, &s.slug)))
+}
+
+fn g2o_download(name: &str, bytes: Vec<u8>) -> Response {
+    (
+        [
+            (header::CONTENT_TYPE, "text/plain; charset=utf-8".to_owned()),
+            (header::CONTENT_DISPOSITION, format!("attachment; filename=\"{name}\"")),
+        ],
+        bytes,
+    )
+        .into_response()
+}
+
+async fn problem(State(state): Shared, Path(slug): Path<String>) -> Result<Response, HttpError> {
+    let (d, _) = find_dataset(&state, &slug).await?;
+    let bytes = tokio::fs::read(state.paths.problem(&d.problem_file))
+        .await
+        .map_err(|e| HttpError::internal(format!("reading problem {}: {e}", d.slug)))?;
+    Ok(g2o_download(&format!("{}.g2o", d.slug), bytes))
+}
+
+async fn truth_file(State(state): Shared, Path(slug): Path<String>) -> Result<Response, HttpError> {
+    let (d, _) = find_dataset(&state, &slug).await?;
+    if !(d.training && d.has_truth) {
+        return Err(HttpError::not_found(format!(
+            "dataset '{slug}' does not publish its ground truth (only training datasets do)"
+        )));
+    }
+    let bytes = tokio::fs::read(truth::path(&state.paths, &d.slug, Hidden::Truth))
+        .await
+        .map_err(|e| HttpError::internal(format!("reading a training truth: {}", e.kind())))?;
+    Ok(g2o_download(&format!("{}.truth.g2o", d.slug), bytes))
+}
+
+#[derive(Debug, Deserialize)]
+pub struct BoardQuery {
+    pub metric: Option<String>,
+    pub format: Option<String>,
+}
+
+/// The leaderboard as JSON.
+pub fn board_json(suite: &Suite, board: &Leaderboard) -> Value {
+    let rows: Vec<Value> = board
+        .rows
+        .iter()
+        .map(|r| {
+            let values: serde_json::Map<String, Value> = r
+                .values
+                .iter()
+                .map(|(slug, cell)| (slug.clone(), json!({ "value": cell.value, "rank": cell.rank })))
+                .collect();
+            json!({
+                "rank": r.rank,
+                "method": r.method,
+                "submission_id": r.submission_id,
+                "baseline": r.baseline,
+                "ground_truth": r.ground_truth,
+                "average_rank": r.average_rank,
+                "values": values,
+            })
+        })
+        .collect();
+    json!({
+        "suite": suite.slug,
+        "metric": board.metric.key,
+        "metric_label": board.metric.label,
+        "lower_is_better": board.metric.lower_is_better,
+        "datasets": board.columns,
+        "rows": rows,
+    })
+}
+
+async fn leaderboard(
+    State(state): Shared,
+    Path(slug): Path<String>,
+    Query(q): Query<BoardQuery>,
+) -> Result<Response, HttpError> {
+    let suite = find_suite(&state, &slug).await?;
+    let metric = pick_metric(q.metric.as_deref())?;
+    let board = load_leaderboard(&state.pool, &suite, metric).await?;
+    match q.format.as_deref() {
+        None | Some("json") => Ok(Json(board_json(&suite, &board)).into_response()),
+        Some("csv") => Ok((
+            [
+                (header::CONTENT_TYPE, "text/csv; charset=utf-8".to_owned()),
+                (header::CONTENT_DISPOSITION, format!("attachment; filename=\"{}-{}.csv\"", suite.slug, metric.key)),
+            ],
+            leaderboard::to_csv(&board),
+        )
+            .into_response()),
+        Some(other) => Err(HttpError::new(StatusCode::BAD_REQUEST, format!("unknown format '{other}' (json or csv)"))),
+    }
+}
+
+async fn create_submission(State(state): Shared, headers: HeaderMap, mp: Multipart) -> Result<Response, HttpError> {
+    let form = read_submission_form(mp).await?;
+    let token = bearer(&headers).map(str::to_owned).or_else(|| form.token.clone());
+    let id = submit(&state, token.as_deref(), form).await?;
+    let url = format!("/api/v1/submissions/{id}");
+    Ok((StatusCode::ACCEPTED, [(header::LOCATION, url.clone())], Json(json!({ "id": id, "status_url": url })))
+        .into_response())
+}
+
+/// A submission's status and per-dataset scores.
+pub async fn submission_json(state: &AppState, id: i64) -> Result<Value, HttpError> {
+    let mut conn = state.pool.acquire().await?;
+    let s = db::submission(&mut conn, id)
+        .await?
+        .ok_or_else(|| HttpError::not_found(format!("there is no submission {id}")))?;
+    let suite = db::suite_by_id(&mut conn, s.suite_id).await?;
+    let datasets = db::datasets_of_suite(&mut conn, s.suite_id).await?;
+    let evaluations = db::evaluations_of_submission(&mut conn, id).await?;
+    let results: Vec<Value> = evaluations
+        .iter()
+        .map(|e| {
+            let mut m = match serde_json::from_str(&e.scores) {
+                Ok(Value::Object(m)) => m,
+                _ => serde_json::Map::new(),
+            };
+            let slug = datasets.iter().find(|d| d.id == e.dataset_id).map(|d| d.slug.clone()).unwrap_or_default();
+            let mut out = serde_json::Map::new();
+            out.insert("dataset".into(), slug.into());
+            out.insert("solved".into(), json!(e.solved));
+            out.insert("seconds".into(), json!(e.seconds));
+            out.append(&mut m);
+            Value::Object(out)
+        })
+        .collect();
+    Ok(json!({
+        "id": s.id,
+        "suite": suite.slug,
+        "method": s.method,
+        "baseline": s.baseline.is_some(),
+        "description": s.description,
+        "paper_url": s.paper_url,
+        "code_url": s.code_url,
+        "status": s.status,
+        "error": s.error,
+        "created_at": s.created_at,
+        "finished_at": s.finished_at,
+        "results": results,
+    }))
+}
+
+async fn submission(State(state): Shared, Path(id): Path<String>) -> Result<Json<Value>, HttpError> {
+    let id: i64 = id.parse().map_err(|_| HttpError::not_found(format!("there is no submission '{id}'")))?;
+    Ok(Json(submission_json(&state, id).await?))
+}

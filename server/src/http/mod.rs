@@ -1,0 +1,236 @@
+//! The HTTP server: the REST API under /api/v1 and the web pages, over one
+//! shared state. Handlers are thin: they read the database, hand uploads to
+//! `submission::accept`, and never run a solver.
+
+pub mod api;
+pub mod web;
+
+use std::collections::HashMap;
+use std::path::Path;
+use std::sync::Arc;
+
+use axum::Router;
+use axum::extract::DefaultBodyLimit;
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
+use sqlx::SqlitePool;
+use tokio::sync::Notify;
+use tower_http::services::ServeDir;
+
+use crate::config::Paths;
+use crate::db;
+use crate::leaderboard::{self, Column, Entry, Leaderboard, Metric, Score};
+use crate::submission::{Intake, Refusal};
+
+/// What every handler shares.
+#[derive(Debug)]
+pub struct AppState {
+    pub pool: SqlitePool,
+    pub paths: Paths,
+    pub intake: Arc<Intake>,
+    /// Wakes this process's worker when a submission is queued.
+    pub wake: Arc<Notify>,
+}
+
+/// The largest request body accepted (a submission's archive).
+pub const DEFAULT_MAX_BODY: usize = 256 << 20;
+
+/// The whole application. `static_dir` is the only folder served as files.
+pub fn router(state: Arc<AppState>, static_dir: &Path, max_body: usize) -> Router {
+    Router::new()
+        .merge(api::routes())
+        .merge(web::routes())
+        .nest_service("/static", ServeDir::new(static_dir))
+        .layer(DefaultBodyLimit::max(max_body))
+        .with_state(state)
+}
+
+/// An error as a client sees it: a status and a message. Internal errors are
+/// logged in full and shown only as "internal error".
+#[derive(Debug)]
+pub struct HttpError {
+    pub status: StatusCode,
+    pub message: String,
+}
+
+impl HttpError {
+    pub fn new(status: StatusCode, message: impl Into<String>) -> Self {
+        HttpError { status, message: message.into() }
+    }
+
+    pub fn not_found(message: impl Into<String>) -> Self {
+        HttpError::new(StatusCode::NOT_FOUND, message)
+    }
+
+    pub fn internal(detail: impl std::fmt::Display) -> Self {
+        tracing::error!("internal error: {detail}");
+        HttpError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal server error")
+    }
+}
+
+impl From<sqlx::Error> for HttpError {
+    fn from(e: sqlx::Error) -> Self {
+        HttpError::internal(format!("database: {e}"))
+    }
+}
+
+impl From<Refusal> for HttpError {
+    fn from(r: Refusal) -> Self {
+        match r {
+            Refusal::BadRequest(m) => HttpError::new(StatusCode::BAD_REQUEST, m),
+            Refusal::Unprocessable(m) => HttpError::new(StatusCode::UNPROCESSABLE_ENTITY, m),
+            Refusal::Internal(m) => HttpError::internal(m),
+        }
+    }
+}
+
+impl IntoResponse for HttpError {
+    fn into_response(self) -> Response {
+        (self.status, axum::Json(serde_json::json!({ "error": self.message }))).into_response()
+    }
+}
+
+/// The metric named in a query, or the default; an unknown name is a 400 listing the known ones.
+pub fn pick_metric(key: Option<&str>) -> Result<&'static Metric, HttpError> {
+    match key {
+        None | Some("") => Ok(leaderboard::default_metric()),
+        Some(k) => leaderboard::metric(k).ok_or_else(|| {
+            let known: Vec<&str> = leaderboard::METRICS.iter().map(|m| m.key).collect();
+            HttpError::new(StatusCode::BAD_REQUEST, format!("unknown metric '{k}' (known: {})", known.join(", ")))
+        }),
+    }
+}
+
+/// A suite's leaderboard from the database.
+pub async fn load_leaderboard(
+    pool: &SqlitePool,
+    suite: &db::Suite,
+    metric: &'static Metric,
+) -> Result<Leaderboard, sqlx::Error> {
+    let mut conn = pool.acquire().await?;
+    let datasets = db::datasets_of_suite(&mut conn, suite.id).await?;
+    let submissions = db::ranked_submissions(&mut conn, suite.id).await?;
+    let evaluations = db::evaluations_of_suite(&mut conn, suite.id).await?;
+    let columns: Vec<Column> = datasets
+        .iter()
+        .map(|d| Column {
+            dataset_id: d.id,
+            slug: d.slug.clone(),
+            chi2_truth: d.chi2_truth,
+            chi2_optimum: d.chi2_optimum,
+        })
+        .collect();
+    let mut scores: HashMap<i64, HashMap<i64, Score>> = HashMap::new();
+    for e in evaluations {
+        let Ok(serde_json::Value::Object(map)) = serde_json::from_str(&e.scores) else { continue };
+        scores
+            .entry(e.submission_id)
+            .or_default()
+            .insert(e.dataset_id, Score { scores: map, solved: e.solved, seconds: e.seconds });
+    }
+    let entries: Vec<Entry> = submissions
+        .into_iter()
+        .filter_map(|s| {
+            let sc = scores.remove(&s.id)?;
+            Some(Entry { submission_id: s.id, method: s.method, baseline: s.baseline.is_some(), scores: sc })
+        })
+        .collect();
+    Ok(leaderboard::rank(metric, &columns, &entries))
+}
+
+/// The token of an `Authorization: Bearer` header.
+pub fn bearer(headers: &axum::http::HeaderMap) -> Option<&str> {
+    headers.get(axum::http::header::AUTHORIZATION)?.to_str().ok()?.strip_prefix("Bearer ").map(str::trim)
+}
+
+/// Reads a submission's multipart body: "meta" (JSON) and "archive", or, from
+/// the web form, the metadata as separate fields and a "token" field.
+#[derive(Debug)]
+pub struct SubmissionForm {
+    pub meta: Option<Vec<u8>>,
+    pub fields: serde_json::Map<String, serde_json::Value>,
+    pub archive: Option<Vec<u8>>,
+    pub token: Option<String>,
+}
+
+/// The form fields that become metadata keys.
+const META_FIELDS: &[&str] =
+    &["suite", "method", "description", "paper_url", "code_url", "hardware", "parameters", "reference_seconds"];
+
+pub async fn read_submission_form(mut mp: axum::extract::Multipart) -> Result<SubmissionForm, HttpError> {
+    let bad = |e: axum::extract::multipart::MultipartError| {
+        HttpError::new(e.status(), format!("the multipart body could not be read: {}", e.body_text()))
+    };
+    let mut form = SubmissionForm { meta: None, fields: serde_json::Map::new(), archive: None, token: None };
+    while let Some(field) = mp.next_field().await.map_err(bad)? {
+        let name = field.name().unwrap_or_default().to_owned();
+        match name.as_str() {
+            "meta" => form.meta = Some(field.bytes().await.map_err(bad)?.to_vec()),
+            "archive" => form.archive = Some(field.bytes().await.map_err(bad)?.to_vec()),
+            "token" => form.token = Some(field.text().await.map_err(bad)?),
+            n if META_FIELDS.contains(&n) => {
+                let text = field.text().await.map_err(bad)?;
+                if text.trim().is_empty() {
+                    continue;
+                }
+                let value = if n == "reference_seconds" {
+                    match text.trim().parse::<f64>() {
+                        Ok(v) => serde_json::json!(v),
+                        Err(_) => {
+                            return Err(HttpError::new(
+                                StatusCode::UNPROCESSABLE_ENTITY,
+                                format!("reference_seconds: expected a number of seconds, got '{text}'"),
+                            ));
+                        }
+                    }
+                } else {
+                    serde_json::Value::String(text)
+                };
+                form.fields.insert(n.to_owned(), value);
+            }
+            other => {
+                return Err(HttpError::new(
+                    StatusCode::BAD_REQUEST,
+                    format!("unexpected multipart part '{other}' (expected \"meta\" and \"archive\")"),
+                ));
+            }
+        }
+    }
+    Ok(form)
+}
+
+impl SubmissionForm {
+    /// The metadata JSON: the "meta" part, or the form's fields.
+    pub fn meta_json(&self) -> Result<Vec<u8>, HttpError> {
+        match &self.meta {
+            Some(m) => Ok(m.clone()),
+            None if !self.fields.is_empty() => {
+                Ok(serde_json::Value::Object(self.fields.clone()).to_string().into_bytes())
+            }
+            None => {
+                Err(HttpError::new(StatusCode::BAD_REQUEST, "the \"meta\" part (submission metadata JSON) is missing"))
+            }
+        }
+    }
+}
+
+/// Checks the token and accepts the submission; returns its id.
+pub async fn submit(state: &AppState, token: Option<&str>, form: SubmissionForm) -> Result<i64, HttpError> {
+    let Some(token) = token.filter(|t| !t.trim().is_empty()) else {
+        return Err(HttpError::new(StatusCode::UNAUTHORIZED, "an API token is required (Authorization: Bearer TOKEN)"));
+    };
+    let Some(token_id) = crate::tokens::verify(&state.pool, token).await? else {
+        return Err(HttpError::new(StatusCode::UNAUTHORIZED, "the API token is not valid"));
+    };
+    let meta = form.meta_json()?;
+    let Some(archive) = form.archive else {
+        return Err(HttpError::new(
+            StatusCode::BAD_REQUEST,
+            "the \"archive\" part (zip, tar.gz or one g2o file) is missing",
+        ));
+    };
+    let id = crate::submission::accept(state.intake.clone(), token_id, &meta, archive).await?;
+    state.wake.notify_one();
+    tracing::info!(submission = id, "submission queued");
+    Ok(id)
+}

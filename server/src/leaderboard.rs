@@ -1,0 +1,378 @@
+//! The Middlebury-style ranking: one column per dataset, each row ranked per
+//! column, rows ordered by their average rank. Pure: rows and metric in,
+//! table out.
+//!
+//! Ranks are competition ranks (equal values share a rank, the next rank skips:
+//! 1, 2, 2, 4). A row without a value in a column (a submission made before
+//! the dataset joined the suite) ranks below every row that has one. Columns
+//! where the metric is undefined for every row (MSE on a dataset without
+//! ground truth) are not ranked. The ground-truth row is shown as the
+//! reference line, not ranked.
+
+use std::collections::HashMap;
+
+use serde::Serialize;
+
+/// A leaderboard metric: where its value comes from and which way is better.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Metric {
+    pub key: &'static str,
+    pub label: &'static str,
+    pub lower_is_better: bool,
+    pub explanation: &'static str,
+}
+
+/// Every metric the leaderboard can rank by; the first is the default.
+pub const METRICS: &[Metric] = &[
+    Metric {
+        key: "chi2",
+        label: "chi2",
+        lower_is_better: true,
+        explanation: "sum of e^T Omega e over the problem's edges",
+    },
+    Metric {
+        key: "chi2_ratio",
+        label: "chi2 / chi2_truth",
+        lower_is_better: true,
+        explanation: "below 1 means the method fit the noise (overfitting)",
+    },
+    Metric {
+        key: "chi2_ratio_optimum",
+        label: "chi2 / chi2_optimum",
+        lower_is_better: true,
+        explanation: "1 is the best minimum the server's solvers found",
+    },
+    Metric {
+        key: "mse_xy",
+        label: "MSE xy (m^2)",
+        lower_is_better: true,
+        explanation: "mean squared position error against the ground truth, after rigid alignment",
+    },
+    Metric {
+        key: "mse_theta",
+        label: "MSE theta (rad^2)",
+        lower_is_better: true,
+        explanation: "mean squared rotation error against the ground truth, after rigid alignment",
+    },
+    Metric {
+        key: "rmse_xy",
+        label: "RMSE xy (m)",
+        lower_is_better: true,
+        explanation: "sqrt(MSE xy): evo's APE translation RMSE",
+    },
+    Metric {
+        key: "rmse_theta",
+        label: "RMSE theta (rad)",
+        lower_is_better: true,
+        explanation: "sqrt(MSE theta): evo's APE rotation-angle RMSE",
+    },
+    Metric {
+        key: "mse_xy_optimum",
+        label: "MSE xy vs optimum (m^2)",
+        lower_is_better: true,
+        explanation: "mean squared position error against the optimum",
+    },
+    Metric {
+        key: "mse_theta_optimum",
+        label: "MSE theta vs optimum (rad^2)",
+        lower_is_better: true,
+        explanation: "mean squared rotation error against the optimum",
+    },
+    Metric {
+        key: "solved",
+        label: "solved",
+        lower_is_better: false,
+        explanation: "1 when chi2 <= (1 + eps) chi2_optimum",
+    },
+    Metric {
+        key: "seconds",
+        label: "seconds",
+        lower_is_better: true,
+        explanation: "wall seconds reported by the submitter",
+    },
+];
+
+pub fn metric(key: &str) -> Option<&'static Metric> {
+    METRICS.iter().find(|m| m.key == key)
+}
+
+pub fn default_metric() -> &'static Metric {
+    &METRICS[0]
+}
+
+/// One dataset column.
+#[derive(Debug, Clone)]
+pub struct Column {
+    pub dataset_id: i64,
+    pub slug: String,
+    pub chi2_truth: Option<f64>,
+    pub chi2_optimum: Option<f64>,
+}
+
+/// One scored posterior: the stored evaluation.
+#[derive(Debug, Clone)]
+pub struct Score {
+    /// The Evaluation's JSON object.
+    pub scores: serde_json::Map<String, serde_json::Value>,
+    pub solved: Option<bool>,
+    pub seconds: Option<f64>,
+}
+
+impl Score {
+    fn value(&self, metric: &Metric) -> Option<f64> {
+        let v = match metric.key {
+            "solved" => self.solved.map(|s| if s { 1.0 } else { 0.0 }),
+            "seconds" => self.seconds,
+            key => self.scores.get(key).and_then(serde_json::Value::as_f64),
+        };
+        v.filter(|v| v.is_finite())
+    }
+}
+
+/// One submission with its scores by dataset id.
+#[derive(Debug, Clone)]
+pub struct Entry {
+    pub submission_id: i64,
+    pub method: String,
+    pub baseline: bool,
+    pub scores: HashMap<i64, Score>,
+}
+
+/// A ranked value.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Cell {
+    pub value: Option<f64>,
+    pub rank: Option<usize>,
+}
+
+/// One leaderboard row.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Row {
+    /// `None` for the ground-truth row.
+    pub rank: Option<usize>,
+    pub method: String,
+    pub submission_id: Option<i64>,
+    pub baseline: bool,
+    pub ground_truth: bool,
+    pub average_rank: Option<f64>,
+    /// By dataset slug, in column order.
+    pub values: Vec<(String, Cell)>,
+}
+
+/// The ranked table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Leaderboard {
+    pub metric: &'static Metric,
+    pub columns: Vec<String>,
+    pub rows: Vec<Row>,
+}
+
+/// The ground truth's own value of a metric, where it is known without
+/// revealing anything hidden beyond the public chi2_truth.
+fn truth_value(metric: &Metric, c: &Column) -> Option<f64> {
+    let truth = c.chi2_truth?;
+    match metric.key {
+        "chi2" => Some(truth),
+        "chi2_ratio" => Some(1.0),
+        "chi2_ratio_optimum" => c.chi2_optimum.map(|o| truth / o),
+        "mse_xy" | "mse_theta" | "rmse_xy" | "rmse_theta" => Some(0.0),
+        _ => None,
+    }
+}
+
+/// Values this close (relative) are equal: they differ by rounding, not by
+/// the method (two solvers at the same minimum agree to about 1e-15, and the
+/// scores themselves are trusted to about 1e-9 against g2o and evo).
+pub const TIE_TOLERANCE: f64 = 1e-9;
+
+fn same(a: f64, b: f64) -> bool {
+    (a - b).abs() <= TIE_TOLERANCE * a.abs().max(b.abs())
+}
+
+/// Competition ranks of `values` (None ranks last, with no rank of its own).
+fn ranks(values: &[Option<f64>], lower_is_better: bool) -> Vec<Option<usize>> {
+    let present: Vec<f64> = values.iter().flatten().copied().collect();
+    values
+        .iter()
+        .map(|v| {
+            let v = (*v)?;
+            let better =
+                present.iter().filter(|&&o| !same(o, v) && if lower_is_better { o < v } else { o > v }).count();
+            Some(better + 1)
+        })
+        .collect()
+}
+
+/// Ranks `entries` on `columns` by `metric`.
+pub fn rank(metric: &'static Metric, columns: &[Column], entries: &[Entry]) -> Leaderboard {
+    let n = entries.len();
+    let mut cells: Vec<Vec<Cell>> = vec![Vec::with_capacity(columns.len()); n];
+    let mut rank_sums = vec![0.0; n];
+    let mut ranked_columns = 0usize;
+    for c in columns {
+        let values: Vec<Option<f64>> =
+            entries.iter().map(|e| e.scores.get(&c.dataset_id).and_then(|s| s.value(metric))).collect();
+        let present = values.iter().flatten().count();
+        let rs = ranks(&values, metric.lower_is_better);
+        if present > 0 {
+            ranked_columns += 1;
+        }
+        for (i, (v, r)) in values.iter().zip(&rs).enumerate() {
+            if present > 0 {
+                // A missing value ranks after every present one.
+                rank_sums[i] += r.unwrap_or(present + 1) as f64;
+            }
+            cells[i].push(Cell { value: *v, rank: *r });
+        }
+    }
+    let average: Vec<Option<f64>> =
+        rank_sums.iter().map(|&s| (ranked_columns > 0).then(|| s / ranked_columns as f64)).collect();
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&a, &b| {
+        let (x, y) = (average[a].unwrap_or(f64::INFINITY), average[b].unwrap_or(f64::INFINITY));
+        x.total_cmp(&y).then(entries[a].submission_id.cmp(&entries[b].submission_id))
+    });
+    let overall = ranks(&average, true);
+    let mut rows: Vec<Row> = order
+        .into_iter()
+        .map(|i| Row {
+            rank: overall[i],
+            method: entries[i].method.clone(),
+            submission_id: Some(entries[i].submission_id),
+            baseline: entries[i].baseline,
+            ground_truth: false,
+            average_rank: average[i],
+            values: columns.iter().map(|c| c.slug.clone()).zip(cells[i].iter().copied()).collect(),
+        })
+        .collect();
+    if columns.iter().any(|c| c.chi2_truth.is_some()) {
+        let values =
+            columns.iter().map(|c| (c.slug.clone(), Cell { value: truth_value(metric, c), rank: None })).collect();
+        let truth = Row {
+            rank: None,
+            method: "Ground truth (reference)".into(),
+            submission_id: None,
+            baseline: false,
+            ground_truth: true,
+            average_rank: None,
+            values,
+        };
+        rows.push(truth);
+    }
+    Leaderboard { metric, columns: columns.iter().map(|c| c.slug.clone()).collect(), rows }
+}
+
+/// The leaderboard as CSV: rank, method, submission_id, baseline,
+/// ground_truth, average_rank, then each dataset's value and rank.
+pub fn to_csv(board: &Leaderboard) -> String {
+    fn field(s: &str) -> String {
+        if s.contains([',', '"', '\n', '\r']) { format!("\"{}\"", s.replace('"', "\"\"")) } else { s.to_owned() }
+    }
+    fn opt<T: ToString>(v: Option<T>) -> String {
+        v.map(|v| v.to_string()).unwrap_or_default()
+    }
+    let mut out = String::from("rank,method,submission_id,baseline,ground_truth,average_rank");
+    for c in &board.columns {
+        out.push_str(&format!(",{},{}", field(c), field(&format!("{c}_rank"))));
+    }
+    out.push('\n');
+    for r in &board.rows {
+        out.push_str(&format!(
+            "{},{},{},{},{},{}",
+            opt(r.rank),
+            field(&r.method),
+            opt(r.submission_id),
+            r.baseline,
+            r.ground_truth,
+            opt(r.average_rank)
+        ));
+        for (_, cell) in &r.values {
+            out.push_str(&format!(",{},{}", opt(cell.value), opt(cell.rank)));
+        }
+        out.push('\n');
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn col(id: i64, truth: Option<f64>) -> Column {
+        Column { dataset_id: id, slug: format!("d{id}"), chi2_truth: truth, chi2_optimum: Some(1.0) }
+    }
+
+    fn entry(id: i64, chi2: &[(i64, f64)]) -> Entry {
+        let scores = chi2
+            .iter()
+            .map(|&(d, c)| {
+                let mut m = serde_json::Map::new();
+                m.insert("chi2".into(), c.into());
+                (d, Score { scores: m, solved: Some(c < 2.0), seconds: None })
+            })
+            .collect();
+        Entry { submission_id: id, method: format!("m{id}"), baseline: id > 100, scores }
+    }
+
+    #[test]
+    fn ranks_per_column_and_by_average() {
+        let cols = [col(1, Some(5.0)), col(2, None)];
+        let entries =
+            [entry(1, &[(1, 3.0), (2, 9.0)]), entry(2, &[(1, 1.0), (2, 9.0)]), entry(3, &[(1, 2.0), (2, 4.0)])];
+        let b = rank(default_metric(), &cols, &entries);
+        let ids: Vec<_> = b.rows.iter().map(|r| r.submission_id).collect();
+        // averages: m1 (3 + 2) / 2 = 2.5, m2 (1 + 2) / 2 = 1.5, m3 (2 + 1) / 2 = 1.5
+        assert_eq!(ids, [Some(2), Some(3), Some(1), None]);
+        assert_eq!(b.rows[0].rank, Some(1));
+        assert_eq!(b.rows[1].rank, Some(1));
+        assert_eq!(b.rows[2].rank, Some(3));
+        assert_eq!(b.rows[0].values[1].1, Cell { value: Some(9.0), rank: Some(2) });
+        assert_eq!(b.rows[2].values[1].1.rank, Some(2), "ties share a rank");
+        let truth = &b.rows[3];
+        assert!(truth.ground_truth && truth.rank.is_none());
+        assert_eq!(truth.values[0].1.value, Some(5.0));
+        assert_eq!(truth.values[1].1.value, None);
+    }
+
+    #[test]
+    fn values_equal_to_rounding_share_a_rank() {
+        let cols = [col(1, None)];
+        let entries =
+            [entry(1, &[(1, 9035.64931507507)]), entry(2, &[(1, 9035.64931507506)]), entry(3, &[(1, 9036.0)])];
+        let b = rank(default_metric(), &cols, &entries);
+        let r: Vec<_> = b.rows.iter().map(|r| (r.submission_id, r.rank)).collect();
+        assert_eq!(r, [(Some(1), Some(1)), (Some(2), Some(1)), (Some(3), Some(3))]);
+    }
+
+    #[test]
+    fn higher_is_better_for_solved_and_missing_values_rank_last() {
+        let cols = [col(1, None), col(2, None)];
+        let entries = [entry(1, &[(1, 1.0), (2, 3.0)]), entry(2, &[(1, 3.0)])];
+        let b = rank(metric("solved").unwrap(), &cols, &entries);
+        assert_eq!(b.rows[0].submission_id, Some(1));
+        assert_eq!(b.rows[0].values[0].1, Cell { value: Some(1.0), rank: Some(1) });
+        assert_eq!(b.rows[1].values[1].1, Cell { value: None, rank: None });
+        // m2: rank 2 on d1, missing on d2 (ranks after the one present value: 2).
+        assert_eq!(b.rows[1].average_rank, Some(2.0));
+        assert!(!b.rows.iter().any(|r| r.ground_truth), "no truth, no truth row");
+    }
+
+    #[test]
+    fn undefined_columns_are_not_ranked() {
+        let cols = [col(1, None)];
+        let b = rank(metric("mse_xy").unwrap(), &cols, &[entry(1, &[(1, 1.0)])]);
+        assert_eq!(b.rows[0].average_rank, None);
+        assert_eq!(b.rows[0].values[0].1, Cell { value: None, rank: None });
+    }
+
+    #[test]
+    fn csv_quotes_what_needs_it() {
+        let mut e = entry(1, &[(1, 1.5)]);
+        e.method = "a, \"b\"".into();
+        let csv = to_csv(&rank(default_metric(), &[col(1, Some(2.0))], &[e]));
+        let lines: Vec<&str> = csv.lines().collect();
+        assert_eq!(lines[0], "rank,method,submission_id,baseline,ground_truth,average_rank,d1,d1_rank");
+        assert_eq!(lines[1], "1,\"a, \"\"b\"\"\",1,false,false,1,1.5,1");
+        assert_eq!(lines[2], ",Ground truth (reference),,false,true,,2,");
+    }
+}

@@ -1,0 +1,25 @@
+//! The `mapbench` binary's code: the command line, the HTTP server (axum),
+//! the database (sqlx on SQLite), the worker, and the views. The scores
+//! themselves all come from `mapbench-evaluator`.
+
+#![cfg_attr(test, allow(clippy::panic, clippy::unwrap_used))]
+
+pub mod archive;
+pub mod cli;
+pub mod config;
+pub mod db;
+mod files;
+mod generate_cmd;
+pub mod http;
+pub mod import;
+pub mod leaderboard;
+pub mod queue;
+pub mod scoring;
+pub mod serve;
+mod server_cmd;
+mod study_cmd;
+pub mod submission;
+pub mod suites;
+pub mod tokens;
+pub mod truth;
+pub mod worker;

@@ -1,0 +1,220 @@
+//! The work queue, kept behind these few functions so that another backend
+//! (Postgres with FOR UPDATE SKIP LOCKED) could serve many worker machines.
+//!
+//! A job is a row. It is enqueued in the transaction that creates its subject,
+//! claimed with one UPDATE ... RETURNING that sets a lease, and completed in
+//! the transaction that stores its results, which checks that the lease is
+//! still this worker's: a worker that lost its lease (it stalled past the
+//! expiry and another claimed the job) commits nothing. A job whose lease
+//! expired (its worker crashed) is claimable again; attempts are counted.
+
+use std::time::Duration;
+
+use sqlx::{SqliteConnection, SqlitePool};
+
+use crate::db::now_ms;
+
+/// What a job does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JobKind {
+    /// Compute a dataset's optimum and score the baselines on it.
+    PrepareDataset(i64),
+    /// Score a submission's posteriors.
+    ScoreSubmission(i64),
+}
+
+/// A claimed job.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Claim {
+    pub job_id: i64,
+    pub kind: JobKind,
+    /// 1 on the first claim.
+    pub attempts: i64,
+    /// This claim's lease: completion must present it.
+    pub lease: String,
+}
+
+/// After this many claims a job that never completed (it crashed its worker
+/// every time) is failed instead of claimed again.
+pub const MAX_ATTEMPTS: i64 = 3;
+
+pub async fn enqueue(db: &mut SqliteConnection, kind: JobKind) -> Result<i64, sqlx::Error> {
+    let (name, dataset, submission) = match kind {
+        JobKind::PrepareDataset(d) => ("prepare_dataset", Some(d), None),
+        JobKind::ScoreSubmission(s) => ("score_submission", None, Some(s)),
+    };
+    let now = now_ms();
+    sqlx::query_scalar(
+        "INSERT INTO jobs (kind, dataset_id, submission_id, run_after, created_at) VALUES (?, ?, ?, ?, ?) RETURNING id",
+    )
+    .bind(name)
+    .bind(dataset)
+    .bind(submission)
+    .bind(now)
+    .bind(now)
+    .fetch_one(db)
+    .await
+}
+
+/// A fresh lease name: the worker's name and 64 random bits.
+fn lease_name(worker: &str) -> String {
+    let nonce = getrandom::u64().unwrap_or_else(|_| now_ms().unsigned_abs());
+    format!("{worker}/{nonce:016x}")
+}
+
+#[derive(sqlx::FromRow)]
+struct ClaimRow {
+    id: i64,
+    kind: String,
+    dataset_id: Option<i64>,
+    submission_id: Option<i64>,
+    attempts: i64,
+}
+
+fn to_claim(row: ClaimRow, lease: String) -> Option<Claim> {
+    let kind = match (row.kind.as_str(), row.dataset_id, row.submission_id) {
+        ("prepare_dataset", Some(d), _) => JobKind::PrepareDataset(d),
+        ("score_submission", _, Some(s)) => JobKind::ScoreSubmission(s),
+        _ => return None,
+    };
+    Some(Claim { job_id: row.id, kind, attempts: row.attempts, lease })
+}
+
+/// The claimable jobs: queued and due, or running with an expired lease.
+/// Datasets are prepared first; a submission is scored only once every
+/// dataset of its suite is ready (its optimum is known).
+const CLAIMABLE: &str =
+    "((j.state = 'queued' AND j.run_after <= ?1) OR (j.state = 'running' AND j.lease_expires_at < ?1))
+     AND NOT (j.kind = 'score_submission' AND EXISTS (
+         SELECT 1 FROM submissions s JOIN datasets d ON d.suite_id = s.suite_id
+         WHERE s.id = j.submission_id AND d.ready_at IS NULL))";
+
+/// Claims the next job, if any, for `lease_for`.
+pub async fn claim(db: &SqlitePool, worker: &str, lease_for: Duration) -> Result<Option<Claim>, sqlx::Error> {
+    claim_where(db, worker, lease_for, None).await
+}
+
+/// Claims one particular job, if it is claimable (the import command prepares its own dataset).
+pub async fn claim_job(
+    db: &SqlitePool,
+    worker: &str,
+    lease_for: Duration,
+    job_id: i64,
+) -> Result<Option<Claim>, sqlx::Error> {
+    claim_where(db, worker, lease_for, Some(job_id)).await
+}
+
+async fn claim_where(
+    db: &SqlitePool,
+    worker: &str,
+    lease_for: Duration,
+    job_id: Option<i64>,
+) -> Result<Option<Claim>, sqlx::Error> {
+    let lease = lease_name(worker);
+    let now = now_ms();
+    let sql = format!(
+        "UPDATE jobs SET state = 'running', attempts = attempts + 1, lease_owner = ?2, lease_expires_at = ?3
+         WHERE id = (SELECT j.id FROM jobs j WHERE {CLAIMABLE} AND (?4 IS NULL OR j.id = ?4)
+                     ORDER BY j.kind = 'score_submission', j.id LIMIT 1)
+         RETURNING id, kind, dataset_id, submission_id, attempts"
+    );
+    let row: Option<ClaimRow> = sqlx::query_as(sqlx::AssertSqlSafe(sql))
+        .bind(now)
+        .bind(&lease)
+        .bind(now + lease_for.as_millis() as i64)
+        .bind(job_id)
+        .fetch_optional(db)
+        .await?;
+    Ok(row.and_then(|r| to_claim(r, lease)))
+}
+
+/// Extends a lease; `false` when it is no longer this claim's.
+pub async fn renew(db: &SqlitePool, claim: &Claim, lease_for: Duration) -> Result<bool, sqlx::Error> {
+    let r = sqlx::query("UPDATE jobs SET lease_expires_at = ? WHERE id = ? AND lease_owner = ? AND state = 'running'")
+        .bind(now_ms() + lease_for.as_millis() as i64)
+        .bind(claim.job_id)
+        .bind(&claim.lease)
+        .execute(db)
+        .await?;
+    Ok(r.rows_affected() == 1)
+}
+
+/// Ends the job in the caller's transaction, which also holds its results:
+/// `false` (and the caller rolls back) when the lease is no longer this claim's.
+pub async fn complete(db: &mut SqliteConnection, claim: &Claim, state: Ended<'_>) -> Result<bool, sqlx::Error> {
+    let (state, error) = match state {
+        Ended::Done => ("done", None),
+        Ended::Failed(e) => ("failed", Some(e)),
+    };
+    let r = sqlx::query(
+        "UPDATE jobs SET state = ?, last_error = coalesce(?, last_error), finished_at = ?, lease_owner = NULL,
+             lease_expires_at = NULL
+         WHERE id = ? AND lease_owner = ? AND state = 'running'",
+    )
+    .bind(state)
+    .bind(error)
+    .bind(now_ms())
+    .bind(claim.job_id)
+    .bind(&claim.lease)
+    .execute(db)
+    .await?;
+    Ok(r.rows_affected() == 1)
+}
+
+/// How a job ended.
+#[derive(Debug, Clone, Copy)]
+pub enum Ended<'a> {
+    Done,
+    Failed(&'a str),
+}
+
+/// Gives a job back after a failure that may pass (the server's, not the
+/// input's): queued again after a backoff that doubles with each attempt.
+pub async fn retry_later(db: &SqlitePool, claim: &Claim, error: &str) -> Result<(), sqlx::Error> {
+    let backoff = 1000i64 << claim.attempts.clamp(0, 10);
+    sqlx::query(
+        "UPDATE jobs SET state = 'queued', run_after = ?, last_error = ?, lease_owner = NULL, lease_expires_at = NULL
+         WHERE id = ? AND lease_owner = ? AND state = 'running'",
+    )
+    .bind(now_ms() + backoff)
+    .bind(error)
+    .bind(claim.job_id)
+    .bind(&claim.lease)
+    .execute(db)
+    .await
+    .map(drop)
+}
+
+/// Counts of jobs by state (for tests and the health check).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Counts {
+    pub queued: i64,
+    pub running: i64,
+    pub done: i64,
+    pub failed: i64,
+}
+
+pub async fn counts(db: &SqlitePool) -> Result<Counts, sqlx::Error> {
+    let rows: Vec<(String, i64)> =
+        sqlx::query_as("SELECT state, count(*) FROM jobs GROUP BY state").fetch_all(db).await?;
+    let mut c = Counts::default();
+    for (state, n) in rows {
+        match state.as_str() {
+            "queued" => c.queued = n,
+            "running" => c.running = n,
+            "done" => c.done = n,
+            _ => c.failed = n,
+        }
+    }
+    Ok(c)
+}
+
+/// The job of a dataset's preparation.
+pub async fn prepare_job_state(db: &SqlitePool, dataset_id: i64) -> Result<Option<(i64, String)>, sqlx::Error> {
+    sqlx::query_as(
+        "SELECT id, state FROM jobs WHERE kind = 'prepare_dataset' AND dataset_id = ? ORDER BY id DESC LIMIT 1",
+    )
+    .bind(dataset_id)
+    .fetch_optional(db)
+    .await
+}

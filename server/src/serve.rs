@@ -1,0 +1,143 @@
+//! `mapbench serve` and `mapbench worker`: the long-running processes.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::Context;
+use tokio::sync::{Notify, watch};
+use tracing::info;
+
+use crate::archive::Limits;
+use crate::config::Paths;
+use crate::http::{AppState, router};
+use crate::submission::Intake;
+use crate::worker::Worker;
+
+/// The settings of both processes.
+#[derive(Debug, Clone)]
+pub struct Settings {
+    pub paths: Paths,
+    /// In-process workers (serve) or workers of this process (worker).
+    pub workers: usize,
+    pub lease: Duration,
+    pub poll: Duration,
+    pub solver_time_limit: Option<Duration>,
+}
+
+/// `serve`'s own settings.
+#[derive(Debug, Clone)]
+pub struct ServeSettings {
+    pub addr: SocketAddr,
+    pub static_dir: PathBuf,
+    pub default_suites: bool,
+    pub max_body: usize,
+    pub limits: Limits,
+}
+
+/// Logs to stderr; RUST_LOG overrides the default level (info).
+pub fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,sqlx=warn"));
+    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).try_init();
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {}
+        _ = term => {}
+    }
+    info!("shutting down");
+}
+
+fn spawn_workers(
+    s: &Settings,
+    pool: &sqlx::SqlitePool,
+    wake: &Arc<Notify>,
+    stop: &watch::Receiver<bool>,
+) -> Vec<tokio::task::JoinHandle<()>> {
+    (0..s.workers)
+        .map(|_| {
+            let w = Worker {
+                pool: pool.clone(),
+                paths: s.paths.clone(),
+                name: Worker::default_name(),
+                lease: s.lease,
+                poll: s.poll,
+                wake: wake.clone(),
+                solver_time_limit: s.solver_time_limit,
+            };
+            let stop = stop.clone();
+            tokio::spawn(async move { w.run(stop).await })
+        })
+        .collect()
+}
+
+/// Stops the workers between jobs; a job still running after a grace period
+/// is abandoned (its lease expires and it is claimed again).
+async fn stop_workers(tx: watch::Sender<bool>, handles: Vec<tokio::task::JoinHandle<()>>) {
+    let _ = tx.send(true);
+    for h in handles {
+        if tokio::time::timeout(Duration::from_secs(5), h).await.is_err() {
+            info!("a job is still running: leaving it to its lease");
+        }
+    }
+}
+
+/// Runs the HTTP server and its in-process workers until a shutdown signal.
+pub async fn serve(s: Settings, web: ServeSettings) -> anyhow::Result<()> {
+    s.paths
+        .create()
+        .with_context(|| format!("creating {} and {}", s.paths.data_dir.display(), s.paths.truth_dir.display()))?;
+    let pool = crate::db::open(&s.paths.database()).await.context("opening the database")?;
+    if web.default_suites && crate::suites::create_defaults_if_empty(&pool, &s.paths).await? {
+        info!("default suites created; the worker now computes their optima and baselines");
+    }
+    let wake = Arc::new(Notify::new());
+    let state = Arc::new(AppState {
+        pool: pool.clone(),
+        paths: s.paths.clone(),
+        intake: Arc::new(Intake { pool: pool.clone(), paths: s.paths.clone(), limits: web.limits }),
+        wake: wake.clone(),
+    });
+    let app = router(state, &web.static_dir, web.max_body);
+    let listener = tokio::net::TcpListener::bind(web.addr).await.with_context(|| format!("binding {}", web.addr))?;
+    let addr = listener.local_addr()?;
+    info!("listening on http://{addr}");
+    // Scripts (and the tests) read the address from the first line of stdout.
+    println!("listening on http://{addr}");
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let workers = spawn_workers(&s, &pool, &wake, &stop_rx);
+    axum::serve(listener, app).with_graceful_shutdown(shutdown_signal()).await?;
+    stop_workers(stop_tx, workers).await;
+    pool.close().await;
+    Ok(())
+}
+
+/// Runs workers only, on the same database as a server.
+pub async fn worker(s: Settings) -> anyhow::Result<()> {
+    s.paths.create()?;
+    let pool = crate::db::open(&s.paths.database()).await.context("opening the database")?;
+    let wake = Arc::new(Notify::new());
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let workers = spawn_workers(&s, &pool, &wake, &stop_rx);
+    shutdown_signal().await;
+    stop_workers(stop_tx, workers).await;
+    pool.close().await;
+    Ok(())
+}

@@ -1,0 +1,221 @@
+//! The server's commands: `serve`, `worker`, `dataset import`, `token create`.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use mapbench_evaluator::Format;
+
+use crate::archive::Limits;
+use crate::cli::Failure;
+use crate::config::Paths;
+use crate::serve::{ServeSettings, Settings};
+
+/// Where the database, the problems and the hidden truth live.
+#[derive(Debug, Clone, clap::Args)]
+pub struct Dirs {
+    /// The data dir: the SQLite database (mapbench.db) and the public problem files.
+    #[arg(long, env = "MAPBENCH_DATA_DIR", default_value = "data")]
+    data_dir: PathBuf,
+    /// The truth dir: ground truth and optima. Never served; keep it out of any web root.
+    #[arg(long, env = "MAPBENCH_TRUTH_DIR", default_value = "hidden_truth")]
+    truth_dir: PathBuf,
+}
+
+impl Dirs {
+    fn paths(&self) -> Paths {
+        Paths::new(&self.data_dir, &self.truth_dir)
+    }
+}
+
+/// The worker's knobs (serve runs workers too).
+#[derive(Debug, Clone, clap::Args)]
+pub struct WorkerArgs {
+    #[command(flatten)]
+    dirs: Dirs,
+    /// Jobs run at once in this process.
+    #[arg(long, env = "MAPBENCH_WORKERS", default_value_t = 1)]
+    workers: usize,
+    /// A claimed job is claimed again by another worker this many seconds after its worker last renewed its lease.
+    #[arg(long, env = "MAPBENCH_LEASE_SECONDS", default_value_t = 60.0)]
+    lease_seconds: f64,
+    /// How often an idle worker looks for jobs queued by other processes (seconds).
+    #[arg(long, env = "MAPBENCH_POLL_SECONDS", default_value_t = 1.0)]
+    poll_seconds: f64,
+    /// Each reference solver stops after this many seconds.
+    #[arg(long, env = "MAPBENCH_SOLVER_TIME_LIMIT", default_value_t = 600.0)]
+    solver_time_limit: f64,
+}
+
+fn seconds(what: &str, s: f64) -> Result<Duration, Failure> {
+    Duration::try_from_secs_f64(s)
+        .ok()
+        .filter(|d| !d.is_zero())
+        .ok_or_else(|| Failure::Input(format!("{what}: expected a positive number of seconds, got {s}")))
+}
+
+impl WorkerArgs {
+    fn settings(&self) -> Result<Settings, Failure> {
+        if self.workers == 0 {
+            return Err(Failure::Input("--workers: at least 1".into()));
+        }
+        Ok(Settings {
+            paths: self.dirs.paths(),
+            workers: self.workers,
+            lease: seconds("--lease-seconds", self.lease_seconds)?,
+            poll: seconds("--poll-seconds", self.poll_seconds)?,
+            solver_time_limit: Some(seconds("--solver-time-limit", self.solver_time_limit)?),
+        })
+    }
+}
+
+#[derive(Debug, clap::Args)]
+pub struct ServeArgs {
+    /// Address to listen on (port 0: any free port; the address is printed on stdout).
+    #[arg(long, env = "MAPBENCH_ADDR", default_value = "127.0.0.1:8080")]
+    addr: SocketAddr,
+    /// The folder served under /static (CSS, icons): nothing else is served as files.
+    #[arg(long, env = "MAPBENCH_STATIC_DIR")]
+    static_dir: Option<PathBuf>,
+    /// Do not create the default suites on the first start (for a server that imports its own).
+    #[arg(long, env = "MAPBENCH_NO_DEFAULT_SUITES")]
+    no_default_suites: bool,
+    /// The largest upload accepted, in MiB.
+    #[arg(long, env = "MAPBENCH_MAX_UPLOAD_MB", default_value_t = 256)]
+    max_upload_mb: usize,
+    #[command(flatten)]
+    worker: WorkerArgs,
+}
+
+#[derive(Debug, clap::Subcommand)]
+pub enum DatasetCommand {
+    /// Add a dataset (problem and hidden ground truth) to a suite, and compute its optimum and baselines.
+    Import {
+        /// The suite (created if it does not exist).
+        #[arg(long)]
+        suite: String,
+        /// The suite's display name, when the import creates it.
+        #[arg(long)]
+        suite_name: Option<String>,
+        /// The dataset's slug: its name in URLs and archives (<slug>.g2o).
+        #[arg(long)]
+        slug: String,
+        /// The problem file (g2o, TORO or iSAM); it is served as canonical g2o.
+        #[arg(long)]
+        problem: PathBuf,
+        /// The ground truth (vertex lines with the problem's ids): kept under the truth dir.
+        #[arg(long)]
+        truth: Option<PathBuf>,
+        /// The problem's format, when its tags do not tell.
+        #[arg(long)]
+        format: Option<Format>,
+        /// A training dataset: its ground truth is published too.
+        #[arg(long)]
+        training: bool,
+        /// One line about the dataset, shown on its page.
+        #[arg(long, default_value = "")]
+        description: String,
+        #[command(flatten)]
+        dirs: Dirs,
+    },
+}
+
+#[derive(Debug, clap::Subcommand)]
+pub enum TokenCommand {
+    /// Print a new API token (stored hashed: this is the only time it is shown).
+    Create {
+        /// Who the token is for.
+        #[arg(long)]
+        name: String,
+        #[command(flatten)]
+        dirs: Dirs,
+    },
+}
+
+fn runtime() -> Result<tokio::runtime::Runtime, Failure> {
+    tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| Failure::Internal(format!("starting the async runtime: {e}")))
+}
+
+fn internal(e: anyhow::Error) -> Failure {
+    Failure::Internal(format!("{e:#}"))
+}
+
+/// The static folder: the one given, or the repository's `static/`.
+fn static_dir(given: Option<PathBuf>) -> PathBuf {
+    given.unwrap_or_else(|| {
+        let here = PathBuf::from("static");
+        if here.is_dir() { here } else { PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../static")) }
+    })
+}
+
+pub fn serve(a: ServeArgs) -> Result<(), Failure> {
+    crate::serve::init_logging();
+    let settings = a.worker.settings()?;
+    let web = ServeSettings {
+        addr: a.addr,
+        static_dir: static_dir(a.static_dir),
+        default_suites: !a.no_default_suites,
+        max_body: a.max_upload_mb.saturating_mul(1 << 20),
+        limits: Limits::default(),
+    };
+    runtime()?.block_on(crate::serve::serve(settings, web)).map_err(internal)
+}
+
+pub fn worker(a: WorkerArgs) -> Result<(), Failure> {
+    crate::serve::init_logging();
+    let settings = a.settings()?;
+    runtime()?.block_on(crate::serve::worker(settings)).map_err(internal)
+}
+
+pub fn dataset(cmd: DatasetCommand) -> Result<(), Failure> {
+    crate::serve::init_logging();
+    let DatasetCommand::Import { suite, suite_name, slug, problem, truth, format, training, description, dirs } = cmd;
+    let paths = dirs.paths();
+    runtime()?.block_on(async {
+        paths.create().map_err(|e| Failure::Internal(format!("creating the data and truth dirs: {e}")))?;
+        let pool = crate::db::open(&paths.database()).await.map_err(|e| Failure::Internal(format!("database: {e}")))?;
+        let req = crate::import::ImportRequest {
+            suite: &suite,
+            suite_name: suite_name.as_deref(),
+            slug: &slug,
+            problem: &problem,
+            truth: truth.as_deref(),
+            format,
+            training,
+            description: &description,
+        };
+        let id = crate::import::import(&pool, &paths, &req).await.map_err(|e| Failure::Input(format!("{e:#}")))?;
+        crate::import::prepare_here(&pool, &paths, id).await.map_err(internal)?;
+        let mut conn = pool.acquire().await.map_err(|e| Failure::Internal(e.to_string()))?;
+        let d = crate::db::dataset_by_id(&mut conn, id).await.map_err(|e| Failure::Internal(e.to_string()))?;
+        crate::cli::print(&format!(
+            "imported {} into suite {}: {} poses, {} landmarks, {} edges; chi2 initial {:.6e}, truth {}, optimum {}\n",
+            d.slug,
+            suite,
+            d.poses,
+            d.landmarks,
+            d.edges,
+            d.chi2_initial,
+            d.chi2_truth.map_or("-".into(), |c| format!("{c:.6e}")),
+            d.chi2_optimum.map_or("-".into(), |c| format!("{c:.6e}")),
+        ))
+    })
+}
+
+pub fn token(cmd: TokenCommand) -> Result<(), Failure> {
+    let TokenCommand::Create { name, dirs } = cmd;
+    if name.trim().is_empty() {
+        return Err(Failure::Input("--name: a name is required".into()));
+    }
+    let paths = dirs.paths();
+    runtime()?.block_on(async {
+        std::fs::create_dir_all(&paths.data_dir)
+            .map_err(|e| Failure::Internal(format!("creating the data dir: {e}")))?;
+        let pool = crate::db::open(&paths.database()).await.map_err(|e| Failure::Internal(format!("database: {e}")))?;
+        let token = crate::tokens::create(&pool, name.trim()).await.map_err(internal)?;
+        crate::cli::print(&format!("{token}\n"))
+    })
+}

@@ -1,0 +1,251 @@
+//! Accepting a submission: its metadata, its archive, and the check of every
+//! posterior against its problem, all before anything is stored. A refused
+//! upload stores nothing; an accepted one is stored with its scoring job in one
+//! transaction. Shared by the REST API and the web form.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+use mapbench_evaluator::{Format, Named, check_estimate, read_estimate};
+use serde::Deserialize;
+use sqlx::SqlitePool;
+
+use crate::archive::{self, Limits};
+use crate::config::Paths;
+use crate::db::{self, Dataset, NewSubmission};
+
+/// Why an upload was refused: 400 for a request that is malformed as such
+/// (bad JSON, an unreadable archive), 422 for content that does not fit the
+/// suite. The message says what, where and why.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum Refusal {
+    #[error("{0}")]
+    BadRequest(String),
+    #[error("{0}")]
+    Unprocessable(String),
+    /// The server failed (the message is for the log, not the client).
+    #[error("{0}")]
+    Internal(String),
+}
+
+impl From<sqlx::Error> for Refusal {
+    fn from(e: sqlx::Error) -> Self {
+        Refusal::Internal(format!("database: {e}"))
+    }
+}
+
+/// The "meta" part of a submission.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Meta {
+    pub suite: String,
+    pub method: String,
+    #[serde(default)]
+    pub description: Option<String>,
+    #[serde(default)]
+    pub paper_url: Option<String>,
+    #[serde(default)]
+    pub code_url: Option<String>,
+    /// Free text or an object (CPU model, GHz, cores, GPU).
+    #[serde(default)]
+    pub hardware: Option<serde_json::Value>,
+    /// The one set of parameters used on every dataset: text or an object.
+    #[serde(default)]
+    pub parameters: Option<serde_json::Value>,
+    /// Wall seconds per dataset slug.
+    #[serde(default)]
+    pub timings: Option<BTreeMap<String, f64>>,
+    /// `mapbench solve --reference` seconds on the submitter's machine.
+    #[serde(default)]
+    pub reference_seconds: Option<f64>,
+}
+
+const MAX_TEXT: usize = 10_000;
+
+fn unprocessable(msg: impl Into<String>) -> Refusal {
+    Refusal::Unprocessable(msg.into())
+}
+
+fn check_url(key: &str, url: &Option<String>) -> Result<Option<String>, Refusal> {
+    let Some(url) = url.as_deref().map(str::trim).filter(|u| !u.is_empty()) else { return Ok(None) };
+    if !(url.starts_with("https://") || url.starts_with("http://"))
+        || url.len() > 2000
+        || url.contains(char::is_whitespace)
+    {
+        return Err(unprocessable(format!("meta.{key}: expected an http:// or https:// URL, got '{url}'")));
+    }
+    Ok(Some(url.to_owned()))
+}
+
+fn check_seconds(what: &str, s: f64) -> Result<f64, Refusal> {
+    if s.is_finite() && s >= 0.0 {
+        Ok(s)
+    } else {
+        Err(unprocessable(format!("{what}: expected a number of seconds >= 0, got {s}")))
+    }
+}
+
+/// Free text or JSON, stored as JSON text.
+fn json_text(key: &str, v: &Option<serde_json::Value>) -> Result<Option<String>, Refusal> {
+    let Some(v) = v.as_ref().filter(|v| !v.is_null() && v.as_str() != Some("")) else { return Ok(None) };
+    let text = v.to_string();
+    if text.len() > MAX_TEXT {
+        return Err(unprocessable(format!("meta.{key}: longer than {MAX_TEXT} bytes")));
+    }
+    Ok(Some(text))
+}
+
+/// Parses the "meta" part.
+pub fn parse_meta(json: &[u8]) -> Result<Meta, Refusal> {
+    serde_json::from_slice(json)
+        .map_err(|e| Refusal::BadRequest(format!("the \"meta\" part is not valid metadata JSON: {e}")))
+}
+
+/// An archive's posteriors (by dataset, in suite order) and its other files (path, bytes).
+type Sorted<'d> = (Vec<(&'d Dataset, Vec<u8>)>, Vec<(String, Vec<u8>)>);
+
+/// Splits an archive's entries into one posterior per dataset and the other
+/// files (per-step timings, traces), refusing anything else.
+fn sort_entries<'d>(
+    entries: Vec<archive::Entry>,
+    suite: &str,
+    datasets: &'d [Dataset],
+) -> Result<Sorted<'d>, Refusal> {
+    let by_slug: BTreeMap<&str, &Dataset> = datasets.iter().map(|d| (d.slug.as_str(), d)).collect();
+    let known = |slug: &str| -> Result<(), Refusal> {
+        if by_slug.contains_key(slug) {
+            Ok(())
+        } else {
+            Err(unprocessable(format!("archive entry for '{slug}': suite '{suite}' has no dataset '{slug}'")))
+        }
+    };
+    let mut posteriors: BTreeMap<&str, Vec<u8>> = BTreeMap::new();
+    let mut files = Vec::new();
+    for e in entries {
+        if let Some(slug) = e.path.strip_suffix(".g2o").filter(|s| !s.contains('/')) {
+            known(slug)?;
+            posteriors.insert(by_slug[slug].slug.as_str(), e.content);
+        } else if let Some(slug) =
+            e.path.strip_suffix(".steps.csv").or_else(|| e.path.strip_suffix(".trace.csv")).filter(|s| !s.contains('/'))
+        {
+            known(slug)?;
+            files.push((e.path, e.content));
+        } else if let Some((folder, file)) = e.path.split_once('/')
+            && let Some(slug) = folder.strip_suffix(".trace")
+            && file.ends_with(".g2o")
+            && !file.contains('/')
+        {
+            known(slug)?;
+            files.push((e.path, e.content));
+        } else {
+            return Err(unprocessable(format!(
+                "archive entry '{}': not a posterior (<dataset>.g2o), per-step timings (<dataset>.steps.csv) \
+                 or a trace (<dataset>.trace.csv, <dataset>.trace/<name>.g2o)",
+                e.path
+            )));
+        }
+    }
+    let missing: Vec<&str> = datasets.iter().map(|d| d.slug.as_str()).filter(|s| !posteriors.contains_key(s)).collect();
+    if !missing.is_empty() {
+        return Err(unprocessable(format!(
+            "the archive has no posterior for dataset(s) {} of suite '{suite}' (expected {})",
+            missing.join(", "),
+            missing.iter().map(|s| format!("{s}.g2o")).collect::<Vec<_>>().join(", ")
+        )));
+    }
+    let posteriors = datasets.iter().filter_map(|d| posteriors.remove(d.slug.as_str()).map(|p| (d, p))).collect();
+    Ok((posteriors, files))
+}
+
+/// Checks that each posterior parses and fits its problem (ids, kinds, dimension).
+fn check_posteriors(paths: &Paths, posteriors: &[(&Dataset, Vec<u8>)]) -> Result<(), Refusal> {
+    for (d, bytes) in posteriors {
+        let name = format!("{}.g2o", d.slug);
+        let problem = crate::files::read_problem(&paths.problem(&d.problem_file), Some(Format::G2o))
+            .map_err(|e| Refusal::Internal(format!("reading problem {}: {e}", d.slug)))?;
+        let estimate =
+            read_estimate(&name, bytes, None).map_err(|e| unprocessable(format!("dataset {}: {e}", d.slug)))?;
+        check_estimate(&problem, Named { name: &name, estimate: &estimate })
+            .map_err(|e| unprocessable(format!("dataset {}: {e}", d.slug)))?;
+    }
+    Ok(())
+}
+
+/// Everything a submission needs besides the request.
+#[derive(Debug, Clone)]
+pub struct Intake {
+    pub pool: SqlitePool,
+    pub paths: Paths,
+    pub limits: Limits,
+}
+
+/// Validates and stores a submission; returns its id.
+pub async fn accept(intake: Arc<Intake>, token_id: i64, meta_json: &[u8], upload: Vec<u8>) -> Result<i64, Refusal> {
+    let meta = parse_meta(meta_json)?;
+    let method = meta.method.trim();
+    if method.is_empty() || method.len() > 200 {
+        return Err(unprocessable("meta.method: a method name of 1 to 200 characters is required"));
+    }
+    let description = meta.description.clone().unwrap_or_default();
+    if description.len() > MAX_TEXT {
+        return Err(unprocessable(format!("meta.description: longer than {MAX_TEXT} bytes")));
+    }
+    let mut conn = intake.pool.acquire().await?;
+    let Some(suite) = db::suite_by_slug(&mut conn, &meta.suite).await? else {
+        return Err(unprocessable(format!("meta.suite: there is no suite '{}'", meta.suite)));
+    };
+    let datasets = db::datasets_of_suite(&mut conn, suite.id).await?;
+    drop(conn);
+    if datasets.is_empty() {
+        return Err(unprocessable(format!("suite '{}' has no datasets yet", suite.slug)));
+    }
+    let timings = meta.timings.clone().unwrap_or_default();
+    for (slug, &s) in &timings {
+        if !datasets.iter().any(|d| &d.slug == slug) {
+            return Err(unprocessable(format!("meta.timings: suite '{}' has no dataset '{slug}'", suite.slug)));
+        }
+        check_seconds(&format!("meta.timings.{slug}"), s)?;
+    }
+    let reference_seconds = meta.reference_seconds.map(|s| check_seconds("meta.reference_seconds", s)).transpose()?;
+    if upload.is_empty() {
+        return Err(Refusal::BadRequest("the \"archive\" part is empty".into()));
+    }
+    if archive::kind(&upload) == archive::Kind::Plain && datasets.len() > 1 {
+        return Err(Refusal::BadRequest(format!(
+            "suite '{}' has {} datasets: upload a zip or tar.gz with one <dataset>.g2o for each",
+            suite.slug,
+            datasets.len()
+        )));
+    }
+    let plain_name = format!("{}.g2o", datasets[0].slug);
+    let limits = intake.limits;
+    let paths = intake.paths.clone();
+    let suite_slug = suite.slug.clone();
+    let datasets_for_check = datasets.clone();
+    // Unpacking and parsing are CPU work: off the async executor.
+    let (posteriors, files) = tokio::task::spawn_blocking(move || {
+        let entries = archive::unpack(&upload, &plain_name, &limits).map_err(|e| Refusal::BadRequest(e.0))?;
+        let (posteriors, files) = sort_entries(entries, &suite_slug, &datasets_for_check)?;
+        check_posteriors(&paths, &posteriors)?;
+        let posteriors: Vec<(i64, Vec<u8>)> = posteriors.into_iter().map(|(d, p)| (d.id, p)).collect();
+        Ok::<_, Refusal>((posteriors, files))
+    })
+    .await
+    .map_err(|e| Refusal::Internal(format!("upload check ended abnormally: {e}")))??;
+    let slug_of = |id: i64| datasets.iter().find(|d| d.id == id).map(|d| d.slug.as_str()).unwrap_or_default();
+    let new = NewSubmission {
+        suite_id: suite.id,
+        token_id,
+        method: method.to_owned(),
+        description,
+        paper_url: check_url("paper_url", &meta.paper_url)?,
+        code_url: check_url("code_url", &meta.code_url)?,
+        hardware: json_text("hardware", &meta.hardware)?,
+        parameters: json_text("parameters", &meta.parameters)?,
+        reference_seconds,
+        meta: String::from_utf8_lossy(meta_json).into_owned(),
+        posteriors: posteriors.into_iter().map(|(id, p)| (id, p, timings.get(slug_of(id)).copied())).collect(),
+        files,
+    };
+    Ok(db::insert_submission(&intake.pool, &new).await?)
+}

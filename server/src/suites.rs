@@ -1,0 +1,172 @@
+//! The default suites, generated on the first start from a secret random seed
+//! (never stored: the problems are public, their truth is not, and the seed
+//! would give the truth away). Sizes are chosen so that generating them,
+//! finding their optima and scoring the baselines takes well under a minute on
+//! two cores.
+
+use anyhow::Context;
+use mapbench_evaluator::generate::robustness::{RobustnessConfig, robustness_problem};
+use mapbench_evaluator::generate::{
+    Generated, LandmarksConfig, LoopClosures, ManhattanConfig, SphereConfig, landmarks, manhattan, sphere,
+};
+use sqlx::SqlitePool;
+use tracing::info;
+
+use crate::config::Paths;
+use crate::db::{self, NewSuite};
+use crate::import::{self, DatasetFiles};
+
+/// One generated dataset.
+struct GeneratedDataset {
+    slug: String,
+    description: String,
+    generated: Generated,
+    training: bool,
+    noise_level: Option<f64>,
+}
+
+struct GeneratedSuite {
+    slug: &'static str,
+    name: &'static str,
+    description: &'static str,
+    kind: &'static str,
+    datasets: Vec<GeneratedDataset>,
+}
+
+fn dataset(slug: &str, description: String, generated: Generated) -> GeneratedDataset {
+    GeneratedDataset { slug: slug.to_owned(), description, generated, training: false, noise_level: None }
+}
+
+fn manhattan_world(poses: usize, avg_degree: f64, seed: u64) -> anyhow::Result<Generated> {
+    Ok(manhattan(&ManhattanConfig {
+        poses,
+        seed,
+        loop_closures: LoopClosures::AvgDegree { avg_degree, min_radius: 0 },
+        ..ManhattanConfig::default()
+    })?)
+}
+
+/// Generates every default suite from `seed`.
+fn generate(seed: u64) -> anyhow::Result<Vec<GeneratedSuite>> {
+    // Each problem gets its own stream of the seed.
+    let s = |k: u64| seed.wrapping_add(k.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let mut small = dataset(
+        "manhattan-small",
+        "500 poses, average degree 2.6 (training: its ground truth is public)".into(),
+        manhattan_world(500, 2.6, s(1))?,
+    );
+    small.training = true;
+    let manhattan_suite = GeneratedSuite {
+        slug: "manhattan-2d",
+        name: "2D Manhattan worlds",
+        description: "Synthetic 2D pose graphs on a grid world (Olson's Manhattan world), of growing size and \
+                      loop-closure density.",
+        kind: "standard",
+        datasets: vec![
+            small,
+            dataset("manhattan-medium", "1500 poses, average degree 3.2".into(), manhattan_world(1500, 3.2, s(2))?),
+            dataset("manhattan-large", "3000 poses, average degree 4.0".into(), manhattan_world(3000, 4.0, s(3))?),
+        ],
+    };
+    let sphere_of = |poses, k| sphere(&SphereConfig { poses, seed: s(k), ..SphereConfig::default() });
+    let sphere_suite = GeneratedSuite {
+        slug: "sphere-3d",
+        name: "3D spheres",
+        description: "Synthetic 3D pose graphs: a spiral over a sphere with loop closures to the ring below \
+                      (like sphere2500).",
+        kind: "standard",
+        datasets: vec![
+            dataset("sphere-small", "400 poses".into(), sphere_of(400, 4)?),
+            dataset("sphere-medium", "1000 poses".into(), sphere_of(1000, 5)?),
+        ],
+    };
+    let landmarks_of = |poses, landmarks_n, k| {
+        landmarks(&LandmarksConfig { poses, landmarks: landmarks_n, seed: s(k), ..LandmarksConfig::default() })
+    };
+    let landmark_suite = GeneratedSuite {
+        slug: "landmarks-2d",
+        name: "2D landmarks",
+        description: "Synthetic 2D pose/feature graphs: odometry and range-limited point observations.",
+        kind: "standard",
+        datasets: vec![
+            dataset("landmarks-small", "300 poses, 60 landmarks".into(), landmarks_of(300, 60, 6)?),
+            dataset("landmarks-medium", "1000 poses, 150 landmarks".into(), landmarks_of(1000, 150, 7)?),
+        ],
+    };
+    let config =
+        RobustnessConfig { levels: 4, per_level: 3, poses: 150, seed: s(8), sigma_xy: 0.1, sigma_theta_step: 0.04 };
+    let mut robust = Vec::new();
+    for level in 1..=config.levels {
+        for index in 0..config.per_level {
+            let p = robustness_problem(&config, level, index)?;
+            let slug = format!("robust-l{level}-p{index}");
+            let description =
+                format!("noise level {level}: rotation sigma {:.2} rad, {} poses", p.sigma_theta, config.poses);
+            robust.push(GeneratedDataset {
+                slug,
+                description,
+                generated: p.generated,
+                training: false,
+                noise_level: Some(p.sigma_theta),
+            });
+        }
+    }
+    let robustness_suite = GeneratedSuite {
+        slug: "robustness-2d",
+        name: "2D robustness",
+        description: "Small Manhattan worlds at growing rotation noise (the paper's section VI). A method solves a \
+                      problem when its chi2 is within 1% of the optimum's; the fraction solved per noise level is \
+                      its robustness curve.",
+        kind: "robustness",
+        datasets: robust,
+    };
+    Ok(vec![manhattan_suite, sphere_suite, landmark_suite, robustness_suite])
+}
+
+/// Creates the default suites when the database has none. The worker then
+/// prepares each dataset (optimum and baselines).
+pub async fn create_defaults_if_empty(pool: &SqlitePool, paths: &Paths) -> anyhow::Result<bool> {
+    if db::suite_count(pool).await? > 0 {
+        return Ok(false);
+    }
+    let seed = getrandom::u64().map_err(|e| anyhow::anyhow!("no randomness for the suites' seed: {e}"))?;
+    info!("first start: generating the default suites from a secret random seed");
+    let suites = tokio::task::spawn_blocking(move || generate(seed)).await??;
+    let paths_w = paths.clone();
+    // Writing the files is blocking I/O too.
+    let (suites, files) = tokio::task::spawn_blocking(move || {
+        let mut files = Vec::new();
+        for suite in &suites {
+            for d in &suite.datasets {
+                files.push(import::write_files(&paths_w, &files_of(d)).with_context(|| d.slug.clone())?);
+            }
+        }
+        Ok::<_, anyhow::Error>((suites, files))
+    })
+    .await??;
+    let mut tx = db::write_tx(pool).await?;
+    let mut files = files.iter();
+    for suite in &suites {
+        let new = NewSuite { slug: suite.slug, name: suite.name, description: suite.description, kind: suite.kind };
+        let suite_id = db::insert_suite(&mut tx, &new).await?;
+        for d in &suite.datasets {
+            let f = files.next().context("one set of files per dataset")?;
+            import::insert(&mut tx, suite_id, &files_of(d), f).await?;
+        }
+        info!(suite = suite.slug, datasets = suite.datasets.len(), "suite created");
+    }
+    tx.commit().await?;
+    Ok(true)
+}
+
+fn files_of(d: &GeneratedDataset) -> DatasetFiles<'_> {
+    DatasetFiles {
+        slug: &d.slug,
+        description: &d.description,
+        problem: &d.generated.problem,
+        truth: Some(&d.generated.truth),
+        source_format: "g2o",
+        training: d.training,
+        noise_level: d.noise_level,
+    }
+}

@@ -1,0 +1,53 @@
+//! API tokens: 256 random bits, shown once, stored as their SHA-256. A slow
+//! password hash (argon2) buys nothing for a token this long.
+
+use sha2::{Digest, Sha256};
+use sqlx::SqlitePool;
+
+/// Tokens start with this, so that one pasted in the wrong place is recognisable.
+const PREFIX: &str = "mb_";
+
+/// A new random token.
+pub fn generate() -> Result<String, getrandom::Error> {
+    let mut bytes = [0u8; 32];
+    getrandom::fill(&mut bytes)?;
+    Ok(format!("{PREFIX}{}", hex::encode(bytes)))
+}
+
+/// What the database stores of a token.
+pub fn hash(token: &str) -> String {
+    hex::encode(Sha256::digest(token.as_bytes()))
+}
+
+/// Creates a token named `name`; returns the token (the only time it is seen).
+pub async fn create(db: &SqlitePool, name: &str) -> anyhow::Result<String> {
+    let token = generate().map_err(|e| anyhow::anyhow!("no randomness for a token: {e}"))?;
+    crate::db::insert_token(db, name, &hash(&token)).await?;
+    Ok(token)
+}
+
+/// The token's id, when it is a live token.
+pub async fn verify(db: &SqlitePool, token: &str) -> Result<Option<i64>, sqlx::Error> {
+    let token = token.trim();
+    if !token.starts_with(PREFIX) || token.len() > 128 {
+        return Ok(None);
+    }
+    crate::db::token_by_hash(db, &hash(token)).await
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tokens_are_distinct_and_hash_stably() {
+        let a = generate().unwrap();
+        let b = generate().unwrap();
+        assert_ne!(a, b);
+        assert_eq!(a.len(), PREFIX.len() + 64);
+        assert_eq!(hash(&a), hash(&a));
+        assert_ne!(hash(&a), hash(&b));
+        // The stored form is not the token.
+        assert!(!hash(&a).contains(&a[PREFIX.len()..]));
+    }
+}

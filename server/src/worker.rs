@@ -1,0 +1,296 @@
+//! The worker: claims jobs from the queue and runs them. CPU work (solving,
+//! scoring) runs on the blocking pool, never on the async executor; a lease
+//! heartbeat runs beside it. Results and the job's completion commit in one
+//! transaction, so a crash at any point either leaves the job to be claimed
+//! again (its lease expires) or has finished it: nothing is lost and nothing
+//! is scored twice.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use mapbench_evaluator::{Estimate, Format, PoseGraph, read_estimate};
+use sqlx::SqlitePool;
+use tokio::sync::{Notify, watch};
+use tracing::{error, info, warn};
+
+use crate::config::Paths;
+use crate::db;
+use crate::queue::{self, Claim, Ended, JobKind, MAX_ATTEMPTS};
+use crate::scoring::{self, References};
+use crate::truth::{self, Hidden};
+
+/// A worker's settings and handles.
+#[derive(Debug, Clone)]
+pub struct Worker {
+    pub pool: SqlitePool,
+    pub paths: Paths,
+    /// Names this worker in leases and logs.
+    pub name: String,
+    pub lease: Duration,
+    /// How often an idle worker looks for work enqueued by other processes.
+    pub poll: Duration,
+    /// Woken when this process enqueues work.
+    pub wake: Arc<Notify>,
+    /// Each reference solver stops after this long.
+    pub solver_time_limit: Option<Duration>,
+}
+
+/// Why a job did not complete.
+enum JobError {
+    /// The input's fault (a submission that cannot be scored): the job ends, the submission fails with this message.
+    Rejected(String),
+    /// The server's fault: the job is tried again later.
+    Internal(String),
+}
+
+impl From<sqlx::Error> for JobError {
+    fn from(e: sqlx::Error) -> Self {
+        JobError::Internal(format!("database: {e}"))
+    }
+}
+
+/// A test hook: with MAPBENCH_CRASH_AT set to `claimed` or `scored`, the
+/// process aborts at that point of every job (the tests crash a real worker
+/// mid-job and check that the job is neither lost nor scored twice).
+fn crash_point(point: &str) {
+    if std::env::var("MAPBENCH_CRASH_AT").is_ok_and(|p| p == point) {
+        eprintln!("mapbench: MAPBENCH_CRASH_AT={point}: aborting");
+        std::process::abort();
+    }
+}
+
+impl Worker {
+    /// A worker name unique to this process.
+    pub fn default_name() -> String {
+        format!("worker-{}-{:08x}", std::process::id(), getrandom::u32().unwrap_or(0))
+    }
+
+    /// Runs jobs until `shutdown` turns true.
+    pub async fn run(&self, mut shutdown: watch::Receiver<bool>) {
+        info!(worker = %self.name, "worker started");
+        loop {
+            if *shutdown.borrow() {
+                break;
+            }
+            match self.run_next().await {
+                Ok(true) => continue,
+                Ok(false) => {}
+                Err(e) => error!(worker = %self.name, "worker: {e}"),
+            }
+            tokio::select! {
+                _ = self.wake.notified() => {}
+                _ = tokio::time::sleep(self.poll) => {}
+                _ = shutdown.changed() => {}
+            }
+        }
+        info!(worker = %self.name, "worker stopped");
+    }
+
+    /// Claims and runs one job; `false` when there was none.
+    pub async fn run_next(&self) -> Result<bool, sqlx::Error> {
+        let Some(claim) = queue::claim(&self.pool, &self.name, self.lease).await? else { return Ok(false) };
+        self.run_claim(claim).await?;
+        Ok(true)
+    }
+
+    /// Runs a claimed job to its end (done, failed, or given back for a retry).
+    pub async fn run_claim(&self, claim: Claim) -> Result<(), sqlx::Error> {
+        if claim.attempts > MAX_ATTEMPTS {
+            warn!(job = claim.job_id, attempts = claim.attempts, "job: giving up after repeated crashes");
+            return self.give_up(&claim, "it stopped its worker every time").await;
+        }
+        crash_point("claimed");
+        let heartbeat = self.heartbeat(claim.clone());
+        let result = match claim.kind {
+            JobKind::PrepareDataset(id) => self.prepare_dataset(&claim, id).await,
+            JobKind::ScoreSubmission(id) => self.score_submission(&claim, id).await,
+        };
+        heartbeat.abort();
+        match result {
+            Ok(()) => Ok(()),
+            Err(JobError::Rejected(msg)) => {
+                let JobKind::ScoreSubmission(id) = claim.kind else { return self.give_up(&claim, &msg).await };
+                info!(job = claim.job_id, submission = id, "submission failed: {msg}");
+                let mut tx = db::write_tx(&self.pool).await?;
+                if queue::complete(&mut tx, &claim, Ended::Failed(&msg)).await? {
+                    db::set_submission_status(&mut tx, id, "failed", Some(&msg)).await?;
+                    tx.commit().await?;
+                }
+                Ok(())
+            }
+            Err(JobError::Internal(msg)) => {
+                if claim.attempts >= MAX_ATTEMPTS {
+                    error!(job = claim.job_id, "job failed {} times, giving up: {msg}", claim.attempts);
+                    self.give_up(&claim, &msg).await
+                } else {
+                    warn!(job = claim.job_id, attempt = claim.attempts, "job failed, will retry: {msg}");
+                    queue::retry_later(&self.pool, &claim, &msg).await
+                }
+            }
+        }
+    }
+
+    /// Ends a job the server could not run. The subject is marked so that
+    /// nothing waits on it forever; the message a submitter sees says that the
+    /// fault was the server's, not which internal error it was.
+    async fn give_up(&self, claim: &Claim, internal: &str) -> Result<(), sqlx::Error> {
+        let mut tx = db::write_tx(&self.pool).await?;
+        if !queue::complete(&mut tx, claim, Ended::Failed(internal)).await? {
+            return Ok(());
+        }
+        match claim.kind {
+            JobKind::ScoreSubmission(id) => {
+                let msg = "the server could not score this submission (an internal error, not a fault of the \
+                           upload); it does not count against any limit";
+                db::set_submission_status(&mut tx, id, "failed", Some(msg)).await?;
+            }
+            JobKind::PrepareDataset(id) => {
+                db::mark_dataset_ready(&mut tx, id, None, Some("the optimum could not be computed")).await?;
+            }
+        }
+        tx.commit().await
+    }
+
+    fn heartbeat(&self, claim: Claim) -> tokio::task::JoinHandle<()> {
+        let pool = self.pool.clone();
+        let lease = self.lease;
+        tokio::spawn(async move {
+            loop {
+                tokio::time::sleep(lease / 3).await;
+                match queue::renew(&pool, &claim, lease).await {
+                    Ok(true) => {}
+                    Ok(false) => {
+                        warn!(job = claim.job_id, "lease lost: the job's results will not be committed");
+                        return;
+                    }
+                    Err(e) => warn!(job = claim.job_id, "lease renewal failed: {e}"),
+                }
+            }
+        })
+    }
+
+    async fn prepare_dataset(&self, claim: &Claim, dataset_id: i64) -> Result<(), JobError> {
+        let mut conn = self.pool.acquire().await?;
+        let dataset = db::dataset_by_id(&mut conn, dataset_id).await?;
+        let suite = db::suite_by_id(&mut conn, dataset.suite_id).await?;
+        drop(conn);
+        info!(job = claim.job_id, dataset = %dataset.slug, "preparing dataset: baselines and optimum");
+        let paths = self.paths.clone();
+        let (slug, file) = (dataset.slug.clone(), dataset.problem_file.clone());
+        let time_limit = self.solver_time_limit;
+        let epsilon = suite.solved_epsilon;
+        let job = claim.job_id;
+        let prepared = blocking(move || {
+            let problem = read_problem(&paths, &file)?;
+            let truth = truth::read(&paths, &slug, Hidden::Truth).map_err(|e| JobError::Internal(e.to_string()))?;
+            let prepared = scoring::prepare(&problem, truth.as_ref(), epsilon, time_limit, |step| {
+                info!(job, dataset = %slug, "preparing: {step}");
+            })
+            .map_err(|e| JobError::Internal(e.to_string()))?;
+            if let Some(o) = &prepared.optimum {
+                truth::write(&paths, &slug, Hidden::Optimum, &o.estimate)
+                    .map_err(|e| JobError::Internal(format!("writing the optimum: {}", e.kind())))?;
+            }
+            Ok(prepared)
+        })
+        .await?;
+        crash_point("scored");
+        let mut tx = db::write_tx(&self.pool).await?;
+        for b in &prepared.baselines {
+            let submission_id = db::baseline_submission(&mut tx, dataset.suite_id, b.baseline).await?;
+            db::insert_posterior(&mut tx, submission_id, dataset_id, b.posterior.as_bytes(), Some(b.seconds)).await?;
+            let row = db::EvaluationRow {
+                submission_id,
+                dataset_id,
+                scores: b.scored.scores.clone(),
+                solved: b.scored.solved,
+                seconds: Some(b.seconds),
+                evaluator_version: b.scored.evaluator_version.to_owned(),
+            };
+            db::insert_evaluation(&mut tx, &row).await?;
+        }
+        let chi2_optimum = prepared.optimum.as_ref().map(|o| o.chi2);
+        let error = prepared.optimum.is_none().then_some("no solver reached a finite chi2");
+        db::mark_dataset_ready(&mut tx, dataset_id, chi2_optimum, error).await?;
+        if queue::complete(&mut tx, claim, Ended::Done).await? {
+            tx.commit().await?;
+            info!(
+                job = claim.job_id,
+                dataset = %dataset.slug,
+                chi2_optimum = chi2_optimum.unwrap_or(f64::NAN),
+                found_by = prepared.optimum.as_ref().map_or("none", |o| o.found_by.as_str()),
+                "dataset ready"
+            );
+        } else {
+            warn!(job = claim.job_id, "lease lost before commit: results dropped");
+        }
+        Ok(())
+    }
+
+    async fn score_submission(&self, claim: &Claim, submission_id: i64) -> Result<(), JobError> {
+        let mut conn = self.pool.acquire().await?;
+        let Some(submission) = db::submission(&mut conn, submission_id).await? else {
+            return Err(JobError::Internal(format!("submission {submission_id} does not exist")));
+        };
+        let suite = db::suite_by_id(&mut conn, submission.suite_id).await?;
+        let datasets = db::datasets_of_suite(&mut conn, suite.id).await?;
+        let posteriors = db::posteriors(&mut conn, submission_id).await?;
+        db::set_submission_status(&mut conn, submission_id, "running", None).await?;
+        drop(conn);
+        info!(job = claim.job_id, submission = submission_id, suite = %suite.slug, "scoring submission");
+        let paths = self.paths.clone();
+        let epsilon = suite.solved_epsilon;
+        let scored = blocking(move || {
+            let mut out = Vec::new();
+            for p in posteriors {
+                let Some(d) = datasets.iter().find(|d| d.id == p.dataset_id) else { continue };
+                let problem = read_problem(&paths, &d.problem_file)?;
+                let hidden = |which| truth::read(&paths, &d.slug, which).map_err(|e| JobError::Internal(e.to_string()));
+                let truth = hidden(Hidden::Truth)?;
+                let optimum = hidden(Hidden::Optimum)?;
+                let name = format!("{}.g2o", d.slug);
+                let posterior: Estimate =
+                    read_estimate(&name, &p.content, None).map_err(|e| JobError::Rejected(e.to_string()))?;
+                let refs = References { truth: truth.as_ref(), optimum: optimum.as_ref(), solved_epsilon: epsilon };
+                let s =
+                    scoring::score(&problem, &name, &posterior, refs).map_err(|e| JobError::Rejected(e.to_string()))?;
+                out.push((d.id, s, p.reported_seconds));
+            }
+            Ok(out)
+        })
+        .await?;
+        crash_point("scored");
+        let mut tx = db::write_tx(&self.pool).await?;
+        for (dataset_id, s, seconds) in scored {
+            let row = db::EvaluationRow {
+                submission_id,
+                dataset_id,
+                scores: s.scores,
+                solved: s.solved,
+                seconds,
+                evaluator_version: s.evaluator_version.to_owned(),
+            };
+            db::insert_evaluation(&mut tx, &row).await?;
+        }
+        db::set_submission_status(&mut tx, submission_id, "done", None).await?;
+        if queue::complete(&mut tx, claim, Ended::Done).await? {
+            tx.commit().await?;
+            info!(job = claim.job_id, submission = submission_id, "submission scored");
+        } else {
+            warn!(job = claim.job_id, "lease lost before commit: results dropped");
+        }
+        Ok(())
+    }
+}
+
+fn read_problem(paths: &Paths, file: &str) -> Result<PoseGraph, JobError> {
+    crate::files::read_problem(&paths.problem(file), Some(Format::G2o)).map_err(|e| JobError::Internal(e.to_string()))
+}
+
+/// Runs CPU work on the blocking pool; a panic there is an internal error, not a crash.
+async fn blocking<T: Send + 'static>(f: impl FnOnce() -> Result<T, JobError> + Send + 'static) -> Result<T, JobError> {
+    match tokio::task::spawn_blocking(f).await {
+        Ok(r) => r,
+        Err(e) => Err(JobError::Internal(format!("the job's task ended abnormally: {e}"))),
+    }
+}

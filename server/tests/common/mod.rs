@@ -1,0 +1,214 @@
+//! A real mapbench server for the tests: a SQLite file in a temporary folder,
+//! the real router on 127.0.0.1 port 0, a real worker, and small generated
+//! datasets imported the way `mapbench dataset import` does.
+
+#![allow(dead_code, clippy::unwrap_used, clippy::panic)]
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Duration;
+
+use mapbench::archive::Limits;
+use mapbench::config::Paths;
+use mapbench::http::{AppState, DEFAULT_MAX_BODY, router};
+use mapbench::import::{ImportRequest, import, prepare_here};
+use mapbench::submission::Intake;
+use mapbench::worker::Worker;
+use mapbench_evaluator::formats::{write_estimate, write_problem};
+use mapbench_evaluator::generate::{ManhattanConfig, manhattan};
+use mapbench_evaluator::solve::{Method, Options, solve};
+use mapbench_evaluator::{Estimate, PoseGraph};
+use sqlx::SqlitePool;
+use tokio::sync::{Notify, watch};
+
+/// A generated dataset: problem and truth files, and a good posterior.
+pub struct Files {
+    pub slug: String,
+    pub problem_path: PathBuf,
+    pub truth_path: PathBuf,
+    pub problem: PoseGraph,
+    pub truth: Estimate,
+}
+
+impl Files {
+    /// The Gauss-Newton posterior, as g2o text.
+    pub fn solved(&self) -> String {
+        write_estimate(&solve(&self.problem, &Options::new(Method::GaussNewton)).estimate)
+    }
+
+    /// The ground truth as a posterior (chi2 above the optimum's).
+    pub fn truth_text(&self) -> String {
+        write_estimate(&self.truth)
+    }
+
+    /// The problem's own initial estimate.
+    pub fn initial(&self) -> String {
+        write_estimate(&mapbench_evaluator::baselines::initial_estimate(&self.problem))
+    }
+}
+
+/// Writes a small Manhattan problem and its truth into `dir`.
+pub fn generate(dir: &Path, slug: &str, poses: usize, seed: u64) -> Files {
+    let g = manhattan(&ManhattanConfig { poses, seed, ..ManhattanConfig::default() }).unwrap();
+    let problem_path = dir.join(format!("{slug}.problem.g2o"));
+    let truth_path = dir.join(format!("{slug}.truth-source.g2o"));
+    std::fs::write(&problem_path, write_problem(&g.problem)).unwrap();
+    std::fs::write(&truth_path, write_estimate(&g.truth)).unwrap();
+    Files { slug: slug.into(), problem_path, truth_path, problem: g.problem, truth: g.truth }
+}
+
+pub struct TestServer {
+    pub base: String,
+    pub dir: tempfile::TempDir,
+    pub paths: Paths,
+    pub pool: SqlitePool,
+    pub token: String,
+    /// Suite "tiny-2d": tiny-a (training) and tiny-b. Suite "solo": solo-a.
+    pub files: Vec<Files>,
+    stop: watch::Sender<bool>,
+    tasks: Vec<tokio::task::JoinHandle<()>>,
+}
+
+impl TestServer {
+    pub fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.base)
+    }
+
+    pub fn file(&self, slug: &str) -> &Files {
+        self.files.iter().find(|f| f.slug == slug).unwrap()
+    }
+
+    pub async fn stop(self) {
+        let _ = self.stop.send(true);
+        for t in self.tasks {
+            t.abort();
+        }
+    }
+}
+
+pub fn static_dir() -> PathBuf {
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../static"))
+}
+
+/// The suites every test server has.
+pub async fn import_test_suites(pool: &SqlitePool, paths: &Paths, dir: &Path) -> Vec<Files> {
+    let specs =
+        [("tiny-2d", "tiny-a", 60, 1, true), ("tiny-2d", "tiny-b", 80, 2, false), ("solo", "solo-a", 50, 3, false)];
+    let mut files = Vec::new();
+    for (suite, slug, poses, seed, training) in specs {
+        let f = generate(dir, slug, poses, seed);
+        let req = ImportRequest {
+            suite,
+            suite_name: None,
+            slug,
+            problem: &f.problem_path,
+            truth: Some(&f.truth_path),
+            format: None,
+            training,
+            description: "test dataset",
+        };
+        let id = import(pool, paths, &req).await.unwrap();
+        prepare_here(pool, paths, id).await.unwrap();
+        files.push(f);
+    }
+    files
+}
+
+/// Starts a server with the test suites (prepared) and one token.
+pub async fn start() -> TestServer {
+    let dir = tempfile::tempdir().unwrap();
+    let paths = Paths::new(dir.path().join("data"), dir.path().join("truth"));
+    paths.create().unwrap();
+    let pool = mapbench::db::open(&paths.database()).await.unwrap();
+    let sources = dir.path().join("sources");
+    std::fs::create_dir_all(&sources).unwrap();
+    let files = import_test_suites(&pool, &paths, &sources).await;
+    let token = mapbench::tokens::create(&pool, "tests").await.unwrap();
+    let wake = Arc::new(Notify::new());
+    let state = Arc::new(AppState {
+        pool: pool.clone(),
+        paths: paths.clone(),
+        intake: Arc::new(Intake { pool: pool.clone(), paths: paths.clone(), limits: Limits::default() }),
+        wake: wake.clone(),
+    });
+    let app = router(state, &static_dir(), DEFAULT_MAX_BODY);
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let base = format!("http://{}", listener.local_addr().unwrap());
+    let (stop, stop_rx) = watch::channel(false);
+    let mut rx = stop_rx.clone();
+    let server = tokio::spawn(async move {
+        let _ = axum::serve(listener, app)
+            .with_graceful_shutdown(async move {
+                let _ = rx.changed().await;
+            })
+            .await;
+    });
+    let worker = Worker {
+        pool: pool.clone(),
+        paths: paths.clone(),
+        name: Worker::default_name(),
+        lease: Duration::from_secs(30),
+        poll: Duration::from_millis(100),
+        wake,
+        solver_time_limit: Some(Duration::from_secs(60)),
+    };
+    let worker = tokio::spawn(async move { worker.run(stop_rx).await });
+    TestServer { base, dir, paths, pool, token, files, stop, tasks: vec![server, worker] }
+}
+
+/// A zip archive of (name, content) pairs.
+pub fn zip_of(files: &[(String, Vec<u8>)]) -> Vec<u8> {
+    use std::io::Write;
+    let mut w = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
+    for (name, content) in files {
+        w.start_file(name.as_str(), zip::write::SimpleFileOptions::default()).unwrap();
+        w.write_all(content).unwrap();
+    }
+    w.finish().unwrap().into_inner()
+}
+
+/// A tar.gz archive of (name, content) pairs.
+pub fn targz_of(files: &[(String, Vec<u8>)]) -> Vec<u8> {
+    let gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+    let mut t = tar::Builder::new(gz);
+    for (name, content) in files {
+        let mut h = tar::Header::new_gnu();
+        h.set_size(content.len() as u64);
+        h.set_mode(0o644);
+        h.set_cksum();
+        t.append_data(&mut h, name, content.as_slice()).unwrap();
+    }
+    t.into_inner().unwrap().finish().unwrap()
+}
+
+/// Posts a submission through the API.
+pub async fn post_submission(
+    client: &reqwest::Client,
+    server: &TestServer,
+    token: Option<&str>,
+    meta: serde_json::Value,
+    archive: Vec<u8>,
+    archive_name: &str,
+) -> reqwest::Response {
+    let form = reqwest::multipart::Form::new()
+        .part("meta", reqwest::multipart::Part::text(meta.to_string()).mime_str("application/json").unwrap())
+        .part("archive", reqwest::multipart::Part::bytes(archive).file_name(archive_name.to_owned()));
+    let mut req = client.post(server.url("/api/v1/submissions")).multipart(form);
+    if let Some(t) = token {
+        req = req.bearer_auth(t);
+    }
+    req.send().await.unwrap()
+}
+
+/// Polls a submission until it is done or failed (at most 60 s).
+pub async fn wait_scored(client: &reqwest::Client, server: &TestServer, id: i64) -> serde_json::Value {
+    for _ in 0..600 {
+        let v: serde_json::Value =
+            client.get(server.url(&format!("/api/v1/submissions/{id}"))).send().await.unwrap().json().await.unwrap();
+        if v["status"] == "done" || v["status"] == "failed" {
+            return v;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    panic!("submission {id} was not scored within 60 s");
+}

@@ -1,0 +1,301 @@
+//! The real binary as its users run it: `serve` on a fresh data dir (the
+//! default suites), `dataset import` and `token create` beside a running
+//! server, a second `worker` process, and a server that crashes mid-job and
+//! restarts: no job lost, none scored twice.
+
+#![allow(clippy::unwrap_used, clippy::panic)]
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::{Value, json};
+
+const BIN: &str = env!("CARGO_BIN_EXE_mapbench");
+
+/// A child process that is killed when dropped (a failing test leaves nothing running).
+struct Process(Child);
+
+impl Drop for Process {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+struct Dirs {
+    _tmp: tempfile::TempDir,
+    root: PathBuf,
+    data: PathBuf,
+    truth: PathBuf,
+}
+
+fn dirs() -> Dirs {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path().to_owned();
+    Dirs { data: root.join("data"), truth: root.join("truth"), root, _tmp: tmp }
+}
+
+fn dir_args(d: &Dirs) -> Vec<String> {
+    vec!["--data-dir".into(), d.data.display().to_string(), "--truth-dir".into(), d.truth.display().to_string()]
+}
+
+/// Runs a command to its end; returns stdout, failing the test (with stderr) if it failed.
+fn run(args: &[String]) -> String {
+    let out = Command::new(BIN).args(args).env("RUST_LOG", "warn").output().unwrap();
+    assert!(out.status.success(), "mapbench {args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// Starts `mapbench serve` on port 0; returns the process and its base URL.
+fn serve(d: &Dirs, extra: &[&str], env: &[(&str, &str)]) -> (Process, String) {
+    let log = std::fs::OpenOptions::new().create(true).append(true).open(d.root.join("serve.log")).unwrap();
+    let mut cmd = Command::new(BIN);
+    cmd.arg("serve").args(["--addr", "127.0.0.1:0", "--poll-seconds", "0.1"]).args(dir_args(d)).args(extra);
+    cmd.stdout(Stdio::piped()).stderr(log);
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    let mut child = cmd.spawn().unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let mut line = String::new();
+    std::io::BufRead::read_line(&mut std::io::BufReader::new(stdout), &mut line).unwrap();
+    let base = line.trim().strip_prefix("listening on ").unwrap_or_else(|| panic!("no address in '{line}'")).to_owned();
+    (Process(child), base)
+}
+
+fn import(d: &Dirs, suite: &str, f: &common::Files) -> String {
+    let mut args: Vec<String> = ["dataset", "import", "--suite", suite, "--slug", &f.slug].map(String::from).to_vec();
+    args.extend(["--problem".into(), f.problem_path.display().to_string()]);
+    args.extend(["--truth".into(), f.truth_path.display().to_string()]);
+    args.extend(dir_args(d));
+    run(&args)
+}
+
+fn token(d: &Dirs) -> String {
+    let mut args = vec!["token".to_owned(), "create".into(), "--name".into(), "tests".into()];
+    args.extend(dir_args(d));
+    run(&args).trim().to_owned()
+}
+
+async fn submit(c: &reqwest::Client, base: &str, token: &str, suite: &str, files: &[&common::Files]) -> i64 {
+    let entries: Vec<(String, Vec<u8>)> =
+        files.iter().map(|f| (format!("{}.g2o", f.slug), f.solved().into_bytes())).collect();
+    let form = reqwest::multipart::Form::new()
+        .text("meta", json!({"suite": suite, "method": "GN"}).to_string())
+        .part("archive", reqwest::multipart::Part::bytes(common::zip_of(&entries)).file_name("r.zip"));
+    let r = c.post(format!("{base}/api/v1/submissions")).bearer_auth(token).multipart(form).send().await.unwrap();
+    assert_eq!(r.status(), 202);
+    r.json::<Value>().await.unwrap()["id"].as_i64().unwrap()
+}
+
+async fn status(c: &reqwest::Client, base: &str, id: i64) -> Value {
+    c.get(format!("{base}/api/v1/submissions/{id}")).send().await.unwrap().json().await.unwrap()
+}
+
+async fn wait_done(c: &reqwest::Client, base: &str, id: i64, limit: Duration) -> Value {
+    let start = Instant::now();
+    loop {
+        let v = status(c, base, id).await;
+        if v["status"] == "done" || v["status"] == "failed" {
+            return v;
+        }
+        assert!(start.elapsed() < limit, "submission {id} not scored in {limit:?}: {v}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+fn wait_exit(p: &mut Process, limit: Duration) -> std::process::ExitStatus {
+    let start = Instant::now();
+    loop {
+        if let Some(s) = p.0.try_wait().unwrap() {
+            return s;
+        }
+        assert!(start.elapsed() < limit, "the process did not exit within {limit:?}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+async fn pool(d: &Dirs) -> sqlx::SqlitePool {
+    mapbench::db::open(&d.data.join("mapbench.db")).await.unwrap()
+}
+
+async fn job_of(pool: &sqlx::SqlitePool, submission: i64) -> (String, i64) {
+    sqlx::query_as("SELECT state, attempts FROM jobs WHERE submission_id = ?")
+        .bind(submission)
+        .fetch_one(pool)
+        .await
+        .unwrap()
+}
+
+async fn evaluations(pool: &sqlx::SqlitePool, submission: i64) -> i64 {
+    sqlx::query_scalar("SELECT count(*) FROM evaluations WHERE submission_id = ?")
+        .bind(submission)
+        .fetch_one(pool)
+        .await
+        .unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_crash_mid_job_loses_nothing_and_scores_nothing_twice() {
+    let d = dirs();
+    let src = d.root.join("src");
+    std::fs::create_dir_all(&src).unwrap();
+    let a = common::generate(&src, "crash-a", 60, 11);
+    let b = common::generate(&src, "crash-b", 70, 12);
+    assert!(import(&d, "crash", &a).contains("imported crash-a into suite crash"));
+    import(&d, "crash", &b);
+    let token = token(&d);
+    assert!(token.starts_with("mb_"));
+    let c = reqwest::Client::new();
+    let db = pool(&d).await;
+
+    // 1: the worker dies right after claiming the job.
+    let lease = ["--lease-seconds", "1"];
+    let (mut p, base) = serve(&d, &lease, &[("MAPBENCH_CRASH_AT", "claimed")]);
+    let id = submit(&c, &base, &token, "crash", &[&a, &b]).await;
+    assert!(!wait_exit(&mut p, Duration::from_secs(30)).success());
+    assert_eq!(job_of(&db, id).await, ("running".into(), 1));
+    assert_eq!(evaluations(&db, id).await, 0);
+
+    // 2: it dies after scoring, before the commit; the expired lease made the job claimable again.
+    let (mut p, _) = serve(&d, &lease, &[("MAPBENCH_CRASH_AT", "scored")]);
+    assert!(!wait_exit(&mut p, Duration::from_secs(30)).success());
+    assert_eq!(job_of(&db, id).await, ("running".into(), 2));
+    assert_eq!(evaluations(&db, id).await, 0, "nothing of an uncommitted job is stored");
+
+    // 3: a healthy restart finishes it, once.
+    let (_p, base) = serve(&d, &lease, &[]);
+    let v = wait_done(&c, &base, id, Duration::from_secs(30)).await;
+    assert_eq!(v["status"], "done", "{v}");
+    assert_eq!(v["results"].as_array().unwrap().len(), 2);
+    assert_eq!(job_of(&db, id).await, ("done".into(), 3));
+    assert_eq!(evaluations(&db, id).await, 2);
+    let open: i64 = sqlx::query_scalar("SELECT count(*) FROM jobs WHERE state != 'done'").fetch_one(&db).await.unwrap();
+    assert_eq!(open, 0, "the queue ends empty");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_worker_processes_and_an_import_beside_a_running_server() {
+    let d = dirs();
+    let src = d.root.join("src");
+    std::fs::create_dir_all(&src).unwrap();
+    let a = common::generate(&src, "pair-a", 60, 21);
+    let b = common::generate(&src, "pair-b", 60, 22);
+    import(&d, "pair", &a);
+    import(&d, "pair", &b);
+    let token = token(&d);
+    let (_server, base) = serve(&d, &["--no-default-suites"], &[]);
+    let mut worker_args = vec!["worker".to_owned(), "--poll-seconds".into(), "0.05".into()];
+    worker_args.extend(dir_args(&d));
+    let log = std::fs::File::create(d.root.join("worker.log")).unwrap();
+    let _worker = Process(Command::new(BIN).args(&worker_args).stdout(Stdio::null()).stderr(log).spawn().unwrap());
+
+    let c = reqwest::Client::new();
+    let mut ids = Vec::new();
+    for _ in 0..8 {
+        ids.push(submit(&c, &base, &token, "pair", &[&a, &b]).await);
+    }
+    // An import into a new suite while both run.
+    let late = common::generate(&src, "late-a", 50, 23);
+    assert!(import(&d, "late", &late).contains("imported late-a"));
+    let ds: Value = c.get(format!("{base}/api/v1/datasets/late-a")).send().await.unwrap().json().await.unwrap();
+    assert_eq!(ds["ready"], true, "{ds}");
+    assert!(ds["chi2_optimum"].is_number());
+    let board: Value =
+        c.get(format!("{base}/api/v1/suites/late/leaderboard")).send().await.unwrap().json().await.unwrap();
+    assert_eq!(board["rows"].as_array().unwrap().iter().filter(|r| r["baseline"] == true).count(), 4);
+
+    for &id in &ids {
+        assert_eq!(wait_done(&c, &base, id, Duration::from_secs(60)).await["status"], "done");
+    }
+    let db = pool(&d).await;
+    for &id in &ids {
+        assert_eq!(evaluations(&db, id).await, 2, "submission {id}");
+        assert_eq!(job_of(&db, id).await, ("done".into(), 1), "submission {id}: claimed once");
+    }
+}
+
+fn files_under(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            out.extend(files_under(&p));
+        } else {
+            out.push(p);
+        }
+    }
+    out
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn first_start_creates_the_default_suites_with_their_baselines() {
+    let d = dirs();
+    let (_server, base) = serve(&d, &[], &[]);
+    let c = reqwest::Client::new();
+    let start = Instant::now();
+    let suites = loop {
+        let v: Value = c.get(format!("{base}/api/v1/suites")).send().await.unwrap().json().await.unwrap();
+        let all_ready = v["suites"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|s| s["datasets"].as_array().unwrap().clone())
+            .all(|d| d["ready"] == true);
+        if all_ready && !v["suites"].as_array().unwrap().is_empty() {
+            break v;
+        }
+        assert!(start.elapsed() < Duration::from_secs(240), "default suites not ready: {v}");
+        tokio::time::sleep(Duration::from_millis(250)).await;
+    };
+    let suites = suites["suites"].as_array().unwrap();
+    let by =
+        |slug: &str| suites.iter().find(|s| s["slug"] == slug).unwrap_or_else(|| panic!("no suite {slug}")).clone();
+    let manhattan = by("manhattan-2d");
+    let ds = manhattan["datasets"].as_array().unwrap();
+    assert_eq!(ds.len(), 3);
+    let poses: std::collections::BTreeSet<i64> = ds.iter().map(|d| d["poses"].as_i64().unwrap()).collect();
+    assert_eq!(poses.len(), 3, "three sizes");
+    let degrees: Vec<f64> = ds.iter().map(|d| d["avg_degree"].as_f64().unwrap()).collect();
+    assert!(degrees.windows(2).all(|w| w[0] < w[1]), "three average degrees: {degrees:?}");
+    assert!(by("sphere-3d")["datasets"].as_array().unwrap().iter().all(|d| d["dim"] == 3));
+    assert!(by("landmarks-2d")["datasets"].as_array().unwrap().iter().all(|d| d["landmarks"].as_i64().unwrap() > 0));
+    let robust = by("robustness-2d");
+    assert_eq!(robust["kind"], "robustness");
+    let levels: std::collections::BTreeSet<String> =
+        robust["datasets"].as_array().unwrap().iter().map(|d| d["noise_level"].to_string()).collect();
+    assert!(levels.len() >= 3, "several noise levels: {levels:?}");
+
+    let mut slugs = Vec::new();
+    for s in suites {
+        let slug = s["slug"].as_str().unwrap();
+        let board: Value =
+            c.get(format!("{base}/api/v1/suites/{slug}/leaderboard")).send().await.unwrap().json().await.unwrap();
+        let rows = board["rows"].as_array().unwrap();
+        let baselines: Vec<&str> =
+            rows.iter().filter(|r| r["baseline"] == true).map(|r| r["method"].as_str().unwrap()).collect();
+        assert_eq!(baselines.len(), 4, "{slug}: {baselines:?}");
+        assert!(rows.iter().any(|r| r["ground_truth"] == true), "{slug}: the truth row");
+        for d in s["datasets"].as_array().unwrap() {
+            assert!(d["chi2_optimum"].as_f64().unwrap() <= d["chi2_initial"].as_f64().unwrap());
+            slugs.push(d["slug"].as_str().unwrap().to_owned());
+        }
+    }
+    // The truth and optima live under the truth dir only.
+    for slug in &slugs {
+        assert!(d.truth.join(format!("{slug}.truth.g2o")).is_file(), "{slug}");
+        assert!(d.truth.join(format!("{slug}.optimum.g2o")).is_file(), "{slug}");
+    }
+    for f in files_under(&d.data) {
+        let name = f.file_name().unwrap().to_string_lossy().into_owned();
+        assert!(!name.contains("truth") && !name.contains("optimum"), "{}", f.display());
+    }
+    // A restart does not create them again.
+    drop(_server);
+    let (_again, base) = serve(&d, &[], &[]);
+    let v: Value = c.get(format!("{base}/api/v1/suites")).send().await.unwrap().json().await.unwrap();
+    assert_eq!(v["suites"].as_array().unwrap().len(), suites.len());
+}
