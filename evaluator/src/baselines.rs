@@ -34,13 +34,13 @@ impl Baseline {
         }
     }
 
-    /// The method name shown on the leaderboard.
+    /// The method name shown on the leaderboard (the row is marked as a baseline beside it).
     pub fn method_name(self) -> &'static str {
         match self {
-            Baseline::Initial => "Initial estimate (baseline)",
-            Baseline::GaussSeidel => "Gauss-Seidel relaxation (baseline)",
-            Baseline::Gn => "Gauss-Newton, sparse Cholesky (baseline)",
-            Baseline::Lm => "Levenberg-Marquardt, sparse Cholesky (baseline)",
+            Baseline::Initial => "Initial estimate",
+            Baseline::GaussSeidel => "Gauss-Seidel relaxation",
+            Baseline::Gn => "Gauss-Newton, sparse Cholesky",
+            Baseline::Lm => "Levenberg-Marquardt, sparse Cholesky",
         }
     }
 

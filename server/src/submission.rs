@@ -106,11 +106,7 @@ type Sorted<'d> = (Vec<(&'d Dataset, Vec<u8>)>, Vec<(String, Vec<u8>)>);
 
 /// Splits an archive's entries into one posterior per dataset and the other
 /// files (per-step timings, traces), refusing anything else.
-fn sort_entries<'d>(
-    entries: Vec<archive::Entry>,
-    suite: &str,
-    datasets: &'d [Dataset],
-) -> Result<Sorted<'d>, Refusal> {
+fn sort_entries<'d>(entries: Vec<archive::Entry>, suite: &str, datasets: &'d [Dataset]) -> Result<Sorted<'d>, Refusal> {
     let by_slug: BTreeMap<&str, &Dataset> = datasets.iter().map(|d| (d.slug.as_str(), d)).collect();
     let known = |slug: &str| -> Result<(), Refusal> {
         if by_slug.contains_key(slug) {

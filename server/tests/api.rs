@@ -53,6 +53,9 @@ async fn the_whole_loop_upload_score_rank() {
     let done = wait_scored(&c, &s, id).await;
     assert_eq!(done["status"], "done", "{done}");
     assert!(done["error"].is_null());
+    assert_eq!(done["hardware"], json!({"cpu": "test", "cores": 2}));
+    assert_eq!(done["parameters"], "defaults");
+    assert_eq!(done["reference_seconds"], 0.1);
     let results = done["results"].as_array().unwrap();
     assert_eq!(results.len(), 2);
     for r in results {

@@ -259,6 +259,11 @@ async fn create_submission(State(state): Shared, headers: HeaderMap, mp: Multipa
         .into_response())
 }
 
+/// A JSON text stored as the submitter gave it.
+fn stored_json(text: Option<&str>) -> Value {
+    text.and_then(|t| serde_json::from_str(t).ok()).unwrap_or(Value::Null)
+}
+
 /// A submission's status and per-dataset scores.
 pub async fn submission_json(state: &AppState, id: i64) -> Result<Value, HttpError> {
     let mut conn = state.pool.acquire().await?;
@@ -292,6 +297,9 @@ pub async fn submission_json(state: &AppState, id: i64) -> Result<Value, HttpErr
         "description": s.description,
         "paper_url": s.paper_url,
         "code_url": s.code_url,
+        "hardware": stored_json(s.hardware.as_deref()),
+        "parameters": stored_json(s.parameters.as_deref()),
+        "reference_seconds": s.reference_seconds,
         "status": s.status,
         "error": s.error,
         "created_at": s.created_at,

@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# Imports the public datasets that have a ground truth into three suites:
+#   classic-2d: Manhattan M3500 (Olson), M3500b (extra rotation noise), City10000, Ring, RingCity
+#   landmarks-classic: CityTrees10000 (iSAM, poses + point landmarks)
+#   classic-3d: Sphere2500
+# Each import computes the dataset's optimum and scores the baselines; it works
+# while a server runs on the same data dir. Extra arguments (--data-dir,
+# --truth-dir) go to every import.
+#
+#   scripts/import-standard.sh [--data-dir data] [--truth-dir hidden_truth]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+DATASETS="${MAPBENCH_DATASETS:-../shared/datasets}"
+if [[ ! -d "$DATASETS" ]]; then
+    echo "no datasets at $DATASETS (set MAPBENCH_DATASETS)" >&2
+    exit 2
+fi
+cargo build --release --quiet
+MB=target/release/mapbench
+
+import() { # suite suite-name slug problem truth [flags...]
+    local suite=$1 name=$2 slug=$3 problem=$4 truth=$5
+    shift 5
+    "$MB" dataset import --suite "$suite" --suite-name "$name" --slug "$slug" \
+        --problem "$DATASETS/$problem" --truth "$DATASETS/$truth" "$@"
+}
+
+import classic-2d "2D classics" m3500 2d/m3500_olson.g2o 2d/m3500_groundtruth.g2o --description "Manhattan M3500 (Olson 2006), 5598 edges" "$@"
+import classic-2d "2D classics" m3500b 2d/m3500b_carlone.g2o 2d/m3500_groundtruth.g2o --description "M3500b (Carlone): M3500 with 0.2 rad extra rotation noise" "$@"
+import classic-2d "2D classics" city10000 2d/city10000.g2o 2d/city10000_groundtruth.g2o --description "City10000 (Johannsson and Kaess)" "$@"
+import classic-2d "2D classics" ring 2d/ring.g2o 2d/ring_groundtruth.g2o --description "Ring (Suenderhauf)" "$@"
+import classic-2d "2D classics" ringcity 2d/ringcity.g2o 2d/ringcity_groundtruth.g2o --description "RingCity (Suenderhauf)" "$@"
+import landmarks-classic "2D landmark classics" citytrees10000 2d/citytrees10000_isam.txt 2d/citytrees10000_groundtruth.g2o --format isam --description "CityTrees10000: 10000 poses, 100 point landmarks" "$@"
+import classic-3d "3D classics" sphere2500 3d/sphere2500.g2o 3d/sphere2500_groundtruth.g2o --description "Sphere2500 (Kaess)" "$@"
