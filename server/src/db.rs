@@ -302,30 +302,33 @@ pub async fn submission(db: &mut SqliteConnection, id: i64) -> Result<Option<Sub
     sqlx::query_as("SELECT * FROM submissions WHERE id = ?").bind(id).fetch_optional(db).await
 }
 
-/// The suite's baseline row for `key`, created on first use.
+/// The suite's row for a baseline, created on first use (in the caller's
+/// write transaction, so two preparations cannot both create it).
 pub async fn baseline_submission(
     db: &mut SqliteConnection,
     suite_id: i64,
     baseline: mapbench_evaluator::baselines::Baseline,
 ) -> Result<i64, sqlx::Error> {
+    let existing: Option<i64> = sqlx::query_scalar("SELECT id FROM submissions WHERE suite_id = ? AND baseline = ?")
+        .bind(suite_id)
+        .bind(baseline.key())
+        .fetch_optional(&mut *db)
+        .await?;
+    if let Some(id) = existing {
+        return Ok(id);
+    }
     let now = now_ms();
-    sqlx::query(
+    sqlx::query_scalar(
         "INSERT INTO submissions (suite_id, method, baseline, description, meta, status, created_at, finished_at)
-         VALUES (?, ?, ?, 'Computed by the server with its reference solver.', '{}', 'done', ?, ?)
-         ON CONFLICT (suite_id, baseline) DO NOTHING",
+         VALUES (?, ?, ?, 'Computed by the server with its reference solver.', '{}', 'done', ?, ?) RETURNING id",
     )
     .bind(suite_id)
     .bind(baseline.method_name())
     .bind(baseline.key())
     .bind(now)
     .bind(now)
-    .execute(&mut *db)
-    .await?;
-    sqlx::query_scalar("SELECT id FROM submissions WHERE suite_id = ? AND baseline = ?")
-        .bind(suite_id)
-        .bind(baseline.key())
-        .fetch_one(db)
-        .await
+    .fetch_one(db)
+    .await
 }
 
 pub async fn set_submission_status(

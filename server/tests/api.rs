@@ -48,6 +48,7 @@ async fn the_whole_loop_upload_score_rank() {
     assert_eq!(r.status(), 202);
     let body: Value = r.json().await.unwrap();
     let id = body["id"].as_i64().unwrap();
+    assert_eq!(id, 9, "the first submission after the 2 x 4 baseline rows: ids are not used up");
     assert_eq!(body["status_url"], format!("/api/v1/submissions/{id}"));
 
     let done = wait_scored(&c, &s, id).await;

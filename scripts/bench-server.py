@@ -1,0 +1,93 @@
+#!/usr/bin/env python3
+"""Times the server as a host sees it (release build, a fresh data dir):
+1. first start: generating the default suites, computing every optimum and
+   scoring the baselines, until the last dataset is ready;
+2. submissions: N uploads of Levenberg-Marquardt posteriors for manhattan-2d,
+   from the first POST to the last one scored.
+Standard library only. Usage: scripts/bench-server.py [--runs 3] [--submissions 20]
+"""
+import argparse, io, json, os, subprocess, sys, tempfile, time, urllib.request, zipfile
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+MB = os.path.join(ROOT, "target", "release", "mapbench")
+
+
+def get(url):
+    with urllib.request.urlopen(url) as r:
+        return json.loads(r.read())
+
+
+def post_submission(base, token, meta, archive):
+    boundary = "mapbenchbench"
+    body = io.BytesIO()
+    for name, value, ctype, fname in (("meta", json.dumps(meta).encode(), "application/json", None),
+                                      ("archive", archive, "application/zip", "r.zip")):
+        body.write(f"--{boundary}\r\nContent-Disposition: form-data; name=\"{name}\"".encode())
+        if fname:
+            body.write(f"; filename=\"{fname}\"".encode())
+        body.write(f"\r\nContent-Type: {ctype}\r\n\r\n".encode())
+        body.write(value)
+        body.write(b"\r\n")
+    body.write(f"--{boundary}--\r\n".encode())
+    req = urllib.request.Request(base + "/api/v1/submissions", data=body.getvalue(), method="POST")
+    req.add_header("Content-Type", f"multipart/form-data; boundary={boundary}")
+    req.add_header("Authorization", f"Bearer {token}")
+    with urllib.request.urlopen(req) as r:
+        return json.loads(r.read())["id"]
+
+
+def one_run(n_submissions):
+    with tempfile.TemporaryDirectory() as tmp:
+        dirs = ["--data-dir", os.path.join(tmp, "data"), "--truth-dir", os.path.join(tmp, "truth")]
+        t0 = time.perf_counter()
+        p = subprocess.Popen([MB, "serve", "--addr", "127.0.0.1:0", "--poll-seconds", "0.05"] + dirs,
+                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        try:
+            base = p.stdout.readline().strip().removeprefix("listening on ")
+            while True:
+                suites = get(base + "/api/v1/suites")["suites"]
+                if suites and all(d["ready"] for s in suites for d in s["datasets"]):
+                    break
+                time.sleep(0.05)
+            ready = time.perf_counter() - t0
+            token = subprocess.run([MB, "token", "create", "--name", "bench"] + dirs, capture_output=True,
+                                   text=True, check=True).stdout.strip()
+            buf = io.BytesIO()
+            with zipfile.ZipFile(buf, "w") as z:
+                for d in ("manhattan-small", "manhattan-medium", "manhattan-large"):
+                    prob = os.path.join(tmp, d + ".problem.g2o")
+                    urllib.request.urlretrieve(f"{base}/api/v1/datasets/{d}/problem", prob)
+                    out = os.path.join(tmp, d + ".g2o")
+                    subprocess.run([MB, "solve", "--method", "lm", "--out", out, prob], capture_output=True, check=True)
+                    z.write(out, d + ".g2o")
+            archive = buf.getvalue()
+            t1 = time.perf_counter()
+            ids = [post_submission(base, token, {"suite": "manhattan-2d", "method": f"lm {i}"}, archive)
+                   for i in range(n_submissions)]
+            accepted = time.perf_counter() - t1
+            for i in ids:
+                while get(f"{base}/api/v1/submissions/{i}")["status"] not in ("done", "failed"):
+                    time.sleep(0.02)
+            scored = time.perf_counter() - t1
+            return ready, accepted / n_submissions, scored / n_submissions
+        finally:
+            p.terminate()
+            p.wait()
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--submissions", type=int, default=20)
+    a = ap.parse_args()
+    if not os.path.exists(MB):
+        sys.exit("build first: cargo build --release")
+    rows = [one_run(a.submissions) for _ in range(a.runs)]
+    for name, k in (("default suites ready (s)", 0), ("upload accepted, per submission (s)", 1),
+                    ("upload to scored, per submission (s)", 2)):
+        v = sorted(r[k] for r in rows)
+        print(f"{name:40s} min {v[0]:.3f}  median {v[len(v) // 2]:.3f}  max {v[-1]:.3f}")
+
+
+if __name__ == "__main__":
+    main()
