@@ -1,0 +1,366 @@
+//! The web submission form in a real browser: headless Chromium driven through
+//! ChromeDriver (WebDriver), against a real server with a real worker.
+//!
+//! Needs /usr/bin/chromium and /usr/bin/chromedriver (or `$CHROME` and
+//! `$CHROMEDRIVER`); without them the test says it is skipping and passes.
+
+#![cfg(unix)]
+#![allow(clippy::unwrap_used, clippy::panic)]
+
+mod common;
+
+use std::future::Future;
+use std::io::Read;
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, anyhow, bail, ensure};
+use fantoccini::wd::TimeoutConfiguration;
+use fantoccini::{Client, ClientBuilder, Locator};
+use hyper_util::client::legacy::connect::HttpConnector;
+
+/// The whole test, browser start to browser close.
+const TEST_TIMEOUT: Duration = Duration::from_secs(240);
+/// Until a submission is scored (the page refreshes itself meanwhile).
+const SCORING_TIMEOUT: Duration = Duration::from_secs(60);
+/// Until ChromeDriver answers /status.
+const DRIVER_START_TIMEOUT: Duration = Duration::from_secs(20);
+/// One WebDriver command, and a page load inside the browser.
+const COMMAND_TIMEOUT: Duration = Duration::from_secs(30);
+
+const METHOD: &str = "Browser GN";
+const WRONG_TOKEN_METHOD: &str = "Browser wrong token";
+
+fn program(var: &str, default: &str) -> PathBuf {
+    std::env::var_os(var).map_or_else(|| PathBuf::from(default), PathBuf::from)
+}
+
+/// A ChromeDriver process in its own process group, with the browsers it
+/// starts. Dropping it kills the group, so that no Chromium outlives the test,
+/// even when the test fails or times out before the session is closed.
+struct Driver {
+    child: Child,
+    port: u16,
+    log: PathBuf,
+}
+
+impl Driver {
+    /// Starts ChromeDriver on a free port of 127.0.0.1 and waits until it is ready.
+    async fn start(chromedriver: &Path, log: &Path) -> Result<Driver> {
+        let mut last = anyhow!("no attempt");
+        for _ in 0..3 {
+            let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+            let child = Command::new(chromedriver)
+                .arg(format!("--port={port}"))
+                .arg(format!("--log-path={}", log.display()))
+                .stdin(Stdio::null())
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .process_group(0)
+                .spawn()
+                .with_context(|| format!("starting {}", chromedriver.display()))?;
+            let mut driver = Driver { child, port, log: log.to_owned() };
+            match driver.wait_ready().await {
+                Ok(()) => return Ok(driver),
+                // Dropping the driver kills it; another port may do better.
+                Err(e) => last = e,
+            }
+        }
+        Err(last.context("ChromeDriver did not start"))
+    }
+
+    fn url(&self) -> String {
+        format!("http://127.0.0.1:{}", self.port)
+    }
+
+    async fn wait_ready(&mut self) -> Result<()> {
+        let http = reqwest::Client::builder().no_proxy().timeout(Duration::from_secs(2)).build()?;
+        let deadline = Instant::now() + DRIVER_START_TIMEOUT;
+        loop {
+            if let Some(status) = self.child.try_wait()? {
+                bail!("chromedriver exited with {status} on port {}:\n{}", self.port, self.log_tail());
+            }
+            if let Ok(r) = http.get(format!("{}/status", self.url())).send().await {
+                let status: serde_json::Value = r.json().await.unwrap_or_default();
+                if status["value"]["ready"] == true {
+                    return Ok(());
+                }
+            }
+            if Instant::now() > deadline {
+                bail!("chromedriver did not answer on port {} within {DRIVER_START_TIMEOUT:?}", self.port);
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    }
+
+    /// The end of ChromeDriver's log, to explain a failure.
+    fn log_tail(&self) -> String {
+        let mut text = String::new();
+        if let Ok(mut f) = std::fs::File::open(&self.log) {
+            let _ = f.read_to_string(&mut text);
+        }
+        let lines: Vec<&str> = text.lines().collect();
+        lines[lines.len().saturating_sub(30)..].join("\n")
+    }
+}
+
+impl Drop for Driver {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            eprintln!("chromedriver log (last lines):\n{}", self.log_tail());
+        }
+        // The group's id is ChromeDriver's pid (process_group(0)); Chromium
+        // and its helpers are in it too.
+        let pgid = self.child.id();
+        let _ = Command::new("sh")
+            .arg("-c")
+            .arg(format!("kill -9 -{pgid}"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status();
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// A WebDriver session on headless Chromium with its profile in `profile`.
+async fn browser(driver: &Driver, chromium: &Path, profile: &Path) -> Result<Client> {
+    let caps = serde_json::json!({
+        "browserName": "chrome",
+        "pageLoadStrategy": "normal",
+        "goog:chromeOptions": {
+            "binary": chromium,
+            "args": [
+                "--headless",
+                "--no-sandbox",
+                "--disable-gpu",
+                "--disable-quic",
+                "--no-first-run",
+                "--disable-background-networking",
+                "--disable-component-update",
+                "--disable-sync",
+                "--disable-dev-shm-usage",
+                "--no-proxy-server",
+                "--window-size=1280,1024",
+                format!("--user-data-dir={}", profile.display()),
+            ],
+        },
+    });
+    let caps = caps.as_object().cloned().context("capabilities are an object")?;
+    let client = ClientBuilder::new(HttpConnector::new())
+        .capabilities(caps)
+        .connect(&driver.url())
+        .await
+        .context("creating a Chromium session")?;
+    client
+        .update_timeouts(TimeoutConfiguration::new(Some(COMMAND_TIMEOUT), Some(COMMAND_TIMEOUT), Some(Duration::ZERO)))
+        .await?;
+    Ok(client)
+}
+
+/// `fut`, or an error naming `what` after `limit`.
+async fn within<T>(limit: Duration, what: &str, fut: impl Future<Output = Result<T>>) -> Result<T> {
+    tokio::time::timeout(limit, fut).await.map_err(|_| anyhow!("{what}: no answer within {limit:?}"))?
+}
+
+/// The path of the page the browser shows.
+async fn path(client: &Client) -> Result<String> {
+    Ok(within(COMMAND_TIMEOUT, "current URL", async { Ok(client.current_url().await?) }).await?.path().to_owned())
+}
+
+/// Fills the submit form (already open) and clicks its button.
+async fn fill_and_submit(client: &Client, method: &str, token: &str, archive: &Path) -> Result<()> {
+    let step = async {
+        client.find(Locator::Css("select#suite")).await?.select_by_value("tiny-2d").await?;
+        client.find(Locator::Css("input#method")).await?.send_keys(method).await?;
+        client.find(Locator::Css("input#token")).await?.send_keys(token).await?;
+        // ChromeDriver sets a file input from the absolute path typed into it.
+        client.find(Locator::Css("input#archive")).await?.send_keys(&archive.display().to_string()).await?;
+        client.find(Locator::Css("form.submit button[type=submit]")).await?.click().await?;
+        Ok(())
+    };
+    within(COMMAND_TIMEOUT * 2, "filling and submitting the form", step).await
+}
+
+/// Polls the page source (without navigating: the page reloads itself) until
+/// the submission is done or failed. Returns the source and whether a pending
+/// page was seen first.
+async fn wait_scored_page(client: &Client) -> Result<(String, bool)> {
+    let deadline = Instant::now() + SCORING_TIMEOUT;
+    let mut saw_pending = false;
+    loop {
+        // A source request may meet the page mid-reload: retry until the deadline.
+        let last = match within(COMMAND_TIMEOUT, "page source", async { Ok(client.source().await?) }).await {
+            Ok(source) if source.contains("status status-done") || source.contains("status status-failed") => {
+                return Ok((source, saw_pending));
+            }
+            Ok(source) => {
+                saw_pending |= source.contains(r#"http-equiv="refresh""#);
+                source
+            }
+            Err(e) => format!("(no source: {e:#})"),
+        };
+        if Instant::now() > deadline {
+            bail!("the submission page did not show scores within {SCORING_TIMEOUT:?}; last page:\n{last}");
+        }
+        tokio::time::sleep(Duration::from_millis(250)).await;
+    }
+}
+
+/// Polls until an element matching `css` is on the page.
+async fn wait_element(client: &Client, css: &str) -> Result<fantoccini::elements::Element> {
+    let step = async {
+        Ok(client
+            .wait()
+            .at_most(COMMAND_TIMEOUT)
+            .every(Duration::from_millis(100))
+            .for_element(Locator::Css(css))
+            .await?)
+    };
+    match within(COMMAND_TIMEOUT + Duration::from_secs(5), css, step).await {
+        Ok(e) => Ok(e),
+        Err(e) => {
+            let source = client.source().await.unwrap_or_default();
+            Err(e.context(format!("waiting for {css}; the page is:\n{source}")))
+        }
+    }
+}
+
+async fn texts(client: &Client, css: &str) -> Result<Vec<String>> {
+    let mut out = Vec::new();
+    for e in client.find_all(Locator::Css(css)).await? {
+        out.push(e.text().await?.trim().to_owned());
+    }
+    Ok(out)
+}
+
+async fn good_submission(client: &Client, server: &common::TestServer, archive: &Path) -> Result<()> {
+    client.goto(&server.url("/submit")).await?;
+    fill_and_submit(client, METHOD, &server.token, archive).await?;
+
+    // POST /submit answers 303 to the submission's page.
+    let landed = path(client).await?;
+    let id: i64 = landed
+        .strip_prefix("/submissions/")
+        .and_then(|id| id.parse().ok())
+        .with_context(|| format!("after submitting the browser is on {landed}, not /submissions/N"))?;
+
+    let started = Instant::now();
+    let (source, saw_pending) = wait_scored_page(client).await?;
+    println!(
+        "submission {id}: scored page after {:.1} s ({})",
+        started.elapsed().as_secs_f64(),
+        if saw_pending { "the browser showed it pending first and reloaded by itself" } else { "scored on arrival" }
+    );
+    ensure!(path(client).await? == landed, "the refreshes stay on {landed}");
+    ensure!(source.contains("status status-done"), "the submission is done:\n{source}");
+    let h1 = client.find(Locator::Css("h1")).await?.text().await?;
+    ensure!(h1.contains(&format!("Submission {id}: {METHOD}")), "the heading names the submission: {h1}");
+
+    // The scores table: one row per dataset, each solved.
+    let headings = texts(client, "table.scores thead th").await?;
+    let solved = headings.iter().position(|h| h == "solved").context("a 'solved' column")?;
+    let mut datasets = Vec::new();
+    for row in client.find_all(Locator::Css("table.scores tbody tr")).await? {
+        let dataset = row.find(Locator::Css("th")).await?.text().await?;
+        let mut cells = Vec::new();
+        for td in row.find_all(Locator::Css("td")).await? {
+            cells.push(td.text().await?.trim().to_owned());
+        }
+        // The dataset is the row's first cell (its <th>), so column k is td k-1.
+        ensure!(
+            solved.checked_sub(1).and_then(|k| cells.get(k)).map(String::as_str) == Some("yes"),
+            "{dataset} is solved: {headings:?} / {cells:?}"
+        );
+        datasets.push(dataset.trim().to_owned());
+    }
+    datasets.sort();
+    ensure!(datasets == ["tiny-a", "tiny-b"], "the scores table lists both datasets: {datasets:?}");
+
+    // The leaderboard lists the method, linked to the submission.
+    client.goto(&server.url("/suites/tiny-2d")).await?;
+    let link = client
+        .find(Locator::Css(&format!("th.method a[href='/submissions/{id}']")))
+        .await
+        .context("the leaderboard links the submission")?;
+    ensure!(link.text().await? == METHOD, "the leaderboard shows the method name");
+    Ok(())
+}
+
+async fn wrong_token(client: &Client, server: &common::TestServer, archive: &Path) -> Result<()> {
+    client.goto(&server.url("/submit")).await?;
+    fill_and_submit(client, WRONG_TOKEN_METHOD, "not-a-token", archive).await?;
+
+    // The form again (no redirect), with the refusal and the typed values.
+    let error = wait_element(client, ".error-box .error").await?.text().await?;
+    ensure!(error.contains("the API token is not valid"), "the error is about the token: {error}");
+    ensure!(path(client).await? == "/submit", "the browser stays on /submit");
+    let method = client.find(Locator::Css("input#method")).await?.prop("value").await?;
+    ensure!(method.as_deref() == Some(WRONG_TOKEN_METHOD), "the method name is kept: {method:?}");
+    let suite = client.find(Locator::Css("select#suite")).await?.prop("value").await?;
+    ensure!(suite.as_deref() == Some("tiny-2d"), "the suite is kept: {suite:?}");
+    let token = client.find(Locator::Css("input#token")).await?.prop("value").await?;
+    ensure!(token.as_deref() == Some(""), "the token is not echoed back: {token:?}");
+
+    client.goto(&server.url("/suites/tiny-2d")).await?;
+    let board = client.source().await?;
+    ensure!(!board.contains(WRONG_TOKEN_METHOD), "a refused submission is not on the leaderboard");
+    Ok(())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_submit_form_works_in_a_browser() {
+    let chromedriver = program("CHROMEDRIVER", "/usr/bin/chromedriver");
+    let chromium = program("CHROME", "/usr/bin/chromium");
+    for (what, p) in [("chromedriver", &chromedriver), ("chromium", &chromium)] {
+        if !p.is_file() {
+            eprintln!(
+                "skipping: {what} not found at {} (apt-get install chromium chromium-driver, or set {})",
+                p.display(),
+                if what == "chromium" { "$CHROME" } else { "$CHROMEDRIVER" }
+            );
+            return;
+        }
+    }
+
+    let started = Instant::now();
+    // Declared before the driver, so dropped after it: the profile outlives Chromium.
+    let tmp = tempfile::tempdir().unwrap();
+    let server = common::start().await;
+    let archive = tmp.path().join("posteriors.zip");
+    let files: Vec<(String, Vec<u8>)> = ["tiny-a", "tiny-b"]
+        .iter()
+        .map(|slug| (format!("{slug}.g2o"), server.file(slug).solved().into_bytes()))
+        .collect();
+    std::fs::write(&archive, common::zip_of(&files)).unwrap();
+    let archive = archive.canonicalize().unwrap();
+    let profile = tmp.path().join("profile");
+    std::fs::create_dir_all(&profile).unwrap();
+
+    let driver = Driver::start(&chromedriver, &tmp.path().join("chromedriver.log")).await.unwrap();
+    let run = async {
+        let client = within(COMMAND_TIMEOUT * 2, "starting Chromium", browser(&driver, &chromium, &profile)).await?;
+        let outcome = async {
+            good_submission(&client, &server, &archive).await.context("a good submission")?;
+            wrong_token(&client, &server, &archive).await.context("a wrong token")
+        }
+        .await;
+        // Ends the session (ChromeDriver closes Chromium) whatever happened.
+        let closed = within(COMMAND_TIMEOUT, "closing the browser", async { Ok(client.close().await?) }).await;
+        outcome?;
+        closed
+    };
+    let result = tokio::time::timeout(TEST_TIMEOUT, run).await;
+    if !matches!(result, Ok(Ok(()))) {
+        eprintln!("chromedriver log (last lines):\n{}", driver.log_tail());
+    }
+    drop(driver);
+    server.stop().await;
+    match result {
+        Ok(Ok(())) => println!("browser test took {:.1} s", started.elapsed().as_secs_f64()),
+        Ok(Err(e)) => panic!("{e:#}"),
+        Err(_) => panic!("the browser test did not finish within {TEST_TIMEOUT:?}"),
+    }
+}
