@@ -137,5 +137,8 @@ CREATE TABLE jobs (
 );
 
 CREATE INDEX jobs_by_state ON jobs (state, run_after);
+CREATE INDEX jobs_by_dataset ON jobs (dataset_id);
+CREATE INDEX jobs_by_submission ON jobs (submission_id);
+CREATE INDEX evaluations_by_dataset ON evaluations (dataset_id);
 CREATE INDEX datasets_by_suite ON datasets (suite_id, position);
 CREATE INDEX submissions_by_suite ON submissions (suite_id, status);

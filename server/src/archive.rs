@@ -16,7 +16,8 @@ pub struct Limits {
 
 impl Default for Limits {
     fn default() -> Self {
-        Limits { max_entries: 10_000, max_total_bytes: 1 << 30, max_name_len: 255 }
+        // 512 MiB: below SQLite's largest blob (1e9 bytes), so whatever passes can be stored.
+        Limits { max_entries: 10_000, max_total_bytes: 512 << 20, max_name_len: 255 }
     }
 }
 
@@ -155,12 +156,21 @@ fn unzip(bytes: &[u8], budget: &mut Budget<'_>) -> Result<Vec<Entry>, ArchiveErr
 }
 
 fn untar(bytes: &[u8], budget: &mut Budget<'_>) -> Result<Vec<Entry>, ArchiveError> {
-    let gz = flate2::read::GzDecoder::new(bytes);
+    // The tar reader holds some headers (GNU long names, PAX records) in memory
+    // whole, before any entry reaches the budget: cap the decompressed stream
+    // itself, headers included.
+    let cap = budget.limits.max_total_bytes.saturating_add(512 * 3 * budget.limits.max_entries as u64 + (1 << 20));
+    let gz = flate2::read::GzDecoder::new(bytes).take(cap);
     let mut tar = tar::Archive::new(gz);
     let mut out = Vec::new();
     let entries = tar.entries().map_err(|e| refuse(format!("not a readable tar.gz archive: {e}")))?;
     for entry in entries {
-        let entry = entry.map_err(|e| refuse(format!("not a readable tar.gz archive: {e}")))?;
+        let entry = entry.map_err(|e| {
+            refuse(format!(
+                "not a readable tar.gz archive, or it decompresses to more than {} bytes: {e}",
+                budget.limits.max_total_bytes
+            ))
+        })?;
         let raw = String::from_utf8_lossy(&entry.path_bytes()).into_owned();
         let kind = entry.header().entry_type();
         if kind.is_dir() || kind.is_pax_global_extensions() || kind.is_pax_local_extensions() {
@@ -295,6 +305,24 @@ mod tests {
         assert!(err.0.contains("zip"), "{err}");
         let err = unpack(&[0x1f, 0x8b, 1, 2, 3], "", &Limits::default()).unwrap_err();
         assert!(err.0.contains("tar.gz"), "{err}");
+    }
+
+    #[test]
+    fn a_huge_long_name_header_is_refused_without_reading_it_whole() {
+        // A GNU long-name entry that claims 64 MiB (all zeros, so it compresses to little).
+        let mut raw = Vec::new();
+        let mut h = tar::Header::new_gnu();
+        h.set_entry_type(tar::EntryType::GNULongName);
+        h.set_size(64 << 20);
+        h.set_cksum();
+        raw.extend_from_slice(h.as_bytes());
+        raw.resize(raw.len() + (64 << 20), 0);
+        let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+        gz.write_all(&raw).unwrap();
+        let bytes = gz.finish().unwrap();
+        let limits = Limits { max_total_bytes: 1 << 20, max_entries: 10, ..Limits::default() };
+        let err = unpack(&bytes, "", &limits).unwrap_err();
+        assert!(err.0.contains("decompresses to more than"), "{err}");
     }
 
     #[test]

@@ -77,9 +77,14 @@ pub fn write_files(paths: &Paths, d: &DatasetFiles<'_>) -> anyhow::Result<Writte
     };
     write_atomically(&paths.problem(&problem_file), text.as_bytes())
         .with_context(|| format!("writing {}", paths.problem(&problem_file).display()))?;
-    if let Some((t, _)) = &truth {
-        truth::write(paths, d.slug, Hidden::Truth, t).context("writing the ground truth under the truth dir")?;
+    match &truth {
+        Some((t, _)) => {
+            truth::write(paths, d.slug, Hidden::Truth, t).context("writing the ground truth under the truth dir")?
+        }
+        None => truth::remove(paths, d.slug, Hidden::Truth).context("removing a stale ground truth")?,
     }
+    // An optimum left from an earlier dataset of this name would be scored against.
+    truth::remove(paths, d.slug, Hidden::Optimum).context("removing a stale optimum")?;
     Ok(Written {
         problem_file,
         sha256: hex::encode(Sha256::digest(text.as_bytes())),

@@ -185,6 +185,22 @@ pub async fn retry_later(db: &SqlitePool, claim: &Claim, error: &str) -> Result<
     .map(drop)
 }
 
+/// Gives a job back without counting the attempt (a worker shutting down
+/// cleanly mid-job): it is claimable again at once.
+pub async fn release(db: &SqlitePool, claim: &Claim) -> Result<(), sqlx::Error> {
+    sqlx::query(
+        "UPDATE jobs SET state = 'queued', attempts = max(attempts - 1, 0), run_after = ?, lease_owner = NULL,
+             lease_expires_at = NULL
+         WHERE id = ? AND lease_owner = ? AND state = 'running'",
+    )
+    .bind(now_ms())
+    .bind(claim.job_id)
+    .bind(&claim.lease)
+    .execute(db)
+    .await
+    .map(drop)
+}
+
 /// Counts of jobs by state (for tests and the health check).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct Counts {

@@ -99,11 +99,27 @@ async fn stop_workers(tx: watch::Sender<bool>, handles: Vec<tokio::task::JoinHan
     }
 }
 
+/// Refuses a truth dir inside the served static dir (it would serve the hidden files).
+fn check_truth_not_served(paths: &Paths, static_dir: &std::path::Path) -> anyhow::Result<()> {
+    let truth = std::fs::canonicalize(&paths.truth_dir)?;
+    if let Ok(served) = std::fs::canonicalize(static_dir)
+        && (truth.starts_with(&served) || served.starts_with(&truth))
+    {
+        anyhow::bail!(
+            "the truth dir {} and the static dir {} overlap: the hidden files would be served",
+            truth.display(),
+            served.display()
+        );
+    }
+    Ok(())
+}
+
 /// Runs the HTTP server and its in-process workers until a shutdown signal.
 pub async fn serve(s: Settings, web: ServeSettings) -> anyhow::Result<()> {
     s.paths
         .create()
         .with_context(|| format!("creating {} and {}", s.paths.data_dir.display(), s.paths.truth_dir.display()))?;
+    check_truth_not_served(&s.paths, &web.static_dir)?;
     let pool = crate::db::open(&s.paths.database()).await.context("opening the database")?;
     if web.default_suites && crate::suites::create_defaults_if_empty(&pool, &s.paths).await? {
         info!("default suites created; the worker now computes their optima and baselines");
@@ -114,6 +130,7 @@ pub async fn serve(s: Settings, web: ServeSettings) -> anyhow::Result<()> {
         paths: s.paths.clone(),
         intake: Arc::new(Intake { pool: pool.clone(), paths: s.paths.clone(), limits: web.limits }),
         wake: wake.clone(),
+        upload_slots: Arc::new(tokio::sync::Semaphore::new(crate::http::DEFAULT_UPLOAD_SLOTS)),
     });
     let app = router(state, &web.static_dir, web.max_body);
     let listener = tokio::net::TcpListener::bind(web.addr).await.with_context(|| format!("binding {}", web.addr))?;

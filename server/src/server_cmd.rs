@@ -161,13 +161,23 @@ pub fn serve(a: ServeArgs) -> Result<(), Failure> {
         max_body: a.max_upload_mb.saturating_mul(1 << 20),
         limits: Limits::default(),
     };
-    runtime()?.block_on(crate::serve::serve(settings, web)).map_err(internal)
+    run_to_end(crate::serve::serve(settings, web))
+}
+
+/// Runs a long-running process's future, then stops the runtime without
+/// waiting for a solver still running on the blocking pool (its job was given
+/// back to the queue).
+fn run_to_end(f: impl Future<Output = anyhow::Result<()>>) -> Result<(), Failure> {
+    let rt = runtime()?;
+    let result = rt.block_on(f);
+    rt.shutdown_timeout(Duration::from_secs(1));
+    result.map_err(internal)
 }
 
 pub fn worker(a: WorkerArgs) -> Result<(), Failure> {
     crate::serve::init_logging();
     let settings = a.settings()?;
-    runtime()?.block_on(crate::serve::worker(settings)).map_err(internal)
+    run_to_end(crate::serve::worker(settings))
 }
 
 pub fn dataset(cmd: DatasetCommand) -> Result<(), Failure> {

@@ -13,6 +13,7 @@ use sqlx::SqlitePool;
 use crate::archive::{self, Limits};
 use crate::config::Paths;
 use crate::db::{self, Dataset, NewSubmission};
+use crate::http::clip;
 
 /// Why an upload was refused: 400 for a request that is malformed as such
 /// (bad JSON, an unreadable archive), 422 for content that does not fit the
@@ -72,7 +73,7 @@ fn check_url(key: &str, url: &Option<String>) -> Result<Option<String>, Refusal>
         || url.len() > 2000
         || url.contains(char::is_whitespace)
     {
-        return Err(unprocessable(format!("meta.{key}: expected an http:// or https:// URL, got '{url}'")));
+        return Err(unprocessable(format!("meta.{key}: expected an http:// or https:// URL, got '{}'", clip(url))));
     }
     Ok(Some(url.to_owned()))
 }
@@ -112,6 +113,7 @@ fn sort_entries<'d>(entries: Vec<archive::Entry>, suite: &str, datasets: &'d [Da
         if by_slug.contains_key(slug) {
             Ok(())
         } else {
+            let slug = clip(slug);
             Err(unprocessable(format!("archive entry for '{slug}': suite '{suite}' has no dataset '{slug}'")))
         }
     };
@@ -137,7 +139,7 @@ fn sort_entries<'d>(entries: Vec<archive::Entry>, suite: &str, datasets: &'d [Da
             return Err(unprocessable(format!(
                 "archive entry '{}': not a posterior (<dataset>.g2o), per-step timings (<dataset>.steps.csv) \
                  or a trace (<dataset>.trace.csv, <dataset>.trace/<name>.g2o)",
-                e.path
+                clip(&e.path)
             )));
         }
     }
@@ -176,7 +178,12 @@ pub struct Intake {
 }
 
 /// Validates and stores a submission; returns its id.
-pub async fn accept(intake: Arc<Intake>, token_id: i64, meta_json: &[u8], upload: Vec<u8>) -> Result<i64, Refusal> {
+pub async fn accept(
+    intake: Arc<Intake>,
+    token_id: i64,
+    meta_json: &[u8],
+    upload: axum::body::Bytes,
+) -> Result<i64, Refusal> {
     let meta = parse_meta(meta_json)?;
     let method = meta.method.trim();
     if method.is_empty() || method.len() > 200 {
@@ -188,7 +195,7 @@ pub async fn accept(intake: Arc<Intake>, token_id: i64, meta_json: &[u8], upload
     }
     let mut conn = intake.pool.acquire().await?;
     let Some(suite) = db::suite_by_slug(&mut conn, &meta.suite).await? else {
-        return Err(unprocessable(format!("meta.suite: there is no suite '{}'", meta.suite)));
+        return Err(unprocessable(format!("meta.suite: there is no suite '{}'", clip(&meta.suite))));
     };
     let datasets = db::datasets_of_suite(&mut conn, suite.id).await?;
     drop(conn);
@@ -198,7 +205,7 @@ pub async fn accept(intake: Arc<Intake>, token_id: i64, meta_json: &[u8], upload
     let timings = meta.timings.clone().unwrap_or_default();
     for (slug, &s) in &timings {
         if !datasets.iter().any(|d| &d.slug == slug) {
-            return Err(unprocessable(format!("meta.timings: suite '{}' has no dataset '{slug}'", suite.slug)));
+            return Err(unprocessable(format!("meta.timings: suite '{}' has no dataset '{}'", suite.slug, clip(slug))));
         }
         check_seconds(&format!("meta.timings.{slug}"), s)?;
     }

@@ -35,6 +35,14 @@ pub fn write(paths: &Paths, slug: &str, which: Hidden, estimate: &Estimate) -> s
     write_atomically(&path(paths, slug, which), text.as_bytes())
 }
 
+/// Removes a hidden file if it exists (a stale one must never be scored against).
+pub fn remove(paths: &Paths, slug: &str, which: Hidden) -> std::io::Result<()> {
+    match std::fs::remove_file(path(paths, slug, which)) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(e),
+        _ => Ok(()),
+    }
+}
+
 /// Reads a hidden file, `None` when it does not exist. Errors name the file
 /// only by its role ("truth", "optimum"), never by its path or contents.
 pub fn read(paths: &Paths, slug: &str, which: Hidden) -> Result<Option<Estimate>, ParseError> {

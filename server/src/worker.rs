@@ -8,7 +8,7 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use mapbench_evaluator::{Estimate, Format, PoseGraph, read_estimate};
+use mapbench_evaluator::{Estimate, Format, Named, PoseGraph, check_estimate, read_estimate};
 use sqlx::SqlitePool;
 use tokio::sync::{Notify, watch};
 use tracing::{error, info, warn};
@@ -72,9 +72,27 @@ impl Worker {
             if *shutdown.borrow() {
                 break;
             }
-            match self.run_next().await {
-                Ok(true) => continue,
-                Ok(false) => {}
+            match queue::claim(&self.pool, &self.name, self.lease).await {
+                Ok(Some(claim)) => {
+                    // A shutdown gives the job back (not counted as an attempt)
+                    // rather than leaving it to its lease.
+                    tokio::select! {
+                        r = self.run_claim(claim.clone()) => {
+                            if let Err(e) = r {
+                                error!(worker = %self.name, "worker: {e}");
+                            }
+                        }
+                        _ = shutdown.changed() => {
+                            match queue::release(&self.pool, &claim).await {
+                                Ok(()) => info!(job = claim.job_id, "shutting down: job given back to the queue"),
+                                Err(e) => warn!(job = claim.job_id, "shutting down: could not give the job back: {e}"),
+                            }
+                            break;
+                        }
+                    }
+                    continue;
+                }
+                Ok(None) => {}
                 Err(e) => error!(worker = %self.name, "worker: {e}"),
             }
             tokio::select! {
@@ -84,13 +102,6 @@ impl Worker {
             }
         }
         info!(worker = %self.name, "worker stopped");
-    }
-
-    /// Claims and runs one job; `false` when there was none.
-    pub async fn run_next(&self) -> Result<bool, sqlx::Error> {
-        let Some(claim) = queue::claim(&self.pool, &self.name, self.lease).await? else { return Ok(false) };
-        self.run_claim(claim).await?;
-        Ok(true)
     }
 
     /// Runs a claimed job to its end (done, failed, or given back for a retry).
@@ -180,9 +191,15 @@ impl Worker {
         let time_limit = self.solver_time_limit;
         let epsilon = suite.solved_epsilon;
         let job = claim.job_id;
+        let has_truth = dataset.has_truth;
         let prepared = blocking(move || {
             let problem = read_problem(&paths, &file)?;
-            let truth = truth::read(&paths, &slug, Hidden::Truth).map_err(|e| JobError::Internal(e.to_string()))?;
+            truth::remove(&paths, &slug, Hidden::Optimum)
+                .map_err(|e| JobError::Internal(format!("removing an old optimum: {}", e.kind())))?;
+            let truth = match has_truth {
+                true => truth::read(&paths, &slug, Hidden::Truth).map_err(|e| JobError::Internal(e.to_string()))?,
+                false => None,
+            };
             let prepared = scoring::prepare(&problem, truth.as_ref(), epsilon, time_limit, |step| {
                 info!(job, dataset = %slug, "preparing: {step}");
             })
@@ -245,15 +262,23 @@ impl Worker {
             for p in posteriors {
                 let Some(d) = datasets.iter().find(|d| d.id == p.dataset_id) else { continue };
                 let problem = read_problem(&paths, &d.problem_file)?;
-                let hidden = |which| truth::read(&paths, &d.slug, which).map_err(|e| JobError::Internal(e.to_string()));
-                let truth = hidden(Hidden::Truth)?;
-                let optimum = hidden(Hidden::Optimum)?;
+                let hidden = |which, present: bool| match present {
+                    true => truth::read(&paths, &d.slug, which).map_err(|e| JobError::Internal(e.to_string())),
+                    false => Ok(None),
+                };
+                let truth = hidden(Hidden::Truth, d.has_truth)?;
+                let optimum = hidden(Hidden::Optimum, d.chi2_optimum.is_some())?;
                 let name = format!("{}.g2o", d.slug);
-                let posterior: Estimate =
-                    read_estimate(&name, &p.content, None).map_err(|e| JobError::Rejected(e.to_string()))?;
+                // The submitter's faults: a posterior that does not parse or fit.
+                let rejected = |e: &dyn std::fmt::Display| JobError::Rejected(format!("dataset {}: {e}", d.slug));
+                let posterior: Estimate = read_estimate(&name, &p.content, None).map_err(|e| rejected(&e))?;
+                check_estimate(&problem, Named { name: &name, estimate: &posterior }).map_err(|e| rejected(&e))?;
+                // Past that check a failure concerns the references (hidden): the server's fault,
+                // and its message is not shown to the submitter.
                 let refs = References { truth: truth.as_ref(), optimum: optimum.as_ref(), solved_epsilon: epsilon };
-                let s =
-                    scoring::score(&problem, &name, &posterior, refs).map_err(|e| JobError::Rejected(e.to_string()))?;
+                let s = scoring::score(&problem, &name, &posterior, refs).map_err(|e| {
+                    JobError::Internal(format!("dataset {}: scoring against the references: {e}", d.slug))
+                })?;
                 out.push((d.id, s, p.reported_seconds));
             }
             Ok(out)

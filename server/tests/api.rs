@@ -97,6 +97,13 @@ async fn the_whole_loop_upload_score_rank() {
         }
     }
     assert_eq!(results[0]["seconds"], 0.5);
+    // Per-vertex numbers (worst vertex, alignment onto the truth) are published for training datasets only.
+    let (a, b) = (&results[0], &results[1]);
+    assert_eq!((a["dataset"].as_str(), b["dataset"].as_str()), (Some("tiny-a"), Some("tiny-b")));
+    for key in ["max_error_xy", "max_error_xy_id", "alignment_angle", "alignment_translation", "max_error_xy_optimum"] {
+        assert!(!a[key].is_null(), "training dataset lacks {key}");
+        assert!(b.get(key).is_none(), "hidden dataset publishes {key}");
+    }
 
     // On the leaderboard, beside the four baselines and the ground-truth row.
     let board = get_json(&c, s.url("/api/v1/suites/tiny-2d/leaderboard")).await;
@@ -297,6 +304,18 @@ async fn bad_uploads_are_refused_with_a_reason_and_store_nothing() {
 
     let after = (count(&s.pool, "submissions").await, count(&s.pool, "jobs").await, count(&s.pool, "posteriors").await);
     assert_eq!(before, after, "a refused upload stores nothing");
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_body_over_the_limit_is_a_413_and_stores_nothing() {
+    let s = common::start_with(64 << 10).await;
+    let c = client();
+    let big = vec![b'#'; 128 << 10];
+    let r = post_submission(&c, &s, Some(&s.token), json!({"suite": "solo", "method": "m"}), big, "x.g2o").await;
+    assert_eq!(r.status(), 413);
+    assert!(r.json::<Value>().await.unwrap()["error"].as_str().unwrap().contains("multipart body could not be read"));
+    assert_eq!(count(&s.pool, "submissions WHERE baseline IS NULL").await, 0);
     s.stop().await;
 }
 

@@ -218,6 +218,24 @@ async fn two_worker_processes_and_an_import_beside_a_running_server() {
     }
 }
 
+#[test]
+fn serve_refuses_a_truth_dir_inside_the_static_dir() {
+    let d = dirs();
+    let served = d.root.join("static");
+    let out = Command::new(BIN)
+        .args(["serve", "--addr", "127.0.0.1:0", "--no-default-suites", "--static-dir"])
+        .arg(&served)
+        .arg("--data-dir")
+        .arg(&d.data)
+        .arg("--truth-dir")
+        .arg(served.join("truth"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("overlap: the hidden files would be served"), "{err}");
+}
+
 fn files_under(dir: &Path) -> Vec<PathBuf> {
     let mut out = Vec::new();
     for e in std::fs::read_dir(dir).unwrap() {

@@ -11,7 +11,7 @@ use axum::routing::{get, post};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
-use super::{AppState, HttpError, bearer, load_leaderboard, pick_metric, read_submission_form, submit};
+use super::{AppState, HttpError, bearer, check_token, load_leaderboard, pick_metric, read_submission_form, submit};
 use crate::db::{self, Dataset, Suite};
 use crate::leaderboard::{self, Leaderboard};
 use crate::truth::{self, Hidden};
@@ -251,13 +251,18 @@ async fn leaderboard(
 }
 
 async fn create_submission(State(state): Shared, headers: HeaderMap, mp: Multipart) -> Result<Response, HttpError> {
-    let form = read_submission_form(mp).await?;
-    let token = bearer(&headers).map(str::to_owned).or_else(|| form.token.clone());
-    let id = submit(&state, token.as_deref(), form).await?;
+    // The token is checked before the body is read: an unauthorised upload costs nothing.
+    check_token(&state, bearer(&headers)).await?;
+    let form = read_submission_form(&state, mp).await?;
+    let id = submit(&state, bearer(&headers), form).await?;
     let url = format!("/api/v1/submissions/{id}");
     Ok((StatusCode::ACCEPTED, [(header::LOCATION, url.clone())], Json(json!({ "id": id, "status_url": url })))
         .into_response())
 }
+
+/// Scores of a hidden dataset that are not published: they describe single
+/// vertices of the truth or the optimum, or the transform onto them.
+pub const PER_VERTEX_KEYS: &[&str] = &["max_error_", "alignment_"];
 
 /// A JSON text stored as the submitter gave it.
 fn stored_json(text: Option<&str>) -> Value {
@@ -280,7 +285,13 @@ pub async fn submission_json(state: &AppState, id: i64) -> Result<Value, HttpErr
                 Ok(Value::Object(m)) => m,
                 _ => serde_json::Map::new(),
             };
-            let slug = datasets.iter().find(|d| d.id == e.dataset_id).map(|d| d.slug.clone()).unwrap_or_default();
+            let dataset = datasets.iter().find(|d| d.id == e.dataset_id);
+            let slug = dataset.map(|d| d.slug.clone()).unwrap_or_default();
+            if !dataset.is_some_and(|d| d.training) {
+                // Which vertex is worst, by how much, and the alignment to the
+                // truth would locate hidden truth vertices, a submission at a time.
+                m.retain(|k, _| !PER_VERTEX_KEYS.iter().any(|p| k.starts_with(p)));
+            }
             let mut out = serde_json::Map::new();
             out.insert("dataset".into(), slug.into());
             out.insert("solved".into(), json!(e.solved));

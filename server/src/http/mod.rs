@@ -30,7 +30,13 @@ pub struct AppState {
     pub intake: Arc<Intake>,
     /// Wakes this process's worker when a submission is queued.
     pub wake: Arc<Notify>,
+    /// Uploads read and checked at once: each may hold its archive and its
+    /// decompressed files in memory, so their number bounds the memory used.
+    pub upload_slots: Arc<tokio::sync::Semaphore>,
 }
+
+/// How many uploads are read and checked at once by default.
+pub const DEFAULT_UPLOAD_SLOTS: usize = 2;
 
 /// The largest request body accepted (a submission's archive).
 pub const DEFAULT_MAX_BODY: usize = 256 << 20;
@@ -135,7 +141,10 @@ pub async fn load_leaderboard(
             Some(Entry { submission_id: s.id, method: s.method, baseline: s.baseline.is_some(), scores: sc })
         })
         .collect();
-    Ok(leaderboard::rank(metric, &columns, &entries))
+    // Parsing every score and ranking is CPU work: off the executor.
+    tokio::task::spawn_blocking(move || leaderboard::rank(metric, &columns, &entries))
+        .await
+        .map_err(|e| sqlx::Error::Protocol(format!("ranking ended abnormally: {e}")))
 }
 
 /// The token of an `Authorization: Bearer` header.
@@ -147,29 +156,55 @@ pub fn bearer(headers: &axum::http::HeaderMap) -> Option<&str> {
 /// the web form, the metadata as separate fields and a "token" field.
 #[derive(Debug)]
 pub struct SubmissionForm {
-    pub meta: Option<Vec<u8>>,
+    pub meta: Option<axum::body::Bytes>,
     pub fields: serde_json::Map<String, serde_json::Value>,
-    pub archive: Option<Vec<u8>>,
+    pub archive: Option<axum::body::Bytes>,
     pub token: Option<String>,
+    /// Held until the upload is checked and stored.
+    _slot: tokio::sync::OwnedSemaphorePermit,
 }
+
+/// The largest "meta" part or form field accepted.
+const MAX_META_BYTES: usize = 64 << 10;
 
 /// The form fields that become metadata keys.
 const META_FIELDS: &[&str] =
     &["suite", "method", "description", "paper_url", "code_url", "hardware", "parameters", "reference_seconds"];
 
-pub async fn read_submission_form(mut mp: axum::extract::Multipart) -> Result<SubmissionForm, HttpError> {
+/// Waits for an upload slot, then reads the form.
+pub async fn read_submission_form(
+    state: &AppState,
+    mut mp: axum::extract::Multipart,
+) -> Result<SubmissionForm, HttpError> {
+    let slot = state.upload_slots.clone().acquire_owned().await.map_err(HttpError::internal)?;
     let bad = |e: axum::extract::multipart::MultipartError| {
         HttpError::new(e.status(), format!("the multipart body could not be read: {}", e.body_text()))
     };
-    let mut form = SubmissionForm { meta: None, fields: serde_json::Map::new(), archive: None, token: None };
+    let too_long = |part: &str| {
+        HttpError::new(
+            StatusCode::PAYLOAD_TOO_LARGE,
+            format!("the \"{part}\" part is longer than {MAX_META_BYTES} bytes"),
+        )
+    };
+    let mut form =
+        SubmissionForm { meta: None, fields: serde_json::Map::new(), archive: None, token: None, _slot: slot };
     while let Some(field) = mp.next_field().await.map_err(bad)? {
         let name = field.name().unwrap_or_default().to_owned();
         match name.as_str() {
-            "meta" => form.meta = Some(field.bytes().await.map_err(bad)?.to_vec()),
-            "archive" => form.archive = Some(field.bytes().await.map_err(bad)?.to_vec()),
+            "archive" => form.archive = Some(field.bytes().await.map_err(bad)?),
+            "meta" => {
+                let bytes = field.bytes().await.map_err(bad)?;
+                if bytes.len() > MAX_META_BYTES {
+                    return Err(too_long("meta"));
+                }
+                form.meta = Some(bytes);
+            }
             "token" => form.token = Some(field.text().await.map_err(bad)?),
             n if META_FIELDS.contains(&n) => {
                 let text = field.text().await.map_err(bad)?;
+                if text.len() > MAX_META_BYTES {
+                    return Err(too_long(n));
+                }
                 if text.trim().is_empty() {
                     continue;
                 }
@@ -179,7 +214,7 @@ pub async fn read_submission_form(mut mp: axum::extract::Multipart) -> Result<Su
                         Err(_) => {
                             return Err(HttpError::new(
                                 StatusCode::UNPROCESSABLE_ENTITY,
-                                format!("reference_seconds: expected a number of seconds, got '{text}'"),
+                                format!("reference_seconds: expected a number of seconds, got '{}'", clip(&text)),
                             ));
                         }
                     }
@@ -191,7 +226,7 @@ pub async fn read_submission_form(mut mp: axum::extract::Multipart) -> Result<Su
             other => {
                 return Err(HttpError::new(
                     StatusCode::BAD_REQUEST,
-                    format!("unexpected multipart part '{other}' (expected \"meta\" and \"archive\")"),
+                    format!("unexpected multipart part '{}' (expected \"meta\" and \"archive\")", clip(other)),
                 ));
             }
         }
@@ -203,7 +238,7 @@ impl SubmissionForm {
     /// The metadata JSON: the "meta" part, or the form's fields.
     pub fn meta_json(&self) -> Result<Vec<u8>, HttpError> {
         match &self.meta {
-            Some(m) => Ok(m.clone()),
+            Some(m) => Ok(m.to_vec()),
             None if !self.fields.is_empty() => {
                 Ok(serde_json::Value::Object(self.fields.clone()).to_string().into_bytes())
             }
@@ -214,14 +249,28 @@ impl SubmissionForm {
     }
 }
 
-/// Checks the token and accepts the submission; returns its id.
-pub async fn submit(state: &AppState, token: Option<&str>, form: SubmissionForm) -> Result<i64, HttpError> {
+/// At most 80 characters of user input, for a message.
+pub fn clip(s: &str) -> String {
+    const MAX: usize = 80;
+    match s.char_indices().nth(MAX) {
+        Some((i, _)) => format!("{}...", &s[..i]),
+        None => s.to_owned(),
+    }
+}
+
+/// Checks an API token.
+pub async fn check_token(state: &AppState, token: Option<&str>) -> Result<i64, HttpError> {
     let Some(token) = token.filter(|t| !t.trim().is_empty()) else {
         return Err(HttpError::new(StatusCode::UNAUTHORIZED, "an API token is required (Authorization: Bearer TOKEN)"));
     };
-    let Some(token_id) = crate::tokens::verify(&state.pool, token).await? else {
-        return Err(HttpError::new(StatusCode::UNAUTHORIZED, "the API token is not valid"));
-    };
+    crate::tokens::verify(&state.pool, token)
+        .await?
+        .ok_or_else(|| HttpError::new(StatusCode::UNAUTHORIZED, "the API token is not valid"))
+}
+
+/// Checks the token and accepts the submission; returns its id.
+pub async fn submit(state: &AppState, token: Option<&str>, form: SubmissionForm) -> Result<i64, HttpError> {
+    let token_id = check_token(state, token).await?;
     let meta = form.meta_json()?;
     let Some(archive) = form.archive else {
         return Err(HttpError::new(

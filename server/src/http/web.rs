@@ -417,7 +417,7 @@ async fn submit_upload(
             return refused(&state, e, FormValues::default()).await;
         }
     };
-    let form = match read_submission_form(mp).await {
+    let form = match read_submission_form(&state, mp).await {
         Ok(form) => form,
         Err(e) => return refused(&state, e, FormValues::default()).await,
     };

@@ -116,6 +116,11 @@ pub async fn import_test_suites(pool: &SqlitePool, paths: &Paths, dir: &Path) ->
 
 /// Starts a server with the test suites (prepared) and one token.
 pub async fn start() -> TestServer {
+    start_with(DEFAULT_MAX_BODY).await
+}
+
+/// The same, accepting request bodies of at most `max_body` bytes.
+pub async fn start_with(max_body: usize) -> TestServer {
     let dir = tempfile::tempdir().unwrap();
     let paths = Paths::new(dir.path().join("data"), dir.path().join("truth"));
     paths.create().unwrap();
@@ -130,8 +135,9 @@ pub async fn start() -> TestServer {
         paths: paths.clone(),
         intake: Arc::new(Intake { pool: pool.clone(), paths: paths.clone(), limits: Limits::default() }),
         wake: wake.clone(),
+        upload_slots: Arc::new(tokio::sync::Semaphore::new(mapbench::http::DEFAULT_UPLOAD_SLOTS)),
     });
-    let app = router(state, &static_dir(), DEFAULT_MAX_BODY);
+    let app = router(state, &static_dir(), max_body);
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let base = format!("http://{}", listener.local_addr().unwrap());
     let (stop, stop_rx) = watch::channel(false);
