@@ -90,6 +90,13 @@ pub const METRICS: &[Metric] = &[
         lower_is_better: true,
         explanation: "wall seconds reported by the submitter",
     },
+    Metric {
+        key: "normalized_seconds",
+        label: "normalised time",
+        lower_is_better: true,
+        explanation: "reported seconds / the reference solver's seconds on the submitter's machine \
+                      (mapbench solve --reference on the suite's first dataset)",
+    },
 ];
 
 pub fn metric(key: &str) -> Option<&'static Metric> {
@@ -116,6 +123,10 @@ pub struct Score {
     pub scores: serde_json::Map<String, serde_json::Value>,
     pub solved: Option<bool>,
     pub seconds: Option<f64>,
+    /// The submission's reference seconds (`mapbench solve --reference` on the
+    /// suite's first dataset, on the submitter's machine; for a baseline, the
+    /// server's Gauss-Newton baseline there).
+    pub reference_seconds: Option<f64>,
 }
 
 impl Score {
@@ -123,6 +134,10 @@ impl Score {
         let v = match metric.key {
             "solved" => self.solved.map(|s| if s { 1.0 } else { 0.0 }),
             "seconds" => self.seconds,
+            "normalized_seconds" => match (self.seconds, self.reference_seconds) {
+                (Some(s), Some(r)) if r > 0.0 => Some(s / r),
+                _ => None,
+            },
             key => self.scores.get(key).and_then(serde_json::Value::as_f64),
         };
         v.filter(|v| v.is_finite())
@@ -308,7 +323,7 @@ mod tests {
             .map(|&(d, c)| {
                 let mut m = serde_json::Map::new();
                 m.insert("chi2".into(), c.into());
-                (d, Score { scores: m, solved: Some(c < 2.0), seconds: None })
+                (d, Score { scores: m, solved: Some(c < 2.0), seconds: Some(c), reference_seconds: Some(2.0) })
             })
             .collect();
         Entry { submission_id: id, method: format!("m{id}"), baseline: id > 100, scores }
@@ -355,6 +370,12 @@ mod tests {
         // m2: rank 2 on d1, missing on d2 (ranks after the one present value: 2).
         assert_eq!(b.rows[1].average_rank, Some(2.0));
         assert!(!b.rows.iter().any(|r| r.ground_truth), "no truth, no truth row");
+    }
+
+    #[test]
+    fn normalised_time_divides_by_the_reference_seconds() {
+        let b = rank(metric("normalized_seconds").unwrap(), &[col(1, None)], &[entry(1, &[(1, 3.0)])]);
+        assert_eq!(b.rows[0].values[0].1.value, Some(1.5));
     }
 
     #[test]

@@ -136,6 +136,12 @@ async fn the_whole_loop_upload_score_rank() {
     assert_eq!(by_mse["metric"], "mse_xy");
     let truth = by_mse["rows"].as_array().unwrap().iter().find(|r| r["ground_truth"] == true).unwrap().clone();
     assert_eq!(truth["values"]["tiny-a"]["value"], 0.0);
+    let by_time = get_json(&c, s.url("/api/v1/suites/tiny-2d/leaderboard?metric=normalized_seconds")).await;
+    let rows = by_time["rows"].as_array().unwrap();
+    let mine = rows.iter().find(|r| r["submission_id"] == id).unwrap();
+    assert_eq!(mine["values"]["tiny-a"]["value"], 0.5 / 0.1, "reported / reference seconds");
+    let gn = rows.iter().find(|r| r["method"].as_str().unwrap().starts_with("Gauss-Newton")).unwrap();
+    assert_eq!(gn["values"]["tiny-a"]["value"], 1.0, "the reference solver on the first dataset, by definition");
     let by_solved = get_json(&c, s.url("/api/v1/suites/tiny-2d/leaderboard?metric=solved")).await;
     assert_eq!(by_solved["lower_is_better"], false);
     let csv = c.get(s.url("/api/v1/suites/tiny-2d/leaderboard?format=csv")).send().await.unwrap();

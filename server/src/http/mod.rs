@@ -126,13 +126,24 @@ pub async fn load_leaderboard(
             chi2_optimum: d.chi2_optimum,
         })
         .collect();
+    // A baseline's reference seconds: the Gauss-Newton baseline's on the first
+    // dataset (the reference solver is that configuration).
+    let gn = submissions.iter().find(|s| s.baseline.as_deref() == Some("gn")).map(|s| s.id);
+    let first = datasets.first().map(|d| d.id);
+    let server_reference =
+        evaluations.iter().find(|e| Some(e.submission_id) == gn && Some(e.dataset_id) == first).and_then(|e| e.seconds);
+    let reference: HashMap<i64, Option<f64>> = submissions
+        .iter()
+        .map(|s| (s.id, if s.baseline.is_some() { server_reference } else { s.reference_seconds }))
+        .collect();
     let mut scores: HashMap<i64, HashMap<i64, Score>> = HashMap::new();
     for e in evaluations {
         let Ok(serde_json::Value::Object(map)) = serde_json::from_str(&e.scores) else { continue };
+        let reference_seconds = reference.get(&e.submission_id).copied().flatten();
         scores
             .entry(e.submission_id)
             .or_default()
-            .insert(e.dataset_id, Score { scores: map, solved: e.solved, seconds: e.seconds });
+            .insert(e.dataset_id, Score { scores: map, solved: e.solved, seconds: e.seconds, reference_seconds });
     }
     let entries: Vec<Entry> = submissions
         .into_iter()
