@@ -17,6 +17,7 @@ pub mod geometry;
 pub mod graph;
 pub mod solve;
 pub mod studies;
+pub mod timing;
 
 pub use error::{EvalError, ParseError};
 pub use evaluation::{Evaluation, Named, ProblemStats, check_estimate, evaluate, problem_stats, solved};

@@ -6,7 +6,12 @@ use std::time::Duration;
 
 use mapbench_evaluator::baselines::{Baseline, Optimum, optimum, run_baseline};
 use mapbench_evaluator::formats::write_estimate;
-use mapbench_evaluator::{Estimate, EvalError, Evaluation, Named, PoseGraph, evaluate, solved};
+use mapbench_evaluator::solve::Report;
+use mapbench_evaluator::{
+    Estimate, EvalError, Evaluation, Named, ParseError, PoseGraph, evaluate, read_estimate, solved, timing,
+};
+
+use crate::db::{StepTimingRow, TracePoint};
 
 /// One posterior's scores, ready to store.
 #[derive(Debug, Clone)]
@@ -47,6 +52,90 @@ fn stored(e: &Evaluation, epsilon: f64) -> Scored {
     }
 }
 
+/// The files of a submission besides the posteriors, by path.
+pub type Files = [(String, Vec<u8>)];
+
+/// A dataset's trace and step timing, scored.
+#[derive(Debug, Clone, Default)]
+pub struct Extras {
+    pub trace: Vec<TracePoint>,
+    pub steps: Option<StepTimingRow>,
+}
+
+/// Scores a dataset's convergence trace (every snapshot, against the same
+/// references as the posterior) and its per-step timings, when the archive
+/// has them. The upload check has already parsed them, so a failure here is
+/// the input's.
+pub fn extras(
+    problem: &PoseGraph,
+    dataset_id: i64,
+    slug: &str,
+    files: &Files,
+    refs: References<'_>,
+) -> Result<Extras, EvalError> {
+    let file = |path: &str| files.iter().find(|(p, _)| p == path).map(|(_, c)| c.as_slice());
+    let mismatch = EvalError::Mismatch;
+    let mut out = Extras::default();
+    let steps_name = format!("{slug}.steps.csv");
+    if let Some(bytes) = file(&steps_name) {
+        let seconds = timing::parse_steps(&steps_name, bytes).map_err(mismatch)?;
+        if let Some(t) = timing::step_timing(&seconds) {
+            out.steps = Some(StepTimingRow {
+                dataset_id,
+                steps: t.steps as i64,
+                total_seconds: t.total_seconds,
+                mean_seconds: t.mean_seconds,
+                max_seconds: t.max_seconds,
+                p99_seconds: t.p99_seconds,
+                seconds: serde_json::to_string(&seconds).unwrap_or_default(),
+            });
+        }
+    }
+    let trace_name = format!("{slug}.trace.csv");
+    if let Some(bytes) = file(&trace_name) {
+        for entry in timing::parse_trace(&trace_name, slug, bytes).map_err(mismatch)? {
+            let path = format!("{slug}.trace/{}", entry.file);
+            let Some(snapshot) = file(&path) else {
+                return Err(mismatch(ParseError::new(&trace_name, entry.line, format!("{path} is missing"))));
+            };
+            let estimate = read_estimate(&path, snapshot, None).map_err(mismatch)?;
+            let e = evaluate(
+                problem,
+                Named { name: &path, estimate: &estimate },
+                refs.truth.map(|t| Named { name: "truth", estimate: t }),
+                refs.optimum.map(|o| Named { name: "optimum", estimate: o }),
+            )?;
+            out.trace.push(TracePoint {
+                dataset_id,
+                seconds: entry.seconds,
+                chi2: Some(e.chi2.total),
+                mse_xy: e.truth.map(|c| c.accuracy.mse_xy),
+                mse_theta: e.truth.map(|c| c.accuracy.mse_theta),
+                mse_xy_optimum: e.optimum.map(|c| c.accuracy.mse_xy),
+                mse_theta_optimum: e.optimum.map(|c| c.accuracy.mse_theta),
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// A solver's iterations as a trace (chi2 only: the solvers do not keep their estimates).
+pub fn solver_trace(dataset_id: i64, report: &Report) -> Vec<TracePoint> {
+    report
+        .trace
+        .iter()
+        .map(|t| TracePoint {
+            dataset_id,
+            seconds: t.seconds,
+            chi2: Some(t.chi2),
+            mse_xy: None,
+            mse_theta: None,
+            mse_xy_optimum: None,
+            mse_theta_optimum: None,
+        })
+        .collect()
+}
+
 /// One baseline's row on one dataset.
 #[derive(Debug, Clone)]
 pub struct BaselineResult {
@@ -55,6 +144,8 @@ pub struct BaselineResult {
     pub posterior: String,
     pub seconds: f64,
     pub scored: Scored,
+    /// The solver's report (none for the initial estimate).
+    pub report: Option<Report>,
 }
 
 /// A prepared dataset.
@@ -89,6 +180,7 @@ pub fn prepare(
             posterior: write_estimate(&run.estimate),
             seconds: run.seconds,
             scored,
+            report: run.report,
         });
     }
     Ok(Prepared { optimum, baselines })

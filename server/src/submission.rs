@@ -6,7 +6,7 @@
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
-use mapbench_evaluator::{Format, Named, check_estimate, read_estimate};
+use mapbench_evaluator::{Format, Named, check_estimate, read_estimate, timing};
 use serde::Deserialize;
 use sqlx::SqlitePool;
 
@@ -156,15 +156,52 @@ fn sort_entries<'d>(entries: Vec<archive::Entry>, suite: &str, datasets: &'d [Da
 }
 
 /// Checks that each posterior parses and fits its problem (ids, kinds, dimension).
-fn check_posteriors(paths: &Paths, posteriors: &[(&Dataset, Vec<u8>)]) -> Result<(), Refusal> {
+/// Also checks each dataset's per-step timings and convergence trace: the
+/// files parse, the trace names exactly the snapshots in its folder, and every
+/// snapshot fits the problem as a posterior must.
+fn check_posteriors(
+    paths: &Paths,
+    posteriors: &[(&Dataset, Vec<u8>)],
+    files: &[(String, Vec<u8>)],
+) -> Result<(), Refusal> {
+    let file = |path: &str| files.iter().find(|(p, _)| p == path).map(|(_, c)| c.as_slice());
     for (d, bytes) in posteriors {
+        let refuse = |e: &dyn std::fmt::Display| unprocessable(format!("dataset {}: {e}", d.slug));
         let name = format!("{}.g2o", d.slug);
         let problem = crate::files::read_problem(&paths.problem(&d.problem_file), Some(Format::G2o))
             .map_err(|e| Refusal::Internal(format!("reading problem {}: {e}", d.slug)))?;
-        let estimate =
-            read_estimate(&name, bytes, None).map_err(|e| unprocessable(format!("dataset {}: {e}", d.slug)))?;
-        check_estimate(&problem, Named { name: &name, estimate: &estimate })
-            .map_err(|e| unprocessable(format!("dataset {}: {e}", d.slug)))?;
+        let fits = |name: &str, bytes: &[u8]| {
+            let estimate = read_estimate(name, bytes, None).map_err(|e| refuse(&e))?;
+            check_estimate(&problem, Named { name, estimate: &estimate }).map_err(|e| refuse(&e))
+        };
+        fits(&name, bytes)?;
+        let steps = format!("{}.steps.csv", d.slug);
+        if let Some(b) = file(&steps) {
+            timing::parse_steps(&steps, b).map_err(|e| refuse(&e))?;
+        }
+        let trace = format!("{}.trace.csv", d.slug);
+        let folder = format!("{}.trace/", d.slug);
+        let snapshots: Vec<&str> = files.iter().filter_map(|(p, _)| p.strip_prefix(&folder)).collect();
+        let Some(b) = file(&trace) else {
+            if let Some(s) = snapshots.first() {
+                return Err(refuse(&format!(
+                    "{folder}{} is in the archive but there is no {trace} naming it",
+                    clip(s)
+                )));
+            }
+            continue;
+        };
+        let entries = timing::parse_trace(&trace, &d.slug, b).map_err(|e| refuse(&e))?;
+        for e in &entries {
+            let path = format!("{folder}{}", e.file);
+            let Some(snapshot) = file(&path) else {
+                return Err(refuse(&format!("{trace}:{}: names {path}, which is not in the archive", e.line)));
+            };
+            fits(&path, snapshot)?;
+        }
+        if let Some(extra) = snapshots.iter().find(|s| !entries.iter().any(|e| e.file == **s)) {
+            return Err(refuse(&format!("{folder}{} is not named by {trace}", clip(extra))));
+        }
     }
     Ok(())
 }
@@ -229,7 +266,7 @@ pub async fn accept(
     let (posteriors, files) = tokio::task::spawn_blocking(move || {
         let entries = archive::unpack(&upload, &plain_name, &limits).map_err(|e| Refusal::BadRequest(e.0))?;
         let (posteriors, files) = sort_entries(entries, &suite_slug, &datasets_for_check)?;
-        check_posteriors(&paths, &posteriors)?;
+        check_posteriors(&paths, &posteriors, &files)?;
         let posteriors: Vec<(i64, Vec<u8>)> = posteriors.into_iter().map(|(d, p)| (d.id, p)).collect();
         Ok::<_, Refusal>((posteriors, files))
     })

@@ -225,6 +225,9 @@ impl Worker {
                 evaluator_version: b.scored.evaluator_version.to_owned(),
             };
             db::insert_evaluation(&mut tx, &row).await?;
+            if let Some(report) = &b.report {
+                db::insert_trace(&mut tx, submission_id, &scoring::solver_trace(dataset_id, report)).await?;
+            }
         }
         let chi2_optimum = prepared.optimum.as_ref().map(|o| o.chi2);
         let error = prepared.optimum.is_none().then_some("no solver reached a finite chi2");
@@ -252,6 +255,7 @@ impl Worker {
         let suite = db::suite_by_id(&mut conn, submission.suite_id).await?;
         let datasets = db::datasets_of_suite(&mut conn, suite.id).await?;
         let posteriors = db::posteriors(&mut conn, submission_id).await?;
+        let files = db::submission_files(&mut conn, submission_id).await?;
         db::set_submission_status(&mut conn, submission_id, "running", None).await?;
         drop(conn);
         info!(job = claim.job_id, submission = submission_id, suite = %suite.slug, "scoring submission");
@@ -279,14 +283,22 @@ impl Worker {
                 let s = scoring::score(&problem, &name, &posterior, refs).map_err(|e| {
                     JobError::Internal(format!("dataset {}: scoring against the references: {e}", d.slug))
                 })?;
-                out.push((d.id, s, p.reported_seconds));
+                let extras = scoring::extras(&problem, d.id, &d.slug, &files, refs).map_err(|e| match e {
+                    mapbench_evaluator::EvalError::Mismatch(_) => rejected(&e),
+                    _ => JobError::Internal(format!("dataset {}: scoring a trace against the references: {e}", d.slug)),
+                })?;
+                out.push((d.id, s, p.reported_seconds, extras));
             }
             Ok(out)
         })
         .await?;
         crash_point("scored");
         let mut tx = db::write_tx(&self.pool).await?;
-        for (dataset_id, s, seconds) in scored {
+        for (dataset_id, s, seconds, extras) in scored {
+            db::insert_trace(&mut tx, submission_id, &extras.trace).await?;
+            if let Some(steps) = &extras.steps {
+                db::insert_step_timing(&mut tx, submission_id, steps).await?;
+            }
             let row = db::EvaluationRow {
                 submission_id,
                 dataset_id,

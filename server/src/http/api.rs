@@ -278,6 +278,8 @@ pub async fn submission_json(state: &AppState, id: i64) -> Result<Value, HttpErr
     let suite = db::suite_by_id(&mut conn, s.suite_id).await?;
     let datasets = db::datasets_of_suite(&mut conn, s.suite_id).await?;
     let evaluations = db::evaluations_of_submission(&mut conn, id).await?;
+    let traces = db::traces(&mut conn, id).await?;
+    let steps = db::step_timings(&mut conn, id).await?;
     let results: Vec<Value> = evaluations
         .iter()
         .map(|e| {
@@ -297,6 +299,21 @@ pub async fn submission_json(state: &AppState, id: i64) -> Result<Value, HttpErr
             out.insert("solved".into(), json!(e.solved));
             out.insert("seconds".into(), json!(e.seconds));
             out.append(&mut m);
+            // The convergence trace (chi2 and MSE per snapshot; chi2 per iteration for a baseline).
+            let trace: Vec<&db::TracePoint> = traces.iter().filter(|t| t.dataset_id == e.dataset_id).collect();
+            out.insert("trace".into(), json!(trace));
+            // Per-step timing of an online method: amortised (mean), worst case (max), p99, and every step.
+            let step = steps.iter().find(|t| t.dataset_id == e.dataset_id).map(|t| {
+                json!({
+                    "steps": t.steps,
+                    "total_seconds": t.total_seconds,
+                    "mean_seconds": t.mean_seconds,
+                    "max_seconds": t.max_seconds,
+                    "p99_seconds": t.p99_seconds,
+                    "seconds": serde_json::from_str::<Value>(&t.seconds).unwrap_or(Value::Null),
+                })
+            });
+            out.insert("steps".into(), step.unwrap_or(Value::Null));
             Value::Object(out)
         })
         .collect();
