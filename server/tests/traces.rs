@@ -11,7 +11,10 @@ use mapbench_evaluator::timing::step_timing;
 use mapbench_evaluator::{Named, evaluate, read_estimate, read_problem};
 use serde_json::{Value, json};
 
-fn files_with_trace(s: &common::TestServer) -> Vec<(String, Vec<u8>)> {
+/// An archive's files: (path, content).
+type Files = Vec<(String, Vec<u8>)>;
+
+fn files_with_trace(s: &common::TestServer) -> Files {
     let mut files = Vec::new();
     for d in ["tiny-a", "tiny-b"] {
         let f = s.file(d);
@@ -104,18 +107,18 @@ async fn bad_traces_and_steps_are_refused_at_upload() {
     let s = common::start().await;
     let c = reqwest::Client::new();
     let good = files_with_trace(&s);
-    let edit = |f: &dyn Fn(&mut Vec<(String, Vec<u8>)>)| {
+    let edit = |f: &dyn Fn(&mut Files)| {
         let mut v = good.clone();
         f(&mut v);
         v
     };
-    let set = |v: &mut Vec<(String, Vec<u8>)>, name: &str, content: &[u8]| {
+    let set = |v: &mut Files, name: &str, content: &[u8]| {
         v.retain(|(n, _)| n != name);
         v.push((name.to_owned(), content.to_vec()));
     };
     let b_problem_ids = s.file("tiny-a").solved();
     let fewer: String = b_problem_ids.lines().skip(1).map(|l| format!("{l}\n")).collect();
-    let cases: Vec<(Vec<(String, Vec<u8>)>, &str)> = vec![
+    let cases: Vec<(Files, &str)> = vec![
         (
             edit(&|v| v.retain(|(n, _)| n != "tiny-a.trace/end.g2o")),
             "names tiny-a.trace/end.g2o, which is not in the archive",
