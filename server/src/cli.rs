@@ -84,6 +84,8 @@ enum Command {
         #[command(subcommand)]
         cmd: crate::server_cmd::TokenCommand,
     },
+    /// Submit a folder of posteriors to a server (with this machine's hardware and reference time); waits for the scores.
+    Submit(crate::submit_cmd::SubmitArgs),
 }
 
 #[derive(Debug, clap::Args)]
@@ -147,6 +149,7 @@ pub fn run() -> ExitCode {
         Command::Worker(args) => crate::server_cmd::worker(args),
         Command::Dataset { cmd } => crate::server_cmd::dataset(cmd),
         Command::Token { cmd } => crate::server_cmd::token(cmd),
+        Command::Submit(args) => crate::submit_cmd::submit(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -19,6 +19,7 @@ pub mod serve;
 mod server_cmd;
 mod study_cmd;
 pub mod submission;
+mod submit_cmd;
 pub mod suites;
 pub mod tokens;
 pub mod truth;
