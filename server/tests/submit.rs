@@ -1,0 +1,169 @@
+//! `mapbench submit`, the real binary against a real server: it packs a folder,
+//! refuses an incomplete one before uploading, reports the server's refusals,
+//! measures the reference time, and waits for the scores.
+
+#![allow(clippy::unwrap_used, clippy::panic)]
+
+mod common;
+
+use std::path::Path;
+use std::time::Duration;
+
+use serde_json::Value;
+
+const BIN: &str = env!("CARGO_BIN_EXE_mapbench");
+
+struct Run {
+    code: i32,
+    stdout: String,
+    stderr: String,
+}
+
+/// Runs `mapbench submit` with the server's URL, the given token and args (bounded: 120 s).
+async fn submit(s: &common::TestServer, token: &str, args: &[&str], dir: &Path) -> Run {
+    let mut cmd = tokio::process::Command::new(BIN);
+    cmd.arg("submit").args(["--server", &s.base, "--token", token, "--timeout", "60"]).args(args).arg(dir);
+    cmd.env_remove("MAPBENCH_SERVER").env_remove("MAPBENCH_TOKEN").kill_on_drop(true);
+    let out = tokio::time::timeout(Duration::from_secs(120), cmd.output())
+        .await
+        .unwrap_or_else(|_| panic!("mapbench submit {args:?} did not end within 120 s"))
+        .unwrap();
+    Run {
+        code: out.status.code().unwrap_or(-1),
+        stdout: String::from_utf8(out.stdout).unwrap(),
+        stderr: String::from_utf8(out.stderr).unwrap(),
+    }
+}
+
+/// A folder with the good posteriors of the given datasets.
+fn folder(s: &common::TestServer, slugs: &[&str]) -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    for slug in slugs {
+        std::fs::write(dir.path().join(format!("{slug}.g2o")), s.file(slug).solved()).unwrap();
+    }
+    dir
+}
+
+async fn count(s: &common::TestServer, sql: &'static str) -> i64 {
+    sqlx::query_scalar(sql).fetch_one(&s.pool).await.unwrap()
+}
+
+async fn id_of(s: &common::TestServer, method: &str) -> i64 {
+    sqlx::query_scalar("SELECT id FROM submissions WHERE method = ?").bind(method).fetch_one(&s.pool).await.unwrap()
+}
+
+async fn get(s: &common::TestServer, path: &str) -> Value {
+    reqwest::get(s.url(path)).await.unwrap().json().await.unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_folder_is_packed_uploaded_and_scored() {
+    let s = common::start().await;
+    let dir = folder(&s, &["tiny-a", "tiny-b"]);
+    let d = dir.path();
+    std::fs::write(d.join("tiny-a.steps.csv"), "step,seconds\n0,0.01\n1,0.02\n").unwrap();
+    std::fs::write(d.join("tiny-a.trace.csv"), "seconds,file\n0.01,0.g2o\n").unwrap();
+    std::fs::create_dir(d.join("tiny-a.trace")).unwrap();
+    std::fs::write(d.join("tiny-a.trace/0.g2o"), s.file("tiny-a").initial()).unwrap();
+    std::fs::write(d.join("notes.txt"), "not for the server").unwrap();
+    let timings = tempfile::NamedTempFile::new().unwrap();
+    std::fs::write(timings.path(), r#"{"tiny-a": 0.25, "tiny-b": 0.5}"#).unwrap();
+    let timings_path = timings.path().to_str().unwrap();
+    let args =
+        ["--suite", "tiny-2d", "--method", "GN by submit", "--parameters", "defaults", "--timings", timings_path];
+    let r = submit(&s, &s.token, &args, d).await;
+    assert_eq!(r.code, 0, "stdout: {}\nstderr: {}", r.stdout, r.stderr);
+    assert!(r.stderr.contains("ignoring notes.txt"), "{}", r.stderr);
+    assert!(r.stdout.contains("reference seconds: "), "{}", r.stdout);
+    // The table: a header and one row per dataset, with numbers in it.
+    let header = r.stdout.lines().find(|l| l.starts_with("dataset")).unwrap_or_else(|| panic!("{}", r.stdout));
+    for col in ["chi2", "chi2_truth", "chi2_ratio", "chi2_optimum", "mse_xy", "mse_theta", "solved", "seconds"] {
+        assert!(header.split_whitespace().any(|c| c == col), "{header}");
+    }
+    for slug in ["tiny-a", "tiny-b"] {
+        let row =
+            r.stdout.lines().find(|l| l.starts_with(&format!("{slug} "))).unwrap_or_else(|| panic!("{}", r.stdout));
+        let cells: Vec<&str> = row.split_whitespace().collect();
+        assert_eq!(cells.len(), 9, "{row}");
+        assert!(cells[1].parse::<f64>().unwrap() > 0.0, "chi2 in {row}");
+        assert_eq!(cells[7], "yes", "the Gauss-Newton posterior is solved: {row}");
+    }
+    // What the server stored.
+    let id = id_of(&s, "GN by submit").await;
+    let v = get(&s, &format!("/api/v1/submissions/{id}")).await;
+    assert_eq!(v["status"], "done", "{v}");
+    assert!(v["hardware"]["cpu"].as_str().is_some_and(|c| !c.is_empty()), "{v}");
+    assert!(v["hardware"]["cores"].as_u64().unwrap() >= 1);
+    assert_eq!(v["hardware"]["os"], std::env::consts::OS);
+    assert!(v["reference_seconds"].as_f64().unwrap() > 0.0, "{v}");
+    assert_eq!(v["parameters"], "defaults");
+    let seconds: Vec<f64> = v["results"].as_array().unwrap().iter().map(|r| r["seconds"].as_f64().unwrap()).collect();
+    assert_eq!(seconds, [0.25, 0.5]);
+    let files: i64 = sqlx::query_scalar("SELECT count(*) FROM submission_files WHERE submission_id = ?")
+        .bind(id)
+        .fetch_one(&s.pool)
+        .await
+        .unwrap();
+    assert_eq!(files, 3, "steps, trace list and the trace's one estimate");
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_missing_posterior_is_named_before_anything_is_uploaded() {
+    let s = common::start().await;
+    let before = count(&s, "SELECT count(*) FROM submissions").await;
+    let dir = folder(&s, &["tiny-a"]);
+    let r = submit(&s, &s.token, &["--suite", "tiny-2d", "--method", "half"], dir.path()).await;
+    assert_eq!(r.code, 2, "stdout: {}\nstderr: {}", r.stdout, r.stderr);
+    assert!(r.stderr.contains("tiny-b.g2o") && !r.stderr.contains("tiny-a.g2o"), "{}", r.stderr);
+    assert!(!r.stdout.contains("reference seconds"), "no reference run before the check: {}", r.stdout);
+    assert_eq!(count(&s, "SELECT count(*) FROM submissions").await, before);
+    // An unknown suite is the server's 404, with its message.
+    let r = submit(&s, &s.token, &["--suite", "nope", "--method", "m"], dir.path()).await;
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(r.stderr.contains("there is no suite 'nope'"), "{}", r.stderr);
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_bad_token_is_refused_with_the_servers_message() {
+    let s = common::start().await;
+    let before = count(&s, "SELECT count(*) FROM submissions").await;
+    let dir = folder(&s, &["tiny-a", "tiny-b"]);
+    let r = submit(&s, "mb_not-a-token", &["--suite", "tiny-2d", "--method", "m", "--no-reference"], dir.path()).await;
+    assert_eq!(r.code, 2, "stdout: {}\nstderr: {}", r.stdout, r.stderr);
+    assert!(r.stderr.contains("the API token is not valid"), "{}", r.stderr);
+    assert_eq!(count(&s, "SELECT count(*) FROM submissions").await, before);
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn json_prints_the_submission() {
+    let s = common::start().await;
+    let dir = folder(&s, &["solo-a"]);
+    let r = submit(&s, &s.token, &["--suite", "solo", "--method", "solo json", "--no-reference", "--json"], dir.path())
+        .await;
+    assert_eq!(r.code, 0, "stdout: {}\nstderr: {}", r.stdout, r.stderr);
+    let v: Value = serde_json::from_str(&r.stdout).unwrap_or_else(|e| panic!("{e}: {}", r.stdout));
+    assert_eq!(v["status"], "done");
+    assert_eq!(v["method"], "solo json");
+    assert!(v["reference_seconds"].is_null(), "--no-reference sends none: {v}");
+    let results = v["results"].as_array().unwrap();
+    assert_eq!(results.len(), 1);
+    assert_eq!(results[0]["dataset"], "solo-a");
+    assert!(results[0]["chi2"].as_f64().unwrap() > 0.0);
+    // --no-wait: the id and the status URL, at once.
+    let r = submit(
+        &s,
+        &s.token,
+        &["--suite", "solo", "--method", "no wait", "--no-reference", "--json", "--no-wait"],
+        dir.path(),
+    )
+    .await;
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let v: Value = serde_json::from_str(&r.stdout).unwrap();
+    let id = v["id"].as_i64().unwrap();
+    assert_eq!(id, id_of(&s, "no wait").await);
+    assert_eq!(v["status_url"], s.url(&format!("/api/v1/submissions/{id}")));
+    s.stop().await;
+}
