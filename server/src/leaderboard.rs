@@ -8,6 +8,11 @@
 //! where the metric is undefined for every row (MSE on a dataset without
 //! ground truth) are not ranked. The ground-truth row is shown as the
 //! reference line, not ranked.
+//!
+//! Robustness suites (the paper's section VI) have one more table,
+//! [`robustness`]: per entry, the fraction of each noise level's datasets it
+//! solved, and the area under that curve, by which the entries are ranked
+//! there. The per-dataset ranking does not change.
 
 use std::collections::HashMap;
 
@@ -309,6 +314,111 @@ pub fn to_csv(board: &Leaderboard) -> String {
     out
 }
 
+// ---- robustness ----
+
+/// One noise level of a robustness suite and its datasets.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Level {
+    pub noise_level: f64,
+    pub dataset_ids: Vec<i64>,
+}
+
+/// An entry's robustness curve.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Curve {
+    pub submission_id: i64,
+    pub method: String,
+    pub baseline: bool,
+    /// Competition rank by AUC (higher is better); `None` without levels.
+    pub rank: Option<usize>,
+    /// Per level: how many of its datasets were solved.
+    pub solved: Vec<usize>,
+    /// Per level: the fraction of its datasets solved, 0 to 1.
+    pub fractions: Vec<f64>,
+    /// The area under the curve, normalised by the noise range (1: everything solved).
+    pub auc: Option<f64>,
+}
+
+/// A robustness suite's curves, best AUC first.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Robustness {
+    pub levels: Vec<Level>,
+    pub curves: Vec<Curve>,
+}
+
+/// The distinct noise levels of `datasets` ((dataset id, noise level) pairs),
+/// ascending; levels equal within [`TIE_TOLERANCE`] are one. Datasets without
+/// a (finite) noise level are left out.
+pub fn noise_levels(datasets: &[(i64, Option<f64>)]) -> Vec<Level> {
+    let mut noisy: Vec<(i64, f64)> =
+        datasets.iter().filter_map(|&(id, n)| n.filter(|n| n.is_finite()).map(|n| (id, n))).collect();
+    noisy.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+    let mut levels: Vec<Level> = Vec::new();
+    for (id, n) in noisy {
+        match levels.last_mut() {
+            Some(l) if same(l.noise_level, n) => l.dataset_ids.push(id),
+            _ => levels.push(Level { noise_level: n, dataset_ids: vec![id] }),
+        }
+    }
+    levels
+}
+
+/// The area under the piecewise-linear curve through (xs, ys) (trapezoids),
+/// divided by the x range, so that a curve at 1 everywhere has 1. One point:
+/// its y. No point: `None`. `xs` must be ascending.
+pub fn auc(xs: &[f64], ys: &[f64]) -> Option<f64> {
+    let n = xs.len().min(ys.len());
+    match n {
+        0 => None,
+        1 => Some(ys[0]),
+        _ => {
+            let range = xs[n - 1] - xs[0];
+            if range.is_nan() || range <= 0.0 {
+                return Some(ys[..n].iter().sum::<f64>() / n as f64);
+            }
+            let area: f64 = (1..n).map(|i| (xs[i] - xs[i - 1]) * (ys[i] + ys[i - 1]) / 2.0).sum();
+            Some(area / range)
+        }
+    }
+}
+
+/// Every entry's fraction solved per noise level and its AUC, sorted by AUC
+/// (best first; equal AUCs by submission id). A dataset an entry has no
+/// evaluation of, or whose `solved` is unknown, counts as not solved.
+pub fn robustness(datasets: &[(i64, Option<f64>)], entries: &[Entry]) -> Robustness {
+    let levels = noise_levels(datasets);
+    let xs: Vec<f64> = levels.iter().map(|l| l.noise_level).collect();
+    let mut curves: Vec<Curve> = entries
+        .iter()
+        .map(|e| {
+            let solved: Vec<usize> = levels
+                .iter()
+                .map(|l| l.dataset_ids.iter().filter(|d| e.scores.get(d).and_then(|s| s.solved) == Some(true)).count())
+                .collect();
+            let fractions: Vec<f64> =
+                solved.iter().zip(&levels).map(|(&k, l)| k as f64 / l.dataset_ids.len() as f64).collect();
+            Curve {
+                submission_id: e.submission_id,
+                method: e.method.clone(),
+                baseline: e.baseline,
+                rank: None,
+                auc: auc(&xs, &fractions),
+                solved,
+                fractions,
+            }
+        })
+        .collect();
+    let aucs: Vec<Option<f64>> = curves.iter().map(|c| c.auc).collect();
+    for (c, r) in curves.iter_mut().zip(ranks(&aucs, false)) {
+        c.rank = r;
+    }
+    curves.sort_by(|a, b| {
+        let key = |c: &Curve| c.rank.unwrap_or(usize::MAX);
+        key(a).cmp(&key(b)).then(a.submission_id.cmp(&b.submission_id))
+    });
+    Robustness { levels, curves }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -395,5 +505,71 @@ mod tests {
         assert_eq!(lines[0], "rank,method,submission_id,baseline,ground_truth,average_rank,d1,d1_rank");
         assert_eq!(lines[1], "1,\"a, \"\"b\"\"\",1,false,false,1,1.5,1");
         assert_eq!(lines[2], ",Ground truth (reference),,false,true,,2,");
+    }
+
+    fn solved_entry(id: i64, baseline: bool, solved: &[(i64, Option<bool>)]) -> Entry {
+        let scores = solved
+            .iter()
+            .map(|&(d, s)| {
+                (d, Score { scores: serde_json::Map::new(), solved: s, seconds: None, reference_seconds: None })
+            })
+            .collect();
+        Entry { submission_id: id, method: format!("m{id}"), baseline, scores }
+    }
+
+    #[test]
+    fn noise_levels_group_equal_values_in_order() {
+        let ds =
+            [(1, Some(0.2)), (2, Some(0.1)), (3, Some(0.1 + 1e-12)), (4, None), (5, Some(f64::NAN)), (6, Some(0.3))];
+        let levels = noise_levels(&ds);
+        let got: Vec<(f64, Vec<i64>)> = levels.into_iter().map(|l| (l.noise_level, l.dataset_ids)).collect();
+        assert_eq!(got, [(0.1, vec![2, 3]), (0.2, vec![1]), (0.3, vec![6])]);
+    }
+
+    #[test]
+    fn auc_is_the_normalised_trapezoid_area() {
+        assert_eq!(auc(&[], &[]), None);
+        assert_eq!(auc(&[0.5], &[0.25]), Some(0.25));
+        assert_eq!(auc(&[1.0, 2.0, 3.0], &[1.0, 1.0, 1.0]), Some(1.0));
+        assert_eq!(auc(&[1.0, 2.0, 3.0], &[0.0, 0.0, 0.0]), Some(0.0));
+        // (1 + 0.5) / 2 * 1 + (0.5 + 0) / 2 * 3 = 0.75 + 0.75, over 4.
+        assert_eq!(auc(&[0.0, 1.0, 4.0], &[1.0, 0.5, 0.0]), Some(0.375));
+    }
+
+    #[test]
+    fn robustness_curves_count_solved_datasets_per_level() {
+        let ds = [(1, Some(0.1)), (2, Some(0.1)), (3, Some(0.2)), (4, Some(0.2)), (5, Some(0.3)), (6, Some(0.3))];
+        let all: Vec<(i64, Option<bool>)> = (1..=6).map(|d| (d, Some(true))).collect();
+        let entries = [
+            // Half of level 1, nothing after; dataset 2 without an evaluation, 3 unknown.
+            solved_entry(7, false, &[(1, Some(true)), (3, None), (4, Some(false))]),
+            solved_entry(3, true, &all),
+            // Everything but the last level.
+            solved_entry(5, false, &[(1, Some(true)), (2, Some(true)), (3, Some(true)), (4, Some(true))]),
+            solved_entry(4, true, &all),
+        ];
+        let r = robustness(&ds, &entries);
+        let xs: Vec<f64> = r.levels.iter().map(|l| l.noise_level).collect();
+        assert_eq!(xs, [0.1, 0.2, 0.3]);
+        let order: Vec<(i64, Option<usize>)> = r.curves.iter().map(|c| (c.submission_id, c.rank)).collect();
+        assert_eq!(order, [(3, Some(1)), (4, Some(1)), (5, Some(3)), (7, Some(4))]);
+        assert_eq!(r.curves[0].fractions, [1.0, 1.0, 1.0]);
+        assert_eq!(r.curves[0].auc, Some(1.0));
+        assert!(r.curves[0].baseline && !r.curves[2].baseline);
+        assert_eq!(r.curves[2].solved, [2, 2, 0]);
+        assert_eq!(r.curves[2].fractions, [1.0, 1.0, 0.0]);
+        // (1 + 1) / 2 * 0.1 + (1 + 0) / 2 * 0.1, over 0.2.
+        assert!((r.curves[2].auc.unwrap() - 0.75).abs() < 1e-12);
+        assert_eq!(r.curves[3].fractions, [0.5, 0.0, 0.0]);
+        assert!((r.curves[3].auc.unwrap() - 0.125).abs() < 1e-12);
+    }
+
+    #[test]
+    fn robustness_without_levels_has_no_auc() {
+        let r = robustness(&[(1, None)], &[solved_entry(1, false, &[(1, Some(true))])]);
+        assert!(r.levels.is_empty());
+        assert_eq!(r.curves[0].auc, None);
+        assert_eq!(r.curves[0].rank, None);
+        assert!(r.curves[0].fractions.is_empty());
     }
 }

@@ -13,6 +13,7 @@ mod generate_cmd;
 pub mod http;
 pub mod import;
 pub mod leaderboard;
+pub mod plots;
 pub mod queue;
 pub mod scoring;
 pub mod serve;

@@ -30,7 +30,12 @@ async fn html_ok(client: &reqwest::Client, server: &TestServer, path: &str) -> S
     assert_eq!(status, StatusCode::OK, "GET {path}: {body}");
     assert!(ctype.starts_with("text/html"), "GET {path}: content type {ctype}");
     assert!(body.contains(r#"<link rel="stylesheet" href="/static/style.css">"#), "GET {path}: no stylesheet");
-    for nav in [r#"href="/">Suites</a>"#, r#"href="/submit">Submit</a>"#, r#"href="/metrics">Metrics</a>"#] {
+    for nav in [
+        r#"href="/">Suites</a>"#,
+        r#"href="/submit">Submit</a>"#,
+        r#"href="/metrics">Metrics</a>"#,
+        r#"href="/overfitting">Overfitting</a>"#,
+    ] {
         assert!(body.contains(nav), "GET {path}: no header link {nav}");
     }
     body
@@ -125,6 +130,12 @@ async fn every_page_renders() {
     assert!(has_link(&board, "/api/v1/suites/tiny-2d/leaderboard?metric=chi2&format=csv"), "a CSV link");
     assert!(board.contains(r#"href="/api/v1/suites/tiny-2d/leaderboard?metric=chi2""#), "a JSON link");
     assert!(board.contains(r#"href="/submissions/"#), "methods link to their submissions");
+
+    assert!(board.contains(r#"<span class="col-meta" title="average node degree"#), "columns show the degree");
+
+    let overfitting = html_ok(&c, &server, "/overfitting").await;
+    assert!(overfitting.contains("<h1>Overfitting and the average node degree</h1>"));
+    assert!(overfitting.contains(r#"<svg xmlns="http://www.w3.org/2000/svg" class="plot""#));
 
     let solved = html_ok(&c, &server, "/suites/tiny-2d?metric=solved").await;
     assert!(solved.contains(r#"<option value="solved" selected>"#));

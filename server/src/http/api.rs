@@ -196,8 +196,8 @@ pub struct BoardQuery {
     pub format: Option<String>,
 }
 
-/// The leaderboard as JSON.
-pub fn board_json(suite: &Suite, board: &Leaderboard) -> Value {
+/// The leaderboard as JSON; a robustness suite's has its curves under "robustness".
+pub fn board_json(suite: &Suite, board: &Leaderboard, robustness: Option<&leaderboard::Robustness>) -> Value {
     let rows: Vec<Value> = board
         .rows
         .iter()
@@ -218,14 +218,36 @@ pub fn board_json(suite: &Suite, board: &Leaderboard) -> Value {
             })
         })
         .collect();
-    json!({
+    let mut out = json!({
         "suite": suite.slug,
         "metric": board.metric.key,
         "metric_label": board.metric.label,
         "lower_is_better": board.metric.lower_is_better,
         "datasets": board.columns,
         "rows": rows,
-    })
+    });
+    if let (Some(r), Value::Object(m)) = (robustness, &mut out) {
+        // Best AUC first (the order of `r.curves`).
+        let curves: Vec<Value> = r
+            .curves
+            .iter()
+            .map(|c| {
+                json!({
+                    "method": c.method,
+                    "submission_id": c.submission_id,
+                    "baseline": c.baseline,
+                    "rank": c.rank,
+                    "solved": c.solved,
+                    "fractions": c.fractions,
+                    "auc": c.auc,
+                })
+            })
+            .collect();
+        let levels: Vec<f64> = r.levels.iter().map(|l| l.noise_level).collect();
+        let sizes: Vec<usize> = r.levels.iter().map(|l| l.dataset_ids.len()).collect();
+        m.insert("robustness".into(), json!({ "levels": levels, "datasets_per_level": sizes, "curves": curves }));
+    }
+    out
 }
 
 async fn leaderboard(
@@ -237,7 +259,10 @@ async fn leaderboard(
     let metric = pick_metric(q.metric.as_deref())?;
     let board = load_leaderboard(&state.pool, &suite, metric).await?;
     match q.format.as_deref() {
-        None | Some("json") => Ok(Json(board_json(&suite, &board)).into_response()),
+        None | Some("json") => {
+            let robustness = super::web::load_robustness(&state.pool, &suite).await?;
+            Ok(Json(board_json(&suite, &board, robustness.as_ref())).into_response())
+        }
         Some("csv") => Ok((
             [
                 (header::CONTENT_TYPE, "text/csv; charset=utf-8".to_owned()),

@@ -3,7 +3,9 @@
 //! Plain HTML that reads without JavaScript. Handlers turn the database rows
 //! and the API's views into small view structs with the numbers already
 //! formatted, so the templates only lay them out. Templates escape every
-//! value; none is marked safe.
+//! value; the one exception is the SVG of a plot, made by `crate::plots`,
+//! which escapes every text it writes itself (see that module): a field
+//! rendered with `|safe` holds such an SVG and nothing else.
 
 use std::sync::Arc;
 
@@ -21,7 +23,9 @@ use serde_json::Value;
 
 use super::api::{self, DatasetView};
 use super::{AppState, HttpError, bearer, load_leaderboard, pick_metric, read_submission_form, submit};
-use crate::leaderboard::{self, Leaderboard, METRICS, Metric, TIE_TOLERANCE};
+use crate::db;
+use crate::leaderboard::{self, Entry, Leaderboard, METRICS, Metric, Robustness, Score, TIE_TOLERANCE};
+use crate::plots::{Axis, Chart, Series};
 
 type Shared = State<Arc<AppState>>;
 
@@ -33,6 +37,7 @@ pub fn routes() -> Router<Arc<AppState>> {
         .route("/submit", get(submit_page).post(submit_upload))
         .route("/submissions/{id}", get(submission_page))
         .route("/metrics", get(metrics_page))
+        .route("/overfitting", get(overfitting_page))
         .fallback(not_found)
 }
 
@@ -230,11 +235,128 @@ struct LeaderboardPage {
     /// Shown with the "solved" metric.
     solved_epsilon: String,
     metrics: Vec<MetricOption>,
-    columns: Vec<String>,
+    columns: Vec<ColumnView>,
     rows: Vec<RowView>,
     ranked_rows: usize,
     json_url: String,
     csv_url: String,
+    /// Robustness suites only.
+    robustness: Option<RobustnessView>,
+}
+
+/// A dataset column's heading.
+#[derive(Debug)]
+struct ColumnView {
+    slug: String,
+    /// "deg 3.20": the average node degree (the paper asks for it beside every result).
+    degree: Option<String>,
+    noise: Option<String>,
+}
+
+/// The robustness plot and table of a robustness suite.
+#[derive(Debug)]
+struct RobustnessView {
+    /// An SVG made by `plots` (rendered with `|safe`).
+    plot: String,
+    levels: Vec<LevelHead>,
+    rows: Vec<RobustRow>,
+}
+
+/// A noise level's column heading: the level and how many datasets it has.
+#[derive(Debug)]
+struct LevelHead {
+    noise: String,
+    datasets: usize,
+}
+
+#[derive(Debug)]
+struct RobustRow {
+    rank: String,
+    method: String,
+    submission_id: i64,
+    baseline: bool,
+    auc: String,
+    /// Per level: "2 / 3".
+    cells: Vec<String>,
+}
+
+/// "Fraction solved vs noise level": one curve per entry, the baselines hollow.
+fn robustness_plot(r: &Robustness) -> String {
+    let chart = Chart::new(
+        "Fraction solved vs noise level",
+        Axis::linear("noise level (rotation sigma, rad)"),
+        Axis::linear("fraction solved").with_range(0.0, 1.0),
+    )
+    .with_dodge(3.0)
+    .with_secondary_label("hollow: baselines");
+    r.curves
+        .iter()
+        .fold(chart, |chart, c| {
+            let points = r.levels.iter().map(|l| l.noise_level).zip(c.fractions.iter().copied()).collect();
+            chart.with_series(
+                Series::line_points(c.method.clone(), points)
+                    .with_key(c.submission_id.to_string())
+                    .secondary(c.baseline),
+            )
+        })
+        .render()
+}
+
+fn robustness_view(r: &Robustness) -> RobustnessView {
+    RobustnessView {
+        plot: robustness_plot(r),
+        levels: r
+            .levels
+            .iter()
+            .map(|l| LevelHead { noise: fmt_num(l.noise_level), datasets: l.dataset_ids.len() })
+            .collect(),
+        rows: r
+            .curves
+            .iter()
+            .map(|c| RobustRow {
+                rank: c.rank.map_or_else(|| NONE.to_owned(), |k| k.to_string()),
+                method: c.method.clone(),
+                submission_id: c.submission_id,
+                baseline: c.baseline,
+                auc: c.auc.map_or_else(|| NONE.to_owned(), |a| format!("{a:.3}")),
+                cells: c.solved.iter().zip(&r.levels).map(|(k, l)| format!("{k} / {}", l.dataset_ids.len())).collect(),
+            })
+            .collect(),
+    }
+}
+
+/// A robustness suite's curves (`None` for other suites), from the same rows
+/// as its leaderboard: the submissions that are done, and the baselines, with
+/// their evaluations. The API's leaderboard publishes them too.
+pub(crate) async fn load_robustness(
+    pool: &sqlx::SqlitePool,
+    suite: &db::Suite,
+) -> Result<Option<Robustness>, sqlx::Error> {
+    if suite.kind != "robustness" {
+        return Ok(None);
+    }
+    let mut conn = pool.acquire().await?;
+    let datasets = db::datasets_of_suite(&mut conn, suite.id).await?;
+    let submissions = db::ranked_submissions(&mut conn, suite.id).await?;
+    let evaluations = db::evaluations_of_suite(&mut conn, suite.id).await?;
+    drop(conn);
+    let mut scores: std::collections::HashMap<i64, std::collections::HashMap<i64, Score>> = Default::default();
+    for e in evaluations {
+        // As on the leaderboard: an evaluation whose scores do not read is not shown.
+        let Ok(Value::Object(_)) = serde_json::from_str::<Value>(&e.scores) else { continue };
+        let score =
+            Score { scores: serde_json::Map::new(), solved: e.solved, seconds: e.seconds, reference_seconds: None };
+        scores.entry(e.submission_id).or_default().insert(e.dataset_id, score);
+    }
+    let entries: Vec<Entry> = submissions
+        .into_iter()
+        .filter_map(|s| {
+            let sc = scores.remove(&s.id)?;
+            Some(Entry { submission_id: s.id, method: s.method, baseline: s.baseline.is_some(), scores: sc })
+        })
+        .collect();
+    let noise: Vec<(i64, Option<f64>)> = datasets.iter().map(|d| (d.id, d.noise_level)).collect();
+    Ok(Some(leaderboard::robustness(&noise, &entries)))
 }
 
 fn row_views(board: &Leaderboard) -> Vec<RowView> {
@@ -267,6 +389,23 @@ async fn suite_page(
     let metric = pick_metric(q.metric.as_deref())?;
     let board = load_leaderboard(&state.pool, &suite, metric).await?;
     let rows = row_views(&board);
+    let datasets = {
+        let mut conn = state.pool.acquire().await?;
+        db::datasets_of_suite(&mut conn, suite.id).await?
+    };
+    let columns = board
+        .columns
+        .iter()
+        .map(|slug| {
+            let d = datasets.iter().find(|d| &d.slug == slug);
+            ColumnView {
+                slug: slug.clone(),
+                degree: d.map(|d| format!("deg {:.2}", d.avg_degree)),
+                noise: d.and_then(|d| d.noise_level).map(|n| format!("σ {}", fmt_num(n))),
+            }
+        })
+        .collect();
+    let robustness = load_robustness(&state.pool, &suite).await?.map(|r| robustness_view(&r));
     Ok(LeaderboardPage {
         json_url: format!("/api/v1/suites/{}/leaderboard?metric={}", suite.slug, metric.key),
         csv_url: format!("/api/v1/suites/{}/leaderboard?metric={}&format=csv", suite.slug, metric.key),
@@ -279,9 +418,10 @@ async fn suite_page(
             .iter()
             .map(|m| MetricOption { key: m.key, label: m.label, selected: m.key == metric.key })
             .collect(),
-        columns: board.columns.clone(),
+        columns,
         ranked_rows: rows.iter().filter(|r| !r.ground_truth).count(),
         rows,
+        robustness,
     })
 }
 
@@ -296,6 +436,9 @@ struct DatasetPage {
     chi2_initial: String,
     chi2_truth: String,
     chi2_optimum: String,
+    /// chi2_optimum / chi2_truth, and 1 - 2/d beside it (the overfitting page).
+    overfit_ratio: Option<String>,
+    overfit_predicted: Option<String>,
     noise_level: Option<String>,
     bytes: String,
 }
@@ -309,6 +452,8 @@ async fn dataset_page(State(state): Shared, Path(slug): Path<String>) -> Result<
         chi2_initial: fmt_num(d.chi2_initial),
         chi2_truth: fmt_opt(d.chi2_truth),
         chi2_optimum: fmt_opt(d.chi2_optimum),
+        overfit_ratio: overfit_ratio(d.chi2_optimum, d.chi2_truth).map(fmt_num),
+        overfit_predicted: predicted_ratio(d.avg_degree).map(fmt_num),
         noise_level: d.noise_level.map(fmt_num),
         bytes: fmt_bytes(d.problem_bytes),
         d,
@@ -532,6 +677,102 @@ async fn submission_page(State(state): Shared, Path(id): Path<String>) -> Result
     let id: i64 = id.parse().map_err(|_| WebError::not_found(format!("there is no submission '{id}'")))?;
     let v = api::submission_json(&state, id).await?;
     Ok(SubmissionPage::from_json(&v))
+}
+
+// ---- overfitting ----
+
+/// chi2_optimum / chi2_truth, where both are known and the truth's is positive.
+fn overfit_ratio(chi2_optimum: Option<f64>, chi2_truth: Option<f64>) -> Option<f64> {
+    let (o, t) = (chi2_optimum?, chi2_truth?);
+    (t > 0.0).then(|| o / t).filter(|r| r.is_finite())
+}
+
+/// What the ratio is expected to be at average node degree `d`: 1 - 2/d. A
+/// least-squares minimum over E edges of m-dimensional residuals and N
+/// vertices of m degrees of freedom has, in expectation, chi2 = m (E - N + 1),
+/// the truth m E: the ratio is about 1 - N / E = 1 - 2 / d.
+fn predicted_ratio(d: f64) -> Option<f64> {
+    (d > 0.0 && d.is_finite()).then(|| 1.0 - 2.0 / d)
+}
+
+#[derive(Debug)]
+struct OverfitRow {
+    suite: String,
+    suite_slug: String,
+    slug: String,
+    degree: String,
+    chi2_truth: String,
+    chi2_optimum: String,
+    ratio: String,
+    predicted: String,
+}
+
+#[derive(Debug, Template, WebTemplate)]
+#[template(path = "overfitting.html")]
+struct OverfittingPage {
+    /// An SVG made by `plots` (rendered with `|safe`).
+    plot: String,
+    rows: Vec<OverfitRow>,
+    /// Datasets left out: no ground truth, or no optimum yet.
+    left_out: usize,
+}
+
+/// The paper's Fig. 5: chi2_optimum / chi2_truth against the average node
+/// degree, a point per dataset (a series per suite), and the curve 1 - 2/d.
+fn overfitting_plot(points: &[(&db::Dataset, f64)], suites: &[db::Suite]) -> String {
+    let mut chart = Chart::new(
+        "Overfitting: chi2 of the optimum / chi2 of the ground truth",
+        Axis::linear("average node degree d = 2 × edges / vertices"),
+        Axis::linear("chi2 optimum / chi2 truth"),
+    );
+    for s in suites {
+        let mine: Vec<&(&db::Dataset, f64)> = points.iter().filter(|(d, _)| d.suite_id == s.id).collect();
+        if mine.is_empty() {
+            continue;
+        }
+        chart = chart.with_series(
+            Series::points(s.name.clone(), mine.iter().map(|(d, r)| (d.avg_degree, *r)).collect())
+                .with_labels(mine.iter().map(|(d, _)| d.slug.clone()).collect())
+                .with_key(s.slug.clone()),
+        );
+    }
+    let max_degree = points.iter().map(|(d, _)| d.avg_degree).fold(f64::NAN, f64::max);
+    if max_degree > 2.0 {
+        const SAMPLES: usize = 120;
+        let curve = (0..=SAMPLES)
+            .filter_map(|i| {
+                let d = 2.0 + (max_degree - 2.0) * i as f64 / SAMPLES as f64;
+                predicted_ratio(d).map(|r| (d, r))
+            })
+            .collect();
+        chart = chart.with_series(Series::line("1 − 2/d (prediction)", curve).with_key("prediction"));
+    }
+    chart.with_ref_line(1.0, "ground truth (ratio 1)").render()
+}
+
+async fn overfitting_page(State(state): Shared) -> Result<OverfittingPage, WebError> {
+    let suites = db::suites(&state.pool).await?;
+    let datasets = db::all_datasets(&state.pool).await?;
+    let points: Vec<(&db::Dataset, f64)> = datasets
+        .iter()
+        .filter_map(|d| overfit_ratio(d.chi2_optimum, d.chi2_truth).map(|r| (d, r)))
+        .filter(|(d, _)| d.avg_degree.is_finite())
+        .collect();
+    let suite_of = |id: i64| suites.iter().find(|s| s.id == id);
+    let rows = points
+        .iter()
+        .map(|(d, r)| OverfitRow {
+            suite: suite_of(d.suite_id).map(|s| s.name.clone()).unwrap_or_default(),
+            suite_slug: suite_of(d.suite_id).map(|s| s.slug.clone()).unwrap_or_default(),
+            slug: d.slug.clone(),
+            degree: fmt_num(d.avg_degree),
+            chi2_truth: fmt_opt(d.chi2_truth),
+            chi2_optimum: fmt_opt(d.chi2_optimum),
+            ratio: fmt_num(*r),
+            predicted: fmt_opt(predicted_ratio(d.avg_degree)),
+        })
+        .collect();
+    Ok(OverfittingPage { plot: overfitting_plot(&points, &suites), rows, left_out: datasets.len() - points.len() })
 }
 
 // ---- metrics ----
