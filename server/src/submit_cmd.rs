@@ -43,9 +43,6 @@ pub struct SubmitArgs {
     /// The one set of parameters used on every dataset: free text, or a JSON object.
     #[arg(long)]
     parameters: Option<String>,
-    /// Ask for the submission to be published (sends "publish": true; a server that does not know it refuses).
-    #[arg(long)]
-    publish: bool,
     /// A JSON file {"<dataset>": seconds, ...}: the method's wall time per dataset.
     #[arg(long)]
     timings: Option<PathBuf>,
@@ -197,13 +194,7 @@ async fn run(
     if let Some(s) = reference_seconds {
         meta.insert("reference_seconds".into(), json!(s));
     }
-    if a.publish {
-        // The server's metadata does not have this key yet: it refuses
-        // unknown keys, so it is sent only when asked for.
-        meta.insert("publish".into(), true.into());
-    }
-
-    let (id, status_url) = upload(&client, &base, &a.token, Value::Object(meta), archive, a.publish).await?;
+    let (id, status_url) = upload(&client, &base, &a.token, Value::Object(meta), archive).await?;
     let page = format!("{base}/submissions/{id}");
     if a.no_wait {
         if a.json {
@@ -474,7 +465,6 @@ async fn upload(
     token: &str,
     meta: Value,
     archive: Vec<u8>,
-    publish: bool,
 ) -> Result<(i64, String), Failure> {
     let what = "uploading the submission";
     let bar = spinner(format!("uploading {} KiB ...", archive.len().div_ceil(1024)));
@@ -502,14 +492,7 @@ async fn upload(
             chain(&e)
         ))
     })?;
-    let r = match check(sent, what).await {
-        Err(Failure::Input(m)) if publish && m.contains("publish") => {
-            return Err(Failure::Input(format!(
-                "{m}\n(this server does not accept \"publish\": submit without --publish)"
-            )));
-        }
-        other => other?,
-    };
+    let r = check(sent, what).await?;
     let v: Value = r.json().await.map_err(|e| network(what, &e))?;
     let id = v["id"].as_i64().ok_or_else(|| Failure::Internal(format!("{what}: the answer has no id: {v}")))?;
     let status_url = match v["status_url"].as_str() {
