@@ -317,3 +317,50 @@ async fn first_start_creates_the_default_suites_with_their_baselines() {
     let v: Value = c.get(format!("{base}/api/v1/suites")).send().await.unwrap().json().await.unwrap();
     assert_eq!(v["suites"].as_array().unwrap().len(), suites.len());
 }
+
+/// `$MAPBENCH_DATASETS`, or `../shared/datasets` beside the checkout.
+fn datasets_dir() -> Option<PathBuf> {
+    let dir = std::env::var_os("MAPBENCH_DATASETS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/datasets"));
+    if dir.join("SOURCES.md").is_file() {
+        Some(dir)
+    } else {
+        eprintln!("skipping: no datasets (set MAPBENCH_DATASETS or put them at ../shared/datasets)");
+        None
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_public_dataset_imports_and_its_served_problem_scores_as_the_original() {
+    let Some(ds) = datasets_dir() else { return };
+    let d = dirs();
+    let problem = ds.join("2d/ring.g2o");
+    let truth = ds.join("2d/ring_groundtruth.g2o");
+    let mut args: Vec<String> =
+        ["dataset", "import", "--suite", "classic", "--slug", "ring"].map(String::from).to_vec();
+    args.extend(["--problem".into(), problem.display().to_string(), "--truth".into(), truth.display().to_string()]);
+    args.extend(dir_args(&d));
+    assert!(run(&args).contains("imported ring into suite classic: 434 poses, 0 landmarks, 459 edges"));
+    let (_server, base) = serve(&d, &["--no-default-suites"], &[]);
+    let c = reqwest::Client::new();
+    let meta: Value = c.get(format!("{base}/api/v1/datasets/ring")).send().await.unwrap().json().await.unwrap();
+    // The public numbers equal `mapbench info` and `score` on the original files.
+    let info: Value =
+        serde_json::from_str(&run(&["info".into(), "--json".into(), problem.display().to_string()])).unwrap();
+    assert_eq!(meta["edges"], info["edges"]);
+    assert_eq!(meta["avg_degree"], info["avg_degree"]);
+    let rel = |a: &Value, b: &Value| (a.as_f64().unwrap() - b.as_f64().unwrap()).abs() / b.as_f64().unwrap().abs();
+    assert!(rel(&meta["chi2_initial"], &info["chi2_initial"]) < 1e-12, "{meta} {info}");
+    let score: Value = serde_json::from_str(&run(&[
+        "score".into(),
+        "--json".into(),
+        "--problem".into(),
+        problem.display().to_string(),
+        "--estimate".into(),
+        truth.display().to_string(),
+    ]))
+    .unwrap();
+    assert!(rel(&meta["chi2_truth"], &score["chi2"]) < 1e-12, "{meta} {score}");
+    assert!(meta["chi2_optimum"].as_f64().unwrap() < meta["chi2_truth"].as_f64().unwrap());
+}
