@@ -26,6 +26,7 @@ use super::{AppState, HttpError, bearer, load_leaderboard, pick_metric, read_sub
 use crate::db;
 use crate::leaderboard::{self, Entry, Leaderboard, METRICS, Metric, Robustness, Score, TIE_TOLERANCE};
 use crate::plots::{Axis, Chart, Series};
+use mapbench_evaluator::Estimate;
 
 type Shared = State<Arc<AppState>>;
 
@@ -212,6 +213,9 @@ struct MetricOption {
 struct CellView {
     value: String,
     rank: Option<usize>,
+    /// With the time metrics, the other time beside it: normalised time beside
+    /// seconds ("×0.52"), and seconds beside normalised time ("3.2 s").
+    other: Option<String>,
 }
 
 #[derive(Debug)]
@@ -223,6 +227,10 @@ struct RowView {
     ground_truth: bool,
     average_rank: String,
     cells: Vec<CellView>,
+    /// The hardware in short ("server" for the baselines), and its full text in a tooltip.
+    hardware: String,
+    hardware_full: String,
+    reference_seconds: String,
 }
 
 #[derive(Debug, Template, WebTemplate)]
@@ -374,9 +382,62 @@ fn row_views(board: &Leaderboard) -> Vec<RowView> {
             baseline: r.baseline,
             ground_truth: r.ground_truth,
             average_rank: r.average_rank.map_or_else(|| NONE.to_owned(), fmt_rank),
-            cells: r.values.iter().map(|(_, c)| CellView { value: fmt_opt(c.value), rank: c.rank }).collect(),
+            cells: r
+                .values
+                .iter()
+                .map(|(_, c)| CellView { value: fmt_opt(c.value), rank: c.rank, other: None })
+                .collect(),
+            hardware: String::new(),
+            hardware_full: String::new(),
+            reference_seconds: String::new(),
         })
         .collect()
+}
+
+/// How a companion value is written in a cell.
+type ShowValue = fn(f64) -> String;
+
+/// The other time metric of `key`, shown beside it in the cells.
+fn companion_metric(key: &str) -> Option<(&'static Metric, ShowValue)> {
+    fn normalised(v: f64) -> String {
+        format!("×{}", fmt_num(v))
+    }
+    fn seconds(v: f64) -> String {
+        format!("{} s", fmt_num(v))
+    }
+    match key {
+        "seconds" => Some((leaderboard::metric("normalized_seconds")?, normalised)),
+        "normalized_seconds" => Some((leaderboard::metric("seconds")?, seconds)),
+        _ => None,
+    }
+}
+
+/// Fills in each row's hardware and reference seconds (a baseline's: the
+/// server's Gauss-Newton baseline on the first dataset, as the leaderboard uses).
+async fn add_hardware(pool: &sqlx::SqlitePool, suite: &db::Suite, rows: &mut [RowView]) -> Result<(), sqlx::Error> {
+    let submissions = {
+        let mut conn = pool.acquire().await?;
+        db::ranked_submissions(&mut conn, suite.id).await?
+    };
+    let server_reference = server_reference_seconds(pool, &suite.slug).await?;
+    for row in rows.iter_mut().filter(|r| !r.ground_truth) {
+        let Some(s) = row.submission_id.and_then(|id| submissions.iter().find(|s| s.id == id)) else { continue };
+        if s.baseline.is_some() {
+            row.hardware = "server".to_owned();
+            row.hardware_full = "the scoring server (baselines run there)".to_owned();
+            row.reference_seconds = fmt_opt(server_reference);
+        } else {
+            let hw = s
+                .hardware
+                .as_deref()
+                .map(|t| serde_json::from_str::<Value>(t).unwrap_or_else(|_| Value::String(t.to_owned())))
+                .unwrap_or(Value::Null);
+            row.hardware = hardware_short(&hw, 60).unwrap_or_else(|| "hardware not given".to_owned());
+            row.hardware_full = hardware_short(&hw, 400).unwrap_or_default();
+            row.reference_seconds = fmt_opt(s.reference_seconds);
+        }
+    }
+    Ok(())
 }
 
 async fn suite_page(
@@ -388,7 +449,24 @@ async fn suite_page(
     let suite = api::find_suite(&state, &slug).await?;
     let metric = pick_metric(q.metric.as_deref())?;
     let board = load_leaderboard(&state.pool, &suite, metric).await?;
-    let rows = row_views(&board);
+    let mut rows = row_views(&board);
+    if let Some((other, show)) = companion_metric(metric.key) {
+        // The same rows ranked by the other time: only its values are used.
+        let other_board = load_leaderboard(&state.pool, &suite, other).await?;
+        for (row, r) in rows.iter_mut().zip(&board.rows) {
+            let Some(o) = other_board
+                .rows
+                .iter()
+                .find(|o| o.submission_id == r.submission_id && o.ground_truth == r.ground_truth)
+            else {
+                continue;
+            };
+            for (cell, (slug, _)) in row.cells.iter_mut().zip(&r.values) {
+                cell.other = o.values.iter().find(|(s, _)| s == slug).and_then(|(_, c)| c.value).map(show);
+            }
+        }
+    }
+    add_hardware(&state.pool, &suite, &mut rows).await?;
     let datasets = {
         let mut conn = state.pool.acquire().await?;
         db::datasets_of_suite(&mut conn, suite.id).await?
@@ -599,6 +677,208 @@ struct ResultView {
     cells: Vec<String>,
 }
 
+/// A plot of a submission page: an SVG made by `plots` (rendered with `|safe`).
+#[derive(Debug)]
+struct PlotView {
+    /// An anchor-friendly identifier ("chi2-linear").
+    kind: &'static str,
+    svg: String,
+}
+
+/// A dataset's per-step timing (the paper's Fig. 6).
+#[derive(Debug)]
+struct StepsView {
+    steps: String,
+    mean: String,
+    max: String,
+    p99: String,
+    total: String,
+    /// max / mean: how far the worst step is above the amortised cost.
+    peak_ratio: String,
+    plots: Vec<PlotView>,
+    /// Markers on every step (up to [`STEP_MARKERS`] steps), else the line only.
+    markers: bool,
+}
+
+/// A dataset's plots on a submission page.
+#[derive(Debug)]
+struct DatasetPlots {
+    dataset: String,
+    /// Snapshots in the trace.
+    snapshots: usize,
+    chi2_plots: Vec<PlotView>,
+    mse_plots: Vec<PlotView>,
+    /// "chi2 of the ground truth: 1234.5" (the reference line), when known.
+    truth_line: Option<String>,
+    steps: Option<StepsView>,
+}
+
+/// Steps up to which each step gets a marker (and its exact values in the SVG).
+const STEP_MARKERS: usize = 2000;
+
+fn num_at(v: &Value, key: &str) -> Option<f64> {
+    v.get(key).and_then(Value::as_f64).filter(|x| x.is_finite())
+}
+
+/// (seconds, value) of every trace point that has `key`.
+fn trace_points(trace: &[Value], key: &str) -> Vec<(f64, f64)> {
+    trace.iter().filter_map(|p| Some((num_at(p, "seconds")?, num_at(p, key)?))).collect()
+}
+
+/// chi2 vs time, linear and log y, with the ground truth's (and the optimum's) chi2 as reference lines.
+fn chi2_plots(
+    method: &str,
+    dataset: &str,
+    points: &[(f64, f64)],
+    truth: Option<f64>,
+    optimum: Option<f64>,
+) -> Vec<PlotView> {
+    let chart = |kind: &'static str, y: Axis, title: String| {
+        let mut c = Chart::new(title, Axis::linear("time (s)"), y)
+            .with_series(Series::line_points(method.to_owned(), points.to_vec()).with_key(dataset.to_owned()));
+        if let Some(t) = truth {
+            c = c.with_ref_line(t, "chi2 of the ground truth");
+        }
+        // On the log axis only: on the linear one both lines sit near 0, one label over the other.
+        if let Some(o) = optimum.filter(|_| kind == "chi2-log") {
+            c = c.with_ref_line(o, "chi2 of the optimum");
+        }
+        PlotView { kind, svg: c.render() }
+    };
+    vec![
+        chart("chi2-linear", Axis::linear("chi2"), format!("{dataset}: chi2 vs time")),
+        chart("chi2-log", Axis::log10("chi2 (log)"), format!("{dataset}: chi2 vs time (log chi2)")),
+    ]
+}
+
+/// MSE_xy vs time, linear and log y.
+fn mse_plots(method: &str, dataset: &str, points: &[(f64, f64)]) -> Vec<PlotView> {
+    let chart = |kind: &'static str, y: Axis, title: String| PlotView {
+        kind,
+        svg: Chart::new(title, Axis::linear("time (s)"), y)
+            .with_series(Series::line_points(method.to_owned(), points.to_vec()).with_key(dataset.to_owned()))
+            .render(),
+    };
+    vec![
+        chart("mse-linear", Axis::linear("MSE xy (m²)"), format!("{dataset}: MSE xy vs time")),
+        chart("mse-log", Axis::log10("MSE xy (m², log)"), format!("{dataset}: MSE xy vs time (log MSE)")),
+    ]
+}
+
+/// The cost of each step against its index (the paper's Fig. 6), linear and log y.
+fn step_plots(method: &str, dataset: &str, seconds: &[f64], markers: bool) -> Vec<PlotView> {
+    let points: Vec<(f64, f64)> = seconds.iter().enumerate().map(|(i, &s)| (i as f64, s)).collect();
+    let chart = |kind: &'static str, y: Axis, title: String| {
+        let series = if markers {
+            Series::line_points(method.to_owned(), points.clone())
+        } else {
+            Series::line(method.to_owned(), points.clone())
+        };
+        PlotView {
+            kind,
+            svg: Chart::new(title, Axis::linear("step"), y).with_series(series.with_key(dataset.to_owned())).render(),
+        }
+    };
+    vec![
+        chart("steps-linear", Axis::linear("seconds per step"), format!("{dataset}: time per step")),
+        chart("steps-log", Axis::log10("seconds per step (log)"), format!("{dataset}: time per step (log)")),
+    ]
+}
+
+fn steps_view(method: &str, dataset: &str, steps: &Value) -> Option<StepsView> {
+    if !steps.is_object() {
+        return None;
+    }
+    let seconds: Vec<f64> = steps
+        .get("seconds")
+        .and_then(Value::as_array)
+        .map(|a| a.iter().filter_map(Value::as_f64).collect())
+        .unwrap_or_default();
+    let markers = seconds.len() <= STEP_MARKERS;
+    let (mean, max) = (num_at(steps, "mean_seconds"), num_at(steps, "max_seconds"));
+    Some(StepsView {
+        steps: steps.get("steps").and_then(Value::as_i64).map_or_else(|| NONE.to_owned(), |n| n.to_string()),
+        mean: fmt_opt(mean),
+        max: fmt_opt(max),
+        p99: fmt_opt(num_at(steps, "p99_seconds")),
+        total: fmt_opt(num_at(steps, "total_seconds")),
+        peak_ratio: match (mean, max) {
+            (Some(m), Some(x)) if m > 0.0 => fmt_num(x / m),
+            _ => NONE.to_owned(),
+        },
+        plots: if seconds.is_empty() { Vec::new() } else { step_plots(method, dataset, &seconds, markers) },
+        markers,
+    })
+}
+
+fn dataset_plots(method: &str, r: &Value) -> Option<DatasetPlots> {
+    let dataset = json_str(r, "dataset");
+    let trace: &[Value] = r.get("trace").and_then(Value::as_array).map_or(&[], Vec::as_slice);
+    let chi2 = trace_points(trace, "chi2");
+    let mse = trace_points(trace, "mse_xy");
+    let truth = num_at(r, "chi2_truth");
+    let steps = r.get("steps").and_then(|s| steps_view(method, &dataset, s));
+    let chi2_plots = if chi2.len() >= 2 {
+        chi2_plots(method, &dataset, &chi2, truth, num_at(r, "chi2_optimum"))
+    } else {
+        Vec::new()
+    };
+    let mse_plots = if mse.len() >= 2 { mse_plots(method, &dataset, &mse) } else { Vec::new() };
+    if chi2_plots.is_empty() && mse_plots.is_empty() && steps.is_none() {
+        return None;
+    }
+    Some(DatasetPlots {
+        truth_line: truth.filter(|_| !chi2_plots.is_empty()).map(fmt_num),
+        snapshots: trace.len(),
+        dataset,
+        chi2_plots,
+        mse_plots,
+        steps,
+    })
+}
+
+/// A submission's hardware, in short: "CPU model, N cores" from the JSON the
+/// `submit` command attaches, or the text as given (cut to `max` characters).
+fn hardware_short(v: &Value, max: usize) -> Option<String> {
+    let s = match v {
+        Value::Object(m) => {
+            let cpu = m.get("cpu").and_then(Value::as_str).map(str::trim).filter(|c| !c.is_empty());
+            let cores = m.get("cores").and_then(Value::as_u64).map(|c| format!("{c} cores"));
+            let parts: Vec<String> = cpu.map(str::to_owned).into_iter().chain(cores).collect();
+            if parts.is_empty() { serde_json::to_string(v).ok()? } else { parts.join(", ") }
+        }
+        Value::String(s) if !s.trim().is_empty() => s.trim().to_owned(),
+        Value::Null | Value::String(_) => return None,
+        other => other.to_string(),
+    };
+    Some(match s.char_indices().nth(max) {
+        Some((i, _)) => format!("{}…", &s[..i]),
+        None => s,
+    })
+}
+
+/// Every field of the hardware JSON, as (key, value) for a small table; a text as one row.
+fn hardware_details(v: &Value) -> Vec<(String, String)> {
+    match v {
+        Value::Object(m) => m
+            .iter()
+            .map(|(k, v)| {
+                (
+                    k.clone(),
+                    match v {
+                        Value::String(s) => s.clone(),
+                        other => other.to_string(),
+                    },
+                )
+            })
+            .collect(),
+        Value::Null => Vec::new(),
+        Value::String(s) if s.trim().is_empty() => Vec::new(),
+        Value::String(s) => vec![("description".to_owned(), s.clone())],
+        other => vec![("description".to_owned(), other.to_string())],
+    }
+}
+
 #[derive(Debug, Template, WebTemplate)]
 #[template(path = "submission.html")]
 struct SubmissionPage {
@@ -616,6 +896,13 @@ struct SubmissionPage {
     finished_at: Option<String>,
     headings: Vec<&'static str>,
     results: Vec<ResultView>,
+    /// The hardware, in short ("server" for a baseline).
+    hardware: Option<String>,
+    hardware_details: Vec<(String, String)>,
+    reference_seconds: Option<String>,
+    /// Where the reference seconds come from.
+    reference_note: &'static str,
+    plots: Vec<DatasetPlots>,
 }
 
 fn json_str(v: &Value, key: &str) -> String {
@@ -640,25 +927,46 @@ fn score_cell(result: &Value, key: &str) -> String {
 }
 
 impl SubmissionPage {
-    fn from_json(v: &Value) -> Self {
+    /// The page of the API's JSON of a submission; `server_reference` is the
+    /// reference seconds of a baseline (the server's Gauss-Newton baseline on
+    /// the suite's first dataset, as on the leaderboard).
+    fn from_json(v: &Value, server_reference: Option<f64>) -> Self {
         let status = json_str(v, "status");
-        let results = v
-            .get("results")
-            .and_then(Value::as_array)
-            .map(|rs| {
-                rs.iter()
-                    .map(|r| ResultView {
-                        dataset: json_str(r, "dataset"),
-                        cells: SCORE_COLUMNS.iter().map(|(key, _)| score_cell(r, key)).collect(),
-                    })
-                    .collect()
+        let baseline = v.get("baseline").and_then(Value::as_bool).unwrap_or(false);
+        let method = json_str(v, "method");
+        let reference = num_at(v, "reference_seconds").or(if baseline { server_reference } else { None });
+        let results_json: &[Value] = v.get("results").and_then(Value::as_array).map_or(&[], Vec::as_slice);
+        let results = results_json
+            .iter()
+            .map(|r| {
+                let mut cells: Vec<String> = SCORE_COLUMNS.iter().map(|(key, _)| score_cell(r, key)).collect();
+                let normalised = match (num_at(r, "seconds"), reference) {
+                    (Some(s), Some(rs)) if rs > 0.0 => Some(s / rs),
+                    _ => None,
+                };
+                cells.push(fmt_opt(normalised));
+                ResultView { dataset: json_str(r, "dataset"), cells }
             })
-            .unwrap_or_default();
+            .collect();
+        let hw = v.get("hardware").unwrap_or(&Value::Null);
+        let mut headings: Vec<&'static str> = SCORE_COLUMNS.iter().map(|(_, h)| *h).collect();
+        headings.push("normalised time");
         SubmissionPage {
+            hardware: if baseline { Some("server (the scoring machine)".to_owned()) } else { hardware_short(hw, 120) },
+            hardware_details: if baseline { Vec::new() } else { hardware_details(hw) },
+            reference_seconds: reference.map(fmt_num),
+            reference_note: if baseline && num_at(v, "reference_seconds").is_none() {
+                "the server's Gauss-Newton baseline on the suite's first dataset"
+            } else {
+                "mapbench solve --reference on the suite's first dataset, on the submitter's machine"
+            },
+            plots: results_json.iter().filter_map(|r| dataset_plots(&method, r)).collect(),
+            method,
+            baseline,
+            results,
+            headings,
             id: v.get("id").and_then(Value::as_i64).unwrap_or_default(),
             suite: json_str(v, "suite"),
-            method: json_str(v, "method"),
-            baseline: v.get("baseline").and_then(Value::as_bool).unwrap_or(false),
             description: json_str(v, "description"),
             paper_url: web_url(v, "paper_url"),
             code_url: web_url(v, "code_url"),
@@ -667,16 +975,35 @@ impl SubmissionPage {
             error: v.get("error").and_then(Value::as_str).filter(|e| !e.is_empty()).map(str::to_owned),
             created_at: v.get("created_at").and_then(Value::as_i64).map(fmt_time),
             finished_at: v.get("finished_at").and_then(Value::as_i64).map(fmt_time),
-            headings: SCORE_COLUMNS.iter().map(|(_, h)| *h).collect(),
-            results,
         }
     }
+}
+
+/// The reference seconds of a suite's baselines: its Gauss-Newton baseline's
+/// seconds on the suite's first dataset (the leaderboard's rule, in `http::load_leaderboard`).
+async fn server_reference_seconds(pool: &sqlx::SqlitePool, suite_slug: &str) -> Result<Option<f64>, sqlx::Error> {
+    let mut conn = pool.acquire().await?;
+    let Some(suite) = db::suite_by_slug(&mut conn, suite_slug).await? else { return Ok(None) };
+    let datasets = db::datasets_of_suite(&mut conn, suite.id).await?;
+    let submissions = db::ranked_submissions(&mut conn, suite.id).await?;
+    let Some(gn) = submissions.iter().find(|s| s.baseline.as_deref() == Some("gn")).map(|s| s.id) else {
+        return Ok(None);
+    };
+    let first = datasets.first().map(|d| d.id);
+    let evaluations = db::evaluations_of_suite(&mut conn, suite.id).await?;
+    Ok(evaluations.iter().find(|e| e.submission_id == gn && Some(e.dataset_id) == first).and_then(|e| e.seconds))
 }
 
 async fn submission_page(State(state): Shared, Path(id): Path<String>) -> Result<SubmissionPage, WebError> {
     let id: i64 = id.parse().map_err(|_| WebError::not_found(format!("there is no submission '{id}'")))?;
     let v = api::submission_json(&state, id).await?;
-    Ok(SubmissionPage::from_json(&v))
+    let baseline = v.get("baseline").and_then(Value::as_bool).unwrap_or(false);
+    let server_reference =
+        if baseline { server_reference_seconds(&state.pool, &json_str(&v, "suite")).await? } else { None };
+    // Rendering the plots (every trace point and step) is CPU work: off the executor.
+    tokio::task::spawn_blocking(move || SubmissionPage::from_json(&v, server_reference))
+        .await
+        .map_err(|e| WebError::new(StatusCode::INTERNAL_SERVER_ERROR, format!("rendering ended abnormally: {e}")))
 }
 
 // ---- overfitting ----
@@ -783,13 +1110,225 @@ struct MetricsPage {
     metrics: &'static [Metric],
     default_metric: &'static str,
     tie_tolerance: String,
+    /// The chi2 anomaly (the paper's Fig. 3), computed once per process.
+    anomaly: Option<&'static Anomaly>,
 }
 
+/// One map of the chi2 anomaly and its scores against the ground truth.
+#[derive(Debug)]
+struct AnomalyMap {
+    /// "truth", "optimum" or "stretched".
+    key: &'static str,
+    name: &'static str,
+    chi2: f64,
+    mse_xy: f64,
+    mse_theta: f64,
+    chi2_text: String,
+    mse_xy_text: String,
+    mse_theta_text: String,
+}
+
+/// The paper's Fig. 3, live: a generated sparse Manhattan world, its ground
+/// truth, its chi2 optimum, and the optimum stretched along x until its chi2
+/// is 90 % of the truth's: lower chi2 than the truth, yet by far the larger MSE.
+#[derive(Debug)]
+struct Anomaly {
+    poses: usize,
+    edges: usize,
+    avg_degree: String,
+    seed: u64,
+    /// The stretch, in per cent.
+    stretch: String,
+    maps: Vec<AnomalyMap>,
+    /// SVGs made by `plots` (rendered with `|safe`): the truth, and the stretched map over it.
+    plots: Vec<String>,
+    chi2_ratio: String,
+    mse_ratio: String,
+}
+
+/// The anomaly's generated problem: small and sparse (few loop closures), so
+/// that long shallow valleys of chi2 exist.
+const ANOMALY_POSES: usize = 150;
+const ANOMALY_SEED: u64 = 3;
+
+/// The optimum's positions stretched by `1 + t` along x about their centroid (headings kept).
+fn stretched(e: &mapbench_evaluator::graph::Vertices<mapbench_evaluator::graph::Planar>, t: f64) -> Estimate {
+    use mapbench_evaluator::geometry::{pose2, pose2_to_vector};
+    use mapbench_evaluator::graph::{Value as V, Vertices};
+    let n = e.values.len().max(1) as f64;
+    let cx = e.values.iter().map(|v| v.position().x).sum::<f64>() / n;
+    let values = e
+        .values
+        .iter()
+        .map(|v| match v {
+            V::Pose(p) => {
+                let [x, y, theta] = pose2_to_vector(p);
+                V::Pose(pose2(cx + (1.0 + t) * (x - cx), y, theta))
+            }
+            V::Landmark(l) => {
+                let mut l = *l;
+                l.x = cx + (1.0 + t) * (l.x - cx);
+                V::Landmark(l)
+            }
+        })
+        .collect();
+    Estimate::Planar(Vertices::from_columns(e.ids.clone(), values, e.lines.clone()))
+}
+
+/// Positions (x, y) of every vertex of a planar estimate.
+fn positions(e: &Estimate) -> Vec<(f64, f64)> {
+    match e {
+        Estimate::Planar(v) => v.values.iter().map(|v| v.position()).map(|p| (p.x, p.y)).collect(),
+        Estimate::Spatial(_) => Vec::new(),
+    }
+}
+
+/// `points` moved by the rigid transform (no scale) that best maps them onto
+/// `reference` (2D Procrustes), for drawing maps in one frame.
+fn aligned(points: &[(f64, f64)], reference: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    let n = points.len().min(reference.len()).max(1) as f64;
+    let mean = |ps: &[(f64, f64)]| {
+        let (sx, sy) = ps.iter().fold((0.0, 0.0), |(a, b), p| (a + p.0, b + p.1));
+        (sx / n, sy / n)
+    };
+    let (ca, cb) = (mean(points), mean(reference));
+    let (mut dot, mut cross) = (0.0, 0.0);
+    for (p, q) in points.iter().zip(reference) {
+        let (ax, ay, bx, by) = (p.0 - ca.0, p.1 - ca.1, q.0 - cb.0, q.1 - cb.1);
+        dot += ax * bx + ay * by;
+        cross += ax * by - ay * bx;
+    }
+    let (s, c) = cross.atan2(dot).sin_cos();
+    points
+        .iter()
+        .map(|p| {
+            let (x, y) = (p.0 - ca.0, p.1 - ca.1);
+            (c * x - s * y + cb.0, s * x + c * y + cb.1)
+        })
+        .collect()
+}
+
+/// Axis ranges holding every point, with the plot area's aspect ratio (so that a metre is as long on both axes).
+fn map_ranges(points: &[(f64, f64)]) -> ((f64, f64), (f64, f64)) {
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for &(x, y) in points {
+        (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+    }
+    let pad = 0.5;
+    let (mut x0, mut x1, mut y0, mut y1) = (x0 - pad, x1 + pad, y0 - pad, y1 + pad);
+    // The plot area of an 800 x 400 chart with a legend: about 456 x 290 pixels inside the insets.
+    let aspect = 456.0 / 290.0;
+    let (w, h) = (x1 - x0, y1 - y0);
+    if w / h < aspect {
+        let grow = (h * aspect - w) / 2.0;
+        (x0, x1) = (x0 - grow, x1 + grow);
+    } else {
+        let grow = (w / aspect - h) / 2.0;
+        (y0, y1) = (y0 - grow, y1 + grow);
+    }
+    ((x0, x1), (y0, y1))
+}
+
+fn compute_anomaly() -> Option<Anomaly> {
+    use mapbench_evaluator::generate::{LoopClosures, ManhattanConfig, manhattan};
+    use mapbench_evaluator::solve::{Method, Options, solve};
+    use mapbench_evaluator::{Named, evaluate};
+    let g = manhattan(&ManhattanConfig {
+        poses: ANOMALY_POSES,
+        seed: ANOMALY_SEED,
+        loop_closures: LoopClosures::Random { prob: 0.3, radius: 0, max_per_pose: 1 },
+        ..ManhattanConfig::default()
+    })
+    .ok()?;
+    let optimum = solve(&g.problem, &Options::new(Method::GaussNewton)).estimate;
+    let Estimate::Planar(opt) = &optimum else { return None };
+    let score = |e: &Estimate| {
+        let ev = evaluate(
+            &g.problem,
+            Named { name: "map", estimate: e },
+            Some(Named { name: "truth", estimate: &g.truth }),
+            None,
+        )
+        .ok()?;
+        let acc = ev.truth?.accuracy;
+        Some((ev.chi2.total, acc.mse_xy, acc.mse_theta))
+    };
+    let truth = score(&g.truth)?;
+    let best = score(&optimum)?;
+    // The largest stretch whose chi2 stays at 90 % of the truth's (chi2 grows with the stretch).
+    let target = 0.9 * truth.0;
+    if best.0 >= target {
+        return None;
+    }
+    let (mut lo, mut hi) = (0.0, 1.0);
+    if score(&stretched(opt, hi))?.0 < target {
+        lo = hi;
+    } else {
+        for _ in 0..40 {
+            let mid = (lo + hi) / 2.0;
+            if score(&stretched(opt, mid))?.0 < target { lo = mid } else { hi = mid }
+        }
+    }
+    let deformed = stretched(opt, lo);
+    let bent = score(&deformed)?;
+    let map = |key, name, (chi2, mse_xy, mse_theta): (f64, f64, f64)| AnomalyMap {
+        key,
+        name,
+        chi2,
+        mse_xy,
+        mse_theta,
+        chi2_text: fmt_num(chi2),
+        mse_xy_text: fmt_num(mse_xy),
+        mse_theta_text: fmt_num(mse_theta),
+    };
+    let truth_xy = positions(&g.truth);
+    let deformed_xy = aligned(&positions(&deformed), &truth_xy);
+    let all: Vec<(f64, f64)> = truth_xy.iter().chain(&deformed_xy).copied().collect();
+    let ((x0, x1), (y0, y1)) = map_ranges(&all);
+    let axes = || (Axis::linear("x (m)").with_range(x0, x1), Axis::linear("y (m)").with_range(y0, y1));
+    let (ax, ay) = axes();
+    let truth_plot = Chart::new(format!("A: the ground truth (chi2 {}, MSE xy 0)", fmt_num(truth.0)), ax, ay)
+        .with_series(Series::line_points("ground truth", truth_xy.clone()).with_key("truth"))
+        .render();
+    let (ax, ay) = axes();
+    let deformed_plot = Chart::new(format!("B: lower chi2 ({}), MSE xy {}", fmt_num(bent.0), fmt_num(bent.1)), ax, ay)
+        .with_series(Series::points("ground truth", truth_xy).with_key("truth").secondary(true))
+        .with_series(Series::line_points("map B (lower chi2)", deformed_xy).with_key("stretched"))
+        .render();
+    let (poses, edges) = match &g.problem {
+        mapbench_evaluator::PoseGraph::Planar(p) => (p.vertices.len(), p.edge_count()),
+        mapbench_evaluator::PoseGraph::Spatial(p) => (p.vertices.len(), p.edge_count()),
+    };
+    Some(Anomaly {
+        poses,
+        edges,
+        avg_degree: fmt_num(2.0 * edges as f64 / poses.max(1) as f64),
+        seed: ANOMALY_SEED,
+        stretch: format!("{:.1}", lo * 100.0),
+        chi2_ratio: fmt_num(bent.0 / truth.0),
+        mse_ratio: fmt_num(bent.1 / best.1),
+        maps: vec![
+            map("truth", "A: the ground truth", truth),
+            map("stretched", "B: the optimum, stretched along x", bent),
+            map("optimum", "the chi2 optimum (Gauss-Newton)", best),
+        ],
+        plots: vec![truth_plot, deformed_plot],
+    })
+}
+
+static ANOMALY: std::sync::OnceLock<Option<Anomaly>> = std::sync::OnceLock::new();
+
 async fn metrics_page() -> MetricsPage {
+    // Generating and solving the problem is CPU work: off the executor, once per process.
+    let anomaly = match ANOMALY.get() {
+        Some(a) => a.as_ref(),
+        None => tokio::task::spawn_blocking(|| ANOMALY.get_or_init(compute_anomaly).as_ref()).await.ok().flatten(),
+    };
     MetricsPage {
         metrics: METRICS,
         default_metric: leaderboard::default_metric().key,
         tie_tolerance: format!("{TIE_TOLERANCE:e}"),
+        anomaly,
     }
 }
 

@@ -1,0 +1,406 @@
+//! The submission, leaderboard and metrics pages against a real server: the
+//! numbers in each plot (its points' `data-x` / `data-y`, its reference
+//! lines' `data-y`) and table are exactly the API's, the baselines' pages have
+//! their chi2 plots, the leaderboard shows the hardware and the other time,
+//! the metrics page shows the chi2 anomaly (lower chi2, larger MSE), and each
+//! page has its structure.
+
+#![allow(clippy::unwrap_used, clippy::panic)]
+
+mod common;
+
+use common::{TestServer, post_submission, wait_scored, zip_of};
+use mapbench::http::web::fmt_num;
+use reqwest::StatusCode;
+use serde_json::{Value, json};
+
+/// An archive's files: (path, content).
+type Files = Vec<(String, Vec<u8>)>;
+
+/// The step seconds of tiny-a's steps file.
+fn step_seconds() -> Vec<f64> {
+    (0..200).map(|i| 0.001 * f64::from(i % 7 + 1) + if i % 50 == 49 { 0.02 } else { 0.0 }).collect()
+}
+
+/// As in tests/traces.rs: a three-snapshot trace per dataset, and steps for tiny-a.
+fn files_with_trace(s: &TestServer) -> Files {
+    let mut files = Vec::new();
+    for d in ["tiny-a", "tiny-b"] {
+        let f = s.file(d);
+        files.push((format!("{d}.g2o"), f.solved().into_bytes()));
+        files.push((format!("{d}.trace.csv"), b"seconds,file\n0,start.g2o\n0.25,truth.g2o\n0.5,end.g2o\n".to_vec()));
+        files.push((format!("{d}.trace/start.g2o"), f.initial().into_bytes()));
+        files.push((format!("{d}.trace/truth.g2o"), f.truth_text().into_bytes()));
+        files.push((format!("{d}.trace/end.g2o"), f.solved().into_bytes()));
+    }
+    let steps: String = std::iter::once("step,seconds\n".to_owned())
+        .chain(step_seconds().iter().enumerate().map(|(i, s)| format!("{i},{s}\n")))
+        .collect();
+    files.push(("tiny-a.steps.csv".into(), steps.into_bytes()));
+    files
+}
+
+async fn html_ok(c: &reqwest::Client, s: &TestServer, path: &str) -> String {
+    let r = c.get(s.url(path)).send().await.unwrap();
+    assert_eq!(r.status(), StatusCode::OK, "GET {path}");
+    assert!(r.headers()["content-type"].to_str().unwrap().starts_with("text/html"));
+    r.text().await.unwrap()
+}
+
+async fn json_ok(c: &reqwest::Client, s: &TestServer, path: &str) -> Value {
+    let r = c.get(s.url(path)).send().await.unwrap();
+    assert_eq!(r.status(), StatusCode::OK, "GET {path}");
+    r.json().await.unwrap()
+}
+
+/// Each of `parts` appears in `body`, in this order.
+fn assert_in_order(body: &str, parts: &[&str]) {
+    let mut at = 0;
+    for p in parts {
+        match body[at..].find(p) {
+            Some(i) => at += i + p.len(),
+            None => panic!("'{p}' is missing (or out of order) in:\n{body}"),
+        }
+    }
+}
+
+fn attr(tag: &str, name: &str) -> Option<String> {
+    let pattern = format!(" {name}=\"");
+    let i = tag.find(&pattern)? + pattern.len();
+    Some(tag[i..].split('"').next()?.to_owned())
+}
+
+/// The SVG of the figure of class `kind` for `dataset`.
+fn figure_svg<'a>(html: &'a str, kind: &str, dataset: &str) -> &'a str {
+    let open = format!(r#"<figure class="plot {kind}" data-dataset="{dataset}">"#);
+    let start = html.find(&open).unwrap_or_else(|| panic!("no figure {kind} for {dataset}"));
+    let rest = &html[start..];
+    let svg_start = rest.find("<svg ").unwrap();
+    let svg_end = rest.find("</svg>").unwrap() + "</svg>".len();
+    let svg = &rest[svg_start..svg_end];
+    assert!(rest[..svg_start].find("</figure>").is_none(), "the SVG is inside the figure");
+    assert_eq!(svg.matches("<svg").count(), 1);
+    svg
+}
+
+/// (data-x, data-y) of every marker of an SVG, in order.
+fn points(svg: &str) -> Vec<(f64, f64)> {
+    svg.split(r#"<path class="pt" "#)
+        .skip(1)
+        .map(|p| {
+            let tag = &p[..p.find('>').unwrap()];
+            let tag = format!(" {tag}");
+            (attr(&tag, "data-x").unwrap().parse().unwrap(), attr(&tag, "data-y").unwrap().parse().unwrap())
+        })
+        .collect()
+}
+
+/// data-y of every reference line of an SVG, with its label.
+fn ref_lines(svg: &str) -> Vec<(f64, String)> {
+    svg.split(r#"<g class="ref-line" data-y=""#)
+        .skip(1)
+        .map(|p| {
+            let y = p.split('"').next().unwrap().parse().unwrap();
+            let label = p.split("<title>").nth(1).unwrap().split(':').next().unwrap().to_owned();
+            (y, label)
+        })
+        .collect()
+}
+
+/// The text of the element with `class` (its first occurrence after `from`).
+fn text_of_class<'a>(html: &'a str, from: &str, class: &str) -> &'a str {
+    let at = html.find(from).unwrap_or_else(|| panic!("no '{from}'"));
+    let rest = &html[at..];
+    let i = rest.find(&format!("{class}\"")).unwrap_or_else(|| panic!("no class {class}"));
+    let rest = &rest[i..];
+    let open = rest.find('>').unwrap() + 1;
+    rest[open..].split('<').next().unwrap().trim()
+}
+
+/// JSON whose numbers are kept as their text ("#num:1.5"), so that [`num`]
+/// reads them with Rust's correctly rounded parser (serde_json's default float
+/// parsing can be an ulp off, and the SVG's numbers are Rust's shortest round trip).
+fn exact_json(text: &str) -> Value {
+    let mut out = String::with_capacity(text.len() * 2);
+    let mut chars = text.chars().peekable();
+    let mut in_string = false;
+    while let Some(c) = chars.next() {
+        if in_string {
+            out.push(c);
+            if c == '\\' {
+                out.extend(chars.next());
+            } else if c == '"' {
+                in_string = false;
+            }
+        } else if c == '"' {
+            in_string = true;
+            out.push(c);
+        } else if c == '-' || c.is_ascii_digit() {
+            out.push_str("\"#num:");
+            out.push(c);
+            while let Some(&d) = chars.peek() {
+                if d.is_ascii_digit() || matches!(d, '.' | 'e' | 'E' | '+' | '-') {
+                    out.push(d);
+                    chars.next();
+                } else {
+                    break;
+                }
+            }
+            out.push('"');
+        } else {
+            out.push(c);
+        }
+    }
+    serde_json::from_str(&out).unwrap()
+}
+
+/// A number of [`exact_json`].
+fn num(v: &Value) -> Option<f64> {
+    v.as_str()?.strip_prefix("#num:")?.parse().ok()
+}
+
+async fn exact_json_ok(c: &reqwest::Client, s: &TestServer, path: &str) -> Value {
+    let r = c.get(s.url(path)).send().await.unwrap();
+    assert_eq!(r.status(), StatusCode::OK, "GET {path}");
+    exact_json(&r.text().await.unwrap())
+}
+
+fn seconds_and(trace: &[Value], key: &str) -> Vec<(f64, f64)> {
+    trace.iter().filter_map(|p| Some((num(&p["seconds"])?, num(&p[key])?))).collect()
+}
+
+async fn upload(c: &reqwest::Client, s: &TestServer) -> (i64, Value) {
+    let meta = json!({
+        "suite": "tiny-2d",
+        "method": "online <i>",
+        "hardware": {"cpu": "Test CPU 9000", "cores": 12, "mhz": 3000, "os": "linux"},
+        "reference_seconds": 0.4,
+        "timings": {"tiny-a": 0.5, "tiny-b": 0.25},
+    });
+    let r = post_submission(c, s, Some(&s.token), meta, zip_of(&files_with_trace(s)), "r.zip").await;
+    assert_eq!(r.status(), 202);
+    let id = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    let done = wait_scored(c, s, id).await;
+    assert_eq!(done["status"], "done", "{done}");
+    (id, done)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn submission_page_plots_the_apis_traces_and_steps() {
+    let s = common::start().await;
+    let c = reqwest::Client::new();
+    let (id, _) = upload(&c, &s).await;
+    let done = exact_json_ok(&c, &s, &format!("/api/v1/submissions/{id}")).await;
+    let html = html_ok(&c, &s, &format!("/submissions/{id}")).await;
+    assert!(!html.contains("<i>"), "the method is escaped");
+
+    for result in done["results"].as_array().unwrap() {
+        let slug = result["dataset"].as_str().unwrap();
+        let trace = result["trace"].as_array().unwrap();
+        assert_eq!(trace.len(), 3);
+        let chi2 = seconds_and(trace, "chi2");
+        let truth = num(&result["chi2_truth"]).unwrap();
+        // chi2 vs time: every snapshot, exactly; the truth's chi2 as the reference line.
+        let lin = figure_svg(&html, "chi2-linear", slug);
+        assert_eq!(points(lin), chi2, "{slug}");
+        assert_eq!(ref_lines(lin), [(truth, "chi2 of the ground truth".to_owned())], "{slug}");
+        let log = figure_svg(&html, "chi2-log", slug);
+        assert_eq!(points(log), chi2, "{slug}: chi2 is positive, so all are on the log axis");
+        let lines = ref_lines(log);
+        assert_eq!(lines[0], (truth, "chi2 of the ground truth".to_owned()));
+        assert_eq!(lines[1], (num(&result["chi2_optimum"]).unwrap(), "chi2 of the optimum".to_owned()));
+        assert!(log.contains(r#"<text class="axis-title y""#) && log.contains("chi2 (log)"));
+        // MSE xy vs time: linear has every snapshot; log drops the truth's 0.
+        let mse = seconds_and(trace, "mse_xy");
+        assert_eq!(mse.len(), 3);
+        assert_eq!(points(figure_svg(&html, "mse-linear", slug)), mse, "{slug}");
+        let positive: Vec<(f64, f64)> = mse.iter().copied().filter(|p| p.1 > 0.0).collect();
+        assert_eq!(positive.len(), 2, "the truth snapshot has MSE 0");
+        assert_eq!(points(figure_svg(&html, "mse-log", slug)), positive, "{slug}");
+    }
+
+    // Steps: the table and the plot are the API's numbers.
+    let steps = &done["results"][0]["steps"];
+    assert_eq!(done["results"][0]["dataset"], "tiny-a");
+    let from = r#"id="plots-tiny-a""#;
+    for (class, key) in [
+        ("step-mean", "mean_seconds"),
+        ("step-max", "max_seconds"),
+        ("step-p99", "p99_seconds"),
+        ("step-total", "total_seconds"),
+    ] {
+        assert_eq!(text_of_class(&html, from, class), fmt_num(num(&steps[key]).unwrap()), "{class}");
+    }
+    let api_steps: Vec<(f64, f64)> =
+        steps["seconds"].as_array().unwrap().iter().enumerate().map(|(i, v)| (i as f64, num(v).unwrap())).collect();
+    assert_eq!(api_steps.len(), 200);
+    assert_eq!(api_steps.iter().map(|p| p.1).collect::<Vec<_>>(), step_seconds());
+    assert_eq!(points(figure_svg(&html, "steps-linear", "tiny-a")), api_steps);
+    assert_eq!(points(figure_svg(&html, "steps-log", "tiny-a")), api_steps);
+    assert!(!html.contains(r#"<figure class="plot steps-linear" data-dataset="tiny-b">"#), "tiny-b has no steps");
+
+    // Hardware, reference seconds, and normalised time per dataset.
+    assert_eq!(num(&done["reference_seconds"]), Some(0.4));
+    assert!(html.contains("Test CPU 9000, 12 cores"));
+    assert_eq!(text_of_class(&html, "Reference seconds", "num"), fmt_num(0.4));
+    for (slug, seconds) in [("tiny-a", 0.5), ("tiny-b", 0.25)] {
+        let row = html.split(&format!(r#"<a href="/datasets/{slug}">{slug}</a></th>"#)).nth(1).unwrap();
+        let row = &row[..row.find("</tr>").unwrap()];
+        let last = row.rsplit(r#"<td class="num">"#).next().unwrap().split('<').next().unwrap();
+        assert_eq!(last, fmt_num(seconds / 0.4), "{slug}: normalised time");
+    }
+
+    // The page's structure.
+    assert_in_order(
+        &html,
+        &[
+            "<h1>Submission",
+            "<h2>Scores per dataset</h2>",
+            "<th scope=\"col\" class=\"num\">normalised time</th>",
+            "<h2>Hardware and reference time</h2>",
+            "<h2>tiny-a: convergence and timing</h2>",
+            "<h3>chi2 vs time</h3>",
+            r#"<figure class="plot chi2-linear" data-dataset="tiny-a">"#,
+            r#"<figure class="plot chi2-log" data-dataset="tiny-a">"#,
+            "<h3>MSE xy vs time</h3>",
+            r#"<figure class="plot mse-linear" data-dataset="tiny-a">"#,
+            r#"<figure class="plot mse-log" data-dataset="tiny-a">"#,
+            "<h3>Time per step</h3>",
+            r#"<table class="facts steps">"#,
+            r#"<figure class="plot steps-linear" data-dataset="tiny-a">"#,
+            r#"<figure class="plot steps-log" data-dataset="tiny-a">"#,
+            "<h2>tiny-b: convergence and timing</h2>",
+            r#"<figure class="plot chi2-linear" data-dataset="tiny-b">"#,
+            r#"<figure class="plot mse-log" data-dataset="tiny-b">"#,
+        ],
+    );
+
+    // A baseline's page: its chi2 plots from the solver's iterations, no MSE plot, "server" hardware.
+    let board = json_ok(&c, &s, "/api/v1/suites/tiny-2d/leaderboard").await;
+    let gn = board["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["method"].as_str().unwrap().starts_with("Gauss-Newton"))
+        .unwrap()["submission_id"]
+        .as_i64()
+        .unwrap();
+    let gn_json = exact_json_ok(&c, &s, &format!("/api/v1/submissions/{gn}")).await;
+    let gn_html = html_ok(&c, &s, &format!("/submissions/{gn}")).await;
+    for result in gn_json["results"].as_array().unwrap() {
+        let slug = result["dataset"].as_str().unwrap();
+        let chi2 = seconds_and(result["trace"].as_array().unwrap(), "chi2");
+        assert!(chi2.len() >= 2);
+        let lin = figure_svg(&gn_html, "chi2-linear", slug);
+        assert_eq!(points(lin), chi2, "baseline {slug}");
+        assert_eq!(ref_lines(lin)[0].0, num(&result["chi2_truth"]).unwrap());
+        assert!(!gn_html.contains(&format!(r#"<figure class="plot mse-linear" data-dataset="{slug}">"#)));
+    }
+    assert!(gn_html.contains("server (the scoring machine)"));
+    assert_in_order(
+        &gn_html,
+        &[
+            "<h1>Submission",
+            r#"<span class="tag baseline">baseline</span>"#,
+            "<h2>Scores per dataset</h2>",
+            "<h2>Hardware and reference time</h2>",
+            "<h2>tiny-a: convergence and timing</h2>",
+            r#"<figure class="plot chi2-linear" data-dataset="tiny-a">"#,
+            r#"<figure class="plot chi2-log" data-dataset="tiny-a">"#,
+        ],
+    );
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn leaderboard_shows_hardware_and_the_other_time() {
+    let s = common::start().await;
+    let c = reqwest::Client::new();
+    let (id, _) = upload(&c, &s).await;
+    let by_seconds = html_ok(&c, &s, "/suites/tiny-2d?metric=seconds").await;
+    let row = by_seconds.split(&format!(r#"<a href="/submissions/{id}">"#)).nth(1).unwrap();
+    let row = &row[..row.find("</tr>").unwrap()];
+    assert!(row.contains("Test CPU 9000, 12 cores"), "{row}");
+    assert_eq!(text_of_class(row, "row-machine", "reference-seconds"), fmt_num(0.4));
+    let others: Vec<&str> = row
+        .split(r#"class="cell-other""#)
+        .skip(1)
+        .map(|p| p[p.find('>').unwrap() + 1..].split('<').next().unwrap())
+        .collect();
+    assert_eq!(others, [format!("×{}", fmt_num(0.5 / 0.4)), format!("×{}", fmt_num(0.25 / 0.4))]);
+    assert!(by_seconds.contains(">server</span>"), "the baselines' hardware");
+
+    let by_normalised = html_ok(&c, &s, "/suites/tiny-2d?metric=normalized_seconds").await;
+    let row = by_normalised.split(&format!(r#"<a href="/submissions/{id}">"#)).nth(1).unwrap();
+    let row = &row[..row.find("</tr>").unwrap()];
+    assert!(row.contains(&fmt_num(0.5 / 0.4)));
+    let others: Vec<&str> = row
+        .split(r#"class="cell-other""#)
+        .skip(1)
+        .map(|p| p[p.find('>').unwrap() + 1..].split('<').next().unwrap())
+        .collect();
+    assert_eq!(others, [format!("{} s", fmt_num(0.5)), format!("{} s", fmt_num(0.25))]);
+    // Other metrics show no second number.
+    let by_chi2 = html_ok(&c, &s, "/suites/tiny-2d").await;
+    assert!(!by_chi2.contains(r#"class="cell-other""#));
+    assert!(by_chi2.contains("Test CPU 9000, 12 cores"));
+    assert_in_order(
+        &by_seconds,
+        &[
+            "<h1>",
+            r#"<form class="metric""#,
+            r#"<option value="seconds" selected>"#,
+            r#"<table class="leaderboard">"#,
+            "<th scope=\"col\">Method</th>",
+            r#"<span class="row-machine">"#,
+            r#"<span class="cell-other""#,
+            r#"<p class="legend">"#,
+        ],
+    );
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn metrics_page_shows_the_chi2_anomaly() {
+    let s = common::start().await;
+    let c = reqwest::Client::new();
+    let started = std::time::Instant::now();
+    let html = html_ok(&c, &s, "/metrics").await;
+    let first = started.elapsed();
+    assert!(first.as_secs_f64() < 5.0, "the anomaly took {first:?}");
+    let value = |row: &str, class: &str| -> f64 {
+        let r = html.split(&format!(r#"<tr class="anomaly-{row}">"#)).nth(1).unwrap();
+        let r = &r[..r.find("</tr>").unwrap()];
+        let cell = r.split(&format!(r#"class="num {class}""#)).nth(1).unwrap();
+        attr(cell, "data-value").unwrap().parse().unwrap()
+    };
+    let (chi2_a, mse_a) = (value("truth", "chi2"), value("truth", "mse-xy"));
+    let (chi2_b, mse_b) = (value("stretched", "chi2"), value("stretched", "mse-xy"));
+    let mse_opt = value("optimum", "mse-xy");
+    assert!(chi2_b < chi2_a, "B has the lower chi2: {chi2_b} vs {chi2_a}");
+    assert!(mse_b > mse_a && mse_b > 0.1, "B has by far the larger MSE: {mse_b} vs {mse_a}");
+    assert!(mse_b > 5.0 * mse_opt, "B is far worse than the optimum too: {mse_b} vs {mse_opt}");
+    assert_eq!(mse_a, 0.0, "A is the truth");
+    // Computed once: the second request is the same page.
+    assert_eq!(html_ok(&c, &s, "/metrics").await, html);
+    assert_in_order(
+        &html,
+        &[
+            "<h1>What the numbers mean</h1>",
+            r#"<h2 id="chi2">chi2</h2>"#,
+            r#"<section class="anomaly" id="chi2-anomaly">"#,
+            "<h2>The chi2 anomaly: a lower chi2 is not a better map</h2>",
+            r#"<table class="facts anomaly">"#,
+            r#"<tr class="anomaly-truth">"#,
+            r#"<tr class="anomaly-stretched">"#,
+            r#"<div class="map-pair">"#,
+            "<svg ",
+            "A: the ground truth",
+            "<svg ",
+            "B: lower chi2",
+            "Why chi2 alone cannot rank maps.",
+            r#"<h2 id="chi2_ratio">chi2 ratio</h2>"#,
+        ],
+    );
+    s.stop().await;
+}
