@@ -97,6 +97,18 @@ async fn the_whole_loop_upload_score_rank() {
         }
     }
     assert_eq!(results[0]["seconds"], 0.5);
+    // Published numbers are the stored ones to the last bit (serde_json parses with float_roundtrip).
+    let stored: Vec<String> = sqlx::query_scalar("SELECT scores FROM evaluations WHERE submission_id = ?")
+        .bind(id)
+        .fetch_all(&s.pool)
+        .await
+        .unwrap();
+    for r in results {
+        for key in ["chi2", "chi2_truth", "mse_xy", "chi2_optimum", "mse_theta_optimum"] {
+            let text = format!("\"{key}\":{}", r[key]);
+            assert!(stored.iter().any(|t| t.contains(&text)), "{text} not in the stored scores");
+        }
+    }
     // Per-vertex numbers (worst vertex, alignment onto the truth) are published for training datasets only.
     let (a, b) = (&results[0], &results[1]);
     assert_eq!((a["dataset"].as_str(), b["dataset"].as_str()), (Some("tiny-a"), Some("tiny-b")));
