@@ -107,16 +107,35 @@ pub fn pick_metric(key: Option<&str>) -> Result<&'static Metric, HttpError> {
     }
 }
 
-/// A suite's leaderboard from the database.
-pub async fn load_leaderboard(
-    pool: &SqlitePool,
-    suite: &db::Suite,
-    metric: &'static Metric,
-) -> Result<Leaderboard, sqlx::Error> {
+/// A suite's columns and scored rows, as the ranking functions take them.
+#[derive(Debug)]
+pub struct SuiteScores {
+    pub datasets: Vec<db::Dataset>,
+    pub columns: Vec<Column>,
+    pub entries: Vec<Entry>,
+}
+
+/// The reference seconds of a suite's baseline rows: its Gauss-Newton
+/// baseline's seconds on the suite's first dataset (the reference solver is
+/// that configuration, and `mapbench submit` times it on that dataset). The
+/// one definition, used by the leaderboard and the submission page.
+pub fn baseline_reference_seconds(
+    datasets: &[db::Dataset],
+    submissions: &[db::Submission],
+    evaluations: &[db::EvaluationRow],
+) -> Option<f64> {
+    let gn = submissions.iter().find(|s| s.baseline.as_deref() == Some("gn"))?.id;
+    let first = datasets.first()?.id;
+    evaluations.iter().find(|e| e.submission_id == gn && e.dataset_id == first)?.seconds
+}
+
+/// Loads a suite's scores: every done submission (the baselines too) with its evaluations.
+pub async fn load_suite_scores(pool: &SqlitePool, suite: &db::Suite) -> Result<SuiteScores, sqlx::Error> {
     let mut conn = pool.acquire().await?;
     let datasets = db::datasets_of_suite(&mut conn, suite.id).await?;
     let submissions = db::ranked_submissions(&mut conn, suite.id).await?;
     let evaluations = db::evaluations_of_suite(&mut conn, suite.id).await?;
+    drop(conn);
     let columns: Vec<Column> = datasets
         .iter()
         .map(|d| Column {
@@ -126,18 +145,14 @@ pub async fn load_leaderboard(
             chi2_optimum: d.chi2_optimum,
         })
         .collect();
-    // A baseline's reference seconds: the Gauss-Newton baseline's on the first
-    // dataset (the reference solver is that configuration).
-    let gn = submissions.iter().find(|s| s.baseline.as_deref() == Some("gn")).map(|s| s.id);
-    let first = datasets.first().map(|d| d.id);
-    let server_reference =
-        evaluations.iter().find(|e| Some(e.submission_id) == gn && Some(e.dataset_id) == first).and_then(|e| e.seconds);
+    let server_reference = baseline_reference_seconds(&datasets, &submissions, &evaluations);
     let reference: HashMap<i64, Option<f64>> = submissions
         .iter()
         .map(|s| (s.id, if s.baseline.is_some() { server_reference } else { s.reference_seconds }))
         .collect();
     let mut scores: HashMap<i64, HashMap<i64, Score>> = HashMap::new();
     for e in evaluations {
+        // An evaluation whose scores do not read is not shown.
         let Ok(serde_json::Value::Object(map)) = serde_json::from_str(&e.scores) else { continue };
         let reference_seconds = reference.get(&e.submission_id).copied().flatten();
         scores
@@ -152,6 +167,16 @@ pub async fn load_leaderboard(
             Some(Entry { submission_id: s.id, method: s.method, baseline: s.baseline.is_some(), scores: sc })
         })
         .collect();
+    Ok(SuiteScores { datasets, columns, entries })
+}
+
+/// A suite's leaderboard from the database.
+pub async fn load_leaderboard(
+    pool: &SqlitePool,
+    suite: &db::Suite,
+    metric: &'static Metric,
+) -> Result<Leaderboard, sqlx::Error> {
+    let SuiteScores { columns, entries, .. } = load_suite_scores(pool, suite).await?;
     // Parsing every score and ranking is CPU work: off the executor.
     tokio::task::spawn_blocking(move || leaderboard::rank(metric, &columns, &entries))
         .await

@@ -24,7 +24,7 @@ use serde_json::Value;
 use super::api::{self, DatasetView};
 use super::{AppState, HttpError, bearer, load_leaderboard, pick_metric, read_submission_form, submit};
 use crate::db;
-use crate::leaderboard::{self, Entry, Leaderboard, METRICS, Metric, Robustness, Score, TIE_TOLERANCE};
+use crate::leaderboard::{self, Leaderboard, METRICS, Metric, Robustness, TIE_TOLERANCE};
 use crate::plots::{Axis, Chart, Series};
 use mapbench_evaluator::Estimate;
 
@@ -343,26 +343,7 @@ pub(crate) async fn load_robustness(
     if suite.kind != "robustness" {
         return Ok(None);
     }
-    let mut conn = pool.acquire().await?;
-    let datasets = db::datasets_of_suite(&mut conn, suite.id).await?;
-    let submissions = db::ranked_submissions(&mut conn, suite.id).await?;
-    let evaluations = db::evaluations_of_suite(&mut conn, suite.id).await?;
-    drop(conn);
-    let mut scores: std::collections::HashMap<i64, std::collections::HashMap<i64, Score>> = Default::default();
-    for e in evaluations {
-        // As on the leaderboard: an evaluation whose scores do not read is not shown.
-        let Ok(Value::Object(_)) = serde_json::from_str::<Value>(&e.scores) else { continue };
-        let score =
-            Score { scores: serde_json::Map::new(), solved: e.solved, seconds: e.seconds, reference_seconds: None };
-        scores.entry(e.submission_id).or_default().insert(e.dataset_id, score);
-    }
-    let entries: Vec<Entry> = submissions
-        .into_iter()
-        .filter_map(|s| {
-            let sc = scores.remove(&s.id)?;
-            Some(Entry { submission_id: s.id, method: s.method, baseline: s.baseline.is_some(), scores: sc })
-        })
-        .collect();
+    let super::SuiteScores { datasets, entries, .. } = super::load_suite_scores(pool, suite).await?;
     let noise: Vec<(i64, Option<f64>)> = datasets.iter().map(|d| (d.id, d.noise_level)).collect();
     Ok(Some(leaderboard::robustness(&noise, &entries)))
 }
@@ -979,19 +960,14 @@ impl SubmissionPage {
     }
 }
 
-/// The reference seconds of a suite's baselines: its Gauss-Newton baseline's
-/// seconds on the suite's first dataset (the leaderboard's rule, in `http::load_leaderboard`).
+/// The reference seconds of a suite's baseline rows (`http::baseline_reference_seconds`).
 async fn server_reference_seconds(pool: &sqlx::SqlitePool, suite_slug: &str) -> Result<Option<f64>, sqlx::Error> {
     let mut conn = pool.acquire().await?;
     let Some(suite) = db::suite_by_slug(&mut conn, suite_slug).await? else { return Ok(None) };
     let datasets = db::datasets_of_suite(&mut conn, suite.id).await?;
     let submissions = db::ranked_submissions(&mut conn, suite.id).await?;
-    let Some(gn) = submissions.iter().find(|s| s.baseline.as_deref() == Some("gn")).map(|s| s.id) else {
-        return Ok(None);
-    };
-    let first = datasets.first().map(|d| d.id);
     let evaluations = db::evaluations_of_suite(&mut conn, suite.id).await?;
-    Ok(evaluations.iter().find(|e| e.submission_id == gn && Some(e.dataset_id) == first).and_then(|e| e.seconds))
+    Ok(super::baseline_reference_seconds(&datasets, &submissions, &evaluations))
 }
 
 async fn submission_page(State(state): Shared, Path(id): Path<String>) -> Result<SubmissionPage, WebError> {
