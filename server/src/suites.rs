@@ -94,7 +94,7 @@ fn generate(seed: u64) -> anyhow::Result<Vec<GeneratedSuite>> {
         ],
     };
     let config =
-        RobustnessConfig { levels: 4, per_level: 3, poses: 150, seed: s(8), sigma_xy: 0.1, sigma_theta_step: 0.04 };
+        RobustnessConfig { levels: 4, per_level: 3, poses: 150, seed: s(8), sigma_xy: 0.1, sigma_theta_step: 0.08 };
     let mut robust = Vec::new();
     for level in 1..=config.levels {
         for index in 0..config.per_level {
