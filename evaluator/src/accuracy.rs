@@ -93,6 +93,72 @@ pub fn accuracy2(ids: &[u64], estimate: &[Value<Planar>], reference: &[Value<Pla
     Ok(sums.finish(al.angle(), [al.translation.x, al.translation.y, 0.0]))
 }
 
+/// One vertex of an estimate aligned onto a reference: for drawing the map.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct AlignedVertex {
+    pub id: u64,
+    pub pose: bool,
+    /// R p + t, the estimate's position after the alignment (z = 0 in 2D).
+    pub estimate: [f64; 3],
+    pub reference: [f64; 3],
+    /// |R p + t - p*|: the position error that MSE_xy averages the square of.
+    pub error: f64,
+}
+
+/// Planar `estimate` aligned onto `reference` by the same alignment as [`accuracy2`].
+pub fn aligned2(
+    ids: &[u64],
+    estimate: &[Value<Planar>],
+    reference: &[Value<Planar>],
+) -> Result<Vec<AlignedVertex>, EvalError> {
+    let a: Vec<_> = estimate.iter().map(Value::position).collect();
+    let b: Vec<_> = reference.iter().map(Value::position).collect();
+    let al = align2(&a, &b)?;
+    Ok(estimate
+        .iter()
+        .zip(reference)
+        .enumerate()
+        .map(|(k, (e, r))| {
+            let p = al.rotation * e.position() + al.translation;
+            let q = r.position();
+            AlignedVertex {
+                id: ids[k],
+                pose: e.is_pose(),
+                estimate: [p.x, p.y, 0.0],
+                reference: [q.x, q.y, 0.0],
+                error: (p - q).norm(),
+            }
+        })
+        .collect())
+}
+
+/// Spatial `estimate` aligned onto `reference` by the same alignment as [`accuracy3`].
+pub fn aligned3(
+    ids: &[u64],
+    estimate: &[Value<Spatial>],
+    reference: &[Value<Spatial>],
+) -> Result<Vec<AlignedVertex>, EvalError> {
+    let a: Vec<_> = estimate.iter().map(Value::position).collect();
+    let b: Vec<_> = reference.iter().map(Value::position).collect();
+    let al = align3(&a, &b)?;
+    Ok(estimate
+        .iter()
+        .zip(reference)
+        .enumerate()
+        .map(|(k, (e, r))| {
+            let p = al.rotation * e.position() + al.translation;
+            let q = r.position();
+            AlignedVertex {
+                id: ids[k],
+                pose: e.is_pose(),
+                estimate: [p.x, p.y, p.z],
+                reference: [q.x, q.y, q.z],
+                error: (p - q).norm(),
+            }
+        })
+        .collect())
+}
+
 /// Accuracy of spatial `estimate` against `reference` (see [`accuracy2`]).
 pub fn accuracy3(
     ids: &[u64],
@@ -112,4 +178,22 @@ pub fn accuracy3(
     }
     let t = al.translation;
     Ok(sums.finish(al.rotation.angle(), [t.x, t.y, t.z]))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn aligned_vertices_square_to_the_mse() {
+        let g =
+            crate::generate::manhattan(&crate::generate::ManhattanConfig { poses: 40, seed: 5, ..Default::default() })
+                .unwrap();
+        let (crate::PoseGraph::Planar(p), crate::Estimate::Planar(t)) = (&g.problem, &g.truth) else { panic!() };
+        let acc = accuracy2(&p.vertices.ids, &p.vertices.values, &t.values).unwrap();
+        let map = aligned2(&p.vertices.ids, &p.vertices.values, &t.values).unwrap();
+        let mse = map.iter().map(|v| v.error * v.error).sum::<f64>() / map.len() as f64;
+        assert!((mse - acc.mse_xy).abs() <= 1e-12 * acc.mse_xy);
+        assert_eq!(map.iter().map(|v| v.error).fold(0.0, f64::max), acc.max_error_xy);
+    }
 }

@@ -223,6 +223,29 @@ pub fn check_estimate(problem: &PoseGraph, estimate: Named<'_>) -> Result<(), Ev
     .map_err(EvalError::Mismatch)
 }
 
+/// `estimate` aligned onto `reference` (both matched to the problem's
+/// vertices), vertex by vertex: the map a plot draws, by the alignment the
+/// MSE uses.
+pub fn aligned_map(
+    problem: &PoseGraph,
+    estimate: Named<'_>,
+    reference: Named<'_>,
+) -> Result<Vec<crate::accuracy::AlignedVertex>, EvalError> {
+    match (problem, estimate.estimate, reference.estimate) {
+        (PoseGraph::Planar(g), Estimate::Planar(e), Estimate::Planar(r)) => {
+            let ev = match_estimate(estimate.name, g, e).map_err(EvalError::Mismatch)?;
+            let rv = match_estimate(reference.name, g, r).map_err(EvalError::Mismatch)?;
+            crate::accuracy::aligned2(&g.vertices.ids, &ev, &rv)
+        }
+        (PoseGraph::Spatial(g), Estimate::Spatial(e), Estimate::Spatial(r)) => {
+            let ev = match_estimate(estimate.name, g, e).map_err(EvalError::Mismatch)?;
+            let rv = match_estimate(reference.name, g, r).map_err(EvalError::Mismatch)?;
+            crate::accuracy::aligned3(&g.vertices.ids, &ev, &rv)
+        }
+        _ => Err(dim_error(estimate.name, estimate.estimate, problem)),
+    }
+}
+
 /// DESIGN.md section 3's "solved" (robustness suites): chi2 <= (1 + epsilon) * chi2_optimum.
 pub fn solved(chi2: f64, chi2_optimum: f64, epsilon: f64) -> bool {
     chi2 <= (1.0 + epsilon) * chi2_optimum

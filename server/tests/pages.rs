@@ -404,3 +404,51 @@ async fn metrics_page_shows_the_chi2_anomaly() {
     );
     s.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn maps_are_drawn_over_public_truth_only() {
+    let s = common::start().await;
+    let c = reqwest::Client::new();
+    let (id, _) = upload(&c, &s).await;
+    let html = html_ok(&c, &s, &format!("/submissions/{id}")).await;
+    assert_in_order(&html, &["<h2>Maps</h2>", r#"<figure class="plot map" data-dataset="tiny-a">"#]);
+    assert!(!html.contains(r#"<figure class="plot map" data-dataset="tiny-b">"#), "tiny-b's truth is hidden");
+    // The map's points are the truth's and the aligned posterior's, as the evaluator aligns them.
+    let f = s.file("tiny-a");
+    let text = c.get(s.url("/api/v1/datasets/tiny-a/problem")).send().await.unwrap().text().await.unwrap();
+    let problem = mapbench_evaluator::read_problem("p", text.as_bytes(), None).unwrap();
+    let truth = mapbench_evaluator::read_estimate("t", f.truth_text().as_bytes(), None).unwrap();
+    let posterior = mapbench_evaluator::read_estimate("p", f.solved().as_bytes(), None).unwrap();
+    let map = mapbench_evaluator::evaluation::aligned_map(
+        &problem,
+        mapbench_evaluator::Named { name: "p", estimate: &posterior },
+        mapbench_evaluator::Named { name: "t", estimate: &truth },
+    )
+    .unwrap();
+    let pts = points(figure_svg(&html, "map", "tiny-a"));
+    assert_eq!(pts.len(), 2 * map.len());
+    let truth_xy: Vec<(f64, f64)> = map.iter().map(|v| (v.reference[0], v.reference[1])).collect();
+    assert_eq!(pts[..map.len()], truth_xy[..]);
+    let mut drawn: Vec<(f64, f64)> = pts[map.len()..].to_vec();
+    let mut aligned: Vec<(f64, f64)> = map.iter().map(|v| (v.estimate[0], v.estimate[1])).collect();
+    let key = |a: &(f64, f64), b: &(f64, f64)| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1));
+    drawn.sort_by(key);
+    aligned.sort_by(key);
+    assert_eq!(drawn, aligned);
+    // A suite without training datasets says why it has no maps.
+    let r = post_submission(
+        &c,
+        &s,
+        Some(&s.token),
+        json!({"suite": "solo", "method": "m"}),
+        s.file("solo-a").solved().into_bytes(),
+        "x.g2o",
+    )
+    .await;
+    let solo = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    wait_scored(&c, &s, solo).await;
+    let html = html_ok(&c, &s, &format!("/submissions/{solo}")).await;
+    assert!(html.contains("Maps are drawn over the ground truth of training datasets only"));
+    assert!(!html.contains(r#"class="plot map""#));
+    s.stop().await;
+}

@@ -884,6 +884,8 @@ struct SubmissionPage {
     /// Where the reference seconds come from.
     reference_note: &'static str,
     plots: Vec<DatasetPlots>,
+    /// Posteriors over the public truth of training datasets.
+    maps: Vec<MapView>,
 }
 
 fn json_str(v: &Value, key: &str) -> String {
@@ -942,6 +944,7 @@ impl SubmissionPage {
                 "mapbench solve --reference on the suite's first dataset, on the submitter's machine"
             },
             plots: results_json.iter().filter_map(|r| dataset_plots(&method, r)).collect(),
+            maps: Vec::new(),
             method,
             baseline,
             results,
@@ -976,10 +979,96 @@ async fn submission_page(State(state): Shared, Path(id): Path<String>) -> Result
     let baseline = v.get("baseline").and_then(Value::as_bool).unwrap_or(false);
     let server_reference =
         if baseline { server_reference_seconds(&state.pool, &json_str(&v, "suite")).await? } else { None };
+    let maps = map_views(&state, id, &json_str(&v, "suite")).await?;
     // Rendering the plots (every trace point and step) is CPU work: off the executor.
-    tokio::task::spawn_blocking(move || SubmissionPage::from_json(&v, server_reference))
+    let mut page = tokio::task::spawn_blocking(move || SubmissionPage::from_json(&v, server_reference))
         .await
-        .map_err(|e| WebError::new(StatusCode::INTERNAL_SERVER_ERROR, format!("rendering ended abnormally: {e}")))
+        .map_err(|e| WebError::new(StatusCode::INTERNAL_SERVER_ERROR, format!("rendering ended abnormally: {e}")))?;
+    page.maps = maps;
+    Ok(page)
+}
+
+/// A posterior drawn aligned onto a public ground truth.
+#[derive(Debug)]
+struct MapView {
+    dataset: String,
+    svg: String,
+    spatial: bool,
+}
+
+/// The maps of a submission: drawn over the truth of training datasets only.
+/// Over a hidden truth (or coloured by its per-vertex errors) a map would
+/// reveal the truth, so hidden datasets get none.
+async fn map_views(state: &AppState, submission_id: i64, suite_slug: &str) -> Result<Vec<MapView>, WebError> {
+    let mut conn = state.pool.acquire().await?;
+    let Some(suite) = db::suite_by_slug(&mut conn, suite_slug).await? else { return Ok(Vec::new()) };
+    let public: Vec<db::Dataset> =
+        db::datasets_of_suite(&mut conn, suite.id).await?.into_iter().filter(|d| d.training && d.has_truth).collect();
+    if public.is_empty() {
+        return Ok(Vec::new());
+    }
+    let posteriors = db::posteriors(&mut conn, submission_id).await?;
+    drop(conn);
+    let paths = state.paths.clone();
+    // Parsing and aligning are CPU work: off the executor.
+    tokio::task::spawn_blocking(move || {
+        use mapbench_evaluator::Named;
+        use mapbench_evaluator::evaluation::aligned_map;
+        let mut out = Vec::new();
+        for d in &public {
+            let Some(p) = posteriors.iter().find(|p| p.dataset_id == d.id) else { continue };
+            let name = format!("{}.g2o", d.slug);
+            let Ok(problem) =
+                crate::files::read_problem(&paths.problem(&d.problem_file), Some(mapbench_evaluator::Format::G2o))
+            else {
+                continue;
+            };
+            let Ok(Some(truth)) = crate::truth::read(&paths, &d.slug, crate::truth::Hidden::Truth) else { continue };
+            let Ok(posterior) = mapbench_evaluator::read_estimate(&name, &p.content, None) else { continue };
+            let Ok(map) = aligned_map(
+                &problem,
+                Named { name: &name, estimate: &posterior },
+                Named { name: "truth", estimate: &truth },
+            ) else {
+                continue;
+            };
+            out.push(MapView { dataset: d.slug.clone(), svg: map_chart(&d.slug, &map), spatial: d.dim == 3 });
+        }
+        out
+    })
+    .await
+    .map_err(|e| WebError::new(StatusCode::INTERNAL_SERVER_ERROR, format!("rendering ended abnormally: {e}")))
+}
+
+/// The posterior's vertices over the truth's, in three colours by position
+/// error (up to the median, up to the 90th percentile, beyond); x-y (a top view in 3D).
+fn map_chart(slug: &str, map: &[mapbench_evaluator::accuracy::AlignedVertex]) -> String {
+    let mut errors: Vec<f64> = map.iter().map(|v| v.error).collect();
+    errors.sort_by(f64::total_cmp);
+    let at = |q: f64| errors.get(((errors.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(0.0);
+    let (median, p90) = (at(0.5), at(0.9));
+    let truth_xy: Vec<(f64, f64)> = map.iter().map(|v| (v.reference[0], v.reference[1])).collect();
+    let bin = |keep: &dyn Fn(f64) -> bool| -> Vec<(f64, f64)> {
+        map.iter().filter(|v| keep(v.error)).map(|v| (v.estimate[0], v.estimate[1])).collect()
+    };
+    let all: Vec<(f64, f64)> =
+        truth_xy.iter().copied().chain(map.iter().map(|v| (v.estimate[0], v.estimate[1]))).collect();
+    let ((x0, x1), (y0, y1)) = map_ranges(&all);
+    Chart::new(
+        format!("{slug}: the posterior aligned onto the ground truth"),
+        Axis::linear("x (m)").with_range(x0, x1),
+        Axis::linear("y (m)").with_range(y0, y1),
+    )
+    .with_series(Series::points("ground truth", truth_xy).with_key("truth").secondary(true))
+    .with_series(
+        Series::points(format!("error <= {} m (median)", fmt_num(median)), bin(&|e| e <= median)).with_key("near"),
+    )
+    .with_series(
+        Series::points(format!("error <= {} m (90th pct)", fmt_num(p90)), bin(&|e| e > median && e <= p90))
+            .with_key("mid"),
+    )
+    .with_series(Series::points(format!("error > {} m", fmt_num(p90)), bin(&|e| e > p90)).with_key("far"))
+    .render()
 }
 
 // ---- overfitting ----
@@ -1152,38 +1241,6 @@ fn stretched(e: &mapbench_evaluator::graph::Vertices<mapbench_evaluator::graph::
 }
 
 /// Positions (x, y) of every vertex of a planar estimate.
-fn positions(e: &Estimate) -> Vec<(f64, f64)> {
-    match e {
-        Estimate::Planar(v) => v.values.iter().map(|v| v.position()).map(|p| (p.x, p.y)).collect(),
-        Estimate::Spatial(_) => Vec::new(),
-    }
-}
-
-/// `points` moved by the rigid transform (no scale) that best maps them onto
-/// `reference` (2D Procrustes), for drawing maps in one frame.
-fn aligned(points: &[(f64, f64)], reference: &[(f64, f64)]) -> Vec<(f64, f64)> {
-    let n = points.len().min(reference.len()).max(1) as f64;
-    let mean = |ps: &[(f64, f64)]| {
-        let (sx, sy) = ps.iter().fold((0.0, 0.0), |(a, b), p| (a + p.0, b + p.1));
-        (sx / n, sy / n)
-    };
-    let (ca, cb) = (mean(points), mean(reference));
-    let (mut dot, mut cross) = (0.0, 0.0);
-    for (p, q) in points.iter().zip(reference) {
-        let (ax, ay, bx, by) = (p.0 - ca.0, p.1 - ca.1, q.0 - cb.0, q.1 - cb.1);
-        dot += ax * bx + ay * by;
-        cross += ax * by - ay * bx;
-    }
-    let (s, c) = cross.atan2(dot).sin_cos();
-    points
-        .iter()
-        .map(|p| {
-            let (x, y) = (p.0 - ca.0, p.1 - ca.1);
-            (c * x - s * y + cb.0, s * x + c * y + cb.1)
-        })
-        .collect()
-}
-
 /// Axis ranges holding every point, with the plot area's aspect ratio (so that a metre is as long on both axes).
 fn map_ranges(points: &[(f64, f64)]) -> ((f64, f64), (f64, f64)) {
     let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
@@ -1257,8 +1314,15 @@ fn compute_anomaly() -> Option<Anomaly> {
         mse_xy_text: fmt_num(mse_xy),
         mse_theta_text: fmt_num(mse_theta),
     };
-    let truth_xy = positions(&g.truth);
-    let deformed_xy = aligned(&positions(&deformed), &truth_xy);
+    // Map B in the truth's frame, by the alignment the MSE uses.
+    let aligned = mapbench_evaluator::evaluation::aligned_map(
+        &g.problem,
+        Named { name: "map", estimate: &deformed },
+        Named { name: "truth", estimate: &g.truth },
+    )
+    .ok()?;
+    let truth_xy: Vec<(f64, f64)> = aligned.iter().map(|v| (v.reference[0], v.reference[1])).collect();
+    let deformed_xy: Vec<(f64, f64)> = aligned.iter().map(|v| (v.estimate[0], v.estimate[1])).collect();
     let all: Vec<(f64, f64)> = truth_xy.iter().chain(&deformed_xy).copied().collect();
     let ((x0, x1), (y0, y1)) = map_ranges(&all);
     let axes = || (Axis::linear("x (m)").with_range(x0, x1), Axis::linear("y (m)").with_range(y0, y1));
