@@ -11,7 +11,7 @@ use axum::routing::{get, post};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
-use super::{AppState, HttpError, bearer, check_token, load_leaderboard, pick_metric, read_submission_form, submit};
+use super::{AppState, HttpError, bearer, check_token, pick_metric, read_submission_form, submit};
 use crate::db::{self, Dataset, Suite};
 use crate::leaderboard::{self, Leaderboard};
 use crate::truth::{self, Hidden};
@@ -257,12 +257,10 @@ async fn leaderboard(
 ) -> Result<Response, HttpError> {
     let suite = find_suite(&state, &slug).await?;
     let metric = pick_metric(q.metric.as_deref())?;
-    let board = load_leaderboard(&state.pool, &suite, metric).await?;
+    let super::Boards { mut boards, robustness } = super::load_boards(&state.pool, &suite, vec![metric]).await?;
+    let board = boards.pop().ok_or_else(|| HttpError::internal("no leaderboard was ranked"))?;
     match q.format.as_deref() {
-        None | Some("json") => {
-            let robustness = super::web::load_robustness(&state.pool, &suite).await?;
-            Ok(Json(board_json(&suite, &board, robustness.as_ref())).into_response())
-        }
+        None | Some("json") => Ok(Json(board_json(&suite, &board, robustness.as_ref())).into_response()),
         Some("csv") => Ok((
             [
                 (header::CONTENT_TYPE, "text/csv; charset=utf-8".to_owned()),

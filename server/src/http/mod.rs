@@ -170,17 +170,35 @@ pub async fn load_suite_scores(pool: &SqlitePool, suite: &db::Suite) -> Result<S
     Ok(SuiteScores { datasets, columns, entries })
 }
 
-/// A suite's leaderboard from the database.
-pub async fn load_leaderboard(
+/// A suite's tables from one load of its scores.
+#[derive(Debug)]
+pub struct Boards {
+    /// The leaderboard by each metric asked for, in that order.
+    pub boards: Vec<Leaderboard>,
+    /// Robustness suites: the fraction solved per noise level, and its area.
+    pub robustness: Option<leaderboard::Robustness>,
+}
+
+/// Loads a suite's scores once and ranks them by each of `metrics` (and, for
+/// a robustness suite, computes its curves).
+pub async fn load_boards(
     pool: &SqlitePool,
     suite: &db::Suite,
-    metric: &'static Metric,
-) -> Result<Leaderboard, sqlx::Error> {
-    let SuiteScores { columns, entries, .. } = load_suite_scores(pool, suite).await?;
-    // Parsing every score and ranking is CPU work: off the executor.
-    tokio::task::spawn_blocking(move || leaderboard::rank(metric, &columns, &entries))
-        .await
-        .map_err(|e| sqlx::Error::Protocol(format!("ranking ended abnormally: {e}")))
+    metrics: Vec<&'static Metric>,
+) -> Result<Boards, sqlx::Error> {
+    let SuiteScores { datasets, columns, entries } = load_suite_scores(pool, suite).await?;
+    let robust = suite.kind == "robustness";
+    // Ranking is CPU work: off the executor.
+    tokio::task::spawn_blocking(move || {
+        let boards = metrics.into_iter().map(|m| leaderboard::rank(m, &columns, &entries)).collect();
+        let robustness = robust.then(|| {
+            let noise: Vec<(i64, Option<f64>)> = datasets.iter().map(|d| (d.id, d.noise_level)).collect();
+            leaderboard::robustness(&noise, &entries)
+        });
+        Boards { boards, robustness }
+    })
+    .await
+    .map_err(|e| sqlx::Error::Protocol(format!("ranking ended abnormally: {e}")))
 }
 
 /// The token of an `Authorization: Bearer` header.

@@ -22,7 +22,7 @@ use serde::Deserialize;
 use serde_json::Value;
 
 use super::api::{self, DatasetView};
-use super::{AppState, HttpError, bearer, load_leaderboard, pick_metric, read_submission_form, submit};
+use super::{AppState, HttpError, bearer, pick_metric, read_submission_form, submit};
 use crate::db;
 use crate::leaderboard::{self, Leaderboard, METRICS, Metric, Robustness, TIE_TOLERANCE};
 use crate::plots::{Axis, Chart, Series};
@@ -333,21 +333,6 @@ fn robustness_view(r: &Robustness) -> RobustnessView {
     }
 }
 
-/// A robustness suite's curves (`None` for other suites), from the same rows
-/// as its leaderboard: the submissions that are done, and the baselines, with
-/// their evaluations. The API's leaderboard publishes them too.
-pub(crate) async fn load_robustness(
-    pool: &sqlx::SqlitePool,
-    suite: &db::Suite,
-) -> Result<Option<Robustness>, sqlx::Error> {
-    if suite.kind != "robustness" {
-        return Ok(None);
-    }
-    let super::SuiteScores { datasets, entries, .. } = super::load_suite_scores(pool, suite).await?;
-    let noise: Vec<(i64, Option<f64>)> = datasets.iter().map(|d| (d.id, d.noise_level)).collect();
-    Ok(Some(leaderboard::robustness(&noise, &entries)))
-}
-
 fn row_views(board: &Leaderboard) -> Vec<RowView> {
     board
         .rows
@@ -429,11 +414,15 @@ async fn suite_page(
     let Query(q) = query.map_err(|e| WebError::new(StatusCode::BAD_REQUEST, e.body_text()))?;
     let suite = api::find_suite(&state, &slug).await?;
     let metric = pick_metric(q.metric.as_deref())?;
-    let board = load_leaderboard(&state.pool, &suite, metric).await?;
+    let companion = companion_metric(metric.key);
+    let mut metrics = vec![metric];
+    metrics.extend(companion.map(|(other, _)| other));
+    let super::Boards { boards, robustness } = super::load_boards(&state.pool, &suite, metrics).await?;
+    let mut boards = boards.into_iter();
+    let board = boards.next().ok_or_else(|| WebError::new(StatusCode::INTERNAL_SERVER_ERROR, "no leaderboard"))?;
     let mut rows = row_views(&board);
-    if let Some((other, show)) = companion_metric(metric.key) {
+    if let (Some((_, show)), Some(other_board)) = (companion, boards.next()) {
         // The same rows ranked by the other time: only its values are used.
-        let other_board = load_leaderboard(&state.pool, &suite, other).await?;
         for (row, r) in rows.iter_mut().zip(&board.rows) {
             let Some(o) = other_board
                 .rows
@@ -464,7 +453,7 @@ async fn suite_page(
             }
         })
         .collect();
-    let robustness = load_robustness(&state.pool, &suite).await?.map(|r| robustness_view(&r));
+    let robustness = robustness.map(|r| robustness_view(&r));
     Ok(LeaderboardPage {
         json_url: format!("/api/v1/suites/{}/leaderboard?metric={}", suite.slug, metric.key),
         csv_url: format!("/api/v1/suites/{}/leaderboard?metric={}&format=csv", suite.slug, metric.key),
