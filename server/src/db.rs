@@ -233,14 +233,48 @@ pub struct Submission {
     pub error: Option<String>,
     pub created_at: i64,
     pub finished_at: Option<i64>,
+    pub method_id: Option<i64>,
+    pub bibtex: Option<String>,
+    pub anonymous: bool,
+    /// When the owner published it (it shows once it is also scored).
+    pub published_at: Option<i64>,
+    /// The owning account (NULL for a baseline).
+    #[serde(skip)]
+    pub owner_id: Option<i64>,
+    #[serde(skip)]
+    pub owner: Option<String>,
 }
+
+/// Who may see a submission: the one definition. Anybody sees the baselines
+/// and a published submission once it is scored; its owner sees it always.
+impl Submission {
+    pub fn visible_to(&self, viewer: Option<i64>) -> bool {
+        self.baseline.is_some()
+            || (self.published_at.is_some() && self.status == "done")
+            || (self.owner_id.is_some() && self.owner_id == viewer)
+    }
+
+    /// Public (shown to everybody), not only to its owner.
+    pub fn is_public(&self) -> bool {
+        self.visible_to(None)
+    }
+}
+
+/// A submission with its owner's account and name.
+const SELECT_SUBMISSION: &str = "SELECT s.*, m.account_id AS owner_id, a.name AS owner FROM submissions s
+     LEFT JOIN methods m ON m.id = s.method_id LEFT JOIN accounts a ON a.id = m.account_id";
 
 /// A researcher's submission, validated, with its files.
 #[derive(Debug, Clone)]
 pub struct NewSubmission {
     pub suite_id: i64,
     pub token_id: i64,
+    pub account_id: i64,
     pub method: String,
+    pub bibtex: Option<String>,
+    pub anonymous: bool,
+    /// Published as soon as it is scored.
+    pub publish: bool,
     pub description: String,
     pub paper_url: Option<String>,
     pub code_url: Option<String>,
@@ -257,14 +291,29 @@ pub struct NewSubmission {
 /// Stores a submission, its files and its scoring job in one transaction.
 pub async fn insert_submission(db: &SqlitePool, s: &NewSubmission) -> Result<i64, sqlx::Error> {
     let mut tx = write_tx(db).await?;
+    let now = now_ms();
+    // The method, created on its first submission (the no-op update makes RETURNING see an existing row).
+    let method_id: i64 = sqlx::query_scalar(
+        "INSERT INTO methods (account_id, name, created_at) VALUES (?, ?, ?)
+         ON CONFLICT (account_id, name) DO UPDATE SET name = excluded.name RETURNING id",
+    )
+    .bind(s.account_id)
+    .bind(&s.method)
+    .bind(now)
+    .fetch_one(&mut *tx)
+    .await?;
     let id: i64 = sqlx::query_scalar(
-        "INSERT INTO submissions (suite_id, token_id, method, description, paper_url, code_url, hardware,
-             parameters, reference_seconds, meta, status, created_at)
-         VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, 'queued', ?) RETURNING id",
+        "INSERT INTO submissions (suite_id, token_id, method, method_id, bibtex, anonymous, published_at,
+             description, paper_url, code_url, hardware, parameters, reference_seconds, meta, status, created_at)
+         VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, 'queued', ?) RETURNING id",
     )
     .bind(s.suite_id)
     .bind(s.token_id)
     .bind(&s.method)
+    .bind(method_id)
+    .bind(&s.bibtex)
+    .bind(s.anonymous)
+    .bind(s.publish.then_some(now))
     .bind(&s.description)
     .bind(&s.paper_url)
     .bind(&s.code_url)
@@ -272,7 +321,7 @@ pub async fn insert_submission(db: &SqlitePool, s: &NewSubmission) -> Result<i64
     .bind(&s.parameters)
     .bind(s.reference_seconds)
     .bind(&s.meta)
-    .bind(now_ms())
+    .bind(now)
     .fetch_one(&mut *tx)
     .await?;
     for (dataset_id, content, seconds) in &s.posteriors {
@@ -300,7 +349,17 @@ pub async fn insert_submission(db: &SqlitePool, s: &NewSubmission) -> Result<i64
 }
 
 pub async fn submission(db: &mut SqliteConnection, id: i64) -> Result<Option<Submission>, sqlx::Error> {
-    sqlx::query_as("SELECT * FROM submissions WHERE id = ?").bind(id).fetch_optional(db).await
+    sqlx::query_as(sqlx::AssertSqlSafe(format!("{SELECT_SUBMISSION} WHERE s.id = ?"))).bind(id).fetch_optional(db).await
+}
+
+/// Publishes a submission (`Some(now)`) or makes it private again (`None`).
+pub async fn set_published(db: &SqlitePool, id: i64, published_at: Option<i64>) -> Result<(), sqlx::Error> {
+    sqlx::query("UPDATE submissions SET published_at = ? WHERE id = ? AND baseline IS NULL")
+        .bind(published_at)
+        .bind(id)
+        .execute(db)
+        .await
+        .map(drop)
 }
 
 /// The suite's row for a baseline, created on first use (in the caller's
@@ -349,12 +408,88 @@ pub async fn set_submission_status(
         .map(drop)
 }
 
-/// Submissions of a suite that are on the leaderboard: done, and the baselines.
-pub async fn ranked_submissions(db: &mut SqliteConnection, suite_id: i64) -> Result<Vec<Submission>, sqlx::Error> {
-    sqlx::query_as("SELECT * FROM submissions WHERE suite_id = ? AND status = 'done' ORDER BY id")
-        .bind(suite_id)
+/// Submissions of a suite that `viewer` sees on the leaderboard: done, and
+/// visible to them (`Submission::visible_to`); the baselines too.
+pub async fn ranked_submissions(
+    db: &mut SqliteConnection,
+    suite_id: i64,
+    viewer: Option<i64>,
+) -> Result<Vec<Submission>, sqlx::Error> {
+    let all: Vec<Submission> = sqlx::query_as(sqlx::AssertSqlSafe(format!(
+        "{SELECT_SUBMISSION} WHERE s.suite_id = ? AND s.status = 'done' ORDER BY s.id"
+    )))
+    .bind(suite_id)
+    .fetch_all(db)
+    .await?;
+    Ok(all.into_iter().filter(|s| s.visible_to(viewer)).collect())
+}
+
+/// Every submission of a method, newest first (the caller filters by visibility).
+pub async fn submissions_of_method(db: &mut SqliteConnection, method_id: i64) -> Result<Vec<Submission>, sqlx::Error> {
+    sqlx::query_as(sqlx::AssertSqlSafe(format!("{SELECT_SUBMISSION} WHERE s.method_id = ? ORDER BY s.id DESC")))
+        .bind(method_id)
         .fetch_all(db)
         .await
+}
+
+// ---- accounts, methods, sessions ----
+
+#[derive(Debug, Clone, PartialEq, Eq, sqlx::FromRow)]
+pub struct Account {
+    pub id: i64,
+    pub name: String,
+}
+
+#[derive(Debug, Clone, sqlx::FromRow)]
+pub struct Method {
+    pub id: i64,
+    pub account_id: i64,
+    pub name: String,
+    pub created_at: i64,
+    /// The owner's account name.
+    pub owner: String,
+}
+
+pub async fn method(db: &mut SqliteConnection, id: i64) -> Result<Option<Method>, sqlx::Error> {
+    sqlx::query_as(
+        "SELECT m.id, m.account_id, m.name, m.created_at, a.name AS owner
+         FROM methods m JOIN accounts a ON a.id = m.account_id WHERE m.id = ?",
+    )
+    .bind(id)
+    .fetch_optional(db)
+    .await
+}
+
+/// Stores a session (its secret's hash) for `account_id`.
+pub async fn insert_session(db: &SqlitePool, hash: &str, account_id: i64, expires_at: i64) -> Result<(), sqlx::Error> {
+    let now = now_ms();
+    let mut tx = write_tx(db).await?;
+    // Expired sessions go as new ones come.
+    sqlx::query("DELETE FROM sessions WHERE expires_at < ?").bind(now).execute(&mut *tx).await?;
+    sqlx::query("INSERT INTO sessions (hash, account_id, created_at, expires_at) VALUES (?, ?, ?, ?)")
+        .bind(hash)
+        .bind(account_id)
+        .bind(now)
+        .bind(expires_at)
+        .execute(&mut *tx)
+        .await?;
+    tx.commit().await
+}
+
+/// The account of a live session.
+pub async fn session_account(db: &SqlitePool, hash: &str) -> Result<Option<Account>, sqlx::Error> {
+    sqlx::query_as(
+        "SELECT a.id, a.name FROM sessions s JOIN accounts a ON a.id = s.account_id
+         WHERE s.hash = ? AND s.expires_at > ?",
+    )
+    .bind(hash)
+    .bind(now_ms())
+    .fetch_optional(db)
+    .await
+}
+
+pub async fn delete_session(db: &SqlitePool, hash: &str) -> Result<(), sqlx::Error> {
+    sqlx::query("DELETE FROM sessions WHERE hash = ?").bind(hash).execute(db).await.map(drop)
 }
 
 #[derive(Debug, Clone, sqlx::FromRow)]
@@ -449,21 +584,47 @@ pub async fn evaluations_of_suite(db: &mut SqliteConnection, suite_id: i64) -> R
 
 // ---- tokens ----
 
+/// Stores a token for the account `name`, creating the account when it does not exist.
 pub async fn insert_token(db: &SqlitePool, name: &str, hash: &str) -> Result<i64, sqlx::Error> {
-    sqlx::query_scalar("INSERT INTO tokens (name, hash, created_at) VALUES (?, ?, ?) RETURNING id")
-        .bind(name)
-        .bind(hash)
-        .bind(now_ms())
-        .fetch_one(db)
-        .await
+    let now = now_ms();
+    let mut tx = write_tx(db).await?;
+    let account_id: i64 = sqlx::query_scalar(
+        "INSERT INTO accounts (name, created_at) VALUES (?, ?)
+         ON CONFLICT (name) DO UPDATE SET name = excluded.name RETURNING id",
+    )
+    .bind(name)
+    .bind(now)
+    .fetch_one(&mut *tx)
+    .await?;
+    let id =
+        sqlx::query_scalar("INSERT INTO tokens (name, hash, account_id, created_at) VALUES (?, ?, ?, ?) RETURNING id")
+            .bind(name)
+            .bind(hash)
+            .bind(account_id)
+            .bind(now)
+            .fetch_one(&mut *tx)
+            .await?;
+    tx.commit().await?;
+    Ok(id)
 }
 
-/// The id of the live token with this hash.
-pub async fn token_by_hash(db: &SqlitePool, hash: &str) -> Result<Option<i64>, sqlx::Error> {
-    sqlx::query_scalar("SELECT id FROM tokens WHERE hash = ? AND revoked_at IS NULL")
-        .bind(hash)
-        .fetch_optional(db)
-        .await
+/// Who holds a live token.
+#[derive(Debug, Clone, PartialEq, Eq, sqlx::FromRow)]
+pub struct Caller {
+    pub token_id: i64,
+    pub account_id: i64,
+    pub account: String,
+}
+
+/// The holder of the live token with this hash.
+pub async fn token_by_hash(db: &SqlitePool, hash: &str) -> Result<Option<Caller>, sqlx::Error> {
+    sqlx::query_as(
+        "SELECT t.id AS token_id, a.id AS account_id, a.name AS account
+         FROM tokens t JOIN accounts a ON a.id = t.account_id WHERE t.hash = ? AND t.revoked_at IS NULL",
+    )
+    .bind(hash)
+    .fetch_optional(db)
+    .await
 }
 
 // ---- traces and step timings ----

@@ -34,6 +34,7 @@ pub struct ServeSettings {
     pub default_suites: bool,
     pub max_body: usize,
     pub limits: Limits,
+    pub secure_cookies: bool,
 }
 
 /// Logs to stderr; RUST_LOG overrides the default level (info).
@@ -131,6 +132,7 @@ pub async fn serve(s: Settings, web: ServeSettings) -> anyhow::Result<()> {
         intake: Arc::new(Intake { pool: pool.clone(), paths: s.paths.clone(), limits: web.limits }),
         wake: wake.clone(),
         upload_slots: Arc::new(tokio::sync::Semaphore::new(crate::http::DEFAULT_UPLOAD_SLOTS)),
+        secure_cookies: web.secure_cookies,
     });
     let app = router(state, &web.static_dir, web.max_body);
     let listener = tokio::net::TcpListener::bind(web.addr).await.with_context(|| format!("binding {}", web.addr))?;

@@ -83,6 +83,9 @@ pub struct ServeArgs {
     /// The largest upload accepted, in MiB.
     #[arg(long, env = "MAPBENCH_MAX_UPLOAD_MB", default_value_t = 256)]
     max_upload_mb: usize,
+    /// Mark session cookies Secure: set it when browsers reach the server over HTTPS (behind a proxy).
+    #[arg(long, env = "MAPBENCH_SECURE_COOKIES")]
+    secure_cookies: bool,
     #[command(flatten)]
     worker: WorkerArgs,
 }
@@ -124,7 +127,7 @@ pub enum DatasetCommand {
 pub enum TokenCommand {
     /// Print a new API token (stored hashed: this is the only time it is shown).
     Create {
-        /// Who the token is for.
+        /// The account the token is for (created when it does not exist).
         #[arg(long)]
         name: String,
         #[command(flatten)]
@@ -160,6 +163,7 @@ pub fn serve(a: ServeArgs) -> Result<(), Failure> {
         default_suites: !a.no_default_suites,
         max_body: a.max_upload_mb.saturating_mul(1 << 20),
         limits: Limits::default(),
+        secure_cookies: a.secure_cookies,
     };
     run_to_end(crate::serve::serve(settings, web))
 }

@@ -59,6 +59,15 @@ pub struct Meta {
     /// `mapbench solve --reference` seconds on the submitter's machine.
     #[serde(default)]
     pub reference_seconds: Option<f64>,
+    /// How to cite the method (one or more BibTeX entries).
+    #[serde(default)]
+    pub bibtex: Option<String>,
+    /// Publish as soon as it is scored (otherwise it stays private until the owner publishes it).
+    #[serde(default)]
+    pub publish: bool,
+    /// List it without its owner, paper, code and BibTeX (double-blind review).
+    #[serde(default)]
+    pub anonymous: bool,
 }
 
 const MAX_TEXT: usize = 10_000;
@@ -76,6 +85,36 @@ fn check_url(key: &str, url: &Option<String>) -> Result<Option<String>, Refusal>
         return Err(unprocessable(format!("meta.{key}: expected an http:// or https:// URL, got '{}'", clip(url))));
     }
     Ok(Some(url.to_owned()))
+}
+
+/// BibTeX as given, if it looks like BibTeX: entries start with '@' and the braces balance.
+fn check_bibtex(bibtex: &Option<String>) -> Result<Option<String>, Refusal> {
+    let Some(b) = bibtex.as_deref().map(str::trim).filter(|b| !b.is_empty()) else { return Ok(None) };
+    if b.len() > MAX_TEXT {
+        return Err(unprocessable(format!("meta.bibtex: longer than {MAX_TEXT} bytes")));
+    }
+    if !b.starts_with('@') {
+        return Err(unprocessable(format!(
+            "meta.bibtex: expected BibTeX entries (@article{{...}}), got '{}'",
+            clip(b)
+        )));
+    }
+    let mut depth = 0i64;
+    for (i, c) in b.char_indices() {
+        depth += match c {
+            '{' => 1,
+            '}' => -1,
+            _ => 0,
+        };
+        if depth < 0 {
+            let line = b[..i].matches('\n').count() + 1;
+            return Err(unprocessable(format!("meta.bibtex: line {line}: a '}}' closes nothing")));
+        }
+    }
+    if depth != 0 {
+        return Err(unprocessable(format!("meta.bibtex: {depth} '{{' left open at the end")));
+    }
+    Ok(Some(b.to_owned()))
 }
 
 fn check_seconds(what: &str, s: f64) -> Result<f64, Refusal> {
@@ -217,7 +256,7 @@ pub struct Intake {
 /// Validates and stores a submission; returns its id.
 pub async fn accept(
     intake: Arc<Intake>,
-    token_id: i64,
+    caller: &db::Caller,
     meta_json: &[u8],
     upload: axum::body::Bytes,
 ) -> Result<i64, Refusal> {
@@ -230,6 +269,8 @@ pub async fn accept(
     if description.len() > MAX_TEXT {
         return Err(unprocessable(format!("meta.description: longer than {MAX_TEXT} bytes")));
     }
+    let (paper_url, code_url) = (check_url("paper_url", &meta.paper_url)?, check_url("code_url", &meta.code_url)?);
+    let bibtex = check_bibtex(&meta.bibtex)?;
     let mut conn = intake.pool.acquire().await?;
     let Some(suite) = db::suite_by_slug(&mut conn, &meta.suite).await? else {
         return Err(unprocessable(format!("meta.suite: there is no suite '{}'", clip(&meta.suite))));
@@ -275,11 +316,15 @@ pub async fn accept(
     let slug_of = |id: i64| datasets.iter().find(|d| d.id == id).map(|d| d.slug.as_str()).unwrap_or_default();
     let new = NewSubmission {
         suite_id: suite.id,
-        token_id,
+        token_id: caller.token_id,
+        account_id: caller.account_id,
         method: method.to_owned(),
+        bibtex,
+        anonymous: meta.anonymous,
+        publish: meta.publish,
         description,
-        paper_url: check_url("paper_url", &meta.paper_url)?,
-        code_url: check_url("code_url", &meta.code_url)?,
+        paper_url,
+        code_url,
         hardware: json_text("hardware", &meta.hardware)?,
         parameters: json_text("parameters", &meta.parameters)?,
         reference_seconds,

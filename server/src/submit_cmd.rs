@@ -40,6 +40,17 @@ pub struct SubmitArgs {
     /// A link to the method's code.
     #[arg(long)]
     code_url: Option<String>,
+    /// A BibTeX file: how to cite the method, shown on its page.
+    #[arg(long)]
+    bibtex: Option<PathBuf>,
+    /// Publish the results as soon as they are scored (otherwise they stay
+    /// private until you publish them on the submission's page).
+    #[arg(long)]
+    publish: bool,
+    /// List the submission anonymously (double-blind review): without your
+    /// account, paper, code and BibTeX.
+    #[arg(long)]
+    anonymous: bool,
     /// The one set of parameters used on every dataset: free text, or a JSON object.
     #[arg(long)]
     parameters: Option<String>,
@@ -126,9 +137,15 @@ async fn run(
         .build()
         .map_err(|e| Failure::Internal(format!("creating the HTTP client: {}", chain(&e))))?;
 
+    let bibtex = a
+        .bibtex
+        .as_deref()
+        .map(|p| std::fs::read_to_string(p).map_err(|e| Failure::Input(format!("--bibtex {}: {e}", p.display()))))
+        .transpose()?;
+
     // The suite's datasets, then the files for them: all before any upload.
     let suite_url = format!("{base}/api/v1/suites/{}", a.suite);
-    let suite: Value = get_json(&client, &suite_url, &format!("suite '{}'", a.suite)).await?;
+    let suite: Value = get_json(&client, &suite_url, None, &format!("suite '{}'", a.suite)).await?;
     let slugs: Vec<String> = suite["datasets"]
         .as_array()
         .map(|ds| ds.iter().filter_map(|d| d["slug"].as_str().map(str::to_owned)).collect())
@@ -187,6 +204,15 @@ async fn run(
     if let Some(p) = &a.parameters {
         meta.insert("parameters".into(), parameters(p));
     }
+    if let Some(b) = &bibtex {
+        meta.insert("bibtex".into(), b.clone().into());
+    }
+    if a.publish {
+        meta.insert("publish".into(), true.into());
+    }
+    if a.anonymous {
+        meta.insert("anonymous".into(), true.into());
+    }
     meta.insert("hardware".into(), hardware);
     if let Some(t) = timings {
         meta.insert("timings".into(), json!(t));
@@ -204,12 +230,17 @@ async fn run(
         return Ok(());
     }
     say.line(&format!("submitted: submission {id}; waiting for its scores ({page})"));
-    let done = wait(&client, &status_url, id, slugs.len(), timeout).await?;
+    let done = wait(&client, &status_url, &a.token, id, slugs.len(), timeout).await?;
     let status = done["status"].as_str().unwrap_or_default();
     if a.json {
         crate::cli::print(&crate::cli::json(&done)?)?;
     } else if status == "done" {
         crate::cli::print(&scores_table(&done))?;
+        if done["public"] != Value::Bool(true) {
+            say.line(&format!(
+                "private: only you see these results; publish them at {page} (or submit with --publish)"
+            ));
+        }
     }
     if status == "failed" {
         return Err(Failure::Input(format!(
@@ -263,8 +294,13 @@ fn network(what: &str, e: &reqwest::Error) -> Failure {
     Failure::Internal(format!("{what}: {}", chain(e)))
 }
 
-async fn get_json(client: &reqwest::Client, url: &str, what: &str) -> Result<Value, Failure> {
-    let r = client.get(url).timeout(Duration::from_secs(60)).send().await.map_err(|e| network(what, &e))?;
+/// GETs JSON; with a token, as its account (which sees its private submissions).
+async fn get_json(client: &reqwest::Client, url: &str, token: Option<&str>, what: &str) -> Result<Value, Failure> {
+    let mut request = client.get(url).timeout(Duration::from_secs(60));
+    if let Some(t) = token {
+        request = request.bearer_auth(t.trim());
+    }
+    let r = request.send().await.map_err(|e| network(what, &e))?;
     check(r, what).await?.json().await.map_err(|e| network(what, &e))
 }
 
@@ -514,6 +550,7 @@ fn spinner(message: String) -> indicatif::ProgressBar {
 async fn wait(
     client: &reqwest::Client,
     url: &str,
+    token: &str,
     id: i64,
     datasets: usize,
     timeout: Duration,
@@ -529,7 +566,7 @@ async fn wait(
     let mut errors = 0;
     let mut pause = Duration::from_millis(200);
     let result = loop {
-        match get_json(client, url, &what).await {
+        match get_json(client, url, Some(token), &what).await {
             Ok(v) => {
                 errors = 0;
                 let status = v["status"].as_str().unwrap_or("?").to_owned();

@@ -19,15 +19,16 @@ pub fn hash(token: &str) -> String {
     hex::encode(Sha256::digest(token.as_bytes()))
 }
 
-/// Creates a token named `name`; returns the token (the only time it is seen).
+/// Creates a token for the account `name` (created when it does not exist);
+/// returns the token (the only time it is seen).
 pub async fn create(db: &SqlitePool, name: &str) -> anyhow::Result<String> {
     let token = generate().map_err(|e| anyhow::anyhow!("no randomness for a token: {e}"))?;
     crate::db::insert_token(db, name, &hash(&token)).await?;
     Ok(token)
 }
 
-/// The token's id, when it is a live token.
-pub async fn verify(db: &SqlitePool, token: &str) -> Result<Option<i64>, sqlx::Error> {
+/// Who holds the token, when it is a live token.
+pub async fn verify(db: &SqlitePool, token: &str) -> Result<Option<crate::db::Caller>, sqlx::Error> {
     let token = token.trim();
     if !token.starts_with(PREFIX) || token.len() > 128 {
         return Ok(None);

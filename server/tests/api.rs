@@ -42,7 +42,8 @@ async fn the_whole_loop_upload_score_rank() {
     let meta = json!({
         "suite": "tiny-2d", "method": "My GN", "description": "plain Gauss-Newton",
         "paper_url": "https://example.org/paper", "hardware": {"cpu": "test", "cores": 2},
-        "parameters": "defaults", "timings": {"tiny-a": 0.5, "tiny-b": 0.25}, "reference_seconds": 0.1
+        "parameters": "defaults", "timings": {"tiny-a": 0.5, "tiny-b": 0.25}, "reference_seconds": 0.1,
+        "publish": true
     });
     let r = post_submission(&c, &s, Some(&s.token), meta, zip_of(&tiny_archive(&s)), "results.zip").await;
     assert_eq!(r.status(), 202);

@@ -279,6 +279,18 @@ async fn good_submission(client: &Client, server: &common::TestServer, archive: 
     datasets.sort();
     ensure!(datasets == ["tiny-a", "tiny-b"], "the scores table lists both datasets: {datasets:?}");
 
+    // Submitting signed the browser in: it sees its private result and publishes it.
+    let header = client.find(Locator::Css("header.site .account")).await?.text().await?;
+    ensure!(header.contains("Signed in as tests"), "the header names the account: {header}");
+    let notice = client.find(Locator::Css("section.publication .notice")).await?.text().await?;
+    ensure!(notice.starts_with("Private"), "a private result says so: {notice}");
+    client.find(Locator::Css("section.publication button[type=submit]")).await?.click().await?;
+    // Only the published page has the withdraw form: waiting for it waits for the new page.
+    wait_element(client, "section.publication form[action$='/withdraw']").await?;
+    let notice = client.find(Locator::Css("section.publication .notice")).await?.text().await?;
+    ensure!(notice.starts_with("Published"), "after Publish the page says published: {notice}");
+    ensure!(path(client).await? == landed, "publishing returns to the submission's page");
+
     // The leaderboard lists the method, linked to the submission.
     client.goto(&server.url("/suites/tiny-2d")).await?;
     let link = client

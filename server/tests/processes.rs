@@ -84,7 +84,7 @@ async fn submit(c: &reqwest::Client, base: &str, token: &str, suite: &str, files
     let entries: Vec<(String, Vec<u8>)> =
         files.iter().map(|f| (format!("{}.g2o", f.slug), f.solved().into_bytes())).collect();
     let form = reqwest::multipart::Form::new()
-        .text("meta", json!({"suite": suite, "method": "GN"}).to_string())
+        .text("meta", json!({"suite": suite, "method": "GN", "publish": true}).to_string())
         .part("archive", reqwest::multipart::Part::bytes(common::zip_of(&entries)).file_name("r.zip"));
     let r = c.post(format!("{base}/api/v1/submissions")).bearer_auth(token).multipart(form).send().await.unwrap();
     assert_eq!(r.status(), 202);

@@ -69,8 +69,22 @@ async fn a_folder_is_packed_uploaded_and_scored() {
     let timings = tempfile::NamedTempFile::new().unwrap();
     std::fs::write(timings.path(), r#"{"tiny-a": 0.25, "tiny-b": 0.5}"#).unwrap();
     let timings_path = timings.path().to_str().unwrap();
-    let args =
-        ["--suite", "tiny-2d", "--method", "GN by submit", "--parameters", "defaults", "--timings", timings_path];
+    let bibtex = d.join("cite.bib");
+    std::fs::write(&bibtex, "@misc{gn, title = {GN by submit}}\n").unwrap();
+    let bibtex = bibtex.to_str().unwrap();
+    let args = [
+        "--suite",
+        "tiny-2d",
+        "--method",
+        "GN by submit",
+        "--parameters",
+        "defaults",
+        "--timings",
+        timings_path,
+        "--bibtex",
+        bibtex,
+        "--publish",
+    ];
     let r = submit(&s, &s.token, &args, d).await;
     assert_eq!(r.code, 0, "stdout: {}\nstderr: {}", r.stdout, r.stderr);
     assert!(r.stderr.contains("ignoring notes.txt"), "{}", r.stderr);
@@ -97,6 +111,9 @@ async fn a_folder_is_packed_uploaded_and_scored() {
     assert_eq!(v["hardware"]["os"], std::env::consts::OS);
     assert!(v["reference_seconds"].as_f64().unwrap() > 0.0, "{v}");
     assert_eq!(v["parameters"], "defaults");
+    assert_eq!(v["public"], true, "--publish: public once scored");
+    assert_eq!(v["bibtex"], "@misc{gn, title = {GN by submit}}");
+    assert!(!r.stdout.contains("private:"), "{}", r.stdout);
     let seconds: Vec<f64> = v["results"].as_array().unwrap().iter().map(|r| r["seconds"].as_f64().unwrap()).collect();
     assert_eq!(seconds, [0.25, 0.5]);
     let files: i64 = sqlx::query_scalar("SELECT count(*) FROM submission_files WHERE submission_id = ?")
@@ -148,6 +165,10 @@ async fn json_prints_the_submission() {
     assert_eq!(v["status"], "done");
     assert_eq!(v["method"], "solo json");
     assert!(v["reference_seconds"].is_null(), "--no-reference sends none: {v}");
+    // Without --publish the results are private: the client saw them with its token, nobody else does.
+    assert_eq!((v["public"].as_bool(), v["published"].as_bool()), (Some(false), Some(false)), "{v}");
+    let id = v["id"].as_i64().unwrap();
+    assert_eq!(get(&s, &format!("/api/v1/submissions/{id}")).await["error"], format!("there is no submission {id}"));
     let results = v["results"].as_array().unwrap();
     assert_eq!(results.len(), 1);
     assert_eq!(results[0]["dataset"], "solo-a");

@@ -19,14 +19,38 @@ fn client() -> reqwest::Client {
 
 /// GETs a page: its status, content type and body.
 async fn page(client: &reqwest::Client, server: &TestServer, path: &str) -> (StatusCode, String, String) {
-    let r = client.get(server.url(path)).send().await.unwrap();
+    page_as(client, server, path, None).await
+}
+
+/// GETs a page with a `Cookie` header (a signed-in browser).
+async fn page_as(
+    client: &reqwest::Client,
+    server: &TestServer,
+    path: &str,
+    cookie: Option<&str>,
+) -> (StatusCode, String, String) {
+    let mut req = client.get(server.url(path));
+    if let Some(c) = cookie {
+        req = req.header("cookie", c);
+    }
+    let r = req.send().await.unwrap();
     let status = r.status();
     let ctype = r.headers().get("content-type").map(|v| v.to_str().unwrap().to_owned()).unwrap_or_default();
     (status, ctype, r.text().await.unwrap())
 }
 
 async fn html_ok(client: &reqwest::Client, server: &TestServer, path: &str) -> String {
-    let (status, ctype, body) = page(client, server, path).await;
+    html_ok_as(client, server, path, None).await
+}
+
+/// The session cookie a response sets, as a `Cookie` header value.
+fn session_cookie(r: &reqwest::Response) -> String {
+    let set = r.headers().get("set-cookie").expect("a session cookie").to_str().unwrap();
+    set.split(';').next().unwrap().to_owned()
+}
+
+async fn html_ok_as(client: &reqwest::Client, server: &TestServer, path: &str, cookie: Option<&str>) -> String {
+    let (status, ctype, body) = page_as(client, server, path, cookie).await;
     assert_eq!(status, StatusCode::OK, "GET {path}: {body}");
     assert!(ctype.starts_with("text/html"), "GET {path}: content type {ctype}");
     assert!(body.contains(r#"<link rel="stylesheet" href="/static/style.css">"#), "GET {path}: no stylesheet");
@@ -46,11 +70,15 @@ fn solved(server: &TestServer, slugs: &[&str]) -> Vec<(String, Vec<u8>)> {
     slugs.iter().map(|s| (format!("{s}.g2o"), server.file(s).solved().into_bytes())).collect()
 }
 
-/// The web form's fields.
+/// The web form's fields, with "Publish as soon as it is scored" ticked
+/// (these tests read the pages anonymously) unless `fields` has "publish".
 fn form(fields: &[(&str, &str)], archive: Vec<u8>) -> Form {
     let mut f = Form::new();
     for (k, v) in fields {
         f = f.text(k.to_string(), v.to_string());
+    }
+    if !fields.iter().any(|(k, _)| *k == "publish") {
+        f = f.text("publish", "on");
     }
     f.part("archive", Part::bytes(archive).file_name("posteriors.zip"))
 }
@@ -59,10 +87,11 @@ async fn post_form(client: &reqwest::Client, server: &TestServer, form: Form) ->
     client.post(server.url("/submit")).multipart(form).send().await.unwrap()
 }
 
-/// Polls a submission's page until it no longer refreshes itself (at most 60 s).
-async fn wait_page_done(client: &reqwest::Client, server: &TestServer, path: &str) -> String {
+/// Polls a submission's page as a signed-in browser until it no longer
+/// refreshes itself (at most 60 s).
+async fn wait_page_done(client: &reqwest::Client, server: &TestServer, path: &str, cookie: Option<&str>) -> String {
     for _ in 0..300 {
-        let body = html_ok(client, server, path).await;
+        let body = html_ok_as(client, server, path, cookie).await;
         if !body.contains(r#"http-equiv="refresh""#) {
             return body;
         }
@@ -180,7 +209,7 @@ async fn every_page_renders() {
 
     // A baseline's submission page.
     let id = board.split(r#"href="/submissions/"#).nth(1).unwrap().split('"').next().unwrap();
-    let baseline = wait_page_done(&c, &server, &format!("/submissions/{id}")).await;
+    let baseline = wait_page_done(&c, &server, &format!("/submissions/{id}"), None).await;
     assert!(baseline.contains(r#"<span class="tag baseline">baseline</span>"#));
     assert!(baseline.contains("Scores per dataset") && baseline.contains("tiny-a") && baseline.contains("tiny-b"));
 
@@ -209,9 +238,19 @@ async fn the_form_uploads_end_to_end() {
     assert_eq!(r.status(), StatusCode::SEE_OTHER, "{}", r.text().await.unwrap());
     let location = r.headers()["location"].to_str().unwrap().to_owned();
     let id: i64 = location.strip_prefix("/submissions/").unwrap().parse().unwrap();
+    // The form signs the browser in: the page shows the submission to its owner while it is scored.
+    let cookie = session_cookie(&r);
 
-    let done = wait_page_done(&c, &server, &location).await;
-    assert!(done.contains(&format!("Submission {id}: Form GN")));
+    let done = wait_page_done(&c, &server, &location, Some(&cookie)).await;
+    let method_id: i64 = sqlx::query_scalar("SELECT method_id FROM submissions WHERE id = ?")
+        .bind(id)
+        .fetch_one(&server.pool)
+        .await
+        .unwrap();
+    assert!(
+        done.contains(&format!(r#"Submission {id}: <a href="/methods/{method_id}">Form GN</a>"#)),
+        "the heading links the method's page: {done}"
+    );
     assert!(done.contains(r#"<span class="status status-done">done</span>"#), "{done}");
     assert!(done.contains(r#"<table class="scores">"#));
     for h in ["chi2 / chi2 truth", "chi2 / chi2 optimum", "MSE xy (m²)", "RMSE xy (m)", "solved", "seconds"] {
@@ -232,6 +271,7 @@ async fn the_form_uploads_end_to_end() {
     let solo = Form::new()
         .text("suite", "solo")
         .text("method", "Solo GN")
+        .text("publish", "on")
         .text("token", server.token.clone())
         .part("archive", Part::bytes(server.file("solo-a").solved().into_bytes()).file_name("solo-a.g2o"));
     let r = post_form(&c, &server, solo).await;
@@ -431,24 +471,34 @@ async fn pending_pages_refresh_and_failed_pages_say_why() {
     let server = common::start().await;
     let c = client();
     // Rows without a job: the worker leaves them in the state they are in.
+    // Rows of the token's account, which its owner sees in any state.
+    sqlx::query("INSERT INTO methods (account_id, name, created_at) SELECT account_id, 'Pending', 0 FROM tokens")
+        .execute(&server.pool)
+        .await
+        .unwrap();
     let insert = |status: &'static str, error: Option<&'static str>| {
         sqlx::query_scalar::<_, i64>(
-            "INSERT INTO submissions (suite_id, method, meta, status, error, created_at)
-             VALUES ((SELECT id FROM suites WHERE slug = 'tiny-2d'), 'Pending', '{}', ?, ?, 0) RETURNING id",
+            "INSERT INTO submissions (suite_id, method, method_id, meta, status, error, created_at)
+             VALUES ((SELECT id FROM suites WHERE slug = 'tiny-2d'), 'Pending', (SELECT id FROM methods), '{}', ?, ?, 0)
+             RETURNING id",
         )
         .bind(status)
         .bind(error)
         .fetch_one(&server.pool)
     };
+    let signin = c.post(server.url("/signin")).form(&[("token", server.token.as_str())]).send().await.unwrap();
+    assert_eq!(signin.status(), StatusCode::SEE_OTHER);
+    let cookie = session_cookie(&signin);
+    let owner = Some(cookie.as_str());
     for status in ["queued", "running"] {
         let id = insert(status, None).await.unwrap();
-        let body = html_ok(&c, &server, &format!("/submissions/{id}")).await;
+        let body = html_ok_as(&c, &server, &format!("/submissions/{id}"), owner).await;
         assert!(body.contains(r#"<meta http-equiv="refresh" content="2">"#), "{status}: {body}");
         assert!(body.contains(&format!("This submission is {status}")) && body.contains("reloads every two"));
         assert!(!body.contains("Scores per dataset"));
     }
     let id = insert("failed", Some("dataset tiny-b: <vertex 7> is missing")).await.unwrap();
-    let body = html_ok(&c, &server, &format!("/submissions/{id}")).await;
+    let body = html_ok_as(&c, &server, &format!("/submissions/{id}"), owner).await;
     assert!(!body.contains("http-equiv"), "a failed submission does not refresh");
     assert!(body.contains("Scoring failed") && body.contains(&esc("dataset tiny-b: <vertex 7> is missing")), "{body}");
     assert!(body.contains(r#"<span class="status status-failed">failed</span>"#));

@@ -11,7 +11,8 @@ use axum::routing::{get, post};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
-use super::{AppState, HttpError, bearer, check_token, pick_metric, read_submission_form, submit};
+use super::session::Viewer;
+use super::{AppState, HttpError, Listing, bearer, check_token, pick_metric, read_submission_form, submit};
 use crate::db::{self, Dataset, Suite};
 use crate::leaderboard::{self, Leaderboard};
 use crate::truth::{self, Hidden};
@@ -30,6 +31,9 @@ pub fn routes() -> Router<Arc<AppState>> {
         .route("/api/v1/datasets/{slug}/truth", get(truth_file))
         .route("/api/v1/submissions", post(create_submission))
         .route("/api/v1/submissions/{id}", get(submission))
+        .route("/api/v1/submissions/{id}/publish", post(publish))
+        .route("/api/v1/submissions/{id}/withdraw", post(withdraw))
+        .route("/api/v1/methods/{id}", get(method))
 }
 
 async fn healthz(State(state): Shared) -> Result<Json<Value>, HttpError> {
@@ -197,11 +201,17 @@ pub struct BoardQuery {
 }
 
 /// The leaderboard as JSON; a robustness suite's has its curves under "robustness".
-pub fn board_json(suite: &Suite, board: &Leaderboard, robustness: Option<&leaderboard::Robustness>) -> Value {
+pub fn board_json(
+    suite: &Suite,
+    board: &Leaderboard,
+    robustness: Option<&leaderboard::Robustness>,
+    listings: &std::collections::HashMap<i64, Listing>,
+) -> Value {
     let rows: Vec<Value> = board
         .rows
         .iter()
         .map(|r| {
+            let listing = r.submission_id.and_then(|id| listings.get(&id));
             let values: serde_json::Map<String, Value> = r
                 .values
                 .iter()
@@ -215,6 +225,11 @@ pub fn board_json(suite: &Suite, board: &Leaderboard, robustness: Option<&leader
                 "ground_truth": r.ground_truth,
                 "average_rank": r.average_rank,
                 "values": values,
+                // Null for a baseline and for an anonymous submission (to anybody but its owner).
+                "method_id": listing.and_then(|l| l.method_id),
+                "anonymous": listing.is_some_and(|l| l.anonymous),
+                // False only in the owner's own view of a private submission.
+                "public": listing.is_none_or(|l| l.public),
             })
         })
         .collect();
@@ -250,17 +265,20 @@ pub fn board_json(suite: &Suite, board: &Leaderboard, robustness: Option<&leader
     out
 }
 
+/// The leaderboard; with the owner's token it also has the owner's private submissions.
 async fn leaderboard(
     State(state): Shared,
+    viewer: Viewer,
     Path(slug): Path<String>,
     Query(q): Query<BoardQuery>,
 ) -> Result<Response, HttpError> {
     let suite = find_suite(&state, &slug).await?;
     let metric = pick_metric(q.metric.as_deref())?;
-    let super::Boards { mut boards, robustness } = super::load_boards(&state.pool, &suite, vec![metric]).await?;
+    let super::Boards { mut boards, robustness, listings } =
+        super::load_boards(&state.pool, &suite, vec![metric], viewer.id()).await?;
     let board = boards.pop().ok_or_else(|| HttpError::internal("no leaderboard was ranked"))?;
     match q.format.as_deref() {
-        None | Some("json") => Ok(Json(board_json(&suite, &board, robustness.as_ref())).into_response()),
+        None | Some("json") => Ok(Json(board_json(&suite, &board, robustness.as_ref(), &listings)).into_response()),
         Some("csv") => Ok((
             [
                 (header::CONTENT_TYPE, "text/csv; charset=utf-8".to_owned()),
@@ -277,7 +295,7 @@ async fn create_submission(State(state): Shared, headers: HeaderMap, mp: Multipa
     // The token is checked before the body is read: an unauthorised upload costs nothing.
     check_token(&state, bearer(&headers)).await?;
     let form = read_submission_form(&state, mp).await?;
-    let id = submit(&state, bearer(&headers), form).await?;
+    let (id, _) = submit(&state, bearer(&headers), form).await?;
     let url = format!("/api/v1/submissions/{id}");
     Ok((StatusCode::ACCEPTED, [(header::LOCATION, url.clone())], Json(json!({ "id": id, "status_url": url })))
         .into_response())
@@ -292,12 +310,26 @@ fn stored_json(text: Option<&str>) -> Value {
     text.and_then(|t| serde_json::from_str(t).ok()).unwrap_or(Value::Null)
 }
 
-/// A submission's status and per-dataset scores.
-pub async fn submission_json(state: &AppState, id: i64) -> Result<Value, HttpError> {
-    let mut conn = state.pool.acquire().await?;
-    let s = db::submission(&mut conn, id)
+/// A submission `viewer` may see: anybody else gets the 404 of a submission
+/// that does not exist, so a private one's existence does not show.
+pub async fn visible_submission(
+    conn: &mut sqlx::SqliteConnection,
+    viewer: &Viewer,
+    id: i64,
+) -> Result<db::Submission, HttpError> {
+    db::submission(conn, id)
         .await?
-        .ok_or_else(|| HttpError::not_found(format!("there is no submission {id}")))?;
+        .filter(|s| s.visible_to(viewer.id()))
+        .ok_or_else(|| HttpError::not_found(format!("there is no submission {id}")))
+}
+
+/// A submission's status and per-dataset scores, as `viewer` may see them.
+pub async fn submission_json(state: &AppState, viewer: &Viewer, id: i64) -> Result<Value, HttpError> {
+    let mut conn = state.pool.acquire().await?;
+    let s = visible_submission(&mut conn, viewer, id).await?;
+    let owner = s.owner_id.is_some() && s.owner_id == viewer.id();
+    // An anonymous submission shows nobody but its owner who made it.
+    let named = owner || !s.anonymous;
     let suite = db::suite_by_id(&mut conn, s.suite_id).await?;
     let datasets = db::datasets_of_suite(&mut conn, s.suite_id).await?;
     let evaluations = db::evaluations_of_submission(&mut conn, id).await?;
@@ -345,9 +377,18 @@ pub async fn submission_json(state: &AppState, id: i64) -> Result<Value, HttpErr
         "suite": suite.slug,
         "method": s.method,
         "baseline": s.baseline.is_some(),
+        "method_id": s.method_id.filter(|_| named),
+        "owner": s.owner.as_ref().filter(|_| named),
+        "anonymous": s.anonymous,
+        "published": s.published_at.is_some(),
+        "published_at": s.published_at,
+        "public": s.is_public(),
+        // The caller owns it (and may publish or withdraw it).
+        "yours": owner,
         "description": s.description,
-        "paper_url": s.paper_url,
-        "code_url": s.code_url,
+        "paper_url": s.paper_url.as_ref().filter(|_| named),
+        "code_url": s.code_url.as_ref().filter(|_| named),
+        "bibtex": s.bibtex.as_ref().filter(|_| named),
         "hardware": stored_json(s.hardware.as_deref()),
         "parameters": stored_json(s.parameters.as_deref()),
         "reference_seconds": s.reference_seconds,
@@ -359,7 +400,85 @@ pub async fn submission_json(state: &AppState, id: i64) -> Result<Value, HttpErr
     }))
 }
 
-async fn submission(State(state): Shared, Path(id): Path<String>) -> Result<Json<Value>, HttpError> {
-    let id: i64 = id.parse().map_err(|_| HttpError::not_found(format!("there is no submission '{id}'")))?;
-    Ok(Json(submission_json(&state, id).await?))
+/// A submission id from a path.
+pub fn submission_id(id: &str) -> Result<i64, HttpError> {
+    id.parse().map_err(|_| HttpError::not_found(format!("there is no submission '{}'", super::clip(id))))
+}
+
+/// A submission; a private one only with its owner's token.
+async fn submission(State(state): Shared, viewer: Viewer, Path(id): Path<String>) -> Result<Json<Value>, HttpError> {
+    Ok(Json(submission_json(&state, &viewer, submission_id(&id)?).await?))
+}
+
+/// The answer to publish and withdraw.
+fn publication_json(s: &db::Submission) -> Value {
+    json!({ "id": s.id, "published": s.published_at.is_some(), "published_at": s.published_at, "public": s.is_public(), "status": s.status })
+}
+
+/// Publishes the caller's own submission (shown to everybody once scored).
+async fn publish(State(state): Shared, viewer: Viewer, Path(id): Path<String>) -> Result<Json<Value>, HttpError> {
+    let s = super::set_publication(&state, &viewer, submission_id(&id)?, true).await?;
+    Ok(Json(publication_json(&s)))
+}
+
+/// Makes the caller's own submission private again.
+async fn withdraw(State(state): Shared, viewer: Viewer, Path(id): Path<String>) -> Result<Json<Value>, HttpError> {
+    let s = super::set_publication(&state, &viewer, submission_id(&id)?, false).await?;
+    Ok(Json(publication_json(&s)))
+}
+
+/// A method's page as JSON: who made it, how to cite it, and every
+/// submission `viewer` may see (anonymous ones only to their owner).
+pub async fn method_json(state: &AppState, viewer: &Viewer, id: i64) -> Result<Value, HttpError> {
+    let missing = || HttpError::not_found(format!("there is no method {id}"));
+    let mut conn = state.pool.acquire().await?;
+    let m = db::method(&mut conn, id).await?.ok_or_else(missing)?;
+    let owner = viewer.id() == Some(m.account_id);
+    let all = db::submissions_of_method(&mut conn, id).await?;
+    let suites = db::suites(&state.pool).await?;
+    drop(conn);
+    let shown: Vec<&db::Submission> = all.iter().filter(|s| owner || (s.is_public() && !s.anonymous)).collect();
+    if shown.is_empty() && !owner {
+        return Err(missing());
+    }
+    // The newest submission describes the method.
+    let latest = shown.first();
+    let text = |f: fn(&db::Submission) -> Option<&String>| latest.and_then(|s| f(s)).cloned();
+    let suite_slug = |suite_id: i64| suites.iter().find(|x| x.id == suite_id).map(|x| x.slug.clone());
+    let submissions: Vec<Value> = shown
+        .iter()
+        .map(|s| {
+            json!({
+                "id": s.id,
+                "suite": suite_slug(s.suite_id),
+                "status": s.status,
+                "anonymous": s.anonymous,
+                "published": s.published_at.is_some(),
+                "public": s.is_public(),
+                "created_at": s.created_at,
+                "finished_at": s.finished_at,
+                "hardware": stored_json(s.hardware.as_deref()),
+                "parameters": stored_json(s.parameters.as_deref()),
+                "reference_seconds": s.reference_seconds,
+            })
+        })
+        .collect();
+    Ok(json!({
+        "id": m.id,
+        "name": m.name,
+        "owner": m.owner,
+        "created_at": m.created_at,
+        "description": latest.map(|s| s.description.clone()).unwrap_or_default(),
+        "paper_url": text(|s| s.paper_url.as_ref()),
+        "code_url": text(|s| s.code_url.as_ref()),
+        "bibtex": text(|s| s.bibtex.as_ref()),
+        "hardware": latest.map_or(Value::Null, |s| stored_json(s.hardware.as_deref())),
+        "parameters": latest.map_or(Value::Null, |s| stored_json(s.parameters.as_deref())),
+        "submissions": submissions,
+    }))
+}
+
+async fn method(State(state): Shared, viewer: Viewer, Path(id): Path<String>) -> Result<Json<Value>, HttpError> {
+    let id: i64 = id.parse().map_err(|_| HttpError::not_found(format!("there is no method '{}'", super::clip(&id))))?;
+    Ok(Json(method_json(&state, &viewer, id).await?))
 }

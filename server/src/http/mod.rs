@@ -3,6 +3,8 @@
 //! `submission::accept`, and never run a solver.
 
 pub mod api;
+pub mod owners;
+pub mod session;
 pub mod web;
 
 use std::collections::HashMap;
@@ -33,6 +35,8 @@ pub struct AppState {
     /// Uploads read and checked at once: each may hold its archive and its
     /// decompressed files in memory, so their number bounds the memory used.
     pub upload_slots: Arc<tokio::sync::Semaphore>,
+    /// Session cookies are marked Secure (the server is reached over HTTPS).
+    pub secure_cookies: bool,
 }
 
 /// How many uploads are read and checked at once by default.
@@ -113,6 +117,38 @@ pub struct SuiteScores {
     pub datasets: Vec<db::Dataset>,
     pub columns: Vec<Column>,
     pub entries: Vec<Entry>,
+    /// What a leaderboard shows of each row's submission, by submission id.
+    pub listings: HashMap<i64, Listing>,
+}
+
+/// What a leaderboard row shows of its submission, for one viewer.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Listing {
+    /// The method's page; `None` for a baseline, and for an anonymous
+    /// submission shown to anybody but its owner.
+    pub method_id: Option<i64>,
+    pub baseline: bool,
+    pub anonymous: bool,
+    /// Shown to everybody (else only to its owner, who is the viewer).
+    pub public: bool,
+    /// The hardware as the submitter gave it (JSON text).
+    pub hardware: Option<String>,
+    /// The seconds normalised times divide by (the server's for a baseline).
+    pub reference_seconds: Option<f64>,
+}
+
+impl Listing {
+    pub fn new(s: &db::Submission, viewer: Option<i64>, server_reference: Option<f64>) -> Self {
+        let owner = s.owner_id.is_some() && s.owner_id == viewer;
+        Listing {
+            method_id: s.method_id.filter(|_| owner || !s.anonymous),
+            baseline: s.baseline.is_some(),
+            anonymous: s.anonymous,
+            public: s.is_public(),
+            hardware: s.hardware.clone(),
+            reference_seconds: if s.baseline.is_some() { server_reference } else { s.reference_seconds },
+        }
+    }
 }
 
 /// The reference seconds of a suite's baseline rows: its Gauss-Newton
@@ -129,11 +165,16 @@ pub fn baseline_reference_seconds(
     evaluations.iter().find(|e| e.submission_id == gn && e.dataset_id == first)?.seconds
 }
 
-/// Loads a suite's scores: every done submission (the baselines too) with its evaluations.
-pub async fn load_suite_scores(pool: &SqlitePool, suite: &db::Suite) -> Result<SuiteScores, sqlx::Error> {
+/// Loads a suite's scores: every done submission `viewer` may see (the
+/// baselines too) with its evaluations.
+pub async fn load_suite_scores(
+    pool: &SqlitePool,
+    suite: &db::Suite,
+    viewer: Option<i64>,
+) -> Result<SuiteScores, sqlx::Error> {
     let mut conn = pool.acquire().await?;
     let datasets = db::datasets_of_suite(&mut conn, suite.id).await?;
-    let submissions = db::ranked_submissions(&mut conn, suite.id).await?;
+    let submissions = db::ranked_submissions(&mut conn, suite.id, viewer).await?;
     let evaluations = db::evaluations_of_suite(&mut conn, suite.id).await?;
     drop(conn);
     let columns: Vec<Column> = datasets
@@ -146,15 +187,14 @@ pub async fn load_suite_scores(pool: &SqlitePool, suite: &db::Suite) -> Result<S
         })
         .collect();
     let server_reference = baseline_reference_seconds(&datasets, &submissions, &evaluations);
-    let reference: HashMap<i64, Option<f64>> = submissions
-        .iter()
-        .map(|s| (s.id, if s.baseline.is_some() { server_reference } else { s.reference_seconds }))
-        .collect();
+    let listings: HashMap<i64, Listing> =
+        submissions.iter().map(|s| (s.id, Listing::new(s, viewer, server_reference))).collect();
     let mut scores: HashMap<i64, HashMap<i64, Score>> = HashMap::new();
     for e in evaluations {
         // An evaluation whose scores do not read is not shown.
         let Ok(serde_json::Value::Object(map)) = serde_json::from_str(&e.scores) else { continue };
-        let reference_seconds = reference.get(&e.submission_id).copied().flatten();
+        let Some(listing) = listings.get(&e.submission_id) else { continue };
+        let reference_seconds = listing.reference_seconds;
         scores
             .entry(e.submission_id)
             .or_default()
@@ -167,7 +207,7 @@ pub async fn load_suite_scores(pool: &SqlitePool, suite: &db::Suite) -> Result<S
             Some(Entry { submission_id: s.id, method: s.method, baseline: s.baseline.is_some(), scores: sc })
         })
         .collect();
-    Ok(SuiteScores { datasets, columns, entries })
+    Ok(SuiteScores { datasets, columns, entries, listings })
 }
 
 /// A suite's tables from one load of its scores.
@@ -177,16 +217,18 @@ pub struct Boards {
     pub boards: Vec<Leaderboard>,
     /// Robustness suites: the fraction solved per noise level, and its area.
     pub robustness: Option<leaderboard::Robustness>,
+    pub listings: HashMap<i64, Listing>,
 }
 
-/// Loads a suite's scores once and ranks them by each of `metrics` (and, for
-/// a robustness suite, computes its curves).
+/// Loads a suite's scores once, as `viewer` may see them, and ranks them by
+/// each of `metrics` (and, for a robustness suite, computes its curves).
 pub async fn load_boards(
     pool: &SqlitePool,
     suite: &db::Suite,
     metrics: Vec<&'static Metric>,
+    viewer: Option<i64>,
 ) -> Result<Boards, sqlx::Error> {
-    let SuiteScores { datasets, columns, entries } = load_suite_scores(pool, suite).await?;
+    let SuiteScores { datasets, columns, entries, listings } = load_suite_scores(pool, suite, viewer).await?;
     let robust = suite.kind == "robustness";
     // Ranking is CPU work: off the executor.
     tokio::task::spawn_blocking(move || {
@@ -195,7 +237,7 @@ pub async fn load_boards(
             let noise: Vec<(i64, Option<f64>)> = datasets.iter().map(|d| (d.id, d.noise_level)).collect();
             leaderboard::robustness(&noise, &entries)
         });
-        Boards { boards, robustness }
+        Boards { boards, robustness, listings }
     })
     .await
     .map_err(|e| sqlx::Error::Protocol(format!("ranking ended abnormally: {e}")))
@@ -222,8 +264,22 @@ pub struct SubmissionForm {
 const MAX_META_BYTES: usize = 64 << 10;
 
 /// The form fields that become metadata keys.
-const META_FIELDS: &[&str] =
-    &["suite", "method", "description", "paper_url", "code_url", "hardware", "parameters", "reference_seconds"];
+const META_FIELDS: &[&str] = &[
+    "suite",
+    "method",
+    "description",
+    "paper_url",
+    "code_url",
+    "bibtex",
+    "hardware",
+    "parameters",
+    "reference_seconds",
+    "publish",
+    "anonymous",
+];
+
+/// The form's checkboxes: sent (as "on", or any value) when ticked, absent when not.
+const CHECKBOX_FIELDS: &[&str] = &["publish", "anonymous"];
 
 /// Waits for an upload slot, then reads the form.
 pub async fn read_submission_form(
@@ -262,7 +318,9 @@ pub async fn read_submission_form(
                 if text.trim().is_empty() {
                     continue;
                 }
-                let value = if n == "reference_seconds" {
+                let value = if CHECKBOX_FIELDS.contains(&n) {
+                    serde_json::Value::Bool(true)
+                } else if n == "reference_seconds" {
                     match text.trim().parse::<f64>() {
                         Ok(v) => serde_json::json!(v),
                         Err(_) => {
@@ -303,6 +361,29 @@ impl SubmissionForm {
     }
 }
 
+/// Publishes (or withdraws) a submission of the viewer's own. Anybody
+/// else's, private or not, answers 404, as does a baseline.
+pub async fn set_publication(
+    state: &AppState,
+    viewer: &session::Viewer,
+    id: i64,
+    publish: bool,
+) -> Result<db::Submission, HttpError> {
+    let Some(account) = viewer.id() else {
+        return Err(HttpError::new(StatusCode::UNAUTHORIZED, "an API token is required (Authorization: Bearer TOKEN)"));
+    };
+    let missing = || HttpError::not_found(format!("there is no submission {id} of yours"));
+    let mut conn = state.pool.acquire().await?;
+    let s = db::submission(&mut conn, id).await?.filter(|s| s.owner_id == Some(account)).ok_or_else(missing)?;
+    drop(conn);
+    // Publishing again keeps the first publication time.
+    let at = if publish { Some(s.published_at.unwrap_or_else(db::now_ms)) } else { None };
+    db::set_published(&state.pool, id, at).await?;
+    tracing::info!(submission = id, publish, "publication changed by its owner");
+    let mut conn = state.pool.acquire().await?;
+    db::submission(&mut conn, id).await?.ok_or_else(missing)
+}
+
 /// At most 80 characters of user input, for a message.
 pub fn clip(s: &str) -> String {
     const MAX: usize = 80;
@@ -312,8 +393,8 @@ pub fn clip(s: &str) -> String {
     }
 }
 
-/// Checks an API token.
-pub async fn check_token(state: &AppState, token: Option<&str>) -> Result<i64, HttpError> {
+/// Checks an API token; returns who holds it.
+pub async fn check_token(state: &AppState, token: Option<&str>) -> Result<db::Caller, HttpError> {
     let Some(token) = token.filter(|t| !t.trim().is_empty()) else {
         return Err(HttpError::new(StatusCode::UNAUTHORIZED, "an API token is required (Authorization: Bearer TOKEN)"));
     };
@@ -322,9 +403,13 @@ pub async fn check_token(state: &AppState, token: Option<&str>) -> Result<i64, H
         .ok_or_else(|| HttpError::new(StatusCode::UNAUTHORIZED, "the API token is not valid"))
 }
 
-/// Checks the token and accepts the submission; returns its id.
-pub async fn submit(state: &AppState, token: Option<&str>, form: SubmissionForm) -> Result<i64, HttpError> {
-    let token_id = check_token(state, token).await?;
+/// Checks the token and accepts the submission; returns its id and its submitter.
+pub async fn submit(
+    state: &AppState,
+    token: Option<&str>,
+    form: SubmissionForm,
+) -> Result<(i64, db::Caller), HttpError> {
+    let caller = check_token(state, token).await?;
     let meta = form.meta_json()?;
     let Some(archive) = form.archive else {
         return Err(HttpError::new(
@@ -332,8 +417,8 @@ pub async fn submit(state: &AppState, token: Option<&str>, form: SubmissionForm)
             "the \"archive\" part (zip, tar.gz or one g2o file) is missing",
         ));
     };
-    let id = crate::submission::accept(state.intake.clone(), token_id, &meta, archive).await?;
+    let id = crate::submission::accept(state.intake.clone(), &caller, &meta, archive).await?;
     state.wake.notify_one();
     tracing::info!(submission = id, "submission queued");
-    Ok(id)
+    Ok((id, caller))
 }

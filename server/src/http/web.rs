@@ -22,6 +22,7 @@ use serde::Deserialize;
 use serde_json::Value;
 
 use super::api::{self, DatasetView};
+use super::session::{self, Viewer};
 use super::{AppState, HttpError, bearer, pick_metric, read_submission_form, submit};
 use crate::db;
 use crate::leaderboard::{self, Leaderboard, METRICS, Metric, Robustness, TIE_TOLERANCE};
@@ -39,7 +40,24 @@ pub fn routes() -> Router<Arc<AppState>> {
         .route("/submissions/{id}", get(submission_page))
         .route("/metrics", get(metrics_page))
         .route("/overfitting", get(overfitting_page))
+        .merge(super::owners::routes())
         .fallback(not_found)
+}
+
+// ---- the signed-in account, on every page ----
+
+/// What the header of every page shows of the viewer: their account and the
+/// sign-out form (with its CSRF value), or a sign-in link.
+#[derive(Debug, Default)]
+pub struct Nav {
+    pub account: Option<String>,
+    pub csrf: String,
+}
+
+impl From<&Viewer> for Nav {
+    fn from(v: &Viewer) -> Self {
+        Nav { account: v.account.as_ref().map(|a| a.name.clone()), csrf: v.csrf.clone().unwrap_or_default() }
+    }
 }
 
 // ---- errors ----
@@ -78,6 +96,7 @@ impl From<sqlx::Error> for WebError {
 #[derive(Debug, Template, WebTemplate)]
 #[template(path = "error.html")]
 struct ErrorPage {
+    nav: Nav,
     status: u16,
     reason: &'static str,
     message: String,
@@ -86,6 +105,7 @@ struct ErrorPage {
 impl IntoResponse for WebError {
     fn into_response(self) -> Response {
         let page = ErrorPage {
+            nav: Nav::default(),
             status: self.status.as_u16(),
             reason: self.status.canonical_reason().unwrap_or("error"),
             message: self.message,
@@ -167,7 +187,7 @@ fn fmt_bytes(n: i64) -> String {
 }
 
 /// Unix milliseconds as "YYYY-MM-DD HH:MM:SS UTC".
-fn fmt_time(ms: i64) -> String {
+pub(super) fn fmt_time(ms: i64) -> String {
     let secs = ms.div_euclid(1000);
     let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
     // Howard Hinnant's civil_from_days.
@@ -188,11 +208,12 @@ fn fmt_time(ms: i64) -> String {
 #[derive(Debug, Template, WebTemplate)]
 #[template(path = "index.html")]
 struct IndexPage {
+    nav: Nav,
     suites: Vec<api::SuiteView>,
 }
 
-async fn index(State(state): Shared) -> Result<IndexPage, WebError> {
-    Ok(IndexPage { suites: api::suite_views(&state).await? })
+async fn index(State(state): Shared, viewer: Viewer) -> Result<IndexPage, WebError> {
+    Ok(IndexPage { nav: Nav::from(&viewer), suites: api::suite_views(&state).await? })
 }
 
 // ---- leaderboard ----
@@ -223,6 +244,11 @@ struct RowView {
     rank: String,
     method: String,
     submission_id: Option<i64>,
+    /// The method's page (not for baselines, nor anonymous rows but to their owner).
+    method_id: Option<i64>,
+    anonymous: bool,
+    /// Shown only to its owner (the viewer): not published yet.
+    private: bool,
     baseline: bool,
     ground_truth: bool,
     average_rank: String,
@@ -236,6 +262,7 @@ struct RowView {
 #[derive(Debug, Template, WebTemplate)]
 #[template(path = "leaderboard.html")]
 struct LeaderboardPage {
+    nav: Nav,
     slug: String,
     name: String,
     description: String,
@@ -345,6 +372,9 @@ fn row_views(board: &Leaderboard) -> Vec<RowView> {
             },
             method: r.method.clone(),
             submission_id: r.submission_id,
+            method_id: None,
+            anonymous: false,
+            private: false,
             baseline: r.baseline,
             ground_truth: r.ground_truth,
             average_rank: r.average_rank.map_or_else(|| NONE.to_owned(), fmt_rank),
@@ -378,36 +408,34 @@ fn companion_metric(key: &str) -> Option<(&'static Metric, ShowValue)> {
     }
 }
 
-/// Fills in each row's hardware and reference seconds (a baseline's: the
+/// Fills in what each row shows of its submission: its method's page, its
+/// privacy, its hardware and its reference seconds (a baseline's: the
 /// server's Gauss-Newton baseline on the first dataset, as the leaderboard uses).
-async fn add_hardware(pool: &sqlx::SqlitePool, suite: &db::Suite, rows: &mut [RowView]) -> Result<(), sqlx::Error> {
-    let submissions = {
-        let mut conn = pool.acquire().await?;
-        db::ranked_submissions(&mut conn, suite.id).await?
-    };
-    let server_reference = server_reference_seconds(pool, &suite.slug).await?;
+fn add_listings(rows: &mut [RowView], listings: &std::collections::HashMap<i64, super::Listing>) {
     for row in rows.iter_mut().filter(|r| !r.ground_truth) {
-        let Some(s) = row.submission_id.and_then(|id| submissions.iter().find(|s| s.id == id)) else { continue };
-        if s.baseline.is_some() {
+        let Some(l) = row.submission_id.and_then(|id| listings.get(&id)) else { continue };
+        row.method_id = l.method_id;
+        row.anonymous = l.anonymous;
+        row.private = !l.public;
+        row.reference_seconds = fmt_opt(l.reference_seconds);
+        if l.baseline {
             row.hardware = "server".to_owned();
             row.hardware_full = "the scoring server (baselines run there)".to_owned();
-            row.reference_seconds = fmt_opt(server_reference);
         } else {
-            let hw = s
+            let hw = l
                 .hardware
                 .as_deref()
                 .map(|t| serde_json::from_str::<Value>(t).unwrap_or_else(|_| Value::String(t.to_owned())))
                 .unwrap_or(Value::Null);
             row.hardware = hardware_short(&hw, 60).unwrap_or_else(|| "hardware not given".to_owned());
             row.hardware_full = hardware_short(&hw, 400).unwrap_or_default();
-            row.reference_seconds = fmt_opt(s.reference_seconds);
         }
     }
-    Ok(())
 }
 
 async fn suite_page(
     State(state): Shared,
+    viewer: Viewer,
     Path(slug): Path<String>,
     query: Result<Query<MetricQuery>, QueryRejection>,
 ) -> Result<LeaderboardPage, WebError> {
@@ -417,7 +445,8 @@ async fn suite_page(
     let companion = companion_metric(metric.key);
     let mut metrics = vec![metric];
     metrics.extend(companion.map(|(other, _)| other));
-    let super::Boards { boards, robustness } = super::load_boards(&state.pool, &suite, metrics).await?;
+    let super::Boards { boards, robustness, listings } =
+        super::load_boards(&state.pool, &suite, metrics, viewer.id()).await?;
     let mut boards = boards.into_iter();
     let board = boards.next().ok_or_else(|| WebError::new(StatusCode::INTERNAL_SERVER_ERROR, "no leaderboard"))?;
     let mut rows = row_views(&board);
@@ -436,7 +465,7 @@ async fn suite_page(
             }
         }
     }
-    add_hardware(&state.pool, &suite, &mut rows).await?;
+    add_listings(&mut rows, &listings);
     let datasets = {
         let mut conn = state.pool.acquire().await?;
         db::datasets_of_suite(&mut conn, suite.id).await?
@@ -455,6 +484,7 @@ async fn suite_page(
         .collect();
     let robustness = robustness.map(|r| robustness_view(&r));
     Ok(LeaderboardPage {
+        nav: Nav::from(&viewer),
         json_url: format!("/api/v1/suites/{}/leaderboard?metric={}", suite.slug, metric.key),
         csv_url: format!("/api/v1/suites/{}/leaderboard?metric={}&format=csv", suite.slug, metric.key),
         slug: suite.slug,
@@ -478,6 +508,7 @@ async fn suite_page(
 #[derive(Debug, Template, WebTemplate)]
 #[template(path = "dataset.html")]
 struct DatasetPage {
+    nav: Nav,
     d: DatasetView,
     suite_name: String,
     avg_degree: String,
@@ -491,10 +522,11 @@ struct DatasetPage {
     bytes: String,
 }
 
-async fn dataset_page(State(state): Shared, Path(slug): Path<String>) -> Result<DatasetPage, WebError> {
+async fn dataset_page(State(state): Shared, viewer: Viewer, Path(slug): Path<String>) -> Result<DatasetPage, WebError> {
     let (d, s) = api::find_dataset(&state, &slug).await?;
     let d = DatasetView::new(&d, &s.slug);
     Ok(DatasetPage {
+        nav: Nav::from(&viewer),
         suite_name: s.name,
         avg_degree: fmt_num(d.avg_degree),
         chi2_initial: fmt_num(d.chi2_initial),
@@ -517,9 +549,12 @@ struct FormValues {
     description: String,
     paper_url: String,
     code_url: String,
+    bibtex: String,
     hardware: String,
     parameters: String,
     reference_seconds: String,
+    publish: bool,
+    anonymous: bool,
 }
 
 impl FormValues {
@@ -536,9 +571,12 @@ impl FormValues {
             description: text("description"),
             paper_url: text("paper_url"),
             code_url: text("code_url"),
+            bibtex: text("bibtex"),
             hardware: text("hardware"),
             parameters: text("parameters"),
             reference_seconds: text("reference_seconds"),
+            publish: fields.get("publish") == Some(&Value::Bool(true)),
+            anonymous: fields.get("anonymous") == Some(&Value::Bool(true)),
         }
     }
 }
@@ -555,6 +593,7 @@ struct SuiteChoice {
 #[derive(Debug, Template, WebTemplate)]
 #[template(path = "submit.html")]
 struct SubmitPage {
+    nav: Nav,
     suites: Vec<SuiteChoice>,
     values: FormValues,
     error: Option<String>,
@@ -565,7 +604,12 @@ struct SubmitQuery {
     suite: Option<String>,
 }
 
-async fn submit_form_page(state: &AppState, values: FormValues, error: Option<String>) -> Result<SubmitPage, WebError> {
+async fn submit_form_page(
+    state: &AppState,
+    nav: Nav,
+    values: FormValues,
+    error: Option<String>,
+) -> Result<SubmitPage, WebError> {
     let suites = api::suite_views(state)
         .await?
         .into_iter()
@@ -576,49 +620,65 @@ async fn submit_form_page(state: &AppState, values: FormValues, error: Option<St
             name: s.name,
         })
         .collect();
-    Ok(SubmitPage { suites, values, error })
+    Ok(SubmitPage { nav, suites, values, error })
 }
 
 async fn submit_page(
     State(state): Shared,
+    viewer: Viewer,
     query: Result<Query<SubmitQuery>, QueryRejection>,
 ) -> Result<SubmitPage, WebError> {
     let Query(q) = query.map_err(|e| WebError::new(StatusCode::BAD_REQUEST, e.body_text()))?;
     let values = FormValues { suite: q.suite.unwrap_or_default(), ..FormValues::default() };
-    submit_form_page(&state, values, None).await
+    submit_form_page(&state, Nav::from(&viewer), values, None).await
 }
 
 /// The form again, with the refusal and what the user typed.
-async fn refused(state: &AppState, error: HttpError, values: FormValues) -> Response {
+async fn refused(state: &AppState, nav: Nav, error: HttpError, values: FormValues) -> Response {
     let status = error.status;
     let error = WebError::from(error);
-    match submit_form_page(state, values, Some(error.message)).await {
+    match submit_form_page(state, nav, values, Some(error.message)).await {
         Ok(page) => (status, page).into_response(),
         Err(e) => e.into_response(),
     }
 }
 
+/// Accepts the form's upload. The token also signs this browser in as its
+/// account (unless it already is), so that the private result shows on the
+/// page the browser is taken to.
 async fn submit_upload(
     State(state): Shared,
+    viewer: Viewer,
     headers: HeaderMap,
     multipart: Result<Multipart, MultipartRejection>,
 ) -> Response {
+    let nav = || Nav::from(&viewer);
     let mp = match multipart {
         Ok(mp) => mp,
         Err(e) => {
             let e = HttpError::new(e.status(), format!("the form could not be read: {}", e.body_text()));
-            return refused(&state, e, FormValues::default()).await;
+            return refused(&state, nav(), e, FormValues::default()).await;
         }
     };
     let form = match read_submission_form(&state, mp).await {
         Ok(form) => form,
-        Err(e) => return refused(&state, e, FormValues::default()).await,
+        Err(e) => return refused(&state, nav(), e, FormValues::default()).await,
     };
     let values = FormValues::from_fields(&form.fields);
     let token = form.token.clone().filter(|t| !t.trim().is_empty()).or_else(|| bearer(&headers).map(str::to_owned));
     match submit(&state, token.as_deref(), form).await {
-        Ok(id) => Redirect::to(&format!("/submissions/{id}")).into_response(),
-        Err(e) => refused(&state, e, values).await,
+        Ok((id, caller)) => {
+            let to = Redirect::to(&format!("/submissions/{id}"));
+            if viewer.id() == Some(caller.account_id) {
+                return to.into_response();
+            }
+            match session::sign_in(&state, caller.account_id).await {
+                Ok(cookie) => ([(axum::http::header::SET_COOKIE, cookie)], to).into_response(),
+                // The submission is in: only the convenience failed.
+                Err(_) => to.into_response(),
+            }
+        }
+        Err(e) => refused(&state, nav(), e, values).await,
     }
 }
 
@@ -875,6 +935,19 @@ struct SubmissionPage {
     plots: Vec<DatasetPlots>,
     /// Posteriors over the public truth of training datasets.
     maps: Vec<MapView>,
+    nav: Nav,
+    /// The method's page (none for a baseline, or an anonymous submission but to its owner).
+    method_id: Option<i64>,
+    /// The owning account's name, unless anonymous (to anybody but the owner).
+    owner: Option<String>,
+    bibtex: Option<String>,
+    anonymous: bool,
+    /// The owner asked for it to be public.
+    published: bool,
+    /// Everybody sees it (published and scored).
+    public: bool,
+    /// The viewer owns it: the page shows the publish and withdraw forms.
+    yours: bool,
 }
 
 fn json_str(v: &Value, key: &str) -> String {
@@ -934,6 +1007,14 @@ impl SubmissionPage {
             },
             plots: results_json.iter().filter_map(|r| dataset_plots(&method, r)).collect(),
             maps: Vec::new(),
+            nav: Nav::default(),
+            method_id: v.get("method_id").and_then(Value::as_i64),
+            owner: v.get("owner").and_then(Value::as_str).map(str::to_owned),
+            bibtex: v.get("bibtex").and_then(Value::as_str).map(str::to_owned),
+            anonymous: v.get("anonymous").and_then(Value::as_bool).unwrap_or(false),
+            published: v.get("published").and_then(Value::as_bool).unwrap_or(false),
+            public: v.get("public").and_then(Value::as_bool).unwrap_or(false),
+            yours: v.get("yours").and_then(Value::as_bool).unwrap_or(false),
             method,
             baseline,
             results,
@@ -957,14 +1038,19 @@ async fn server_reference_seconds(pool: &sqlx::SqlitePool, suite_slug: &str) -> 
     let mut conn = pool.acquire().await?;
     let Some(suite) = db::suite_by_slug(&mut conn, suite_slug).await? else { return Ok(None) };
     let datasets = db::datasets_of_suite(&mut conn, suite.id).await?;
-    let submissions = db::ranked_submissions(&mut conn, suite.id).await?;
+    // Only the baselines matter here: no viewer's private rows are needed.
+    let submissions = db::ranked_submissions(&mut conn, suite.id, None).await?;
     let evaluations = db::evaluations_of_suite(&mut conn, suite.id).await?;
     Ok(super::baseline_reference_seconds(&datasets, &submissions, &evaluations))
 }
 
-async fn submission_page(State(state): Shared, Path(id): Path<String>) -> Result<SubmissionPage, WebError> {
-    let id: i64 = id.parse().map_err(|_| WebError::not_found(format!("there is no submission '{id}'")))?;
-    let v = api::submission_json(&state, id).await?;
+async fn submission_page(
+    State(state): Shared,
+    viewer: Viewer,
+    Path(id): Path<String>,
+) -> Result<SubmissionPage, WebError> {
+    let id = api::submission_id(&id)?;
+    let v = api::submission_json(&state, &viewer, id).await?;
     let baseline = v.get("baseline").and_then(Value::as_bool).unwrap_or(false);
     let server_reference =
         if baseline { server_reference_seconds(&state.pool, &json_str(&v, "suite")).await? } else { None };
@@ -974,6 +1060,7 @@ async fn submission_page(State(state): Shared, Path(id): Path<String>) -> Result
         .await
         .map_err(|e| WebError::new(StatusCode::INTERNAL_SERVER_ERROR, format!("rendering ended abnormally: {e}")))?;
     page.maps = maps;
+    page.nav = Nav::from(&viewer);
     Ok(page)
 }
 
@@ -1091,6 +1178,7 @@ struct OverfitRow {
 #[derive(Debug, Template, WebTemplate)]
 #[template(path = "overfitting.html")]
 struct OverfittingPage {
+    nav: Nav,
     /// An SVG made by `plots` (rendered with `|safe`).
     plot: String,
     rows: Vec<OverfitRow>,
@@ -1131,7 +1219,7 @@ fn overfitting_plot(points: &[(&db::Dataset, f64)], suites: &[db::Suite]) -> Str
     chart.with_ref_line(1.0, "ground truth (ratio 1)").render()
 }
 
-async fn overfitting_page(State(state): Shared) -> Result<OverfittingPage, WebError> {
+async fn overfitting_page(State(state): Shared, viewer: Viewer) -> Result<OverfittingPage, WebError> {
     let suites = db::suites(&state.pool).await?;
     let datasets = db::all_datasets(&state.pool).await?;
     let points: Vec<(&db::Dataset, f64)> = datasets
@@ -1153,7 +1241,12 @@ async fn overfitting_page(State(state): Shared) -> Result<OverfittingPage, WebEr
             predicted: fmt_opt(predicted_ratio(d.avg_degree)),
         })
         .collect();
-    Ok(OverfittingPage { plot: overfitting_plot(&points, &suites), rows, left_out: datasets.len() - points.len() })
+    Ok(OverfittingPage {
+        nav: Nav::from(&viewer),
+        plot: overfitting_plot(&points, &suites),
+        rows,
+        left_out: datasets.len() - points.len(),
+    })
 }
 
 // ---- metrics ----
@@ -1161,6 +1254,7 @@ async fn overfitting_page(State(state): Shared) -> Result<OverfittingPage, WebEr
 #[derive(Debug, Template, WebTemplate)]
 #[template(path = "metrics.html")]
 struct MetricsPage {
+    nav: Nav,
     metrics: &'static [Metric],
     default_metric: &'static str,
     tie_tolerance: String,
@@ -1347,13 +1441,14 @@ fn compute_anomaly() -> Option<Anomaly> {
 
 static ANOMALY: std::sync::OnceLock<Option<Anomaly>> = std::sync::OnceLock::new();
 
-async fn metrics_page() -> MetricsPage {
+async fn metrics_page(viewer: Viewer) -> MetricsPage {
     // Generating and solving the problem is CPU work: off the executor, once per process.
     let anomaly = match ANOMALY.get() {
         Some(a) => a.as_ref(),
         None => tokio::task::spawn_blocking(|| ANOMALY.get_or_init(compute_anomaly).as_ref()).await.ok().flatten(),
     };
     MetricsPage {
+        nav: Nav::from(&viewer),
         metrics: METRICS,
         default_metric: leaderboard::default_metric().key,
         tie_tolerance: format!("{TIE_TOLERANCE:e}"),

@@ -136,6 +136,7 @@ pub async fn start_with(max_body: usize) -> TestServer {
         intake: Arc::new(Intake { pool: pool.clone(), paths: paths.clone(), limits: Limits::default() }),
         wake: wake.clone(),
         upload_slots: Arc::new(tokio::sync::Semaphore::new(mapbench::http::DEFAULT_UPLOAD_SLOTS)),
+        secure_cookies: false,
     });
     let app = router(state, &static_dir(), max_body);
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
@@ -187,15 +188,20 @@ pub fn targz_of(files: &[(String, Vec<u8>)]) -> Vec<u8> {
     t.into_inner().unwrap().finish().unwrap()
 }
 
-/// Posts a submission through the API.
+/// Posts a submission through the API. It is published as soon as it is
+/// scored (most tests read the public leaderboard) unless `meta` says
+/// `"publish": false`.
 pub async fn post_submission(
     client: &reqwest::Client,
     server: &TestServer,
     token: Option<&str>,
-    meta: serde_json::Value,
+    mut meta: serde_json::Value,
     archive: Vec<u8>,
     archive_name: &str,
 ) -> reqwest::Response {
+    if let Some(m) = meta.as_object_mut() {
+        m.entry("publish").or_insert(serde_json::Value::Bool(true));
+    }
     let form = reqwest::multipart::Form::new()
         .part("meta", reqwest::multipart::Part::text(meta.to_string()).mime_str("application/json").unwrap())
         .part("archive", reqwest::multipart::Part::bytes(archive).file_name(archive_name.to_owned()));
@@ -206,11 +212,29 @@ pub async fn post_submission(
     req.send().await.unwrap()
 }
 
-/// Polls a submission until it is done or failed (at most 60 s).
+/// Polls a submission of the server's token until it is done or failed (at
+/// most 60 s), as its owner (a private submission shows only to its owner).
 pub async fn wait_scored(client: &reqwest::Client, server: &TestServer, id: i64) -> serde_json::Value {
+    wait_scored_as(client, server, id, &server.token).await
+}
+
+/// Polls a submission with `token` until it is done or failed (at most 60 s).
+/// A token for the account `name` (created when it does not exist).
+pub async fn token_for(server: &TestServer, name: &str) -> String {
+    mapbench::tokens::create(&server.pool, name).await.unwrap()
+}
+
+pub async fn wait_scored_as(client: &reqwest::Client, server: &TestServer, id: i64, token: &str) -> serde_json::Value {
     for _ in 0..600 {
-        let v: serde_json::Value =
-            client.get(server.url(&format!("/api/v1/submissions/{id}"))).send().await.unwrap().json().await.unwrap();
+        let v: serde_json::Value = client
+            .get(server.url(&format!("/api/v1/submissions/{id}")))
+            .bearer_auth(token)
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
         if v["status"] == "done" || v["status"] == "failed" {
             return v;
         }

@@ -1,0 +1,253 @@
+//! The pages of owners: signing in with a token, a method's page, and
+//! publishing or withdrawing one's own submissions.
+//!
+//! Results are private until their owner publishes them. A browser signs in
+//! with an API token (or by submitting through the form) and then sees its
+//! account's private results; every form it posts carries the session's CSRF
+//! value, and a cross-site Origin is refused on top of that.
+
+use std::sync::Arc;
+
+use askama::Template;
+use askama_web::WebTemplate;
+use axum::extract::{Path, State};
+use axum::http::header::{ORIGIN, SET_COOKIE};
+use axum::http::{HeaderMap, StatusCode};
+use axum::response::{IntoResponse, Redirect, Response};
+use axum::routing::{get, post};
+use axum::{Form, Router};
+use serde::Deserialize;
+use serde_json::Value;
+
+use super::session::{self, Viewer};
+use super::web::{Nav, WebError, fmt_time};
+use super::{AppState, HttpError, api, clip};
+
+type Shared = State<Arc<AppState>>;
+
+pub fn routes() -> Router<Arc<AppState>> {
+    Router::new()
+        .route("/signin", get(signin_page).post(signin))
+        .route("/signout", post(signout))
+        .route("/methods/{id}", get(method_page))
+        .route("/submissions/{id}/publish", post(publish))
+        .route("/submissions/{id}/withdraw", post(withdraw))
+}
+
+/// Refuses a form posted from another site (when the browser says where it came from).
+fn same_origin(headers: &HeaderMap) -> Result<(), HttpError> {
+    let Some(origin) = headers.get(ORIGIN).and_then(|o| o.to_str().ok()) else { return Ok(()) };
+    let host = headers.get(axum::http::header::HOST).and_then(|h| h.to_str().ok()).unwrap_or_default();
+    let origin_host = origin.split_once("://").map_or(origin, |(_, rest)| rest);
+    if origin_host.eq_ignore_ascii_case(host) {
+        Ok(())
+    } else {
+        Err(HttpError::new(
+            StatusCode::FORBIDDEN,
+            format!("a form posted from another site ({}) is refused", clip(origin)),
+        ))
+    }
+}
+
+/// A path on this site to go back to after signing in (never another site).
+fn local_path(next: Option<&str>) -> String {
+    match next {
+        Some(p) if p.starts_with('/') && !p.starts_with("//") && !p.contains('\\') && p.len() < 500 => p.to_owned(),
+        _ => "/".to_owned(),
+    }
+}
+
+// ---- signing in and out ----
+
+#[derive(Debug, Template, WebTemplate)]
+#[template(path = "signin.html")]
+struct SigninPage {
+    nav: Nav,
+    next: String,
+    error: Option<String>,
+}
+
+#[derive(Debug, Deserialize)]
+struct NextQuery {
+    next: Option<String>,
+}
+
+async fn signin_page(viewer: Viewer, query: axum::extract::Query<NextQuery>) -> SigninPage {
+    SigninPage { nav: Nav::from(&viewer), next: local_path(query.next.as_deref()), error: None }
+}
+
+#[derive(Debug, Deserialize)]
+struct SigninForm {
+    token: String,
+    next: Option<String>,
+}
+
+async fn signin(State(state): Shared, headers: HeaderMap, form: Form<SigninForm>) -> Result<Response, WebError> {
+    same_origin(&headers)?;
+    let next = local_path(form.next.as_deref());
+    let Some(caller) = crate::tokens::verify(&state.pool, &form.token).await? else {
+        let page = SigninPage { nav: Nav::default(), next, error: Some("That API token is not valid.".to_owned()) };
+        return Ok((StatusCode::UNAUTHORIZED, page).into_response());
+    };
+    let cookie = session::sign_in(&state, caller.account_id).await?;
+    Ok(([(SET_COOKIE, cookie)], Redirect::to(&next)).into_response())
+}
+
+#[derive(Debug, Deserialize)]
+struct CsrfForm {
+    csrf: Option<String>,
+}
+
+async fn signout(
+    State(state): Shared,
+    viewer: Viewer,
+    headers: HeaderMap,
+    form: Form<CsrfForm>,
+) -> Result<Response, WebError> {
+    same_origin(&headers)?;
+    viewer.check_csrf(form.csrf.as_deref())?;
+    let cookie = session::sign_out(&state, &headers).await?;
+    Ok(([(SET_COOKIE, cookie)], Redirect::to("/")).into_response())
+}
+
+// ---- publishing ----
+
+async fn set_publication(
+    state: &AppState,
+    viewer: &Viewer,
+    headers: &HeaderMap,
+    id: &str,
+    form: &CsrfForm,
+    publish: bool,
+) -> Result<Response, WebError> {
+    same_origin(headers)?;
+    let id = api::submission_id(id)?;
+    viewer.check_csrf(form.csrf.as_deref())?;
+    super::set_publication(state, viewer, id, publish).await?;
+    Ok(Redirect::to(&format!("/submissions/{id}")).into_response())
+}
+
+async fn publish(
+    State(state): Shared,
+    viewer: Viewer,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+    form: Form<CsrfForm>,
+) -> Result<Response, WebError> {
+    set_publication(&state, &viewer, &headers, &id, &form, true).await
+}
+
+async fn withdraw(
+    State(state): Shared,
+    viewer: Viewer,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+    form: Form<CsrfForm>,
+) -> Result<Response, WebError> {
+    set_publication(&state, &viewer, &headers, &id, &form, false).await
+}
+
+// ---- a method's page ----
+
+#[derive(Debug)]
+struct MethodSubmission {
+    id: i64,
+    suite: String,
+    status: String,
+    created_at: String,
+    anonymous: bool,
+    /// "public", or for the owner "private" / "published, not scored yet".
+    visibility: &'static str,
+}
+
+#[derive(Debug, Template, WebTemplate)]
+#[template(path = "method.html")]
+struct MethodPage {
+    nav: Nav,
+    id: i64,
+    name: String,
+    owner: String,
+    description: String,
+    paper_url: Option<String>,
+    code_url: Option<String>,
+    bibtex: Option<String>,
+    hardware: Option<String>,
+    parameters: Option<String>,
+    submissions: Vec<MethodSubmission>,
+    /// The viewer owns the method (and sees its private and anonymous submissions).
+    yours: bool,
+}
+
+/// A stored JSON value as text: a string as it is, anything else as compact JSON.
+fn shown(v: &Value) -> Option<String> {
+    match v {
+        Value::Null => None,
+        Value::String(s) => Some(s.clone()),
+        other => Some(other.to_string()),
+    }
+}
+
+async fn method_page(State(state): Shared, viewer: Viewer, Path(id): Path<String>) -> Result<MethodPage, WebError> {
+    let id: i64 = id.parse().map_err(|_| WebError::not_found(format!("there is no method '{}'", clip(&id))))?;
+    let v = api::method_json(&state, &viewer, id).await?;
+    let text = |key: &str| v.get(key).and_then(Value::as_str).map(str::to_owned);
+    let url = |key: &str| text(key).filter(|u| u.starts_with("https://") || u.starts_with("http://"));
+    let yours = viewer.account.as_ref().is_some_and(|a| Some(a.name.as_str()) == v["owner"].as_str());
+    let submissions = v["submissions"]
+        .as_array()
+        .map(Vec::as_slice)
+        .unwrap_or_default()
+        .iter()
+        .map(|s| MethodSubmission {
+            id: s["id"].as_i64().unwrap_or_default(),
+            suite: s["suite"].as_str().unwrap_or_default().to_owned(),
+            status: s["status"].as_str().unwrap_or_default().to_owned(),
+            created_at: s["created_at"].as_i64().map(fmt_time).unwrap_or_default(),
+            anonymous: s["anonymous"].as_bool().unwrap_or(false),
+            visibility: match (s["public"].as_bool(), s["published"].as_bool()) {
+                (Some(true), _) => "public",
+                (_, Some(true)) => "published, shown once scored",
+                _ => "private",
+            },
+        })
+        .collect();
+    Ok(MethodPage {
+        nav: Nav::from(&viewer),
+        id,
+        name: text("name").unwrap_or_default(),
+        owner: text("owner").unwrap_or_default(),
+        description: text("description").unwrap_or_default(),
+        paper_url: url("paper_url"),
+        code_url: url("code_url"),
+        bibtex: text("bibtex"),
+        hardware: shown(&v["hardware"]),
+        parameters: shown(&v["parameters"]),
+        submissions,
+        yours,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sign_in_returns_only_to_this_site() {
+        assert_eq!(local_path(Some("/submissions/3")), "/submissions/3");
+        assert_eq!(local_path(Some("//evil.example/x")), "/");
+        assert_eq!(local_path(Some("https://evil.example/")), "/");
+        assert_eq!(local_path(Some("/\\evil")), "/");
+        assert_eq!(local_path(None), "/");
+    }
+
+    #[test]
+    fn forms_from_other_sites_are_refused() {
+        let mut h = HeaderMap::new();
+        h.insert(axum::http::header::HOST, "127.0.0.1:8080".parse().unwrap());
+        assert!(same_origin(&h).is_ok(), "no Origin: an old browser or a script");
+        h.insert(ORIGIN, "http://127.0.0.1:8080".parse().unwrap());
+        assert!(same_origin(&h).is_ok());
+        h.insert(ORIGIN, "https://evil.example".parse().unwrap());
+        assert_eq!(same_origin(&h).unwrap_err().status, StatusCode::FORBIDDEN);
+    }
+}

@@ -1,0 +1,163 @@
+//! Who is asking: the account behind an `Authorization: Bearer` token (the
+//! API) or behind a session cookie (the web pages, after signing in with a
+//! token). Anybody else is anonymous and sees public results only.
+//!
+//! A session cookie holds 256 random bits; the database keeps their SHA-256,
+//! as it does for tokens. The cookie is HttpOnly and SameSite=Strict, and
+//! Secure when the server is told it is reached over HTTPS. Every form a
+//! signed-in browser posts carries a CSRF value derived from the session's
+//! secret, which another site can neither read nor forge.
+
+use std::sync::Arc;
+
+use axum::extract::FromRequestParts;
+use axum::http::header::COOKIE;
+use axum::http::request::Parts;
+use axum::http::{HeaderMap, HeaderValue, StatusCode};
+use sha2::{Digest, Sha256};
+
+use super::{AppState, HttpError, bearer};
+use crate::db::{self, Account};
+
+/// The session cookie's name.
+pub const COOKIE_NAME: &str = "mapbench_session";
+
+/// How long a session lasts.
+const SESSION_DAYS: i64 = 30;
+
+/// The account asking, if any.
+#[derive(Debug, Clone, Default)]
+pub struct Viewer {
+    pub account: Option<Account>,
+    /// Set for a browser session: the value its forms must post as "csrf".
+    pub csrf: Option<String>,
+}
+
+impl Viewer {
+    /// The viewer's account id (what `Submission::visible_to` takes).
+    pub fn id(&self) -> Option<i64> {
+        self.account.as_ref().map(|a| a.id)
+    }
+
+    /// Checks a posted form's CSRF value against this session's.
+    pub fn check_csrf(&self, posted: Option<&str>) -> Result<(), HttpError> {
+        match (&self.csrf, posted) {
+            (Some(expected), Some(posted)) if constant_time_eq(expected.as_bytes(), posted.as_bytes()) => Ok(()),
+            (None, _) => Err(HttpError::new(StatusCode::UNAUTHORIZED, "sign in first (this form needs a session)")),
+            _ => Err(HttpError::new(
+                StatusCode::FORBIDDEN,
+                "the form's CSRF value does not match this session (reload the page and try again)",
+            )),
+        }
+    }
+}
+
+fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+fn sha256_hex(parts: &[&[u8]]) -> String {
+    let mut h = Sha256::new();
+    for p in parts {
+        h.update(p);
+    }
+    hex::encode(h.finalize())
+}
+
+/// What the database stores of a session secret.
+fn session_hash(secret: &str) -> String {
+    sha256_hex(&[b"session:", secret.as_bytes()])
+}
+
+/// The CSRF value of a session: derived from its secret, so it needs no storage.
+fn csrf_of(secret: &str) -> String {
+    sha256_hex(&[b"csrf:", secret.as_bytes()])
+}
+
+/// The session secret in a request's cookies.
+fn session_secret(headers: &HeaderMap) -> Option<&str> {
+    headers
+        .get_all(COOKIE)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .flat_map(|v| v.split(';'))
+        .filter_map(|kv| kv.trim().split_once('='))
+        .find(|(k, _)| *k == COOKIE_NAME)
+        .map(|(_, v)| v.trim())
+        .filter(|v| v.len() == 64 && v.bytes().all(|b| b.is_ascii_hexdigit()))
+}
+
+impl FromRequestParts<Arc<AppState>> for Viewer {
+    type Rejection = HttpError;
+
+    /// A bearer token wins over a cookie. A token that is not valid is a 401
+    /// (a caller who meant to be somebody should not silently be nobody); a
+    /// stale cookie is only ignored.
+    async fn from_request_parts(parts: &mut Parts, state: &Arc<AppState>) -> Result<Self, Self::Rejection> {
+        if let Some(token) = bearer(&parts.headers) {
+            let caller = crate::tokens::verify(&state.pool, token)
+                .await?
+                .ok_or_else(|| HttpError::new(StatusCode::UNAUTHORIZED, "the API token is not valid"))?;
+            return Ok(Viewer { account: Some(Account { id: caller.account_id, name: caller.account }), csrf: None });
+        }
+        let Some(secret) = session_secret(&parts.headers) else { return Ok(Viewer::default()) };
+        match db::session_account(&state.pool, &session_hash(secret)).await? {
+            Some(account) => Ok(Viewer { account: Some(account), csrf: Some(csrf_of(secret)) }),
+            None => Ok(Viewer::default()),
+        }
+    }
+}
+
+/// Starts a session for `account_id`; returns its Set-Cookie header.
+pub async fn sign_in(state: &AppState, account_id: i64) -> Result<HeaderValue, HttpError> {
+    let mut bytes = [0u8; 32];
+    getrandom::fill(&mut bytes).map_err(|e| HttpError::internal(format!("no randomness for a session: {e}")))?;
+    let secret = hex::encode(bytes);
+    let expires = db::now_ms() + SESSION_DAYS * 86_400_000;
+    db::insert_session(&state.pool, &session_hash(&secret), account_id, expires).await?;
+    cookie_header(&secret, SESSION_DAYS * 86_400, state.secure_cookies)
+}
+
+/// Ends the request's session (if any); returns the Set-Cookie header that clears it.
+pub async fn sign_out(state: &AppState, headers: &HeaderMap) -> Result<HeaderValue, HttpError> {
+    if let Some(secret) = session_secret(headers) {
+        db::delete_session(&state.pool, &session_hash(secret)).await?;
+    }
+    cookie_header("", 0, state.secure_cookies)
+}
+
+fn cookie_header(value: &str, max_age: i64, secure: bool) -> Result<HeaderValue, HttpError> {
+    let secure = if secure { "; Secure" } else { "" };
+    HeaderValue::from_str(&format!(
+        "{COOKIE_NAME}={value}; Path=/; Max-Age={max_age}; HttpOnly; SameSite=Strict{secure}"
+    ))
+    .map_err(HttpError::internal)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reads_only_a_well_formed_session_cookie() {
+        let mut h = HeaderMap::new();
+        let secret = "ab".repeat(32);
+        h.insert(COOKIE, HeaderValue::from_str(&format!("other=1; {COOKIE_NAME}={secret}")).unwrap());
+        assert_eq!(session_secret(&h), Some(secret.as_str()));
+        h.insert(COOKIE, HeaderValue::from_static("mapbench_session=../../etc"));
+        assert_eq!(session_secret(&h), None);
+        assert_eq!(session_secret(&HeaderMap::new()), None);
+    }
+
+    #[test]
+    fn csrf_values_differ_from_the_stored_hash_and_between_sessions() {
+        let (a, b) = ("ab".repeat(32), "cd".repeat(32));
+        assert_ne!(csrf_of(&a), session_hash(&a));
+        assert_ne!(csrf_of(&a), csrf_of(&b));
+        let v = Viewer { account: Some(Account { id: 1, name: "x".into() }), csrf: Some(csrf_of(&a)) };
+        assert!(v.check_csrf(Some(&csrf_of(&a))).is_ok());
+        assert_eq!(v.check_csrf(Some(&csrf_of(&b))).unwrap_err().status, StatusCode::FORBIDDEN);
+        assert_eq!(v.check_csrf(None).unwrap_err().status, StatusCode::FORBIDDEN);
+        assert_eq!(Viewer::default().check_csrf(Some("x")).unwrap_err().status, StatusCode::UNAUTHORIZED);
+    }
+}
