@@ -55,29 +55,59 @@ pub fn edge_counts<S: Space>(g: &Graph<S>) -> EdgeCounts {
     EdgeCounts { odometry, loop_closure: g.pose_edges.len() - odometry, landmark: g.landmark_edges.len() }
 }
 
-/// chi2 of `values` (one per vertex of `g`, in `g`'s order, kinds matching) on `g`'s edges.
-pub fn chi2<S: Space>(g: &Graph<S>, values: &[Value<S>]) -> Chi2 {
+/// Which kind of edge, for the split of [`Chi2`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum EdgeKind {
+    Odometry,
+    LoopClosure,
+    Landmark,
+}
+
+/// Calls `f(kind, a, b, chi2_e)` for every edge of `g` between vertices (by
+/// index) `a` and `b`, with its e^T Omega e at `values`: the one place an
+/// edge's chi2 is computed.
+fn for_each_edge<S: Space>(g: &Graph<S>, values: &[Value<S>], mut f: impl FnMut(EdgeKind, u32, u32, f64)) {
     assert_eq!(values.len(), g.vertices.len(), "one value per vertex");
     let ranks = pose_ranks(g);
     let pose = |i: u32| match &values[i as usize] {
         Value::Pose(p) => p,
         Value::Landmark(_) => unreachable!("the graph's edges were checked against vertex kinds"),
     };
-    let mut out = Chi2::default();
     for e in &g.pose_edges {
         let c = S::pose_edge_chi2(pose(e.from), pose(e.to), &e.measurement, &e.information);
-        if is_odometry(&ranks, e.from, e.to) {
-            out.odometry += c;
-        } else {
-            out.loop_closure += c;
-        }
+        let kind = if is_odometry(&ranks, e.from, e.to) { EdgeKind::Odometry } else { EdgeKind::LoopClosure };
+        f(kind, e.from, e.to, c);
     }
     for e in &g.landmark_edges {
         let Value::Landmark(l) = &values[e.landmark as usize] else {
             unreachable!("the graph's edges were checked against vertex kinds")
         };
-        out.landmark += S::point_edge_chi2(pose(e.pose), &e.offset, l, &e.measurement, &e.information);
+        let c = S::point_edge_chi2(pose(e.pose), &e.offset, l, &e.measurement, &e.information);
+        f(EdgeKind::Landmark, e.pose, e.landmark, c);
     }
+}
+
+/// chi2 of `values` (one per vertex of `g`, in `g`'s order, kinds matching) on `g`'s edges.
+pub fn chi2<S: Space>(g: &Graph<S>, values: &[Value<S>]) -> Chi2 {
+    let mut out = Chi2::default();
+    for_each_edge(g, values, |kind, _, _, c| match kind {
+        EdgeKind::Odometry => out.odometry += c,
+        EdgeKind::LoopClosure => out.loop_closure += c,
+        EdgeKind::Landmark => out.landmark += c,
+    });
     out.total = out.odometry + out.loop_closure + out.landmark;
+    out
+}
+
+/// Each vertex's share of chi2: half of every edge's e^T Omega e goes to each
+/// of its two vertices, so the shares add up to the total. Where a map's
+/// shares are high, its own measurements disagree with it; computing them
+/// needs the problem only, never a ground truth.
+pub fn vertex_chi2<S: Space>(g: &Graph<S>, values: &[Value<S>]) -> Vec<f64> {
+    let mut out = vec![0.0; g.vertices.len()];
+    for_each_edge(g, values, |_, a, b, c| {
+        out[a as usize] += 0.5 * c;
+        out[b as usize] += 0.5 * c;
+    });
     out
 }

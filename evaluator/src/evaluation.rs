@@ -246,6 +246,48 @@ pub fn aligned_map(
     }
 }
 
+/// One vertex of an estimate as submitted, with its share of chi2 (see
+/// [`crate::chi2::vertex_chi2`]): for drawing a map where no reference may be shown.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ResidualVertex {
+    pub id: u64,
+    pub pose: bool,
+    /// The position as submitted (z = 0 in 2D).
+    pub position: [f64; 3],
+    pub chi2: f64,
+}
+
+/// `estimate` (matched to the problem's vertices) vertex by vertex, with each
+/// vertex's share of chi2. It needs nothing but the problem.
+pub fn residual_map(problem: &PoseGraph, estimate: Named<'_>) -> Result<Vec<ResidualVertex>, EvalError> {
+    fn rows<S: Space>(g: &Graph<S>, values: &[Value<S>], xyz: impl Fn(&Value<S>) -> [f64; 3]) -> Vec<ResidualVertex> {
+        let shares = crate::chi2::vertex_chi2(g, values);
+        values
+            .iter()
+            .zip(&shares)
+            .zip(&g.vertices.ids)
+            .map(|((v, &chi2), &id)| ResidualVertex { id, pose: v.is_pose(), position: xyz(v), chi2 })
+            .collect()
+    }
+    match (problem, estimate.estimate) {
+        (PoseGraph::Planar(g), Estimate::Planar(e)) => {
+            let values = match_estimate(estimate.name, g, e).map_err(EvalError::Mismatch)?;
+            Ok(rows(g, &values, |v| {
+                let p = v.position();
+                [p.x, p.y, 0.0]
+            }))
+        }
+        (PoseGraph::Spatial(g), Estimate::Spatial(e)) => {
+            let values = match_estimate(estimate.name, g, e).map_err(EvalError::Mismatch)?;
+            Ok(rows(g, &values, |v| {
+                let p = v.position();
+                [p.x, p.y, p.z]
+            }))
+        }
+        _ => Err(dim_error(estimate.name, estimate.estimate, problem)),
+    }
+}
+
 /// DESIGN.md section 3's "solved" (robustness suites): chi2 <= (1 + epsilon) * chi2_optimum.
 pub fn solved(chi2: f64, chi2_optimum: f64, epsilon: f64) -> bool {
     chi2 <= (1.0 + epsilon) * chi2_optimum

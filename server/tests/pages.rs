@@ -405,50 +405,126 @@ async fn metrics_page_shows_the_chi2_anomaly() {
     s.stop().await;
 }
 
+/// (data-key, points) of every series of an SVG.
+fn series_points(svg: &str) -> Vec<(String, Vec<(f64, f64)>)> {
+    svg.split(r#"<g class="series" "#)
+        .skip(1)
+        .map(|g| {
+            let tag = format!(" {}", &g[..g.find('>').unwrap()]);
+            (attr(&tag, "data-key").unwrap_or_default(), points(g))
+        })
+        .collect()
+}
+
+fn sorted(mut v: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
+    v.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    v
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn maps_are_drawn_over_public_truth_only() {
+async fn maps_show_the_truth_only_where_it_is_public() {
     let s = common::start().await;
     let c = reqwest::Client::new();
     let (id, _) = upload(&c, &s).await;
     let html = html_ok(&c, &s, &format!("/submissions/{id}")).await;
-    assert_in_order(&html, &["<h2>Maps</h2>", r#"<figure class="plot map" data-dataset="tiny-a">"#]);
-    assert!(!html.contains(r#"<figure class="plot map" data-dataset="tiny-b">"#), "tiny-b's truth is hidden");
-    // The map's points are the truth's and the aligned posterior's, as the evaluator aligns them.
+    let problem_of = async |slug: &str| {
+        let text =
+            c.get(s.url(&format!("/api/v1/datasets/{slug}/problem"))).send().await.unwrap().text().await.unwrap();
+        mapbench_evaluator::read_problem("p", text.as_bytes(), None).unwrap()
+    };
+    let named = |estimate| mapbench_evaluator::Named { name: "e", estimate };
+    assert_in_order(
+        &html,
+        &[
+            "<h2>Maps</h2>",
+            r#"<figure class="plot map map-truth" data-dataset="tiny-a">"#,
+            r#"<figure class="plot map map-residuals" data-dataset="tiny-b">"#,
+        ],
+    );
+
+    // tiny-a (training): the truth's points and the aligned posterior's, as the evaluator aligns them.
     let f = s.file("tiny-a");
-    let text = c.get(s.url("/api/v1/datasets/tiny-a/problem")).send().await.unwrap().text().await.unwrap();
-    let problem = mapbench_evaluator::read_problem("p", text.as_bytes(), None).unwrap();
     let truth = mapbench_evaluator::read_estimate("t", f.truth_text().as_bytes(), None).unwrap();
     let posterior = mapbench_evaluator::read_estimate("p", f.solved().as_bytes(), None).unwrap();
-    let map = mapbench_evaluator::evaluation::aligned_map(
-        &problem,
-        mapbench_evaluator::Named { name: "p", estimate: &posterior },
-        mapbench_evaluator::Named { name: "t", estimate: &truth },
-    )
-    .unwrap();
-    let pts = points(figure_svg(&html, "map", "tiny-a"));
+    let map =
+        mapbench_evaluator::evaluation::aligned_map(&problem_of("tiny-a").await, named(&posterior), named(&truth))
+            .unwrap();
+    let pts = points(figure_svg(&html, "map map-truth", "tiny-a"));
     assert_eq!(pts.len(), 2 * map.len());
     let truth_xy: Vec<(f64, f64)> = map.iter().map(|v| (v.reference[0], v.reference[1])).collect();
     assert_eq!(pts[..map.len()], truth_xy[..]);
-    let mut drawn: Vec<(f64, f64)> = pts[map.len()..].to_vec();
-    let mut aligned: Vec<(f64, f64)> = map.iter().map(|v| (v.estimate[0], v.estimate[1])).collect();
-    let key = |a: &(f64, f64), b: &(f64, f64)| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1));
-    drawn.sort_by(key);
-    aligned.sort_by(key);
-    assert_eq!(drawn, aligned);
-    // A suite without training datasets says why it has no maps.
+    let aligned: Vec<(f64, f64)> = map.iter().map(|v| (v.estimate[0], v.estimate[1])).collect();
+    assert_eq!(sorted(pts[map.len()..].to_vec()), sorted(aligned));
+
+    // tiny-b (hidden truth): the posterior as submitted, binned by its chi2 shares; no truth anywhere.
+    let f = s.file("tiny-b");
+    let posterior = mapbench_evaluator::read_estimate("p", f.solved().as_bytes(), None).unwrap();
+    let shares = mapbench_evaluator::evaluation::residual_map(&problem_of("tiny-b").await, named(&posterior)).unwrap();
+    let svg = figure_svg(&html, "map map-residuals", "tiny-b");
+    let series = series_points(svg);
+    let keys: Vec<&str> = series.iter().map(|(k, _)| k.as_str()).collect();
+    assert_eq!(keys, ["near", "mid", "far"], "three colours, no reference series");
+    let mut by_share: Vec<f64> = shares.iter().map(|v| v.chi2).collect();
+    by_share.sort_by(f64::total_cmp);
+    let at = |q: f64| by_share[((by_share.len() as f64 - 1.0) * q).round() as usize];
+    let (median, p90) = (at(0.5), at(0.9));
+    let expect = |keep: &dyn Fn(f64) -> bool| {
+        sorted(shares.iter().filter(|v| keep(v.chi2)).map(|v| (v.position[0], v.position[1])).collect())
+    };
+    assert_eq!(sorted(series[0].1.clone()), expect(&|c| c <= median));
+    assert_eq!(sorted(series[1].1.clone()), expect(&|c| c > median && c <= p90));
+    assert_eq!(sorted(series[2].1.clone()), expect(&|c| c > p90));
+    // The three series hold exactly the posterior's positions: nothing of the truth is drawn.
+    assert_eq!(series.iter().map(|(_, p)| p.len()).sum::<usize>(), shares.len());
+    assert!(!svg.contains("ground truth") && !svg.contains("optimum"), "no reference is named: {svg}");
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_dataset_without_truth_is_mapped_onto_its_optimum() {
+    let s = common::start().await;
+    let c = reqwest::Client::new();
+    let f = common::generate(s.dir.path(), "bare-a", 40, 11);
+    let req = mapbench::import::ImportRequest {
+        suite: "bare",
+        suite_name: None,
+        slug: "bare-a",
+        problem: &f.problem_path,
+        truth: None,
+        format: None,
+        training: false,
+        description: "no ground truth",
+    };
+    let dataset = mapbench::import::import(&s.pool, &s.paths, &req).await.unwrap();
+    mapbench::import::prepare_here(&s.pool, &s.paths, dataset).await.unwrap();
     let r = post_submission(
         &c,
         &s,
         Some(&s.token),
-        json!({"suite": "solo", "method": "m"}),
-        s.file("solo-a").solved().into_bytes(),
+        json!({"suite": "bare", "method": "m"}),
+        f.initial().into_bytes(),
         "x.g2o",
     )
     .await;
-    let solo = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
-    wait_scored(&c, &s, solo).await;
-    let html = html_ok(&c, &s, &format!("/submissions/{solo}")).await;
-    assert!(html.contains("Maps are drawn over the ground truth of training datasets only"));
-    assert!(!html.contains(r#"class="plot map""#));
+    let id = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    assert_eq!(wait_scored(&c, &s, id).await["status"], "done");
+    let html = html_ok(&c, &s, &format!("/submissions/{id}")).await;
+    assert!(html.contains("bare-a has no ground truth"), "{html}");
+    let optimum = mapbench::truth::read(&s.paths, "bare-a", mapbench::truth::Hidden::Optimum).unwrap().unwrap();
+    let text = c.get(s.url("/api/v1/datasets/bare-a/problem")).send().await.unwrap().text().await.unwrap();
+    let problem = mapbench_evaluator::read_problem("p", text.as_bytes(), None).unwrap();
+    let initial = mapbench_evaluator::read_estimate("p", f.initial().as_bytes(), None).unwrap();
+    let map = mapbench_evaluator::evaluation::aligned_map(
+        &problem,
+        mapbench_evaluator::Named { name: "p", estimate: &initial },
+        mapbench_evaluator::Named { name: "o", estimate: &optimum },
+    )
+    .unwrap();
+    let series = series_points(figure_svg(&html, "map map-optimum", "bare-a"));
+    assert_eq!(series[0].0, "reference");
+    let optimum_xy: Vec<(f64, f64)> = map.iter().map(|v| (v.reference[0], v.reference[1])).collect();
+    assert_eq!(series[0].1, optimum_xy, "the optimum is drawn");
+    let drawn: Vec<(f64, f64)> = series[1..].iter().flat_map(|(_, p)| p.clone()).collect();
+    assert_eq!(sorted(drawn), sorted(map.iter().map(|v| (v.estimate[0], v.estimate[1])).collect()));
     s.stop().await;
 }

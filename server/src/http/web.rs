@@ -1064,87 +1064,143 @@ async fn submission_page(
     Ok(page)
 }
 
-/// A posterior drawn aligned onto a public ground truth.
+/// What a map is drawn against.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum MapKind {
+    /// Aligned onto the ground truth of a training dataset (it is public).
+    Truth,
+    /// Aligned onto the optimum of a dataset that has no ground truth.
+    Optimum,
+    /// As submitted, coloured by each vertex's share of chi2: the truth of
+    /// this dataset is hidden, and a map aligned onto it (or coloured by its
+    /// per-vertex errors) would reveal it.
+    Residuals,
+}
+
+/// A submission's map of one dataset.
 #[derive(Debug)]
 struct MapView {
     dataset: String,
     svg: String,
     spatial: bool,
+    kind: MapKind,
 }
 
-/// The maps of a submission: drawn over the truth of training datasets only.
-/// Over a hidden truth (or coloured by its per-vertex errors) a map would
-/// reveal the truth, so hidden datasets get none.
+impl MapView {
+    /// The template's switch (askama compares strings more simply than enums).
+    fn kind_key(&self) -> &'static str {
+        match self.kind {
+            MapKind::Truth => "truth",
+            MapKind::Optimum => "optimum",
+            MapKind::Residuals => "residuals",
+        }
+    }
+}
+
+/// The maps of a submission, one per dataset: over the truth where it is
+/// public, over the optimum where there is no truth, and by the map's own
+/// residuals where the truth is hidden.
 async fn map_views(state: &AppState, submission_id: i64, suite_slug: &str) -> Result<Vec<MapView>, WebError> {
     let mut conn = state.pool.acquire().await?;
     let Some(suite) = db::suite_by_slug(&mut conn, suite_slug).await? else { return Ok(Vec::new()) };
-    let public: Vec<db::Dataset> =
-        db::datasets_of_suite(&mut conn, suite.id).await?.into_iter().filter(|d| d.training && d.has_truth).collect();
-    if public.is_empty() {
-        return Ok(Vec::new());
-    }
+    let datasets = db::datasets_of_suite(&mut conn, suite.id).await?;
     let posteriors = db::posteriors(&mut conn, submission_id).await?;
     drop(conn);
     let paths = state.paths.clone();
     // Parsing and aligning are CPU work: off the executor.
     tokio::task::spawn_blocking(move || {
-        use mapbench_evaluator::Named;
-        use mapbench_evaluator::evaluation::aligned_map;
-        let mut out = Vec::new();
-        for d in &public {
-            let Some(p) = posteriors.iter().find(|p| p.dataset_id == d.id) else { continue };
-            let name = format!("{}.g2o", d.slug);
-            let Ok(problem) =
-                crate::files::read_problem(&paths.problem(&d.problem_file), Some(mapbench_evaluator::Format::G2o))
-            else {
-                continue;
-            };
-            let Ok(Some(truth)) = crate::truth::read(&paths, &d.slug, crate::truth::Hidden::Truth) else { continue };
-            let Ok(posterior) = mapbench_evaluator::read_estimate(&name, &p.content, None) else { continue };
-            let Ok(map) = aligned_map(
-                &problem,
-                Named { name: &name, estimate: &posterior },
-                Named { name: "truth", estimate: &truth },
-            ) else {
-                continue;
-            };
-            out.push(MapView { dataset: d.slug.clone(), svg: map_chart(&d.slug, &map), spatial: d.dim == 3 });
-        }
-        out
+        datasets
+            .iter()
+            .filter_map(|d| {
+                let p = posteriors.iter().find(|p| p.dataset_id == d.id)?;
+                map_view(&paths, d, &p.content)
+            })
+            .collect()
     })
     .await
     .map_err(|e| WebError::new(StatusCode::INTERNAL_SERVER_ERROR, format!("rendering ended abnormally: {e}")))
 }
 
-/// The posterior's vertices over the truth's, in three colours by position
-/// error (up to the median, up to the 90th percentile, beyond); x-y (a top view in 3D).
-fn map_chart(slug: &str, map: &[mapbench_evaluator::accuracy::AlignedVertex]) -> String {
-    let mut errors: Vec<f64> = map.iter().map(|v| v.error).collect();
-    errors.sort_by(f64::total_cmp);
-    let at = |q: f64| errors.get(((errors.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(0.0);
-    let (median, p90) = (at(0.5), at(0.9));
-    let truth_xy: Vec<(f64, f64)> = map.iter().map(|v| (v.reference[0], v.reference[1])).collect();
-    let bin = |keep: &dyn Fn(f64) -> bool| -> Vec<(f64, f64)> {
-        map.iter().filter(|v| keep(v.error)).map(|v| (v.estimate[0], v.estimate[1])).collect()
+/// One dataset's map, or none when a file is missing or does not read (the
+/// scores say what went wrong; a map is an extra).
+fn map_view(paths: &crate::config::Paths, d: &db::Dataset, posterior: &[u8]) -> Option<MapView> {
+    use crate::truth::{Hidden, read};
+    use mapbench_evaluator::Named;
+    use mapbench_evaluator::evaluation::{aligned_map, residual_map};
+    let name = format!("{}.g2o", d.slug);
+    let problem =
+        crate::files::read_problem(&paths.problem(&d.problem_file), Some(mapbench_evaluator::Format::G2o)).ok()?;
+    let estimate = mapbench_evaluator::read_estimate(&name, posterior, None).ok()?;
+    let posterior = Named { name: &name, estimate: &estimate };
+    let (kind, svg) = if d.training && d.has_truth {
+        let truth = read(paths, &d.slug, Hidden::Truth).ok()??;
+        let map = aligned_map(&problem, posterior, Named { name: "truth", estimate: &truth }).ok()?;
+        (MapKind::Truth, aligned_chart(&d.slug, &map, "ground truth"))
+    } else if !d.has_truth {
+        let optimum = read(paths, &d.slug, Hidden::Optimum).ok()??;
+        let map = aligned_map(&problem, posterior, Named { name: "optimum", estimate: &optimum }).ok()?;
+        (MapKind::Optimum, aligned_chart(&d.slug, &map, "optimum"))
+    } else {
+        (MapKind::Residuals, residual_chart(&d.slug, &residual_map(&problem, posterior).ok()?))
     };
-    let all: Vec<(f64, f64)> =
-        truth_xy.iter().copied().chain(map.iter().map(|v| (v.estimate[0], v.estimate[1]))).collect();
+    Some(MapView { dataset: d.slug.clone(), svg, spatial: d.dim == 3, kind })
+}
+
+/// The median and the 90th percentile of `values` (nearest rank): the edges
+/// of a map's three colours.
+fn colour_bins(mut values: Vec<f64>) -> (f64, f64) {
+    values.sort_by(f64::total_cmp);
+    let at = |q: f64| values.get(((values.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(0.0);
+    (at(0.5), at(0.9))
+}
+
+/// Three series of (x, y) by `value`: up to the median, up to the 90th percentile, beyond.
+fn binned_series(points: &[((f64, f64), f64)], what: &str, unit: &str) -> [Series; 3] {
+    let (median, p90) = colour_bins(points.iter().map(|(_, v)| *v).collect());
+    let bin = |keep: &dyn Fn(f64) -> bool| -> Vec<(f64, f64)> {
+        points.iter().filter(|(_, v)| keep(*v)).map(|(xy, _)| *xy).collect()
+    };
+    [
+        Series::points(format!("{what} <= {}{unit} (median)", fmt_num(median)), bin(&|e| e <= median)).with_key("near"),
+        Series::points(format!("{what} <= {}{unit} (90th pct)", fmt_num(p90)), bin(&|e| e > median && e <= p90))
+            .with_key("mid"),
+        Series::points(format!("{what} > {}{unit}", fmt_num(p90)), bin(&|e| e > p90)).with_key("far"),
+    ]
+}
+
+/// The posterior's vertices over the reference's (hollow), in three colours
+/// by position error; x-y (a top view in 3D).
+fn aligned_chart(slug: &str, map: &[mapbench_evaluator::accuracy::AlignedVertex], reference: &str) -> String {
+    let reference_xy: Vec<(f64, f64)> = map.iter().map(|v| (v.reference[0], v.reference[1])).collect();
+    let estimate: Vec<((f64, f64), f64)> = map.iter().map(|v| ((v.estimate[0], v.estimate[1]), v.error)).collect();
+    let all: Vec<(f64, f64)> = reference_xy.iter().copied().chain(estimate.iter().map(|(xy, _)| *xy)).collect();
     let ((x0, x1), (y0, y1)) = map_ranges(&all);
-    Chart::new(
-        format!("{slug}: the posterior aligned onto the ground truth"),
+    let mut chart = Chart::new(
+        format!("{slug}: the posterior aligned onto the {reference}"),
         Axis::linear("x (m)").with_range(x0, x1),
         Axis::linear("y (m)").with_range(y0, y1),
     )
-    .with_series(Series::points("ground truth", truth_xy).with_key("truth").secondary(true))
-    .with_series(
-        Series::points(format!("error <= {} m (median)", fmt_num(median)), bin(&|e| e <= median)).with_key("near"),
-    )
-    .with_series(
-        Series::points(format!("error <= {} m (90th pct)", fmt_num(p90)), bin(&|e| e > median && e <= p90))
-            .with_key("mid"),
-    )
-    .with_series(Series::points(format!("error > {} m", fmt_num(p90)), bin(&|e| e > p90)).with_key("far"))
-    .render()
+    .with_series(Series::points(reference, reference_xy).with_key("reference").secondary(true));
+    for series in binned_series(&estimate, "error", " m") {
+        chart = chart.with_series(series);
+    }
+    chart.render()
+}
+
+/// The posterior as submitted, in three colours by each vertex's share of chi2; x-y (a top view in 3D).
+fn residual_chart(slug: &str, map: &[mapbench_evaluator::evaluation::ResidualVertex]) -> String {
+    let points: Vec<((f64, f64), f64)> = map.iter().map(|v| ((v.position[0], v.position[1]), v.chi2)).collect();
+    let all: Vec<(f64, f64)> = points.iter().map(|(xy, _)| *xy).collect();
+    let ((x0, x1), (y0, y1)) = map_ranges(&all);
+    let mut chart = Chart::new(
+        format!("{slug}: the posterior by its share of chi2"),
+        Axis::linear("x (m)").with_range(x0, x1),
+        Axis::linear("y (m)").with_range(y0, y1),
+    );
+    for series in binned_series(&points, "chi2 share", "") {
+        chart = chart.with_series(series);
+    }
+    chart.render()
 }
 
 // ---- overfitting ----
