@@ -274,7 +274,7 @@ async fn leaderboard(
 ) -> Result<Response, HttpError> {
     let suite = find_suite(&state, &slug).await?;
     let metric = pick_metric(q.metric.as_deref())?;
-    let super::Boards { mut boards, robustness, listings } =
+    let super::Boards { mut boards, robustness, listings, .. } =
         super::load_boards(&state.pool, &suite, vec![metric], viewer.id()).await?;
     let board = boards.pop().ok_or_else(|| HttpError::internal("no leaderboard was ranked"))?;
     match q.format.as_deref() {

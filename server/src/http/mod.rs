@@ -3,7 +3,6 @@
 //! `submission::accept`, and never run a solver.
 
 pub mod api;
-pub mod owners;
 pub mod session;
 pub mod web;
 
@@ -218,6 +217,8 @@ pub struct Boards {
     /// Robustness suites: the fraction solved per noise level, and its area.
     pub robustness: Option<leaderboard::Robustness>,
     pub listings: HashMap<i64, Listing>,
+    /// The suite's datasets, in column order.
+    pub datasets: Vec<db::Dataset>,
 }
 
 /// Loads a suite's scores once, as `viewer` may see them, and ranks them by
@@ -237,7 +238,7 @@ pub async fn load_boards(
             let noise: Vec<(i64, Option<f64>)> = datasets.iter().map(|d| (d.id, d.noise_level)).collect();
             leaderboard::robustness(&noise, &entries)
         });
-        Boards { boards, robustness, listings }
+        Boards { boards, robustness, listings, datasets }
     })
     .await
     .map_err(|e| sqlx::Error::Protocol(format!("ranking ended abnormally: {e}")))

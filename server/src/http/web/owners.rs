@@ -19,9 +19,9 @@ use axum::{Form, Router};
 use serde::Deserialize;
 use serde_json::Value;
 
-use super::session::{self, Viewer};
-use super::web::{Nav, WebError, fmt_time};
-use super::{AppState, HttpError, api, clip};
+use super::{Nav, WebError, fmt_time};
+use crate::http::session::{self, Viewer};
+use crate::http::{AppState, HttpError, api, clip};
 
 type Shared = State<Arc<AppState>>;
 
@@ -123,7 +123,7 @@ async fn set_publication(
     same_origin(headers)?;
     let id = api::submission_id(id)?;
     viewer.check_csrf(form.csrf.as_deref())?;
-    super::set_publication(state, viewer, id, publish).await?;
+    crate::http::set_publication(state, viewer, id, publish).await?;
     Ok(Redirect::to(&format!("/submissions/{id}")).into_response())
 }
 
@@ -190,46 +190,97 @@ fn shown(v: &Value) -> Option<String> {
 async fn method_page(State(state): Shared, viewer: Viewer, Path(id): Path<String>) -> Result<MethodPage, WebError> {
     let id: i64 = id.parse().map_err(|_| WebError::not_found(format!("there is no method '{}'", clip(&id))))?;
     let v = api::method_json(&state, &viewer, id).await?;
-    let text = |key: &str| v.get(key).and_then(Value::as_str).map(str::to_owned);
-    let url = |key: &str| text(key).filter(|u| u.starts_with("https://") || u.starts_with("http://"));
-    let yours = viewer.account.as_ref().is_some_and(|a| Some(a.name.as_str()) == v["owner"].as_str());
-    let submissions = v["submissions"]
-        .as_array()
-        .map(Vec::as_slice)
-        .unwrap_or_default()
-        .iter()
-        .map(|s| MethodSubmission {
-            id: s["id"].as_i64().unwrap_or_default(),
-            suite: s["suite"].as_str().unwrap_or_default().to_owned(),
-            status: s["status"].as_str().unwrap_or_default().to_owned(),
-            created_at: s["created_at"].as_i64().map(fmt_time).unwrap_or_default(),
-            anonymous: s["anonymous"].as_bool().unwrap_or(false),
-            visibility: match (s["public"].as_bool(), s["published"].as_bool()) {
-                (Some(true), _) => "public",
-                (_, Some(true)) => "published, shown once scored",
-                _ => "private",
-            },
-        })
-        .collect();
-    Ok(MethodPage {
-        nav: Nav::from(&viewer),
-        id,
-        name: text("name").unwrap_or_default(),
-        owner: text("owner").unwrap_or_default(),
-        description: text("description").unwrap_or_default(),
-        paper_url: url("paper_url"),
-        code_url: url("code_url"),
-        bibtex: text("bibtex"),
-        hardware: shown(&v["hardware"]),
-        parameters: shown(&v["parameters"]),
-        submissions,
-        yours,
-    })
+    Ok(MethodPage::from_json(Nav::from(&viewer), id, &v))
+}
+
+impl MethodPage {
+    /// The page of the API's JSON of a method, for the viewer in `nav`.
+    fn from_json(nav: Nav, id: i64, v: &Value) -> Self {
+        let text = |key: &str| v.get(key).and_then(Value::as_str).map(str::to_owned);
+        let url = |key: &str| text(key).filter(|u| u.starts_with("https://") || u.starts_with("http://"));
+        // Account names are unique: the viewer owns the method when the names match.
+        let yours = nav.account.is_some() && nav.account.as_deref() == v["owner"].as_str();
+        let submissions = v["submissions"]
+            .as_array()
+            .map(Vec::as_slice)
+            .unwrap_or_default()
+            .iter()
+            .map(|s| MethodSubmission {
+                id: s["id"].as_i64().unwrap_or_default(),
+                suite: s["suite"].as_str().unwrap_or_default().to_owned(),
+                status: s["status"].as_str().unwrap_or_default().to_owned(),
+                created_at: s["created_at"].as_i64().map(fmt_time).unwrap_or_default(),
+                anonymous: s["anonymous"].as_bool().unwrap_or(false),
+                visibility: match (s["public"].as_bool(), s["published"].as_bool()) {
+                    (Some(true), _) => "public",
+                    (_, Some(true)) => "published, shown once scored",
+                    _ => "private",
+                },
+            })
+            .collect();
+        MethodPage {
+            nav,
+            id,
+            name: text("name").unwrap_or_default(),
+            owner: text("owner").unwrap_or_default(),
+            description: text("description").unwrap_or_default(),
+            paper_url: url("paper_url"),
+            code_url: url("code_url"),
+            bibtex: text("bibtex"),
+            hardware: shown(&v["hardware"]),
+            parameters: shown(&v["parameters"]),
+            submissions,
+            yours,
+        }
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use askama::Template;
+
+    fn method_json(submissions: Value) -> Value {
+        serde_json::json!({
+            "id": 3, "name": "Ada's <solver>", "owner": "ada", "created_at": 0,
+            "description": "Gauss-Newton with <care>.", "paper_url": "https://example.org/paper",
+            "code_url": "javascript:alert(1)", "bibtex": "@misc{ada,\n  title = {<Ada>}\n}",
+            "hardware": {"cpu": "Test CPU", "cores": 8}, "parameters": "iterations = 20",
+            "submissions": submissions,
+        })
+    }
+
+    #[test]
+    fn method_page_snapshot_for_anybody_and_for_its_owner() {
+        let public = serde_json::json!([
+            {"id": 9, "suite": "tiny-2d", "status": "done", "anonymous": false, "published": true, "public": true,
+             "created_at": 1_700_000_000_000_i64},
+        ]);
+        let page = MethodPage::from_json(Nav::default(), 3, &method_json(public));
+        insta::assert_snapshot!("method_page_public", page.render().unwrap());
+        let mine = serde_json::json!([
+            {"id": 11, "suite": "tiny-2d", "status": "queued", "anonymous": true, "published": true, "public": false,
+             "created_at": 1_700_000_100_000_i64},
+            {"id": 10, "suite": "tiny-2d", "status": "done", "anonymous": false, "published": false, "public": false,
+             "created_at": 1_700_000_050_000_i64},
+            {"id": 9, "suite": "tiny-2d", "status": "done", "anonymous": false, "published": true, "public": true,
+             "created_at": 1_700_000_000_000_i64},
+        ]);
+        let nav = Nav { account: Some("ada".into()), csrf: "c".repeat(64) };
+        let page = MethodPage::from_json(nav, 3, &method_json(mine));
+        assert!(page.yours);
+        insta::assert_snapshot!("method_page_of_its_owner", page.render().unwrap());
+    }
+
+    #[test]
+    fn signin_page_snapshot() {
+        let page = SigninPage {
+            nav: Nav::default(),
+            next: "/suites/tiny-2d".into(),
+            error: Some("That API token is not valid.".into()),
+        };
+        insta::assert_snapshot!(page.render().unwrap());
+    }
 
     #[test]
     fn sign_in_returns_only_to_this_site() {

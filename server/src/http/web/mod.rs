@@ -7,6 +7,10 @@
 //! which escapes every text it writes itself (see that module): a field
 //! rendered with `|safe` holds such an SVG and nothing else.
 
+mod owners;
+#[cfg(test)]
+mod snapshots;
+
 use std::sync::Arc;
 
 use askama::Template;
@@ -40,7 +44,7 @@ pub fn routes() -> Router<Arc<AppState>> {
         .route("/submissions/{id}", get(submission_page))
         .route("/metrics", get(metrics_page))
         .route("/overfitting", get(overfitting_page))
-        .merge(super::owners::routes())
+        .merge(owners::routes())
         .fallback(not_found)
 }
 
@@ -442,65 +446,67 @@ async fn suite_page(
     let Query(q) = query.map_err(|e| WebError::new(StatusCode::BAD_REQUEST, e.body_text()))?;
     let suite = api::find_suite(&state, &slug).await?;
     let metric = pick_metric(q.metric.as_deref())?;
-    let companion = companion_metric(metric.key);
     let mut metrics = vec![metric];
-    metrics.extend(companion.map(|(other, _)| other));
-    let super::Boards { boards, robustness, listings } =
-        super::load_boards(&state.pool, &suite, metrics, viewer.id()).await?;
-    let mut boards = boards.into_iter();
-    let board = boards.next().ok_or_else(|| WebError::new(StatusCode::INTERNAL_SERVER_ERROR, "no leaderboard"))?;
-    let mut rows = row_views(&board);
-    if let (Some((_, show)), Some(other_board)) = (companion, boards.next()) {
-        // The same rows ranked by the other time: only its values are used.
-        for (row, r) in rows.iter_mut().zip(&board.rows) {
-            let Some(o) = other_board
-                .rows
-                .iter()
-                .find(|o| o.submission_id == r.submission_id && o.ground_truth == r.ground_truth)
-            else {
-                continue;
-            };
-            for (cell, (slug, _)) in row.cells.iter_mut().zip(&r.values) {
-                cell.other = o.values.iter().find(|(s, _)| s == slug).and_then(|(_, c)| c.value).map(show);
+    metrics.extend(companion_metric(metric.key).map(|(other, _)| other));
+    let boards = super::load_boards(&state.pool, &suite, metrics, viewer.id()).await?;
+    LeaderboardPage::new(Nav::from(&viewer), suite, metric, boards)
+}
+
+impl LeaderboardPage {
+    /// The page of a suite's boards, ranked by `metric` (first) and by its
+    /// companion time metric (second, when it has one).
+    fn new(nav: Nav, suite: db::Suite, metric: &'static Metric, boards: super::Boards) -> Result<Self, WebError> {
+        let super::Boards { boards, robustness, listings, datasets } = boards;
+        let mut boards = boards.into_iter();
+        let board = boards.next().ok_or_else(|| WebError::new(StatusCode::INTERNAL_SERVER_ERROR, "no leaderboard"))?;
+        let mut rows = row_views(&board);
+        if let (Some((_, show)), Some(other_board)) = (companion_metric(metric.key), boards.next()) {
+            // The same rows ranked by the other time: only its values are used.
+            for (row, r) in rows.iter_mut().zip(&board.rows) {
+                let Some(o) = other_board
+                    .rows
+                    .iter()
+                    .find(|o| o.submission_id == r.submission_id && o.ground_truth == r.ground_truth)
+                else {
+                    continue;
+                };
+                for (cell, (slug, _)) in row.cells.iter_mut().zip(&r.values) {
+                    cell.other = o.values.iter().find(|(s, _)| s == slug).and_then(|(_, c)| c.value).map(show);
+                }
             }
         }
-    }
-    add_listings(&mut rows, &listings);
-    let datasets = {
-        let mut conn = state.pool.acquire().await?;
-        db::datasets_of_suite(&mut conn, suite.id).await?
-    };
-    let columns = board
-        .columns
-        .iter()
-        .map(|slug| {
-            let d = datasets.iter().find(|d| &d.slug == slug);
-            ColumnView {
-                slug: slug.clone(),
-                degree: d.map(|d| format!("deg {:.2}", d.avg_degree)),
-                noise: d.and_then(|d| d.noise_level).map(|n| format!("σ {}", fmt_num(n))),
-            }
-        })
-        .collect();
-    let robustness = robustness.map(|r| robustness_view(&r));
-    Ok(LeaderboardPage {
-        nav: Nav::from(&viewer),
-        json_url: format!("/api/v1/suites/{}/leaderboard?metric={}", suite.slug, metric.key),
-        csv_url: format!("/api/v1/suites/{}/leaderboard?metric={}&format=csv", suite.slug, metric.key),
-        slug: suite.slug,
-        name: suite.name,
-        description: suite.description,
-        metric,
-        solved_epsilon: fmt_num(suite.solved_epsilon),
-        metrics: METRICS
+        add_listings(&mut rows, &listings);
+        let columns = board
+            .columns
             .iter()
-            .map(|m| MetricOption { key: m.key, label: m.label, selected: m.key == metric.key })
-            .collect(),
-        columns,
-        ranked_rows: rows.iter().filter(|r| !r.ground_truth).count(),
-        rows,
-        robustness,
-    })
+            .map(|slug| {
+                let d = datasets.iter().find(|d| &d.slug == slug);
+                ColumnView {
+                    slug: slug.clone(),
+                    degree: d.map(|d| format!("deg {:.2}", d.avg_degree)),
+                    noise: d.and_then(|d| d.noise_level).map(|n| format!("σ {}", fmt_num(n))),
+                }
+            })
+            .collect();
+        Ok(LeaderboardPage {
+            nav,
+            json_url: format!("/api/v1/suites/{}/leaderboard?metric={}", suite.slug, metric.key),
+            csv_url: format!("/api/v1/suites/{}/leaderboard?metric={}&format=csv", suite.slug, metric.key),
+            slug: suite.slug,
+            name: suite.name,
+            description: suite.description,
+            metric,
+            solved_epsilon: fmt_num(suite.solved_epsilon),
+            metrics: METRICS
+                .iter()
+                .map(|m| MetricOption { key: m.key, label: m.label, selected: m.key == metric.key })
+                .collect(),
+            columns,
+            ranked_rows: rows.iter().filter(|r| !r.ground_truth).count(),
+            rows,
+            robustness: robustness.map(|r| robustness_view(&r)),
+        })
+    }
 }
 
 // ---- dataset ----
@@ -524,20 +530,26 @@ struct DatasetPage {
 
 async fn dataset_page(State(state): Shared, viewer: Viewer, Path(slug): Path<String>) -> Result<DatasetPage, WebError> {
     let (d, s) = api::find_dataset(&state, &slug).await?;
-    let d = DatasetView::new(&d, &s.slug);
-    Ok(DatasetPage {
-        nav: Nav::from(&viewer),
-        suite_name: s.name,
-        avg_degree: fmt_num(d.avg_degree),
-        chi2_initial: fmt_num(d.chi2_initial),
-        chi2_truth: fmt_opt(d.chi2_truth),
-        chi2_optimum: fmt_opt(d.chi2_optimum),
-        overfit_ratio: overfit_ratio(d.chi2_optimum, d.chi2_truth).map(fmt_num),
-        overfit_predicted: predicted_ratio(d.avg_degree).map(fmt_num),
-        noise_level: d.noise_level.map(fmt_num),
-        bytes: fmt_bytes(d.problem_bytes),
-        d,
-    })
+    Ok(DatasetPage::new(Nav::from(&viewer), &d, &s))
+}
+
+impl DatasetPage {
+    fn new(nav: Nav, d: &db::Dataset, s: &db::Suite) -> Self {
+        let d = DatasetView::new(d, &s.slug);
+        DatasetPage {
+            nav,
+            suite_name: s.name.clone(),
+            avg_degree: fmt_num(d.avg_degree),
+            chi2_initial: fmt_num(d.chi2_initial),
+            chi2_truth: fmt_opt(d.chi2_truth),
+            chi2_optimum: fmt_opt(d.chi2_optimum),
+            overfit_ratio: overfit_ratio(d.chi2_optimum, d.chi2_truth).map(fmt_num),
+            overfit_predicted: predicted_ratio(d.avg_degree).map(fmt_num),
+            noise_level: d.noise_level.map(fmt_num),
+            bytes: fmt_bytes(d.problem_bytes),
+            d,
+        }
+    }
 }
 
 // ---- submit form ----
@@ -610,17 +622,22 @@ async fn submit_form_page(
     values: FormValues,
     error: Option<String>,
 ) -> Result<SubmitPage, WebError> {
-    let suites = api::suite_views(state)
-        .await?
-        .into_iter()
-        .map(|s| SuiteChoice {
-            selected: s.slug == values.suite,
-            files: s.datasets.iter().map(|d| format!("{}.g2o", d.slug)).collect(),
-            slug: s.slug,
-            name: s.name,
-        })
-        .collect();
-    Ok(SubmitPage { nav, suites, values, error })
+    Ok(SubmitPage::new(nav, api::suite_views(state).await?, values, error))
+}
+
+impl SubmitPage {
+    fn new(nav: Nav, suites: Vec<api::SuiteView>, values: FormValues, error: Option<String>) -> Self {
+        let suites = suites
+            .into_iter()
+            .map(|s| SuiteChoice {
+                selected: s.slug == values.suite,
+                files: s.datasets.iter().map(|d| format!("{}.g2o", d.slug)).collect(),
+                slug: s.slug,
+                name: s.name,
+            })
+            .collect();
+        SubmitPage { nav, suites, values, error }
+    }
 }
 
 async fn submit_page(
@@ -1278,31 +1295,32 @@ fn overfitting_plot(points: &[(&db::Dataset, f64)], suites: &[db::Suite]) -> Str
 async fn overfitting_page(State(state): Shared, viewer: Viewer) -> Result<OverfittingPage, WebError> {
     let suites = db::suites(&state.pool).await?;
     let datasets = db::all_datasets(&state.pool).await?;
-    let points: Vec<(&db::Dataset, f64)> = datasets
-        .iter()
-        .filter_map(|d| overfit_ratio(d.chi2_optimum, d.chi2_truth).map(|r| (d, r)))
-        .filter(|(d, _)| d.avg_degree.is_finite())
-        .collect();
-    let suite_of = |id: i64| suites.iter().find(|s| s.id == id);
-    let rows = points
-        .iter()
-        .map(|(d, r)| OverfitRow {
-            suite: suite_of(d.suite_id).map(|s| s.name.clone()).unwrap_or_default(),
-            suite_slug: suite_of(d.suite_id).map(|s| s.slug.clone()).unwrap_or_default(),
-            slug: d.slug.clone(),
-            degree: fmt_num(d.avg_degree),
-            chi2_truth: fmt_opt(d.chi2_truth),
-            chi2_optimum: fmt_opt(d.chi2_optimum),
-            ratio: fmt_num(*r),
-            predicted: fmt_opt(predicted_ratio(d.avg_degree)),
-        })
-        .collect();
-    Ok(OverfittingPage {
-        nav: Nav::from(&viewer),
-        plot: overfitting_plot(&points, &suites),
-        rows,
-        left_out: datasets.len() - points.len(),
-    })
+    Ok(OverfittingPage::new(Nav::from(&viewer), &suites, &datasets))
+}
+
+impl OverfittingPage {
+    fn new(nav: Nav, suites: &[db::Suite], datasets: &[db::Dataset]) -> Self {
+        let points: Vec<(&db::Dataset, f64)> = datasets
+            .iter()
+            .filter_map(|d| overfit_ratio(d.chi2_optimum, d.chi2_truth).map(|r| (d, r)))
+            .filter(|(d, _)| d.avg_degree.is_finite())
+            .collect();
+        let suite_of = |id: i64| suites.iter().find(|s| s.id == id);
+        let rows = points
+            .iter()
+            .map(|(d, r)| OverfitRow {
+                suite: suite_of(d.suite_id).map(|s| s.name.clone()).unwrap_or_default(),
+                suite_slug: suite_of(d.suite_id).map(|s| s.slug.clone()).unwrap_or_default(),
+                slug: d.slug.clone(),
+                degree: fmt_num(d.avg_degree),
+                chi2_truth: fmt_opt(d.chi2_truth),
+                chi2_optimum: fmt_opt(d.chi2_optimum),
+                ratio: fmt_num(*r),
+                predicted: fmt_opt(predicted_ratio(d.avg_degree)),
+            })
+            .collect();
+        OverfittingPage { nav, plot: overfitting_plot(&points, suites), rows, left_out: datasets.len() - points.len() }
+    }
 }
 
 // ---- metrics ----

@@ -1,0 +1,317 @@
+//! A snapshot of every page: each template rendered from fixed views (the
+//! same builders the handlers use), compared with the stored HTML in
+//! `snapshots/`. A change to a page shows up as a diff to review; accept it
+//! with `cargo insta review` (or `INSTA_UPDATE=always cargo test`).
+//!
+//! The views are fixed numbers, not a solver's output: a solver's last bits
+//! depend on the CPU's SIMD, and a snapshot must not. The handlers' numbers
+//! are checked against the stored evaluations in tests/pages.rs and
+//! tests/plots.rs.
+
+use std::collections::HashMap;
+
+use askama::Template;
+use serde_json::json;
+
+use super::*;
+use crate::http::{Boards, Listing};
+use crate::leaderboard::{Column, Entry, Score};
+
+fn signed_in() -> Nav {
+    Nav { account: Some("ada".into()), csrf: "c".repeat(64) }
+}
+
+fn suite(kind: &str) -> db::Suite {
+    db::Suite {
+        id: 1,
+        slug: "tiny-2d".into(),
+        name: "Tiny <2D>".into(),
+        description: "Two small Manhattan worlds.".into(),
+        kind: kind.into(),
+        solved_epsilon: 0.01,
+        created_at: 0,
+    }
+}
+
+fn dataset(id: i64, slug: &str, training: bool, noise_level: Option<f64>) -> db::Dataset {
+    db::Dataset {
+        id,
+        suite_id: 1,
+        slug: slug.into(),
+        position: id,
+        description: format!("{slug}: a test world"),
+        training,
+        source_format: "g2o".into(),
+        problem_file: format!("{slug}.g2o"),
+        problem_sha256: "ab".repeat(32),
+        problem_bytes: 4096 + id,
+        has_truth: true,
+        noise_level,
+        dim: 2,
+        poses: 60,
+        landmarks: 0,
+        edges: 90,
+        avg_degree: 3.0,
+        chi2_initial: 5000.0,
+        chi2_truth: Some(180.5),
+        chi2_optimum: Some(120.25),
+        ready_at: Some(1),
+        prepare_error: None,
+        created_at: 0,
+    }
+}
+
+fn datasets() -> Vec<db::Dataset> {
+    vec![dataset(1, "tiny-a", true, None), dataset(2, "tiny-b", false, None)]
+}
+
+fn score(chi2: f64, mse: f64, seconds: f64, solved: bool) -> Score {
+    let scores = json!({"chi2": chi2, "mse_xy": mse, "mse_theta": mse / 10.0, "chi2_ratio": chi2 / 180.5});
+    let Value::Object(scores) = scores else { unreachable!("an object") };
+    Score { scores, solved: Some(solved), seconds: Some(seconds), reference_seconds: Some(0.5) }
+}
+
+fn entry(id: i64, method: &str, baseline: bool, values: [(f64, f64, f64, bool); 2]) -> Entry {
+    let scores = values.iter().enumerate().map(|(k, &(c, m, t, s))| (k as i64 + 1, score(c, m, t, s))).collect();
+    Entry { submission_id: id, method: method.into(), baseline, scores }
+}
+
+fn entries() -> Vec<Entry> {
+    vec![
+        entry(1, "Gauss-Newton (reference)", true, [(120.25, 0.01, 0.5, true), (130.0, 0.02, 0.75, true)]),
+        entry(2, "Initial estimate", true, [(5000.0, 3.5, 0.0, false), (6000.0, 4.5, 0.0, false)]),
+        entry(9, "Ada's <solver>", false, [(120.25, 0.01, 0.25, true), (140.0, 0.03, 0.5, true)]),
+        entry(10, "Blind", false, [(121.0, 0.02, 1.0, true), (131.0, 0.02, 1.5, true)]),
+    ]
+}
+
+fn listings() -> HashMap<i64, Listing> {
+    let listing = |method_id, baseline, anonymous, public, hardware: Option<&str>| Listing {
+        method_id,
+        baseline,
+        anonymous,
+        public,
+        hardware: hardware.map(str::to_owned),
+        reference_seconds: Some(0.5),
+    };
+    HashMap::from([
+        (1, listing(None, true, false, true, None)),
+        (2, listing(None, true, false, true, None)),
+        (9, listing(Some(3), false, false, false, Some(r#"{"cpu": "Test CPU @ 3.0GHz", "cores": 8}"#))),
+        (10, listing(None, false, true, true, Some(r#""a laptop""#))),
+    ])
+}
+
+fn boards(suite: &db::Suite, datasets: Vec<db::Dataset>, metrics: &[&'static Metric]) -> Boards {
+    let columns: Vec<Column> = datasets
+        .iter()
+        .map(|d| Column {
+            dataset_id: d.id,
+            slug: d.slug.clone(),
+            chi2_truth: d.chi2_truth,
+            chi2_optimum: d.chi2_optimum,
+        })
+        .collect();
+    let entries = entries();
+    let robustness = (suite.kind == "robustness").then(|| {
+        let noise: Vec<(i64, Option<f64>)> = datasets.iter().map(|d| (d.id, d.noise_level)).collect();
+        leaderboard::robustness(&noise, &entries)
+    });
+    Boards {
+        boards: metrics.iter().map(|m| leaderboard::rank(m, &columns, &entries)).collect(),
+        robustness,
+        listings: listings(),
+        datasets,
+    }
+}
+
+fn metric(key: &str) -> &'static Metric {
+    leaderboard::metric(key).unwrap_or_else(|| panic!("a metric {key}"))
+}
+
+fn render(page: &impl Template) -> String {
+    page.render().unwrap_or_else(|e| panic!("the page does not render: {e}"))
+}
+
+#[test]
+fn index_page() {
+    let page = IndexPage { nav: Nav::default(), suites: vec![api::SuiteView::new(&suite("standard"), &datasets())] };
+    insta::assert_snapshot!(render(&page));
+}
+
+#[test]
+fn leaderboard_page_signed_in_with_a_private_and_an_anonymous_row() {
+    let s = suite("standard");
+    let boards = boards(&s, datasets(), &[metric("chi2")]);
+    insta::assert_snapshot!(render(&LeaderboardPage::new(signed_in(), s, metric("chi2"), boards).unwrap()));
+}
+
+#[test]
+fn leaderboard_page_by_seconds_shows_normalised_time_beside() {
+    let s = suite("standard");
+    let boards = boards(&s, datasets(), &[metric("seconds"), metric("normalized_seconds")]);
+    insta::assert_snapshot!(render(&LeaderboardPage::new(Nav::default(), s, metric("seconds"), boards).unwrap()));
+}
+
+#[test]
+fn robustness_suite_page() {
+    let s = suite("robustness");
+    let noisy = vec![dataset(1, "tiny-a", false, Some(0.08)), dataset(2, "tiny-b", false, Some(0.16))];
+    let boards = boards(&s, noisy, &[metric("chi2")]);
+    insta::assert_snapshot!(render(&LeaderboardPage::new(Nav::default(), s, metric("chi2"), boards).unwrap()));
+}
+
+#[test]
+fn dataset_page() {
+    insta::assert_snapshot!(render(&DatasetPage::new(
+        Nav::default(),
+        &dataset(1, "tiny-a", true, None),
+        &suite("standard")
+    )));
+}
+
+#[test]
+fn submit_page_after_a_refusal() {
+    let values = FormValues {
+        suite: "tiny-2d".into(),
+        method: "My <b>method</b>".into(),
+        description: "line one\nline two".into(),
+        bibtex: "@misc{m, title = {M}}".into(),
+        reference_seconds: "1.25".into(),
+        publish: true,
+        ..FormValues::default()
+    };
+    let suites = vec![api::SuiteView::new(&suite("standard"), &datasets())];
+    let error = Some("the archive has no posterior for dataset(s) tiny-b of suite 'tiny-2d'".to_owned());
+    insta::assert_snapshot!(render(&SubmitPage::new(signed_in(), suites, values, error)));
+}
+
+/// The API's JSON of a scored submission with a trace and per-step timing on tiny-a.
+fn submission_json(public: bool) -> Value {
+    let trace: Vec<_> = [(0.0, 5000.0, 3.5), (0.1, 400.0, 0.2), (0.2, 120.25, 0.01)]
+        .iter()
+        .enumerate()
+        .map(|(k, &(t, c, m))| json!({"seq": k, "seconds": t, "chi2": c, "mse_xy": m, "mse_theta": m / 10.0}))
+        .collect();
+    let a = json!({
+        "dataset": "tiny-a", "solved": true, "seconds": 0.25, "chi2": 120.25, "chi2_truth": 180.5,
+        "chi2_ratio": 0.666205, "chi2_optimum": 120.25, "chi2_ratio_optimum": 1.0, "mse_xy": 0.01,
+        "mse_theta": 0.001, "rmse_xy": 0.1, "rmse_theta": 0.0316228, "mse_xy_optimum": 0.0,
+        "mse_theta_optimum": 0.0, "trace": trace,
+        "steps": {"steps": 4, "total_seconds": 0.1, "mean_seconds": 0.025, "max_seconds": 0.04,
+                  "p99_seconds": 0.04, "seconds": [0.01, 0.02, 0.03, 0.04]},
+    });
+    let b = json!({
+        "dataset": "tiny-b", "solved": true, "seconds": 0.5, "chi2": 140.0, "chi2_truth": 180.5,
+        "chi2_ratio": 0.775623, "chi2_optimum": 130.0, "chi2_ratio_optimum": 1.07692, "mse_xy": 0.03,
+        "mse_theta": 0.003, "rmse_xy": 0.173205, "rmse_theta": 0.0547723, "mse_xy_optimum": 0.001,
+        "mse_theta_optimum": 0.0001, "trace": [], "steps": null,
+    });
+    let mut v = json!({
+        "id": 9, "suite": "tiny-2d", "method": "Ada's <solver>", "baseline": false,
+        "method_id": 3, "owner": "ada", "anonymous": false, "published": public, "published_at": null,
+        "public": public, "yours": true,
+        "description": "Gauss-Newton with <care>.", "paper_url": "https://example.org/paper", "code_url": null,
+        "bibtex": "@misc{ada, title = {Ada}}", "parameters": "iterations = 20",
+        "reference_seconds": 0.5, "status": "done", "error": null,
+        "created_at": 1_700_000_000_000_i64, "finished_at": 1_700_000_001_500_i64,
+    });
+    v["hardware"] = json!({"cpu": "Test CPU @ 3.0GHz", "cores": 8, "os": "linux"});
+    v["results"] = json!([a, b]);
+    v
+}
+
+fn maps() -> Vec<MapView> {
+    use mapbench_evaluator::accuracy::AlignedVertex;
+    use mapbench_evaluator::evaluation::ResidualVertex;
+    let aligned: Vec<AlignedVertex> = (0..4)
+        .map(|k| {
+            let x = f64::from(k);
+            AlignedVertex {
+                id: k as u64,
+                pose: true,
+                estimate: [x + 0.1, 0.5 * x, 0.0],
+                reference: [x, 0.5 * x, 0.0],
+                error: 0.1 * x,
+            }
+        })
+        .collect();
+    let residuals: Vec<ResidualVertex> = (0..4)
+        .map(|k| ResidualVertex {
+            id: k as u64,
+            pose: true,
+            position: [f64::from(k), 1.0, 0.0],
+            chi2: f64::from(k * k),
+        })
+        .collect();
+    vec![
+        MapView {
+            dataset: "tiny-a".into(),
+            svg: aligned_chart("tiny-a", &aligned, "ground truth"),
+            spatial: false,
+            kind: MapKind::Truth,
+        },
+        MapView {
+            dataset: "tiny-b".into(),
+            svg: residual_chart("tiny-b", &residuals),
+            spatial: false,
+            kind: MapKind::Residuals,
+        },
+        MapView {
+            dataset: "bare-a".into(),
+            svg: aligned_chart("bare-a", &aligned, "optimum"),
+            spatial: true,
+            kind: MapKind::Optimum,
+        },
+    ]
+}
+
+#[test]
+fn submission_page_of_its_owner_private_with_plots_and_maps() {
+    let mut page = SubmissionPage::from_json(&submission_json(false), None);
+    page.nav = signed_in();
+    page.maps = maps();
+    insta::assert_snapshot!(render(&page));
+}
+
+#[test]
+fn submission_page_of_a_baseline_while_pending() {
+    let v = json!({
+        "id": 1, "suite": "tiny-2d", "method": "Gauss-Newton (reference)", "baseline": true, "public": true,
+        "published": false, "yours": false, "anonymous": false, "description": "Computed by the server.",
+        "status": "running", "created_at": 0, "results": [],
+    });
+    insta::assert_snapshot!(render(&SubmissionPage::from_json(&v, Some(0.5))));
+}
+
+#[test]
+fn overfitting_page() {
+    let mut ds = datasets();
+    ds[1].avg_degree = 5.0;
+    ds[1].chi2_optimum = Some(110.0);
+    insta::assert_snapshot!(render(&OverfittingPage::new(Nav::default(), &[suite("standard")], &ds)));
+}
+
+#[test]
+fn metrics_page_without_the_live_anomaly() {
+    // The anomaly is a solver's output (see the module's comment); tests/pages.rs checks it.
+    let page = MetricsPage {
+        nav: Nav::default(),
+        metrics: METRICS,
+        default_metric: leaderboard::default_metric().key,
+        tie_tolerance: format!("{TIE_TOLERANCE:e}"),
+        anomaly: None,
+    };
+    insta::assert_snapshot!(render(&page));
+}
+
+#[test]
+fn error_page() {
+    let page = ErrorPage {
+        nav: Nav::default(),
+        status: 404,
+        reason: "Not Found",
+        message: "there is no submission 12 <of yours>".into(),
+    };
+    insta::assert_snapshot!(render(&page));
+}
