@@ -84,6 +84,16 @@ enum Command {
         #[command(subcommand)]
         cmd: crate::server_cmd::TokenCommand,
     },
+    /// Manage suites: submission quotas.
+    Suite {
+        #[command(subcommand)]
+        cmd: crate::server_cmd::SuiteCommand,
+    },
+    /// Manage the admin role (admins hide, delete and re-run submissions).
+    Admin {
+        #[command(subcommand)]
+        cmd: crate::server_cmd::AdminCommand,
+    },
     /// Submit a folder of posteriors to a server (with this machine's hardware and reference time); waits for the scores.
     Submit(crate::submit_cmd::SubmitArgs),
 }
@@ -149,6 +159,8 @@ pub fn run() -> ExitCode {
         Command::Worker(args) => crate::server_cmd::worker(args),
         Command::Dataset { cmd } => crate::server_cmd::dataset(cmd),
         Command::Token { cmd } => crate::server_cmd::token(cmd),
+        Command::Admin { cmd } => crate::server_cmd::admin(cmd),
+        Command::Suite { cmd } => crate::server_cmd::suite(cmd),
         Command::Submit(args) => crate::submit_cmd::submit(args),
     };
     match result {

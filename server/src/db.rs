@@ -52,6 +52,10 @@ pub struct Suite {
     pub kind: String,
     pub solved_epsilon: f64,
     pub created_at: i64,
+    /// At most this many submissions per account per `quota_hours` when the
+    /// suite has hidden truth (0: unlimited).
+    pub quota_count: i64,
+    pub quota_hours: f64,
 }
 
 /// A new suite, as the generators or the import command describe it.
@@ -86,6 +90,17 @@ pub async fn suite_count(db: &SqlitePool) -> Result<i64, sqlx::Error> {
 
 pub async fn suite_by_slug(db: &mut SqliteConnection, slug: &str) -> Result<Option<Suite>, sqlx::Error> {
     sqlx::query_as("SELECT * FROM suites WHERE slug = ?").bind(slug).fetch_optional(db).await
+}
+
+/// Sets a suite's submission quota; false when there is no such suite.
+pub async fn set_quota(db: &SqlitePool, slug: &str, count: i64, hours: f64) -> Result<bool, sqlx::Error> {
+    let r = sqlx::query("UPDATE suites SET quota_count = ?, quota_hours = ? WHERE slug = ?")
+        .bind(count)
+        .bind(hours)
+        .bind(slug)
+        .execute(db)
+        .await?;
+    Ok(r.rows_affected() == 1)
 }
 
 pub async fn suite_by_id(db: &mut SqliteConnection, id: i64) -> Result<Suite, sqlx::Error> {
@@ -238,6 +253,11 @@ pub struct Submission {
     pub anonymous: bool,
     /// When the owner published it (it shows once it is also scored).
     pub published_at: Option<i64>,
+    /// Declared one parameter set for every dataset.
+    pub same_parameters: bool,
+    /// Hidden by an admin (shown to admins only).
+    pub hidden_at: Option<i64>,
+    pub hidden_reason: Option<String>,
     /// The owning account (NULL for a baseline).
     #[serde(skip)]
     pub owner_id: Option<i64>,
@@ -248,10 +268,32 @@ pub struct Submission {
 /// Who may see a submission: the one definition. Anybody sees the baselines
 /// and a published submission once it is scored; its owner sees it always.
 impl Submission {
+    /// Hidden submissions (by an admin) show to their owner only (and to
+    /// admins, on the admin pages).
     pub fn visible_to(&self, viewer: Option<i64>) -> bool {
         self.baseline.is_some()
-            || (self.published_at.is_some() && self.status == "done")
+            || (self.published_at.is_some() && self.status == "done" && self.hidden_at.is_none())
             || (self.owner_id.is_some() && self.owner_id == viewer)
+    }
+
+    /// Why a scored submission is left off the ranking, if it is: the one
+    /// rule. `missing` is how many of the suite's datasets it has no scores for.
+    pub fn unranked_because(&self, missing: usize) -> Option<String> {
+        if self.baseline.is_some() {
+            return None;
+        }
+        if self.hidden_at.is_some() {
+            return Some(format!(
+                "an admin hid it{}",
+                self.hidden_reason.as_deref().map(|r| format!(": {r}")).unwrap_or_default()
+            ));
+        }
+        if !self.same_parameters {
+            return Some(
+                "it does not declare one parameter set for every dataset (\"same_parameters\": true)".to_owned(),
+            );
+        }
+        (missing > 0).then(|| format!("it has no scores for {missing} of the suite's datasets (added after it)"))
     }
 
     /// Public (shown to everybody), not only to its owner.
@@ -268,13 +310,17 @@ const SELECT_SUBMISSION: &str = "SELECT s.*, m.account_id AS owner_id, a.name AS
 #[derive(Debug, Clone)]
 pub struct NewSubmission {
     pub suite_id: i64,
-    pub token_id: i64,
+    pub token_id: Option<i64>,
     pub account_id: i64,
     pub method: String,
     pub bibtex: Option<String>,
     pub anonymous: bool,
     /// Published as soon as it is scored.
     pub publish: bool,
+    /// Declared: one parameter set for every dataset (only such submissions are ranked).
+    pub same_parameters: bool,
+    /// The account's quota on this suite, when one applies.
+    pub quota: Option<Quota>,
     pub description: String,
     pub paper_url: Option<String>,
     pub code_url: Option<String>,
@@ -288,10 +334,48 @@ pub struct NewSubmission {
     pub files: Vec<(String, Vec<u8>)>,
 }
 
-/// Stores a submission, its files and its scoring job in one transaction.
-pub async fn insert_submission(db: &SqlitePool, s: &NewSubmission) -> Result<i64, sqlx::Error> {
+/// At most `count` submissions per account in any `window_ms`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Quota {
+    pub count: i64,
+    pub window_ms: i64,
+}
+
+/// What became of a submission to store.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Inserted {
+    Stored(i64),
+    /// The account's quota is used up until `next_at` (Unix ms).
+    OverQuota {
+        next_at: i64,
+    },
+}
+
+/// Stores a submission, its files and its scoring job in one transaction,
+/// unless the account's quota is used up. The count and the insert share the
+/// transaction (BEGIN IMMEDIATE), so two uploads at once cannot both take
+/// the last place. Submissions that failed on the server's side (status
+/// 'failed': every upload was checked before it was accepted) do not count.
+pub async fn insert_submission(db: &SqlitePool, s: &NewSubmission) -> Result<Inserted, sqlx::Error> {
     let mut tx = write_tx(db).await?;
     let now = now_ms();
+    if let Some(q) = s.quota.filter(|q| q.count > 0) {
+        let recent: Vec<i64> = sqlx::query_scalar(
+            "SELECT s.created_at FROM submissions s JOIN methods m ON m.id = s.method_id
+             WHERE m.account_id = ? AND s.suite_id = ? AND s.created_at > ? AND s.status != 'failed'
+             ORDER BY s.created_at DESC",
+        )
+        .bind(s.account_id)
+        .bind(s.suite_id)
+        .bind(now - q.window_ms)
+        .fetch_all(&mut *tx)
+        .await?;
+        if recent.len() as i64 >= q.count {
+            // The place frees up when the count-th newest leaves the window.
+            let freeing = recent[q.count as usize - 1];
+            return Ok(Inserted::OverQuota { next_at: freeing + q.window_ms });
+        }
+    }
     // The method, created on its first submission (the no-op update makes RETURNING see an existing row).
     let method_id: i64 = sqlx::query_scalar(
         "INSERT INTO methods (account_id, name, created_at) VALUES (?, ?, ?)
@@ -304,8 +388,9 @@ pub async fn insert_submission(db: &SqlitePool, s: &NewSubmission) -> Result<i64
     .await?;
     let id: i64 = sqlx::query_scalar(
         "INSERT INTO submissions (suite_id, token_id, method, method_id, bibtex, anonymous, published_at,
-             description, paper_url, code_url, hardware, parameters, reference_seconds, meta, status, created_at)
-         VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, 'queued', ?) RETURNING id",
+             same_parameters, description, paper_url, code_url, hardware, parameters, reference_seconds, meta,
+             status, created_at)
+         VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, 'queued', ?) RETURNING id",
     )
     .bind(s.suite_id)
     .bind(s.token_id)
@@ -314,6 +399,7 @@ pub async fn insert_submission(db: &SqlitePool, s: &NewSubmission) -> Result<i64
     .bind(&s.bibtex)
     .bind(s.anonymous)
     .bind(s.publish.then_some(now))
+    .bind(s.same_parameters)
     .bind(&s.description)
     .bind(&s.paper_url)
     .bind(&s.code_url)
@@ -345,7 +431,7 @@ pub async fn insert_submission(db: &SqlitePool, s: &NewSubmission) -> Result<i64
     }
     crate::queue::enqueue(&mut tx, crate::queue::JobKind::ScoreSubmission(id)).await?;
     tx.commit().await?;
-    Ok(id)
+    Ok(Inserted::Stored(id))
 }
 
 pub async fn submission(db: &mut SqliteConnection, id: i64) -> Result<Option<Submission>, sqlx::Error> {
@@ -438,6 +524,86 @@ pub async fn submissions_of_method(db: &mut SqliteConnection, method_id: i64) ->
 pub struct Account {
     pub id: i64,
     pub name: String,
+    pub admin: bool,
+}
+
+/// Creates an account; `None` when the name is taken.
+pub async fn insert_account(
+    db: &SqlitePool,
+    name: &str,
+    password_hash: Option<&str>,
+) -> Result<Option<Account>, sqlx::Error> {
+    sqlx::query_as(
+        "INSERT INTO accounts (name, password_hash, created_at) VALUES (?, ?, ?)
+         ON CONFLICT (name) DO NOTHING RETURNING id, name, admin",
+    )
+    .bind(name)
+    .bind(password_hash)
+    .bind(now_ms())
+    .fetch_optional(db)
+    .await
+}
+
+/// An account by name, with its password hash (NULL: it has none).
+pub async fn account_by_name(db: &SqlitePool, name: &str) -> Result<Option<(Account, Option<String>)>, sqlx::Error> {
+    let row: Option<(i64, String, bool, Option<String>)> =
+        sqlx::query_as("SELECT id, name, admin, password_hash FROM accounts WHERE name = ?")
+            .bind(name)
+            .fetch_optional(db)
+            .await?;
+    Ok(row.map(|(id, name, admin, hash)| (Account { id, name, admin }, hash)))
+}
+
+/// Grants or takes away the admin role; false when there is no such account.
+pub async fn set_admin(db: &SqlitePool, name: &str, admin: bool) -> Result<bool, sqlx::Error> {
+    let r = sqlx::query("UPDATE accounts SET admin = ? WHERE name = ?").bind(admin).bind(name).execute(db).await?;
+    Ok(r.rows_affected() == 1)
+}
+
+/// One of an account's tokens, as its owner sees it (never the token itself).
+#[derive(Debug, Clone, sqlx::FromRow, Serialize)]
+pub struct TokenRow {
+    pub id: i64,
+    pub label: String,
+    pub created_at: i64,
+    pub revoked_at: Option<i64>,
+}
+
+pub async fn tokens_of_account(db: &SqlitePool, account_id: i64) -> Result<Vec<TokenRow>, sqlx::Error> {
+    sqlx::query_as("SELECT id, label, created_at, revoked_at FROM tokens WHERE account_id = ? ORDER BY id")
+        .bind(account_id)
+        .fetch_all(db)
+        .await
+}
+
+/// Stores a new token of an account.
+pub async fn insert_account_token(
+    db: &SqlitePool,
+    account: &Account,
+    label: &str,
+    hash: &str,
+) -> Result<i64, sqlx::Error> {
+    sqlx::query_scalar(
+        "INSERT INTO tokens (name, hash, account_id, label, created_at) VALUES (?, ?, ?, ?, ?) RETURNING id",
+    )
+    .bind(&account.name)
+    .bind(hash)
+    .bind(account.id)
+    .bind(label)
+    .bind(now_ms())
+    .fetch_one(db)
+    .await
+}
+
+/// Revokes one of an account's live tokens; false when it has no such live token.
+pub async fn revoke_token(db: &SqlitePool, account_id: i64, token_id: i64) -> Result<bool, sqlx::Error> {
+    let r = sqlx::query("UPDATE tokens SET revoked_at = ? WHERE id = ? AND account_id = ? AND revoked_at IS NULL")
+        .bind(now_ms())
+        .bind(token_id)
+        .bind(account_id)
+        .execute(db)
+        .await?;
+    Ok(r.rows_affected() == 1)
 }
 
 #[derive(Debug, Clone, sqlx::FromRow)]
@@ -479,7 +645,7 @@ pub async fn insert_session(db: &SqlitePool, hash: &str, account_id: i64, expire
 /// The account of a live session.
 pub async fn session_account(db: &SqlitePool, hash: &str) -> Result<Option<Account>, sqlx::Error> {
     sqlx::query_as(
-        "SELECT a.id, a.name FROM sessions s JOIN accounts a ON a.id = s.account_id
+        "SELECT a.id, a.name, a.admin FROM sessions s JOIN accounts a ON a.id = s.account_id
          WHERE s.hash = ? AND s.expires_at > ?",
     )
     .bind(hash)
@@ -611,15 +777,17 @@ pub async fn insert_token(db: &SqlitePool, name: &str, hash: &str) -> Result<i64
 /// Who holds a live token.
 #[derive(Debug, Clone, PartialEq, Eq, sqlx::FromRow)]
 pub struct Caller {
-    pub token_id: i64,
+    /// `None` for a signed-in browser (no token).
+    pub token_id: Option<i64>,
     pub account_id: i64,
     pub account: String,
+    pub admin: bool,
 }
 
 /// The holder of the live token with this hash.
 pub async fn token_by_hash(db: &SqlitePool, hash: &str) -> Result<Option<Caller>, sqlx::Error> {
     sqlx::query_as(
-        "SELECT t.id AS token_id, a.id AS account_id, a.name AS account
+        "SELECT t.id AS token_id, a.id AS account_id, a.name AS account, a.admin
          FROM tokens t JOIN accounts a ON a.id = t.account_id WHERE t.hash = ? AND t.revoked_at IS NULL",
     )
     .bind(hash)

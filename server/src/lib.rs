@@ -4,6 +4,7 @@
 
 #![cfg_attr(test, allow(clippy::panic, clippy::unwrap_used))]
 
+pub mod accounts;
 pub mod archive;
 pub mod cli;
 pub mod config;

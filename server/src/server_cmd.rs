@@ -135,6 +135,42 @@ pub enum TokenCommand {
     },
 }
 
+#[derive(Debug, clap::Subcommand)]
+pub enum SuiteCommand {
+    /// Set how many submissions an account may make to a suite with hidden
+    /// truth per window (the default is 3 per 72 hours; 0 lifts the limit).
+    Quota {
+        /// The suite's slug.
+        suite: String,
+        /// Submissions per account per window (0: unlimited).
+        #[arg(long)]
+        count: i64,
+        /// The window, in hours.
+        #[arg(long, default_value_t = 72.0)]
+        hours: f64,
+        #[command(flatten)]
+        dirs: Dirs,
+    },
+}
+
+#[derive(Debug, clap::Subcommand)]
+pub enum AdminCommand {
+    /// Make an existing account an admin.
+    Grant {
+        /// The account's name.
+        name: String,
+        #[command(flatten)]
+        dirs: Dirs,
+    },
+    /// Take the admin role away from an account.
+    Revoke {
+        /// The account's name.
+        name: String,
+        #[command(flatten)]
+        dirs: Dirs,
+    },
+}
+
 fn runtime() -> Result<tokio::runtime::Runtime, Failure> {
     tokio::runtime::Builder::new_multi_thread()
         .enable_all()
@@ -221,15 +257,55 @@ pub fn dataset(cmd: DatasetCommand) -> Result<(), Failure> {
 
 pub fn token(cmd: TokenCommand) -> Result<(), Failure> {
     let TokenCommand::Create { name, dirs } = cmd;
-    if name.trim().is_empty() {
-        return Err(Failure::Input("--name: a name is required".into()));
-    }
+    let name = name.trim();
+    crate::accounts::check_name(name).map_err(|e| Failure::Input(format!("--name '{name}': {e}")))?;
     let paths = dirs.paths();
     runtime()?.block_on(async {
         std::fs::create_dir_all(&paths.data_dir)
             .map_err(|e| Failure::Internal(format!("creating the data dir: {e}")))?;
         let pool = crate::db::open(&paths.database()).await.map_err(|e| Failure::Internal(format!("database: {e}")))?;
-        let token = crate::tokens::create(&pool, name.trim()).await.map_err(internal)?;
+        let token = crate::tokens::create(&pool, name).await.map_err(internal)?;
         crate::cli::print(&format!("{token}\n"))
+    })
+}
+
+pub fn suite(cmd: SuiteCommand) -> Result<(), Failure> {
+    let SuiteCommand::Quota { suite, count, hours, dirs } = cmd;
+    if count < 0 {
+        return Err(Failure::Input(format!("--count: expected 0 (unlimited) or more, got {count}")));
+    }
+    if !(hours.is_finite() && hours > 0.0) {
+        return Err(Failure::Input(format!("--hours: expected a positive number of hours, got {hours}")));
+    }
+    let paths = dirs.paths();
+    runtime()?.block_on(async {
+        let pool = crate::db::open(&paths.database()).await.map_err(|e| Failure::Internal(format!("database: {e}")))?;
+        if !crate::db::set_quota(&pool, &suite, count, hours)
+            .await
+            .map_err(|e| Failure::Internal(format!("database: {e}")))?
+        {
+            return Err(Failure::Input(format!("there is no suite '{suite}'")));
+        }
+        let what =
+            if count == 0 { "no limit".to_owned() } else { format!("at most {count} per account in {hours} hours") };
+        crate::cli::print(&format!("{suite}: {what} (applies while the suite has hidden truth)\n"))
+    })
+}
+
+pub fn admin(cmd: AdminCommand) -> Result<(), Failure> {
+    let (name, dirs, grant) = match cmd {
+        AdminCommand::Grant { name, dirs } => (name, dirs, true),
+        AdminCommand::Revoke { name, dirs } => (name, dirs, false),
+    };
+    let paths = dirs.paths();
+    runtime()?.block_on(async {
+        let pool = crate::db::open(&paths.database()).await.map_err(|e| Failure::Internal(format!("database: {e}")))?;
+        if !crate::db::set_admin(&pool, &name, grant).await.map_err(|e| Failure::Internal(format!("database: {e}")))? {
+            return Err(Failure::Input(format!(
+                "there is no account '{name}' (sign up on the web, or: mapbench token create --name {name})"
+            )));
+        }
+        let what = if grant { "is now an admin" } else { "is no longer an admin" };
+        crate::cli::print(&format!("{name} {what}\n"))
     })
 }

@@ -24,6 +24,9 @@ pub enum Refusal {
     BadRequest(String),
     #[error("{0}")]
     Unprocessable(String),
+    /// Over a quota: try again after `retry_after` seconds.
+    #[error("{message}")]
+    TooMany { message: String, retry_after: u64 },
     /// The server failed (the message is for the log, not the client).
     #[error("{0}")]
     Internal(String),
@@ -68,6 +71,9 @@ pub struct Meta {
     /// List it without its owner, paper, code and BibTeX (double-blind review).
     #[serde(default)]
     pub anonymous: bool,
+    /// One parameter set for every dataset of the suite: only such submissions are ranked.
+    #[serde(default)]
+    pub same_parameters: bool,
 }
 
 const MAX_TEXT: usize = 10_000;
@@ -322,6 +328,8 @@ pub async fn accept(
         bibtex,
         anonymous: meta.anonymous,
         publish: meta.publish,
+        same_parameters: meta.same_parameters,
+        quota: quota_of(&suite, &datasets),
         description,
         paper_url,
         code_url,
@@ -332,5 +340,37 @@ pub async fn accept(
         posteriors: posteriors.into_iter().map(|(id, p)| (id, p, timings.get(slug_of(id)).copied())).collect(),
         files,
     };
-    Ok(db::insert_submission(&intake.pool, &new).await?)
+    match db::insert_submission(&intake.pool, &new).await? {
+        db::Inserted::Stored(id) => Ok(id),
+        db::Inserted::OverQuota { next_at } => Err(over_quota(&suite, next_at)),
+    }
+}
+
+/// Whether a suite has hidden truth: a dataset with a ground truth that is
+/// not training. Only those limit submissions (tuning against a public truth
+/// teaches nothing about a hidden one).
+pub fn hides_truth(datasets: &[Dataset]) -> bool {
+    datasets.iter().any(|d| d.has_truth && !d.training)
+}
+
+/// The quota an account has on `suite`, if one applies.
+fn quota_of(suite: &db::Suite, datasets: &[Dataset]) -> Option<db::Quota> {
+    (hides_truth(datasets) && suite.quota_count > 0 && suite.quota_hours > 0.0)
+        .then(|| db::Quota { count: suite.quota_count, window_ms: (suite.quota_hours * 3_600_000.0).round() as i64 })
+}
+
+fn over_quota(suite: &db::Suite, next_at: i64) -> Refusal {
+    let wait_s = ((next_at - db::now_ms()).max(0) as u64).div_ceil(1000);
+    let minutes = wait_s.div_ceil(60);
+    let (h, m) = (minutes / 60, minutes % 60);
+    Refusal::TooMany {
+        message: format!(
+            "suite '{}' takes at most {} submissions per account in {} hours, and its truth is hidden: \
+             your next submission is possible in {h} h {m} min (submissions that failed on the server do not count)",
+            suite.slug,
+            suite.quota_count,
+            crate::http::web::fmt_num(suite.quota_hours),
+        ),
+        retry_after: wait_s.max(1),
+    }
 }

@@ -51,6 +51,10 @@ pub struct SubmitArgs {
     /// account, paper, code and BibTeX.
     #[arg(long)]
     anonymous: bool,
+    /// Declare that one parameter set was used, unchanged, on every dataset of
+    /// the suite; only such submissions are ranked.
+    #[arg(long)]
+    same_parameters: bool,
     /// The one set of parameters used on every dataset: free text, or a JSON object.
     #[arg(long)]
     parameters: Option<String>,
@@ -213,6 +217,9 @@ async fn run(
     if a.anonymous {
         meta.insert("anonymous".into(), true.into());
     }
+    if a.same_parameters {
+        meta.insert("same_parameters".into(), true.into());
+    }
     meta.insert("hardware".into(), hardware);
     if let Some(t) = timings {
         meta.insert("timings".into(), json!(t));
@@ -236,6 +243,9 @@ async fn run(
         crate::cli::print(&crate::cli::json(&done)?)?;
     } else if status == "done" {
         crate::cli::print(&scores_table(&done))?;
+        if let Some(why) = done["unranked_because"].as_str() {
+            say.line(&format!("not ranked: {why}"));
+        }
         if done["public"] != Value::Bool(true) {
             say.line(&format!(
                 "private: only you see these results; publish them at {page} (or submit with --publish)"

@@ -27,6 +27,14 @@ pub async fn create(db: &SqlitePool, name: &str) -> anyhow::Result<String> {
     Ok(token)
 }
 
+/// Creates another token for `account`, labelled (for its list); returns the token.
+pub async fn create_for(db: &SqlitePool, account: &crate::db::Account, label: &str) -> Result<String, sqlx::Error> {
+    let token = generate().map_err(|e| sqlx::Error::Protocol(format!("no randomness for a token: {e}")))?;
+    let label: String = label.trim().chars().take(100).collect();
+    crate::db::insert_account_token(db, account, &label, &hash(&token)).await?;
+    Ok(token)
+}
+
 /// Who holds the token, when it is a live token.
 pub async fn verify(db: &SqlitePool, token: &str) -> Result<Option<crate::db::Caller>, sqlx::Error> {
     let token = token.trim();

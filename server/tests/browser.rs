@@ -175,6 +175,7 @@ async fn fill_and_submit(client: &Client, method: &str, token: &str, archive: &P
     let step = async {
         client.find(Locator::Css("select#suite")).await?.select_by_value("tiny-2d").await?;
         client.find(Locator::Css("input#method")).await?.send_keys(method).await?;
+        client.find(Locator::Css("input#same_parameters")).await?.click().await?;
         client.find(Locator::Css("input#token")).await?.send_keys(token).await?;
         // ChromeDriver sets a file input from the absolute path typed into it.
         client.find(Locator::Css("input#archive")).await?.send_keys(&archive.display().to_string()).await?;

@@ -74,6 +74,13 @@ fn import(d: &Dirs, suite: &str, f: &common::Files) -> String {
     run(&args)
 }
 
+/// Lifts a suite's submission quota (these tests submit many times).
+fn unlimited(d: &Dirs, suite: &str) {
+    let mut args: Vec<String> = ["suite", "quota", suite, "--count", "0"].map(String::from).to_vec();
+    args.extend(dir_args(d));
+    run(&args);
+}
+
 fn token(d: &Dirs) -> String {
     let mut args = vec!["token".to_owned(), "create".into(), "--name".into(), "tests".into()];
     args.extend(dir_args(d));
@@ -84,7 +91,7 @@ async fn submit(c: &reqwest::Client, base: &str, token: &str, suite: &str, files
     let entries: Vec<(String, Vec<u8>)> =
         files.iter().map(|f| (format!("{}.g2o", f.slug), f.solved().into_bytes())).collect();
     let form = reqwest::multipart::Form::new()
-        .text("meta", json!({"suite": suite, "method": "GN", "publish": true}).to_string())
+        .text("meta", json!({"suite": suite, "method": "GN", "publish": true, "same_parameters": true}).to_string())
         .part("archive", reqwest::multipart::Part::bytes(common::zip_of(&entries)).file_name("r.zip"));
     let r = c.post(format!("{base}/api/v1/submissions")).bearer_auth(token).multipart(form).send().await.unwrap();
     assert_eq!(r.status(), 202);
@@ -147,6 +154,7 @@ async fn a_crash_mid_job_loses_nothing_and_scores_nothing_twice() {
     let b = common::generate(&src, "crash-b", 70, 12);
     assert!(import(&d, "crash", &a).contains("imported crash-a into suite crash"));
     import(&d, "crash", &b);
+    unlimited(&d, "crash");
     let token = token(&d);
     assert!(token.starts_with("mb_"));
     let c = reqwest::Client::new();
@@ -186,6 +194,7 @@ async fn two_worker_processes_and_an_import_beside_a_running_server() {
     let b = common::generate(&src, "pair-b", 60, 22);
     import(&d, "pair", &a);
     import(&d, "pair", &b);
+    unlimited(&d, "pair");
     let token = token(&d);
     let (_server, base) = serve(&d, &["--no-default-suites"], &[]);
     let mut worker_args = vec!["worker".to_owned(), "--poll-seconds".into(), "0.05".into()];

@@ -8,7 +8,7 @@
 
 mod common;
 
-use common::{TestServer, post_submission, token_for, wait_scored, zip_of};
+use common::{TestServer, csrf_in, open_form, post_submission, sign_in_with_token, token_for, wait_scored, zip_of};
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 
@@ -220,20 +220,19 @@ async fn anonymous_listings_hide_their_authors() {
 
 /// The session cookie of a response, as a `Cookie` header value, and the whole Set-Cookie.
 fn cookie_of(r: &reqwest::Response) -> (String, String) {
-    let set = r.headers().get("set-cookie").expect("a Set-Cookie").to_str().unwrap().to_owned();
+    let set = r
+        .headers()
+        .get_all("set-cookie")
+        .iter()
+        .map(|v| v.to_str().unwrap().to_owned())
+        .find(|v| v.starts_with("mapbench_session="))
+        .expect("a session cookie");
     (set.split(';').next().unwrap().to_owned(), set)
 }
 
 async fn page_with_cookie(c: &reqwest::Client, s: &TestServer, path: &str, cookie: &str) -> (StatusCode, String) {
     let r = c.get(s.url(path)).header("cookie", cookie).send().await.unwrap();
     (r.status(), r.text().await.unwrap())
-}
-
-/// The value of the hidden "csrf" input of a page.
-fn csrf_in(page: &str) -> String {
-    let at = page.find(r#"name="csrf" value=""#).unwrap_or_else(|| panic!("no CSRF field: {page}"));
-    let rest = &page[at + r#"name="csrf" value=""#.len()..];
-    rest[..rest.find('"').unwrap()].to_owned()
 }
 
 async fn post_form(
@@ -263,11 +262,16 @@ async fn a_browser_signs_in_with_a_token_publishes_and_signs_out() {
     let (status, page) = get(&c, &s, "/signin?next=/suites/tiny-2d", None).await;
     assert_eq!(status, 200);
     assert!(page.contains(r#"name="next" value="/suites/tiny-2d""#), "{page}");
-    let r = post_form(&c, &s, "/signin", None, &[("token", "mb_wrong")]).await;
+    let (browser, csrf) = open_form(&c, &s, "/signin").await;
+    let r = post_form(&c, &s, "/signin", Some(&browser), &[("csrf", &csrf), ("token", "mb_wrong")]).await;
     assert_eq!(r.status(), StatusCode::UNAUTHORIZED);
     assert!(r.text().await.unwrap().contains("That API token is not valid."));
+    let r = post_form(&c, &s, "/signin", Some(&browser), &[("token", &s.token)]).await;
+    assert_eq!(r.status(), StatusCode::FORBIDDEN, "a sign-in form without its CSRF value");
+    let r = post_form(&c, &s, "/signin", None, &[("csrf", &csrf), ("token", &s.token)]).await;
+    assert_eq!(r.status(), StatusCode::FORBIDDEN, "a CSRF value without the browser cookie it belongs to");
 
-    let r = post_form(&c, &s, "/signin", None, &[("token", &s.token), ("next", "/suites/tiny-2d")]).await;
+    let r = sign_in_with_token(&c, &s, &s.token, "/suites/tiny-2d").await;
     assert_eq!(r.status(), StatusCode::SEE_OTHER);
     assert_eq!(r.headers()["location"], "/suites/tiny-2d");
     let (cookie, set) = cookie_of(&r);
@@ -275,13 +279,13 @@ async fn a_browser_signs_in_with_a_token_publishes_and_signs_out() {
         assert!(set.contains(attr), "the session cookie is {attr}: {set}");
     }
     assert!(!set.contains(&s.token[3..]), "the cookie is not the token");
-    let r = post_form(&c, &s, "/signin", None, &[("token", &s.token), ("next", "//elsewhere.example/")]).await;
+    let r = sign_in_with_token(&c, &s, &s.token, "//elsewhere.example/").await;
     assert_eq!(r.headers()["location"], "/", "sign-in never sends the browser to another site");
 
     // Signed in: the private page, with the publish form.
     let (status, page) = page_with_cookie(&c, &s, &format!("/submissions/{id}"), &cookie).await;
     assert_eq!(status, 200);
-    assert!(page.contains(&format!("Signed in as <strong>{OWNER}</strong>")), "{page}");
+    assert!(page.contains(&format!(r#"Signed in as <a href="/account"><strong>{OWNER}</strong></a>"#)), "{page}");
     assert!(page.contains("Private: only you see this submission"));
     assert!(page.contains(&format!(r#"action="/submissions/{id}/publish""#)));
     assert!(page.contains("&#60;b&#62;W&#60;/b&#62;"), "the BibTeX is escaped: {page}");
@@ -291,7 +295,7 @@ async fn a_browser_signs_in_with_a_token_publishes_and_signs_out() {
     let r = post_form(&c, &s, &path, Some(&cookie), &[("csrf", "0".repeat(64).as_str())]).await;
     assert_eq!(r.status(), StatusCode::FORBIDDEN, "a wrong CSRF value");
     let r = post_form(&c, &s, &path, None, &[("csrf", &csrf)]).await;
-    assert_eq!(r.status(), StatusCode::UNAUTHORIZED, "no session");
+    assert_eq!(r.status(), StatusCode::FORBIDDEN, "no session (and no browser cookie)");
     let r = c
         .post(s.url(&path))
         .header("cookie", &cookie)

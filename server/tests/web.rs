@@ -45,8 +45,7 @@ async fn html_ok(client: &reqwest::Client, server: &TestServer, path: &str) -> S
 
 /// The session cookie a response sets, as a `Cookie` header value.
 fn session_cookie(r: &reqwest::Response) -> String {
-    let set = r.headers().get("set-cookie").expect("a session cookie").to_str().unwrap();
-    set.split(';').next().unwrap().to_owned()
+    common::set_cookie(r, "mapbench_session").expect("a session cookie")
 }
 
 async fn html_ok_as(client: &reqwest::Client, server: &TestServer, path: &str, cookie: Option<&str>) -> String {
@@ -70,15 +69,18 @@ fn solved(server: &TestServer, slugs: &[&str]) -> Vec<(String, Vec<u8>)> {
     slugs.iter().map(|s| (format!("{s}.g2o"), server.file(s).solved().into_bytes())).collect()
 }
 
-/// The web form's fields, with "Publish as soon as it is scored" ticked
-/// (these tests read the pages anonymously) unless `fields` has "publish".
+/// The web form's fields, with "Publish as soon as it is scored" and "same
+/// parameters" ticked (these tests read the ranked pages anonymously) unless
+/// `fields` has them.
 fn form(fields: &[(&str, &str)], archive: Vec<u8>) -> Form {
     let mut f = Form::new();
     for (k, v) in fields {
         f = f.text(k.to_string(), v.to_string());
     }
-    if !fields.iter().any(|(k, _)| *k == "publish") {
-        f = f.text("publish", "on");
+    for checkbox in ["publish", "same_parameters"] {
+        if !fields.iter().any(|(k, _)| *k == checkbox) {
+            f = f.text(checkbox, "on");
+        }
     }
     f.part("archive", Part::bytes(archive).file_name("posteriors.zip"))
 }
@@ -192,7 +194,7 @@ async fn every_page_renders() {
         assert!(submit.contains(&format!(r#"name="{name}""#)), "the form has the field {name}");
     }
     assert!(submit.contains(r#"name="token" type="password""#));
-    assert!(submit.contains("API token (from mapbench token create)"));
+    assert!(submit.contains(r#"API token (from <a href="/account">your account</a>, or mapbench token create)"#));
     assert!(submit.contains(r#"name="archive" type="file""#));
     assert!(submit.contains("<code>tiny-a.g2o</code>, <code>tiny-b.g2o</code>"), "the files each suite needs");
     let preselected = html_ok(&c, &server, "/submit?suite=solo").await;
@@ -272,6 +274,7 @@ async fn the_form_uploads_end_to_end() {
         .text("suite", "solo")
         .text("method", "Solo GN")
         .text("publish", "on")
+        .text("same_parameters", "on")
         .text("token", server.token.clone())
         .part("archive", Part::bytes(server.file("solo-a").solved().into_bytes()).file_name("solo-a.g2o"));
     let r = post_form(&c, &server, solo).await;
@@ -486,7 +489,7 @@ async fn pending_pages_refresh_and_failed_pages_say_why() {
         .bind(error)
         .fetch_one(&server.pool)
     };
-    let signin = c.post(server.url("/signin")).form(&[("token", server.token.as_str())]).send().await.unwrap();
+    let signin = common::sign_in_with_token(&c, &server, &server.token, "/").await;
     assert_eq!(signin.status(), StatusCode::SEE_OTHER);
     let cookie = session_cookie(&signin);
     let owner = Some(cookie.as_str());

@@ -34,6 +34,50 @@ pub fn routes() -> Router<Arc<AppState>> {
         .route("/api/v1/submissions/{id}/publish", post(publish))
         .route("/api/v1/submissions/{id}/withdraw", post(withdraw))
         .route("/api/v1/methods/{id}", get(method))
+        .route("/api/v1/tokens", get(list_tokens).post(create_token))
+        .route("/api/v1/tokens/{id}", axum::routing::delete(revoke_token))
+}
+
+/// The caller's account, or a 401.
+fn account_of(viewer: &Viewer) -> Result<&db::Account, HttpError> {
+    viewer.account.as_ref().ok_or_else(|| {
+        HttpError::new(StatusCode::UNAUTHORIZED, "an API token is required (Authorization: Bearer TOKEN)")
+    })
+}
+
+/// The caller's tokens (never the tokens themselves: only their ids, labels and times).
+async fn list_tokens(State(state): Shared, viewer: Viewer) -> Result<Json<Value>, HttpError> {
+    let account = account_of(&viewer)?;
+    let tokens = db::tokens_of_account(&state.pool, account.id).await?;
+    Ok(Json(json!({ "account": account.name, "tokens": tokens })))
+}
+
+#[derive(Debug, Default, Deserialize)]
+struct NewToken {
+    #[serde(default)]
+    label: String,
+}
+
+/// Another token for the caller's account; the answer is the only time it is shown.
+async fn create_token(
+    State(state): Shared,
+    viewer: Viewer,
+    body: Option<Json<NewToken>>,
+) -> Result<Response, HttpError> {
+    let account = account_of(&viewer)?;
+    let label = body.map(|b| b.0.label).unwrap_or_default();
+    let token = crate::tokens::create_for(&state.pool, account, &label).await?;
+    Ok((StatusCode::CREATED, [(header::CACHE_CONTROL, "no-store")], Json(json!({ "token": token }))).into_response())
+}
+
+async fn revoke_token(State(state): Shared, viewer: Viewer, Path(id): Path<String>) -> Result<Json<Value>, HttpError> {
+    let account = account_of(&viewer)?;
+    let missing = || HttpError::not_found(format!("you have no live token {}", super::clip(&id)));
+    let id: i64 = id.parse().map_err(|_| missing())?;
+    if !db::revoke_token(&state.pool, account.id, id).await? {
+        return Err(missing());
+    }
+    Ok(Json(json!({ "id": id, "revoked": true })))
 }
 
 async fn healthz(State(state): Shared) -> Result<Json<Value>, HttpError> {
@@ -372,9 +416,16 @@ pub async fn submission_json(state: &AppState, viewer: &Viewer, id: i64) -> Resu
             Value::Object(out)
         })
         .collect();
+    let scored: std::collections::HashSet<i64> = evaluations.iter().map(|e| e.dataset_id).collect();
+    let missing = datasets.iter().filter(|d| !scored.contains(&d.id)).count();
+    let unranked = (s.status == "done").then(|| s.unranked_because(missing)).flatten();
     Ok(json!({
         "id": s.id,
         "suite": suite.slug,
+        "same_parameters": s.same_parameters || s.baseline.is_some(),
+        // Scored and on the leaderboard; else why not (its scores still show here).
+        "ranked": s.status == "done" && unranked.is_none(),
+        "unranked_because": unranked,
         "method": s.method,
         "baseline": s.baseline.is_some(),
         "method_id": s.method_id.filter(|_| named),

@@ -46,9 +46,11 @@ pub const DEFAULT_MAX_BODY: usize = 256 << 20;
 
 /// The whole application. `static_dir` is the only folder served as files.
 pub fn router(state: Arc<AppState>, static_dir: &Path, max_body: usize) -> Router {
+    // Pages give browsers their CSRF cookie; the API has no forms.
+    let pages = web::routes().layer(axum::middleware::from_fn_with_state(state.clone(), session::browser_cookie));
     Router::new()
         .merge(api::routes())
-        .merge(web::routes())
+        .merge(pages)
         .nest_service("/static", ServeDir::new(static_dir))
         .layer(DefaultBodyLimit::max(max_body))
         .with_state(state)
@@ -60,11 +62,13 @@ pub fn router(state: Arc<AppState>, static_dir: &Path, max_body: usize) -> Route
 pub struct HttpError {
     pub status: StatusCode,
     pub message: String,
+    /// Seconds for a Retry-After header (429, 503).
+    pub retry_after: Option<u64>,
 }
 
 impl HttpError {
     pub fn new(status: StatusCode, message: impl Into<String>) -> Self {
-        HttpError { status, message: message.into() }
+        HttpError { status, message: message.into(), retry_after: None }
     }
 
     pub fn not_found(message: impl Into<String>) -> Self {
@@ -88,6 +92,9 @@ impl From<Refusal> for HttpError {
         match r {
             Refusal::BadRequest(m) => HttpError::new(StatusCode::BAD_REQUEST, m),
             Refusal::Unprocessable(m) => HttpError::new(StatusCode::UNPROCESSABLE_ENTITY, m),
+            Refusal::TooMany { message, retry_after } => {
+                HttpError { status: StatusCode::TOO_MANY_REQUESTS, message, retry_after: Some(retry_after) }
+            }
             Refusal::Internal(m) => HttpError::internal(m),
         }
     }
@@ -95,7 +102,11 @@ impl From<Refusal> for HttpError {
 
 impl IntoResponse for HttpError {
     fn into_response(self) -> Response {
-        (self.status, axum::Json(serde_json::json!({ "error": self.message }))).into_response()
+        let mut response = (self.status, axum::Json(serde_json::json!({ "error": self.message }))).into_response();
+        if let Some(seconds) = self.retry_after {
+            response.headers_mut().insert(axum::http::header::RETRY_AFTER, seconds.into());
+        }
+        response
     }
 }
 
@@ -203,6 +214,10 @@ pub async fn load_suite_scores(
         .into_iter()
         .filter_map(|s| {
             let sc = scores.remove(&s.id)?;
+            let missing = datasets.iter().filter(|d| !sc.contains_key(&d.id)).count();
+            if s.unranked_because(missing).is_some() {
+                return None;
+            }
             Some(Entry { submission_id: s.id, method: s.method, baseline: s.baseline.is_some(), scores: sc })
         })
         .collect();
@@ -257,6 +272,8 @@ pub struct SubmissionForm {
     pub fields: serde_json::Map<String, serde_json::Value>,
     pub archive: Option<axum::body::Bytes>,
     pub token: Option<String>,
+    /// The web form's CSRF value (needed when it is sent with the session instead of a token).
+    pub csrf: Option<String>,
     /// Held until the upload is checked and stored.
     _slot: tokio::sync::OwnedSemaphorePermit,
 }
@@ -277,10 +294,11 @@ const META_FIELDS: &[&str] = &[
     "reference_seconds",
     "publish",
     "anonymous",
+    "same_parameters",
 ];
 
 /// The form's checkboxes: sent (as "on", or any value) when ticked, absent when not.
-const CHECKBOX_FIELDS: &[&str] = &["publish", "anonymous"];
+const CHECKBOX_FIELDS: &[&str] = &["publish", "anonymous", "same_parameters"];
 
 /// Waits for an upload slot, then reads the form.
 pub async fn read_submission_form(
@@ -297,8 +315,14 @@ pub async fn read_submission_form(
             format!("the \"{part}\" part is longer than {MAX_META_BYTES} bytes"),
         )
     };
-    let mut form =
-        SubmissionForm { meta: None, fields: serde_json::Map::new(), archive: None, token: None, _slot: slot };
+    let mut form = SubmissionForm {
+        meta: None,
+        fields: serde_json::Map::new(),
+        archive: None,
+        token: None,
+        csrf: None,
+        _slot: slot,
+    };
     while let Some(field) = mp.next_field().await.map_err(bad)? {
         let name = field.name().unwrap_or_default().to_owned();
         match name.as_str() {
@@ -311,6 +335,7 @@ pub async fn read_submission_form(
                 form.meta = Some(bytes);
             }
             "token" => form.token = Some(field.text().await.map_err(bad)?),
+            "csrf" => form.csrf = Some(field.text().await.map_err(bad)?),
             n if META_FIELDS.contains(&n) => {
                 let text = field.text().await.map_err(bad)?;
                 if text.len() > MAX_META_BYTES {
@@ -411,6 +436,12 @@ pub async fn submit(
     form: SubmissionForm,
 ) -> Result<(i64, db::Caller), HttpError> {
     let caller = check_token(state, token).await?;
+    let id = submit_as(state, &caller, form).await?;
+    Ok((id, caller))
+}
+
+/// Accepts the submission for `caller` (already authenticated); returns its id.
+pub async fn submit_as(state: &AppState, caller: &db::Caller, form: SubmissionForm) -> Result<i64, HttpError> {
     let meta = form.meta_json()?;
     let Some(archive) = form.archive else {
         return Err(HttpError::new(
@@ -418,8 +449,8 @@ pub async fn submit(
             "the \"archive\" part (zip, tar.gz or one g2o file) is missing",
         ));
     };
-    let id = crate::submission::accept(state.intake.clone(), &caller, &meta, archive).await?;
+    let id = crate::submission::accept(state.intake.clone(), caller, &meta, archive).await?;
     state.wake.notify_one();
     tracing::info!(submission = id, "submission queued");
-    Ok((id, caller))
+    Ok(id)
 }

@@ -4,9 +4,12 @@
 //!
 //! A session cookie holds 256 random bits; the database keeps their SHA-256,
 //! as it does for tokens. The cookie is HttpOnly and SameSite=Strict, and
-//! Secure when the server is told it is reached over HTTPS. Every form a
-//! signed-in browser posts carries a CSRF value derived from the session's
-//! secret, which another site can neither read nor forge.
+//! Secure when the server is told it is reached over HTTPS.
+//!
+//! Every form carries a CSRF value that another site can neither read nor
+//! forge: derived from the session's secret for a signed-in browser, and
+//! before signing in (the sign-in and sign-up forms) from a second random
+//! cookie that [`browser_cookie`] gives every browser on its first page.
 
 use std::sync::Arc;
 
@@ -21,6 +24,13 @@ use crate::db::{self, Account};
 
 /// The session cookie's name.
 pub const COOKIE_NAME: &str = "mapbench_session";
+
+/// The browser cookie's name: the CSRF secret of a browser that is not signed in.
+pub const BROWSER_COOKIE: &str = "mapbench_browser";
+
+/// The browser secret of this request, put there by [`browser_cookie`].
+#[derive(Debug, Clone)]
+struct BrowserSecret(String);
 
 /// How long a session lasts.
 const SESSION_DAYS: i64 = 30;
@@ -43,7 +53,10 @@ impl Viewer {
     pub fn check_csrf(&self, posted: Option<&str>) -> Result<(), HttpError> {
         match (&self.csrf, posted) {
             (Some(expected), Some(posted)) if constant_time_eq(expected.as_bytes(), posted.as_bytes()) => Ok(()),
-            (None, _) => Err(HttpError::new(StatusCode::UNAUTHORIZED, "sign in first (this form needs a session)")),
+            (None, _) => Err(HttpError::new(
+                StatusCode::FORBIDDEN,
+                "this form needs the browser's cookies (reload the page with cookies on, and try again)",
+            )),
             _ => Err(HttpError::new(
                 StatusCode::FORBIDDEN,
                 "the form's CSRF value does not match this session (reload the page and try again)",
@@ -74,17 +87,52 @@ fn csrf_of(secret: &str) -> String {
     sha256_hex(&[b"csrf:", secret.as_bytes()])
 }
 
-/// The session secret in a request's cookies.
-fn session_secret(headers: &HeaderMap) -> Option<&str> {
+/// A secret (64 hex digits) in a request's cookies.
+fn cookie_secret<'h>(headers: &'h HeaderMap, name: &str) -> Option<&'h str> {
     headers
         .get_all(COOKIE)
         .iter()
         .filter_map(|v| v.to_str().ok())
         .flat_map(|v| v.split(';'))
         .filter_map(|kv| kv.trim().split_once('='))
-        .find(|(k, _)| *k == COOKIE_NAME)
+        .find(|(k, _)| *k == name)
         .map(|(_, v)| v.trim())
         .filter(|v| v.len() == 64 && v.bytes().all(|b| b.is_ascii_hexdigit()))
+}
+
+/// The session secret in a request's cookies.
+fn session_secret(headers: &HeaderMap) -> Option<&str> {
+    cookie_secret(headers, COOKIE_NAME)
+}
+
+fn random_secret() -> Result<String, HttpError> {
+    let mut bytes = [0u8; 32];
+    getrandom::fill(&mut bytes).map_err(|e| HttpError::internal(format!("no randomness for a cookie: {e}")))?;
+    Ok(hex::encode(bytes))
+}
+
+/// Middleware for the web pages: gives a browser without one its browser
+/// cookie (the CSRF secret of forms posted before signing in), and hands the
+/// secret to [`Viewer`] through the request's extensions.
+pub async fn browser_cookie(
+    axum::extract::State(state): axum::extract::State<Arc<AppState>>,
+    mut request: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> axum::response::Response {
+    use axum::response::IntoResponse;
+    let (secret, new) = match cookie_secret(request.headers(), BROWSER_COOKIE) {
+        Some(s) => (s.to_owned(), false),
+        None => match random_secret() {
+            Ok(s) => (s, true),
+            Err(e) => return e.into_response(),
+        },
+    };
+    request.extensions_mut().insert(BrowserSecret(secret.clone()));
+    let mut response = next.run(request).await;
+    if new && let Ok(cookie) = cookie_header(BROWSER_COOKIE, &secret, 365 * 86_400, state.secure_cookies) {
+        response.headers_mut().append(axum::http::header::SET_COOKIE, cookie);
+    }
+    response
 }
 
 impl FromRequestParts<Arc<AppState>> for Viewer {
@@ -98,24 +146,24 @@ impl FromRequestParts<Arc<AppState>> for Viewer {
             let caller = crate::tokens::verify(&state.pool, token)
                 .await?
                 .ok_or_else(|| HttpError::new(StatusCode::UNAUTHORIZED, "the API token is not valid"))?;
-            return Ok(Viewer { account: Some(Account { id: caller.account_id, name: caller.account }), csrf: None });
+            let account = Account { id: caller.account_id, name: caller.account, admin: caller.admin };
+            return Ok(Viewer { account: Some(account), csrf: None });
         }
-        let Some(secret) = session_secret(&parts.headers) else { return Ok(Viewer::default()) };
+        let browser = parts.extensions.get::<BrowserSecret>().map(|b| csrf_of(&b.0));
+        let Some(secret) = session_secret(&parts.headers) else { return Ok(Viewer { account: None, csrf: browser }) };
         match db::session_account(&state.pool, &session_hash(secret)).await? {
             Some(account) => Ok(Viewer { account: Some(account), csrf: Some(csrf_of(secret)) }),
-            None => Ok(Viewer::default()),
+            None => Ok(Viewer { account: None, csrf: browser }),
         }
     }
 }
 
 /// Starts a session for `account_id`; returns its Set-Cookie header.
 pub async fn sign_in(state: &AppState, account_id: i64) -> Result<HeaderValue, HttpError> {
-    let mut bytes = [0u8; 32];
-    getrandom::fill(&mut bytes).map_err(|e| HttpError::internal(format!("no randomness for a session: {e}")))?;
-    let secret = hex::encode(bytes);
+    let secret = random_secret()?;
     let expires = db::now_ms() + SESSION_DAYS * 86_400_000;
     db::insert_session(&state.pool, &session_hash(&secret), account_id, expires).await?;
-    cookie_header(&secret, SESSION_DAYS * 86_400, state.secure_cookies)
+    cookie_header(COOKIE_NAME, &secret, SESSION_DAYS * 86_400, state.secure_cookies)
 }
 
 /// Ends the request's session (if any); returns the Set-Cookie header that clears it.
@@ -123,15 +171,13 @@ pub async fn sign_out(state: &AppState, headers: &HeaderMap) -> Result<HeaderVal
     if let Some(secret) = session_secret(headers) {
         db::delete_session(&state.pool, &session_hash(secret)).await?;
     }
-    cookie_header("", 0, state.secure_cookies)
+    cookie_header(COOKIE_NAME, "", 0, state.secure_cookies)
 }
 
-fn cookie_header(value: &str, max_age: i64, secure: bool) -> Result<HeaderValue, HttpError> {
+fn cookie_header(name: &str, value: &str, max_age: i64, secure: bool) -> Result<HeaderValue, HttpError> {
     let secure = if secure { "; Secure" } else { "" };
-    HeaderValue::from_str(&format!(
-        "{COOKIE_NAME}={value}; Path=/; Max-Age={max_age}; HttpOnly; SameSite=Strict{secure}"
-    ))
-    .map_err(HttpError::internal)
+    HeaderValue::from_str(&format!("{name}={value}; Path=/; Max-Age={max_age}; HttpOnly; SameSite=Strict{secure}"))
+        .map_err(HttpError::internal)
 }
 
 #[cfg(test)]
@@ -154,10 +200,10 @@ mod tests {
         let (a, b) = ("ab".repeat(32), "cd".repeat(32));
         assert_ne!(csrf_of(&a), session_hash(&a));
         assert_ne!(csrf_of(&a), csrf_of(&b));
-        let v = Viewer { account: Some(Account { id: 1, name: "x".into() }), csrf: Some(csrf_of(&a)) };
+        let v = Viewer { account: Some(Account { id: 1, name: "x".into(), admin: false }), csrf: Some(csrf_of(&a)) };
         assert!(v.check_csrf(Some(&csrf_of(&a))).is_ok());
         assert_eq!(v.check_csrf(Some(&csrf_of(&b))).unwrap_err().status, StatusCode::FORBIDDEN);
         assert_eq!(v.check_csrf(None).unwrap_err().status, StatusCode::FORBIDDEN);
-        assert_eq!(Viewer::default().check_csrf(Some("x")).unwrap_err().status, StatusCode::UNAUTHORIZED);
+        assert_eq!(Viewer::default().check_csrf(Some("x")).unwrap_err().status, StatusCode::FORBIDDEN);
     }
 }

@@ -128,6 +128,8 @@ pub async fn start_with(max_body: usize) -> TestServer {
     let sources = dir.path().join("sources");
     std::fs::create_dir_all(&sources).unwrap();
     let files = import_test_suites(&pool, &paths, &sources).await;
+    // The test suites take any number of submissions (the quota tests set their own).
+    sqlx::query("UPDATE suites SET quota_count = 0").execute(&pool).await.unwrap();
     let token = mapbench::tokens::create(&pool, "tests").await.unwrap();
     let wake = Arc::new(Notify::new());
     let state = Arc::new(AppState {
@@ -189,8 +191,8 @@ pub fn targz_of(files: &[(String, Vec<u8>)]) -> Vec<u8> {
 }
 
 /// Posts a submission through the API. It is published as soon as it is
-/// scored (most tests read the public leaderboard) unless `meta` says
-/// `"publish": false`.
+/// scored and declares one parameter set (most tests read the public
+/// leaderboard) unless `meta` says `"publish": false` or `"same_parameters": false`.
 pub async fn post_submission(
     client: &reqwest::Client,
     server: &TestServer,
@@ -201,6 +203,7 @@ pub async fn post_submission(
 ) -> reqwest::Response {
     if let Some(m) = meta.as_object_mut() {
         m.entry("publish").or_insert(serde_json::Value::Bool(true));
+        m.entry("same_parameters").or_insert(serde_json::Value::Bool(true));
     }
     let form = reqwest::multipart::Form::new()
         .part("meta", reqwest::multipart::Part::text(meta.to_string()).mime_str("application/json").unwrap())
@@ -241,4 +244,49 @@ pub async fn wait_scored_as(client: &reqwest::Client, server: &TestServer, id: i
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
     panic!("submission {id} was not scored within 60 s");
+}
+
+/// The `name=value` of the cookie `name` that a response sets.
+pub fn set_cookie(r: &reqwest::Response, name: &str) -> Option<String> {
+    r.headers()
+        .get_all("set-cookie")
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .map(|v| v.split(';').next().unwrap_or_default().to_owned())
+        .find(|kv| kv.starts_with(&format!("{name}=")))
+}
+
+/// The value of the hidden "csrf" input of a page.
+pub fn csrf_in(page: &str) -> String {
+    let key = r#"name="csrf" value=""#;
+    let at = page.find(key).unwrap_or_else(|| panic!("no CSRF field: {page}"));
+    let rest = &page[at + key.len()..];
+    rest[..rest.find('"').unwrap()].to_owned()
+}
+
+/// A browser's first visit to a page with a form: its browser cookie (as a
+/// `Cookie` header value) and the form's CSRF value.
+pub async fn open_form(client: &reqwest::Client, server: &TestServer, path: &str) -> (String, String) {
+    let r = client.get(server.url(path)).send().await.unwrap();
+    let cookie = set_cookie(&r, "mapbench_browser").expect("a browser cookie on the first visit");
+    let page = r.text().await.unwrap();
+    (cookie, csrf_in(&page))
+}
+
+/// Signs a browser in with `token` the way the sign-in form does; returns the
+/// response (a redirect that sets the session cookie).
+pub async fn sign_in_with_token(
+    client: &reqwest::Client,
+    server: &TestServer,
+    token: &str,
+    next: &str,
+) -> reqwest::Response {
+    let (browser, csrf) = open_form(client, server, "/signin").await;
+    client
+        .post(server.url("/signin"))
+        .header("cookie", browser)
+        .form(&[("csrf", csrf.as_str()), ("token", token), ("next", next)])
+        .send()
+        .await
+        .unwrap()
 }

@@ -281,6 +281,8 @@ struct LeaderboardPage {
     csv_url: String,
     /// Robustness suites only.
     robustness: Option<RobustnessView>,
+    /// The submission quota, where the suite's truth is hidden ("3 per account in 72 hours").
+    quota: Option<String>,
 }
 
 /// A dataset column's heading.
@@ -505,6 +507,8 @@ impl LeaderboardPage {
             ranked_rows: rows.iter().filter(|r| !r.ground_truth).count(),
             rows,
             robustness: robustness.map(|r| robustness_view(&r)),
+            quota: (crate::submission::hides_truth(&datasets) && suite.quota_count > 0)
+                .then(|| format!("{} per account in {} hours", suite.quota_count, fmt_num(suite.quota_hours))),
         })
     }
 }
@@ -567,6 +571,7 @@ struct FormValues {
     reference_seconds: String,
     publish: bool,
     anonymous: bool,
+    same_parameters: bool,
 }
 
 impl FormValues {
@@ -589,6 +594,7 @@ impl FormValues {
             reference_seconds: text("reference_seconds"),
             publish: fields.get("publish") == Some(&Value::Bool(true)),
             anonymous: fields.get("anonymous") == Some(&Value::Bool(true)),
+            same_parameters: fields.get("same_parameters") == Some(&Value::Bool(true)),
         }
     }
 }
@@ -652,10 +658,16 @@ async fn submit_page(
 
 /// The form again, with the refusal and what the user typed.
 async fn refused(state: &AppState, nav: Nav, error: HttpError, values: FormValues) -> Response {
-    let status = error.status;
+    let (status, retry_after) = (error.status, error.retry_after);
     let error = WebError::from(error);
     match submit_form_page(state, nav, values, Some(error.message)).await {
-        Ok(page) => (status, page).into_response(),
+        Ok(page) => {
+            let mut response = (status, page).into_response();
+            if let Some(seconds) = retry_after {
+                response.headers_mut().insert(axum::http::header::RETRY_AFTER, seconds.into());
+            }
+            response
+        }
         Err(e) => e.into_response(),
     }
 }
@@ -683,7 +695,23 @@ async fn submit_upload(
     };
     let values = FormValues::from_fields(&form.fields);
     let token = form.token.clone().filter(|t| !t.trim().is_empty()).or_else(|| bearer(&headers).map(str::to_owned));
-    match submit(&state, token.as_deref(), form).await {
+    let outcome = match (&token, &viewer.account) {
+        // Signed in and no token: the session vouches, so the form's CSRF value must match it.
+        (None, Some(account)) => match viewer.check_csrf(form.csrf.as_deref()) {
+            Ok(()) => {
+                let caller = db::Caller {
+                    token_id: None,
+                    account_id: account.id,
+                    account: account.name.clone(),
+                    admin: account.admin,
+                };
+                super::submit_as(&state, &caller, form).await.map(|id| (id, caller))
+            }
+            Err(e) => Err(e),
+        },
+        _ => submit(&state, token.as_deref(), form).await,
+    };
+    match outcome {
         Ok((id, caller)) => {
             let to = Redirect::to(&format!("/submissions/{id}"));
             if viewer.id() == Some(caller.account_id) {
@@ -965,6 +993,8 @@ struct SubmissionPage {
     public: bool,
     /// The viewer owns it: the page shows the publish and withdraw forms.
     yours: bool,
+    /// Scored but left off the leaderboard, and why.
+    unranked_because: Option<String>,
 }
 
 fn json_str(v: &Value, key: &str) -> String {
@@ -1032,6 +1062,7 @@ impl SubmissionPage {
             published: v.get("published").and_then(Value::as_bool).unwrap_or(false),
             public: v.get("public").and_then(Value::as_bool).unwrap_or(false),
             yours: v.get("yours").and_then(Value::as_bool).unwrap_or(false),
+            unranked_because: v.get("unranked_because").and_then(Value::as_str).map(str::to_owned),
             method,
             baseline,
             results,

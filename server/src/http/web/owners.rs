@@ -27,8 +27,12 @@ type Shared = State<Arc<AppState>>;
 
 pub fn routes() -> Router<Arc<AppState>> {
     Router::new()
+        .route("/signup", get(signup_page).post(signup))
         .route("/signin", get(signin_page).post(signin))
         .route("/signout", post(signout))
+        .route("/account", get(account_page))
+        .route("/account/tokens", post(create_token))
+        .route("/account/tokens/{id}/revoke", post(revoke_token))
         .route("/methods/{id}", get(method_page))
         .route("/submissions/{id}/publish", post(publish))
         .route("/submissions/{id}/withdraw", post(withdraw))
@@ -57,13 +61,15 @@ fn local_path(next: Option<&str>) -> String {
     }
 }
 
-// ---- signing in and out ----
+// ---- signing up, in and out ----
 
 #[derive(Debug, Template, WebTemplate)]
 #[template(path = "signin.html")]
 struct SigninPage {
     nav: Nav,
     next: String,
+    /// The name typed (kept when a password was wrong).
+    name: String,
     error: Option<String>,
 }
 
@@ -73,24 +79,202 @@ struct NextQuery {
 }
 
 async fn signin_page(viewer: Viewer, query: axum::extract::Query<NextQuery>) -> SigninPage {
-    SigninPage { nav: Nav::from(&viewer), next: local_path(query.next.as_deref()), error: None }
+    SigninPage { nav: Nav::from(&viewer), next: local_path(query.next.as_deref()), name: String::new(), error: None }
+}
+
+/// The sign-in form: a name and password, or an API token.
+#[derive(Debug, Deserialize)]
+struct SigninForm {
+    csrf: Option<String>,
+    next: Option<String>,
+    #[serde(default)]
+    name: String,
+    #[serde(default)]
+    password: String,
+    #[serde(default)]
+    token: String,
+}
+
+async fn signin(
+    State(state): Shared,
+    viewer: Viewer,
+    headers: HeaderMap,
+    form: Form<SigninForm>,
+) -> Result<Response, WebError> {
+    same_origin(&headers)?;
+    viewer.check_csrf(form.csrf.as_deref())?;
+    let next = local_path(form.next.as_deref());
+    let account_id = if form.token.trim().is_empty() {
+        let name = form.name.trim();
+        crate::accounts::sign_in(&state.pool, name, &form.password)
+            .await
+            .map_err(|e| HttpError::internal(e.to_string()))?
+            .map(|a| a.id)
+    } else {
+        crate::tokens::verify(&state.pool, &form.token).await?.map(|c| c.account_id)
+    };
+    let Some(account_id) = account_id else {
+        let error = if form.token.trim().is_empty() {
+            "That name and password do not match an account."
+        } else {
+            "That API token is not valid."
+        };
+        let page =
+            SigninPage { nav: Nav::from(&viewer), next, name: form.name.trim().to_owned(), error: Some(error.into()) };
+        return Ok((StatusCode::UNAUTHORIZED, page).into_response());
+    };
+    let cookie = session::sign_in(&state, account_id).await?;
+    Ok(([(SET_COOKIE, cookie)], Redirect::to(&next)).into_response())
+}
+
+#[derive(Debug, Template, WebTemplate)]
+#[template(path = "signup.html")]
+struct SignupPage {
+    nav: Nav,
+    name: String,
+    min_password: usize,
+    error: Option<String>,
+}
+
+async fn signup_page(viewer: Viewer) -> SignupPage {
+    SignupPage {
+        nav: Nav::from(&viewer),
+        name: String::new(),
+        min_password: crate::accounts::MIN_PASSWORD,
+        error: None,
+    }
 }
 
 #[derive(Debug, Deserialize)]
-struct SigninForm {
-    token: String,
-    next: Option<String>,
+struct SignupForm {
+    csrf: Option<String>,
+    name: String,
+    password: String,
+    password_again: String,
 }
 
-async fn signin(State(state): Shared, headers: HeaderMap, form: Form<SigninForm>) -> Result<Response, WebError> {
+async fn signup(
+    State(state): Shared,
+    viewer: Viewer,
+    headers: HeaderMap,
+    form: Form<SignupForm>,
+) -> Result<Response, WebError> {
+    use crate::accounts::AccountError;
     same_origin(&headers)?;
-    let next = local_path(form.next.as_deref());
-    let Some(caller) = crate::tokens::verify(&state.pool, &form.token).await? else {
-        let page = SigninPage { nav: Nav::default(), next, error: Some("That API token is not valid.".to_owned()) };
-        return Ok((StatusCode::UNAUTHORIZED, page).into_response());
+    viewer.check_csrf(form.csrf.as_deref())?;
+    let name = form.name.trim();
+    let refused = |status: StatusCode, error: String| {
+        let page = SignupPage {
+            nav: Nav::from(&viewer),
+            name: name.to_owned(),
+            min_password: crate::accounts::MIN_PASSWORD,
+            error: Some(error),
+        };
+        Ok((status, page).into_response())
     };
-    let cookie = session::sign_in(&state, caller.account_id).await?;
-    Ok(([(SET_COOKIE, cookie)], Redirect::to(&next)).into_response())
+    if form.password != form.password_again {
+        return refused(StatusCode::UNPROCESSABLE_ENTITY, "the two passwords differ".into());
+    }
+    match crate::accounts::sign_up(&state.pool, name, &form.password).await {
+        Ok(account) => {
+            tracing::info!(account = account.id, "account created");
+            let cookie = session::sign_in(&state, account.id).await?;
+            Ok(([(SET_COOKIE, cookie)], Redirect::to("/account")).into_response())
+        }
+        Err(e @ AccountError::Invalid(_)) => refused(StatusCode::UNPROCESSABLE_ENTITY, e.to_string()),
+        Err(e @ AccountError::Taken(_)) => refused(StatusCode::CONFLICT, e.to_string()),
+        Err(AccountError::Internal(e)) => Err(HttpError::internal(e).into()),
+    }
+}
+
+// ---- the account page: tokens ----
+
+#[derive(Debug)]
+struct TokenView {
+    id: i64,
+    label: String,
+    created_at: String,
+    revoked_at: Option<String>,
+}
+
+#[derive(Debug, Template, WebTemplate)]
+#[template(path = "account.html")]
+struct AccountPage {
+    nav: Nav,
+    name: String,
+    admin: bool,
+    tokens: Vec<TokenView>,
+    /// A token just created: shown this once.
+    new_token: Option<String>,
+}
+
+async fn account_page_for(state: &AppState, viewer: &Viewer, new_token: Option<String>) -> Result<Response, WebError> {
+    let Some(account) = &viewer.account else {
+        return Ok(Redirect::to("/signin?next=/account").into_response());
+    };
+    let tokens = crate::db::tokens_of_account(&state.pool, account.id)
+        .await?
+        .into_iter()
+        .map(|t| TokenView {
+            id: t.id,
+            label: t.label,
+            created_at: fmt_time(t.created_at),
+            revoked_at: t.revoked_at.map(fmt_time),
+        })
+        .collect();
+    let page =
+        AccountPage { nav: Nav::from(viewer), name: account.name.clone(), admin: account.admin, tokens, new_token };
+    Ok(page.into_response())
+}
+
+async fn account_page(State(state): Shared, viewer: Viewer) -> Result<Response, WebError> {
+    account_page_for(&state, &viewer, None).await
+}
+
+#[derive(Debug, Deserialize)]
+struct NewTokenForm {
+    csrf: Option<String>,
+    #[serde(default)]
+    label: String,
+}
+
+/// Creates a token and shows it on the account page (this response only).
+async fn create_token(
+    State(state): Shared,
+    viewer: Viewer,
+    headers: HeaderMap,
+    form: Form<NewTokenForm>,
+) -> Result<Response, WebError> {
+    same_origin(&headers)?;
+    viewer.check_csrf(form.csrf.as_deref())?;
+    let Some(account) = &viewer.account else {
+        return Err(HttpError::new(StatusCode::UNAUTHORIZED, "sign in first").into());
+    };
+    let token = crate::tokens::create_for(&state.pool, account, &form.label).await?;
+    let mut response = account_page_for(&state, &viewer, Some(token)).await?;
+    // The token is in this page: keep it out of caches.
+    response.headers_mut().insert(axum::http::header::CACHE_CONTROL, axum::http::HeaderValue::from_static("no-store"));
+    Ok(response)
+}
+
+async fn revoke_token(
+    State(state): Shared,
+    viewer: Viewer,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+    form: Form<CsrfForm>,
+) -> Result<Response, WebError> {
+    same_origin(&headers)?;
+    viewer.check_csrf(form.csrf.as_deref())?;
+    let Some(account) = &viewer.account else {
+        return Err(HttpError::new(StatusCode::UNAUTHORIZED, "sign in first").into());
+    };
+    let missing = || WebError::not_found(format!("you have no live token {}", clip(&id)));
+    let id: i64 = id.parse().map_err(|_| missing())?;
+    if !crate::db::revoke_token(&state.pool, account.id, id).await? {
+        return Err(missing());
+    }
+    Ok(Redirect::to("/account").into_response())
 }
 
 #[derive(Debug, Deserialize)]
@@ -275,9 +459,39 @@ mod tests {
     #[test]
     fn signin_page_snapshot() {
         let page = SigninPage {
-            nav: Nav::default(),
+            nav: Nav { account: None, csrf: "b".repeat(64) },
             next: "/suites/tiny-2d".into(),
-            error: Some("That API token is not valid.".into()),
+            name: "ada".into(),
+            error: Some("That name and password do not match an account.".into()),
+        };
+        insta::assert_snapshot!(page.render().unwrap());
+    }
+
+    #[test]
+    fn signup_page_snapshot() {
+        let page = SignupPage {
+            nav: Nav { account: None, csrf: "b".repeat(64) },
+            name: "ada <".into(),
+            min_password: crate::accounts::MIN_PASSWORD,
+            error: Some("the two passwords differ".into()),
+        };
+        insta::assert_snapshot!(page.render().unwrap());
+    }
+
+    #[test]
+    fn account_page_snapshot_with_a_new_token() {
+        let token = |id: i64, label: &str, revoked: Option<i64>| TokenView {
+            id,
+            label: label.into(),
+            created_at: fmt_time(1_700_000_000_000 + id),
+            revoked_at: revoked.map(fmt_time),
+        };
+        let page = AccountPage {
+            nav: Nav { account: Some("ada".into()), csrf: "c".repeat(64) },
+            name: "ada".into(),
+            admin: true,
+            tokens: vec![token(1, "laptop", Some(1_700_000_500_000)), token(2, "CI <x>", None)],
+            new_token: Some(format!("mb_{}", "0".repeat(64))),
         };
         insta::assert_snapshot!(page.render().unwrap());
     }

@@ -30,6 +30,8 @@ fn suite(kind: &str) -> db::Suite {
         kind: kind.into(),
         solved_epsilon: 0.01,
         created_at: 0,
+        quota_count: 3,
+        quota_hours: 72.0,
     }
 }
 
