@@ -90,7 +90,7 @@ async fn concurrent_uploads_cannot_overrun_the_quota() {
 }
 
 /// Runs the futures at once (on this task) and returns their outputs in order.
-async fn futures_join<F: std::future::Future>(futures: impl Iterator<Item = F>) -> Vec<F::Output> {
+async fn futures_join<F: Future>(futures: impl Iterator<Item = F>) -> Vec<F::Output> {
     let mut set = Vec::new();
     for f in futures {
         set.push(Box::pin(f));
