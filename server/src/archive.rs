@@ -11,13 +11,15 @@ pub struct Limits {
     pub max_entries: usize,
     /// Sum of the decompressed sizes.
     pub max_total_bytes: u64,
+    /// One file, decompressed.
+    pub max_file_bytes: u64,
     pub max_name_len: usize,
 }
 
 impl Default for Limits {
     fn default() -> Self {
         // 512 MiB: below SQLite's largest blob (1e9 bytes), so whatever passes can be stored.
-        Limits { max_entries: 10_000, max_total_bytes: 512 << 20, max_name_len: 255 }
+        Limits { max_entries: 10_000, max_total_bytes: 512 << 20, max_file_bytes: 256 << 20, max_name_len: 255 }
     }
 }
 
@@ -93,12 +95,18 @@ impl Budget<'_> {
     /// Reads one entry, refusing as soon as the running total passes the limit
     /// (whatever sizes the headers claim).
     fn read(&mut self, name: &str, reader: impl Read) -> Result<Vec<u8>, ArchiveError> {
-        let left = self.limits.max_total_bytes.saturating_sub(self.bytes);
+        let left = self.limits.max_total_bytes.saturating_sub(self.bytes).min(self.limits.max_file_bytes);
         let mut content = Vec::new();
         reader
             .take(left.saturating_add(1))
             .read_to_end(&mut content)
             .map_err(|e| refuse(format!("archive entry '{name}': cannot decompress: {e}")))?;
+        if content.len() as u64 > self.limits.max_file_bytes {
+            return Err(refuse(format!(
+                "archive entry '{name}': decompresses to more than {} bytes (the limit for one file)",
+                self.limits.max_file_bytes
+            )));
+        }
         self.bytes += content.len() as u64;
         if self.bytes > self.limits.max_total_bytes {
             return Err(refuse(format!("the archive decompresses to more than {} bytes", self.limits.max_total_bytes)));
@@ -112,8 +120,9 @@ pub fn unpack(bytes: &[u8], plain_name: &str, limits: &Limits) -> Result<Vec<Ent
     let mut budget = Budget { limits, entries: 0, bytes: 0 };
     let mut entries = match kind(bytes) {
         Kind::Plain => {
-            if bytes.len() as u64 > limits.max_total_bytes {
-                return Err(refuse(format!("the file is larger than {} bytes", limits.max_total_bytes)));
+            let max = limits.max_total_bytes.min(limits.max_file_bytes);
+            if bytes.len() as u64 > max {
+                return Err(refuse(format!("the file is larger than {max} bytes")));
             }
             return Ok(vec![Entry { path: plain_name.to_owned(), content: bytes.to_vec() }]);
         }

@@ -35,6 +35,8 @@ pub struct ServeSettings {
     pub max_body: usize,
     pub limits: Limits,
     pub secure_cookies: bool,
+    /// Requests per second per client (0: no limit).
+    pub rate_limit: u32,
 }
 
 /// Logs to stderr; RUST_LOG overrides the default level (info).
@@ -133,6 +135,7 @@ pub async fn serve(s: Settings, web: ServeSettings) -> anyhow::Result<()> {
         wake: wake.clone(),
         upload_slots: Arc::new(tokio::sync::Semaphore::new(crate::http::DEFAULT_UPLOAD_SLOTS)),
         secure_cookies: web.secure_cookies,
+        rate_limiter: crate::http::ratelimit::RateLimiter::new(web.rate_limit),
     });
     let app = router(state, &web.static_dir, web.max_body);
     let listener = tokio::net::TcpListener::bind(web.addr).await.with_context(|| format!("binding {}", web.addr))?;
@@ -142,7 +145,10 @@ pub async fn serve(s: Settings, web: ServeSettings) -> anyhow::Result<()> {
     println!("listening on http://{addr}");
     let (stop_tx, stop_rx) = watch::channel(false);
     let workers = spawn_workers(&s, &pool, &wake, &stop_rx);
-    axum::serve(listener, app).with_graceful_shutdown(shutdown_signal()).await?;
+    // The peer address is the client the rate limit counts.
+    axum::serve(listener, app.into_make_service_with_connect_info::<SocketAddr>())
+        .with_graceful_shutdown(shutdown_signal())
+        .await?;
     stop_workers(stop_tx, workers).await;
     pool.close().await;
     Ok(())

@@ -80,9 +80,21 @@ pub struct ServeArgs {
     /// Do not create the default suites on the first start (for a server that imports its own).
     #[arg(long, env = "MAPBENCH_NO_DEFAULT_SUITES")]
     no_default_suites: bool,
-    /// The largest upload accepted, in MiB.
+    /// The largest upload accepted (the request body), in MiB.
     #[arg(long, env = "MAPBENCH_MAX_UPLOAD_MB", default_value_t = 256)]
     max_upload_mb: usize,
+    /// The most files an uploaded archive may hold.
+    #[arg(long, env = "MAPBENCH_MAX_ARCHIVE_ENTRIES", default_value_t = Limits::default().max_entries)]
+    max_archive_entries: usize,
+    /// The most an uploaded archive may decompress to, all files together, in MiB.
+    #[arg(long, env = "MAPBENCH_MAX_UNPACKED_MB", default_value_t = Limits::default().max_total_bytes >> 20)]
+    max_unpacked_mb: u64,
+    /// The largest single file in an upload, decompressed, in MiB.
+    #[arg(long, env = "MAPBENCH_MAX_FILE_MB", default_value_t = Limits::default().max_file_bytes >> 20)]
+    max_file_mb: u64,
+    /// Requests per second per client address (0: no limit, as for benchmarks or behind a proxy that limits).
+    #[arg(long, env = "MAPBENCH_RATE_LIMIT", default_value_t = crate::http::ratelimit::DEFAULT_RATE_LIMIT)]
+    rate_limit: u32,
     /// Mark session cookies Secure: set it when browsers reach the server over HTTPS (behind a proxy).
     #[arg(long, env = "MAPBENCH_SECURE_COOKIES")]
     secure_cookies: bool,
@@ -198,8 +210,14 @@ pub fn serve(a: ServeArgs) -> Result<(), Failure> {
         static_dir: static_dir(a.static_dir),
         default_suites: !a.no_default_suites,
         max_body: a.max_upload_mb.saturating_mul(1 << 20),
-        limits: Limits::default(),
+        limits: Limits {
+            max_entries: a.max_archive_entries,
+            max_total_bytes: a.max_unpacked_mb.saturating_mul(1 << 20),
+            max_file_bytes: a.max_file_mb.saturating_mul(1 << 20),
+            ..Limits::default()
+        },
         secure_cookies: a.secure_cookies,
+        rate_limit: a.rate_limit,
     };
     run_to_end(crate::serve::serve(settings, web))
 }

@@ -3,6 +3,7 @@
 //! `submission::accept`, and never run a solver.
 
 pub mod api;
+pub mod ratelimit;
 pub mod session;
 pub mod web;
 
@@ -36,6 +37,8 @@ pub struct AppState {
     pub upload_slots: Arc<tokio::sync::Semaphore>,
     /// Session cookies are marked Secure (the server is reached over HTTPS).
     pub secure_cookies: bool,
+    /// Requests per second per client; `None`: no limit.
+    pub rate_limiter: Option<ratelimit::RateLimiter>,
 }
 
 /// How many uploads are read and checked at once by default.
@@ -53,6 +56,7 @@ pub fn router(state: Arc<AppState>, static_dir: &Path, max_body: usize) -> Route
         .merge(pages)
         .nest_service("/static", ServeDir::new(static_dir))
         .layer(DefaultBodyLimit::max(max_body))
+        .layer(axum::middleware::from_fn_with_state(state.clone(), ratelimit::limit))
         .with_state(state)
 }
 

@@ -121,6 +121,26 @@ pub async fn start() -> TestServer {
 
 /// The same, accepting request bodies of at most `max_body` bytes.
 pub async fn start_with(max_body: usize) -> TestServer {
+    start_opts(ServerOptions { max_body, ..ServerOptions::default() }).await
+}
+
+/// A test server's settings.
+#[derive(Debug, Clone, Copy)]
+pub struct ServerOptions {
+    pub max_body: usize,
+    /// Requests per second per client (0: no limit).
+    pub rate_limit: u32,
+    pub limits: Limits,
+}
+
+impl Default for ServerOptions {
+    fn default() -> Self {
+        ServerOptions { max_body: DEFAULT_MAX_BODY, rate_limit: 0, limits: Limits::default() }
+    }
+}
+
+pub async fn start_opts(o: ServerOptions) -> TestServer {
+    let ServerOptions { max_body, rate_limit, limits } = o;
     let dir = tempfile::tempdir().unwrap();
     let paths = Paths::new(dir.path().join("data"), dir.path().join("truth"));
     paths.create().unwrap();
@@ -135,10 +155,11 @@ pub async fn start_with(max_body: usize) -> TestServer {
     let state = Arc::new(AppState {
         pool: pool.clone(),
         paths: paths.clone(),
-        intake: Arc::new(Intake { pool: pool.clone(), paths: paths.clone(), limits: Limits::default() }),
+        intake: Arc::new(Intake { pool: pool.clone(), paths: paths.clone(), limits }),
         wake: wake.clone(),
         upload_slots: Arc::new(tokio::sync::Semaphore::new(mapbench::http::DEFAULT_UPLOAD_SLOTS)),
         secure_cookies: false,
+        rate_limiter: mapbench::http::ratelimit::RateLimiter::new(rate_limit),
     });
     let app = router(state, &static_dir(), max_body);
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
@@ -146,7 +167,7 @@ pub async fn start_with(max_body: usize) -> TestServer {
     let (stop, stop_rx) = watch::channel(false);
     let mut rx = stop_rx.clone();
     let server = tokio::spawn(async move {
-        let _ = axum::serve(listener, app)
+        let _ = axum::serve(listener, app.into_make_service_with_connect_info::<std::net::SocketAddr>())
             .with_graceful_shutdown(async move {
                 let _ = rx.changed().await;
             })
