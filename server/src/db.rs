@@ -510,6 +510,16 @@ pub async fn ranked_submissions(
     Ok(all.into_iter().filter(|s| s.visible_to(viewer)).collect())
 }
 
+/// The newest researchers' submissions of every suite (the admin page).
+pub async fn recent_submissions(db: &mut SqliteConnection, limit: i64) -> Result<Vec<Submission>, sqlx::Error> {
+    sqlx::query_as(sqlx::AssertSqlSafe(format!(
+        "{SELECT_SUBMISSION} WHERE s.baseline IS NULL ORDER BY s.id DESC LIMIT ?"
+    )))
+    .bind(limit)
+    .fetch_all(db)
+    .await
+}
+
 /// Every submission of a method, newest first (the caller filters by visibility).
 pub async fn submissions_of_method(db: &mut SqliteConnection, method_id: i64) -> Result<Vec<Submission>, sqlx::Error> {
     sqlx::query_as(sqlx::AssertSqlSafe(format!("{SELECT_SUBMISSION} WHERE s.method_id = ? ORDER BY s.id DESC")))
@@ -704,6 +714,18 @@ pub async fn insert_evaluation(db: &mut SqliteConnection, e: &EvaluationRow) -> 
 }
 
 /// Stores a posterior computed by the server (a baseline's).
+/// Removes a submission's scores (evaluation, trace) on one dataset.
+pub async fn clear_scores(db: &mut SqliteConnection, submission_id: i64, dataset_id: i64) -> Result<(), sqlx::Error> {
+    for table in ["evaluations", "trace_points", "step_timings"] {
+        sqlx::query(sqlx::AssertSqlSafe(format!("DELETE FROM {table} WHERE submission_id = ? AND dataset_id = ?")))
+            .bind(submission_id)
+            .bind(dataset_id)
+            .execute(&mut *db)
+            .await?;
+    }
+    Ok(())
+}
+
 pub async fn insert_posterior(
     db: &mut SqliteConnection,
     submission_id: i64,

@@ -14,6 +14,7 @@ mod generate_cmd;
 pub mod http;
 pub mod import;
 pub mod leaderboard;
+pub mod moderation;
 pub mod plots;
 pub mod queue;
 pub mod scoring;

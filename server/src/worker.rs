@@ -15,7 +15,7 @@ use tracing::{error, info, warn};
 
 use crate::config::Paths;
 use crate::db;
-use crate::queue::{self, Claim, Ended, JobKind, MAX_ATTEMPTS};
+use crate::queue::{self, Claim, Ended, JobKind, MAX_ATTEMPTS, MAX_CLAIMS};
 use crate::scoring::{self, References};
 use crate::truth::{self, Hidden};
 
@@ -106,7 +106,7 @@ impl Worker {
 
     /// Runs a claimed job to its end (done, failed, or given back for a retry).
     pub async fn run_claim(&self, claim: Claim) -> Result<(), sqlx::Error> {
-        if claim.attempts > MAX_ATTEMPTS {
+        if claim.attempts > MAX_CLAIMS {
             warn!(job = claim.job_id, attempts = claim.attempts, "job: giving up after repeated crashes");
             return self.give_up(&claim, "it stopped its worker every time").await;
         }
@@ -215,6 +215,8 @@ impl Worker {
         let mut tx = db::write_tx(&self.pool).await?;
         for b in &prepared.baselines {
             let submission_id = db::baseline_submission(&mut tx, dataset.suite_id, b.baseline).await?;
+            // A dataset prepared again (a suite re-run) replaces its baselines' scores.
+            db::clear_scores(&mut tx, submission_id, dataset_id).await?;
             db::insert_posterior(&mut tx, submission_id, dataset_id, b.posterior.as_bytes(), Some(b.seconds)).await?;
             let row = db::EvaluationRow {
                 submission_id,

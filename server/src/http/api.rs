@@ -35,6 +35,11 @@ pub fn routes() -> Router<Arc<AppState>> {
         .route("/api/v1/submissions/{id}/withdraw", post(withdraw))
         .route("/api/v1/methods/{id}", get(method))
         .route("/api/v1/tokens", get(list_tokens).post(create_token))
+        .route("/api/v1/admin/submissions/{id}", axum::routing::delete(admin_delete))
+        .route("/api/v1/admin/submissions/{id}/hide", post(admin_hide))
+        .route("/api/v1/admin/submissions/{id}/unhide", post(admin_unhide))
+        .route("/api/v1/admin/submissions/{id}/rerun", post(admin_rerun))
+        .route("/api/v1/admin/suites/{slug}/rerun", post(admin_rerun_suite))
         .route("/api/v1/tokens/{id}", axum::routing::delete(revoke_token))
 }
 
@@ -361,9 +366,11 @@ pub async fn visible_submission(
     viewer: &Viewer,
     id: i64,
 ) -> Result<db::Submission, HttpError> {
+    // Admins see every submission's page (to moderate it); leaderboards stay as anybody sees them.
+    let admin = viewer.account.as_ref().is_some_and(|a| a.admin);
     db::submission(conn, id)
         .await?
-        .filter(|s| s.visible_to(viewer.id()))
+        .filter(|s| admin || s.visible_to(viewer.id()))
         .ok_or_else(|| HttpError::not_found(format!("there is no submission {id}")))
 }
 
@@ -436,6 +443,8 @@ pub async fn submission_json(state: &AppState, viewer: &Viewer, id: i64) -> Resu
         "public": s.is_public(),
         // The caller owns it (and may publish or withdraw it).
         "yours": owner,
+        "hidden": s.hidden_at.is_some(),
+        "hidden_reason": s.hidden_reason,
         "description": s.description,
         "paper_url": s.paper_url.as_ref().filter(|_| named),
         "code_url": s.code_url.as_ref().filter(|_| named),
@@ -532,4 +541,84 @@ pub async fn method_json(state: &AppState, viewer: &Viewer, id: i64) -> Result<V
 async fn method(State(state): Shared, viewer: Viewer, Path(id): Path<String>) -> Result<Json<Value>, HttpError> {
     let id: i64 = id.parse().map_err(|_| HttpError::not_found(format!("there is no method '{}'", super::clip(&id))))?;
     Ok(Json(method_json(&state, &viewer, id).await?))
+}
+
+// ---- moderation (admins) ----
+
+/// The caller, if an admin; anybody else gets a 403.
+pub fn admin_of(viewer: &Viewer) -> Result<&db::Account, HttpError> {
+    let account = account_of(viewer)?;
+    if account.admin { Ok(account) } else { Err(HttpError::new(StatusCode::FORBIDDEN, "admins only")) }
+}
+
+impl From<crate::moderation::ModerationError> for HttpError {
+    fn from(e: crate::moderation::ModerationError) -> Self {
+        use crate::moderation::ModerationError as M;
+        match e {
+            M::NotFound(m) => HttpError::not_found(m),
+            M::Conflict(m) => HttpError::new(StatusCode::CONFLICT, m),
+            M::Database(m) => HttpError::internal(m),
+        }
+    }
+}
+
+#[derive(Debug, Default, Deserialize)]
+struct HideBody {
+    #[serde(default)]
+    reason: String,
+}
+
+async fn admin_hide(
+    State(state): Shared,
+    viewer: Viewer,
+    Path(id): Path<String>,
+    body: Option<Json<HideBody>>,
+) -> Result<Json<Value>, HttpError> {
+    let admin = admin_of(&viewer)?;
+    let id = submission_id(&id)?;
+    let reason = body.map(|b| b.0.reason).unwrap_or_default();
+    crate::moderation::set_hidden(&state.pool, id, Some(&reason)).await?;
+    tracing::info!(submission = id, admin = %admin.name, "submission hidden");
+    Ok(Json(json!({ "id": id, "hidden": true })))
+}
+
+async fn admin_unhide(State(state): Shared, viewer: Viewer, Path(id): Path<String>) -> Result<Json<Value>, HttpError> {
+    let admin = admin_of(&viewer)?;
+    let id = submission_id(&id)?;
+    crate::moderation::set_hidden(&state.pool, id, None).await?;
+    tracing::info!(submission = id, admin = %admin.name, "submission shown again");
+    Ok(Json(json!({ "id": id, "hidden": false })))
+}
+
+async fn admin_delete(State(state): Shared, viewer: Viewer, Path(id): Path<String>) -> Result<Json<Value>, HttpError> {
+    let admin = admin_of(&viewer)?;
+    let id = submission_id(&id)?;
+    crate::moderation::delete(&state.pool, id).await?;
+    tracing::info!(submission = id, admin = %admin.name, "submission deleted");
+    Ok(Json(json!({ "id": id, "deleted": true })))
+}
+
+async fn admin_rerun(State(state): Shared, viewer: Viewer, Path(id): Path<String>) -> Result<Response, HttpError> {
+    let admin = admin_of(&viewer)?;
+    let id = submission_id(&id)?;
+    crate::moderation::rerun(&state.pool, id).await?;
+    state.wake.notify_one();
+    tracing::info!(submission = id, admin = %admin.name, "submission queued to be scored again");
+    Ok((StatusCode::ACCEPTED, Json(json!({ "id": id, "status": "queued" }))).into_response())
+}
+
+async fn admin_rerun_suite(
+    State(state): Shared,
+    viewer: Viewer,
+    Path(slug): Path<String>,
+) -> Result<Response, HttpError> {
+    let admin = admin_of(&viewer)?;
+    let queued = crate::moderation::rerun_suite(&state.pool, &slug).await?;
+    state.wake.notify_one();
+    tracing::info!(suite = %slug, admin = %admin.name, ?queued, "suite queued to be scored again");
+    Ok((
+        StatusCode::ACCEPTED,
+        Json(json!({ "suite": slug, "evaluator_version": mapbench_evaluator::VERSION, "queued": queued })),
+    )
+        .into_response())
 }

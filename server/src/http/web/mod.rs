@@ -7,6 +7,7 @@
 //! which escapes every text it writes itself (see that module): a field
 //! rendered with `|safe` holds such an SVG and nothing else.
 
+mod admin;
 mod owners;
 #[cfg(test)]
 mod snapshots;
@@ -45,6 +46,7 @@ pub fn routes() -> Router<Arc<AppState>> {
         .route("/metrics", get(metrics_page))
         .route("/overfitting", get(overfitting_page))
         .merge(owners::routes())
+        .merge(admin::routes())
         .fallback(not_found)
 }
 
@@ -56,11 +58,17 @@ pub fn routes() -> Router<Arc<AppState>> {
 pub struct Nav {
     pub account: Option<String>,
     pub csrf: String,
+    /// The header links the admin page.
+    pub admin: bool,
 }
 
 impl From<&Viewer> for Nav {
     fn from(v: &Viewer) -> Self {
-        Nav { account: v.account.as_ref().map(|a| a.name.clone()), csrf: v.csrf.clone().unwrap_or_default() }
+        Nav {
+            account: v.account.as_ref().map(|a| a.name.clone()),
+            csrf: v.csrf.clone().unwrap_or_default(),
+            admin: v.account.as_ref().is_some_and(|a| a.admin),
+        }
     }
 }
 
@@ -744,6 +752,7 @@ const SCORE_COLUMNS: &[(&str, &str)] = &[
     ("mse_theta_optimum", "MSE θ vs optimum (rad²)"),
     ("solved", "solved"),
     ("seconds", "seconds"),
+    ("evaluator_version", "evaluator"),
 ];
 
 #[derive(Debug)]
@@ -1013,6 +1022,7 @@ fn score_cell(result: &Value, key: &str) -> String {
     match result.get(key) {
         Some(Value::Bool(true)) => "yes".to_owned(),
         Some(Value::Bool(false)) => "no".to_owned(),
+        Some(Value::String(s)) => s.clone(),
         Some(v) => fmt_opt(v.as_f64()),
         None => NONE.to_owned(),
     }

@@ -18,7 +18,7 @@ use crate::http::{Boards, Listing};
 use crate::leaderboard::{Column, Entry, Score};
 
 fn signed_in() -> Nav {
-    Nav { account: Some("ada".into()), csrf: "c".repeat(64) }
+    Nav { account: Some("ada".into()), csrf: "c".repeat(64), admin: false }
 }
 
 fn suite(kind: &str) -> db::Suite {

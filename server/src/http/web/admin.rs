@@ -1,0 +1,196 @@
+//! The admin page: every suite with the evaluator versions of its scores and
+//! a re-run button, and the newest submissions with hide, show, re-run and
+//! delete. Admins only (`mapbench admin grant NAME`); each form carries the
+//! session's CSRF value. The same actions are in the API under /api/v1/admin.
+
+use std::sync::Arc;
+
+use askama::Template;
+use askama_web::WebTemplate;
+use axum::extract::{Path, State};
+use axum::http::HeaderMap;
+use axum::response::{IntoResponse, Redirect, Response};
+use axum::routing::{get, post};
+use axum::{Form, Router};
+use serde::Deserialize;
+
+use super::owners::same_origin;
+use super::{Nav, WebError, fmt_time};
+use crate::db;
+use crate::http::session::Viewer;
+use crate::http::{AppState, HttpError, api};
+
+type Shared = State<Arc<AppState>>;
+
+pub fn routes() -> Router<Arc<AppState>> {
+    Router::new()
+        .route("/admin", get(admin_page))
+        .route("/admin/submissions/{id}/{action}", post(submission_action))
+        .route("/admin/suites/{slug}/rerun", post(rerun_suite))
+}
+
+/// How many of the newest submissions the page lists.
+const LISTED: i64 = 200;
+
+#[derive(Debug)]
+struct SuiteRow {
+    slug: String,
+    name: String,
+    /// "0.4.0 × 12, 0.3.0 × 2"
+    versions: String,
+    /// Some scores were made by another evaluator than this server's.
+    stale: bool,
+}
+
+#[derive(Debug)]
+struct SubmissionRow {
+    id: i64,
+    suite: String,
+    method: String,
+    owner: String,
+    status: String,
+    /// "public", "private", "hidden: reason".
+    visibility: String,
+    hidden: bool,
+    created_at: String,
+}
+
+#[derive(Debug, Template, WebTemplate)]
+#[template(path = "admin.html")]
+struct AdminPage {
+    nav: Nav,
+    evaluator_version: &'static str,
+    suites: Vec<SuiteRow>,
+    submissions: Vec<SubmissionRow>,
+}
+
+async fn admin_page(State(state): Shared, viewer: Viewer) -> Result<AdminPage, WebError> {
+    api::admin_of(&viewer)?;
+    let suites = db::suites(&state.pool).await?;
+    let mut rows = Vec::new();
+    for s in &suites {
+        let versions = crate::moderation::evaluator_versions(&state.pool, s.id).await?;
+        rows.push(SuiteRow {
+            slug: s.slug.clone(),
+            name: s.name.clone(),
+            stale: versions.iter().any(|(v, _)| v != mapbench_evaluator::VERSION),
+            versions: if versions.is_empty() {
+                "no scores yet".to_owned()
+            } else {
+                versions.iter().map(|(v, n)| format!("{v} × {n}")).collect::<Vec<_>>().join(", ")
+            },
+        });
+    }
+    let mut conn = state.pool.acquire().await?;
+    let recent = db::recent_submissions(&mut conn, LISTED).await?;
+    drop(conn);
+    let submissions = recent
+        .iter()
+        .map(|s| SubmissionRow {
+            id: s.id,
+            suite: suites.iter().find(|x| x.id == s.suite_id).map(|x| x.slug.clone()).unwrap_or_default(),
+            method: s.method.clone(),
+            owner: s.owner.clone().unwrap_or_default(),
+            status: s.status.clone(),
+            visibility: match (&s.hidden_at, s.is_public()) {
+                (Some(_), _) => {
+                    format!("hidden{}", s.hidden_reason.as_deref().map(|r| format!(": {r}")).unwrap_or_default())
+                }
+                (None, true) => "public".to_owned(),
+                (None, false) => "private".to_owned(),
+            },
+            hidden: s.hidden_at.is_some(),
+            created_at: fmt_time(s.created_at),
+        })
+        .collect();
+    Ok(AdminPage { nav: Nav::from(&viewer), evaluator_version: mapbench_evaluator::VERSION, suites: rows, submissions })
+}
+
+#[derive(Debug, Deserialize)]
+struct ActionForm {
+    csrf: Option<String>,
+    #[serde(default)]
+    reason: String,
+}
+
+async fn submission_action(
+    State(state): Shared,
+    viewer: Viewer,
+    headers: HeaderMap,
+    Path((id, action)): Path<(String, String)>,
+    form: Form<ActionForm>,
+) -> Result<Response, WebError> {
+    same_origin(&headers)?;
+    let admin = api::admin_of(&viewer)?;
+    viewer.check_csrf(form.csrf.as_deref())?;
+    let id = api::submission_id(&id)?;
+    let pool = &state.pool;
+    match action.as_str() {
+        "hide" => crate::moderation::set_hidden(pool, id, Some(&form.reason)).await,
+        "unhide" => crate::moderation::set_hidden(pool, id, None).await,
+        "rerun" => crate::moderation::rerun(pool, id).await.inspect(|()| state.wake.notify_one()),
+        "delete" => crate::moderation::delete(pool, id).await,
+        other => return Err(WebError::not_found(format!("there is no admin action '{}'", crate::http::clip(other)))),
+    }
+    .map_err(HttpError::from)?;
+    tracing::info!(submission = id, admin = %admin.name, action, "admin action");
+    Ok(Redirect::to("/admin").into_response())
+}
+
+async fn rerun_suite(
+    State(state): Shared,
+    viewer: Viewer,
+    headers: HeaderMap,
+    Path(slug): Path<String>,
+    form: Form<ActionForm>,
+) -> Result<Response, WebError> {
+    same_origin(&headers)?;
+    let admin = api::admin_of(&viewer)?;
+    viewer.check_csrf(form.csrf.as_deref())?;
+    let queued = crate::moderation::rerun_suite(&state.pool, &slug).await.map_err(HttpError::from)?;
+    state.wake.notify_one();
+    tracing::info!(suite = %slug, admin = %admin.name, ?queued, "suite queued to be scored again");
+    Ok(Redirect::to("/admin").into_response())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn admin_page_snapshot() {
+        let page = AdminPage {
+            nav: Nav { account: Some("boss".into()), csrf: "c".repeat(64), admin: true },
+            evaluator_version: "9.9.9",
+            suites: vec![SuiteRow {
+                slug: "tiny-2d".into(),
+                name: "Tiny <2D>".into(),
+                versions: "9.9.8 × 2, 9.9.9 × 10".into(),
+                stale: true,
+            }],
+            submissions: vec![
+                SubmissionRow {
+                    id: 9,
+                    suite: "tiny-2d".into(),
+                    method: "Ada's <solver>".into(),
+                    owner: "ada".into(),
+                    status: "done".into(),
+                    visibility: "public".into(),
+                    hidden: false,
+                    created_at: fmt_time(1_700_000_000_000),
+                },
+                SubmissionRow {
+                    id: 10,
+                    suite: "tiny-2d".into(),
+                    method: "Copied".into(),
+                    owner: "eve".into(),
+                    status: "done".into(),
+                    visibility: "hidden: posteriors copied from the truth".into(),
+                    hidden: true,
+                    created_at: fmt_time(1_700_000_100_000),
+                },
+            ],
+        };
+        insta::assert_snapshot!(page.render().unwrap());
+    }
+}

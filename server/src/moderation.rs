@@ -1,0 +1,161 @@
+//! What admins do to submissions: hide (with a reason) and show again,
+//! delete, and score again, one submission or a whole suite (after an
+//! evaluator upgrade: the datasets' optima and baselines are recomputed and
+//! every submission is scored again, each score stored with the evaluator
+//! version that made it).
+//!
+//! A re-run clears the old scores and queues the job in one transaction, so
+//! a submission is never half old and half new; one that is being scored
+//! already is left to its job.
+
+use sqlx::{SqliteConnection, SqlitePool};
+
+use crate::db::{self, now_ms, write_tx};
+use crate::queue::{self, JobKind};
+
+/// Why an admin action did not happen.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ModerationError {
+    #[error("{0}")]
+    NotFound(String),
+    #[error("{0}")]
+    Conflict(String),
+    #[error("database: {0}")]
+    Database(String),
+}
+
+impl From<sqlx::Error> for ModerationError {
+    fn from(e: sqlx::Error) -> Self {
+        ModerationError::Database(e.to_string())
+    }
+}
+
+fn no_submission(id: i64) -> ModerationError {
+    ModerationError::NotFound(format!("there is no submission {id}"))
+}
+
+/// Hides a researcher's submission from everybody but its owner (and admins), or shows it again.
+pub async fn set_hidden(pool: &SqlitePool, id: i64, reason: Option<&str>) -> Result<(), ModerationError> {
+    let reason = reason.map(|r| r.trim().chars().take(500).collect::<String>());
+    let r = sqlx::query("UPDATE submissions SET hidden_at = ?, hidden_reason = ? WHERE id = ? AND baseline IS NULL")
+        .bind(reason.as_ref().map(|_| now_ms()))
+        .bind(reason.filter(|r| !r.is_empty()))
+        .bind(id)
+        .execute(pool)
+        .await?;
+    if r.rows_affected() == 0 {
+        return Err(no_submission(id));
+    }
+    Ok(())
+}
+
+/// Deletes a researcher's submission with its files, scores and jobs.
+pub async fn delete(pool: &SqlitePool, id: i64) -> Result<(), ModerationError> {
+    let r = sqlx::query("DELETE FROM submissions WHERE id = ? AND baseline IS NULL").bind(id).execute(pool).await?;
+    if r.rows_affected() == 0 {
+        return Err(no_submission(id));
+    }
+    Ok(())
+}
+
+async fn has_open_job(tx: &mut SqliteConnection, column: &str, id: i64) -> Result<bool, sqlx::Error> {
+    let sql = format!("SELECT EXISTS (SELECT 1 FROM jobs WHERE {column} = ? AND state IN ('queued', 'running'))");
+    sqlx::query_scalar(sqlx::AssertSqlSafe(sql)).bind(id).fetch_one(tx).await
+}
+
+/// Clears a submission's scores and queues it to be scored again; false
+/// when it is being scored already.
+async fn requeue(tx: &mut SqliteConnection, id: i64) -> Result<bool, sqlx::Error> {
+    if has_open_job(tx, "submission_id", id).await? {
+        return Ok(false);
+    }
+    for table in ["evaluations", "trace_points", "step_timings"] {
+        sqlx::query(sqlx::AssertSqlSafe(format!("DELETE FROM {table} WHERE submission_id = ?")))
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+    }
+    sqlx::query("UPDATE submissions SET status = 'queued', error = NULL, finished_at = NULL WHERE id = ?")
+        .bind(id)
+        .execute(&mut *tx)
+        .await?;
+    queue::enqueue(tx, JobKind::ScoreSubmission(id)).await?;
+    Ok(true)
+}
+
+/// Scores one researcher's submission again.
+pub async fn rerun(pool: &SqlitePool, id: i64) -> Result<(), ModerationError> {
+    let mut tx = write_tx(pool).await?;
+    let baseline: Option<Option<String>> =
+        sqlx::query_scalar("SELECT baseline FROM submissions WHERE id = ?").bind(id).fetch_optional(&mut *tx).await?;
+    match baseline {
+        None => return Err(no_submission(id)),
+        Some(Some(_)) => {
+            return Err(ModerationError::Conflict(format!(
+                "submission {id} is a baseline: re-run its suite to recompute the baselines"
+            )));
+        }
+        Some(None) => {}
+    }
+    if !requeue(&mut tx, id).await? {
+        return Err(ModerationError::Conflict(format!("submission {id} is being scored already")));
+    }
+    tx.commit().await?;
+    Ok(())
+}
+
+/// What a suite's re-run queued.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct SuiteRerun {
+    pub datasets: usize,
+    pub submissions: usize,
+    /// Left to the jobs they already have.
+    pub skipped: usize,
+}
+
+/// Recomputes every dataset of a suite (optimum, baselines) and scores every
+/// researcher's submission again: after an evaluator upgrade.
+pub async fn rerun_suite(pool: &SqlitePool, slug: &str) -> Result<SuiteRerun, ModerationError> {
+    let mut tx = write_tx(pool).await?;
+    let Some(suite) = db::suite_by_slug(&mut tx, slug).await? else {
+        return Err(ModerationError::NotFound(format!("there is no suite '{slug}'")));
+    };
+    let mut out = SuiteRerun { datasets: 0, submissions: 0, skipped: 0 };
+    for d in db::datasets_of_suite(&mut tx, suite.id).await? {
+        if has_open_job(&mut tx, "dataset_id", d.id).await? {
+            out.skipped += 1;
+            continue;
+        }
+        // Not ready: the suite's submissions wait for the new optimum.
+        sqlx::query("UPDATE datasets SET ready_at = NULL, prepare_error = NULL WHERE id = ?")
+            .bind(d.id)
+            .execute(&mut *tx)
+            .await?;
+        queue::enqueue(&mut tx, JobKind::PrepareDataset(d.id)).await?;
+        out.datasets += 1;
+    }
+    let ids: Vec<i64> = sqlx::query_scalar("SELECT id FROM submissions WHERE suite_id = ? AND baseline IS NULL")
+        .bind(suite.id)
+        .fetch_all(&mut *tx)
+        .await?;
+    for id in ids {
+        if requeue(&mut tx, id).await? {
+            out.submissions += 1;
+        } else {
+            out.skipped += 1;
+        }
+    }
+    tx.commit().await?;
+    Ok(out)
+}
+
+/// How many of a suite's scores each evaluator version made.
+pub async fn evaluator_versions(pool: &SqlitePool, suite_id: i64) -> Result<Vec<(String, i64)>, sqlx::Error> {
+    sqlx::query_as(
+        "SELECT e.evaluator_version, count(*) FROM evaluations e JOIN submissions s ON s.id = e.submission_id
+         WHERE s.suite_id = ? GROUP BY e.evaluator_version ORDER BY e.evaluator_version",
+    )
+    .bind(suite_id)
+    .fetch_all(pool)
+    .await
+}
