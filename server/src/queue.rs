@@ -38,6 +38,12 @@ pub struct Claim {
 /// every time) is failed instead of claimed again.
 pub const MAX_ATTEMPTS: i64 = 3;
 
+/// Claims after which a job that never reported back (its process died each
+/// time: killed, or crashed by the job itself) is given up. Higher than
+/// [`MAX_ATTEMPTS`]: a host restarting its server should not fail anybody's
+/// submission, while a job that takes the process down every time must stop.
+pub const MAX_CLAIMS: i64 = 10;
+
 pub async fn enqueue(db: &mut SqliteConnection, kind: JobKind) -> Result<i64, sqlx::Error> {
     let (name, dataset, submission) = match kind {
         JobKind::PrepareDataset(d) => ("prepare_dataset", Some(d), None),

@@ -1,7 +1,7 @@
 //! The real binary as its users run it: `serve` on a fresh data dir (the
 //! default suites), `dataset import` and `token create` beside a running
 //! server, a second `worker` process, and a server that crashes mid-job and
-//! restarts: no job lost, none scored twice.
+//! restarts: no job lost, none scored twice; and 20 kill -9s mid-batch.
 
 #![allow(clippy::unwrap_used, clippy::panic)]
 
@@ -372,4 +372,119 @@ async fn a_public_dataset_imports_and_its_served_problem_scores_as_the_original(
     .unwrap();
     assert!(rel(&meta["chi2_truth"], &score["chi2"]) < 1e-12, "{meta} {score}");
     assert!(meta["chi2_optimum"].as_f64().unwrap() < meta["chi2_truth"].as_f64().unwrap());
+}
+
+/// Kills a process with SIGKILL (no shutdown handler runs) and waits for it.
+fn kill_9(p: &mut Process) {
+    let _ = p.0.kill();
+    let _ = p.0.wait();
+}
+
+/// Uploads `zip` to `suite` `count` times, one after the other, until the
+/// server stops answering; returns the ids it accepted (answered 202).
+async fn upload_until_killed(c: reqwest::Client, base: String, token: String, zip: Vec<u8>, count: usize) -> Vec<i64> {
+    let mut ids = Vec::new();
+    for _ in 0..count {
+        let form = reqwest::multipart::Form::new()
+            .text(
+                "meta",
+                json!({"suite": "kill", "method": "GN", "publish": true, "same_parameters": true}).to_string(),
+            )
+            .part("archive", reqwest::multipart::Part::bytes(zip.clone()).file_name("r.zip"));
+        let Ok(r) = c.post(format!("{base}/api/v1/submissions")).bearer_auth(&token).multipart(form).send().await
+        else {
+            break;
+        };
+        if r.status() != 202 {
+            break;
+        }
+        let Ok(v) = r.json::<Value>().await else { break };
+        ids.push(v["id"].as_i64().unwrap());
+    }
+    ids
+}
+
+/// 20 times: start the server, upload a batch, and kill -9 it while it
+/// uploads and scores. At the end every accepted submission is scored exactly
+/// once and SQLite says the file is sound.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn twenty_kills_mid_batch_lose_nothing_and_score_nothing_twice() {
+    const ROUNDS: u64 = 20;
+    const BATCH: usize = 4;
+    let d = dirs();
+    let src = d.root.join("src");
+    std::fs::create_dir_all(&src).unwrap();
+    let a = common::generate(&src, "kill-a", 600, 51);
+    let b = common::generate(&src, "kill-b", 600, 52);
+    import(&d, "kill", &a);
+    import(&d, "kill", &b);
+    unlimited(&d, "kill");
+    let token = token(&d);
+    // Each posterior comes with a convergence trace: scoring every snapshot
+    // (chi2 and two alignments each) keeps the worker busier than the upload's
+    // checks, so a batch backs up and the kills find jobs running.
+    let mut files: Vec<(String, Vec<u8>)> =
+        vec![("kill-a.g2o".into(), a.solved().into_bytes()), ("kill-b.g2o".into(), b.solved().into_bytes())];
+    let mut trace = String::from("seconds,file\n");
+    for k in 0..12 {
+        trace.push_str(&format!("{k}.0,{k}.g2o\n"));
+        files.push((format!("kill-a.trace/{k}.g2o"), if k % 2 == 0 { a.initial() } else { a.solved() }.into_bytes()));
+    }
+    files.push(("kill-a.trace.csv".into(), trace.into_bytes()));
+    let zip = common::zip_of(&files);
+    let c = reqwest::Client::new();
+    let db = pool(&d).await;
+    let mut accepted = Vec::new();
+    let mut killed_mid_job = 0;
+    // Short leases, so that a restarted server reclaims the dead one's job at once.
+    let args = ["--lease-seconds", "1", "--rate-limit", "0"];
+    for round in 0..ROUNDS {
+        let (mut p, base) = serve(&d, &args, &[]);
+        let uploads = tokio::spawn(upload_until_killed(c.clone(), base, token.clone(), zip.clone(), BATCH));
+        // Kill it while it scores: as soon as its worker holds a job, plus a
+        // different few milliseconds each round (early rounds kill mid-upload).
+        let pid = p.0.id();
+        let owned = format!("worker-{pid}-%");
+        let running = || async {
+            sqlx::query_scalar::<_, i64>("SELECT count(*) FROM jobs WHERE state = 'running' AND lease_owner LIKE ?")
+                .bind(&owned)
+                .fetch_one(&db)
+                .await
+                .unwrap()
+        };
+        if round >= 3 {
+            let start = Instant::now();
+            while running().await == 0 && start.elapsed() < Duration::from_secs(3) {
+                tokio::time::sleep(Duration::from_millis(1)).await;
+            }
+            tokio::time::sleep(Duration::from_millis(round % 5)).await;
+        } else {
+            tokio::time::sleep(Duration::from_millis(20 + 40 * round)).await;
+        }
+        kill_9(&mut p);
+        accepted.extend(uploads.await.unwrap());
+        // A job this server was running is still marked running under its lease (which will expire).
+        let running = running().await;
+        killed_mid_job += u64::from(running > 0);
+    }
+    let (_p, base) = serve(&d, &args, &[]);
+    let all: Vec<i64> =
+        sqlx::query_scalar("SELECT id FROM submissions WHERE baseline IS NULL").fetch_all(&db).await.unwrap();
+    // An upload committed just before its 202 was lost is stored too: scored like the others.
+    assert!(accepted.iter().all(|id| all.contains(id)), "every accepted upload is stored");
+    for &id in &all {
+        let v = wait_done(&c, &base, id, Duration::from_secs(120)).await;
+        assert_eq!(v["status"], "done", "submission {id}: {v}");
+        assert_eq!(evaluations(&db, id).await, 2, "submission {id} is scored exactly once per dataset");
+        assert_eq!(job_of(&db, id).await.0, "done");
+    }
+    let integrity: String = sqlx::query_scalar("PRAGMA integrity_check").fetch_one(&db).await.unwrap();
+    assert_eq!(integrity, "ok");
+    println!(
+        "{ROUNDS} kills, {killed_mid_job} of them mid-job; {} accepted and {} stored submissions, each scored once",
+        accepted.len(),
+        all.len()
+    );
+    assert!(accepted.len() as u64 >= ROUNDS / 2, "the rounds accepted uploads: {}", accepted.len());
+    assert!(killed_mid_job >= ROUNDS / 2, "the kills hit running jobs: {killed_mid_job} of {ROUNDS}");
 }
