@@ -5,7 +5,8 @@
 #![cfg_attr(test, allow(clippy::panic, clippy::unwrap_used))]
 
 pub mod accounts;
-pub mod archive;
+/// Submission archives (a crate of their own, so that the fuzzer builds them alone).
+pub use mapbench_archive as archive;
 pub mod cli;
 pub mod config;
 pub mod db;

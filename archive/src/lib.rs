@@ -3,6 +3,8 @@
 //! every name checked: no absolute paths, no `..`, no links. Pure: bytes in,
 //! entries or a clear refusal out.
 
+#![cfg_attr(test, allow(clippy::panic, clippy::unwrap_used))]
+
 use std::io::Read;
 
 /// How much an archive may hold.
