@@ -5,7 +5,7 @@
 # the lines among the first few ids). Datasets are never copied whole, and
 # nothing here is committed.
 #
-# usage: fuzz/seed_corpus.sh [vertices per excerpt, default 8]
+# usage: fuzz/seed_corpus.sh [vertices per excerpt, default 8]   (needs python3 for the archives)
 # datasets: $MAPBENCH_DATASETS, else ../shared/datasets beside the checkout.
 set -eu
 here=$(cd "$(dirname "$0")" && pwd)
@@ -45,3 +45,37 @@ if [ ! -d "$datasets" ]; then
     echo "no datasets at $datasets (set MAPBENCH_DATASETS): seeded from the golden files only" >&2
 fi
 echo "seeded $count files into $here/corpus/{parse_problem,parse_estimate}"
+
+# parse_timing: steps and trace lists, well formed and a little off.
+mkdir -p "$here/corpus/parse_timing"
+printf 'step,seconds\n0,0.01\n1,0.02\n2,0.5\n' > "$here/corpus/parse_timing/steps.csv"
+printf 'step,seconds\r\n0,1e-3\r\n1,2.5e-3\r\n' > "$here/corpus/parse_timing/steps-crlf.csv"
+printf 'seconds,file\n0.0,0000.g2o\n0.5,d.trace/0001.g2o\n' > "$here/corpus/parse_timing/trace.csv"
+printf 'seconds,file\n0.5,a.g2o\n0.1,b.g2o\n' > "$here/corpus/parse_timing/trace-backwards.csv"
+
+# unpack_archive: zip and tar.gz archives of the problem excerpts (as a
+# submission's posteriors), a folder around them, and a bare file.
+mkdir -p "$here/corpus/unpack_archive"
+python3 - "$here/corpus/parse_estimate" "$here/corpus/unpack_archive" <<'PY'
+import io, os, sys, tarfile, zipfile
+src, out = sys.argv[1], sys.argv[2]
+names = sorted(os.listdir(src))[:12]
+for k in range(0, len(names), 3):
+    group = names[k:k + 3]
+    files = [(n, open(os.path.join(src, n), "rb").read()) for n in group]
+    for folder in ("", "results/"):
+        z = io.BytesIO()
+        with zipfile.ZipFile(z, "w", zipfile.ZIP_DEFLATED) as w:
+            for n, b in files:
+                w.writestr(folder + n, b)
+        open(os.path.join(out, f"{k}-{len(folder)}.zip"), "wb").write(z.getvalue())
+        t = io.BytesIO()
+        with tarfile.open(fileobj=t, mode="w:gz") as w:
+            for n, b in files:
+                info = tarfile.TarInfo(folder + n)
+                info.size = len(b)
+                w.addfile(info, io.BytesIO(b))
+        open(os.path.join(out, f"{k}-{len(folder)}.tar.gz"), "wb").write(t.getvalue())
+    open(os.path.join(out, f"{k}.g2o"), "wb").write(files[0][1])
+print(f"seeded {len(os.listdir(out))} archives into {out}")
+PY
