@@ -35,6 +35,11 @@ pub async fn write_tx(db: &SqlitePool) -> Result<sqlx::Transaction<'static, sqlx
     db.begin_with("BEGIN IMMEDIATE").await
 }
 
+/// The database's revision: it moves with every change to what a leaderboard shows.
+pub async fn revision(db: &SqlitePool) -> Result<i64, sqlx::Error> {
+    sqlx::query_scalar("SELECT n FROM revision WHERE id = 1").fetch_one(db).await
+}
+
 /// Now, in Unix milliseconds (the schema's unit of time).
 pub fn now_ms() -> i64 {
     let d = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();

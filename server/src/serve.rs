@@ -136,6 +136,7 @@ pub async fn serve(s: Settings, web: ServeSettings) -> anyhow::Result<()> {
         upload_slots: Arc::new(tokio::sync::Semaphore::new(crate::http::DEFAULT_UPLOAD_SLOTS)),
         secure_cookies: web.secure_cookies,
         rate_limiter: crate::http::ratelimit::RateLimiter::new(web.rate_limit),
+        pages: Default::default(),
     });
     let app = router(state, &web.static_dir, web.max_body);
     let listener = tokio::net::TcpListener::bind(web.addr).await.with_context(|| format!("binding {}", web.addr))?;

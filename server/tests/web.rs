@@ -508,3 +508,37 @@ async fn pending_pages_refresh_and_failed_pages_say_why() {
     assert!(body.contains("1970-01-01 00:00:00 UTC"), "the submission time is shown");
     server.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn leaderboard_pages_are_kept_until_the_revision_moves() {
+    let server = common::start().await;
+    let c = client();
+    let first = html_ok(&c, &server, "/suites/tiny-2d").await;
+    assert_eq!(html_ok(&c, &server, "/suites/tiny-2d").await, first, "the kept page");
+    let before = mapbench::db::revision(&server.pool).await.unwrap();
+
+    // A scored submission moves the revision: the page shows it.
+    let zip = zip_of(&solved(&server, &["tiny-a", "tiny-b"]));
+    let meta = serde_json::json!({"suite": "tiny-2d", "method": "Kept GN"});
+    let r = common::post_submission(&c, &server, Some(&server.token), meta, zip.clone(), "r.zip").await;
+    let id = r.json::<serde_json::Value>().await.unwrap()["id"].as_i64().unwrap();
+    common::wait_scored(&c, &server, id).await;
+    assert!(mapbench::db::revision(&server.pool).await.unwrap() > before);
+    assert!(html_ok(&c, &server, "/suites/tiny-2d").await.contains("Kept GN"));
+
+    // A signed-in owner's page is made for them, never kept for anybody else.
+    let meta = serde_json::json!({"suite": "tiny-2d", "method": "Mine only", "publish": false});
+    let r = common::post_submission(&c, &server, Some(&server.token), meta, zip, "r.zip").await;
+    let id = r.json::<serde_json::Value>().await.unwrap()["id"].as_i64().unwrap();
+    common::wait_scored(&c, &server, id).await;
+    let anybody = html_ok(&c, &server, "/suites/tiny-2d").await;
+    let mine = c.get(server.url("/suites/tiny-2d")).bearer_auth(&server.token).send().await.unwrap();
+    assert!(mine.text().await.unwrap().contains("Mine only"));
+    assert!(!anybody.contains("Mine only"));
+    assert!(!html_ok(&c, &server, "/suites/tiny-2d").await.contains("Mine only"));
+
+    // A change made by another process (here: straight in the database) moves it too.
+    sqlx::query("UPDATE suites SET name = 'Renamed suite' WHERE slug = 'tiny-2d'").execute(&server.pool).await.unwrap();
+    assert!(html_ok(&c, &server, "/suites/tiny-2d").await.contains("Renamed suite"));
+    server.stop().await;
+}

@@ -39,6 +39,40 @@ pub struct AppState {
     pub secure_cookies: bool,
     /// Requests per second per client; `None`: no limit.
     pub rate_limiter: Option<ratelimit::RateLimiter>,
+    /// Leaderboard pages as anybody sees them, until the revision moves.
+    pub pages: PageCache,
+}
+
+/// Rendered pages by (suite, metric), each with the database revision it was
+/// rendered at. A page is served again only at that same revision: every
+/// change to what a leaderboard shows (evaluations, submissions, datasets,
+/// suites, in any process) moves the revision (migration 0005's triggers).
+#[derive(Debug, Default)]
+pub struct PageCache {
+    pages: std::sync::Mutex<HashMap<PageKey, (i64, Arc<str>)>>,
+}
+
+/// A kept page's key: (suite slug, metric key).
+pub type PageKey = (String, &'static str);
+
+impl PageCache {
+    /// Suites times metrics bound the size; this only guards against a flood of unknown keys.
+    const MAX_PAGES: usize = 1024;
+
+    pub fn get(&self, key: &PageKey, revision: i64) -> Option<String> {
+        let pages = self.pages.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        pages.get(key).filter(|(r, _)| *r == revision).map(|(_, html)| html.to_string())
+    }
+
+    /// Keeps `html` for `key` at `revision`; returns it.
+    pub fn put(&self, key: PageKey, revision: i64, html: String) -> String {
+        let mut pages = self.pages.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        if pages.len() >= Self::MAX_PAGES {
+            pages.retain(|_, (r, _)| *r == revision);
+        }
+        pages.insert(key, (revision, Arc::from(html.as_str())));
+        html
+    }
 }
 
 /// How many uploads are read and checked at once by default.

@@ -160,6 +160,7 @@ pub async fn start_opts(o: ServerOptions) -> TestServer {
         upload_slots: Arc::new(tokio::sync::Semaphore::new(mapbench::http::DEFAULT_UPLOAD_SLOTS)),
         secure_cookies: false,
         rate_limiter: mapbench::http::ratelimit::RateLimiter::new(rate_limit),
+        pages: Default::default(),
     });
     let app = router(state, &static_dir(), max_body);
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();

@@ -452,14 +452,27 @@ async fn suite_page(
     viewer: Viewer,
     Path(slug): Path<String>,
     query: Result<Query<MetricQuery>, QueryRejection>,
-) -> Result<LeaderboardPage, WebError> {
+) -> Result<Response, WebError> {
     let Query(q) = query.map_err(|e| WebError::new(StatusCode::BAD_REQUEST, e.body_text()))?;
-    let suite = api::find_suite(&state, &slug).await?;
     let metric = pick_metric(q.metric.as_deref())?;
+    // Anybody who is not signed in sees the same page: it is kept until the
+    // database's revision moves (any process's change to what it shows).
+    let cache_key = viewer.account.is_none().then(|| (slug.clone(), metric.key));
+    let revision = db::revision(&state.pool).await?;
+    if let Some(key) = &cache_key
+        && let Some(html) = state.pages.get(key, revision)
+    {
+        return Ok(axum::response::Html(html).into_response());
+    }
+    let suite = api::find_suite(&state, &slug).await?;
     let mut metrics = vec![metric];
     metrics.extend(companion_metric(metric.key).map(|(other, _)| other));
     let boards = super::load_boards(&state.pool, &suite, metrics, viewer.id()).await?;
-    LeaderboardPage::new(Nav::from(&viewer), suite, metric, boards)
+    let page = LeaderboardPage::new(Nav::from(&viewer), suite, metric, boards)?;
+    let Some(key) = cache_key else { return Ok(page.into_response()) };
+    let html = page.render().map_err(|e| WebError::from(HttpError::internal(format!("rendering: {e}"))))?;
+    let html = state.pages.put(key, revision, html);
+    Ok(axum::response::Html(html).into_response())
 }
 
 impl LeaderboardPage {
