@@ -12,8 +12,11 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MB = os.path.join(ROOT, "target", "release", "mapbench")
 
 
-def get(url):
-    with urllib.request.urlopen(url) as r:
+def get(url, token=None):
+    req = urllib.request.Request(url)
+    if token:  # a private submission shows only to its owner
+        req.add_header("Authorization", f"Bearer {token}")
+    with urllib.request.urlopen(req) as r:
         return json.loads(r.read())
 
 
@@ -40,7 +43,7 @@ def one_run(n_submissions):
     with tempfile.TemporaryDirectory() as tmp:
         dirs = ["--data-dir", os.path.join(tmp, "data"), "--truth-dir", os.path.join(tmp, "truth")]
         t0 = time.perf_counter()
-        p = subprocess.Popen([MB, "serve", "--addr", "127.0.0.1:0", "--poll-seconds", "0.05"] + dirs,
+        p = subprocess.Popen([MB, "serve", "--addr", "127.0.0.1:0", "--poll-seconds", "0.05", "--rate-limit", "0"] + dirs,
                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         try:
             base = p.stdout.readline().strip().removeprefix("listening on ")
@@ -52,6 +55,8 @@ def one_run(n_submissions):
             ready = time.perf_counter() - t0
             token = subprocess.run([MB, "token", "create", "--name", "bench"] + dirs, capture_output=True,
                                    text=True, check=True).stdout.strip()
+            # N submissions from one account: lift the hidden-truth suite's quota (3 per 72 h).
+            subprocess.run([MB, "suite", "quota", "manhattan-2d", "--count", "0"] + dirs, capture_output=True, check=True)
             buf = io.BytesIO()
             with zipfile.ZipFile(buf, "w") as z:
                 for d in ("manhattan-small", "manhattan-medium", "manhattan-large"):
@@ -66,7 +71,7 @@ def one_run(n_submissions):
                    for i in range(n_submissions)]
             accepted = time.perf_counter() - t1
             for i in ids:
-                while get(f"{base}/api/v1/submissions/{i}")["status"] not in ("done", "failed"):
+                while get(f"{base}/api/v1/submissions/{i}", token)["status"] not in ("done", "failed"):
                     time.sleep(0.02)
             scored = time.perf_counter() - t1
             return ready, accepted / n_submissions, scored / n_submissions
