@@ -8,12 +8,13 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 seconds=${1:-10}
 conns=${2:-16}
-bin=target/release/mapbench
+bin=${MAPBENCH_BIN:-target/release/mapbench}
 [ -x "$bin" ] || { echo "build first: cargo build --release" >&2; exit 2; }
 command -v nginx >/dev/null || { echo "needs nginx (apt-get install nginx)" >&2; exit 2; }
 command -v oha >/dev/null || { echo "needs oha (cargo install oha)" >&2; exit 2; }
 
 work=$(mktemp -d)
+chmod 755 "$work"   # nginx workers run as another user
 trap 'kill $(jobs -p) 2>/dev/null; [ -f "$work/nginx.pid" ] && kill "$(cat "$work/nginx.pid")" 2>/dev/null; rm -rf "$work"' EXIT
 
 # mapbench on a fresh data dir with the default suites, without a rate limit.
@@ -30,7 +31,7 @@ done
 sleep 2
 
 # nginx serving the page as mapbench renders it now.
-mkdir -p "$work/www"
+mkdir -p "$work/www" && chmod 755 "$work/www"
 curl -s "$base$page" > "$work/www/index.html"
 port=$(python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
 cat > "$work/nginx.conf" <<EOF
