@@ -154,7 +154,10 @@ async fn a_submission_published_at_upload_shows_once_scored() {
     let early = get_json(&c, &s, &format!("/api/v1/submissions/{id}"), Some(&s.token)).await.1;
     assert_eq!(early["published"], true);
     if early["status"] != "done" {
-        assert_eq!(get(&c, &s, &format!("/api/v1/submissions/{id}"), None).await.0, 404);
+        // Anybody gets a 404 until it is scored (the worker may finish in between: then 200).
+        let anybody = get(&c, &s, &format!("/api/v1/submissions/{id}"), None).await.0;
+        let now = get_json(&c, &s, &format!("/api/v1/submissions/{id}"), Some(&s.token)).await.1;
+        assert!(anybody == 404 || now["status"] == "done", "{anybody} while {}", now["status"]);
     }
     let done = wait_scored(&c, &s, id).await;
     assert_eq!(done["public"], true);

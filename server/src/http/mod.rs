@@ -49,7 +49,7 @@ pub struct AppState {
 /// suites, in any process) moves the revision (migration 0005's triggers).
 #[derive(Debug, Default)]
 pub struct PageCache {
-    pages: std::sync::Mutex<HashMap<PageKey, (i64, Arc<str>)>>,
+    pages: std::sync::Mutex<HashMap<PageKey, (i64, axum::body::Bytes)>>,
 }
 
 /// A kept page's key: (suite slug, metric key).
@@ -59,18 +59,20 @@ impl PageCache {
     /// Suites times metrics bound the size; this only guards against a flood of unknown keys.
     const MAX_PAGES: usize = 1024;
 
-    pub fn get(&self, key: &PageKey, revision: i64) -> Option<String> {
+    /// The kept page (a reference-counted buffer: serving it copies nothing).
+    pub fn get(&self, key: &PageKey, revision: i64) -> Option<axum::body::Bytes> {
         let pages = self.pages.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        pages.get(key).filter(|(r, _)| *r == revision).map(|(_, html)| html.to_string())
+        pages.get(key).filter(|(r, _)| *r == revision).map(|(_, html)| html.clone())
     }
 
     /// Keeps `html` for `key` at `revision`; returns it.
-    pub fn put(&self, key: PageKey, revision: i64, html: String) -> String {
+    pub fn put(&self, key: PageKey, revision: i64, html: String) -> axum::body::Bytes {
+        let html = axum::body::Bytes::from(html);
         let mut pages = self.pages.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         if pages.len() >= Self::MAX_PAGES {
             pages.retain(|_, (r, _)| *r == revision);
         }
-        pages.insert(key, (revision, Arc::from(html.as_str())));
+        pages.insert(key, (revision, html.clone()));
         html
     }
 }

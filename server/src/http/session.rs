@@ -111,9 +111,15 @@ fn random_secret() -> Result<String, HttpError> {
     Ok(hex::encode(bytes))
 }
 
+/// The pages whose forms a browser posts before it has a session: only their
+/// GETs give a browser its browser cookie (the other pages have no such form,
+/// and making a secret for every cookieless request costs the leaderboard).
+const FORMS_BEFORE_SIGN_IN: &[&str] = &["/signin", "/signup", "/submit"];
+
 /// Middleware for the web pages: gives a browser without one its browser
-/// cookie (the CSRF secret of forms posted before signing in), and hands the
-/// secret to [`Viewer`] through the request's extensions.
+/// cookie (the CSRF secret of forms posted before signing in) on the pages
+/// with such forms, and hands the secret to [`Viewer`] through the request's
+/// extensions.
 pub async fn browser_cookie(
     axum::extract::State(state): axum::extract::State<Arc<AppState>>,
     mut request: axum::extract::Request,
@@ -122,10 +128,11 @@ pub async fn browser_cookie(
     use axum::response::IntoResponse;
     let (secret, new) = match cookie_secret(request.headers(), BROWSER_COOKIE) {
         Some(s) => (s.to_owned(), false),
-        None => match random_secret() {
+        None if FORMS_BEFORE_SIGN_IN.contains(&request.uri().path()) => match random_secret() {
             Ok(s) => (s, true),
             Err(e) => return e.into_response(),
         },
+        None => return next.run(request).await,
     };
     request.extensions_mut().insert(BrowserSecret(secret.clone()));
     let mut response = next.run(request).await;
