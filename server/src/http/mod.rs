@@ -215,6 +215,19 @@ pub fn baseline_reference_seconds(
     evaluations.iter().find(|e| e.submission_id == gn && e.dataset_id == first)?.seconds
 }
 
+/// A suite's datasets as the ranking functions' columns, in suite order.
+pub fn columns(datasets: &[db::Dataset]) -> Vec<Column> {
+    datasets
+        .iter()
+        .map(|d| Column {
+            dataset_id: d.id,
+            slug: d.slug.clone(),
+            chi2_truth: d.chi2_truth,
+            chi2_optimum: d.chi2_optimum,
+        })
+        .collect()
+}
+
 /// Loads a suite's scores: every done submission `viewer` may see (the
 /// baselines too) with its evaluations.
 pub async fn load_suite_scores(
@@ -227,15 +240,7 @@ pub async fn load_suite_scores(
     let submissions = db::ranked_submissions(&mut conn, suite.id, viewer).await?;
     let evaluations = db::evaluations_of_suite(&mut conn, suite.id).await?;
     drop(conn);
-    let columns: Vec<Column> = datasets
-        .iter()
-        .map(|d| Column {
-            dataset_id: d.id,
-            slug: d.slug.clone(),
-            chi2_truth: d.chi2_truth,
-            chi2_optimum: d.chi2_optimum,
-        })
-        .collect();
+    let columns = columns(&datasets);
     let server_reference = baseline_reference_seconds(&datasets, &submissions, &evaluations);
     let listings: HashMap<i64, Listing> =
         submissions.iter().map(|s| (s.id, Listing::new(s, viewer, server_reference))).collect();

@@ -15,7 +15,7 @@ use serde_json::json;
 
 use super::*;
 use crate::http::{Boards, Listing};
-use crate::leaderboard::{Column, Entry, Score};
+use crate::leaderboard::{Entry, Score};
 
 fn signed_in() -> Nav {
     Nav { account: Some("ada".into()), csrf: "c".repeat(64), admin: false }
@@ -105,15 +105,7 @@ fn listings() -> HashMap<i64, Listing> {
 }
 
 fn boards(suite: &db::Suite, datasets: Vec<db::Dataset>, metrics: &[&'static Metric]) -> Boards {
-    let columns: Vec<Column> = datasets
-        .iter()
-        .map(|d| Column {
-            dataset_id: d.id,
-            slug: d.slug.clone(),
-            chi2_truth: d.chi2_truth,
-            chi2_optimum: d.chi2_optimum,
-        })
-        .collect();
+    let columns = crate::http::columns(&datasets);
     let entries = entries();
     let robustness = (suite.kind == "robustness").then(|| {
         let noise: Vec<(i64, Option<f64>)> = datasets.iter().map(|d| (d.id, d.noise_level)).collect();
