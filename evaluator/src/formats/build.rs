@@ -300,7 +300,16 @@ fn finish_graph<S: Space>(
             e.offset = offset_of(offset);
         }
     }
-    let fixed = fixed.iter().map(|&(id, line)| resolve(id, line, "FIX")).collect::<Result<Vec<_>, _>>()?;
+    // A vertex named on several FIX lines (or twice on one) is fixed once.
+    let mut fixed_seen = HashSet::new();
+    let mut fixed_once = Vec::new();
+    for &(id, line) in fixed {
+        let v = resolve(id, line, "FIX")?;
+        if fixed_seen.insert(v) {
+            fixed_once.push(v);
+        }
+    }
+    let fixed = fixed_once;
     let equivalences = equivalences
         .iter()
         .map(|&(a, b, line)| Ok((resolve(a, line, "EQUIV")?, resolve(b, line, "EQUIV")?)))

@@ -128,6 +128,34 @@ fn fix_and_equiv_are_kept() {
     assert_eq!(g.equivalences, vec![(0, 1)]);
 }
 
+/// Found by the parse_problem fuzzer: a vertex fixed on many FIX lines was
+/// kept once per mention, and all of them were written on one FIX line, past
+/// the field limit, so the written problem did not read again.
+#[test]
+fn repeated_fix_is_kept_once_and_long_fix_lines_are_split() {
+    let g = planar("VERTEX_SE2 0 0 0 0\nFIX  0 0 00\nFIX 0 0 0\nFIX 0 00 0 0 0\n", None);
+    assert_eq!(g.fixed, vec![0]);
+
+    // 40 fixed vertices: more ids than one line may hold.
+    let mut text = String::new();
+    for id in 0..40 {
+        text.push_str(&format!("VERTEX_SE2 {id} {id} 0 0\n"));
+    }
+    text.push_str("FIX");
+    for id in 0..40 {
+        text.push_str(&format!(" {id}"));
+        if id % 20 == 19 {
+            text.push_str("\nFIX");
+        }
+    }
+    text.push_str(" 7\n");
+    let g = planar(&text, None);
+    assert_eq!(g.fixed, (0..40).collect::<Vec<u32>>());
+    let written = write_problem(&PoseGraph::Planar(g.clone()));
+    assert!(written.lines().filter(|l| l.starts_with("FIX")).all(|l| l.split(' ').count() <= lines::MAX_FIELDS));
+    assert_eq!(planar(&written, None).fixed, g.fixed);
+}
+
 #[test]
 fn quaternions_are_normalised_on_read() {
     let text = "VERTEX_SE3:QUAT 0 0 0 0 0 0 0 2\nVERTEX_SE3:QUAT 1 1 0 0 0 0 0.6 0.8\n";

@@ -84,9 +84,10 @@ pub fn write_estimate(estimate: &Estimate) -> String {
 }
 
 fn fixed_lines<S: crate::graph::Space>(out: &mut String, g: &Graph<S>) {
-    if !g.fixed.is_empty() {
+    // A line holds at most MAX_FIELDS fields: the tag and the ids after it.
+    for ids in g.fixed.chunks(super::lines::MAX_FIELDS - 1) {
         out.push_str("FIX");
-        for &f in &g.fixed {
+        for &f in ids {
             let _ = write!(out, " {}", g.vertices.ids[f as usize]);
         }
         out.push('\n');
