@@ -3,6 +3,7 @@
 //! question; rows are plain structs, separate from the views.
 
 use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use serde::Serialize;
@@ -22,9 +23,36 @@ pub async fn open(path: &Path) -> Result<SqlitePool, sqlx::Error> {
         .synchronous(SqliteSynchronous::Full)
         .foreign_keys(true)
         .busy_timeout(Duration::from_secs(30));
-    let pool = SqlitePoolOptions::new().max_connections(8).connect_with(options).await?;
+    let pool = SqlitePoolOptions::new()
+        .max_connections(8)
+        .after_connect(|conn, _| {
+            Box::pin(async move {
+                conn.lock_handle().await?.set_commit_hook(|| {
+                    COMMITS.fetch_add(1, Ordering::AcqRel);
+                    true
+                });
+                Ok(())
+            })
+        })
+        .connect_with(options)
+        .await?;
     MIGRATOR.run(&pool).await?;
     Ok(pool)
+}
+
+/// Write transactions committed by this process, through every pool that
+/// [`open`] made: each connection's commit hook counts them. While this count
+/// stands still, nothing this process does has moved the [`revision`], so the
+/// page cache need not read it (other processes' commits it polls for).
+///
+/// SQLite calls the hook just before the commit becomes visible to other
+/// connections, so a read racing a commit may see the new count and the old
+/// revision; the poll bounds how long that is believed.
+static COMMITS: AtomicU64 = AtomicU64::new(0);
+
+/// See [`COMMITS`].
+pub fn commits() -> u64 {
+    COMMITS.load(Ordering::Acquire)
 }
 
 /// A transaction that writes. It takes SQLite's write lock at BEGIN

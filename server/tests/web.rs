@@ -537,8 +537,22 @@ async fn leaderboard_pages_are_kept_until_the_revision_moves() {
     assert!(!anybody.contains("Mine only"));
     assert!(!html_ok(&c, &server, "/suites/tiny-2d").await.contains("Mine only"));
 
-    // A change made by another process (here: straight in the database) moves it too.
+    // A change made in this process, straight in the database through a pool
+    // that `db::open` made, shows at once (its commit hook counted it).
     sqlx::query("UPDATE suites SET name = 'Renamed suite' WHERE slug = 'tiny-2d'").execute(&server.pool).await.unwrap();
     assert!(html_ok(&c, &server, "/suites/tiny-2d").await.contains("Renamed suite"));
+
+    // Another process's change (here: a connection without the hook) shows
+    // once the kept revision is older than the poll.
+    let options = sqlx::sqlite::SqliteConnectOptions::new().filename(server.paths.database());
+    let other = sqlx::SqlitePool::connect_with(options).await.unwrap();
+    assert!(html_ok(&c, &server, "/suites/tiny-2d").await.contains("Renamed suite"), "kept again");
+    sqlx::query("UPDATE suites SET name = 'Renamed elsewhere' WHERE slug = 'tiny-2d'").execute(&other).await.unwrap();
+    let changed = std::time::Instant::now();
+    while !html_ok(&c, &server, "/suites/tiny-2d").await.contains("Renamed elsewhere") {
+        assert!(changed.elapsed() < Duration::from_secs(5), "another process's change never showed");
+        tokio::time::sleep(Duration::from_millis(2)).await;
+    }
+    other.close().await;
     server.stop().await;
 }

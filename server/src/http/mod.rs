@@ -47,28 +47,72 @@ pub struct AppState {
 /// rendered at. A page is served again only at that same revision: every
 /// change to what a leaderboard shows (evaluations, submissions, datasets,
 /// suites, in any process) moves the revision (migration 0005's triggers).
+///
+/// Reading the revision is itself a query, and a query is a round trip to a
+/// connection's thread: it cost a kept page most of its time. So the last
+/// revision read is believed while this process has committed nothing since
+/// (`db::commits`), for at most [`PageCache::POLL`]: the time within which
+/// another process's change (a separate worker's scores) shows.
 #[derive(Debug, Default)]
 pub struct PageCache {
     pages: std::sync::Mutex<HashMap<PageKey, (i64, axum::body::Bytes)>>,
+    known: std::sync::Mutex<Option<KnownRevision>>,
 }
 
 /// A kept page's key: (suite slug, metric key).
 pub type PageKey = (String, &'static str);
 
+/// The revision as last read, with this process's commit count and the time
+/// just before the read.
+#[derive(Debug, Clone, Copy)]
+struct KnownRevision {
+    revision: i64,
+    commits: u64,
+    read_at: std::time::Instant,
+}
+
+fn lock<T>(m: &std::sync::Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 impl PageCache {
     /// Suites times metrics bound the size; this only guards against a flood of unknown keys.
     const MAX_PAGES: usize = 1024;
 
+    /// How long a revision read is believed while this process commits nothing.
+    pub const POLL: std::time::Duration = std::time::Duration::from_millis(10);
+
+    /// The database's revision, read at most every [`Self::POLL`] unless this
+    /// process has committed since the last read.
+    pub async fn revision(&self, pool: &SqlitePool) -> Result<i64, sqlx::Error> {
+        // Both taken before the read: a commit during it moves the count, and
+        // the next call reads again.
+        let commits = db::commits();
+        let read_at = std::time::Instant::now();
+        if let Some(k) = *lock(&self.known)
+            && k.commits == commits
+            && read_at.duration_since(k.read_at) < Self::POLL
+        {
+            return Ok(k.revision);
+        }
+        let revision = db::revision(pool).await?;
+        let mut known = lock(&self.known);
+        // Concurrent reads finish in any order: the one that started last wins.
+        if known.is_none_or(|k| k.read_at <= read_at) {
+            *known = Some(KnownRevision { revision, commits, read_at });
+        }
+        Ok(revision)
+    }
+
     /// The kept page (a reference-counted buffer: serving it copies nothing).
     pub fn get(&self, key: &PageKey, revision: i64) -> Option<axum::body::Bytes> {
-        let pages = self.pages.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        pages.get(key).filter(|(r, _)| *r == revision).map(|(_, html)| html.clone())
+        lock(&self.pages).get(key).filter(|(r, _)| *r == revision).map(|(_, html)| html.clone())
     }
 
     /// Keeps `html` for `key` at `revision`; returns it.
     pub fn put(&self, key: PageKey, revision: i64, html: String) -> axum::body::Bytes {
         let html = axum::body::Bytes::from(html);
-        let mut pages = self.pages.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let mut pages = lock(&self.pages);
         if pages.len() >= Self::MAX_PAGES {
             pages.retain(|_, (r, _)| *r == revision);
         }

@@ -458,7 +458,10 @@ async fn suite_page(
     // Anybody who is not signed in sees the same page: it is kept until the
     // database's revision moves (any process's change to what it shows).
     let cache_key = viewer.account.is_none().then(|| (slug.clone(), metric.key));
-    let revision = db::revision(&state.pool).await?;
+    let revision = match cache_key {
+        Some(_) => state.pages.revision(&state.pool).await?,
+        None => 0,
+    };
     if let Some(key) = &cache_key
         && let Some(html) = state.pages.get(key, revision)
     {
