@@ -32,6 +32,9 @@ const COMMAND_TIMEOUT: Duration = Duration::from_secs(30);
 
 const METHOD: &str = "Browser GN";
 const WRONG_TOKEN_METHOD: &str = "Browser wrong token";
+const SIGNED_IN_METHOD: &str = "Browser signed-in GN";
+const ACCOUNT: &str = "browser-researcher";
+const PASSWORD: &str = "a browser's long password";
 
 fn program(var: &str, default: &str) -> PathBuf {
     std::env::var_os(var).map_or_else(|| PathBuf::from(default), PathBuf::from)
@@ -170,19 +173,39 @@ async fn path(client: &Client) -> Result<String> {
     Ok(within(COMMAND_TIMEOUT, "current URL", async { Ok(client.current_url().await?) }).await?.path().to_owned())
 }
 
-/// Fills the submit form (already open) and clicks its button.
-async fn fill_and_submit(client: &Client, method: &str, token: &str, archive: &Path) -> Result<()> {
+/// Fills the submit form (already open) and clicks its button. Without a
+/// token the browser submits as its signed-in account. A screenshot named
+/// `shot` is taken of the filled form.
+async fn fill_and_submit(client: &Client, method: &str, token: Option<&str>, archive: &Path, shot: &str) -> Result<()> {
     let step = async {
         client.find(Locator::Css("select#suite")).await?.select_by_value("tiny-2d").await?;
         client.find(Locator::Css("input#method")).await?.send_keys(method).await?;
         client.find(Locator::Css("input#same_parameters")).await?.click().await?;
-        client.find(Locator::Css("input#token")).await?.send_keys(token).await?;
+        if let Some(token) = token {
+            client.find(Locator::Css("input#token")).await?.send_keys(token).await?;
+        }
         // ChromeDriver sets a file input from the absolute path typed into it.
         client.find(Locator::Css("input#archive")).await?.send_keys(&archive.display().to_string()).await?;
+        screenshot(client, shot).await?;
         client.find(Locator::Css("form.submit button[type=submit]")).await?.click().await?;
         Ok(())
     };
     within(COMMAND_TIMEOUT * 2, "filling and submitting the form", step).await
+}
+
+/// Where the screenshots are kept after the test: `target/tmp/browser/`.
+fn screenshots() -> PathBuf {
+    Path::new(env!("CARGO_TARGET_TMPDIR")).join("browser")
+}
+
+/// Saves what the browser shows as `<name>.png` in [`screenshots`].
+async fn screenshot(client: &Client, name: &str) -> Result<()> {
+    let png = within(COMMAND_TIMEOUT, "a screenshot", async { Ok(client.screenshot().await?) }).await?;
+    ensure!(png.starts_with(b"\x89PNG\r\n\x1a\n") && png.len() > 1000, "{name}: the screenshot is not a PNG picture");
+    let dir = screenshots();
+    std::fs::create_dir_all(&dir)?;
+    std::fs::write(dir.join(format!("{name}.png")), png)?;
+    Ok(())
 }
 
 /// Polls the page source (without navigating: the page reloads itself) until
@@ -239,7 +262,7 @@ async fn texts(client: &Client, css: &str) -> Result<Vec<String>> {
 
 async fn good_submission(client: &Client, server: &common::TestServer, archive: &Path) -> Result<()> {
     client.goto(&server.url("/submit")).await?;
-    fill_and_submit(client, METHOD, &server.token, archive).await?;
+    fill_and_submit(client, METHOD, Some(&server.token), archive, "token-1-form").await?;
 
     // POST /submit answers 303 to the submission's page.
     let landed = path(client).await?;
@@ -302,9 +325,62 @@ async fn good_submission(client: &Client, server: &common::TestServer, archive: 
     Ok(())
 }
 
+/// A researcher with a password: signs in on /signin, submits through the
+/// form without a token, waits until the submission is scored, and reads its
+/// rank on the leaderboard, which must be the rank the API gives.
+async fn signed_in_submission(client: &Client, server: &common::TestServer, archive: &Path) -> Result<()> {
+    mapbench::accounts::sign_up(&server.pool, ACCOUNT, PASSWORD).await?;
+    client.goto(&server.url("/signin")).await?;
+    client.find(Locator::Css("form.signin input#name")).await?.send_keys(ACCOUNT).await?;
+    client.find(Locator::Css("form.signin input#password")).await?.send_keys(PASSWORD).await?;
+    screenshot(client, "signed-in-1-signin").await?;
+    client.find(Locator::Css("form.signin button[type=submit]")).await?.click().await?;
+    let header = wait_element(client, "header.site .account").await?.text().await?;
+    ensure!(header.contains(&format!("Signed in as {ACCOUNT}")), "the header names the account: {header}");
+
+    client.goto(&server.url("/submit")).await?;
+    let hint = client.find(Locator::Css("input#token + .hint")).await?.text().await?;
+    ensure!(hint.contains(&format!("signed in as {ACCOUNT}")), "the form offers to submit as the account: {hint}");
+    client.find(Locator::Css("input#publish")).await?.click().await?;
+    fill_and_submit(client, SIGNED_IN_METHOD, None, archive, "signed-in-2-form").await?;
+    let landed = path(client).await?;
+    let id: i64 = landed
+        .strip_prefix("/submissions/")
+        .and_then(|id| id.parse().ok())
+        .with_context(|| format!("after submitting the browser is on {landed}, not /submissions/N"))?;
+    let (source, _) = wait_scored_page(client).await?;
+    ensure!(source.contains("status status-done"), "the submission is done:\n{source}");
+    screenshot(client, "signed-in-3-scored").await?;
+
+    // Its row on the leaderboard, and the rank in its first cell.
+    client.goto(&server.url("/suites/tiny-2d")).await?;
+    let row = format!("//table[@class='leaderboard']/tbody/tr[th/a[@href='/submissions/{id}']]");
+    let rank = client
+        .find(Locator::XPath(&format!("{row}/td[@class='rank']")))
+        .await
+        .with_context(|| format!("the leaderboard has a row for submission {id}"))?
+        .text()
+        .await?;
+    screenshot(client, "signed-in-4-leaderboard").await?;
+    let rank: u64 = rank.trim().parse().with_context(|| format!("the rank cell holds a number: {rank:?}"))?;
+    let board: serde_json::Value = reqwest::get(server.url("/api/v1/suites/tiny-2d/leaderboard")).await?.json().await?;
+    let api_rank = board["rows"]
+        .as_array()
+        .and_then(|rows| rows.iter().find(|r| r["submission_id"] == id))
+        .and_then(|r| r["rank"].as_u64())
+        .with_context(|| format!("the published submission {id} is ranked in the API's leaderboard: {board}"))?;
+    ensure!(rank == api_rank, "the page's rank {rank} is the API's {api_rank}");
+    println!("submission {id} by {ACCOUNT}: rank {rank} on the leaderboard");
+
+    // Signing out leaves the browser as anybody for the scenarios after this one.
+    client.find(Locator::Css("header.site form[action='/signout'] button[type=submit]")).await?.click().await?;
+    wait_element(client, "header.site .account a[href='/signin']").await?;
+    Ok(())
+}
+
 async fn wrong_token(client: &Client, server: &common::TestServer, archive: &Path) -> Result<()> {
     client.goto(&server.url("/submit")).await?;
-    fill_and_submit(client, WRONG_TOKEN_METHOD, "not-a-token", archive).await?;
+    fill_and_submit(client, WRONG_TOKEN_METHOD, Some("not-a-token"), archive, "wrong-token-1-form").await?;
 
     // The form again (no redirect), with the refusal and the typed values.
     let error = wait_element(client, ".error-box .error").await?.text().await?;
@@ -356,6 +432,7 @@ async fn the_submit_form_works_in_a_browser() {
     let run = async {
         let client = within(COMMAND_TIMEOUT * 2, "starting Chromium", browser(&driver, &chromium, &profile)).await?;
         let outcome = async {
+            signed_in_submission(&client, &server, &archive).await.context("signed in with a password")?;
             good_submission(&client, &server, &archive).await.context("a good submission")?;
             wrong_token(&client, &server, &archive).await.context("a wrong token")
         }
