@@ -193,6 +193,24 @@ async fn fill_and_submit(client: &Client, method: &str, token: Option<&str>, arc
     within(COMMAND_TIMEOUT * 2, "filling and submitting the form", step).await
 }
 
+/// Waits until the browser has left `from` (a form's POST answered with a
+/// redirect and the next page loaded); returns the new page's path.
+async fn wait_left(client: &Client, from: &str) -> Result<String> {
+    let deadline = Instant::now() + COMMAND_TIMEOUT;
+    loop {
+        // A URL request may meet the page mid-navigation: retry until the deadline.
+        if let Ok(now) = path(client).await
+            && now != from
+        {
+            return Ok(now);
+        }
+        if Instant::now() > deadline {
+            bail!("the browser is still on {from} after {COMMAND_TIMEOUT:?}");
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
 /// Where the screenshots are kept after the test: `target/tmp/browser/`.
 fn screenshots() -> PathBuf {
     Path::new(env!("CARGO_TARGET_TMPDIR")).join("browser")
@@ -265,7 +283,7 @@ async fn good_submission(client: &Client, server: &common::TestServer, archive: 
     fill_and_submit(client, METHOD, Some(&server.token), archive, "token-1-form").await?;
 
     // POST /submit answers 303 to the submission's page.
-    let landed = path(client).await?;
+    let landed = wait_left(client, "/submit").await?;
     let id: i64 = landed
         .strip_prefix("/submissions/")
         .and_then(|id| id.parse().ok())
@@ -335,7 +353,8 @@ async fn signed_in_submission(client: &Client, server: &common::TestServer, arch
     client.find(Locator::Css("form.signin input#password")).await?.send_keys(PASSWORD).await?;
     screenshot(client, "signed-in-1-signin").await?;
     client.find(Locator::Css("form.signin button[type=submit]")).await?.click().await?;
-    let header = wait_element(client, "header.site .account").await?.text().await?;
+    wait_left(client, "/signin").await?;
+    let header = wait_element(client, "header.site .account .signed-in").await?.text().await?;
     ensure!(header.contains(&format!("Signed in as {ACCOUNT}")), "the header names the account: {header}");
 
     client.goto(&server.url("/submit")).await?;
@@ -343,7 +362,7 @@ async fn signed_in_submission(client: &Client, server: &common::TestServer, arch
     ensure!(hint.contains(&format!("signed in as {ACCOUNT}")), "the form offers to submit as the account: {hint}");
     client.find(Locator::Css("input#publish")).await?.click().await?;
     fill_and_submit(client, SIGNED_IN_METHOD, None, archive, "signed-in-2-form").await?;
-    let landed = path(client).await?;
+    let landed = wait_left(client, "/submit").await?;
     let id: i64 = landed
         .strip_prefix("/submissions/")
         .and_then(|id| id.parse().ok())
@@ -374,6 +393,7 @@ async fn signed_in_submission(client: &Client, server: &common::TestServer, arch
 
     // Signing out leaves the browser as anybody for the scenarios after this one.
     client.find(Locator::Css("header.site form[action='/signout'] button[type=submit]")).await?.click().await?;
+    wait_left(client, "/suites/tiny-2d").await?;
     wait_element(client, "header.site .account a[href='/signin']").await?;
     Ok(())
 }
