@@ -63,6 +63,11 @@ pub async fn write_tx(db: &SqlitePool) -> Result<sqlx::Transaction<'static, sqlx
     db.begin_with("BEGIN IMMEDIATE").await
 }
 
+/// How many migrations the database has applied successfully.
+pub async fn applied_migrations(db: &SqlitePool) -> Result<i64, sqlx::Error> {
+    sqlx::query_scalar("SELECT count(*) FROM _sqlx_migrations WHERE success").fetch_one(db).await
+}
+
 /// The database's revision: it moves with every change to what a leaderboard shows.
 pub async fn revision(db: &SqlitePool) -> Result<i64, sqlx::Error> {
     sqlx::query_scalar("SELECT n FROM revision WHERE id = 1").fetch_one(db).await

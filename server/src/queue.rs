@@ -119,7 +119,8 @@ async fn claim_where(
     let lease = lease_name(worker);
     let now = now_ms();
     let sql = format!(
-        "UPDATE jobs SET state = 'running', attempts = attempts + 1, lease_owner = ?2, lease_expires_at = ?3
+        "UPDATE jobs SET state = 'running', attempts = attempts + 1, lease_owner = ?2, lease_expires_at = ?3,
+             started_at = ?1
          WHERE id = (SELECT j.id FROM jobs j WHERE {CLAIMABLE} AND (?4 IS NULL OR j.id = ?4)
                      ORDER BY j.kind = 'score_submission', j.id LIMIT 1)
          RETURNING id, kind, dataset_id, submission_id, attempts"
@@ -229,6 +230,33 @@ pub async fn counts(db: &SqlitePool) -> Result<Counts, sqlx::Error> {
         }
     }
     Ok(c)
+}
+
+/// Jobs by (kind, state), for /metrics.
+pub async fn counts_by_kind(db: &SqlitePool) -> Result<Vec<(String, String, i64)>, sqlx::Error> {
+    sqlx::query_as("SELECT kind, state, count(*) FROM jobs GROUP BY kind, state ORDER BY kind, state")
+        .fetch_all(db)
+        .await
+}
+
+/// The seconds scoring took, over every submission scored: the latest
+/// attempt's start to the job's end. Returns (sum, count, the count in each
+/// bucket: at most `bounds[0]`, then above each bound and at most the next,
+/// and last above every bound).
+pub async fn scoring_seconds(db: &SqlitePool, bounds: &[f64]) -> Result<(f64, u64, Vec<u64>), sqlx::Error> {
+    let rows: Vec<(f64,)> = sqlx::query_as(
+        "SELECT (finished_at - started_at) / 1000.0 FROM jobs
+         WHERE kind = 'score_submission' AND state = 'done' AND started_at IS NOT NULL AND finished_at IS NOT NULL",
+    )
+    .fetch_all(db)
+    .await?;
+    let mut buckets = vec![0u64; bounds.len() + 1];
+    let mut sum = 0.0;
+    for (seconds,) in &rows {
+        sum += seconds;
+        buckets[bounds.partition_point(|b| b < seconds)] += 1;
+    }
+    Ok((sum, rows.len() as u64, buckets))
 }
 
 /// The job of a dataset's preparation.

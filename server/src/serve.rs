@@ -39,11 +39,17 @@ pub struct ServeSettings {
     pub rate_limit: u32,
 }
 
-/// Logs to stderr; RUST_LOG overrides the default level (info).
+/// Logs to stderr; RUST_LOG overrides the default level (info). Colours only
+/// on a terminal: a log file or a container's log stays plain text.
 pub fn init_logging() {
+    use std::io::IsTerminal as _;
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,sqlx=warn"));
-    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).try_init();
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .try_init();
 }
 
 async fn shutdown_signal() {
@@ -137,6 +143,7 @@ pub async fn serve(s: Settings, web: ServeSettings) -> anyhow::Result<()> {
         secure_cookies: web.secure_cookies,
         rate_limiter: crate::http::ratelimit::RateLimiter::new(web.rate_limit),
         pages: Default::default(),
+        http_metrics: Default::default(),
     });
     let app = router(state, &web.static_dir, web.max_body);
     let listener = tokio::net::TcpListener::bind(web.addr).await.with_context(|| format!("binding {}", web.addr))?;

@@ -228,7 +228,9 @@ async fn no_route_shows_hidden_truth_or_its_files() {
     // and the errors (unknown things, bad queries).
     let mut start: Vec<String> = [
         "/",
+        "/docs/metrics",
         "/metrics",
+        "/readyz",
         "/overfitting",
         "/submit",
         "/signin",

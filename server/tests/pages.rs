@@ -365,7 +365,7 @@ async fn metrics_page_shows_the_chi2_anomaly() {
     let s = common::start().await;
     let c = reqwest::Client::new();
     let started = std::time::Instant::now();
-    let html = html_ok(&c, &s, "/metrics").await;
+    let html = html_ok(&c, &s, "/docs/metrics").await;
     let first = started.elapsed();
     assert!(first.as_secs_f64() < 5.0, "the anomaly took {first:?}");
     let value = |row: &str, class: &str| -> f64 {
@@ -382,7 +382,7 @@ async fn metrics_page_shows_the_chi2_anomaly() {
     assert!(mse_b > 5.0 * mse_opt, "B is far worse than the optimum too: {mse_b} vs {mse_opt}");
     assert_eq!(mse_a, 0.0, "A is the truth");
     // Computed once: the second request is the same page.
-    assert_eq!(html_ok(&c, &s, "/metrics").await, html);
+    assert_eq!(html_ok(&c, &s, "/docs/metrics").await, html);
     assert_in_order(
         &html,
         &[

@@ -187,7 +187,7 @@ async fn the_overfitting_page_plots_every_dataset_row() {
         assert!(page.contains(r#"href="/overfitting""#));
     }
     assert!(!board.contains(r#"class="robustness""#), "no robustness plot on a standard suite");
-    let metrics = html_ok(&c, &server, "/metrics").await;
+    let metrics = html_ok(&c, &server, "/docs/metrics").await;
     assert!(metrics.contains(r#"<a href="/overfitting">overfitting page</a>"#));
     server.stop().await;
 }

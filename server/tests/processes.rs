@@ -186,6 +186,28 @@ async fn a_crash_mid_job_loses_nothing_and_scores_nothing_twice() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_log_names_each_request_by_its_id() {
+    let d = dirs();
+    // Per-request lines are at debug level (an access log would cost the pages their speed).
+    let (mut server, base) = serve(&d, &["--no-default-suites"], &[("RUST_LOG", "info,tower_http=debug")]);
+    let c = reqwest::Client::new();
+    let mine = c.get(format!("{base}/api/v1/suites")).header("x-request-id", "log-test-41").send().await.unwrap();
+    assert_eq!(mine.headers()["x-request-id"], "log-test-41");
+    let theirs = c.get(format!("{base}/nowhere")).send().await.unwrap();
+    assert_eq!(theirs.status(), reqwest::StatusCode::NOT_FOUND);
+    let made = theirs.headers()["x-request-id"].to_str().unwrap().to_owned();
+    kill_9(&mut server);
+    let log = std::fs::read_to_string(d.root.join("serve.log")).unwrap();
+    for (id, path) in [("log-test-41", "/api/v1/suites"), (made.as_str(), "/nowhere")] {
+        let line = log
+            .lines()
+            .find(|l| l.contains(&format!("id={id}")) && l.contains("finished processing request"))
+            .unwrap_or_else(|| panic!("no log line names request {id}:\n{log}"));
+        assert!(line.contains(&format!("path={path}")), "{line}");
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn two_worker_processes_and_an_import_beside_a_running_server() {
     let d = dirs();
     let src = d.root.join("src");

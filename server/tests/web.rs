@@ -56,7 +56,7 @@ async fn html_ok_as(client: &reqwest::Client, server: &TestServer, path: &str, c
     for nav in [
         r#"href="/">Suites</a>"#,
         r#"href="/submit">Submit</a>"#,
-        r#"href="/metrics">Metrics</a>"#,
+        r#"href="/docs/metrics">Metrics</a>"#,
         r#"href="/overfitting">Overfitting</a>"#,
     ] {
         assert!(body.contains(nav), "GET {path}: no header link {nav}");
@@ -201,7 +201,7 @@ async fn every_page_renders() {
     assert!(preselected.contains(r#"<option value="solo" selected>"#));
     assert!(!preselected.contains(r#"<option value="tiny-2d" selected>"#));
 
-    let metrics = html_ok(&c, &server, "/metrics").await;
+    let metrics = html_ok(&c, &server, "/docs/metrics").await;
     for words in ["chi2", "no scale", "RMSE", "APE", "competition ranks", "average rank", "reference line", "1e-9"] {
         assert!(metrics.contains(words), "the metrics page explains {words}");
     }

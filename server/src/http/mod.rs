@@ -3,6 +3,7 @@
 //! `submission::accept`, and never run a solver.
 
 pub mod api;
+pub mod observe;
 pub mod ratelimit;
 pub mod session;
 pub mod web;
@@ -17,7 +18,9 @@ use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use sqlx::SqlitePool;
 use tokio::sync::Notify;
+use tower_http::request_id::{PropagateRequestIdLayer, SetRequestIdLayer};
 use tower_http::services::ServeDir;
+use tower_http::trace::TraceLayer;
 
 use crate::config::Paths;
 use crate::db;
@@ -41,6 +44,8 @@ pub struct AppState {
     pub rate_limiter: Option<ratelimit::RateLimiter>,
     /// Leaderboard pages as anybody sees them, until the revision moves.
     pub pages: PageCache,
+    /// This process's HTTP latencies (on /metrics).
+    pub http_metrics: observe::HttpMetrics,
 }
 
 /// Rendered pages by (suite, metric), each with the database revision it was
@@ -131,14 +136,27 @@ pub const DEFAULT_MAX_BODY: usize = 256 << 20;
 pub fn router(state: Arc<AppState>, static_dir: &Path, max_body: usize) -> Router {
     // Pages give browsers their CSRF cookie; the API has no forms.
     let pages = web::routes().layer(axum::middleware::from_fn_with_state(state.clone(), session::browser_cookie));
+    // From the outside in: a request id is set (or kept), copied onto the
+    // response, and named by the request's log span; then the request is timed,
+    // limited, and routed.
+    // (The last layer added is the outermost.)
     Router::new()
         .merge(api::routes())
         .merge(pages)
+        .route("/metrics", axum::routing::get(observe::metrics))
+        .route("/readyz", axum::routing::get(observe::readyz))
         .nest_service("/static", ServeDir::new(static_dir))
         .layer(DefaultBodyLimit::max(max_body))
         .layer(axum::middleware::from_fn_with_state(state.clone(), ratelimit::limit))
+        .layer(axum::middleware::from_fn_with_state(state.clone(), observe::record))
+        .layer(TraceLayer::new_for_http().make_span_with(observe::request_span::<axum::body::Body>))
+        .layer(PropagateRequestIdLayer::new(REQUEST_ID.clone()))
+        .layer(SetRequestIdLayer::new(REQUEST_ID.clone(), observe::RequestIds::new()))
         .with_state(state)
 }
+
+/// The request-id header, as tower-http's layers take it.
+static REQUEST_ID: axum::http::HeaderName = axum::http::HeaderName::from_static(observe::REQUEST_ID);
 
 /// An error as a client sees it: a status and a message. Internal errors are
 /// logged in full and shown only as "internal error".

@@ -67,14 +67,17 @@ impl RateLimiter {
 }
 
 /// Middleware: refuses a client over its rate with 429 and Retry-After.
-/// Requests without a peer address (none in `serve`) and the health checks pass.
+/// Requests without a peer address (none in `serve`), the health and
+/// readiness checks and the Prometheus scrapes pass.
 pub async fn limit(State(state): State<Arc<AppState>>, request: Request, next: Next) -> Response {
     let (Some(limiter), Some(ConnectInfo(peer))) =
         (state.rate_limiter.as_ref(), request.extensions().get::<ConnectInfo<SocketAddr>>().copied())
     else {
         return next.run(request).await;
     };
-    if request.uri().path().ends_with("/healthz") {
+    // An orchestrator's probes and Prometheus's scrapes come from one address, often.
+    let path = request.uri().path();
+    if path.ends_with("/healthz") || path == "/readyz" || path == "/metrics" {
         return next.run(request).await;
     }
     match limiter.take(peer.ip(), Instant::now()) {

@@ -161,6 +161,7 @@ pub async fn start_opts(o: ServerOptions) -> TestServer {
         secure_cookies: false,
         rate_limiter: mapbench::http::ratelimit::RateLimiter::new(rate_limit),
         pages: Default::default(),
+        http_metrics: Default::default(),
     });
     let app = router(state, &static_dir(), max_body);
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();

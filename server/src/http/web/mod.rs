@@ -43,7 +43,7 @@ pub fn routes() -> Router<Arc<AppState>> {
         .route("/datasets/{slug}", get(dataset_page))
         .route("/submit", get(submit_page).post(submit_upload))
         .route("/submissions/{id}", get(submission_page))
-        .route("/metrics", get(metrics_page))
+        .route("/docs/metrics", get(metrics_page))
         .route("/overfitting", get(overfitting_page))
         .merge(owners::routes())
         .merge(admin::routes())
