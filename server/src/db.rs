@@ -609,7 +609,7 @@ pub async fn set_admin(db: &SqlitePool, name: &str, admin: bool) -> Result<bool,
 }
 
 /// One of an account's tokens, as its owner sees it (never the token itself).
-#[derive(Debug, Clone, sqlx::FromRow, Serialize)]
+#[derive(Debug, Clone, sqlx::FromRow, Serialize, utoipa::ToSchema)]
 pub struct TokenRow {
     pub id: i64,
     pub label: String,
@@ -858,7 +858,7 @@ pub async fn token_by_hash(db: &SqlitePool, hash: &str) -> Result<Option<Caller>
 // ---- traces and step timings ----
 
 /// One scored snapshot of a convergence trace.
-#[derive(Debug, Clone, PartialEq, sqlx::FromRow, Serialize)]
+#[derive(Debug, Clone, PartialEq, sqlx::FromRow, Serialize, utoipa::ToSchema)]
 pub struct TracePoint {
     #[serde(skip)]
     pub dataset_id: i64,

@@ -105,7 +105,7 @@ pub async fn rerun(pool: &SqlitePool, id: i64) -> Result<(), ModerationError> {
 }
 
 /// What a suite's re-run queued.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, utoipa::ToSchema)]
 pub struct SuiteRerun {
     pub datasets: usize,
     pub submissions: usize,

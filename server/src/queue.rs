@@ -209,7 +209,7 @@ pub async fn release(db: &SqlitePool, claim: &Claim) -> Result<(), sqlx::Error> 
 }
 
 /// Counts of jobs by state (for tests and the health check).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, utoipa::ToSchema)]
 pub struct Counts {
     pub queued: i64,
     pub running: i64,

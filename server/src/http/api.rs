@@ -9,9 +9,10 @@ use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use serde::{Deserialize, Serialize};
-use serde_json::{Value, json};
+use serde_json::Value;
 
 use super::session::Viewer;
+use super::views;
 use super::{AppState, HttpError, Listing, bearer, check_token, pick_metric, read_submission_form, submit};
 use crate::db::{self, Dataset, Suite};
 use crate::leaderboard::{self, Leaderboard};
@@ -23,6 +24,7 @@ pub fn routes() -> Router<Arc<AppState>> {
     Router::new()
         .route("/healthz", get(healthz))
         .route("/api/v1/healthz", get(healthz))
+        .route("/api/v1/openapi.json", get(openapi))
         .route("/api/v1/suites", get(suites))
         .route("/api/v1/suites/{slug}", get(suite))
         .route("/api/v1/suites/{slug}/leaderboard", get(leaderboard))
@@ -51,20 +53,26 @@ fn account_of(viewer: &Viewer) -> Result<&db::Account, HttpError> {
 }
 
 /// The caller's tokens (never the tokens themselves: only their ids, labels and times).
-async fn list_tokens(State(state): Shared, viewer: Viewer) -> Result<Json<Value>, HttpError> {
+#[utoipa::path(get, path = "/api/v1/tokens", tag = "tokens", security(("token" = [])),
+    responses((status = 200, body = views::Tokens), (status = 401, body = views::ErrorBody)))]
+pub(super) async fn list_tokens(State(state): Shared, viewer: Viewer) -> Result<Json<views::Tokens>, HttpError> {
     let account = account_of(&viewer)?;
     let tokens = db::tokens_of_account(&state.pool, account.id).await?;
-    Ok(Json(json!({ "account": account.name, "tokens": tokens })))
+    Ok(Json(views::Tokens { account: account.name.clone(), tokens }))
 }
 
-#[derive(Debug, Default, Deserialize)]
-struct NewToken {
+#[derive(Debug, Default, Deserialize, utoipa::ToSchema)]
+pub(super) struct NewToken {
+    /// What the token is for (shown on /account).
     #[serde(default)]
     label: String,
 }
 
 /// Another token for the caller's account; the answer is the only time it is shown.
-async fn create_token(
+#[utoipa::path(post, path = "/api/v1/tokens", tag = "tokens", security(("token" = [])),
+    request_body(content = Option<NewToken>, content_type = "application/json"),
+    responses((status = 201, body = views::NewTokenView), (status = 401, body = views::ErrorBody)))]
+pub(super) async fn create_token(
     State(state): Shared,
     viewer: Viewer,
     body: Option<Json<NewToken>>,
@@ -72,26 +80,45 @@ async fn create_token(
     let account = account_of(&viewer)?;
     let label = body.map(|b| b.0.label).unwrap_or_default();
     let token = crate::tokens::create_for(&state.pool, account, &label).await?;
-    Ok((StatusCode::CREATED, [(header::CACHE_CONTROL, "no-store")], Json(json!({ "token": token }))).into_response())
+    Ok((StatusCode::CREATED, [(header::CACHE_CONTROL, "no-store")], Json(views::NewTokenView { token }))
+        .into_response())
 }
 
-async fn revoke_token(State(state): Shared, viewer: Viewer, Path(id): Path<String>) -> Result<Json<Value>, HttpError> {
+/// Revokes one of the caller's tokens.
+#[utoipa::path(delete, path = "/api/v1/tokens/{id}", tag = "tokens", security(("token" = [])),
+    params(("id" = i64, Path, description = "the token's id (from GET /api/v1/tokens)")),
+    responses((status = 200, body = views::Revoked), (status = 401, body = views::ErrorBody), (status = 404, body = views::ErrorBody)))]
+pub(super) async fn revoke_token(
+    State(state): Shared,
+    viewer: Viewer,
+    Path(id): Path<String>,
+) -> Result<Json<views::Revoked>, HttpError> {
     let account = account_of(&viewer)?;
     let missing = || HttpError::not_found(format!("you have no live token {}", super::clip(&id)));
     let id: i64 = id.parse().map_err(|_| missing())?;
     if !db::revoke_token(&state.pool, account.id, id).await? {
         return Err(missing());
     }
-    Ok(Json(json!({ "id": id, "revoked": true })))
+    Ok(Json(views::Revoked { id, revoked: true }))
 }
 
-async fn healthz(State(state): Shared) -> Result<Json<Value>, HttpError> {
+/// This document.
+#[utoipa::path(get, path = "/api/v1/openapi.json", tag = "operations",
+    responses((status = 200, content_type = "application/json", body = Object, description = "OpenAPI 3.1")))]
+pub(super) async fn openapi() -> Json<utoipa::openapi::OpenApi> {
+    use utoipa::OpenApi as _;
+    Json(views::ApiDoc::openapi())
+}
+
+/// The process answers (liveness), with the job counts.
+#[utoipa::path(get, path = "/api/v1/healthz", tag = "operations", responses((status = 200, body = views::Health)))]
+pub(super) async fn healthz(State(state): Shared) -> Result<Json<views::Health>, HttpError> {
     let jobs = crate::queue::counts(&state.pool).await?;
-    Ok(Json(json!({ "status": "ok", "jobs": jobs, "evaluator_version": mapbench_evaluator::VERSION })))
+    Ok(Json(views::Health { status: "ok".into(), jobs, evaluator_version: mapbench_evaluator::VERSION.into() }))
 }
 
 /// A dataset's public numbers: nothing hidden but aggregate chi2 values.
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, utoipa::ToSchema)]
 pub struct DatasetView {
     pub slug: String,
     pub suite: String,
@@ -144,7 +171,7 @@ impl DatasetView {
     }
 }
 
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, utoipa::ToSchema)]
 pub struct SuiteView {
     pub slug: String,
     pub name: String,
@@ -181,8 +208,10 @@ pub async fn suite_views(state: &AppState) -> Result<Vec<SuiteView>, sqlx::Error
         .collect())
 }
 
-async fn suites(State(state): Shared) -> Result<Json<Value>, HttpError> {
-    Ok(Json(json!({ "suites": suite_views(&state).await? })))
+/// Every suite, with its datasets.
+#[utoipa::path(get, path = "/api/v1/suites", tag = "problems", responses((status = 200, body = views::Suites)))]
+pub(super) async fn suites(State(state): Shared) -> Result<Json<views::Suites>, HttpError> {
+    Ok(Json(views::Suites { suites: suite_views(&state).await? }))
 }
 
 pub async fn find_suite(state: &AppState, slug: &str) -> Result<Suite, HttpError> {
@@ -199,14 +228,20 @@ pub async fn find_dataset(state: &AppState, slug: &str) -> Result<(Dataset, Suit
     Ok((d, s))
 }
 
-async fn suite(State(state): Shared, Path(slug): Path<String>) -> Result<Json<SuiteView>, HttpError> {
+/// One suite, with its datasets.
+#[utoipa::path(get, path = "/api/v1/suites/{slug}", tag = "problems", params(("slug" = String, Path)),
+    responses((status = 200, body = SuiteView), (status = 404, body = views::ErrorBody)))]
+pub(super) async fn suite(State(state): Shared, Path(slug): Path<String>) -> Result<Json<SuiteView>, HttpError> {
     let s = find_suite(&state, &slug).await?;
     let mut conn = state.pool.acquire().await?;
     let datasets = db::datasets_of_suite(&mut conn, s.id).await?;
     Ok(Json(SuiteView::new(&s, &datasets)))
 }
 
-async fn dataset(State(state): Shared, Path(slug): Path<String>) -> Result<Json<DatasetView>, HttpError> {
+/// A dataset's public numbers.
+#[utoipa::path(get, path = "/api/v1/datasets/{slug}", tag = "problems", params(("slug" = String, Path)),
+    responses((status = 200, body = DatasetView), (status = 404, body = views::ErrorBody)))]
+pub(super) async fn dataset(State(state): Shared, Path(slug): Path<String>) -> Result<Json<DatasetView>, HttpError> {
     let (d, s) = find_dataset(&state, &slug).await?;
     Ok(Json(DatasetView::new(&d, &s.slug)))
 }
@@ -222,7 +257,10 @@ fn g2o_download(name: &str, bytes: Vec<u8>) -> Response {
         .into_response()
 }
 
-async fn problem(State(state): Shared, Path(slug): Path<String>) -> Result<Response, HttpError> {
+/// The problem to solve, as canonical g2o (what the posterior is scored on).
+#[utoipa::path(get, path = "/api/v1/datasets/{slug}/problem", tag = "problems", params(("slug" = String, Path)),
+    responses((status = 200, content_type = "text/plain", body = String, description = "g2o"), (status = 404, body = views::ErrorBody)))]
+pub(super) async fn problem(State(state): Shared, Path(slug): Path<String>) -> Result<Response, HttpError> {
     let (d, _) = find_dataset(&state, &slug).await?;
     let bytes = tokio::fs::read(state.paths.problem(&d.problem_file))
         .await
@@ -230,7 +268,10 @@ async fn problem(State(state): Shared, Path(slug): Path<String>) -> Result<Respo
     Ok(g2o_download(&format!("{}.g2o", d.slug), bytes))
 }
 
-async fn truth_file(State(state): Shared, Path(slug): Path<String>) -> Result<Response, HttpError> {
+/// The ground truth of a training dataset, as g2o (other datasets keep theirs hidden: 404).
+#[utoipa::path(get, path = "/api/v1/datasets/{slug}/truth", tag = "problems", params(("slug" = String, Path)),
+    responses((status = 200, content_type = "text/plain", body = String, description = "g2o"), (status = 404, body = views::ErrorBody)))]
+pub(super) async fn truth_file(State(state): Shared, Path(slug): Path<String>) -> Result<Response, HttpError> {
     let (d, _) = find_dataset(&state, &slug).await?;
     if !(d.training && d.has_truth) {
         return Err(HttpError::not_found(format!(
@@ -243,9 +284,12 @@ async fn truth_file(State(state): Shared, Path(slug): Path<String>) -> Result<Re
     Ok(g2o_download(&format!("{}.truth.g2o", d.slug), bytes))
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
 pub struct BoardQuery {
+    /// The metric to rank by (default chi2; /docs/metrics lists them).
     pub metric: Option<String>,
+    /// "json" (the default) or "csv".
     pub format: Option<String>,
 }
 
@@ -255,67 +299,63 @@ pub fn board_json(
     board: &Leaderboard,
     robustness: Option<&leaderboard::Robustness>,
     listings: &std::collections::HashMap<i64, Listing>,
-) -> Value {
-    let rows: Vec<Value> = board
+) -> views::LeaderboardView {
+    let rows = board
         .rows
         .iter()
         .map(|r| {
             let listing = r.submission_id.and_then(|id| listings.get(&id));
-            let values: serde_json::Map<String, Value> = r
-                .values
-                .iter()
-                .map(|(slug, cell)| (slug.clone(), json!({ "value": cell.value, "rank": cell.rank })))
-                .collect();
-            json!({
-                "rank": r.rank,
-                "method": r.method,
-                "submission_id": r.submission_id,
-                "baseline": r.baseline,
-                "ground_truth": r.ground_truth,
-                "average_rank": r.average_rank,
-                "values": values,
-                // Null for a baseline and for an anonymous submission (to anybody but its owner).
-                "method_id": listing.and_then(|l| l.method_id),
-                "anonymous": listing.is_some_and(|l| l.anonymous),
-                // False only in the owner's own view of a private submission.
-                "public": listing.is_none_or(|l| l.public),
-            })
+            views::BoardRow {
+                rank: r.rank,
+                method: r.method.clone(),
+                submission_id: r.submission_id,
+                baseline: r.baseline,
+                ground_truth: r.ground_truth,
+                average_rank: r.average_rank,
+                values: r
+                    .values
+                    .iter()
+                    .map(|(slug, cell)| (slug.clone(), views::BoardCell { value: cell.value, rank: cell.rank }))
+                    .collect(),
+                method_id: listing.and_then(|l| l.method_id),
+                anonymous: listing.is_some_and(|l| l.anonymous),
+                public: listing.is_none_or(|l| l.public),
+            }
         })
         .collect();
-    let mut out = json!({
-        "suite": suite.slug,
-        "metric": board.metric.key,
-        "metric_label": board.metric.label,
-        "lower_is_better": board.metric.lower_is_better,
-        "datasets": board.columns,
-        "rows": rows,
-    });
-    if let (Some(r), Value::Object(m)) = (robustness, &mut out) {
-        // Best AUC first (the order of `r.curves`).
-        let curves: Vec<Value> = r
+    let robustness = robustness.map(|r| views::RobustnessView {
+        levels: r.levels.iter().map(|l| l.noise_level).collect(),
+        datasets_per_level: r.levels.iter().map(|l| l.dataset_ids.len()).collect(),
+        curves: r
             .curves
             .iter()
-            .map(|c| {
-                json!({
-                    "method": c.method,
-                    "submission_id": c.submission_id,
-                    "baseline": c.baseline,
-                    "rank": c.rank,
-                    "solved": c.solved,
-                    "fractions": c.fractions,
-                    "auc": c.auc,
-                })
+            .map(|c| views::RobustnessCurve {
+                method: c.method.clone(),
+                submission_id: c.submission_id,
+                baseline: c.baseline,
+                rank: c.rank,
+                solved: c.solved.clone(),
+                fractions: c.fractions.clone(),
+                auc: c.auc,
             })
-            .collect();
-        let levels: Vec<f64> = r.levels.iter().map(|l| l.noise_level).collect();
-        let sizes: Vec<usize> = r.levels.iter().map(|l| l.dataset_ids.len()).collect();
-        m.insert("robustness".into(), json!({ "levels": levels, "datasets_per_level": sizes, "curves": curves }));
+            .collect(),
+    });
+    views::LeaderboardView {
+        suite: suite.slug.clone(),
+        metric: board.metric.key.to_owned(),
+        metric_label: board.metric.label.to_owned(),
+        lower_is_better: board.metric.lower_is_better,
+        datasets: board.columns.clone(),
+        rows,
+        robustness,
     }
-    out
 }
 
 /// The leaderboard; with the owner's token it also has the owner's private submissions.
-async fn leaderboard(
+#[utoipa::path(get, path = "/api/v1/suites/{slug}/leaderboard", tag = "results", params(("slug" = String, Path), BoardQuery),
+    responses((status = 200, body = views::LeaderboardView, description = "JSON, or CSV with ?format=csv"),
+        (status = 400, body = views::ErrorBody), (status = 404, body = views::ErrorBody)))]
+pub(super) async fn leaderboard(
     State(state): Shared,
     viewer: Viewer,
     Path(slug): Path<String>,
@@ -340,13 +380,26 @@ async fn leaderboard(
     }
 }
 
-async fn create_submission(State(state): Shared, headers: HeaderMap, mp: Multipart) -> Result<Response, HttpError> {
+/// A submission: a multipart form with the part "meta" (JSON: "suite",
+/// "method" and the optional fields of the README) and the part "archive"
+/// (zip, tar.gz or one .g2o file). Answers 202 at once; scoring runs in the
+/// background.
+#[utoipa::path(post, path = "/api/v1/submissions", tag = "results", security(("token" = [])),
+    request_body(content = String, content_type = "multipart/form-data", description = "parts: meta (JSON), archive (file)"),
+    responses((status = 202, body = views::Accepted), (status = 400, body = views::ErrorBody), (status = 401, body = views::ErrorBody),
+        (status = 413, body = views::ErrorBody), (status = 422, body = views::ErrorBody), (status = 429, body = views::ErrorBody),
+        (status = 503, body = views::ErrorBody)))]
+pub(super) async fn create_submission(
+    State(state): Shared,
+    headers: HeaderMap,
+    mp: Multipart,
+) -> Result<Response, HttpError> {
     // The token is checked before the body is read: an unauthorised upload costs nothing.
     check_token(&state, bearer(&headers)).await?;
     let form = read_submission_form(&state, mp).await?;
     let (id, _) = submit(&state, bearer(&headers), form).await?;
     let url = format!("/api/v1/submissions/{id}");
-    Ok((StatusCode::ACCEPTED, [(header::LOCATION, url.clone())], Json(json!({ "id": id, "status_url": url })))
+    Ok((StatusCode::ACCEPTED, [(header::LOCATION, url.clone())], Json(views::Accepted { id, status_url: url }))
         .into_response())
 }
 
@@ -375,7 +428,7 @@ pub async fn visible_submission(
 }
 
 /// A submission's status and per-dataset scores, as `viewer` may see them.
-pub async fn submission_json(state: &AppState, viewer: &Viewer, id: i64) -> Result<Value, HttpError> {
+pub async fn submission_json(state: &AppState, viewer: &Viewer, id: i64) -> Result<views::SubmissionView, HttpError> {
     let mut conn = state.pool.acquire().await?;
     let s = visible_submission(&mut conn, viewer, id).await?;
     let owner = s.owner_id.is_some() && s.owner_id == viewer.id();
@@ -386,78 +439,73 @@ pub async fn submission_json(state: &AppState, viewer: &Viewer, id: i64) -> Resu
     let evaluations = db::evaluations_of_submission(&mut conn, id).await?;
     let traces = db::traces(&mut conn, id).await?;
     let steps = db::step_timings(&mut conn, id).await?;
-    let results: Vec<Value> = evaluations
+    let results = evaluations
         .iter()
         .map(|e| {
-            let mut m = match serde_json::from_str(&e.scores) {
+            let mut scores = match serde_json::from_str(&e.scores) {
                 Ok(Value::Object(m)) => m,
                 _ => serde_json::Map::new(),
             };
             let dataset = datasets.iter().find(|d| d.id == e.dataset_id);
-            let slug = dataset.map(|d| d.slug.clone()).unwrap_or_default();
             if !dataset.is_some_and(|d| d.training) {
                 // Which vertex is worst, by how much, and the alignment to the
                 // truth would locate hidden truth vertices, a submission at a time.
-                m.retain(|k, _| !PER_VERTEX_KEYS.iter().any(|p| k.starts_with(p)));
+                scores.retain(|k, _| !PER_VERTEX_KEYS.iter().any(|p| k.starts_with(p)));
             }
-            let mut out = serde_json::Map::new();
-            out.insert("dataset".into(), slug.into());
-            out.insert("solved".into(), json!(e.solved));
-            out.insert("seconds".into(), json!(e.seconds));
-            out.append(&mut m);
-            // The convergence trace (chi2 and MSE per snapshot; chi2 per iteration for a baseline).
-            let trace: Vec<&db::TracePoint> = traces.iter().filter(|t| t.dataset_id == e.dataset_id).collect();
-            out.insert("trace".into(), json!(trace));
-            // Per-step timing of an online method: amortised (mean), worst case (max), p99, and every step.
-            let step = steps.iter().find(|t| t.dataset_id == e.dataset_id).map(|t| {
-                json!({
-                    "steps": t.steps,
-                    "total_seconds": t.total_seconds,
-                    "mean_seconds": t.mean_seconds,
-                    "max_seconds": t.max_seconds,
-                    "p99_seconds": t.p99_seconds,
-                    "seconds": serde_json::from_str::<Value>(&t.seconds).unwrap_or(Value::Null),
-                })
-            });
-            out.insert("steps".into(), step.unwrap_or(Value::Null));
-            Value::Object(out)
+            // The answer's own keys win over a stored score of the same name.
+            for key in ["dataset", "solved", "seconds", "trace", "steps"] {
+                scores.remove(key);
+            }
+            views::DatasetResult {
+                dataset: dataset.map(|d| d.slug.clone()).unwrap_or_default(),
+                solved: e.solved,
+                seconds: e.seconds,
+                scores: scores.into_iter().collect(),
+                trace: traces.iter().filter(|t| t.dataset_id == e.dataset_id).cloned().collect(),
+                steps: steps.iter().find(|t| t.dataset_id == e.dataset_id).map(|t| views::StepTiming {
+                    steps: t.steps,
+                    total_seconds: t.total_seconds,
+                    mean_seconds: t.mean_seconds,
+                    max_seconds: t.max_seconds,
+                    p99_seconds: t.p99_seconds,
+                    seconds: serde_json::from_str::<Value>(&t.seconds).unwrap_or(Value::Null),
+                }),
+            }
         })
         .collect();
     let scored: std::collections::HashSet<i64> = evaluations.iter().map(|e| e.dataset_id).collect();
     let missing = datasets.iter().filter(|d| !scored.contains(&d.id)).count();
     let unranked = (s.status == "done").then(|| s.unranked_because(missing)).flatten();
-    Ok(json!({
-        "id": s.id,
-        "suite": suite.slug,
-        "same_parameters": s.same_parameters || s.baseline.is_some(),
-        // Scored and on the leaderboard; else why not (its scores still show here).
-        "ranked": s.status == "done" && unranked.is_none(),
-        "unranked_because": unranked,
-        "method": s.method,
-        "baseline": s.baseline.is_some(),
-        "method_id": s.method_id.filter(|_| named),
-        "owner": s.owner.as_ref().filter(|_| named),
-        "anonymous": s.anonymous,
-        "published": s.published_at.is_some(),
-        "published_at": s.published_at,
-        "public": s.is_public(),
-        // The caller owns it (and may publish or withdraw it).
-        "yours": owner,
-        "hidden": s.hidden_at.is_some(),
-        "hidden_reason": s.hidden_reason,
-        "description": s.description,
-        "paper_url": s.paper_url.as_ref().filter(|_| named),
-        "code_url": s.code_url.as_ref().filter(|_| named),
-        "bibtex": s.bibtex.as_ref().filter(|_| named),
-        "hardware": stored_json(s.hardware.as_deref()),
-        "parameters": stored_json(s.parameters.as_deref()),
-        "reference_seconds": s.reference_seconds,
-        "status": s.status,
-        "error": s.error,
-        "created_at": s.created_at,
-        "finished_at": s.finished_at,
-        "results": results,
-    }))
+    Ok(views::SubmissionView {
+        id: s.id,
+        suite: suite.slug,
+        same_parameters: s.same_parameters || s.baseline.is_some(),
+        ranked: s.status == "done" && unranked.is_none(),
+        unranked_because: unranked,
+        method: s.method.clone(),
+        baseline: s.baseline.is_some(),
+        method_id: s.method_id.filter(|_| named),
+        owner: s.owner.clone().filter(|_| named),
+        anonymous: s.anonymous,
+        published: s.published_at.is_some(),
+        published_at: s.published_at,
+        public: s.is_public(),
+        yours: owner,
+        hidden: s.hidden_at.is_some(),
+        hidden_reason: s.hidden_reason.clone(),
+        description: s.description.clone(),
+        paper_url: s.paper_url.clone().filter(|_| named),
+        code_url: s.code_url.clone().filter(|_| named),
+        bibtex: s.bibtex.clone().filter(|_| named),
+        hardware: stored_json(s.hardware.as_deref()),
+        parameters: stored_json(s.parameters.as_deref()),
+        reference_seconds: s.reference_seconds,
+        status: s.status.clone(),
+        error: s.error.clone(),
+        created_at: s.created_at,
+        finished_at: s.finished_at,
+        results,
+    })
 }
 
 /// A submission id from a path.
@@ -465,31 +513,55 @@ pub fn submission_id(id: &str) -> Result<i64, HttpError> {
     id.parse().map_err(|_| HttpError::not_found(format!("there is no submission '{}'", super::clip(id))))
 }
 
-/// A submission; a private one only with its owner's token.
-async fn submission(State(state): Shared, viewer: Viewer, Path(id): Path<String>) -> Result<Json<Value>, HttpError> {
+/// A submission; a private one only with its owner's token (to anybody else: 404, as a missing one).
+#[utoipa::path(get, path = "/api/v1/submissions/{id}", tag = "results", params(("id" = i64, Path)),
+    responses((status = 200, body = views::SubmissionView), (status = 404, body = views::ErrorBody)))]
+pub(super) async fn submission(
+    State(state): Shared,
+    viewer: Viewer,
+    Path(id): Path<String>,
+) -> Result<Json<views::SubmissionView>, HttpError> {
     Ok(Json(submission_json(&state, &viewer, submission_id(&id)?).await?))
 }
 
 /// The answer to publish and withdraw.
-fn publication_json(s: &db::Submission) -> Value {
-    json!({ "id": s.id, "published": s.published_at.is_some(), "published_at": s.published_at, "public": s.is_public(), "status": s.status })
+fn publication_json(s: &db::Submission) -> views::Publication {
+    views::Publication {
+        id: s.id,
+        published: s.published_at.is_some(),
+        published_at: s.published_at,
+        public: s.is_public(),
+        status: s.status.clone(),
+    }
 }
 
 /// Publishes the caller's own submission (shown to everybody once scored).
-async fn publish(State(state): Shared, viewer: Viewer, Path(id): Path<String>) -> Result<Json<Value>, HttpError> {
+#[utoipa::path(post, path = "/api/v1/submissions/{id}/publish", tag = "results", security(("token" = [])), params(("id" = i64, Path)),
+    responses((status = 200, body = views::Publication), (status = 401, body = views::ErrorBody), (status = 404, body = views::ErrorBody)))]
+pub(super) async fn publish(
+    State(state): Shared,
+    viewer: Viewer,
+    Path(id): Path<String>,
+) -> Result<Json<views::Publication>, HttpError> {
     let s = super::set_publication(&state, &viewer, submission_id(&id)?, true).await?;
     Ok(Json(publication_json(&s)))
 }
 
 /// Makes the caller's own submission private again.
-async fn withdraw(State(state): Shared, viewer: Viewer, Path(id): Path<String>) -> Result<Json<Value>, HttpError> {
+#[utoipa::path(post, path = "/api/v1/submissions/{id}/withdraw", tag = "results", security(("token" = [])), params(("id" = i64, Path)),
+    responses((status = 200, body = views::Publication), (status = 401, body = views::ErrorBody), (status = 404, body = views::ErrorBody)))]
+pub(super) async fn withdraw(
+    State(state): Shared,
+    viewer: Viewer,
+    Path(id): Path<String>,
+) -> Result<Json<views::Publication>, HttpError> {
     let s = super::set_publication(&state, &viewer, submission_id(&id)?, false).await?;
     Ok(Json(publication_json(&s)))
 }
 
 /// A method's page as JSON: who made it, how to cite it, and every
 /// submission `viewer` may see (anonymous ones only to their owner).
-pub async fn method_json(state: &AppState, viewer: &Viewer, id: i64) -> Result<Value, HttpError> {
+pub async fn method_json(state: &AppState, viewer: &Viewer, id: i64) -> Result<views::MethodView, HttpError> {
     let missing = || HttpError::not_found(format!("there is no method {id}"));
     let mut conn = state.pool.acquire().await?;
     let m = db::method(&mut conn, id).await?.ok_or_else(missing)?;
@@ -505,40 +577,45 @@ pub async fn method_json(state: &AppState, viewer: &Viewer, id: i64) -> Result<V
     let latest = shown.first();
     let text = |f: fn(&db::Submission) -> Option<&String>| latest.and_then(|s| f(s)).cloned();
     let suite_slug = |suite_id: i64| suites.iter().find(|x| x.id == suite_id).map(|x| x.slug.clone());
-    let submissions: Vec<Value> = shown
+    let submissions = shown
         .iter()
-        .map(|s| {
-            json!({
-                "id": s.id,
-                "suite": suite_slug(s.suite_id),
-                "status": s.status,
-                "anonymous": s.anonymous,
-                "published": s.published_at.is_some(),
-                "public": s.is_public(),
-                "created_at": s.created_at,
-                "finished_at": s.finished_at,
-                "hardware": stored_json(s.hardware.as_deref()),
-                "parameters": stored_json(s.parameters.as_deref()),
-                "reference_seconds": s.reference_seconds,
-            })
+        .map(|s| views::MethodSubmission {
+            id: s.id,
+            suite: suite_slug(s.suite_id),
+            status: s.status.clone(),
+            anonymous: s.anonymous,
+            published: s.published_at.is_some(),
+            public: s.is_public(),
+            created_at: s.created_at,
+            finished_at: s.finished_at,
+            hardware: stored_json(s.hardware.as_deref()),
+            parameters: stored_json(s.parameters.as_deref()),
+            reference_seconds: s.reference_seconds,
         })
         .collect();
-    Ok(json!({
-        "id": m.id,
-        "name": m.name,
-        "owner": m.owner,
-        "created_at": m.created_at,
-        "description": latest.map(|s| s.description.clone()).unwrap_or_default(),
-        "paper_url": text(|s| s.paper_url.as_ref()),
-        "code_url": text(|s| s.code_url.as_ref()),
-        "bibtex": text(|s| s.bibtex.as_ref()),
-        "hardware": latest.map_or(Value::Null, |s| stored_json(s.hardware.as_deref())),
-        "parameters": latest.map_or(Value::Null, |s| stored_json(s.parameters.as_deref())),
-        "submissions": submissions,
-    }))
+    Ok(views::MethodView {
+        id: m.id,
+        name: m.name,
+        owner: m.owner,
+        created_at: m.created_at,
+        description: latest.map(|s| s.description.clone()).unwrap_or_default(),
+        paper_url: text(|s| s.paper_url.as_ref()),
+        code_url: text(|s| s.code_url.as_ref()),
+        bibtex: text(|s| s.bibtex.as_ref()),
+        hardware: latest.map_or(Value::Null, |s| stored_json(s.hardware.as_deref())),
+        parameters: latest.map_or(Value::Null, |s| stored_json(s.parameters.as_deref())),
+        submissions,
+    })
 }
 
-async fn method(State(state): Shared, viewer: Viewer, Path(id): Path<String>) -> Result<Json<Value>, HttpError> {
+/// A method: its description, citation and the submissions the caller may see.
+#[utoipa::path(get, path = "/api/v1/methods/{id}", tag = "results", params(("id" = i64, Path)),
+    responses((status = 200, body = views::MethodView), (status = 404, body = views::ErrorBody)))]
+pub(super) async fn method(
+    State(state): Shared,
+    viewer: Viewer,
+    Path(id): Path<String>,
+) -> Result<Json<views::MethodView>, HttpError> {
     let id: i64 = id.parse().map_err(|_| HttpError::not_found(format!("there is no method '{}'", super::clip(&id))))?;
     Ok(Json(method_json(&state, &viewer, id).await?))
 }
@@ -562,52 +639,81 @@ impl From<crate::moderation::ModerationError> for HttpError {
     }
 }
 
-#[derive(Debug, Default, Deserialize)]
-struct HideBody {
+#[derive(Debug, Default, Deserialize, utoipa::ToSchema)]
+pub(super) struct HideBody {
+    /// Shown to the owner.
     #[serde(default)]
     reason: String,
 }
 
-async fn admin_hide(
+/// Hides a submission from everybody but its owner (who sees the reason) and admins.
+#[utoipa::path(post, path = "/api/v1/admin/submissions/{id}/hide", tag = "admin", security(("token" = [])), params(("id" = i64, Path)),
+    request_body(content = Option<HideBody>, content_type = "application/json"),
+    responses((status = 200, body = views::Hidden), (status = 403, body = views::ErrorBody), (status = 404, body = views::ErrorBody)))]
+pub(super) async fn admin_hide(
     State(state): Shared,
     viewer: Viewer,
     Path(id): Path<String>,
     body: Option<Json<HideBody>>,
-) -> Result<Json<Value>, HttpError> {
+) -> Result<Json<views::Hidden>, HttpError> {
     let admin = admin_of(&viewer)?;
     let id = submission_id(&id)?;
     let reason = body.map(|b| b.0.reason).unwrap_or_default();
     crate::moderation::set_hidden(&state.pool, id, Some(&reason)).await?;
     tracing::info!(submission = id, admin = %admin.name, "submission hidden");
-    Ok(Json(json!({ "id": id, "hidden": true })))
+    Ok(Json(views::Hidden { id, hidden: true }))
 }
 
-async fn admin_unhide(State(state): Shared, viewer: Viewer, Path(id): Path<String>) -> Result<Json<Value>, HttpError> {
+/// Shows a hidden submission again.
+#[utoipa::path(post, path = "/api/v1/admin/submissions/{id}/unhide", tag = "admin", security(("token" = [])), params(("id" = i64, Path)),
+    responses((status = 200, body = views::Hidden), (status = 403, body = views::ErrorBody), (status = 404, body = views::ErrorBody)))]
+pub(super) async fn admin_unhide(
+    State(state): Shared,
+    viewer: Viewer,
+    Path(id): Path<String>,
+) -> Result<Json<views::Hidden>, HttpError> {
     let admin = admin_of(&viewer)?;
     let id = submission_id(&id)?;
     crate::moderation::set_hidden(&state.pool, id, None).await?;
     tracing::info!(submission = id, admin = %admin.name, "submission shown again");
-    Ok(Json(json!({ "id": id, "hidden": false })))
+    Ok(Json(views::Hidden { id, hidden: false }))
 }
 
-async fn admin_delete(State(state): Shared, viewer: Viewer, Path(id): Path<String>) -> Result<Json<Value>, HttpError> {
+/// Deletes a submission, its scores and its files.
+#[utoipa::path(delete, path = "/api/v1/admin/submissions/{id}", tag = "admin", security(("token" = [])), params(("id" = i64, Path)),
+    responses((status = 200, body = views::Deleted), (status = 403, body = views::ErrorBody), (status = 404, body = views::ErrorBody)))]
+pub(super) async fn admin_delete(
+    State(state): Shared,
+    viewer: Viewer,
+    Path(id): Path<String>,
+) -> Result<Json<views::Deleted>, HttpError> {
     let admin = admin_of(&viewer)?;
     let id = submission_id(&id)?;
     crate::moderation::delete(&state.pool, id).await?;
     tracing::info!(submission = id, admin = %admin.name, "submission deleted");
-    Ok(Json(json!({ "id": id, "deleted": true })))
+    Ok(Json(views::Deleted { id, deleted: true }))
 }
 
-async fn admin_rerun(State(state): Shared, viewer: Viewer, Path(id): Path<String>) -> Result<Response, HttpError> {
+/// Scores a submission again.
+#[utoipa::path(post, path = "/api/v1/admin/submissions/{id}/rerun", tag = "admin", security(("token" = [])), params(("id" = i64, Path)),
+    responses((status = 202, body = views::Requeued), (status = 403, body = views::ErrorBody), (status = 404, body = views::ErrorBody)))]
+pub(super) async fn admin_rerun(
+    State(state): Shared,
+    viewer: Viewer,
+    Path(id): Path<String>,
+) -> Result<Response, HttpError> {
     let admin = admin_of(&viewer)?;
     let id = submission_id(&id)?;
     crate::moderation::rerun(&state.pool, id).await?;
     state.wake.notify_one();
     tracing::info!(submission = id, admin = %admin.name, "submission queued to be scored again");
-    Ok((StatusCode::ACCEPTED, Json(json!({ "id": id, "status": "queued" }))).into_response())
+    Ok((StatusCode::ACCEPTED, Json(views::Requeued { id, status: "queued".into() })).into_response())
 }
 
-async fn admin_rerun_suite(
+/// Recomputes a suite's optima and baselines and scores every submission again (after an evaluator upgrade).
+#[utoipa::path(post, path = "/api/v1/admin/suites/{slug}/rerun", tag = "admin", security(("token" = [])), params(("slug" = String, Path)),
+    responses((status = 202, body = views::SuiteRequeued), (status = 403, body = views::ErrorBody), (status = 404, body = views::ErrorBody)))]
+pub(super) async fn admin_rerun_suite(
     State(state): Shared,
     viewer: Viewer,
     Path(slug): Path<String>,
@@ -618,7 +724,7 @@ async fn admin_rerun_suite(
     tracing::info!(suite = %slug, admin = %admin.name, ?queued, "suite queued to be scored again");
     Ok((
         StatusCode::ACCEPTED,
-        Json(json!({ "suite": slug, "evaluator_version": mapbench_evaluator::VERSION, "queued": queued })),
+        Json(views::SuiteRequeued { suite: slug, evaluator_version: mapbench_evaluator::VERSION.into(), queued }),
     )
         .into_response())
 }

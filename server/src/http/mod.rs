@@ -6,6 +6,7 @@ pub mod api;
 pub mod observe;
 pub mod ratelimit;
 pub mod session;
+pub mod views;
 pub mod web;
 
 use std::collections::HashMap;

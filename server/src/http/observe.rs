@@ -22,9 +22,9 @@ use prometheus_client::metrics::gauge::Gauge;
 use prometheus_client::metrics::histogram::Histogram;
 use prometheus_client::metrics::{MetricType, TypedMetric};
 use prometheus_client::registry::{Registry, Unit};
-use serde_json::json;
 use tower_http::request_id::{MakeRequestId, RequestId};
 
+use super::views::Ready;
 use super::{AppState, HttpError};
 use crate::{db, queue};
 
@@ -142,6 +142,9 @@ struct JobLabels {
 /// GET /metrics: Prometheus metrics in the OpenMetrics text format. A
 /// browser (which asks for HTML) is sent to the page that explains the
 /// benchmark's metrics instead.
+#[utoipa::path(get, path = "/metrics", tag = "operations",
+    responses((status = 200, content_type = "application/openmetrics-text", body = String, description = "OpenMetrics text"),
+        (status = 303, description = "a browser (Accept: text/html) is sent to /docs/metrics")))]
 pub async fn metrics(
     State(state): State<Arc<AppState>>,
     headers: axum::http::HeaderMap,
@@ -194,12 +197,14 @@ const READY_TIMEOUT: Duration = Duration::from_secs(2);
 /// answers, within 2 s, with every migration this build knows applied, and
 /// the data folder is there. 503 with the reason otherwise. (/healthz only
 /// says the process runs.)
+#[utoipa::path(get, path = "/readyz", tag = "operations",
+    responses((status = 200, body = Ready), (status = 503, body = Ready)))]
 pub async fn readyz(State(state): State<Arc<AppState>>) -> Response {
     let expected = db::MIGRATOR.iter().count() as i64;
     let not_ready = |reason: String| {
         tracing::warn!("not ready: {reason}");
-        (StatusCode::SERVICE_UNAVAILABLE, axum::Json(json!({ "status": "not ready", "reason": reason })))
-            .into_response()
+        let body = Ready { status: "not ready".into(), migrations: None, reason: Some(reason) };
+        (StatusCode::SERVICE_UNAVAILABLE, axum::Json(body)).into_response()
     };
     match tokio::time::timeout(READY_TIMEOUT, db::applied_migrations(&state.pool)).await {
         Err(_) => return not_ready(format!("the database did not answer within {} s", READY_TIMEOUT.as_secs())),
@@ -215,5 +220,5 @@ pub async fn readyz(State(state): State<Arc<AppState>>) -> Response {
     if !state.paths.data_dir.is_dir() {
         return not_ready("the data folder is missing".to_owned());
     }
-    axum::Json(json!({ "status": "ready", "migrations": expected })).into_response()
+    axum::Json(Ready { status: "ready".into(), migrations: Some(expected), reason: None }).into_response()
 }

@@ -1124,7 +1124,7 @@ async fn submission_page(
     Path(id): Path<String>,
 ) -> Result<SubmissionPage, WebError> {
     let id = api::submission_id(&id)?;
-    let v = api::submission_json(&state, &viewer, id).await?;
+    let v = serde_json::to_value(api::submission_json(&state, &viewer, id).await?).map_err(HttpError::internal)?;
     let baseline = v.get("baseline").and_then(Value::as_bool).unwrap_or(false);
     let server_reference =
         if baseline { server_reference_seconds(&state.pool, &json_str(&v, "suite")).await? } else { None };

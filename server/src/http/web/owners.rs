@@ -373,7 +373,7 @@ fn shown(v: &Value) -> Option<String> {
 
 async fn method_page(State(state): Shared, viewer: Viewer, Path(id): Path<String>) -> Result<MethodPage, WebError> {
     let id: i64 = id.parse().map_err(|_| WebError::not_found(format!("there is no method '{}'", clip(&id))))?;
-    let v = api::method_json(&state, &viewer, id).await?;
+    let v = serde_json::to_value(api::method_json(&state, &viewer, id).await?).map_err(HttpError::internal)?;
     Ok(MethodPage::from_json(Nav::from(&viewer), id, &v))
 }
 
