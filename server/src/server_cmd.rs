@@ -33,7 +33,8 @@ impl Dirs {
 pub struct WorkerArgs {
     #[command(flatten)]
     dirs: Dirs,
-    /// Jobs run at once in this process.
+    /// Jobs run at once in this process (serve: 0 runs none, for a server beside
+    /// separate `mapbench worker` processes).
     #[arg(long, env = "MAPBENCH_WORKERS", default_value_t = 1)]
     workers: usize,
     /// A claimed job is claimed again by another worker this many seconds after its worker last renewed its lease.
@@ -55,9 +56,10 @@ fn seconds(what: &str, s: f64) -> Result<Duration, Failure> {
 }
 
 impl WorkerArgs {
-    fn settings(&self) -> Result<Settings, Failure> {
-        if self.workers == 0 {
-            return Err(Failure::Input("--workers: at least 1".into()));
+    /// `in_server`: the workers of `serve`, which may be none.
+    fn settings(&self, in_server: bool) -> Result<Settings, Failure> {
+        if self.workers == 0 && !in_server {
+            return Err(Failure::Input("--workers: at least 1 (a worker process with no workers does nothing)".into()));
         }
         Ok(Settings {
             paths: self.dirs.paths(),
@@ -149,6 +151,14 @@ pub enum TokenCommand {
 
 #[derive(Debug, clap::Subcommand)]
 pub enum SuiteCommand {
+    /// Create the default suites (generated from a secret random seed) when the
+    /// database has none, as `serve` does on its first start: for a server that
+    /// runs with --no-default-suites beside separate workers. The workers then
+    /// compute their optima and baselines.
+    Defaults {
+        #[command(flatten)]
+        dirs: Dirs,
+    },
     /// Set how many submissions an account may make to a suite with hidden
     /// truth per window (the default is 3 per 72 hours; 0 lifts the limit).
     Quota {
@@ -204,7 +214,7 @@ fn static_dir(given: Option<PathBuf>) -> PathBuf {
 
 pub fn serve(a: ServeArgs) -> Result<(), Failure> {
     crate::serve::init_logging();
-    let settings = a.worker.settings()?;
+    let settings = a.worker.settings(true)?;
     let web = ServeSettings {
         addr: a.addr,
         static_dir: static_dir(a.static_dir),
@@ -234,7 +244,7 @@ fn run_to_end(f: impl Future<Output = anyhow::Result<()>>) -> Result<(), Failure
 
 pub fn worker(a: WorkerArgs) -> Result<(), Failure> {
     crate::serve::init_logging();
-    let settings = a.settings()?;
+    let settings = a.settings(false)?;
     run_to_end(crate::serve::worker(settings))
 }
 
@@ -288,7 +298,10 @@ pub fn token(cmd: TokenCommand) -> Result<(), Failure> {
 }
 
 pub fn suite(cmd: SuiteCommand) -> Result<(), Failure> {
-    let SuiteCommand::Quota { suite, count, hours, dirs } = cmd;
+    let (suite, count, hours, dirs) = match cmd {
+        SuiteCommand::Defaults { dirs } => return default_suites(&dirs),
+        SuiteCommand::Quota { suite, count, hours, dirs } => (suite, count, hours, dirs),
+    };
     if count < 0 {
         return Err(Failure::Input(format!("--count: expected 0 (unlimited) or more, got {count}")));
     }
@@ -307,6 +320,21 @@ pub fn suite(cmd: SuiteCommand) -> Result<(), Failure> {
         let what =
             if count == 0 { "no limit".to_owned() } else { format!("at most {count} per account in {hours} hours") };
         crate::cli::print(&format!("{suite}: {what} (applies while the suite has hidden truth)\n"))
+    })
+}
+
+fn default_suites(dirs: &Dirs) -> Result<(), Failure> {
+    let paths = dirs.paths();
+    paths.create().map_err(|e| Failure::Internal(format!("creating the data and truth dirs: {e}")))?;
+    runtime()?.block_on(async {
+        let pool = crate::db::open(&paths.database()).await.map_err(|e| Failure::Internal(format!("database: {e}")))?;
+        let created = crate::suites::create_defaults_if_empty(&pool, &paths).await.map_err(internal)?;
+        pool.close().await;
+        crate::cli::print(if created {
+            "created the default suites; a worker now computes their optima and baselines\n"
+        } else {
+            "the database has suites already: nothing to do\n"
+        })
     })
 }
 
