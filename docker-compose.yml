@@ -23,6 +23,7 @@ services:
   # The web pages and the REST API. It runs no solver (--workers 0): uploads
   # are checked and queued here, and scored by the worker.
   server:
+    build: .
     image: mapbench
     command: ["serve", "--no-default-suites", "--workers", "0"]
     environment:
@@ -49,6 +50,7 @@ services:
   # only service that writes the truth volume. Jobs are leased rows in the
   # database, so several workers share the work and a killed one loses nothing.
   worker:
+    build: .
     image: mapbench
     command: ["worker"]
     environment:

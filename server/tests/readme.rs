@@ -1,6 +1,6 @@
 //! The README's API examples, run as written against a real `mapbench serve`
 //! with the default suites: the curl block in bash and the Python block with
-//! requests, with `MAPBENCH` and `TOKEN` set as the README says, and the
+//! requests, with `MAPBENCH_SERVER` and `MAPBENCH_TOKEN` set as the README says, and the
 //! `mapbench` binary on the PATH. Each must exit 0 and leave a scored,
 //! ranked submission behind.
 //!
@@ -55,8 +55,8 @@ fn run_example(program: &str, flags: &[&str], script: &str, dir: &Path, base: &s
         .args(flags)
         .arg(script)
         .current_dir(dir)
-        .env("MAPBENCH", base)
-        .env("TOKEN", token)
+        .env("MAPBENCH_SERVER", base)
+        .env("MAPBENCH_TOKEN", token)
         .env("PATH", path)
         .output()
         .unwrap();
