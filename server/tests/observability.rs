@@ -53,6 +53,12 @@ async fn every_answer_carries_a_request_id() {
     // A client's own id is kept, so that it can find its request in the logs.
     let r = c.get(s.url("/api/v1/suites")).header("x-request-id", "client-chosen-7").send().await.unwrap();
     assert_eq!(r.headers()["x-request-id"], "client-chosen-7");
+    // One that is long or not plain is replaced, so that it cannot flood or forge log lines.
+    for unfit in ["x".repeat(65), "two words".to_owned(), "a=b".to_owned()] {
+        let r = c.get(s.url("/api/v1/suites")).header("x-request-id", &unfit).send().await.unwrap();
+        let id = r.headers()["x-request-id"].to_str().unwrap();
+        assert!(id != unfit && !id.is_empty(), "{unfit:?} was kept");
+    }
     s.stop().await;
 }
 

@@ -153,6 +153,7 @@ pub fn router(state: Arc<AppState>, static_dir: &Path, max_body: usize) -> Route
         .layer(TraceLayer::new_for_http().make_span_with(observe::request_span::<axum::body::Body>))
         .layer(PropagateRequestIdLayer::new(REQUEST_ID.clone()))
         .layer(SetRequestIdLayer::new(REQUEST_ID.clone(), observe::RequestIds::new()))
+        .layer(axum::middleware::from_fn(observe::drop_unfit_request_id))
         .with_state(state)
 }
 

@@ -61,6 +61,23 @@ impl MakeRequestId for RequestIds {
     }
 }
 
+/// The longest request id a client may choose.
+const MAX_CLIENT_ID: usize = 64;
+
+/// Middleware, outside the id layers: a client's `x-request-id` is kept only
+/// when it is short and plain (letters, digits, `.`, `_`, `-`), so that an id
+/// cannot flood or forge log lines; otherwise the server makes one.
+pub async fn drop_unfit_request_id(mut request: Request, next: Next) -> Response {
+    let fit = |v: &HeaderValue| {
+        let b = v.as_bytes();
+        !b.is_empty() && b.len() <= MAX_CLIENT_ID && b.iter().all(|c| c.is_ascii_alphanumeric() || b"._-".contains(c))
+    };
+    if request.headers().get(REQUEST_ID).is_some_and(|v| !fit(v)) {
+        request.headers_mut().remove(REQUEST_ID);
+    }
+    next.run(request).await
+}
+
 /// The span of one request: its id, method and path (not the query, which
 /// may hold a token in a link somebody pasted).
 pub fn request_span<B>(request: &axum::http::Request<B>) -> tracing::Span {
