@@ -159,7 +159,7 @@ pub struct Entry {
 }
 
 /// A ranked value.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct Cell {
     pub value: Option<f64>,
     pub rank: Option<usize>,
@@ -324,7 +324,7 @@ pub struct Level {
 }
 
 /// An entry's robustness curve.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct Curve {
     pub submission_id: i64,
     pub method: String,

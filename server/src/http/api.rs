@@ -312,11 +312,7 @@ pub fn board_json(
                 baseline: r.baseline,
                 ground_truth: r.ground_truth,
                 average_rank: r.average_rank,
-                values: r
-                    .values
-                    .iter()
-                    .map(|(slug, cell)| (slug.clone(), views::BoardCell { value: cell.value, rank: cell.rank }))
-                    .collect(),
+                values: r.values.iter().map(|(slug, cell)| (slug.clone(), *cell)).collect(),
                 method_id: listing.and_then(|l| l.method_id),
                 anonymous: listing.is_some_and(|l| l.anonymous),
                 public: listing.is_none_or(|l| l.public),
@@ -326,19 +322,7 @@ pub fn board_json(
     let robustness = robustness.map(|r| views::RobustnessView {
         levels: r.levels.iter().map(|l| l.noise_level).collect(),
         datasets_per_level: r.levels.iter().map(|l| l.dataset_ids.len()).collect(),
-        curves: r
-            .curves
-            .iter()
-            .map(|c| views::RobustnessCurve {
-                method: c.method.clone(),
-                submission_id: c.submission_id,
-                baseline: c.baseline,
-                rank: c.rank,
-                solved: c.solved.clone(),
-                fractions: c.fractions.clone(),
-                auc: c.auc,
-            })
-            .collect(),
+        curves: r.curves.clone(),
     });
     views::LeaderboardView {
         suite: suite.slug.clone(),

@@ -10,6 +10,7 @@ use utoipa::{OpenApi, ToSchema};
 
 pub use super::api::{DatasetView, SuiteView};
 use crate::db::{TokenRow, TracePoint};
+use crate::leaderboard::{Cell, Curve};
 use crate::moderation::SuiteRerun;
 use crate::queue::Counts;
 
@@ -60,7 +61,7 @@ pub struct BoardRow {
     pub ground_truth: bool,
     pub average_rank: Option<f64>,
     /// The value and per-dataset rank, by dataset slug.
-    pub values: BTreeMap<String, BoardCell>,
+    pub values: BTreeMap<String, Cell>,
     /// Null for a baseline and for an anonymous submission (to anybody but its owner).
     pub method_id: Option<i64>,
     pub anonymous: bool,
@@ -69,33 +70,12 @@ pub struct BoardRow {
 }
 
 #[derive(Debug, Serialize, ToSchema)]
-pub struct BoardCell {
-    pub value: Option<f64>,
-    pub rank: Option<usize>,
-}
-
-#[derive(Debug, Serialize, ToSchema)]
 pub struct RobustnessView {
     /// Noise levels (rotation sigma, rad), ascending.
     pub levels: Vec<f64>,
     pub datasets_per_level: Vec<usize>,
     /// Best AUC first.
-    pub curves: Vec<RobustnessCurve>,
-}
-
-#[derive(Debug, Serialize, ToSchema)]
-pub struct RobustnessCurve {
-    pub method: String,
-    pub submission_id: i64,
-    pub baseline: bool,
-    /// Competition rank by AUC; null without levels.
-    pub rank: Option<usize>,
-    /// Datasets solved per level.
-    pub solved: Vec<usize>,
-    /// Fraction solved per level.
-    pub fractions: Vec<f64>,
-    /// Area under the fraction-solved curve, normalised by the noise range.
-    pub auc: Option<f64>,
+    pub curves: Vec<Curve>,
 }
 
 /// The answer to an accepted upload (202).
