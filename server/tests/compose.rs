@@ -122,9 +122,9 @@ async fn the_services_run_as_composed() {
 
     // Without the worker nothing is prepared: the server scores nothing itself.
     tokio::time::sleep(Duration::from_millis(500)).await;
-    let jobs = |text: String| text.contains(r#"mapbench_jobs{kind="prepare_dataset",state="done"}"#);
     let metrics = http.get(format!("{base}/metrics")).send().await.unwrap().text().await.unwrap();
-    assert!(!jobs(metrics.clone()), "no dataset is prepared without the worker:\n{metrics}");
+    let prepared = r#"mapbench_jobs{kind="prepare_dataset",state="done"}"#;
+    assert!(!metrics.contains(prepared), "no dataset is prepared without the worker:\n{metrics}");
 
     // With it, the datasets are prepared: their baselines are on the boards.
     let _worker = Killed(spawn(&c["services"]["worker"], root, Stdio::null()));
