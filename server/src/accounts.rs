@@ -6,9 +6,9 @@
 //! hashing is CPU work (tens of milliseconds by design), so callers run it
 //! on the blocking pool.
 
+use crate::db::Pool;
 use argon2::Argon2;
 use argon2::password_hash::{PasswordHash, PasswordHasher, PasswordVerifier, SaltString};
-use sqlx::SqlitePool;
 
 use crate::db::{self, Account};
 
@@ -77,7 +77,7 @@ async fn blocking<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> 
 }
 
 /// Creates an account with a password.
-pub async fn sign_up(pool: &SqlitePool, name: &str, password: &str) -> Result<Account, AccountError> {
+pub async fn sign_up(pool: &Pool, name: &str, password: &str) -> Result<Account, AccountError> {
     check_name(name)?;
     check_password(password)?;
     let owned = password.to_owned();
@@ -87,7 +87,7 @@ pub async fn sign_up(pool: &SqlitePool, name: &str, password: &str) -> Result<Ac
 
 /// The account whose name and password these are. A wrong name costs the
 /// same hashing as a wrong password, so the answer's time tells nothing.
-pub async fn sign_in(pool: &SqlitePool, name: &str, password: &str) -> Result<Option<Account>, AccountError> {
+pub async fn sign_in(pool: &Pool, name: &str, password: &str) -> Result<Option<Account>, AccountError> {
     if password.len() > MAX_PASSWORD {
         return Ok(None);
     }

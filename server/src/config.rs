@@ -1,23 +1,33 @@
-//! Where things live: the data dir (database, public problem files) and the
-//! truth dir (hidden truth and optima, never served).
+//! Where things live: the data dir (the embedded database, public problem
+//! files), the truth dir (hidden truth and optima, never served), and the
+//! database when it is elsewhere (PostgreSQL).
 
 use std::path::{Path, PathBuf};
 
-/// The server's two directories.
+use crate::db::Location;
+
+/// The server's two directories, and its database.
 #[derive(Debug, Clone)]
 pub struct Paths {
     pub data_dir: PathBuf,
     pub truth_dir: PathBuf,
+    /// `None`: the embedded SQLite file under the data dir.
+    pub database: Option<Location>,
 }
 
 impl Paths {
     pub fn new(data_dir: impl Into<PathBuf>, truth_dir: impl Into<PathBuf>) -> Self {
-        Paths { data_dir: data_dir.into(), truth_dir: truth_dir.into() }
+        Paths { data_dir: data_dir.into(), truth_dir: truth_dir.into(), database: None }
     }
 
-    /// The SQLite database.
-    pub fn database(&self) -> PathBuf {
-        self.data_dir.join("mapbench.db")
+    /// The same dirs with the database elsewhere (`--database-url`).
+    pub fn with_database(self, database: Location) -> Self {
+        Paths { database: Some(database), ..self }
+    }
+
+    /// The database: the one named, or SQLite's `mapbench.db` in the data dir.
+    pub fn database(&self) -> Location {
+        self.database.clone().unwrap_or_else(|| Location::Sqlite(self.data_dir.join("mapbench.db")))
     }
 
     /// The folder of the public problem files.

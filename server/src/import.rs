@@ -6,13 +6,13 @@
 use std::path::Path;
 use std::time::Duration;
 
+use crate::db::{Conn, Pool};
 use anyhow::{Context, bail};
 use mapbench_evaluator::formats::{write_estimate, write_problem};
 use mapbench_evaluator::{
     Estimate, Format, Named, PoseGraph, ProblemStats, evaluate, problem_stats, read_estimate, read_problem,
 };
 use sha2::{Digest, Sha256};
-use sqlx::{SqliteConnection, SqlitePool};
 use tracing::info;
 
 use crate::config::{Paths, write_atomically};
@@ -95,12 +95,7 @@ pub fn write_files(paths: &Paths, d: &DatasetFiles<'_>) -> anyhow::Result<Writte
 }
 
 /// Inserts the dataset row (and its preparation job) in the caller's transaction.
-pub async fn insert(
-    db: &mut SqliteConnection,
-    suite_id: i64,
-    d: &DatasetFiles<'_>,
-    w: &Written,
-) -> anyhow::Result<i64> {
+pub async fn insert(db: &mut Conn, suite_id: i64, d: &DatasetFiles<'_>, w: &Written) -> anyhow::Result<i64> {
     let row = NewDataset {
         suite_id,
         slug: d.slug,
@@ -132,7 +127,7 @@ pub struct ImportRequest<'a> {
 
 /// Imports a dataset, then prepares it (optimum and baselines) in this
 /// process, unless a running server's worker has already taken the job.
-pub async fn import(pool: &SqlitePool, paths: &Paths, req: &ImportRequest<'_>) -> anyhow::Result<i64> {
+pub async fn import(pool: &Pool, paths: &Paths, req: &ImportRequest<'_>) -> anyhow::Result<i64> {
     check_slug("suite", req.suite)?;
     check_slug("dataset", req.slug)?;
     {
@@ -178,7 +173,7 @@ pub async fn import(pool: &SqlitePool, paths: &Paths, req: &ImportRequest<'_>) -
 }
 
 /// Runs the dataset's preparation job here, or waits for the worker that claimed it.
-pub async fn prepare_here(pool: &SqlitePool, paths: &Paths, dataset_id: i64) -> anyhow::Result<()> {
+pub async fn prepare_here(pool: &Pool, paths: &Paths, dataset_id: i64) -> anyhow::Result<()> {
     let worker = Worker {
         pool: pool.clone(),
         paths: paths.clone(),

@@ -8,7 +8,7 @@
 //! a submission is never half old and half new; one that is being scored
 //! already is left to its job.
 
-use sqlx::{SqliteConnection, SqlitePool};
+use crate::db::{Conn, Pool, on};
 
 use crate::db::{self, now_ms, write_tx};
 use crate::queue::{self, JobKind};
@@ -35,59 +35,73 @@ fn no_submission(id: i64) -> ModerationError {
 }
 
 /// Hides a researcher's submission from everybody but its owner (and admins), or shows it again.
-pub async fn set_hidden(pool: &SqlitePool, id: i64, reason: Option<&str>) -> Result<(), ModerationError> {
+pub async fn set_hidden(pool: &Pool, id: i64, reason: Option<&str>) -> Result<(), ModerationError> {
     let reason = reason.map(|r| r.trim().chars().take(500).collect::<String>());
-    let r = sqlx::query("UPDATE submissions SET hidden_at = ?, hidden_reason = ? WHERE id = ? AND baseline IS NULL")
-        .bind(reason.as_ref().map(|_| now_ms()))
-        .bind(reason.filter(|r| !r.is_empty()))
-        .bind(id)
-        .execute(pool)
-        .await?;
-    if r.rows_affected() == 0 {
+    let r = on!(pool, |pool| sqlx::query(
+        "UPDATE submissions SET hidden_at = $1, hidden_reason = $2 WHERE id = $3 AND baseline IS NULL"
+    )
+    .bind(reason.as_ref().map(|_| now_ms()))
+    .bind(reason.filter(|r| !r.is_empty()))
+    .bind(id)
+    .execute(pool)
+    .await
+    .map(|r| r.rows_affected()))?;
+    if r == 0 {
         return Err(no_submission(id));
     }
     Ok(())
 }
 
 /// Deletes a researcher's submission with its files, scores and jobs.
-pub async fn delete(pool: &SqlitePool, id: i64) -> Result<(), ModerationError> {
-    let r = sqlx::query("DELETE FROM submissions WHERE id = ? AND baseline IS NULL").bind(id).execute(pool).await?;
-    if r.rows_affected() == 0 {
+pub async fn delete(pool: &Pool, id: i64) -> Result<(), ModerationError> {
+    let r = on!(pool, |pool| sqlx::query("DELETE FROM submissions WHERE id = $1 AND baseline IS NULL")
+        .bind(id)
+        .execute(pool)
+        .await
+        .map(|r| r.rows_affected()))?;
+    if r == 0 {
         return Err(no_submission(id));
     }
     Ok(())
 }
 
-async fn has_open_job(tx: &mut SqliteConnection, column: &str, id: i64) -> Result<bool, sqlx::Error> {
-    let sql = format!("SELECT EXISTS (SELECT 1 FROM jobs WHERE {column} = ? AND state IN ('queued', 'running'))");
-    sqlx::query_scalar(sqlx::AssertSqlSafe(sql)).bind(id).fetch_one(tx).await
+async fn has_open_job(tx: &mut Conn, column: &str, id: i64) -> Result<bool, sqlx::Error> {
+    let sql = format!("SELECT EXISTS (SELECT 1 FROM jobs WHERE {column} = $1 AND state IN ('queued', 'running'))");
+    on!(tx, |tx| sqlx::query_scalar(sqlx::AssertSqlSafe(sql)).bind(id).fetch_one(tx).await)
 }
 
 /// Clears a submission's scores and queues it to be scored again; false
 /// when it is being scored already.
-async fn requeue(tx: &mut SqliteConnection, id: i64) -> Result<bool, sqlx::Error> {
+async fn requeue(tx: &mut Conn, id: i64) -> Result<bool, sqlx::Error> {
     if has_open_job(tx, "submission_id", id).await? {
         return Ok(false);
     }
     for table in ["evaluations", "trace_points", "step_timings"] {
-        sqlx::query(sqlx::AssertSqlSafe(format!("DELETE FROM {table} WHERE submission_id = ?")))
+        on!(tx, |tx| sqlx::query(sqlx::AssertSqlSafe(format!("DELETE FROM {table} WHERE submission_id = $1")))
             .bind(id)
             .execute(&mut *tx)
-            .await?;
+            .await
+            .map(|r| r.rows_affected()))?;
     }
-    sqlx::query("UPDATE submissions SET status = 'queued', error = NULL, finished_at = NULL WHERE id = ?")
-        .bind(id)
-        .execute(&mut *tx)
-        .await?;
+    on!(tx, |tx| sqlx::query(
+        "UPDATE submissions SET status = 'queued', error = NULL, finished_at = NULL WHERE id = $1"
+    )
+    .bind(id)
+    .execute(&mut *tx)
+    .await
+    .map(|r| r.rows_affected()))?;
     queue::enqueue(tx, JobKind::ScoreSubmission(id)).await?;
     Ok(true)
 }
 
 /// Scores one researcher's submission again.
-pub async fn rerun(pool: &SqlitePool, id: i64) -> Result<(), ModerationError> {
+pub async fn rerun(pool: &Pool, id: i64) -> Result<(), ModerationError> {
     let mut tx = write_tx(pool).await?;
     let baseline: Option<Option<String>> =
-        sqlx::query_scalar("SELECT baseline FROM submissions WHERE id = ?").bind(id).fetch_optional(&mut *tx).await?;
+        on!(tx, |tx| sqlx::query_scalar("SELECT baseline FROM submissions WHERE id = $1")
+            .bind(id)
+            .fetch_optional(&mut *tx)
+            .await)?;
     match baseline {
         None => return Err(no_submission(id)),
         Some(Some(_)) => {
@@ -115,7 +129,7 @@ pub struct SuiteRerun {
 
 /// Recomputes every dataset of a suite (optimum, baselines) and scores every
 /// researcher's submission again: after an evaluator upgrade.
-pub async fn rerun_suite(pool: &SqlitePool, slug: &str) -> Result<SuiteRerun, ModerationError> {
+pub async fn rerun_suite(pool: &Pool, slug: &str) -> Result<SuiteRerun, ModerationError> {
     let mut tx = write_tx(pool).await?;
     let Some(suite) = db::suite_by_slug(&mut tx, slug).await? else {
         return Err(ModerationError::NotFound(format!("there is no suite '{slug}'")));
@@ -127,17 +141,19 @@ pub async fn rerun_suite(pool: &SqlitePool, slug: &str) -> Result<SuiteRerun, Mo
             continue;
         }
         // Not ready: the suite's submissions wait for the new optimum.
-        sqlx::query("UPDATE datasets SET ready_at = NULL, prepare_error = NULL WHERE id = ?")
+        on!(tx, |tx| sqlx::query("UPDATE datasets SET ready_at = NULL, prepare_error = NULL WHERE id = $1")
             .bind(d.id)
             .execute(&mut *tx)
-            .await?;
+            .await
+            .map(|r| r.rows_affected()))?;
         queue::enqueue(&mut tx, JobKind::PrepareDataset(d.id)).await?;
         out.datasets += 1;
     }
-    let ids: Vec<i64> = sqlx::query_scalar("SELECT id FROM submissions WHERE suite_id = ? AND baseline IS NULL")
-        .bind(suite.id)
-        .fetch_all(&mut *tx)
-        .await?;
+    let ids: Vec<i64> =
+        on!(tx, |tx| sqlx::query_scalar("SELECT id FROM submissions WHERE suite_id = $1 AND baseline IS NULL")
+            .bind(suite.id)
+            .fetch_all(&mut *tx)
+            .await)?;
     for id in ids {
         if requeue(&mut tx, id).await? {
             out.submissions += 1;
@@ -150,12 +166,12 @@ pub async fn rerun_suite(pool: &SqlitePool, slug: &str) -> Result<SuiteRerun, Mo
 }
 
 /// How many of a suite's scores each evaluator version made.
-pub async fn evaluator_versions(pool: &SqlitePool, suite_id: i64) -> Result<Vec<(String, i64)>, sqlx::Error> {
-    sqlx::query_as(
+pub async fn evaluator_versions(pool: &Pool, suite_id: i64) -> Result<Vec<(String, i64)>, sqlx::Error> {
+    on!(pool, |pool| sqlx::query_as(
         "SELECT e.evaluator_version, count(*) FROM evaluations e JOIN submissions s ON s.id = e.submission_id
-         WHERE s.suite_id = ? GROUP BY e.evaluator_version ORDER BY e.evaluator_version",
+         WHERE s.suite_id = $1 GROUP BY e.evaluator_version ORDER BY e.evaluator_version",
     )
     .bind(suite_id)
     .fetch_all(pool)
-    .await
+    .await)
 }

@@ -1,5 +1,5 @@
-//! The work queue, kept behind these few functions so that another backend
-//! (Postgres with FOR UPDATE SKIP LOCKED) could serve many worker machines.
+//! The work queue, behind these few functions, on SQLite (workers of one
+//! machine) or PostgreSQL (workers of many: claims use FOR UPDATE SKIP LOCKED).
 //!
 //! A job is a row. It is enqueued in the transaction that creates its subject,
 //! claimed with one UPDATE ... RETURNING that sets a lease, and completed in
@@ -10,7 +10,7 @@
 
 use std::time::Duration;
 
-use sqlx::{SqliteConnection, SqlitePool};
+use crate::db::{Conn, Pool, on};
 
 use crate::db::now_ms;
 
@@ -44,14 +44,15 @@ pub const MAX_ATTEMPTS: i64 = 3;
 /// submission, while a job that takes the process down every time must stop.
 pub const MAX_CLAIMS: i64 = 10;
 
-pub async fn enqueue(db: &mut SqliteConnection, kind: JobKind) -> Result<i64, sqlx::Error> {
+pub async fn enqueue(db: &mut Conn, kind: JobKind) -> Result<i64, sqlx::Error> {
     let (name, dataset, submission) = match kind {
         JobKind::PrepareDataset(d) => ("prepare_dataset", Some(d), None),
         JobKind::ScoreSubmission(s) => ("score_submission", None, Some(s)),
     };
     let now = now_ms();
-    sqlx::query_scalar(
-        "INSERT INTO jobs (kind, dataset_id, submission_id, run_after, created_at) VALUES (?, ?, ?, ?, ?) RETURNING id",
+    on!(db, |db| {
+        sqlx::query_scalar(
+        "INSERT INTO jobs (kind, dataset_id, submission_id, run_after, created_at) VALUES ($1, $2, $3, $4, $5) RETURNING id",
     )
     .bind(name)
     .bind(dataset)
@@ -60,6 +61,7 @@ pub async fn enqueue(db: &mut SqliteConnection, kind: JobKind) -> Result<i64, sq
     .bind(now)
     .fetch_one(db)
     .await
+    })
 }
 
 /// A fresh lease name: the worker's name and 64 random bits.
@@ -90,19 +92,19 @@ fn to_claim(row: ClaimRow, lease: String) -> Option<Claim> {
 /// Datasets are prepared first; a submission is scored only once every
 /// dataset of its suite is ready (its optimum is known).
 const CLAIMABLE: &str =
-    "((j.state = 'queued' AND j.run_after <= ?1) OR (j.state = 'running' AND j.lease_expires_at < ?1))
+    "((j.state = 'queued' AND j.run_after <= $1) OR (j.state = 'running' AND j.lease_expires_at < $1))
      AND NOT (j.kind = 'score_submission' AND EXISTS (
          SELECT 1 FROM submissions s JOIN datasets d ON d.suite_id = s.suite_id
          WHERE s.id = j.submission_id AND d.ready_at IS NULL))";
 
 /// Claims the next job, if any, for `lease_for`.
-pub async fn claim(db: &SqlitePool, worker: &str, lease_for: Duration) -> Result<Option<Claim>, sqlx::Error> {
+pub async fn claim(db: &Pool, worker: &str, lease_for: Duration) -> Result<Option<Claim>, sqlx::Error> {
     claim_where(db, worker, lease_for, None).await
 }
 
 /// Claims one particular job, if it is claimable (the import command prepares its own dataset).
 pub async fn claim_job(
-    db: &SqlitePool,
+    db: &Pool,
     worker: &str,
     lease_for: Duration,
     job_id: i64,
@@ -111,52 +113,59 @@ pub async fn claim_job(
 }
 
 async fn claim_where(
-    db: &SqlitePool,
+    db: &Pool,
     worker: &str,
     lease_for: Duration,
     job_id: Option<i64>,
 ) -> Result<Option<Claim>, sqlx::Error> {
     let lease = lease_name(worker);
     let now = now_ms();
+    // SQLite has one writer at a time, so the select and the update cannot
+    // interleave with another claim. PostgreSQL's claims run side by side:
+    // each locks the row it picks, and passes over rows another claim holds.
+    let lock = if db.is_postgres() { "FOR UPDATE OF j SKIP LOCKED" } else { "" };
     let sql = format!(
-        "UPDATE jobs SET state = 'running', attempts = attempts + 1, lease_owner = ?2, lease_expires_at = ?3,
-             started_at = ?1
-         WHERE id = (SELECT j.id FROM jobs j WHERE {CLAIMABLE} AND (?4 IS NULL OR j.id = ?4)
-                     ORDER BY j.kind = 'score_submission', j.id LIMIT 1)
+        "UPDATE jobs SET state = 'running', attempts = attempts + 1, lease_owner = $2, lease_expires_at = $3,
+             started_at = $1
+         WHERE id = (SELECT j.id FROM jobs j WHERE {CLAIMABLE} AND ($4 IS NULL OR j.id = $4)
+                     ORDER BY j.kind = 'score_submission', j.id LIMIT 1 {lock})
          RETURNING id, kind, dataset_id, submission_id, attempts"
     );
-    let row: Option<ClaimRow> = sqlx::query_as(sqlx::AssertSqlSafe(sql))
+    let row: Option<ClaimRow> = on!(db, |db| sqlx::query_as(sqlx::AssertSqlSafe(sql))
         .bind(now)
         .bind(&lease)
         .bind(now + lease_for.as_millis() as i64)
         .bind(job_id)
         .fetch_optional(db)
-        .await?;
+        .await)?;
     Ok(row.and_then(|r| to_claim(r, lease)))
 }
 
 /// Extends a lease; `false` when it is no longer this claim's.
-pub async fn renew(db: &SqlitePool, claim: &Claim, lease_for: Duration) -> Result<bool, sqlx::Error> {
-    let r = sqlx::query("UPDATE jobs SET lease_expires_at = ? WHERE id = ? AND lease_owner = ? AND state = 'running'")
-        .bind(now_ms() + lease_for.as_millis() as i64)
-        .bind(claim.job_id)
-        .bind(&claim.lease)
-        .execute(db)
-        .await?;
-    Ok(r.rows_affected() == 1)
+pub async fn renew(db: &Pool, claim: &Claim, lease_for: Duration) -> Result<bool, sqlx::Error> {
+    let r = on!(db, |db| sqlx::query(
+        "UPDATE jobs SET lease_expires_at = $1 WHERE id = $2 AND lease_owner = $3 AND state = 'running'"
+    )
+    .bind(now_ms() + lease_for.as_millis() as i64)
+    .bind(claim.job_id)
+    .bind(&claim.lease)
+    .execute(db)
+    .await
+    .map(|r| r.rows_affected()))?;
+    Ok(r == 1)
 }
 
 /// Ends the job in the caller's transaction, which also holds its results:
 /// `false` (and the caller rolls back) when the lease is no longer this claim's.
-pub async fn complete(db: &mut SqliteConnection, claim: &Claim, state: Ended<'_>) -> Result<bool, sqlx::Error> {
+pub async fn complete(db: &mut Conn, claim: &Claim, state: Ended<'_>) -> Result<bool, sqlx::Error> {
     let (state, error) = match state {
         Ended::Done => ("done", None),
         Ended::Failed(e) => ("failed", Some(e)),
     };
-    let r = sqlx::query(
-        "UPDATE jobs SET state = ?, last_error = coalesce(?, last_error), finished_at = ?, lease_owner = NULL,
+    let r = on!(db, |db| sqlx::query(
+        "UPDATE jobs SET state = $1, last_error = coalesce($2, last_error), finished_at = $3, lease_owner = NULL,
              lease_expires_at = NULL
-         WHERE id = ? AND lease_owner = ? AND state = 'running'",
+         WHERE id = $4 AND lease_owner = $5 AND state = 'running'",
     )
     .bind(state)
     .bind(error)
@@ -164,8 +173,9 @@ pub async fn complete(db: &mut SqliteConnection, claim: &Claim, state: Ended<'_>
     .bind(claim.job_id)
     .bind(&claim.lease)
     .execute(db)
-    .await?;
-    Ok(r.rows_affected() == 1)
+    .await
+    .map(|r| r.rows_affected()))?;
+    Ok(r == 1)
 }
 
 /// How a job ended.
@@ -177,11 +187,11 @@ pub enum Ended<'a> {
 
 /// Gives a job back after a failure that may pass (the server's, not the
 /// input's): queued again after a backoff that doubles with each attempt.
-pub async fn retry_later(db: &SqlitePool, claim: &Claim, error: &str) -> Result<(), sqlx::Error> {
+pub async fn retry_later(db: &Pool, claim: &Claim, error: &str) -> Result<(), sqlx::Error> {
     let backoff = 1000i64 << claim.attempts.clamp(0, 10);
-    sqlx::query(
-        "UPDATE jobs SET state = 'queued', run_after = ?, last_error = ?, lease_owner = NULL, lease_expires_at = NULL
-         WHERE id = ? AND lease_owner = ? AND state = 'running'",
+    on!(db, |db| sqlx::query(
+        "UPDATE jobs SET state = 'queued', run_after = $1, last_error = $2, lease_owner = NULL, lease_expires_at = NULL
+         WHERE id = $3 AND lease_owner = $4 AND state = 'running'",
     )
     .bind(now_ms() + backoff)
     .bind(error)
@@ -189,22 +199,23 @@ pub async fn retry_later(db: &SqlitePool, claim: &Claim, error: &str) -> Result<
     .bind(&claim.lease)
     .execute(db)
     .await
+    .map(|r| r.rows_affected()))
     .map(drop)
 }
 
 /// Gives a job back without counting the attempt (a worker shutting down
 /// cleanly mid-job): it is claimable again at once.
-pub async fn release(db: &SqlitePool, claim: &Claim) -> Result<(), sqlx::Error> {
-    sqlx::query(
-        "UPDATE jobs SET state = 'queued', attempts = max(attempts - 1, 0), run_after = ?, lease_owner = NULL,
+pub async fn release(db: &Pool, claim: &Claim) -> Result<(), sqlx::Error> {
+    on!(db, |db| sqlx::query(
+        "UPDATE jobs SET state = 'queued', attempts = CASE WHEN attempts > 0 THEN attempts - 1 ELSE 0 END, run_after = $1, lease_owner = NULL,
              lease_expires_at = NULL
-         WHERE id = ? AND lease_owner = ? AND state = 'running'",
+         WHERE id = $2 AND lease_owner = $3 AND state = 'running'",
     )
     .bind(now_ms())
     .bind(claim.job_id)
     .bind(&claim.lease)
     .execute(db)
-    .await
+    .await.map(|r| r.rows_affected()))
     .map(drop)
 }
 
@@ -217,9 +228,9 @@ pub struct Counts {
     pub failed: i64,
 }
 
-pub async fn counts(db: &SqlitePool) -> Result<Counts, sqlx::Error> {
+pub async fn counts(db: &Pool) -> Result<Counts, sqlx::Error> {
     let rows: Vec<(String, i64)> =
-        sqlx::query_as("SELECT state, count(*) FROM jobs GROUP BY state").fetch_all(db).await?;
+        on!(db, |db| sqlx::query_as("SELECT state, count(*) FROM jobs GROUP BY state").fetch_all(db).await)?;
     let mut c = Counts::default();
     for (state, n) in rows {
         match state.as_str() {
@@ -233,23 +244,23 @@ pub async fn counts(db: &SqlitePool) -> Result<Counts, sqlx::Error> {
 }
 
 /// Jobs by (kind, state), for /metrics.
-pub async fn counts_by_kind(db: &SqlitePool) -> Result<Vec<(String, String, i64)>, sqlx::Error> {
-    sqlx::query_as("SELECT kind, state, count(*) FROM jobs GROUP BY kind, state ORDER BY kind, state")
+pub async fn counts_by_kind(db: &Pool) -> Result<Vec<(String, String, i64)>, sqlx::Error> {
+    on!(db, |db| sqlx::query_as("SELECT kind, state, count(*) FROM jobs GROUP BY kind, state ORDER BY kind, state")
         .fetch_all(db)
-        .await
+        .await)
 }
 
 /// The seconds scoring took, over every submission scored: the latest
 /// attempt's start to the job's end. Returns (sum, count, the count in each
 /// bucket: at most `bounds[0]`, then above each bound and at most the next,
 /// and last above every bound).
-pub async fn scoring_seconds(db: &SqlitePool, bounds: &[f64]) -> Result<(f64, u64, Vec<u64>), sqlx::Error> {
-    let rows: Vec<(f64,)> = sqlx::query_as(
-        "SELECT (finished_at - started_at) / 1000.0 FROM jobs
+pub async fn scoring_seconds(db: &Pool, bounds: &[f64]) -> Result<(f64, u64, Vec<u64>), sqlx::Error> {
+    let rows: Vec<(f64,)> = on!(db, |db| sqlx::query_as(
+        "SELECT CAST(finished_at - started_at AS DOUBLE PRECISION) / 1000 FROM jobs
          WHERE kind = 'score_submission' AND state = 'done' AND started_at IS NOT NULL AND finished_at IS NOT NULL",
     )
     .fetch_all(db)
-    .await?;
+    .await)?;
     let mut buckets = vec![0u64; bounds.len() + 1];
     let mut sum = 0.0;
     for (seconds,) in &rows {
@@ -260,11 +271,11 @@ pub async fn scoring_seconds(db: &SqlitePool, bounds: &[f64]) -> Result<(f64, u6
 }
 
 /// The job of a dataset's preparation.
-pub async fn prepare_job_state(db: &SqlitePool, dataset_id: i64) -> Result<Option<(i64, String)>, sqlx::Error> {
-    sqlx::query_as(
-        "SELECT id, state FROM jobs WHERE kind = 'prepare_dataset' AND dataset_id = ? ORDER BY id DESC LIMIT 1",
+pub async fn prepare_job_state(db: &Pool, dataset_id: i64) -> Result<Option<(i64, String)>, sqlx::Error> {
+    on!(db, |db| sqlx::query_as(
+        "SELECT id, state FROM jobs WHERE kind = 'prepare_dataset' AND dataset_id = $1 ORDER BY id DESC LIMIT 1",
     )
     .bind(dataset_id)
     .fetch_optional(db)
-    .await
+    .await)
 }

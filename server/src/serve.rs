@@ -76,7 +76,7 @@ async fn shutdown_signal() {
 
 fn spawn_workers(
     s: &Settings,
-    pool: &sqlx::SqlitePool,
+    pool: &crate::db::Pool,
     wake: &Arc<Notify>,
     stop: &watch::Receiver<bool>,
 ) -> Vec<tokio::task::JoinHandle<()>> {
@@ -129,7 +129,9 @@ pub async fn serve(s: Settings, web: ServeSettings) -> anyhow::Result<()> {
         .create()
         .with_context(|| format!("creating {} and {}", s.paths.data_dir.display(), s.paths.truth_dir.display()))?;
     check_truth_not_served(&s.paths, &web.static_dir)?;
-    let pool = crate::db::open(&s.paths.database()).await.context("opening the database")?;
+    let location = s.paths.database();
+    let pool =
+        crate::db::open(&location).await.with_context(|| format!("opening the database {}", location.redacted()))?;
     if web.default_suites && crate::suites::create_defaults_if_empty(&pool, &s.paths).await? {
         info!("default suites created; the worker now computes their optima and baselines");
     }
@@ -165,7 +167,9 @@ pub async fn serve(s: Settings, web: ServeSettings) -> anyhow::Result<()> {
 /// Runs workers only, on the same database as a server.
 pub async fn worker(s: Settings) -> anyhow::Result<()> {
     s.paths.create()?;
-    let pool = crate::db::open(&s.paths.database()).await.context("opening the database")?;
+    let location = s.paths.database();
+    let pool =
+        crate::db::open(&location).await.with_context(|| format!("opening the database {}", location.redacted()))?;
     let wake = Arc::new(Notify::new());
     let (stop_tx, stop_rx) = watch::channel(false);
     let workers = spawn_workers(&s, &pool, &wake, &stop_rx);

@@ -14,18 +14,34 @@ use crate::serve::{ServeSettings, Settings};
 /// Where the database, the problems and the hidden truth live.
 #[derive(Debug, Clone, clap::Args)]
 pub struct Dirs {
-    /// The data dir: the SQLite database (mapbench.db) and the public problem files.
+    /// The data dir: the public problem files, and the SQLite database (mapbench.db) unless --database-url names one.
     #[arg(long, env = "MAPBENCH_DATA_DIR", default_value = "data")]
     data_dir: PathBuf,
     /// The truth dir: ground truth and optima. Never served; keep it out of any web root.
     #[arg(long, env = "MAPBENCH_TRUTH_DIR", default_value = "hidden_truth")]
     truth_dir: PathBuf,
+    /// The database: sqlite://PATH, or postgres://USER:PASSWORD@HOST:PORT/DATABASE for workers on many machines
+    /// [default: sqlite://DATA_DIR/mapbench.db]
+    #[arg(long, env = "DATABASE_URL", hide_env_values = true)]
+    database_url: Option<String>,
 }
 
 impl Dirs {
-    fn paths(&self) -> Paths {
-        Paths::new(&self.data_dir, &self.truth_dir)
+    fn paths(&self) -> Result<Paths, Failure> {
+        let paths = Paths::new(&self.data_dir, &self.truth_dir);
+        match &self.database_url {
+            None => Ok(paths),
+            Some(url) => crate::db::Location::parse(url)
+                .map(|l| paths.with_database(l))
+                .map_err(|e| Failure::Input(format!("--database-url: {e}"))),
+        }
     }
+}
+
+/// Opens the database that `paths` names, saying which when it cannot.
+pub(crate) async fn open_database(paths: &Paths) -> Result<crate::db::Pool, Failure> {
+    let location = paths.database();
+    crate::db::open(&location).await.map_err(|e| Failure::Internal(format!("database {}: {e}", location.redacted())))
 }
 
 /// The worker's knobs (serve runs workers too).
@@ -62,7 +78,7 @@ impl WorkerArgs {
             return Err(Failure::Input("--workers: at least 1 (a worker process with no workers does nothing)".into()));
         }
         Ok(Settings {
-            paths: self.dirs.paths(),
+            paths: self.dirs.paths()?,
             workers: self.workers,
             lease: seconds("--lease-seconds", self.lease_seconds)?,
             poll: seconds("--poll-seconds", self.poll_seconds)?,
@@ -251,10 +267,10 @@ pub fn worker(a: WorkerArgs) -> Result<(), Failure> {
 pub fn dataset(cmd: DatasetCommand) -> Result<(), Failure> {
     crate::serve::init_logging();
     let DatasetCommand::Import { suite, suite_name, slug, problem, truth, format, training, description, dirs } = cmd;
-    let paths = dirs.paths();
+    let paths = dirs.paths()?;
     runtime()?.block_on(async {
         paths.create().map_err(|e| Failure::Internal(format!("creating the data and truth dirs: {e}")))?;
-        let pool = crate::db::open(&paths.database()).await.map_err(|e| Failure::Internal(format!("database: {e}")))?;
+        let pool = open_database(&paths).await?;
         let req = crate::import::ImportRequest {
             suite: &suite,
             suite_name: suite_name.as_deref(),
@@ -287,11 +303,11 @@ pub fn token(cmd: TokenCommand) -> Result<(), Failure> {
     let TokenCommand::Create { name, dirs } = cmd;
     let name = name.trim();
     crate::accounts::check_name(name).map_err(|e| Failure::Input(format!("--name '{name}': {e}")))?;
-    let paths = dirs.paths();
+    let paths = dirs.paths()?;
     runtime()?.block_on(async {
         std::fs::create_dir_all(&paths.data_dir)
             .map_err(|e| Failure::Internal(format!("creating the data dir: {e}")))?;
-        let pool = crate::db::open(&paths.database()).await.map_err(|e| Failure::Internal(format!("database: {e}")))?;
+        let pool = open_database(&paths).await?;
         let token = crate::tokens::create(&pool, name).await.map_err(internal)?;
         crate::cli::print(&format!("{token}\n"))
     })
@@ -308,9 +324,9 @@ pub fn suite(cmd: SuiteCommand) -> Result<(), Failure> {
     if !(hours.is_finite() && hours > 0.0) {
         return Err(Failure::Input(format!("--hours: expected a positive number of hours, got {hours}")));
     }
-    let paths = dirs.paths();
+    let paths = dirs.paths()?;
     runtime()?.block_on(async {
-        let pool = crate::db::open(&paths.database()).await.map_err(|e| Failure::Internal(format!("database: {e}")))?;
+        let pool = open_database(&paths).await?;
         if !crate::db::set_quota(&pool, &suite, count, hours)
             .await
             .map_err(|e| Failure::Internal(format!("database: {e}")))?
@@ -324,10 +340,10 @@ pub fn suite(cmd: SuiteCommand) -> Result<(), Failure> {
 }
 
 fn default_suites(dirs: &Dirs) -> Result<(), Failure> {
-    let paths = dirs.paths();
+    let paths = dirs.paths()?;
     paths.create().map_err(|e| Failure::Internal(format!("creating the data and truth dirs: {e}")))?;
     runtime()?.block_on(async {
-        let pool = crate::db::open(&paths.database()).await.map_err(|e| Failure::Internal(format!("database: {e}")))?;
+        let pool = open_database(&paths).await?;
         let created = crate::suites::create_defaults_if_empty(&pool, &paths).await.map_err(internal)?;
         pool.close().await;
         crate::cli::print(if created {
@@ -343,9 +359,9 @@ pub fn admin(cmd: AdminCommand) -> Result<(), Failure> {
         AdminCommand::Grant { name, dirs } => (name, dirs, true),
         AdminCommand::Revoke { name, dirs } => (name, dirs, false),
     };
-    let paths = dirs.paths();
+    let paths = dirs.paths()?;
     runtime()?.block_on(async {
-        let pool = crate::db::open(&paths.database()).await.map_err(|e| Failure::Internal(format!("database: {e}")))?;
+        let pool = open_database(&paths).await?;
         if !crate::db::set_admin(&pool, &name, grant).await.map_err(|e| Failure::Internal(format!("database: {e}")))? {
             return Err(Failure::Input(format!(
                 "there is no account '{name}' (sign up on the web, or: mapbench token create --name {name})"

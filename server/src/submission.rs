@@ -6,9 +6,9 @@
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
+use crate::db::Pool;
 use mapbench_evaluator::{Format, Named, check_estimate, read_estimate, timing};
 use serde::Deserialize;
-use sqlx::SqlitePool;
 
 use crate::archive::{self, Limits};
 use crate::config::Paths;
@@ -254,7 +254,7 @@ fn check_posteriors(
 /// Everything a submission needs besides the request.
 #[derive(Debug, Clone)]
 pub struct Intake {
-    pub pool: SqlitePool,
+    pub pool: Pool,
     pub paths: Paths,
     pub limits: Limits,
 }

@@ -4,12 +4,12 @@
 //! finding their optima and scoring the baselines takes well under a minute on
 //! two cores.
 
+use crate::db::Pool;
 use anyhow::Context;
 use mapbench_evaluator::generate::robustness::{RobustnessConfig, robustness_problem};
 use mapbench_evaluator::generate::{
     Generated, LandmarksConfig, LoopClosures, ManhattanConfig, SphereConfig, landmarks, manhattan, sphere,
 };
-use sqlx::SqlitePool;
 use tracing::info;
 
 use crate::config::Paths;
@@ -125,7 +125,7 @@ fn generate(seed: u64) -> anyhow::Result<Vec<GeneratedSuite>> {
 
 /// Creates the default suites when the database has none. The worker then
 /// prepares each dataset (optimum and baselines).
-pub async fn create_defaults_if_empty(pool: &SqlitePool, paths: &Paths) -> anyhow::Result<bool> {
+pub async fn create_defaults_if_empty(pool: &Pool, paths: &Paths) -> anyhow::Result<bool> {
     if db::suite_count(pool).await? > 0 {
         return Ok(false);
     }

@@ -1,8 +1,8 @@
 //! API tokens: 256 random bits, shown once, stored as their SHA-256. A slow
 //! password hash (argon2) buys nothing for a token this long.
 
+use crate::db::Pool;
 use sha2::{Digest, Sha256};
-use sqlx::SqlitePool;
 
 /// Tokens start with this, so that one pasted in the wrong place is recognisable.
 const PREFIX: &str = "mb_";
@@ -21,14 +21,14 @@ pub fn hash(token: &str) -> String {
 
 /// Creates a token for the account `name` (created when it does not exist);
 /// returns the token (the only time it is seen).
-pub async fn create(db: &SqlitePool, name: &str) -> anyhow::Result<String> {
+pub async fn create(db: &Pool, name: &str) -> anyhow::Result<String> {
     let token = generate().map_err(|e| anyhow::anyhow!("no randomness for a token: {e}"))?;
     crate::db::insert_token(db, name, &hash(&token)).await?;
     Ok(token)
 }
 
 /// Creates another token for `account`, labelled (for its list); returns the token.
-pub async fn create_for(db: &SqlitePool, account: &crate::db::Account, label: &str) -> Result<String, sqlx::Error> {
+pub async fn create_for(db: &Pool, account: &crate::db::Account, label: &str) -> Result<String, sqlx::Error> {
     let token = generate().map_err(|e| sqlx::Error::Protocol(format!("no randomness for a token: {e}")))?;
     let label: String = label.trim().chars().take(100).collect();
     crate::db::insert_account_token(db, account, &label, &hash(&token)).await?;
@@ -36,7 +36,7 @@ pub async fn create_for(db: &SqlitePool, account: &crate::db::Account, label: &s
 }
 
 /// Who holds the token, when it is a live token.
-pub async fn verify(db: &SqlitePool, token: &str) -> Result<Option<crate::db::Caller>, sqlx::Error> {
+pub async fn verify(db: &Pool, token: &str) -> Result<Option<crate::db::Caller>, sqlx::Error> {
     let token = token.trim();
     if !token.starts_with(PREFIX) || token.len() > 128 {
         return Ok(None);

@@ -8,8 +8,8 @@
 use std::sync::Arc;
 use std::time::Duration;
 
+use crate::db::Pool;
 use mapbench_evaluator::{Estimate, Format, Named, PoseGraph, check_estimate, read_estimate};
-use sqlx::SqlitePool;
 use tokio::sync::{Notify, watch};
 use tracing::{error, info, warn};
 
@@ -22,7 +22,7 @@ use crate::truth::{self, Hidden};
 /// A worker's settings and handles.
 #[derive(Debug, Clone)]
 pub struct Worker {
-    pub pool: SqlitePool,
+    pub pool: Pool,
     pub paths: Paths,
     /// Names this worker in leases and logs.
     pub name: String,

@@ -347,7 +347,7 @@ async fn good_submission(client: &Client, server: &common::TestServer, archive: 
 /// form without a token, waits until the submission is scored, and reads its
 /// rank on the leaderboard, which must be the rank the API gives.
 async fn signed_in_submission(client: &Client, server: &common::TestServer, archive: &Path) -> Result<()> {
-    mapbench::accounts::sign_up(&server.pool, ACCOUNT, PASSWORD).await?;
+    mapbench::accounts::sign_up(&server.db, ACCOUNT, PASSWORD).await?;
     client.goto(&server.url("/signin")).await?;
     client.find(Locator::Css("form.signin input#name")).await?.send_keys(ACCOUNT).await?;
     client.find(Locator::Css("form.signin input#password")).await?.send_keys(PASSWORD).await?;

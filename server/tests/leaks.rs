@@ -184,8 +184,8 @@ async fn no_route_shows_hidden_truth_or_its_files() {
         training: false,
         description: "a hidden sphere",
     };
-    let dataset = mapbench::import::import(&s.pool, &s.paths, &req).await.unwrap();
-    mapbench::import::prepare_here(&s.pool, &s.paths, dataset).await.unwrap();
+    let dataset = mapbench::import::import(&s.db, &s.paths, &req).await.unwrap();
+    mapbench::import::prepare_here(&s.db, &s.paths, dataset).await.unwrap();
     let globe_initial =
         mapbench_evaluator::formats::write_estimate(&mapbench_evaluator::baselines::initial_estimate(&globe.problem));
     let secrets = Secrets::of(&s, &["tiny-b", "solo-a", "globe-a"]);
@@ -222,7 +222,7 @@ async fn no_route_shows_hidden_truth_or_its_files() {
         assert_eq!(wait_scored(&c, &s, id).await["status"], "done");
     }
     let boss = token_for(&s, "boss").await;
-    mapbench::db::set_admin(&s.pool, "boss", true).await.unwrap();
+    mapbench::db::set_admin(&s.db, "boss", true).await.unwrap();
 
     // Every route: the pages and what they link, every API route and export,
     // and the errors (unknown things, bad queries).

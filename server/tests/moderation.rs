@@ -19,7 +19,7 @@ fn client() -> reqwest::Client {
 
 async fn admin_token(s: &TestServer) -> String {
     let token = token_for(s, "boss").await;
-    assert!(mapbench::db::set_admin(&s.pool, "boss", true).await.unwrap());
+    assert!(mapbench::db::set_admin(&s.db, "boss", true).await.unwrap());
     token
 }
 

@@ -495,8 +495,8 @@ async fn a_dataset_without_truth_is_mapped_onto_its_optimum() {
         training: false,
         description: "no ground truth",
     };
-    let dataset = mapbench::import::import(&s.pool, &s.paths, &req).await.unwrap();
-    mapbench::import::prepare_here(&s.pool, &s.paths, dataset).await.unwrap();
+    let dataset = mapbench::import::import(&s.db, &s.paths, &req).await.unwrap();
+    mapbench::import::prepare_here(&s.db, &s.paths, dataset).await.unwrap();
     let r = post_submission(
         &c,
         &s,

@@ -133,8 +133,8 @@ async fn the_overfitting_page_plots_every_dataset_row() {
         ],
     );
 
-    let suites = db::suites(&server.pool).await.unwrap();
-    let datasets = db::all_datasets(&server.pool).await.unwrap();
+    let suites = db::suites(&server.db).await.unwrap();
+    let datasets = db::all_datasets(&server.db).await.unwrap();
     let expected: HashMap<&str, (&db::Dataset, f64)> =
         datasets.iter().filter_map(|d| Some((d.slug.as_str(), (d, d.chi2_optimum? / d.chi2_truth?)))).collect();
     assert_eq!(expected.len(), 3, "every test dataset has a truth and an optimum");
@@ -219,7 +219,7 @@ async fn add_robustness_suite(server: &TestServer, slug: &str) -> Vec<(String, u
         })
         .collect();
     let written: Vec<_> = files.iter().map(|f| import::write_files(&server.paths, f).unwrap()).collect();
-    let mut tx = db::write_tx(&server.pool).await.unwrap();
+    let mut tx = db::write_tx(&server.db).await.unwrap();
     let suite = NewSuite { slug, name: "Robustness test", description: "two levels", kind: "robustness" };
     let suite_id = db::insert_suite(&mut tx, &suite).await.unwrap();
     let mut ids = Vec::new();
@@ -228,7 +228,7 @@ async fn add_robustness_suite(server: &TestServer, slug: &str) -> Vec<(String, u
     }
     tx.commit().await.unwrap();
     for id in ids {
-        import::prepare_here(&server.pool, &server.paths, id).await.unwrap();
+        import::prepare_here(&server.db, &server.paths, id).await.unwrap();
     }
     problems
         .iter()
@@ -387,7 +387,7 @@ async fn robustness_curves_match_the_stored_evaluations() {
     assert!(csv.text().await.unwrap().starts_with("rank,method,submission_id,baseline,ground_truth,average_rank,"));
 
     // The per-dataset columns show the degree and the noise level.
-    let d = db::all_datasets(&server.pool).await.unwrap().into_iter().find(|d| d.slug == "rt-l2-p0").unwrap();
+    let d = db::all_datasets(&server.db).await.unwrap().into_iter().find(|d| d.slug == "rt-l2-p0").unwrap();
     assert_in_order(
         &body,
         &[
@@ -403,7 +403,7 @@ async fn robustness_curves_match_the_stored_evaluations() {
 async fn a_robustness_suite_without_scores_shows_an_empty_plot() {
     let server = common::start().await;
     let c = client();
-    let mut tx = db::write_tx(&server.pool).await.unwrap();
+    let mut tx = db::write_tx(&server.db).await.unwrap();
     let s = NewSuite { slug: "robust-empty", name: "Empty robustness", description: "", kind: "robustness" };
     db::insert_suite(&mut tx, &s).await.unwrap();
     tx.commit().await.unwrap();

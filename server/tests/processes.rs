@@ -8,125 +8,17 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+use common::process::{
+    BIN, Dirs, Process, dir_args, dirs, import, run, serve, submit, token, unlimited, wait_done, wait_exit,
+};
 use serde_json::{Value, json};
 
-const BIN: &str = env!("CARGO_BIN_EXE_mapbench");
-
-/// A child process that is killed when dropped (a failing test leaves nothing running).
-struct Process(Child);
-
-impl Drop for Process {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-struct Dirs {
-    _tmp: tempfile::TempDir,
-    root: PathBuf,
-    data: PathBuf,
-    truth: PathBuf,
-}
-
-fn dirs() -> Dirs {
-    let tmp = tempfile::tempdir().unwrap();
-    let root = tmp.path().to_owned();
-    Dirs { data: root.join("data"), truth: root.join("truth"), root, _tmp: tmp }
-}
-
-fn dir_args(d: &Dirs) -> Vec<String> {
-    vec!["--data-dir".into(), d.data.display().to_string(), "--truth-dir".into(), d.truth.display().to_string()]
-}
-
-/// Runs a command to its end; returns stdout, failing the test (with stderr) if it failed.
-fn run(args: &[String]) -> String {
-    let out = Command::new(BIN).args(args).env("RUST_LOG", "warn").output().unwrap();
-    assert!(out.status.success(), "mapbench {args:?}: {}", String::from_utf8_lossy(&out.stderr));
-    String::from_utf8(out.stdout).unwrap()
-}
-
-/// Starts `mapbench serve` on port 0; returns the process and its base URL.
-fn serve(d: &Dirs, extra: &[&str], env: &[(&str, &str)]) -> (Process, String) {
-    let log = std::fs::OpenOptions::new().create(true).append(true).open(d.root.join("serve.log")).unwrap();
-    let mut cmd = Command::new(BIN);
-    cmd.arg("serve").args(["--addr", "127.0.0.1:0", "--poll-seconds", "0.1"]).args(dir_args(d)).args(extra);
-    cmd.stdout(Stdio::piped()).stderr(log);
-    for (k, v) in env {
-        cmd.env(k, v);
-    }
-    let mut child = cmd.spawn().unwrap();
-    let stdout = child.stdout.take().unwrap();
-    let mut line = String::new();
-    std::io::BufRead::read_line(&mut std::io::BufReader::new(stdout), &mut line).unwrap();
-    let base = line.trim().strip_prefix("listening on ").unwrap_or_else(|| panic!("no address in '{line}'")).to_owned();
-    (Process(child), base)
-}
-
-fn import(d: &Dirs, suite: &str, f: &common::Files) -> String {
-    let mut args: Vec<String> = ["dataset", "import", "--suite", suite, "--slug", &f.slug].map(String::from).to_vec();
-    args.extend(["--problem".into(), f.problem_path.display().to_string()]);
-    args.extend(["--truth".into(), f.truth_path.display().to_string()]);
-    args.extend(dir_args(d));
-    run(&args)
-}
-
-/// Lifts a suite's submission quota (these tests submit many times).
-fn unlimited(d: &Dirs, suite: &str) {
-    let mut args: Vec<String> = ["suite", "quota", suite, "--count", "0"].map(String::from).to_vec();
-    args.extend(dir_args(d));
-    run(&args);
-}
-
-fn token(d: &Dirs) -> String {
-    let mut args = vec!["token".to_owned(), "create".into(), "--name".into(), "tests".into()];
-    args.extend(dir_args(d));
-    run(&args).trim().to_owned()
-}
-
-async fn submit(c: &reqwest::Client, base: &str, token: &str, suite: &str, files: &[&common::Files]) -> i64 {
-    let entries: Vec<(String, Vec<u8>)> =
-        files.iter().map(|f| (format!("{}.g2o", f.slug), f.solved().into_bytes())).collect();
-    let form = reqwest::multipart::Form::new()
-        .text("meta", json!({"suite": suite, "method": "GN", "publish": true, "same_parameters": true}).to_string())
-        .part("archive", reqwest::multipart::Part::bytes(common::zip_of(&entries)).file_name("r.zip"));
-    let r = c.post(format!("{base}/api/v1/submissions")).bearer_auth(token).multipart(form).send().await.unwrap();
-    assert_eq!(r.status(), 202);
-    r.json::<Value>().await.unwrap()["id"].as_i64().unwrap()
-}
-
-async fn status(c: &reqwest::Client, base: &str, id: i64) -> Value {
-    c.get(format!("{base}/api/v1/submissions/{id}")).send().await.unwrap().json().await.unwrap()
-}
-
-async fn wait_done(c: &reqwest::Client, base: &str, id: i64, limit: Duration) -> Value {
-    let start = Instant::now();
-    loop {
-        let v = status(c, base, id).await;
-        if v["status"] == "done" || v["status"] == "failed" {
-            return v;
-        }
-        assert!(start.elapsed() < limit, "submission {id} not scored in {limit:?}: {v}");
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-}
-
-fn wait_exit(p: &mut Process, limit: Duration) -> std::process::ExitStatus {
-    let start = Instant::now();
-    loop {
-        if let Some(s) = p.0.try_wait().unwrap() {
-            return s;
-        }
-        assert!(start.elapsed() < limit, "the process did not exit within {limit:?}");
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
 async fn pool(d: &Dirs) -> sqlx::SqlitePool {
-    mapbench::db::open(&d.data.join("mapbench.db")).await.unwrap()
+    let db = mapbench::db::open(&mapbench::db::Location::Sqlite(d.data.join("mapbench.db"))).await.unwrap();
+    db.as_sqlite().unwrap().clone()
 }
 
 async fn job_of(pool: &sqlx::SqlitePool, submission: i64) -> (String, i64) {

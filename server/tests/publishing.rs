@@ -377,7 +377,8 @@ async fn submissions_made_before_the_upgrade_stay_public_and_get_methods() {
     }
     pool.close().await;
 
-    let pool = mapbench::db::open(&path).await.unwrap();
+    let db = mapbench::db::open(&mapbench::db::Location::Sqlite(path.clone())).await.unwrap();
+    let pool = db.as_sqlite().unwrap().clone();
     let accounts: Vec<(String, i64)> =
         sqlx::query_as("SELECT name, created_at FROM accounts ORDER BY name").fetch_all(&pool).await.unwrap();
     assert_eq!(accounts, [("ann".to_owned(), 5), ("ben".to_owned(), 9)], "one account per token name");
@@ -396,11 +397,11 @@ async fn submissions_made_before_the_upgrade_stay_public_and_get_methods() {
     assert_eq!(rows[2], (3, Some(12), Some(ben_gn), Some("ben".to_owned())));
     assert_ne!(ann_gn, ben_gn, "the same name from two accounts is two methods");
     assert_eq!(rows[3], (4, None, None, None), "a baseline has no method and needs no publishing");
-    let mut conn = pool.acquire().await.unwrap();
+    let mut conn = db.acquire().await.unwrap();
     let visible = mapbench::db::ranked_submissions(&mut conn, 1, None).await.unwrap();
     assert_eq!(visible.iter().map(|s| s.id).collect::<Vec<_>>(), [1, 2, 3, 4]);
     // A token made after the upgrade joins its existing account.
-    mapbench::db::insert_token(&pool, "ann", "h4").await.unwrap();
+    mapbench::db::insert_token(&db, "ann", "h4").await.unwrap();
     let n: i64 = sqlx::query_scalar("SELECT count(*) FROM accounts").fetch_one(&pool).await.unwrap();
     assert_eq!(n, 2);
 }

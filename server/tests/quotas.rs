@@ -16,7 +16,7 @@ fn tiny_zip(s: &TestServer) -> Vec<u8> {
 }
 
 async fn set_quota(s: &TestServer, suite: &str, count: i64, hours: f64) {
-    assert!(mapbench::db::set_quota(&s.pool, suite, count, hours).await.unwrap());
+    assert!(mapbench::db::set_quota(&s.db, suite, count, hours).await.unwrap());
 }
 
 async fn submit(c: &reqwest::Client, s: &TestServer, token: &str, meta: Value) -> reqwest::Response {
@@ -127,8 +127,8 @@ async fn suites_without_hidden_truth_are_unlimited() {
         training: true,
         description: "a training dataset",
     };
-    let id = mapbench::import::import(&s.pool, &s.paths, &req).await.unwrap();
-    mapbench::import::prepare_here(&s.pool, &s.paths, id).await.unwrap();
+    let id = mapbench::import::import(&s.db, &s.paths, &req).await.unwrap();
+    mapbench::import::prepare_here(&s.db, &s.paths, id).await.unwrap();
     set_quota(&s, "open", 1, 72.0).await;
     for _ in 0..3 {
         let r = post_submission(
@@ -178,8 +178,8 @@ async fn only_one_parameter_set_for_every_dataset_is_ranked() {
         training: false,
         description: "added later",
     };
-    let id = mapbench::import::import(&s.pool, &s.paths, &req).await.unwrap();
-    mapbench::import::prepare_here(&s.pool, &s.paths, id).await.unwrap();
+    let id = mapbench::import::import(&s.db, &s.paths, &req).await.unwrap();
+    mapbench::import::prepare_here(&s.db, &s.paths, id).await.unwrap();
     let v: Value = c.get(s.url(&format!("/api/v1/submissions/{fair}"))).send().await.unwrap().json().await.unwrap();
     assert_eq!(v["ranked"], false);
     assert!(v["unranked_because"].as_str().unwrap().contains("no scores for 1 of the suite's datasets"), "{v}");

@@ -434,7 +434,7 @@ async fn only_static_files_are_served() {
     assert_eq!(status, 200);
     assert!(String::from_utf8_lossy(&body).contains("table.leaderboard"));
 
-    let db = std::fs::read(server.paths.database()).unwrap();
+    let db = std::fs::read(server.paths.data_dir.join("mapbench.db")).unwrap();
     assert!(db.starts_with(b"SQLite format 3"));
     let secret: Vec<Vec<u8>> = std::fs::read_dir(&server.paths.truth_dir)
         .unwrap()
@@ -515,7 +515,7 @@ async fn leaderboard_pages_are_kept_until_the_revision_moves() {
     let c = client();
     let first = html_ok(&c, &server, "/suites/tiny-2d").await;
     assert_eq!(html_ok(&c, &server, "/suites/tiny-2d").await, first, "the kept page");
-    let before = mapbench::db::revision(&server.pool).await.unwrap();
+    let before = mapbench::db::revision(&server.db).await.unwrap();
 
     // A scored submission moves the revision: the page shows it.
     let zip = zip_of(&solved(&server, &["tiny-a", "tiny-b"]));
@@ -523,7 +523,7 @@ async fn leaderboard_pages_are_kept_until_the_revision_moves() {
     let r = common::post_submission(&c, &server, Some(&server.token), meta, zip.clone(), "r.zip").await;
     let id = r.json::<serde_json::Value>().await.unwrap()["id"].as_i64().unwrap();
     common::wait_scored(&c, &server, id).await;
-    assert!(mapbench::db::revision(&server.pool).await.unwrap() > before);
+    assert!(mapbench::db::revision(&server.db).await.unwrap() > before);
     assert!(html_ok(&c, &server, "/suites/tiny-2d").await.contains("Kept GN"));
 
     // A signed-in owner's page is made for them, never kept for anybody else.
@@ -544,7 +544,7 @@ async fn leaderboard_pages_are_kept_until_the_revision_moves() {
 
     // Another process's change (here: a connection without the hook) shows
     // once the kept revision is older than the poll.
-    let options = sqlx::sqlite::SqliteConnectOptions::new().filename(server.paths.database());
+    let options = sqlx::sqlite::SqliteConnectOptions::new().filename(server.paths.data_dir.join("mapbench.db"));
     let other = sqlx::SqlitePool::connect_with(options).await.unwrap();
     assert!(html_ok(&c, &server, "/suites/tiny-2d").await.contains("Renamed suite"), "kept again");
     sqlx::query("UPDATE suites SET name = 'Renamed elsewhere' WHERE slug = 'tiny-2d'").execute(&other).await.unwrap();

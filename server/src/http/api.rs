@@ -398,11 +398,7 @@ fn stored_json(text: Option<&str>) -> Value {
 
 /// A submission `viewer` may see: anybody else gets the 404 of a submission
 /// that does not exist, so a private one's existence does not show.
-pub async fn visible_submission(
-    conn: &mut sqlx::SqliteConnection,
-    viewer: &Viewer,
-    id: i64,
-) -> Result<db::Submission, HttpError> {
+pub async fn visible_submission(conn: &mut db::Conn, viewer: &Viewer, id: i64) -> Result<db::Submission, HttpError> {
     // Admins see every submission's page (to moderate it); leaderboards stay as anybody sees them.
     let admin = viewer.account.as_ref().is_some_and(|a| a.admin);
     db::submission(conn, id)

@@ -13,11 +13,11 @@ use std::collections::HashMap;
 use std::path::Path;
 use std::sync::Arc;
 
+use crate::db::Pool;
 use axum::Router;
 use axum::extract::DefaultBodyLimit;
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
-use sqlx::SqlitePool;
 use tokio::sync::Notify;
 use tower_http::request_id::{PropagateRequestIdLayer, SetRequestIdLayer};
 use tower_http::services::ServeDir;
@@ -31,7 +31,7 @@ use crate::submission::{Intake, Refusal};
 /// What every handler shares.
 #[derive(Debug)]
 pub struct AppState {
-    pub pool: SqlitePool,
+    pub pool: Pool,
     pub paths: Paths,
     pub intake: Arc<Intake>,
     /// Wakes this process's worker when a submission is queued.
@@ -90,7 +90,7 @@ impl PageCache {
 
     /// The database's revision, read at most every [`Self::POLL`] unless this
     /// process has committed since the last read.
-    pub async fn revision(&self, pool: &SqlitePool) -> Result<i64, sqlx::Error> {
+    pub async fn revision(&self, pool: &Pool) -> Result<i64, sqlx::Error> {
         // Both taken before the read: a commit during it moves the count, and
         // the next call reads again.
         let commits = db::commits();
@@ -295,7 +295,7 @@ pub fn columns(datasets: &[db::Dataset]) -> Vec<Column> {
 /// Loads a suite's scores: every done submission `viewer` may see (the
 /// baselines too) with its evaluations.
 pub async fn load_suite_scores(
-    pool: &SqlitePool,
+    pool: &Pool,
     suite: &db::Suite,
     viewer: Option<i64>,
 ) -> Result<SuiteScores, sqlx::Error> {
@@ -348,7 +348,7 @@ pub struct Boards {
 /// Loads a suite's scores once, as `viewer` may see them, and ranks them by
 /// each of `metrics` (and, for a robustness suite, computes its curves).
 pub async fn load_boards(
-    pool: &SqlitePool,
+    pool: &Pool,
     suite: &db::Suite,
     metrics: Vec<&'static Metric>,
     viewer: Option<i64>,

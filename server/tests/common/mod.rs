@@ -10,6 +10,7 @@ use std::time::Duration;
 
 use mapbench::archive::Limits;
 use mapbench::config::Paths;
+use mapbench::db::Pool;
 use mapbench::http::{AppState, DEFAULT_MAX_BODY, router};
 use mapbench::import::{ImportRequest, import, prepare_here};
 use mapbench::submission::Intake;
@@ -20,6 +21,8 @@ use mapbench_evaluator::solve::{Method, Options, solve};
 use mapbench_evaluator::{Estimate, PoseGraph};
 use sqlx::SqlitePool;
 use tokio::sync::{Notify, watch};
+
+pub mod process;
 
 /// A generated dataset: problem and truth files, and a good posterior.
 pub struct Files {
@@ -61,6 +64,9 @@ pub struct TestServer {
     pub base: String,
     pub dir: tempfile::TempDir,
     pub paths: Paths,
+    /// The server's database, for the library's functions.
+    pub db: Pool,
+    /// The same SQLite file, for tests' own SQL.
     pub pool: SqlitePool,
     pub token: String,
     /// Suite "tiny-2d": tiny-a (training) and tiny-b. Suite "solo": solo-a.
@@ -91,7 +97,7 @@ pub fn static_dir() -> PathBuf {
 }
 
 /// The suites every test server has.
-pub async fn import_test_suites(pool: &SqlitePool, paths: &Paths, dir: &Path) -> Vec<Files> {
+pub async fn import_test_suites(pool: &Pool, paths: &Paths, dir: &Path) -> Vec<Files> {
     let specs =
         [("tiny-2d", "tiny-a", 60, 1, true), ("tiny-2d", "tiny-b", 80, 2, false), ("solo", "solo-a", 50, 3, false)];
     let mut files = Vec::new();
@@ -144,18 +150,19 @@ pub async fn start_opts(o: ServerOptions) -> TestServer {
     let dir = tempfile::tempdir().unwrap();
     let paths = Paths::new(dir.path().join("data"), dir.path().join("truth"));
     paths.create().unwrap();
-    let pool = mapbench::db::open(&paths.database()).await.unwrap();
+    let db = mapbench::db::open(&paths.database()).await.unwrap();
+    let pool = db.as_sqlite().unwrap().clone();
     let sources = dir.path().join("sources");
     std::fs::create_dir_all(&sources).unwrap();
-    let files = import_test_suites(&pool, &paths, &sources).await;
+    let files = import_test_suites(&db, &paths, &sources).await;
     // The test suites take any number of submissions (the quota tests set their own).
     sqlx::query("UPDATE suites SET quota_count = 0").execute(&pool).await.unwrap();
-    let token = mapbench::tokens::create(&pool, "tests").await.unwrap();
+    let token = mapbench::tokens::create(&db, "tests").await.unwrap();
     let wake = Arc::new(Notify::new());
     let state = Arc::new(AppState {
-        pool: pool.clone(),
+        pool: db.clone(),
         paths: paths.clone(),
-        intake: Arc::new(Intake { pool: pool.clone(), paths: paths.clone(), limits }),
+        intake: Arc::new(Intake { pool: db.clone(), paths: paths.clone(), limits }),
         wake: wake.clone(),
         upload_slots: Arc::new(tokio::sync::Semaphore::new(mapbench::http::DEFAULT_UPLOAD_SLOTS)),
         secure_cookies: false,
@@ -176,7 +183,7 @@ pub async fn start_opts(o: ServerOptions) -> TestServer {
             .await;
     });
     let worker = Worker {
-        pool: pool.clone(),
+        pool: db.clone(),
         paths: paths.clone(),
         name: Worker::default_name(),
         lease: Duration::from_secs(30),
@@ -185,7 +192,7 @@ pub async fn start_opts(o: ServerOptions) -> TestServer {
         solver_time_limit: Some(Duration::from_secs(60)),
     };
     let worker = tokio::spawn(async move { worker.run(stop_rx).await });
-    TestServer { base, dir, paths, pool, token, files, stop, tasks: vec![server, worker] }
+    TestServer { base, dir, paths, db, pool, token, files, stop, tasks: vec![server, worker] }
 }
 
 /// A zip archive of (name, content) pairs.
@@ -247,7 +254,7 @@ pub async fn wait_scored(client: &reqwest::Client, server: &TestServer, id: i64)
 /// Polls a submission with `token` until it is done or failed (at most 60 s).
 /// A token for the account `name` (created when it does not exist).
 pub async fn token_for(server: &TestServer, name: &str) -> String {
-    mapbench::tokens::create(&server.pool, name).await.unwrap()
+    mapbench::tokens::create(&server.db, name).await.unwrap()
 }
 
 pub async fn wait_scored_as(client: &reqwest::Client, server: &TestServer, id: i64, token: &str) -> serde_json::Value {

@@ -1108,7 +1108,7 @@ impl SubmissionPage {
 }
 
 /// The reference seconds of a suite's baseline rows (`http::baseline_reference_seconds`).
-async fn server_reference_seconds(pool: &sqlx::SqlitePool, suite_slug: &str) -> Result<Option<f64>, sqlx::Error> {
+async fn server_reference_seconds(pool: &db::Pool, suite_slug: &str) -> Result<Option<f64>, sqlx::Error> {
     let mut conn = pool.acquire().await?;
     let Some(suite) = db::suite_by_slug(&mut conn, suite_slug).await? else { return Ok(None) };
     let datasets = db::datasets_of_suite(&mut conn, suite.id).await?;

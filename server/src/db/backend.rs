@@ -1,0 +1,288 @@
+//! The two databases behind one set of queries: SQLite, embedded under the
+//! data dir (the default: one machine), and PostgreSQL (one database that
+//! worker processes on many machines share).
+//!
+//! Every query is written once, in SQL that both understand (`$1`
+//! parameters, `TRUE`/`FALSE`, `ON CONFLICT`, `RETURNING`), and run on
+//! whichever backend the pool holds through [`on!`]: the macro repeats the
+//! body once per backend, so each runs on sqlx's native driver with its own
+//! types (a SQLite INTEGER 0/1 and a PostgreSQL BOOLEAN both decode as bool).
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+
+use sqlx::pool::PoolConnection;
+use sqlx::postgres::{PgConnectOptions, PgPoolOptions};
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+use sqlx::{PgConnection, PgPool, Postgres, Sqlite, SqliteConnection, SqlitePool, Transaction};
+
+/// The migrations of `migrations/` (SQLite), run at every start.
+pub static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("../migrations");
+
+/// The same schema for PostgreSQL (`migrations/postgres/`), version for version.
+pub static POSTGRES_MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("../migrations/postgres");
+
+/// Where the database is: what `--database-url` / `DATABASE_URL` names.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Location {
+    /// A SQLite file (created when missing).
+    Sqlite(std::path::PathBuf),
+    /// A PostgreSQL server's database, as a `postgres://` URL.
+    Postgres(String),
+}
+
+impl Location {
+    /// Reads a database URL: `sqlite://PATH` (or `sqlite:PATH`), or
+    /// `postgres://...` / `postgresql://...`.
+    pub fn parse(url: &str) -> Result<Location, String> {
+        if url.starts_with("postgres://") || url.starts_with("postgresql://") {
+            return Ok(Location::Postgres(url.to_owned()));
+        }
+        let path = url.strip_prefix("sqlite://").or_else(|| url.strip_prefix("sqlite:"));
+        match path {
+            Some(p) if !p.is_empty() && !p.contains('?') => Ok(Location::Sqlite(p.into())),
+            Some(_) => Err(format!("{url:?}: expected sqlite://PATH, a file path without options")),
+            None => Err(format!("{url:?}: expected sqlite://PATH or postgres://USER:PASSWORD@HOST:PORT/DATABASE")),
+        }
+    }
+
+    /// The location without a password, for logs and messages.
+    pub fn redacted(&self) -> String {
+        match self {
+            Location::Sqlite(p) => format!("sqlite://{}", p.display()),
+            Location::Postgres(url) => match (url.find("://"), url.rfind('@')) {
+                (Some(scheme), Some(at)) if at > scheme => {
+                    let user = &url[scheme + 3..at];
+                    let user = user.split(':').next().unwrap_or_default();
+                    format!("{}{user}@{}", &url[..scheme + 3], &url[at + 1..])
+                }
+                _ => url.clone(),
+            },
+        }
+    }
+}
+
+/// A pool of connections to one of the backends.
+#[derive(Debug, Clone)]
+pub enum Pool {
+    Sqlite(SqlitePool),
+    Postgres(PgPool),
+}
+
+/// One value per backend: what [`on!`] matches on.
+#[derive(Debug)]
+pub enum Backend<S, P> {
+    Sqlite(S),
+    Postgres(P),
+}
+
+/// Runs `body` with `c` bound to the backend's executor (a pool, or a
+/// connection), once per backend: `on!(db, |c| sqlx::query("...").execute(c).await)`.
+macro_rules! on {
+    ($db:expr, |$c:ident| $body:expr) => {
+        match $db.backend() {
+            $crate::db::Backend::Sqlite($c) => $body,
+            $crate::db::Backend::Postgres($c) => $body,
+        }
+    };
+}
+pub(crate) use on;
+
+/// Opens the database (creating a SQLite file when it is missing) and runs
+/// the migrations that it has not applied yet.
+pub async fn open(location: &Location) -> Result<Pool, sqlx::Error> {
+    match location {
+        Location::Sqlite(path) => open_sqlite(path).await,
+        Location::Postgres(url) => {
+            let options: PgConnectOptions = url.parse()?;
+            let pool = PgPoolOptions::new()
+                .max_connections(8)
+                .acquire_timeout(Duration::from_secs(30))
+                .connect_with(options)
+                .await?;
+            // Several processes may start at once: sqlx's migrator takes an advisory lock.
+            POSTGRES_MIGRATOR.run(&pool).await?;
+            Ok(Pool::Postgres(pool))
+        }
+    }
+}
+
+async fn open_sqlite(path: &std::path::Path) -> Result<Pool, sqlx::Error> {
+    let options = SqliteConnectOptions::new()
+        .filename(path)
+        .create_if_missing(true)
+        .journal_mode(SqliteJournalMode::Wal)
+        // FULL: a submission answered with 202 survives a power loss too.
+        .synchronous(SqliteSynchronous::Full)
+        .foreign_keys(true)
+        .busy_timeout(Duration::from_secs(30));
+    let pool = SqlitePoolOptions::new()
+        .max_connections(8)
+        .after_connect(|conn, _| {
+            Box::pin(async move {
+                conn.lock_handle().await?.set_commit_hook(|| {
+                    COMMITS.fetch_add(1, Ordering::AcqRel);
+                    true
+                });
+                Ok(())
+            })
+        })
+        .connect_with(options)
+        .await?;
+    MIGRATOR.run(&pool).await?;
+    Ok(Pool::Sqlite(pool))
+}
+
+/// Write transactions committed by this process, through every pool that
+/// [`open`] made. On SQLite each connection's commit hook counts them (every
+/// commit, a single statement's too); on PostgreSQL [`Tx::commit`] does
+/// (single statements outside a transaction are the queue's, which no page
+/// shows). While this count stands still, nothing this process does has
+/// moved the [`revision`](super::revision), so the page cache need not read
+/// it (other processes' commits it polls for).
+///
+/// SQLite calls the hook just before the commit becomes visible to other
+/// connections, so a read racing a commit may see the new count and the old
+/// revision; the poll bounds how long that is believed.
+static COMMITS: AtomicU64 = AtomicU64::new(0);
+
+/// See [`COMMITS`].
+pub fn commits() -> u64 {
+    COMMITS.load(Ordering::Acquire)
+}
+
+/// The key of the advisory lock that PostgreSQL write transactions take
+/// (any number the schema's own locks do not use).
+const WRITE_LOCK: i64 = 0x6d61_7062_656e_6368; // "mapbench"
+
+impl Pool {
+    pub fn backend(&self) -> Backend<&SqlitePool, &PgPool> {
+        match self {
+            Pool::Sqlite(p) => Backend::Sqlite(p),
+            Pool::Postgres(p) => Backend::Postgres(p),
+        }
+    }
+
+    pub fn is_postgres(&self) -> bool {
+        matches!(self, Pool::Postgres(_))
+    }
+
+    /// The SQLite pool, for tests that read the file directly.
+    pub fn as_sqlite(&self) -> Option<&SqlitePool> {
+        match self {
+            Pool::Sqlite(p) => Some(p),
+            Pool::Postgres(_) => None,
+        }
+    }
+
+    /// A connection of the pool, outside any transaction.
+    pub async fn acquire(&self) -> Result<Conn, sqlx::Error> {
+        Ok(match self {
+            Pool::Sqlite(p) => Conn::Sqlite(p.acquire().await?),
+            Pool::Postgres(p) => Conn::Postgres(p.acquire().await?),
+        })
+    }
+
+    /// A transaction that writes. Writers take turns: SQLite's write lock is
+    /// taken at BEGIN (IMMEDIATE), so that a writer waits for the others (the
+    /// busy timeout) instead of failing when a read inside it would have to
+    /// be upgraded to a write after another process wrote; PostgreSQL's
+    /// writers take one advisory lock, held to the end of the transaction,
+    /// which gives the quota's count-then-insert the same guarantee.
+    pub async fn write_tx(&self) -> Result<Tx, sqlx::Error> {
+        Ok(Tx(match self {
+            Pool::Sqlite(p) => Conn::SqliteTx(p.begin_with("BEGIN IMMEDIATE").await?),
+            Pool::Postgres(p) => {
+                let mut tx = p.begin().await?;
+                sqlx::query("SELECT pg_advisory_xact_lock($1)").bind(WRITE_LOCK).execute(&mut *tx).await?;
+                Conn::PostgresTx(tx)
+            }
+        }))
+    }
+
+    /// The migrations this backend's schema has.
+    pub fn migrator(&self) -> &'static sqlx::migrate::Migrator {
+        match self {
+            Pool::Sqlite(_) => &MIGRATOR,
+            Pool::Postgres(_) => &POSTGRES_MIGRATOR,
+        }
+    }
+
+    pub async fn close(&self) {
+        match self {
+            Pool::Sqlite(p) => p.close().await,
+            Pool::Postgres(p) => p.close().await,
+        }
+    }
+}
+
+/// A connection: a pool's, or one in a transaction ([`Tx`] derefs to it).
+#[derive(Debug)]
+pub enum Conn {
+    Sqlite(PoolConnection<Sqlite>),
+    Postgres(PoolConnection<Postgres>),
+    SqliteTx(Transaction<'static, Sqlite>),
+    PostgresTx(Transaction<'static, Postgres>),
+}
+
+impl Conn {
+    pub fn backend(&mut self) -> Backend<&mut SqliteConnection, &mut PgConnection> {
+        match self {
+            Conn::Sqlite(c) => Backend::Sqlite(&mut **c),
+            Conn::SqliteTx(t) => Backend::Sqlite(&mut **t),
+            Conn::Postgres(c) => Backend::Postgres(&mut **c),
+            Conn::PostgresTx(t) => Backend::Postgres(&mut **t),
+        }
+    }
+}
+
+/// A write transaction ([`Pool::write_tx`]); dropped without
+/// [`commit`](Tx::commit), it rolls back.
+#[derive(Debug)]
+pub struct Tx(Conn);
+
+impl Tx {
+    pub async fn commit(self) -> Result<(), sqlx::Error> {
+        match self.0 {
+            Conn::SqliteTx(t) => t.commit().await,
+            Conn::PostgresTx(t) => {
+                t.commit().await?;
+                COMMITS.fetch_add(1, Ordering::AcqRel);
+                Ok(())
+            }
+            // write_tx makes only the two above.
+            Conn::Sqlite(_) | Conn::Postgres(_) => Ok(()),
+        }
+    }
+}
+
+impl std::ops::Deref for Tx {
+    type Target = Conn;
+    fn deref(&self) -> &Conn {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for Tx {
+    fn deref_mut(&mut self) -> &mut Conn {
+        &mut self.0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn database_urls_name_a_backend_or_are_refused() {
+        assert_eq!(Location::parse("sqlite://data/x.db"), Ok(Location::Sqlite("data/x.db".into())));
+        assert_eq!(Location::parse("sqlite:/abs/x.db"), Ok(Location::Sqlite("/abs/x.db".into())));
+        let pg = "postgres://mb:secret@db.internal:5432/mapbench";
+        assert_eq!(Location::parse(pg), Ok(Location::Postgres(pg.into())));
+        assert!(Location::parse("postgresql://h/d").is_ok());
+        for bad in ["mysql://h/d", "data/x.db", "sqlite://", "sqlite://x.db?mode=ro"] {
+            assert!(Location::parse(bad).is_err(), "{bad}");
+        }
+        assert_eq!(Location::parse(pg).unwrap().redacted(), "postgres://mb@db.internal:5432/mapbench");
+    }
+}

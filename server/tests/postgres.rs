@@ -1,0 +1,158 @@
+//! Scale-out on a real PostgreSQL server: every command on one
+//! `--database-url postgres://...`, the whole loop (imports, a server with no
+//! workers of its own, three `mapbench worker` processes claiming side by
+//! side, uploads, scores, the leaderboard), and every job scored exactly once.
+//!
+//! The server is named by MAPBENCH_TEST_POSTGRES: a URL whose role may create
+//! databases (`.ci/run` starts Debian's PostgreSQL and sets it). Each test
+//! makes its own database and drops it. Without the variable the tests say so
+//! and pass.
+
+#![allow(clippy::unwrap_used, clippy::panic)]
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+use common::process::{Dirs, dirs, import, serve, submit_as, token, unlimited, wait_done, wait_exit, worker};
+use serde_json::Value;
+use sqlx::{Connection, PgConnection, PgPool};
+
+/// A database of its own on the test server, dropped at the end.
+struct TestDatabase {
+    admin: String,
+    name: String,
+    url: String,
+}
+
+impl TestDatabase {
+    async fn create(test: &str) -> Option<TestDatabase> {
+        let Ok(admin) = std::env::var("MAPBENCH_TEST_POSTGRES") else {
+            eprintln!(
+                "skipping {test}: set MAPBENCH_TEST_POSTGRES=postgres://USER:PASSWORD@127.0.0.1:5432/postgres \
+                 (a role that may create databases; .ci/run sets it)"
+            );
+            return None;
+        };
+        let name =
+            format!("mapbench_test_{}_{}", std::process::id(), test.replace(|c: char| !c.is_ascii_alphanumeric(), "_"));
+        let mut conn = PgConnection::connect(&admin).await.unwrap_or_else(|e| panic!("MAPBENCH_TEST_POSTGRES: {e}"));
+        sqlx::raw_sql(sqlx::AssertSqlSafe(format!("DROP DATABASE IF EXISTS {name} WITH (FORCE)")))
+            .execute(&mut conn)
+            .await
+            .unwrap();
+        sqlx::raw_sql(sqlx::AssertSqlSafe(format!("CREATE DATABASE {name}"))).execute(&mut conn).await.unwrap();
+        let slash = admin.rfind('/').filter(|&i| i > admin.find("://").unwrap_or(0) + 2).unwrap();
+        let url = format!("{}/{name}", &admin[..slash]);
+        Some(TestDatabase { admin, name, url })
+    }
+
+    async fn drop(self) {
+        let mut conn = PgConnection::connect(&self.admin).await.unwrap();
+        let sql = format!("DROP DATABASE IF EXISTS {} WITH (FORCE)", self.name);
+        sqlx::raw_sql(sqlx::AssertSqlSafe(sql)).execute(&mut conn).await.unwrap();
+    }
+}
+
+fn on_postgres(db: &TestDatabase) -> Dirs {
+    let mut d = dirs();
+    d.database_url = Some(db.url.clone());
+    d
+}
+
+/// The ids of the submissions that the log says its worker scored.
+fn scored_in(log: &str) -> Vec<i64> {
+    log.lines()
+        .filter(|l| l.contains("submission scored"))
+        .filter_map(|l| l.split("submission=").nth(1)?.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok())
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn three_worker_processes_on_one_postgres_database_score_every_job_exactly_once() {
+    let Some(db) = TestDatabase::create("three_workers").await else { return };
+    let d = on_postgres(&db);
+    let sources = d.root.join("sources");
+    std::fs::create_dir_all(&sources).unwrap();
+    let files: Vec<common::Files> =
+        (0..3).map(|i| common::generate(&sources, &format!("pg-{i}"), 60 + 20 * i, 40 + i as u64)).collect();
+    // The imports prepare their datasets themselves (there is no worker yet).
+    for f in &files {
+        let out = import(&d, "pg-2d", f);
+        assert!(out.contains("imported"), "{out}");
+    }
+    unlimited(&d, "pg-2d");
+    let token = token(&d);
+    let (mut server, base) = serve(&d, &["--workers", "0", "--no-default-suites", "--rate-limit", "0"], &[]);
+    let c = reqwest::Client::new();
+
+    // The uploads queue up while no worker runs, so that the three start together on a full queue.
+    let refs: Vec<&common::Files> = files.iter().collect();
+    let mut ids = Vec::new();
+    for i in 0..30 {
+        ids.push(submit_as(&c, &base, &token, "pg-2d", &format!("method {i:02}"), &refs).await);
+    }
+    let logs: Vec<_> = (0..3).map(|i| d.root.join(format!("worker-{i}.log"))).collect();
+    let mut workers: Vec<_> = logs.iter().map(|log| worker(&d, &[], log)).collect();
+    for &id in &ids {
+        let v = wait_done(&c, &base, id, Duration::from_secs(180)).await;
+        assert_eq!(v["status"], "done", "{v}");
+        assert_eq!(v["results"].as_array().map(Vec::len), Some(3), "{v}");
+    }
+
+    // Exactly once: each job claimed once and done, each submission scored by one worker, one row per score.
+    let pool = PgPool::connect(&db.url).await.unwrap();
+    let jobs: Vec<(String, String, i64)> =
+        sqlx::query_as("SELECT kind, state, attempts FROM jobs ORDER BY id").fetch_all(&pool).await.unwrap();
+    assert_eq!(jobs.len(), 3 + ids.len(), "a preparation per dataset, a scoring per upload: {jobs:?}");
+    for (kind, state, attempts) in &jobs {
+        assert_eq!((state.as_str(), *attempts), ("done", 1), "{kind}: {jobs:?}");
+    }
+    let evaluations: Vec<(i64, i64)> = sqlx::query_as(
+        "SELECT submission_id, count(*) FROM evaluations WHERE submission_id = ANY($1) GROUP BY submission_id",
+    )
+    .bind(&ids)
+    .fetch_all(&pool)
+    .await
+    .unwrap();
+    assert_eq!(evaluations.len(), ids.len());
+    assert!(evaluations.iter().all(|&(_, n)| n == 3), "{evaluations:?}");
+    let mut by_worker = Vec::new();
+    let mut scored: BTreeMap<i64, usize> = BTreeMap::new();
+    for log in &logs {
+        let text = std::fs::read_to_string(log).unwrap();
+        assert!(!text.contains("lease lost"), "{text}");
+        let mine = scored_in(&text);
+        for &id in &mine {
+            *scored.entry(id).or_default() += 1;
+        }
+        by_worker.push(mine.len());
+    }
+    assert_eq!(scored.keys().copied().collect::<Vec<_>>(), ids, "every upload scored: {by_worker:?}");
+    assert!(scored.values().all(|&n| n == 1), "one worker per submission: {scored:?}");
+    assert!(by_worker.iter().filter(|&&n| n > 0).count() >= 2, "the workers shared the queue: {by_worker:?}");
+
+    // The server reads what the workers wrote: the ranking, and its page.
+    let board: Value =
+        c.get(format!("{base}/api/v1/suites/pg-2d/leaderboard")).send().await.unwrap().json().await.unwrap();
+    let rows = board["rows"].as_array().unwrap();
+    for i in 0..30 {
+        let method = format!("method {i:02}");
+        assert!(rows.iter().any(|r| r["method"] == method.as_str() && r["rank"].is_number()), "{method}: {board}");
+    }
+    let page = c.get(format!("{base}/suites/pg-2d")).send().await.unwrap();
+    assert_eq!(page.status(), 200);
+    assert!(page.text().await.unwrap().contains("method 29"));
+    let metrics = c.get(format!("{base}/metrics")).send().await.unwrap().text().await.unwrap();
+    assert!(metrics.contains("mapbench_queue_depth 0"), "{metrics}");
+
+    for p in workers.iter().chain([&server]) {
+        p.terminate();
+    }
+    for p in workers.iter_mut().chain([&mut server]) {
+        assert!(wait_exit(p, Duration::from_secs(20)).success());
+    }
+    pool.close().await;
+    db.drop().await;
+}
