@@ -44,6 +44,8 @@ pub struct DatasetFiles<'a> {
     pub source_format: &'a str,
     pub training: bool,
     pub noise_level: Option<f64>,
+    /// A challenge instance's participant (None: a dataset everybody sees).
+    pub owner: Option<i64>,
 }
 
 /// A dataset's files as written, and the public numbers of the problem as
@@ -108,6 +110,7 @@ pub async fn insert(db: &mut Conn, suite_id: i64, d: &DatasetFiles<'_>, w: &Writ
         noise_level: d.noise_level,
         stats: &w.stats,
         chi2_truth: w.chi2_truth,
+        account_id: d.owner,
     };
     Ok(db::insert_dataset(db, &row).await?)
 }
@@ -155,6 +158,7 @@ pub async fn import(pool: &Pool, paths: &Paths, req: &ImportRequest<'_>) -> anyh
         source_format: source_format.name(),
         training: req.training,
         noise_level: None,
+        owner: None,
     };
     let files = write_files(paths, &d)?;
     let mut tx = db::write_tx(pool).await?;

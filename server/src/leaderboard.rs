@@ -282,6 +282,53 @@ pub fn rank(metric: &'static Metric, columns: &[Column], entries: &[Entry]) -> L
     Leaderboard { metric, columns: columns.iter().map(|c| c.slug.clone()).collect(), rows }
 }
 
+/// The column of a challenge's table ([`rank_means`]).
+pub const MEAN_COLUMN: &str = "mean over instances";
+
+/// Ranks a challenge's `entries`: no two participants share a problem, so
+/// each row's value is the mean of `metric` over the instances it has scores
+/// for (a participant's own; a baseline's, every participant's), ranked as
+/// one column. For "solved" the mean is the fraction solved.
+pub fn rank_means(metric: &'static Metric, columns: &[Column], entries: &[Entry]) -> Leaderboard {
+    fn mean(values: impl Iterator<Item = f64>) -> Option<f64> {
+        let (sum, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
+        (n > 0).then(|| sum / n as f64)
+    }
+    let values: Vec<Option<f64>> =
+        entries.iter().map(|e| mean(e.scores.values().filter_map(|s| s.value(metric)))).collect();
+    let rs = ranks(&values, metric.lower_is_better);
+    let mut order: Vec<usize> = (0..entries.len()).collect();
+    order.sort_by(|&a, &b| {
+        let key = |i: usize| rs[i].unwrap_or(usize::MAX);
+        key(a).cmp(&key(b)).then(entries[a].submission_id.cmp(&entries[b].submission_id))
+    });
+    let mut rows: Vec<Row> = order
+        .into_iter()
+        .map(|i| Row {
+            rank: rs[i],
+            method: entries[i].method.clone(),
+            submission_id: Some(entries[i].submission_id),
+            baseline: entries[i].baseline,
+            ground_truth: false,
+            average_rank: rs[i].map(|r| r as f64),
+            values: vec![(MEAN_COLUMN.to_owned(), Cell { value: values[i], rank: rs[i] })],
+        })
+        .collect();
+    if columns.iter().any(|c| c.chi2_truth.is_some()) {
+        let value = mean(columns.iter().filter_map(|c| truth_value(metric, c)));
+        rows.push(Row {
+            rank: None,
+            method: "Ground truth (reference)".into(),
+            submission_id: None,
+            baseline: false,
+            ground_truth: true,
+            average_rank: None,
+            values: vec![(MEAN_COLUMN.to_owned(), Cell { value, rank: None })],
+        });
+    }
+    Leaderboard { metric, columns: vec![MEAN_COLUMN.to_owned()], rows }
+}
+
 /// The leaderboard as CSV: rank, method, submission_id, baseline,
 /// ground_truth, average_rank, then each dataset's value and rank.
 pub fn to_csv(board: &Leaderboard) -> String {
@@ -457,6 +504,35 @@ mod tests {
         assert!(truth.ground_truth && truth.rank.is_none());
         assert_eq!(truth.values[0].1.value, Some(5.0));
         assert_eq!(truth.values[1].1.value, None);
+    }
+
+    #[test]
+    fn a_challenge_ranks_the_mean_over_each_rows_own_instances() {
+        // Participants 1 and 2 each have their own two instances; the baseline (101) has all four.
+        let cols = [col(1, Some(2.0)), col(2, Some(4.0)), col(3, Some(6.0)), col(4, None)];
+        let entries = [
+            entry(1, &[(1, 3.0), (2, 5.0)]),
+            entry(2, &[(3, 1.0), (4, 1.5)]),
+            entry(101, &[(1, 4.0), (2, 4.0), (3, 4.0), (4, 4.0)]),
+        ];
+        let b = rank_means(default_metric(), &cols, &entries);
+        assert_eq!(b.columns, [MEAN_COLUMN]);
+        let r: Vec<_> = b.rows.iter().map(|r| (r.submission_id, r.rank, r.values[0].1.value)).collect();
+        assert_eq!(
+            r,
+            [
+                (Some(2), Some(1), Some(1.25)),
+                (Some(1), Some(2), Some(4.0)),
+                (Some(101), Some(2), Some(4.0)),
+                (None, None, Some(4.0))
+            ]
+        );
+        let truth = b.rows.last().unwrap();
+        assert!(truth.ground_truth);
+        assert_eq!(truth.values[0].1.value, Some(4.0), "the mean of the known truths");
+        let solved = rank_means(metric("solved").unwrap(), &cols, &entries);
+        assert_eq!(solved.rows[0].values[0].1.value, Some(1.0), "participant 2 solved both");
+        assert_eq!(solved.rows[1].values[0].1.value, Some(0.0));
     }
 
     #[test]

@@ -7,6 +7,7 @@
 pub mod accounts;
 /// Submission archives (a crate of their own, so that the fuzzer builds them alone).
 pub use mapbench_archive as archive;
+pub mod challenges;
 pub mod cli;
 pub mod config;
 pub mod db;

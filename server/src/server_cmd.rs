@@ -189,6 +189,33 @@ pub enum SuiteCommand {
         #[command(flatten)]
         dirs: Dirs,
     },
+    /// Create a challenge suite: each participant who asks for it (GET
+    /// /api/v1/suites/SLUG/instances) gets problems of their own, generated
+    /// then from a seed nobody keeps, and has until the deadline to upload
+    /// once. Its leaderboard ranks the mean over each row's own instances.
+    Challenge {
+        /// The suite's slug.
+        suite: String,
+        /// The suite's display name.
+        #[arg(long)]
+        name: String,
+        #[arg(long, default_value = "")]
+        description: String,
+        /// Problems per participant.
+        #[arg(long, default_value_t = 3)]
+        instances: i64,
+        /// Poses of each problem (2D Manhattan worlds).
+        #[arg(long, default_value_t = 500)]
+        poses: usize,
+        /// Average node degree of each problem (loop closures on top of odometry).
+        #[arg(long, default_value_t = 3.0)]
+        avg_degree: f64,
+        /// Hours from a participant's first download to their deadline.
+        #[arg(long, default_value_t = 72.0)]
+        deadline_hours: f64,
+        #[command(flatten)]
+        dirs: Dirs,
+    },
 }
 
 #[derive(Debug, clap::Subcommand)]
@@ -317,6 +344,23 @@ pub fn suite(cmd: SuiteCommand) -> Result<(), Failure> {
     let (suite, count, hours, dirs) = match cmd {
         SuiteCommand::Defaults { dirs } => return default_suites(&dirs),
         SuiteCommand::Quota { suite, count, hours, dirs } => (suite, count, hours, dirs),
+        SuiteCommand::Challenge { suite, name, description, instances, poses, avg_degree, deadline_hours, dirs } => {
+            let generator = crate::challenges::Generator { poses, avg_degree };
+            let rules = crate::challenges::Challenge { generator, instances, deadline_hours };
+            rules.check().map_err(|e| Failure::Input(format!("--{}", e.replace('_', "-"))))?;
+            let paths = dirs.paths()?;
+            return runtime()?.block_on(async {
+                paths.create().map_err(|e| Failure::Internal(format!("creating the data and truth dirs: {e}")))?;
+                let pool = open_database(&paths).await?;
+                crate::challenges::create(&pool, &suite, &name, &description, &rules)
+                    .await
+                    .map_err(|e| Failure::Input(format!("{e:#}")))?;
+                crate::cli::print(&format!(
+                    "created challenge {suite}: {instances} problems of {poses} poses per participant, \
+                     {deadline_hours} hours from their first download (GET /api/v1/suites/{suite}/instances)\n"
+                ))
+            });
+        }
     };
     if count < 0 {
         return Err(Failure::Input(format!("--count: expected 0 (unlimited) or more, got {count}")));

@@ -24,6 +24,9 @@ pub enum Refusal {
     BadRequest(String),
     #[error("{0}")]
     Unprocessable(String),
+    /// Not allowed now: a challenge's deadline passed, or its one upload is made.
+    #[error("{0}")]
+    Forbidden(String),
     /// Over a quota: try again after `retry_after` seconds.
     #[error("{message}")]
     TooMany { message: String, retry_after: u64 },
@@ -281,7 +284,12 @@ pub async fn accept(
     let Some(suite) = db::suite_by_slug(&mut conn, &meta.suite).await? else {
         return Err(unprocessable(format!("meta.suite: there is no suite '{}'", clip(&meta.suite))));
     };
-    let datasets = db::datasets_of_suite(&mut conn, suite.id).await?;
+    let challenge = suite.kind == "challenge";
+    let datasets = if challenge {
+        challenge_instances(&mut conn, &suite, caller.account_id).await?
+    } else {
+        db::datasets_seen_by(&mut conn, suite.id, Some(caller.account_id)).await?
+    };
     drop(conn);
     if datasets.is_empty() {
         return Err(unprocessable(format!("suite '{}' has no datasets yet", suite.slug)));
@@ -330,6 +338,7 @@ pub async fn accept(
         publish: meta.publish,
         same_parameters: meta.same_parameters,
         quota: quota_of(&suite, &datasets),
+        once: challenge,
         description,
         paper_url,
         code_url,
@@ -343,7 +352,34 @@ pub async fn accept(
     match db::insert_submission(&intake.pool, &new).await? {
         db::Inserted::Stored(id) => Ok(id),
         db::Inserted::OverQuota { next_at } => Err(over_quota(&suite, next_at)),
+        db::Inserted::AlreadyEntered { submission_id } => Err(Refusal::Forbidden(format!(
+            "suite '{}' is a challenge: it takes one submission per participant, and yours is submission \
+             {submission_id} (one that failed on the server's side would not count)",
+            suite.slug
+        ))),
     }
+}
+
+/// The datasets a challenge participant uploads: their own instances, before their deadline.
+async fn challenge_instances(conn: &mut db::Conn, suite: &db::Suite, account_id: i64) -> Result<Vec<Dataset>, Refusal> {
+    let Some(set) = crate::challenges::set_of(conn, suite.id, account_id).await? else {
+        return Err(Refusal::Forbidden(format!(
+            "suite '{0}' is a challenge: get your own instances first (GET /api/v1/suites/{0}/instances), \
+             then upload one <dataset>.g2o for each",
+            suite.slug
+        )));
+    };
+    let now = db::now_ms();
+    if set.closed(now) {
+        return Err(Refusal::Forbidden(format!(
+            "suite '{}': the deadline of your instance set passed {} min ago (it was {} hours after your \
+             first download); uploads are closed",
+            suite.slug,
+            ((now - set.deadline_at).max(0) as u64).div_ceil(60_000),
+            crate::http::web::fmt_num((set.deadline_at - set.issued_at) as f64 / 3_600_000.0),
+        )));
+    }
+    Ok(set.datasets)
 }
 
 /// Whether a suite has hidden truth: a dataset with a ground truth that is

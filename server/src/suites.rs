@@ -17,20 +17,23 @@ use crate::db::{self, NewSuite};
 use crate::import::{self, DatasetFiles};
 
 /// One generated dataset.
-struct GeneratedDataset {
-    slug: String,
-    description: String,
-    generated: Generated,
-    training: bool,
-    noise_level: Option<f64>,
+#[derive(Debug)]
+pub struct GeneratedDataset {
+    pub slug: String,
+    pub description: String,
+    pub generated: Generated,
+    pub training: bool,
+    pub noise_level: Option<f64>,
 }
 
-struct GeneratedSuite {
-    slug: &'static str,
-    name: &'static str,
-    description: &'static str,
-    kind: &'static str,
-    datasets: Vec<GeneratedDataset>,
+/// A generated suite, before it is stored.
+#[derive(Debug)]
+pub struct GeneratedSuite {
+    pub slug: String,
+    pub name: String,
+    pub description: String,
+    pub kind: &'static str,
+    pub datasets: Vec<GeneratedDataset>,
 }
 
 fn dataset(slug: &str, description: String, generated: Generated) -> GeneratedDataset {
@@ -57,10 +60,11 @@ fn generate(seed: u64) -> anyhow::Result<Vec<GeneratedSuite>> {
     );
     small.training = true;
     let manhattan_suite = GeneratedSuite {
-        slug: "manhattan-2d",
-        name: "2D Manhattan worlds",
+        slug: "manhattan-2d".into(),
+        name: "2D Manhattan worlds".into(),
         description: "Synthetic 2D pose graphs on a grid world (Olson's Manhattan world), of growing size and \
-                      loop-closure density.",
+                      loop-closure density."
+            .into(),
         kind: "standard",
         datasets: vec![
             small,
@@ -70,10 +74,11 @@ fn generate(seed: u64) -> anyhow::Result<Vec<GeneratedSuite>> {
     };
     let sphere_of = |poses, k| sphere(&SphereConfig { poses, seed: s(k), ..SphereConfig::default() });
     let sphere_suite = GeneratedSuite {
-        slug: "sphere-3d",
-        name: "3D spheres",
+        slug: "sphere-3d".into(),
+        name: "3D spheres".into(),
         description: "Synthetic 3D pose graphs: a spiral over a sphere with loop closures to the ring below \
-                      (like sphere2500).",
+                      (like sphere2500)."
+            .into(),
         kind: "standard",
         datasets: vec![
             dataset("sphere-small", "400 poses".into(), sphere_of(400, 4)?),
@@ -84,9 +89,9 @@ fn generate(seed: u64) -> anyhow::Result<Vec<GeneratedSuite>> {
         landmarks(&LandmarksConfig { poses, landmarks: landmarks_n, seed: s(k), ..LandmarksConfig::default() })
     };
     let landmark_suite = GeneratedSuite {
-        slug: "landmarks-2d",
-        name: "2D landmarks",
-        description: "Synthetic 2D pose/feature graphs: odometry and range-limited point observations.",
+        slug: "landmarks-2d".into(),
+        name: "2D landmarks".into(),
+        description: "Synthetic 2D pose/feature graphs: odometry and range-limited point observations.".into(),
         kind: "standard",
         datasets: vec![
             dataset("landmarks-small", "300 poses, 60 landmarks".into(), landmarks_of(300, 60, 6)?),
@@ -95,15 +100,35 @@ fn generate(seed: u64) -> anyhow::Result<Vec<GeneratedSuite>> {
     };
     let config =
         RobustnessConfig { levels: 4, per_level: 3, poses: 150, seed: s(8), sigma_xy: 0.1, sigma_theta_step: 0.08 };
-    let mut robust = Vec::new();
+    let robustness_suite = robustness(
+        "robustness-2d",
+        "robust",
+        "2D robustness",
+        "Small Manhattan worlds at growing rotation noise (the paper's section VI). A method solves a \
+         problem when its chi2 is within 1% of the optimum's; the fraction solved per noise level is \
+         its robustness curve.",
+        &config,
+    )?;
+    Ok(vec![manhattan_suite, sphere_suite, landmark_suite, robustness_suite])
+}
+
+/// A robustness suite: `config.per_level` problems at each noise level, named
+/// `{prefix}-l{level}-p{index}` (dataset slugs are unique across suites).
+pub fn robustness(
+    slug: &str,
+    prefix: &str,
+    name: &str,
+    description: &str,
+    config: &RobustnessConfig,
+) -> anyhow::Result<GeneratedSuite> {
+    let mut datasets = Vec::new();
     for level in 1..=config.levels {
         for index in 0..config.per_level {
-            let p = robustness_problem(&config, level, index)?;
-            let slug = format!("robust-l{level}-p{index}");
+            let p = robustness_problem(config, level, index)?;
             let description =
                 format!("noise level {level}: rotation sigma {:.2} rad, {} poses", p.sigma_theta, config.poses);
-            robust.push(GeneratedDataset {
-                slug,
+            datasets.push(GeneratedDataset {
+                slug: format!("{prefix}-l{level}-p{index}"),
                 description,
                 generated: p.generated,
                 training: false,
@@ -111,16 +136,13 @@ fn generate(seed: u64) -> anyhow::Result<Vec<GeneratedSuite>> {
             });
         }
     }
-    let robustness_suite = GeneratedSuite {
-        slug: "robustness-2d",
-        name: "2D robustness",
-        description: "Small Manhattan worlds at growing rotation noise (the paper's section VI). A method solves a \
-                      problem when its chi2 is within 1% of the optimum's; the fraction solved per noise level is \
-                      its robustness curve.",
+    Ok(GeneratedSuite {
+        slug: slug.to_owned(),
+        name: name.to_owned(),
+        description: description.to_owned(),
         kind: "robustness",
-        datasets: robust,
-    };
-    Ok(vec![manhattan_suite, sphere_suite, landmark_suite, robustness_suite])
+        datasets,
+    })
 }
 
 /// Creates the default suites when the database has none. The worker then
@@ -132,6 +154,13 @@ pub async fn create_defaults_if_empty(pool: &Pool, paths: &Paths) -> anyhow::Res
     let seed = getrandom::u64().map_err(|e| anyhow::anyhow!("no randomness for the suites' seed: {e}"))?;
     info!("first start: generating the default suites from a secret random seed");
     let suites = tokio::task::spawn_blocking(move || generate(seed)).await??;
+    store(pool, paths, suites).await?;
+    Ok(true)
+}
+
+/// Writes generated suites' files and stores them, each dataset with its
+/// preparation job, in one transaction (a worker then prepares them).
+pub async fn store(pool: &Pool, paths: &Paths, suites: Vec<GeneratedSuite>) -> anyhow::Result<()> {
     let paths_w = paths.clone();
     // Writing the files is blocking I/O too.
     let (suites, files) = tokio::task::spawn_blocking(move || {
@@ -147,7 +176,7 @@ pub async fn create_defaults_if_empty(pool: &Pool, paths: &Paths) -> anyhow::Res
     let mut tx = db::write_tx(pool).await?;
     let mut files = files.iter();
     for suite in &suites {
-        let new = NewSuite { slug: suite.slug, name: suite.name, description: suite.description, kind: suite.kind };
+        let new = NewSuite { slug: &suite.slug, name: &suite.name, description: &suite.description, kind: suite.kind };
         let suite_id = db::insert_suite(&mut tx, &new).await?;
         for d in &suite.datasets {
             let f = files.next().context("one set of files per dataset")?;
@@ -156,7 +185,7 @@ pub async fn create_defaults_if_empty(pool: &Pool, paths: &Paths) -> anyhow::Res
         info!(suite = suite.slug, datasets = suite.datasets.len(), "suite created");
     }
     tx.commit().await?;
-    Ok(true)
+    Ok(())
 }
 
 fn files_of(d: &GeneratedDataset) -> DatasetFiles<'_> {
@@ -168,5 +197,6 @@ fn files_of(d: &GeneratedDataset) -> DatasetFiles<'_> {
         source_format: "g2o",
         training: d.training,
         noise_level: d.noise_level,
+        owner: None,
     }
 }

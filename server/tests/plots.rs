@@ -216,6 +216,7 @@ async fn add_robustness_suite(server: &TestServer, slug: &str) -> Vec<(String, u
             source_format: "g2o",
             training: false,
             noise_level: Some(p.sigma_theta),
+            owner: None,
         })
         .collect();
     let written: Vec<_> = files.iter().map(|f| import::write_files(&server.paths, f).unwrap()).collect();

@@ -156,3 +156,78 @@ async fn three_worker_processes_on_one_postgres_database_score_every_job_exactly
     pool.close().await;
     db.drop().await;
 }
+
+/// A participant's instances, downloaded and solved with Gauss-Newton, as a zip.
+async fn solved_instances(c: &reqwest::Client, base: &str, token: &str, set: &Value) -> Vec<u8> {
+    let mut entries = Vec::new();
+    for d in set["datasets"].as_array().unwrap() {
+        let slug = d["slug"].as_str().unwrap();
+        let url = format!("{base}{}", d["problem_url"].as_str().unwrap());
+        let text = c.get(url).bearer_auth(token).send().await.unwrap().bytes().await.unwrap();
+        let problem = mapbench_evaluator::read_problem(slug, &text, None).unwrap();
+        let options = mapbench_evaluator::solve::Options::new(mapbench_evaluator::solve::Method::GaussNewton);
+        let posterior =
+            mapbench_evaluator::formats::write_estimate(&mapbench_evaluator::solve::solve(&problem, &options).estimate);
+        entries.push((format!("{slug}.g2o"), posterior.into_bytes()));
+    }
+    common::zip_of(&entries)
+}
+
+async fn upload(c: &reqwest::Client, base: &str, token: &str, method: &str, zip: Vec<u8>) -> reqwest::Response {
+    let meta = serde_json::json!({"suite": "pg-duel", "method": method, "publish": true, "same_parameters": true});
+    let form = reqwest::multipart::Form::new()
+        .text("meta", meta.to_string())
+        .part("archive", reqwest::multipart::Part::bytes(zip).file_name("r.zip"));
+    c.post(format!("{base}/api/v1/submissions")).bearer_auth(token).multipart(form).send().await.unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_challenge_on_postgres_gives_each_participant_their_own_instances_and_one_upload() {
+    let Some(db) = TestDatabase::create("challenge").await else { return };
+    let d = on_postgres(&db);
+    let mut args: Vec<String> =
+        ["suite", "challenge", "pg-duel", "--name", "Duel", "--instances", "2", "--poses", "50"]
+            .map(String::from)
+            .to_vec();
+    args.extend(common::process::dir_args(&d));
+    assert!(common::process::run(&args).contains("created challenge pg-duel"));
+    let (ann, ben) = (token(&d), {
+        let mut a = vec!["token".to_owned(), "create".into(), "--name".into(), "ben".into()];
+        a.extend(common::process::dir_args(&d));
+        common::process::run(&a).trim().to_owned()
+    });
+    let (mut server, base) = serve(&d, &["--rate-limit", "0", "--no-default-suites"], &[]);
+    let c = reqwest::Client::new();
+    let instances = |token: &str| {
+        let req = c.get(format!("{base}/api/v1/suites/pg-duel/instances")).bearer_auth(token.to_owned());
+        async move { req.send().await.unwrap().json::<Value>().await.unwrap() }
+    };
+    let (a, b) = (instances(&ann).await, instances(&ben).await);
+    assert_eq!(instances(&ann).await["deadline_at"], a["deadline_at"], "the same set on a second call");
+    let slugs = |v: &Value| v["datasets"].as_array().unwrap().iter().map(|d| d["slug"].clone()).collect::<Vec<_>>();
+    assert!(slugs(&a).iter().all(|s| !slugs(&b).contains(s)));
+    let other = c.get(format!("{base}/api/v1/datasets/{}", slugs(&a)[0].as_str().unwrap())).bearer_auth(&ben);
+    assert_eq!(other.send().await.unwrap().status(), 404);
+    // The server's own worker prepares the instances; then each uploads once.
+    for (token, set, method) in [(&ann, &a, "ann"), (&ben, &b, "ben")] {
+        let zip = solved_instances(&c, &base, token, set).await;
+        let r = upload(&c, &base, token, method, zip.clone()).await;
+        assert_eq!(r.status(), 202, "{method}");
+        let id = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+        let v = wait_done(&c, &base, id, Duration::from_secs(120)).await;
+        assert_eq!(v["status"], "done", "{v}");
+        assert_eq!(upload(&c, &base, token, method, zip).await.status(), 403, "one upload per participant");
+    }
+    let board: Value =
+        c.get(format!("{base}/api/v1/suites/pg-duel/leaderboard")).send().await.unwrap().json().await.unwrap();
+    assert_eq!(board["datasets"], serde_json::json!(["mean over instances"]));
+    for method in ["ann", "ben"] {
+        assert!(
+            board["rows"].as_array().unwrap().iter().any(|r| r["method"] == method && r["rank"].is_number()),
+            "{board}"
+        );
+    }
+    server.terminate();
+    assert!(wait_exit(&mut server, Duration::from_secs(20)).success());
+    db.drop().await;
+}

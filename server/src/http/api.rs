@@ -14,6 +14,7 @@ use serde_json::Value;
 use super::session::Viewer;
 use super::views;
 use super::{AppState, HttpError, Listing, bearer, check_token, pick_metric, read_submission_form, submit};
+use crate::challenges;
 use crate::db::{self, Dataset, Suite};
 use crate::leaderboard::{self, Leaderboard};
 use crate::truth::{self, Hidden};
@@ -28,6 +29,7 @@ pub fn routes() -> Router<Arc<AppState>> {
         .route("/api/v1/suites", get(suites))
         .route("/api/v1/suites/{slug}", get(suite))
         .route("/api/v1/suites/{slug}/leaderboard", get(leaderboard))
+        .route("/api/v1/suites/{slug}/instances", get(instances))
         .route("/api/v1/datasets/{slug}", get(dataset))
         .route("/api/v1/datasets/{slug}/problem", get(problem))
         .route("/api/v1/datasets/{slug}/truth", get(truth_file))
@@ -179,11 +181,15 @@ pub struct SuiteView {
     pub kind: String,
     pub solved_epsilon: f64,
     pub leaderboard_url: String,
+    /// A challenge suite's rules: each participant gets instances of their own
+    /// (`instances_url`), and the listed datasets are only the caller's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub challenge: Option<views::ChallengeView>,
     pub datasets: Vec<DatasetView>,
 }
 
 impl SuiteView {
-    pub fn new(s: &Suite, datasets: &[Dataset]) -> Self {
+    pub fn new(s: &Suite, datasets: &[Dataset], challenge: Option<challenges::Challenge>) -> Self {
         SuiteView {
             slug: s.slug.clone(),
             name: s.name.clone(),
@@ -191,27 +197,40 @@ impl SuiteView {
             kind: s.kind.clone(),
             solved_epsilon: s.solved_epsilon,
             leaderboard_url: format!("/api/v1/suites/{}/leaderboard", s.slug),
+            challenge: challenge.map(|rules| views::ChallengeView {
+                rules,
+                instances_url: format!("/api/v1/suites/{}/instances", s.slug),
+            }),
             datasets: datasets.iter().map(|d| DatasetView::new(d, &s.slug)).collect(),
         }
     }
 }
 
-pub async fn suite_views(state: &AppState) -> Result<Vec<SuiteView>, sqlx::Error> {
+/// Every suite, with the datasets `viewer` sees.
+pub async fn suite_views(state: &AppState, viewer: Option<i64>) -> Result<Vec<SuiteView>, HttpError> {
     let suites = db::suites(&state.pool).await?;
     let datasets = db::all_datasets(&state.pool).await?;
-    Ok(suites
-        .iter()
-        .map(|s| {
-            let mine: Vec<Dataset> = datasets.iter().filter(|d| d.suite_id == s.id).cloned().collect();
-            SuiteView::new(s, &mine)
-        })
-        .collect())
+    let mut conn = state.pool.acquire().await?;
+    let mut views = Vec::new();
+    for s in &suites {
+        let seen: Vec<Dataset> = datasets
+            .iter()
+            .filter(|d| d.suite_id == s.id && (d.account_id.is_none() || d.account_id == viewer))
+            .cloned()
+            .collect();
+        let challenge = match s.kind.as_str() {
+            "challenge" => challenges::of(&mut conn, s.id).await.map_err(HttpError::internal)?,
+            _ => None,
+        };
+        views.push(SuiteView::new(s, &seen, challenge));
+    }
+    Ok(views)
 }
 
 /// Every suite, with its datasets.
 #[utoipa::path(get, path = "/api/v1/suites", tag = "problems", responses((status = 200, body = views::Suites)))]
-pub(super) async fn suites(State(state): Shared) -> Result<Json<views::Suites>, HttpError> {
-    Ok(Json(views::Suites { suites: suite_views(&state).await? }))
+pub(super) async fn suites(State(state): Shared, viewer: Viewer) -> Result<Json<views::Suites>, HttpError> {
+    Ok(Json(views::Suites { suites: suite_views(&state, viewer.id()).await? }))
 }
 
 pub async fn find_suite(state: &AppState, slug: &str) -> Result<Suite, HttpError> {
@@ -219,10 +238,12 @@ pub async fn find_suite(state: &AppState, slug: &str) -> Result<Suite, HttpError
     db::suite_by_slug(&mut conn, slug).await?.ok_or_else(|| HttpError::not_found(format!("there is no suite '{slug}'")))
 }
 
-pub async fn find_dataset(state: &AppState, slug: &str) -> Result<(Dataset, Suite), HttpError> {
+/// A dataset that `viewer` may see: a challenge instance shows to its participant only.
+pub async fn find_dataset(state: &AppState, viewer: Option<i64>, slug: &str) -> Result<(Dataset, Suite), HttpError> {
     let mut conn = state.pool.acquire().await?;
     let d = db::dataset_by_slug(&mut conn, slug)
         .await?
+        .filter(|d| d.account_id.is_none() || d.account_id == viewer)
         .ok_or_else(|| HttpError::not_found(format!("there is no dataset '{slug}'")))?;
     let s = db::suite_by_id(&mut conn, d.suite_id).await?;
     Ok((d, s))
@@ -231,18 +252,51 @@ pub async fn find_dataset(state: &AppState, slug: &str) -> Result<(Dataset, Suit
 /// One suite, with its datasets.
 #[utoipa::path(get, path = "/api/v1/suites/{slug}", tag = "problems", params(("slug" = String, Path)),
     responses((status = 200, body = SuiteView), (status = 404, body = views::ErrorBody)))]
-pub(super) async fn suite(State(state): Shared, Path(slug): Path<String>) -> Result<Json<SuiteView>, HttpError> {
+pub(super) async fn suite(
+    State(state): Shared,
+    viewer: Viewer,
+    Path(slug): Path<String>,
+) -> Result<Json<SuiteView>, HttpError> {
     let s = find_suite(&state, &slug).await?;
     let mut conn = state.pool.acquire().await?;
-    let datasets = db::datasets_of_suite(&mut conn, s.id).await?;
-    Ok(Json(SuiteView::new(&s, &datasets)))
+    let datasets = db::datasets_seen_by(&mut conn, s.id, viewer.id()).await?;
+    let challenge = challenges::of(&mut conn, s.id).await.map_err(HttpError::internal)?;
+    Ok(Json(SuiteView::new(&s, &datasets, challenge)))
+}
+
+/// A participant's instances of a challenge suite, made on their first call:
+/// their deadline starts then. Upload one `<dataset>.g2o` for each, once.
+#[utoipa::path(get, path = "/api/v1/suites/{slug}/instances", tag = "problems", security(("token" = [])),
+    params(("slug" = String, Path)),
+    responses((status = 200, body = views::InstancesView), (status = 401, body = views::ErrorBody),
+        (status = 404, body = views::ErrorBody)))]
+pub(super) async fn instances(
+    State(state): Shared,
+    viewer: Viewer,
+    Path(slug): Path<String>,
+) -> Result<Json<views::InstancesView>, HttpError> {
+    let account = account_of(&viewer)?;
+    let s = find_suite(&state, &slug).await?;
+    if s.kind != "challenge" {
+        return Err(HttpError::not_found(format!(
+            "suite '{slug}' is not a challenge: its datasets are listed at /api/v1/suites/{slug}"
+        )));
+    }
+    let set = challenges::issue(&state.pool, &state.paths, &s, account.id).await.map_err(HttpError::internal)?;
+    // New instances: the worker prepares them.
+    state.wake.notify_one();
+    Ok(Json(views::InstancesView::new(&s, &set, db::now_ms())))
 }
 
 /// A dataset's public numbers.
 #[utoipa::path(get, path = "/api/v1/datasets/{slug}", tag = "problems", params(("slug" = String, Path)),
     responses((status = 200, body = DatasetView), (status = 404, body = views::ErrorBody)))]
-pub(super) async fn dataset(State(state): Shared, Path(slug): Path<String>) -> Result<Json<DatasetView>, HttpError> {
-    let (d, s) = find_dataset(&state, &slug).await?;
+pub(super) async fn dataset(
+    State(state): Shared,
+    viewer: Viewer,
+    Path(slug): Path<String>,
+) -> Result<Json<DatasetView>, HttpError> {
+    let (d, s) = find_dataset(&state, viewer.id(), &slug).await?;
     Ok(Json(DatasetView::new(&d, &s.slug)))
 }
 
@@ -260,8 +314,12 @@ fn g2o_download(name: &str, bytes: Vec<u8>) -> Response {
 /// The problem to solve, as canonical g2o (what the posterior is scored on).
 #[utoipa::path(get, path = "/api/v1/datasets/{slug}/problem", tag = "problems", params(("slug" = String, Path)),
     responses((status = 200, content_type = "text/plain", body = String, description = "g2o"), (status = 404, body = views::ErrorBody)))]
-pub(super) async fn problem(State(state): Shared, Path(slug): Path<String>) -> Result<Response, HttpError> {
-    let (d, _) = find_dataset(&state, &slug).await?;
+pub(super) async fn problem(
+    State(state): Shared,
+    viewer: Viewer,
+    Path(slug): Path<String>,
+) -> Result<Response, HttpError> {
+    let (d, _) = find_dataset(&state, viewer.id(), &slug).await?;
     let bytes = tokio::fs::read(state.paths.problem(&d.problem_file))
         .await
         .map_err(|e| HttpError::internal(format!("reading problem {}: {e}", d.slug)))?;
@@ -271,8 +329,12 @@ pub(super) async fn problem(State(state): Shared, Path(slug): Path<String>) -> R
 /// The ground truth of a training dataset, as g2o (other datasets keep theirs hidden: 404).
 #[utoipa::path(get, path = "/api/v1/datasets/{slug}/truth", tag = "problems", params(("slug" = String, Path)),
     responses((status = 200, content_type = "text/plain", body = String, description = "g2o"), (status = 404, body = views::ErrorBody)))]
-pub(super) async fn truth_file(State(state): Shared, Path(slug): Path<String>) -> Result<Response, HttpError> {
-    let (d, _) = find_dataset(&state, &slug).await?;
+pub(super) async fn truth_file(
+    State(state): Shared,
+    viewer: Viewer,
+    Path(slug): Path<String>,
+) -> Result<Response, HttpError> {
+    let (d, _) = find_dataset(&state, viewer.id(), &slug).await?;
     if !(d.training && d.has_truth) {
         return Err(HttpError::not_found(format!(
             "dataset '{slug}' does not publish its ground truth (only training datasets do)"

@@ -196,6 +196,7 @@ impl From<Refusal> for HttpError {
         match r {
             Refusal::BadRequest(m) => HttpError::new(StatusCode::BAD_REQUEST, m),
             Refusal::Unprocessable(m) => HttpError::new(StatusCode::UNPROCESSABLE_ENTITY, m),
+            Refusal::Forbidden(m) => HttpError::new(StatusCode::FORBIDDEN, m),
             Refusal::TooMany { message, retry_after } => {
                 HttpError { status: StatusCode::TOO_MANY_REQUESTS, message, retry_after: Some(retry_after) }
             }
@@ -323,7 +324,12 @@ pub async fn load_suite_scores(
         .into_iter()
         .filter_map(|s| {
             let sc = scores.remove(&s.id)?;
-            let missing = datasets.iter().filter(|d| !sc.contains_key(&d.id)).count();
+            // A challenge participant covers their own instances only.
+            let missing = datasets
+                .iter()
+                .filter(|d| d.account_id.is_none() || d.account_id == s.owner_id)
+                .filter(|d| !sc.contains_key(&d.id))
+                .count();
             if s.unranked_because(missing).is_some() {
                 return None;
             }
@@ -353,11 +359,18 @@ pub async fn load_boards(
     metrics: Vec<&'static Metric>,
     viewer: Option<i64>,
 ) -> Result<Boards, sqlx::Error> {
-    let SuiteScores { datasets, columns, entries, listings } = load_suite_scores(pool, suite, viewer).await?;
+    let SuiteScores { mut datasets, columns, entries, listings } = load_suite_scores(pool, suite, viewer).await?;
     let robust = suite.kind == "robustness";
+    let challenge = suite.kind == "challenge";
+    if challenge {
+        // The other participants' instances stay theirs: only their means show.
+        datasets.retain(|d| d.account_id.is_none() || d.account_id == viewer);
+    }
     // Ranking is CPU work: off the executor.
     tokio::task::spawn_blocking(move || {
-        let boards = metrics.into_iter().map(|m| leaderboard::rank(m, &columns, &entries)).collect();
+        let rank: fn(&'static Metric, &[Column], &[Entry]) -> Leaderboard =
+            if challenge { leaderboard::rank_means } else { leaderboard::rank };
+        let boards = metrics.into_iter().map(|m| rank(m, &columns, &entries)).collect();
         let robustness = robust.then(|| {
             let noise: Vec<(i64, Option<f64>)> = datasets.iter().map(|d| (d.id, d.noise_level)).collect();
             leaderboard::robustness(&noise, &entries)

@@ -259,6 +259,40 @@ pub struct Ready {
     pub reason: Option<String>,
 }
 
+/// A challenge suite's rules, and where a participant gets their instances.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct ChallengeView {
+    #[serde(flatten)]
+    pub rules: crate::challenges::Challenge,
+    pub instances_url: String,
+}
+
+/// A participant's instance set of a challenge suite.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct InstancesView {
+    pub suite: String,
+    /// When the set was made (the participant's first call), Unix ms.
+    pub issued_at: i64,
+    /// Uploads are refused after this (Unix ms).
+    pub deadline_at: i64,
+    /// The deadline has passed.
+    pub closed: bool,
+    /// Each instance: download its problem, upload its posterior as `<slug>.g2o`.
+    pub datasets: Vec<DatasetView>,
+}
+
+impl InstancesView {
+    pub fn new(suite: &crate::db::Suite, set: &crate::challenges::InstanceSet, now_ms: i64) -> Self {
+        InstancesView {
+            suite: suite.slug.clone(),
+            issued_at: set.issued_at,
+            deadline_at: set.deadline_at,
+            closed: set.closed(now_ms),
+            datasets: set.datasets.iter().map(|d| DatasetView::new(d, &suite.slug)).collect(),
+        }
+    }
+}
+
 /// The OpenAPI document.
 #[derive(Debug, OpenApi)]
 #[openapi(
@@ -271,6 +305,7 @@ pub struct Ready {
         super::api::healthz,
         super::api::suites,
         super::api::suite,
+        super::api::instances,
         super::api::leaderboard,
         super::api::dataset,
         super::api::problem,

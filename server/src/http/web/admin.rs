@@ -160,7 +160,7 @@ mod tests {
     #[test]
     fn admin_page_snapshot() {
         let page = AdminPage {
-            nav: Nav { account: Some("boss".into()), csrf: "c".repeat(64), admin: true },
+            nav: Nav { account: Some("boss".into()), account_id: Some(1), csrf: "c".repeat(64), admin: true },
             evaluator_version: "9.9.9",
             suites: vec![SuiteRow {
                 slug: "tiny-2d".into(),

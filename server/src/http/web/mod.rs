@@ -57,6 +57,8 @@ pub fn routes() -> Router<Arc<AppState>> {
 #[derive(Debug, Default)]
 pub struct Nav {
     pub account: Option<String>,
+    /// The signed-in account's id (what it may see: its own challenge instances).
+    pub account_id: Option<i64>,
     pub csrf: String,
     /// The header links the admin page.
     pub admin: bool,
@@ -66,6 +68,7 @@ impl From<&Viewer> for Nav {
     fn from(v: &Viewer) -> Self {
         Nav {
             account: v.account.as_ref().map(|a| a.name.clone()),
+            account_id: v.id(),
             csrf: v.csrf.clone().unwrap_or_default(),
             admin: v.account.as_ref().is_some_and(|a| a.admin),
         }
@@ -225,7 +228,7 @@ struct IndexPage {
 }
 
 async fn index(State(state): Shared, viewer: Viewer) -> Result<IndexPage, WebError> {
-    Ok(IndexPage { nav: Nav::from(&viewer), suites: api::suite_views(&state).await? })
+    Ok(IndexPage { nav: Nav::from(&viewer), suites: api::suite_views(&state, viewer.id()).await? })
 }
 
 // ---- leaderboard ----
@@ -291,12 +294,16 @@ struct LeaderboardPage {
     robustness: Option<RobustnessView>,
     /// The submission quota, where the suite's truth is hidden ("3 per account in 72 hours").
     quota: Option<String>,
+    /// A challenge suite (each participant has problems of their own).
+    challenge: bool,
 }
 
 /// A dataset column's heading.
 #[derive(Debug)]
 struct ColumnView {
     slug: String,
+    /// A dataset's column (it links to its page); not a challenge's mean.
+    dataset: bool,
     /// "deg 3.20": the average node degree (the paper asks for it beside every result).
     degree: Option<String>,
     noise: Option<String>,
@@ -509,6 +516,7 @@ impl LeaderboardPage {
                 let d = datasets.iter().find(|d| &d.slug == slug);
                 ColumnView {
                     slug: slug.clone(),
+                    dataset: d.is_some(),
                     degree: d.map(|d| format!("deg {:.2}", d.avg_degree)),
                     noise: d.and_then(|d| d.noise_level).map(|n| format!("σ {}", fmt_num(n))),
                 }
@@ -531,6 +539,7 @@ impl LeaderboardPage {
             ranked_rows: rows.iter().filter(|r| !r.ground_truth).count(),
             rows,
             robustness: robustness.map(|r| robustness_view(&r)),
+            challenge: suite.kind == "challenge",
             quota: (crate::submission::hides_truth(&datasets) && suite.quota_count > 0)
                 .then(|| format!("{} per account in {} hours", suite.quota_count, fmt_num(suite.quota_hours))),
         })
@@ -557,7 +566,7 @@ struct DatasetPage {
 }
 
 async fn dataset_page(State(state): Shared, viewer: Viewer, Path(slug): Path<String>) -> Result<DatasetPage, WebError> {
-    let (d, s) = api::find_dataset(&state, &slug).await?;
+    let (d, s) = api::find_dataset(&state, viewer.id(), &slug).await?;
     Ok(DatasetPage::new(Nav::from(&viewer), &d, &s))
 }
 
@@ -652,7 +661,8 @@ async fn submit_form_page(
     values: FormValues,
     error: Option<String>,
 ) -> Result<SubmitPage, WebError> {
-    Ok(SubmitPage::new(nav, api::suite_views(state).await?, values, error))
+    let suites = api::suite_views(state, nav.account_id).await?;
+    Ok(SubmitPage::new(nav, suites, values, error))
 }
 
 impl SubmitPage {
@@ -1351,7 +1361,9 @@ fn overfitting_plot(points: &[(&db::Dataset, f64)], suites: &[db::Suite]) -> Str
 
 async fn overfitting_page(State(state): Shared, viewer: Viewer) -> Result<OverfittingPage, WebError> {
     let suites = db::suites(&state.pool).await?;
-    let datasets = db::all_datasets(&state.pool).await?;
+    let mut datasets = db::all_datasets(&state.pool).await?;
+    // Challenge instances are their participants' own.
+    datasets.retain(|d| d.account_id.is_none());
     Ok(OverfittingPage::new(Nav::from(&viewer), &suites, &datasets))
 }
 

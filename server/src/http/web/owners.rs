@@ -450,7 +450,7 @@ mod tests {
             {"id": 9, "suite": "tiny-2d", "status": "done", "anonymous": false, "published": true, "public": true,
              "created_at": 1_700_000_000_000_i64},
         ]);
-        let nav = Nav { account: Some("ada".into()), csrf: "c".repeat(64), admin: false };
+        let nav = Nav { account: Some("ada".into()), account_id: Some(1), csrf: "c".repeat(64), admin: false };
         let page = MethodPage::from_json(nav, 3, &method_json(mine));
         assert!(page.yours);
         insta::assert_snapshot!("method_page_of_its_owner", page.render().unwrap());
@@ -459,7 +459,7 @@ mod tests {
     #[test]
     fn signin_page_snapshot() {
         let page = SigninPage {
-            nav: Nav { account: None, csrf: "b".repeat(64), admin: false },
+            nav: Nav { account: None, account_id: None, csrf: "b".repeat(64), admin: false },
             next: "/suites/tiny-2d".into(),
             name: "ada".into(),
             error: Some("That name and password do not match an account.".into()),
@@ -470,7 +470,7 @@ mod tests {
     #[test]
     fn signup_page_snapshot() {
         let page = SignupPage {
-            nav: Nav { account: None, csrf: "b".repeat(64), admin: false },
+            nav: Nav { account: None, account_id: None, csrf: "b".repeat(64), admin: false },
             name: "ada <".into(),
             min_password: crate::accounts::MIN_PASSWORD,
             error: Some("the two passwords differ".into()),
@@ -487,7 +487,7 @@ mod tests {
             revoked_at: revoked.map(fmt_time),
         };
         let page = AccountPage {
-            nav: Nav { account: Some("ada".into()), csrf: "c".repeat(64), admin: false },
+            nav: Nav { account: Some("ada".into()), account_id: Some(1), csrf: "c".repeat(64), admin: false },
             name: "ada".into(),
             admin: true,
             tokens: vec![token(1, "laptop", Some(1_700_000_500_000)), token(2, "CI <x>", None)],

@@ -18,7 +18,7 @@ use crate::http::{Boards, Listing};
 use crate::leaderboard::{Entry, Score};
 
 fn signed_in() -> Nav {
-    Nav { account: Some("ada".into()), csrf: "c".repeat(64), admin: false }
+    Nav { account: Some("ada".into()), account_id: Some(1), csrf: "c".repeat(64), admin: false }
 }
 
 fn suite(kind: &str) -> db::Suite {
@@ -60,6 +60,7 @@ fn dataset(id: i64, slug: &str, training: bool, noise_level: Option<f64>) -> db:
         ready_at: Some(1),
         prepare_error: None,
         created_at: 0,
+        account_id: None,
     }
 }
 
@@ -129,7 +130,8 @@ fn render(page: &impl Template) -> String {
 
 #[test]
 fn index_page() {
-    let page = IndexPage { nav: Nav::default(), suites: vec![api::SuiteView::new(&suite("standard"), &datasets())] };
+    let page =
+        IndexPage { nav: Nav::default(), suites: vec![api::SuiteView::new(&suite("standard"), &datasets(), None)] };
     insta::assert_snapshot!(render(&page));
 }
 
@@ -175,7 +177,7 @@ fn submit_page_after_a_refusal() {
         publish: true,
         ..FormValues::default()
     };
-    let suites = vec![api::SuiteView::new(&suite("standard"), &datasets())];
+    let suites = vec![api::SuiteView::new(&suite("standard"), &datasets(), None)];
     let error = Some("the archive has no posterior for dataset(s) tiny-b of suite 'tiny-2d'".to_owned());
     insta::assert_snapshot!(render(&SubmitPage::new(signed_in(), suites, values, error)));
 }

@@ -1,0 +1,192 @@
+//! Challenge suites on a real server: each participant's first call makes
+//! problems of their own, which nobody else sees; they upload once, before
+//! their deadline, and are scored against truth nobody ever saw; the
+//! leaderboard ranks the mean over each row's own instances.
+
+#![allow(clippy::unwrap_used, clippy::panic)]
+
+mod common;
+
+use common::{post_submission, token_for, wait_scored_as, zip_of};
+use mapbench::challenges::{Challenge, Generator};
+use mapbench_evaluator::formats::write_estimate;
+use mapbench_evaluator::solve::{Method, Options, solve};
+use serde_json::{Value, json};
+
+const RULES: Challenge =
+    Challenge { generator: Generator { poses: 60, avg_degree: 2.6 }, instances: 2, deadline_hours: 1.0 };
+
+async fn get(c: &reqwest::Client, url: String, token: Option<&str>) -> (u16, Value) {
+    let mut req = c.get(url);
+    if let Some(t) = token {
+        req = req.bearer_auth(t);
+    }
+    let r = req.send().await.unwrap();
+    let status = r.status().as_u16();
+    (status, r.json().await.unwrap_or(Value::Null))
+}
+
+fn slugs(v: &Value) -> Vec<String> {
+    v["datasets"].as_array().unwrap().iter().map(|d| d["slug"].as_str().unwrap().to_owned()).collect()
+}
+
+/// A participant's posteriors: each instance downloaded and solved with Gauss-Newton.
+async fn solved_archive(c: &reqwest::Client, s: &common::TestServer, token: &str, set: &Value) -> Vec<u8> {
+    let mut entries = Vec::new();
+    for d in set["datasets"].as_array().unwrap() {
+        let slug = d["slug"].as_str().unwrap();
+        let r = c.get(s.url(d["problem_url"].as_str().unwrap())).bearer_auth(token).send().await.unwrap();
+        assert_eq!(r.status(), 200, "{slug}");
+        let text = r.bytes().await.unwrap();
+        let problem = mapbench_evaluator::read_problem(slug, &text, None).unwrap();
+        let posterior = write_estimate(&solve(&problem, &Options::new(Method::GaussNewton)).estimate);
+        entries.push((format!("{slug}.g2o"), posterior.into_bytes()));
+    }
+    zip_of(&entries)
+}
+
+/// Waits until the worker has prepared every instance of a set (their optima are known).
+async fn wait_prepared(c: &reqwest::Client, s: &common::TestServer, token: &str) {
+    for _ in 0..600 {
+        let (_, set) = get(c, s.url("/api/v1/suites/duel/instances"), Some(token)).await;
+        if set["datasets"].as_array().unwrap().iter().all(|d| d["ready"] == true) {
+            return;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+    }
+    panic!("the instances were not prepared within 60 s");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn each_participant_gets_instances_of_their_own_and_one_upload_before_the_deadline() {
+    let s = common::start().await;
+    mapbench::challenges::create(&s.db, "duel", "Duel", "Two problems each.", &RULES).await.unwrap();
+    let err = mapbench::challenges::create(&s.db, "duel", "Again", "", &RULES).await.unwrap_err();
+    assert!(err.to_string().contains("already"), "{err}");
+    let (ann, ben) = (token_for(&s, "ann").await, token_for(&s, "ben").await);
+    let c = reqwest::Client::new();
+
+    // The suite says how it works, and lists nobody's instances to anybody else.
+    let (_, suite) = get(&c, s.url("/api/v1/suites/duel"), None).await;
+    assert_eq!(suite["kind"], "challenge");
+    assert_eq!(suite["challenge"]["instances"], 2);
+    assert_eq!(suite["challenge"]["instances_url"], "/api/v1/suites/duel/instances");
+    assert_eq!(slugs(&suite), Vec::<String>::new());
+    let (status, _) = get(&c, s.url("/api/v1/suites/duel/instances"), None).await;
+    assert_eq!(status, 401, "instances are personal");
+    let (status, body) = get(&c, s.url("/api/v1/suites/tiny-2d/instances"), Some(&ann)).await;
+    assert_eq!(status, 404, "{body}");
+    assert!(body["error"].as_str().unwrap().contains("not a challenge"), "{body}");
+
+    // Uploading before asking for instances is refused with what to do.
+    let r =
+        post_submission(&c, &s, Some(&ann), json!({"suite": "duel", "method": "early"}), zip_of(&[]), "r.zip").await;
+    assert_eq!(r.status(), 403);
+    assert!(r.text().await.unwrap().contains("GET /api/v1/suites/duel/instances"));
+
+    // The first call makes the set and starts the clock; later calls show the same set.
+    let (status, a1) = get(&c, s.url("/api/v1/suites/duel/instances"), Some(&ann)).await;
+    assert_eq!(status, 200, "{a1}");
+    assert_eq!(a1["deadline_at"].as_i64().unwrap() - a1["issued_at"].as_i64().unwrap(), 3_600_000);
+    assert_eq!(a1["closed"], false);
+    let (_, a2) = get(&c, s.url("/api/v1/suites/duel/instances"), Some(&ann)).await;
+    assert_eq!((slugs(&a1), &a1["deadline_at"]), (slugs(&a2), &a2["deadline_at"]));
+    assert_eq!(slugs(&a1).len(), 2);
+    let (_, b1) = get(&c, s.url("/api/v1/suites/duel/instances"), Some(&ben)).await;
+    let sha =
+        |v: &Value| v["datasets"].as_array().unwrap().iter().map(|d| d["problem_sha256"].clone()).collect::<Vec<_>>();
+    assert!(slugs(&b1).iter().all(|b| !slugs(&a1).contains(b)));
+    assert!(sha(&b1).iter().all(|b| !sha(&a1).contains(b)), "drawn afresh for each participant");
+
+    // Ann's instances are hers: nobody else finds them.
+    let mine = &slugs(&a1)[0];
+    for (who, token) in [("ben", Some(ben.as_str())), ("anybody", None)] {
+        for path in [format!("/api/v1/datasets/{mine}"), format!("/api/v1/datasets/{mine}/problem")] {
+            let (status, _) = get(&c, s.url(&path), token).await;
+            assert_eq!(status, 404, "{who}: {path}");
+        }
+        let page = c.get(s.url(&format!("/datasets/{mine}"))).send().await.unwrap();
+        assert_eq!(page.status(), 404, "{who}: its page");
+    }
+    let (status, _) = get(&c, s.url(&format!("/api/v1/datasets/{mine}")), Some(&ann)).await;
+    assert_eq!(status, 200);
+    let (_, suite) = get(&c, s.url("/api/v1/suites/duel"), Some(&ann)).await;
+    assert_eq!(slugs(&suite), slugs(&a1), "the suite lists the caller's own instances");
+    let (_, all) = get(&c, s.url("/api/v1/suites"), Some(&ben)).await;
+    let listed = all.to_string();
+    assert!(slugs(&a1).iter().all(|a| !listed.contains(a.as_str())), "{listed}");
+
+    // Each uploads once, scored against their own hidden truth.
+    wait_prepared(&c, &s, &ann).await;
+    wait_prepared(&c, &s, &ben).await;
+    let ann_archive = solved_archive(&c, &s, &ann, &a1).await;
+    let wrong =
+        post_submission(&c, &s, Some(&ben), json!({"suite": "duel", "method": "B"}), ann_archive.clone(), "r.zip")
+            .await;
+    assert_eq!(wrong.status(), 422, "ann's posteriors are not ben's instances");
+    let mut ids = Vec::new();
+    for (token, set, method, archive) in
+        [(&ann, &a1, "Ann GN", ann_archive), (&ben, &b1, "Ben GN", solved_archive(&c, &s, &ben, &b1).await)]
+    {
+        let r =
+            post_submission(&c, &s, Some(token), json!({"suite": "duel", "method": method}), archive, "r.zip").await;
+        assert_eq!(r.status(), 202, "{method}");
+        let id = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+        let v = wait_scored_as(&c, &s, id, token).await;
+        assert_eq!(v["status"], "done", "{v}");
+        let results = v["results"].as_array().unwrap();
+        assert_eq!(results.len(), 2, "{v}");
+        for r in results {
+            assert!(slugs(set).contains(&r["dataset"].as_str().unwrap().to_owned()), "{r}");
+            assert!(r["mse_xy"].is_number(), "scored against the truth: {r}");
+        }
+        ids.push(id);
+    }
+    let again = post_submission(
+        &c,
+        &s,
+        Some(&ann),
+        json!({"suite": "duel", "method": "again"}),
+        solved_archive(&c, &s, &ann, &a1).await,
+        "r.zip",
+    )
+    .await;
+    assert_eq!(again.status(), 403);
+    assert!(again.text().await.unwrap().contains("one submission per participant"));
+
+    // The board: one column, the mean over each row's own instances, with the baselines over all four.
+    let (_, board) = get(&c, s.url("/api/v1/suites/duel/leaderboard"), None).await;
+    assert_eq!(board["datasets"], json!(["mean over instances"]), "{board}");
+    let rows = board["rows"].as_array().unwrap();
+    for id in &ids {
+        let row = rows.iter().find(|r| r["submission_id"] == *id).unwrap_or_else(|| panic!("{id}: {board}"));
+        assert!(row["rank"].is_number(), "{row}");
+    }
+    let baselines = rows.iter().filter(|r| r["baseline"] == true).count();
+    assert_eq!(baselines, 4, "{board}");
+    let page = c.get(s.url("/suites/duel")).send().await.unwrap().text().await.unwrap();
+    assert!(page.contains("Ann GN") && page.contains("Ben GN"), "the page ranks the participants");
+    assert!(slugs(&a1).iter().all(|a| !page.contains(a.as_str())), "and names nobody's instances");
+
+    // Past the deadline uploads are closed (a later participant's, here).
+    let carl = token_for(&s, "carl").await;
+    let (_, c1) = get(&c, s.url("/api/v1/suites/duel/instances"), Some(&carl)).await;
+    sqlx::query("UPDATE challenge_sets SET deadline_at = issued_at - 1 WHERE account_id = (SELECT id FROM accounts WHERE name = 'carl')")
+        .execute(&s.pool)
+        .await
+        .unwrap();
+    let (_, closed) = get(&c, s.url("/api/v1/suites/duel/instances"), Some(&carl)).await;
+    assert_eq!(closed["closed"], true);
+    wait_prepared(&c, &s, &carl).await;
+    let late = post_submission(
+        &c,
+        &s,
+        Some(&carl),
+        json!({"suite": "duel", "method": "late"}),
+        solved_archive(&c, &s, &carl, &c1).await,
+        "r.zip",
+    )
+    .await;
+    assert_eq!(late.status(), 403);
+    assert!(late.text().await.unwrap().contains("deadline"));
+}
