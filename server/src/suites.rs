@@ -155,6 +155,21 @@ pub async fn create_defaults_if_empty(pool: &Pool, paths: &Paths) -> anyhow::Res
     info!("first start: generating the default suites from a secret random seed");
     let suites = tokio::task::spawn_blocking(move || generate(seed)).await??;
     store(pool, paths, suites).await?;
+    let rules = crate::challenges::Challenge {
+        generator: crate::challenges::Generator { poses: 500, avg_degree: 3.0 },
+        instances: 3,
+        deadline_hours: 72.0,
+    };
+    crate::challenges::create(
+        pool,
+        "challenge-2d",
+        "2D challenge",
+        "Three Manhattan worlds of 500 poses drawn for each participant alone when they ask for them; 72 hours \
+         from then to upload once. Nobody has seen the problems or their truth, so tuning cannot pay.",
+        &rules,
+    )
+    .await?;
+    info!(suite = "challenge-2d", "challenge suite created: its instances are drawn for each participant");
     Ok(true)
 }
 

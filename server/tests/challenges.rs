@@ -190,3 +190,48 @@ async fn each_participant_gets_instances_of_their_own_and_one_upload_before_the_
     assert_eq!(late.status(), 403);
     assert!(late.text().await.unwrap().contains("deadline"));
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_participant_draws_their_instances_from_the_web_page_with_a_post() {
+    let s = common::start().await;
+    mapbench::challenges::create(&s.db, "duel", "Duel", "", &RULES).await.unwrap();
+    let c = reqwest::Client::builder().redirect(reqwest::redirect::Policy::none()).build().unwrap();
+    let page = c.get(s.url("/suites/duel/instances")).send().await.unwrap().text().await.unwrap();
+    assert!(page.contains("Sign in</a> to draw your instances"), "{page}");
+    assert!(c.get(s.url("/suites/tiny-2d/instances")).send().await.unwrap().status() == 404);
+
+    let ann = token_for(&s, "ann").await;
+    let signed_in = common::sign_in_with_token(&c, &s, &ann, "/").await;
+    let session = common::set_cookie(&signed_in, "mapbench_session").expect("a session cookie");
+    let page = c.get(s.url("/suites/duel/instances")).header("cookie", &session).send().await.unwrap();
+    let page = page.text().await.unwrap();
+    assert!(page.contains("Draw my 2 instances"), "{page}");
+    // Looking does not start the clock.
+    let (_, suite) = get(&c, s.url("/api/v1/suites/duel"), Some(&ann)).await;
+    assert_eq!(slugs(&suite).len(), 0);
+    let csrf = common::csrf_in(&page);
+    let bad = c
+        .post(s.url("/suites/duel/instances"))
+        .header("cookie", &session)
+        .form(&[("csrf", "forged")])
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(bad.status(), 403, "a forged form draws nothing");
+    let drawn = c
+        .post(s.url("/suites/duel/instances"))
+        .header("cookie", &session)
+        .form(&[("csrf", csrf.as_str())])
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(drawn.status(), 303);
+    let page = c.get(s.url("/suites/duel/instances")).header("cookie", &session).send().await.unwrap();
+    let page = page.text().await.unwrap();
+    let (_, set) = get(&c, s.url("/api/v1/suites/duel/instances"), Some(&ann)).await;
+    assert_eq!(slugs(&set).len(), 2);
+    for slug in slugs(&set) {
+        assert!(page.contains(&format!("/api/v1/datasets/{slug}/problem")), "{page}");
+    }
+    assert!(page.contains("upload by"), "{page}");
+}

@@ -211,7 +211,10 @@ async fn first_start_creates_the_default_suites_with_their_baselines() {
     assert!(levels.len() >= 3, "several noise levels: {levels:?}");
 
     let mut slugs = Vec::new();
-    for s in suites {
+    let challenge = by("challenge-2d");
+    assert_eq!((&challenge["kind"], &challenge["challenge"]["instances"]), (&json!("challenge"), &json!(3)));
+    assert_eq!(challenge["datasets"], json!([]), "instances are drawn for each participant when asked");
+    for s in suites.iter().filter(|s| s["kind"] != "challenge") {
         let slug = s["slug"].as_str().unwrap();
         let board: Value =
             c.get(format!("{base}/api/v1/suites/{slug}/leaderboard")).send().await.unwrap().json().await.unwrap();

@@ -36,6 +36,7 @@ pub fn routes() -> Router<Arc<AppState>> {
         .route("/methods/{id}", get(method_page))
         .route("/submissions/{id}/publish", post(publish))
         .route("/submissions/{id}/withdraw", post(withdraw))
+        .route("/suites/{slug}/instances", get(instances_page).post(issue_instances))
 }
 
 /// Refuses a form posted from another site (when the browser says where it came from).
@@ -515,4 +516,107 @@ mod tests {
         h.insert(ORIGIN, "https://evil.example".parse().unwrap());
         assert_eq!(same_origin(&h).unwrap_err().status, StatusCode::FORBIDDEN);
     }
+}
+
+// ---- a challenge participant's instances ----
+
+/// A challenge suite's page for a participant: the button that draws their
+/// instance set (a POST: a GET never starts anybody's clock), then its
+/// downloads and deadline.
+#[derive(Debug, Template, WebTemplate)]
+#[template(path = "instances.html")]
+pub struct InstancesPage {
+    pub nav: Nav,
+    pub slug: String,
+    pub name: String,
+    pub instances: i64,
+    pub poses: usize,
+    pub deadline_hours: String,
+    pub set: Option<InstanceSetView>,
+}
+
+#[derive(Debug)]
+pub struct InstanceSetView {
+    pub issued: String,
+    pub deadline: String,
+    pub closed: bool,
+    pub datasets: Vec<InstanceView>,
+}
+
+#[derive(Debug)]
+pub struct InstanceView {
+    pub slug: String,
+    pub poses: i64,
+    pub edges: i64,
+    pub ready: bool,
+}
+
+async fn challenge_suite(
+    state: &AppState,
+    slug: &str,
+) -> Result<(crate::db::Suite, crate::challenges::Challenge), WebError> {
+    let suite = api::find_suite(state, slug).await?;
+    let mut conn = state.pool.acquire().await?;
+    match crate::challenges::of(&mut conn, suite.id).await.map_err(HttpError::internal)? {
+        Some(rules) => Ok((suite, rules)),
+        None => Err(WebError::not_found(format!("suite '{}' is not a challenge", clip(slug)))),
+    }
+}
+
+async fn instances_page(
+    State(state): Shared,
+    viewer: Viewer,
+    Path(slug): Path<String>,
+) -> Result<InstancesPage, WebError> {
+    let (suite, rules) = challenge_suite(&state, &slug).await?;
+    let set = match viewer.id() {
+        Some(account) => {
+            let mut conn = state.pool.acquire().await?;
+            crate::challenges::set_of(&mut conn, suite.id, account).await?
+        }
+        None => None,
+    };
+    let now = crate::db::now_ms();
+    Ok(InstancesPage {
+        nav: Nav::from(&viewer),
+        slug: suite.slug,
+        name: suite.name,
+        instances: rules.instances,
+        poses: rules.generator.poses,
+        deadline_hours: super::fmt_num(rules.deadline_hours),
+        set: set.map(|set| InstanceSetView {
+            issued: fmt_time(set.issued_at),
+            deadline: fmt_time(set.deadline_at),
+            closed: set.closed(now),
+            datasets: set
+                .datasets
+                .iter()
+                .map(|d| InstanceView {
+                    slug: d.slug.clone(),
+                    poses: d.poses,
+                    edges: d.edges,
+                    ready: d.ready_at.is_some(),
+                })
+                .collect(),
+        }),
+    })
+}
+
+/// Draws the participant's instance set (once; later posts change nothing).
+async fn issue_instances(
+    State(state): Shared,
+    viewer: Viewer,
+    headers: HeaderMap,
+    Path(slug): Path<String>,
+    form: Form<CsrfForm>,
+) -> Result<Response, WebError> {
+    same_origin(&headers)?;
+    viewer.check_csrf(form.csrf.as_deref())?;
+    let Some(account) = &viewer.account else {
+        return Err(HttpError::new(StatusCode::UNAUTHORIZED, "sign in first").into());
+    };
+    let (suite, _) = challenge_suite(&state, &slug).await?;
+    crate::challenges::issue(&state.pool, &state.paths, &suite, account.id).await.map_err(HttpError::internal)?;
+    state.wake.notify_one();
+    Ok(Redirect::to(&format!("/suites/{}/instances", suite.slug)).into_response())
 }

@@ -311,3 +311,28 @@ fn error_page() {
     };
     insta::assert_snapshot!(render(&page));
 }
+
+#[test]
+fn challenge_instances_page_before_and_after_drawing() {
+    use super::owners::{InstanceSetView, InstanceView, InstancesPage};
+    let page = |nav, set| InstancesPage {
+        nav,
+        slug: "challenge-2d".into(),
+        name: "2D challenge".into(),
+        instances: 2,
+        poses: 500,
+        deadline_hours: "72".into(),
+        set,
+    };
+    insta::assert_snapshot!("instances_signed_out", render(&page(Nav::default(), None)));
+    insta::assert_snapshot!("instances_signed_in_before_drawing", render(&page(signed_in(), None)));
+    let set = InstanceSetView {
+        issued: fmt_time(1_765_000_000_000),
+        deadline: fmt_time(1_765_259_200_000),
+        closed: false,
+        datasets: (1..=2)
+            .map(|k| InstanceView { slug: format!("challenge-2d-0000abcd-{k}"), poses: 500, edges: 750, ready: k == 1 })
+            .collect(),
+    };
+    insta::assert_snapshot!("instances_drawn", render(&page(signed_in(), Some(set))));
+}
