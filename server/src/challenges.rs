@@ -133,9 +133,9 @@ pub async fn issue(pool: &Pool, paths: &Paths, suite: &db::Suite, account_id: i6
     drop(conn);
     // The nonce keeps two first downloads at once (one set wins) off each
     // other's files; it also keeps a slug from naming its participant.
-    let nonce = getrandom::u32().context("no randomness for the instances")?;
+    let nonce = getrandom::u64().context("no randomness for the instances")?;
     let stem: String = suite.slug.chars().take(40).collect();
-    let slugs: Vec<String> = (1..=challenge.instances).map(|k| format!("{stem}-{nonce:08x}-{k}")).collect();
+    let slugs: Vec<String> = (1..=challenge.instances).map(|k| format!("{stem}-{nonce:016x}-{k}")).collect();
     let paths_w = paths.clone();
     let slugs_w = slugs.clone();
     let generator = challenge.generator;
@@ -155,19 +155,27 @@ pub async fn issue(pool: &Pool, paths: &Paths, suite: &db::Suite, account_id: i6
     .await??;
     let now = db::now_ms();
     let deadline = now + (challenge.deadline_hours * 3_600_000.0).round() as i64;
-    let mut tx = db::write_tx(pool).await?;
-    if !db::insert_challenge_set(&mut tx, suite.id, account_id, now, deadline).await? {
-        drop(tx);
+    let stored = async {
+        let mut tx = db::write_tx(pool).await?;
+        if !db::insert_challenge_set(&mut tx, suite.id, account_id, now, deadline).await? {
+            return Ok(false);
+        }
+        for ((slug, g), w) in slugs.iter().zip(&problems).zip(&written) {
+            import::insert(&mut tx, suite.id, &files_of(slug, g, account_id), w).await?;
+        }
+        tx.commit().await?;
+        Ok::<_, anyhow::Error>(true)
+    }
+    .await;
+    if !matches!(stored, Ok(true)) {
+        // Another request made the set first, or storing failed: these files belong to no dataset.
         for slug in &slugs {
             remove_files(paths, slug);
         }
+        stored?;
         let mut conn = pool.acquire().await?;
         return set_of(&mut conn, suite.id, account_id).await?.context("the instance set made beside this one");
     }
-    for ((slug, g), w) in slugs.iter().zip(&problems).zip(&written) {
-        import::insert(&mut tx, suite.id, &files_of(slug, g, account_id), w).await?;
-    }
-    tx.commit().await?;
     let mut conn = pool.acquire().await?;
     set_of(&mut conn, suite.id, account_id).await?.context("the instance set just stored")
 }

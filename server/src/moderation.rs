@@ -36,32 +36,40 @@ fn no_submission(id: i64) -> ModerationError {
 
 /// Hides a researcher's submission from everybody but its owner (and admins), or shows it again.
 pub async fn set_hidden(pool: &Pool, id: i64, reason: Option<&str>) -> Result<(), ModerationError> {
-    let reason = reason.map(|r| r.trim().chars().take(500).collect::<String>());
-    let r = on!(pool, |pool| sqlx::query(
+    let reason = reason.map(|r| r.trim().chars().filter(|c| *c != '\0').take(500).collect::<String>());
+    // Through the writers' lock: on PostgreSQL every writer to a table the
+    // revision counts takes it first, so none waits on another in reverse order.
+    let mut tx = pool.write_tx().await?;
+    let r = on!(tx, |tx| sqlx::query(
         "UPDATE submissions SET hidden_at = $1, hidden_reason = $2 WHERE id = $3 AND baseline IS NULL"
     )
     .bind(reason.as_ref().map(|_| now_ms()))
     .bind(reason.filter(|r| !r.is_empty()))
     .bind(id)
-    .execute(pool)
+    .execute(tx)
     .await
     .map(|r| r.rows_affected()))?;
     if r == 0 {
         return Err(no_submission(id));
     }
+    tx.commit().await?;
     Ok(())
 }
 
 /// Deletes a researcher's submission with its files, scores and jobs.
 pub async fn delete(pool: &Pool, id: i64) -> Result<(), ModerationError> {
-    let r = on!(pool, |pool| sqlx::query("DELETE FROM submissions WHERE id = $1 AND baseline IS NULL")
+    // Through the writers' lock: on PostgreSQL every writer to a table the
+    // revision counts takes it first, so none waits on another in reverse order.
+    let mut tx = pool.write_tx().await?;
+    let r = on!(tx, |tx| sqlx::query("DELETE FROM submissions WHERE id = $1 AND baseline IS NULL")
         .bind(id)
-        .execute(pool)
+        .execute(tx)
         .await
         .map(|r| r.rows_affected()))?;
     if r == 0 {
         return Err(no_submission(id));
     }
+    tx.commit().await?;
     Ok(())
 }
 

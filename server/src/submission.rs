@@ -280,6 +280,14 @@ pub async fn accept(
     }
     let (paper_url, code_url) = (check_url("paper_url", &meta.paper_url)?, check_url("code_url", &meta.code_url)?);
     let bibtex = check_bibtex(&meta.bibtex)?;
+    // PostgreSQL's text holds no NUL character (SQLite's would): refused on either.
+    for (key, text) in
+        [("method", Some(method)), ("description", Some(description.as_str())), ("bibtex", bibtex.as_deref())]
+    {
+        if text.is_some_and(|t| t.contains('\0')) {
+            return Err(unprocessable(format!("meta.{key}: contains a NUL character (\\u0000)")));
+        }
+    }
     let mut conn = intake.pool.acquire().await?;
     let Some(suite) = db::suite_by_slug(&mut conn, &meta.suite).await? else {
         return Err(unprocessable(format!("meta.suite: there is no suite '{}'", clip(&meta.suite))));

@@ -197,7 +197,7 @@ impl Worker {
             truth::remove(&paths, &slug, Hidden::Optimum)
                 .map_err(|e| JobError::Internal(format!("removing an old optimum: {}", e.kind())))?;
             let truth = match has_truth {
-                true => truth::read(&paths, &slug, Hidden::Truth).map_err(|e| JobError::Internal(e.to_string()))?,
+                true => Some(read_hidden(&paths, &slug, Hidden::Truth)?),
                 false => None,
             };
             let prepared = scoring::prepare(&problem, truth.as_ref(), epsilon, time_limit, |step| {
@@ -258,8 +258,11 @@ impl Worker {
         let datasets = db::datasets_of_suite(&mut conn, suite.id).await?;
         let posteriors = db::posteriors(&mut conn, submission_id).await?;
         let files = db::submission_files(&mut conn, submission_id).await?;
-        db::set_submission_status(&mut conn, submission_id, "running", None).await?;
         drop(conn);
+        // A write to submissions takes the writers' lock, as every such write does.
+        let mut tx = db::write_tx(&self.pool).await?;
+        db::set_submission_status(&mut tx, submission_id, "running", None).await?;
+        tx.commit().await?;
         info!(job = claim.job_id, submission = submission_id, suite = %suite.slug, "scoring submission");
         let paths = self.paths.clone();
         let epsilon = suite.solved_epsilon;
@@ -269,7 +272,7 @@ impl Worker {
                 let Some(d) = datasets.iter().find(|d| d.id == p.dataset_id) else { continue };
                 let problem = read_problem(&paths, &d.problem_file)?;
                 let hidden = |which, present: bool| match present {
-                    true => truth::read(&paths, &d.slug, which).map_err(|e| JobError::Internal(e.to_string())),
+                    true => read_hidden(&paths, &d.slug, which).map(Some),
                     false => Ok(None),
                 };
                 let truth = hidden(Hidden::Truth, d.has_truth)?;
@@ -332,4 +335,13 @@ async fn blocking<T: Send + 'static>(f: impl FnOnce() -> Result<T, JobError> + S
         Ok(r) => r,
         Err(e) => Err(JobError::Internal(format!("the job's task ended abnormally: {e}"))),
     }
+}
+
+/// A dataset's truth or optimum, which its row says exists. A missing file
+/// (a truth dir that is not shared with this worker's machine, say) fails the
+/// job, to be retried, rather than scoring without the reference.
+fn read_hidden(paths: &Paths, slug: &str, which: Hidden) -> Result<Estimate, JobError> {
+    truth::read(paths, slug, which)
+        .map_err(|e| JobError::Internal(e.to_string()))?
+        .ok_or_else(|| JobError::Internal(format!("dataset {slug}: its {which:?} is missing under the truth dir")))
 }

@@ -263,6 +263,14 @@ async fn bad_uploads_are_refused_with_a_reason_and_store_nothing() {
         (Some(&s.token), json!({"method": "m"}), zip_of(&good), 400, "suite"),
         (Some(&s.token), json!({"suite": "nope", "method": "m"}), zip_of(&good), 422, "no suite 'nope'"),
         (Some(&s.token), json!({"suite": "tiny-2d", "method": ""}), zip_of(&good), 422, "meta.method"),
+        (Some(&s.token), json!({"suite": "tiny-2d", "method": "m\u{0}"}), zip_of(&good), 422, "NUL character"),
+        (
+            Some(&s.token),
+            json!({"suite": "tiny-2d", "method": "m", "description": "a\u{0}b"}),
+            zip_of(&good),
+            422,
+            "meta.description",
+        ),
         (Some(&s.token), json!({"suite": "tiny-2d", "method": "m", "extra": 1}), zip_of(&good), 400, "unknown field"),
         (
             Some(&s.token),
@@ -430,4 +438,45 @@ async fn the_initial_estimate_is_not_solved_and_every_score_records_its_version(
         sqlx::query_scalar("SELECT DISTINCT evaluator_version FROM evaluations").fetch_all(&s.pool).await.unwrap();
     assert_eq!(versions, [mapbench_evaluator::VERSION]);
     s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_truth_missing_under_the_truth_dir_fails_the_job_instead_of_scoring_without_it() {
+    let s = common::start().await;
+    let c = reqwest::Client::new();
+    // As on a worker machine whose truth dir is not the one the dataset was imported into.
+    std::fs::remove_file(mapbench::truth::path(&s.paths, "solo-a", mapbench::truth::Hidden::Truth)).unwrap();
+    let f = s.files.iter().find(|f| f.slug == "solo-a").unwrap();
+    let r = post_submission(
+        &c,
+        &s,
+        Some(&s.token),
+        json!({"suite": "solo", "method": "m"}),
+        f.solved().into_bytes(),
+        "x.g2o",
+    )
+    .await;
+    assert_eq!(r.status(), 202);
+    let id = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    let mut error = None;
+    for _ in 0..100 {
+        let row: (String, Option<String>) =
+            sqlx::query_as("SELECT state, last_error FROM jobs WHERE submission_id = ?")
+                .bind(id)
+                .fetch_one(&s.pool)
+                .await
+                .unwrap();
+        if row.1.is_some() {
+            error = Some(row);
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+    }
+    let (state, error) = error.expect("the job failed");
+    assert_ne!(state, "done");
+    assert!(error.unwrap().contains("missing under the truth dir"));
+    assert_eq!(
+        count(&s.pool, "evaluations WHERE submission_id IN (SELECT id FROM submissions WHERE baseline IS NULL)").await,
+        0
+    );
 }

@@ -168,6 +168,35 @@ async fn each_participant_gets_instances_of_their_own_and_one_upload_before_the_
     assert!(page.contains("Ann GN") && page.contains("Ben GN"), "the page ranks the participants");
     assert!(slugs(&a1).iter().all(|a| !page.contains(a.as_str())), "and names nobody's instances");
 
+    // Each participant's own submission is ranked on its own instances.
+    for (id, token) in ids.iter().zip([&ann, &ben]) {
+        let (_, v) = get(&c, s.url(&format!("/api/v1/submissions/{id}")), Some(token)).await;
+        assert_eq!(v["ranked"], true, "{v}");
+    }
+    // A baseline's results (and maps) show each viewer their own instances only: its
+    // map of somebody else's instance would draw that problem's shape.
+    let gn = rows.iter().find(|r| r["method"].as_str().unwrap().starts_with("Gauss-Newton")).unwrap()["submission_id"]
+        .as_i64()
+        .unwrap();
+    for (who, token, own) in [("ben", Some(ben.as_str()), slugs(&b1)), ("anybody", None, Vec::new())] {
+        let (_, v) = get(&c, s.url(&format!("/api/v1/submissions/{gn}")), token).await;
+        let mut shown: Vec<String> =
+            v["results"].as_array().unwrap().iter().map(|r| r["dataset"].as_str().unwrap().to_owned()).collect();
+        shown.sort();
+        let mut own = own.clone();
+        own.sort();
+        assert_eq!(shown, own, "{who}");
+        let mut req = c.get(s.url(&format!("/submissions/{gn}")));
+        if let Some(t) = token {
+            req = req.bearer_auth(t);
+        }
+        let page = req.send().await.unwrap().text().await.unwrap();
+        assert!(slugs(&a1).iter().all(|a| !page.contains(a.as_str())), "{who}: the baseline's page");
+    }
+    // Ann's published submission shows her results, as published results do.
+    let (_, v) = get(&c, s.url(&format!("/api/v1/submissions/{}", ids[0])), Some(&ben)).await;
+    assert_eq!(v["results"].as_array().unwrap().len(), 2);
+
     // Past the deadline uploads are closed (a later participant's, here).
     let carl = token_for(&s, "carl").await;
     let (_, c1) = get(&c, s.url("/api/v1/suites/duel/instances"), Some(&carl)).await;

@@ -135,9 +135,10 @@ async fn open_sqlite(path: &std::path::Path) -> Result<Pool, sqlx::Error> {
 
 /// Write transactions committed by this process, through every pool that
 /// [`open`] made. On SQLite each connection's commit hook counts them (every
-/// commit, a single statement's too); on PostgreSQL [`Tx::commit`] does
-/// (single statements outside a transaction are the queue's, which no page
-/// shows). While this count stands still, nothing this process does has
+/// commit, a single statement's too); on PostgreSQL [`Tx::commit`] does:
+/// every write to a table that moves the revision goes through
+/// [`Pool::write_tx`] (single statements outside one are the queue's, and
+/// the sessions', accounts' and tokens', which no cached page shows). While this count stands still, nothing this process does has
 /// moved the [`revision`](super::revision), so the page cache need not read
 /// it (other processes' commits it polls for).
 ///

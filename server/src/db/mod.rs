@@ -84,13 +84,17 @@ pub async fn suite_by_slug(db: &mut Conn, slug: &str) -> Result<Option<Suite>, s
 
 /// Sets a suite's submission quota; false when there is no such suite.
 pub async fn set_quota(db: &Pool, slug: &str, count: i64, hours: f64) -> Result<bool, sqlx::Error> {
-    let r = on!(db, |db| sqlx::query("UPDATE suites SET quota_count = $1, quota_hours = $2 WHERE slug = $3")
+    // Through the writers' lock: on PostgreSQL every writer to a table the
+    // revision counts takes it first, so none waits on another in reverse order.
+    let mut tx = db.write_tx().await?;
+    let r = on!(tx, |tx| sqlx::query("UPDATE suites SET quota_count = $1, quota_hours = $2 WHERE slug = $3")
         .bind(count)
         .bind(hours)
         .bind(slug)
-        .execute(db)
+        .execute(tx)
         .await
         .map(|r| r.rows_affected()))?;
+    tx.commit().await?;
     Ok(r == 1)
 }
 
@@ -129,6 +133,23 @@ pub struct Dataset {
     /// A challenge instance's participant: only they (and the baselines) see it.
     #[serde(skip)]
     pub account_id: Option<i64>,
+}
+
+/// Challenge instances belong to their participant; every other dataset to everybody.
+impl Dataset {
+    /// Whether a submission of `owner` must cover this dataset to be ranked
+    /// (a challenge participant covers their own instances only).
+    pub fn expected_of(&self, owner: Option<i64>) -> bool {
+        self.account_id.is_none() || self.account_id == owner
+    }
+
+    /// Whether a result on this dataset, of a submission of `owner`, shows to
+    /// `viewer`: a challenge instance's results show on its participant's own
+    /// submission (as that submission shows) and to the participant, never
+    /// on another row (a baseline's map of an instance would draw its shape).
+    pub fn result_shows(&self, owner: Option<i64>, viewer: Option<i64>) -> bool {
+        self.account_id.is_none() || self.account_id == owner || self.account_id == viewer
+    }
 }
 
 /// A new dataset row (its files are written by the caller).
@@ -481,13 +502,16 @@ pub async fn submission(db: &mut Conn, id: i64) -> Result<Option<Submission>, sq
 
 /// Publishes a submission (`Some(now)`) or makes it private again (`None`).
 pub async fn set_published(db: &Pool, id: i64, published_at: Option<i64>) -> Result<(), sqlx::Error> {
-    on!(db, |db| sqlx::query("UPDATE submissions SET published_at = $1 WHERE id = $2 AND baseline IS NULL")
+    // Through the writers' lock: on PostgreSQL every writer to a table the
+    // revision counts takes it first, so none waits on another in reverse order.
+    let mut tx = db.write_tx().await?;
+    on!(tx, |tx| sqlx::query("UPDATE submissions SET published_at = $1 WHERE id = $2 AND baseline IS NULL")
         .bind(published_at)
         .bind(id)
-        .execute(db)
+        .execute(tx)
         .await
-        .map(|r| r.rows_affected()))
-    .map(drop)
+        .map(|r| r.rows_affected()))?;
+    tx.commit().await
 }
 
 /// The suite's row for a baseline, created on first use (in the caller's

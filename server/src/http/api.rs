@@ -264,8 +264,9 @@ pub(super) async fn suite(
     Ok(Json(SuiteView::new(&s, &datasets, challenge)))
 }
 
-/// A participant's instances of a challenge suite, made on their first call:
-/// their deadline starts then. Upload one `<dataset>.g2o` for each, once.
+/// A participant's instances of a challenge suite, made on their first call
+/// with an API token: their deadline starts then (a signed-in browser only
+/// looks; its page draws the set). Upload one `<dataset>.g2o` for each, once.
 #[utoipa::path(get, path = "/api/v1/suites/{slug}/instances", tag = "problems", security(("token" = [])),
     params(("slug" = String, Path)),
     responses((status = 200, body = views::InstancesView), (status = 401, body = views::ErrorBody),
@@ -282,9 +283,22 @@ pub(super) async fn instances(
             "suite '{slug}' is not a challenge: its datasets are listed at /api/v1/suites/{slug}"
         )));
     }
-    let set = challenges::issue(&state.pool, &state.paths, &s, account.id).await.map_err(HttpError::internal)?;
-    // New instances: the worker prepares them.
-    state.wake.notify_one();
+    // A browser's session only looks: its page draws the set with a form (a
+    // prefetched or followed link must not start anybody's clock).
+    let set = if viewer.csrf.is_some() {
+        let mut conn = state.pool.acquire().await?;
+        challenges::set_of(&mut conn, s.id, account.id).await?.ok_or_else(|| {
+            HttpError::not_found(format!(
+                "you have no instances of '{slug}' yet: draw them on /suites/{slug}/instances, or call this \
+                 route with an API token"
+            ))
+        })?
+    } else {
+        let set = challenges::issue(&state.pool, &state.paths, &s, account.id).await.map_err(HttpError::internal)?;
+        // New instances: the worker prepares them.
+        state.wake.notify_one();
+        set
+    };
     Ok(Json(views::InstancesView::new(&s, &set, db::now_ms())))
 }
 
@@ -481,8 +495,12 @@ pub async fn submission_json(state: &AppState, viewer: &Viewer, id: i64) -> Resu
     let evaluations = db::evaluations_of_submission(&mut conn, id).await?;
     let traces = db::traces(&mut conn, id).await?;
     let steps = db::step_timings(&mut conn, id).await?;
+    let shows = |dataset_id: i64| {
+        datasets.iter().find(|d| d.id == dataset_id).is_some_and(|d| d.result_shows(s.owner_id, viewer.id()))
+    };
     let results = evaluations
         .iter()
+        .filter(|e| shows(e.dataset_id))
         .map(|e| {
             let mut scores = match serde_json::from_str(&e.scores) {
                 Ok(Value::Object(m)) => m,
@@ -516,7 +534,7 @@ pub async fn submission_json(state: &AppState, viewer: &Viewer, id: i64) -> Resu
         })
         .collect();
     let scored: std::collections::HashSet<i64> = evaluations.iter().map(|e| e.dataset_id).collect();
-    let missing = datasets.iter().filter(|d| !scored.contains(&d.id)).count();
+    let missing = datasets.iter().filter(|d| d.expected_of(s.owner_id) && !scored.contains(&d.id)).count();
     let unranked = (s.status == "done").then(|| s.unranked_because(missing)).flatten();
     Ok(views::SubmissionView {
         id: s.id,

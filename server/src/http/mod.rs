@@ -325,11 +325,7 @@ pub async fn load_suite_scores(
         .filter_map(|s| {
             let sc = scores.remove(&s.id)?;
             // A challenge participant covers their own instances only.
-            let missing = datasets
-                .iter()
-                .filter(|d| d.account_id.is_none() || d.account_id == s.owner_id)
-                .filter(|d| !sc.contains_key(&d.id))
-                .count();
+            let missing = datasets.iter().filter(|d| d.expected_of(s.owner_id) && !sc.contains_key(&d.id)).count();
             if s.unranked_because(missing).is_some() {
                 return None;
             }

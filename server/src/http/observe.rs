@@ -217,7 +217,7 @@ const READY_TIMEOUT: Duration = Duration::from_secs(2);
 #[utoipa::path(get, path = "/readyz", tag = "operations",
     responses((status = 200, body = Ready), (status = 503, body = Ready)))]
 pub async fn readyz(State(state): State<Arc<AppState>>) -> Response {
-    let expected = db::MIGRATOR.iter().count() as i64;
+    let expected = state.pool.migrator().iter().count() as i64;
     let not_ready = |reason: String| {
         tracing::warn!("not ready: {reason}");
         let body = Ready { status: "not ready".into(), migrations: None, reason: Some(reason) };

@@ -1138,7 +1138,12 @@ async fn submission_page(
     let baseline = v.get("baseline").and_then(Value::as_bool).unwrap_or(false);
     let server_reference =
         if baseline { server_reference_seconds(&state.pool, &json_str(&v, "suite")).await? } else { None };
-    let maps = map_views(&state, id, &json_str(&v, "suite")).await?;
+    // A map for each result the answer shows (its rules say which).
+    let shown: Vec<String> = v["results"]
+        .as_array()
+        .map(|rs| rs.iter().filter_map(|r| r["dataset"].as_str().map(str::to_owned)).collect())
+        .unwrap_or_default();
+    let maps = map_views(&state, id, &json_str(&v, "suite"), &shown).await?;
     // Rendering the plots (every trace point and step) is CPU work: off the executor.
     let mut page = tokio::task::spawn_blocking(move || SubmissionPage::from_json(&v, server_reference))
         .await
@@ -1184,10 +1189,16 @@ impl MapView {
 /// The maps of a submission, one per dataset: over the truth where it is
 /// public, over the optimum where there is no truth, and by the map's own
 /// residuals where the truth is hidden.
-async fn map_views(state: &AppState, submission_id: i64, suite_slug: &str) -> Result<Vec<MapView>, WebError> {
+async fn map_views(
+    state: &AppState,
+    submission_id: i64,
+    suite_slug: &str,
+    shown: &[String],
+) -> Result<Vec<MapView>, WebError> {
     let mut conn = state.pool.acquire().await?;
     let Some(suite) = db::suite_by_slug(&mut conn, suite_slug).await? else { return Ok(Vec::new()) };
-    let datasets = db::datasets_of_suite(&mut conn, suite.id).await?;
+    let mut datasets = db::datasets_of_suite(&mut conn, suite.id).await?;
+    datasets.retain(|d| shown.contains(&d.slug));
     let posteriors = db::posteriors(&mut conn, submission_id).await?;
     drop(conn);
     let paths = state.paths.clone();
