@@ -231,3 +231,136 @@ async fn a_challenge_on_postgres_gives_each_participant_their_own_instances_and_
     assert!(wait_exit(&mut server, Duration::from_secs(20)).success());
     db.drop().await;
 }
+
+/// The queries the scoring loop does not make, on PostgreSQL: sign-up and its
+/// session, tokens made and revoked, an upload with per-step timings,
+/// publishing and withdrawing, and an admin's hide, re-run and delete.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn accounts_tokens_publishing_and_moderation_run_on_postgres() {
+    let Some(db) = TestDatabase::create("accounts").await else { return };
+    let d = on_postgres(&db);
+    let sources = d.root.join("sources");
+    std::fs::create_dir_all(&sources).unwrap();
+    let f = common::generate(&sources, "pg-solo", 50, 7);
+    import(&d, "pg-solo", &f);
+    unlimited(&d, "pg-solo");
+    let (mut server, base) = serve(&d, &["--rate-limit", "0", "--no-default-suites"], &[]);
+    let c = reqwest::Client::builder().redirect(reqwest::redirect::Policy::none()).build().unwrap();
+
+    // Sign-up with a password: an account, and a session that signs the browser in.
+    let r = c.get(format!("{base}/signup")).send().await.unwrap();
+    let browser = common::set_cookie(&r, "mapbench_browser").unwrap();
+    let csrf = common::csrf_in(&r.text().await.unwrap());
+    let fields = [
+        ("csrf", csrf.as_str()),
+        ("name", "ada"),
+        ("password", "correct horse battery"),
+        ("password_again", "correct horse battery"),
+    ];
+    let r = c.post(format!("{base}/signup")).header("cookie", &browser).form(&fields).send().await.unwrap();
+    assert_eq!(r.status(), 303);
+    let session = common::set_cookie(&r, "mapbench_session").expect("signed in");
+    let account = c.get(format!("{base}/account")).header("cookie", &session).send().await.unwrap();
+    assert!(account.text().await.unwrap().contains("ada"));
+
+    // A token made through the API with the session's account, used, and revoked.
+    let mut args: Vec<String> = ["admin", "grant", "ada"].map(String::from).to_vec();
+    args.extend(common::process::dir_args(&d));
+    common::process::run(&args);
+    let admin = token(&d); // the account "tests" uploads; "ada" moderates
+    let mut args = vec!["token".to_owned(), "create".into(), "--name".into(), "ada".into()];
+    args.extend(common::process::dir_args(&d));
+    let ada = common::process::run(&args).trim().to_owned();
+    let made: Value = c
+        .post(format!("{base}/api/v1/tokens"))
+        .bearer_auth(&ada)
+        .json(&serde_json::json!({"label": "laptop"}))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let listed: Value =
+        c.get(format!("{base}/api/v1/tokens")).bearer_auth(&ada).send().await.unwrap().json().await.unwrap();
+    assert!(listed.to_string().contains("laptop"), "{listed}");
+    assert!(made["token"].as_str().unwrap().starts_with("mb_"), "{made}");
+    let id = listed["tokens"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["label"] == "laptop")
+        .unwrap_or_else(|| panic!("{listed}"))["id"]
+        .as_i64()
+        .unwrap();
+    let revoked = c.delete(format!("{base}/api/v1/tokens/{id}")).bearer_auth(&ada).send().await.unwrap();
+    assert!(revoked.status().is_success(), "{}", revoked.status());
+
+    // An upload with per-step timings, private until published.
+    let steps = "step,seconds\n1,0.01\n2,0.02\n3,0.015\n";
+    let zip = common::zip_of(&[
+        ("pg-solo.g2o".into(), f.solved().into_bytes()),
+        ("pg-solo.steps.csv".into(), steps.as_bytes().to_vec()),
+    ]);
+    let meta = serde_json::json!({"suite": "pg-solo", "method": "online", "same_parameters": true});
+    let form = reqwest::multipart::Form::new()
+        .text("meta", meta.to_string())
+        .part("archive", reqwest::multipart::Part::bytes(zip).file_name("r.zip"));
+    let r = c.post(format!("{base}/api/v1/submissions")).bearer_auth(&admin).multipart(form).send().await.unwrap();
+    assert_eq!(r.status(), 202);
+    let sid = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    let status = |token: Option<String>| {
+        let mut req = c.get(format!("{base}/api/v1/submissions/{sid}"));
+        if let Some(t) = token {
+            req = req.bearer_auth(t);
+        }
+        async move { req.send().await.unwrap() }
+    };
+    let mut v = Value::Null;
+    for _ in 0..600 {
+        v = status(Some(admin.clone())).await.json().await.unwrap();
+        if v["status"] == "done" {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    assert_eq!(v["status"], "done", "{v}");
+    assert_eq!(v["results"][0]["steps"]["steps"], 3, "{v}");
+    assert_eq!(status(None).await.status(), 404, "private until published");
+    let publish = c.post(format!("{base}/api/v1/submissions/{sid}/publish")).bearer_auth(&admin).send().await.unwrap();
+    assert!(publish.status().is_success());
+    assert_eq!(status(None).await.status(), 200);
+    let withdraw =
+        c.post(format!("{base}/api/v1/submissions/{sid}/withdraw")).bearer_auth(&admin).send().await.unwrap();
+    assert!(withdraw.status().is_success());
+    assert_eq!(status(None).await.status(), 404);
+
+    // Moderation: hide with a reason, score again, delete.
+    let hide = c
+        .post(format!("{base}/api/v1/admin/submissions/{sid}/hide"))
+        .bearer_auth(&ada)
+        .json(&serde_json::json!({"reason": "checking"}))
+        .send()
+        .await
+        .unwrap();
+    assert!(hide.status().is_success(), "{}", hide.status());
+    v = status(Some(admin.clone())).await.json().await.unwrap();
+    assert_eq!(v["hidden_reason"], "checking", "{v}");
+    let rerun = c.post(format!("{base}/api/v1/admin/submissions/{sid}/rerun")).bearer_auth(&ada).send().await.unwrap();
+    assert!(rerun.status().is_success(), "{}", rerun.status());
+    for _ in 0..600 {
+        v = status(Some(admin.clone())).await.json().await.unwrap();
+        if v["status"] == "done" {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    assert_eq!(v["status"], "done", "scored again: {v}");
+    let delete = c.delete(format!("{base}/api/v1/admin/submissions/{sid}")).bearer_auth(&ada).send().await.unwrap();
+    assert!(delete.status().is_success(), "{}", delete.status());
+    assert_eq!(status(Some(admin.clone())).await.status(), 404);
+
+    server.terminate();
+    assert!(wait_exit(&mut server, Duration::from_secs(20)).success());
+    db.drop().await;
+}
