@@ -87,17 +87,23 @@ impl InstanceSet {
 
 /// Creates a challenge suite; its instances are made as participants come.
 pub async fn create(pool: &Pool, slug: &str, name: &str, description: &str, c: &Challenge) -> anyhow::Result<i64> {
+    let mut tx = db::write_tx(pool).await?;
+    let id = insert(&mut tx, slug, name, description, c).await?;
+    tx.commit().await?;
+    Ok(id)
+}
+
+/// Creates a challenge suite in the caller's write transaction.
+pub async fn insert(tx: &mut Conn, slug: &str, name: &str, description: &str, c: &Challenge) -> anyhow::Result<i64> {
     import::check_slug("suite", slug)?;
     c.check().map_err(anyhow::Error::msg)?;
-    let mut tx = db::write_tx(pool).await?;
-    if db::suite_by_slug(&mut tx, slug).await?.is_some() {
+    if db::suite_by_slug(tx, slug).await?.is_some() {
         bail!("there is a suite '{slug}' already");
     }
     let new = NewSuite { slug, name, description, kind: "challenge" };
-    let id = db::insert_suite(&mut tx, &new).await?;
+    let id = db::insert_suite(tx, &new).await?;
     let generator = serde_json::to_string(&c.generator)?;
-    db::insert_challenge(&mut tx, id, &generator, c.instances, c.deadline_hours).await?;
-    tx.commit().await?;
+    db::insert_challenge(tx, id, &generator, c.instances, c.deadline_hours).await?;
     Ok(id)
 }
 

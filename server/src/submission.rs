@@ -292,11 +292,11 @@ pub async fn accept(
     let Some(suite) = db::suite_by_slug(&mut conn, &meta.suite).await? else {
         return Err(unprocessable(format!("meta.suite: there is no suite '{}'", clip(&meta.suite))));
     };
-    let challenge = suite.kind == "challenge";
-    let datasets = if challenge {
-        challenge_instances(&mut conn, &suite, caller.account_id).await?
+    let (datasets, set) = if suite.kind == "challenge" {
+        let set = challenge_instances(&mut conn, &suite, caller.account_id).await?;
+        (set.datasets.clone(), Some((set.issued_at, set.deadline_at)))
     } else {
-        db::datasets_seen_by(&mut conn, suite.id, Some(caller.account_id)).await?
+        (db::datasets_seen_by(&mut conn, suite.id, Some(caller.account_id)).await?, None)
     };
     drop(conn);
     if datasets.is_empty() {
@@ -346,7 +346,8 @@ pub async fn accept(
         publish: meta.publish,
         same_parameters: meta.same_parameters,
         quota: quota_of(&suite, &datasets),
-        once: challenge,
+        once: set.is_some(),
+        deadline_at: set.map(|(_, deadline)| deadline),
         description,
         paper_url,
         code_url,
@@ -360,6 +361,10 @@ pub async fn accept(
     match db::insert_submission(&intake.pool, &new).await? {
         db::Inserted::Stored(id) => Ok(id),
         db::Inserted::OverQuota { next_at } => Err(over_quota(&suite, next_at)),
+        db::Inserted::Closed => {
+            let (issued, deadline) = set.unwrap_or_default();
+            Err(closed(&suite, issued, deadline))
+        }
         db::Inserted::AlreadyEntered { submission_id } => Err(Refusal::Forbidden(format!(
             "suite '{}' is a challenge: it takes one submission per participant, and yours is submission \
              {submission_id} (one that failed on the server's side would not count)",
@@ -369,7 +374,11 @@ pub async fn accept(
 }
 
 /// The datasets a challenge participant uploads: their own instances, before their deadline.
-async fn challenge_instances(conn: &mut db::Conn, suite: &db::Suite, account_id: i64) -> Result<Vec<Dataset>, Refusal> {
+async fn challenge_instances(
+    conn: &mut db::Conn,
+    suite: &db::Suite,
+    account_id: i64,
+) -> Result<crate::challenges::InstanceSet, Refusal> {
     let Some(set) = crate::challenges::set_of(conn, suite.id, account_id).await? else {
         return Err(Refusal::Forbidden(format!(
             "suite '{0}' is a challenge: get your own instances first (GET /api/v1/suites/{0}/instances), \
@@ -377,17 +386,20 @@ async fn challenge_instances(conn: &mut db::Conn, suite: &db::Suite, account_id:
             suite.slug
         )));
     };
-    let now = db::now_ms();
-    if set.closed(now) {
-        return Err(Refusal::Forbidden(format!(
-            "suite '{}': the deadline of your instance set passed {} min ago (it was {} hours after your \
-             first download); uploads are closed",
-            suite.slug,
-            ((now - set.deadline_at).max(0) as u64).div_ceil(60_000),
-            crate::http::web::fmt_num((set.deadline_at - set.issued_at) as f64 / 3_600_000.0),
-        )));
+    if set.closed(db::now_ms()) {
+        return Err(closed(suite, set.issued_at, set.deadline_at));
     }
-    Ok(set.datasets)
+    Ok(set)
+}
+
+fn closed(suite: &db::Suite, issued_at: i64, deadline_at: i64) -> Refusal {
+    Refusal::Forbidden(format!(
+        "suite '{}': the deadline of your instance set passed {} min ago (it was {} hours after your first \
+         download); uploads are closed",
+        suite.slug,
+        ((db::now_ms() - deadline_at).max(0) as u64).div_ceil(60_000),
+        crate::http::web::fmt_num((deadline_at - issued_at) as f64 / 3_600_000.0),
+    ))
 }
 
 /// Whether a suite has hidden truth: a dataset with a ground truth that is

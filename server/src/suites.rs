@@ -154,14 +154,22 @@ pub async fn create_defaults_if_empty(pool: &Pool, paths: &Paths) -> anyhow::Res
     let seed = getrandom::u64().map_err(|e| anyhow::anyhow!("no randomness for the suites' seed: {e}"))?;
     info!("first start: generating the default suites from a secret random seed");
     let suites = tokio::task::spawn_blocking(move || generate(seed)).await??;
-    store(pool, paths, suites).await?;
+    // Under the writers' lock from the second look to the commit: two
+    // processes starting at once on one database (and shared folders) must
+    // not both write the files, nor both insert.
+    let mut tx = db::write_tx(pool).await?;
+    if db::suite_count_in(&mut tx).await? > 0 {
+        return Ok(false);
+    }
+    let (suites, files) = write_files(paths, suites).await?;
+    insert(&mut tx, &suites, &files).await?;
     let rules = crate::challenges::Challenge {
         generator: crate::challenges::Generator { poses: 500, avg_degree: 3.0 },
         instances: 3,
         deadline_hours: 72.0,
     };
-    crate::challenges::create(
-        pool,
+    crate::challenges::insert(
+        &mut tx,
         "challenge-2d",
         "2D challenge",
         "Three Manhattan worlds of 500 poses drawn for each participant alone when they ask for them; 72 hours \
@@ -169,6 +177,7 @@ pub async fn create_defaults_if_empty(pool: &Pool, paths: &Paths) -> anyhow::Res
         &rules,
     )
     .await?;
+    tx.commit().await?;
     info!(suite = "challenge-2d", "challenge suite created: its instances are drawn for each participant");
     Ok(true)
 }
@@ -176,30 +185,42 @@ pub async fn create_defaults_if_empty(pool: &Pool, paths: &Paths) -> anyhow::Res
 /// Writes generated suites' files and stores them, each dataset with its
 /// preparation job, in one transaction (a worker then prepares them).
 pub async fn store(pool: &Pool, paths: &Paths, suites: Vec<GeneratedSuite>) -> anyhow::Result<()> {
-    let paths_w = paths.clone();
-    // Writing the files is blocking I/O too.
-    let (suites, files) = tokio::task::spawn_blocking(move || {
+    let (suites, files) = write_files(paths, suites).await?;
+    let mut tx = db::write_tx(pool).await?;
+    insert(&mut tx, &suites, &files).await?;
+    tx.commit().await?;
+    Ok(())
+}
+
+/// Writes each dataset's problem and truth (blocking I/O: off the executor).
+async fn write_files(
+    paths: &Paths,
+    suites: Vec<GeneratedSuite>,
+) -> anyhow::Result<(Vec<GeneratedSuite>, Vec<import::Written>)> {
+    let paths = paths.clone();
+    tokio::task::spawn_blocking(move || {
         let mut files = Vec::new();
         for suite in &suites {
             for d in &suite.datasets {
-                files.push(import::write_files(&paths_w, &files_of(d)).with_context(|| d.slug.clone())?);
+                files.push(import::write_files(&paths, &files_of(d)).with_context(|| d.slug.clone())?);
             }
         }
         Ok::<_, anyhow::Error>((suites, files))
     })
-    .await??;
-    let mut tx = db::write_tx(pool).await?;
+    .await?
+}
+
+async fn insert(tx: &mut db::Conn, suites: &[GeneratedSuite], files: &[import::Written]) -> anyhow::Result<()> {
     let mut files = files.iter();
-    for suite in &suites {
+    for suite in suites {
         let new = NewSuite { slug: &suite.slug, name: &suite.name, description: &suite.description, kind: suite.kind };
-        let suite_id = db::insert_suite(&mut tx, &new).await?;
+        let suite_id = db::insert_suite(tx, &new).await?;
         for d in &suite.datasets {
             let f = files.next().context("one set of files per dataset")?;
-            import::insert(&mut tx, suite_id, &files_of(d), f).await?;
+            import::insert(tx, suite_id, &files_of(d), f).await?;
         }
         info!(suite = suite.slug, datasets = suite.datasets.len(), "suite created");
     }
-    tx.commit().await?;
     Ok(())
 }
 

@@ -364,3 +364,31 @@ async fn accounts_tokens_publishing_and_moderation_run_on_postgres() {
     assert!(wait_exit(&mut server, Duration::from_secs(20)).success());
     db.drop().await;
 }
+
+/// Two processes creating the default suites at once on one database: one
+/// creates them, the other finds them (the writers' advisory lock).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_first_starts_at_once_create_the_default_suites_once() {
+    let Some(db) = TestDatabase::create("defaults").await else { return };
+    let d = on_postgres(&db);
+    let mut args = vec!["suite".to_owned(), "defaults".into()];
+    args.extend(common::process::dir_args(&d));
+    let run = |args: Vec<String>| {
+        std::thread::spawn(move || {
+            let out = std::process::Command::new(common::process::BIN).args(&args).output().unwrap();
+            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+            String::from_utf8(out.stdout).unwrap()
+        })
+    };
+    let (a, b) = (run(args.clone()), run(args));
+    let mut said = [a.join().unwrap(), b.join().unwrap()];
+    said.sort();
+    assert!(said[0].starts_with("created the default suites"), "{said:?}");
+    assert!(said[1].starts_with("the database has suites already"), "{said:?}");
+    let pool = PgPool::connect(&db.url).await.unwrap();
+    let suites: Vec<String> =
+        sqlx::query_scalar("SELECT slug FROM suites ORDER BY slug").fetch_all(&pool).await.unwrap();
+    assert_eq!(suites, ["challenge-2d", "landmarks-2d", "manhattan-2d", "robustness-2d", "sphere-3d"]);
+    pool.close().await;
+    db.drop().await;
+}

@@ -74,6 +74,10 @@ pub async fn suites(db: &Pool) -> Result<Vec<Suite>, sqlx::Error> {
     on!(db, |db| sqlx::query_as("SELECT * FROM suites ORDER BY id").fetch_all(db).await)
 }
 
+pub async fn suite_count_in(db: &mut Conn) -> Result<i64, sqlx::Error> {
+    on!(db, |db| sqlx::query_scalar("SELECT count(*) FROM suites").fetch_one(db).await)
+}
+
 pub async fn suite_count(db: &Pool) -> Result<i64, sqlx::Error> {
     on!(db, |db| sqlx::query_scalar("SELECT count(*) FROM suites").fetch_one(db).await)
 }
@@ -361,6 +365,9 @@ pub struct NewSubmission {
     /// One submission per account on this suite (a challenge): refused when
     /// the account has one that did not fail on the server.
     pub once: bool,
+    /// Refused after this (Unix ms): a challenge participant's deadline,
+    /// checked again here since the upload's checks take time.
+    pub deadline_at: Option<i64>,
     pub description: String,
     pub paper_url: Option<String>,
     pub code_url: Option<String>,
@@ -393,6 +400,8 @@ pub enum Inserted {
     AlreadyEntered {
         submission_id: i64,
     },
+    /// The challenge participant's deadline passed.
+    Closed,
 }
 
 /// Stores a submission, its files and its scoring job in one transaction,
@@ -419,6 +428,9 @@ pub async fn insert_submission(db: &Pool, s: &NewSubmission) -> Result<Inserted,
             let freeing = recent[q.count as usize - 1];
             return Ok(Inserted::OverQuota { next_at: freeing + q.window_ms });
         }
+    }
+    if s.deadline_at.is_some_and(|d| now > d) {
+        return Ok(Inserted::Closed);
     }
     if s.once {
         let entered: Option<i64> = on!(tx, |tx| sqlx::query_scalar(
