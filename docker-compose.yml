@@ -1,9 +1,8 @@
 # mapbench on one machine: a web server and a separate worker on one SQLite
 # database, in the volume "data". The ground truth and the optima are in the
 # volume "truth": the worker writes the optima there and reads the truth to
-# score; the server reads it (training truth downloads, maps) and writes the
-# truth of the challenge instances it draws for participants. No service
-# serves it. server/tests/compose.rs runs these commands for real.
+# score; the server only reads it (training truth downloads, maps), so it
+# mounts it read-only. server/tests/compose.rs runs these commands for real.
 #
 #   docker compose up --build        # then http://localhost:8080
 #   docker compose exec server mapbench token create --name NAME
@@ -36,8 +35,7 @@ services:
       - "8080:8080"
     volumes:
       - data:/data
-      # Read-write: drawing a participant's challenge instances writes their truth.
-      - truth:/truth
+      - truth:/truth:ro
     depends_on:
       setup:
         condition: service_completed_successfully
@@ -48,8 +46,8 @@ services:
       retries: 3
     restart: unless-stopped
 
-  # Scores submissions and prepares datasets (optimum and baselines), writing
-  # the optima into the truth volume. Jobs are leased rows in the
+  # Scores submissions and prepares datasets (optimum and baselines): the
+  # only service that writes the truth volume. Jobs are leased rows in the
   # database, so several workers share the work and a killed one loses nothing.
   worker:
     build: .

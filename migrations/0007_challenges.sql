@@ -37,17 +37,53 @@ CREATE TABLE challenges (
     deadline_hours REAL    NOT NULL CHECK (deadline_hours > 0)
 );
 
--- One participant's instance set, made on their first download. Its
+-- One participant's instance set, asked for on their first call and drawn
+-- by a worker (a 'draw_instances' job: only workers write the truth). Its
 -- problems are datasets of the challenge suite owned by the account; their
 -- truth, like every truth, lives under the truth dir, and the seed it was
--- drawn from is never stored.
+-- drawn from is never stored. The clock starts when the set is drawn.
 CREATE TABLE challenge_sets (
-    suite_id    INTEGER NOT NULL REFERENCES suites (id),
-    account_id  INTEGER NOT NULL REFERENCES accounts (id),
-    issued_at   INTEGER NOT NULL,
-    deadline_at INTEGER NOT NULL,
-    PRIMARY KEY (suite_id, account_id)
+    id           INTEGER PRIMARY KEY,
+    suite_id     INTEGER NOT NULL REFERENCES suites (id),
+    account_id   INTEGER NOT NULL REFERENCES accounts (id),
+    requested_at INTEGER NOT NULL,
+    -- NULL while it is being drawn.
+    issued_at    INTEGER,
+    deadline_at  INTEGER,
+    -- Why the server could not draw it (the job gave up).
+    error        TEXT,
+    UNIQUE (suite_id, account_id)
 );
+
+-- The jobs table, rebuilt to take a third kind: drawing a challenge set.
+CREATE TABLE jobs_new (
+    id               INTEGER PRIMARY KEY AUTOINCREMENT,
+    kind             TEXT    NOT NULL CHECK (kind IN ('prepare_dataset', 'score_submission', 'draw_instances')),
+    dataset_id       INTEGER REFERENCES datasets (id),
+    submission_id    INTEGER REFERENCES submissions (id) ON DELETE CASCADE,
+    challenge_set_id INTEGER REFERENCES challenge_sets (id),
+    state            TEXT    NOT NULL DEFAULT 'queued' CHECK (state IN ('queued', 'running', 'done', 'failed')),
+    attempts         INTEGER NOT NULL DEFAULT 0,
+    run_after        INTEGER NOT NULL,
+    lease_owner      TEXT,
+    lease_expires_at INTEGER,
+    last_error       TEXT,
+    created_at       INTEGER NOT NULL,
+    finished_at      INTEGER,
+    started_at       INTEGER,
+    CHECK ((kind = 'prepare_dataset') = (dataset_id IS NOT NULL)),
+    CHECK ((kind = 'score_submission') = (submission_id IS NOT NULL)),
+    CHECK ((kind = 'draw_instances') = (challenge_set_id IS NOT NULL))
+);
+INSERT INTO jobs_new (id, kind, dataset_id, submission_id, state, attempts, run_after, lease_owner,
+        lease_expires_at, last_error, created_at, finished_at, started_at)
+    SELECT id, kind, dataset_id, submission_id, state, attempts, run_after, lease_owner, lease_expires_at,
+        last_error, created_at, finished_at, started_at FROM jobs;
+DROP TABLE jobs;
+ALTER TABLE jobs_new RENAME TO jobs;
+CREATE INDEX jobs_by_state ON jobs (state, run_after);
+CREATE INDEX jobs_by_dataset ON jobs (dataset_id);
+CREATE INDEX jobs_by_submission ON jobs (submission_id);
 
 -- The participant a challenge instance belongs to: only they (and the
 -- server's baselines) see it. NULL for every other dataset.

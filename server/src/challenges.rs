@@ -1,6 +1,6 @@
 //! Challenge suites: each participant's problems are generated for them
-//! alone, on their first download, from a random seed that is never stored.
-//! The deadline starts then; they upload once, and are scored against a
+//! alone, when they first ask, by a worker, from a random seed that is never
+//! stored. The deadline starts when they are drawn; they upload once, and are scored against a
 //! truth that never left the server. Per-dataset tuning cannot pay off: no
 //! two participants share a problem, and nobody sees one before their clock
 //! starts. The leaderboard ranks each row by the mean of a metric over its
@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::Paths;
 use crate::db::{self, Conn, NewSuite, Pool};
 use crate::import::{self, DatasetFiles};
+use crate::queue;
 use crate::truth::{self, Hidden};
 
 /// How each participant's problems are drawn: 2D Manhattan worlds.
@@ -74,14 +75,22 @@ impl Challenge {
 /// A participant's problems and their deadline.
 #[derive(Debug, Clone)]
 pub struct InstanceSet {
-    pub issued_at: i64,
-    pub deadline_at: i64,
+    pub id: i64,
+    /// When a worker drew it (the clock's start); `None` while it is being drawn.
+    pub issued_at: Option<i64>,
+    pub deadline_at: Option<i64>,
+    /// Why the server could not draw it.
+    pub error: Option<String>,
     pub datasets: Vec<db::Dataset>,
 }
 
 impl InstanceSet {
+    pub fn drawn(&self) -> bool {
+        self.issued_at.is_some()
+    }
+
     pub fn closed(&self, now_ms: i64) -> bool {
-        now_ms > self.deadline_at
+        self.deadline_at.is_some_and(|d| now_ms > d)
     }
 }
 
@@ -114,31 +123,59 @@ pub async fn of(conn: &mut Conn, suite_id: i64) -> anyhow::Result<Option<Challen
     Ok(Some(Challenge { generator, instances: row.instances, deadline_hours: row.deadline_hours }))
 }
 
-/// A participant's instance set, if they have one.
+/// A participant's instance set, if they have asked for one.
 pub async fn set_of(conn: &mut Conn, suite_id: i64, account_id: i64) -> Result<Option<InstanceSet>, sqlx::Error> {
-    let Some((issued_at, deadline_at)) = db::challenge_set(conn, suite_id, account_id).await? else {
-        return Ok(None);
-    };
+    let Some(row) = db::challenge_set(conn, suite_id, account_id).await? else { return Ok(None) };
     let datasets = db::datasets_seen_by(conn, suite_id, Some(account_id))
         .await?
         .into_iter()
         .filter(|d| d.account_id == Some(account_id))
         .collect();
-    Ok(Some(InstanceSet { issued_at, deadline_at, datasets }))
+    Ok(Some(InstanceSet {
+        id: row.id,
+        issued_at: row.issued_at,
+        deadline_at: row.deadline_at,
+        error: row.error,
+        datasets,
+    }))
 }
 
-/// A participant's instance set, made on the first call (their deadline
-/// starts then); an error when the suite is no challenge. The worker then
-/// prepares each instance (optimum and baselines).
-pub async fn issue(pool: &Pool, paths: &Paths, suite: &db::Suite, account_id: i64) -> anyhow::Result<InstanceSet> {
-    let mut conn = pool.acquire().await?;
-    if let Some(set) = set_of(&mut conn, suite.id, account_id).await? {
-        return Ok(set);
+/// Asks for a participant's instance set, once: a worker draws it (only the
+/// workers write the truth), and their clock starts when it is drawn.
+/// Returns the set as it stands (being drawn, or drawn).
+pub async fn request(pool: &Pool, suite: &db::Suite, account_id: i64) -> anyhow::Result<InstanceSet> {
+    let mut tx = db::write_tx(pool).await?;
+    if of(&mut tx, suite.id).await?.is_none() {
+        bail!("suite '{}' is not a challenge", suite.slug);
     }
-    let Some(challenge) = of(&mut conn, suite.id).await? else { bail!("suite '{}' is not a challenge", suite.slug) };
+    if let Some(id) = db::request_challenge_set(&mut tx, suite.id, account_id).await? {
+        queue::enqueue(&mut tx, queue::JobKind::DrawInstances(id)).await?;
+    }
+    tx.commit().await?;
+    let mut conn = pool.acquire().await?;
+    set_of(&mut conn, suite.id, account_id).await?.context("the instance set just asked for")
+}
+
+/// The worker's part: draws set `set_id`'s problems from fresh seeds, writes
+/// their files, and stores them with the job's completion in one
+/// transaction that starts the participant's clock. False when the lease was
+/// lost (nothing is stored; the files are removed).
+pub async fn draw(pool: &Pool, paths: &Paths, claim: &queue::Claim, set_id: i64) -> anyhow::Result<bool> {
+    let mut conn = pool.acquire().await?;
+    let set = db::challenge_set_by_id(&mut conn, set_id).await?.context("the instance set to draw")?;
+    let suite = db::suite_by_id(&mut conn, set.suite_id).await?;
+    let challenge = of(&mut conn, suite.id).await?.context("the challenge of the set")?;
     drop(conn);
-    // The nonce keeps two first downloads at once (one set wins) off each
-    // other's files; it also keeps a slug from naming its participant.
+    if set.issued_at.is_some() {
+        // Drawn by an earlier attempt that committed: only the job is left to end.
+        let mut tx = db::write_tx(pool).await?;
+        let mine = queue::complete(&mut tx, claim, queue::Ended::Done).await?;
+        tx.commit().await?;
+        return Ok(mine);
+    }
+    let account_id = set.account_id;
+    // The nonce keeps a slug from naming its participant, and a retried
+    // attempt's files off an earlier attempt's.
     let nonce = getrandom::u64().context("no randomness for the instances")?;
     let stem: String = suite.slug.chars().take(40).collect();
     let slugs: Vec<String> = (1..=challenge.instances).map(|k| format!("{stem}-{nonce:016x}-{k}")).collect();
@@ -159,31 +196,28 @@ pub async fn issue(pool: &Pool, paths: &Paths, suite: &db::Suite, account_id: i6
         Ok::<_, anyhow::Error>((problems, written))
     })
     .await??;
-    let now = db::now_ms();
-    let deadline = now + (challenge.deadline_hours * 3_600_000.0).round() as i64;
     let stored = async {
         let mut tx = db::write_tx(pool).await?;
-        if !db::insert_challenge_set(&mut tx, suite.id, account_id, now, deadline).await? {
+        if !queue::complete(&mut tx, claim, queue::Ended::Done).await? {
             return Ok(false);
         }
         for ((slug, g), w) in slugs.iter().zip(&problems).zip(&written) {
             import::insert(&mut tx, suite.id, &files_of(slug, g, account_id), w).await?;
         }
+        let now = db::now_ms();
+        let deadline = now + (challenge.deadline_hours * 3_600_000.0).round() as i64;
+        db::finish_challenge_set(&mut tx, set_id, Some(now), Some(deadline), None).await?;
         tx.commit().await?;
         Ok::<_, anyhow::Error>(true)
     }
     .await;
     if !matches!(stored, Ok(true)) {
-        // Another request made the set first, or storing failed: these files belong to no dataset.
+        // The lease was lost, or storing failed: these files belong to no dataset.
         for slug in &slugs {
             remove_files(paths, slug);
         }
-        stored?;
-        let mut conn = pool.acquire().await?;
-        return set_of(&mut conn, suite.id, account_id).await?.context("the instance set made beside this one");
     }
-    let mut conn = pool.acquire().await?;
-    set_of(&mut conn, suite.id, account_id).await?.context("the instance set just stored")
+    stored
 }
 
 const DESCRIPTION: &str = "a challenge instance, drawn for one participant";

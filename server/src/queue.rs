@@ -21,6 +21,8 @@ pub enum JobKind {
     PrepareDataset(i64),
     /// Score a submission's posteriors.
     ScoreSubmission(i64),
+    /// Draw a challenge participant's instance set (`challenge_sets.id`).
+    DrawInstances(i64),
 }
 
 /// A claimed job.
@@ -45,22 +47,25 @@ pub const MAX_ATTEMPTS: i64 = 3;
 pub const MAX_CLAIMS: i64 = 10;
 
 pub async fn enqueue(db: &mut Conn, kind: JobKind) -> Result<i64, sqlx::Error> {
-    let (name, dataset, submission) = match kind {
-        JobKind::PrepareDataset(d) => ("prepare_dataset", Some(d), None),
-        JobKind::ScoreSubmission(s) => ("score_submission", None, Some(s)),
+    let (name, dataset, submission, set) = match kind {
+        JobKind::PrepareDataset(d) => ("prepare_dataset", Some(d), None, None),
+        JobKind::ScoreSubmission(s) => ("score_submission", None, Some(s), None),
+        JobKind::DrawInstances(c) => ("draw_instances", None, None, Some(c)),
     };
     let now = now_ms();
     on!(db, |db| {
         sqlx::query_scalar(
-        "INSERT INTO jobs (kind, dataset_id, submission_id, run_after, created_at) VALUES ($1, $2, $3, $4, $5) RETURNING id",
-    )
-    .bind(name)
-    .bind(dataset)
-    .bind(submission)
-    .bind(now)
-    .bind(now)
-    .fetch_one(db)
-    .await
+            "INSERT INTO jobs (kind, dataset_id, submission_id, challenge_set_id, run_after, created_at)
+         VALUES ($1, $2, $3, $4, $5, $6) RETURNING id",
+        )
+        .bind(name)
+        .bind(dataset)
+        .bind(submission)
+        .bind(set)
+        .bind(now)
+        .bind(now)
+        .fetch_one(db)
+        .await
     })
 }
 
@@ -76,13 +81,15 @@ struct ClaimRow {
     kind: String,
     dataset_id: Option<i64>,
     submission_id: Option<i64>,
+    challenge_set_id: Option<i64>,
     attempts: i64,
 }
 
 fn to_claim(row: ClaimRow, lease: String) -> Option<Claim> {
-    let kind = match (row.kind.as_str(), row.dataset_id, row.submission_id) {
-        ("prepare_dataset", Some(d), _) => JobKind::PrepareDataset(d),
-        ("score_submission", _, Some(s)) => JobKind::ScoreSubmission(s),
+    let kind = match (row.kind.as_str(), row.dataset_id, row.submission_id, row.challenge_set_id) {
+        ("prepare_dataset", Some(d), _, _) => JobKind::PrepareDataset(d),
+        ("score_submission", _, Some(s), _) => JobKind::ScoreSubmission(s),
+        ("draw_instances", _, _, Some(c)) => JobKind::DrawInstances(c),
         _ => return None,
     };
     Some(Claim { job_id: row.id, kind, attempts: row.attempts, lease })
@@ -130,7 +137,7 @@ async fn claim_where(
              started_at = $1
          WHERE id = (SELECT j.id FROM jobs j WHERE {CLAIMABLE} AND ($4 IS NULL OR j.id = $4)
                      ORDER BY j.kind = 'score_submission', j.id LIMIT 1 {lock})
-         RETURNING id, kind, dataset_id, submission_id, attempts"
+         RETURNING id, kind, dataset_id, submission_id, challenge_set_id, attempts"
     );
     let row: Option<ClaimRow> = on!(db, |db| sqlx::query_as(sqlx::AssertSqlSafe(sql))
         .bind(now)

@@ -294,7 +294,14 @@ pub async fn accept(
     };
     let (datasets, set) = if suite.kind == "challenge" {
         let set = challenge_instances(&mut conn, &suite, caller.account_id).await?;
-        (set.datasets.clone(), Some((set.issued_at, set.deadline_at)))
+        let (Some(issued), Some(deadline)) = (set.issued_at, set.deadline_at) else {
+            return Err(Refusal::Forbidden(format!(
+                "suite '{}': your instances are still being drawn; upload once they are listed at \
+                 /api/v1/suites/{}/instances",
+                suite.slug, suite.slug
+            )));
+        };
+        (set.datasets.clone(), Some((issued, deadline)))
     } else {
         (db::datasets_seen_by(&mut conn, suite.id, Some(caller.account_id)).await?, None)
     };
@@ -386,8 +393,8 @@ async fn challenge_instances(
             suite.slug
         )));
     };
-    if set.closed(db::now_ms()) {
-        return Err(closed(suite, set.issued_at, set.deadline_at));
+    if let (true, Some(issued), Some(deadline)) = (set.closed(db::now_ms()), set.issued_at, set.deadline_at) {
+        return Err(closed(suite, issued, deadline));
     }
     Ok(set)
 }

@@ -115,6 +115,7 @@ impl Worker {
         let result = match claim.kind {
             JobKind::PrepareDataset(id) => self.prepare_dataset(&claim, id).await,
             JobKind::ScoreSubmission(id) => self.score_submission(&claim, id).await,
+            JobKind::DrawInstances(id) => self.draw_instances(&claim, id).await,
         };
         heartbeat.abort();
         match result {
@@ -157,6 +158,10 @@ impl Worker {
             }
             JobKind::PrepareDataset(id) => {
                 db::mark_dataset_ready(&mut tx, id, None, Some("the optimum could not be computed")).await?;
+            }
+            JobKind::DrawInstances(id) => {
+                let msg = "the server could not draw these instances (an internal error); ask the host";
+                db::finish_challenge_set(&mut tx, id, None, None, Some(msg)).await?;
             }
         }
         tx.commit().await
@@ -247,6 +252,22 @@ impl Worker {
             warn!(job = claim.job_id, "lease lost before commit: results dropped");
         }
         Ok(())
+    }
+
+    /// Draws a challenge participant's instances (the worker writes their truth).
+    async fn draw_instances(&self, claim: &Claim, set_id: i64) -> Result<(), JobError> {
+        info!(job = claim.job_id, set = set_id, "drawing a participant's challenge instances");
+        match crate::challenges::draw(&self.pool, &self.paths, claim, set_id).await {
+            Ok(true) => {
+                info!(job = claim.job_id, set = set_id, "instances drawn: their preparation is queued");
+                Ok(())
+            }
+            Ok(false) => {
+                warn!(job = claim.job_id, "lease lost before commit: the instances were not stored");
+                Ok(())
+            }
+            Err(e) => Err(JobError::Internal(format!("drawing instances: {e:#}"))),
+        }
     }
 
     async fn score_submission(&self, claim: &Claim, submission_id: i64) -> Result<(), JobError> {

@@ -45,6 +45,27 @@ async fn solved_archive(c: &reqwest::Client, s: &common::TestServer, token: &str
     zip_of(&entries)
 }
 
+/// Asks for a participant's instances (the first call answers 202 while a
+/// worker draws them) and waits until they are drawn.
+async fn drawn(c: &reqwest::Client, s: &common::TestServer, token: &str) -> Value {
+    for _ in 0..600 {
+        let (status, set) = get(c, s.url("/api/v1/suites/duel/instances"), Some(token)).await;
+        match set["status"].as_str() {
+            Some("ready") => {
+                assert_eq!(status, 200, "{set}");
+                return set;
+            }
+            Some("drawing") => {
+                assert_eq!(status, 202, "{set}");
+                assert_eq!((&set["issued_at"], &set["datasets"]), (&Value::Null, &json!([])), "no clock yet");
+            }
+            _ => panic!("{status}: {set}"),
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+    panic!("the instances were not drawn within 30 s");
+}
+
 /// Waits until the worker has prepared every instance of a set (their optima are known).
 async fn wait_prepared(c: &reqwest::Client, s: &common::TestServer, token: &str) {
     for _ in 0..600 {
@@ -84,15 +105,14 @@ async fn each_participant_gets_instances_of_their_own_and_one_upload_before_the_
     assert_eq!(r.status(), 403);
     assert!(r.text().await.unwrap().contains("GET /api/v1/suites/duel/instances"));
 
-    // The first call makes the set and starts the clock; later calls show the same set.
-    let (status, a1) = get(&c, s.url("/api/v1/suites/duel/instances"), Some(&ann)).await;
-    assert_eq!(status, 200, "{a1}");
+    // The first call asks for the set, a worker draws it and starts the clock; later calls show the same set.
+    let a1 = drawn(&c, &s, &ann).await;
     assert_eq!(a1["deadline_at"].as_i64().unwrap() - a1["issued_at"].as_i64().unwrap(), 3_600_000);
     assert_eq!(a1["closed"], false);
     let (_, a2) = get(&c, s.url("/api/v1/suites/duel/instances"), Some(&ann)).await;
     assert_eq!((slugs(&a1), &a1["deadline_at"]), (slugs(&a2), &a2["deadline_at"]));
     assert_eq!(slugs(&a1).len(), 2);
-    let (_, b1) = get(&c, s.url("/api/v1/suites/duel/instances"), Some(&ben)).await;
+    let b1 = drawn(&c, &s, &ben).await;
     let sha =
         |v: &Value| v["datasets"].as_array().unwrap().iter().map(|d| d["problem_sha256"].clone()).collect::<Vec<_>>();
     assert!(slugs(&b1).iter().all(|b| !slugs(&a1).contains(b)));
@@ -199,7 +219,7 @@ async fn each_participant_gets_instances_of_their_own_and_one_upload_before_the_
 
     // Past the deadline uploads are closed (a later participant's, here).
     let carl = token_for(&s, "carl").await;
-    let (_, c1) = get(&c, s.url("/api/v1/suites/duel/instances"), Some(&carl)).await;
+    let c1 = drawn(&c, &s, &carl).await;
     sqlx::query("UPDATE challenge_sets SET deadline_at = issued_at - 1 WHERE account_id = (SELECT id FROM accounts WHERE name = 'carl')")
         .execute(&s.pool)
         .await
@@ -247,17 +267,17 @@ async fn a_participant_draws_their_instances_from_the_web_page_with_a_post() {
         .await
         .unwrap();
     assert_eq!(bad.status(), 403, "a forged form draws nothing");
-    let drawn = c
+    let asked = c
         .post(s.url("/suites/duel/instances"))
         .header("cookie", &session)
         .form(&[("csrf", csrf.as_str())])
         .send()
         .await
         .unwrap();
-    assert_eq!(drawn.status(), 303);
+    assert_eq!(asked.status(), 303);
+    let set = drawn(&c, &s, &ann).await;
     let page = c.get(s.url("/suites/duel/instances")).header("cookie", &session).send().await.unwrap();
     let page = page.text().await.unwrap();
-    let (_, set) = get(&c, s.url("/api/v1/suites/duel/instances"), Some(&ann)).await;
     assert_eq!(slugs(&set).len(), 2);
     for slug in slugs(&set) {
         assert!(page.contains(&format!("/api/v1/datasets/{slug}/problem")), "{page}");

@@ -2,7 +2,7 @@
 //! environments are run as real processes on temporary folders standing in
 //! for its volumes (setup, then a worker and a server with no in-process
 //! worker), and must give a server whose default suites the separate worker
-//! prepares. Also checked: every service mounts both volumes.
+//! prepares. Also checked: the truth volume is read-only for the server only.
 
 #![allow(clippy::unwrap_used, clippy::panic)]
 
@@ -79,7 +79,7 @@ impl Drop for Killed {
 }
 
 #[test]
-fn every_service_shares_the_data_and_truth_volumes() {
+fn the_truth_volume_is_read_only_for_the_server_only() {
     let c = compose();
     let services = c["services"].as_object().unwrap();
     assert_eq!(services.keys().collect::<Vec<_>>(), ["server", "setup", "worker"]);
@@ -88,9 +88,7 @@ fn every_service_shares_the_data_and_truth_volumes() {
         assert!(m.contains(&("data".into(), "/data".into(), false)), "{name} shares the data volume: {m:?}");
         let truth = m.iter().find(|(v, _, _)| v == "truth").unwrap_or_else(|| panic!("{name} mounts the truth"));
         assert_eq!(truth.1, "/truth");
-        // Read-write for all three: the setup and the server write truth (the default suites, and
-        // the challenge instances the server draws), the worker the optima.
-        assert!(!truth.2, "{name}: the truth volume is written");
+        assert_eq!(truth.2, name == "server", "{name}: the truth is read-only exactly for the server");
     }
     assert!(c["volumes"]["data"].is_null() && c["volumes"]["truth"].is_null(), "two named volumes");
     assert!(command(&c["services"]["server"]).windows(2).any(|w| w == ["--workers", "0"]), "the server scores nothing");

@@ -48,10 +48,24 @@ impl TestDatabase {
         Some(TestDatabase { admin, name, url })
     }
 
+    /// Drops the database. The server's autovacuum may be working in it just
+    /// after a test's writes, and a role without superuser rights cannot end
+    /// that: the drop is tried again for a while, then left (with a warning:
+    /// the next run of the same test drops it first).
     async fn drop(self) {
         let mut conn = PgConnection::connect(&self.admin).await.unwrap();
         let sql = format!("DROP DATABASE IF EXISTS {} WITH (FORCE)", self.name);
-        sqlx::raw_sql(sqlx::AssertSqlSafe(sql)).execute(&mut conn).await.unwrap();
+        for _ in 0..40 {
+            match sqlx::raw_sql(sqlx::AssertSqlSafe(sql.clone())).execute(&mut conn).await {
+                Ok(_) => return,
+                // 42501: a backend of another role (autovacuum); 55006: still in use.
+                Err(sqlx::Error::Database(d)) if matches!(d.code().as_deref(), Some("42501" | "55006")) => {
+                    tokio::time::sleep(Duration::from_millis(250)).await;
+                }
+                Err(e) => panic!("dropping {}: {e}", self.name),
+            }
+        }
+        eprintln!("warning: database {} is still in use; left for the next run to drop", self.name);
     }
 }
 
@@ -202,7 +216,22 @@ async fn a_challenge_on_postgres_gives_each_participant_their_own_instances_and_
         let req = c.get(format!("{base}/api/v1/suites/pg-duel/instances")).bearer_auth(token.to_owned());
         async move { req.send().await.unwrap().json::<Value>().await.unwrap() }
     };
-    let (a, b) = (instances(&ann).await, instances(&ben).await);
+    // The first calls ask; the server's worker draws the sets.
+    let mut ready = Vec::new();
+    for token in [&ann, &ben] {
+        let mut set = instances(token).await;
+        for _ in 0..600 {
+            if set["status"] == "ready" {
+                break;
+            }
+            assert_eq!(set["status"], "drawing", "{set}");
+            tokio::time::sleep(Duration::from_millis(50)).await;
+            set = instances(token).await;
+        }
+        assert_eq!(set["status"], "ready", "{set}");
+        ready.push(set);
+    }
+    let (a, b) = (ready[0].clone(), ready[1].clone());
     assert_eq!(instances(&ann).await["deadline_at"], a["deadline_at"], "the same set on a second call");
     let slugs = |v: &Value| v["datasets"].as_array().unwrap().iter().map(|d| d["slug"].clone()).collect::<Vec<_>>();
     assert!(slugs(&a).iter().all(|s| !slugs(&b).contains(s)));

@@ -264,18 +264,21 @@ pub(super) async fn suite(
     Ok(Json(SuiteView::new(&s, &datasets, challenge)))
 }
 
-/// A participant's instances of a challenge suite, made on their first call
-/// with an API token: their deadline starts then (a signed-in browser only
-/// looks; its page draws the set). Upload one `<dataset>.g2o` for each, once.
+/// A participant's instances of a challenge suite. The first call with an
+/// API token asks for them (a signed-in browser only looks; its page asks):
+/// a worker draws them, and the answer is 202 with "status": "drawing" until
+/// it has, then 200 with the instances. The deadline counts from the drawing.
+/// Upload one `<dataset>.g2o` for each, once.
 #[utoipa::path(get, path = "/api/v1/suites/{slug}/instances", tag = "problems", security(("token" = [])),
     params(("slug" = String, Path)),
-    responses((status = 200, body = views::InstancesView), (status = 401, body = views::ErrorBody),
+    responses((status = 200, body = views::InstancesView), (status = 202, body = views::InstancesView),
+        (status = 401, body = views::ErrorBody),
         (status = 404, body = views::ErrorBody)))]
 pub(super) async fn instances(
     State(state): Shared,
     viewer: Viewer,
     Path(slug): Path<String>,
-) -> Result<Json<views::InstancesView>, HttpError> {
+) -> Result<(StatusCode, Json<views::InstancesView>), HttpError> {
     let account = account_of(&viewer)?;
     let s = find_suite(&state, &slug).await?;
     if s.kind != "challenge" {
@@ -283,23 +286,24 @@ pub(super) async fn instances(
             "suite '{slug}' is not a challenge: its datasets are listed at /api/v1/suites/{slug}"
         )));
     }
-    // A browser's session only looks: its page draws the set with a form (a
+    // A browser's session only looks: its page asks with a form (a
     // prefetched or followed link must not start anybody's clock).
     let set = if viewer.csrf.is_some() {
         let mut conn = state.pool.acquire().await?;
         challenges::set_of(&mut conn, s.id, account.id).await?.ok_or_else(|| {
             HttpError::not_found(format!(
-                "you have no instances of '{slug}' yet: draw them on /suites/{slug}/instances, or call this \
+                "you have no instances of '{slug}' yet: ask for them on /suites/{slug}/instances, or call this \
                  route with an API token"
             ))
         })?
     } else {
-        let set = challenges::issue(&state.pool, &state.paths, &s, account.id).await.map_err(HttpError::internal)?;
-        // New instances: the worker prepares them.
+        let set = challenges::request(&state.pool, &s, account.id).await.map_err(HttpError::internal)?;
+        // A worker draws the set.
         state.wake.notify_one();
         set
     };
-    Ok(Json(views::InstancesView::new(&s, &set, db::now_ms())))
+    let status = if set.drawn() { StatusCode::OK } else { StatusCode::ACCEPTED };
+    Ok((status, Json(views::InstancesView::new(&s, &set, db::now_ms()))))
 }
 
 /// A dataset's public numbers.

@@ -271,12 +271,16 @@ pub struct ChallengeView {
 #[derive(Debug, Serialize, ToSchema)]
 pub struct InstancesView {
     pub suite: String,
-    /// When the set was made (the participant's first call), Unix ms.
-    pub issued_at: i64,
+    /// "drawing" (a worker is drawing the set: ask again in a moment),
+    /// "ready", or "failed" (see "error").
+    pub status: String,
+    /// When a worker drew the set (the clock's start), Unix ms.
+    pub issued_at: Option<i64>,
     /// Uploads are refused after this (Unix ms).
-    pub deadline_at: i64,
+    pub deadline_at: Option<i64>,
     /// The deadline has passed.
     pub closed: bool,
+    pub error: Option<String>,
     /// Each instance: download its problem, upload its posterior as `<slug>.g2o`.
     pub datasets: Vec<DatasetView>,
 }
@@ -285,9 +289,16 @@ impl InstancesView {
     pub fn new(suite: &crate::db::Suite, set: &crate::challenges::InstanceSet, now_ms: i64) -> Self {
         InstancesView {
             suite: suite.slug.clone(),
+            status: match (set.drawn(), &set.error) {
+                (true, _) => "ready",
+                (false, Some(_)) => "failed",
+                (false, None) => "drawing",
+            }
+            .to_owned(),
             issued_at: set.issued_at,
             deadline_at: set.deadline_at,
             closed: set.closed(now_ms),
+            error: set.error.clone(),
             datasets: set.datasets.iter().map(|d| DatasetView::new(d, &suite.slug)).collect(),
         }
     }

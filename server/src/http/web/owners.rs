@@ -520,9 +520,9 @@ mod tests {
 
 // ---- a challenge participant's instances ----
 
-/// A challenge suite's page for a participant: the button that draws their
-/// instance set (a POST: a GET never starts anybody's clock), then its
-/// downloads and deadline.
+/// A challenge suite's page for a participant: the button that asks for
+/// their instance set (a POST: a GET never starts anybody's clock; a worker
+/// draws it), then its downloads and deadline.
 #[derive(Debug, Template, WebTemplate)]
 #[template(path = "instances.html")]
 pub struct InstancesPage {
@@ -537,9 +537,11 @@ pub struct InstancesPage {
 
 #[derive(Debug)]
 pub struct InstanceSetView {
-    pub issued: String,
-    pub deadline: String,
+    /// `None` while a worker draws the set.
+    pub issued: Option<String>,
+    pub deadline: Option<String>,
     pub closed: bool,
+    pub error: Option<String>,
     pub datasets: Vec<InstanceView>,
 }
 
@@ -585,9 +587,10 @@ async fn instances_page(
         poses: rules.generator.poses,
         deadline_hours: super::fmt_num(rules.deadline_hours),
         set: set.map(|set| InstanceSetView {
-            issued: fmt_time(set.issued_at),
-            deadline: fmt_time(set.deadline_at),
+            issued: set.issued_at.map(fmt_time),
+            deadline: set.deadline_at.map(fmt_time),
             closed: set.closed(now),
+            error: set.error.clone(),
             datasets: set
                 .datasets
                 .iter()
@@ -602,7 +605,7 @@ async fn instances_page(
     })
 }
 
-/// Draws the participant's instance set (once; later posts change nothing).
+/// Asks for the participant's instance set (once; later posts change nothing).
 async fn issue_instances(
     State(state): Shared,
     viewer: Viewer,
@@ -616,7 +619,7 @@ async fn issue_instances(
         return Err(HttpError::new(StatusCode::UNAUTHORIZED, "sign in first").into());
     };
     let (suite, _) = challenge_suite(&state, &slug).await?;
-    crate::challenges::issue(&state.pool, &state.paths, &suite, account.id).await.map_err(HttpError::internal)?;
+    crate::challenges::request(&state.pool, &suite, account.id).await.map_err(HttpError::internal)?;
     state.wake.notify_one();
     Ok(Redirect::to(&format!("/suites/{}/instances", suite.slug)).into_response())
 }

@@ -327,12 +327,15 @@ fn challenge_instances_page_before_and_after_drawing() {
     insta::assert_snapshot!("instances_signed_out", render(&page(Nav::default(), None)));
     insta::assert_snapshot!("instances_signed_in_before_drawing", render(&page(signed_in(), None)));
     let set = InstanceSetView {
-        issued: fmt_time(1_765_000_000_000),
-        deadline: fmt_time(1_765_259_200_000),
+        issued: Some(fmt_time(1_765_000_000_000)),
+        deadline: Some(fmt_time(1_765_259_200_000)),
         closed: false,
+        error: None,
         datasets: (1..=2)
             .map(|k| InstanceView { slug: format!("challenge-2d-0000abcd-{k}"), poses: 500, edges: 750, ready: k == 1 })
             .collect(),
     };
+    let drawing = InstanceSetView { issued: None, deadline: None, closed: false, error: None, datasets: Vec::new() };
+    insta::assert_snapshot!("instances_being_drawn", render(&page(signed_in(), Some(drawing))));
     insta::assert_snapshot!("instances_drawn", render(&page(signed_in(), Some(set))));
 }
