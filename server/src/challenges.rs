@@ -141,15 +141,28 @@ pub async fn set_of(conn: &mut Conn, suite_id: i64, account_id: i64) -> Result<O
 }
 
 /// Asks for a participant's instance set, once: a worker draws it (only the
-/// workers write the truth), and their clock starts when it is drawn.
-/// Returns the set as it stands (being drawn, or drawn).
-pub async fn request(pool: &Pool, suite: &db::Suite, account_id: i64) -> anyhow::Result<InstanceSet> {
+/// workers write the truth), and their clock starts when it is drawn. With
+/// `retry`, a set the server failed to draw is drawn again. Returns the set
+/// as it stands (being drawn, failed, or drawn).
+pub async fn request(pool: &Pool, suite: &db::Suite, account_id: i64, retry: bool) -> anyhow::Result<InstanceSet> {
     let mut tx = db::write_tx(pool).await?;
     if of(&mut tx, suite.id).await?.is_none() {
         bail!("suite '{}' is not a challenge", suite.slug);
     }
-    if let Some(id) = db::request_challenge_set(&mut tx, suite.id, account_id).await? {
-        queue::enqueue(&mut tx, queue::JobKind::DrawInstances(id)).await?;
+    match db::request_challenge_set(&mut tx, suite.id, account_id).await? {
+        Some(id) => {
+            queue::enqueue(&mut tx, queue::JobKind::DrawInstances(id)).await?;
+        }
+        None => {
+            // A set whose drawing failed on the server's side (the job gave up)
+            // is drawn again when asked to (`retry`: the page's button; a
+            // polling GET only reports the failure).
+            let row = db::challenge_set(&mut tx, suite.id, account_id).await?.context("the set asked for")?;
+            if retry && row.issued_at.is_none() && row.error.is_some() {
+                db::finish_challenge_set(&mut tx, row.id, None, None, None).await?;
+                queue::enqueue(&mut tx, queue::JobKind::DrawInstances(row.id)).await?;
+            }
+        }
     }
     tx.commit().await?;
     let mut conn = pool.acquire().await?;

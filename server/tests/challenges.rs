@@ -284,3 +284,47 @@ async fn a_participant_draws_their_instances_from_the_web_page_with_a_post() {
     }
     assert!(page.contains("upload by"), "{page}");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_set_the_server_failed_to_draw_is_drawn_again_from_the_page() {
+    let s = common::start().await;
+    mapbench::challenges::create(&s.db, "duel", "Duel", "", &RULES).await.unwrap();
+    let ann = token_for(&s, "ann").await;
+    let c = reqwest::Client::builder().redirect(reqwest::redirect::Policy::none()).build().unwrap();
+    // The worker cannot write the truth: a file stands where the truth dir was.
+    let aside = s.paths.truth_dir.with_extension("aside");
+    std::fs::rename(&s.paths.truth_dir, &aside).unwrap();
+    std::fs::write(&s.paths.truth_dir, b"not a folder").unwrap();
+    let (status, first) = get(&c, s.url("/api/v1/suites/duel/instances"), Some(&ann)).await;
+    assert_eq!((status, &first["status"]), (202, &json!("drawing")), "{first}");
+    let mut failed = Value::Null;
+    for _ in 0..300 {
+        let (_, v) = get(&c, s.url("/api/v1/suites/duel/instances"), Some(&ann)).await;
+        if v["status"] == "failed" {
+            failed = v;
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+    }
+    assert_eq!(failed["status"], "failed", "the job gives up after its retries");
+    assert!(failed["error"].as_str().unwrap().contains("could not draw"), "{failed}");
+    assert_eq!(failed["issued_at"], Value::Null, "no clock for a set never drawn");
+    // Mended, the page's button draws it again.
+    std::fs::remove_file(&s.paths.truth_dir).unwrap();
+    std::fs::rename(&aside, &s.paths.truth_dir).unwrap();
+    let signed_in = common::sign_in_with_token(&c, &s, &ann, "/").await;
+    let session = common::set_cookie(&signed_in, "mapbench_session").expect("a session cookie");
+    let page = c.get(s.url("/suites/duel/instances")).header("cookie", &session).send().await.unwrap();
+    let page = page.text().await.unwrap();
+    assert!(page.contains("could not draw") && page.contains("Try again"), "{page}");
+    let again = c
+        .post(s.url("/suites/duel/instances"))
+        .header("cookie", &session)
+        .form(&[("csrf", common::csrf_in(&page).as_str())])
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(again.status(), 303);
+    let set = drawn(&c, &s, &ann).await;
+    assert_eq!(slugs(&set).len(), 2);
+}

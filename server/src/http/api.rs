@@ -297,7 +297,7 @@ pub(super) async fn instances(
             ))
         })?
     } else {
-        let set = challenges::request(&state.pool, &s, account.id).await.map_err(HttpError::internal)?;
+        let set = challenges::request(&state.pool, &s, account.id, false).await.map_err(HttpError::internal)?;
         // A worker draws the set.
         state.wake.notify_one();
         set

@@ -619,7 +619,7 @@ async fn issue_instances(
         return Err(HttpError::new(StatusCode::UNAUTHORIZED, "sign in first").into());
     };
     let (suite, _) = challenge_suite(&state, &slug).await?;
-    crate::challenges::request(&state.pool, &suite, account.id).await.map_err(HttpError::internal)?;
+    crate::challenges::request(&state.pool, &suite, account.id, true).await.map_err(HttpError::internal)?;
     state.wake.notify_one();
     Ok(Redirect::to(&format!("/suites/{}/instances", suite.slug)).into_response())
 }
