@@ -247,12 +247,32 @@ pub fn rank(metric: &'static Metric, columns: &[Column], entries: &[Entry]) -> L
     }
     let average: Vec<Option<f64>> =
         rank_sums.iter().map(|&s| (ranked_columns > 0).then(|| s / ranked_columns as f64)).collect();
-    let mut order: Vec<usize> = (0..n).collect();
+    let names: Vec<String> = columns.iter().map(|c| c.slug.clone()).collect();
+    let truth = columns
+        .iter()
+        .any(|c| c.chi2_truth.is_some())
+        .then(|| columns.iter().map(|c| truth_value(metric, c)).collect());
+    table(metric, names, entries, cells, &average, truth)
+}
+
+/// The ranked table: `entries` ordered by their average rank (ties by
+/// submission id) and ranked by it, each with its `cells` under `columns`,
+/// and the ground truth's row last when there is one (`truth`: its value
+/// per column).
+fn table(
+    metric: &'static Metric,
+    columns: Vec<String>,
+    entries: &[Entry],
+    cells: Vec<Vec<Cell>>,
+    average: &[Option<f64>],
+    truth: Option<Vec<Option<f64>>>,
+) -> Leaderboard {
+    let mut order: Vec<usize> = (0..entries.len()).collect();
     order.sort_by(|&a, &b| {
         let (x, y) = (average[a].unwrap_or(f64::INFINITY), average[b].unwrap_or(f64::INFINITY));
         x.total_cmp(&y).then(entries[a].submission_id.cmp(&entries[b].submission_id))
     });
-    let overall = ranks(&average, true);
+    let overall = ranks(average, true);
     let mut rows: Vec<Row> = order
         .into_iter()
         .map(|i| Row {
@@ -262,24 +282,21 @@ pub fn rank(metric: &'static Metric, columns: &[Column], entries: &[Entry]) -> L
             baseline: entries[i].baseline,
             ground_truth: false,
             average_rank: average[i],
-            values: columns.iter().map(|c| c.slug.clone()).zip(cells[i].iter().copied()).collect(),
+            values: columns.iter().cloned().zip(cells[i].iter().copied()).collect(),
         })
         .collect();
-    if columns.iter().any(|c| c.chi2_truth.is_some()) {
-        let values =
-            columns.iter().map(|c| (c.slug.clone(), Cell { value: truth_value(metric, c), rank: None })).collect();
-        let truth = Row {
+    if let Some(truth) = truth {
+        rows.push(Row {
             rank: None,
             method: "Ground truth (reference)".into(),
             submission_id: None,
             baseline: false,
             ground_truth: true,
             average_rank: None,
-            values,
-        };
-        rows.push(truth);
+            values: columns.iter().cloned().zip(truth.into_iter().map(|value| Cell { value, rank: None })).collect(),
+        });
     }
-    Leaderboard { metric, columns: columns.iter().map(|c| c.slug.clone()).collect(), rows }
+    Leaderboard { metric, columns, rows }
 }
 
 /// The column of a challenge's table ([`rank_means`]).
@@ -297,36 +314,14 @@ pub fn rank_means(metric: &'static Metric, columns: &[Column], entries: &[Entry]
     let values: Vec<Option<f64>> =
         entries.iter().map(|e| mean(e.scores.values().filter_map(|s| s.value(metric)))).collect();
     let rs = ranks(&values, metric.lower_is_better);
-    let mut order: Vec<usize> = (0..entries.len()).collect();
-    order.sort_by(|&a, &b| {
-        let key = |i: usize| rs[i].unwrap_or(usize::MAX);
-        key(a).cmp(&key(b)).then(entries[a].submission_id.cmp(&entries[b].submission_id))
-    });
-    let mut rows: Vec<Row> = order
-        .into_iter()
-        .map(|i| Row {
-            rank: rs[i],
-            method: entries[i].method.clone(),
-            submission_id: Some(entries[i].submission_id),
-            baseline: entries[i].baseline,
-            ground_truth: false,
-            average_rank: rs[i].map(|r| r as f64),
-            values: vec![(MEAN_COLUMN.to_owned(), Cell { value: values[i], rank: rs[i] })],
-        })
-        .collect();
-    if columns.iter().any(|c| c.chi2_truth.is_some()) {
-        let value = mean(columns.iter().filter_map(|c| truth_value(metric, c)));
-        rows.push(Row {
-            rank: None,
-            method: "Ground truth (reference)".into(),
-            submission_id: None,
-            baseline: false,
-            ground_truth: true,
-            average_rank: None,
-            values: vec![(MEAN_COLUMN.to_owned(), Cell { value, rank: None })],
-        });
-    }
-    Leaderboard { metric, columns: vec![MEAN_COLUMN.to_owned()], rows }
+    let cells = values.iter().zip(&rs).map(|(&value, &rank)| vec![Cell { value, rank }]).collect();
+    // One column: its rank is the row's average rank.
+    let average: Vec<Option<f64>> = rs.iter().map(|r| r.map(|r| r as f64)).collect();
+    let truth = columns
+        .iter()
+        .any(|c| c.chi2_truth.is_some())
+        .then(|| vec![mean(columns.iter().filter_map(|c| truth_value(metric, c)))]);
+    table(metric, vec![MEAN_COLUMN.to_owned()], entries, cells, &average, truth)
 }
 
 /// The leaderboard as CSV: rank, method, submission_id, baseline,

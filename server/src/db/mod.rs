@@ -362,12 +362,11 @@ pub struct NewSubmission {
     pub same_parameters: bool,
     /// The account's quota on this suite, when one applies.
     pub quota: Option<Quota>,
-    /// One submission per account on this suite (a challenge): refused when
-    /// the account has one that did not fail on the server.
-    pub once: bool,
-    /// Refused after this (Unix ms): a challenge participant's deadline,
-    /// checked again here since the upload's checks take time.
-    pub deadline_at: Option<i64>,
+    /// A challenge participant's deadline (Unix ms): the upload is refused
+    /// after it (checked again here, since the upload's checks take time),
+    /// and when the account has a submission on the suite that did not fail
+    /// on the server (one per participant).
+    pub challenge_deadline: Option<i64>,
     pub description: String,
     pub paper_url: Option<String>,
     pub code_url: Option<String>,
@@ -429,10 +428,10 @@ pub async fn insert_submission(db: &Pool, s: &NewSubmission) -> Result<Inserted,
             return Ok(Inserted::OverQuota { next_at: freeing + q.window_ms });
         }
     }
-    if s.deadline_at.is_some_and(|d| now > d) {
+    if s.challenge_deadline.is_some_and(|d| now > d) {
         return Ok(Inserted::Closed);
     }
-    if s.once {
+    if s.challenge_deadline.is_some() {
         let entered: Option<i64> = on!(tx, |tx| sqlx::query_scalar(
             "SELECT s.id FROM submissions s JOIN methods m ON m.id = s.method_id
              WHERE m.account_id = $1 AND s.suite_id = $2 AND s.status != 'failed' ORDER BY s.id LIMIT 1",
