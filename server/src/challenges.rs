@@ -52,7 +52,7 @@ pub struct Challenge {
     pub generator: Generator,
     /// Problems in each participant's set.
     pub instances: i64,
-    /// Hours from a participant's first download to their deadline.
+    /// Hours from the drawing of a participant's set (soon after they ask) to their deadline.
     pub deadline_hours: f64,
 }
 

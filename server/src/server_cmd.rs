@@ -210,7 +210,7 @@ pub enum SuiteCommand {
         /// Average node degree of each problem (loop closures on top of odometry).
         #[arg(long, default_value_t = 3.0)]
         avg_degree: f64,
-        /// Hours from a participant's first download to their deadline.
+        /// Hours from the drawing of a participant's set (soon after they ask) to their deadline.
         #[arg(long, default_value_t = 72.0)]
         deadline_hours: f64,
         #[command(flatten)]
@@ -357,7 +357,7 @@ pub fn suite(cmd: SuiteCommand) -> Result<(), Failure> {
                     .map_err(|e| Failure::Input(format!("{e:#}")))?;
                 crate::cli::print(&format!(
                     "created challenge {suite}: {instances} problems of {poses} poses per participant, \
-                     {deadline_hours} hours from their first download (GET /api/v1/suites/{suite}/instances)\n"
+                     {deadline_hours} hours from the drawing of their set (GET /api/v1/suites/{suite}/instances)\n"
                 ))
             });
         }

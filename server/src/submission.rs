@@ -400,8 +400,8 @@ async fn challenge_instances(
 
 fn closed(suite: &db::Suite, issued_at: i64, deadline_at: i64) -> Refusal {
     Refusal::Forbidden(format!(
-        "suite '{}': the deadline of your instance set passed {} min ago (it was {} hours after your first \
-         download); uploads are closed",
+        "suite '{}': the deadline of your instance set passed {} min ago (it was {} hours after your set \
+         was drawn); uploads are closed",
         suite.slug,
         ((db::now_ms() - deadline_at).max(0) as u64).div_ceil(60_000),
         crate::http::web::fmt_num((deadline_at - issued_at) as f64 / 3_600_000.0),
