@@ -3,10 +3,10 @@
 #   docker compose up --build
 #
 # Build stage: the workspace, in release (the evaluator's solvers need it).
-FROM rust:1.89-bookworm AS build
+FROM rust:1.95-bookworm AS build
 WORKDIR /src
 COPY . .
-RUN cargo build --release --locked --bin mapbench
+RUN rustup target add wasm32-wasip1 && cargo build --release --locked --bin mapbench
 
 # Run stage: the binary, the static files it serves, and curl for the health check.
 FROM debian:bookworm-slim

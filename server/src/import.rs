@@ -186,6 +186,7 @@ pub async fn prepare_here(pool: &Pool, paths: &Paths, dataset_id: i64) -> anyhow
         poll: Duration::from_millis(500),
         wake: Default::default(),
         solver_time_limit: Some(Duration::from_secs(600)),
+        code: std::sync::Arc::new(crate::code::CodeRunner::new(Default::default())),
     };
     loop {
         let Some((job_id, state)) = queue::prepare_job_state(pool, dataset_id).await? else {

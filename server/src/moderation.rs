@@ -73,18 +73,13 @@ pub async fn delete(pool: &Pool, id: i64) -> Result<(), ModerationError> {
     Ok(())
 }
 
-async fn has_open_job(tx: &mut Conn, column: &str, id: i64) -> Result<bool, sqlx::Error> {
-    let sql = format!("SELECT EXISTS (SELECT 1 FROM jobs WHERE {column} = $1 AND state IN ('queued', 'running'))");
-    on!(tx, |tx| sqlx::query_scalar(sqlx::AssertSqlSafe(sql)).bind(id).fetch_one(tx).await)
-}
-
 /// Clears a submission's scores and queues it to be scored again; false
 /// when it is being scored already.
 async fn requeue(tx: &mut Conn, id: i64) -> Result<bool, sqlx::Error> {
-    if has_open_job(tx, "submission_id", id).await? {
+    if queue::has_open_job(tx, "submission_id", id).await? {
         return Ok(false);
     }
-    for table in ["evaluations", "trace_points", "step_timings"] {
+    for table in ["evaluations", "trace_points", "step_timings", "code_runs"] {
         on!(tx, |tx| sqlx::query(sqlx::AssertSqlSafe(format!("DELETE FROM {table} WHERE submission_id = $1")))
             .bind(id)
             .execute(&mut *tx)
@@ -144,7 +139,7 @@ pub async fn rerun_suite(pool: &Pool, slug: &str) -> Result<SuiteRerun, Moderati
     };
     let mut out = SuiteRerun { datasets: 0, submissions: 0, skipped: 0 };
     for d in db::datasets_of_suite(&mut tx, suite.id).await? {
-        if has_open_job(&mut tx, "dataset_id", d.id).await? {
+        if queue::has_open_job(&mut tx, "dataset_id", d.id).await? {
             out.skipped += 1;
             continue;
         }

@@ -46,6 +46,12 @@ pub const MAX_ATTEMPTS: i64 = 3;
 /// submission, while a job that takes the process down every time must stop.
 pub const MAX_CLAIMS: i64 = 10;
 
+/// Whether a queued or running job concerns this subject (`column`: dataset_id or submission_id).
+pub async fn has_open_job(tx: &mut Conn, column: &str, id: i64) -> Result<bool, sqlx::Error> {
+    let sql = format!("SELECT EXISTS (SELECT 1 FROM jobs WHERE {column} = $1 AND state IN ('queued', 'running'))");
+    on!(tx, |tx| sqlx::query_scalar(sqlx::AssertSqlSafe(sql)).bind(id).fetch_one(tx).await)
+}
+
 pub async fn enqueue(db: &mut Conn, kind: JobKind) -> Result<i64, sqlx::Error> {
     let (name, dataset, submission, set) = match kind {
         JobKind::PrepareDataset(d) => ("prepare_dataset", Some(d), None, None),

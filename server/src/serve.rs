@@ -24,6 +24,8 @@ pub struct Settings {
     pub lease: Duration,
     pub poll: Duration,
     pub solver_time_limit: Option<Duration>,
+    /// The bounds of each run of a module (code submissions, the WASI baseline).
+    pub code_limits: crate::sandbox::Limits,
 }
 
 /// `serve`'s own settings.
@@ -80,6 +82,8 @@ fn spawn_workers(
     wake: &Arc<Notify>,
     stop: &watch::Receiver<bool>,
 ) -> Vec<tokio::task::JoinHandle<()>> {
+    // One sandbox (an engine, its ticker, the compiled reference module) for the process's workers.
+    let code = Arc::new(crate::code::CodeRunner::new(s.code_limits));
     (0..s.workers)
         .map(|_| {
             let w = Worker {
@@ -90,6 +94,7 @@ fn spawn_workers(
                 poll: s.poll,
                 wake: wake.clone(),
                 solver_time_limit: s.solver_time_limit,
+                code: code.clone(),
             };
             let stop = stop.clone();
             tokio::spawn(async move { w.run(stop).await })

@@ -62,6 +62,12 @@ pub struct WorkerArgs {
     /// Each reference solver stops after this many seconds.
     #[arg(long, env = "MAPBENCH_SOLVER_TIME_LIMIT", default_value_t = 600.0)]
     solver_time_limit: f64,
+    /// Each run of a submitted module (and of the WASI reference solver) on a dataset stops after this many seconds.
+    #[arg(long, env = "MAPBENCH_CODE_TIME_LIMIT", default_value_t = 600.0)]
+    code_time_limit: f64,
+    /// The most memory a submitted module may use, in MiB.
+    #[arg(long, env = "MAPBENCH_CODE_MEMORY_MB", default_value_t = 2048)]
+    code_memory_mb: usize,
 }
 
 fn seconds(what: &str, s: f64) -> Result<Duration, Failure> {
@@ -83,6 +89,15 @@ impl WorkerArgs {
             lease: seconds("--lease-seconds", self.lease_seconds)?,
             poll: seconds("--poll-seconds", self.poll_seconds)?,
             solver_time_limit: Some(seconds("--solver-time-limit", self.solver_time_limit)?),
+            code_limits: crate::sandbox::Limits {
+                time: seconds("--code-time-limit", self.code_time_limit)?,
+                memory_bytes: match self.code_memory_mb {
+                    // wasm32 addresses 4 GiB at most.
+                    m @ 1..=4096 => m << 20,
+                    m => return Err(Failure::Input(format!("--code-memory-mb: expected 1 to 4096, got {m}"))),
+                },
+                ..Default::default()
+            },
         })
     }
 }
@@ -189,6 +204,22 @@ pub enum SuiteCommand {
         #[command(flatten)]
         dirs: Dirs,
     },
+    /// Set what a suite takes: posteriors ("files", the default), WASI
+    /// modules that the server runs and times on its own hardware ("code"),
+    /// or either ("both"). A suite that takes code gets the reference
+    /// solver's WASI row, computed now (again) for each of its datasets.
+    Accept {
+        /// The suite's slug.
+        suite: String,
+        #[arg(value_enum)]
+        accepts: Accepts,
+        /// Serve its problems to nobody (with "code" only): modules read them
+        /// inside the sandbox, and no map drawn over one is shown.
+        #[arg(long)]
+        hide_problems: bool,
+        #[command(flatten)]
+        dirs: Dirs,
+    },
     /// Create a challenge suite: each participant who asks for it (GET
     /// /api/v1/suites/SLUG/instances) gets problems of their own, generated
     /// then from a seed nobody keeps, and has until the deadline to upload
@@ -216,6 +247,17 @@ pub enum SuiteCommand {
         #[command(flatten)]
         dirs: Dirs,
     },
+}
+
+/// What a suite takes (`mapbench suite accept`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Accepts {
+    /// Posteriors computed by the submitter (the default).
+    Files,
+    /// WASI modules that the server runs on each problem and times.
+    Code,
+    /// Either.
+    Both,
 }
 
 #[derive(Debug, clap::Subcommand)]
@@ -344,6 +386,33 @@ pub fn suite(cmd: SuiteCommand) -> Result<(), Failure> {
     let (suite, count, hours, dirs) = match cmd {
         SuiteCommand::Defaults { dirs } => return default_suites(&dirs),
         SuiteCommand::Quota { suite, count, hours, dirs } => (suite, count, hours, dirs),
+        SuiteCommand::Accept { suite, accepts, hide_problems, dirs } => {
+            let accepts = match accepts {
+                Accepts::Files => "files",
+                Accepts::Code => "code",
+                Accepts::Both => "both",
+            };
+            if hide_problems && accepts != "code" {
+                return Err(Failure::Input(format!(
+                    "--hide-problems: a suite with hidden problems takes code only (got '{accepts}')"
+                )));
+            }
+            let paths = dirs.paths()?;
+            return runtime()?.block_on(async {
+                let pool = open_database(&paths).await?;
+                let queued = crate::suites::set_accepts(&pool, &suite, accepts, hide_problems)
+                    .await
+                    .map_err(|e| Failure::Input(format!("{e:#}")))?;
+                let problems = if hide_problems { "; its problems are hidden" } else { "" };
+                crate::cli::print(&format!(
+                    "{suite}: takes {accepts}{problems}{}\n",
+                    match queued {
+                        0 => String::new(),
+                        n => format!("; the WASI reference row is queued for {n} datasets"),
+                    }
+                ))
+            });
+        }
         SuiteCommand::Challenge { suite, name, description, instances, poses, avg_degree, deadline_hours, dirs } => {
             let generator = crate::challenges::Generator { poses, avg_degree };
             let rules = crate::challenges::Challenge { generator, instances, deadline_hours };

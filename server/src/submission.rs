@@ -46,6 +46,9 @@ impl From<sqlx::Error> for Refusal {
 #[serde(deny_unknown_fields)]
 pub struct Meta {
     pub suite: String,
+    /// "files" (posteriors, the default) or "code" (a WASI module the server runs).
+    #[serde(default)]
+    pub kind: Option<String>,
     pub method: String,
     #[serde(default)]
     pub description: Option<String>,
@@ -262,14 +265,87 @@ pub struct Intake {
     pub limits: Limits,
 }
 
+/// The uploaded "archive" part.
+#[derive(Debug, Clone)]
+pub struct Upload {
+    pub bytes: axum::body::Bytes,
+    /// Its file name, as the client sent it.
+    pub file_name: Option<String>,
+}
+
+/// What is submitted: posteriors, or a module that computes them on the server.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Files,
+    Code,
+}
+
+impl Kind {
+    fn of(meta: &Meta) -> Result<Kind, Refusal> {
+        match meta.kind.as_deref().map(str::trim) {
+            None | Some("files") => Ok(Kind::Files),
+            Some("code") => Ok(Kind::Code),
+            Some(other) => Err(unprocessable(format!(
+                "meta.kind: expected \"files\" (posteriors) or \"code\" (a WASI module), got '{}'",
+                clip(other)
+            ))),
+        }
+    }
+
+    fn stored(self) -> &'static str {
+        match self {
+            Kind::Files => "files",
+            Kind::Code => "code",
+        }
+    }
+}
+
+/// Refuses a kind the suite does not take, and the self-timing keys on code
+/// (the server times a module).
+fn check_kind(kind: Kind, meta: &Meta, suite: &db::Suite) -> Result<(), Refusal> {
+    match kind {
+        Kind::Files if !suite.takes_files() => Err(unprocessable(format!(
+            "suite '{}' takes code submissions only (\"kind\": \"code\", a WASI module): its problems are {}",
+            suite.slug,
+            if suite.problems_hidden {
+                "hidden, and only a module reads them, on the server"
+            } else {
+                "run on the server"
+            }
+        ))),
+        Kind::Code if !suite.takes_code() => Err(unprocessable(format!(
+            "suite '{}' takes posteriors only (\"kind\": \"files\"), not code submissions",
+            suite.slug
+        ))),
+        Kind::Code if meta.timings.is_some() || meta.reference_seconds.is_some() => Err(unprocessable(
+            "meta.timings, meta.reference_seconds: a code submission is timed by the server; leave them out",
+        )),
+        _ => Ok(()),
+    }
+}
+
+/// Checks a code submission's module (without compiling it): the part's
+/// name ends in .wasm, and it is a WASI command module.
+fn check_module(upload: &Upload) -> Result<(), Refusal> {
+    let name = upload.file_name.as_deref().unwrap_or_default();
+    if !name.ends_with(".wasm") {
+        return Err(Refusal::BadRequest(format!(
+            "a code submission's \"archive\" part is the WASI module, a file ending in .wasm (got '{}')",
+            clip(name)
+        )));
+    }
+    crate::sandbox::Sandbox::check(&upload.bytes).map_err(|e| unprocessable(format!("{}: {e}", clip(name))))
+}
+
 /// Validates and stores a submission; returns its id.
 pub async fn accept(
     intake: Arc<Intake>,
     caller: &db::Caller,
     meta_json: &[u8],
-    upload: axum::body::Bytes,
+    upload: Upload,
 ) -> Result<i64, Refusal> {
     let meta = parse_meta(meta_json)?;
+    let kind = Kind::of(&meta)?;
     let method = meta.method.trim();
     if method.is_empty() || method.len() > 200 {
         return Err(unprocessable("meta.method: a method name of 1 to 200 characters is required"));
@@ -292,6 +368,7 @@ pub async fn accept(
     let Some(suite) = db::suite_by_slug(&mut conn, &meta.suite).await? else {
         return Err(unprocessable(format!("meta.suite: there is no suite '{}'", clip(&meta.suite))));
     };
+    check_kind(kind, &meta, &suite)?;
     let (datasets, set) = if suite.kind == "challenge" {
         let set = challenge_instances(&mut conn, &suite, caller.account_id).await?;
         let (Some(issued), Some(deadline)) = (set.issued_at, set.deadline_at) else {
@@ -317,34 +394,31 @@ pub async fn accept(
         check_seconds(&format!("meta.timings.{slug}"), s)?;
     }
     let reference_seconds = meta.reference_seconds.map(|s| check_seconds("meta.reference_seconds", s)).transpose()?;
-    if upload.is_empty() {
+    if upload.bytes.is_empty() {
         return Err(Refusal::BadRequest("the \"archive\" part is empty".into()));
     }
-    if archive::kind(&upload) == archive::Kind::Plain && datasets.len() > 1 {
-        return Err(Refusal::BadRequest(format!(
-            "suite '{}' has {} datasets: upload a zip or tar.gz with one <dataset>.g2o for each",
-            suite.slug,
-            datasets.len()
-        )));
-    }
-    let plain_name = format!("{}.g2o", datasets[0].slug);
-    let limits = intake.limits;
-    let paths = intake.paths.clone();
-    let suite_slug = suite.slug.clone();
-    let datasets_for_check = datasets.clone();
-    // Unpacking and parsing are CPU work: off the async executor.
-    let (posteriors, files) = tokio::task::spawn_blocking(move || {
-        let entries = archive::unpack(&upload, &plain_name, &limits).map_err(|e| Refusal::BadRequest(e.0))?;
-        let (posteriors, files) = sort_entries(entries, &suite_slug, &datasets_for_check)?;
-        check_posteriors(&paths, &posteriors, &files)?;
-        let posteriors: Vec<(i64, Vec<u8>)> = posteriors.into_iter().map(|(d, p)| (d.id, p)).collect();
-        Ok::<_, Refusal>((posteriors, files))
-    })
-    .await
-    .map_err(|e| Refusal::Internal(format!("upload check ended abnormally: {e}")))??;
+    let (posteriors, files) = match kind {
+        Kind::Code => {
+            if upload.bytes.len() as u64 > intake.limits.max_file_bytes {
+                return Err(Refusal::BadRequest(format!(
+                    "the module is {} MiB, more than the largest file taken ({} MiB)",
+                    upload.bytes.len() >> 20,
+                    intake.limits.max_file_bytes >> 20
+                )));
+            }
+            // Parsing a module is CPU work: off the async executor.
+            let module = upload.clone();
+            tokio::task::spawn_blocking(move || check_module(&module))
+                .await
+                .map_err(|e| Refusal::Internal(format!("module check ended abnormally: {e}")))??;
+            (Vec::new(), vec![(crate::code::MODULE_FILE.to_owned(), upload.bytes.to_vec())])
+        }
+        Kind::Files => check_archive(&intake, upload.bytes, &suite.slug, &datasets).await?,
+    };
     let slug_of = |id: i64| datasets.iter().find(|d| d.id == id).map(|d| d.slug.as_str()).unwrap_or_default();
     let new = NewSubmission {
         suite_id: suite.id,
+        kind: kind.stored(),
         token_id: caller.token_id,
         account_id: caller.account_id,
         method: method.to_owned(),
@@ -377,6 +451,39 @@ pub async fn accept(
             suite.slug
         ))),
     }
+}
+
+/// Unpacks an archive and checks each posterior against its problem (CPU
+/// work, off the async executor); returns the posteriors by dataset id and
+/// the other files.
+async fn check_archive(
+    intake: &Intake,
+    upload: axum::body::Bytes,
+    suite_slug: &str,
+    datasets: &[Dataset],
+) -> Result<(Vec<(i64, Vec<u8>)>, Vec<(String, Vec<u8>)>), Refusal> {
+    if archive::kind(&upload) == archive::Kind::Plain && datasets.len() > 1 {
+        return Err(Refusal::BadRequest(format!(
+            "suite '{}' has {} datasets: upload a zip or tar.gz with one <dataset>.g2o for each",
+            suite_slug,
+            datasets.len()
+        )));
+    }
+    let plain_name = format!("{}.g2o", datasets[0].slug);
+    let limits = intake.limits;
+    let paths = intake.paths.clone();
+    let suite_slug = suite_slug.to_owned();
+    let datasets_for_check = datasets.to_vec();
+    // Unpacking and parsing are CPU work: off the async executor.
+    tokio::task::spawn_blocking(move || {
+        let entries = archive::unpack(&upload, &plain_name, &limits).map_err(|e| Refusal::BadRequest(e.0))?;
+        let (posteriors, files) = sort_entries(entries, &suite_slug, &datasets_for_check)?;
+        check_posteriors(&paths, &posteriors, &files)?;
+        let posteriors: Vec<(i64, Vec<u8>)> = posteriors.into_iter().map(|(d, p)| (d.id, p)).collect();
+        Ok::<_, Refusal>((posteriors, files))
+    })
+    .await
+    .map_err(|e| Refusal::Internal(format!("upload check ended abnormally: {e}")))?
 }
 
 /// The datasets a challenge participant uploads: their own instances, before their deadline.

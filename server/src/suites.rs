@@ -33,6 +33,8 @@ pub struct GeneratedSuite {
     pub name: String,
     pub description: String,
     pub kind: &'static str,
+    /// What it takes: "files", "code" or "both" (`db::Suite::accepts`).
+    pub accepts: &'static str,
     pub datasets: Vec<GeneratedDataset>,
 }
 
@@ -47,6 +49,31 @@ fn manhattan_world(poses: usize, avg_degree: f64, seed: u64) -> anyhow::Result<G
         loop_closures: LoopClosures::AvgDegree { avg_degree, min_radius: 0 },
         ..ManhattanConfig::default()
     })?)
+}
+
+/// Sets what a suite takes ('files', 'code' or 'both') and whether its
+/// problems are hidden. When it now takes code, each of its datasets is
+/// prepared again (its baselines with the reference solver's WASI row);
+/// returns how many were queued.
+pub async fn set_accepts(pool: &Pool, slug: &str, accepts: &str, problems_hidden: bool) -> anyhow::Result<usize> {
+    let mut tx = pool.write_tx().await?;
+    let Some(suite) = db::suite_by_slug(&mut tx, slug).await? else { anyhow::bail!("there is no suite '{slug}'") };
+    if suite.kind == "challenge" {
+        anyhow::bail!("suite '{slug}' is a challenge: it takes its participants' posteriors only");
+    }
+    db::set_suite_accepts(&mut tx, suite.id, accepts, problems_hidden).await?;
+    let mut queued = 0;
+    if accepts != "files" {
+        for d in db::datasets_of_suite(&mut tx, suite.id).await? {
+            if !crate::queue::has_open_job(&mut tx, "dataset_id", d.id).await? {
+                crate::queue::enqueue(&mut tx, crate::queue::JobKind::PrepareDataset(d.id)).await?;
+                queued += 1;
+            }
+        }
+    }
+    tx.commit().await?;
+    info!(suite = slug, accepts, problems_hidden, queued, "suite's submissions set");
+    Ok(queued)
 }
 
 /// Generates every default suite from `seed`.
@@ -66,6 +93,7 @@ fn generate(seed: u64) -> anyhow::Result<Vec<GeneratedSuite>> {
                       loop-closure density."
             .into(),
         kind: "standard",
+        accepts: "both",
         datasets: vec![
             small,
             dataset("manhattan-medium", "1500 poses, average degree 3.2".into(), manhattan_world(1500, 3.2, s(2))?),
@@ -80,6 +108,7 @@ fn generate(seed: u64) -> anyhow::Result<Vec<GeneratedSuite>> {
                       (like sphere2500)."
             .into(),
         kind: "standard",
+        accepts: "both",
         datasets: vec![
             dataset("sphere-small", "400 poses".into(), sphere_of(400, 4)?),
             dataset("sphere-medium", "1000 poses".into(), sphere_of(1000, 5)?),
@@ -93,6 +122,7 @@ fn generate(seed: u64) -> anyhow::Result<Vec<GeneratedSuite>> {
         name: "2D landmarks".into(),
         description: "Synthetic 2D pose/feature graphs: odometry and range-limited point observations.".into(),
         kind: "standard",
+        accepts: "both",
         datasets: vec![
             dataset("landmarks-small", "300 poses, 60 landmarks".into(), landmarks_of(300, 60, 6)?),
             dataset("landmarks-medium", "1000 poses, 150 landmarks".into(), landmarks_of(1000, 150, 7)?),
@@ -141,6 +171,8 @@ pub fn robustness(
         name: name.to_owned(),
         description: description.to_owned(),
         kind: "robustness",
+        // A thousand problems: the WASI row would double their preparation.
+        accepts: "files",
         datasets,
     })
 }
@@ -215,6 +247,7 @@ async fn insert(tx: &mut db::Conn, suites: &[GeneratedSuite], files: &[import::W
     for suite in suites {
         let new = NewSuite { slug: &suite.slug, name: &suite.name, description: &suite.description, kind: suite.kind };
         let suite_id = db::insert_suite(tx, &new).await?;
+        db::set_suite_accepts(tx, suite_id, suite.accepts, false).await?;
         for d in &suite.datasets {
             let f = files.next().context("one set of files per dataset")?;
             import::insert(tx, suite_id, &files_of(d), f).await?;

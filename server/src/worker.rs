@@ -13,6 +13,7 @@ use mapbench_evaluator::{Estimate, Format, Named, PoseGraph, check_estimate, rea
 use tokio::sync::{Notify, watch};
 use tracing::{error, info, warn};
 
+use crate::code::{self, CodeRunner};
 use crate::config::Paths;
 use crate::db;
 use crate::queue::{self, Claim, Ended, JobKind, MAX_ATTEMPTS, MAX_CLAIMS};
@@ -33,6 +34,8 @@ pub struct Worker {
     pub wake: Arc<Notify>,
     /// Each reference solver stops after this long.
     pub solver_time_limit: Option<Duration>,
+    /// Runs modules: code submissions, and the reference solver's WASI row.
+    pub code: Arc<CodeRunner>,
 }
 
 /// Why a job did not complete.
@@ -197,7 +200,8 @@ impl Worker {
         let epsilon = suite.solved_epsilon;
         let job = claim.job_id;
         let has_truth = dataset.has_truth;
-        let prepared = blocking(move || {
+        let runner = suite.takes_code().then(|| self.code.clone());
+        let (prepared, wasi) = blocking(move || {
             let problem = read_problem(&paths, &file)?;
             truth::remove(&paths, &slug, Hidden::Optimum)
                 .map_err(|e| JobError::Internal(format!("removing an old optimum: {}", e.kind())))?;
@@ -213,13 +217,27 @@ impl Worker {
                 truth::write(&paths, &slug, Hidden::Optimum, &o.estimate)
                     .map_err(|e| JobError::Internal(format!("writing the optimum: {}", e.kind())))?;
             }
-            Ok(prepared)
+            // A suite that takes code also gets the reference solver run as a module, in the sandbox.
+            let wasi = match runner {
+                None => None,
+                Some(runner) => {
+                    info!(job, dataset = %slug, "preparing: {}", code::WASI_BASELINE_KEY);
+                    let refs = References {
+                        truth: truth.as_ref(),
+                        optimum: prepared.optimum.as_ref().map(|o| &o.estimate),
+                        solved_epsilon: epsilon,
+                    };
+                    wasi_baseline(&runner, &paths, &file, &problem, &slug, refs)
+                }
+            };
+            Ok((prepared, wasi))
         })
         .await?;
         crash_point("scored");
         let mut tx = db::write_tx(&self.pool).await?;
         for b in &prepared.baselines {
-            let submission_id = db::baseline_submission(&mut tx, dataset.suite_id, b.baseline).await?;
+            let (key, name) = (b.baseline.key(), b.baseline.method_name());
+            let submission_id = db::baseline_submission(&mut tx, dataset.suite_id, key, name).await?;
             // A dataset prepared again (a suite re-run) replaces its baselines' scores.
             db::clear_scores(&mut tx, submission_id, dataset_id).await?;
             db::insert_posterior(&mut tx, submission_id, dataset_id, b.posterior.as_bytes(), Some(b.seconds)).await?;
@@ -230,11 +248,31 @@ impl Worker {
                 solved: b.scored.solved,
                 seconds: Some(b.seconds),
                 evaluator_version: b.scored.evaluator_version.to_owned(),
+                timed_by: "server".into(),
             };
             db::insert_evaluation(&mut tx, &row).await?;
             if let Some(report) = &b.report {
                 db::insert_trace(&mut tx, submission_id, &scoring::solver_trace(dataset_id, report)).await?;
             }
+        }
+        if let Some(w) = &wasi {
+            let submission_id =
+                db::baseline_submission(&mut tx, dataset.suite_id, code::WASI_BASELINE_KEY, code::WASI_BASELINE_NAME)
+                    .await?;
+            db::clear_scores(&mut tx, submission_id, dataset_id).await?;
+            db::insert_posterior(&mut tx, submission_id, dataset_id, &w.posterior, Some(w.seconds)).await?;
+            let row = db::EvaluationRow {
+                submission_id,
+                dataset_id,
+                scores: w.scored.scores.clone(),
+                solved: w.scored.solved,
+                seconds: Some(w.seconds),
+                evaluator_version: w.scored.evaluator_version.to_owned(),
+                timed_by: "sandbox".into(),
+            };
+            db::insert_evaluation(&mut tx, &row).await?;
+            let run = db::CodeRun { submission_id, dataset_id, seconds: w.seconds, error: None, log: w.log.clone() };
+            db::insert_code_run(&mut tx, &run).await?;
         }
         let chi2_optimum = prepared.optimum.as_ref().map(|o| o.chi2);
         let error = prepared.optimum.is_none().then_some("no solver reached a finite chi2");
@@ -280,6 +318,9 @@ impl Worker {
         let posteriors = db::posteriors(&mut conn, submission_id).await?;
         let files = db::submission_files(&mut conn, submission_id).await?;
         drop(conn);
+        if submission.kind == "code" {
+            return self.score_code(claim, &submission, &suite, datasets, files).await;
+        }
         // A write to submissions takes the writers' lock, as every such write does.
         let mut tx = db::write_tx(&self.pool).await?;
         db::set_submission_status(&mut tx, submission_id, "running", None).await?;
@@ -332,6 +373,7 @@ impl Worker {
                 solved: s.solved,
                 seconds,
                 evaluator_version: s.evaluator_version.to_owned(),
+                timed_by: "submitter".into(),
             };
             db::insert_evaluation(&mut tx, &row).await?;
         }
@@ -344,6 +386,133 @@ impl Worker {
         }
         Ok(())
     }
+
+    /// Runs a code submission's module on each of the suite's datasets, in
+    /// the sandbox, and scores what it printed. Where the module fails (a
+    /// trap, a limit, an exit status, output that is no posterior of the
+    /// problem) the dataset gets that failure and the next one is run; the
+    /// submission is done either way (a module's failures are its own, so
+    /// they count against the quota), and ranked when every dataset scored.
+    async fn score_code(
+        &self,
+        claim: &Claim,
+        submission: &db::Submission,
+        suite: &db::Suite,
+        datasets: Vec<db::Dataset>,
+        files: Vec<(String, Vec<u8>)>,
+    ) -> Result<(), JobError> {
+        let submission_id = submission.id;
+        let Some((_, module)) = files.into_iter().find(|(p, _)| p == code::MODULE_FILE) else {
+            return Err(JobError::Internal(format!("submission {submission_id}: its module is not stored")));
+        };
+        let mut tx = db::write_tx(&self.pool).await?;
+        db::set_submission_status(&mut tx, submission_id, "running", None).await?;
+        tx.commit().await?;
+        info!(job = claim.job_id, submission = submission_id, suite = %suite.slug, "running a code submission");
+        let (runner, paths, job) = (self.code.clone(), self.paths.clone(), claim.job_id);
+        let (epsilon, hidden) = (suite.solved_epsilon, suite.problems_hidden);
+        let runs = blocking(move || {
+            let module = match runner.compile(&module).map_err(JobError::Internal)? {
+                Ok(m) => m,
+                Err(e) => return Err(JobError::Rejected(format!("the module cannot run: {e}"))),
+            };
+            let mut out = Vec::new();
+            for d in &datasets {
+                let bytes = std::fs::read(paths.problem(&d.problem_file)).map_err(|e| {
+                    JobError::Internal(format!("dataset {}: reading its problem: {}", d.slug, e.kind()))
+                })?;
+                let problem = mapbench_evaluator::read_problem(&d.problem_file, &bytes, Some(Format::G2o))
+                    .map_err(|e| JobError::Internal(e.to_string()))?;
+                let hidden_file = |which, present: bool| match present {
+                    true => read_hidden(&paths, &d.slug, which).map(Some),
+                    false => Ok(None),
+                };
+                let truth = hidden_file(Hidden::Truth, d.has_truth)?;
+                let optimum = hidden_file(Hidden::Optimum, d.chi2_optimum.is_some())?;
+                let outcome = runner.run(&module, &problem, bytes, &d.slug, hidden).map_err(JobError::Internal)?;
+                let scored = match &outcome.posterior {
+                    Err(e) => {
+                        info!(job, dataset = %d.slug, seconds = outcome.seconds, "module failed: {e}");
+                        None
+                    }
+                    Ok((estimate, _)) => {
+                        info!(job, dataset = %d.slug, seconds = outcome.seconds, "module ran");
+                        let refs =
+                            References { truth: truth.as_ref(), optimum: optimum.as_ref(), solved_epsilon: epsilon };
+                        let s = scoring::score(&problem, &format!("{}.g2o", d.slug), estimate, refs).map_err(|e| {
+                            JobError::Internal(format!("dataset {}: scoring against the references: {e}", d.slug))
+                        })?;
+                        Some(s)
+                    }
+                };
+                out.push((d.id, outcome, scored));
+            }
+            Ok(out)
+        })
+        .await?;
+        crash_point("scored");
+        let total = runs.len();
+        let mut tx = db::write_tx(&self.pool).await?;
+        let mut failed = 0;
+        for (dataset_id, outcome, scored) in runs {
+            let error = outcome.posterior.as_ref().err().cloned();
+            failed += usize::from(error.is_some());
+            let run = db::CodeRun { submission_id, dataset_id, seconds: outcome.seconds, error, log: outcome.log };
+            db::insert_code_run(&mut tx, &run).await?;
+            if let (Ok((_, posterior)), Some(s)) = (&outcome.posterior, scored) {
+                db::insert_posterior(&mut tx, submission_id, dataset_id, posterior, Some(outcome.seconds)).await?;
+                let row = db::EvaluationRow {
+                    submission_id,
+                    dataset_id,
+                    scores: s.scores,
+                    solved: s.solved,
+                    seconds: Some(outcome.seconds),
+                    evaluator_version: s.evaluator_version.to_owned(),
+                    timed_by: "sandbox".into(),
+                };
+                db::insert_evaluation(&mut tx, &row).await?;
+            }
+        }
+        let summary = (failed > 0).then(|| format!("the module failed on {failed} of {total} datasets (see each run)"));
+        db::set_submission_status(&mut tx, submission_id, "done", summary.as_deref()).await?;
+        if queue::complete(&mut tx, claim, Ended::Done).await? {
+            tx.commit().await?;
+            info!(job = claim.job_id, submission = submission_id, failed, "code submission scored");
+        } else {
+            warn!(job = claim.job_id, "lease lost before commit: results dropped");
+        }
+        Ok(())
+    }
+}
+
+/// The reference solver's WASI row on one dataset, scored like a baseline.
+#[derive(Debug)]
+struct WasiBaseline {
+    posterior: Vec<u8>,
+    seconds: f64,
+    log: String,
+    scored: scoring::Scored,
+}
+
+/// Runs the embedded reference module on a problem. A server that cannot
+/// (built without it, or the run failed) logs why and shows no such row.
+fn wasi_baseline(
+    runner: &CodeRunner,
+    paths: &Paths,
+    file: &str,
+    problem: &PoseGraph,
+    slug: &str,
+    refs: References<'_>,
+) -> Option<WasiBaseline> {
+    let attempt = || -> Result<WasiBaseline, String> {
+        let module = runner.reference()?;
+        let bytes = std::fs::read(paths.problem(file)).map_err(|e| format!("reading the problem: {}", e.kind()))?;
+        let outcome = runner.run(module, problem, bytes, slug, false)?;
+        let (estimate, posterior) = outcome.posterior?;
+        let scored = scoring::score(problem, code::WASI_BASELINE_KEY, &estimate, refs).map_err(|e| e.to_string())?;
+        Ok(WasiBaseline { posterior, seconds: outcome.seconds, log: outcome.log, scored })
+    };
+    attempt().map_err(|e| warn!(dataset = %slug, "no {} row: {e}", code::WASI_BASELINE_KEY)).ok()
 }
 
 fn read_problem(paths: &Paths, file: &str) -> Result<PoseGraph, JobError> {

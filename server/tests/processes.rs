@@ -244,22 +244,9 @@ async fn first_start_creates_the_default_suites_with_their_baselines() {
     assert_eq!(v["suites"].as_array().unwrap().len(), suites.len());
 }
 
-/// `$MAPBENCH_DATASETS`, or `../shared/datasets` beside the checkout.
-fn datasets_dir() -> Option<PathBuf> {
-    let dir = std::env::var_os("MAPBENCH_DATASETS")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/datasets"));
-    if dir.join("SOURCES.md").is_file() {
-        Some(dir)
-    } else {
-        eprintln!("skipping: no datasets (set MAPBENCH_DATASETS or put them at ../shared/datasets)");
-        None
-    }
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_public_dataset_imports_and_its_served_problem_scores_as_the_original() {
-    let Some(ds) = datasets_dir() else { return };
+    let Some(ds) = common::datasets_dir() else { return };
     let d = dirs();
     let problem = ds.join("2d/ring.g2o");
     let truth = ds.join("2d/ring_groundtruth.g2o");

@@ -157,6 +157,20 @@ async fn the_readme_examples_work_as_written() {
         c.get(format!("{base}/api/v1/suites/manhattan-2d/leaderboard")).send().await.unwrap().json().await.unwrap();
     assert_eq!(rows_of(&board, "My optimizer"), [id], "the published submission is on the board: {board}");
 
+    // A code submission with curl: the README's minimal module, as build.rs built it.
+    let work: PathBuf = tmp.path().join("code");
+    std::fs::create_dir_all(&work).unwrap();
+    let module = Path::new(env!("MAPBENCH_WASI_MODULES")).join("identity.wasm");
+    std::fs::copy(&module, work.join("my-solver.wasm"))
+        .unwrap_or_else(|e| panic!("{}: {e} (rustup target add wasm32-wasip1)", module.display()));
+    let printed = run_example("bash", &["-euo", "pipefail", "-c"], &example("code"), &work, &base, &token);
+    let code: Value = serde_json::from_str(printed.trim()).unwrap_or_else(|e| panic!("{e}: {printed}"));
+    assert_eq!((code["status"].as_str(), code["timed_by"].as_str()), (Some("done"), Some("sandbox")), "{code}");
+    assert_eq!(code["ranked"], true, "{code}");
+    let runs = code["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 3, "{code}");
+    assert!(runs.iter().all(|r| r["error"].is_null() && r["log"].as_str().unwrap().contains("identity")), "{code}");
+
     // Python with requests.
     if !has("python3", &["-c", "import requests"]) {
         eprintln!("skipping the Python example: python3 with requests (pip install requests; .ci/run does)");

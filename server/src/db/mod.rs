@@ -46,6 +46,20 @@ pub struct Suite {
     /// suite has hidden truth (0: unlimited).
     pub quota_count: i64,
     pub quota_hours: f64,
+    /// What it takes: 'files' (posteriors), 'code' (WASI modules) or 'both'.
+    pub accepts: String,
+    /// Its problems are served to nobody: modules read them in the sandbox.
+    pub problems_hidden: bool,
+}
+
+impl Suite {
+    pub fn takes_files(&self) -> bool {
+        self.accepts != "code"
+    }
+
+    pub fn takes_code(&self) -> bool {
+        self.accepts != "files"
+    }
 }
 
 /// A new suite, as the generators or the import command describe it.
@@ -299,6 +313,8 @@ pub struct Submission {
     /// Hidden by an admin (shown to admins only).
     pub hidden_at: Option<i64>,
     pub hidden_reason: Option<String>,
+    /// 'files' (uploaded posteriors) or 'code' (a WASI module the server runs).
+    pub kind: String,
     /// The owning account (NULL for a baseline).
     #[serde(skip)]
     pub owner_id: Option<i64>,
@@ -334,7 +350,13 @@ impl Submission {
                 "it does not declare one parameter set for every dataset (\"same_parameters\": true)".to_owned(),
             );
         }
-        (missing > 0).then(|| format!("it has no scores for {missing} of the suite's datasets (added after it)"))
+        (missing > 0).then(|| match self.kind.as_str() {
+            "code" => format!(
+                "it has no scores for {missing} of the suite's datasets (its module failed there, or they were added \
+                 after it)"
+            ),
+            _ => format!("it has no scores for {missing} of the suite's datasets (added after it)"),
+        })
     }
 
     /// Public (shown to everybody), not only to its owner.
@@ -351,6 +373,8 @@ const SELECT_SUBMISSION: &str = "SELECT s.*, m.account_id AS owner_id, a.name AS
 #[derive(Debug, Clone)]
 pub struct NewSubmission {
     pub suite_id: i64,
+    /// 'files' or 'code' (then `files` holds the module and `posteriors` is empty).
+    pub kind: &'static str,
     pub token_id: Option<i64>,
     pub account_id: i64,
     pub method: String,
@@ -457,8 +481,8 @@ pub async fn insert_submission(db: &Pool, s: &NewSubmission) -> Result<Inserted,
     let id: i64 = on!(tx, |tx| sqlx::query_scalar(
         "INSERT INTO submissions (suite_id, token_id, method, method_id, bibtex, anonymous, published_at,
              same_parameters, description, paper_url, code_url, hardware, parameters, reference_seconds, meta,
-             status, created_at)
-         VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, 'queued', $16) RETURNING id",
+             status, created_at, kind)
+         VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, 'queued', $16, $17) RETURNING id",
     )
     .bind(s.suite_id)
     .bind(s.token_id)
@@ -476,6 +500,7 @@ pub async fn insert_submission(db: &Pool, s: &NewSubmission) -> Result<Inserted,
     .bind(s.reference_seconds)
     .bind(&s.meta)
     .bind(now)
+    .bind(s.kind)
     .fetch_one(&mut *tx)
     .await)?;
     for (dataset_id, content, seconds) in &s.posteriors {
@@ -525,17 +550,14 @@ pub async fn set_published(db: &Pool, id: i64, published_at: Option<i64>) -> Res
     tx.commit().await
 }
 
-/// The suite's row for a baseline, created on first use (in the caller's
-/// write transaction, so two preparations cannot both create it).
-pub async fn baseline_submission(
-    db: &mut Conn,
-    suite_id: i64,
-    baseline: mapbench_evaluator::baselines::Baseline,
-) -> Result<i64, sqlx::Error> {
+/// The suite's row for a baseline (`key` as stored, `method` as shown),
+/// created on first use (in the caller's write transaction, so two
+/// preparations cannot both create it).
+pub async fn baseline_submission(db: &mut Conn, suite_id: i64, key: &str, method: &str) -> Result<i64, sqlx::Error> {
     let existing: Option<i64> =
         on!(db, |db| sqlx::query_scalar("SELECT id FROM submissions WHERE suite_id = $1 AND baseline = $2")
             .bind(suite_id)
-            .bind(baseline.key())
+            .bind(key)
             .fetch_optional(&mut *db)
             .await)?;
     if let Some(id) = existing {
@@ -547,8 +569,8 @@ pub async fn baseline_submission(
          VALUES ($1, $2, $3, 'Computed by the server with its reference solver.', '{}', 'done', $4, $5) RETURNING id",
     )
     .bind(suite_id)
-    .bind(baseline.method_name())
-    .bind(baseline.key())
+    .bind(method)
+    .bind(key)
     .bind(now)
     .bind(now)
     .fetch_one(db)
@@ -792,14 +814,18 @@ pub struct EvaluationRow {
     pub solved: Option<bool>,
     pub seconds: Option<f64>,
     pub evaluator_version: String,
+    /// Who measured `seconds`: 'submitter', 'server' (a native baseline) or
+    /// 'sandbox' (a module the server ran).
+    pub timed_by: String,
 }
 
 /// Inserts one evaluation. The primary key (submission, dataset) makes a second
 /// scoring of the same posterior an error rather than a duplicate.
 pub async fn insert_evaluation(db: &mut Conn, e: &EvaluationRow) -> Result<(), sqlx::Error> {
     on!(db, |db| sqlx::query(
-        "INSERT INTO evaluations (submission_id, dataset_id, scores, solved, seconds, evaluator_version, created_at)
-         VALUES ($1, $2, $3, $4, $5, $6, $7)",
+        "INSERT INTO evaluations (submission_id, dataset_id, scores, solved, seconds, evaluator_version, created_at,
+             timed_by)
+         VALUES ($1, $2, $3, $4, $5, $6, $7, $8)",
     )
     .bind(e.submission_id)
     .bind(e.dataset_id)
@@ -808,6 +834,7 @@ pub async fn insert_evaluation(db: &mut Conn, e: &EvaluationRow) -> Result<(), s
     .bind(e.seconds)
     .bind(&e.evaluator_version)
     .bind(now_ms())
+    .bind(&e.timed_by)
     .execute(db)
     .await
     .map(|r| r.rows_affected()))
@@ -817,7 +844,7 @@ pub async fn insert_evaluation(db: &mut Conn, e: &EvaluationRow) -> Result<(), s
 /// Stores a posterior computed by the server (a baseline's).
 /// Removes a submission's scores (evaluation, trace) on one dataset.
 pub async fn clear_scores(db: &mut Conn, submission_id: i64, dataset_id: i64) -> Result<(), sqlx::Error> {
-    for table in ["evaluations", "trace_points", "step_timings"] {
+    for table in ["evaluations", "trace_points", "step_timings", "code_runs"] {
         on!(db, |db| sqlx::query(sqlx::AssertSqlSafe(format!(
             "DELETE FROM {table} WHERE submission_id = $1 AND dataset_id = $2"
         )))
@@ -854,7 +881,7 @@ pub async fn insert_posterior(
 
 pub async fn evaluations_of_submission(db: &mut Conn, submission_id: i64) -> Result<Vec<EvaluationRow>, sqlx::Error> {
     on!(db, |db| sqlx::query_as(
-        "SELECT e.submission_id, e.dataset_id, e.scores, e.solved, e.seconds, e.evaluator_version
+        "SELECT e.submission_id, e.dataset_id, e.scores, e.solved, e.seconds, e.evaluator_version, e.timed_by
          FROM evaluations e JOIN datasets d ON d.id = e.dataset_id
          WHERE e.submission_id = $1 ORDER BY d.position",
     )
@@ -865,13 +892,78 @@ pub async fn evaluations_of_submission(db: &mut Conn, submission_id: i64) -> Res
 
 pub async fn evaluations_of_suite(db: &mut Conn, suite_id: i64) -> Result<Vec<EvaluationRow>, sqlx::Error> {
     on!(db, |db| sqlx::query_as(
-        "SELECT e.submission_id, e.dataset_id, e.scores, e.solved, e.seconds, e.evaluator_version
+        "SELECT e.submission_id, e.dataset_id, e.scores, e.solved, e.seconds, e.evaluator_version, e.timed_by
          FROM evaluations e JOIN submissions s ON s.id = e.submission_id
          WHERE s.suite_id = $1 AND s.status = 'done'",
     )
     .bind(suite_id)
     .fetch_all(db)
     .await)
+}
+
+// ---- code runs ----
+
+/// One run of a module on one dataset.
+#[derive(Debug, Clone, PartialEq, sqlx::FromRow)]
+pub struct CodeRun {
+    pub submission_id: i64,
+    pub dataset_id: i64,
+    /// Wall seconds, measured by the server.
+    pub seconds: f64,
+    /// Why it produced no scored posterior (`None`: it did).
+    pub error: Option<String>,
+    /// The start of its stderr.
+    pub log: String,
+}
+
+/// Stores a run, replacing an earlier one of the same module on the same dataset.
+pub async fn insert_code_run(db: &mut Conn, r: &CodeRun) -> Result<(), sqlx::Error> {
+    on!(db, |db| sqlx::query(
+        "INSERT INTO code_runs (submission_id, dataset_id, seconds, error, log, created_at)
+         VALUES ($1, $2, $3, $4, $5, $6)
+         ON CONFLICT (submission_id, dataset_id)
+         DO UPDATE SET seconds = excluded.seconds, error = excluded.error, log = excluded.log,
+             created_at = excluded.created_at",
+    )
+    .bind(r.submission_id)
+    .bind(r.dataset_id)
+    .bind(r.seconds)
+    .bind(&r.error)
+    .bind(&r.log)
+    .bind(now_ms())
+    .execute(db)
+    .await
+    .map(|r| r.rows_affected()))
+    .map(drop)
+}
+
+/// A submission's runs, in suite order.
+pub async fn code_runs(db: &mut Conn, submission_id: i64) -> Result<Vec<CodeRun>, sqlx::Error> {
+    on!(db, |db| sqlx::query_as(
+        "SELECT r.submission_id, r.dataset_id, r.seconds, r.error, r.log
+         FROM code_runs r JOIN datasets d ON d.id = r.dataset_id
+         WHERE r.submission_id = $1 ORDER BY d.position",
+    )
+    .bind(submission_id)
+    .fetch_all(db)
+    .await)
+}
+
+/// Sets what a suite takes, and whether its problems are hidden.
+pub async fn set_suite_accepts(
+    db: &mut Conn,
+    suite_id: i64,
+    accepts: &str,
+    problems_hidden: bool,
+) -> Result<(), sqlx::Error> {
+    on!(db, |db| sqlx::query("UPDATE suites SET accepts = $1, problems_hidden = $2 WHERE id = $3")
+        .bind(accepts)
+        .bind(problems_hidden)
+        .bind(suite_id)
+        .execute(db)
+        .await
+        .map(|r| r.rows_affected()))
+    .map(drop)
 }
 
 // ---- tokens ----

@@ -139,7 +139,8 @@ pub struct DatasetView {
     /// The optimum and baselines are computed.
     pub ready: bool,
     pub source_format: String,
-    pub problem_url: String,
+    /// Null on a suite whose problems are hidden (code submissions read them in the sandbox).
+    pub problem_url: Option<String>,
     pub problem_sha256: String,
     pub problem_bytes: i64,
     /// Training datasets only.
@@ -147,10 +148,10 @@ pub struct DatasetView {
 }
 
 impl DatasetView {
-    pub fn new(d: &Dataset, suite: &str) -> Self {
+    pub fn new(d: &Dataset, suite: &Suite) -> Self {
         DatasetView {
             slug: d.slug.clone(),
-            suite: suite.to_owned(),
+            suite: suite.slug.clone(),
             description: d.description.clone(),
             training: d.training,
             dim: d.dim,
@@ -165,7 +166,7 @@ impl DatasetView {
             noise_level: d.noise_level,
             ready: d.ready_at.is_some(),
             source_format: d.source_format.clone(),
-            problem_url: format!("/api/v1/datasets/{}/problem", d.slug),
+            problem_url: (!suite.problems_hidden).then(|| format!("/api/v1/datasets/{}/problem", d.slug)),
             problem_sha256: d.problem_sha256.clone(),
             problem_bytes: d.problem_bytes,
             truth_url: (d.training && d.has_truth).then(|| format!("/api/v1/datasets/{}/truth", d.slug)),
@@ -185,6 +186,11 @@ pub struct SuiteView {
     /// (`instances_url`), and the listed datasets are only the caller's.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub challenge: Option<views::ChallengeView>,
+    /// What it takes: "files" (posteriors), "code" (WASI modules the server
+    /// runs and times) or "both".
+    pub accepts: String,
+    /// Its problems are served to nobody: code submissions read them in the sandbox.
+    pub problems_hidden: bool,
     pub datasets: Vec<DatasetView>,
 }
 
@@ -201,7 +207,9 @@ impl SuiteView {
                 rules,
                 instances_url: format!("/api/v1/suites/{}/instances", s.slug),
             }),
-            datasets: datasets.iter().map(|d| DatasetView::new(d, &s.slug)).collect(),
+            accepts: s.accepts.clone(),
+            problems_hidden: s.problems_hidden,
+            datasets: datasets.iter().map(|d| DatasetView::new(d, s)).collect(),
         }
     }
 }
@@ -315,7 +323,7 @@ pub(super) async fn dataset(
     Path(slug): Path<String>,
 ) -> Result<Json<DatasetView>, HttpError> {
     let (d, s) = find_dataset(&state, viewer.id(), &slug).await?;
-    Ok(Json(DatasetView::new(&d, &s.slug)))
+    Ok(Json(DatasetView::new(&d, &s)))
 }
 
 fn g2o_download(name: &str, bytes: Vec<u8>) -> Response {
@@ -337,7 +345,14 @@ pub(super) async fn problem(
     viewer: Viewer,
     Path(slug): Path<String>,
 ) -> Result<Response, HttpError> {
-    let (d, _) = find_dataset(&state, viewer.id(), &slug).await?;
+    let (d, suite) = find_dataset(&state, viewer.id(), &slug).await?;
+    if suite.problems_hidden {
+        return Err(HttpError::not_found(format!(
+            "dataset '{slug}' is in suite '{}', whose problems are hidden: submit a WASI module (\"kind\": \"code\"), \
+             which reads them on the server, in its sandbox",
+            suite.slug
+        )));
+    }
     let bytes = tokio::fs::read(state.paths.problem(&d.problem_file))
         .await
         .map_err(|e| HttpError::internal(format!("reading problem {}: {e}", d.slug)))?;
@@ -396,6 +411,7 @@ pub fn board_json(
                 method_id: listing.and_then(|l| l.method_id),
                 anonymous: listing.is_some_and(|l| l.anonymous),
                 public: listing.is_none_or(|l| l.public),
+                timed_by: listing.map(|l| l.timed_by),
             }
         })
         .collect();
@@ -537,6 +553,17 @@ pub async fn submission_json(state: &AppState, viewer: &Viewer, id: i64) -> Resu
             }
         })
         .collect();
+    let runs = db::code_runs(&mut conn, id)
+        .await?
+        .into_iter()
+        .filter(|r| shows(r.dataset_id))
+        .map(|r| views::CodeRun {
+            dataset: datasets.iter().find(|d| d.id == r.dataset_id).map(|d| d.slug.clone()).unwrap_or_default(),
+            seconds: r.seconds,
+            error: r.error,
+            log: Some(r.log).filter(|_| owner && !suite.problems_hidden),
+        })
+        .collect();
     let scored: std::collections::HashSet<i64> = evaluations.iter().map(|e| e.dataset_id).collect();
     let missing = datasets.iter().filter(|d| d.expected_of(s.owner_id) && !scored.contains(&d.id)).count();
     let unranked = (s.status == "done").then(|| s.unranked_because(missing)).flatten();
@@ -569,6 +596,9 @@ pub async fn submission_json(state: &AppState, viewer: &Viewer, id: i64) -> Resu
         created_at: s.created_at,
         finished_at: s.finished_at,
         results,
+        kind: s.kind.clone(),
+        timed_by: super::timed_by(&s).to_owned(),
+        runs,
     })
 }
 

@@ -250,6 +250,10 @@ pub struct Listing {
     pub hardware: Option<String>,
     /// The seconds normalised times divide by (the server's for a baseline).
     pub reference_seconds: Option<f64>,
+    /// Who measured its times: "submitter" (self-reported), "server" (a
+    /// native baseline) or "sandbox" (the server ran a module: a code
+    /// submission, the WASI baseline).
+    pub timed_by: &'static str,
 }
 
 impl Listing {
@@ -262,8 +266,31 @@ impl Listing {
             public: s.is_public(),
             hardware: s.hardware.clone(),
             reference_seconds: if s.baseline.is_some() { server_reference } else { s.reference_seconds },
+            timed_by: timed_by(s),
         }
     }
+}
+
+/// Who measured a submission's times (`Listing::timed_by`): the one definition.
+pub fn timed_by(s: &db::Submission) -> &'static str {
+    match s.baseline.as_deref() {
+        Some(crate::code::WASI_BASELINE_KEY) => "sandbox",
+        Some(_) => "server",
+        None if s.kind == "code" => "sandbox",
+        None => "submitter",
+    }
+}
+
+/// The WASI baseline's seconds on each dataset: the reference a module's
+/// time on that dataset divides by (both measured in the same sandbox).
+pub fn sandbox_reference_seconds(
+    submissions: &[db::Submission],
+    evaluations: &[db::EvaluationRow],
+) -> HashMap<i64, f64> {
+    let Some(wasi) = submissions.iter().find(|s| s.baseline.as_deref() == Some(crate::code::WASI_BASELINE_KEY)) else {
+        return HashMap::new();
+    };
+    evaluations.iter().filter(|e| e.submission_id == wasi.id).filter_map(|e| Some((e.dataset_id, e.seconds?))).collect()
 }
 
 /// The reference seconds of a suite's baseline rows: its Gauss-Newton
@@ -307,14 +334,22 @@ pub async fn load_suite_scores(
     drop(conn);
     let columns = columns(&datasets);
     let server_reference = baseline_reference_seconds(&datasets, &submissions, &evaluations);
-    let listings: HashMap<i64, Listing> =
+    let mut listings: HashMap<i64, Listing> =
         submissions.iter().map(|s| (s.id, Listing::new(s, viewer, server_reference))).collect();
+    let sandbox_reference = sandbox_reference_seconds(&submissions, &evaluations);
+    for l in listings.values_mut().filter(|l| l.timed_by == "sandbox") {
+        // Per dataset (below), not one number for the row.
+        l.reference_seconds = None;
+    }
     let mut scores: HashMap<i64, HashMap<i64, Score>> = HashMap::new();
     for e in evaluations {
         // An evaluation whose scores do not read is not shown.
         let Ok(serde_json::Value::Object(map)) = serde_json::from_str(&e.scores) else { continue };
         let Some(listing) = listings.get(&e.submission_id) else { continue };
-        let reference_seconds = listing.reference_seconds;
+        let reference_seconds = match listing.timed_by {
+            "sandbox" => sandbox_reference.get(&e.dataset_id).copied(),
+            _ => listing.reference_seconds,
+        };
         scores
             .entry(e.submission_id)
             .or_default()
@@ -389,6 +424,8 @@ pub struct SubmissionForm {
     pub meta: Option<axum::body::Bytes>,
     pub fields: serde_json::Map<String, serde_json::Value>,
     pub archive: Option<axum::body::Bytes>,
+    /// The archive part's file name, as the client sent it.
+    pub archive_name: Option<String>,
     pub token: Option<String>,
     /// The web form's CSRF value (needed when it is sent with the session instead of a token).
     pub csrf: Option<String>,
@@ -402,6 +439,7 @@ const MAX_META_BYTES: usize = 64 << 10;
 /// The form fields that become metadata keys.
 const META_FIELDS: &[&str] = &[
     "suite",
+    "kind",
     "method",
     "description",
     "paper_url",
@@ -437,6 +475,7 @@ pub async fn read_submission_form(
         meta: None,
         fields: serde_json::Map::new(),
         archive: None,
+        archive_name: None,
         token: None,
         csrf: None,
         _slot: slot,
@@ -444,7 +483,10 @@ pub async fn read_submission_form(
     while let Some(field) = mp.next_field().await.map_err(bad)? {
         let name = field.name().unwrap_or_default().to_owned();
         match name.as_str() {
-            "archive" => form.archive = Some(field.bytes().await.map_err(bad)?),
+            "archive" => {
+                form.archive_name = field.file_name().map(str::to_owned);
+                form.archive = Some(field.bytes().await.map_err(bad)?);
+            }
             "meta" => {
                 let bytes = field.bytes().await.map_err(bad)?;
                 if bytes.len() > MAX_META_BYTES {
@@ -564,10 +606,11 @@ pub async fn submit_as(state: &AppState, caller: &db::Caller, form: SubmissionFo
     let Some(archive) = form.archive else {
         return Err(HttpError::new(
             StatusCode::BAD_REQUEST,
-            "the \"archive\" part (zip, tar.gz or one g2o file) is missing",
+            "the \"archive\" part (zip, tar.gz or one g2o file; for a code submission, the .wasm module) is missing",
         ));
     };
-    let id = crate::submission::accept(state.intake.clone(), caller, &meta, archive).await?;
+    let upload = crate::submission::Upload { bytes: archive, file_name: form.archive_name };
+    let id = crate::submission::accept(state.intake.clone(), caller, &meta, upload).await?;
     state.wake.notify_one();
     tracing::info!(submission = id, "submission queued");
     Ok(id)

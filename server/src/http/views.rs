@@ -67,6 +67,11 @@ pub struct BoardRow {
     pub anonymous: bool,
     /// False only in the owner's own view of a private submission.
     pub public: bool,
+    /// Who measured the row's seconds: "submitter" (self-reported),
+    /// "server" (a baseline's native solver) or "sandbox" (the server ran a
+    /// WASI module: a code submission or the gn-wasi baseline); null for
+    /// the ground-truth row.
+    pub timed_by: Option<&'static str>,
 }
 
 #[derive(Debug, Serialize, ToSchema)]
@@ -127,6 +132,27 @@ pub struct SubmissionView {
     pub created_at: i64,
     pub finished_at: Option<i64>,
     pub results: Vec<DatasetResult>,
+    /// "files" (posteriors uploaded) or "code" (a WASI module the server ran).
+    pub kind: String,
+    /// Who measured the results' seconds: "submitter", "server" (a native
+    /// baseline) or "sandbox" (the server ran a module).
+    pub timed_by: String,
+    /// A module's run on each dataset (code submissions and the WASI baseline).
+    pub runs: Vec<CodeRun>,
+}
+
+/// One run of a module on one dataset.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct CodeRun {
+    pub dataset: String,
+    /// Wall seconds, measured by the server.
+    pub seconds: f64,
+    /// Why the run gave no scored posterior (a trap, a limit, an exit status,
+    /// output that is no posterior of the problem); null when it did.
+    pub error: Option<String>,
+    /// The start of its stderr (64 KiB): to its owner only, and never on a
+    /// suite whose problems are hidden (the module may have printed the problem).
+    pub log: Option<String>,
 }
 
 /// One dataset's scores.
@@ -134,7 +160,7 @@ pub struct SubmissionView {
 pub struct DatasetResult {
     pub dataset: String,
     pub solved: Option<bool>,
-    /// Seconds as reported by the submitter.
+    /// Seconds as reported by the submitter, or measured by the server (see the submission's `timed_by`).
     pub seconds: Option<f64>,
     /// The evaluation's numbers, flat: chi2, chi2_ratio, mse_xy, rmse_xy,
     /// ..., the `_optimum` comparisons and `evaluator_version`. The keys that
@@ -299,7 +325,7 @@ impl InstancesView {
             deadline_at: set.deadline_at,
             closed: set.closed(now_ms),
             error: set.error.clone(),
-            datasets: set.datasets.iter().map(|d| DatasetView::new(d, &suite.slug)).collect(),
+            datasets: set.datasets.iter().map(|d| DatasetView::new(d, suite)).collect(),
         }
     }
 }

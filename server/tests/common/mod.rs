@@ -190,9 +190,40 @@ pub async fn start_opts(o: ServerOptions) -> TestServer {
         poll: Duration::from_millis(100),
         wake,
         solver_time_limit: Some(Duration::from_secs(60)),
+        code: Arc::new(mapbench::code::CodeRunner::new(code_limits())),
     };
     let worker = tokio::spawn(async move { worker.run(stop_rx).await });
     TestServer { base, dir, paths, db, pool, token, files, stop, tasks: vec![server, worker] }
+}
+
+/// `$MAPBENCH_DATASETS`, or `../shared/datasets` beside the checkout; `None`
+/// (with a message) when neither has them.
+pub fn datasets_dir() -> Option<PathBuf> {
+    let dir = std::env::var_os("MAPBENCH_DATASETS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/datasets"));
+    if dir.join("SOURCES.md").is_file() {
+        Some(dir)
+    } else {
+        eprintln!("skipping: no datasets (set MAPBENCH_DATASETS or put them at ../shared/datasets)");
+        None
+    }
+}
+
+/// The sandbox's limits in tests: small, so the misbehaving modules stop soon.
+pub fn code_limits() -> mapbench::sandbox::Limits {
+    mapbench::sandbox::Limits { memory_bytes: 256 << 20, time: Duration::from_secs(5), ..Default::default() }
+}
+
+/// A WASI module of ../wasi, as build.rs built it (`gauss-newton`, `identity`, `spin`, `hog`, `peek`).
+pub fn wasi_module(name: &str) -> Vec<u8> {
+    let path = Path::new(env!("MAPBENCH_WASI_MODULES")).join(format!("{name}.wasm"));
+    std::fs::read(&path).unwrap_or_else(|e| {
+        panic!(
+            "{}: {e}: the WASI modules are built with the wasm32-wasip1 target (rustup target add wasm32-wasip1)",
+            path.display()
+        )
+    })
 }
 
 /// A zip archive of (name, content) pairs.

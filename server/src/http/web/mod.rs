@@ -12,6 +12,7 @@ mod owners;
 #[cfg(test)]
 mod snapshots;
 
+use std::collections::HashMap;
 use std::sync::Arc;
 
 use askama::Template;
@@ -272,6 +273,8 @@ struct RowView {
     hardware: String,
     hardware_full: String,
     reference_seconds: String,
+    /// Its times were measured by the server running a module (a code submission, the WASI baseline).
+    sandbox_timed: bool,
 }
 
 #[derive(Debug, Template, WebTemplate)]
@@ -407,6 +410,7 @@ fn row_views(board: &Leaderboard) -> Vec<RowView> {
             hardware: String::new(),
             hardware_full: String::new(),
             reference_seconds: String::new(),
+            sandbox_timed: false,
         })
         .collect()
 }
@@ -432,14 +436,19 @@ fn companion_metric(key: &str) -> Option<(&'static Metric, ShowValue)> {
 /// Fills in what each row shows of its submission: its method's page, its
 /// privacy, its hardware and its reference seconds (a baseline's: the
 /// server's Gauss-Newton baseline on the first dataset, as the leaderboard uses).
-fn add_listings(rows: &mut [RowView], listings: &std::collections::HashMap<i64, super::Listing>) {
+fn add_listings(rows: &mut [RowView], listings: &HashMap<i64, super::Listing>) {
     for row in rows.iter_mut().filter(|r| !r.ground_truth) {
         let Some(l) = row.submission_id.and_then(|id| listings.get(&id)) else { continue };
         row.method_id = l.method_id;
         row.anonymous = l.anonymous;
         row.private = !l.public;
         row.reference_seconds = fmt_opt(l.reference_seconds);
-        if l.baseline {
+        row.sandbox_timed = l.timed_by == "sandbox";
+        if row.sandbox_timed {
+            row.hardware = "server, WASI sandbox".to_owned();
+            row.hardware_full =
+                "timed by the scoring server, which ran the module in its sandbox on each dataset".to_owned();
+        } else if l.baseline {
             row.hardware = "server".to_owned();
             row.hardware_full = "the scoring server (baselines run there)".to_owned();
         } else {
@@ -572,7 +581,7 @@ async fn dataset_page(State(state): Shared, viewer: Viewer, Path(slug): Path<Str
 
 impl DatasetPage {
     fn new(nav: Nav, d: &db::Dataset, s: &db::Suite) -> Self {
-        let d = DatasetView::new(d, &s.slug);
+        let d = DatasetView::new(d, s);
         DatasetPage {
             nav,
             suite_name: s.name.clone(),
@@ -594,6 +603,8 @@ impl DatasetPage {
 #[derive(Debug, Default)]
 struct FormValues {
     suite: String,
+    /// "files" or "code".
+    kind: String,
     method: String,
     description: String,
     paper_url: String,
@@ -617,6 +628,7 @@ impl FormValues {
         };
         FormValues {
             suite: text("suite"),
+            kind: text("kind"),
             method: text("method"),
             description: text("description"),
             paper_url: text("paper_url"),
@@ -639,6 +651,8 @@ struct SuiteChoice {
     selected: bool,
     /// The archive entries the suite needs.
     files: Vec<String>,
+    /// What it takes, in words.
+    accepts: &'static str,
 }
 
 #[derive(Debug, Template, WebTemplate)]
@@ -672,6 +686,12 @@ impl SubmitPage {
             .map(|s| SuiteChoice {
                 selected: s.slug == values.suite,
                 files: s.datasets.iter().map(|d| format!("{}.g2o", d.slug)).collect(),
+                accepts: match (s.accepts.as_str(), s.problems_hidden) {
+                    ("code", true) => "code only (its problems are hidden)",
+                    ("code", false) => "code only",
+                    ("both", _) => "posteriors or code",
+                    _ => "posteriors",
+                },
                 slug: s.slug,
                 name: s.name,
             })
@@ -1030,6 +1050,19 @@ struct SubmissionPage {
     yours: bool,
     /// Scored but left off the leaderboard, and why.
     unranked_because: Option<String>,
+    /// The server ran a module and measured the times (a code submission, the WASI baseline).
+    sandbox_timed: bool,
+    /// The module's run on each dataset.
+    runs: Vec<RunView>,
+}
+
+/// One run of a module, as the submission page shows it.
+#[derive(Debug)]
+struct RunView {
+    dataset: String,
+    seconds: String,
+    error: Option<String>,
+    log: Option<String>,
 }
 
 fn json_str(v: &Value, key: &str) -> String {
@@ -1058,9 +1091,13 @@ impl SubmissionPage {
     /// The page of the API's JSON of a submission; `server_reference` is the
     /// reference seconds of a baseline (the server's Gauss-Newton baseline on
     /// the suite's first dataset, as on the leaderboard).
-    fn from_json(v: &Value, server_reference: Option<f64>) -> Self {
+    ///
+    /// A module's times (`timed_by` "sandbox") divide by the WASI reference
+    /// solver's on the same dataset instead: `sandbox_reference`, by slug.
+    fn from_json(v: &Value, server_reference: Option<f64>, sandbox_reference: &HashMap<String, f64>) -> Self {
         let status = json_str(v, "status");
         let baseline = v.get("baseline").and_then(Value::as_bool).unwrap_or(false);
+        let sandbox_timed = json_str(v, "timed_by") == "sandbox";
         let method = json_str(v, "method");
         let reference = num_at(v, "reference_seconds").or(if baseline { server_reference } else { None });
         let results_json: &[Value] = v.get("results").and_then(Value::as_array).map_or(&[], Vec::as_slice);
@@ -1068,6 +1105,10 @@ impl SubmissionPage {
             .iter()
             .map(|r| {
                 let mut cells: Vec<String> = SCORE_COLUMNS.iter().map(|(key, _)| score_cell(r, key)).collect();
+                let reference = match sandbox_timed {
+                    true => sandbox_reference.get(&json_str(r, "dataset")).copied(),
+                    false => reference,
+                };
                 let normalised = match (num_at(r, "seconds"), reference) {
                     (Some(s), Some(rs)) if rs > 0.0 => Some(s / rs),
                     _ => None,
@@ -1079,15 +1120,31 @@ impl SubmissionPage {
         let hw = v.get("hardware").unwrap_or(&Value::Null);
         let mut headings: Vec<&'static str> = SCORE_COLUMNS.iter().map(|(_, h)| *h).collect();
         headings.push("normalised time");
+        let runs_json: &[Value] = v.get("runs").and_then(Value::as_array).map_or(&[], Vec::as_slice);
+        let runs = runs_json
+            .iter()
+            .map(|r| RunView {
+                dataset: json_str(r, "dataset"),
+                seconds: fmt_opt(num_at(r, "seconds")),
+                error: r.get("error").and_then(Value::as_str).map(str::to_owned),
+                log: r.get("log").and_then(Value::as_str).filter(|l| !l.is_empty()).map(str::to_owned),
+            })
+            .collect();
         SubmissionPage {
-            hardware: if baseline { Some("server (the scoring machine)".to_owned()) } else { hardware_short(hw, 120) },
-            hardware_details: if baseline { Vec::new() } else { hardware_details(hw) },
-            reference_seconds: reference.map(fmt_num),
+            hardware: if baseline || sandbox_timed {
+                Some("server (the scoring machine)".to_owned())
+            } else {
+                hardware_short(hw, 120)
+            },
+            hardware_details: if baseline || sandbox_timed { Vec::new() } else { hardware_details(hw) },
+            reference_seconds: if sandbox_timed { None } else { reference.map(fmt_num) },
             reference_note: if baseline && num_at(v, "reference_seconds").is_none() {
                 "the server's Gauss-Newton baseline on the suite's first dataset"
             } else {
                 "mapbench solve --reference on the suite's first dataset, on the submitter's machine"
             },
+            sandbox_timed,
+            runs,
             plots: results_json.iter().filter_map(|r| dataset_plots(&method, r)).collect(),
             maps: Vec::new(),
             nav: Nav::default(),
@@ -1128,6 +1185,17 @@ async fn server_reference_seconds(pool: &db::Pool, suite_slug: &str) -> Result<O
     Ok(super::baseline_reference_seconds(&datasets, &submissions, &evaluations))
 }
 
+/// The WASI baseline's seconds on each of a suite's datasets, by slug (`http::sandbox_reference_seconds`).
+async fn sandbox_reference_seconds(pool: &db::Pool, suite_slug: &str) -> Result<HashMap<String, f64>, sqlx::Error> {
+    let mut conn = pool.acquire().await?;
+    let Some(suite) = db::suite_by_slug(&mut conn, suite_slug).await? else { return Ok(HashMap::new()) };
+    let datasets = db::datasets_of_suite(&mut conn, suite.id).await?;
+    let submissions = db::ranked_submissions(&mut conn, suite.id, None).await?;
+    let evaluations = db::evaluations_of_suite(&mut conn, suite.id).await?;
+    let by_id = super::sandbox_reference_seconds(&submissions, &evaluations);
+    Ok(datasets.into_iter().filter_map(|d| Some((d.slug, *by_id.get(&d.id)?))).collect())
+}
+
 async fn submission_page(
     State(state): Shared,
     viewer: Viewer,
@@ -1144,10 +1212,17 @@ async fn submission_page(
         .map(|rs| rs.iter().filter_map(|r| r["dataset"].as_str().map(str::to_owned)).collect())
         .unwrap_or_default();
     let maps = map_views(&state, id, &json_str(&v, "suite"), &shown).await?;
+    let sandbox_reference = match json_str(&v, "timed_by").as_str() {
+        "sandbox" => sandbox_reference_seconds(&state.pool, &json_str(&v, "suite")).await?,
+        _ => HashMap::new(),
+    };
     // Rendering the plots (every trace point and step) is CPU work: off the executor.
-    let mut page = tokio::task::spawn_blocking(move || SubmissionPage::from_json(&v, server_reference))
-        .await
-        .map_err(|e| WebError::new(StatusCode::INTERNAL_SERVER_ERROR, format!("rendering ended abnormally: {e}")))?;
+    let mut page =
+        tokio::task::spawn_blocking(move || SubmissionPage::from_json(&v, server_reference, &sandbox_reference))
+            .await
+            .map_err(|e| {
+                WebError::new(StatusCode::INTERNAL_SERVER_ERROR, format!("rendering ended abnormally: {e}"))
+            })?;
     page.maps = maps;
     page.nav = Nav::from(&viewer);
     Ok(page)
@@ -1197,6 +1272,10 @@ async fn map_views(
 ) -> Result<Vec<MapView>, WebError> {
     let mut conn = state.pool.acquire().await?;
     let Some(suite) = db::suite_by_slug(&mut conn, suite_slug).await? else { return Ok(Vec::new()) };
+    if suite.problems_hidden {
+        // A map draws the problem's shape: none where the problems are hidden.
+        return Ok(Vec::new());
+    }
     let mut datasets = db::datasets_of_suite(&mut conn, suite.id).await?;
     datasets.retain(|d| shown.contains(&d.slug));
     let posteriors = db::posteriors(&mut conn, submission_id).await?;

@@ -32,6 +32,8 @@ fn suite(kind: &str) -> db::Suite {
         created_at: 0,
         quota_count: 3,
         quota_hours: 72.0,
+        accepts: "both".into(),
+        problems_hidden: false,
     }
 }
 
@@ -85,6 +87,7 @@ fn entries() -> Vec<Entry> {
         entry(2, "Initial estimate", true, [(5000.0, 3.5, 0.0, false), (6000.0, 4.5, 0.0, false)]),
         entry(9, "Ada's <solver>", false, [(120.25, 0.01, 0.25, true), (140.0, 0.03, 0.5, true)]),
         entry(10, "Blind", false, [(121.0, 0.02, 1.0, true), (131.0, 0.02, 1.5, true)]),
+        entry(11, "Boxed solver", false, [(120.5, 0.015, 0.75, true), (135.0, 0.025, 1.25, true)]),
     ]
 }
 
@@ -96,12 +99,16 @@ fn listings() -> HashMap<i64, Listing> {
         public,
         hardware: hardware.map(str::to_owned),
         reference_seconds: Some(0.5),
+        timed_by: if baseline { "server" } else { "submitter" },
     };
+    // A code submission: the server timed its module in the sandbox.
+    let boxed = Listing { timed_by: "sandbox", reference_seconds: None, ..listing(Some(4), false, false, true, None) };
     HashMap::from([
         (1, listing(None, true, false, true, None)),
         (2, listing(None, true, false, true, None)),
         (9, listing(Some(3), false, false, false, Some(r#"{"cpu": "Test CPU @ 3.0GHz", "cores": 8}"#))),
         (10, listing(None, false, true, true, Some(r#""a laptop""#))),
+        (11, boxed),
     ])
 }
 
@@ -264,7 +271,7 @@ fn maps() -> Vec<MapView> {
 
 #[test]
 fn submission_page_of_its_owner_private_with_plots_and_maps() {
-    let mut page = SubmissionPage::from_json(&submission_json(false), None);
+    let mut page = SubmissionPage::from_json(&submission_json(false), None, &HashMap::new());
     page.nav = signed_in();
     page.maps = maps();
     insta::assert_snapshot!(render(&page));
@@ -277,7 +284,7 @@ fn submission_page_of_a_baseline_while_pending() {
         "published": false, "yours": false, "anonymous": false, "description": "Computed by the server.",
         "status": "running", "created_at": 0, "results": [],
     });
-    insta::assert_snapshot!(render(&SubmissionPage::from_json(&v, Some(0.5))));
+    insta::assert_snapshot!(render(&SubmissionPage::from_json(&v, Some(0.5), &HashMap::new())));
 }
 
 #[test]

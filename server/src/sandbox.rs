@@ -1,0 +1,312 @@
+//! Runs a submitted solver: a WASI command module (wasm32-wasip1) that reads
+//! a problem on stdin and writes its posterior on stdout, under wasmtime, with
+//! nothing of the host in reach. The module gets no preopened directory (so no
+//! file at all), no environment variable, no argument, no socket; its stdin is
+//! the problem's bytes, its stdout and stderr go to bounded buffers. Its
+//! linear memory is capped, and its run is stopped at a wall-clock limit
+//! (epoch interruption: compiled code checks an epoch counter that a ticker
+//! thread advances, and a callback on each tick compares the clock with the
+//! deadline). The server measures the run's wall time itself.
+//!
+//! Self-contained on purpose (it depends on nothing else of the crate): the
+//! worker runs code submissions and the server's own reference module with
+//! it, and the benchmark times it beside the native solver.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use wasmtime::{Config, Engine, Linker, Module, ResourceLimiter, Store, UpdateDeadline};
+use wasmtime_wasi::WasiCtxBuilder;
+use wasmtime_wasi::p1::WasiP1Ctx;
+use wasmtime_wasi::p2::pipe::{MemoryInputPipe, MemoryOutputPipe};
+
+/// How often the ticker advances the engine's epoch: the resolution of the time limit.
+const TICK: Duration = Duration::from_millis(10);
+
+/// The bounds of one run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Limits {
+    /// The most linear memory the module may have, in bytes.
+    pub memory_bytes: usize,
+    /// The run is stopped after this much wall time.
+    pub time: Duration,
+    /// The most the module may write on stdout (its posterior).
+    pub stdout_bytes: usize,
+    /// The most it may write on stderr (its log).
+    pub stderr_bytes: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits { memory_bytes: 2 << 30, time: Duration::from_secs(600), stdout_bytes: 256 << 20, stderr_bytes: 1 << 20 }
+    }
+}
+
+/// Why a run did not produce a posterior.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum Failure {
+    #[error("stopped at the time limit of {} s", .0.as_secs_f64())]
+    TimeLimit(Duration),
+    #[error("stopped: it asked for more than the memory limit of {} MiB", .0 >> 20)]
+    MemoryLimit(usize),
+    #[error("stopped: it wrote more than the output limit ({} MiB on stdout, {} KiB on stderr)", .stdout >> 20, .stderr >> 10)]
+    OutputLimit { stdout: usize, stderr: usize },
+    #[error("exited with status {0}")]
+    Exit(i32),
+    #[error("trapped: {0}")]
+    Trap(String),
+}
+
+/// What one run produced.
+#[derive(Debug, Clone)]
+pub struct Run {
+    pub stdout: Vec<u8>,
+    pub stderr: Vec<u8>,
+    /// Wall seconds from instantiation to the module's exit, measured here.
+    pub seconds: f64,
+    pub outcome: Result<(), Failure>,
+}
+
+/// A module that cannot be run at all.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct Invalid(pub String);
+
+/// The engine and the WASI imports, shared by every run; compiled modules
+/// belong to it.
+#[derive(Clone)]
+pub struct Sandbox {
+    engine: Engine,
+    linker: Arc<Linker<State>>,
+}
+
+impl std::fmt::Debug for Sandbox {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Sandbox").finish_non_exhaustive()
+    }
+}
+
+/// One run's state: its WASI context and its memory cap.
+struct State {
+    wasi: WasiP1Ctx,
+    cap: MemoryCap,
+}
+
+/// Refuses growth beyond the limit, and remembers that it did (so a trap
+/// that follows, such as Rust's abort on a failed allocation, is reported as
+/// the memory limit).
+struct MemoryCap {
+    memory_bytes: usize,
+    hit: bool,
+}
+
+/// Tables hold function references; a million is far beyond any solver's.
+const MAX_TABLE_ELEMENTS: usize = 1 << 20;
+
+impl ResourceLimiter for MemoryCap {
+    fn memory_growing(&mut self, _current: usize, desired: usize, _maximum: Option<usize>) -> wasmtime::Result<bool> {
+        let fits = desired <= self.memory_bytes;
+        self.hit |= !fits;
+        Ok(fits)
+    }
+
+    fn table_growing(&mut self, _current: usize, desired: usize, _maximum: Option<usize>) -> wasmtime::Result<bool> {
+        Ok(desired <= MAX_TABLE_ELEMENTS)
+    }
+
+    fn instances(&self) -> usize {
+        1
+    }
+
+    fn memories(&self) -> usize {
+        1
+    }
+
+    fn tables(&self) -> usize {
+        4
+    }
+}
+
+impl Sandbox {
+    /// An engine with epoch interruption (and a thread that ticks it while
+    /// the engine lives), and the WASI preview 1 imports.
+    pub fn new() -> Result<Sandbox, String> {
+        let mut config = Config::new();
+        config.epoch_interruption(true);
+        let engine = Engine::new(&config).map_err(|e| format!("starting the WebAssembly engine: {e}"))?;
+        let mut linker = Linker::new(&engine);
+        wasmtime_wasi::p1::add_to_linker_sync(&mut linker, |s: &mut State| &mut s.wasi)
+            .map_err(|e| format!("linking WASI: {e}"))?;
+        let weak = engine.weak();
+        std::thread::Builder::new()
+            .name("sandbox-epoch".into())
+            .spawn(move || {
+                while let Some(engine) = weak.upgrade() {
+                    engine.increment_epoch();
+                    drop(engine);
+                    std::thread::sleep(TICK);
+                }
+            })
+            .map_err(|e| format!("starting the sandbox's ticker: {e}"))?;
+        Ok(Sandbox { engine, linker: Arc::new(linker) })
+    }
+
+    /// Checks a module without compiling it: WebAssembly that validates, a
+    /// command (it exports `_start` and a memory), and imports nothing but
+    /// WASI preview 1. Cheap enough for the upload's check.
+    pub fn check(bytes: &[u8]) -> Result<(), Invalid> {
+        let mut exports_start = false;
+        let mut exports_memory = false;
+        let mut validator = wasmparser::Validator::new();
+        for payload in wasmparser::Parser::new(0).parse_all(bytes) {
+            let payload = payload.map_err(|e| Invalid(format!("not a WebAssembly module: {e}")))?;
+            if let wasmparser::Payload::Version { encoding: wasmparser::Encoding::Component, .. } = payload {
+                return Err(Invalid(
+                    "a WebAssembly component, not a core module: build for wasm32-wasip1 (WASI preview 1)".into(),
+                ));
+            }
+            match &payload {
+                wasmparser::Payload::ImportSection(imports) => {
+                    for import in imports.clone().into_imports() {
+                        let import = import.map_err(|e| Invalid(format!("reading its imports: {e}")))?;
+                        if import.module != "wasi_snapshot_preview1" {
+                            return Err(Invalid(format!(
+                                "it imports {}::{}: a module may import WASI preview 1 (wasi_snapshot_preview1) only",
+                                clip(import.module),
+                                clip(import.name)
+                            )));
+                        }
+                    }
+                }
+                wasmparser::Payload::ExportSection(exports) => {
+                    for export in exports.clone() {
+                        let export = export.map_err(|e| Invalid(format!("reading its exports: {e}")))?;
+                        match (export.name, export.kind) {
+                            ("_start", wasmparser::ExternalKind::Func) => exports_start = true,
+                            ("memory", wasmparser::ExternalKind::Memory) => exports_memory = true,
+                            _ => {}
+                        }
+                    }
+                }
+                _ => {}
+            }
+            validator.payload(&payload).map_err(|e| Invalid(format!("not a valid WebAssembly module: {e}")))?;
+        }
+        if !exports_start || !exports_memory {
+            return Err(Invalid(
+                "not a WASI command: it must export _start and memory (build a binary, not a library, for \
+                 wasm32-wasip1)"
+                    .into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Compiles a module (CPU work: seconds for a large one).
+    pub fn compile(&self, bytes: &[u8]) -> Result<Module, Invalid> {
+        Self::check(bytes)?;
+        Module::new(&self.engine, bytes).map_err(|e| Invalid(format!("it does not compile: {e}")))
+    }
+
+    /// Runs `module` once with `stdin` as its input, within `limits`.
+    pub fn run(&self, module: &Module, stdin: Vec<u8>, limits: &Limits) -> Run {
+        let stdout = MemoryOutputPipe::new(limits.stdout_bytes);
+        let stderr = MemoryOutputPipe::new(limits.stderr_bytes);
+        // No preopens, no env, no args, no network: the builder grants none of
+        // them unless asked, and sockets are refused explicitly besides.
+        let wasi = WasiCtxBuilder::new()
+            .stdin(MemoryInputPipe::new(stdin))
+            .stdout(stdout.clone())
+            .stderr(stderr.clone())
+            .allow_tcp(false)
+            .allow_udp(false)
+            .allow_ip_name_lookup(false)
+            .build_p1();
+        let mut store =
+            Store::new(&self.engine, State { wasi, cap: MemoryCap { memory_bytes: limits.memory_bytes, hit: false } });
+        store.limiter(|s| &mut s.cap);
+        let start = Instant::now();
+        let deadline = start + limits.time;
+        store.set_epoch_deadline(1);
+        store.epoch_deadline_callback(move |_| match Instant::now() >= deadline {
+            true => Err(wasmtime::Error::new(TimedOut)),
+            false => Ok(UpdateDeadline::Continue(1)),
+        });
+        let result = self
+            .linker
+            .instantiate(&mut store, module)
+            .and_then(|instance| instance.get_typed_func::<(), ()>(&mut store, "_start"))
+            .and_then(|start| start.call(&mut store, ()));
+        let seconds = start.elapsed().as_secs_f64();
+        let memory_hit = store.data().cap.hit;
+        drop(store);
+        let outcome = match result {
+            Ok(()) => Ok(()),
+            // proc_exit(0) ends a run as well as returning from _start does.
+            Err(e) if e.downcast_ref::<wasmtime_wasi::I32Exit>().is_some_and(|x| x.0 == 0) => Ok(()),
+            Err(e) => Err(failure(e, memory_hit, limits, &stdout, &stderr)),
+        };
+        Run { stdout: stdout.contents().to_vec(), stderr: stderr.contents().to_vec(), seconds, outcome }
+    }
+}
+
+/// The epoch callback's trap: the time limit.
+#[derive(Debug)]
+struct TimedOut;
+
+impl std::fmt::Display for TimedOut {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("time limit")
+    }
+}
+
+impl std::error::Error for TimedOut {}
+
+fn failure(
+    e: wasmtime::Error,
+    memory_hit: bool,
+    limits: &Limits,
+    stdout: &MemoryOutputPipe,
+    stderr: &MemoryOutputPipe,
+) -> Failure {
+    if let Some(exit) = e.downcast_ref::<wasmtime_wasi::I32Exit>() {
+        return Failure::Exit(exit.0);
+    }
+    if e.downcast_ref::<TimedOut>().is_some() {
+        return Failure::TimeLimit(limits.time);
+    }
+    if memory_hit {
+        return Failure::MemoryLimit(limits.memory_bytes);
+    }
+    let full = |pipe: &MemoryOutputPipe, cap: usize| pipe.contents().len() * 10 >= cap * 9;
+    if format!("{e:#}").contains("beyond capacity")
+        || full(stdout, limits.stdout_bytes)
+        || full(stderr, limits.stderr_bytes)
+    {
+        return Failure::OutputLimit { stdout: limits.stdout_bytes, stderr: limits.stderr_bytes };
+    }
+    let trap = match e.downcast_ref::<wasmtime::Trap>() {
+        Some(t) => t.to_string(),
+        None => format!("{e:#}"),
+    };
+    Failure::Trap(trap.lines().next().unwrap_or_default().to_owned())
+}
+
+/// A name from the module, shortened for a message.
+fn clip(s: &str) -> String {
+    let mut out: String = s.chars().filter(|c| !c.is_control()).take(80).collect();
+    if s.chars().count() > 80 {
+        out.push_str("...");
+    }
+    out
+}
+
+/// The server's reference solver as a WASI module: ../wasi's `gauss-newton`,
+/// built by build.rs. `None` when the binary was built without the
+/// wasm32-wasip1 target.
+pub fn reference_module() -> Option<&'static [u8]> {
+    #[cfg(mapbench_reference_wasm)]
+    return Some(include_bytes!(concat!(env!("MAPBENCH_WASI_MODULES"), "/gauss-newton.wasm")));
+    #[cfg(not(mapbench_reference_wasm))]
+    return None;
+}

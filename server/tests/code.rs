@@ -1,0 +1,409 @@
+//! Code submissions: the sandbox on its own (the reference module against
+//! the native solver, and modules that loop, hog memory or reach for files),
+//! then through a real server: the WASI baseline row, a code submission over
+//! the API and the web form, per-dataset failures, refusals, and a suite
+//! whose problems are hidden.
+
+#![allow(clippy::unwrap_used, clippy::panic)]
+
+mod common;
+
+use std::time::{Duration, Instant};
+
+use common::{TestServer, code_limits, post_submission, wait_scored, wasi_module};
+use mapbench::sandbox::{Failure, Limits, Sandbox};
+use mapbench_evaluator::formats::write_problem;
+use mapbench_evaluator::solve::{reference_options, solve};
+use mapbench_evaluator::{Format, Named, evaluate, read_estimate, read_problem};
+use serde_json::{Value, json};
+
+fn chi2(problem: &mapbench_evaluator::PoseGraph, posterior: &[u8]) -> f64 {
+    let e = read_estimate("posterior", posterior, None).unwrap();
+    evaluate(problem, Named { name: "posterior", estimate: &e }, None, None).unwrap().chi2.total
+}
+
+fn relative(a: f64, b: f64) -> f64 {
+    (a - b).abs() / a.abs().max(b.abs())
+}
+
+/// The embedded reference module reaches the native solver's chi2 on
+/// generated problems (2D and 3D) and on the real datasets when present.
+#[test]
+fn the_reference_module_reaches_the_native_chi2() {
+    let bytes = mapbench::sandbox::reference_module()
+        .expect("built with the WASI reference solver (rustup target add wasm32-wasip1)");
+    assert_eq!(bytes, wasi_module("gauss-newton").as_slice(), "the embedded module is the one build.rs built");
+    let sandbox = Sandbox::new().unwrap();
+    let module = sandbox.compile(bytes).unwrap();
+    let mut problems = Vec::new();
+    let g = mapbench_evaluator::generate::manhattan(&mapbench_evaluator::generate::ManhattanConfig {
+        poses: 300,
+        seed: 7,
+        ..Default::default()
+    })
+    .unwrap();
+    problems.push(("manhattan-300".to_owned(), write_problem(&g.problem).into_bytes()));
+    let s = mapbench_evaluator::generate::sphere(&mapbench_evaluator::generate::SphereConfig {
+        poses: 200,
+        seed: 8,
+        ..Default::default()
+    })
+    .unwrap();
+    problems.push(("sphere-200".to_owned(), write_problem(&s.problem).into_bytes()));
+    match common::datasets_dir() {
+        Some(dir) => {
+            for name in ["2d/m3500_carlone.g2o", "3d/sphere2500.g2o"] {
+                problems.push((name.to_owned(), std::fs::read(dir.join(name)).unwrap()));
+            }
+        }
+        None => eprintln!("the_reference_module_reaches_the_native_chi2: no datasets dir, generated problems only"),
+    }
+    for (name, bytes) in problems {
+        let problem = read_problem(&name, &bytes, Some(Format::G2o)).unwrap();
+        let native = solve(&problem, &reference_options());
+        let run = sandbox.run(&module, bytes, &Limits::default());
+        assert_eq!(run.outcome, Ok(()), "{name}: {}", String::from_utf8_lossy(&run.stderr));
+        let wasi = chi2(&problem, &run.stdout);
+        assert!(relative(wasi, native.report.chi2) < 1e-9, "{name}: WASI chi2 {wasi}, native {}", native.report.chi2);
+        assert!(native.report.chi2 < native.report.chi2_initial, "{name}: the solver moved nothing");
+        let log = String::from_utf8_lossy(&run.stderr);
+        assert!(log.contains("gauss-newton:") && log.contains("iterations"), "{name}: {log}");
+    }
+}
+
+#[test]
+fn a_module_that_loops_forever_is_stopped_at_its_time_limit() {
+    let sandbox = Sandbox::new().unwrap();
+    let module = sandbox.compile(&wasi_module("spin")).unwrap();
+    let limits = Limits { time: Duration::from_millis(700), ..code_limits() };
+    let t = Instant::now();
+    let run = sandbox.run(&module, Vec::new(), &limits);
+    assert_eq!(run.outcome, Err(Failure::TimeLimit(limits.time)));
+    assert!(run.seconds >= 0.7 && t.elapsed() < Duration::from_secs(10), "stopped after {} s", run.seconds);
+    assert!(String::from_utf8_lossy(&run.stderr).contains("spin: looping forever"));
+    assert!(run.outcome.unwrap_err().to_string().contains("time limit of 0.7 s"));
+}
+
+#[test]
+fn a_module_that_allocates_too_much_fails_cleanly_and_the_sandbox_goes_on() {
+    let sandbox = Sandbox::new().unwrap();
+    let hog = sandbox.compile(&wasi_module("hog")).unwrap();
+    let limits = Limits { memory_bytes: 200 << 20, ..code_limits() };
+    let run = sandbox.run(&hog, Vec::new(), &limits);
+    assert_eq!(run.outcome, Err(Failure::MemoryLimit(200 << 20)), "{}", String::from_utf8_lossy(&run.stderr));
+    let log = String::from_utf8_lossy(&run.stderr);
+    assert!(log.contains("hog: 128 MiB held") && !log.contains("hog: 256 MiB held"), "{log}");
+    // The same sandbox runs the next module as if nothing happened.
+    let identity = sandbox.compile(&wasi_module("identity")).unwrap();
+    let run = sandbox.run(&identity, b"VERTEX_SE2 0 1 2 0.5\n".to_vec(), &limits);
+    assert_eq!(run.outcome, Ok(()));
+    assert_eq!(run.stdout, b"VERTEX_SE2 0 1 2 0.5\n");
+}
+
+#[test]
+fn a_module_that_opens_a_file_gets_an_error_not_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let secret = dir.path().join("truth.g2o");
+    std::fs::write(&secret, "VERTEX_SE2 0 4.2 4.2 0.42 the-secret-truth\n").unwrap();
+    let problem = format!("# peek: {}\nVERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\n", secret.display());
+    let sandbox = Sandbox::new().unwrap();
+    let module = sandbox.compile(&wasi_module("peek")).unwrap();
+    // The host has environment variables; the module sees none.
+    assert!(std::env::vars_os().count() > 0);
+    let run = sandbox.run(&module, problem.into_bytes(), &code_limits());
+    assert_eq!(run.outcome, Ok(()));
+    let log = String::from_utf8_lossy(&run.stderr);
+    assert!(!log.contains("the-secret-truth") && !log.contains("peek: read"), "{log}");
+    assert!(log.contains(&format!("peek: cannot read {}", secret.display())), "{log}");
+    assert!(log.contains("peek: cannot read /etc/passwd"), "{log}");
+    assert!(log.contains("peek: cannot write stolen.g2o"), "{log}");
+    assert!(log.contains("peek: 0 environment variables"), "{log}");
+    assert!(!dir.path().join("stolen.g2o").exists() && !std::path::Path::new("stolen.g2o").exists());
+    assert_eq!(run.stdout, b"VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\n");
+}
+
+#[test]
+fn the_upload_check_refuses_what_is_no_wasi_command() {
+    assert!(Sandbox::check(&wasi_module("identity")).is_ok());
+    let not_wasm = Sandbox::check(b"VERTEX_SE2 0 0 0 0\n").unwrap_err();
+    assert!(not_wasm.0.contains("not a WebAssembly module"), "{not_wasm}");
+    // A module importing something besides WASI preview 1.
+    let env_import = wasm_module(&[("env", "steal")]);
+    let e = Sandbox::check(&env_import).unwrap_err();
+    assert!(e.0.contains("imports env::steal"), "{e}");
+    // A valid module that is no command (no _start).
+    let e = Sandbox::check(&wasm_module(&[])).unwrap_err();
+    assert!(e.0.contains("_start"), "{e}");
+}
+
+/// A minimal core module: the given function imports of type () -> (), and nothing else.
+fn wasm_module(imports: &[(&str, &str)]) -> Vec<u8> {
+    fn name(out: &mut Vec<u8>, s: &str) {
+        out.push(s.len() as u8);
+        out.extend_from_slice(s.as_bytes());
+    }
+    let mut m = b"\0asm\x01\0\0\0".to_vec();
+    // Type section: one type, () -> ().
+    m.extend_from_slice(&[1, 4, 1, 0x60, 0, 0]);
+    if !imports.is_empty() {
+        let mut body = vec![imports.len() as u8];
+        for (module, field) in imports {
+            name(&mut body, module);
+            name(&mut body, field);
+            body.extend_from_slice(&[0, 0]);
+        }
+        m.push(2);
+        m.push(body.len() as u8);
+        m.extend(body);
+    }
+    m
+}
+
+// ---- through a server ----
+
+/// Makes `suite` take code (and waits for its WASI rows).
+async fn take_code(server: &TestServer, suite: &str, accepts: &str, hidden: bool) {
+    let queued = mapbench::suites::set_accepts(&server.db, suite, accepts, hidden).await.unwrap();
+    assert!(queued > 0);
+    let client = reqwest::Client::new();
+    let mut board = Value::Null;
+    for _ in 0..600 {
+        board = client
+            .get(server.url(&format!("/api/v1/suites/{suite}/leaderboard")))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        let wasi =
+            board["rows"].as_array().unwrap().iter().find(|r| r["timed_by"] == "sandbox" && r["baseline"] == true);
+        let datasets = board["datasets"].as_array().map_or(0, Vec::len);
+        if wasi.is_some_and(|r| {
+            r["values"].as_object().unwrap().values().filter(|c| !c["value"].is_null()).count() == datasets
+        }) {
+            return;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let jobs: Vec<(String, String, Option<String>)> =
+        sqlx::query_as("SELECT kind, state, last_error FROM jobs").fetch_all(&server.pool).await.unwrap();
+    panic!("suite {suite}: the WASI baseline row did not appear within 60 s: {board}\njobs: {jobs:?}");
+}
+
+async fn post_code(server: &TestServer, suite: &str, method: &str, module: Vec<u8>) -> reqwest::Response {
+    let meta = json!({"suite": suite, "method": method, "kind": "code"});
+    post_submission(&reqwest::Client::new(), server, Some(&server.token), meta, module, "solver.wasm").await
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_code_submission_is_run_timed_and_ranked_by_the_server() {
+    let server = common::start().await;
+    let client = reqwest::Client::new();
+    take_code(&server, "tiny-2d", "both", false).await;
+
+    // The WASI row's chi2 equals the native Gauss-Newton row's, dataset by dataset.
+    let board: Value =
+        client.get(server.url("/api/v1/suites/tiny-2d/leaderboard")).send().await.unwrap().json().await.unwrap();
+    let row = |method: &str| board["rows"].as_array().unwrap().iter().find(|r| r["method"] == method).unwrap().clone();
+    let (native, wasi) = (row("Gauss-Newton, sparse Cholesky"), row(mapbench::code::WASI_BASELINE_NAME));
+    assert_eq!(native["timed_by"], "server");
+    assert_eq!(wasi["timed_by"], "sandbox");
+    for slug in ["tiny-a", "tiny-b"] {
+        let (n, w) =
+            (native["values"][slug]["value"].as_f64().unwrap(), wasi["values"][slug]["value"].as_f64().unwrap());
+        assert!(relative(n, w) < 1e-9, "{slug}: native {n}, WASI {w}");
+    }
+
+    // The reference module as a submission: scored like the WASI row, timed by the server.
+    let r = post_code(&server, "tiny-2d", "My GN in WASI", wasi_module("gauss-newton")).await;
+    assert_eq!(r.status(), 202, "{}", r.text().await.unwrap());
+    let id = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    let v = wait_scored(&client, &server, id).await;
+    assert_eq!(v["status"], "done", "{v}");
+    assert_eq!(v["kind"], "code");
+    assert_eq!(v["timed_by"], "sandbox");
+    assert_eq!(v["ranked"], true, "{v}");
+    let runs = v["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 2);
+    for run in runs {
+        assert!(run["error"].is_null(), "{run}");
+        assert!(run["seconds"].as_f64().unwrap() > 0.0);
+        // Its owner sees the module's stderr.
+        assert!(run["log"].as_str().unwrap().contains("gauss-newton:"), "{run}");
+    }
+    for result in v["results"].as_array().unwrap() {
+        let slug = result["dataset"].as_str().unwrap();
+        let c = result["chi2"].as_f64().unwrap();
+        assert!(relative(c, wasi["values"][slug]["value"].as_f64().unwrap()) < 1e-9);
+        let run = runs.iter().find(|r| r["dataset"] == slug).unwrap();
+        assert_eq!(result["seconds"], run["seconds"], "the result's seconds are the server's measurement");
+    }
+    // Nobody else sees the log (it is published: the rest shows).
+    let public: Value =
+        client.get(server.url(&format!("/api/v1/submissions/{id}"))).send().await.unwrap().json().await.unwrap();
+    assert!(public["runs"][0]["log"].is_null(), "{public}");
+    // On the leaderboard, marked as timed by the server, normalised by the WASI row per dataset.
+    let board: Value = client
+        .get(server.url("/api/v1/suites/tiny-2d/leaderboard?metric=normalized_seconds"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let mine = board["rows"].as_array().unwrap().iter().find(|r| r["submission_id"] == id).unwrap();
+    assert_eq!(mine["timed_by"], "sandbox");
+    assert!(mine["values"]["tiny-a"]["value"].as_f64().unwrap() > 0.0, "{mine}");
+    let page = client.get(server.url("/suites/tiny-2d?metric=seconds")).send().await.unwrap().text().await.unwrap();
+    assert!(page.contains("timed by the server"), "the page marks server-measured rows");
+    let page = client.get(server.url(&format!("/submissions/{id}"))).send().await.unwrap().text().await.unwrap();
+    assert!(page.contains("Runs on the server") && page.contains("timed by the server"));
+
+    // A module that loops: each dataset fails at the time limit, the worker goes on.
+    let r = post_code(&server, "tiny-2d", "Spinner", wasi_module("spin")).await;
+    let spin = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    let r = post_code(&server, "tiny-2d", "Identity", wasi_module("identity")).await;
+    let identity = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    let v = wait_scored(&client, &server, spin).await;
+    assert_eq!(v["status"], "done", "{v}");
+    assert_eq!(v["ranked"], false);
+    assert!(v["unranked_because"].as_str().unwrap().contains("its module failed"), "{v}");
+    assert!(v["error"].as_str().unwrap().contains("failed on 2 of 2 datasets"), "{v}");
+    for run in v["runs"].as_array().unwrap() {
+        assert!(run["error"].as_str().unwrap().contains("time limit of 5 s"), "{run}");
+    }
+    assert!(v["results"].as_array().unwrap().is_empty());
+    let page = client.get(server.url(&format!("/submissions/{spin}"))).send().await.unwrap().text().await.unwrap();
+    assert!(page.contains("Some runs failed") && page.contains("time limit"), "{page}");
+    let v = wait_scored(&client, &server, identity).await;
+    assert_eq!(v["status"], "done", "{v}");
+    assert_eq!(v["ranked"], true, "{v}");
+    // Its posterior is the initial estimate.
+    for result in v["results"].as_array().unwrap() {
+        let slug = result["dataset"].as_str().unwrap();
+        let f = server.files.iter().find(|f| f.slug == slug).unwrap();
+        let initial = chi2(&f.problem, f.initial().as_bytes());
+        assert!(relative(result["chi2"].as_f64().unwrap(), initial) < 1e-12);
+    }
+
+    // The web form takes code too.
+    let page = client.get(server.url("/submit?suite=tiny-2d")).send().await.unwrap().text().await.unwrap();
+    assert!(page.contains(r#"<option value="code""#) && page.contains("posteriors or code"), "{page}");
+    let form = reqwest::multipart::Form::new()
+        .text("suite", "tiny-2d")
+        .text("kind", "code")
+        .text("method", "Form WASI")
+        .text("same_parameters", "on")
+        .text("token", server.token.clone())
+        .part("archive", reqwest::multipart::Part::bytes(wasi_module("identity")).file_name("identity.wasm"));
+    let no_redirect = reqwest::Client::builder().redirect(reqwest::redirect::Policy::none()).build().unwrap();
+    let r = no_redirect.post(server.url("/submit")).multipart(form).send().await.unwrap();
+    assert_eq!(r.status(), 303);
+    let location = r.headers()["location"].to_str().unwrap().to_owned();
+    let form_id: i64 = location.strip_prefix("/submissions/").unwrap().parse().unwrap();
+    let v = wait_scored(&client, &server, form_id).await;
+    assert_eq!((v["kind"].as_str(), v["status"].as_str()), (Some("code"), Some("done")), "{v}");
+
+    // A module that allocates too much fails there, with the limit named.
+    let r = post_code(&server, "tiny-2d", "Hog", wasi_module("hog")).await;
+    let hog = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    let v = wait_scored(&client, &server, hog).await;
+    for run in v["runs"].as_array().unwrap() {
+        assert!(run["error"].as_str().unwrap().contains("memory limit of 256 MiB"), "{run}");
+    }
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn code_submissions_are_refused_with_reasons() {
+    let server = common::start().await;
+    let client = reqwest::Client::new();
+    let status_and_error = |r: reqwest::Response| async move {
+        let status = r.status().as_u16();
+        let body: Value = r.json().await.unwrap();
+        (status, body["error"].as_str().unwrap_or_default().to_owned())
+    };
+    // A suite that takes posteriors only.
+    let (s, e) = status_and_error(post_code(&server, "solo", "M", wasi_module("identity")).await).await;
+    assert_eq!(s, 422, "{e}");
+    assert!(e.contains("takes posteriors only"), "{e}");
+    mapbench::suites::set_accepts(&server.db, "solo", "both", false).await.unwrap();
+    // Not a .wasm file name.
+    let meta = json!({"suite": "solo", "method": "M", "kind": "code"});
+    let r = post_submission(&client, &server, Some(&server.token), meta.clone(), wasi_module("identity"), "solver.zip")
+        .await;
+    let (s, e) = status_and_error(r).await;
+    assert_eq!((s, e.contains("ending in .wasm")), (400, true), "{e}");
+    // Not WebAssembly.
+    let r = post_submission(&client, &server, Some(&server.token), meta.clone(), b"hello".to_vec(), "s.wasm").await;
+    let (s, e) = status_and_error(r).await;
+    assert_eq!((s, e.contains("not a WebAssembly module")), (422, true), "{e}");
+    // Self-reported timings on code.
+    let timed = json!({"suite": "solo", "method": "M", "kind": "code", "timings": {"solo-a": 1.0}});
+    let r = post_submission(&client, &server, Some(&server.token), timed, wasi_module("identity"), "s.wasm").await;
+    let (s, e) = status_and_error(r).await;
+    assert_eq!((s, e.contains("timed by the server")), (422, true), "{e}");
+    // An unknown kind.
+    let odd = json!({"suite": "solo", "method": "M", "kind": "binary"});
+    let r = post_submission(&client, &server, Some(&server.token), odd, wasi_module("identity"), "s.wasm").await;
+    let (s, e) = status_and_error(r).await;
+    assert_eq!((s, e.contains("meta.kind")), (422, true), "{e}");
+    // A suite that takes code only refuses posteriors.
+    mapbench::suites::set_accepts(&server.db, "solo", "code", false).await.unwrap();
+    let files = json!({"suite": "solo", "method": "M"});
+    let posterior = server.files.iter().find(|f| f.slug == "solo-a").unwrap().solved().into_bytes();
+    let r = post_submission(&client, &server, Some(&server.token), files, posterior, "solo-a.g2o").await;
+    let (s, e) = status_and_error(r).await;
+    assert_eq!((s, e.contains("code submissions only")), (422, true), "{e}");
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_suite_with_hidden_problems_shows_them_to_nobody() {
+    let server = common::start().await;
+    let client = reqwest::Client::new();
+    take_code(&server, "solo", "code", true).await;
+    let r = client.get(server.url("/api/v1/datasets/solo-a/problem")).bearer_auth(&server.token).send().await.unwrap();
+    assert_eq!(r.status(), 404);
+    assert!(r.text().await.unwrap().contains("problems are hidden"));
+    let d: Value = client.get(server.url("/api/v1/datasets/solo-a")).send().await.unwrap().json().await.unwrap();
+    assert!(d["problem_url"].is_null(), "{d}");
+    let suite: Value = client.get(server.url("/api/v1/suites/solo")).send().await.unwrap().json().await.unwrap();
+    assert_eq!((suite["accepts"].as_str(), suite["problems_hidden"].as_bool()), (Some("code"), Some(true)));
+    let page = client.get(server.url("/datasets/solo-a")).send().await.unwrap().text().await.unwrap();
+    assert!(page.contains("The problem is hidden") && !page.contains("/api/v1/datasets/solo-a/problem"));
+
+    // A module that prints the problem on stderr: nobody gets to read it, its owner neither.
+    let r = post_code(&server, "solo", "Peek", wasi_module("peek")).await;
+    assert_eq!(r.status(), 202);
+    let id = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    let v = wait_scored(&client, &server, id).await;
+    assert_eq!(v["status"], "done", "{v}");
+    assert!(v["runs"][0]["error"].is_null(), "{v}");
+    assert!(v["runs"][0]["log"].is_null(), "the log may quote the problem: {v}");
+    let page = client
+        .get(server.url(&format!("/submissions/{id}")))
+        .header("authorization", format!("Bearer {}", server.token))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(!page.contains("<svg") && !page.contains("stderr of"), "no map and no log on a hidden suite");
+    // Output that is no posterior is reported by line, without quoting it.
+    let r = post_code(&server, "solo", "Garble", wasi_module("garble")).await;
+    let garble = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    let v = wait_scored(&client, &server, garble).await;
+    let error = v["runs"][0]["error"].as_str().unwrap();
+    assert!(error.contains("line 1") && error.contains("not quoted") && !error.contains("VERTEX"), "{error}");
+    // Where the problems are public, the same output is quoted, to help.
+    mapbench::suites::set_accepts(&server.db, "solo", "both", false).await.unwrap();
+    let r = post_code(&server, "solo", "Garble", wasi_module("garble")).await;
+    let garble = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    let v = wait_scored(&client, &server, garble).await;
+    let error = v["runs"][0]["error"].as_str().unwrap();
+    assert!(error.contains(":1:") && error.contains("VERTEX_SE2") && !error.contains("not quoted"), "{error}");
+    server.stop().await;
+}
