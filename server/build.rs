@@ -6,13 +6,14 @@
 //!
 //! Without the wasm32-wasip1 target the build goes on without the modules
 //! (with a warning saying how to add it): the server then refuses code
-//! submissions and says why.
+//! submissions and says why. With the target, a failure to build them (an
+//! error in ../wasi or the evaluator) fails this build.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 const TARGET: &str = "wasm32-wasip1";
-const MODULES: [&str; 6] = ["gauss-newton", "identity", "spin", "hog", "peek", "garble"];
+const MODULES: [&str; 9] = ["gauss-newton", "identity", "spin", "hog", "peek", "garble", "nap", "collapse", "quit"];
 
 fn main() {
     let out = PathBuf::from(std::env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));
@@ -51,6 +52,8 @@ fn build(root: &Path, target_dir: &Path) -> Result<PathBuf, String> {
         .output()
         .map_err(|e| format!("running rustc: {e}"))?;
     let libdir = String::from_utf8_lossy(&sysroot.stdout).trim().to_owned();
+    // Built again once the target is added (a path that does not exist makes cargo run this script each build).
+    println!("cargo:rerun-if-changed={libdir}");
     if !sysroot.status.success() || !Path::new(&libdir).exists() {
         return Err(format!("the {TARGET} target is not installed (rustup target add {TARGET})"));
     }
@@ -62,6 +65,7 @@ fn build(root: &Path, target_dir: &Path) -> Result<PathBuf, String> {
         // The outer build's settings are for the host, not for this target.
         .env_remove("RUSTFLAGS")
         .env_remove("CARGO_ENCODED_RUSTFLAGS")
+        .env_remove("CARGO_BUILD_RUSTFLAGS")
         .env_remove("CARGO_BUILD_TARGET")
         .env_remove("CARGO_TARGET_DIR")
         .env_remove("RUSTC_WORKSPACE_WRAPPER")

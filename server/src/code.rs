@@ -7,6 +7,7 @@
 
 use std::sync::OnceLock;
 
+use mapbench_evaluator::formats::write_estimate;
 use mapbench_evaluator::{Estimate, Named, PoseGraph, check_estimate, read_estimate};
 use wasmtime::Module;
 
@@ -39,7 +40,7 @@ pub struct Outcome {
     pub seconds: f64,
     /// The start of its stderr (lossy UTF-8).
     pub log: String,
-    /// Its posterior (and the posterior's bytes as printed), or why there is none.
+    /// Its posterior (and the posterior as the server writes it), or why there is none.
     pub posterior: Result<(Estimate, Vec<u8>), String>,
 }
 
@@ -72,9 +73,14 @@ impl CodeRunner {
     }
 
     /// Runs `module` on a problem (`problem_bytes` as served, `problem` as
-    /// parsed) and reads its posterior. `hidden`: the problem is not public,
-    /// so a message about the module's output says where, not what (the
-    /// output could quote the problem).
+    /// parsed) and reads its posterior, which is kept as the server writes
+    /// it (not as printed: what a module pads it with is not stored). Its
+    /// stdout may be at most twice the problem's size and a MiB.
+    ///
+    /// `hidden`: the problem is not public, so the messages say neither what
+    /// the module printed (which could quote the problem) nor anything it
+    /// chose, such as its exit status or the line of a bad posterior (which
+    /// could encode the problem, a few bits per run).
     pub fn run(
         &self,
         module: &Module,
@@ -83,17 +89,30 @@ impl CodeRunner {
         slug: &str,
         hidden: bool,
     ) -> Result<Outcome, String> {
-        let run = self.sandbox()?.run(module, problem_bytes, &self.limits);
-        let mut log = String::from_utf8_lossy(&run.stderr[..run.stderr.len().min(LOG_BYTES)]).into_owned();
+        let limits =
+            Limits { stdout_bytes: self.limits.stdout_bytes.min(2 * problem_bytes.len() + (1 << 20)), ..self.limits };
+        let run = self.sandbox()?.run(module, problem_bytes, &limits);
+        let mut log = text(&run.stderr[..run.stderr.len().min(LOG_BYTES)]);
         if run.stderr.len() > LOG_BYTES {
             log.push_str(&format!("\n[... {} more bytes of stderr not kept]", run.stderr.len() - LOG_BYTES));
         }
         let posterior = match run.outcome {
+            Err(sandbox::Failure::Exit(_)) if hidden => Err("the module exited with a non-zero status".to_owned()),
             Err(failure) => Err(format!("the module {failure}")),
-            Ok(()) => read_posterior(problem, slug, &run.stdout, hidden).map(|e| (e, run.stdout)),
+            Ok(()) => read_posterior(problem, slug, &run.stdout, hidden).map(|e| {
+                let written = write_estimate(&e).into_bytes();
+                (e, written)
+            }),
         };
-        Ok(Outcome { seconds: run.seconds, log, posterior })
+        Ok(Outcome { seconds: run.seconds, log, posterior: posterior.map_err(|e| text(e.as_bytes())) })
     }
+}
+
+/// A module's bytes as stored text: lossy UTF-8 without NUL (which
+/// PostgreSQL's text cannot hold: a module printing one must not make its
+/// run impossible to store).
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).replace('\0', "\u{FFFD}")
 }
 
 /// What a module printed, as a posterior of `problem`.
@@ -104,7 +123,7 @@ fn read_posterior(problem: &PoseGraph, slug: &str, stdout: &[u8], hidden: bool) 
     }
     let estimate = read_estimate(&name, stdout, None).map_err(|e| match hidden {
         false => e.to_string(),
-        true => format!("{name}: line {}: not a posterior (the problem is hidden: the line is not quoted)", e.line),
+        true => format!("{name}: not a posterior (the problem is hidden, so neither where nor why is shown)"),
     })?;
     check_estimate(problem, Named { name: &name, estimate: &estimate }).map_err(|e| match hidden {
         true => format!("{name}: does not fit the problem (its vertices, their ids or their kinds differ)"),

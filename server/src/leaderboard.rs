@@ -93,14 +93,16 @@ pub const METRICS: &[Metric] = &[
         key: "seconds",
         label: "seconds",
         lower_is_better: true,
-        explanation: "wall seconds reported by the submitter",
+        explanation: "wall seconds, reported by the submitter (measured by the server for code submissions \
+                      and baselines)",
     },
     Metric {
         key: "normalized_seconds",
         label: "normalised time",
         lower_is_better: true,
         explanation: "reported seconds / the reference solver's seconds on the submitter's machine \
-                      (mapbench solve --reference on the suite's first dataset)",
+                      (mapbench solve --reference on the suite's first dataset); for code, the server's \
+                      seconds / its WASI reference solver's on the same dataset, in the same sandbox",
     },
 ];
 

@@ -144,11 +144,7 @@ pub async fn rerun_suite(pool: &Pool, slug: &str) -> Result<SuiteRerun, Moderati
             continue;
         }
         // Not ready: the suite's submissions wait for the new optimum.
-        on!(tx, |tx| sqlx::query("UPDATE datasets SET ready_at = NULL, prepare_error = NULL WHERE id = $1")
-            .bind(d.id)
-            .execute(&mut *tx)
-            .await
-            .map(|r| r.rows_affected()))?;
+        db::mark_dataset_unready(&mut tx, d.id).await?;
         queue::enqueue(&mut tx, JobKind::PrepareDataset(d.id)).await?;
         out.datasets += 1;
     }

@@ -104,12 +104,17 @@ fn to_claim(row: ClaimRow, lease: String) -> Option<Claim> {
 /// The claimable jobs: queued and due, or running with an expired lease.
 /// Datasets are prepared first; a submission is scored only once every
 /// dataset it has a posterior for is ready (its optimum is known), so that
-/// a challenge participant's new instances hold up nobody else's scores.
+/// a challenge participant's new instances hold up nobody else's scores. A
+/// code submission, which has no posteriors until it runs, waits for every
+/// dataset of its suite.
 const CLAIMABLE: &str =
     "((j.state = 'queued' AND j.run_after <= $1) OR (j.state = 'running' AND j.lease_expires_at < $1))
      AND NOT (j.kind = 'score_submission' AND EXISTS (
          SELECT 1 FROM posteriors p JOIN datasets d ON d.id = p.dataset_id
-         WHERE p.submission_id = j.submission_id AND d.ready_at IS NULL))";
+         WHERE p.submission_id = j.submission_id AND d.ready_at IS NULL))
+     AND NOT (j.kind = 'score_submission' AND EXISTS (
+         SELECT 1 FROM submissions s JOIN datasets d ON d.suite_id = s.suite_id
+         WHERE s.id = j.submission_id AND s.kind = 'code' AND d.ready_at IS NULL))";
 
 /// Claims the next job, if any, for `lease_for`.
 pub async fn claim(db: &Pool, worker: &str, lease_for: Duration) -> Result<Option<Claim>, sqlx::Error> {

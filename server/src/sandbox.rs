@@ -6,7 +6,10 @@
 //! linear memory is capped, and its run is stopped at a wall-clock limit
 //! (epoch interruption: compiled code checks an epoch counter that a ticker
 //! thread advances, and a callback on each tick compares the clock with the
-//! deadline). The server measures the run's wall time itself.
+//! deadline). The one WASI call that could block the host thread, and so
+//! outlast the deadline, is `poll_oneoff` (sleeping, waiting on clocks): it
+//! is replaced by one that answers ENOSYS. The server measures the run's wall
+//! time itself.
 //!
 //! Self-contained on purpose (it depends on nothing else of the crate): the
 //! worker runs code submissions and the server's own reference module with
@@ -127,15 +130,29 @@ impl ResourceLimiter for MemoryCap {
     }
 }
 
+/// WASI preview 1's errno for "function not supported".
+const ENOSYS: i32 = 52;
+
+/// The engine's settings: one definition, for the runs and for the upload's check.
+fn config() -> Config {
+    let mut config = Config::new();
+    config.epoch_interruption(true);
+    config
+}
+
 impl Sandbox {
     /// An engine with epoch interruption (and a thread that ticks it while
     /// the engine lives), and the WASI preview 1 imports.
     pub fn new() -> Result<Sandbox, String> {
-        let mut config = Config::new();
-        config.epoch_interruption(true);
-        let engine = Engine::new(&config).map_err(|e| format!("starting the WebAssembly engine: {e}"))?;
+        let engine = Engine::new(&config()).map_err(|e| format!("starting the WebAssembly engine: {e}"))?;
         let mut linker = Linker::new(&engine);
         wasmtime_wasi::p1::add_to_linker_sync(&mut linker, |s: &mut State| &mut s.wasi)
+            .map_err(|e| format!("linking WASI: {e}"))?;
+        // poll_oneoff blocks the thread in the host (a sleep of any length),
+        // where the epoch cannot stop it: a solver has no need of it.
+        linker.allow_shadowing(true);
+        linker
+            .func_wrap("wasi_snapshot_preview1", "poll_oneoff", |_: i32, _: i32, _: i32, _: i32| -> i32 { ENOSYS })
             .map_err(|e| format!("linking WASI: {e}"))?;
         let weak = engine.weak();
         std::thread::Builder::new()
@@ -151,13 +168,13 @@ impl Sandbox {
         Ok(Sandbox { engine, linker: Arc::new(linker) })
     }
 
-    /// Checks a module without compiling it: WebAssembly that validates, a
-    /// command (it exports `_start` and a memory), and imports nothing but
-    /// WASI preview 1. Cheap enough for the upload's check.
+    /// Checks a module without compiling it: a command (it exports `_start`
+    /// and a memory) that imports nothing but WASI preview 1, and valid for
+    /// this engine (every function body, with the engine's features).
+    /// Cheap enough for the upload's check.
     pub fn check(bytes: &[u8]) -> Result<(), Invalid> {
         let mut exports_start = false;
         let mut exports_memory = false;
-        let mut validator = wasmparser::Validator::new();
         for payload in wasmparser::Parser::new(0).parse_all(bytes) {
             let payload = payload.map_err(|e| Invalid(format!("not a WebAssembly module: {e}")))?;
             if let wasmparser::Payload::Version { encoding: wasmparser::Encoding::Component, .. } = payload {
@@ -190,7 +207,6 @@ impl Sandbox {
                 }
                 _ => {}
             }
-            validator.payload(&payload).map_err(|e| Invalid(format!("not a valid WebAssembly module: {e}")))?;
         }
         if !exports_start || !exports_memory {
             return Err(Invalid(
@@ -199,7 +215,10 @@ impl Sandbox {
                     .into(),
             ));
         }
-        Ok(())
+        static VALIDATOR: std::sync::OnceLock<Result<Engine, String>> = std::sync::OnceLock::new();
+        let engine = VALIDATOR.get_or_init(|| Engine::new(&config()).map_err(|e| e.to_string()));
+        let engine = engine.as_ref().map_err(|e| Invalid(format!("the server cannot check modules: {e}")))?;
+        Module::validate(engine, bytes).map_err(|e| Invalid(format!("not a valid WebAssembly module: {e:#}")))
     }
 
     /// Compiles a module (CPU work: seconds for a large one).

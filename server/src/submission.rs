@@ -522,9 +522,15 @@ pub fn hides_truth(datasets: &[Dataset]) -> bool {
     datasets.iter().any(|d| d.has_truth && !d.training)
 }
 
+/// Whether a suite limits submissions: it hides a truth, or its problems
+/// (then each run of a module could learn something of them).
+pub fn limits_submissions(suite: &db::Suite, datasets: &[Dataset]) -> bool {
+    (hides_truth(datasets) || suite.problems_hidden) && suite.quota_count > 0
+}
+
 /// The quota an account has on `suite`, if one applies.
 fn quota_of(suite: &db::Suite, datasets: &[Dataset]) -> Option<db::Quota> {
-    (hides_truth(datasets) && suite.quota_count > 0 && suite.quota_hours > 0.0)
+    (limits_submissions(suite, datasets) && suite.quota_hours > 0.0)
         .then(|| db::Quota { count: suite.quota_count, window_ms: (suite.quota_hours * 3_600_000.0).round() as i64 })
 }
 
@@ -534,7 +540,7 @@ fn over_quota(suite: &db::Suite, next_at: i64) -> Refusal {
     let (h, m) = (minutes / 60, minutes % 60);
     Refusal::TooMany {
         message: format!(
-            "suite '{}' takes at most {} submissions per account in {} hours, and its truth is hidden: \
+            "suite '{}' takes at most {} submissions per account in {} hours, and its truth or its problems are hidden: \
              your next submission is possible in {h} h {m} min (submissions that failed on the server do not count)",
             suite.slug,
             suite.quota_count,

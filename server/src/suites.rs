@@ -53,8 +53,9 @@ fn manhattan_world(poses: usize, avg_degree: f64, seed: u64) -> anyhow::Result<G
 
 /// Sets what a suite takes ('files', 'code' or 'both') and whether its
 /// problems are hidden. When it now takes code, each of its datasets is
-/// prepared again (its baselines with the reference solver's WASI row);
-/// returns how many were queued.
+/// prepared again (its baselines with the reference solver's WASI row),
+/// and is not ready meanwhile, so that no submission is scored while its
+/// optimum is rewritten; returns how many were queued.
 pub async fn set_accepts(pool: &Pool, slug: &str, accepts: &str, problems_hidden: bool) -> anyhow::Result<usize> {
     let mut tx = pool.write_tx().await?;
     let Some(suite) = db::suite_by_slug(&mut tx, slug).await? else { anyhow::bail!("there is no suite '{slug}'") };
@@ -66,6 +67,7 @@ pub async fn set_accepts(pool: &Pool, slug: &str, accepts: &str, problems_hidden
     if accepts != "files" {
         for d in db::datasets_of_suite(&mut tx, suite.id).await? {
             if !crate::queue::has_open_job(&mut tx, "dataset_id", d.id).await? {
+                db::mark_dataset_unready(&mut tx, d.id).await?;
                 crate::queue::enqueue(&mut tx, crate::queue::JobKind::PrepareDataset(d.id)).await?;
                 queued += 1;
             }

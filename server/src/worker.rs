@@ -255,24 +255,28 @@ impl Worker {
                 db::insert_trace(&mut tx, submission_id, &scoring::solver_trace(dataset_id, report)).await?;
             }
         }
-        if let Some(w) = &wasi {
+        if suite.takes_code() {
+            // Cleared even when the run failed: an old score was against the old optimum.
             let submission_id =
                 db::baseline_submission(&mut tx, dataset.suite_id, code::WASI_BASELINE_KEY, code::WASI_BASELINE_NAME)
                     .await?;
             db::clear_scores(&mut tx, submission_id, dataset_id).await?;
-            db::insert_posterior(&mut tx, submission_id, dataset_id, &w.posterior, Some(w.seconds)).await?;
-            let row = db::EvaluationRow {
-                submission_id,
-                dataset_id,
-                scores: w.scored.scores.clone(),
-                solved: w.scored.solved,
-                seconds: Some(w.seconds),
-                evaluator_version: w.scored.evaluator_version.to_owned(),
-                timed_by: "sandbox".into(),
-            };
-            db::insert_evaluation(&mut tx, &row).await?;
-            let run = db::CodeRun { submission_id, dataset_id, seconds: w.seconds, error: None, log: w.log.clone() };
-            db::insert_code_run(&mut tx, &run).await?;
+            if let Some(w) = &wasi {
+                db::insert_posterior(&mut tx, submission_id, dataset_id, &w.posterior, Some(w.seconds)).await?;
+                let row = db::EvaluationRow {
+                    submission_id,
+                    dataset_id,
+                    scores: w.scored.scores.clone(),
+                    solved: w.scored.solved,
+                    seconds: Some(w.seconds),
+                    evaluator_version: w.scored.evaluator_version.to_owned(),
+                    timed_by: "sandbox".into(),
+                };
+                db::insert_evaluation(&mut tx, &row).await?;
+                let run =
+                    db::CodeRun { submission_id, dataset_id, seconds: w.seconds, error: None, log: w.log.clone() };
+                db::insert_code_run(&mut tx, &run).await?;
+            }
         }
         let chi2_optimum = prepared.optimum.as_ref().map(|o| o.chi2);
         let error = prepared.optimum.is_none().then_some("no solver reached a finite chi2");
@@ -347,8 +351,10 @@ impl Worker {
                 // Past that check a failure concerns the references (hidden): the server's fault,
                 // and its message is not shown to the submitter.
                 let refs = References { truth: truth.as_ref(), optimum: optimum.as_ref(), solved_epsilon: epsilon };
-                let s = scoring::score(&problem, &name, &posterior, refs).map_err(|e| {
-                    JobError::Internal(format!("dataset {}: scoring against the references: {e}", d.slug))
+                let s = scoring::score(&problem, &name, &posterior, refs).map_err(|e| match e {
+                    // All of the posterior's points in one place: no alignment, the upload's fault.
+                    mapbench_evaluator::EvalError::DegenerateAlignment(_) => rejected(&e),
+                    _ => JobError::Internal(format!("dataset {}: scoring against the references: {e}", d.slug)),
                 })?;
                 let extras = scoring::extras(&problem, d.id, &d.slug, &files, refs).map_err(|e| match e {
                     mapbench_evaluator::EvalError::Mismatch(_) => rejected(&e),
@@ -429,22 +435,30 @@ impl Worker {
                 };
                 let truth = hidden_file(Hidden::Truth, d.has_truth)?;
                 let optimum = hidden_file(Hidden::Optimum, d.chi2_optimum.is_some())?;
-                let outcome = runner.run(&module, &problem, bytes, &d.slug, hidden).map_err(JobError::Internal)?;
+                let mut outcome = runner.run(&module, &problem, bytes, &d.slug, hidden).map_err(JobError::Internal)?;
+                let refs = References { truth: truth.as_ref(), optimum: optimum.as_ref(), solved_epsilon: epsilon };
+                let name = format!("{}.g2o", d.slug);
                 let scored = match &outcome.posterior {
-                    Err(e) => {
-                        info!(job, dataset = %d.slug, seconds = outcome.seconds, "module failed: {e}");
+                    Ok((estimate, _)) => Some(scoring::score(&problem, &name, estimate, refs)),
+                    Err(_) => None,
+                };
+                // A posterior that fits but cannot be scored (all its points in
+                // one place: no alignment) is the module's failure, not the server's.
+                let scored = match scored {
+                    Some(Ok(s)) => Some(s),
+                    Some(Err(e)) => {
+                        outcome.posterior = Err(match hidden {
+                            false => format!("its posterior cannot be scored: {e}"),
+                            true => "its posterior cannot be scored (no rigid alignment to the references)".into(),
+                        });
                         None
                     }
-                    Ok((estimate, _)) => {
-                        info!(job, dataset = %d.slug, seconds = outcome.seconds, "module ran");
-                        let refs =
-                            References { truth: truth.as_ref(), optimum: optimum.as_ref(), solved_epsilon: epsilon };
-                        let s = scoring::score(&problem, &format!("{}.g2o", d.slug), estimate, refs).map_err(|e| {
-                            JobError::Internal(format!("dataset {}: scoring against the references: {e}", d.slug))
-                        })?;
-                        Some(s)
-                    }
+                    None => None,
                 };
+                match &outcome.posterior {
+                    Err(e) => info!(job, dataset = %d.slug, seconds = outcome.seconds, "module failed: {e}"),
+                    Ok(_) => info!(job, dataset = %d.slug, seconds = outcome.seconds, "module ran"),
+                }
                 out.push((d.id, outcome, scored));
             }
             Ok(out)
@@ -453,8 +467,11 @@ impl Worker {
         crash_point("scored");
         let total = runs.len();
         let mut tx = db::write_tx(&self.pool).await?;
+        // A run again (a re-run) replaces every earlier result of the module.
+        db::delete_posteriors(&mut tx, submission_id).await?;
         let mut failed = 0;
         for (dataset_id, outcome, scored) in runs {
+            db::clear_scores(&mut tx, submission_id, dataset_id).await?;
             let error = outcome.posterior.as_ref().err().cloned();
             failed += usize::from(error.is_some());
             let run = db::CodeRun { submission_id, dataset_id, seconds: outcome.seconds, error, log: outcome.log };

@@ -327,7 +327,9 @@ async fn bad_uploads_are_refused_with_a_reason_and_store_nothing() {
     let form = reqwest::multipart::Form::new().text("meta", meta.to_string());
     let r = c.post(s.url("/api/v1/submissions")).bearer_auth(&s.token).multipart(form).send().await.unwrap();
     assert_eq!(r.status(), 400);
-    assert!(r.text().await.unwrap().contains("archive\\\" part (zip, tar.gz or one g2o file) is missing"));
+    assert!(r.text().await.unwrap().contains(
+        "archive\\\" part (zip, tar.gz or one g2o file; for a code submission, the .wasm module) is missing"
+    ));
 
     let after = (count(&s.pool, "submissions").await, count(&s.pool, "jobs").await, count(&s.pool, "posteriors").await);
     assert_eq!(before, after, "a refused upload stores nothing");

@@ -33,6 +33,7 @@ const COMMAND_TIMEOUT: Duration = Duration::from_secs(30);
 const METHOD: &str = "Browser GN";
 const WRONG_TOKEN_METHOD: &str = "Browser wrong token";
 const SIGNED_IN_METHOD: &str = "Browser signed-in GN";
+const CODE_METHOD: &str = "Browser WASI";
 const ACCOUNT: &str = "browser-researcher";
 const PASSWORD: &str = "a browser's long password";
 
@@ -278,6 +279,25 @@ async fn texts(client: &Client, css: &str) -> Result<Vec<String>> {
     Ok(out)
 }
 
+/// A WASI module through the form ("Code"): the server runs it and times it.
+async fn code_submission(client: &Client, server: &common::TestServer, module: &Path) -> Result<()> {
+    client.goto(&server.url("/submit")).await?;
+    client.find(Locator::Css("select#kind")).await?.select_by_value("code").await?;
+    fill_and_submit(client, CODE_METHOD, Some(&server.token), module, "code-1-form").await?;
+    let landed = wait_left(client, "/submit").await?;
+    ensure!(landed.starts_with("/submissions/"), "after submitting code the browser is on {landed}");
+    let (source, _) = wait_scored_page(client).await?;
+    screenshot(client, "code-2-scored").await?;
+    ensure!(source.contains("status status-done"), "the code submission is done:\n{source}");
+    let h1 = client.find(Locator::Css("h1")).await?.text().await?;
+    ensure!(h1.contains(CODE_METHOD) && h1.contains("timed by the server"), "the heading says who timed it: {h1}");
+    let runs = texts(client, "table.runs tbody th").await?;
+    ensure!(runs == ["tiny-a", "tiny-b"], "a run per dataset: {runs:?}");
+    let outcomes = texts(client, "table.runs tbody tr:not(.run-log) td:last-child").await?;
+    ensure!(outcomes.iter().all(|o| o == "scored"), "every run scored: {outcomes:?}");
+    Ok(())
+}
+
 async fn good_submission(client: &Client, server: &common::TestServer, archive: &Path) -> Result<()> {
     client.goto(&server.url("/submit")).await?;
     fill_and_submit(client, METHOD, Some(&server.token), archive, "token-1-form").await?;
@@ -445,6 +465,10 @@ async fn the_submit_form_works_in_a_browser() {
         .collect();
     std::fs::write(&archive, common::zip_of(&files)).unwrap();
     let archive = archive.canonicalize().unwrap();
+    let module = tmp.path().join("identity.wasm");
+    std::fs::write(&module, common::wasi_module("identity")).unwrap();
+    let module = module.canonicalize().unwrap();
+    mapbench::suites::set_accepts(&server.db, "tiny-2d", "both", false).await.unwrap();
     let profile = tmp.path().join("profile");
     std::fs::create_dir_all(&profile).unwrap();
 
@@ -454,7 +478,8 @@ async fn the_submit_form_works_in_a_browser() {
         let outcome = async {
             signed_in_submission(&client, &server, &archive).await.context("signed in with a password")?;
             good_submission(&client, &server, &archive).await.context("a good submission")?;
-            wrong_token(&client, &server, &archive).await.context("a wrong token")
+            wrong_token(&client, &server, &archive).await.context("a wrong token")?;
+            code_submission(&client, &server, &module).await.context("a code submission")
         }
         .await;
         // Ends the session (ChromeDriver closes Chromium) whatever happened.

@@ -85,6 +85,18 @@ fn a_module_that_loops_forever_is_stopped_at_its_time_limit() {
 }
 
 #[test]
+fn a_module_that_sleeps_is_refused_the_sleep_not_left_waiting_in_the_host() {
+    let sandbox = Sandbox::new().unwrap();
+    let module = sandbox.compile(&wasi_module("nap")).unwrap();
+    let t = Instant::now();
+    let run = sandbox.run(&module, Vec::new(), &code_limits());
+    assert!(t.elapsed() < Duration::from_secs(3), "the sleep held the run for {:?}", t.elapsed());
+    let log = String::from_utf8_lossy(&run.stderr);
+    assert!(matches!(run.outcome, Err(Failure::Trap(_))), "{:?}: {log}", run.outcome);
+    assert!(log.contains("nap: sleeping") && !log.contains("nap: awake"), "{log}");
+}
+
+#[test]
 fn a_module_that_allocates_too_much_fails_cleanly_and_the_sandbox_goes_on() {
     let sandbox = Sandbox::new().unwrap();
     let hog = sandbox.compile(&wasi_module("hog")).unwrap();
@@ -134,6 +146,44 @@ fn the_upload_check_refuses_what_is_no_wasi_command() {
     // A valid module that is no command (no _start).
     let e = Sandbox::check(&wasm_module(&[])).unwrap_err();
     assert!(e.0.contains("_start"), "{e}");
+    // A command without its memory.
+    let e = Sandbox::check(&command_module(&[0, 0x0b], false)).unwrap_err();
+    assert!(e.0.contains("_start and memory"), "{e}");
+    // The smallest command validates; the same with a function body that does not (i32.add on an empty stack).
+    assert!(Sandbox::check(&command_module(&[0, 0x0b], true)).is_ok());
+    let e = Sandbox::check(&command_module(&[0, 0x6a, 0x0b], true)).unwrap_err();
+    assert!(e.0.contains("not a valid WebAssembly module"), "{e}");
+    // A component is not a core module.
+    let e = Sandbox::check(b"\0asm\x0d\0\x01\0").unwrap_err();
+    assert!(e.0.contains("component"), "{e}");
+}
+
+/// A core module with one function `_start` of the given body (locals, code,
+/// end), exported, and a memory exported when `memory`.
+fn command_module(body: &[u8], memory: bool) -> Vec<u8> {
+    let mut m = b"\0asm\x01\0\0\0".to_vec();
+    m.extend_from_slice(&[1, 4, 1, 0x60, 0, 0]); // type: () -> ()
+    m.extend_from_slice(&[3, 2, 1, 0]); // function 0 has type 0
+    if memory {
+        m.extend_from_slice(&[5, 3, 1, 0, 1]); // one memory of one page
+    }
+    let mut exports = vec![if memory { 2 } else { 1 }, 6];
+    exports.extend_from_slice(b"_start");
+    exports.extend_from_slice(&[0, 0]);
+    if memory {
+        exports.push(6);
+        exports.extend_from_slice(b"memory");
+        exports.extend_from_slice(&[2, 0]);
+    }
+    m.push(7);
+    m.push(exports.len() as u8);
+    m.extend(exports);
+    let mut code = vec![1, body.len() as u8];
+    code.extend_from_slice(body);
+    m.push(10);
+    m.push(code.len() as u8);
+    m.extend(code);
+    m
 }
 
 /// A minimal core module: the given function imports of type () -> (), and nothing else.
@@ -270,6 +320,7 @@ async fn a_code_submission_is_run_timed_and_ranked_by_the_server() {
     assert_eq!(v["ranked"], false);
     assert!(v["unranked_because"].as_str().unwrap().contains("its module failed"), "{v}");
     assert!(v["error"].as_str().unwrap().contains("failed on 2 of 2 datasets"), "{v}");
+    assert_eq!(v["runs"].as_array().map(Vec::len), Some(2), "{v}");
     for run in v["runs"].as_array().unwrap() {
         assert!(run["error"].as_str().unwrap().contains("time limit of 5 s"), "{run}");
     }
@@ -309,9 +360,27 @@ async fn a_code_submission_is_run_timed_and_ranked_by_the_server() {
     let r = post_code(&server, "tiny-2d", "Hog", wasi_module("hog")).await;
     let hog = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
     let v = wait_scored(&client, &server, hog).await;
+    assert_eq!((v["status"].as_str(), v["runs"].as_array().map(Vec::len)), (Some("done"), Some(2)), "{v}");
     for run in v["runs"].as_array().unwrap() {
         assert!(run["error"].as_str().unwrap().contains("memory limit of 256 MiB"), "{run}");
     }
+
+    // A posterior with every vertex in one place fits the problem but has no
+    // alignment: that dataset fails, as the module's fault (the submission
+    // is done, and counts), and nothing is retried.
+    let r = post_code(&server, "tiny-2d", "Collapse", wasi_module("collapse")).await;
+    let collapse = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    let v = wait_scored(&client, &server, collapse).await;
+    assert_eq!((v["status"].as_str(), v["runs"].as_array().map(Vec::len)), (Some("done"), Some(2)), "{v}");
+    for run in v["runs"].as_array().unwrap() {
+        assert!(run["error"].as_str().unwrap().contains("cannot be scored"), "{run}");
+    }
+    let attempts: i64 = sqlx::query_scalar("SELECT attempts FROM jobs WHERE submission_id = ?")
+        .bind(collapse)
+        .fetch_one(&server.pool)
+        .await
+        .unwrap();
+    assert_eq!(attempts, 1);
     server.stop().await;
 }
 
@@ -380,7 +449,9 @@ async fn a_suite_with_hidden_problems_shows_them_to_nobody() {
     let id = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
     let v = wait_scored(&client, &server, id).await;
     assert_eq!(v["status"], "done", "{v}");
+    assert_eq!(v["runs"].as_array().map(Vec::len), Some(1), "{v}");
     assert!(v["runs"][0]["error"].is_null(), "{v}");
+    assert!(v["runs"][0]["seconds"].as_f64().is_some(), "{v}");
     assert!(v["runs"][0]["log"].is_null(), "the log may quote the problem: {v}");
     let page = client
         .get(server.url(&format!("/submissions/{id}")))
@@ -392,18 +463,52 @@ async fn a_suite_with_hidden_problems_shows_them_to_nobody() {
         .await
         .unwrap();
     assert!(!page.contains("<svg") && !page.contains("stderr of"), "no map and no log on a hidden suite");
+    assert!(page.contains("Runs on the server"), "{page}");
+    // The exit status a module chose is not told.
+    let r = post_code(&server, "solo", "Quit", wasi_module("quit")).await;
+    let quit = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    let v = wait_scored(&client, &server, quit).await;
+    assert_eq!(v["runs"][0]["error"], "the module exited with a non-zero status", "{v}");
     // Output that is no posterior is reported by line, without quoting it.
     let r = post_code(&server, "solo", "Garble", wasi_module("garble")).await;
     let garble = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
     let v = wait_scored(&client, &server, garble).await;
     let error = v["runs"][0]["error"].as_str().unwrap();
-    assert!(error.contains("line 1") && error.contains("not quoted") && !error.contains("VERTEX"), "{error}");
+    assert!(
+        error.contains("is shown") && !error.contains("line 1") && !error.contains(":1") && !error.contains("VERTEX"),
+        "{error}"
+    );
     // Where the problems are public, the same output is quoted, to help.
     mapbench::suites::set_accepts(&server.db, "solo", "both", false).await.unwrap();
     let r = post_code(&server, "solo", "Garble", wasi_module("garble")).await;
     let garble = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
     let v = wait_scored(&client, &server, garble).await;
     let error = v["runs"][0]["error"].as_str().unwrap();
-    assert!(error.contains(":1:") && error.contains("VERTEX_SE2") && !error.contains("not quoted"), "{error}");
+    assert!(error.contains(":1:") && error.contains("VERTEX_SE2") && !error.contains("is shown"), "{error}");
+    // ... and the exit status is told, the log shown to its owner, a map drawn.
+    let r = post_code(&server, "solo", "Quit", wasi_module("quit")).await;
+    let quit = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    let v = wait_scored(&client, &server, quit).await;
+    assert_eq!(v["runs"][0]["error"], "the module exited with status 3", "{v}");
+    assert!(v["runs"][0]["log"].as_str().unwrap().contains("quit: exiting"), "{v}");
+    let page = client
+        .get(server.url(&format!("/submissions/{id}")))
+        .header("authorization", format!("Bearer {}", server.token))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(page.contains("<svg") && page.contains("stderr of"), "the map and the log where the problems are public");
+
+    // A training dataset's truth is not served where the problems are hidden.
+    let truth = client.get(server.url("/api/v1/datasets/tiny-a/truth")).send().await.unwrap();
+    assert_eq!(truth.status(), 200);
+    mapbench::suites::set_accepts(&server.db, "tiny-2d", "code", true).await.unwrap();
+    let truth = client.get(server.url("/api/v1/datasets/tiny-a/truth")).send().await.unwrap();
+    assert_eq!(truth.status(), 404);
+    let d: Value = client.get(server.url("/api/v1/datasets/tiny-a")).send().await.unwrap().json().await.unwrap();
+    assert!(d["truth_url"].is_null() && d["problem_url"].is_null(), "{d}");
     server.stop().await;
 }

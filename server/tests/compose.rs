@@ -139,7 +139,8 @@ async fn the_services_run_as_composed() {
             .await
             .unwrap();
         let baselines = board["rows"].as_array().unwrap().iter().filter(|r| r["baseline"] == true).count();
-        if baselines == 4 {
+        // The four native baselines and the WASI reference (manhattan-2d takes code).
+        if baselines == 5 {
             break;
         }
         assert!(Instant::now() < deadline, "the worker did not prepare manhattan-2d: {board}");

@@ -221,7 +221,11 @@ async fn first_start_creates_the_default_suites_with_their_baselines() {
         let rows = board["rows"].as_array().unwrap();
         let baselines: Vec<&str> =
             rows.iter().filter(|r| r["baseline"] == true).map(|r| r["method"].as_str().unwrap()).collect();
-        assert_eq!(baselines.len(), 4, "{slug}: {baselines:?}");
+        // The four native baselines; where the suite takes code, the WASI reference too.
+        let expected = if s["accepts"] == "files" { 4 } else { 5 };
+        assert_eq!(baselines.len(), expected, "{slug}: {baselines:?}");
+        let timed_in_sandbox = rows.iter().filter(|r| r["baseline"] == true && r["timed_by"] == "sandbox").count();
+        assert_eq!(timed_in_sandbox, expected - 4, "{slug}");
         assert!(rows.iter().any(|r| r["ground_truth"] == true), "{slug}: the truth row");
         for d in s["datasets"].as_array().unwrap() {
             assert!(d["chi2_optimum"].as_f64().unwrap() <= d["chi2_initial"].as_f64().unwrap());

@@ -4,7 +4,7 @@
 //! exit code is 0 on success. This crate's binaries, built for
 //! `wasm32-wasip1`, are modules of that kind: `gauss-newton` is the server's
 //! reference solver (its WASI baseline row), `identity` the README's minimal
-//! example, and `spin`, `hog`, `peek` and `garble` misbehave on purpose for the
+//! example, and `spin`, `hog`, `peek`, `garble`, `nap`, `collapse` and `quit` misbehave on purpose for the
 //! sandbox's tests.
 
 use std::io::{Read, Write};

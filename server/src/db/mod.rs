@@ -282,6 +282,17 @@ pub async fn mark_dataset_ready(
     .map(drop)
 }
 
+/// Marks a dataset as being prepared again: no submission with a posterior
+/// for it is scored until its new optimum is known.
+pub async fn mark_dataset_unready(db: &mut Conn, dataset_id: i64) -> Result<(), sqlx::Error> {
+    on!(db, |db| sqlx::query("UPDATE datasets SET ready_at = NULL, prepare_error = NULL WHERE id = $1")
+        .bind(dataset_id)
+        .execute(db)
+        .await
+        .map(|r| r.rows_affected()))
+    .map(drop)
+}
+
 // ---- submissions ----
 
 #[derive(Debug, Clone, sqlx::FromRow, Serialize)]
@@ -876,6 +887,16 @@ pub async fn insert_posterior(
     .execute(db)
     .await
     .map(|r| r.rows_affected()))
+    .map(drop)
+}
+
+/// Removes every posterior of a submission (a code submission's, before its module runs again).
+pub async fn delete_posteriors(db: &mut Conn, submission_id: i64) -> Result<(), sqlx::Error> {
+    on!(db, |db| sqlx::query("DELETE FROM posteriors WHERE submission_id = $1")
+        .bind(submission_id)
+        .execute(db)
+        .await
+        .map(|r| r.rows_affected()))
     .map(drop)
 }
 

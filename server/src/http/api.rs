@@ -169,7 +169,8 @@ impl DatasetView {
             problem_url: (!suite.problems_hidden).then(|| format!("/api/v1/datasets/{}/problem", d.slug)),
             problem_sha256: d.problem_sha256.clone(),
             problem_bytes: d.problem_bytes,
-            truth_url: (d.training && d.has_truth).then(|| format!("/api/v1/datasets/{}/truth", d.slug)),
+            truth_url: (d.training && d.has_truth && !suite.problems_hidden)
+                .then(|| format!("/api/v1/datasets/{}/truth", d.slug)),
         }
     }
 }
@@ -367,8 +368,9 @@ pub(super) async fn truth_file(
     viewer: Viewer,
     Path(slug): Path<String>,
 ) -> Result<Response, HttpError> {
-    let (d, _) = find_dataset(&state, viewer.id(), &slug).await?;
-    if !(d.training && d.has_truth) {
+    let (d, suite) = find_dataset(&state, viewer.id(), &slug).await?;
+    // A truth draws its problem's shape: none where the problems are hidden.
+    if !(d.training && d.has_truth) || suite.problems_hidden {
         return Err(HttpError::not_found(format!(
             "dataset '{slug}' does not publish its ground truth (only training datasets do)"
         )));
@@ -527,7 +529,7 @@ pub async fn submission_json(state: &AppState, viewer: &Viewer, id: i64) -> Resu
                 _ => serde_json::Map::new(),
             };
             let dataset = datasets.iter().find(|d| d.id == e.dataset_id);
-            if !dataset.is_some_and(|d| d.training) {
+            if suite.problems_hidden || !dataset.is_some_and(|d| d.training) {
                 // Which vertex is worst, by how much, and the alignment to the
                 // truth would locate hidden truth vertices, a submission at a time.
                 scores.retain(|k, _| !PER_VERTEX_KEYS.iter().any(|p| k.starts_with(p)));

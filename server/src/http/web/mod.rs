@@ -299,6 +299,8 @@ struct LeaderboardPage {
     quota: Option<String>,
     /// A challenge suite (each participant has problems of their own).
     challenge: bool,
+    /// What it takes when that is code too (in words).
+    takes: Option<&'static str>,
 }
 
 /// A dataset column's heading.
@@ -531,8 +533,17 @@ impl LeaderboardPage {
                 }
             })
             .collect();
+        let quota = crate::submission::limits_submissions(&suite, &datasets)
+            .then(|| format!("{} per account in {} hours", suite.quota_count, fmt_num(suite.quota_hours)));
+        let takes = match (suite.accepts.as_str(), suite.problems_hidden) {
+            ("code", true) => Some("code only, and its problems are hidden: the server runs each module on them"),
+            ("code", false) => Some("code only"),
+            ("both", _) => Some("posteriors or code"),
+            _ => None,
+        };
         Ok(LeaderboardPage {
             nav,
+            takes,
             json_url: format!("/api/v1/suites/{}/leaderboard?metric={}", suite.slug, metric.key),
             csv_url: format!("/api/v1/suites/{}/leaderboard?metric={}&format=csv", suite.slug, metric.key),
             slug: suite.slug,
@@ -549,8 +560,7 @@ impl LeaderboardPage {
             rows,
             robustness: robustness.map(|r| robustness_view(&r)),
             challenge: suite.kind == "challenge",
-            quota: (crate::submission::hides_truth(&datasets) && suite.quota_count > 0)
-                .then(|| format!("{} per account in {} hours", suite.quota_count, fmt_num(suite.quota_hours))),
+            quota,
         })
     }
 }
