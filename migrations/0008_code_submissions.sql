@@ -45,6 +45,13 @@ INSERT INTO submissions_new (id, suite_id, token_id, method, baseline, descripti
     SELECT id, suite_id, token_id, method, baseline, description, paper_url, code_url, hardware,
         parameters, reference_seconds, meta, status, error, created_at, finished_at, method_id, bibtex, anonymous,
         published_at, same_parameters, hidden_at, hidden_reason FROM submissions;
+-- The new table's id counter carries on from the old one's (ids of deleted
+-- submissions are not given out again).
+INSERT INTO sqlite_sequence (name, seq)
+    SELECT 'submissions_new', 0 WHERE NOT EXISTS (SELECT 1 FROM sqlite_sequence WHERE name = 'submissions_new');
+UPDATE sqlite_sequence
+    SET seq = MAX(seq, COALESCE((SELECT seq FROM sqlite_sequence WHERE name = 'submissions'), 0))
+    WHERE name = 'submissions_new';
 DROP TABLE submissions;
 ALTER TABLE submissions_new RENAME TO submissions;
 CREATE INDEX submissions_by_suite ON submissions (suite_id, status);
