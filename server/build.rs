@@ -9,6 +9,9 @@
 //! submissions and says why. With the target, a failure to build them (an
 //! error in ../wasi or the evaluator) fails this build.
 
+// A build script fails the build by panicking, with the reason.
+#![allow(clippy::panic)]
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
