@@ -270,16 +270,9 @@ impl Sandbox {
 }
 
 /// The epoch callback's trap: the time limit.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
+#[error("time limit")]
 struct TimedOut;
-
-impl std::fmt::Display for TimedOut {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("time limit")
-    }
-}
-
-impl std::error::Error for TimedOut {}
 
 fn failure(
     e: wasmtime::Error,

@@ -11,7 +11,7 @@ use mapbench_evaluator::{
     Estimate, EvalError, Evaluation, Named, ParseError, PoseGraph, evaluate, read_estimate, solved, timing,
 };
 
-use crate::db::{StepTimingRow, TracePoint};
+use crate::db::{EvaluationRow, StepTimingRow, TracePoint};
 
 /// One posterior's scores, ready to store.
 #[derive(Debug, Clone)]
@@ -41,6 +41,28 @@ pub fn score(problem: &PoseGraph, name: &str, posterior: &Estimate, refs: Refere
         refs.optimum.map(|o| Named { name: "optimum", estimate: o }),
     )?;
     Ok(stored(&e, refs.solved_epsilon))
+}
+
+impl Scored {
+    /// The row that stores these scores for one submission on one dataset,
+    /// with its seconds and who measured them ('submitter', 'server', 'sandbox').
+    pub fn evaluation(
+        self,
+        submission_id: i64,
+        dataset_id: i64,
+        seconds: Option<f64>,
+        timed_by: &str,
+    ) -> EvaluationRow {
+        EvaluationRow {
+            submission_id,
+            dataset_id,
+            scores: self.scores,
+            solved: self.solved,
+            seconds,
+            evaluator_version: self.evaluator_version.to_owned(),
+            timed_by: timed_by.to_owned(),
+        }
+    }
 }
 
 fn stored(e: &Evaluation, epsilon: f64) -> Scored {

@@ -241,15 +241,7 @@ impl Worker {
             // A dataset prepared again (a suite re-run) replaces its baselines' scores.
             db::clear_scores(&mut tx, submission_id, dataset_id).await?;
             db::insert_posterior(&mut tx, submission_id, dataset_id, b.posterior.as_bytes(), Some(b.seconds)).await?;
-            let row = db::EvaluationRow {
-                submission_id,
-                dataset_id,
-                scores: b.scored.scores.clone(),
-                solved: b.scored.solved,
-                seconds: Some(b.seconds),
-                evaluator_version: b.scored.evaluator_version.to_owned(),
-                timed_by: "server".into(),
-            };
+            let row = b.scored.clone().evaluation(submission_id, dataset_id, Some(b.seconds), "server");
             db::insert_evaluation(&mut tx, &row).await?;
             if let Some(report) = &b.report {
                 db::insert_trace(&mut tx, submission_id, &scoring::solver_trace(dataset_id, report)).await?;
@@ -263,15 +255,7 @@ impl Worker {
             db::clear_scores(&mut tx, submission_id, dataset_id).await?;
             if let Some(w) = &wasi {
                 db::insert_posterior(&mut tx, submission_id, dataset_id, &w.posterior, Some(w.seconds)).await?;
-                let row = db::EvaluationRow {
-                    submission_id,
-                    dataset_id,
-                    scores: w.scored.scores.clone(),
-                    solved: w.scored.solved,
-                    seconds: Some(w.seconds),
-                    evaluator_version: w.scored.evaluator_version.to_owned(),
-                    timed_by: "sandbox".into(),
-                };
+                let row = w.scored.clone().evaluation(submission_id, dataset_id, Some(w.seconds), "sandbox");
                 db::insert_evaluation(&mut tx, &row).await?;
                 let run =
                     db::CodeRun { submission_id, dataset_id, seconds: w.seconds, error: None, log: w.log.clone() };
@@ -337,12 +321,7 @@ impl Worker {
             for p in posteriors {
                 let Some(d) = datasets.iter().find(|d| d.id == p.dataset_id) else { continue };
                 let problem = read_problem(&paths, &d.problem_file)?;
-                let hidden = |which, present: bool| match present {
-                    true => read_hidden(&paths, &d.slug, which).map(Some),
-                    false => Ok(None),
-                };
-                let truth = hidden(Hidden::Truth, d.has_truth)?;
-                let optimum = hidden(Hidden::Optimum, d.chi2_optimum.is_some())?;
+                let (truth, optimum) = references_of(&paths, d)?;
                 let name = format!("{}.g2o", d.slug);
                 // The submitter's faults: a posterior that does not parse or fit.
                 let rejected = |e: &dyn std::fmt::Display| JobError::Rejected(format!("dataset {}: {e}", d.slug));
@@ -372,16 +351,7 @@ impl Worker {
             if let Some(steps) = &extras.steps {
                 db::insert_step_timing(&mut tx, submission_id, steps).await?;
             }
-            let row = db::EvaluationRow {
-                submission_id,
-                dataset_id,
-                scores: s.scores,
-                solved: s.solved,
-                seconds,
-                evaluator_version: s.evaluator_version.to_owned(),
-                timed_by: "submitter".into(),
-            };
-            db::insert_evaluation(&mut tx, &row).await?;
+            db::insert_evaluation(&mut tx, &s.evaluation(submission_id, dataset_id, seconds, "submitter")).await?;
         }
         db::set_submission_status(&mut tx, submission_id, "done", None).await?;
         if queue::complete(&mut tx, claim, Ended::Done).await? {
@@ -429,32 +399,24 @@ impl Worker {
                 })?;
                 let problem = mapbench_evaluator::read_problem(&d.problem_file, &bytes, Some(Format::G2o))
                     .map_err(|e| JobError::Internal(e.to_string()))?;
-                let hidden_file = |which, present: bool| match present {
-                    true => read_hidden(&paths, &d.slug, which).map(Some),
-                    false => Ok(None),
-                };
-                let truth = hidden_file(Hidden::Truth, d.has_truth)?;
-                let optimum = hidden_file(Hidden::Optimum, d.chi2_optimum.is_some())?;
+                let (truth, optimum) = references_of(&paths, d)?;
                 let mut outcome = runner.run(&module, &problem, bytes, &d.slug, hidden).map_err(JobError::Internal)?;
                 let refs = References { truth: truth.as_ref(), optimum: optimum.as_ref(), solved_epsilon: epsilon };
                 let name = format!("{}.g2o", d.slug);
-                let scored = match &outcome.posterior {
-                    Ok((estimate, _)) => Some(scoring::score(&problem, &name, estimate, refs)),
-                    Err(_) => None,
-                };
-                // A posterior that fits but cannot be scored (all its points in
-                // one place: no alignment) is the module's failure, not the server's.
-                let scored = match scored {
-                    Some(Ok(s)) => Some(s),
-                    Some(Err(e)) => {
-                        outcome.posterior = Err(match hidden {
-                            false => format!("its posterior cannot be scored: {e}"),
-                            true => "its posterior cannot be scored (no rigid alignment to the references)".into(),
-                        });
-                        None
+                let mut scored = None;
+                if let Ok((estimate, _)) = &outcome.posterior {
+                    match scoring::score(&problem, &name, estimate, refs) {
+                        Ok(s) => scored = Some(s),
+                        // A posterior that fits but cannot be scored (all its points in
+                        // one place: no alignment) is the module's failure, not the server's.
+                        Err(e) => {
+                            outcome.posterior = Err(match hidden {
+                                false => format!("its posterior cannot be scored: {e}"),
+                                true => "its posterior cannot be scored (no rigid alignment to the references)".into(),
+                            })
+                        }
                     }
-                    None => None,
-                };
+                }
                 match &outcome.posterior {
                     Err(e) => info!(job, dataset = %d.slug, seconds = outcome.seconds, "module failed: {e}"),
                     Ok(_) => info!(job, dataset = %d.slug, seconds = outcome.seconds, "module ran"),
@@ -478,15 +440,7 @@ impl Worker {
             db::insert_code_run(&mut tx, &run).await?;
             if let (Ok((_, posterior)), Some(s)) = (&outcome.posterior, scored) {
                 db::insert_posterior(&mut tx, submission_id, dataset_id, posterior, Some(outcome.seconds)).await?;
-                let row = db::EvaluationRow {
-                    submission_id,
-                    dataset_id,
-                    scores: s.scores,
-                    solved: s.solved,
-                    seconds: Some(outcome.seconds),
-                    evaluator_version: s.evaluator_version.to_owned(),
-                    timed_by: "sandbox".into(),
-                };
+                let row = s.evaluation(submission_id, dataset_id, Some(outcome.seconds), "sandbox");
                 db::insert_evaluation(&mut tx, &row).await?;
             }
         }
@@ -542,6 +496,15 @@ async fn blocking<T: Send + 'static>(f: impl FnOnce() -> Result<T, JobError> + S
         Ok(r) => r,
         Err(e) => Err(JobError::Internal(format!("the job's task ended abnormally: {e}"))),
     }
+}
+
+/// A dataset's truth and optimum, those its row says exist.
+fn references_of(paths: &Paths, d: &db::Dataset) -> Result<(Option<Estimate>, Option<Estimate>), JobError> {
+    let read = |which, present: bool| match present {
+        true => read_hidden(paths, &d.slug, which).map(Some),
+        false => Ok(None),
+    };
+    Ok((read(Hidden::Truth, d.has_truth)?, read(Hidden::Optimum, d.chi2_optimum.is_some())?))
 }
 
 /// A dataset's truth or optimum, which its row says exists. A missing file

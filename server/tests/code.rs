@@ -246,6 +246,29 @@ async fn post_code(server: &TestServer, suite: &str, method: &str, module: Vec<u
     post_submission(&reqwest::Client::new(), server, Some(&server.token), meta, module, "solver.wasm").await
 }
 
+/// Submits a module; its submission's id.
+async fn submit_code(server: &TestServer, suite: &str, method: &str, module: Vec<u8>) -> i64 {
+    let r = post_code(server, suite, method, module).await;
+    r.json::<Value>().await.unwrap()["id"].as_i64().unwrap()
+}
+
+/// Submits a module and waits until it is scored; the submission as its owner sees it.
+async fn run_code(server: &TestServer, suite: &str, method: &str, module: Vec<u8>) -> Value {
+    let id = submit_code(server, suite, method, module).await;
+    wait_scored(&reqwest::Client::new(), server, id).await
+}
+
+/// An API answer, without a token.
+async fn get_json(server: &TestServer, path: &str) -> Value {
+    reqwest::get(server.url(path)).await.unwrap().json().await.unwrap()
+}
+
+/// A submission's page as its owner sees it.
+async fn owners_page(server: &TestServer, id: i64) -> String {
+    let r = reqwest::Client::new().get(server.url(&format!("/submissions/{id}"))).bearer_auth(&server.token);
+    r.send().await.unwrap().text().await.unwrap()
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_code_submission_is_run_timed_and_ranked_by_the_server() {
     let server = common::start().await;
@@ -311,10 +334,8 @@ async fn a_code_submission_is_run_timed_and_ranked_by_the_server() {
     assert!(page.contains("Runs on the server") && page.contains("timed by the server"));
 
     // A module that loops: each dataset fails at the time limit, the worker goes on.
-    let r = post_code(&server, "tiny-2d", "Spinner", wasi_module("spin")).await;
-    let spin = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
-    let r = post_code(&server, "tiny-2d", "Identity", wasi_module("identity")).await;
-    let identity = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    let spin = submit_code(&server, "tiny-2d", "Spinner", wasi_module("spin")).await;
+    let identity = submit_code(&server, "tiny-2d", "Identity", wasi_module("identity")).await;
     let v = wait_scored(&client, &server, spin).await;
     assert_eq!(v["status"], "done", "{v}");
     assert_eq!(v["ranked"], false);
@@ -357,9 +378,7 @@ async fn a_code_submission_is_run_timed_and_ranked_by_the_server() {
     assert_eq!((v["kind"].as_str(), v["status"].as_str()), (Some("code"), Some("done")), "{v}");
 
     // A module that allocates too much fails there, with the limit named.
-    let r = post_code(&server, "tiny-2d", "Hog", wasi_module("hog")).await;
-    let hog = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
-    let v = wait_scored(&client, &server, hog).await;
+    let v = run_code(&server, "tiny-2d", "Hog", wasi_module("hog")).await;
     assert_eq!((v["status"].as_str(), v["runs"].as_array().map(Vec::len)), (Some("done"), Some(2)), "{v}");
     for run in v["runs"].as_array().unwrap() {
         assert!(run["error"].as_str().unwrap().contains("memory limit of 256 MiB"), "{run}");
@@ -368,15 +387,13 @@ async fn a_code_submission_is_run_timed_and_ranked_by_the_server() {
     // A posterior with every vertex in one place fits the problem but has no
     // alignment: that dataset fails, as the module's fault (the submission
     // is done, and counts), and nothing is retried.
-    let r = post_code(&server, "tiny-2d", "Collapse", wasi_module("collapse")).await;
-    let collapse = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
-    let v = wait_scored(&client, &server, collapse).await;
+    let v = run_code(&server, "tiny-2d", "Collapse", wasi_module("collapse")).await;
     assert_eq!((v["status"].as_str(), v["runs"].as_array().map(Vec::len)), (Some("done"), Some(2)), "{v}");
     for run in v["runs"].as_array().unwrap() {
         assert!(run["error"].as_str().unwrap().contains("cannot be scored"), "{run}");
     }
     let attempts: i64 = sqlx::query_scalar("SELECT attempts FROM jobs WHERE submission_id = ?")
-        .bind(collapse)
+        .bind(v["id"].as_i64().unwrap())
         .fetch_one(&server.pool)
         .await
         .unwrap();
@@ -436,9 +453,9 @@ async fn a_suite_with_hidden_problems_shows_them_to_nobody() {
     let r = client.get(server.url("/api/v1/datasets/solo-a/problem")).bearer_auth(&server.token).send().await.unwrap();
     assert_eq!(r.status(), 404);
     assert!(r.text().await.unwrap().contains("problems are hidden"));
-    let d: Value = client.get(server.url("/api/v1/datasets/solo-a")).send().await.unwrap().json().await.unwrap();
+    let d = get_json(&server, "/api/v1/datasets/solo-a").await;
     assert!(d["problem_url"].is_null(), "{d}");
-    let suite: Value = client.get(server.url("/api/v1/suites/solo")).send().await.unwrap().json().await.unwrap();
+    let suite = get_json(&server, "/api/v1/suites/solo").await;
     assert_eq!((suite["accepts"].as_str(), suite["problems_hidden"].as_bool()), (Some("code"), Some(true)));
     let page = client.get(server.url("/datasets/solo-a")).send().await.unwrap().text().await.unwrap();
     assert!(page.contains("The problem is hidden") && !page.contains("/api/v1/datasets/solo-a/problem"));
@@ -453,26 +470,14 @@ async fn a_suite_with_hidden_problems_shows_them_to_nobody() {
     assert!(v["runs"][0]["error"].is_null(), "{v}");
     assert!(v["runs"][0]["seconds"].as_f64().is_some(), "{v}");
     assert!(v["runs"][0]["log"].is_null(), "the log may quote the problem: {v}");
-    let page = client
-        .get(server.url(&format!("/submissions/{id}")))
-        .header("authorization", format!("Bearer {}", server.token))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let page = owners_page(&server, id).await;
     assert!(!page.contains("<svg") && !page.contains("stderr of"), "no map and no log on a hidden suite");
     assert!(page.contains("Runs on the server"), "{page}");
     // The exit status a module chose is not told.
-    let r = post_code(&server, "solo", "Quit", wasi_module("quit")).await;
-    let quit = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
-    let v = wait_scored(&client, &server, quit).await;
+    let v = run_code(&server, "solo", "Quit", wasi_module("quit")).await;
     assert_eq!(v["runs"][0]["error"], "the module exited with a non-zero status", "{v}");
     // Output that is no posterior is reported by line, without quoting it.
-    let r = post_code(&server, "solo", "Garble", wasi_module("garble")).await;
-    let garble = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
-    let v = wait_scored(&client, &server, garble).await;
+    let v = run_code(&server, "solo", "Garble", wasi_module("garble")).await;
     let error = v["runs"][0]["error"].as_str().unwrap();
     assert!(
         error.contains("is shown") && !error.contains("line 1") && !error.contains(":1") && !error.contains("VERTEX"),
@@ -480,26 +485,14 @@ async fn a_suite_with_hidden_problems_shows_them_to_nobody() {
     );
     // Where the problems are public, the same output is quoted, to help.
     mapbench::suites::set_accepts(&server.db, "solo", "both", false).await.unwrap();
-    let r = post_code(&server, "solo", "Garble", wasi_module("garble")).await;
-    let garble = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
-    let v = wait_scored(&client, &server, garble).await;
+    let v = run_code(&server, "solo", "Garble", wasi_module("garble")).await;
     let error = v["runs"][0]["error"].as_str().unwrap();
     assert!(error.contains(":1:") && error.contains("VERTEX_SE2") && !error.contains("is shown"), "{error}");
     // ... and the exit status is told, the log shown to its owner, a map drawn.
-    let r = post_code(&server, "solo", "Quit", wasi_module("quit")).await;
-    let quit = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
-    let v = wait_scored(&client, &server, quit).await;
+    let v = run_code(&server, "solo", "Quit", wasi_module("quit")).await;
     assert_eq!(v["runs"][0]["error"], "the module exited with status 3", "{v}");
     assert!(v["runs"][0]["log"].as_str().unwrap().contains("quit: exiting"), "{v}");
-    let page = client
-        .get(server.url(&format!("/submissions/{id}")))
-        .header("authorization", format!("Bearer {}", server.token))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let page = owners_page(&server, id).await;
     assert!(page.contains("<svg") && page.contains("stderr of"), "the map and the log where the problems are public");
 
     // A training dataset's truth is not served where the problems are hidden.
@@ -508,7 +501,7 @@ async fn a_suite_with_hidden_problems_shows_them_to_nobody() {
     mapbench::suites::set_accepts(&server.db, "tiny-2d", "code", true).await.unwrap();
     let truth = client.get(server.url("/api/v1/datasets/tiny-a/truth")).send().await.unwrap();
     assert_eq!(truth.status(), 404);
-    let d: Value = client.get(server.url("/api/v1/datasets/tiny-a")).send().await.unwrap().json().await.unwrap();
+    let d = get_json(&server, "/api/v1/datasets/tiny-a").await;
     assert!(d["truth_url"].is_null() && d["problem_url"].is_null(), "{d}");
     server.stop().await;
 }

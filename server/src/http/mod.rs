@@ -265,7 +265,12 @@ impl Listing {
             anonymous: s.anonymous,
             public: s.is_public(),
             hardware: s.hardware.clone(),
-            reference_seconds: if s.baseline.is_some() { server_reference } else { s.reference_seconds },
+            // A module's times divide by the WASI row's on each dataset, not by one number.
+            reference_seconds: match (timed_by(s), s.baseline.is_some()) {
+                ("sandbox", _) => None,
+                (_, true) => server_reference,
+                (_, false) => s.reference_seconds,
+            },
             timed_by: timed_by(s),
         }
     }
@@ -334,13 +339,9 @@ pub async fn load_suite_scores(
     drop(conn);
     let columns = columns(&datasets);
     let server_reference = baseline_reference_seconds(&datasets, &submissions, &evaluations);
-    let mut listings: HashMap<i64, Listing> =
+    let listings: HashMap<i64, Listing> =
         submissions.iter().map(|s| (s.id, Listing::new(s, viewer, server_reference))).collect();
     let sandbox_reference = sandbox_reference_seconds(&submissions, &evaluations);
-    for l in listings.values_mut().filter(|l| l.timed_by == "sandbox") {
-        // Per dataset (below), not one number for the row.
-        l.reference_seconds = None;
-    }
     let mut scores: HashMap<i64, HashMap<i64, Score>> = HashMap::new();
     for e in evaluations {
         // An evaluation whose scores do not read is not shown.

@@ -535,12 +535,7 @@ impl LeaderboardPage {
             .collect();
         let quota = crate::submission::limits_submissions(&suite, &datasets)
             .then(|| format!("{} per account in {} hours", suite.quota_count, fmt_num(suite.quota_hours)));
-        let takes = match (suite.accepts.as_str(), suite.problems_hidden) {
-            ("code", true) => Some("code only, and its problems are hidden: the server runs each module on them"),
-            ("code", false) => Some("code only"),
-            ("both", _) => Some("posteriors or code"),
-            _ => None,
-        };
+        let takes = (suite.accepts != "files").then(|| accepts_in_words(&suite.accepts, suite.problems_hidden));
         Ok(LeaderboardPage {
             nav,
             takes,
@@ -605,6 +600,16 @@ impl DatasetPage {
             bytes: fmt_bytes(d.problem_bytes),
             d,
         }
+    }
+}
+
+/// What a suite takes (`db::Suite::accepts`), in words.
+fn accepts_in_words(accepts: &str, problems_hidden: bool) -> &'static str {
+    match (accepts, problems_hidden) {
+        ("code", true) => "code only (its problems are hidden)",
+        ("code", false) => "code only",
+        ("both", _) => "posteriors or code",
+        _ => "posteriors",
     }
 }
 
@@ -696,12 +701,7 @@ impl SubmitPage {
             .map(|s| SuiteChoice {
                 selected: s.slug == values.suite,
                 files: s.datasets.iter().map(|d| format!("{}.g2o", d.slug)).collect(),
-                accepts: match (s.accepts.as_str(), s.problems_hidden) {
-                    ("code", true) => "code only (its problems are hidden)",
-                    ("code", false) => "code only",
-                    ("both", _) => "posteriors or code",
-                    _ => "posteriors",
-                },
+                accepts: accepts_in_words(&s.accepts, s.problems_hidden),
                 slug: s.slug,
                 name: s.name,
             })
@@ -1184,26 +1184,23 @@ impl SubmissionPage {
     }
 }
 
-/// The reference seconds of a suite's baseline rows (`http::baseline_reference_seconds`).
-async fn server_reference_seconds(pool: &db::Pool, suite_slug: &str) -> Result<Option<f64>, sqlx::Error> {
+/// What a suite's times divide by, loaded once: its baseline rows' reference
+/// seconds (`http::baseline_reference_seconds`), and the WASI row's seconds on
+/// each dataset by slug (`http::sandbox_reference_seconds`).
+async fn reference_seconds(
+    pool: &db::Pool,
+    suite_slug: &str,
+) -> Result<(Option<f64>, HashMap<String, f64>), sqlx::Error> {
     let mut conn = pool.acquire().await?;
-    let Some(suite) = db::suite_by_slug(&mut conn, suite_slug).await? else { return Ok(None) };
+    let Some(suite) = db::suite_by_slug(&mut conn, suite_slug).await? else { return Ok((None, HashMap::new())) };
     let datasets = db::datasets_of_suite(&mut conn, suite.id).await?;
     // Only the baselines matter here: no viewer's private rows are needed.
     let submissions = db::ranked_submissions(&mut conn, suite.id, None).await?;
     let evaluations = db::evaluations_of_suite(&mut conn, suite.id).await?;
-    Ok(super::baseline_reference_seconds(&datasets, &submissions, &evaluations))
-}
-
-/// The WASI baseline's seconds on each of a suite's datasets, by slug (`http::sandbox_reference_seconds`).
-async fn sandbox_reference_seconds(pool: &db::Pool, suite_slug: &str) -> Result<HashMap<String, f64>, sqlx::Error> {
-    let mut conn = pool.acquire().await?;
-    let Some(suite) = db::suite_by_slug(&mut conn, suite_slug).await? else { return Ok(HashMap::new()) };
-    let datasets = db::datasets_of_suite(&mut conn, suite.id).await?;
-    let submissions = db::ranked_submissions(&mut conn, suite.id, None).await?;
-    let evaluations = db::evaluations_of_suite(&mut conn, suite.id).await?;
+    let server = super::baseline_reference_seconds(&datasets, &submissions, &evaluations);
     let by_id = super::sandbox_reference_seconds(&submissions, &evaluations);
-    Ok(datasets.into_iter().filter_map(|d| Some((d.slug, *by_id.get(&d.id)?))).collect())
+    let sandbox = datasets.into_iter().filter_map(|d| Some((d.slug, *by_id.get(&d.id)?))).collect();
+    Ok((server, sandbox))
 }
 
 async fn submission_page(
@@ -1214,18 +1211,17 @@ async fn submission_page(
     let id = api::submission_id(&id)?;
     let v = serde_json::to_value(api::submission_json(&state, &viewer, id).await?).map_err(HttpError::internal)?;
     let baseline = v.get("baseline").and_then(Value::as_bool).unwrap_or(false);
-    let server_reference =
-        if baseline { server_reference_seconds(&state.pool, &json_str(&v, "suite")).await? } else { None };
+    let sandbox_timed = json_str(&v, "timed_by") == "sandbox";
+    let (server_reference, sandbox_reference) = match baseline || sandbox_timed {
+        true => reference_seconds(&state.pool, &json_str(&v, "suite")).await?,
+        false => (None, HashMap::new()),
+    };
     // A map for each result the answer shows (its rules say which).
     let shown: Vec<String> = v["results"]
         .as_array()
         .map(|rs| rs.iter().filter_map(|r| r["dataset"].as_str().map(str::to_owned)).collect())
         .unwrap_or_default();
     let maps = map_views(&state, id, &json_str(&v, "suite"), &shown).await?;
-    let sandbox_reference = match json_str(&v, "timed_by").as_str() {
-        "sandbox" => sandbox_reference_seconds(&state.pool, &json_str(&v, "suite")).await?,
-        _ => HashMap::new(),
-    };
     // Rendering the plots (every trace point and step) is CPU work: off the executor.
     let mut page =
         tokio::task::spawn_blocking(move || SubmissionPage::from_json(&v, server_reference, &sandbox_reference))
