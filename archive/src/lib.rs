@@ -166,25 +166,61 @@ fn unzip(bytes: &[u8], budget: &mut Budget<'_>) -> Result<Vec<Entry>, ArchiveErr
     Ok(out)
 }
 
+/// The largest PAX extended header read (it names one entry's path; more is
+/// no honest archive).
+const MAX_PAX_BYTES: u64 = 64 << 10;
+
 fn untar(bytes: &[u8], budget: &mut Budget<'_>) -> Result<Vec<Entry>, ArchiveError> {
-    // The tar reader holds some headers (GNU long names, PAX records) in memory
-    // whole, before any entry reaches the budget: cap the decompressed stream
-    // itself, headers included.
+    // The tar reader would read a GNU long name or a PAX record whole, before
+    // the budget sees it (a 300 KiB upload can claim a 300 MiB name). So the
+    // entries are read raw, and those headers here: each refused by its
+    // declared size, before a byte of it is read. The decompressed stream is
+    // capped as well, headers included.
     let cap = budget.limits.max_total_bytes.saturating_add(512 * 3 * budget.limits.max_entries as u64 + (1 << 20));
     let gz = flate2::read::GzDecoder::new(bytes).take(cap);
     let mut tar = tar::Archive::new(gz);
     let mut out = Vec::new();
-    let entries = tar.entries().map_err(|e| refuse(format!("not a readable tar.gz archive: {e}")))?;
+    let entries = tar.entries().map_err(|e| refuse(format!("not a readable tar.gz archive: {e}")))?.raw(true);
+    let unreadable = |e: std::io::Error| {
+        refuse(format!(
+            "not a readable tar.gz archive, or it decompresses to more than {} bytes: {e}",
+            budget.limits.max_total_bytes
+        ))
+    };
+    // The name a GNU long-name or PAX header gave the next entry.
+    let mut next_name: Option<String> = None;
     for entry in entries {
-        let entry = entry.map_err(|e| {
-            refuse(format!(
-                "not a readable tar.gz archive, or it decompresses to more than {} bytes: {e}",
-                budget.limits.max_total_bytes
-            ))
-        })?;
-        let raw = String::from_utf8_lossy(&entry.path_bytes()).into_owned();
+        let mut entry = entry.map_err(unreadable)?;
         let kind = entry.header().entry_type();
-        if kind.is_dir() || kind.is_pax_global_extensions() || kind.is_pax_local_extensions() {
+        let declared = entry.header().size().map_err(unreadable)?;
+        if kind.is_gnu_longname() || kind.is_pax_local_extensions() || kind.is_pax_global_extensions() {
+            let max = if kind.is_gnu_longname() { budget.limits.max_name_len as u64 + 1 } else { MAX_PAX_BYTES };
+            if declared > max {
+                return Err(refuse(format!(
+                    "archive header of {declared} bytes (a long name or PAX record): longer than {max} bytes"
+                )));
+            }
+            let mut header = Vec::new();
+            (&mut entry).take(max).read_to_end(&mut header).map_err(unreadable)?;
+            if kind.is_gnu_longname() {
+                // The name ends at its NUL.
+                let name = header.split(|&b| b == 0).next().unwrap_or_default();
+                next_name = Some(String::from_utf8_lossy(name).into_owned());
+            } else if kind.is_pax_local_extensions() {
+                for ext in tar::PaxExtensions::new(&header) {
+                    let ext = ext.map_err(unreadable)?;
+                    match ext.key_bytes() {
+                        b"path" => next_name = Some(String::from_utf8_lossy(ext.value_bytes()).into_owned()),
+                        // A size beyond the header's 8 GiB: no posterior is that large.
+                        b"size" => return Err(refuse("archive entry with a PAX size record: not accepted")),
+                        _ => {}
+                    }
+                }
+            }
+            continue;
+        }
+        let raw = next_name.take().unwrap_or_else(|| String::from_utf8_lossy(&entry.path_bytes()).into_owned());
+        if kind.is_dir() {
             continue;
         }
         budget.entry()?;
@@ -333,7 +369,34 @@ mod tests {
         let bytes = gz.finish().unwrap();
         let limits = Limits { max_total_bytes: 1 << 20, max_entries: 10, ..Limits::default() };
         let err = unpack(&bytes, "", &limits).unwrap_err();
-        assert!(err.0.contains("decompresses to more than"), "{err}");
+        assert!(err.0.contains("longer than 256 bytes"), "{err}");
+        // With the default limits too: refused by its declared size, not after reading 64 MiB.
+        let err = unpack(&bytes, "", &Limits::default()).unwrap_err();
+        assert!(err.0.contains("a long name or PAX record"), "{err}");
+    }
+
+    #[test]
+    fn long_names_and_pax_paths_still_name_their_entries() {
+        // The tar builder writes a GNU long-name header for a path over 100 bytes.
+        let long = format!("{}/a.g2o", "d".repeat(120));
+        let e = unpack(&targz_of(&[(long.as_str(), b"x")]), "", &Limits::default()).unwrap();
+        assert_eq!(e, vec![Entry { path: "a.g2o".into(), content: b"x".to_vec() }], "the common folder is stripped");
+        let too_long = "n".repeat(300);
+        let err = unpack(&targz_of(&[(too_long.as_str(), b"x")]), "", &Limits::default()).unwrap_err();
+        assert!(err.0.contains("longer than"), "{err}");
+        // A PAX record naming the entry.
+        let mut t = tar::Builder::new(Vec::new());
+        t.append_pax_extensions([("path", b"from-pax.g2o".as_slice())]).unwrap();
+        let mut h = tar::Header::new_ustar();
+        h.set_size(1);
+        h.set_mode(0o644);
+        h.set_path("ignored.g2o").unwrap();
+        h.set_cksum();
+        t.append(&h, b"y".as_slice()).unwrap();
+        let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+        gz.write_all(&t.into_inner().unwrap()).unwrap();
+        let e = unpack(&gz.finish().unwrap(), "", &Limits::default()).unwrap();
+        assert_eq!(e, vec![Entry { path: "from-pax.g2o".into(), content: b"y".to_vec() }]);
     }
 
     #[test]

@@ -449,6 +449,14 @@ impl Estimate {
 }
 
 impl PoseGraph {
+    /// Its vertices, poses and landmarks.
+    pub fn vertex_count(&self) -> usize {
+        match self {
+            PoseGraph::Planar(g) => g.vertices.len(),
+            PoseGraph::Spatial(g) => g.vertices.len(),
+        }
+    }
+
     /// The problem's own initial estimate.
     pub fn initial_estimate(&self) -> Estimate {
         match self {

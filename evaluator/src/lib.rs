@@ -21,7 +21,7 @@ pub mod timing;
 
 pub use error::{EvalError, ParseError};
 pub use evaluation::{Evaluation, Named, ProblemStats, check_estimate, evaluate, problem_stats, solved};
-pub use formats::{Format, read_estimate, read_problem};
+pub use formats::{Format, read_estimate, read_estimate_of, read_problem};
 pub use graph::{Dim, Estimate, PoseGraph};
 
 /// The evaluator's version, stored with every evaluation so that a score can be traced to the code.

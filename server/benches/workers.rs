@@ -84,7 +84,7 @@ async fn run(location: Location, paths: Paths, workers: usize, per_level: usize,
     );
     let prepare_s = drained(&pool, start).await;
 
-    let account = db::insert_account(&pool, "bench", None).await.unwrap().unwrap();
+    let account = db::insert_account(&pool, "bench", None, true).await.unwrap().unwrap();
     let mut conn = pool.acquire().await.unwrap();
     let suite = db::suite_by_slug(&mut conn, "robustness-bench").await.unwrap().unwrap();
     let ids: Vec<i64> = db::datasets_of_suite(&mut conn, suite.id).await.unwrap().iter().map(|d| d.id).collect();

@@ -6,6 +6,19 @@
 //! hashing is CPU work (tens of milliseconds by design), so callers run it
 //! on the blocking pool.
 
+//!
+//! Each hash holds about 19 MiB while it runs, so [`PasswordGuard`] bounds how
+//! many run at once (sized from the machine's memory; past it the answer is
+//! 503) and throttles sign-ins that keep failing, per account and per client
+//! (429 with Retry-After, before any hashing), so that neither a flood of
+//! wrong passwords nor a guessing run costs the server its memory.
+
+use std::collections::HashMap;
+use std::net::IpAddr;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
 use crate::db::Pool;
 use argon2::Argon2;
 use argon2::password_hash::{PasswordHash, PasswordHasher, PasswordVerifier, SaltString};
@@ -19,8 +32,183 @@ pub enum AccountError {
     Invalid(String),
     #[error("the name '{0}' is taken")]
     Taken(String),
+    /// Every hashing slot stayed taken: try again in a moment (503).
+    #[error("the server is checking too many passwords at once; try again in {0} s")]
+    Busy(u64),
+    /// Too many failed sign-ins for this account or from this client (429).
+    #[error("too many failed sign-ins; try again in {0} s")]
+    Throttled(u64),
     #[error("{0}")]
     Internal(String),
+}
+
+/// How new accounts come to be (`mapbench serve --signup`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Signup {
+    /// Anybody may sign up, and submit at once.
+    #[default]
+    Open,
+    /// Anybody may sign up; an admin approves an account before it submits to suites with hidden data.
+    Approve,
+    /// No sign-up: accounts come from `mapbench token create --name`.
+    Closed,
+}
+
+impl Signup {
+    /// Whether an account signed up now may submit to hidden suites at once.
+    pub fn approves_at_once(self) -> bool {
+        self == Signup::Open
+    }
+}
+
+/// The memory one argon2 hash holds (the crate's default: m = 19 MiB).
+const HASH_BYTES: u64 = 19 << 20;
+
+/// How long a sign-in waits for a hashing slot before it is told to come back.
+const SLOT_WAIT: Duration = Duration::from_secs(2);
+
+/// Failed sign-ins that cost nothing more; each further one doubles the wait.
+const FREE_FAILURES_PER_ACCOUNT: u32 = 5;
+const FREE_FAILURES_PER_CLIENT: u32 = 20;
+/// The longest wait, and how long failures are remembered after the last one.
+const MAX_WAIT: Duration = Duration::from_secs(15 * 60);
+const FORGET_AFTER: Duration = Duration::from_secs(3600);
+/// Names and clients remembered at once (a flood of new ones forgets the oldest).
+const MAX_REMEMBERED: usize = 20_000;
+
+/// Bounds the password hashes running at once and throttles failing sign-ins.
+#[derive(Debug)]
+pub struct PasswordGuard {
+    slots: tokio::sync::Semaphore,
+    size: usize,
+    failures: Mutex<HashMap<String, Failures>>,
+    /// Hashes running now, and the most that ever ran at once (on /metrics).
+    running: AtomicUsize,
+    most: AtomicUsize,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Failures {
+    count: u32,
+    last: Instant,
+}
+
+impl Failures {
+    /// How long until the next try is allowed, if it is not yet.
+    fn wait(&self, free: u32, now: Instant) -> Option<Duration> {
+        let over = self.count.checked_sub(free)?;
+        let wait = Duration::from_secs(1u64 << over.min(20)).min(MAX_WAIT);
+        (self.last + wait).checked_duration_since(now).filter(|d| !d.is_zero())
+    }
+}
+
+impl PasswordGuard {
+    /// At most `slots` hashes at once.
+    pub fn new(slots: usize) -> Self {
+        let size = slots.max(1);
+        PasswordGuard {
+            slots: tokio::sync::Semaphore::new(size),
+            size,
+            failures: Mutex::new(HashMap::new()),
+            running: AtomicUsize::new(0),
+            most: AtomicUsize::new(0),
+        }
+    }
+
+    /// Slots for a 32nd of the machine's memory, at most four per core.
+    pub fn sized_from_memory() -> Self {
+        let memory = total_memory().unwrap_or(1 << 30);
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        Self::new(((memory / 32 / HASH_BYTES) as usize).clamp(1, 4 * cores))
+    }
+
+    /// How many hashes may run at once.
+    pub fn size(&self) -> usize {
+        self.size
+    }
+
+    /// Hashes running now.
+    pub fn running(&self) -> usize {
+        self.running.load(Ordering::Relaxed)
+    }
+
+    /// The most hashes that ran at once so far.
+    pub fn most_at_once(&self) -> usize {
+        self.most.load(Ordering::Relaxed)
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<String, Failures>> {
+        self.failures.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    fn keys(name: &str, client: Option<IpAddr>) -> [(Option<String>, u32); 2] {
+        [
+            (Some(format!("account:{}", name.to_ascii_lowercase())), FREE_FAILURES_PER_ACCOUNT),
+            (client.map(|c| format!("client:{c}")), FREE_FAILURES_PER_CLIENT),
+        ]
+    }
+
+    /// Refuses a sign-in that must wait (before any hashing).
+    pub fn check(&self, name: &str, client: Option<IpAddr>) -> Result<(), AccountError> {
+        let now = Instant::now();
+        let failures = self.lock();
+        let wait = Self::keys(name, client)
+            .into_iter()
+            .filter_map(|(key, free)| failures.get(key.as_deref()?)?.wait(free, now))
+            .max();
+        match wait {
+            Some(w) => Err(AccountError::Throttled(w.as_secs_f64().ceil().max(1.0) as u64)),
+            None => Ok(()),
+        }
+    }
+
+    /// Counts a failed sign-in for the account and the client.
+    pub fn failed(&self, name: &str, client: Option<IpAddr>) {
+        let now = Instant::now();
+        let mut failures = self.lock();
+        if failures.len() >= MAX_REMEMBERED {
+            failures.retain(|_, f| now.duration_since(f.last) < FORGET_AFTER);
+            if failures.len() >= MAX_REMEMBERED {
+                failures.clear();
+            }
+        }
+        for (key, _) in Self::keys(name, client) {
+            let Some(key) = key else { continue };
+            let f = failures.entry(key).or_insert(Failures { count: 0, last: now });
+            if now.duration_since(f.last) >= FORGET_AFTER {
+                f.count = 0;
+            }
+            f.count += 1;
+            f.last = now;
+        }
+    }
+
+    /// A sign-in succeeded: the account's failures are forgotten (the client's stay).
+    pub fn succeeded(&self, name: &str) {
+        self.lock().remove(&format!("account:{}", name.to_ascii_lowercase()));
+    }
+
+    /// Runs `f` (a hash) on the blocking pool once a slot is free.
+    async fn hash<T: Send + 'static>(&self, f: impl FnOnce() -> T + Send + 'static) -> Result<T, AccountError> {
+        let _slot = match tokio::time::timeout(SLOT_WAIT, self.slots.acquire()).await {
+            Ok(Ok(slot)) => slot,
+            Ok(Err(e)) => return Err(AccountError::Internal(format!("hashing slots: {e}"))),
+            Err(_) => return Err(AccountError::Busy(SLOT_WAIT.as_secs())),
+        };
+        let now = self.running.fetch_add(1, Ordering::Relaxed) + 1;
+        self.most.fetch_max(now, Ordering::Relaxed);
+        let out = blocking(f).await;
+        self.running.fetch_sub(1, Ordering::Relaxed);
+        out
+    }
+}
+
+/// MemTotal of /proc/meminfo, in bytes.
+fn total_memory() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemTotal:"))?;
+    let kib: u64 = line.trim_start_matches("MemTotal:").trim().trim_end_matches("kB").trim().parse().ok()?;
+    Some(kib * 1024)
 }
 
 impl From<sqlx::Error> for AccountError {
@@ -76,34 +264,67 @@ async fn blocking<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> 
     tokio::task::spawn_blocking(f).await.map_err(|e| AccountError::Internal(format!("hashing ended abnormally: {e}")))
 }
 
-/// Creates an account with a password.
-pub async fn sign_up(pool: &Pool, name: &str, password: &str) -> Result<Account, AccountError> {
+/// Creates an account with a password (approved at once when `signup` says so).
+pub async fn sign_up(
+    pool: &Pool,
+    guard: &PasswordGuard,
+    signup: Signup,
+    name: &str,
+    password: &str,
+) -> Result<Account, AccountError> {
+    if signup == Signup::Closed {
+        return Err(AccountError::Invalid("this server takes no sign-ups; ask its host for an account".into()));
+    }
     check_name(name)?;
     check_password(password)?;
+    // A taken name is told before any hashing.
+    if db::account_by_name(pool, name).await?.is_some() {
+        return Err(AccountError::Taken(name.to_owned()));
+    }
     let owned = password.to_owned();
-    let hash = blocking(move || hash_password(&owned)).await??;
-    db::insert_account(pool, name, Some(&hash)).await?.ok_or_else(|| AccountError::Taken(name.to_owned()))
+    let hash = guard.hash(move || hash_password(&owned)).await??;
+    db::insert_account(pool, name, Some(&hash), signup.approves_at_once())
+        .await?
+        .ok_or_else(|| AccountError::Taken(name.to_owned()))
 }
 
-/// The account whose name and password these are. A wrong name costs the
-/// same hashing as a wrong password, so the answer's time tells nothing.
-pub async fn sign_in(pool: &Pool, name: &str, password: &str) -> Result<Option<Account>, AccountError> {
-    if password.len() > MAX_PASSWORD {
-        return Ok(None);
-    }
-    let found = db::account_by_name(pool, name).await?;
+/// The account whose name (case-folded) and password these are. A wrong
+/// name costs the same hashing as a wrong password, so the answer's time
+/// tells nothing. A failure counts against the account and the client
+/// (`client`), and is logged.
+pub async fn sign_in(
+    pool: &Pool,
+    guard: &PasswordGuard,
+    name: &str,
+    password: &str,
+    client: Option<IpAddr>,
+) -> Result<Option<Account>, AccountError> {
+    guard.check(name, client)?;
+    let found = if password.len() > MAX_PASSWORD { None } else { db::account_by_name(pool, name).await? };
     let stored = found.as_ref().and_then(|(_, h)| h.clone());
     let owned = password.to_owned();
-    let matches = blocking(move || match stored {
-        Some(h) => verify_password(&h, &owned),
-        None => {
-            // Burn the same time as a real check.
-            let _ = hash_password(&owned);
-            false
+    let matches = guard
+        .hash(move || match stored {
+            Some(h) => verify_password(&h, &owned),
+            None => {
+                // Burn the same time as a real check.
+                let _ = hash_password(&owned);
+                false
+            }
+        })
+        .await?;
+    match found.filter(|_| matches) {
+        Some((account, _)) => {
+            guard.succeeded(name);
+            Ok(Some(account))
         }
-    })
-    .await?;
-    Ok(found.filter(|_| matches).map(|(a, _)| a))
+        None => {
+            guard.failed(name, client);
+            let shown: String = name.chars().take(40).collect();
+            tracing::warn!(name = ?shown, client = ?client, "failed sign-in");
+            Ok(None)
+        }
+    }
 }
 
 #[cfg(test)]
@@ -119,6 +340,34 @@ mod tests {
         assert!(verify_password(&a, "correct horse battery"));
         assert!(!verify_password(&a, "correct horse battery!"));
         assert!(!verify_password("not a hash", "x"));
+    }
+
+    #[test]
+    fn failing_sign_ins_wait_longer_and_longer() {
+        let guard = PasswordGuard::new(1);
+        let client: IpAddr = "192.0.2.1".parse().unwrap();
+        for _ in 0..FREE_FAILURES_PER_ACCOUNT {
+            assert!(guard.check("Alice", Some(client)).is_ok());
+            guard.failed("Alice", Some(client));
+        }
+        assert_eq!(guard.check("alice", None), Err(AccountError::Throttled(1)), "the account, case-folded");
+        assert!(guard.check("bob", Some(client)).is_ok(), "another account from the same client");
+        guard.failed("Alice", Some(client));
+        assert_eq!(guard.check("ALICE", None), Err(AccountError::Throttled(2)), "the wait doubles");
+        guard.succeeded("alice");
+        assert!(guard.check("alice", None).is_ok(), "a success forgets the account's failures");
+        for k in 0..FREE_FAILURES_PER_CLIENT {
+            guard.failed(&format!("name{k}"), Some(client));
+        }
+        assert!(matches!(guard.check("carol", Some(client)), Err(AccountError::Throttled(_))), "the client");
+        assert!(guard.check("carol", Some("192.0.2.2".parse().unwrap())).is_ok());
+    }
+
+    #[test]
+    fn hashing_slots_come_from_the_memory() {
+        let g = PasswordGuard::sized_from_memory();
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        assert!((1..=4 * cores).contains(&g.size()), "{}", g.size());
     }
 
     #[test]

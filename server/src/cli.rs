@@ -96,6 +96,13 @@ enum Command {
     },
     /// Submit a folder of posteriors to a server (with this machine's hardware and reference time); waits for the scores.
     Submit(crate::submit_cmd::SubmitArgs),
+    /// Back up the database (a consistent copy, taken while the server runs), the problems and the truth
+    /// dir into one tar.gz with a manifest of SHA-256s.
+    Backup(crate::server_cmd::BackupArgs),
+    /// Restore a backup into a data dir and a truth dir (empty ones, unless --force).
+    Restore(crate::server_cmd::RestoreArgs),
+    /// Exit 0 when a server answers /readyz with 200 (a container's health check: no curl needed).
+    Healthcheck(crate::server_cmd::HealthcheckArgs),
 }
 
 #[derive(Debug, clap::Args)]
@@ -162,6 +169,9 @@ pub fn run() -> ExitCode {
         Command::Admin { cmd } => crate::server_cmd::admin(cmd),
         Command::Suite { cmd } => crate::server_cmd::suite(cmd),
         Command::Submit(args) => crate::submit_cmd::submit(args),
+        Command::Backup(args) => crate::server_cmd::backup(args),
+        Command::Restore(args) => crate::server_cmd::restore(args),
+        Command::Healthcheck(args) => crate::server_cmd::healthcheck(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

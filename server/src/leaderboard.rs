@@ -328,9 +328,15 @@ pub fn rank_means(metric: &'static Metric, columns: &[Column], entries: &[Entry]
 
 /// The leaderboard as CSV: rank, method, submission_id, baseline,
 /// ground_truth, average_rank, then each dataset's value and rank.
+///
+/// A text cell (a method's name, a dataset's slug) that a spreadsheet would
+/// read as a formula (it starts with = + - @, a tab or CR) gets a leading
+/// apostrophe, as OWASP advises against CSV injection; numbers are written
+/// by this function, never from text, and stay numbers.
 pub fn to_csv(board: &Leaderboard) -> String {
     fn field(s: &str) -> String {
-        if s.contains([',', '"', '\n', '\r']) { format!("\"{}\"", s.replace('"', "\"\"")) } else { s.to_owned() }
+        let s = if s.starts_with(['=', '+', '-', '@', '\t', '\r']) { format!("'{s}") } else { s.to_owned() };
+        if s.contains([',', '"', '\n', '\r']) { format!("\"{}\"", s.replace('"', "\"\"")) } else { s }
     }
     fn opt<T: ToString>(v: Option<T>) -> String {
         v.map(|v| v.to_string()).unwrap_or_default()
@@ -578,6 +584,27 @@ mod tests {
         assert_eq!(lines[0], "rank,method,submission_id,baseline,ground_truth,average_rank,d1,d1_rank");
         assert_eq!(lines[1], "1,\"a, \"\"b\"\"\",1,false,false,1,1.5,1");
         assert_eq!(lines[2], ",Ground truth (reference),,false,true,,2,");
+    }
+
+    #[test]
+    fn csv_text_cells_cannot_be_formulas() {
+        let cols = [col(1, None)];
+        for (name, written) in [
+            ("=cmd|' /C calc'!A0", "'=cmd|' /C calc'!A0"),
+            ("+1", "'+1"),
+            ("-2+3", "'-2+3"),
+            ("@SUM(A1)", "'@SUM(A1)"),
+            ("\tx", "'\tx"),
+            ("=a,b", "\"'=a,b\""),
+            ("a=b", "a=b"),
+        ] {
+            let mut e = entry(1, &[(1, -1.5)]);
+            e.method = name.into();
+            let csv = to_csv(&rank(default_metric(), &cols, &[e]));
+            let row = csv.lines().nth(1).unwrap().to_owned();
+            assert!(row.starts_with(&format!("1,{written},1,")), "{name:?}: {row}");
+            assert!(row.ends_with(",-1.5,1"), "numbers stay numbers: {row}");
+        }
     }
 
     fn solved_entry(id: i64, baseline: bool, solved: &[(i64, Option<bool>)]) -> Entry {

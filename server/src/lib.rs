@@ -5,6 +5,7 @@
 #![cfg_attr(test, allow(clippy::panic, clippy::unwrap_used))]
 
 pub mod accounts;
+pub mod backup;
 /// Submission archives (a crate of their own, so that the fuzzer builds them alone).
 pub use mapbench_archive as archive;
 pub mod challenges;
@@ -28,6 +29,7 @@ mod study_cmd;
 pub mod submission;
 mod submit_cmd;
 pub mod suites;
+pub mod text;
 pub mod tokens;
 pub mod truth;
 pub mod worker;

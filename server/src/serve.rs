@@ -39,6 +39,10 @@ pub struct ServeSettings {
     pub secure_cookies: bool,
     /// Requests per second per client (0: no limit).
     pub rate_limit: u32,
+    pub signup: crate::accounts::Signup,
+    pub trusted_proxies: crate::http::client::TrustedProxies,
+    /// How long a client may take to send a request.
+    pub timeouts: crate::http::connections::Timeouts,
 }
 
 /// Logs to stderr; RUST_LOG overrides the default level (info). Colours only
@@ -151,7 +155,16 @@ pub async fn serve(s: Settings, web: ServeSettings) -> anyhow::Result<()> {
         rate_limiter: crate::http::ratelimit::RateLimiter::new(web.rate_limit),
         pages: Default::default(),
         http_metrics: Default::default(),
+        passwords: crate::accounts::PasswordGuard::sized_from_memory(),
+        signup: web.signup,
+        trusted_proxies: web.trusted_proxies.clone(),
     });
+    info!(
+        password_hashes = state.passwords.size(),
+        signup = ?web.signup,
+        "at most {} password hashes at once",
+        state.passwords.size()
+    );
     let app = router(state, &web.static_dir, web.max_body);
     let listener = tokio::net::TcpListener::bind(web.addr).await.with_context(|| format!("binding {}", web.addr))?;
     let addr = listener.local_addr()?;
@@ -160,10 +173,7 @@ pub async fn serve(s: Settings, web: ServeSettings) -> anyhow::Result<()> {
     println!("listening on http://{addr}");
     let (stop_tx, stop_rx) = watch::channel(false);
     let workers = spawn_workers(&s, &pool, &wake, &stop_rx);
-    // The peer address is the client the rate limit counts.
-    axum::serve(listener, app.into_make_service_with_connect_info::<SocketAddr>())
-        .with_graceful_shutdown(shutdown_signal())
-        .await?;
+    crate::http::connections::serve(listener, app, web.timeouts, shutdown_signal()).await?;
     stop_workers(stop_tx, workers).await;
     pool.close().await;
     Ok(())

@@ -128,9 +128,26 @@ pub struct ServeArgs {
     /// Requests per second per client address (0: no limit, as for benchmarks or behind a proxy that limits).
     #[arg(long, env = "MAPBENCH_RATE_LIMIT", default_value_t = crate::http::ratelimit::DEFAULT_RATE_LIMIT)]
     rate_limit: u32,
-    /// Mark session cookies Secure: set it when browsers reach the server over HTTPS (behind a proxy).
+    /// Mark session cookies Secure and send Strict-Transport-Security: set it when browsers reach the
+    /// server over HTTPS (behind a proxy).
     #[arg(long, env = "MAPBENCH_SECURE_COOKIES")]
     secure_cookies: bool,
+    /// How accounts come to be: open (anybody signs up and submits), approve (an admin approves an
+    /// account before it submits to suites with hidden data: mapbench account approve NAME), or closed
+    /// (no sign-up; accounts from mapbench token create --name).
+    #[arg(long, env = "MAPBENCH_SIGNUP", value_enum, default_value_t = crate::accounts::Signup::Open)]
+    signup: crate::accounts::Signup,
+    /// A reverse proxy (an address or a CIDR, repeatable, or comma-separated) whose X-Forwarded-For
+    /// names the client for the rate limits, the sign-in throttle and the logs.
+    #[arg(long, env = "MAPBENCH_TRUSTED_PROXY", value_delimiter = ',')]
+    trusted_proxy: Vec<String>,
+    /// Seconds a client has to send a request's headers (and to start the next request on a kept-alive
+    /// connection).
+    #[arg(long, env = "MAPBENCH_HEADER_TIMEOUT", default_value_t = crate::http::connections::Timeouts::default().headers.as_secs())]
+    header_timeout: u64,
+    /// The least average rate of a request body, in KiB/s, after its first 20 s.
+    #[arg(long, env = "MAPBENCH_BODY_MIN_RATE_KB", default_value_t = crate::http::connections::Timeouts::default().body_min_rate >> 10)]
+    body_min_rate_kb: u64,
     #[command(flatten)]
     worker: WorkerArgs,
 }
@@ -276,6 +293,24 @@ pub enum AdminCommand {
         #[command(flatten)]
         dirs: Dirs,
     },
+    /// Approve an account (serve --signup approve): it may then submit to suites with hidden data.
+    Approve {
+        /// The account's name.
+        name: String,
+        #[command(flatten)]
+        dirs: Dirs,
+    },
+}
+
+fn approve(name: &str, dirs: &Dirs) -> Result<(), Failure> {
+    let paths = dirs.paths()?;
+    runtime()?.block_on(async {
+        let pool = open_database(&paths).await?;
+        if !crate::db::approve_account(&pool, name).await.map_err(|e| Failure::Internal(format!("database: {e}")))? {
+            return Err(Failure::Input(format!("there is no account '{name}'")));
+        }
+        crate::cli::print(&format!("{name} is approved: it may submit to suites with hidden data\n"))
+    })
 }
 
 fn runtime() -> Result<tokio::runtime::Runtime, Failure> {
@@ -313,6 +348,13 @@ pub fn serve(a: ServeArgs) -> Result<(), Failure> {
         },
         secure_cookies: a.secure_cookies,
         rate_limit: a.rate_limit,
+        signup: a.signup,
+        trusted_proxies: crate::http::client::TrustedProxies::parse(&a.trusted_proxy).map_err(Failure::Input)?,
+        timeouts: crate::http::connections::Timeouts {
+            headers: Duration::from_secs(a.header_timeout.max(1)),
+            body_min_rate: a.body_min_rate_kb.max(1) << 10,
+            ..Default::default()
+        },
     };
     run_to_end(crate::serve::serve(settings, web))
 }
@@ -471,6 +513,7 @@ pub fn admin(cmd: AdminCommand) -> Result<(), Failure> {
     let (name, dirs, grant) = match cmd {
         AdminCommand::Grant { name, dirs } => (name, dirs, true),
         AdminCommand::Revoke { name, dirs } => (name, dirs, false),
+        AdminCommand::Approve { name, dirs } => return approve(&name, &dirs),
     };
     let paths = dirs.paths()?;
     runtime()?.block_on(async {
@@ -482,5 +525,80 @@ pub fn admin(cmd: AdminCommand) -> Result<(), Failure> {
         }
         let what = if grant { "is now an admin" } else { "is no longer an admin" };
         crate::cli::print(&format!("{name} {what}\n"))
+    })
+}
+
+#[derive(Debug, clap::Args)]
+pub struct BackupArgs {
+    /// The archive to write (a tar.gz; written beside it first, then moved into place).
+    #[arg(long)]
+    out: PathBuf,
+    #[command(flatten)]
+    dirs: Dirs,
+}
+
+pub fn backup(a: BackupArgs) -> Result<(), Failure> {
+    let paths = a.dirs.paths()?;
+    let manifest = runtime()?.block_on(crate::backup::backup(&paths, &a.out)).map_err(internal)?;
+    let bytes: u64 = manifest.files.iter().map(|f| f.bytes).sum();
+    let note =
+        if manifest.database == "postgres" { " (the database is PostgreSQL's: back it up with pg_dump)" } else { "" };
+    crate::cli::print(&format!("{}: {} files, {} bytes{note}\n", a.out.display(), manifest.files.len(), bytes))
+}
+
+#[derive(Debug, clap::Args)]
+pub struct RestoreArgs {
+    /// The archive `mapbench backup` wrote.
+    file: PathBuf,
+    /// Replace what the data and truth dirs hold.
+    #[arg(long)]
+    force: bool,
+    #[command(flatten)]
+    dirs: Dirs,
+}
+
+pub fn restore(a: RestoreArgs) -> Result<(), Failure> {
+    let paths = a.dirs.paths()?;
+    let manifest = crate::backup::restore(&a.file, &paths, a.force).map_err(|e| Failure::Input(format!("{e:#}")))?;
+    crate::cli::print(&format!(
+        "restored {} files (backup of {}) into {} and {}\n",
+        manifest.files.len(),
+        crate::http::web::fmt_time(manifest.created_at),
+        paths.data_dir.display(),
+        paths.truth_dir.display()
+    ))
+}
+
+#[derive(Debug, clap::Args)]
+pub struct HealthcheckArgs {
+    /// The readiness URL [default: /readyz on MAPBENCH_ADDR's port at 127.0.0.1, or 127.0.0.1:8080]
+    #[arg(long)]
+    url: Option<String>,
+    /// Seconds to wait for the answer.
+    #[arg(long, default_value_t = 3.0)]
+    timeout: f64,
+}
+
+/// The readiness URL of the server this machine (or container) runs.
+fn local_readyz() -> String {
+    let port =
+        std::env::var("MAPBENCH_ADDR").ok().and_then(|a| a.parse::<SocketAddr>().ok()).map_or(8080, |a| a.port());
+    format!("http://127.0.0.1:{port}/readyz")
+}
+
+pub fn healthcheck(a: HealthcheckArgs) -> Result<(), Failure> {
+    let url = a.url.unwrap_or_else(local_readyz);
+    let timeout = Duration::from_secs_f64(a.timeout.clamp(0.1, 600.0));
+    runtime()?.block_on(async {
+        let client =
+            reqwest::Client::builder().timeout(timeout).build().map_err(|e| Failure::Internal(e.to_string()))?;
+        let r = client.get(&url).send().await.map_err(|e| Failure::Internal(format!("{url}: {e}")))?;
+        let status = r.status();
+        let body = r.text().await.unwrap_or_default();
+        if status.is_success() {
+            crate::cli::print(&format!("{url}: {status} {}\n", body.trim()))
+        } else {
+            Err(Failure::Internal(format!("{url}: {status} {}", body.trim())))
+        }
     })
 }

@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use crate::db::Pool;
-use mapbench_evaluator::{Format, Named, check_estimate, read_estimate, timing};
+use mapbench_evaluator::{Format, Named, check_estimate, read_estimate_of, timing};
 use serde::Deserialize;
 
 use crate::archive::{self, Limits};
@@ -24,6 +24,9 @@ pub enum Refusal {
     BadRequest(String),
     #[error("{0}")]
     Unprocessable(String),
+    /// The metadata names a suite that does not exist.
+    #[error("{0}")]
+    NotFound(String),
     /// Not allowed now: a challenge's deadline passed, or its one upload is made.
     #[error("{0}")]
     Forbidden(String),
@@ -42,31 +45,43 @@ impl From<sqlx::Error> for Refusal {
 }
 
 /// The "meta" part of a submission.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Meta {
+    /// The suite's slug.
     pub suite: String,
     /// "files" (posteriors, the default) or "code" (a WASI module the server runs).
     #[serde(default)]
+    #[schema(pattern = "^(files|code)$")]
     pub kind: Option<String>,
+    /// The method's name, 1 to 200 characters (not only spaces).
+    #[schema(min_length = 1, max_length = 200, pattern = "\\S")]
     pub method: String,
     #[serde(default)]
+    #[schema(max_length = 10000)]
     pub description: Option<String>,
+    /// An http:// or https:// URL.
     #[serde(default)]
+    #[schema(pattern = "^\\s*(https?://\\S{1,1990})?\\s*$")]
     pub paper_url: Option<String>,
+    /// An http:// or https:// URL.
     #[serde(default)]
+    #[schema(pattern = "^\\s*(https?://\\S{1,1990})?\\s*$")]
     pub code_url: Option<String>,
     /// Free text or an object (CPU model, GHz, cores, GPU).
     #[serde(default)]
+    #[schema(value_type = Option<Object>)]
     pub hardware: Option<serde_json::Value>,
     /// The one set of parameters used on every dataset: text or an object.
     #[serde(default)]
+    #[schema(value_type = Option<Object>)]
     pub parameters: Option<serde_json::Value>,
     /// Wall seconds per dataset slug.
     #[serde(default)]
     pub timings: Option<BTreeMap<String, f64>>,
     /// `mapbench solve --reference` seconds on the submitter's machine.
     #[serde(default)]
+    #[schema(minimum = 0)]
     pub reference_seconds: Option<f64>,
     /// How to cite the method (one or more BibTeX entries).
     #[serde(default)]
@@ -143,6 +158,10 @@ fn json_text(key: &str, v: &Option<serde_json::Value>) -> Result<Option<String>,
     let text = v.to_string();
     if text.len() > MAX_TEXT {
         return Err(unprocessable(format!("meta.{key}: longer than {MAX_TEXT} bytes")));
+    }
+    // JSON escapes NUL, not the bidirectional controls, which pages would show.
+    if let Some(what) = crate::text::refused_char(&text) {
+        return Err(unprocessable(format!("meta.{key}: contains {what}")));
     }
     Ok(Some(text))
 }
@@ -222,7 +241,7 @@ fn check_posteriors(
         let problem = crate::files::read_problem(&paths.problem(&d.problem_file), Some(Format::G2o))
             .map_err(|e| Refusal::Internal(format!("reading problem {}: {e}", d.slug)))?;
         let fits = |name: &str, bytes: &[u8]| {
-            let estimate = read_estimate(name, bytes, None).map_err(|e| refuse(&e))?;
+            let estimate = read_estimate_of(name, bytes, None, problem.vertex_count()).map_err(|e| refuse(&e))?;
             check_estimate(&problem, Named { name, estimate: &estimate }).map_err(|e| refuse(&e))
         };
         fits(&name, bytes)?;
@@ -345,30 +364,36 @@ pub async fn accept(
     upload: Upload,
 ) -> Result<i64, Refusal> {
     let meta = parse_meta(meta_json)?;
+    // The suite first: metadata for a suite that is not there is answered 404, whatever else it says.
+    let mut conn = intake.pool.acquire().await?;
+    let Some(suite) = db::suite_by_slug(&mut conn, &meta.suite).await? else {
+        return Err(Refusal::NotFound(format!("meta.suite: there is no suite '{}'", clip(&meta.suite))));
+    };
+    drop(conn);
     let kind = Kind::of(&meta)?;
     let method = meta.method.trim();
-    if method.is_empty() || method.len() > 200 {
+    if method.is_empty() || method.chars().count() > 200 {
         return Err(unprocessable("meta.method: a method name of 1 to 200 characters is required"));
     }
     let description = meta.description.clone().unwrap_or_default();
-    if description.len() > MAX_TEXT {
+    if description.chars().count() > MAX_TEXT {
         return Err(unprocessable(format!("meta.description: longer than {MAX_TEXT} bytes")));
     }
     let (paper_url, code_url) = (check_url("paper_url", &meta.paper_url)?, check_url("code_url", &meta.code_url)?);
     let bibtex = check_bibtex(&meta.bibtex)?;
-    // PostgreSQL's text holds no NUL character (SQLite's would): refused on either.
+    // NUL (PostgreSQL's text holds none) and bidirectional controls: refused on either backend.
     for (key, text) in
         [("method", Some(method)), ("description", Some(description.as_str())), ("bibtex", bibtex.as_deref())]
     {
-        if text.is_some_and(|t| t.contains('\0')) {
-            return Err(unprocessable(format!("meta.{key}: contains a NUL character (\\u0000)")));
+        if let Some(what) = text.and_then(crate::text::refused_char) {
+            return Err(unprocessable(format!("meta.{key}: contains {what}")));
         }
     }
-    let mut conn = intake.pool.acquire().await?;
-    let Some(suite) = db::suite_by_slug(&mut conn, &meta.suite).await? else {
-        return Err(unprocessable(format!("meta.suite: there is no suite '{}'", clip(&meta.suite))));
-    };
     check_kind(kind, &meta, &suite)?;
+    if suite.problems_hidden && !caller.approved {
+        return Err(awaiting_approval(&suite));
+    }
+    let mut conn = intake.pool.acquire().await?;
     let (datasets, set) = if suite.kind == "challenge" {
         let set = challenge_instances(&mut conn, &suite, caller.account_id).await?;
         let (Some(issued), Some(deadline)) = (set.issued_at, set.deadline_at) else {
@@ -385,6 +410,9 @@ pub async fn accept(
     drop(conn);
     if datasets.is_empty() {
         return Err(unprocessable(format!("suite '{}' has no datasets yet", suite.slug)));
+    }
+    if hides_truth(&datasets) && !caller.approved {
+        return Err(awaiting_approval(&suite));
     }
     let timings = meta.timings.clone().unwrap_or_default();
     for (slug, &s) in &timings {
@@ -512,6 +540,15 @@ fn closed(suite: &db::Suite, issued_at: i64, deadline_at: i64) -> Refusal {
         suite.slug,
         ((db::now_ms() - deadline_at).max(0) as u64).div_ceil(60_000),
         crate::http::web::fmt_num((deadline_at - issued_at) as f64 / 3_600_000.0),
+    ))
+}
+
+/// The refusal of an account that awaits approval (`--signup approve`) on a suite with hidden data.
+fn awaiting_approval(suite: &db::Suite) -> Refusal {
+    Refusal::Forbidden(format!(
+        "suite '{}' has hidden data: your account awaits an admin's approval before it may submit there \
+         (suites whose data is public take your submissions now)",
+        suite.slug
     ))
 }
 

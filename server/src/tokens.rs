@@ -30,7 +30,7 @@ pub async fn create(db: &Pool, name: &str) -> anyhow::Result<String> {
 /// Creates another token for `account`, labelled (for its list); returns the token.
 pub async fn create_for(db: &Pool, account: &crate::db::Account, label: &str) -> Result<String, sqlx::Error> {
     let token = generate().map_err(|e| sqlx::Error::Protocol(format!("no randomness for a token: {e}")))?;
-    let label: String = label.trim().chars().filter(|c| *c != '\0').take(100).collect();
+    let label: String = label.trim().chars().filter(|&c| !crate::text::refused(c)).take(100).collect();
     crate::db::insert_account_token(db, account, &label, &hash(&token)).await?;
     Ok(token)
 }

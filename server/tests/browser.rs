@@ -318,6 +318,25 @@ async fn good_submission(client: &Client, server: &common::TestServer, archive: 
     );
     ensure!(path(client).await? == landed, "the refreshes stay on {landed}");
     ensure!(source.contains("status status-done"), "the submission is done:\n{source}");
+    // Under the Content-Security-Policy the stylesheet still applies (styles
+    // from this site) and the page runs no script of its own.
+    let styled = client
+        .execute(
+            "return [document.styleSheets.length, document.styleSheets[0].cssRules.length, document.scripts.length];",
+            vec![],
+        )
+        .await?;
+    let styled: Vec<u64> = serde_json::from_value(styled)?;
+    ensure!(styled[0] == 1 && styled[1] > 10 && styled[2] == 0, "the stylesheet applies, no script: {styled:?}");
+    // And the browser enforces it: an injected inline style is refused.
+    let injected = client
+        .execute(
+            "document.body.insertAdjacentHTML('beforeend', '<p id=\"csp-probe\" style=\"color: rgb(1, 2, 3)\">x</p>'); \
+             return getComputedStyle(document.getElementById('csp-probe')).color;",
+            vec![],
+        )
+        .await?;
+    ensure!(injected != serde_json::json!("rgb(1, 2, 3)"), "an inline style applied despite the CSP: {injected}");
     let h1 = client.find(Locator::Css("h1")).await?.text().await?;
     ensure!(h1.contains(&format!("Submission {id}: {METHOD}")), "the heading names the submission: {h1}");
 
@@ -367,7 +386,8 @@ async fn good_submission(client: &Client, server: &common::TestServer, archive: 
 /// form without a token, waits until the submission is scored, and reads its
 /// rank on the leaderboard, which must be the rank the API gives.
 async fn signed_in_submission(client: &Client, server: &common::TestServer, archive: &Path) -> Result<()> {
-    mapbench::accounts::sign_up(&server.db, ACCOUNT, PASSWORD).await?;
+    let guard = mapbench::accounts::PasswordGuard::new(1);
+    mapbench::accounts::sign_up(&server.db, &guard, Default::default(), ACCOUNT, PASSWORD).await?;
     client.goto(&server.url("/signin")).await?;
     client.find(Locator::Css("form.signin input#name")).await?.send_keys(ACCOUNT).await?;
     client.find(Locator::Css("form.signin input#password")).await?.send_keys(PASSWORD).await?;

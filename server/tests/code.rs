@@ -362,7 +362,9 @@ async fn a_code_submission_is_run_timed_and_ranked_by_the_server() {
     // The web form takes code too.
     let page = client.get(server.url("/submit?suite=tiny-2d")).send().await.unwrap().text().await.unwrap();
     assert!(page.contains(r#"<option value="code""#) && page.contains("posteriors or code"), "{page}");
+    let (cookie, csrf) = common::open_form(&client, &server, "/submit").await;
     let form = reqwest::multipart::Form::new()
+        .text("csrf", csrf)
         .text("suite", "tiny-2d")
         .text("kind", "code")
         .text("method", "Form WASI")
@@ -370,7 +372,7 @@ async fn a_code_submission_is_run_timed_and_ranked_by_the_server() {
         .text("token", server.token.clone())
         .part("archive", reqwest::multipart::Part::bytes(wasi_module("identity")).file_name("identity.wasm"));
     let no_redirect = reqwest::Client::builder().redirect(reqwest::redirect::Policy::none()).build().unwrap();
-    let r = no_redirect.post(server.url("/submit")).multipart(form).send().await.unwrap();
+    let r = no_redirect.post(server.url("/submit")).header("cookie", cookie).multipart(form).send().await.unwrap();
     assert_eq!(r.status(), 303);
     let location = r.headers()["location"].to_str().unwrap().to_owned();
     let form_id: i64 = location.strip_prefix("/submissions/").unwrap().parse().unwrap();

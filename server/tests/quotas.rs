@@ -61,12 +61,14 @@ async fn hidden_truth_suites_take_a_few_submissions_per_window() {
     assert_eq!(submit(&c, &s, &s.token, meta.clone()).await.status(), 429);
 
     // The web form says the same, with the form kept.
+    let (cookie, csrf) = common::open_form(&c, &s, "/submit").await;
     let form = reqwest::multipart::Form::new()
+        .text("csrf", csrf)
         .text("suite", "tiny-2d")
         .text("method", "Form again")
         .text("token", s.token.clone())
         .part("archive", reqwest::multipart::Part::bytes(tiny_zip(&s)).file_name("r.zip"));
-    let r = c.post(s.url("/submit")).multipart(form).send().await.unwrap();
+    let r = c.post(s.url("/submit")).header("cookie", cookie).multipart(form).send().await.unwrap();
     assert_eq!(r.status(), 429);
     assert!(r.headers().contains_key("retry-after"));
     let page = r.text().await.unwrap();

@@ -72,8 +72,14 @@ fn solved(server: &TestServer, slugs: &[&str]) -> Vec<(String, Vec<u8>)> {
 /// The web form's fields, with "Publish as soon as it is scored" and "same
 /// parameters" ticked (these tests read the ranked pages anonymously) unless
 /// `fields` has them.
-fn form(fields: &[(&str, &str)], archive: Vec<u8>) -> Form {
-    let mut f = Form::new();
+///
+/// The form comes as a function of the browser's CSRF value, which a browser
+/// sends first (the form's first field): [`post_form`] visits the page for it.
+fn form<'a>(fields: &'a [(&'a str, &'a str)], archive: Vec<u8>) -> impl FnOnce(&str) -> Form + 'a {
+    move |csrf| with_fields(Form::new().text("csrf", csrf.to_owned()), fields, archive)
+}
+
+fn with_fields(mut f: Form, fields: &[(&str, &str)], archive: Vec<u8>) -> Form {
     for (k, v) in fields {
         f = f.text(k.to_string(), v.to_string());
     }
@@ -85,8 +91,15 @@ fn form(fields: &[(&str, &str)], archive: Vec<u8>) -> Form {
     f.part("archive", Part::bytes(archive).file_name("posteriors.zip"))
 }
 
-async fn post_form(client: &reqwest::Client, server: &TestServer, form: Form) -> reqwest::Response {
-    client.post(server.url("/submit")).multipart(form).send().await.unwrap()
+/// Posts the form as a browser does: it visits /submit first (its browser
+/// cookie and the form's CSRF value), then posts from there.
+async fn post_form(
+    client: &reqwest::Client,
+    server: &TestServer,
+    form: impl FnOnce(&str) -> Form,
+) -> reqwest::Response {
+    let (cookie, csrf) = common::open_form(client, server, "/submit").await;
+    client.post(server.url("/submit")).header("cookie", cookie).multipart(form(&csrf)).send().await.unwrap()
 }
 
 /// Polls a submission's page as a signed-in browser until it no longer
@@ -270,22 +283,27 @@ async fn the_form_uploads_end_to_end() {
     assert!(board.contains(&format!(r#"<a href="/submissions/{id}">Form GN</a>"#)), "the leaderboard lists the method");
 
     // A one-dataset suite takes a single g2o file.
-    let solo = Form::new()
-        .text("suite", "solo")
-        .text("method", "Solo GN")
-        .text("publish", "on")
-        .text("same_parameters", "on")
-        .text("token", server.token.clone())
-        .part("archive", Part::bytes(server.file("solo-a").solved().into_bytes()).file_name("solo-a.g2o"));
+    let solo = |csrf: &str| {
+        Form::new()
+            .text("csrf", csrf.to_owned())
+            .text("suite", "solo")
+            .text("method", "Solo GN")
+            .text("publish", "on")
+            .text("same_parameters", "on")
+            .text("token", server.token.clone())
+            .part("archive", Part::bytes(server.file("solo-a").solved().into_bytes()).file_name("solo-a.g2o"))
+    };
     let r = post_form(&c, &server, solo).await;
     assert_eq!(r.status(), StatusCode::SEE_OTHER, "{}", r.text().await.unwrap());
 
     // The token may come as a Bearer header instead.
     let fields = [("suite", "tiny-2d"), ("method", "Bearer GN")];
+    let (cookie, csrf) = common::open_form(&c, &server, "/submit").await;
     let r = c
         .post(server.url("/submit"))
         .bearer_auth(&server.token)
-        .multipart(form(&fields, zip_of(&solved(&server, &["tiny-a", "tiny-b"]))))
+        .header("cookie", cookie)
+        .multipart(form(&fields, zip_of(&solved(&server, &["tiny-a", "tiny-b"])))(&csrf))
         .send()
         .await
         .unwrap();

@@ -70,6 +70,10 @@ pub struct Builder<'f> {
     fixed: Vec<(u64, u32)>,
     equivalences: Vec<(u64, u64, u32)>,
     offsets: HashMap<u64, Pose3>,
+    /// An estimate of a known problem lists no more vertices than it has:
+    /// refused at the first one over, before the rest takes memory.
+    max_vertices: Option<usize>,
+    vertices: usize,
 }
 
 impl<'f> Builder<'f> {
@@ -82,6 +86,8 @@ impl<'f> Builder<'f> {
             fixed: Vec::new(),
             equivalences: Vec::new(),
             offsets: HashMap::new(),
+            max_vertices: None,
+            vertices: 0,
         }
     }
 
@@ -119,8 +125,22 @@ impl<'f> Builder<'f> {
         }
     }
 
+    /// Refuses more than `n` vertex lines.
+    pub fn at_most(&mut self, n: usize) {
+        self.max_vertices = Some(n);
+    }
+
     pub fn push(&mut self, record: Record, line: usize) -> Result<(), ParseError> {
         let l = line as u32;
+        if matches!(
+            record,
+            Record::Pose2 { .. } | Record::Landmark2 { .. } | Record::Pose3 { .. } | Record::Landmark3 { .. }
+        ) {
+            self.vertices += 1;
+            if let Some(max) = self.max_vertices.filter(|&m| self.vertices > m) {
+                return Err(self.err(line, format!("more vertices than the problem has ({max})")));
+            }
+        }
         match record {
             Record::Pose2 { id, pose } => self.planar(line)?.push_vertex(id, Value::Pose(pose), l),
             Record::Landmark2 { id, position } => self.planar(line)?.push_vertex(id, Value::Landmark(position), l),

@@ -204,6 +204,13 @@ impl<'f> Reader<'f> {
         Self::new(file, format, Keep::Vertices)
     }
 
+    /// Refuses an estimate of more than `n` vertices at its first vertex
+    /// over (an estimate of a problem of `n` vertices).
+    pub fn at_most(mut self, n: usize) -> Self {
+        self.builder.at_most(n);
+        self
+    }
+
     fn new(file: &'f str, format: Format, keep: Keep) -> Self {
         let mode = if keep == Keep::All { build::Mode::Problem } else { build::Mode::Estimate };
         Reader { file, format, keep, chunks: lines::LineChunks::new(), builder: build::Builder::new(file, mode) }
@@ -267,11 +274,22 @@ pub fn read_problem(file: &str, bytes: &[u8], format: Option<Format>) -> Result<
 /// Reads an estimate: the vertex lines of a file (its edge lines are not read).
 /// Without a format, it is detected from the tags.
 pub fn read_estimate(file: &str, bytes: &[u8], format: Option<Format>) -> Result<Estimate, ParseError> {
+    read_estimate_of(file, bytes, format, usize::MAX)
+}
+
+/// [`read_estimate`] of a problem with `vertices` vertices: more are refused
+/// as soon as they are read, so an oversized upload costs little memory.
+pub fn read_estimate_of(
+    file: &str,
+    bytes: &[u8],
+    format: Option<Format>,
+    vertices: usize,
+) -> Result<Estimate, ParseError> {
     let format = match format {
         Some(f) => f,
         None => detect_estimate(file, bytes)?,
     };
-    let mut r = Reader::estimate(file, format);
+    let mut r = Reader::estimate(file, format).at_most(vertices);
     r.feed(bytes)?;
     r.finish_estimate()
 }

@@ -11,9 +11,9 @@ use axum::routing::{get, post};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
-use super::session::Viewer;
+use super::session::{ApiAccount, ApiAdmin, Viewer};
 use super::views;
-use super::{AppState, HttpError, Listing, bearer, check_token, pick_metric, read_submission_form, submit};
+use super::{AppState, HttpError, Listing, bearer, check_token, pick_metric, read_submission_form};
 use crate::challenges;
 use crate::db::{self, Dataset, Suite};
 use crate::leaderboard::{self, Leaderboard};
@@ -47,11 +47,20 @@ pub fn routes() -> Router<Arc<AppState>> {
         .route("/api/v1/tokens/{id}", axum::routing::delete(revoke_token))
 }
 
+/// An optional JSON object body: none or `null` is the default; an object
+/// must read as `T`; anything else (an array, a number) is a 422.
+fn optional_object<T: serde::de::DeserializeOwned + Default>(body: Option<Json<Value>>) -> Result<T, HttpError> {
+    match body.map(|b| b.0) {
+        None | Some(Value::Null) => Ok(T::default()),
+        Some(v @ Value::Object(_)) => serde_json::from_value(v)
+            .map_err(|e| HttpError::new(StatusCode::UNPROCESSABLE_ENTITY, format!("the JSON body does not read: {e}"))),
+        Some(_) => Err(HttpError::new(StatusCode::UNPROCESSABLE_ENTITY, "the JSON body must be an object, or null")),
+    }
+}
+
 /// The caller's account, or a 401.
 fn account_of(viewer: &Viewer) -> Result<&db::Account, HttpError> {
-    viewer.account.as_ref().ok_or_else(|| {
-        HttpError::new(StatusCode::UNAUTHORIZED, "an API token is required (Authorization: Bearer TOKEN)")
-    })
+    viewer.account.as_ref().ok_or_else(super::session::token_required)
 }
 
 /// The caller's tokens (never the tokens themselves: only their ids, labels and times).
@@ -64,6 +73,7 @@ pub(super) async fn list_tokens(State(state): Shared, viewer: Viewer) -> Result<
 }
 
 #[derive(Debug, Default, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
 pub(super) struct NewToken {
     /// What the token is for (shown on /account).
     #[serde(default)]
@@ -76,12 +86,11 @@ pub(super) struct NewToken {
     responses((status = 201, body = views::NewTokenView), (status = 401, body = views::ErrorBody)))]
 pub(super) async fn create_token(
     State(state): Shared,
-    viewer: Viewer,
-    body: Option<Json<NewToken>>,
+    ApiAccount(account): ApiAccount,
+    body: Option<Json<Value>>,
 ) -> Result<Response, HttpError> {
-    let account = account_of(&viewer)?;
-    let label = body.map(|b| b.0.label).unwrap_or_default();
-    let token = crate::tokens::create_for(&state.pool, account, &label).await?;
+    let label = optional_object::<NewToken>(body)?.label;
+    let token = crate::tokens::create_for(&state.pool, &account, &label).await?;
     Ok((StatusCode::CREATED, [(header::CACHE_CONTROL, "no-store")], Json(views::NewTokenView { token }))
         .into_response())
 }
@@ -107,9 +116,8 @@ pub(super) async fn revoke_token(
 /// This document.
 #[utoipa::path(get, path = "/api/v1/openapi.json", tag = "operations",
     responses((status = 200, content_type = "application/json", body = Object, description = "OpenAPI 3.1")))]
-pub(super) async fn openapi() -> Json<utoipa::openapi::OpenApi> {
-    use utoipa::OpenApi as _;
-    Json(views::ApiDoc::openapi())
+pub(super) async fn openapi() -> Json<Value> {
+    Json(views::document())
 }
 
 /// The process answers (liveness), with the job counts.
@@ -435,31 +443,56 @@ pub fn board_json(
 
 /// The leaderboard; with the owner's token it also has the owner's private submissions.
 #[utoipa::path(get, path = "/api/v1/suites/{slug}/leaderboard", tag = "results", params(("slug" = String, Path), BoardQuery),
-    responses((status = 200, body = views::LeaderboardView, description = "JSON, or CSV with ?format=csv"),
+    responses((status = 200, description = "JSON, or CSV with ?format=csv; an ETag that changes with the board",
+            content((views::LeaderboardView = "application/json"), (String = "text/csv"))),
+        (status = 304, description = "the client's If-None-Match names this board: it has not changed"),
         (status = 400, body = views::ErrorBody), (status = 404, body = views::ErrorBody)))]
 pub(super) async fn leaderboard(
     State(state): Shared,
     viewer: Viewer,
+    headers: HeaderMap,
     Path(slug): Path<String>,
     Query(q): Query<BoardQuery>,
 ) -> Result<Response, HttpError> {
     let suite = find_suite(&state, &slug).await?;
     let metric = pick_metric(q.metric.as_deref())?;
+    let csv = match q.format.as_deref() {
+        None | Some("" | "json") => false,
+        Some("csv") => true,
+        Some(other) => {
+            return Err(HttpError::new(StatusCode::BAD_REQUEST, format!("unknown format '{other}' (json or csv)")));
+        }
+    };
+    // The revision moves on every change a board shows: the same tag is the same board.
+    let revision = state.pages.revision(&state.pool).await?;
+    let who = viewer.id().map_or_else(|| "anybody".to_owned(), |id| format!("account{id}"));
+    let etag = super::caching::weak_etag(&format!(
+        "{revision}-{}-{}-{}-{who}",
+        suite.id,
+        metric.key,
+        if csv { "csv" } else { "json" }
+    ));
+    let cache = if viewer.id().is_some() { "private, no-cache" } else { "public, no-cache" };
+    if super::caching::matches(&headers, &etag) {
+        return Ok(super::caching::not_modified(&etag, cache));
+    }
     let super::Boards { mut boards, robustness, listings, .. } =
         super::load_boards(&state.pool, &suite, vec![metric], viewer.id()).await?;
     let board = boards.pop().ok_or_else(|| HttpError::internal("no leaderboard was ranked"))?;
-    match q.format.as_deref() {
-        None | Some("json") => Ok(Json(board_json(&suite, &board, robustness.as_ref(), &listings)).into_response()),
-        Some("csv") => Ok((
+    let mut response = if csv {
+        (
             [
                 (header::CONTENT_TYPE, "text/csv; charset=utf-8".to_owned()),
                 (header::CONTENT_DISPOSITION, format!("attachment; filename=\"{}-{}.csv\"", suite.slug, metric.key)),
             ],
             leaderboard::to_csv(&board),
         )
-            .into_response()),
-        Some(other) => Err(HttpError::new(StatusCode::BAD_REQUEST, format!("unknown format '{other}' (json or csv)"))),
-    }
+            .into_response()
+    } else {
+        Json(board_json(&suite, &board, robustness.as_ref(), &listings)).into_response()
+    };
+    super::caching::set(response.headers_mut(), &etag, cache);
+    Ok(response)
 }
 
 /// A submission: a multipart form with the part "meta" (JSON: "suite",
@@ -467,19 +500,25 @@ pub(super) async fn leaderboard(
 /// (zip, tar.gz or one .g2o file). Answers 202 at once; scoring runs in the
 /// background.
 #[utoipa::path(post, path = "/api/v1/submissions", tag = "results", security(("token" = [])),
-    request_body(content = String, content_type = "multipart/form-data", description = "parts: meta (JSON), archive (file)"),
+    request_body(content = views::SubmissionUpload, content_type = "multipart/form-data", description = "parts: meta (JSON), archive (file)"),
     responses((status = 202, body = views::Accepted), (status = 400, body = views::ErrorBody), (status = 401, body = views::ErrorBody),
+        (status = 403, body = views::ErrorBody, description = "not allowed now: a challenge's deadline, an account awaiting approval"),
+        (status = 404, body = views::ErrorBody, description = "the metadata names no suite of this server"),
+        (status = 408, body = views::ErrorBody, description = "the body came too slowly"),
         (status = 413, body = views::ErrorBody), (status = 422, body = views::ErrorBody), (status = 429, body = views::ErrorBody),
         (status = 503, body = views::ErrorBody)))]
 pub(super) async fn create_submission(
     State(state): Shared,
     headers: HeaderMap,
-    mp: Multipart,
+    mp: Result<Multipart, axum::extract::multipart::MultipartRejection>,
 ) -> Result<Response, HttpError> {
     // The token is checked before the body is read: an unauthorised upload costs nothing.
-    check_token(&state, bearer(&headers)).await?;
-    let form = read_submission_form(&state, mp).await?;
-    let (id, _) = submit(&state, bearer(&headers), form).await?;
+    let caller = check_token(&state, bearer(&headers)).await?;
+    let mp = mp.map_err(|e| {
+        HttpError::new(e.status(), format!("the body is not a multipart form (meta and archive): {}", e.body_text()))
+    })?;
+    let (form, caller) = read_submission_form(&state, mp, super::Uploader::Token(caller)).await?;
+    let id = super::submit_as(&state, &caller, form).await?;
     let url = format!("/api/v1/submissions/{id}");
     Ok((StatusCode::ACCEPTED, [(header::LOCATION, url.clone())], Json(views::Accepted { id, status_url: url }))
         .into_response())
@@ -736,6 +775,7 @@ impl From<crate::moderation::ModerationError> for HttpError {
 }
 
 #[derive(Debug, Default, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
 pub(super) struct HideBody {
     /// Shown to the owner.
     #[serde(default)]
@@ -748,13 +788,12 @@ pub(super) struct HideBody {
     responses((status = 200, body = views::Hidden), (status = 403, body = views::ErrorBody), (status = 404, body = views::ErrorBody)))]
 pub(super) async fn admin_hide(
     State(state): Shared,
-    viewer: Viewer,
+    ApiAdmin(admin): ApiAdmin,
     Path(id): Path<String>,
-    body: Option<Json<HideBody>>,
+    body: Option<Json<Value>>,
 ) -> Result<Json<views::Hidden>, HttpError> {
-    let admin = admin_of(&viewer)?;
     let id = submission_id(&id)?;
-    let reason = body.map(|b| b.0.reason).unwrap_or_default();
+    let reason = optional_object::<HideBody>(body)?.reason;
     crate::moderation::set_hidden(&state.pool, id, Some(&reason)).await?;
     tracing::info!(submission = id, admin = %admin.name, "submission hidden");
     Ok(Json(views::Hidden { id, hidden: true }))

@@ -3,6 +3,10 @@
 //! `submission::accept`, and never run a solver.
 
 pub mod api;
+pub mod caching;
+pub mod client;
+pub mod connections;
+pub mod headers;
 pub mod observe;
 pub mod ratelimit;
 pub mod session;
@@ -47,6 +51,12 @@ pub struct AppState {
     pub pages: PageCache,
     /// This process's HTTP latencies (on /metrics).
     pub http_metrics: observe::HttpMetrics,
+    /// Bounds the password hashes at once; throttles failing sign-ins.
+    pub passwords: crate::accounts::PasswordGuard,
+    /// How new accounts come to be.
+    pub signup: crate::accounts::Signup,
+    /// Reverse proxies whose X-Forwarded-For names the client.
+    pub trusted_proxies: client::TrustedProxies,
 }
 
 /// Rendered pages by (suite, metric), each with the database revision it was
@@ -146,14 +156,24 @@ pub fn router(state: Arc<AppState>, static_dir: &Path, max_body: usize) -> Route
         .merge(pages)
         .route("/metrics", axum::routing::get(observe::metrics))
         .route("/readyz", axum::routing::get(observe::readyz))
-        .nest_service("/static", ServeDir::new(static_dir))
+        .nest_service(
+            "/static",
+            tower::ServiceBuilder::new()
+                .layer(axum::middleware::from_fn(caching::static_files))
+                .service(ServeDir::new(static_dir)),
+        )
         .layer(DefaultBodyLimit::max(max_body))
         .layer(axum::middleware::from_fn_with_state(state.clone(), ratelimit::limit))
+        .layer(axum::middleware::from_fn_with_state(state.clone(), headers::secure))
+        .layer(axum::middleware::from_fn(api_errors))
+        // Text answers (HTML, JSON, CSV, SVG, CSS) for clients that ask for gzip.
+        .layer(tower_http::compression::CompressionLayer::new())
         .layer(axum::middleware::from_fn_with_state(state.clone(), observe::record))
         .layer(TraceLayer::new_for_http().make_span_with(observe::request_span::<axum::body::Body>))
         .layer(PropagateRequestIdLayer::new(REQUEST_ID.clone()))
         .layer(SetRequestIdLayer::new(REQUEST_ID.clone(), observe::RequestIds::new()))
         .layer(axum::middleware::from_fn(observe::drop_unfit_request_id))
+        .layer(axum::middleware::from_fn_with_state(state.clone(), client::remember))
         .with_state(state)
 }
 
@@ -196,6 +216,7 @@ impl From<Refusal> for HttpError {
         match r {
             Refusal::BadRequest(m) => HttpError::new(StatusCode::BAD_REQUEST, m),
             Refusal::Unprocessable(m) => HttpError::new(StatusCode::UNPROCESSABLE_ENTITY, m),
+            Refusal::NotFound(m) => HttpError::not_found(m),
             Refusal::Forbidden(m) => HttpError::new(StatusCode::FORBIDDEN, m),
             Refusal::TooMany { message, retry_after } => {
                 HttpError { status: StatusCode::TOO_MANY_REQUESTS, message, retry_after: Some(retry_after) }
@@ -207,12 +228,49 @@ impl From<Refusal> for HttpError {
 
 impl IntoResponse for HttpError {
     fn into_response(self) -> Response {
-        let mut response = (self.status, axum::Json(serde_json::json!({ "error": self.message }))).into_response();
+        let mut response =
+            (self.status, axum::Json(serde_json::json!({ "error": self.message.clone() }))).into_response();
         if let Some(seconds) = self.retry_after {
             response.headers_mut().insert(axum::http::header::RETRY_AFTER, seconds.into());
         }
+        // [`api_errors`] adds the request's id to the body.
+        response.extensions_mut().insert(ApiErrorMessage(self.message));
         response
     }
+}
+
+/// An API error's message, for [`api_errors`] to write with the request id.
+#[derive(Debug, Clone)]
+struct ApiErrorMessage(String);
+
+/// Middleware for /api/: every error answer is the JSON error body,
+/// `{"error": ..., "request_id": ...}`, also those that the router and the
+/// extractors write themselves (405, a body that is not JSON, ...).
+pub async fn api_errors(request: axum::extract::Request, next: axum::middleware::Next) -> Response {
+    let api = request.uri().path().starts_with("/api/");
+    let id = request.headers().get(observe::REQUEST_ID).and_then(|v| v.to_str().ok()).unwrap_or("-").to_owned();
+    let response = next.run(request).await;
+    if !api || !(response.status().is_client_error() || response.status().is_server_error()) {
+        return response;
+    }
+    let (mut parts, body) = response.into_parts();
+    let message = match parts.extensions.remove::<ApiErrorMessage>() {
+        Some(ApiErrorMessage(m)) => m,
+        None => {
+            // A rejection's text (short): the reason, or the status's name.
+            let text = axum::body::to_bytes(body, 4096).await.unwrap_or_default();
+            let text = String::from_utf8_lossy(&text).trim().to_owned();
+            if text.is_empty() || text.starts_with('{') {
+                parts.status.canonical_reason().unwrap_or("error").to_owned()
+            } else {
+                text
+            }
+        }
+    };
+    let body = serde_json::json!({ "error": message, "request_id": id }).to_string();
+    parts.headers.insert(axum::http::header::CONTENT_TYPE, axum::http::HeaderValue::from_static("application/json"));
+    parts.headers.remove(axum::http::header::CONTENT_LENGTH);
+    Response::from_parts(parts, axum::body::Body::from(body))
 }
 
 /// The metric named in a query, or the default; an unknown name is a 400 listing the known ones.
@@ -428,14 +486,18 @@ pub struct SubmissionForm {
     /// The archive part's file name, as the client sent it.
     pub archive_name: Option<String>,
     pub token: Option<String>,
-    /// The web form's CSRF value (needed when it is sent with the session instead of a token).
+    /// The web form's CSRF value.
     pub csrf: Option<String>,
-    /// Held until the upload is checked and stored.
-    _slot: tokio::sync::OwnedSemaphorePermit,
+    /// Taken once the uploader is known, before the archive is read, and held
+    /// until the upload is checked and stored.
+    slot: Option<tokio::sync::OwnedSemaphorePermit>,
 }
 
 /// The largest "meta" part or form field accepted.
 const MAX_META_BYTES: usize = 64 << 10;
+
+/// The most parts a submission's body may have (the form has 16 fields).
+const MAX_PARTS: usize = 64;
 
 /// The form fields that become metadata keys.
 const META_FIELDS: &[&str] = &[
@@ -457,21 +519,90 @@ const META_FIELDS: &[&str] = &[
 /// The form's checkboxes: sent (as "on", or any value) when ticked, absent when not.
 const CHECKBOX_FIELDS: &[&str] = &["publish", "anonymous", "same_parameters"];
 
-/// Waits for an upload slot, then reads the form.
+/// Who an upload is for. It is settled before the archive is read and
+/// before an upload slot is taken, so that nobody who may not upload can
+/// hold a slot (or make the server read a body).
+#[derive(Debug)]
+pub enum Uploader<'a> {
+    /// The API: the bearer token, checked before the body was touched.
+    Token(db::Caller),
+    /// The web form: its CSRF value must match the browser's (always, also
+    /// with a token: else another site could sign a browser in as its own
+    /// account), from this site; then the "token" field's account, or the
+    /// session's.
+    Form { viewer: &'a session::Viewer, headers: &'a axum::http::HeaderMap },
+}
+
+impl Uploader<'_> {
+    /// The caller, from the parts read so far (the form's credentials come
+    /// before its file).
+    async fn settle(&self, state: &AppState, form: &SubmissionForm) -> Result<db::Caller, HttpError> {
+        let (viewer, headers) = match self {
+            Uploader::Token(caller) => return Ok(caller.clone()),
+            Uploader::Form { viewer, headers } => (*viewer, *headers),
+        };
+        session::same_origin(headers)?;
+        // A browser's form cannot carry an Authorization header: a script that
+        // sends one needs no CSRF value. Anything else must match the browser's.
+        if bearer(headers).is_none() {
+            viewer.check_csrf(form.csrf.as_deref())?;
+        }
+        let token = form.token.as_deref().filter(|t| !t.trim().is_empty()).or_else(|| bearer(headers));
+        match (token, &viewer.account) {
+            (Some(token), signed_in) => {
+                let caller = check_token(state, Some(token)).await?;
+                match signed_in {
+                    Some(a) if a.id != caller.account_id => Err(HttpError::new(
+                        StatusCode::FORBIDDEN,
+                        format!(
+                            "this browser is signed in as '{}', and the token is another account's: sign out \
+                             first, or leave the token field empty to submit as '{}'",
+                            a.name, a.name
+                        ),
+                    )),
+                    _ => Ok(caller),
+                }
+            }
+            (None, Some(account)) => Ok(db::Caller::of_session(account)),
+            (None, None) => Err(session::token_required()),
+        }
+    }
+}
+
+/// The status of a body that could not be read: 408 when it came too slowly.
+fn multipart_error(e: axum::extract::multipart::MultipartError) -> HttpError {
+    if connections::BodyTooSlow::caused(&e) || e.to_string().contains("came too slowly") {
+        return HttpError::new(StatusCode::REQUEST_TIMEOUT, format!("the multipart body could not be read: {e}"));
+    }
+    let status = match e.status() {
+        // A body that broke off is the client's doing, not the server's.
+        StatusCode::INTERNAL_SERVER_ERROR => StatusCode::BAD_REQUEST,
+        s => s,
+    };
+    HttpError::new(status, format!("the multipart body could not be read: {}", e.body_text()))
+}
+
+/// A form that was refused while it was read, with the fields read so far
+/// (the web form shows them again).
+#[derive(Debug)]
+pub struct FormRefused {
+    pub error: HttpError,
+    pub fields: serde_json::Map<String, serde_json::Value>,
+}
+
+impl From<FormRefused> for HttpError {
+    fn from(r: FormRefused) -> Self {
+        r.error
+    }
+}
+
+/// Reads the form's small parts, settles who uploads, then waits for an
+/// upload slot and reads the archive; returns the form and its uploader.
 pub async fn read_submission_form(
     state: &AppState,
-    mut mp: axum::extract::Multipart,
-) -> Result<SubmissionForm, HttpError> {
-    let slot = state.upload_slots.clone().acquire_owned().await.map_err(HttpError::internal)?;
-    let bad = |e: axum::extract::multipart::MultipartError| {
-        HttpError::new(e.status(), format!("the multipart body could not be read: {}", e.body_text()))
-    };
-    let too_long = |part: &str| {
-        HttpError::new(
-            StatusCode::PAYLOAD_TOO_LARGE,
-            format!("the \"{part}\" part is longer than {MAX_META_BYTES} bytes"),
-        )
-    };
+    mp: axum::extract::Multipart,
+    uploader: Uploader<'_>,
+) -> Result<(SubmissionForm, db::Caller), FormRefused> {
     let mut form = SubmissionForm {
         meta: None,
         fields: serde_json::Map::new(),
@@ -479,29 +610,69 @@ pub async fn read_submission_form(
         archive_name: None,
         token: None,
         csrf: None,
-        _slot: slot,
+        slot: None,
     };
-    while let Some(field) = mp.next_field().await.map_err(bad)? {
+    match read_parts(state, mp, &uploader, &mut form).await {
+        Ok(caller) => Ok((form, caller)),
+        Err(error) => Err(FormRefused { error, fields: form.fields }),
+    }
+}
+
+async fn read_parts(
+    state: &AppState,
+    mut mp: axum::extract::Multipart,
+    uploader: &Uploader<'_>,
+    form: &mut SubmissionForm,
+) -> Result<db::Caller, HttpError> {
+    let too_long = |part: &str| {
+        HttpError::new(
+            StatusCode::PAYLOAD_TOO_LARGE,
+            format!("the \"{part}\" part is longer than {MAX_META_BYTES} bytes"),
+        )
+    };
+    let mut caller = None;
+    let mut parts = 0;
+    while let Some(mut field) = mp.next_field().await.map_err(multipart_error)? {
+        parts += 1;
+        if parts > MAX_PARTS {
+            return Err(HttpError::new(
+                StatusCode::BAD_REQUEST,
+                format!("the multipart body has more than {MAX_PARTS} parts"),
+            ));
+        }
         let name = field.name().unwrap_or_default().to_owned();
+        if name == "archive" {
+            if form.archive.is_some() {
+                return Err(HttpError::new(StatusCode::BAD_REQUEST, "the \"archive\" part is sent twice"));
+            }
+            if caller.is_none() {
+                caller = Some(uploader.settle(state, form).await?);
+            }
+            let slot = state.upload_slots.clone().acquire_owned().await.map_err(HttpError::internal)?;
+            form.slot = Some(slot);
+            form.archive_name = field.file_name().map(str::to_owned);
+            form.archive = Some(field.bytes().await.map_err(multipart_error)?);
+            continue;
+        }
+        // Every other part is small: read in bounded chunks, never more than the limit.
+        let mut bytes = Vec::new();
+        while let Some(chunk) = field.chunk().await.map_err(multipart_error)? {
+            if bytes.len() + chunk.len() > MAX_META_BYTES {
+                return Err(too_long(&clip(&name)));
+            }
+            bytes.extend_from_slice(&chunk);
+        }
+        let text = || {
+            String::from_utf8(bytes.clone()).map_err(|_| {
+                HttpError::new(StatusCode::BAD_REQUEST, format!("the \"{}\" part is not UTF-8 text", clip(&name)))
+            })
+        };
         match name.as_str() {
-            "archive" => {
-                form.archive_name = field.file_name().map(str::to_owned);
-                form.archive = Some(field.bytes().await.map_err(bad)?);
-            }
-            "meta" => {
-                let bytes = field.bytes().await.map_err(bad)?;
-                if bytes.len() > MAX_META_BYTES {
-                    return Err(too_long("meta"));
-                }
-                form.meta = Some(bytes);
-            }
-            "token" => form.token = Some(field.text().await.map_err(bad)?),
-            "csrf" => form.csrf = Some(field.text().await.map_err(bad)?),
+            "meta" => form.meta = Some(axum::body::Bytes::from(bytes)),
+            "token" => form.token = Some(text()?),
+            "csrf" => form.csrf = Some(text()?),
             n if META_FIELDS.contains(&n) => {
-                let text = field.text().await.map_err(bad)?;
-                if text.len() > MAX_META_BYTES {
-                    return Err(too_long(n));
-                }
+                let text = text()?;
                 if text.trim().is_empty() {
                     continue;
                 }
@@ -530,7 +701,10 @@ pub async fn read_submission_form(
             }
         }
     }
-    Ok(form)
+    match caller {
+        Some(c) => Ok(c),
+        None => uploader.settle(state, form).await,
+    }
 }
 
 impl SubmissionForm {
@@ -590,17 +764,6 @@ pub async fn check_token(state: &AppState, token: Option<&str>) -> Result<db::Ca
         .ok_or_else(|| HttpError::new(StatusCode::UNAUTHORIZED, "the API token is not valid"))
 }
 
-/// Checks the token and accepts the submission; returns its id and its submitter.
-pub async fn submit(
-    state: &AppState,
-    token: Option<&str>,
-    form: SubmissionForm,
-) -> Result<(i64, db::Caller), HttpError> {
-    let caller = check_token(state, token).await?;
-    let id = submit_as(state, &caller, form).await?;
-    Ok((id, caller))
-}
-
 /// Accepts the submission for `caller` (already authenticated); returns its id.
 pub async fn submit_as(state: &AppState, caller: &db::Caller, form: SubmissionForm) -> Result<i64, HttpError> {
     let meta = form.meta_json()?;
@@ -612,6 +775,7 @@ pub async fn submit_as(state: &AppState, caller: &db::Caller, form: SubmissionFo
     };
     let upload = crate::submission::Upload { bytes: archive, file_name: form.archive_name };
     let id = crate::submission::accept(state.intake.clone(), caller, &meta, upload).await?;
+    drop(form.slot);
     state.wake.notify_one();
     tracing::info!(submission = id, "submission queued");
     Ok(id)

@@ -78,11 +78,18 @@ pub async fn drop_unfit_request_id(mut request: Request, next: Next) -> Response
     next.run(request).await
 }
 
-/// The span of one request: its id, method and path (not the query, which
+/// The span of one request: its id, client, method and path (not the query, which
 /// may hold a token in a link somebody pasted).
 pub fn request_span<B>(request: &axum::http::Request<B>) -> tracing::Span {
     let id = request.headers().get(REQUEST_ID).and_then(|v| v.to_str().ok()).unwrap_or("-");
-    tracing::info_span!("request", id = %id, method = %request.method(), path = %request.uri().path())
+    let client = request.extensions().get::<super::client::ClientAddr>().map(|c| c.0);
+    tracing::info_span!(
+        "request",
+        id = %id,
+        client = %client.map_or_else(|| "-".to_owned(), |c| c.to_string()),
+        method = %request.method(),
+        path = %request.uri().path()
+    )
 }
 
 /// Upper bounds of the HTTP latency buckets, in seconds.
@@ -193,6 +200,16 @@ pub async fn metrics(
         "Time a worker took to score a submission (its latest attempt), over every submission scored",
         Unit::Seconds,
         scoring,
+    );
+
+    let (running, most) = (Gauge::<i64>::default(), Gauge::<i64>::default());
+    running.set(state.passwords.running() as i64);
+    most.set(state.passwords.most_at_once() as i64);
+    registry.register("password_hashes_running", "Password hashes (argon2) running now in this process", running);
+    registry.register(
+        "password_hashes_most_at_once",
+        "The most password hashes that ran at once in this process (bounded by the memory)",
+        most,
     );
 
     registry.register_with_unit(

@@ -1,15 +1,15 @@
 //! Requests per client: a token bucket per client address, refilled at the
 //! configured rate, holding up to two seconds' worth (a page and its
 //! stylesheet, or a burst of polls, pass). Over the limit the answer is 429
-//! with Retry-After. The client is the connection's peer address: behind a
-//! reverse proxy, let the proxy limit instead (`--rate-limit 0`).
+//! with Retry-After. The client is the connection's peer address, or behind
+//! a trusted reverse proxy the address it forwards (`client::ClientAddr`).
 
 use std::collections::HashMap;
-use std::net::{IpAddr, SocketAddr};
+use std::net::IpAddr;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use axum::extract::{ConnectInfo, Request, State};
+use axum::extract::{Request, State};
 use axum::http::StatusCode;
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
@@ -70,8 +70,8 @@ impl RateLimiter {
 /// Requests without a peer address (none in `serve`), the health and
 /// readiness checks and the Prometheus scrapes pass.
 pub async fn limit(State(state): State<Arc<AppState>>, request: Request, next: Next) -> Response {
-    let (Some(limiter), Some(ConnectInfo(peer))) =
-        (state.rate_limiter.as_ref(), request.extensions().get::<ConnectInfo<SocketAddr>>().copied())
+    let (Some(limiter), Some(super::client::ClientAddr(client))) =
+        (state.rate_limiter.as_ref(), request.extensions().get::<super::client::ClientAddr>().copied())
     else {
         return next.run(request).await;
     };
@@ -80,7 +80,7 @@ pub async fn limit(State(state): State<Arc<AppState>>, request: Request, next: N
     if path.ends_with("/healthz") || path == "/readyz" || path == "/metrics" {
         return next.run(request).await;
     }
-    match limiter.take(peer.ip(), Instant::now()) {
+    match limiter.take(client, Instant::now()) {
         Ok(()) => next.run(request).await,
         Err(wait) => {
             let seconds = wait.as_secs_f64().ceil().max(1.0) as u64;
@@ -88,8 +88,7 @@ pub async fn limit(State(state): State<Arc<AppState>>, request: Request, next: N
                 StatusCode::TOO_MANY_REQUESTS,
                 format!(
                     "too many requests from {}: at most {} per second; try again in {seconds} s",
-                    peer.ip(),
-                    limiter.rate
+                    client, limiter.rate
                 ),
             );
             e.retry_after = Some(seconds);

@@ -10,6 +10,14 @@
 //! forge: derived from the session's secret for a signed-in browser, and
 //! before signing in (the sign-in and sign-up forms) from a second random
 //! cookie that [`browser_cookie`] gives every browser on its first page.
+//!
+//! The API's writes (any method but GET and HEAD under /api/) take a bearer
+//! token only: a cookie there is not looked at, so no page of another origin
+//! (another port of the same host is same-site to a browser) can make a
+//! signed-in browser publish, withdraw, mint a token or moderate.
+//!
+//! A session opened with a token ends with it (`db::session_account`), and
+//! lasts [`SESSION_DAYS`] at most.
 
 use std::sync::Arc;
 
@@ -62,6 +70,21 @@ impl Viewer {
                 "the form's CSRF value does not match this session (reload the page and try again)",
             )),
         }
+    }
+}
+
+/// Refuses a form posted from another site (when the browser says where it came from).
+pub fn same_origin(headers: &HeaderMap) -> Result<(), HttpError> {
+    let Some(origin) = headers.get(axum::http::header::ORIGIN).and_then(|o| o.to_str().ok()) else { return Ok(()) };
+    let host = headers.get(axum::http::header::HOST).and_then(|h| h.to_str().ok()).unwrap_or_default();
+    let origin_host = origin.split_once("://").map_or(origin, |(_, rest)| rest);
+    if origin_host.eq_ignore_ascii_case(host) {
+        Ok(())
+    } else {
+        Err(HttpError::new(
+            StatusCode::FORBIDDEN,
+            format!("a form posted from another site ({}) is refused", super::clip(origin)),
+        ))
     }
 }
 
@@ -142,19 +165,26 @@ pub async fn browser_cookie(
     response
 }
 
+/// Whether a request is one of the API's writes, which take a bearer token only.
+fn api_write(parts: &Parts) -> bool {
+    parts.uri.path().starts_with("/api/") && !parts.method.is_safe()
+}
+
 impl FromRequestParts<Arc<AppState>> for Viewer {
     type Rejection = HttpError;
 
     /// A bearer token wins over a cookie. A token that is not valid is a 401
     /// (a caller who meant to be somebody should not silently be nobody); a
-    /// stale cookie is only ignored.
+    /// stale cookie is only ignored, and so is any cookie on the API's writes.
     async fn from_request_parts(parts: &mut Parts, state: &Arc<AppState>) -> Result<Self, Self::Rejection> {
         if let Some(token) = bearer(&parts.headers) {
             let caller = crate::tokens::verify(&state.pool, token)
                 .await?
                 .ok_or_else(|| HttpError::new(StatusCode::UNAUTHORIZED, "the API token is not valid"))?;
-            let account = Account { id: caller.account_id, name: caller.account, admin: caller.admin };
-            return Ok(Viewer { account: Some(account), csrf: None });
+            return Ok(Viewer { account: Some(caller.account()), csrf: None });
+        }
+        if api_write(parts) {
+            return Ok(Viewer::default());
         }
         let browser = parts.extensions.get::<BrowserSecret>().map(|b| csrf_of(&b.0));
         let Some(secret) = session_secret(&parts.headers) else { return Ok(Viewer { account: None, csrf: browser }) };
@@ -165,12 +195,67 @@ impl FromRequestParts<Arc<AppState>> for Viewer {
     }
 }
 
-/// Starts a session for `account_id`; returns its Set-Cookie header.
-pub async fn sign_in(state: &AppState, account_id: i64) -> Result<HeaderValue, HttpError> {
+/// The caller of an API route that needs an account: a 401 before the body
+/// is read (an extractor from the parts runs before the body's).
+#[derive(Debug, Clone)]
+pub struct ApiAccount(pub Account);
+
+impl FromRequestParts<Arc<AppState>> for ApiAccount {
+    type Rejection = HttpError;
+
+    async fn from_request_parts(parts: &mut Parts, state: &Arc<AppState>) -> Result<Self, Self::Rejection> {
+        Viewer::from_request_parts(parts, state).await?.account.map(ApiAccount).ok_or_else(token_required)
+    }
+}
+
+/// The caller of an admin route: 401 without a token, 403 for anybody but an admin.
+#[derive(Debug, Clone)]
+pub struct ApiAdmin(pub Account);
+
+impl FromRequestParts<Arc<AppState>> for ApiAdmin {
+    type Rejection = HttpError;
+
+    async fn from_request_parts(parts: &mut Parts, state: &Arc<AppState>) -> Result<Self, Self::Rejection> {
+        let ApiAccount(account) = ApiAccount::from_request_parts(parts, state).await?;
+        if account.admin { Ok(ApiAdmin(account)) } else { Err(HttpError::new(StatusCode::FORBIDDEN, "admins only")) }
+    }
+}
+
+/// The 401 of a route that needs a token.
+pub fn token_required() -> HttpError {
+    HttpError::new(StatusCode::UNAUTHORIZED, "an API token is required (Authorization: Bearer TOKEN)")
+}
+
+/// How a browser signs in: the account, the token it used (the session ends
+/// with that token; `None`: a password), and the request's headers (its
+/// User-Agent names the session on /account).
+#[derive(Debug)]
+pub struct SignIn<'a> {
+    pub account_id: i64,
+    pub token_id: Option<i64>,
+    pub headers: &'a HeaderMap,
+}
+
+/// Starts a session; returns its Set-Cookie header.
+pub async fn sign_in(state: &AppState, how: SignIn<'_>) -> Result<HeaderValue, HttpError> {
     let secret = random_secret()?;
-    let expires = db::now_ms() + SESSION_DAYS * 86_400_000;
-    db::insert_session(&state.pool, &session_hash(&secret), account_id, expires).await?;
+    let expires_at = db::now_ms() + SESSION_DAYS * 86_400_000;
+    let agent = how.headers.get(axum::http::header::USER_AGENT).and_then(|v| v.to_str().ok()).unwrap_or_default();
+    let client: String = agent.chars().filter(|c| !c.is_control()).take(200).collect();
+    let new = db::NewSession {
+        hash: &session_hash(&secret),
+        account_id: how.account_id,
+        token_id: how.token_id,
+        client: &client,
+        expires_at,
+    };
+    db::insert_session(&state.pool, &new).await?;
     cookie_header(COOKIE_NAME, &secret, SESSION_DAYS * 86_400, state.secure_cookies)
+}
+
+/// The key (`db::SessionRow::key`) of the request's own session, to mark it on /account.
+pub fn own_session_key(headers: &HeaderMap) -> Option<String> {
+    session_secret(headers).map(|s| session_hash(s)[..db::SESSION_KEY_LEN].to_owned())
 }
 
 /// Ends the request's session (if any); returns the Set-Cookie header that clears it.
@@ -207,7 +292,10 @@ mod tests {
         let (a, b) = ("ab".repeat(32), "cd".repeat(32));
         assert_ne!(csrf_of(&a), session_hash(&a));
         assert_ne!(csrf_of(&a), csrf_of(&b));
-        let v = Viewer { account: Some(Account { id: 1, name: "x".into(), admin: false }), csrf: Some(csrf_of(&a)) };
+        let v = Viewer {
+            account: Some(Account { id: 1, name: "x".into(), admin: false, approved: true }),
+            csrf: Some(csrf_of(&a)),
+        };
         assert!(v.check_csrf(Some(&csrf_of(&a))).is_ok());
         assert_eq!(v.check_csrf(Some(&csrf_of(&b))).unwrap_err().status, StatusCode::FORBIDDEN);
         assert_eq!(v.check_csrf(None).unwrap_err().status, StatusCode::FORBIDDEN);

@@ -80,6 +80,11 @@ impl TestServer {
         format!("{}{path}", self.base)
     }
 
+    /// The server's address, for raw TCP.
+    pub fn addr(&self) -> std::net::SocketAddr {
+        self.base.trim_start_matches("http://").parse().unwrap()
+    }
+
     pub fn file(&self, slug: &str) -> &Files {
         self.files.iter().find(|f| f.slug == slug).unwrap()
     }
@@ -131,22 +136,49 @@ pub async fn start_with(max_body: usize) -> TestServer {
 }
 
 /// A test server's settings.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct ServerOptions {
     pub max_body: usize,
     /// Requests per second per client (0: no limit).
     pub rate_limit: u32,
     pub limits: Limits,
+    pub timeouts: mapbench::http::connections::Timeouts,
+    pub signup: mapbench::accounts::Signup,
+    pub trusted_proxies: mapbench::http::client::TrustedProxies,
+    /// Password hashes at once (`None`: sized from the memory, as `serve` does).
+    pub password_slots: Option<usize>,
+    pub upload_slots: usize,
+    pub secure_cookies: bool,
 }
 
 impl Default for ServerOptions {
     fn default() -> Self {
-        ServerOptions { max_body: DEFAULT_MAX_BODY, rate_limit: 0, limits: Limits::default() }
+        ServerOptions {
+            max_body: DEFAULT_MAX_BODY,
+            rate_limit: 0,
+            limits: Limits::default(),
+            timeouts: Default::default(),
+            signup: Default::default(),
+            trusted_proxies: Default::default(),
+            password_slots: None,
+            upload_slots: mapbench::http::DEFAULT_UPLOAD_SLOTS,
+            secure_cookies: false,
+        }
     }
 }
 
 pub async fn start_opts(o: ServerOptions) -> TestServer {
-    let ServerOptions { max_body, rate_limit, limits } = o;
+    let ServerOptions {
+        max_body,
+        rate_limit,
+        limits,
+        timeouts,
+        signup,
+        trusted_proxies,
+        password_slots,
+        upload_slots,
+        secure_cookies,
+    } = o;
     let dir = tempfile::tempdir().unwrap();
     let paths = Paths::new(dir.path().join("data"), dir.path().join("truth"));
     paths.create().unwrap();
@@ -164,11 +196,17 @@ pub async fn start_opts(o: ServerOptions) -> TestServer {
         paths: paths.clone(),
         intake: Arc::new(Intake { pool: db.clone(), paths: paths.clone(), limits }),
         wake: wake.clone(),
-        upload_slots: Arc::new(tokio::sync::Semaphore::new(mapbench::http::DEFAULT_UPLOAD_SLOTS)),
-        secure_cookies: false,
+        upload_slots: Arc::new(tokio::sync::Semaphore::new(upload_slots)),
+        secure_cookies,
         rate_limiter: mapbench::http::ratelimit::RateLimiter::new(rate_limit),
         pages: Default::default(),
         http_metrics: Default::default(),
+        passwords: match password_slots {
+            Some(n) => mapbench::accounts::PasswordGuard::new(n),
+            None => mapbench::accounts::PasswordGuard::sized_from_memory(),
+        },
+        signup,
+        trusted_proxies,
     });
     let app = router(state, &static_dir(), max_body);
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
@@ -176,11 +214,10 @@ pub async fn start_opts(o: ServerOptions) -> TestServer {
     let (stop, stop_rx) = watch::channel(false);
     let mut rx = stop_rx.clone();
     let server = tokio::spawn(async move {
-        let _ = axum::serve(listener, app.into_make_service_with_connect_info::<std::net::SocketAddr>())
-            .with_graceful_shutdown(async move {
-                let _ = rx.changed().await;
-            })
-            .await;
+        let shutdown = async move {
+            let _ = rx.changed().await;
+        };
+        let _ = mapbench::http::connections::serve(listener, app, timeouts, shutdown).await;
     });
     let worker = Worker {
         pool: db.clone(),

@@ -14,10 +14,9 @@ use axum::routing::{get, post};
 use axum::{Form, Router};
 use serde::Deserialize;
 
-use super::owners::same_origin;
 use super::{Nav, WebError, fmt_time};
 use crate::db;
-use crate::http::session::Viewer;
+use crate::http::session::{Viewer, same_origin};
 use crate::http::{AppState, HttpError, api};
 
 type Shared = State<Arc<AppState>>;
@@ -27,6 +26,13 @@ pub fn routes() -> Router<Arc<AppState>> {
         .route("/admin", get(admin_page))
         .route("/admin/submissions/{id}/{action}", post(submission_action))
         .route("/admin/suites/{slug}/rerun", post(rerun_suite))
+        .route("/admin/accounts/{name}/approve", post(approve_account))
+}
+
+#[derive(Debug)]
+struct AwaitingRow {
+    name: String,
+    created_at: String,
 }
 
 /// How many of the newest submissions the page lists.
@@ -62,6 +68,8 @@ struct AdminPage {
     evaluator_version: &'static str,
     suites: Vec<SuiteRow>,
     submissions: Vec<SubmissionRow>,
+    /// Accounts awaiting approval (`--signup approve`).
+    awaiting: Vec<AwaitingRow>,
 }
 
 async fn admin_page(State(state): Shared, viewer: Viewer) -> Result<AdminPage, WebError> {
@@ -103,7 +111,18 @@ async fn admin_page(State(state): Shared, viewer: Viewer) -> Result<AdminPage, W
             created_at: fmt_time(s.created_at),
         })
         .collect();
-    Ok(AdminPage { nav: Nav::from(&viewer), evaluator_version: mapbench_evaluator::VERSION, suites: rows, submissions })
+    let awaiting = db::accounts_awaiting_approval(&state.pool)
+        .await?
+        .into_iter()
+        .map(|(a, created_at)| AwaitingRow { name: a.name, created_at: fmt_time(created_at) })
+        .collect();
+    Ok(AdminPage {
+        nav: Nav::from(&viewer),
+        evaluator_version: mapbench_evaluator::VERSION,
+        suites: rows,
+        submissions,
+        awaiting,
+    })
 }
 
 #[derive(Debug, Deserialize)]
@@ -153,6 +172,23 @@ async fn rerun_suite(
     Ok(Redirect::to("/admin").into_response())
 }
 
+async fn approve_account(
+    State(state): Shared,
+    viewer: Viewer,
+    headers: HeaderMap,
+    Path(name): Path<String>,
+    form: Form<ActionForm>,
+) -> Result<Response, WebError> {
+    same_origin(&headers)?;
+    let admin = api::admin_of(&viewer)?;
+    viewer.check_csrf(form.csrf.as_deref())?;
+    if !db::approve_account(&state.pool, &name).await? {
+        return Err(WebError::not_found(format!("there is no account '{}'", crate::http::clip(&name))));
+    }
+    tracing::info!(account = %name, admin = %admin.name, "account approved");
+    Ok(Redirect::to("/admin").into_response())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -190,6 +226,7 @@ mod tests {
                     created_at: fmt_time(1_700_000_100_000),
                 },
             ],
+            awaiting: vec![AwaitingRow { name: "newcomer".into(), created_at: fmt_time(1_700_000_200_000) }],
         };
         insta::assert_snapshot!(page.render().unwrap());
     }

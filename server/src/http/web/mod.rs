@@ -29,7 +29,7 @@ use serde_json::Value;
 
 use super::api::{self, DatasetView};
 use super::session::{self, Viewer};
-use super::{AppState, HttpError, bearer, pick_metric, read_submission_form, submit};
+use super::{AppState, HttpError, pick_metric, read_submission_form};
 use crate::db;
 use crate::leaderboard::{self, Leaderboard, METRICS, Metric, Robustness, TIE_TOLERANCE};
 use crate::plots::{Axis, Chart, Series};
@@ -84,12 +84,18 @@ impl From<&Viewer> for Nav {
 pub struct WebError {
     pub status: StatusCode,
     pub message: String,
+    /// Seconds for a Retry-After header (429, 503).
+    pub retry_after: Option<u64>,
 }
 
 impl WebError {
     pub fn new(status: StatusCode, message: impl Into<String>) -> Self {
-        let message = if status.is_server_error() { "internal server error".to_owned() } else { message.into() };
-        WebError { status, message }
+        let message = if status.is_server_error() && status != StatusCode::SERVICE_UNAVAILABLE {
+            "internal server error".to_owned()
+        } else {
+            message.into()
+        };
+        WebError { status, message, retry_after: None }
     }
 
     pub fn not_found(message: impl Into<String>) -> Self {
@@ -99,7 +105,7 @@ impl WebError {
 
 impl From<HttpError> for WebError {
     fn from(e: HttpError) -> Self {
-        WebError::new(e.status, e.message)
+        WebError { retry_after: e.retry_after, ..WebError::new(e.status, e.message) }
     }
 }
 
@@ -126,7 +132,11 @@ impl IntoResponse for WebError {
             reason: self.status.canonical_reason().unwrap_or("error"),
             message: self.message,
         };
-        (self.status, page).into_response()
+        let mut response = (self.status, page).into_response();
+        if let Some(seconds) = self.retry_after {
+            response.headers_mut().insert(axum::http::header::RETRY_AFTER, seconds.into());
+        }
+        response
     }
 }
 
@@ -203,7 +213,7 @@ fn fmt_bytes(n: i64) -> String {
 }
 
 /// Unix milliseconds as "YYYY-MM-DD HH:MM:SS UTC".
-pub(super) fn fmt_time(ms: i64) -> String {
+pub fn fmt_time(ms: i64) -> String {
     let secs = ms.div_euclid(1000);
     let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
     // Howard Hinnant's civil_from_days.
@@ -753,35 +763,21 @@ async fn submit_upload(
             return refused(&state, nav(), e, FormValues::default()).await;
         }
     };
-    let form = match read_submission_form(&state, mp).await {
-        Ok(form) => form,
-        Err(e) => return refused(&state, nav(), e, FormValues::default()).await,
+    let uploader = super::Uploader::Form { viewer: &viewer, headers: &headers };
+    let (form, caller) = match read_submission_form(&state, mp, uploader).await {
+        Ok(read) => read,
+        Err(r) => return refused(&state, nav(), r.error, FormValues::from_fields(&r.fields)).await,
     };
     let values = FormValues::from_fields(&form.fields);
-    let token = form.token.clone().filter(|t| !t.trim().is_empty()).or_else(|| bearer(&headers).map(str::to_owned));
-    let outcome = match (&token, &viewer.account) {
-        // Signed in and no token: the session vouches, so the form's CSRF value must match it.
-        (None, Some(account)) => match viewer.check_csrf(form.csrf.as_deref()) {
-            Ok(()) => {
-                let caller = db::Caller {
-                    token_id: None,
-                    account_id: account.id,
-                    account: account.name.clone(),
-                    admin: account.admin,
-                };
-                super::submit_as(&state, &caller, form).await.map(|id| (id, caller))
-            }
-            Err(e) => Err(e),
-        },
-        _ => submit(&state, token.as_deref(), form).await,
-    };
+    let outcome = super::submit_as(&state, &caller, form).await.map(|id| (id, caller));
     match outcome {
         Ok((id, caller)) => {
             let to = Redirect::to(&format!("/submissions/{id}"));
             if viewer.id() == Some(caller.account_id) {
                 return to.into_response();
             }
-            match session::sign_in(&state, caller.account_id).await {
+            let how = session::SignIn { account_id: caller.account_id, token_id: caller.token_id, headers: &headers };
+            match session::sign_in(&state, how).await {
                 Ok(cookie) => ([(axum::http::header::SET_COOKIE, cookie)], to).into_response(),
                 // The submission is in: only the convenience failed.
                 Err(_) => to.into_response(),

@@ -11,7 +11,7 @@ use std::sync::Arc;
 use askama::Template;
 use askama_web::WebTemplate;
 use axum::extract::{Path, State};
-use axum::http::header::{ORIGIN, SET_COOKIE};
+use axum::http::header::SET_COOKIE;
 use axum::http::{HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Redirect, Response};
 use axum::routing::{get, post};
@@ -20,7 +20,8 @@ use serde::Deserialize;
 use serde_json::Value;
 
 use super::{Nav, WebError, fmt_time};
-use crate::http::session::{self, Viewer};
+use crate::http::client::ClientAddr;
+use crate::http::session::{self, SignIn, Viewer, same_origin};
 use crate::http::{AppState, HttpError, api, clip};
 
 type Shared = State<Arc<AppState>>;
@@ -33,31 +34,26 @@ pub fn routes() -> Router<Arc<AppState>> {
         .route("/account", get(account_page))
         .route("/account/tokens", post(create_token))
         .route("/account/tokens/{id}/revoke", post(revoke_token))
+        .route("/account/sessions/{key}/end", post(end_session))
         .route("/methods/{id}", get(method_page))
         .route("/submissions/{id}/publish", post(publish))
         .route("/submissions/{id}/withdraw", post(withdraw))
         .route("/suites/{slug}/instances", get(instances_page).post(issue_instances))
 }
 
-/// Refuses a form posted from another site (when the browser says where it came from).
-pub(super) fn same_origin(headers: &HeaderMap) -> Result<(), HttpError> {
-    let Some(origin) = headers.get(ORIGIN).and_then(|o| o.to_str().ok()) else { return Ok(()) };
-    let host = headers.get(axum::http::header::HOST).and_then(|h| h.to_str().ok()).unwrap_or_default();
-    let origin_host = origin.split_once("://").map_or(origin, |(_, rest)| rest);
-    if origin_host.eq_ignore_ascii_case(host) {
-        Ok(())
-    } else {
-        Err(HttpError::new(
-            StatusCode::FORBIDDEN,
-            format!("a form posted from another site ({}) is refused", clip(origin)),
-        ))
-    }
-}
-
-/// A path on this site to go back to after signing in (never another site).
+/// A path on this site to go back to after signing in (never another
+/// site): printable ASCII only, so that no tab, CR, LF or other character
+/// a browser drops or a header refuses can turn "/\t/host" into "//host".
 fn local_path(next: Option<&str>) -> String {
     match next {
-        Some(p) if p.starts_with('/') && !p.starts_with("//") && !p.contains('\\') && p.len() < 500 => p.to_owned(),
+        Some(p)
+            if p.starts_with('/')
+                && !p.starts_with("//")
+                && p.len() < 500
+                && p.bytes().all(|b| b.is_ascii_graphic() && b != b'\\') =>
+        {
+            p.to_owned()
+        }
         _ => "/".to_owned(),
     }
 }
@@ -96,25 +92,41 @@ struct SigninForm {
     token: String,
 }
 
+/// An account error as the web answers it: 503 or 429 with Retry-After
+/// when hashing is busy or the sign-ins are throttled.
+fn account_error(e: crate::accounts::AccountError) -> WebError {
+    use crate::accounts::AccountError as E;
+    let (status, retry_after) = match &e {
+        E::Busy(s) => (StatusCode::SERVICE_UNAVAILABLE, Some(*s)),
+        E::Throttled(s) => (StatusCode::TOO_MANY_REQUESTS, Some(*s)),
+        E::Invalid(_) => (StatusCode::UNPROCESSABLE_ENTITY, None),
+        E::Taken(_) => (StatusCode::CONFLICT, None),
+        E::Internal(m) => return HttpError::internal(m).into(),
+    };
+    WebError { retry_after, ..WebError::new(status, e.to_string()) }
+}
+
 async fn signin(
     State(state): Shared,
     viewer: Viewer,
     headers: HeaderMap,
+    client: Option<axum::Extension<ClientAddr>>,
     form: Form<SigninForm>,
 ) -> Result<Response, WebError> {
     same_origin(&headers)?;
     viewer.check_csrf(form.csrf.as_deref())?;
     let next = local_path(form.next.as_deref());
-    let account_id = if form.token.trim().is_empty() {
+    let signed_in = if form.token.trim().is_empty() {
         let name = form.name.trim();
-        crate::accounts::sign_in(&state.pool, name, &form.password)
+        let client = client.map(|c| c.0.0);
+        crate::accounts::sign_in(&state.pool, &state.passwords, name, &form.password, client)
             .await
-            .map_err(|e| HttpError::internal(e.to_string()))?
-            .map(|a| a.id)
+            .map_err(account_error)?
+            .map(|a| (a.id, None))
     } else {
-        crate::tokens::verify(&state.pool, &form.token).await?.map(|c| c.account_id)
+        crate::tokens::verify(&state.pool, &form.token).await?.map(|c| (c.account_id, c.token_id))
     };
-    let Some(account_id) = account_id else {
+    let Some((account_id, token_id)) = signed_in else {
         let error = if form.token.trim().is_empty() {
             "That name and password do not match an account."
         } else {
@@ -124,7 +136,7 @@ async fn signin(
             SigninPage { nav: Nav::from(&viewer), next, name: form.name.trim().to_owned(), error: Some(error.into()) };
         return Ok((StatusCode::UNAUTHORIZED, page).into_response());
     };
-    let cookie = session::sign_in(&state, account_id).await?;
+    let cookie = session::sign_in(&state, SignIn { account_id, token_id, headers: &headers }).await?;
     Ok(([(SET_COOKIE, cookie)], Redirect::to(&next)).into_response())
 }
 
@@ -135,15 +147,28 @@ struct SignupPage {
     name: String,
     min_password: usize,
     error: Option<String>,
+    /// `--signup`: "open", "approve" (says so on the form) or "closed" (no form).
+    signup: &'static str,
 }
 
-async fn signup_page(viewer: Viewer) -> SignupPage {
-    SignupPage {
+fn signup_mode(s: crate::accounts::Signup) -> &'static str {
+    match s {
+        crate::accounts::Signup::Open => "open",
+        crate::accounts::Signup::Approve => "approve",
+        crate::accounts::Signup::Closed => "closed",
+    }
+}
+
+async fn signup_page(State(state): Shared, viewer: Viewer) -> Response {
+    let page = SignupPage {
         nav: Nav::from(&viewer),
         name: String::new(),
         min_password: crate::accounts::MIN_PASSWORD,
         error: None,
-    }
+        signup: signup_mode(state.signup),
+    };
+    let status = if state.signup == crate::accounts::Signup::Closed { StatusCode::FORBIDDEN } else { StatusCode::OK };
+    (status, page).into_response()
 }
 
 #[derive(Debug, Deserialize)]
@@ -170,21 +195,25 @@ async fn signup(
             name: name.to_owned(),
             min_password: crate::accounts::MIN_PASSWORD,
             error: Some(error),
+            signup: signup_mode(state.signup),
         };
         Ok((status, page).into_response())
     };
     if form.password != form.password_again {
         return refused(StatusCode::UNPROCESSABLE_ENTITY, "the two passwords differ".into());
     }
-    match crate::accounts::sign_up(&state.pool, name, &form.password).await {
+    match crate::accounts::sign_up(&state.pool, &state.passwords, state.signup, name, &form.password).await {
         Ok(account) => {
-            tracing::info!(account = account.id, "account created");
-            let cookie = session::sign_in(&state, account.id).await?;
+            tracing::info!(account = account.id, approved = account.approved, "account created");
+            let how = SignIn { account_id: account.id, token_id: None, headers: &headers };
+            let cookie = session::sign_in(&state, how).await?;
             Ok(([(SET_COOKIE, cookie)], Redirect::to("/account")).into_response())
         }
-        Err(e @ AccountError::Invalid(_)) => refused(StatusCode::UNPROCESSABLE_ENTITY, e.to_string()),
-        Err(e @ AccountError::Taken(_)) => refused(StatusCode::CONFLICT, e.to_string()),
-        Err(AccountError::Internal(e)) => Err(HttpError::internal(e).into()),
+        Err(e @ (AccountError::Invalid(_) | AccountError::Taken(_))) => {
+            let status = account_error(e.clone()).status;
+            refused(status, e.to_string())
+        }
+        Err(e) => Err(account_error(e)),
     }
 }
 
@@ -204,15 +233,52 @@ struct AccountPage {
     nav: Nav,
     name: String,
     admin: bool,
+    /// Awaiting an admin's approval (`--signup approve`): no hidden suites yet.
+    awaiting_approval: bool,
     tokens: Vec<TokenView>,
+    sessions: Vec<SessionView>,
     /// A token just created: shown this once.
     new_token: Option<String>,
 }
 
-async fn account_page_for(state: &AppState, viewer: &Viewer, new_token: Option<String>) -> Result<Response, WebError> {
+#[derive(Debug)]
+struct SessionView {
+    key: String,
+    client: String,
+    created_at: String,
+    expires_at: String,
+    /// "password", or the token's label.
+    opened_with: String,
+    /// The session of this request.
+    current: bool,
+}
+
+async fn account_page_for(
+    state: &AppState,
+    viewer: &Viewer,
+    headers: &HeaderMap,
+    new_token: Option<String>,
+) -> Result<Response, WebError> {
     let Some(account) = &viewer.account else {
         return Ok(Redirect::to("/signin?next=/account").into_response());
     };
+    let own = session::own_session_key(headers);
+    let sessions = crate::db::sessions_of_account(&state.pool, account.id)
+        .await?
+        .into_iter()
+        .map(|s| SessionView {
+            current: own.as_deref() == Some(s.key.as_str()),
+            opened_with: match (&s.token_id, &s.token_label) {
+                (None, _) => "password".to_owned(),
+                (Some(id), Some(l)) if !l.is_empty() => format!("token #{id} ({l})"),
+                (Some(id), _) => format!("token #{id}"),
+            },
+            key: s.key,
+            client: if s.client.is_empty() { "unknown browser".to_owned() } else { s.client },
+            created_at: fmt_time(s.created_at),
+            expires_at: fmt_time(s.expires_at),
+        })
+        .collect();
     let tokens = crate::db::tokens_of_account(&state.pool, account.id)
         .await?
         .into_iter()
@@ -223,13 +289,40 @@ async fn account_page_for(state: &AppState, viewer: &Viewer, new_token: Option<S
             revoked_at: t.revoked_at.map(fmt_time),
         })
         .collect();
-    let page =
-        AccountPage { nav: Nav::from(viewer), name: account.name.clone(), admin: account.admin, tokens, new_token };
+    let page = AccountPage {
+        nav: Nav::from(viewer),
+        name: account.name.clone(),
+        admin: account.admin,
+        awaiting_approval: !account.approved,
+        tokens,
+        sessions,
+        new_token,
+    };
     Ok(page.into_response())
 }
 
-async fn account_page(State(state): Shared, viewer: Viewer) -> Result<Response, WebError> {
-    account_page_for(&state, &viewer, None).await
+async fn account_page(State(state): Shared, viewer: Viewer, headers: HeaderMap) -> Result<Response, WebError> {
+    account_page_for(&state, &viewer, &headers, None).await
+}
+
+/// Ends one of the account's sessions (this browser's own too: then it is signed out).
+async fn end_session(
+    State(state): Shared,
+    viewer: Viewer,
+    headers: HeaderMap,
+    Path(key): Path<String>,
+    form: Form<CsrfForm>,
+) -> Result<Response, WebError> {
+    same_origin(&headers)?;
+    viewer.check_csrf(form.csrf.as_deref())?;
+    let Some(account) = &viewer.account else {
+        return Err(HttpError::new(StatusCode::UNAUTHORIZED, "sign in first").into());
+    };
+    if !crate::db::end_session(&state.pool, account.id, &key).await? {
+        return Err(WebError::not_found(format!("you have no session {}", clip(&key))));
+    }
+    tracing::info!(account = account.id, "session ended from /account");
+    Ok(Redirect::to("/account").into_response())
 }
 
 #[derive(Debug, Deserialize)]
@@ -252,7 +345,7 @@ async fn create_token(
         return Err(HttpError::new(StatusCode::UNAUTHORIZED, "sign in first").into());
     };
     let token = crate::tokens::create_for(&state.pool, account, &form.label).await?;
-    let mut response = account_page_for(&state, &viewer, Some(token)).await?;
+    let mut response = account_page_for(&state, &viewer, &headers, Some(token)).await?;
     // The token is in this page: keep it out of caches.
     response.headers_mut().insert(axum::http::header::CACHE_CONTROL, axum::http::HeaderValue::from_static("no-store"));
     Ok(response)
@@ -475,6 +568,7 @@ mod tests {
             name: "ada <".into(),
             min_password: crate::accounts::MIN_PASSWORD,
             error: Some("the two passwords differ".into()),
+            signup: "approve",
         };
         insta::assert_snapshot!(page.render().unwrap());
     }
@@ -491,7 +585,26 @@ mod tests {
             nav: Nav { account: Some("ada".into()), account_id: Some(1), csrf: "c".repeat(64), admin: false },
             name: "ada".into(),
             admin: true,
+            awaiting_approval: true,
             tokens: vec![token(1, "laptop", Some(1_700_000_500_000)), token(2, "CI <x>", None)],
+            sessions: vec![
+                SessionView {
+                    key: "0123456789abcdef".into(),
+                    client: "Mozilla/5.0 <b>".into(),
+                    created_at: fmt_time(1_700_000_000_000),
+                    expires_at: fmt_time(1_702_592_000_000),
+                    opened_with: "password".into(),
+                    current: true,
+                },
+                SessionView {
+                    key: "fedcba9876543210".into(),
+                    client: "curl/8".into(),
+                    created_at: fmt_time(1_700_000_100_000),
+                    expires_at: fmt_time(1_702_592_100_000),
+                    opened_with: "token #2 (CI <x>)".into(),
+                    current: false,
+                },
+            ],
             new_token: Some(format!("mb_{}", "0".repeat(64))),
         };
         insta::assert_snapshot!(page.render().unwrap());
@@ -504,6 +617,11 @@ mod tests {
         assert_eq!(local_path(Some("https://evil.example/")), "/");
         assert_eq!(local_path(Some("/\\evil")), "/");
         assert_eq!(local_path(None), "/");
+        // Browsers drop tabs and newlines: "/\t/host" would be "//host".
+        for bad in ["/\t/evil.example/", "/\n/evil.example", "/\r\nSet-Cookie: x", "/caf\u{e9}", "/ x"] {
+            assert_eq!(local_path(Some(bad)), "/", "{bad:?}");
+        }
+        assert_eq!(local_path(Some("/suites/a?metric=chi2&x=%09")), "/suites/a?metric=chi2&x=%09");
     }
 
     #[test]
@@ -511,9 +629,9 @@ mod tests {
         let mut h = HeaderMap::new();
         h.insert(axum::http::header::HOST, "127.0.0.1:8080".parse().unwrap());
         assert!(same_origin(&h).is_ok(), "no Origin: an old browser or a script");
-        h.insert(ORIGIN, "http://127.0.0.1:8080".parse().unwrap());
+        h.insert(axum::http::header::ORIGIN, "http://127.0.0.1:8080".parse().unwrap());
         assert!(same_origin(&h).is_ok());
-        h.insert(ORIGIN, "https://evil.example".parse().unwrap());
+        h.insert(axum::http::header::ORIGIN, "https://evil.example".parse().unwrap());
         assert_eq!(same_origin(&h).unwrap_err().status, StatusCode::FORBIDDEN);
     }
 }
