@@ -88,7 +88,8 @@ fn files_under(dir: &Path, skip: &dyn Fn(&Path) -> bool) -> anyhow::Result<Vec<P
                 let rel = path.strip_prefix(dir)?.to_owned();
                 // Files being written (config::write_atomically's) are not yet files.
                 let name = rel.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-                if !(name.starts_with('.') && name.ends_with(".tmp")) && !skip(&rel) {
+                let being_written = name.starts_with('.') && name.ends_with(".tmp");
+                if !being_written && !skip(&rel) {
                     out.push(rel);
                 }
             }

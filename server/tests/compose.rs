@@ -244,10 +244,10 @@ impl Project {
 
 impl Drop for Project {
     fn drop(&mut self) {
-        if std::thread::panicking() {
-            if let Ok(logs) = self.compose(&["logs", "--no-color", "--tail", "40"]) {
-                eprintln!("{logs}");
-            }
+        if std::thread::panicking()
+            && let Ok(logs) = self.compose(&["logs", "--no-color", "--tail", "40"])
+        {
+            eprintln!("{logs}");
         }
         let _ = self.compose(&["down", "-v", "--remove-orphans", "-t", "5"]);
         let _ = sh("docker", &["image", "rm", "-f", &self.image], &[]);

@@ -78,6 +78,8 @@ async fn run(s: &common::TestServer, token: &str, report: &std::path::Path, only
     }
     let out = tokio::process::Command::new("schemathesis")
         .args(&args)
+        // Its cache (.schemathesis/) goes to the test's folder, not the checkout.
+        .current_dir(report.parent().unwrap_or(report))
         .env("SCHEMATHESIS_HOOKS", "")
         .env("NO_COLOR", "1")
         .output()

@@ -222,12 +222,9 @@ async fn slow_headers_and_idle_connections_are_closed() {
             closed = Some(start.elapsed());
             break;
         }
-        match tokio::time::timeout(Duration::from_millis(500), tcp.read(&mut buf)).await {
-            Ok(Ok(0) | Err(_)) => {
-                closed = Some(start.elapsed());
-                break;
-            }
-            _ => {}
+        if let Ok(Ok(0) | Err(_)) = tokio::time::timeout(Duration::from_millis(500), tcp.read(&mut buf)).await {
+            closed = Some(start.elapsed());
+            break;
         }
     }
     let closed = closed.expect("the server closes a connection whose headers trickle");
