@@ -261,7 +261,7 @@ async fn bad_uploads_are_refused_with_a_reason_and_store_nothing() {
         (None, meta.clone(), zip_of(&good), 401, "API token is required"),
         (Some("mb_0000"), meta.clone(), zip_of(&good), 401, "not valid"),
         (Some(&s.token), json!({"method": "m"}), zip_of(&good), 400, "suite"),
-        (Some(&s.token), json!({"suite": "nope", "method": "m"}), zip_of(&good), 422, "no suite 'nope'"),
+        (Some(&s.token), json!({"suite": "nope", "method": "m"}), zip_of(&good), 404, "no suite 'nope'"),
         (Some(&s.token), json!({"suite": "tiny-2d", "method": ""}), zip_of(&good), 422, "meta.method"),
         (Some(&s.token), json!({"suite": "tiny-2d", "method": "m\u{0}"}), zip_of(&good), 422, "NUL character"),
         (
