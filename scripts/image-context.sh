@@ -12,6 +12,7 @@ if command -v file >/dev/null 2>&1 && ! file -L "$binary" | grep -Eq "statically
 fi
 rm -rf "$dir"
 mkdir -p "$dir/data" "$dir/truth" "$dir/static"
-cp "$binary" "$dir/mapbench"
+# Without its debug info the binary is a quarter of the size.
+strip -o "$dir/mapbench" "$binary" 2>/dev/null || cp "$binary" "$dir/mapbench"
 cp -r "$here/static/." "$dir/static/"
 cp "$here/Dockerfile.runtime" "$dir/Dockerfile"

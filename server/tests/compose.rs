@@ -334,6 +334,8 @@ async fn run_project(project: &Project, base: &str) {
         project.compose(&["exec", "-T", "server", "/mapbench", "token", "create", "--name", "compose"]).unwrap();
     let token = token.trim().to_owned();
     assert!(token.starts_with("mb_"), "{token}");
+    // The default suites hide their truth, so they have a quota: lifted for the batch.
+    project.compose(&["exec", "-T", "server", "/mapbench", "suite", "quota", "manhattan-2d", "--count", "0"]).unwrap();
     let first = upload(&http, base, &token, "initial estimate").await;
     wait_all_done(&http, base, &token, &[first], Duration::from_secs(300)).await;
 
@@ -345,9 +347,12 @@ async fn run_project(project: &Project, base: &str) {
     tokio::time::sleep(Duration::from_millis(300)).await;
     project.compose(&["restart", "-t", "1", "worker"]).unwrap();
     wait_all_done(&http, base, &token, &batch, Duration::from_secs(300)).await;
+    let suite: Value =
+        http.get(format!("{base}/api/v1/suites/manhattan-2d")).send().await.unwrap().json().await.unwrap();
+    let datasets = suite["datasets"].as_array().unwrap().len();
     for id in batch.iter().chain([&first]) {
         let v = status_of(&http, base, &token, *id).await;
-        assert_eq!(v["results"].as_array().unwrap().len(), 4, "every dataset scored once: {v}");
+        assert_eq!(v["results"].as_array().unwrap().len(), datasets, "every dataset scored once: {v}");
     }
     // The image's own health check passes in the running container.
     let health = project.compose(&["exec", "-T", "server", "/mapbench", "healthcheck"]).unwrap();
