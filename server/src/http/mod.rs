@@ -663,7 +663,7 @@ async fn read_parts(
             bytes.extend_from_slice(&chunk);
         }
         let text = || {
-            String::from_utf8(bytes.clone()).map_err(|_| {
+            std::str::from_utf8(&bytes).map(str::to_owned).map_err(|_| {
                 HttpError::new(StatusCode::BAD_REQUEST, format!("the \"{}\" part is not UTF-8 text", clip(&name)))
             })
         };

@@ -41,6 +41,18 @@ pub fn routes() -> Router<Arc<AppState>> {
         .route("/suites/{slug}/instances", get(instances_page).post(issue_instances))
 }
 
+/// The account of a signed-in browser's form: from this site, with the
+/// session's CSRF value (the preamble of every form that changes an account's things).
+fn signed_in_form<'v>(
+    viewer: &'v Viewer,
+    headers: &HeaderMap,
+    csrf: Option<&str>,
+) -> Result<&'v crate::db::Account, HttpError> {
+    same_origin(headers)?;
+    viewer.check_csrf(csrf)?;
+    viewer.account.as_ref().ok_or_else(|| HttpError::new(StatusCode::UNAUTHORIZED, "sign in first"))
+}
+
 /// A path on this site to go back to after signing in (never another
 /// site): printable ASCII only, so that no tab, CR, LF or other character
 /// a browser drops or a header refuses can turn "/\t/host" into "//host".
@@ -209,9 +221,10 @@ async fn signup(
             let cookie = session::sign_in(&state, how).await?;
             Ok(([(SET_COOKIE, cookie)], Redirect::to("/account")).into_response())
         }
+        // The form again, with the reason, for what the person typed; the rest is an error page.
         Err(e @ (AccountError::Invalid(_) | AccountError::Taken(_))) => {
-            let status = account_error(e.clone()).status;
-            refused(status, e.to_string())
+            let message = e.to_string();
+            refused(account_error(e).status, message)
         }
         Err(e) => Err(account_error(e)),
     }
@@ -313,11 +326,7 @@ async fn end_session(
     Path(key): Path<String>,
     form: Form<CsrfForm>,
 ) -> Result<Response, WebError> {
-    same_origin(&headers)?;
-    viewer.check_csrf(form.csrf.as_deref())?;
-    let Some(account) = &viewer.account else {
-        return Err(HttpError::new(StatusCode::UNAUTHORIZED, "sign in first").into());
-    };
+    let account = signed_in_form(&viewer, &headers, form.csrf.as_deref())?;
     if !crate::db::end_session(&state.pool, account.id, &key).await? {
         return Err(WebError::not_found(format!("you have no session {}", clip(&key))));
     }
@@ -339,11 +348,7 @@ async fn create_token(
     headers: HeaderMap,
     form: Form<NewTokenForm>,
 ) -> Result<Response, WebError> {
-    same_origin(&headers)?;
-    viewer.check_csrf(form.csrf.as_deref())?;
-    let Some(account) = &viewer.account else {
-        return Err(HttpError::new(StatusCode::UNAUTHORIZED, "sign in first").into());
-    };
+    let account = signed_in_form(&viewer, &headers, form.csrf.as_deref())?;
     let token = crate::tokens::create_for(&state.pool, account, &form.label).await?;
     let mut response = account_page_for(&state, &viewer, &headers, Some(token)).await?;
     // The token is in this page: keep it out of caches.
@@ -358,11 +363,7 @@ async fn revoke_token(
     Path(id): Path<String>,
     form: Form<CsrfForm>,
 ) -> Result<Response, WebError> {
-    same_origin(&headers)?;
-    viewer.check_csrf(form.csrf.as_deref())?;
-    let Some(account) = &viewer.account else {
-        return Err(HttpError::new(StatusCode::UNAUTHORIZED, "sign in first").into());
-    };
+    let account = signed_in_form(&viewer, &headers, form.csrf.as_deref())?;
     let missing = || WebError::not_found(format!("you have no live token {}", clip(&id)));
     let id: i64 = id.parse().map_err(|_| missing())?;
     if !crate::db::revoke_token(&state.pool, account.id, id).await? {
@@ -731,11 +732,7 @@ async fn issue_instances(
     Path(slug): Path<String>,
     form: Form<CsrfForm>,
 ) -> Result<Response, WebError> {
-    same_origin(&headers)?;
-    viewer.check_csrf(form.csrf.as_deref())?;
-    let Some(account) = &viewer.account else {
-        return Err(HttpError::new(StatusCode::UNAUTHORIZED, "sign in first").into());
-    };
+    let account = signed_in_form(&viewer, &headers, form.csrf.as_deref())?;
     let (suite, _) = challenge_suite(&state, &slug).await?;
     crate::challenges::request(&state.pool, &suite, account.id, true).await.map_err(HttpError::internal)?;
     state.wake.notify_one();
