@@ -1,6 +1,8 @@
 //! Builds the crate `mapbench-wasi` (../wasi) for wasm32-wasip1, in release,
-//! into a target dir of its own under OUT_DIR (a second cargo on this
-//! workspace's target dir would wait for the lock this build holds). The
+//! into a target dir of its own, `wasi/` inside the workspace's target dir (a
+//! second cargo on the workspace's own target dir would wait for the lock this
+//! build holds). One dir for every profile and host target: the tests' build,
+//! a release build and CI's static build share one WASI build. The
 //! server embeds its reference solver, `gauss-newton.wasm`, and the tests run
 //! the other modules from MAPBENCH_WASI_MODULES.
 //!
@@ -29,7 +31,10 @@ fn main() {
     std::fs::create_dir_all(&modules).expect("creating OUT_DIR/wasi-modules");
     println!("cargo:rustc-env=MAPBENCH_WASI_MODULES={}", modules.display());
     println!("cargo:rustc-check-cfg=cfg(mapbench_reference_wasm)");
-    match build(&root, &out.join("wasi-target")) {
+    // A relative CARGO_TARGET_DIR is relative to where cargo was started, which this script does not know.
+    let outer = std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).filter(|dir| dir.is_absolute());
+    let target_dir = outer.unwrap_or_else(|| root.join("target")).join("wasi");
+    match build(&root, &target_dir) {
         Ok(built) => {
             for name in MODULES {
                 let from = built.join(format!("{name}.wasm"));

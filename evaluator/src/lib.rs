@@ -7,6 +7,7 @@
 
 pub mod accuracy;
 pub mod alignment;
+#[cfg(feature = "solvers")]
 pub mod baselines;
 pub mod chi2;
 pub mod error;
@@ -15,7 +16,9 @@ pub mod formats;
 pub mod generate;
 pub mod geometry;
 pub mod graph;
+#[cfg(feature = "solvers")]
 pub mod solve;
+#[cfg(feature = "solvers")]
 pub mod studies;
 pub mod timing;
 

@@ -39,6 +39,7 @@ use crate::chi2::{chi2, edge_counts};
 use crate::geometry::{Point2, Pose2, Pose3, pose2};
 use crate::graph::{Estimate, Graph, LandmarkEdge, Planar, PoseEdge, PoseGraph, Space, Spatial, Value, Vertices};
 
+#[cfg(feature = "solvers")]
 pub mod robustness;
 
 pub use landmarks::{LandmarksConfig, landmarks};
