@@ -10,7 +10,7 @@
 # the host's PostgreSQL, on the host's network (network_mode: host: the
 # containers reach it at 127.0.0.1, and the server listens on MAPBENCH_ADDR).
 # With a registry, add a "postgres" service instead and point DATABASE_URL at
-# it. server/tests/compose.rs runs this file against the host's PostgreSQL.
+# it. server/tests/integration/compose.rs runs this file against the host's PostgreSQL.
 
 x-mapbench: &mapbench
   image: ${MAPBENCH_IMAGE:-mapbench}

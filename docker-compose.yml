@@ -2,7 +2,7 @@
 # database, in the volume "data". The ground truth and the optima are in the
 # volume "truth": the workers write the optima there and read the truth to
 # score; the server only reads it (training truth downloads, maps), so it
-# mounts it read-only. server/tests/compose.rs runs this file for real.
+# mounts it read-only. server/tests/integration/compose.rs runs this file for real.
 #
 #   docker compose up --build        # then http://127.0.0.1:8080
 #   docker compose exec server /mapbench token create --name NAME

@@ -2,7 +2,7 @@
 //! the evaluator's default `RobustnessConfig`) with one, two and three
 //! `mapbench worker` processes on one database: SQLite in the data dir, and
 //! PostgreSQL when MAPBENCH_TEST_POSTGRES names a server (a role that may
-//! create databases, as for `tests/postgres.rs`).
+//! create databases, as for `tests/integration/postgres.rs`).
 //!
 //! Two phases per run, each timed from the workers' start (or the uploads'
 //! commit) until the queue is empty:

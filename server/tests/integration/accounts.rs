@@ -6,7 +6,7 @@
 
 #![allow(clippy::unwrap_used, clippy::panic)]
 
-mod common;
+use crate::common;
 
 use common::{TestServer, csrf_in, open_form, set_cookie, zip_of};
 use reqwest::StatusCode;

@@ -3,7 +3,7 @@
 
 #![allow(clippy::unwrap_used, clippy::panic)]
 
-mod common;
+use crate::common;
 
 use common::{post_submission, targz_of, wait_scored, zip_of};
 use mapbench_evaluator::{Named, evaluate, read_estimate};

@@ -5,7 +5,7 @@
 
 #![allow(clippy::unwrap_used, clippy::panic)]
 
-mod common;
+use crate::common;
 
 use common::{post_submission, token_for, wait_scored_as, zip_of};
 use mapbench::challenges::{Challenge, Generator};

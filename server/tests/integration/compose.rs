@@ -27,7 +27,7 @@ use serde_json::Value;
 const BIN: &str = env!("CARGO_BIN_EXE_mapbench");
 
 fn compose() -> Value {
-    let text = include_str!("../../docker-compose.yml");
+    let text = include_str!("../../../docker-compose.yml");
     let mut yaml: serde_norway::Value = serde_norway::from_str(text).unwrap();
     // The services share their image and volumes through an anchor (`<<: *mapbench`).
     yaml.apply_merge().unwrap();
@@ -55,7 +55,7 @@ fn mounts(service: &Value) -> Vec<(String, String, bool)> {
 /// The environment a service's process gets: the image's, the service's, and
 /// the volumes at `root`. The server listens where tests listen.
 fn environment(service: &Value, root: &Path) -> HashMap<String, String> {
-    let dockerfile = include_str!("../../Dockerfile");
+    let dockerfile = include_str!("../../../Dockerfile");
     assert!(dockerfile.contains("MAPBENCH_DATA_DIR=/data MAPBENCH_TRUTH_DIR=/truth"), "the image's folders");
     let mut env: HashMap<String, String> = HashMap::new();
     env.insert("MAPBENCH_DATA_DIR".into(), root.join("data").display().to_string());

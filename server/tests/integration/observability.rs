@@ -1,11 +1,11 @@
 //! What an operator watches, against a real server: request ids on every
 //! answer, /readyz, and the Prometheus metrics at /metrics. (That the log
-//! lines name the request id is in `tests/processes.rs`, which reads a real
+//! lines name the request id is in `tests/integration/processes.rs`, which reads a real
 //! server process's log.)
 
 #![allow(clippy::unwrap_used, clippy::panic)]
 
-mod common;
+use crate::common;
 
 use std::collections::HashMap;
 

@@ -5,7 +5,7 @@
 
 #![allow(clippy::unwrap_used, clippy::panic)]
 
-mod common;
+use crate::common;
 
 use std::process::Command;
 
@@ -48,7 +48,7 @@ fn check(doc: &Value, name: &str, answer: &Value) {
 
 /// The `.route("...")` paths of the API's router, read from its source.
 fn api_routes() -> Vec<String> {
-    let source = include_str!("../src/http/api.rs");
+    let source = include_str!("../../src/http/api.rs");
     let mut routes: Vec<String> =
         source.split(".route(\"").skip(1).filter_map(|rest| rest.split('"').next()).map(str::to_owned).collect();
     routes.extend(["/readyz", "/metrics"].map(String::from));

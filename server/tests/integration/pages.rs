@@ -7,7 +7,7 @@
 
 #![allow(clippy::unwrap_used, clippy::panic)]
 
-mod common;
+use crate::common;
 
 use common::{TestServer, post_submission, wait_scored, zip_of};
 use mapbench::http::web::fmt_num;
@@ -22,7 +22,7 @@ fn step_seconds() -> Vec<f64> {
     (0..200).map(|i| 0.001 * f64::from(i % 7 + 1) + if i % 50 == 49 { 0.02 } else { 0.0 }).collect()
 }
 
-/// As in tests/traces.rs: a three-snapshot trace per dataset, and steps for tiny-a.
+/// As in tests/integration/traces.rs: a three-snapshot trace per dataset, and steps for tiny-a.
 fn files_with_trace(s: &TestServer) -> Files {
     let mut files = Vec::new();
     for d in ["tiny-a", "tiny-b"] {

@@ -6,7 +6,7 @@
 
 #![allow(clippy::unwrap_used, clippy::panic)]
 
-mod common;
+use crate::common;
 
 use common::{TestServer, csrf_in, open_form, post_submission, sign_in_with_token, token_for, wait_scored, zip_of};
 use reqwest::StatusCode;

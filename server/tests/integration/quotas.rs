@@ -6,7 +6,7 @@
 
 #![allow(clippy::unwrap_used, clippy::panic)]
 
-mod common;
+use crate::common;
 
 use common::{TestServer, post_submission, token_for, wait_scored, zip_of};
 use serde_json::{Value, json};

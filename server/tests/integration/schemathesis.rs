@@ -7,7 +7,7 @@
 
 #![allow(clippy::unwrap_used, clippy::panic)]
 
-mod common;
+use crate::common;
 
 use std::process::Command;
 
@@ -44,7 +44,7 @@ async fn schemathesis_finds_nothing_to_report() {
 }
 
 async fn run(s: &common::TestServer, token: &str, report: &std::path::Path, only: Option<&str>) {
-    let config = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/schemathesis.toml");
+    let config = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/integration/schemathesis.toml");
     let mut args = vec![
         "--config-file".to_owned(),
         config.display().to_string(),

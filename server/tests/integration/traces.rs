@@ -4,7 +4,7 @@
 
 #![allow(clippy::unwrap_used, clippy::panic)]
 
-mod common;
+use crate::common;
 
 use common::{post_submission, wait_scored, zip_of};
 use mapbench_evaluator::timing::step_timing;

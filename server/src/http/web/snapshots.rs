@@ -5,8 +5,8 @@
 //!
 //! The views are fixed numbers, not a solver's output: a solver's last bits
 //! depend on the CPU's SIMD, and a snapshot must not. The handlers' numbers
-//! are checked against the stored evaluations in tests/pages.rs and
-//! tests/plots.rs.
+//! are checked against the stored evaluations in tests/integration/pages.rs and
+//! tests/integration/plots.rs.
 
 use std::collections::HashMap;
 
@@ -297,7 +297,7 @@ fn overfitting_page() {
 
 #[test]
 fn metrics_page_without_the_live_anomaly() {
-    // The anomaly is a solver's output (see the module's comment); tests/pages.rs checks it.
+    // The anomaly is a solver's output (see the module's comment); tests/integration/pages.rs checks it.
     let page = MetricsPage {
         nav: Nav::default(),
         metrics: METRICS,

@@ -1,0 +1,38 @@
+//! mapbench's integration tests: real servers on port 0, real SQLite files,
+//! the real binary, a real browser, PostgreSQL and Docker where they run. One
+//! test binary with a module per area, because each binary links the whole
+//! server with wasmtime: one link instead of one per file. Two stay binaries
+//! of their own: `security.rs` measures this process's memory, and `fuzz.rs`
+//! builds and runs the fuzz crate for minutes.
+//!
+//! One area: `cargo test -p mapbench --test integration api::`.
+
+#[path = "../common/mod.rs"]
+mod common;
+
+mod accounts;
+mod api;
+mod backup;
+mod browser;
+mod challenges;
+mod cli;
+mod code;
+mod compose;
+mod generate;
+mod leaks;
+mod limits;
+mod moderation;
+mod observability;
+mod openapi;
+mod pages;
+mod plots;
+mod postgres;
+mod processes;
+mod publishing;
+mod quotas;
+mod readme;
+mod schemathesis;
+mod solve;
+mod submit;
+mod traces;
+mod web;
