@@ -6,9 +6,10 @@
 //! whose default suites the separate worker prepares. Also checked: the truth
 //! volume is read-only for the server only.
 //!
-//! With Docker (where `docker info` answers and `MAPBENCH_IMAGE_BINARY` names
-//! a static build, as `.ci/run` provides; else it skips with a message): the
-//! image is built FROM scratch (Dockerfile.runtime), `docker-compose up` runs
+//! With Docker (where `docker info` answers, as `.ci/run` provides; else it
+//! skips with a message): the image is built FROM scratch (Dockerfile.runtime)
+//! around `MAPBENCH_IMAGE_BINARY` (a static build) or else the tests' own
+//! binary with its libraries (what CI does), `docker-compose up` runs
 //! setup, the server and two workers on named volumes, an upload over the
 //! published port is scored, `docker-compose restart worker` in the middle of
 //! a batch loses nothing, and `down -v` removes it all. The PostgreSQL variant
@@ -186,20 +187,20 @@ fn sh(program: &str, args: &[&str], env: &[(&str, &str)]) -> Result<String, Stri
     }
 }
 
-/// The static binary to put in the image, where Docker runs; `None` (with the reason printed) otherwise.
+/// The binary to put in the image, where Docker runs; `None` (with the reason
+/// printed) otherwise. `MAPBENCH_IMAGE_BINARY` names one (a static build:
+/// `cargo build --release --target x86_64-unknown-linux-musl --bin mapbench`);
+/// without it the tests' own build goes in, with its libraries
+/// (scripts/image-context.sh), as in CI.
 fn docker_and_binary() -> Option<std::path::PathBuf> {
     if sh("docker", &["info"], &[]).is_err() || sh("docker-compose", &["version"], &[]).is_err() {
         eprintln!("skipping: no Docker engine or no docker-compose here (.ci/run installs and starts them)");
         return None;
     }
-    let Some(binary) = std::env::var_os("MAPBENCH_IMAGE_BINARY").map(std::path::PathBuf::from) else {
-        eprintln!(
-            "skipping: set MAPBENCH_IMAGE_BINARY to a static build \
-             (cargo build --release --target x86_64-unknown-linux-musl --bin mapbench), as .ci/run does"
-        );
-        return None;
-    };
-    assert!(binary.is_file(), "MAPBENCH_IMAGE_BINARY={} is not a file", binary.display());
+    let binary = std::env::var_os("MAPBENCH_IMAGE_BINARY")
+        .map_or_else(|| std::path::PathBuf::from(BIN), std::path::PathBuf::from);
+    assert!(binary.is_file(), "{} is not a file (MAPBENCH_IMAGE_BINARY)", binary.display());
+    eprintln!("the image's binary: {}", binary.display());
     Some(binary)
 }
 
