@@ -196,4 +196,83 @@ mod tests {
         assert!((mse - acc.mse_xy).abs() <= 1e-12 * acc.mse_xy);
         assert_eq!(map.iter().map(|v| v.error).fold(0.0, f64::max), acc.max_error_xy);
     }
+
+    use crate::geometry::{pose2, pose3};
+    use nalgebra::{UnitQuaternion, Vector3};
+
+    /// Poses at the corners of a square (so the alignment is the identity
+    /// where the positions agree), with the given headings.
+    fn square(thetas: [f64; 4]) -> Vec<Value<Planar>> {
+        let corners = [(0.0, 0.0), (4.0, 0.0), (4.0, 4.0), (0.0, 4.0)];
+        corners.iter().zip(thetas).map(|(&(x, y), t)| Value::Pose(pose2(x, y, t))).collect()
+    }
+
+    #[test]
+    fn the_largest_angle_error_and_its_pose_are_tracked() {
+        let ids = [10, 11, 12, 13];
+        let reference = square([0.0; 4]);
+        // The largest error is negative: it counts by its size.
+        let acc = accuracy2(&ids, &square([0.1, -0.3, 0.2, 0.0]), &reference).unwrap();
+        assert!((acc.max_error_theta - 0.3).abs() < 1e-12, "{acc:?}");
+        assert_eq!(acc.max_error_theta_id, 11);
+        assert!((acc.mse_theta - (0.01 + 0.09 + 0.04) / 4.0).abs() < 1e-12);
+        assert!(acc.alignment_angle.abs() < 1e-12 && acc.mse_xy < 1e-24);
+        // A later, larger error replaces the first pose's.
+        let acc = accuracy2(&ids, &square([0.0, 0.0, 0.0, 0.25]), &reference).unwrap();
+        assert_eq!((acc.max_error_theta_id, (acc.max_error_theta - 0.25).abs() < 1e-12), (13, true));
+        // With no error at all the first pose is named, for both maxima.
+        let acc = accuracy2(&ids, &reference, &reference).unwrap();
+        assert_eq!((acc.max_error_theta, acc.max_error_theta_id), (0.0, 10));
+        assert_eq!((acc.max_error_xy, acc.max_error_xy_id), (0.0, 10));
+    }
+
+    #[test]
+    fn the_largest_position_error_names_its_vertex() {
+        let ids = [10, 11, 12, 13];
+        let reference = square([0.0; 4]);
+        let mut moved = reference.clone();
+        moved[2] = Value::Pose(pose2(4.4, 4.0, 0.0));
+        let acc = accuracy2(&ids, &moved, &reference).unwrap();
+        assert_eq!(acc.max_error_xy_id, 12, "{acc:?}");
+        let map = aligned2(&ids, &moved, &reference).unwrap();
+        let worst = map.iter().max_by(|a, b| a.error.total_cmp(&b.error)).unwrap();
+        assert_eq!((worst.id, worst.error), (12, acc.max_error_xy));
+    }
+
+    #[test]
+    fn in_space_the_accuracy_and_the_aligned_map_agree_vertex_by_vertex() {
+        let ids = [1, 2, 3, 4, 5];
+        let q = |r: f64, p: f64, y: f64| UnitQuaternion::from_euler_angles(r, p, y);
+        let at = [[0.0, 0.0, 0.0], [3.0, 0.0, 0.0], [3.0, 2.0, 0.0], [0.0, 2.0, 1.0], [1.0, 1.0, 5.0]];
+        let reference: Vec<Value<Spatial>> = at.iter().map(|&t| Value::Pose(pose3(t, q(0.0, 0.0, 0.0)))).collect();
+        // The reference moved rigidly, one pose turned by 0.2 rad and one point nudged by a millimetre.
+        let (r, shift) = (q(0.3, -0.2, 1.0), Vector3::new(1.0, -2.0, 0.5));
+        let estimate: Vec<Value<Spatial>> = at
+            .iter()
+            .enumerate()
+            .map(|(k, &t)| {
+                let p = r * Vector3::from(t)
+                    + shift
+                    + if k == 4 { Vector3::new(0.0, 0.0, 0.001) } else { Vector3::zeros() };
+                let turn = if k == 1 { q(0.2, 0.0, 0.0) } else { q(0.0, 0.0, 0.0) };
+                Value::Pose(pose3([p.x, p.y, p.z], r * turn))
+            })
+            .collect();
+        let acc = accuracy3(&ids, &estimate, &reference).unwrap();
+        let map = aligned3(&ids, &estimate, &reference).unwrap();
+        assert_eq!(map.len(), 5);
+        assert_eq!(map.iter().map(|v| v.id).collect::<Vec<_>>(), ids);
+        assert!(map.iter().all(|v| v.pose));
+        let mse = map.iter().map(|v| v.error * v.error).sum::<f64>() / 5.0;
+        assert!((mse - acc.mse_xy).abs() <= 1e-12 * acc.mse_xy.max(1e-30), "{mse} {}", acc.mse_xy);
+        assert_eq!(acc.max_error_xy_id, 5);
+        assert_eq!(acc.max_error_theta_id, 2);
+        assert!((acc.max_error_theta - 0.2).abs() < 1e-3, "{acc:?}");
+        // The alignment undoes the motion: the reference's own positions come back.
+        for (v, t) in map.iter().zip(at) {
+            assert!((Vector3::from(v.reference) - Vector3::from(t)).norm() < 1e-12);
+            assert!((Vector3::from(v.estimate) - Vector3::from(t)).norm() < 0.02, "{v:?}");
+        }
+        assert!((acc.alignment_angle - r.inverse().angle()).abs() < 1e-3);
+    }
 }

@@ -143,6 +143,53 @@ mod tests {
         assert!((m.matrix().determinant() - 1.0).abs() < 1e-12);
     }
 
+    /// The reason of a refused alignment.
+    fn reason<T: std::fmt::Debug>(r: Result<T, EvalError>) -> String {
+        match r {
+            Err(EvalError::DegenerateAlignment(why)) => why,
+            other => panic!("expected a refusal, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn each_refusal_in_the_plane_has_its_own_reason() {
+        let v = |x: f64, y: f64| Vector2::new(x, y);
+        let tri = [v(0.0, 0.0), v(1.0, 0.0), v(0.0, 1.0)];
+        assert_eq!(reason(align2(&tri, &tri[..2])), "3 estimate points but 2 reference points");
+        assert_eq!(reason(align2(&tri[..2], &tri)), "2 estimate points but 3 reference points");
+        assert_eq!(reason(align2(&tri[..1], &tri[..1])), "1 point(s): at least 2 are needed");
+        assert_eq!(reason(align2(&[], &[])), "0 point(s): at least 2 are needed");
+        let same = [v(1.0, 1.0); 3];
+        assert_eq!(reason(align2(&tri, &same)), "all points of one map coincide");
+        assert_eq!(reason(align2(&same, &tri)), "all points of one map coincide");
+        // Both spread out, but sum a b^T = 0: every rotation fits as badly.
+        let a = [v(1.0, 0.0), v(-1.0, 0.0), v(1.0, 0.0), v(-1.0, 0.0)];
+        let b = [v(1.0, 0.0), v(1.0, 0.0), v(-1.0, 0.0), v(-1.0, 0.0)];
+        assert!(reason(align2(&a, &b)).contains("uncorrelated"));
+        // Two points are enough.
+        let two = align2(&tri[..2], &[v(5.0, 5.0), v(5.0, 6.0)]).expect("two distinct points align");
+        assert!((two.angle() - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        assert!((two.translation - v(5.0, 5.0)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn each_refusal_in_space_has_its_own_reason() {
+        let v = |x: f64, y: f64, z: f64| Vector3::new(x, y, z);
+        let tet = [v(0.0, 0.0, 0.0), v(1.0, 0.0, 0.0), v(0.0, 1.0, 0.0), v(0.0, 0.0, 1.0)];
+        assert_eq!(reason(align3(&tet, &tet[..3])), "4 estimate points but 3 reference points");
+        assert_eq!(reason(align3(&tet[..1], &tet[..1])), "1 point(s): at least 2 are needed");
+        let same = [v(1.0, 2.0, 3.0); 4];
+        assert_eq!(reason(align3(&tet, &same)), "all points of one map coincide");
+        assert_eq!(reason(align3(&same, &tet)), "all points of one map coincide");
+        // One map on a line: the rotation about it is free.
+        let line = [v(0.0, 0.0, 0.0), v(1.0, 0.0, 0.0), v(2.0, 0.0, 0.0), v(3.0, 0.0, 0.0)];
+        assert!(reason(align3(&line, &tet)).contains("collinear"));
+        assert!(reason(align3(&tet, &line)).contains("collinear"));
+        // Three points that span a plane are enough.
+        let a = align3(&tet[..3], &tet[..3]).expect("a triangle aligns");
+        assert!(a.rotation.angle() < 1e-12 && a.translation.norm() < 1e-12);
+    }
+
     #[test]
     fn degenerate_inputs_are_refused_with_a_reason() {
         let one = [Vector2::new(1.0, 1.0)];
