@@ -44,7 +44,7 @@ fn env_or<T: std::str::FromStr>(name: &str, default: T) -> T {
 /// Waits until no job is queued or running; returns the seconds since `start`.
 async fn drained(pool: &Pool, start: Instant) -> f64 {
     loop {
-        let c = mapbench::queue::counts(pool).await.unwrap();
+        let c = db::queue::counts(pool).await.unwrap();
         if c.queued == 0 && c.running == 0 {
             assert_eq!(c.failed, 0, "no job may fail: {c:?}");
             return start.elapsed().as_secs_f64();

@@ -11,9 +11,9 @@ use mapbench_evaluator::generate::{Generated, LoopClosures, ManhattanConfig, man
 use serde::{Deserialize, Serialize};
 
 use crate::config::Paths;
+use crate::db::queue;
 use crate::db::{self, Conn, NewSuite, Pool};
 use crate::import::{self, DatasetFiles};
-use crate::queue;
 use crate::truth::{self, Hidden};
 
 /// How each participant's problems are drawn: 2D Manhattan worlds.

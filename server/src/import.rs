@@ -4,7 +4,6 @@
 //! default suites.
 
 use std::path::Path;
-use std::time::Duration;
 
 use crate::db::{Conn, Pool};
 use anyhow::{Context, bail};
@@ -17,9 +16,7 @@ use tracing::info;
 
 use crate::config::{Paths, write_atomically};
 use crate::db::{self, NewDataset, NewSuite};
-use crate::queue;
 use crate::truth::{self, Hidden};
-use crate::worker::Worker;
 
 /// A slug: 1 to 64 of letters, digits, '-' and '_', starting with a letter or
 /// digit. Slugs name files (`<slug>.g2o` in an archive) and URLs.
@@ -174,33 +171,4 @@ pub async fn import(pool: &Pool, paths: &Paths, req: &ImportRequest<'_>) -> anyh
     tx.commit().await?;
     info!(dataset = req.slug, suite = req.suite, "dataset imported; computing its optimum and baselines");
     Ok(dataset_id)
-}
-
-/// Runs the dataset's preparation job here, or waits for the worker that claimed it.
-pub async fn prepare_here(pool: &Pool, paths: &Paths, dataset_id: i64) -> anyhow::Result<()> {
-    let worker = Worker {
-        pool: pool.clone(),
-        paths: paths.clone(),
-        name: Worker::default_name(),
-        lease: Duration::from_secs(60),
-        poll: Duration::from_millis(500),
-        wake: Default::default(),
-        solver_time_limit: Some(Duration::from_secs(600)),
-        code: std::sync::Arc::new(crate::code::CodeRunner::new(Default::default())),
-    };
-    loop {
-        let Some((job_id, state)) = queue::prepare_job_state(pool, dataset_id).await? else {
-            bail!("dataset {dataset_id} has no preparation job");
-        };
-        match state.as_str() {
-            "done" => return Ok(()),
-            "failed" => bail!("preparing the dataset failed (see the log)"),
-            _ => {}
-        }
-        if let Some(claim) = queue::claim_job(pool, &worker.name, worker.lease, job_id).await? {
-            worker.run_claim(claim).await?;
-        } else {
-            tokio::time::sleep(worker.poll).await;
-        }
-    }
 }

@@ -18,101 +18,9 @@ use std::collections::HashMap;
 
 use serde::Serialize;
 
-/// A leaderboard metric: where its value comes from and which way is better.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Metric {
-    pub key: &'static str,
-    pub label: &'static str,
-    pub lower_is_better: bool,
-    pub explanation: &'static str,
-}
+use crate::metrics::{Source, TruthValue};
 
-/// Every metric the leaderboard can rank by; the first is the default.
-pub const METRICS: &[Metric] = &[
-    Metric {
-        key: "chi2",
-        label: "chi2",
-        lower_is_better: true,
-        explanation: "sum of e^T Omega e over the problem's edges",
-    },
-    Metric {
-        key: "chi2_ratio",
-        label: "chi2 / chi2_truth",
-        lower_is_better: true,
-        explanation: "below 1 means the method fit the noise (overfitting)",
-    },
-    Metric {
-        key: "chi2_ratio_optimum",
-        label: "chi2 / chi2_optimum",
-        lower_is_better: true,
-        explanation: "1 is the best minimum the server's solvers found",
-    },
-    Metric {
-        key: "mse_xy",
-        label: "MSE xy (m^2)",
-        lower_is_better: true,
-        explanation: "mean squared position error against the ground truth, after rigid alignment",
-    },
-    Metric {
-        key: "mse_theta",
-        label: "MSE theta (rad^2)",
-        lower_is_better: true,
-        explanation: "mean squared rotation error against the ground truth, after rigid alignment",
-    },
-    Metric {
-        key: "rmse_xy",
-        label: "RMSE xy (m)",
-        lower_is_better: true,
-        explanation: "sqrt(MSE xy): evo's APE translation RMSE",
-    },
-    Metric {
-        key: "rmse_theta",
-        label: "RMSE theta (rad)",
-        lower_is_better: true,
-        explanation: "sqrt(MSE theta): evo's APE rotation-angle RMSE",
-    },
-    Metric {
-        key: "mse_xy_optimum",
-        label: "MSE xy vs optimum (m^2)",
-        lower_is_better: true,
-        explanation: "mean squared position error against the optimum",
-    },
-    Metric {
-        key: "mse_theta_optimum",
-        label: "MSE theta vs optimum (rad^2)",
-        lower_is_better: true,
-        explanation: "mean squared rotation error against the optimum",
-    },
-    Metric {
-        key: "solved",
-        label: "solved",
-        lower_is_better: false,
-        explanation: "1 when chi2 <= (1 + eps) chi2_optimum",
-    },
-    Metric {
-        key: "seconds",
-        label: "seconds",
-        lower_is_better: true,
-        explanation: "wall seconds, reported by the submitter (measured by the server for code submissions \
-                      and baselines)",
-    },
-    Metric {
-        key: "normalized_seconds",
-        label: "normalised time",
-        lower_is_better: true,
-        explanation: "reported seconds / the reference solver's seconds on the submitter's machine \
-                      (mapbench solve --reference on the suite's first dataset); for code, the server's \
-                      seconds / its WASI reference solver's on the same dataset, in the same sandbox",
-    },
-];
-
-pub fn metric(key: &str) -> Option<&'static Metric> {
-    METRICS.iter().find(|m| m.key == key)
-}
-
-pub fn default_metric() -> &'static Metric {
-    &METRICS[0]
-}
+pub use crate::metrics::{Metric, default_metric};
 
 /// One dataset column.
 #[derive(Debug, Clone)]
@@ -138,14 +46,14 @@ pub struct Score {
 
 impl Score {
     fn value(&self, metric: &Metric) -> Option<f64> {
-        let v = match metric.key {
-            "solved" => self.solved.map(|s| if s { 1.0 } else { 0.0 }),
-            "seconds" => self.seconds,
-            "normalized_seconds" => match (self.seconds, self.reference_seconds) {
+        let v = match metric.source {
+            Source::Solved => self.solved.map(|s| if s { 1.0 } else { 0.0 }),
+            Source::Seconds => self.seconds,
+            Source::NormalizedSeconds => match (self.seconds, self.reference_seconds) {
                 (Some(s), Some(r)) if r > 0.0 => Some(s / r),
                 _ => None,
             },
-            key => self.scores.get(key).and_then(serde_json::Value::as_f64),
+            Source::Evaluation => self.scores.get(metric.key).and_then(serde_json::Value::as_f64),
         };
         v.filter(|v| v.is_finite())
     }
@@ -193,12 +101,12 @@ pub struct Leaderboard {
 /// revealing anything hidden beyond the public chi2_truth.
 fn truth_value(metric: &Metric, c: &Column) -> Option<f64> {
     let truth = c.chi2_truth?;
-    match metric.key {
-        "chi2" => Some(truth),
-        "chi2_ratio" => Some(1.0),
-        "chi2_ratio_optimum" => c.chi2_optimum.map(|o| truth / o),
-        "mse_xy" | "mse_theta" | "rmse_xy" | "rmse_theta" => Some(0.0),
-        _ => None,
+    match metric.truth {
+        TruthValue::Chi2 => Some(truth),
+        TruthValue::One => Some(1.0),
+        TruthValue::Chi2OverOptimum => c.chi2_optimum.map(|o| truth / o),
+        TruthValue::Zero => Some(0.0),
+        TruthValue::Unknown => None,
     }
 }
 
@@ -472,6 +380,7 @@ pub fn robustness(datasets: &[(i64, Option<f64>)], entries: &[Entry]) -> Robustn
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::metrics::ranked_metric as metric;
 
     fn col(id: i64, truth: Option<f64>) -> Column {
         Column { dataset_id: id, slug: format!("d{id}"), chi2_truth: truth, chi2_optimum: Some(1.0) }

@@ -10,8 +10,8 @@
 
 use crate::db::{Conn, Pool, on};
 
+use crate::db::queue::{self, JobKind};
 use crate::db::{self, now_ms, write_tx};
-use crate::queue::{self, JobKind};
 
 /// Why an admin action did not happen.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

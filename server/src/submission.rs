@@ -13,7 +13,7 @@ use serde::Deserialize;
 use crate::archive::{self, Limits};
 use crate::config::Paths;
 use crate::db::{self, Dataset, NewSubmission};
-use crate::http::clip;
+use crate::text::clip;
 
 /// Why an upload was refused: 400 for a request that is malformed as such
 /// (bad JSON, an unreadable archive), 422 for content that does not fit the
@@ -539,7 +539,7 @@ fn closed(suite: &db::Suite, issued_at: i64, deadline_at: i64) -> Refusal {
          was drawn); uploads are closed",
         suite.slug,
         ((db::now_ms() - deadline_at).max(0) as u64).div_ceil(60_000),
-        crate::http::web::fmt_num((deadline_at - issued_at) as f64 / 3_600_000.0),
+        crate::text::fmt_num((deadline_at - issued_at) as f64 / 3_600_000.0),
     ))
 }
 
@@ -581,7 +581,7 @@ fn over_quota(suite: &db::Suite, next_at: i64) -> Refusal {
              your next submission is possible in {h} h {m} min (submissions that failed on the server do not count)",
             suite.slug,
             suite.quota_count,
-            crate::http::web::fmt_num(suite.quota_hours),
+            crate::text::fmt_num(suite.quota_hours),
         ),
         retry_after: wait_s.max(1),
     }

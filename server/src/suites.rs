@@ -66,9 +66,9 @@ pub async fn set_accepts(pool: &Pool, slug: &str, accepts: &str, problems_hidden
     let mut queued = 0;
     if accepts != "files" {
         for d in db::datasets_of_suite(&mut tx, suite.id).await? {
-            if !crate::queue::has_open_job(&mut tx, "dataset_id", d.id).await? {
+            if !db::queue::has_open_job(&mut tx, "dataset_id", d.id).await? {
                 db::mark_dataset_unready(&mut tx, d.id).await?;
-                crate::queue::enqueue(&mut tx, crate::queue::JobKind::PrepareDataset(d.id)).await?;
+                db::queue::enqueue(&mut tx, db::queue::JobKind::PrepareDataset(d.id)).await?;
                 queued += 1;
             }
         }

@@ -16,7 +16,7 @@ use tracing::{error, info, warn};
 use crate::code::{self, CodeRunner};
 use crate::config::Paths;
 use crate::db;
-use crate::queue::{self, Claim, Ended, JobKind, MAX_ATTEMPTS, MAX_CLAIMS};
+use crate::db::queue::{self, Claim, Ended, JobKind, MAX_ATTEMPTS, MAX_CLAIMS};
 use crate::scoring::{self, References};
 use crate::truth::{self, Hidden};
 
@@ -514,4 +514,33 @@ fn read_hidden(paths: &Paths, slug: &str, which: Hidden) -> Result<Estimate, Job
     truth::read(paths, slug, which)
         .map_err(|e| JobError::Internal(e.to_string()))?
         .ok_or_else(|| JobError::Internal(format!("dataset {slug}: its {which:?} is missing under the truth dir")))
+}
+
+/// Runs the dataset's preparation job here, or waits for the worker that claimed it.
+pub async fn prepare_here(pool: &Pool, paths: &Paths, dataset_id: i64) -> anyhow::Result<()> {
+    let worker = Worker {
+        pool: pool.clone(),
+        paths: paths.clone(),
+        name: Worker::default_name(),
+        lease: Duration::from_secs(60),
+        poll: Duration::from_millis(500),
+        wake: Default::default(),
+        solver_time_limit: Some(Duration::from_secs(600)),
+        code: Arc::new(CodeRunner::new(Default::default())),
+    };
+    loop {
+        let Some((job_id, state)) = queue::prepare_job_state(pool, dataset_id).await? else {
+            anyhow::bail!("dataset {dataset_id} has no preparation job");
+        };
+        match state.as_str() {
+            "done" => return Ok(()),
+            "failed" => anyhow::bail!("preparing the dataset failed (see the log)"),
+            _ => {}
+        }
+        if let Some(claim) = queue::claim_job(pool, &worker.name, worker.lease, job_id).await? {
+            worker.run_claim(claim).await?;
+        } else {
+            tokio::time::sleep(worker.poll).await;
+        }
+    }
 }

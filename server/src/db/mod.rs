@@ -6,6 +6,7 @@
 use serde::Serialize;
 
 mod backend;
+pub mod queue;
 
 pub(crate) use backend::on;
 pub use backend::{Backend, Conn, Location, MIGRATOR, POSTGRES_MIGRATOR, Pool, Tx, commits, open};
@@ -165,12 +166,19 @@ pub struct Dataset {
     pub account_id: Option<i64>,
 }
 
-/// Challenge instances belong to their participant; every other dataset to everybody.
+/// Who may see a dataset: the one definition. Challenge instances belong to
+/// their participant; every other dataset to everybody.
 impl Dataset {
+    /// Whether `viewer` may see this dataset, its problem and its numbers
+    /// (`None`: somebody not signed in, or a page that is the same for everybody).
+    pub fn visible_to(&self, viewer: Option<i64>) -> bool {
+        self.account_id.is_none() || (viewer.is_some() && self.account_id == viewer)
+    }
+
     /// Whether a submission of `owner` must cover this dataset to be ranked
     /// (a challenge participant covers their own instances only).
     pub fn expected_of(&self, owner: Option<i64>) -> bool {
-        self.account_id.is_none() || self.account_id == owner
+        self.visible_to(owner)
     }
 
     /// Whether a result on this dataset, of a submission of `owner`, shows to
@@ -178,7 +186,7 @@ impl Dataset {
     /// submission (as that submission shows) and to the participant, never
     /// on another row (a baseline's map of an instance would draw its shape).
     pub fn result_shows(&self, owner: Option<i64>, viewer: Option<i64>) -> bool {
-        self.account_id.is_none() || self.account_id == owner || self.account_id == viewer
+        self.visible_to(owner) || self.visible_to(viewer)
     }
 }
 
@@ -234,7 +242,7 @@ pub async fn insert_dataset(db: &mut Conn, d: &NewDataset<'_>) -> Result<i64, sq
     .bind(d.account_id)
     .fetch_one(&mut *db)
     .await)?;
-    crate::queue::enqueue(db, crate::queue::JobKind::PrepareDataset(id)).await?;
+    queue::enqueue(db, queue::JobKind::PrepareDataset(id)).await?;
     Ok(id)
 }
 
@@ -248,13 +256,9 @@ pub async fn datasets_of_suite(db: &mut Conn, suite_id: i64) -> Result<Vec<Datas
 /// The datasets of a suite that `viewer` sees: every shared one, and of a
 /// challenge's instances only their own.
 pub async fn datasets_seen_by(db: &mut Conn, suite_id: i64, viewer: Option<i64>) -> Result<Vec<Dataset>, sqlx::Error> {
-    on!(db, |db| sqlx::query_as(
-        "SELECT * FROM datasets WHERE suite_id = $1 AND (account_id IS NULL OR account_id = $2) ORDER BY position"
-    )
-    .bind(suite_id)
-    .bind(viewer)
-    .fetch_all(db)
-    .await)
+    let mut datasets = datasets_of_suite(db, suite_id).await?;
+    datasets.retain(|d| d.visible_to(viewer));
+    Ok(datasets)
 }
 
 pub async fn all_datasets(db: &Pool) -> Result<Vec<Dataset>, sqlx::Error> {
@@ -547,7 +551,7 @@ pub async fn insert_submission(db: &Pool, s: &NewSubmission) -> Result<Inserted,
             .await
             .map(|r| r.rows_affected()))?;
     }
-    crate::queue::enqueue(&mut tx, crate::queue::JobKind::ScoreSubmission(id)).await?;
+    queue::enqueue(&mut tx, queue::JobKind::ScoreSubmission(id)).await?;
     tx.commit().await?;
     Ok(Inserted::Stored(id))
 }

@@ -123,7 +123,7 @@ pub(super) async fn openapi() -> Json<Value> {
 /// The process answers (liveness), with the job counts.
 #[utoipa::path(get, path = "/api/v1/healthz", tag = "operations", responses((status = 200, body = views::Health)))]
 pub(super) async fn healthz(State(state): Shared) -> Result<Json<views::Health>, HttpError> {
-    let jobs = crate::queue::counts(&state.pool).await?;
+    let jobs = db::queue::counts(&state.pool).await?;
     Ok(Json(views::Health { status: "ok".into(), jobs, evaluator_version: mapbench_evaluator::VERSION.into() }))
 }
 
@@ -230,11 +230,8 @@ pub async fn suite_views(state: &AppState, viewer: Option<i64>) -> Result<Vec<Su
     let mut conn = state.pool.acquire().await?;
     let mut views = Vec::new();
     for s in &suites {
-        let seen: Vec<Dataset> = datasets
-            .iter()
-            .filter(|d| d.suite_id == s.id && (d.account_id.is_none() || d.account_id == viewer))
-            .cloned()
-            .collect();
+        let seen: Vec<Dataset> =
+            datasets.iter().filter(|d| d.suite_id == s.id && d.visible_to(viewer)).cloned().collect();
         let challenge = match s.kind.as_str() {
             "challenge" => challenges::of(&mut conn, s.id).await.map_err(HttpError::internal)?,
             _ => None,
@@ -260,7 +257,7 @@ pub async fn find_dataset(state: &AppState, viewer: Option<i64>, slug: &str) -> 
     let mut conn = state.pool.acquire().await?;
     let d = db::dataset_by_slug(&mut conn, slug)
         .await?
-        .filter(|d| d.account_id.is_none() || d.account_id == viewer)
+        .filter(|d| d.visible_to(viewer))
         .ok_or_else(|| HttpError::not_found(format!("there is no dataset '{slug}'")))?;
     let s = db::suite_by_id(&mut conn, d.suite_id).await?;
     Ok((d, s))
@@ -524,10 +521,6 @@ pub(super) async fn create_submission(
         .into_response())
 }
 
-/// Scores of a hidden dataset that are not published: they describe single
-/// vertices of the truth or the optimum, or the transform onto them.
-pub const PER_VERTEX_KEYS: &[&str] = &["max_error_", "alignment_"];
-
 /// A JSON text stored as the submitter gave it.
 fn stored_json(text: Option<&str>) -> Value {
     text.and_then(|t| serde_json::from_str(t).ok()).unwrap_or(Value::Null)
@@ -571,7 +564,7 @@ pub async fn submission_json(state: &AppState, viewer: &Viewer, id: i64) -> Resu
             if suite.problems_hidden || !dataset.is_some_and(|d| d.training) {
                 // Which vertex is worst, by how much, and the alignment to the
                 // truth would locate hidden truth vertices, a submission at a time.
-                scores.retain(|k, _| !PER_VERTEX_KEYS.iter().any(|p| k.starts_with(p)));
+                scores.retain(|k, _| crate::metrics::shown_when_hidden(k));
             }
             // The answer's own keys win over a stored score of the same name.
             for key in ["dataset", "solved", "seconds", "trace", "steps"] {

@@ -29,7 +29,8 @@ use tower_http::trace::TraceLayer;
 
 use crate::config::Paths;
 use crate::db;
-use crate::leaderboard::{self, Column, Entry, Leaderboard, Metric, Score};
+use crate::leaderboard::{self, Column, Entry, Leaderboard, Score};
+use crate::metrics::{self, Metric};
 use crate::submission::{Intake, Refusal};
 
 /// What every handler shares.
@@ -276,9 +277,9 @@ pub async fn api_errors(request: axum::extract::Request, next: axum::middleware:
 /// The metric named in a query, or the default; an unknown name is a 400 listing the known ones.
 pub fn pick_metric(key: Option<&str>) -> Result<&'static Metric, HttpError> {
     match key {
-        None | Some("") => Ok(leaderboard::default_metric()),
-        Some(k) => leaderboard::metric(k).ok_or_else(|| {
-            let known: Vec<&str> = leaderboard::METRICS.iter().map(|m| m.key).collect();
+        None | Some("") => Ok(metrics::default_metric()),
+        Some(k) => metrics::ranked_metric(k).ok_or_else(|| {
+            let known: Vec<&str> = metrics::ranked_metrics().map(|m| m.key).collect();
             HttpError::new(StatusCode::BAD_REQUEST, format!("unknown metric '{k}' (known: {})", known.join(", ")))
         }),
     }
@@ -454,7 +455,7 @@ pub async fn load_boards(
     let challenge = suite.kind == "challenge";
     if challenge {
         // The other participants' instances stay theirs: only their means show.
-        datasets.retain(|d| d.account_id.is_none() || d.account_id == viewer);
+        datasets.retain(|d| d.visible_to(viewer));
     }
     // Ranking is CPU work: off the executor.
     tokio::task::spawn_blocking(move || {
@@ -745,14 +746,7 @@ pub async fn set_publication(
     db::submission(&mut conn, id).await?.ok_or_else(missing)
 }
 
-/// At most 80 characters of user input, for a message.
-pub fn clip(s: &str) -> String {
-    const MAX: usize = 80;
-    match s.char_indices().nth(MAX) {
-        Some((i, _)) => format!("{}...", &s[..i]),
-        None => s.to_owned(),
-    }
-}
+pub use crate::text::clip;
 
 /// Checks an API token; returns who holds it.
 pub async fn check_token(state: &AppState, token: Option<&str>) -> Result<db::Caller, HttpError> {

@@ -26,7 +26,7 @@ use tower_http::request_id::{MakeRequestId, RequestId};
 
 use super::views::Ready;
 use super::{AppState, HttpError};
-use crate::{db, queue};
+use crate::db::{self, queue};
 
 /// The header that carries a request's id.
 pub const REQUEST_ID: &str = "x-request-id";

@@ -9,10 +9,10 @@ use serde_json::Value;
 use utoipa::{OpenApi, ToSchema};
 
 pub use super::api::{DatasetView, SuiteView};
+use crate::db::queue::Counts;
 use crate::db::{TokenRow, TracePoint};
 use crate::leaderboard::{Cell, Curve};
 use crate::moderation::SuiteRerun;
-use crate::queue::Counts;
 
 /// Every error: a status and this body.
 #[derive(Debug, Serialize, ToSchema)]
@@ -502,7 +502,7 @@ fn parameter_schema(name: &str) -> Option<utoipa::openapi::schema::Schema> {
         "slug" => Some(Schema::Object(text().pattern(Some("^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")).build())),
         "format" => Some(choice(vec!["", "json", "csv"])),
         "metric" => {
-            let keys = std::iter::once("").chain(crate::leaderboard::METRICS.iter().map(|m| m.key)).collect();
+            let keys = std::iter::once("").chain(crate::metrics::ranked_metrics().map(|m| m.key)).collect();
             Some(choice(keys))
         }
         _ => None,

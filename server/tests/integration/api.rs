@@ -117,6 +117,18 @@ async fn the_whole_loop_upload_score_rank() {
         assert!(!a[key].is_null(), "training dataset lacks {key}");
         assert!(b.get(key).is_none(), "hidden dataset publishes {key}");
     }
+    // A stored score that no row of metrics.rs lists (a new one of a later
+    // evaluator, say) is withheld from the hidden dataset until it is listed.
+    sqlx::query("UPDATE evaluations SET scores = json_set(scores, '$.worst_edge_id', 7) WHERE submission_id = ?")
+        .bind(id)
+        .execute(&s.pool)
+        .await
+        .unwrap();
+    let again = get_json(&c, s.url(&format!("/api/v1/submissions/{id}"))).await;
+    let (a, b) = (&again["results"][0], &again["results"][1]);
+    assert_eq!(a["worst_edge_id"], 7, "a training dataset shows every stored score");
+    assert!(b.get("worst_edge_id").is_none(), "hidden dataset publishes a score nobody listed: {b}");
+    assert!(!b["chi2"].is_null() && !b["poses"].is_null(), "listed scores and the problem's numbers still show");
 
     // On the leaderboard, beside the four baselines and the ground-truth row.
     let board = get_json(&c, s.url("/api/v1/suites/tiny-2d/leaderboard")).await;

@@ -185,7 +185,7 @@ async fn no_route_shows_hidden_truth_or_its_files() {
         description: "a hidden sphere",
     };
     let dataset = mapbench::import::import(&s.db, &s.paths, &req).await.unwrap();
-    mapbench::import::prepare_here(&s.db, &s.paths, dataset).await.unwrap();
+    mapbench::worker::prepare_here(&s.db, &s.paths, dataset).await.unwrap();
     let globe_initial =
         mapbench_evaluator::formats::write_estimate(&mapbench_evaluator::baselines::initial_estimate(&globe.problem));
     let secrets = Secrets::of(&s, &["tiny-b", "solo-a", "globe-a"]);
@@ -256,7 +256,7 @@ async fn no_route_shows_hidden_truth_or_its_files() {
     .map(String::from)
     .to_vec();
     for suite in ["tiny-2d", "solo", "globe"] {
-        for metric in mapbench::leaderboard::METRICS {
+        for metric in mapbench::metrics::ranked_metrics() {
             start.push(format!("/suites/{suite}?metric={}", metric.key));
             start.push(format!("/api/v1/suites/{suite}/leaderboard?metric={}", metric.key));
             start.push(format!("/api/v1/suites/{suite}/leaderboard?metric={}&format=csv", metric.key));

@@ -19,6 +19,7 @@ mod cli;
 mod code;
 mod compose;
 mod generate;
+mod layers;
 mod leaks;
 mod limits;
 mod moderation;

@@ -10,7 +10,7 @@
 use crate::common;
 
 use common::{TestServer, post_submission, wait_scored, zip_of};
-use mapbench::http::web::fmt_num;
+use mapbench::text::fmt_num;
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 
@@ -496,7 +496,7 @@ async fn a_dataset_without_truth_is_mapped_onto_its_optimum() {
         description: "no ground truth",
     };
     let dataset = mapbench::import::import(&s.db, &s.paths, &req).await.unwrap();
-    mapbench::import::prepare_here(&s.db, &s.paths, dataset).await.unwrap();
+    mapbench::worker::prepare_here(&s.db, &s.paths, dataset).await.unwrap();
     let r = post_submission(
         &c,
         &s,

@@ -12,8 +12,8 @@ use std::collections::HashMap;
 
 use common::{TestServer, zip_of};
 use mapbench::db::{self, NewSuite};
-use mapbench::http::web::fmt_num;
 use mapbench::import::{self, DatasetFiles};
+use mapbench::text::fmt_num;
 use mapbench_evaluator::formats::write_estimate;
 use mapbench_evaluator::generate::robustness::{RobustnessConfig, robustness_problem};
 use reqwest::StatusCode;
@@ -229,7 +229,7 @@ async fn add_robustness_suite(server: &TestServer, slug: &str) -> Vec<(String, u
     }
     tx.commit().await.unwrap();
     for id in ids {
-        import::prepare_here(&server.db, &server.paths, id).await.unwrap();
+        mapbench::worker::prepare_here(&server.db, &server.paths, id).await.unwrap();
     }
     problems
         .iter()

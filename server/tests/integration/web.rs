@@ -160,7 +160,7 @@ async fn every_page_renders() {
 
     let board = html_ok(&c, &server, "/suites/tiny-2d").await;
     assert!(board.contains(r#"<select id="metric" name="metric">"#));
-    for m in mapbench::leaderboard::METRICS {
+    for m in mapbench::metrics::ranked_metrics() {
         assert!(board.contains(&format!(r#"<option value="{}""#, m.key)), "metric option {}", m.key);
     }
     assert!(board.contains(r#"<option value="chi2" selected>"#), "the default metric is selected");
@@ -218,7 +218,7 @@ async fn every_page_renders() {
     for words in ["chi2", "no scale", "RMSE", "APE", "competition ranks", "average rank", "reference line", "1e-9"] {
         assert!(metrics.contains(words), "the metrics page explains {words}");
     }
-    for m in mapbench::leaderboard::METRICS {
+    for m in mapbench::metrics::ranked_metrics() {
         assert!(metrics.contains(&esc(m.explanation)), "the metrics page lists {}", m.key);
     }
 

@@ -31,8 +31,10 @@ use super::api::{self, DatasetView};
 use super::session::{self, Viewer};
 use super::{AppState, HttpError, pick_metric, read_submission_form};
 use crate::db;
-use crate::leaderboard::{self, Leaderboard, METRICS, Metric, Robustness, TIE_TOLERANCE};
+use crate::leaderboard::{Leaderboard, Robustness, TIE_TOLERANCE};
+use crate::metrics::{self, Metric};
 use crate::plots::{Axis, Chart, Series};
+use crate::text::{NONE, fmt_num};
 use mapbench_evaluator::Estimate;
 
 type Shared = State<Arc<AppState>>;
@@ -150,40 +152,6 @@ async fn not_found(uri: Uri) -> Response {
 }
 
 // ---- formatting ----
-
-const NONE: &str = "—";
-
-/// A number with 6 significant digits, plainly written where that is short
-/// (1e-4 <= |v| < 1e6) and in scientific notation otherwise.
-pub fn fmt_num(v: f64) -> String {
-    if !v.is_finite() {
-        return NONE.to_owned();
-    }
-    if v == 0.0 {
-        return "0".to_owned();
-    }
-    let a = v.abs();
-    if (1e-4..1e6).contains(&a) {
-        // Digits after the point for 6 significant digits.
-        let exponent = a.log10().floor() as i32;
-        let decimals = (5 - exponent).max(0) as usize;
-        let s = format!("{v:.decimals$}");
-        let s = if s.contains('.') { s.trim_end_matches('0').trim_end_matches('.').to_owned() } else { s };
-        // Rounding can carry to 1e6 (999999.7): fall through to scientific then.
-        if s.trim_start_matches('-').split('.').next().is_some_and(|int| int.len() <= 6) {
-            return s;
-        }
-    }
-    let s = format!("{v:.5e}");
-    match s.split_once('e') {
-        Some((mantissa, exp)) => {
-            let mantissa =
-                if mantissa.contains('.') { mantissa.trim_end_matches('0').trim_end_matches('.') } else { mantissa };
-            format!("{mantissa}e{exp}")
-        }
-        None => s,
-    }
-}
 
 fn fmt_opt(v: Option<f64>) -> String {
     v.map_or_else(|| NONE.to_owned(), fmt_num)
@@ -439,8 +407,8 @@ fn companion_metric(key: &str) -> Option<(&'static Metric, ShowValue)> {
         format!("{} s", fmt_num(v))
     }
     match key {
-        "seconds" => Some((leaderboard::metric("normalized_seconds")?, normalised)),
-        "normalized_seconds" => Some((leaderboard::metric("seconds")?, seconds)),
+        "seconds" => Some((metrics::ranked_metric("normalized_seconds")?, normalised)),
+        "normalized_seconds" => Some((metrics::ranked_metric("seconds")?, seconds)),
         _ => None,
     }
 }
@@ -556,8 +524,7 @@ impl LeaderboardPage {
             description: suite.description,
             metric,
             solved_epsilon: fmt_num(suite.solved_epsilon),
-            metrics: METRICS
-                .iter()
+            metrics: metrics::ranked_metrics()
                 .map(|m| MetricOption { key: m.key, label: m.label, selected: m.key == metric.key })
                 .collect(),
             columns,
@@ -789,23 +756,12 @@ async fn submit_upload(
 
 // ---- submission ----
 
-/// The per-dataset score columns of a submission page: (JSON key, heading).
-const SCORE_COLUMNS: &[(&str, &str)] = &[
-    ("chi2", "chi2"),
-    ("chi2_truth", "chi2 truth"),
-    ("chi2_ratio", "chi2 / chi2 truth"),
-    ("chi2_optimum", "chi2 optimum"),
-    ("chi2_ratio_optimum", "chi2 / chi2 optimum"),
-    ("mse_xy", "MSE xy (m²)"),
-    ("mse_theta", "MSE θ (rad²)"),
-    ("rmse_xy", "RMSE xy (m)"),
-    ("rmse_theta", "RMSE θ (rad)"),
-    ("mse_xy_optimum", "MSE xy vs optimum (m²)"),
-    ("mse_theta_optimum", "MSE θ vs optimum (rad²)"),
-    ("solved", "solved"),
-    ("seconds", "seconds"),
-    ("evaluator_version", "evaluator"),
-];
+/// The per-dataset score columns of a submission page: (JSON key, heading):
+/// the metrics with a column, then the evaluator's version.
+fn score_columns() -> impl Iterator<Item = (&'static str, &'static str)> {
+    let scores = metrics::ALL.iter().filter_map(|m| Some((m.key, m.column?)));
+    scores.chain([("evaluator_version", "evaluator")])
+}
 
 #[derive(Debug)]
 struct ResultView {
@@ -1110,7 +1066,7 @@ impl SubmissionPage {
         let results = results_json
             .iter()
             .map(|r| {
-                let mut cells: Vec<String> = SCORE_COLUMNS.iter().map(|(key, _)| score_cell(r, key)).collect();
+                let mut cells: Vec<String> = score_columns().map(|(key, _)| score_cell(r, key)).collect();
                 let reference = match sandbox_timed {
                     true => sandbox_reference.get(&json_str(r, "dataset")).copied(),
                     false => reference,
@@ -1124,7 +1080,7 @@ impl SubmissionPage {
             })
             .collect();
         let hw = v.get("hardware").unwrap_or(&Value::Null);
-        let mut headings: Vec<&'static str> = SCORE_COLUMNS.iter().map(|(_, h)| *h).collect();
+        let mut headings: Vec<&'static str> = score_columns().map(|(_, h)| h).collect();
         headings.push("normalised time");
         let runs_json: &[Value] = v.get("runs").and_then(Value::as_array).map_or(&[], Vec::as_slice);
         let runs = runs_json
@@ -1454,8 +1410,8 @@ fn overfitting_plot(points: &[(&db::Dataset, f64)], suites: &[db::Suite]) -> Str
 async fn overfitting_page(State(state): Shared, viewer: Viewer) -> Result<OverfittingPage, WebError> {
     let suites = db::suites(&state.pool).await?;
     let mut datasets = db::all_datasets(&state.pool).await?;
-    // Challenge instances are their participants' own.
-    datasets.retain(|d| d.account_id.is_none());
+    // The page is the same for everybody: challenge instances are their participants' own.
+    datasets.retain(|d| d.visible_to(None));
     Ok(OverfittingPage::new(Nav::from(&viewer), &suites, &datasets))
 }
 
@@ -1490,7 +1446,7 @@ impl OverfittingPage {
 #[template(path = "metrics.html")]
 struct MetricsPage {
     nav: Nav,
-    metrics: &'static [Metric],
+    metrics: Vec<&'static Metric>,
     default_metric: &'static str,
     tie_tolerance: String,
     /// The chi2 anomaly (the paper's Fig. 3), computed once per process.
@@ -1684,8 +1640,8 @@ async fn metrics_page(viewer: Viewer) -> MetricsPage {
     };
     MetricsPage {
         nav: Nav::from(&viewer),
-        metrics: METRICS,
-        default_metric: leaderboard::default_metric().key,
+        metrics: metrics::ranked_metrics().collect(),
+        default_metric: metrics::default_metric().key,
         tie_tolerance: format!("{TIE_TOLERANCE:e}"),
         anomaly,
     }

@@ -15,6 +15,7 @@ use serde_json::json;
 
 use super::*;
 use crate::http::{Boards, Listing};
+use crate::leaderboard;
 use crate::leaderboard::{Entry, Score};
 
 fn signed_in() -> Nav {
@@ -128,7 +129,7 @@ fn boards(suite: &db::Suite, datasets: Vec<db::Dataset>, metrics: &[&'static Met
 }
 
 fn metric(key: &str) -> &'static Metric {
-    leaderboard::metric(key).unwrap_or_else(|| panic!("a metric {key}"))
+    metrics::ranked_metric(key).unwrap_or_else(|| panic!("a metric {key}"))
 }
 
 fn render(page: &impl Template) -> String {
@@ -300,8 +301,8 @@ fn metrics_page_without_the_live_anomaly() {
     // The anomaly is a solver's output (see the module's comment); tests/integration/pages.rs checks it.
     let page = MetricsPage {
         nav: Nav::default(),
-        metrics: METRICS,
-        default_metric: leaderboard::default_metric().key,
+        metrics: metrics::ranked_metrics().collect(),
+        default_metric: metrics::default_metric().key,
         tie_tolerance: format!("{TIE_TOLERANCE:e}"),
         anomaly: None,
     };

@@ -11,6 +11,11 @@ use mapbench_evaluator::{
     EvalError, Evaluation, Format, Named, ParseError, ProblemStats, evaluate, formats, problem_stats, solve,
 };
 
+mod generate;
+mod server;
+mod study;
+mod submit;
+
 use crate::files;
 
 #[derive(Debug, Parser)]
@@ -63,46 +68,46 @@ enum Command {
     /// Run one of the paper's experiments on generated problems.
     Study {
         #[command(subcommand)]
-        cmd: crate::study_cmd::StudyCommand,
+        cmd: study::StudyCommand,
     },
     /// Generate a synthetic problem and its ground truth (deterministic: the same seed gives the same bytes).
     Generate {
         #[command(subcommand)]
-        cmd: crate::generate_cmd::GenerateCommand,
+        cmd: generate::GenerateCommand,
     },
     /// Run the evaluation server (HTTP and an in-process worker); creates the default suites on the first start.
-    Serve(crate::server_cmd::ServeArgs),
+    Serve(server::ServeArgs),
     /// Run a worker process on the same database as a server.
-    Worker(crate::server_cmd::WorkerArgs),
+    Worker(server::WorkerArgs),
     /// Manage datasets.
     Dataset {
         #[command(subcommand)]
-        cmd: crate::server_cmd::DatasetCommand,
+        cmd: server::DatasetCommand,
     },
     /// Manage API tokens.
     Token {
         #[command(subcommand)]
-        cmd: crate::server_cmd::TokenCommand,
+        cmd: server::TokenCommand,
     },
     /// Manage suites: submission quotas.
     Suite {
         #[command(subcommand)]
-        cmd: crate::server_cmd::SuiteCommand,
+        cmd: server::SuiteCommand,
     },
     /// Manage the admin role (admins hide, delete and re-run submissions).
     Admin {
         #[command(subcommand)]
-        cmd: crate::server_cmd::AdminCommand,
+        cmd: server::AdminCommand,
     },
     /// Submit a folder of posteriors to a server (with this machine's hardware and reference time); waits for the scores.
-    Submit(crate::submit_cmd::SubmitArgs),
+    Submit(submit::SubmitArgs),
     /// Back up the database (a consistent copy, taken while the server runs), the problems and the truth
     /// dir into one tar.gz with a manifest of SHA-256s.
-    Backup(crate::server_cmd::BackupArgs),
+    Backup(server::BackupArgs),
     /// Restore a backup into a data dir and a truth dir (empty ones, unless --force).
-    Restore(crate::server_cmd::RestoreArgs),
+    Restore(server::RestoreArgs),
     /// Exit 0 when a server answers /readyz with 200 (a container's health check: no curl needed).
-    Healthcheck(crate::server_cmd::HealthcheckArgs),
+    Healthcheck(server::HealthcheckArgs),
 }
 
 #[derive(Debug, clap::Args)]
@@ -160,18 +165,18 @@ pub fn run() -> ExitCode {
             score(problem, estimate, [truth, optimum], format, json)
         }
         Command::Solve(args) => solve(args),
-        Command::Study { cmd } => crate::study_cmd::run(cmd),
-        Command::Generate { cmd } => crate::generate_cmd::run(cmd),
-        Command::Serve(args) => crate::server_cmd::serve(args),
-        Command::Worker(args) => crate::server_cmd::worker(args),
-        Command::Dataset { cmd } => crate::server_cmd::dataset(cmd),
-        Command::Token { cmd } => crate::server_cmd::token(cmd),
-        Command::Admin { cmd } => crate::server_cmd::admin(cmd),
-        Command::Suite { cmd } => crate::server_cmd::suite(cmd),
-        Command::Submit(args) => crate::submit_cmd::submit(args),
-        Command::Backup(args) => crate::server_cmd::backup(args),
-        Command::Restore(args) => crate::server_cmd::restore(args),
-        Command::Healthcheck(args) => crate::server_cmd::healthcheck(args),
+        Command::Study { cmd } => study::run(cmd),
+        Command::Generate { cmd } => generate::run(cmd),
+        Command::Serve(args) => server::serve(args),
+        Command::Worker(args) => server::worker(args),
+        Command::Dataset { cmd } => server::dataset(cmd),
+        Command::Token { cmd } => server::token(cmd),
+        Command::Admin { cmd } => server::admin(cmd),
+        Command::Suite { cmd } => server::suite(cmd),
+        Command::Submit(args) => submit::submit(args),
+        Command::Backup(args) => server::backup(args),
+        Command::Restore(args) => server::restore(args),
+        Command::Healthcheck(args) => server::healthcheck(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,348 @@
+//! Every score a submission gets on a dataset, in one table: its key (in the
+//! stored evaluation, the API and `?metric=`), its headings, which way is
+//! better, whether the leaderboard ranks by it, and whether it locates single
+//! vertices or edges of the reference (then it is never published for a
+//! hidden dataset). A new score of the evaluator is one row here; a key that
+//! an [`mapbench_evaluator::Evaluation`] has and this table neither lists nor
+//! excludes ([`NOT_SCORES`]) fails a test, and is withheld from hidden
+//! datasets until it is listed.
+
+/// Where a metric's value comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Source {
+    /// The key of the stored evaluation (the evaluator's JSON).
+    Evaluation,
+    /// 1 when the evaluation counts as solved, else 0.
+    Solved,
+    /// The seconds reported (or, for code and baselines, measured).
+    Seconds,
+    /// Seconds divided by the submission's reference seconds.
+    NormalizedSeconds,
+}
+
+/// The ground truth's own value of a metric (the leaderboard's reference row),
+/// where it is known from the public chi2_truth alone.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TruthValue {
+    /// Not shown.
+    Unknown,
+    /// chi2_truth itself.
+    Chi2,
+    /// chi2_truth / chi2_truth.
+    One,
+    /// The truth against itself.
+    Zero,
+    /// chi2_truth / chi2_optimum.
+    Chi2OverOptimum,
+}
+
+/// One score.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Metric {
+    pub key: &'static str,
+    /// The leaderboard's heading (ASCII: it is also the CSV's and the API's `metric_label`).
+    pub label: &'static str,
+    /// The submission page's column heading; `None`: not a column there.
+    pub column: Option<&'static str>,
+    pub lower_is_better: bool,
+    /// Whether a leaderboard can be ranked by it (`?metric=`).
+    pub ranked: bool,
+    /// Whether it locates single vertices or edges of the reference (the worst
+    /// vertex and its id, the transform onto the reference): never published
+    /// for a hidden dataset, where a submission at a time would find them.
+    pub locates_vertices: bool,
+    pub source: Source,
+    pub truth: TruthValue,
+    pub explanation: &'static str,
+}
+
+/// A score of the evaluator that is shown on the submission page but not ranked.
+const fn shown(key: &'static str, label: &'static str, column: &'static str, explanation: &'static str) -> Metric {
+    Metric {
+        key,
+        label,
+        column: Some(column),
+        lower_is_better: true,
+        ranked: false,
+        locates_vertices: false,
+        source: Source::Evaluation,
+        truth: TruthValue::Unknown,
+        explanation,
+    }
+}
+
+/// A score of the evaluator that the leaderboard ranks, lower is better.
+const fn ranked(
+    key: &'static str,
+    label: &'static str,
+    column: Option<&'static str>,
+    truth: TruthValue,
+    explanation: &'static str,
+) -> Metric {
+    Metric {
+        key,
+        label,
+        column,
+        lower_is_better: true,
+        ranked: true,
+        locates_vertices: false,
+        source: Source::Evaluation,
+        truth,
+        explanation,
+    }
+}
+
+/// A score of the evaluator kept in the API's answer (where the data is public) only.
+const fn stored(key: &'static str, label: &'static str, locates_vertices: bool, explanation: &'static str) -> Metric {
+    Metric {
+        key,
+        label,
+        column: None,
+        lower_is_better: true,
+        ranked: false,
+        locates_vertices,
+        source: Source::Evaluation,
+        truth: TruthValue::Unknown,
+        explanation,
+    }
+}
+
+/// Every score, in the submission page's column order; the ranked ones in
+/// this order are the leaderboard's choices, the first its default.
+pub const ALL: &[Metric] = &[
+    ranked("chi2", "chi2", Some("chi2"), TruthValue::Chi2, "sum of e^T Omega e over the problem's edges"),
+    stored("chi2_odometry", "chi2 of the odometry edges", false, "chi2 over the edges between consecutive poses"),
+    stored("chi2_loop_closure", "chi2 of the loop closures", false, "chi2 over the other pose-pose edges"),
+    stored("chi2_landmark", "chi2 of the landmark edges", false, "chi2 over the pose-landmark edges"),
+    shown("chi2_truth", "chi2_truth", "chi2 truth", "chi2 of the ground truth on the problem's edges"),
+    ranked(
+        "chi2_ratio",
+        "chi2 / chi2_truth",
+        Some("chi2 / chi2 truth"),
+        TruthValue::One,
+        "below 1 means the method fit the noise (overfitting)",
+    ),
+    shown("chi2_optimum", "chi2_optimum", "chi2 optimum", "chi2 of the best minimum the server's solvers found"),
+    ranked(
+        "chi2_ratio_optimum",
+        "chi2 / chi2_optimum",
+        Some("chi2 / chi2 optimum"),
+        TruthValue::Chi2OverOptimum,
+        "1 is the best minimum the server's solvers found",
+    ),
+    ranked(
+        "mse_xy",
+        "MSE xy (m^2)",
+        Some("MSE xy (m²)"),
+        TruthValue::Zero,
+        "mean squared position error against the ground truth, after rigid alignment",
+    ),
+    ranked(
+        "mse_theta",
+        "MSE theta (rad^2)",
+        Some("MSE θ (rad²)"),
+        TruthValue::Zero,
+        "mean squared rotation error against the ground truth, after rigid alignment",
+    ),
+    ranked("rmse_xy", "RMSE xy (m)", Some("RMSE xy (m)"), TruthValue::Zero, "sqrt(MSE xy): evo's APE translation RMSE"),
+    ranked(
+        "rmse_theta",
+        "RMSE theta (rad)",
+        Some("RMSE θ (rad)"),
+        TruthValue::Zero,
+        "sqrt(MSE theta): evo's APE rotation-angle RMSE",
+    ),
+    ranked(
+        "mse_xy_optimum",
+        "MSE xy vs optimum (m^2)",
+        Some("MSE xy vs optimum (m²)"),
+        TruthValue::Unknown,
+        "mean squared position error against the optimum",
+    ),
+    ranked(
+        "mse_theta_optimum",
+        "MSE theta vs optimum (rad^2)",
+        Some("MSE θ vs optimum (rad²)"),
+        TruthValue::Unknown,
+        "mean squared rotation error against the optimum",
+    ),
+    stored("rmse_xy_optimum", "RMSE xy vs optimum (m)", false, "sqrt(MSE xy vs optimum)"),
+    stored("rmse_theta_optimum", "RMSE theta vs optimum (rad)", false, "sqrt(MSE theta vs optimum)"),
+    stored("max_error_xy", "max error xy (m)", true, "the largest position error against the ground truth"),
+    stored("max_error_xy_id", "vertex of the max error xy", true, "the vertex with the largest position error"),
+    stored("max_error_theta", "max error theta (rad)", true, "the largest rotation error against the ground truth"),
+    stored("max_error_theta_id", "pose of the max error theta", true, "the pose with the largest rotation error"),
+    stored("alignment_angle", "alignment angle (rad)", true, "the rotation of the alignment onto the ground truth"),
+    stored("alignment_translation", "alignment translation (m)", true, "the translation of that alignment"),
+    stored(
+        "max_error_xy_optimum",
+        "max error xy vs optimum (m)",
+        true,
+        "the largest position error against the optimum",
+    ),
+    stored(
+        "max_error_theta_optimum",
+        "max error theta vs optimum (rad)",
+        true,
+        "the largest rotation error against the optimum",
+    ),
+    Metric {
+        key: "solved",
+        label: "solved",
+        column: Some("solved"),
+        lower_is_better: false,
+        ranked: true,
+        locates_vertices: false,
+        source: Source::Solved,
+        truth: TruthValue::Unknown,
+        explanation: "1 when chi2 <= (1 + eps) chi2_optimum",
+    },
+    Metric {
+        key: "seconds",
+        label: "seconds",
+        column: Some("seconds"),
+        lower_is_better: true,
+        ranked: true,
+        locates_vertices: false,
+        source: Source::Seconds,
+        truth: TruthValue::Unknown,
+        explanation: "wall seconds, reported by the submitter (measured by the server for code submissions \
+                      and baselines)",
+    },
+    Metric {
+        key: "normalized_seconds",
+        label: "normalised time",
+        column: None,
+        lower_is_better: true,
+        ranked: true,
+        locates_vertices: false,
+        source: Source::NormalizedSeconds,
+        truth: TruthValue::Unknown,
+        explanation: "reported seconds / the reference solver's seconds on the submitter's machine \
+                      (mapbench solve --reference on the suite's first dataset); for code, the server's \
+                      seconds / its WASI reference solver's on the same dataset, in the same sandbox",
+    },
+];
+
+/// Keys of a stored evaluation that are no scores of the estimate: the
+/// problem's public numbers and the evaluator's version. Published everywhere.
+pub const NOT_SCORES: &[&str] = &[
+    "dim",
+    "poses",
+    "landmarks",
+    "vertices",
+    "edges",
+    "odometry_edges",
+    "loop_closure_edges",
+    "landmark_edges",
+    "avg_degree",
+    "chi2_initial",
+    "fixed",
+    "equivalences",
+    "initial_from_edges",
+    "non_positive_definite_information",
+    "evaluator_version",
+];
+
+/// The metric of a key.
+pub fn metric(key: &str) -> Option<&'static Metric> {
+    ALL.iter().find(|m| m.key == key)
+}
+
+/// The metrics a leaderboard can rank by, in order.
+pub fn ranked_metrics() -> impl Iterator<Item = &'static Metric> + Clone {
+    ALL.iter().filter(|m| m.ranked)
+}
+
+/// A ranked metric by its key (`?metric=`).
+pub fn ranked_metric(key: &str) -> Option<&'static Metric> {
+    ranked_metrics().find(|m| m.key == key)
+}
+
+/// The leaderboard's default metric.
+pub fn default_metric() -> &'static Metric {
+    &ALL[0]
+}
+
+/// Whether a stored key may be shown for a dataset whose truth and optimum
+/// are hidden: a listed score that locates no vertex, or no score at all.
+/// A key nobody listed is withheld: a new score is hidden until its row says otherwise.
+pub fn shown_when_hidden(key: &str) -> bool {
+    metric(key).map_or_else(|| NOT_SCORES.contains(&key), |m| !m.locates_vertices)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mapbench_evaluator::{Format, Named, evaluate, read_estimate, read_problem};
+
+    /// A 2D problem with truth and optimum, so that every key is present.
+    fn evaluation_keys() -> Vec<String> {
+        let problem = "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nVERTEX_SE2 2 2 0.1 0\n\
+                       EDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\nEDGE_SE2 1 2 1 0 0 1 0 0 1 0 1\n\
+                       EDGE_SE2 0 2 2 0 0 1 0 0 1 0 1\n";
+        let p = read_problem("p.g2o", problem.as_bytes(), Some(Format::G2o)).unwrap();
+        let truth =
+            read_estimate("t.g2o", "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nVERTEX_SE2 2 2 0 0\n".as_bytes(), None)
+                .unwrap();
+        let estimate = read_estimate(
+            "e.g2o",
+            "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1.1 0 0\nVERTEX_SE2 2 2 0.05 0.01\n".as_bytes(),
+            None,
+        )
+        .unwrap();
+        let e = evaluate(
+            &p,
+            Named { name: "e.g2o", estimate: &estimate },
+            Some(Named { name: "t.g2o", estimate: &truth }),
+            Some(Named { name: "o.g2o", estimate: &truth }),
+        )
+        .unwrap();
+        match serde_json::to_value(&e).unwrap() {
+            serde_json::Value::Object(m) => m.keys().cloned().collect(),
+            other => panic!("an evaluation is an object, not {other}"),
+        }
+    }
+
+    #[test]
+    fn every_key_of_an_evaluation_is_listed_or_excluded() {
+        let keys = evaluation_keys();
+        assert!(keys.len() > 30, "{keys:?}");
+        for key in &keys {
+            let listed = metric(key).is_some_and(|m| m.source == Source::Evaluation);
+            assert!(
+                listed != NOT_SCORES.contains(&key.as_str()),
+                "{key}: list it in metrics::ALL (with whether it locates vertices) or in NOT_SCORES, once"
+            );
+        }
+        // And nothing listed as the evaluator's is missing from it.
+        for m in ALL.iter().filter(|m| m.source == Source::Evaluation) {
+            assert!(keys.iter().any(|k| k == m.key), "{} is not a key of the evaluation", m.key);
+        }
+    }
+
+    #[test]
+    fn keys_are_unique_and_the_default_is_ranked() {
+        for (i, m) in ALL.iter().enumerate() {
+            assert!(ALL[..i].iter().all(|o| o.key != m.key), "{} twice", m.key);
+            assert!(!NOT_SCORES.contains(&m.key), "{} is a score and not one", m.key);
+            assert!(
+                !(m.ranked && m.locates_vertices),
+                "{}: a ranked score would show the order of hidden values",
+                m.key
+            );
+        }
+        assert!(default_metric().ranked);
+    }
+
+    #[test]
+    fn what_locates_vertices_and_what_nobody_listed_is_withheld_when_hidden() {
+        for key in ["max_error_xy", "max_error_xy_id", "alignment_translation", "max_error_theta_optimum"] {
+            assert!(!shown_when_hidden(key), "{key}");
+        }
+        for key in ["chi2", "mse_xy", "rmse_theta_optimum", "poses", "evaluator_version"] {
+            assert!(shown_when_hidden(key), "{key}");
+        }
+        assert!(!shown_when_hidden("worst_edge_id"), "a score nobody listed");
+    }
+}
