@@ -216,6 +216,29 @@ async fn each_participant_gets_instances_of_their_own_and_one_upload_before_the_
     // Ann's published submission shows her results, as published results do.
     let (_, v) = get(&c, s.url(&format!("/api/v1/submissions/{}", ids[0])), Some(&ben)).await;
     assert_eq!(v["results"].as_array().unwrap().len(), 2);
+    // Through every route that a crawl reaches, as Ben and as anybody: Ann's
+    // problems nowhere, and her instances' names only on her own submission
+    // (and in the 404 of a path that names one, which says what was asked for).
+    let own_submission = [format!("/submissions/{}", ids[0]), format!("/api/v1/submissions/{}", ids[0])];
+    let found = |path: &str, body: &str| {
+        let mut found: Vec<String> =
+            sha(&a1).iter().filter_map(Value::as_str).filter(|h| body.contains(*h)).map(str::to_owned).collect();
+        if !own_submission.iter().any(|p| path.starts_with(p.as_str())) {
+            let named = |a: &String| body.contains(a.as_str()) && !path.contains(a.as_str());
+            found.extend(slugs(&a1).into_iter().filter(named));
+        }
+        found
+    };
+    let start: Vec<String> = ["/", "/api/v1/suites", "/suites/duel", "/api/v1/suites/duel/leaderboard?format=csv"]
+        .into_iter()
+        .map(String::from)
+        .chain(ids.iter().map(|id| format!("/submissions/{id}")))
+        .chain([format!("/submissions/{gn}")])
+        .collect();
+    for token in [Some(ben.as_str()), None] {
+        let read = crate::leaks::crawl(&s, &found, token, &start).await;
+        assert!(read > 20, "the crawl read {read} pages");
+    }
 
     // Past the deadline uploads are closed (a later participant's, here).
     let carl = token_for(&s, "carl").await;

@@ -128,9 +128,12 @@ fn links(body: &str) -> Vec<String> {
     out
 }
 
-/// Crawls the site from `start` as `token`'s account (or anybody); GETs only.
-/// Returns how many pages were read.
-async fn crawl(s: &TestServer, secrets: &Secrets, token: Option<&str>, start: &[String]) -> usize {
+/// What a crawl must not find: given a path and its body, what of it shows there.
+pub type Finder<'a> = &'a dyn Fn(&str, &str) -> Vec<String>;
+
+/// Crawls the site from `start` as `token`'s account (or anybody); GETs only,
+/// panicking where `found` finds something. Returns how many pages were read.
+pub async fn crawl(s: &TestServer, found: Finder<'_>, token: Option<&str>, start: &[String]) -> usize {
     let c = reqwest::Client::builder().redirect(reqwest::redirect::Policy::none()).build().unwrap();
     let mut seen: BTreeSet<String> = BTreeSet::new();
     let mut queue: VecDeque<String> = start.iter().cloned().collect();
@@ -147,7 +150,7 @@ async fn crawl(s: &TestServer, secrets: &Secrets, token: Option<&str>, start: &[
         let r = req.send().await.unwrap();
         let status = r.status();
         let body = r.text().await.unwrap_or_default();
-        let found = secrets.found_in(&body);
+        let found = found(&path, &body);
         if !found.is_empty() {
             let at = body.find(found[0].as_str()).unwrap_or(0);
             let context = &body[at.saturating_sub(300)..(at + 100).min(body.len())];
@@ -266,9 +269,10 @@ async fn no_route_shows_hidden_truth_or_its_files() {
         start.push(format!("/submissions/{id}"));
         start.push(format!("/api/v1/submissions/{id}"));
     }
-    let anybody = crawl(&s, &secrets, None, &start).await;
-    let owner = crawl(&s, &secrets, Some(&s.token), &start).await;
-    let admin = crawl(&s, &secrets, Some(&boss), &start).await;
+    let found = |_: &str, body: &str| secrets.found_in(body);
+    let anybody = crawl(&s, &found, None, &start).await;
+    let owner = crawl(&s, &found, Some(&s.token), &start).await;
+    let admin = crawl(&s, &found, Some(&boss), &start).await;
     assert!(anybody > 80 && owner > 80 && admin > 80, "crawled {anybody}, {owner} and {admin} pages");
 
     // Refusals name what is wrong, never the hidden files.
@@ -284,8 +288,8 @@ async fn no_route_shows_hidden_truth_or_its_files() {
         let r = post_submission(&c, &s, Some(&s.token), meta, archive, "r.zip").await;
         assert!(r.status().is_client_error());
         let body = r.text().await.unwrap();
-        let found = secrets.found_in(&body);
-        assert!(found.is_empty(), "a refusal shows hidden things: {found:?}: {body}");
+        let shown = secrets.found_in(&body);
+        assert!(shown.is_empty(), "a refusal shows hidden things: {shown:?}: {body}");
     }
     s.stop().await;
 }
