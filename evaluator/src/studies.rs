@@ -22,6 +22,21 @@ use crate::generate::{LoopClosures, ManhattanConfig, manhattan, se2_information}
 use crate::solve::{Method, Options, solve, solve_from};
 use crate::{Named, evaluate};
 
+/// How far below the truth's chi2 a minimum lies: chi2_optimum / chi2_truth
+/// (the paper's Fig. 5), where both are known and the truth's is positive.
+pub fn overfit_ratio(chi2_optimum: Option<f64>, chi2_truth: Option<f64>) -> Option<f64> {
+    let (o, t) = (chi2_optimum?, chi2_truth?);
+    (t > 0.0).then(|| o / t).filter(|r| r.is_finite())
+}
+
+/// What that ratio is expected to be at average node degree `d`: 1 - 2/d. A
+/// least-squares minimum over E edges of m-dimensional residuals and N
+/// vertices of m degrees of freedom has, in expectation, chi2 = m (E - N + 1),
+/// the truth m E: the ratio is about 1 - N / E = 1 - 2 / d.
+pub fn predicted_overfit_ratio(d: f64) -> Option<f64> {
+    (d > 0.0 && d.is_finite()).then(|| 1.0 - 2.0 / d)
+}
+
 /// One point of the overfitting curve.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct OverfittingRow {
@@ -107,7 +122,7 @@ pub fn overfitting(study: &OverfittingStudy) -> Result<Vec<OverfittingRow>, Stud
             avg_degree,
             ratio,
             ratio_std: var.sqrt(),
-            theory: 1.0 - 2.0 / avg_degree,
+            theory: predicted_overfit_ratio(avg_degree).unwrap_or(f64::NAN),
             theory_exact: mean(&exact),
             graphs: study.graphs,
             poses: study.poses,
@@ -222,6 +237,18 @@ pub fn local_minimum(study: &LocalMinimumStudy) -> Result<Vec<LocalMinimumRow>, 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_overfit_ratio_and_its_prediction() {
+        assert_eq!(overfit_ratio(Some(60.0), Some(100.0)), Some(0.6));
+        assert_eq!(overfit_ratio(None, Some(100.0)), None);
+        assert_eq!(overfit_ratio(Some(60.0), None), None);
+        assert_eq!(overfit_ratio(Some(60.0), Some(0.0)), None, "no truth chi2 to divide by");
+        assert_eq!(predicted_overfit_ratio(5.0), Some(0.6));
+        assert_eq!(predicted_overfit_ratio(2.0), Some(0.0));
+        assert_eq!(predicted_overfit_ratio(0.0), None);
+        assert_eq!(predicted_overfit_ratio(f64::INFINITY), None);
+    }
 
     #[test]
     fn overfitting_follows_the_degrees_of_freedom() {

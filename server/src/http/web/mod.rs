@@ -36,6 +36,7 @@ use crate::metrics::{self, Metric};
 use crate::plots::{Axis, Chart, Series};
 use crate::text::{NONE, fmt_num};
 use mapbench_evaluator::Estimate;
+use mapbench_evaluator::studies::{overfit_ratio, predicted_overfit_ratio};
 
 type Shared = State<Arc<AppState>>;
 
@@ -572,7 +573,7 @@ impl DatasetPage {
             chi2_truth: fmt_opt(d.chi2_truth),
             chi2_optimum: fmt_opt(d.chi2_optimum),
             overfit_ratio: overfit_ratio(d.chi2_optimum, d.chi2_truth).map(fmt_num),
-            overfit_predicted: predicted_ratio(d.avg_degree).map(fmt_num),
+            overfit_predicted: predicted_overfit_ratio(d.avg_degree).map(fmt_num),
             noise_level: d.noise_level.map(fmt_num),
             bytes: fmt_bytes(d.problem_bytes),
             d,
@@ -1337,20 +1338,6 @@ fn residual_chart(slug: &str, map: &[mapbench_evaluator::evaluation::ResidualVer
 
 // ---- overfitting ----
 
-/// chi2_optimum / chi2_truth, where both are known and the truth's is positive.
-fn overfit_ratio(chi2_optimum: Option<f64>, chi2_truth: Option<f64>) -> Option<f64> {
-    let (o, t) = (chi2_optimum?, chi2_truth?);
-    (t > 0.0).then(|| o / t).filter(|r| r.is_finite())
-}
-
-/// What the ratio is expected to be at average node degree `d`: 1 - 2/d. A
-/// least-squares minimum over E edges of m-dimensional residuals and N
-/// vertices of m degrees of freedom has, in expectation, chi2 = m (E - N + 1),
-/// the truth m E: the ratio is about 1 - N / E = 1 - 2 / d.
-fn predicted_ratio(d: f64) -> Option<f64> {
-    (d > 0.0 && d.is_finite()).then(|| 1.0 - 2.0 / d)
-}
-
 #[derive(Debug)]
 struct OverfitRow {
     suite: String,
@@ -1399,7 +1386,7 @@ fn overfitting_plot(points: &[(&db::Dataset, f64)], suites: &[db::Suite]) -> Str
         let curve = (0..=SAMPLES)
             .filter_map(|i| {
                 let d = 2.0 + (max_degree - 2.0) * i as f64 / SAMPLES as f64;
-                predicted_ratio(d).map(|r| (d, r))
+                predicted_overfit_ratio(d).map(|r| (d, r))
             })
             .collect();
         chart = chart.with_series(Series::line("1 − 2/d (prediction)", curve).with_key("prediction"));
@@ -1433,7 +1420,7 @@ impl OverfittingPage {
                 chi2_truth: fmt_opt(d.chi2_truth),
                 chi2_optimum: fmt_opt(d.chi2_optimum),
                 ratio: fmt_num(*r),
-                predicted: fmt_opt(predicted_ratio(d.avg_degree)),
+                predicted: fmt_opt(predicted_overfit_ratio(d.avg_degree)),
             })
             .collect();
         OverfittingPage { nav, plot: overfitting_plot(&points, suites), rows, left_out: datasets.len() - points.len() }
