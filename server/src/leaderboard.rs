@@ -18,9 +18,7 @@ use std::collections::HashMap;
 
 use serde::Serialize;
 
-use crate::metrics::{Source, TruthValue};
-
-pub use crate::metrics::{Metric, default_metric};
+use crate::metrics::{Metric, Source, TruthValue};
 
 /// One dataset column.
 #[derive(Debug, Clone)]
@@ -380,7 +378,7 @@ pub fn robustness(datasets: &[(i64, Option<f64>)], entries: &[Entry]) -> Robustn
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::metrics::ranked_metric as metric;
+    use crate::metrics::{default_metric, ranked_metric as metric};
 
     fn col(id: i64, truth: Option<f64>) -> Column {
         Column { dataset_id: id, slug: format!("d{id}"), chi2_truth: truth, chi2_optimum: Some(1.0) }

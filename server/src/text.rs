@@ -72,4 +72,18 @@ mod tests {
         assert_eq!(refused_char("gn\u{202E}txt.exe").as_deref(), Some("the bidirectional control U+202E"));
         assert!(refused('\u{2066}') && refused('\u{200F}') && !refused('\u{200D}'));
     }
+
+    #[test]
+    fn numbers_have_six_significant_digits() {
+        assert_eq!(fmt_num(9035.64931507507), "9035.65");
+        assert_eq!(fmt_num(1.0), "1");
+        assert_eq!(fmt_num(0.0), "0");
+        assert_eq!(fmt_num(-2.5), "-2.5");
+        assert_eq!(fmt_num(0.000123456789), "0.000123457");
+        assert_eq!(fmt_num(123456.4), "123456");
+        assert_eq!(fmt_num(999999.7), "1e6");
+        assert_eq!(fmt_num(1234567.8), "1.23457e6");
+        assert_eq!(fmt_num(1.5e-9), "1.5e-9");
+        assert_eq!(fmt_num(f64::NAN), NONE);
+    }
 }

@@ -172,7 +172,7 @@ impl Dataset {
     /// Whether `viewer` may see this dataset, its problem and its numbers
     /// (`None`: somebody not signed in, or a page that is the same for everybody).
     pub fn visible_to(&self, viewer: Option<i64>) -> bool {
-        self.account_id.is_none() || (viewer.is_some() && self.account_id == viewer)
+        self.account_id.is_none() || self.account_id == viewer
     }
 
     /// Whether a submission of `owner` must cover this dataset to be ranked

@@ -32,6 +32,7 @@ use crate::db;
 use crate::leaderboard::{self, Column, Entry, Leaderboard, Score};
 use crate::metrics::{self, Metric};
 use crate::submission::{Intake, Refusal};
+use crate::text::clip;
 
 /// What every handler shares.
 #[derive(Debug)]
@@ -745,8 +746,6 @@ pub async fn set_publication(
     let mut conn = state.pool.acquire().await?;
     db::submission(&mut conn, id).await?.ok_or_else(missing)
 }
-
-pub use crate::text::clip;
 
 /// Checks an API token; returns who holds it.
 pub async fn check_token(state: &AppState, token: Option<&str>) -> Result<db::Caller, HttpError> {

@@ -149,7 +149,7 @@ async fn submission_action(
         "unhide" => crate::moderation::set_hidden(pool, id, None).await,
         "rerun" => crate::moderation::rerun(pool, id).await.inspect(|()| state.wake.notify_one()),
         "delete" => crate::moderation::delete(pool, id).await,
-        other => return Err(WebError::not_found(format!("there is no admin action '{}'", crate::http::clip(other)))),
+        other => return Err(WebError::not_found(format!("there is no admin action '{}'", crate::text::clip(other)))),
     }
     .map_err(HttpError::from)?;
     tracing::info!(submission = id, admin = %admin.name, action, "admin action");
@@ -183,7 +183,7 @@ async fn approve_account(
     let admin = api::admin_of(&viewer)?;
     viewer.check_csrf(form.csrf.as_deref())?;
     if !db::approve_account(&state.pool, &name).await? {
-        return Err(WebError::not_found(format!("there is no account '{}'", crate::http::clip(&name))));
+        return Err(WebError::not_found(format!("there is no account '{}'", crate::text::clip(&name))));
     }
     tracing::info!(account = %name, admin = %admin.name, "account approved");
     Ok(Redirect::to("/admin").into_response())

@@ -1639,20 +1639,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn numbers_have_six_significant_digits() {
-        assert_eq!(fmt_num(9035.64931507507), "9035.65");
-        assert_eq!(fmt_num(1.0), "1");
-        assert_eq!(fmt_num(0.0), "0");
-        assert_eq!(fmt_num(-2.5), "-2.5");
-        assert_eq!(fmt_num(0.000123456789), "0.000123457");
-        assert_eq!(fmt_num(123456.4), "123456");
-        assert_eq!(fmt_num(999999.7), "1e6");
-        assert_eq!(fmt_num(1234567.8), "1.23457e6");
-        assert_eq!(fmt_num(1.5e-9), "1.5e-9");
-        assert_eq!(fmt_num(f64::NAN), NONE);
-    }
-
-    #[test]
     fn times_are_utc() {
         assert_eq!(fmt_time(0), "1970-01-01 00:00:00 UTC");
         assert_eq!(fmt_time(1_700_000_000_123), "2023-11-14 22:13:20 UTC");

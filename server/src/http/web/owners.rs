@@ -22,7 +22,8 @@ use serde_json::Value;
 use super::{Nav, WebError, fmt_time};
 use crate::http::client::ClientAddr;
 use crate::http::session::{self, SignIn, Viewer, same_origin};
-use crate::http::{AppState, HttpError, api, clip};
+use crate::http::{AppState, HttpError, api};
+use crate::text::clip;
 
 type Shared = State<Arc<AppState>>;
 
@@ -704,7 +705,7 @@ async fn instances_page(
         name: suite.name,
         instances: rules.instances,
         poses: rules.generator.poses,
-        deadline_hours: super::fmt_num(rules.deadline_hours),
+        deadline_hours: crate::text::fmt_num(rules.deadline_hours),
         set: set.map(|set| InstanceSetView {
             issued: set.issued_at.map(fmt_time),
             deadline: set.deadline_at.map(fmt_time),
