@@ -389,3 +389,21 @@ pub async fn sign_in_with_token(
         .await
         .unwrap()
 }
+
+/// Polls until no job is open and every dataset is ready again (at most 60 s).
+pub async fn wait_idle(s: &TestServer) {
+    for _ in 0..600 {
+        let open: i64 = sqlx::query_scalar(
+            "SELECT (SELECT count(*) FROM jobs WHERE state IN ('queued', 'running'))
+                  + (SELECT count(*) FROM datasets WHERE ready_at IS NULL)",
+        )
+        .fetch_one(&s.pool)
+        .await
+        .unwrap();
+        if open == 0 {
+            return;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    panic!("the jobs did not finish within 60 s");
+}

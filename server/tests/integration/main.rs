@@ -18,6 +18,7 @@ mod challenges;
 mod cli;
 mod code;
 mod compose;
+mod forms;
 mod generate;
 mod layers;
 mod leaks;

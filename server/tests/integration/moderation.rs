@@ -6,10 +6,7 @@
 #![allow(clippy::unwrap_used, clippy::panic)]
 
 use crate::common;
-
-use std::time::Duration;
-
-use common::{TestServer, csrf_in, post_submission, sign_in_with_token, token_for, wait_scored, zip_of};
+use common::{TestServer, csrf_in, post_submission, sign_in_with_token, token_for, wait_idle, wait_scored, zip_of};
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 
@@ -102,24 +99,6 @@ async fn admins_hide_show_and_delete_submissions() {
     let r = c.delete(s.url(&format!("/api/v1/admin/submissions/{id}"))).bearer_auth(&boss).send().await.unwrap();
     assert_eq!(r.status(), 404);
     s.stop().await;
-}
-
-/// Polls until no job is open and every dataset is ready again (at most 60 s).
-async fn wait_idle(s: &TestServer) {
-    for _ in 0..600 {
-        let open: i64 = sqlx::query_scalar(
-            "SELECT (SELECT count(*) FROM jobs WHERE state IN ('queued', 'running'))
-                  + (SELECT count(*) FROM datasets WHERE ready_at IS NULL)",
-        )
-        .fetch_one(&s.pool)
-        .await
-        .unwrap();
-        if open == 0 {
-            return;
-        }
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-    panic!("the re-run did not finish within 60 s");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -7,16 +7,16 @@ use std::sync::Arc;
 
 use askama::Template;
 use askama_web::WebTemplate;
+use axum::Router;
 use axum::extract::{Path, State};
-use axum::http::HeaderMap;
 use axum::response::{IntoResponse, Redirect, Response};
 use axum::routing::{get, post};
-use axum::{Form, Router};
 use serde::Deserialize;
 
+use super::forms::{AdminForm, CsrfForm, csrf_field};
 use super::{Nav, WebError, fmt_time};
 use crate::db;
-use crate::http::session::{Viewer, same_origin};
+use crate::http::session::Viewer;
 use crate::http::{AppState, HttpError, api};
 
 type Shared = State<Arc<AppState>>;
@@ -132,16 +132,13 @@ struct ActionForm {
     reason: String,
 }
 
+csrf_field!(ActionForm);
+
 async fn submission_action(
     State(state): Shared,
-    viewer: Viewer,
-    headers: HeaderMap,
     Path((id, action)): Path<(String, String)>,
-    form: Form<ActionForm>,
+    AdminForm { admin, form }: AdminForm<ActionForm>,
 ) -> Result<Response, WebError> {
-    same_origin(&headers)?;
-    let admin = api::admin_of(&viewer)?;
-    viewer.check_csrf(form.csrf.as_deref())?;
     let id = api::submission_id(&id)?;
     let pool = &state.pool;
     match action.as_str() {
@@ -158,14 +155,9 @@ async fn submission_action(
 
 async fn rerun_suite(
     State(state): Shared,
-    viewer: Viewer,
-    headers: HeaderMap,
     Path(slug): Path<String>,
-    form: Form<ActionForm>,
+    AdminForm { admin, .. }: AdminForm<CsrfForm>,
 ) -> Result<Response, WebError> {
-    same_origin(&headers)?;
-    let admin = api::admin_of(&viewer)?;
-    viewer.check_csrf(form.csrf.as_deref())?;
     let queued = crate::moderation::rerun_suite(&state.pool, &slug).await.map_err(HttpError::from)?;
     state.wake.notify_one();
     tracing::info!(suite = %slug, admin = %admin.name, ?queued, "suite queued to be scored again");
@@ -174,14 +166,9 @@ async fn rerun_suite(
 
 async fn approve_account(
     State(state): Shared,
-    viewer: Viewer,
-    headers: HeaderMap,
     Path(name): Path<String>,
-    form: Form<ActionForm>,
+    AdminForm { admin, .. }: AdminForm<CsrfForm>,
 ) -> Result<Response, WebError> {
-    same_origin(&headers)?;
-    let admin = api::admin_of(&viewer)?;
-    viewer.check_csrf(form.csrf.as_deref())?;
     if !db::approve_account(&state.pool, &name).await? {
         return Err(WebError::not_found(format!("there is no account '{}'", crate::text::clip(&name))));
     }

@@ -8,6 +8,7 @@
 //! rendered with `|safe` holds such an SVG and nothing else.
 
 mod admin;
+mod forms;
 mod owners;
 #[cfg(test)]
 mod snapshots;

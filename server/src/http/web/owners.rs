@@ -10,18 +10,19 @@ use std::sync::Arc;
 
 use askama::Template;
 use askama_web::WebTemplate;
+use axum::Router;
 use axum::extract::{Path, State};
 use axum::http::header::SET_COOKIE;
 use axum::http::{HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Redirect, Response};
 use axum::routing::{get, post};
-use axum::{Form, Router};
 use serde::Deserialize;
 use serde_json::Value;
 
+use super::forms::{AccountForm, BrowserForm, CsrfForm, csrf_field};
 use super::{Nav, WebError, fmt_time};
 use crate::http::client::ClientAddr;
-use crate::http::session::{self, SignIn, Viewer, same_origin};
+use crate::http::session::{self, SignIn, Viewer};
 use crate::http::{AppState, HttpError, api};
 use crate::text::clip;
 
@@ -40,18 +41,6 @@ pub fn routes() -> Router<Arc<AppState>> {
         .route("/submissions/{id}/publish", post(publish))
         .route("/submissions/{id}/withdraw", post(withdraw))
         .route("/suites/{slug}/instances", get(instances_page).post(issue_instances))
-}
-
-/// The account of a signed-in browser's form: from this site, with the
-/// session's CSRF value (the preamble of every form that changes an account's things).
-fn signed_in_form<'v>(
-    viewer: &'v Viewer,
-    headers: &HeaderMap,
-    csrf: Option<&str>,
-) -> Result<&'v crate::db::Account, HttpError> {
-    same_origin(headers)?;
-    viewer.check_csrf(csrf)?;
-    viewer.account.as_ref().ok_or_else(|| HttpError::new(StatusCode::UNAUTHORIZED, "sign in first"))
 }
 
 /// A path on this site to go back to after signing in (never another
@@ -105,6 +94,8 @@ struct SigninForm {
     token: String,
 }
 
+csrf_field!(SigninForm, SignupForm, NewTokenForm);
+
 /// An account error as the web answers it: 503 or 429 with Retry-After
 /// when hashing is busy or the sign-ins are throttled.
 fn account_error(e: crate::accounts::AccountError) -> WebError {
@@ -121,13 +112,10 @@ fn account_error(e: crate::accounts::AccountError) -> WebError {
 
 async fn signin(
     State(state): Shared,
-    viewer: Viewer,
     headers: HeaderMap,
     client: Option<axum::Extension<ClientAddr>>,
-    form: Form<SigninForm>,
+    BrowserForm { viewer, form }: BrowserForm<SigninForm>,
 ) -> Result<Response, WebError> {
-    same_origin(&headers)?;
-    viewer.check_csrf(form.csrf.as_deref())?;
     let next = local_path(form.next.as_deref());
     let signed_in = if form.token.trim().is_empty() {
         let name = form.name.trim();
@@ -194,13 +182,10 @@ struct SignupForm {
 
 async fn signup(
     State(state): Shared,
-    viewer: Viewer,
     headers: HeaderMap,
-    form: Form<SignupForm>,
+    BrowserForm { viewer, form }: BrowserForm<SignupForm>,
 ) -> Result<Response, WebError> {
     use crate::accounts::AccountError;
-    same_origin(&headers)?;
-    viewer.check_csrf(form.csrf.as_deref())?;
     let name = form.name.trim();
     let refused = |status: StatusCode, error: String| {
         let page = SignupPage {
@@ -322,12 +307,9 @@ async fn account_page(State(state): Shared, viewer: Viewer, headers: HeaderMap) 
 /// Ends one of the account's sessions (this browser's own too: then it is signed out).
 async fn end_session(
     State(state): Shared,
-    viewer: Viewer,
-    headers: HeaderMap,
     Path(key): Path<String>,
-    form: Form<CsrfForm>,
+    AccountForm { account, .. }: AccountForm<CsrfForm>,
 ) -> Result<Response, WebError> {
-    let account = signed_in_form(&viewer, &headers, form.csrf.as_deref())?;
     if !crate::db::end_session(&state.pool, account.id, &key).await? {
         return Err(WebError::not_found(format!("you have no session {}", clip(&key))));
     }
@@ -345,12 +327,10 @@ struct NewTokenForm {
 /// Creates a token and shows it on the account page (this response only).
 async fn create_token(
     State(state): Shared,
-    viewer: Viewer,
     headers: HeaderMap,
-    form: Form<NewTokenForm>,
+    AccountForm { viewer, account, form }: AccountForm<NewTokenForm>,
 ) -> Result<Response, WebError> {
-    let account = signed_in_form(&viewer, &headers, form.csrf.as_deref())?;
-    let token = crate::tokens::create_for(&state.pool, account, &form.label).await?;
+    let token = crate::tokens::create_for(&state.pool, &account, &form.label).await?;
     let mut response = account_page_for(&state, &viewer, &headers, Some(token)).await?;
     // The token is in this page: keep it out of caches.
     response.headers_mut().insert(axum::http::header::CACHE_CONTROL, axum::http::HeaderValue::from_static("no-store"));
@@ -359,12 +339,9 @@ async fn create_token(
 
 async fn revoke_token(
     State(state): Shared,
-    viewer: Viewer,
-    headers: HeaderMap,
     Path(id): Path<String>,
-    form: Form<CsrfForm>,
+    AccountForm { account, .. }: AccountForm<CsrfForm>,
 ) -> Result<Response, WebError> {
-    let account = signed_in_form(&viewer, &headers, form.csrf.as_deref())?;
     let missing = || WebError::not_found(format!("you have no live token {}", clip(&id)));
     let id: i64 = id.parse().map_err(|_| missing())?;
     if !crate::db::revoke_token(&state.pool, account.id, id).await? {
@@ -373,58 +350,33 @@ async fn revoke_token(
     Ok(Redirect::to("/account").into_response())
 }
 
-#[derive(Debug, Deserialize)]
-struct CsrfForm {
-    csrf: Option<String>,
-}
-
-async fn signout(
-    State(state): Shared,
-    viewer: Viewer,
-    headers: HeaderMap,
-    form: Form<CsrfForm>,
-) -> Result<Response, WebError> {
-    same_origin(&headers)?;
-    viewer.check_csrf(form.csrf.as_deref())?;
+async fn signout(State(state): Shared, headers: HeaderMap, _: BrowserForm<CsrfForm>) -> Result<Response, WebError> {
     let cookie = session::sign_out(&state, &headers).await?;
     Ok(([(SET_COOKIE, cookie)], Redirect::to("/")).into_response())
 }
 
 // ---- publishing ----
 
-async fn set_publication(
-    state: &AppState,
-    viewer: &Viewer,
-    headers: &HeaderMap,
-    id: &str,
-    form: &CsrfForm,
-    publish: bool,
-) -> Result<Response, WebError> {
-    same_origin(headers)?;
+async fn set_publication(state: &AppState, viewer: &Viewer, id: &str, publish: bool) -> Result<Response, WebError> {
     let id = api::submission_id(id)?;
-    viewer.check_csrf(form.csrf.as_deref())?;
     crate::http::set_publication(state, viewer, id, publish).await?;
     Ok(Redirect::to(&format!("/submissions/{id}")).into_response())
 }
 
 async fn publish(
     State(state): Shared,
-    viewer: Viewer,
-    headers: HeaderMap,
     Path(id): Path<String>,
-    form: Form<CsrfForm>,
+    BrowserForm { viewer, .. }: BrowserForm<CsrfForm>,
 ) -> Result<Response, WebError> {
-    set_publication(&state, &viewer, &headers, &id, &form, true).await
+    set_publication(&state, &viewer, &id, true).await
 }
 
 async fn withdraw(
     State(state): Shared,
-    viewer: Viewer,
-    headers: HeaderMap,
     Path(id): Path<String>,
-    form: Form<CsrfForm>,
+    BrowserForm { viewer, .. }: BrowserForm<CsrfForm>,
 ) -> Result<Response, WebError> {
-    set_publication(&state, &viewer, &headers, &id, &form, false).await
+    set_publication(&state, &viewer, &id, false).await
 }
 
 // ---- a method's page ----
@@ -518,6 +470,7 @@ impl MethodPage {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::http::session::same_origin;
     use askama::Template;
 
     fn method_json(submissions: Value) -> Value {
@@ -728,12 +681,9 @@ async fn instances_page(
 /// Asks for the participant's instance set (once; later posts change nothing).
 async fn issue_instances(
     State(state): Shared,
-    viewer: Viewer,
-    headers: HeaderMap,
     Path(slug): Path<String>,
-    form: Form<CsrfForm>,
+    AccountForm { account, .. }: AccountForm<CsrfForm>,
 ) -> Result<Response, WebError> {
-    let account = signed_in_form(&viewer, &headers, form.csrf.as_deref())?;
     let (suite, _) = challenge_suite(&state, &slug).await?;
     crate::challenges::request(&state.pool, &suite, account.id, true).await.map_err(HttpError::internal)?;
     state.wake.notify_one();
