@@ -1,5 +1,9 @@
-//! Two experiments of the paper, reproduced on generated problems.
+//! Three experiments of the paper, reproduced on generated problems.
 //!
+//! - The chi2 anomaly (the paper's Fig. 3): on a sparse Manhattan world, the
+//!   chi2 optimum stretched along x keeps a chi2 below the ground truth's
+//!   (90 % of it) while its MSE is many times the optimum's: a lower chi2 is
+//!   not a better map.
 //! - Overfitting (the paper's Fig. 5): the numerical minimum of chi2 lies below
 //!   the chi2 of the ground truth, by a fraction that the average node degree
 //!   predicts. With m measurement dimensions and n free variables, the minimum
@@ -19,6 +23,8 @@
 use serde::Serialize;
 
 use crate::generate::{LoopClosures, ManhattanConfig, manhattan, se2_information};
+use crate::geometry::{pose2, pose2_to_vector};
+use crate::graph::{Planar, Value, Vertices};
 use crate::solve::{Method, Options, solve, solve_from};
 use crate::{Named, evaluate};
 
@@ -234,6 +240,136 @@ pub fn local_minimum(study: &LocalMinimumStudy) -> Result<Vec<LocalMinimumRow>, 
     Ok(rows)
 }
 
+/// Settings of the chi2 anomaly: a small, sparse world (few loop closures),
+/// where long shallow valleys of chi2 exist.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AnomalyStudy {
+    pub poses: usize,
+    pub seed: u64,
+    /// The stretched map's chi2 as a fraction of the truth's.
+    pub chi2_fraction: f64,
+}
+
+impl Default for AnomalyStudy {
+    fn default() -> Self {
+        AnomalyStudy { poses: 150, seed: 3, chi2_fraction: 0.9 }
+    }
+}
+
+/// One map's scores against the ground truth.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct MapScores {
+    pub chi2: f64,
+    pub mse_xy: f64,
+    pub mse_theta: f64,
+}
+
+/// The chi2 anomaly, computed: the generated problem's size, the three maps'
+/// scores, and the stretched map beside the truth for drawing.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Anomaly {
+    pub poses: usize,
+    pub edges: usize,
+    pub seed: u64,
+    /// How much the optimum is stretched along x about its centroid (0.1: 10 %).
+    pub stretch: f64,
+    pub truth: MapScores,
+    pub optimum: MapScores,
+    pub stretched: MapScores,
+    /// Positions (x, y) of the truth and of the stretched map in the truth's
+    /// frame (by the alignment the MSE uses), vertex by vertex.
+    pub truth_xy: Vec<[f64; 2]>,
+    pub stretched_xy: Vec<[f64; 2]>,
+}
+
+/// Generates the world, solves it with Gauss-Newton, and stretches the optimum
+/// along x by the largest factor (bisected, chi2 grows with the stretch) whose
+/// chi2 stays at `chi2_fraction` of the truth's.
+pub fn chi2_anomaly(study: &AnomalyStudy) -> Result<Anomaly, StudyError> {
+    let generated = manhattan(&ManhattanConfig {
+        poses: study.poses,
+        seed: study.seed,
+        loop_closures: LoopClosures::Random { prob: 0.3, radius: 0, max_per_pose: 1 },
+        ..ManhattanConfig::default()
+    })
+    .map_err(|e| StudyError(e.to_string()))?;
+    let problem = &generated.problem;
+    let optimum = solve(problem, &Options::new(Method::GaussNewton)).estimate;
+    let crate::Estimate::Planar(planar) = &optimum else { return Err(StudyError("a planar world".into())) };
+    let score = |e: &crate::Estimate| -> Result<MapScores, StudyError> {
+        let ev = evaluate(
+            problem,
+            Named { name: "map", estimate: e },
+            Some(Named { name: "truth", estimate: &generated.truth }),
+            None,
+        )
+        .map_err(|e| StudyError(e.to_string()))?;
+        let t = ev.truth.ok_or_else(|| StudyError("no truth scores".into()))?;
+        Ok(MapScores { chi2: ev.chi2.total, mse_xy: t.accuracy.mse_xy, mse_theta: t.accuracy.mse_theta })
+    };
+    let truth = score(&generated.truth)?;
+    let best = score(&optimum)?;
+    let target = study.chi2_fraction * truth.chi2;
+    if best.chi2 >= target {
+        return Err(StudyError(format!("the optimum's chi2 {} is not below {target}", best.chi2)));
+    }
+    let (mut lo, mut hi) = (0.0, 1.0);
+    if score(&stretched_along_x(planar, hi))?.chi2 < target {
+        lo = hi;
+    } else {
+        for _ in 0..40 {
+            let mid = (lo + hi) / 2.0;
+            if score(&stretched_along_x(planar, mid))?.chi2 < target { lo = mid } else { hi = mid }
+        }
+    }
+    let deformed = stretched_along_x(planar, lo);
+    let stretched = score(&deformed)?;
+    let aligned = crate::evaluation::aligned_map(
+        problem,
+        Named { name: "map", estimate: &deformed },
+        Named { name: "truth", estimate: &generated.truth },
+    )
+    .map_err(|e| StudyError(e.to_string()))?;
+    let (poses, edges) = match problem {
+        crate::PoseGraph::Planar(p) => (p.vertices.len(), p.edge_count()),
+        crate::PoseGraph::Spatial(p) => (p.vertices.len(), p.edge_count()),
+    };
+    Ok(Anomaly {
+        poses,
+        edges,
+        seed: study.seed,
+        stretch: lo,
+        truth,
+        optimum: best,
+        stretched,
+        truth_xy: aligned.iter().map(|v| [v.reference[0], v.reference[1]]).collect(),
+        stretched_xy: aligned.iter().map(|v| [v.estimate[0], v.estimate[1]]).collect(),
+    })
+}
+
+/// A planar estimate's positions stretched by `1 + t` along x about their
+/// centroid (headings kept).
+fn stretched_along_x(e: &Vertices<Planar>, t: f64) -> crate::Estimate {
+    let n = e.values.len().max(1) as f64;
+    let cx = e.values.iter().map(|v| v.position().x).sum::<f64>() / n;
+    let values = e
+        .values
+        .iter()
+        .map(|v| match v {
+            Value::Pose(p) => {
+                let [x, y, theta] = pose2_to_vector(p);
+                Value::Pose(pose2(cx + (1.0 + t) * (x - cx), y, theta))
+            }
+            Value::Landmark(l) => {
+                let mut l = *l;
+                l.x = cx + (1.0 + t) * (l.x - cx);
+                Value::Landmark(l)
+            }
+        })
+        .collect();
+    crate::Estimate::Planar(Vertices::from_columns(e.ids.clone(), values, e.lines.clone()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -285,5 +421,39 @@ mod tests {
         assert!(gs.mse_xy > 10.0 * gn.mse_xy, "GS MSE {} vs GN {}", gs.mse_xy, gn.mse_xy);
         // Newton's method from where Gauss-Seidel stopped stays in that basin: a local minimum.
         assert!(after_gs.chi2 > 10.0 * optimum.chi2, "{} vs {}", after_gs.chi2, optimum.chi2);
+    }
+
+    #[test]
+    fn a_stretched_optimum_has_a_lower_chi2_than_the_truth_and_a_larger_mse() {
+        let study = AnomalyStudy::default();
+        let a = chi2_anomaly(&study).expect("runs");
+        assert_eq!((a.poses, a.seed), (150, 3));
+        assert!(a.stretch > 0.0, "stretched");
+        // Bisected to the target: 90 % of the truth's chi2, from below.
+        let target = study.chi2_fraction * a.truth.chi2;
+        assert!(a.stretched.chi2 < target && a.stretched.chi2 > 0.999 * target, "{} vs {target}", a.stretched.chi2);
+        assert!(a.optimum.chi2 < a.stretched.chi2, "the optimum is lower still");
+        assert_eq!(a.truth.mse_xy, 0.0, "the truth against itself");
+        assert!(a.stretched.mse_xy > 10.0 * a.optimum.mse_xy, "{} vs {}", a.stretched.mse_xy, a.optimum.mse_xy);
+        assert_eq!((a.truth_xy.len(), a.stretched_xy.len()), (150, 150));
+    }
+
+    #[test]
+    fn stretching_moves_x_about_the_centroid_only() {
+        let e = Vertices::from_columns(
+            vec![0, 1],
+            vec![Value::Pose(pose2(0.0, 1.0, 0.5)), Value::Pose(pose2(2.0, -1.0, -0.5))],
+            vec![0, 0],
+        );
+        let crate::Estimate::Planar(s) = stretched_along_x(&e, 0.5) else { panic!("planar") };
+        let got: Vec<[f64; 3]> = s
+            .values
+            .iter()
+            .map(|v| match v {
+                Value::Pose(p) => pose2_to_vector(p),
+                Value::Landmark(_) => panic!("poses only"),
+            })
+            .collect();
+        assert_eq!(got, vec![[-0.5, 1.0, 0.5], [2.5, -1.0, -0.5]]);
     }
 }

@@ -36,7 +36,6 @@ use crate::leaderboard::{Leaderboard, Robustness, TIE_TOLERANCE};
 use crate::metrics::{self, Metric};
 use crate::plots::{Axis, Chart, Series};
 use crate::text::{NONE, fmt_num};
-use mapbench_evaluator::Estimate;
 use mapbench_evaluator::studies::{overfit_ratio, predicted_overfit_ratio};
 
 type Shared = State<Arc<AppState>>;
@@ -1473,36 +1472,6 @@ struct Anomaly {
     mse_ratio: String,
 }
 
-/// The anomaly's generated problem: small and sparse (few loop closures), so
-/// that long shallow valleys of chi2 exist.
-const ANOMALY_POSES: usize = 150;
-const ANOMALY_SEED: u64 = 3;
-
-/// The optimum's positions stretched by `1 + t` along x about their centroid (headings kept).
-fn stretched(e: &mapbench_evaluator::graph::Vertices<mapbench_evaluator::graph::Planar>, t: f64) -> Estimate {
-    use mapbench_evaluator::geometry::{pose2, pose2_to_vector};
-    use mapbench_evaluator::graph::{Value as V, Vertices};
-    let n = e.values.len().max(1) as f64;
-    let cx = e.values.iter().map(|v| v.position().x).sum::<f64>() / n;
-    let values = e
-        .values
-        .iter()
-        .map(|v| match v {
-            V::Pose(p) => {
-                let [x, y, theta] = pose2_to_vector(p);
-                V::Pose(pose2(cx + (1.0 + t) * (x - cx), y, theta))
-            }
-            V::Landmark(l) => {
-                let mut l = *l;
-                l.x = cx + (1.0 + t) * (l.x - cx);
-                V::Landmark(l)
-            }
-        })
-        .collect();
-    Estimate::Planar(Vertices::from_columns(e.ids.clone(), values, e.lines.clone()))
-}
-
-/// Positions (x, y) of every vertex of a planar estimate.
 /// Axis ranges holding every point, with the plot area's aspect ratio (so that a metre is as long on both axes).
 fn map_ranges(points: &[(f64, f64)]) -> ((f64, f64), (f64, f64)) {
     let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
@@ -1524,97 +1493,52 @@ fn map_ranges(points: &[(f64, f64)]) -> ((f64, f64), (f64, f64)) {
     ((x0, x1), (y0, y1))
 }
 
+/// The page's view of the evaluator's anomaly (`studies::chi2_anomaly`):
+/// the numbers formatted, the two maps drawn.
 fn compute_anomaly() -> Option<Anomaly> {
-    use mapbench_evaluator::generate::{LoopClosures, ManhattanConfig, manhattan};
-    use mapbench_evaluator::solve::{Method, Options, solve};
-    use mapbench_evaluator::{Named, evaluate};
-    let g = manhattan(&ManhattanConfig {
-        poses: ANOMALY_POSES,
-        seed: ANOMALY_SEED,
-        loop_closures: LoopClosures::Random { prob: 0.3, radius: 0, max_per_pose: 1 },
-        ..ManhattanConfig::default()
-    })
-    .ok()?;
-    let optimum = solve(&g.problem, &Options::new(Method::GaussNewton)).estimate;
-    let Estimate::Planar(opt) = &optimum else { return None };
-    let score = |e: &Estimate| {
-        let ev = evaluate(
-            &g.problem,
-            Named { name: "map", estimate: e },
-            Some(Named { name: "truth", estimate: &g.truth }),
-            None,
-        )
+    use mapbench_evaluator::studies::{AnomalyStudy, MapScores, chi2_anomaly};
+    let a = chi2_anomaly(&AnomalyStudy::default())
+        .inspect_err(|e| tracing::error!(error = %e, "the chi2 anomaly of /metrics"))
         .ok()?;
-        let acc = ev.truth?.accuracy;
-        Some((ev.chi2.total, acc.mse_xy, acc.mse_theta))
-    };
-    let truth = score(&g.truth)?;
-    let best = score(&optimum)?;
-    // The largest stretch whose chi2 stays at 90 % of the truth's (chi2 grows with the stretch).
-    let target = 0.9 * truth.0;
-    if best.0 >= target {
-        return None;
-    }
-    let (mut lo, mut hi) = (0.0, 1.0);
-    if score(&stretched(opt, hi))?.0 < target {
-        lo = hi;
-    } else {
-        for _ in 0..40 {
-            let mid = (lo + hi) / 2.0;
-            if score(&stretched(opt, mid))?.0 < target { lo = mid } else { hi = mid }
-        }
-    }
-    let deformed = stretched(opt, lo);
-    let bent = score(&deformed)?;
-    let map = |key, name, (chi2, mse_xy, mse_theta): (f64, f64, f64)| AnomalyMap {
+    let map = |key, name, s: MapScores| AnomalyMap {
         key,
         name,
-        chi2,
-        mse_xy,
-        mse_theta,
-        chi2_text: fmt_num(chi2),
-        mse_xy_text: fmt_num(mse_xy),
-        mse_theta_text: fmt_num(mse_theta),
+        chi2: s.chi2,
+        mse_xy: s.mse_xy,
+        mse_theta: s.mse_theta,
+        chi2_text: fmt_num(s.chi2),
+        mse_xy_text: fmt_num(s.mse_xy),
+        mse_theta_text: fmt_num(s.mse_theta),
     };
-    // Map B in the truth's frame, by the alignment the MSE uses.
-    let aligned = mapbench_evaluator::evaluation::aligned_map(
-        &g.problem,
-        Named { name: "map", estimate: &deformed },
-        Named { name: "truth", estimate: &g.truth },
-    )
-    .ok()?;
-    let truth_xy: Vec<(f64, f64)> = aligned.iter().map(|v| (v.reference[0], v.reference[1])).collect();
-    let deformed_xy: Vec<(f64, f64)> = aligned.iter().map(|v| (v.estimate[0], v.estimate[1])).collect();
-    let all: Vec<(f64, f64)> = truth_xy.iter().chain(&deformed_xy).copied().collect();
+    let truth_xy: Vec<(f64, f64)> = a.truth_xy.iter().map(|&[x, y]| (x, y)).collect();
+    let stretched_xy: Vec<(f64, f64)> = a.stretched_xy.iter().map(|&[x, y]| (x, y)).collect();
+    let all: Vec<(f64, f64)> = truth_xy.iter().chain(&stretched_xy).copied().collect();
     let ((x0, x1), (y0, y1)) = map_ranges(&all);
     let axes = || (Axis::linear("x (m)").with_range(x0, x1), Axis::linear("y (m)").with_range(y0, y1));
     let (ax, ay) = axes();
-    let truth_plot = Chart::new(format!("A: the ground truth (chi2 {}, MSE xy 0)", fmt_num(truth.0)), ax, ay)
+    let truth_plot = Chart::new(format!("A: the ground truth (chi2 {}, MSE xy 0)", fmt_num(a.truth.chi2)), ax, ay)
         .with_series(Series::line_points("ground truth", truth_xy.clone()).with_key("truth"))
         .render();
     let (ax, ay) = axes();
-    let deformed_plot = Chart::new(format!("B: lower chi2 ({}), MSE xy {}", fmt_num(bent.0), fmt_num(bent.1)), ax, ay)
+    let title = format!("B: lower chi2 ({}), MSE xy {}", fmt_num(a.stretched.chi2), fmt_num(a.stretched.mse_xy));
+    let stretched_plot = Chart::new(title, ax, ay)
         .with_series(Series::points("ground truth", truth_xy).with_key("truth").secondary(true))
-        .with_series(Series::line_points("map B (lower chi2)", deformed_xy).with_key("stretched"))
+        .with_series(Series::line_points("map B (lower chi2)", stretched_xy).with_key("stretched"))
         .render();
-    let (poses, edges) = match &g.problem {
-        mapbench_evaluator::PoseGraph::Planar(p) => (p.vertices.len(), p.edge_count()),
-        mapbench_evaluator::PoseGraph::Spatial(p) => (p.vertices.len(), p.edge_count()),
-    };
     Some(Anomaly {
-        poses,
-        edges,
-        avg_degree: fmt_num(2.0 * edges as f64 / poses.max(1) as f64),
-        seed: ANOMALY_SEED,
-        stretch: format!("{:.1}", lo * 100.0),
-        chi2_ratio: fmt_num(bent.0 / truth.0),
-        mse_ratio: fmt_num(bent.1 / best.1),
+        poses: a.poses,
+        edges: a.edges,
+        avg_degree: fmt_num(2.0 * a.edges as f64 / a.poses.max(1) as f64),
+        seed: a.seed,
+        stretch: format!("{:.1}", a.stretch * 100.0),
+        chi2_ratio: fmt_num(a.stretched.chi2 / a.truth.chi2),
+        mse_ratio: fmt_num(a.stretched.mse_xy / a.optimum.mse_xy),
         maps: vec![
-            map("truth", "A: the ground truth", truth),
-            map("stretched", "B: the optimum, stretched along x", bent),
-            map("optimum", "the chi2 optimum (Gauss-Newton)", best),
+            map("truth", "A: the ground truth", a.truth),
+            map("stretched", "B: the optimum, stretched along x", a.stretched),
+            map("optimum", "the chi2 optimum (Gauss-Newton)", a.optimum),
         ],
-        plots: vec![truth_plot, deformed_plot],
+        plots: vec![truth_plot, stretched_plot],
     })
 }
 
