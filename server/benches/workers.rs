@@ -92,7 +92,7 @@ async fn run(location: Location, paths: Paths, workers: usize, per_level: usize,
     let start = Instant::now();
     for k in 0..submissions {
         let s = NewSubmission {
-            kind: "files",
+            kind: mapbench::model::Kind::Files,
             suite_id: suite.id,
             token_id: None,
             account_id: account.id,

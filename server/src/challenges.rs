@@ -14,6 +14,7 @@ use crate::config::Paths;
 use crate::db::queue;
 use crate::db::{self, Conn, NewSuite, Pool};
 use crate::import::{self, DatasetFiles};
+use crate::model;
 use crate::truth::{self, Hidden};
 
 /// How each participant's problems are drawn: 2D Manhattan worlds.
@@ -81,7 +82,7 @@ pub struct InstanceSet {
     pub deadline_at: Option<i64>,
     /// Why the server could not draw it.
     pub error: Option<String>,
-    pub datasets: Vec<db::Dataset>,
+    pub datasets: Vec<model::Dataset>,
 }
 
 impl InstanceSet {

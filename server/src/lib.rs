@@ -18,6 +18,7 @@ pub mod http;
 pub mod import;
 pub mod leaderboard;
 pub mod metrics;
+pub mod model;
 pub mod moderation;
 pub mod plots;
 pub mod sandbox;

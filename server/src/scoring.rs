@@ -12,6 +12,7 @@ use mapbench_evaluator::{
 };
 
 use crate::db::{EvaluationRow, StepTimingRow, TracePoint};
+use crate::model::TimedBy;
 
 /// One posterior's scores, ready to store.
 #[derive(Debug, Clone)]
@@ -45,13 +46,13 @@ pub fn score(problem: &PoseGraph, name: &str, posterior: &Estimate, refs: Refere
 
 impl Scored {
     /// The row that stores these scores for one submission on one dataset,
-    /// with its seconds and who measured them ('submitter', 'server', 'sandbox').
+    /// with its seconds and who measured them.
     pub fn evaluation(
         self,
         submission_id: i64,
         dataset_id: i64,
         seconds: Option<f64>,
-        timed_by: &str,
+        timed_by: TimedBy,
     ) -> EvaluationRow {
         EvaluationRow {
             submission_id,
@@ -60,7 +61,7 @@ impl Scored {
             solved: self.solved,
             seconds,
             evaluator_version: self.evaluator_version.to_owned(),
-            timed_by: timed_by.to_owned(),
+            timed_by,
         }
     }
 }

@@ -12,7 +12,8 @@ use serde::Deserialize;
 
 use crate::archive::{self, Limits};
 use crate::config::Paths;
-use crate::db::{self, Dataset, NewSubmission};
+use crate::db::{self, NewSubmission};
+use crate::model::{Dataset, Kind};
 use crate::text::clip;
 
 /// Why an upload was refused: 400 for a request that is malformed as such
@@ -292,30 +293,15 @@ pub struct Upload {
     pub file_name: Option<String>,
 }
 
-/// What is submitted: posteriors, or a module that computes them on the server.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Kind {
-    Files,
-    Code,
-}
-
-impl Kind {
-    fn of(meta: &Meta) -> Result<Kind, Refusal> {
-        match meta.kind.as_deref().map(str::trim) {
-            None | Some("files") => Ok(Kind::Files),
-            Some("code") => Ok(Kind::Code),
-            Some(other) => Err(unprocessable(format!(
-                "meta.kind: expected \"files\" (posteriors) or \"code\" (a WASI module), got '{}'",
-                clip(other)
-            ))),
-        }
-    }
-
-    fn stored(self) -> &'static str {
-        match self {
-            Kind::Files => "files",
-            Kind::Code => "code",
-        }
+/// What is submitted (`meta.kind`): posteriors, or a module that computes them on the server.
+fn kind_of(meta: &Meta) -> Result<Kind, Refusal> {
+    match meta.kind.as_deref().map(str::trim) {
+        None | Some("files") => Ok(Kind::Files),
+        Some("code") => Ok(Kind::Code),
+        Some(other) => Err(unprocessable(format!(
+            "meta.kind: expected \"files\" (posteriors) or \"code\" (a WASI module), got '{}'",
+            clip(other)
+        ))),
     }
 }
 
@@ -370,7 +356,7 @@ pub async fn accept(
         return Err(Refusal::NotFound(format!("meta.suite: there is no suite '{}'", clip(&meta.suite))));
     };
     drop(conn);
-    let kind = Kind::of(&meta)?;
+    let kind = kind_of(&meta)?;
     let method = meta.method.trim();
     if method.is_empty() || method.chars().count() > 200 {
         return Err(unprocessable("meta.method: a method name of 1 to 200 characters is required"));
@@ -446,7 +432,7 @@ pub async fn accept(
     let slug_of = |id: i64| datasets.iter().find(|d| d.id == id).map(|d| d.slug.as_str()).unwrap_or_default();
     let new = NewSubmission {
         suite_id: suite.id,
-        kind: kind.stored(),
+        kind,
         token_id: caller.token_id,
         account_id: caller.account_id,
         method: method.to_owned(),

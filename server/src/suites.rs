@@ -15,6 +15,7 @@ use tracing::info;
 use crate::config::Paths;
 use crate::db::{self, NewSuite};
 use crate::import::{self, DatasetFiles};
+use crate::model::{Accepts, Kind};
 
 /// One generated dataset.
 #[derive(Debug)]
@@ -33,8 +34,8 @@ pub struct GeneratedSuite {
     pub name: String,
     pub description: String,
     pub kind: &'static str,
-    /// What it takes: "files", "code" or "both" (`db::Suite::accepts`).
-    pub accepts: &'static str,
+    /// What it takes (`db::Suite::accepts`).
+    pub accepts: Accepts,
     pub datasets: Vec<GeneratedDataset>,
 }
 
@@ -56,7 +57,7 @@ fn manhattan_world(poses: usize, avg_degree: f64, seed: u64) -> anyhow::Result<G
 /// prepared again (its baselines with the reference solver's WASI row),
 /// and is not ready meanwhile, so that no submission is scored while its
 /// optimum is rewritten; returns how many were queued.
-pub async fn set_accepts(pool: &Pool, slug: &str, accepts: &str, problems_hidden: bool) -> anyhow::Result<usize> {
+pub async fn set_accepts(pool: &Pool, slug: &str, accepts: Accepts, problems_hidden: bool) -> anyhow::Result<usize> {
     let mut tx = pool.write_tx().await?;
     let Some(suite) = db::suite_by_slug(&mut tx, slug).await? else { anyhow::bail!("there is no suite '{slug}'") };
     if suite.kind == "challenge" {
@@ -64,7 +65,7 @@ pub async fn set_accepts(pool: &Pool, slug: &str, accepts: &str, problems_hidden
     }
     db::set_suite_accepts(&mut tx, suite.id, accepts, problems_hidden).await?;
     let mut queued = 0;
-    if accepts != "files" {
+    if accepts.takes(Kind::Code) {
         for d in db::datasets_of_suite(&mut tx, suite.id).await? {
             if !db::queue::has_open_job(&mut tx, "dataset_id", d.id).await? {
                 db::mark_dataset_unready(&mut tx, d.id).await?;
@@ -74,7 +75,7 @@ pub async fn set_accepts(pool: &Pool, slug: &str, accepts: &str, problems_hidden
         }
     }
     tx.commit().await?;
-    info!(suite = slug, accepts, problems_hidden, queued, "suite's submissions set");
+    info!(suite = slug, accepts = accepts.as_str(), problems_hidden, queued, "suite's submissions set");
     Ok(queued)
 }
 
@@ -95,7 +96,7 @@ fn generate(seed: u64) -> anyhow::Result<Vec<GeneratedSuite>> {
                       loop-closure density."
             .into(),
         kind: "standard",
-        accepts: "both",
+        accepts: Accepts::Both,
         datasets: vec![
             small,
             dataset("manhattan-medium", "1500 poses, average degree 3.2".into(), manhattan_world(1500, 3.2, s(2))?),
@@ -110,7 +111,7 @@ fn generate(seed: u64) -> anyhow::Result<Vec<GeneratedSuite>> {
                       (like sphere2500)."
             .into(),
         kind: "standard",
-        accepts: "both",
+        accepts: Accepts::Both,
         datasets: vec![
             dataset("sphere-small", "400 poses".into(), sphere_of(400, 4)?),
             dataset("sphere-medium", "1000 poses".into(), sphere_of(1000, 5)?),
@@ -124,7 +125,7 @@ fn generate(seed: u64) -> anyhow::Result<Vec<GeneratedSuite>> {
         name: "2D landmarks".into(),
         description: "Synthetic 2D pose/feature graphs: odometry and range-limited point observations.".into(),
         kind: "standard",
-        accepts: "both",
+        accepts: Accepts::Both,
         datasets: vec![
             dataset("landmarks-small", "300 poses, 60 landmarks".into(), landmarks_of(300, 60, 6)?),
             dataset("landmarks-medium", "1000 poses, 150 landmarks".into(), landmarks_of(1000, 150, 7)?),
@@ -174,7 +175,7 @@ pub fn robustness(
         description: description.to_owned(),
         kind: "robustness",
         // A thousand problems: the WASI row would double their preparation.
-        accepts: "files",
+        accepts: Accepts::Files,
         datasets,
     })
 }

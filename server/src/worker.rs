@@ -9,6 +9,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use crate::db::Pool;
+use crate::model::{self, Kind, Status, TimedBy};
 use mapbench_evaluator::{Estimate, Format, Named, PoseGraph, check_estimate, read_estimate};
 use tokio::sync::{Notify, watch};
 use tracing::{error, info, warn};
@@ -128,7 +129,7 @@ impl Worker {
                 info!(job = claim.job_id, submission = id, "submission failed: {msg}");
                 let mut tx = db::write_tx(&self.pool).await?;
                 if queue::complete(&mut tx, &claim, Ended::Failed(&msg)).await? {
-                    db::set_submission_status(&mut tx, id, "failed", Some(&msg)).await?;
+                    db::set_submission_status(&mut tx, id, Status::Failed, Some(&msg)).await?;
                     tx.commit().await?;
                 }
                 Ok(())
@@ -157,7 +158,7 @@ impl Worker {
             JobKind::ScoreSubmission(id) => {
                 let msg = "the server could not score this submission (an internal error, not a fault of the \
                            upload); it does not count against any limit";
-                db::set_submission_status(&mut tx, id, "failed", Some(msg)).await?;
+                db::set_submission_status(&mut tx, id, Status::Failed, Some(msg)).await?;
             }
             JobKind::PrepareDataset(id) => {
                 db::mark_dataset_ready(&mut tx, id, None, Some("the optimum could not be computed")).await?;
@@ -241,7 +242,7 @@ impl Worker {
             // A dataset prepared again (a suite re-run) replaces its baselines' scores.
             db::clear_scores(&mut tx, submission_id, dataset_id).await?;
             db::insert_posterior(&mut tx, submission_id, dataset_id, b.posterior.as_bytes(), Some(b.seconds)).await?;
-            let row = b.scored.clone().evaluation(submission_id, dataset_id, Some(b.seconds), "server");
+            let row = b.scored.clone().evaluation(submission_id, dataset_id, Some(b.seconds), TimedBy::Server);
             db::insert_evaluation(&mut tx, &row).await?;
             if let Some(report) = &b.report {
                 db::insert_trace(&mut tx, submission_id, &scoring::solver_trace(dataset_id, report)).await?;
@@ -255,7 +256,7 @@ impl Worker {
             db::clear_scores(&mut tx, submission_id, dataset_id).await?;
             if let Some(w) = &wasi {
                 db::insert_posterior(&mut tx, submission_id, dataset_id, &w.posterior, Some(w.seconds)).await?;
-                let row = w.scored.clone().evaluation(submission_id, dataset_id, Some(w.seconds), "sandbox");
+                let row = w.scored.clone().evaluation(submission_id, dataset_id, Some(w.seconds), TimedBy::Sandbox);
                 db::insert_evaluation(&mut tx, &row).await?;
                 let run =
                     db::CodeRun { submission_id, dataset_id, seconds: w.seconds, error: None, log: w.log.clone() };
@@ -306,12 +307,12 @@ impl Worker {
         let posteriors = db::posteriors(&mut conn, submission_id).await?;
         let files = db::submission_files(&mut conn, submission_id).await?;
         drop(conn);
-        if submission.kind == "code" {
+        if submission.kind == Kind::Code {
             return self.score_code(claim, &submission, &suite, datasets, files).await;
         }
         // A write to submissions takes the writers' lock, as every such write does.
         let mut tx = db::write_tx(&self.pool).await?;
-        db::set_submission_status(&mut tx, submission_id, "running", None).await?;
+        db::set_submission_status(&mut tx, submission_id, Status::Running, None).await?;
         tx.commit().await?;
         info!(job = claim.job_id, submission = submission_id, suite = %suite.slug, "scoring submission");
         let paths = self.paths.clone();
@@ -351,9 +352,10 @@ impl Worker {
             if let Some(steps) = &extras.steps {
                 db::insert_step_timing(&mut tx, submission_id, steps).await?;
             }
-            db::insert_evaluation(&mut tx, &s.evaluation(submission_id, dataset_id, seconds, "submitter")).await?;
+            db::insert_evaluation(&mut tx, &s.evaluation(submission_id, dataset_id, seconds, TimedBy::Submitter))
+                .await?;
         }
-        db::set_submission_status(&mut tx, submission_id, "done", None).await?;
+        db::set_submission_status(&mut tx, submission_id, Status::Done, None).await?;
         if queue::complete(&mut tx, claim, Ended::Done).await? {
             tx.commit().await?;
             info!(job = claim.job_id, submission = submission_id, "submission scored");
@@ -372,9 +374,9 @@ impl Worker {
     async fn score_code(
         &self,
         claim: &Claim,
-        submission: &db::Submission,
+        submission: &model::Submission,
         suite: &db::Suite,
-        datasets: Vec<db::Dataset>,
+        datasets: Vec<model::Dataset>,
         files: Vec<(String, Vec<u8>)>,
     ) -> Result<(), JobError> {
         let submission_id = submission.id;
@@ -382,7 +384,7 @@ impl Worker {
             return Err(JobError::Internal(format!("submission {submission_id}: its module is not stored")));
         };
         let mut tx = db::write_tx(&self.pool).await?;
-        db::set_submission_status(&mut tx, submission_id, "running", None).await?;
+        db::set_submission_status(&mut tx, submission_id, Status::Running, None).await?;
         tx.commit().await?;
         info!(job = claim.job_id, submission = submission_id, suite = %suite.slug, "running a code submission");
         let (runner, paths, job) = (self.code.clone(), self.paths.clone(), claim.job_id);
@@ -440,12 +442,12 @@ impl Worker {
             db::insert_code_run(&mut tx, &run).await?;
             if let (Ok((_, posterior)), Some(s)) = (&outcome.posterior, scored) {
                 db::insert_posterior(&mut tx, submission_id, dataset_id, posterior, Some(outcome.seconds)).await?;
-                let row = s.evaluation(submission_id, dataset_id, Some(outcome.seconds), "sandbox");
+                let row = s.evaluation(submission_id, dataset_id, Some(outcome.seconds), TimedBy::Sandbox);
                 db::insert_evaluation(&mut tx, &row).await?;
             }
         }
         let summary = (failed > 0).then(|| format!("the module failed on {failed} of {total} datasets (see each run)"));
-        db::set_submission_status(&mut tx, submission_id, "done", summary.as_deref()).await?;
+        db::set_submission_status(&mut tx, submission_id, Status::Done, summary.as_deref()).await?;
         if queue::complete(&mut tx, claim, Ended::Done).await? {
             tx.commit().await?;
             info!(job = claim.job_id, submission = submission_id, failed, "code submission scored");
@@ -499,7 +501,7 @@ async fn blocking<T: Send + 'static>(f: impl FnOnce() -> Result<T, JobError> + S
 }
 
 /// A dataset's truth and optimum, those its row says exist.
-fn references_of(paths: &Paths, d: &db::Dataset) -> Result<(Option<Estimate>, Option<Estimate>), JobError> {
+fn references_of(paths: &Paths, d: &model::Dataset) -> Result<(Option<Estimate>, Option<Estimate>), JobError> {
     let read = |which, present: bool| match present {
         true => read_hidden(paths, &d.slug, which).map(Some),
         false => Ok(None),

@@ -9,6 +9,7 @@ use mapbench_evaluator::Format;
 use crate::archive::Limits;
 use crate::cli::Failure;
 use crate::config::Paths;
+use crate::model;
 use crate::serve::{ServeSettings, Settings};
 
 /// Where the database, the problems and the hidden truth live.
@@ -430,13 +431,14 @@ pub fn suite(cmd: SuiteCommand) -> Result<(), Failure> {
         SuiteCommand::Quota { suite, count, hours, dirs } => (suite, count, hours, dirs),
         SuiteCommand::Accept { suite, accepts, hide_problems, dirs } => {
             let accepts = match accepts {
-                Accepts::Files => "files",
-                Accepts::Code => "code",
-                Accepts::Both => "both",
+                Accepts::Files => model::Accepts::Files,
+                Accepts::Code => model::Accepts::Code,
+                Accepts::Both => model::Accepts::Both,
             };
-            if hide_problems && accepts != "code" {
+            if hide_problems && accepts != model::Accepts::Code {
                 return Err(Failure::Input(format!(
-                    "--hide-problems: a suite with hidden problems takes code only (got '{accepts}')"
+                    "--hide-problems: a suite with hidden problems takes code only (got '{}')",
+                    accepts.as_str()
                 )));
             }
             let paths = dirs.paths()?;
@@ -447,7 +449,8 @@ pub fn suite(cmd: SuiteCommand) -> Result<(), Failure> {
                     .map_err(|e| Failure::Input(format!("{e:#}")))?;
                 let problems = if hide_problems { "; its problems are hidden" } else { "" };
                 crate::cli::print(&format!(
-                    "{suite}: takes {accepts}{problems}{}\n",
+                    "{suite}: takes {}{problems}{}\n",
+                    accepts.as_str(),
                     match queued {
                         0 => String::new(),
                         n => format!("; the WASI reference row is queued for {n} datasets"),

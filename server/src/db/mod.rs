@@ -5,6 +5,8 @@
 
 use serde::Serialize;
 
+use crate::model::{Accepts, Dataset, Kind, Status, Submission, TimedBy};
+
 mod backend;
 pub mod queue;
 
@@ -59,19 +61,19 @@ pub struct Suite {
     /// suite has hidden truth (0: unlimited).
     pub quota_count: i64,
     pub quota_hours: f64,
-    /// What it takes: 'files' (posteriors), 'code' (WASI modules) or 'both'.
-    pub accepts: String,
+    /// What it takes: posteriors, WASI modules, or both.
+    pub accepts: Accepts,
     /// Its problems are served to nobody: modules read them in the sandbox.
     pub problems_hidden: bool,
 }
 
 impl Suite {
     pub fn takes_files(&self) -> bool {
-        self.accepts != "code"
+        self.accepts.takes(Kind::Files)
     }
 
     pub fn takes_code(&self) -> bool {
-        self.accepts != "files"
+        self.accepts.takes(Kind::Code)
     }
 }
 
@@ -133,62 +135,7 @@ pub async fn suite_by_id(db: &mut Conn, id: i64) -> Result<Suite, sqlx::Error> {
     on!(db, |db| sqlx::query_as("SELECT * FROM suites WHERE id = $1").bind(id).fetch_one(db).await)
 }
 
-// ---- datasets ----
-
-#[derive(Debug, Clone, sqlx::FromRow, Serialize)]
-pub struct Dataset {
-    pub id: i64,
-    pub suite_id: i64,
-    pub slug: String,
-    pub position: i64,
-    pub description: String,
-    pub training: bool,
-    pub source_format: String,
-    #[serde(skip)]
-    pub problem_file: String,
-    pub problem_sha256: String,
-    pub problem_bytes: i64,
-    pub has_truth: bool,
-    pub noise_level: Option<f64>,
-    pub dim: i64,
-    pub poses: i64,
-    pub landmarks: i64,
-    pub edges: i64,
-    pub avg_degree: f64,
-    pub chi2_initial: f64,
-    pub chi2_truth: Option<f64>,
-    pub chi2_optimum: Option<f64>,
-    pub ready_at: Option<i64>,
-    pub prepare_error: Option<String>,
-    pub created_at: i64,
-    /// A challenge instance's participant: only they (and the baselines) see it.
-    #[serde(skip)]
-    pub account_id: Option<i64>,
-}
-
-/// Who may see a dataset: the one definition. Challenge instances belong to
-/// their participant; every other dataset to everybody.
-impl Dataset {
-    /// Whether `viewer` may see this dataset, its problem and its numbers
-    /// (`None`: somebody not signed in, or a page that is the same for everybody).
-    pub fn visible_to(&self, viewer: Option<i64>) -> bool {
-        self.account_id.is_none() || self.account_id == viewer
-    }
-
-    /// Whether a submission of `owner` must cover this dataset to be ranked
-    /// (a challenge participant covers their own instances only).
-    pub fn expected_of(&self, owner: Option<i64>) -> bool {
-        self.visible_to(owner)
-    }
-
-    /// Whether a result on this dataset, of a submission of `owner`, shows to
-    /// `viewer`: a challenge instance's results show on its participant's own
-    /// submission (as that submission shows) and to the participant, never
-    /// on another row (a baseline's map of an instance would draw its shape).
-    pub fn result_shows(&self, owner: Option<i64>, viewer: Option<i64>) -> bool {
-        self.visible_to(owner) || self.visible_to(viewer)
-    }
-}
+// ---- datasets (the row is `model::Dataset`) ----
 
 /// A new dataset row (its files are written by the caller).
 #[derive(Debug, Clone)]
@@ -309,88 +256,7 @@ pub async fn mark_dataset_unready(db: &mut Conn, dataset_id: i64) -> Result<(), 
     .map(drop)
 }
 
-// ---- submissions ----
-
-#[derive(Debug, Clone, sqlx::FromRow, Serialize)]
-pub struct Submission {
-    pub id: i64,
-    pub suite_id: i64,
-    #[serde(skip)]
-    pub token_id: Option<i64>,
-    pub method: String,
-    pub baseline: Option<String>,
-    pub description: String,
-    pub paper_url: Option<String>,
-    pub code_url: Option<String>,
-    pub hardware: Option<String>,
-    pub parameters: Option<String>,
-    pub reference_seconds: Option<f64>,
-    pub meta: String,
-    pub status: String,
-    pub error: Option<String>,
-    pub created_at: i64,
-    pub finished_at: Option<i64>,
-    pub method_id: Option<i64>,
-    pub bibtex: Option<String>,
-    pub anonymous: bool,
-    /// When the owner published it (it shows once it is also scored).
-    pub published_at: Option<i64>,
-    /// Declared one parameter set for every dataset.
-    pub same_parameters: bool,
-    /// Hidden by an admin (shown to admins only).
-    pub hidden_at: Option<i64>,
-    pub hidden_reason: Option<String>,
-    /// 'files' (uploaded posteriors) or 'code' (a WASI module the server runs).
-    pub kind: String,
-    /// The owning account (NULL for a baseline).
-    #[serde(skip)]
-    pub owner_id: Option<i64>,
-    #[serde(skip)]
-    pub owner: Option<String>,
-}
-
-/// Who may see a submission: the one definition. Anybody sees the baselines
-/// and a published submission once it is scored; its owner sees it always.
-impl Submission {
-    /// Hidden submissions (by an admin) show to their owner only (and to
-    /// admins, on the admin pages).
-    pub fn visible_to(&self, viewer: Option<i64>) -> bool {
-        self.baseline.is_some()
-            || (self.published_at.is_some() && self.status == "done" && self.hidden_at.is_none())
-            || (self.owner_id.is_some() && self.owner_id == viewer)
-    }
-
-    /// Why a scored submission is left off the ranking, if it is: the one
-    /// rule. `missing` is how many of the suite's datasets it has no scores for.
-    pub fn unranked_because(&self, missing: usize) -> Option<String> {
-        if self.baseline.is_some() {
-            return None;
-        }
-        if self.hidden_at.is_some() {
-            return Some(format!(
-                "an admin hid it{}",
-                self.hidden_reason.as_deref().map(|r| format!(": {r}")).unwrap_or_default()
-            ));
-        }
-        if !self.same_parameters {
-            return Some(
-                "it does not declare one parameter set for every dataset (\"same_parameters\": true)".to_owned(),
-            );
-        }
-        (missing > 0).then(|| match self.kind.as_str() {
-            "code" => format!(
-                "it has no scores for {missing} of the suite's datasets (its module failed there, or they were added \
-                 after it)"
-            ),
-            _ => format!("it has no scores for {missing} of the suite's datasets (added after it)"),
-        })
-    }
-
-    /// Public (shown to everybody), not only to its owner.
-    pub fn is_public(&self) -> bool {
-        self.visible_to(None)
-    }
-}
+// ---- submissions (the row is `model::Submission`) ----
 
 /// A submission with its owner's account and name.
 const SELECT_SUBMISSION: &str = "SELECT s.*, m.account_id AS owner_id, a.name AS owner FROM submissions s
@@ -401,7 +267,7 @@ const SELECT_SUBMISSION: &str = "SELECT s.*, m.account_id AS owner_id, a.name AS
 pub struct NewSubmission {
     pub suite_id: i64,
     /// 'files' or 'code' (then `files` holds the module and `posteriors` is empty).
-    pub kind: &'static str,
+    pub kind: Kind,
     pub token_id: Option<i64>,
     pub account_id: i64,
     pub method: String,
@@ -607,10 +473,10 @@ pub async fn baseline_submission(db: &mut Conn, suite_id: i64, key: &str, method
 pub async fn set_submission_status(
     db: &mut Conn,
     id: i64,
-    status: &str,
+    status: Status,
     error: Option<&str>,
 ) -> Result<(), sqlx::Error> {
-    let finished = matches!(status, "done" | "failed").then(now_ms);
+    let finished = status.finished().then(now_ms);
     on!(db, |db| sqlx::query("UPDATE submissions SET status = $1, error = $2, finished_at = $3 WHERE id = $4")
         .bind(status)
         .bind(error)
@@ -969,9 +835,8 @@ pub struct EvaluationRow {
     pub solved: Option<bool>,
     pub seconds: Option<f64>,
     pub evaluator_version: String,
-    /// Who measured `seconds`: 'submitter', 'server' (a native baseline) or
-    /// 'sandbox' (a module the server ran).
-    pub timed_by: String,
+    /// Who measured `seconds`.
+    pub timed_by: TimedBy,
 }
 
 /// Inserts one evaluation. The primary key (submission, dataset) makes a second
@@ -989,7 +854,7 @@ pub async fn insert_evaluation(db: &mut Conn, e: &EvaluationRow) -> Result<(), s
     .bind(e.seconds)
     .bind(&e.evaluator_version)
     .bind(now_ms())
-    .bind(&e.timed_by)
+    .bind(e.timed_by)
     .execute(db)
     .await
     .map(|r| r.rows_affected()))
@@ -1118,7 +983,7 @@ pub async fn code_runs(db: &mut Conn, submission_id: i64) -> Result<Vec<CodeRun>
 pub async fn set_suite_accepts(
     db: &mut Conn,
     suite_id: i64,
-    accepts: &str,
+    accepts: Accepts,
     problems_hidden: bool,
 ) -> Result<(), sqlx::Error> {
     on!(db, |db| sqlx::query("UPDATE suites SET accepts = $1, problems_hidden = $2 WHERE id = $3")

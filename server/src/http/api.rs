@@ -15,8 +15,9 @@ use super::session::{ApiAccount, ApiAdmin, Viewer};
 use super::views;
 use super::{AppState, HttpError, Listing, bearer, check_token, pick_metric, read_submission_form};
 use crate::challenges;
-use crate::db::{self, Dataset, Suite};
+use crate::db::{self, Suite};
 use crate::leaderboard::{self, Leaderboard};
+use crate::model::{self, Accepts, Dataset, Status};
 use crate::truth::{self, Hidden};
 
 type Shared = State<Arc<AppState>>;
@@ -197,7 +198,7 @@ pub struct SuiteView {
     pub challenge: Option<views::ChallengeView>,
     /// What it takes: "files" (posteriors), "code" (WASI modules the server
     /// runs and times) or "both".
-    pub accepts: String,
+    pub accepts: Accepts,
     /// Its problems are served to nobody: code submissions read them in the sandbox.
     pub problems_hidden: bool,
     pub datasets: Vec<DatasetView>,
@@ -209,14 +210,14 @@ impl SuiteView {
             slug: s.slug.clone(),
             name: s.name.clone(),
             description: s.description.clone(),
-            kind: s.kind.clone(),
+            kind: s.kind.as_str().to_owned(),
             solved_epsilon: s.solved_epsilon,
             leaderboard_url: format!("/api/v1/suites/{}/leaderboard", s.slug),
             challenge: challenge.map(|rules| views::ChallengeView {
                 rules,
                 instances_url: format!("/api/v1/suites/{}/instances", s.slug),
             }),
-            accepts: s.accepts.clone(),
+            accepts: s.accepts,
             problems_hidden: s.problems_hidden,
             datasets: datasets.iter().map(|d| DatasetView::new(d, s)).collect(),
         }
@@ -418,7 +419,7 @@ pub fn board_json(
                 method_id: listing.and_then(|l| l.method_id),
                 anonymous: listing.is_some_and(|l| l.anonymous),
                 public: listing.is_none_or(|l| l.public),
-                timed_by: listing.map(|l| l.timed_by),
+                timed_by: listing.map(|l| l.timed_by.as_str()),
             }
         })
         .collect();
@@ -528,7 +529,7 @@ fn stored_json(text: Option<&str>) -> Value {
 
 /// A submission `viewer` may see: anybody else gets the 404 of a submission
 /// that does not exist, so a private one's existence does not show.
-pub async fn visible_submission(conn: &mut db::Conn, viewer: &Viewer, id: i64) -> Result<db::Submission, HttpError> {
+pub async fn visible_submission(conn: &mut db::Conn, viewer: &Viewer, id: i64) -> Result<model::Submission, HttpError> {
     // Admins see every submission's page (to moderate it); leaderboards stay as anybody sees them.
     let admin = viewer.account.as_ref().is_some_and(|a| a.admin);
     db::submission(conn, id)
@@ -600,12 +601,12 @@ pub async fn submission_json(state: &AppState, viewer: &Viewer, id: i64) -> Resu
         .collect();
     let scored: std::collections::HashSet<i64> = evaluations.iter().map(|e| e.dataset_id).collect();
     let missing = datasets.iter().filter(|d| d.expected_of(s.owner_id) && !scored.contains(&d.id)).count();
-    let unranked = (s.status == "done").then(|| s.unranked_because(missing)).flatten();
+    let unranked = (s.status == Status::Done).then(|| s.unranked_because(missing)).flatten();
     Ok(views::SubmissionView {
         id: s.id,
         suite: suite.slug,
         same_parameters: s.same_parameters || s.baseline.is_some(),
-        ranked: s.status == "done" && unranked.is_none(),
+        ranked: s.status == Status::Done && unranked.is_none(),
         unranked_because: unranked,
         method: s.method.clone(),
         baseline: s.baseline.is_some(),
@@ -625,13 +626,13 @@ pub async fn submission_json(state: &AppState, viewer: &Viewer, id: i64) -> Resu
         hardware: stored_json(s.hardware.as_deref()),
         parameters: stored_json(s.parameters.as_deref()),
         reference_seconds: s.reference_seconds,
-        status: s.status.clone(),
+        status: s.status.as_str().to_owned(),
         error: s.error.clone(),
         created_at: s.created_at,
         finished_at: s.finished_at,
         results,
-        kind: s.kind.clone(),
-        timed_by: super::timed_by(&s).to_owned(),
+        kind: s.kind.as_str().to_owned(),
+        timed_by: super::timed_by(&s).as_str().to_owned(),
         runs,
     })
 }
@@ -653,13 +654,13 @@ pub(super) async fn submission(
 }
 
 /// The answer to publish and withdraw.
-fn publication_json(s: &db::Submission) -> views::Publication {
+fn publication_json(s: &model::Submission) -> views::Publication {
     views::Publication {
         id: s.id,
         published: s.published_at.is_some(),
         published_at: s.published_at,
         public: s.is_public(),
-        status: s.status.clone(),
+        status: s.status.as_str().to_owned(),
     }
 }
 
@@ -697,20 +698,20 @@ pub async fn method_json(state: &AppState, viewer: &Viewer, id: i64) -> Result<v
     let all = db::submissions_of_method(&mut conn, id).await?;
     let suites = db::suites(&state.pool).await?;
     drop(conn);
-    let shown: Vec<&db::Submission> = all.iter().filter(|s| owner || (s.is_public() && !s.anonymous)).collect();
+    let shown: Vec<&model::Submission> = all.iter().filter(|s| owner || (s.is_public() && !s.anonymous)).collect();
     if shown.is_empty() && !owner {
         return Err(missing());
     }
     // The newest submission describes the method.
     let latest = shown.first();
-    let text = |f: fn(&db::Submission) -> Option<&String>| latest.and_then(|s| f(s)).cloned();
+    let text = |f: fn(&model::Submission) -> Option<&String>| latest.and_then(|s| f(s)).cloned();
     let suite_slug = |suite_id: i64| suites.iter().find(|x| x.id == suite_id).map(|x| x.slug.clone());
     let submissions = shown
         .iter()
         .map(|s| views::MethodSubmission {
             id: s.id,
             suite: suite_slug(s.suite_id),
-            status: s.status.clone(),
+            status: s.status.as_str().to_owned(),
             anonymous: s.anonymous,
             published: s.published_at.is_some(),
             public: s.is_public(),

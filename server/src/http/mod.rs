@@ -18,6 +18,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use crate::db::Pool;
+use crate::model::{self, Kind, TimedBy};
 use axum::Router;
 use axum::extract::DefaultBodyLimit;
 use axum::http::StatusCode;
@@ -289,7 +290,7 @@ pub fn pick_metric(key: Option<&str>) -> Result<&'static Metric, HttpError> {
 /// A suite's columns and scored rows, as the ranking functions take them.
 #[derive(Debug)]
 pub struct SuiteScores {
-    pub datasets: Vec<db::Dataset>,
+    pub datasets: Vec<model::Dataset>,
     pub columns: Vec<Column>,
     pub entries: Vec<Entry>,
     /// What a leaderboard shows of each row's submission, by submission id.
@@ -310,14 +311,13 @@ pub struct Listing {
     pub hardware: Option<String>,
     /// The seconds normalised times divide by (the server's for a baseline).
     pub reference_seconds: Option<f64>,
-    /// Who measured its times: "submitter" (self-reported), "server" (a
-    /// native baseline) or "sandbox" (the server ran a module: a code
-    /// submission, the WASI baseline).
-    pub timed_by: &'static str,
+    /// Who measured its times: the submitter (self-reported), the server (a
+    /// native baseline) or its sandbox (a code submission, the WASI baseline).
+    pub timed_by: TimedBy,
 }
 
 impl Listing {
-    pub fn new(s: &db::Submission, viewer: Option<i64>, server_reference: Option<f64>) -> Self {
+    pub fn new(s: &model::Submission, viewer: Option<i64>, server_reference: Option<f64>) -> Self {
         let owner = s.owner_id.is_some() && s.owner_id == viewer;
         Listing {
             method_id: s.method_id.filter(|_| owner || !s.anonymous),
@@ -327,7 +327,7 @@ impl Listing {
             hardware: s.hardware.clone(),
             // A module's times divide by the WASI row's on each dataset, not by one number.
             reference_seconds: match (timed_by(s), s.baseline.is_some()) {
-                ("sandbox", _) => None,
+                (TimedBy::Sandbox, _) => None,
                 (_, true) => server_reference,
                 (_, false) => s.reference_seconds,
             },
@@ -337,19 +337,19 @@ impl Listing {
 }
 
 /// Who measured a submission's times (`Listing::timed_by`): the one definition.
-pub fn timed_by(s: &db::Submission) -> &'static str {
-    match s.baseline.as_deref() {
-        Some(crate::code::WASI_BASELINE_KEY) => "sandbox",
-        Some(_) => "server",
-        None if s.kind == "code" => "sandbox",
-        None => "submitter",
+pub fn timed_by(s: &model::Submission) -> TimedBy {
+    match (s.baseline.as_deref(), s.kind) {
+        (Some(crate::code::WASI_BASELINE_KEY), _) => TimedBy::Sandbox,
+        (Some(_), _) => TimedBy::Server,
+        (None, Kind::Code) => TimedBy::Sandbox,
+        (None, Kind::Files) => TimedBy::Submitter,
     }
 }
 
 /// The WASI baseline's seconds on each dataset: the reference a module's
 /// time on that dataset divides by (both measured in the same sandbox).
 pub fn sandbox_reference_seconds(
-    submissions: &[db::Submission],
+    submissions: &[model::Submission],
     evaluations: &[db::EvaluationRow],
 ) -> HashMap<i64, f64> {
     let Some(wasi) = submissions.iter().find(|s| s.baseline.as_deref() == Some(crate::code::WASI_BASELINE_KEY)) else {
@@ -363,8 +363,8 @@ pub fn sandbox_reference_seconds(
 /// that configuration, and `mapbench submit` times it on that dataset). The
 /// one definition, used by the leaderboard and the submission page.
 pub fn baseline_reference_seconds(
-    datasets: &[db::Dataset],
-    submissions: &[db::Submission],
+    datasets: &[model::Dataset],
+    submissions: &[model::Submission],
     evaluations: &[db::EvaluationRow],
 ) -> Option<f64> {
     let gn = submissions.iter().find(|s| s.baseline.as_deref() == Some("gn"))?.id;
@@ -373,7 +373,7 @@ pub fn baseline_reference_seconds(
 }
 
 /// A suite's datasets as the ranking functions' columns, in suite order.
-pub fn columns(datasets: &[db::Dataset]) -> Vec<Column> {
+pub fn columns(datasets: &[model::Dataset]) -> Vec<Column> {
     datasets
         .iter()
         .map(|d| Column {
@@ -408,8 +408,8 @@ pub async fn load_suite_scores(
         let Ok(serde_json::Value::Object(map)) = serde_json::from_str(&e.scores) else { continue };
         let Some(listing) = listings.get(&e.submission_id) else { continue };
         let reference_seconds = match listing.timed_by {
-            "sandbox" => sandbox_reference.get(&e.dataset_id).copied(),
-            _ => listing.reference_seconds,
+            TimedBy::Sandbox => sandbox_reference.get(&e.dataset_id).copied(),
+            TimedBy::Server | TimedBy::Submitter => listing.reference_seconds,
         };
         scores
             .entry(e.submission_id)
@@ -440,7 +440,7 @@ pub struct Boards {
     pub robustness: Option<leaderboard::Robustness>,
     pub listings: HashMap<i64, Listing>,
     /// The suite's datasets, in column order.
-    pub datasets: Vec<db::Dataset>,
+    pub datasets: Vec<model::Dataset>,
 }
 
 /// Loads a suite's scores once, as `viewer` may see them, and ranks them by
@@ -731,7 +731,7 @@ pub async fn set_publication(
     viewer: &session::Viewer,
     id: i64,
     publish: bool,
-) -> Result<db::Submission, HttpError> {
+) -> Result<model::Submission, HttpError> {
     let Some(account) = viewer.id() else {
         return Err(HttpError::new(StatusCode::UNAUTHORIZED, "an API token is required (Authorization: Bearer TOKEN)"));
     };

@@ -20,6 +20,7 @@ use anyhow::{Context, Result, anyhow, bail, ensure};
 use fantoccini::wd::TimeoutConfiguration;
 use fantoccini::{Client, ClientBuilder, Locator};
 use hyper_util::client::legacy::connect::HttpConnector;
+use mapbench::model::Accepts;
 
 /// The whole test, browser start to browser close.
 const TEST_TIMEOUT: Duration = Duration::from_secs(240);
@@ -488,7 +489,7 @@ async fn the_submit_form_works_in_a_browser() {
     let module = tmp.path().join("identity.wasm");
     std::fs::write(&module, common::wasi_module("identity")).unwrap();
     let module = module.canonicalize().unwrap();
-    mapbench::suites::set_accepts(&server.db, "tiny-2d", "both", false).await.unwrap();
+    mapbench::suites::set_accepts(&server.db, "tiny-2d", Accepts::Both, false).await.unwrap();
     let profile = tmp.path().join("profile");
     std::fs::create_dir_all(&profile).unwrap();
 

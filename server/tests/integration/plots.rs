@@ -13,6 +13,7 @@ use std::collections::HashMap;
 use common::{TestServer, zip_of};
 use mapbench::db::{self, NewSuite};
 use mapbench::import::{self, DatasetFiles};
+use mapbench::model;
 use mapbench::text::fmt_num;
 use mapbench_evaluator::formats::write_estimate;
 use mapbench_evaluator::generate::robustness::{RobustnessConfig, robustness_problem};
@@ -135,7 +136,7 @@ async fn the_overfitting_page_plots_every_dataset_row() {
 
     let suites = db::suites(&server.db).await.unwrap();
     let datasets = db::all_datasets(&server.db).await.unwrap();
-    let expected: HashMap<&str, (&db::Dataset, f64)> =
+    let expected: HashMap<&str, (&model::Dataset, f64)> =
         datasets.iter().filter_map(|d| Some((d.slug.as_str(), (d, d.chi2_optimum? / d.chi2_truth?)))).collect();
     assert_eq!(expected.len(), 3, "every test dataset has a truth and an optimum");
 

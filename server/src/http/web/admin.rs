@@ -99,7 +99,7 @@ async fn admin_page(State(state): Shared, viewer: Viewer) -> Result<AdminPage, W
             suite: suites.iter().find(|x| x.id == s.suite_id).map(|x| x.slug.clone()).unwrap_or_default(),
             method: s.method.clone(),
             owner: s.owner.clone().unwrap_or_default(),
-            status: s.status.clone(),
+            status: s.status.as_str().to_owned(),
             visibility: match (&s.hidden_at, s.is_public()) {
                 (Some(_), _) => {
                     format!("hidden{}", s.hidden_reason.as_deref().map(|r| format!(": {r}")).unwrap_or_default())

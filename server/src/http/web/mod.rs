@@ -34,6 +34,7 @@ use super::{AppState, HttpError, pick_metric, read_submission_form};
 use crate::db;
 use crate::leaderboard::{Leaderboard, Robustness, TIE_TOLERANCE};
 use crate::metrics::{self, Metric};
+use crate::model::{self, Accepts, TimedBy};
 use crate::plots::{Axis, Chart, Series};
 use crate::text::{NONE, fmt_num};
 use mapbench_evaluator::studies::{overfit_ratio, predicted_overfit_ratio};
@@ -424,7 +425,7 @@ fn add_listings(rows: &mut [RowView], listings: &HashMap<i64, super::Listing>) {
         row.anonymous = l.anonymous;
         row.private = !l.public;
         row.reference_seconds = fmt_opt(l.reference_seconds);
-        row.sandbox_timed = l.timed_by == "sandbox";
+        row.sandbox_timed = l.timed_by == TimedBy::Sandbox;
         if row.sandbox_timed {
             row.hardware = "server, WASI sandbox".to_owned();
             row.hardware_full =
@@ -514,7 +515,7 @@ impl LeaderboardPage {
             .collect();
         let quota = crate::submission::limits_submissions(&suite, &datasets)
             .then(|| format!("{} per account in {} hours", suite.quota_count, fmt_num(suite.quota_hours)));
-        let takes = (suite.accepts != "files").then(|| accepts_in_words(&suite.accepts, suite.problems_hidden));
+        let takes = (suite.accepts != Accepts::Files).then(|| accepts_in_words(suite.accepts, suite.problems_hidden));
         Ok(LeaderboardPage {
             nav,
             takes,
@@ -563,7 +564,7 @@ async fn dataset_page(State(state): Shared, viewer: Viewer, Path(slug): Path<Str
 }
 
 impl DatasetPage {
-    fn new(nav: Nav, d: &db::Dataset, s: &db::Suite) -> Self {
+    fn new(nav: Nav, d: &model::Dataset, s: &db::Suite) -> Self {
         let d = DatasetView::new(d, s);
         DatasetPage {
             nav,
@@ -582,12 +583,12 @@ impl DatasetPage {
 }
 
 /// What a suite takes (`db::Suite::accepts`), in words.
-fn accepts_in_words(accepts: &str, problems_hidden: bool) -> &'static str {
+fn accepts_in_words(accepts: Accepts, problems_hidden: bool) -> &'static str {
     match (accepts, problems_hidden) {
-        ("code", true) => "code only (its problems are hidden)",
-        ("code", false) => "code only",
-        ("both", _) => "posteriors or code",
-        _ => "posteriors",
+        (Accepts::Code, true) => "code only (its problems are hidden)",
+        (Accepts::Code, false) => "code only",
+        (Accepts::Both, _) => "posteriors or code",
+        (Accepts::Files, _) => "posteriors",
     }
 }
 
@@ -679,7 +680,7 @@ impl SubmitPage {
             .map(|s| SuiteChoice {
                 selected: s.slug == values.suite,
                 files: s.datasets.iter().map(|d| format!("{}.g2o", d.slug)).collect(),
-                accepts: accepts_in_words(&s.accepts, s.problems_hidden),
+                accepts: accepts_in_words(s.accepts, s.problems_hidden),
                 slug: s.slug,
                 name: s.name,
             })
@@ -1256,7 +1257,7 @@ async fn map_views(
 
 /// One dataset's map, or none when a file is missing or does not read (the
 /// scores say what went wrong; a map is an extra).
-fn map_view(paths: &crate::config::Paths, d: &db::Dataset, posterior: &[u8]) -> Option<MapView> {
+fn map_view(paths: &crate::config::Paths, d: &model::Dataset, posterior: &[u8]) -> Option<MapView> {
     use crate::truth::{Hidden, read};
     use mapbench_evaluator::Named;
     use mapbench_evaluator::evaluation::{aligned_map, residual_map};
@@ -1363,14 +1364,14 @@ struct OverfittingPage {
 
 /// The paper's Fig. 5: chi2_optimum / chi2_truth against the average node
 /// degree, a point per dataset (a series per suite), and the curve 1 - 2/d.
-fn overfitting_plot(points: &[(&db::Dataset, f64)], suites: &[db::Suite]) -> String {
+fn overfitting_plot(points: &[(&model::Dataset, f64)], suites: &[db::Suite]) -> String {
     let mut chart = Chart::new(
         "Overfitting: chi2 of the optimum / chi2 of the ground truth",
         Axis::linear("average node degree d = 2 × edges / vertices"),
         Axis::linear("chi2 optimum / chi2 truth"),
     );
     for s in suites {
-        let mine: Vec<&(&db::Dataset, f64)> = points.iter().filter(|(d, _)| d.suite_id == s.id).collect();
+        let mine: Vec<&(&model::Dataset, f64)> = points.iter().filter(|(d, _)| d.suite_id == s.id).collect();
         if mine.is_empty() {
             continue;
         }
@@ -1403,8 +1404,8 @@ async fn overfitting_page(State(state): Shared, viewer: Viewer) -> Result<Overfi
 }
 
 impl OverfittingPage {
-    fn new(nav: Nav, suites: &[db::Suite], datasets: &[db::Dataset]) -> Self {
-        let points: Vec<(&db::Dataset, f64)> = datasets
+    fn new(nav: Nav, suites: &[db::Suite], datasets: &[model::Dataset]) -> Self {
+        let points: Vec<(&model::Dataset, f64)> = datasets
             .iter()
             .filter_map(|d| overfit_ratio(d.chi2_optimum, d.chi2_truth).map(|r| (d, r)))
             .filter(|(d, _)| d.avg_degree.is_finite())

@@ -17,6 +17,7 @@ use super::*;
 use crate::http::{Boards, Listing};
 use crate::leaderboard;
 use crate::leaderboard::{Entry, Score};
+use crate::model::{self, TimedBy};
 
 fn signed_in() -> Nav {
     Nav { account: Some("ada".into()), account_id: Some(1), csrf: "c".repeat(64), admin: false }
@@ -33,13 +34,13 @@ fn suite(kind: &str) -> db::Suite {
         created_at: 0,
         quota_count: 3,
         quota_hours: 72.0,
-        accepts: "both".into(),
+        accepts: Accepts::Both,
         problems_hidden: false,
     }
 }
 
-fn dataset(id: i64, slug: &str, training: bool, noise_level: Option<f64>) -> db::Dataset {
-    db::Dataset {
+fn dataset(id: i64, slug: &str, training: bool, noise_level: Option<f64>) -> model::Dataset {
+    model::Dataset {
         id,
         suite_id: 1,
         slug: slug.into(),
@@ -67,7 +68,7 @@ fn dataset(id: i64, slug: &str, training: bool, noise_level: Option<f64>) -> db:
     }
 }
 
-fn datasets() -> Vec<db::Dataset> {
+fn datasets() -> Vec<model::Dataset> {
     vec![dataset(1, "tiny-a", true, None), dataset(2, "tiny-b", false, None)]
 }
 
@@ -100,10 +101,11 @@ fn listings() -> HashMap<i64, Listing> {
         public,
         hardware: hardware.map(str::to_owned),
         reference_seconds: Some(0.5),
-        timed_by: if baseline { "server" } else { "submitter" },
+        timed_by: if baseline { TimedBy::Server } else { TimedBy::Submitter },
     };
     // A code submission: the server timed its module in the sandbox.
-    let boxed = Listing { timed_by: "sandbox", reference_seconds: None, ..listing(Some(4), false, false, true, None) };
+    let boxed =
+        Listing { timed_by: TimedBy::Sandbox, reference_seconds: None, ..listing(Some(4), false, false, true, None) };
     HashMap::from([
         (1, listing(None, true, false, true, None)),
         (2, listing(None, true, false, true, None)),
@@ -113,7 +115,7 @@ fn listings() -> HashMap<i64, Listing> {
     ])
 }
 
-fn boards(suite: &db::Suite, datasets: Vec<db::Dataset>, metrics: &[&'static Metric]) -> Boards {
+fn boards(suite: &db::Suite, datasets: Vec<model::Dataset>, metrics: &[&'static Metric]) -> Boards {
     let columns = crate::http::columns(&datasets);
     let entries = entries();
     let robustness = (suite.kind == "robustness").then(|| {
