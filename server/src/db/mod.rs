@@ -1076,7 +1076,7 @@ pub async fn token_by_hash(db: &Pool, hash: &str) -> Result<Option<Caller>, sqlx
 // ---- traces and step timings ----
 
 /// One scored snapshot of a convergence trace.
-#[derive(Debug, Clone, PartialEq, sqlx::FromRow, Serialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, PartialEq, sqlx::FromRow, Serialize, serde::Deserialize, utoipa::ToSchema)]
 pub struct TracePoint {
     #[serde(skip)]
     pub dataset_id: i64,

@@ -4,7 +4,7 @@
 
 use std::collections::BTreeMap;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use utoipa::{OpenApi, ToSchema};
 
@@ -94,7 +94,7 @@ pub struct Accepted {
 }
 
 /// A submission's status and per-dataset scores, as the caller may see them.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct SubmissionView {
     pub id: i64,
     pub suite: String,
@@ -144,7 +144,7 @@ pub struct SubmissionView {
 }
 
 /// One run of a module on one dataset.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct CodeRun {
     pub dataset: String,
     /// Wall seconds, measured by the server.
@@ -158,7 +158,7 @@ pub struct CodeRun {
 }
 
 /// One dataset's scores.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct DatasetResult {
     pub dataset: String,
     pub solved: Option<bool>,
@@ -175,7 +175,7 @@ pub struct DatasetResult {
     pub steps: Option<StepTiming>,
 }
 
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct StepTiming {
     pub steps: i64,
     pub total_seconds: f64,

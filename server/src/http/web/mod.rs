@@ -30,8 +30,9 @@ use serde_json::Value;
 
 use super::api::{self, DatasetView};
 use super::session::{self, Viewer};
+use super::views::{DatasetResult, StepTiming, SubmissionView};
 use super::{AppState, HttpError, pick_metric, read_submission_form};
-use crate::db;
+use crate::db::{self, TracePoint};
 use crate::leaderboard::{Leaderboard, Robustness, TIE_TOLERANCE};
 use crate::metrics::{self, Metric};
 use crate::model::{self, Accepts, TimedBy};
@@ -810,13 +811,18 @@ struct DatasetPlots {
 /// Steps up to which each step gets a marker (and its exact values in the SVG).
 const STEP_MARKERS: usize = 2000;
 
-fn num_at(v: &Value, key: &str) -> Option<f64> {
-    v.get(key).and_then(Value::as_f64).filter(|x| x.is_finite())
+fn finite(x: Option<f64>) -> Option<f64> {
+    x.filter(|x| x.is_finite())
 }
 
-/// (seconds, value) of every trace point that has `key`.
-fn trace_points(trace: &[Value], key: &str) -> Vec<(f64, f64)> {
-    trace.iter().filter_map(|p| Some((num_at(p, "seconds")?, num_at(p, key)?))).collect()
+/// A number of a result's scores (`DatasetResult::scores`).
+fn score_at(r: &DatasetResult, key: &str) -> Option<f64> {
+    finite(r.scores.get(key).and_then(Value::as_f64))
+}
+
+/// (seconds, value) of every trace point that has the value.
+fn trace_points(trace: &[TracePoint], value: fn(&TracePoint) -> Option<f64>) -> Vec<(f64, f64)> {
+    trace.iter().filter_map(|p| Some((finite(Some(p.seconds))?, finite(value(p))?))).collect()
 }
 
 /// chi2 vs time, linear and log y, with the ground truth's (and the optimum's) chi2 as reference lines.
@@ -879,41 +885,35 @@ fn step_plots(method: &str, dataset: &str, seconds: &[f64], markers: bool) -> Ve
     ]
 }
 
-fn steps_view(method: &str, dataset: &str, steps: &Value) -> Option<StepsView> {
-    if !steps.is_object() {
-        return None;
-    }
-    let seconds: Vec<f64> = steps
-        .get("seconds")
-        .and_then(Value::as_array)
-        .map(|a| a.iter().filter_map(Value::as_f64).collect())
-        .unwrap_or_default();
+fn steps_view(method: &str, dataset: &str, steps: &StepTiming) -> StepsView {
+    let seconds: Vec<f64> =
+        steps.seconds.as_array().map(|a| a.iter().filter_map(Value::as_f64).collect()).unwrap_or_default();
     let markers = seconds.len() <= STEP_MARKERS;
-    let (mean, max) = (num_at(steps, "mean_seconds"), num_at(steps, "max_seconds"));
-    Some(StepsView {
-        steps: steps.get("steps").and_then(Value::as_i64).map_or_else(|| NONE.to_owned(), |n| n.to_string()),
+    let (mean, max) = (finite(Some(steps.mean_seconds)), finite(Some(steps.max_seconds)));
+    StepsView {
+        steps: steps.steps.to_string(),
         mean: fmt_opt(mean),
         max: fmt_opt(max),
-        p99: fmt_opt(num_at(steps, "p99_seconds")),
-        total: fmt_opt(num_at(steps, "total_seconds")),
+        p99: fmt_opt(finite(Some(steps.p99_seconds))),
+        total: fmt_opt(finite(Some(steps.total_seconds))),
         peak_ratio: match (mean, max) {
             (Some(m), Some(x)) if m > 0.0 => fmt_num(x / m),
             _ => NONE.to_owned(),
         },
         plots: if seconds.is_empty() { Vec::new() } else { step_plots(method, dataset, &seconds, markers) },
         markers,
-    })
+    }
 }
 
-fn dataset_plots(method: &str, r: &Value) -> Option<DatasetPlots> {
-    let dataset = json_str(r, "dataset");
-    let trace: &[Value] = r.get("trace").and_then(Value::as_array).map_or(&[], Vec::as_slice);
-    let chi2 = trace_points(trace, "chi2");
-    let mse = trace_points(trace, "mse_xy");
-    let truth = num_at(r, "chi2_truth");
-    let steps = r.get("steps").and_then(|s| steps_view(method, &dataset, s));
+fn dataset_plots(method: &str, r: &DatasetResult) -> Option<DatasetPlots> {
+    let dataset = r.dataset.clone();
+    let trace = &r.trace;
+    let chi2 = trace_points(trace, |p| p.chi2);
+    let mse = trace_points(trace, |p| p.mse_xy);
+    let truth = score_at(r, "chi2_truth");
+    let steps = r.steps.as_ref().map(|s| steps_view(method, &dataset, s));
     let chi2_plots = if chi2.len() >= 2 {
-        chi2_plots(method, &dataset, &chi2, truth, num_at(r, "chi2_optimum"))
+        chi2_plots(method, &dataset, &chi2, truth, score_at(r, "chi2_optimum"))
     } else {
         Vec::new()
     };
@@ -1029,111 +1029,106 @@ struct RunView {
     log: Option<String>,
 }
 
-fn json_str(v: &Value, key: &str) -> String {
-    v.get(key).and_then(Value::as_str).unwrap_or_default().to_owned()
-}
-
 /// A link target only if it is a plain web URL (the intake checks this too).
-fn web_url(v: &Value, key: &str) -> Option<String> {
-    v.get(key)
-        .and_then(Value::as_str)
-        .filter(|u| u.starts_with("https://") || u.starts_with("http://"))
-        .map(str::to_owned)
+fn web_url(url: Option<&str>) -> Option<String> {
+    url.filter(|u| u.starts_with("https://") || u.starts_with("http://")).map(str::to_owned)
 }
 
-fn score_cell(result: &Value, key: &str) -> String {
-    match result.get(key) {
-        Some(Value::Bool(true)) => "yes".to_owned(),
-        Some(Value::Bool(false)) => "no".to_owned(),
-        Some(Value::String(s)) => s.clone(),
-        Some(v) => fmt_opt(v.as_f64()),
-        None => NONE.to_owned(),
+/// A cell of a result's row: its own fields (solved, seconds), or one of its scores.
+fn score_cell(r: &DatasetResult, key: &str) -> String {
+    let yes_no = |b: bool| if b { "yes" } else { "no" }.to_owned();
+    match key {
+        "solved" => r.solved.map_or_else(|| NONE.to_owned(), yes_no),
+        "seconds" => fmt_opt(finite(r.seconds)),
+        _ => match r.scores.get(key) {
+            Some(Value::Bool(b)) => yes_no(*b),
+            Some(Value::String(s)) => s.clone(),
+            Some(v) => fmt_opt(v.as_f64()),
+            None => NONE.to_owned(),
+        },
     }
 }
 
 impl SubmissionPage {
-    /// The page of the API's JSON of a submission; `server_reference` is the
+    /// The page of the API's answer for a submission; `server_reference` is the
     /// reference seconds of a baseline (the server's Gauss-Newton baseline on
     /// the suite's first dataset, as on the leaderboard).
     ///
     /// A module's times (`timed_by` "sandbox") divide by the WASI reference
     /// solver's on the same dataset instead: `sandbox_reference`, by slug.
-    fn from_json(v: &Value, server_reference: Option<f64>, sandbox_reference: &HashMap<String, f64>) -> Self {
-        let status = json_str(v, "status");
-        let baseline = v.get("baseline").and_then(Value::as_bool).unwrap_or(false);
-        let sandbox_timed = json_str(v, "timed_by") == "sandbox";
-        let method = json_str(v, "method");
-        let reference = num_at(v, "reference_seconds").or(if baseline { server_reference } else { None });
-        let results_json: &[Value] = v.get("results").and_then(Value::as_array).map_or(&[], Vec::as_slice);
-        let results = results_json
+    fn from_view(v: &SubmissionView, server_reference: Option<f64>, sandbox_reference: &HashMap<String, f64>) -> Self {
+        let baseline = v.baseline;
+        let sandbox_timed = v.timed_by == TimedBy::Sandbox.as_str();
+        let reference = finite(v.reference_seconds).or(if baseline { server_reference } else { None });
+        let results = v
+            .results
             .iter()
             .map(|r| {
                 let mut cells: Vec<String> = score_columns().map(|(key, _)| score_cell(r, key)).collect();
                 let reference = match sandbox_timed {
-                    true => sandbox_reference.get(&json_str(r, "dataset")).copied(),
+                    true => sandbox_reference.get(&r.dataset).copied(),
                     false => reference,
                 };
-                let normalised = match (num_at(r, "seconds"), reference) {
+                let normalised = match (finite(r.seconds), reference) {
                     (Some(s), Some(rs)) if rs > 0.0 => Some(s / rs),
                     _ => None,
                 };
                 cells.push(fmt_opt(normalised));
-                ResultView { dataset: json_str(r, "dataset"), cells }
+                ResultView { dataset: r.dataset.clone(), cells }
             })
             .collect();
-        let hw = v.get("hardware").unwrap_or(&Value::Null);
         let mut headings: Vec<&'static str> = score_columns().map(|(_, h)| h).collect();
         headings.push("normalised time");
-        let runs_json: &[Value] = v.get("runs").and_then(Value::as_array).map_or(&[], Vec::as_slice);
-        let runs = runs_json
+        let runs = v
+            .runs
             .iter()
             .map(|r| RunView {
-                dataset: json_str(r, "dataset"),
-                seconds: fmt_opt(num_at(r, "seconds")),
-                error: r.get("error").and_then(Value::as_str).map(str::to_owned),
-                log: r.get("log").and_then(Value::as_str).filter(|l| !l.is_empty()).map(str::to_owned),
+                dataset: r.dataset.clone(),
+                seconds: fmt_opt(finite(Some(r.seconds))),
+                error: r.error.clone(),
+                log: r.log.clone().filter(|l| !l.is_empty()),
             })
             .collect();
         SubmissionPage {
             hardware: if baseline || sandbox_timed {
                 Some("server (the scoring machine)".to_owned())
             } else {
-                hardware_short(hw, 120)
+                hardware_short(&v.hardware, 120)
             },
-            hardware_details: if baseline || sandbox_timed { Vec::new() } else { hardware_details(hw) },
+            hardware_details: if baseline || sandbox_timed { Vec::new() } else { hardware_details(&v.hardware) },
             reference_seconds: if sandbox_timed { None } else { reference.map(fmt_num) },
-            reference_note: if baseline && num_at(v, "reference_seconds").is_none() {
+            reference_note: if baseline && finite(v.reference_seconds).is_none() {
                 "the server's Gauss-Newton baseline on the suite's first dataset"
             } else {
                 "mapbench solve --reference on the suite's first dataset, on the submitter's machine"
             },
             sandbox_timed,
             runs,
-            plots: results_json.iter().filter_map(|r| dataset_plots(&method, r)).collect(),
+            plots: v.results.iter().filter_map(|r| dataset_plots(&v.method, r)).collect(),
             maps: Vec::new(),
             nav: Nav::default(),
-            method_id: v.get("method_id").and_then(Value::as_i64),
-            owner: v.get("owner").and_then(Value::as_str).map(str::to_owned),
-            bibtex: v.get("bibtex").and_then(Value::as_str).map(str::to_owned),
-            anonymous: v.get("anonymous").and_then(Value::as_bool).unwrap_or(false),
-            published: v.get("published").and_then(Value::as_bool).unwrap_or(false),
-            public: v.get("public").and_then(Value::as_bool).unwrap_or(false),
-            yours: v.get("yours").and_then(Value::as_bool).unwrap_or(false),
-            unranked_because: v.get("unranked_because").and_then(Value::as_str).map(str::to_owned),
-            method,
+            method_id: v.method_id,
+            owner: v.owner.clone(),
+            bibtex: v.bibtex.clone(),
+            anonymous: v.anonymous,
+            published: v.published,
+            public: v.public,
+            yours: v.yours,
+            unranked_because: v.unranked_because.clone(),
+            method: v.method.clone(),
             baseline,
             results,
             headings,
-            id: v.get("id").and_then(Value::as_i64).unwrap_or_default(),
-            suite: json_str(v, "suite"),
-            description: json_str(v, "description"),
-            paper_url: web_url(v, "paper_url"),
-            code_url: web_url(v, "code_url"),
-            pending: !matches!(status.as_str(), "done" | "failed"),
-            status,
-            error: v.get("error").and_then(Value::as_str).filter(|e| !e.is_empty()).map(str::to_owned),
-            created_at: v.get("created_at").and_then(Value::as_i64).map(fmt_time),
-            finished_at: v.get("finished_at").and_then(Value::as_i64).map(fmt_time),
+            id: v.id,
+            suite: v.suite.clone(),
+            description: v.description.clone(),
+            paper_url: web_url(v.paper_url.as_deref()),
+            code_url: web_url(v.code_url.as_deref()),
+            pending: !matches!(v.status.as_str(), "done" | "failed"),
+            status: v.status.clone(),
+            error: v.error.clone().filter(|e| !e.is_empty()),
+            created_at: Some(fmt_time(v.created_at)),
+            finished_at: v.finished_at.map(fmt_time),
         }
     }
 }
@@ -1163,22 +1158,17 @@ async fn submission_page(
     Path(id): Path<String>,
 ) -> Result<SubmissionPage, WebError> {
     let id = api::submission_id(&id)?;
-    let v = serde_json::to_value(api::submission_json(&state, &viewer, id).await?).map_err(HttpError::internal)?;
-    let baseline = v.get("baseline").and_then(Value::as_bool).unwrap_or(false);
-    let sandbox_timed = json_str(&v, "timed_by") == "sandbox";
-    let (server_reference, sandbox_reference) = match baseline || sandbox_timed {
-        true => reference_seconds(&state.pool, &json_str(&v, "suite")).await?,
+    let v = api::submission_json(&state, &viewer, id).await?;
+    let (server_reference, sandbox_reference) = match v.baseline || v.timed_by == TimedBy::Sandbox.as_str() {
+        true => reference_seconds(&state.pool, &v.suite).await?,
         false => (None, HashMap::new()),
     };
     // A map for each result the answer shows (its rules say which).
-    let shown: Vec<String> = v["results"]
-        .as_array()
-        .map(|rs| rs.iter().filter_map(|r| r["dataset"].as_str().map(str::to_owned)).collect())
-        .unwrap_or_default();
-    let maps = map_views(&state, id, &json_str(&v, "suite"), &shown).await?;
+    let shown: Vec<String> = v.results.iter().map(|r| r.dataset.clone()).collect();
+    let maps = map_views(&state, id, &v.suite, &shown).await?;
     // Rendering the plots (every trace point and step) is CPU work: off the executor.
     let mut page =
-        tokio::task::spawn_blocking(move || SubmissionPage::from_json(&v, server_reference, &sandbox_reference))
+        tokio::task::spawn_blocking(move || SubmissionPage::from_view(&v, server_reference, &sandbox_reference))
             .await
             .map_err(|e| {
                 WebError::new(StatusCode::INTERNAL_SERVER_ERROR, format!("rendering ended abnormally: {e}"))

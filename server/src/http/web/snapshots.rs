@@ -272,9 +272,23 @@ fn maps() -> Vec<MapView> {
     ]
 }
 
+/// The API's answer of a fixture: its keys over those every answer has.
+fn view(v: Value) -> SubmissionView {
+    let mut all = json!({
+        "same_parameters": true, "ranked": false, "unranked_because": null, "method_id": null, "owner": null,
+        "published_at": null, "hidden": false, "hidden_reason": null, "paper_url": null, "code_url": null,
+        "bibtex": null, "hardware": null, "parameters": null, "reference_seconds": null, "error": null,
+        "finished_at": null, "kind": "files", "timed_by": "submitter", "runs": [],
+    });
+    for (k, x) in v.as_object().unwrap() {
+        all[k] = x.clone();
+    }
+    serde_json::from_value(all).unwrap()
+}
+
 #[test]
 fn submission_page_of_its_owner_private_with_plots_and_maps() {
-    let mut page = SubmissionPage::from_json(&submission_json(false), None, &HashMap::new());
+    let mut page = SubmissionPage::from_view(&view(submission_json(false)), None, &HashMap::new());
     page.nav = signed_in();
     page.maps = maps();
     insta::assert_snapshot!(render(&page));
@@ -287,7 +301,7 @@ fn submission_page_of_a_baseline_while_pending() {
         "published": false, "yours": false, "anonymous": false, "description": "Computed by the server.",
         "status": "running", "created_at": 0, "results": [],
     });
-    insta::assert_snapshot!(render(&SubmissionPage::from_json(&v, Some(0.5), &HashMap::new())));
+    insta::assert_snapshot!(render(&SubmissionPage::from_view(&view(v), Some(0.5), &HashMap::new())));
 }
 
 #[test]
