@@ -52,11 +52,28 @@ pub async fn has_open_job(tx: &mut Conn, column: &str, id: i64) -> Result<bool, 
     on!(tx, |tx| sqlx::query_scalar(sqlx::AssertSqlSafe(sql)).bind(id).fetch_one(tx).await)
 }
 
+/// Every kind's word in `jobs.kind`. The table takes any word with exactly
+/// one subject (migration 0010), so a new kind is a variant and a word here;
+/// a worker claims only the words it knows, and leaves a newer server's jobs
+/// to a worker of that version.
+const KINDS: [&str; 3] = ["prepare_dataset", "score_submission", "draw_instances"];
+
+impl JobKind {
+    fn word(self) -> &'static str {
+        match self {
+            JobKind::PrepareDataset(_) => KINDS[0],
+            JobKind::ScoreSubmission(_) => KINDS[1],
+            JobKind::DrawInstances(_) => KINDS[2],
+        }
+    }
+}
+
 pub async fn enqueue(db: &mut Conn, kind: JobKind) -> Result<i64, sqlx::Error> {
-    let (name, dataset, submission, set) = match kind {
-        JobKind::PrepareDataset(d) => ("prepare_dataset", Some(d), None, None),
-        JobKind::ScoreSubmission(s) => ("score_submission", None, Some(s), None),
-        JobKind::DrawInstances(c) => ("draw_instances", None, None, Some(c)),
+    let name = kind.word();
+    let (dataset, submission, set) = match kind {
+        JobKind::PrepareDataset(d) => (Some(d), None, None),
+        JobKind::ScoreSubmission(s) => (None, Some(s), None),
+        JobKind::DrawInstances(c) => (None, None, Some(c)),
     };
     let now = now_ms();
     on!(db, |db| {
@@ -143,10 +160,11 @@ async fn claim_where(
     // interleave with another claim. PostgreSQL's claims run side by side:
     // each locks the row it picks, and passes over rows another claim holds.
     let lock = if db.is_postgres() { "FOR UPDATE OF j SKIP LOCKED" } else { "" };
+    let known = KINDS.map(|k| format!("'{k}'")).join(", ");
     let sql = format!(
         "UPDATE jobs SET state = 'running', attempts = attempts + 1, lease_owner = $2, lease_expires_at = $3,
              started_at = $1
-         WHERE id = (SELECT j.id FROM jobs j WHERE {CLAIMABLE} AND ($4 IS NULL OR j.id = $4)
+         WHERE id = (SELECT j.id FROM jobs j WHERE {CLAIMABLE} AND j.kind IN ({known}) AND ($4 IS NULL OR j.id = $4)
                      ORDER BY j.kind = 'score_submission', j.id LIMIT 1 {lock})
          RETURNING id, kind, dataset_id, submission_id, challenge_set_id, attempts"
     );

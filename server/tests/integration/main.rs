@@ -20,6 +20,7 @@ mod code;
 mod compose;
 mod forms;
 mod generate;
+mod jobs;
 mod layers;
 mod leaks;
 mod limits;

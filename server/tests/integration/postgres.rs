@@ -273,6 +273,14 @@ async fn accounts_tokens_publishing_and_moderation_run_on_postgres() {
     let f = common::generate(&sources, "pg-solo", 50, 7);
     import(&d, "pg-solo", &f);
     unlimited(&d, "pg-solo");
+    // The jobs table's rules on this backend (jobs.rs has them on SQLite).
+    let pool = PgPool::connect(&db.url).await.unwrap();
+    let location = mapbench::db::Location::Postgres(db.url.clone());
+    let server_db = mapbench::db::open(&location).await.unwrap();
+    let dataset: i64 = sqlx::query_scalar("SELECT min(id) FROM datasets").fetch_one(&pool).await.unwrap();
+    crate::jobs::check_job_kinds!(&pool, &server_db, dataset);
+    server_db.close().await;
+    pool.close().await;
     let (mut server, base) = serve(&d, &["--rate-limit", "0", "--no-default-suites"], &[]);
     let c = reqwest::Client::builder().redirect(reqwest::redirect::Policy::none()).build().unwrap();
 

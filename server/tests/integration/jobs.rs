@@ -1,0 +1,45 @@
+//! A new kind of job needs no change to the jobs table (migration 0010): it
+//! takes any kind with exactly one subject, and a worker claims only the
+//! kinds it knows, so a newer server's jobs wait for a worker of its version.
+//! The same checks run on PostgreSQL (`postgres.rs`).
+
+#![allow(clippy::unwrap_used, clippy::panic)]
+
+use crate::common;
+
+use std::time::Duration;
+
+/// The table's rules and the claim's, on either backend's pool (`$pool`: a
+/// sqlx pool for the test's own SQL; `$db`: the server's `db::Pool` on the
+/// same database; `$dataset`: an existing dataset's id).
+macro_rules! check_job_kinds {
+    ($pool:expr, $db:expr, $dataset:expr) => {{
+        let insert = "INSERT INTO jobs (kind, dataset_id, run_after, created_at) VALUES ($1, $2, 0, 0) RETURNING id";
+        let newer: i64 =
+            sqlx::query_scalar(insert).bind("from_a_newer_server").bind($dataset).fetch_one($pool).await.unwrap();
+        let two =
+            "INSERT INTO jobs (kind, dataset_id, submission_id, run_after, created_at) VALUES ('x', $1, $2, 0, 0)";
+        let refused = sqlx::query(two).bind($dataset).bind(1_i64).execute($pool).await;
+        assert!(refused.is_err(), "a job of two subjects is refused");
+        let none =
+            sqlx::query("INSERT INTO jobs (kind, run_after, created_at) VALUES ('x', 0, 0)").execute($pool).await;
+        assert!(none.is_err(), "a job of no subject is refused");
+        let blank = sqlx::query(insert).bind("").bind($dataset).fetch_one($pool).await;
+        assert!(blank.is_err(), "a job of no kind is refused");
+        let claimed = mapbench::db::queue::claim_job($db, "test", Duration::from_secs(60), newer).await.unwrap();
+        assert_eq!(claimed, None, "no worker of this version claims a kind it does not know");
+        let state: String =
+            sqlx::query_scalar("SELECT state FROM jobs WHERE id = $1").bind(newer).fetch_one($pool).await.unwrap();
+        assert_eq!(state, "queued");
+        sqlx::query("DELETE FROM jobs WHERE id = $1").bind(newer).execute($pool).await.unwrap();
+    }};
+}
+pub(crate) use check_job_kinds;
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_new_kind_of_job_needs_no_table_change_and_waits_for_a_worker_that_knows_it() {
+    let s = common::start().await;
+    let dataset: i64 = sqlx::query_scalar("SELECT min(id) FROM datasets").fetch_one(&s.pool).await.unwrap();
+    check_job_kinds!(&s.pool, &s.db, dataset);
+    s.stop().await;
+}
