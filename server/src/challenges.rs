@@ -48,7 +48,7 @@ impl Generator {
 }
 
 /// A challenge's rules.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Challenge {
     pub generator: Generator,
     /// Problems in each participant's set.

@@ -16,6 +16,9 @@ use mapbench_evaluator::solve::{reference_options, solve};
 use serde_json::{Map, Value, json};
 
 use crate::cli::Failure;
+use crate::http::api::SuiteView;
+use crate::http::views::{Accepted, DatasetResult, SubmissionView};
+use crate::model::Status;
 
 #[derive(Debug, clap::Args)]
 pub struct SubmitArgs {
@@ -149,11 +152,9 @@ async fn run(
 
     // The suite's datasets, then the files for them: all before any upload.
     let suite_url = format!("{base}/api/v1/suites/{}", a.suite);
-    let suite: Value = get_json(&client, &suite_url, None, &format!("suite '{}'", a.suite)).await?;
-    let slugs: Vec<String> = suite["datasets"]
-        .as_array()
-        .map(|ds| ds.iter().filter_map(|d| d["slug"].as_str().map(str::to_owned)).collect())
-        .unwrap_or_default();
+    let what = format!("suite '{}'", a.suite);
+    let suite: SuiteView = typed(get_json(&client, &suite_url, None, &what).await?, &what)?;
+    let slugs: Vec<String> = suite.datasets.into_iter().map(|d| d.slug).collect();
     if slugs.is_empty() {
         return Err(Failure::Input(format!("suite '{}' has no datasets on {base}", a.suite)));
     }
@@ -237,25 +238,26 @@ async fn run(
         return Ok(());
     }
     say.line(&format!("submitted: submission {id}; waiting for its scores ({page})"));
-    let done = wait(&client, &status_url, &a.token, id, slugs.len(), timeout).await?;
-    let status = done["status"].as_str().unwrap_or_default();
+    let answer = wait(&client, &status_url, &a.token, id, slugs.len(), timeout).await?;
+    let done: SubmissionView = typed(answer.clone(), &format!("submission {id}"))?;
     if a.json {
-        crate::cli::print(&crate::cli::json(&done)?)?;
-    } else if status == "done" {
-        crate::cli::print(&scores_table(&done))?;
-        if let Some(why) = done["unranked_because"].as_str() {
+        // The server's answer as it came.
+        crate::cli::print(&crate::cli::json(&answer)?)?;
+    } else if done.status == Status::Done.as_str() {
+        crate::cli::print(&scores_table(&done.results))?;
+        if let Some(why) = &done.unranked_because {
             say.line(&format!("not ranked: {why}"));
         }
-        if done["public"] != Value::Bool(true) {
+        if !done.public {
             say.line(&format!(
                 "private: only you see these results; publish them at {page} (or submit with --publish)"
             ));
         }
     }
-    if status == "failed" {
+    if done.status == Status::Failed.as_str() {
         return Err(Failure::Input(format!(
             "submission {id} failed: {}",
-            done["error"].as_str().unwrap_or("(the server gave no reason)")
+            done.error.as_deref().unwrap_or("(the server gave no reason)")
         )));
     }
     Ok(())
@@ -540,13 +542,12 @@ async fn upload(
     })?;
     let r = check(sent, what).await?;
     let v: Value = r.json().await.map_err(|e| network(what, &e))?;
-    let id = v["id"].as_i64().ok_or_else(|| Failure::Internal(format!("{what}: the answer has no id: {v}")))?;
-    let status_url = match v["status_url"].as_str() {
-        Some(u) if u.starts_with("http://") => u.to_owned(),
-        Some(u) => format!("{base}{u}"),
-        None => format!("{base}/api/v1/submissions/{id}"),
+    let accepted: Accepted = typed(v, what)?;
+    let status_url = match accepted.status_url {
+        u if u.starts_with("http://") || u.starts_with("https://") => u,
+        u => format!("{base}{u}"),
     };
-    Ok((id, status_url))
+    Ok((accepted.id, status_url))
 }
 
 fn spinner(message: String) -> indicatif::ProgressBar {
@@ -608,6 +609,12 @@ async fn wait(
     result
 }
 
+/// An answer of the API as the type the server answers with: a field
+/// renamed or missing is an error that says so, not a blank.
+fn typed<T: serde::de::DeserializeOwned>(v: Value, what: &str) -> Result<T, Failure> {
+    serde_json::from_value(v).map_err(|e| Failure::Internal(format!("{what}: the server's answer does not read: {e}")))
+}
+
 fn number(v: &Value) -> String {
     match v {
         Value::Null => "-".into(),
@@ -623,13 +630,16 @@ fn number(v: &Value) -> String {
 }
 
 /// The per-dataset scores, one row per dataset.
-fn scores_table(submission: &Value) -> String {
+fn scores_table(results: &[DatasetResult]) -> String {
     const COLUMNS: [&str; 9] =
         ["dataset", "chi2", "chi2_truth", "chi2_ratio", "chi2_optimum", "mse_xy", "mse_theta", "solved", "seconds"];
-    let rows: Vec<Vec<String>> = submission["results"]
-        .as_array()
-        .map(|rs| rs.iter().map(|r| COLUMNS.iter().map(|c| number(&r[*c])).collect()).collect())
-        .unwrap_or_default();
+    let cell = |r: &DatasetResult, c: &str| match c {
+        "dataset" => r.dataset.clone(),
+        "solved" => number(&json!(r.solved)),
+        "seconds" => number(&json!(r.seconds)),
+        score => number(r.scores.get(score).unwrap_or(&Value::Null)),
+    };
+    let rows: Vec<Vec<String>> = results.iter().map(|r| COLUMNS.iter().map(|c| cell(r, c)).collect()).collect();
     let widths: Vec<usize> = COLUMNS
         .iter()
         .enumerate()
@@ -709,11 +719,9 @@ mod tests {
 
     #[test]
     fn the_table_has_a_row_per_dataset() {
-        let s = json!({"results": [
-            {"dataset": "a", "chi2": 12.5, "chi2_truth": 13.0, "chi2_ratio": 0.96, "chi2_optimum": 12.5,
-             "mse_xy": 1.5e-5, "mse_theta": 0.0, "solved": true, "seconds": null},
-        ]});
-        let t = scores_table(&s);
+        let row = json!({"dataset": "a", "chi2": 12.5, "chi2_truth": 13.0, "chi2_ratio": 0.96, "chi2_optimum": 12.5,
+             "mse_xy": 1.5e-5, "mse_theta": 0.0, "solved": true, "seconds": null, "trace": [], "steps": null});
+        let t = scores_table(&[serde_json::from_value(row).unwrap()]);
         let lines: Vec<&str> = t.lines().collect();
         assert_eq!(lines.len(), 2);
         assert!(lines[0].starts_with("dataset"));

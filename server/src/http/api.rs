@@ -129,7 +129,7 @@ pub(super) async fn healthz(State(state): Shared) -> Result<Json<views::Health>,
 }
 
 /// A dataset's public numbers: nothing hidden but aggregate chi2 values.
-#[derive(Debug, Serialize, utoipa::ToSchema)]
+#[derive(Debug, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct DatasetView {
     pub slug: String,
     pub suite: String,
@@ -184,7 +184,7 @@ impl DatasetView {
     }
 }
 
-#[derive(Debug, Serialize, utoipa::ToSchema)]
+#[derive(Debug, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct SuiteView {
     pub slug: String,
     pub name: String,

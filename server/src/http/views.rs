@@ -86,7 +86,7 @@ pub struct RobustnessView {
 }
 
 /// The answer to an accepted upload (202).
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct Accepted {
     pub id: i64,
     /// Poll it until "status" is "done" or "failed".
@@ -200,7 +200,7 @@ pub struct Publication {
 }
 
 /// A method: who made it, how to cite it, and its submissions the caller may see.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct MethodView {
     pub id: i64,
     pub name: String,
@@ -215,7 +215,7 @@ pub struct MethodView {
     pub submissions: Vec<MethodSubmission>,
 }
 
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct MethodSubmission {
     pub id: i64,
     pub suite: Option<String>,
@@ -288,7 +288,7 @@ pub struct Ready {
 }
 
 /// A challenge suite's rules, and where a participant gets their instances.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct ChallengeView {
     #[serde(flatten)]
     pub rules: crate::challenges::Challenge,

@@ -23,6 +23,7 @@ use super::forms::{AccountForm, BrowserForm, CsrfForm, csrf_field};
 use super::{Nav, WebError, fmt_time};
 use crate::http::client::ClientAddr;
 use crate::http::session::{self, SignIn, Viewer};
+use crate::http::views::MethodView;
 use crate::http::{AppState, HttpError, api};
 use crate::text::clip;
 
@@ -421,31 +422,28 @@ fn shown(v: &Value) -> Option<String> {
 
 async fn method_page(State(state): Shared, viewer: Viewer, Path(id): Path<String>) -> Result<MethodPage, WebError> {
     let id: i64 = id.parse().map_err(|_| WebError::not_found(format!("there is no method '{}'", clip(&id))))?;
-    let v = serde_json::to_value(api::method_json(&state, &viewer, id).await?).map_err(HttpError::internal)?;
-    Ok(MethodPage::from_json(Nav::from(&viewer), id, &v))
+    let v = api::method_json(&state, &viewer, id).await?;
+    Ok(MethodPage::from_view(Nav::from(&viewer), id, &v))
 }
 
 impl MethodPage {
-    /// The page of the API's JSON of a method, for the viewer in `nav`.
-    fn from_json(nav: Nav, id: i64, v: &Value) -> Self {
-        let text = |key: &str| v.get(key).and_then(Value::as_str).map(str::to_owned);
-        let url = |key: &str| text(key).filter(|u| u.starts_with("https://") || u.starts_with("http://"));
+    /// The page of the API's answer for a method, for the viewer in `nav`.
+    fn from_view(nav: Nav, id: i64, v: &MethodView) -> Self {
+        let url = |u: &Option<String>| u.clone().filter(|u| u.starts_with("https://") || u.starts_with("http://"));
         // Account names are unique: the viewer owns the method when the names match.
-        let yours = nav.account.is_some() && nav.account.as_deref() == v["owner"].as_str();
-        let submissions = v["submissions"]
-            .as_array()
-            .map(Vec::as_slice)
-            .unwrap_or_default()
+        let yours = nav.account.as_deref() == Some(v.owner.as_str());
+        let submissions = v
+            .submissions
             .iter()
             .map(|s| MethodSubmission {
-                id: s["id"].as_i64().unwrap_or_default(),
-                suite: s["suite"].as_str().unwrap_or_default().to_owned(),
-                status: s["status"].as_str().unwrap_or_default().to_owned(),
-                created_at: s["created_at"].as_i64().map(fmt_time).unwrap_or_default(),
-                anonymous: s["anonymous"].as_bool().unwrap_or(false),
-                visibility: match (s["public"].as_bool(), s["published"].as_bool()) {
-                    (Some(true), _) => "public",
-                    (_, Some(true)) => "published, shown once scored",
+                id: s.id,
+                suite: s.suite.clone().unwrap_or_default(),
+                status: s.status.clone(),
+                created_at: fmt_time(s.created_at),
+                anonymous: s.anonymous,
+                visibility: match (s.public, s.published) {
+                    (true, _) => "public",
+                    (_, true) => "published, shown once scored",
                     _ => "private",
                 },
             })
@@ -453,14 +451,14 @@ impl MethodPage {
         MethodPage {
             nav,
             id,
-            name: text("name").unwrap_or_default(),
-            owner: text("owner").unwrap_or_default(),
-            description: text("description").unwrap_or_default(),
-            paper_url: url("paper_url"),
-            code_url: url("code_url"),
-            bibtex: text("bibtex"),
-            hardware: shown(&v["hardware"]),
-            parameters: shown(&v["parameters"]),
+            name: v.name.clone(),
+            owner: v.owner.clone(),
+            description: v.description.clone(),
+            paper_url: url(&v.paper_url),
+            code_url: url(&v.code_url),
+            bibtex: v.bibtex.clone(),
+            hardware: shown(&v.hardware),
+            parameters: shown(&v.parameters),
             submissions,
             yours,
         }
@@ -473,14 +471,21 @@ mod tests {
     use crate::http::session::same_origin;
     use askama::Template;
 
-    fn method_json(submissions: Value) -> Value {
-        serde_json::json!({
+    /// The API's answer for method 3, with `submissions` (each with the keys the pages do not read).
+    fn method_view(mut submissions: Value) -> MethodView {
+        for s in submissions.as_array_mut().unwrap() {
+            for key in ["finished_at", "hardware", "parameters", "reference_seconds"] {
+                s[key] = Value::Null;
+            }
+        }
+        serde_json::from_value(serde_json::json!({
             "id": 3, "name": "Ada's <solver>", "owner": "ada", "created_at": 0,
             "description": "Gauss-Newton with <care>.", "paper_url": "https://example.org/paper",
             "code_url": "javascript:alert(1)", "bibtex": "@misc{ada,\n  title = {<Ada>}\n}",
             "hardware": {"cpu": "Test CPU", "cores": 8}, "parameters": "iterations = 20",
             "submissions": submissions,
-        })
+        }))
+        .unwrap()
     }
 
     #[test]
@@ -489,7 +494,7 @@ mod tests {
             {"id": 9, "suite": "tiny-2d", "status": "done", "anonymous": false, "published": true, "public": true,
              "created_at": 1_700_000_000_000_i64},
         ]);
-        let page = MethodPage::from_json(Nav::default(), 3, &method_json(public));
+        let page = MethodPage::from_view(Nav::default(), 3, &method_view(public));
         insta::assert_snapshot!("method_page_public", page.render().unwrap());
         let mine = serde_json::json!([
             {"id": 11, "suite": "tiny-2d", "status": "queued", "anonymous": true, "published": true, "public": false,
@@ -500,7 +505,7 @@ mod tests {
              "created_at": 1_700_000_000_000_i64},
         ]);
         let nav = Nav { account: Some("ada".into()), account_id: Some(1), csrf: "c".repeat(64), admin: false };
-        let page = MethodPage::from_json(nav, 3, &method_json(mine));
+        let page = MethodPage::from_view(nav, 3, &method_view(mine));
         assert!(page.yours);
         insta::assert_snapshot!("method_page_of_its_owner", page.render().unwrap());
     }
