@@ -14,7 +14,7 @@ use crate::config::Paths;
 use crate::db::queue;
 use crate::db::{self, Conn, NewSuite, Pool};
 use crate::import::{self, DatasetFiles};
-use crate::model;
+use crate::model::{self, SuiteKind};
 use crate::truth::{self, Hidden};
 
 /// How each participant's problems are drawn: 2D Manhattan worlds.
@@ -110,7 +110,7 @@ pub async fn insert(tx: &mut Conn, slug: &str, name: &str, description: &str, c:
     if db::suite_by_slug(tx, slug).await?.is_some() {
         bail!("there is a suite '{slug}' already");
     }
-    let new = NewSuite { slug, name, description, kind: "challenge" };
+    let new = NewSuite { slug, name, description, kind: SuiteKind::Challenge };
     let id = db::insert_suite(tx, &new).await?;
     let generator = serde_json::to_string(&c.generator)?;
     db::insert_challenge(tx, id, &generator, c.instances, c.deadline_hours).await?;

@@ -163,7 +163,7 @@ pub async fn import(pool: &Pool, paths: &Paths, req: &ImportRequest<'_>) -> anyh
         Some(s) => s.id,
         None => {
             let name = req.suite_name.unwrap_or(req.suite);
-            let s = NewSuite { slug: req.suite, name, description: "", kind: "standard" };
+            let s = NewSuite { slug: req.suite, name, description: "", kind: crate::model::SuiteKind::Standard };
             db::insert_suite(&mut tx, &s).await?
         }
     };

@@ -35,6 +35,29 @@ pub enum Kind {
     Code,
 }
 
+/// What a suite is (`suites.kind`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, sqlx::Type)]
+#[sqlx(type_name = "text", rename_all = "lowercase")]
+#[serde(rename_all = "lowercase")]
+pub enum SuiteKind {
+    /// Datasets imported or generated once, the same for everybody.
+    Standard,
+    /// The robustness suite: problems at growing noise, ranked by curves.
+    Robustness,
+    /// Each participant gets problems of their own (`challenges`).
+    Challenge,
+}
+
+impl SuiteKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SuiteKind::Standard => "standard",
+            SuiteKind::Robustness => "robustness",
+            SuiteKind::Challenge => "challenge",
+        }
+    }
+}
+
 /// What a suite takes (`suites.accepts`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, sqlx::Type, utoipa::ToSchema)]
 #[sqlx(type_name = "text", rename_all = "lowercase")]
@@ -266,6 +289,9 @@ mod tests {
         }
         for a in [Accepts::Files, Accepts::Code, Accepts::Both] {
             assert_eq!(serde_json::to_value(a).unwrap(), a.as_str());
+        }
+        for k in [SuiteKind::Standard, SuiteKind::Robustness, SuiteKind::Challenge] {
+            assert_eq!(serde_json::to_value(k).unwrap(), k.as_str());
         }
         for t in [TimedBy::Submitter, TimedBy::Server, TimedBy::Sandbox] {
             assert_eq!(serde_json::to_value(t).unwrap(), t.as_str());

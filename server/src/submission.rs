@@ -13,7 +13,7 @@ use serde::Deserialize;
 use crate::archive::{self, Limits};
 use crate::config::Paths;
 use crate::db::{self, NewSubmission};
-use crate::model::{Dataset, Kind};
+use crate::model::{Dataset, Kind, SuiteKind};
 use crate::text::clip;
 
 /// Why an upload was refused: 400 for a request that is malformed as such
@@ -380,7 +380,7 @@ pub async fn accept(
         return Err(awaiting_approval(&suite));
     }
     let mut conn = intake.pool.acquire().await?;
-    let (datasets, set) = if suite.kind == "challenge" {
+    let (datasets, set) = if suite.kind == SuiteKind::Challenge {
         let set = challenge_instances(&mut conn, &suite, caller.account_id).await?;
         let (Some(issued), Some(deadline)) = (set.issued_at, set.deadline_at) else {
             return Err(Refusal::Forbidden(format!(

@@ -15,7 +15,7 @@ use tracing::info;
 use crate::config::Paths;
 use crate::db::{self, NewSuite};
 use crate::import::{self, DatasetFiles};
-use crate::model::{Accepts, Kind};
+use crate::model::{Accepts, Kind, SuiteKind};
 
 /// One generated dataset.
 #[derive(Debug)]
@@ -33,7 +33,7 @@ pub struct GeneratedSuite {
     pub slug: String,
     pub name: String,
     pub description: String,
-    pub kind: &'static str,
+    pub kind: SuiteKind,
     /// What it takes (`db::Suite::accepts`).
     pub accepts: Accepts,
     pub datasets: Vec<GeneratedDataset>,
@@ -60,7 +60,7 @@ fn manhattan_world(poses: usize, avg_degree: f64, seed: u64) -> anyhow::Result<G
 pub async fn set_accepts(pool: &Pool, slug: &str, accepts: Accepts, problems_hidden: bool) -> anyhow::Result<usize> {
     let mut tx = pool.write_tx().await?;
     let Some(suite) = db::suite_by_slug(&mut tx, slug).await? else { anyhow::bail!("there is no suite '{slug}'") };
-    if suite.kind == "challenge" {
+    if suite.kind == SuiteKind::Challenge {
         anyhow::bail!("suite '{slug}' is a challenge: it takes its participants' posteriors only");
     }
     db::set_suite_accepts(&mut tx, suite.id, accepts, problems_hidden).await?;
@@ -95,7 +95,7 @@ fn generate(seed: u64) -> anyhow::Result<Vec<GeneratedSuite>> {
         description: "Synthetic 2D pose graphs on a grid world (Olson's Manhattan world), of growing size and \
                       loop-closure density."
             .into(),
-        kind: "standard",
+        kind: SuiteKind::Standard,
         accepts: Accepts::Both,
         datasets: vec![
             small,
@@ -110,7 +110,7 @@ fn generate(seed: u64) -> anyhow::Result<Vec<GeneratedSuite>> {
         description: "Synthetic 3D pose graphs: a spiral over a sphere with loop closures to the ring below \
                       (like sphere2500)."
             .into(),
-        kind: "standard",
+        kind: SuiteKind::Standard,
         accepts: Accepts::Both,
         datasets: vec![
             dataset("sphere-small", "400 poses".into(), sphere_of(400, 4)?),
@@ -124,7 +124,7 @@ fn generate(seed: u64) -> anyhow::Result<Vec<GeneratedSuite>> {
         slug: "landmarks-2d".into(),
         name: "2D landmarks".into(),
         description: "Synthetic 2D pose/feature graphs: odometry and range-limited point observations.".into(),
-        kind: "standard",
+        kind: SuiteKind::Standard,
         accepts: Accepts::Both,
         datasets: vec![
             dataset("landmarks-small", "300 poses, 60 landmarks".into(), landmarks_of(300, 60, 6)?),
@@ -173,7 +173,7 @@ pub fn robustness(
         slug: slug.to_owned(),
         name: name.to_owned(),
         description: description.to_owned(),
-        kind: "robustness",
+        kind: SuiteKind::Robustness,
         // A thousand problems: the WASI row would double their preparation.
         accepts: Accepts::Files,
         datasets,

@@ -5,7 +5,7 @@
 
 use serde::Serialize;
 
-use crate::model::{Accepts, Dataset, Kind, Status, Submission, TimedBy};
+use crate::model::{Accepts, Dataset, Kind, Status, Submission, SuiteKind, TimedBy};
 
 mod backend;
 pub mod queue;
@@ -54,7 +54,7 @@ pub struct Suite {
     pub slug: String,
     pub name: String,
     pub description: String,
-    pub kind: String,
+    pub kind: SuiteKind,
     pub solved_epsilon: f64,
     pub created_at: i64,
     /// At most this many submissions per account per `quota_hours` when the
@@ -83,7 +83,7 @@ pub struct NewSuite<'a> {
     pub slug: &'a str,
     pub name: &'a str,
     pub description: &'a str,
-    pub kind: &'a str,
+    pub kind: SuiteKind,
 }
 
 pub async fn insert_suite(db: &mut Conn, s: &NewSuite<'_>) -> Result<i64, sqlx::Error> {

@@ -17,7 +17,7 @@ use super::{AppState, HttpError, Listing, bearer, check_token, pick_metric, read
 use crate::challenges;
 use crate::db::{self, Suite};
 use crate::leaderboard::{self, Leaderboard};
-use crate::model::{self, Accepts, Dataset, Status};
+use crate::model::{self, Accepts, Dataset, Status, SuiteKind};
 use crate::truth::{self, Hidden};
 
 type Shared = State<Arc<AppState>>;
@@ -233,9 +233,9 @@ pub async fn suite_views(state: &AppState, viewer: Option<i64>) -> Result<Vec<Su
     for s in &suites {
         let seen: Vec<Dataset> =
             datasets.iter().filter(|d| d.suite_id == s.id && d.visible_to(viewer)).cloned().collect();
-        let challenge = match s.kind.as_str() {
-            "challenge" => challenges::of(&mut conn, s.id).await.map_err(HttpError::internal)?,
-            _ => None,
+        let challenge = match s.kind {
+            SuiteKind::Challenge => challenges::of(&mut conn, s.id).await.map_err(HttpError::internal)?,
+            SuiteKind::Standard | SuiteKind::Robustness => None,
         };
         views.push(SuiteView::new(s, &seen, challenge));
     }
@@ -296,7 +296,7 @@ pub(super) async fn instances(
 ) -> Result<(StatusCode, Json<views::InstancesView>), HttpError> {
     let account = account_of(&viewer)?;
     let s = find_suite(&state, &slug).await?;
-    if s.kind != "challenge" {
+    if s.kind != SuiteKind::Challenge {
         return Err(HttpError::not_found(format!(
             "suite '{slug}' is not a challenge: its datasets are listed at /api/v1/suites/{slug}"
         )));

@@ -18,7 +18,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use crate::db::Pool;
-use crate::model::{self, Kind, TimedBy};
+use crate::model::{self, Kind, SuiteKind, TimedBy};
 use axum::Router;
 use axum::extract::DefaultBodyLimit;
 use axum::http::StatusCode;
@@ -452,8 +452,8 @@ pub async fn load_boards(
     viewer: Option<i64>,
 ) -> Result<Boards, sqlx::Error> {
     let SuiteScores { mut datasets, columns, entries, listings } = load_suite_scores(pool, suite, viewer).await?;
-    let robust = suite.kind == "robustness";
-    let challenge = suite.kind == "challenge";
+    let robust = suite.kind == SuiteKind::Robustness;
+    let challenge = suite.kind == SuiteKind::Challenge;
     if challenge {
         // The other participants' instances stay theirs: only their means show.
         datasets.retain(|d| d.visible_to(viewer));

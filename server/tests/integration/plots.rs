@@ -222,7 +222,8 @@ async fn add_robustness_suite(server: &TestServer, slug: &str) -> Vec<(String, u
         .collect();
     let written: Vec<_> = files.iter().map(|f| import::write_files(&server.paths, f).unwrap()).collect();
     let mut tx = db::write_tx(&server.db).await.unwrap();
-    let suite = NewSuite { slug, name: "Robustness test", description: "two levels", kind: "robustness" };
+    let suite =
+        NewSuite { slug, name: "Robustness test", description: "two levels", kind: model::SuiteKind::Robustness };
     let suite_id = db::insert_suite(&mut tx, &suite).await.unwrap();
     let mut ids = Vec::new();
     for (f, w) in files.iter().zip(&written) {
@@ -406,7 +407,12 @@ async fn a_robustness_suite_without_scores_shows_an_empty_plot() {
     let server = common::start().await;
     let c = client();
     let mut tx = db::write_tx(&server.db).await.unwrap();
-    let s = NewSuite { slug: "robust-empty", name: "Empty robustness", description: "", kind: "robustness" };
+    let s = NewSuite {
+        slug: "robust-empty",
+        name: "Empty robustness",
+        description: "",
+        kind: model::SuiteKind::Robustness,
+    };
     db::insert_suite(&mut tx, &s).await.unwrap();
     tx.commit().await.unwrap();
     let body = html_ok(&c, &server, "/suites/robust-empty").await;

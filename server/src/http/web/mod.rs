@@ -35,7 +35,7 @@ use super::{AppState, HttpError, pick_metric, read_submission_form};
 use crate::db::{self, TracePoint};
 use crate::leaderboard::{Leaderboard, Robustness, TIE_TOLERANCE};
 use crate::metrics::{self, Metric};
-use crate::model::{self, Accepts, TimedBy};
+use crate::model::{self, Accepts, SuiteKind, TimedBy};
 use crate::plots::{Axis, Chart, Series};
 use crate::text::{NONE, fmt_num};
 use mapbench_evaluator::studies::{overfit_ratio, predicted_overfit_ratio};
@@ -534,7 +534,7 @@ impl LeaderboardPage {
             ranked_rows: rows.iter().filter(|r| !r.ground_truth).count(),
             rows,
             robustness: robustness.map(|r| robustness_view(&r)),
-            challenge: suite.kind == "challenge",
+            challenge: suite.kind == SuiteKind::Challenge,
             quota,
         })
     }

@@ -23,13 +23,13 @@ fn signed_in() -> Nav {
     Nav { account: Some("ada".into()), account_id: Some(1), csrf: "c".repeat(64), admin: false }
 }
 
-fn suite(kind: &str) -> db::Suite {
+fn suite(kind: SuiteKind) -> db::Suite {
     db::Suite {
         id: 1,
         slug: "tiny-2d".into(),
         name: "Tiny <2D>".into(),
         description: "Two small Manhattan worlds.".into(),
-        kind: kind.into(),
+        kind,
         solved_epsilon: 0.01,
         created_at: 0,
         quota_count: 3,
@@ -118,7 +118,7 @@ fn listings() -> HashMap<i64, Listing> {
 fn boards(suite: &db::Suite, datasets: Vec<model::Dataset>, metrics: &[&'static Metric]) -> Boards {
     let columns = crate::http::columns(&datasets);
     let entries = entries();
-    let robustness = (suite.kind == "robustness").then(|| {
+    let robustness = (suite.kind == SuiteKind::Robustness).then(|| {
         let noise: Vec<(i64, Option<f64>)> = datasets.iter().map(|d| (d.id, d.noise_level)).collect();
         leaderboard::robustness(&noise, &entries)
     });
@@ -140,28 +140,30 @@ fn render(page: &impl Template) -> String {
 
 #[test]
 fn index_page() {
-    let page =
-        IndexPage { nav: Nav::default(), suites: vec![api::SuiteView::new(&suite("standard"), &datasets(), None)] };
+    let page = IndexPage {
+        nav: Nav::default(),
+        suites: vec![api::SuiteView::new(&suite(SuiteKind::Standard), &datasets(), None)],
+    };
     insta::assert_snapshot!(render(&page));
 }
 
 #[test]
 fn leaderboard_page_signed_in_with_a_private_and_an_anonymous_row() {
-    let s = suite("standard");
+    let s = suite(SuiteKind::Standard);
     let boards = boards(&s, datasets(), &[metric("chi2")]);
     insta::assert_snapshot!(render(&LeaderboardPage::new(signed_in(), s, metric("chi2"), boards).unwrap()));
 }
 
 #[test]
 fn leaderboard_page_by_seconds_shows_normalised_time_beside() {
-    let s = suite("standard");
+    let s = suite(SuiteKind::Standard);
     let boards = boards(&s, datasets(), &[metric("seconds"), metric("normalized_seconds")]);
     insta::assert_snapshot!(render(&LeaderboardPage::new(Nav::default(), s, metric("seconds"), boards).unwrap()));
 }
 
 #[test]
 fn robustness_suite_page() {
-    let s = suite("robustness");
+    let s = suite(SuiteKind::Robustness);
     let noisy = vec![dataset(1, "tiny-a", false, Some(0.08)), dataset(2, "tiny-b", false, Some(0.16))];
     let boards = boards(&s, noisy, &[metric("chi2")]);
     insta::assert_snapshot!(render(&LeaderboardPage::new(Nav::default(), s, metric("chi2"), boards).unwrap()));
@@ -172,7 +174,7 @@ fn dataset_page() {
     insta::assert_snapshot!(render(&DatasetPage::new(
         Nav::default(),
         &dataset(1, "tiny-a", true, None),
-        &suite("standard")
+        &suite(SuiteKind::Standard)
     )));
 }
 
@@ -187,7 +189,7 @@ fn submit_page_after_a_refusal() {
         publish: true,
         ..FormValues::default()
     };
-    let suites = vec![api::SuiteView::new(&suite("standard"), &datasets(), None)];
+    let suites = vec![api::SuiteView::new(&suite(SuiteKind::Standard), &datasets(), None)];
     let error = Some("the archive has no posterior for dataset(s) tiny-b of suite 'tiny-2d'".to_owned());
     insta::assert_snapshot!(render(&SubmitPage::new(signed_in(), suites, values, error)));
 }
@@ -309,7 +311,7 @@ fn overfitting_page() {
     let mut ds = datasets();
     ds[1].avg_degree = 5.0;
     ds[1].chi2_optimum = Some(110.0);
-    insta::assert_snapshot!(render(&OverfittingPage::new(Nav::default(), &[suite("standard")], &ds)));
+    insta::assert_snapshot!(render(&OverfittingPage::new(Nav::default(), &[suite(SuiteKind::Standard)], &ds)));
 }
 
 #[test]
