@@ -243,7 +243,7 @@ async fn run(
     if a.json {
         // The server's answer as it came.
         crate::cli::print(&crate::cli::json(&answer)?)?;
-    } else if done.status == Status::Done.as_str() {
+    } else if done.status == Status::Done {
         crate::cli::print(&scores_table(&done.results))?;
         if let Some(why) = &done.unranked_because {
             say.line(&format!("not ranked: {why}"));
@@ -254,7 +254,7 @@ async fn run(
             ));
         }
     }
-    if done.status == Status::Failed.as_str() {
+    if done.status == Status::Failed {
         return Err(Failure::Input(format!(
             "submission {id} failed: {}",
             done.error.as_deref().unwrap_or("(the server gave no reason)")

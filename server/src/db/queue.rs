@@ -56,14 +56,17 @@ pub async fn has_open_job(tx: &mut Conn, column: &str, id: i64) -> Result<bool, 
 /// one subject (migration 0010), so a new kind is a variant and a word here;
 /// a worker claims only the words it knows, and leaves a newer server's jobs
 /// to a worker of that version.
-const KINDS: [&str; 3] = ["prepare_dataset", "score_submission", "draw_instances"];
+const KINDS: [&str; 3] = [PREPARE_DATASET, SCORE_SUBMISSION, DRAW_INSTANCES];
+const PREPARE_DATASET: &str = "prepare_dataset";
+const SCORE_SUBMISSION: &str = "score_submission";
+const DRAW_INSTANCES: &str = "draw_instances";
 
 impl JobKind {
     fn word(self) -> &'static str {
         match self {
-            JobKind::PrepareDataset(_) => KINDS[0],
-            JobKind::ScoreSubmission(_) => KINDS[1],
-            JobKind::DrawInstances(_) => KINDS[2],
+            JobKind::PrepareDataset(_) => PREPARE_DATASET,
+            JobKind::ScoreSubmission(_) => SCORE_SUBMISSION,
+            JobKind::DrawInstances(_) => DRAW_INSTANCES,
         }
     }
 }
@@ -110,9 +113,9 @@ struct ClaimRow {
 
 fn to_claim(row: ClaimRow, lease: String) -> Option<Claim> {
     let kind = match (row.kind.as_str(), row.dataset_id, row.submission_id, row.challenge_set_id) {
-        ("prepare_dataset", Some(d), _, _) => JobKind::PrepareDataset(d),
-        ("score_submission", _, Some(s), _) => JobKind::ScoreSubmission(s),
-        ("draw_instances", _, _, Some(c)) => JobKind::DrawInstances(c),
+        (PREPARE_DATASET, Some(d), _, _) => JobKind::PrepareDataset(d),
+        (SCORE_SUBMISSION, _, Some(s), _) => JobKind::ScoreSubmission(s),
+        (DRAW_INSTANCES, _, _, Some(c)) => JobKind::DrawInstances(c),
         _ => return None,
     };
     Some(Claim { job_id: row.id, kind, attempts: row.attempts, lease })

@@ -626,13 +626,13 @@ pub async fn submission_json(state: &AppState, viewer: &Viewer, id: i64) -> Resu
         hardware: stored_json(s.hardware.as_deref()),
         parameters: stored_json(s.parameters.as_deref()),
         reference_seconds: s.reference_seconds,
-        status: s.status.as_str().to_owned(),
+        status: s.status,
         error: s.error.clone(),
         created_at: s.created_at,
         finished_at: s.finished_at,
         results,
-        kind: s.kind.as_str().to_owned(),
-        timed_by: super::timed_by(&s).as_str().to_owned(),
+        kind: s.kind,
+        timed_by: super::timed_by(&s),
         runs,
     })
 }

@@ -12,6 +12,7 @@ pub use super::api::{DatasetView, SuiteView};
 use crate::db::queue::Counts;
 use crate::db::{TokenRow, TracePoint};
 use crate::leaderboard::{Cell, Curve};
+use crate::model::{Kind, Status, TimedBy};
 use crate::moderation::SuiteRerun;
 
 /// Every error: a status and this body.
@@ -128,17 +129,17 @@ pub struct SubmissionView {
     pub parameters: Value,
     pub reference_seconds: Option<f64>,
     /// "queued", "running", "done" or "failed".
-    pub status: String,
+    pub status: Status,
     pub error: Option<String>,
     /// Milliseconds since 1970.
     pub created_at: i64,
     pub finished_at: Option<i64>,
     pub results: Vec<DatasetResult>,
     /// "files" (posteriors uploaded) or "code" (a WASI module the server ran).
-    pub kind: String,
+    pub kind: Kind,
     /// Who measured the results' seconds: "submitter", "server" (a native
     /// baseline) or "sandbox" (the server ran a module).
-    pub timed_by: String,
+    pub timed_by: TimedBy,
     /// A module's run on each dataset (code submissions and the WASI baseline).
     pub runs: Vec<CodeRun>,
 }

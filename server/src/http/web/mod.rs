@@ -1058,7 +1058,7 @@ impl SubmissionPage {
     /// solver's on the same dataset instead: `sandbox_reference`, by slug.
     fn from_view(v: &SubmissionView, server_reference: Option<f64>, sandbox_reference: &HashMap<String, f64>) -> Self {
         let baseline = v.baseline;
-        let sandbox_timed = v.timed_by == TimedBy::Sandbox.as_str();
+        let sandbox_timed = v.timed_by == TimedBy::Sandbox;
         let reference = finite(v.reference_seconds).or(if baseline { server_reference } else { None });
         let results = v
             .results
@@ -1124,8 +1124,8 @@ impl SubmissionPage {
             description: v.description.clone(),
             paper_url: web_url(v.paper_url.as_deref()),
             code_url: web_url(v.code_url.as_deref()),
-            pending: !matches!(v.status.as_str(), "done" | "failed"),
-            status: v.status.clone(),
+            pending: !v.status.finished(),
+            status: v.status.as_str().to_owned(),
             error: v.error.clone().filter(|e| !e.is_empty()),
             created_at: Some(fmt_time(v.created_at)),
             finished_at: v.finished_at.map(fmt_time),
@@ -1159,7 +1159,7 @@ async fn submission_page(
 ) -> Result<SubmissionPage, WebError> {
     let id = api::submission_id(&id)?;
     let v = api::submission_json(&state, &viewer, id).await?;
-    let (server_reference, sandbox_reference) = match v.baseline || v.timed_by == TimedBy::Sandbox.as_str() {
+    let (server_reference, sandbox_reference) = match v.baseline || v.timed_by == TimedBy::Sandbox {
         true => reference_seconds(&state.pool, &v.suite).await?,
         false => (None, HashMap::new()),
     };
