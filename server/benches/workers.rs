@@ -84,7 +84,9 @@ async fn run(location: Location, paths: Paths, workers: usize, per_level: usize,
     );
     let prepare_s = drained(&pool, start).await;
 
-    let account = db::insert_account(&pool, "bench", None, true).await.unwrap().unwrap();
+    let mut tx = db::write_tx(&pool).await.unwrap();
+    let account = db::insert_account(&mut tx, "bench", None, true).await.unwrap().unwrap();
+    tx.commit().await.unwrap();
     let mut conn = pool.acquire().await.unwrap();
     let suite = db::suite_by_slug(&mut conn, "robustness-bench").await.unwrap().unwrap();
     let ids: Vec<i64> = db::datasets_of_suite(&mut conn, suite.id).await.unwrap().iter().map(|d| d.id).collect();
@@ -113,7 +115,9 @@ async fn run(location: Location, paths: Paths, workers: usize, per_level: usize,
             posteriors: ids.iter().zip(&truths).map(|(&id, t)| (id, t.clone(), Some(1.0))).collect(),
             files: Vec::new(),
         };
-        db::insert_submission(&pool, &s).await.unwrap();
+        let mut tx = db::write_tx(&pool).await.unwrap();
+        db::insert_submission(&mut tx, &s).await.unwrap();
+        tx.commit().await.unwrap();
     }
     let score_s = drained(&pool, start).await;
     pool.close().await;

@@ -283,9 +283,10 @@ pub async fn sign_up(
     }
     let owned = password.to_owned();
     let hash = guard.hash(move || hash_password(&owned)).await??;
-    db::insert_account(pool, name, Some(&hash), signup.approves_at_once())
-        .await?
-        .ok_or_else(|| AccountError::Taken(name.to_owned()))
+    let mut tx = db::write_tx(pool).await?;
+    let account = db::insert_account(&mut tx, name, Some(&hash), signup.approves_at_once()).await?;
+    tx.commit().await?;
+    account.ok_or_else(|| AccountError::Taken(name.to_owned()))
 }
 
 /// The account whose name (case-folded) and password these are. A wrong

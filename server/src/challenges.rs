@@ -14,7 +14,7 @@ use crate::config::Paths;
 use crate::db::queue;
 use crate::db::{self, Conn, NewSuite, Pool};
 use crate::import::{self, DatasetFiles};
-use crate::model::{self, SuiteKind};
+use crate::model::{self, AccountId, SuiteKind};
 use crate::truth::{self, Hidden};
 
 /// How each participant's problems are drawn: 2D Manhattan worlds.
@@ -125,7 +125,7 @@ pub async fn of(conn: &mut Conn, suite_id: i64) -> anyhow::Result<Option<Challen
 }
 
 /// A participant's instance set, if they have asked for one.
-pub async fn set_of(conn: &mut Conn, suite_id: i64, account_id: i64) -> Result<Option<InstanceSet>, sqlx::Error> {
+pub async fn set_of(conn: &mut Conn, suite_id: i64, account_id: AccountId) -> Result<Option<InstanceSet>, sqlx::Error> {
     let Some(row) = db::challenge_set(conn, suite_id, account_id).await? else { return Ok(None) };
     let datasets = db::datasets_seen_by(conn, suite_id, Some(account_id))
         .await?
@@ -145,7 +145,12 @@ pub async fn set_of(conn: &mut Conn, suite_id: i64, account_id: i64) -> Result<O
 /// workers write the truth), and their clock starts when it is drawn. With
 /// `retry`, a set the server failed to draw is drawn again. Returns the set
 /// as it stands (being drawn, failed, or drawn).
-pub async fn request(pool: &Pool, suite: &db::Suite, account_id: i64, retry: bool) -> anyhow::Result<InstanceSet> {
+pub async fn request(
+    pool: &Pool,
+    suite: &db::Suite,
+    account_id: AccountId,
+    retry: bool,
+) -> anyhow::Result<InstanceSet> {
     let mut tx = db::write_tx(pool).await?;
     if of(&mut tx, suite.id).await?.is_none() {
         bail!("suite '{}' is not a challenge", suite.slug);
@@ -236,7 +241,7 @@ pub async fn draw(pool: &Pool, paths: &Paths, claim: &queue::Claim, set_id: i64)
 
 const DESCRIPTION: &str = "a challenge instance, drawn for one participant";
 
-fn files_of<'a>(slug: &'a str, g: &'a Generated, account_id: i64) -> DatasetFiles<'a> {
+fn files_of<'a>(slug: &'a str, g: &'a Generated, account_id: AccountId) -> DatasetFiles<'a> {
     DatasetFiles {
         slug,
         description: DESCRIPTION,

@@ -16,6 +16,7 @@ use tracing::info;
 
 use crate::config::{Paths, write_atomically};
 use crate::db::{self, NewDataset, NewSuite};
+use crate::model::AccountId;
 use crate::truth::{self, Hidden};
 
 /// A slug: 1 to 64 of letters, digits, '-' and '_', starting with a letter or
@@ -42,7 +43,7 @@ pub struct DatasetFiles<'a> {
     pub training: bool,
     pub noise_level: Option<f64>,
     /// A challenge instance's participant (None: a dataset everybody sees).
-    pub owner: Option<i64>,
+    pub owner: Option<AccountId>,
 }
 
 /// A dataset's files as written, and the public numbers of the problem as

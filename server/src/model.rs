@@ -133,6 +133,14 @@ impl TimedBy {
     }
 }
 
+/// An account's id (`accounts.id`), a type of its own so that an account is
+/// never passed where a submission, a token or a dataset is meant. The same
+/// integer in the database and in JSON.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize, sqlx::Type)]
+#[sqlx(transparent)]
+#[serde(transparent)]
+pub struct AccountId(pub i64);
+
 // ---- the rows the rules judge ----
 
 /// A dataset of a suite (`datasets`).
@@ -164,7 +172,7 @@ pub struct Dataset {
     pub created_at: i64,
     /// A challenge instance's participant: only they (and the baselines) see it.
     #[serde(skip)]
-    pub account_id: Option<i64>,
+    pub account_id: Option<AccountId>,
 }
 
 /// A submission, with its owner (`db::SELECT_SUBMISSION`).
@@ -201,7 +209,7 @@ pub struct Submission {
     pub kind: Kind,
     /// The owning account (NULL for a baseline).
     #[serde(skip)]
-    pub owner_id: Option<i64>,
+    pub owner_id: Option<AccountId>,
     #[serde(skip)]
     pub owner: Option<String>,
 }
@@ -211,22 +219,22 @@ pub struct Submission {
 impl Dataset {
     /// Whether `viewer` may see this dataset, its problem and its numbers
     /// (`None`: somebody not signed in, or a page that is the same for everybody).
-    pub fn visible_to(&self, viewer: Option<i64>) -> bool {
+    pub fn visible_to(&self, viewer: Option<AccountId>) -> bool {
         self.account_id.is_none() || self.account_id == viewer
     }
 
-    /// Whether a submission of `owner` must cover this dataset to be ranked
-    /// (a challenge participant covers their own instances only).
-    pub fn expected_of(&self, owner: Option<i64>) -> bool {
-        self.visible_to(owner)
+    /// Whether `submission` must cover this dataset to be ranked (a challenge
+    /// participant covers their own instances only).
+    pub fn expected_of(&self, submission: &Submission) -> bool {
+        self.visible_to(submission.owner_id)
     }
 
-    /// Whether a result on this dataset, of a submission of `owner`, shows to
-    /// `viewer`: a challenge instance's results show on its participant's own
-    /// submission (as that submission shows) and to the participant, never
-    /// on another row (a baseline's map of an instance would draw its shape).
-    pub fn result_shows(&self, owner: Option<i64>, viewer: Option<i64>) -> bool {
-        self.visible_to(owner) || self.visible_to(viewer)
+    /// Whether `submission`'s result on this dataset shows to `viewer`: a
+    /// challenge instance's results show on its participant's own submission
+    /// (as that submission shows) and to the participant, never on another
+    /// row (a baseline's map of an instance would draw its shape).
+    pub fn result_shows(&self, submission: &Submission, viewer: Option<AccountId>) -> bool {
+        self.visible_to(submission.owner_id) || self.visible_to(viewer)
     }
 }
 
@@ -235,10 +243,15 @@ impl Dataset {
 impl Submission {
     /// Hidden submissions (by an admin) show to their owner only (and to
     /// admins, on the admin pages).
-    pub fn visible_to(&self, viewer: Option<i64>) -> bool {
+    pub fn visible_to(&self, viewer: Option<AccountId>) -> bool {
         self.baseline.is_some()
             || (self.published_at.is_some() && self.status == Status::Done && self.hidden_at.is_none())
-            || (self.owner_id.is_some() && self.owner_id == viewer)
+            || self.owned_by(viewer)
+    }
+
+    /// The viewer owns it (and sees it whatever its state).
+    pub fn owned_by(&self, viewer: Option<AccountId>) -> bool {
+        self.owner_id.is_some() && self.owner_id == viewer
     }
 
     /// Public (shown to everybody), not only to its owner.

@@ -13,7 +13,7 @@ use serde::Deserialize;
 use crate::archive::{self, Limits};
 use crate::config::Paths;
 use crate::db::{self, NewSubmission};
-use crate::model::{Dataset, Kind, SuiteKind};
+use crate::model::{AccountId, Dataset, Kind, SuiteKind};
 use crate::text::clip;
 
 /// Why an upload was refused: 400 for a request that is malformed as such
@@ -452,7 +452,10 @@ pub async fn accept(
         posteriors: posteriors.into_iter().map(|(id, p)| (id, p, timings.get(slug_of(id)).copied())).collect(),
         files,
     };
-    match db::insert_submission(&intake.pool, &new).await? {
+    let mut tx = db::write_tx(&intake.pool).await?;
+    let inserted = db::insert_submission(&mut tx, &new).await?;
+    tx.commit().await?;
+    match inserted {
         db::Inserted::Stored(id) => Ok(id),
         db::Inserted::OverQuota { next_at } => Err(over_quota(&suite, next_at)),
         db::Inserted::Closed => {
@@ -504,7 +507,7 @@ async fn check_archive(
 async fn challenge_instances(
     conn: &mut db::Conn,
     suite: &db::Suite,
-    account_id: i64,
+    account_id: AccountId,
 ) -> Result<crate::challenges::InstanceSet, Refusal> {
     let Some(set) = crate::challenges::set_of(conn, suite.id, account_id).await? else {
         return Err(Refusal::Forbidden(format!(

@@ -23,7 +23,9 @@ pub fn hash(token: &str) -> String {
 /// returns the token (the only time it is seen).
 pub async fn create(db: &Pool, name: &str) -> anyhow::Result<String> {
     let token = generate().map_err(|e| anyhow::anyhow!("no randomness for a token: {e}"))?;
-    crate::db::insert_token(db, name, &hash(&token)).await?;
+    let mut tx = crate::db::write_tx(db).await?;
+    crate::db::insert_token(&mut tx, name, &hash(&token)).await?;
+    tx.commit().await?;
     Ok(token)
 }
 

@@ -534,10 +534,10 @@ pub async fn prepare_here(pool: &Pool, paths: &Paths, dataset_id: i64) -> anyhow
         let Some((job_id, state)) = queue::prepare_job_state(pool, dataset_id).await? else {
             anyhow::bail!("dataset {dataset_id} has no preparation job");
         };
-        match state.as_str() {
-            "done" => return Ok(()),
-            "failed" => anyhow::bail!("preparing the dataset failed (see the log)"),
-            _ => {}
+        match state {
+            Status::Done => return Ok(()),
+            Status::Failed => anyhow::bail!("preparing the dataset failed (see the log)"),
+            Status::Queued | Status::Running => {}
         }
         if let Some(claim) = queue::claim_job(pool, &worker.name, worker.lease, job_id).await? {
             worker.run_claim(claim).await?;

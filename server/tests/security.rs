@@ -453,7 +453,7 @@ async fn names_fold_case_and_texts_refuse_bidi_controls_and_nul() {
     let r = sign_up(&c, &s, "alice").await;
     assert_eq!(r.status(), StatusCode::CONFLICT);
     assert_eq!(sign_in(&c, &s, "ALICE", PASSWORD).await.status(), StatusCode::SEE_OTHER, "case-folded");
-    let alice: i64 =
+    let alice: mapbench::model::AccountId =
         sqlx::query_scalar("SELECT id FROM accounts WHERE name = 'Alice'").fetch_one(&s.pool).await.unwrap();
     let token = mapbench::tokens::create(&s.db, "aLiCe").await.unwrap();
     let caller = mapbench::tokens::verify(&s.db, &token).await.unwrap().unwrap();

@@ -10,9 +10,9 @@
 
 use std::time::Duration;
 
-use crate::db::{Conn, Pool, on};
-
-use crate::db::now_ms;
+use crate::db::{Conn, Pool, now_ms, on};
+// A job's state takes a submission's four words (`jobs.state`).
+use crate::model::Status;
 
 /// What a job does.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -199,8 +199,8 @@ pub async fn renew(db: &Pool, claim: &Claim, lease_for: Duration) -> Result<bool
 /// `false` (and the caller rolls back) when the lease is no longer this claim's.
 pub async fn complete(db: &mut Conn, claim: &Claim, state: Ended<'_>) -> Result<bool, sqlx::Error> {
     let (state, error) = match state {
-        Ended::Done => ("done", None),
-        Ended::Failed(e) => ("failed", Some(e)),
+        Ended::Done => (Status::Done, None),
+        Ended::Failed(e) => (Status::Failed, Some(e)),
     };
     let r = on!(db, |db| sqlx::query(
         "UPDATE jobs SET state = $1, last_error = coalesce($2, last_error), finished_at = $3, lease_owner = NULL,
@@ -269,15 +269,15 @@ pub struct Counts {
 }
 
 pub async fn counts(db: &Pool) -> Result<Counts, sqlx::Error> {
-    let rows: Vec<(String, i64)> =
+    let rows: Vec<(Status, i64)> =
         on!(db, |db| sqlx::query_as("SELECT state, count(*) FROM jobs GROUP BY state").fetch_all(db).await)?;
     let mut c = Counts::default();
     for (state, n) in rows {
-        match state.as_str() {
-            "queued" => c.queued = n,
-            "running" => c.running = n,
-            "done" => c.done = n,
-            _ => c.failed = n,
+        match state {
+            Status::Queued => c.queued = n,
+            Status::Running => c.running = n,
+            Status::Done => c.done = n,
+            Status::Failed => c.failed = n,
         }
     }
     Ok(c)
@@ -311,7 +311,7 @@ pub async fn scoring_seconds(db: &Pool, bounds: &[f64]) -> Result<(f64, u64, Vec
 }
 
 /// The job of a dataset's preparation.
-pub async fn prepare_job_state(db: &Pool, dataset_id: i64) -> Result<Option<(i64, String)>, sqlx::Error> {
+pub async fn prepare_job_state(db: &Pool, dataset_id: i64) -> Result<Option<(i64, Status)>, sqlx::Error> {
     on!(db, |db| sqlx::query_as(
         "SELECT id, state FROM jobs WHERE kind = 'prepare_dataset' AND dataset_id = $1 ORDER BY id DESC LIMIT 1",
     )

@@ -17,7 +17,7 @@ use super::{AppState, HttpError, Listing, bearer, check_token, pick_metric, read
 use crate::challenges;
 use crate::db::{self, Suite};
 use crate::leaderboard::{self, Leaderboard};
-use crate::model::{self, Accepts, Dataset, Status, SuiteKind};
+use crate::model::{self, Accepts, AccountId, Dataset, Status, SuiteKind};
 use crate::truth::{self, Hidden};
 
 type Shared = State<Arc<AppState>>;
@@ -108,7 +108,10 @@ pub(super) async fn revoke_token(
     let account = account_of(&viewer)?;
     let missing = || HttpError::not_found(format!("you have no live token {}", super::clip(&id)));
     let id: i64 = id.parse().map_err(|_| missing())?;
-    if !db::revoke_token(&state.pool, account.id, id).await? {
+    let mut tx = db::write_tx(&state.pool).await?;
+    let revoked = db::revoke_token(&mut tx, account.id, id).await?;
+    tx.commit().await?;
+    if !revoked {
         return Err(missing());
     }
     Ok(Json(views::Revoked { id, revoked: true }))
@@ -225,7 +228,7 @@ impl SuiteView {
 }
 
 /// Every suite, with the datasets `viewer` sees.
-pub async fn suite_views(state: &AppState, viewer: Option<i64>) -> Result<Vec<SuiteView>, HttpError> {
+pub async fn suite_views(state: &AppState, viewer: Option<AccountId>) -> Result<Vec<SuiteView>, HttpError> {
     let suites = db::suites(&state.pool).await?;
     let datasets = db::all_datasets(&state.pool).await?;
     let mut conn = state.pool.acquire().await?;
@@ -254,7 +257,11 @@ pub async fn find_suite(state: &AppState, slug: &str) -> Result<Suite, HttpError
 }
 
 /// A dataset that `viewer` may see: a challenge instance shows to its participant only.
-pub async fn find_dataset(state: &AppState, viewer: Option<i64>, slug: &str) -> Result<(Dataset, Suite), HttpError> {
+pub async fn find_dataset(
+    state: &AppState,
+    viewer: Option<AccountId>,
+    slug: &str,
+) -> Result<(Dataset, Suite), HttpError> {
     let mut conn = state.pool.acquire().await?;
     let d = db::dataset_by_slug(&mut conn, slug)
         .await?
@@ -463,7 +470,7 @@ pub(super) async fn leaderboard(
     };
     // The revision moves on every change a board shows: the same tag is the same board.
     let revision = state.pages.revision(&state.pool).await?;
-    let who = viewer.id().map_or_else(|| "anybody".to_owned(), |id| format!("account{id}"));
+    let who = viewer.id().map_or_else(|| "anybody".to_owned(), |id| format!("account{}", id.0));
     let etag = super::caching::weak_etag(&format!(
         "{revision}-{}-{}-{}-{who}",
         suite.id,
@@ -542,7 +549,7 @@ pub async fn visible_submission(conn: &mut db::Conn, viewer: &Viewer, id: i64) -
 pub async fn submission_json(state: &AppState, viewer: &Viewer, id: i64) -> Result<views::SubmissionView, HttpError> {
     let mut conn = state.pool.acquire().await?;
     let s = visible_submission(&mut conn, viewer, id).await?;
-    let owner = s.owner_id.is_some() && s.owner_id == viewer.id();
+    let owner = s.owned_by(viewer.id());
     // An anonymous submission shows nobody but its owner who made it.
     let named = owner || !s.anonymous;
     let suite = db::suite_by_id(&mut conn, s.suite_id).await?;
@@ -550,9 +557,8 @@ pub async fn submission_json(state: &AppState, viewer: &Viewer, id: i64) -> Resu
     let evaluations = db::evaluations_of_submission(&mut conn, id).await?;
     let traces = db::traces(&mut conn, id).await?;
     let steps = db::step_timings(&mut conn, id).await?;
-    let shows = |dataset_id: i64| {
-        datasets.iter().find(|d| d.id == dataset_id).is_some_and(|d| d.result_shows(s.owner_id, viewer.id()))
-    };
+    let shows =
+        |dataset_id: i64| datasets.iter().find(|d| d.id == dataset_id).is_some_and(|d| d.result_shows(&s, viewer.id()));
     let results = evaluations
         .iter()
         .filter(|e| shows(e.dataset_id))
@@ -600,7 +606,7 @@ pub async fn submission_json(state: &AppState, viewer: &Viewer, id: i64) -> Resu
         })
         .collect();
     let scored: std::collections::HashSet<i64> = evaluations.iter().map(|e| e.dataset_id).collect();
-    let missing = datasets.iter().filter(|d| d.expected_of(s.owner_id) && !scored.contains(&d.id)).count();
+    let missing = datasets.iter().filter(|d| d.expected_of(&s) && !scored.contains(&d.id)).count();
     let unranked = (s.status == Status::Done).then(|| s.unranked_because(missing)).flatten();
     Ok(views::SubmissionView {
         id: s.id,
@@ -660,7 +666,7 @@ fn publication_json(s: &model::Submission) -> views::Publication {
         published: s.published_at.is_some(),
         published_at: s.published_at,
         public: s.is_public(),
-        status: s.status.as_str().to_owned(),
+        status: s.status,
     }
 }
 
@@ -711,7 +717,7 @@ pub async fn method_json(state: &AppState, viewer: &Viewer, id: i64) -> Result<v
         .map(|s| views::MethodSubmission {
             id: s.id,
             suite: suite_slug(s.suite_id),
-            status: s.status.as_str().to_owned(),
+            status: s.status,
             anonymous: s.anonymous,
             published: s.published_at.is_some(),
             public: s.is_public(),
@@ -836,7 +842,7 @@ pub(super) async fn admin_rerun(
     crate::moderation::rerun(&state.pool, id).await?;
     state.wake.notify_one();
     tracing::info!(submission = id, admin = %admin.name, "submission queued to be scored again");
-    Ok((StatusCode::ACCEPTED, Json(views::Requeued { id, status: "queued".into() })).into_response())
+    Ok((StatusCode::ACCEPTED, Json(views::Requeued { id, status: Status::Queued })).into_response())
 }
 
 /// Recomputes a suite's optima and baselines and scores every submission again (after an evaluator upgrade).

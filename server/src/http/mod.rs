@@ -18,7 +18,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use crate::db::Pool;
-use crate::model::{self, Kind, SuiteKind, TimedBy};
+use crate::model::{self, AccountId, Kind, SuiteKind, TimedBy};
 use axum::Router;
 use axum::extract::DefaultBodyLimit;
 use axum::http::StatusCode;
@@ -317,8 +317,8 @@ pub struct Listing {
 }
 
 impl Listing {
-    pub fn new(s: &model::Submission, viewer: Option<i64>, server_reference: Option<f64>) -> Self {
-        let owner = s.owner_id.is_some() && s.owner_id == viewer;
+    pub fn new(s: &model::Submission, viewer: Option<AccountId>, server_reference: Option<f64>) -> Self {
+        let owner = s.owned_by(viewer);
         Listing {
             method_id: s.method_id.filter(|_| owner || !s.anonymous),
             baseline: s.baseline.is_some(),
@@ -390,7 +390,7 @@ pub fn columns(datasets: &[model::Dataset]) -> Vec<Column> {
 pub async fn load_suite_scores(
     pool: &Pool,
     suite: &db::Suite,
-    viewer: Option<i64>,
+    viewer: Option<AccountId>,
 ) -> Result<SuiteScores, sqlx::Error> {
     let mut conn = pool.acquire().await?;
     let datasets = db::datasets_of_suite(&mut conn, suite.id).await?;
@@ -421,7 +421,7 @@ pub async fn load_suite_scores(
         .filter_map(|s| {
             let sc = scores.remove(&s.id)?;
             // A challenge participant covers their own instances only.
-            let missing = datasets.iter().filter(|d| d.expected_of(s.owner_id) && !sc.contains_key(&d.id)).count();
+            let missing = datasets.iter().filter(|d| d.expected_of(&s) && !sc.contains_key(&d.id)).count();
             if s.unranked_because(missing).is_some() {
                 return None;
             }
@@ -449,7 +449,7 @@ pub async fn load_boards(
     pool: &Pool,
     suite: &db::Suite,
     metrics: Vec<&'static Metric>,
-    viewer: Option<i64>,
+    viewer: Option<AccountId>,
 ) -> Result<Boards, sqlx::Error> {
     let SuiteScores { mut datasets, columns, entries, listings } = load_suite_scores(pool, suite, viewer).await?;
     let robust = suite.kind == SuiteKind::Robustness;
@@ -741,7 +741,9 @@ pub async fn set_publication(
     drop(conn);
     // Publishing again keeps the first publication time.
     let at = if publish { Some(s.published_at.unwrap_or_else(db::now_ms)) } else { None };
-    db::set_published(&state.pool, id, at).await?;
+    let mut tx = db::write_tx(&state.pool).await?;
+    db::set_published(&mut tx, id, at).await?;
+    tx.commit().await?;
     tracing::info!(submission = id, publish, "publication changed by its owner");
     let mut conn = state.pool.acquire().await?;
     db::submission(&mut conn, id).await?.ok_or_else(missing)

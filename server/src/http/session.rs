@@ -29,6 +29,7 @@ use sha2::{Digest, Sha256};
 
 use super::{AppState, HttpError, bearer};
 use crate::db::{self, Account};
+use crate::model::AccountId;
 
 /// The session cookie's name.
 pub const COOKIE_NAME: &str = "mapbench_session";
@@ -53,7 +54,7 @@ pub struct Viewer {
 
 impl Viewer {
     /// The viewer's account id (what `Submission::visible_to` takes).
-    pub fn id(&self) -> Option<i64> {
+    pub fn id(&self) -> Option<AccountId> {
         self.account.as_ref().map(|a| a.id)
     }
 
@@ -231,7 +232,7 @@ pub fn token_required() -> HttpError {
 /// User-Agent names the session on /account).
 #[derive(Debug)]
 pub struct SignIn<'a> {
-    pub account_id: i64,
+    pub account_id: AccountId,
     pub token_id: Option<i64>,
     pub headers: &'a HeaderMap,
 }
@@ -249,7 +250,9 @@ pub async fn sign_in(state: &AppState, how: SignIn<'_>) -> Result<HeaderValue, H
         client: &client,
         expires_at,
     };
-    db::insert_session(&state.pool, &new).await?;
+    let mut tx = db::write_tx(&state.pool).await?;
+    db::insert_session(&mut tx, &new).await?;
+    tx.commit().await?;
     cookie_header(COOKIE_NAME, &secret, SESSION_DAYS * 86_400, state.secure_cookies)
 }
 
@@ -293,7 +296,7 @@ mod tests {
         assert_ne!(csrf_of(&a), session_hash(&a));
         assert_ne!(csrf_of(&a), csrf_of(&b));
         let v = Viewer {
-            account: Some(Account { id: 1, name: "x".into(), admin: false, approved: true }),
+            account: Some(Account { id: AccountId(1), name: "x".into(), admin: false, approved: true }),
             csrf: Some(csrf_of(&a)),
         };
         assert!(v.check_csrf(Some(&csrf_of(&a))).is_ok());

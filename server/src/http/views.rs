@@ -197,7 +197,7 @@ pub struct Publication {
     pub published: bool,
     pub published_at: Option<i64>,
     pub public: bool,
-    pub status: String,
+    pub status: Status,
 }
 
 /// A method: who made it, how to cite it, and its submissions the caller may see.
@@ -220,7 +220,7 @@ pub struct MethodView {
 pub struct MethodSubmission {
     pub id: i64,
     pub suite: Option<String>,
-    pub status: String,
+    pub status: Status,
     pub anonymous: bool,
     pub published: bool,
     pub public: bool,
@@ -265,7 +265,7 @@ pub struct Deleted {
 pub struct Requeued {
     pub id: i64,
     /// "queued".
-    pub status: String,
+    pub status: Status,
 }
 
 #[derive(Debug, Serialize, ToSchema)]

@@ -185,3 +185,28 @@ fn the_servers_modules_have_no_import_cycle() {
         .collect();
     assert!(found.is_empty(), "import cycles among the server's modules:\n{}", shown.join("\n"));
 }
+
+/// The database layer's writers take the caller's transaction (`&mut Tx`)
+/// and never open or commit one: the use case that calls them decides what
+/// commits together (ARCHITECTURE.md, "Layers"). Only `db/backend.rs` makes
+/// and ends transactions, and `db/mod.rs` names its opener for the callers.
+#[test]
+fn the_database_layer_never_commits() {
+    let db = Path::new(env!("CARGO_MANIFEST_DIR")).join("src/db");
+    let mut files = Vec::new();
+    rust_files(&db, &mut files);
+    let mut found = Vec::new();
+    for file in files.iter().filter(|f| !f.ends_with("backend.rs")) {
+        let code = code_of(&std::fs::read_to_string(file).unwrap());
+        for (n, line) in code.lines().enumerate() {
+            // The opener itself, in mod.rs, is the one exception.
+            let opener = ["pub async fn write_tx(db: &Pool)", "db.write_tx().await"].iter().any(|o| line.contains(o));
+            let opens = line.contains("write_tx(") && !opener;
+            if opens || line.contains(".commit()") || line.contains(".begin(") || line.contains(".begin_with(") {
+                found.push(format!("{}:{}: {}", file.display(), n + 1, line.trim()));
+            }
+        }
+    }
+    assert!(files.len() > 5, "the db folder has its files: {files:?}");
+    assert!(found.is_empty(), "a function of db/ opens or commits a transaction:\n{}", found.join("\n"));
+}

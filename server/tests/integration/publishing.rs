@@ -401,7 +401,9 @@ async fn submissions_made_before_the_upgrade_stay_public_and_get_methods() {
     let visible = mapbench::db::ranked_submissions(&mut conn, 1, None).await.unwrap();
     assert_eq!(visible.iter().map(|s| s.id).collect::<Vec<_>>(), [1, 2, 3, 4]);
     // A token made after the upgrade joins its existing account.
-    mapbench::db::insert_token(&db, "ann", "h4").await.unwrap();
+    let mut tx = mapbench::db::write_tx(&db).await.unwrap();
+    mapbench::db::insert_token(&mut tx, "ann", "h4").await.unwrap();
+    tx.commit().await.unwrap();
     let n: i64 = sqlx::query_scalar("SELECT count(*) FROM accounts").fetch_one(&pool).await.unwrap();
     assert_eq!(n, 2);
 }

@@ -16,7 +16,9 @@ fn tiny_zip(s: &TestServer) -> Vec<u8> {
 }
 
 async fn set_quota(s: &TestServer, suite: &str, count: i64, hours: f64) {
-    assert!(mapbench::db::set_quota(&s.db, suite, count, hours).await.unwrap());
+    let mut tx = mapbench::db::write_tx(&s.db).await.unwrap();
+    assert!(mapbench::db::set_quota(&mut tx, suite, count, hours).await.unwrap());
+    tx.commit().await.unwrap();
 }
 
 async fn submit(c: &reqwest::Client, s: &TestServer, token: &str, meta: Value) -> reqwest::Response {

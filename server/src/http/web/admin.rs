@@ -179,11 +179,17 @@ async fn approve_account(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::AccountId;
 
     #[test]
     fn admin_page_snapshot() {
         let page = AdminPage {
-            nav: Nav { account: Some("boss".into()), account_id: Some(1), csrf: "c".repeat(64), admin: true },
+            nav: Nav {
+                account: Some("boss".into()),
+                account_id: Some(AccountId(1)),
+                csrf: "c".repeat(64),
+                admin: true,
+            },
             evaluator_version: "9.9.9",
             suites: vec![SuiteRow {
                 slug: "tiny-2d".into(),

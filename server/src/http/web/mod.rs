@@ -35,7 +35,7 @@ use super::{AppState, HttpError, pick_metric, read_submission_form};
 use crate::db::{self, TracePoint};
 use crate::leaderboard::{Leaderboard, Robustness, TIE_TOLERANCE};
 use crate::metrics::{self, Metric};
-use crate::model::{self, Accepts, SuiteKind, TimedBy};
+use crate::model::{self, Accepts, AccountId, SuiteKind, TimedBy};
 use crate::plots::{Axis, Chart, Series};
 use crate::text::{NONE, fmt_num};
 use mapbench_evaluator::studies::{overfit_ratio, predicted_overfit_ratio};
@@ -64,7 +64,7 @@ pub fn routes() -> Router<Arc<AppState>> {
 pub struct Nav {
     pub account: Option<String>,
     /// The signed-in account's id (what it may see: its own challenge instances).
-    pub account_id: Option<i64>,
+    pub account_id: Option<AccountId>,
     pub csrf: String,
     /// The header links the admin page.
     pub admin: bool,

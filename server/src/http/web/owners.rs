@@ -203,7 +203,7 @@ async fn signup(
     }
     match crate::accounts::sign_up(&state.pool, &state.passwords, state.signup, name, &form.password).await {
         Ok(account) => {
-            tracing::info!(account = account.id, approved = account.approved, "account created");
+            tracing::info!(account = account.id.0, approved = account.approved, "account created");
             let how = SignIn { account_id: account.id, token_id: None, headers: &headers };
             let cookie = session::sign_in(&state, how).await?;
             Ok(([(SET_COOKIE, cookie)], Redirect::to("/account")).into_response())
@@ -314,7 +314,7 @@ async fn end_session(
     if !crate::db::end_session(&state.pool, account.id, &key).await? {
         return Err(WebError::not_found(format!("you have no session {}", clip(&key))));
     }
-    tracing::info!(account = account.id, "session ended from /account");
+    tracing::info!(account = account.id.0, "session ended from /account");
     Ok(Redirect::to("/account").into_response())
 }
 
@@ -345,7 +345,10 @@ async fn revoke_token(
 ) -> Result<Response, WebError> {
     let missing = || WebError::not_found(format!("you have no live token {}", clip(&id)));
     let id: i64 = id.parse().map_err(|_| missing())?;
-    if !crate::db::revoke_token(&state.pool, account.id, id).await? {
+    let mut tx = crate::db::write_tx(&state.pool).await?;
+    let revoked = crate::db::revoke_token(&mut tx, account.id, id).await?;
+    tx.commit().await?;
+    if !revoked {
         return Err(missing());
     }
     Ok(Redirect::to("/account").into_response())
@@ -386,7 +389,7 @@ async fn withdraw(
 struct MethodSubmission {
     id: i64,
     suite: String,
-    status: String,
+    status: &'static str,
     created_at: String,
     anonymous: bool,
     /// "public", or for the owner "private" / "published, not scored yet".
@@ -438,7 +441,7 @@ impl MethodPage {
             .map(|s| MethodSubmission {
                 id: s.id,
                 suite: s.suite.clone().unwrap_or_default(),
-                status: s.status.clone(),
+                status: s.status.as_str(),
                 created_at: fmt_time(s.created_at),
                 anonymous: s.anonymous,
                 visibility: match (s.public, s.published) {
@@ -469,6 +472,7 @@ impl MethodPage {
 mod tests {
     use super::*;
     use crate::http::session::same_origin;
+    use crate::model::AccountId;
     use askama::Template;
 
     /// The API's answer for method 3, with `submissions` (each with the keys the pages do not read).
@@ -504,7 +508,8 @@ mod tests {
             {"id": 9, "suite": "tiny-2d", "status": "done", "anonymous": false, "published": true, "public": true,
              "created_at": 1_700_000_000_000_i64},
         ]);
-        let nav = Nav { account: Some("ada".into()), account_id: Some(1), csrf: "c".repeat(64), admin: false };
+        let nav =
+            Nav { account: Some("ada".into()), account_id: Some(AccountId(1)), csrf: "c".repeat(64), admin: false };
         let page = MethodPage::from_view(nav, 3, &method_view(mine));
         assert!(page.yours);
         insta::assert_snapshot!("method_page_of_its_owner", page.render().unwrap());
@@ -542,7 +547,12 @@ mod tests {
             revoked_at: revoked.map(fmt_time),
         };
         let page = AccountPage {
-            nav: Nav { account: Some("ada".into()), account_id: Some(1), csrf: "c".repeat(64), admin: false },
+            nav: Nav {
+                account: Some("ada".into()),
+                account_id: Some(AccountId(1)),
+                csrf: "c".repeat(64),
+                admin: false,
+            },
             name: "ada".into(),
             admin: true,
             awaiting_approval: true,

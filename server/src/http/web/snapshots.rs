@@ -20,7 +20,7 @@ use crate::leaderboard::{Entry, Score};
 use crate::model::{self, TimedBy};
 
 fn signed_in() -> Nav {
-    Nav { account: Some("ada".into()), account_id: Some(1), csrf: "c".repeat(64), admin: false }
+    Nav { account: Some("ada".into()), account_id: Some(AccountId(1)), csrf: "c".repeat(64), admin: false }
 }
 
 fn suite(kind: SuiteKind) -> db::Suite {

@@ -1,0 +1,124 @@
+//! Evaluations: the scores of a submission on a dataset, and the posteriors kept.
+
+use super::{Conn, now_ms, on};
+use crate::model::TimedBy;
+
+#[derive(Debug, Clone, sqlx::FromRow)]
+pub struct EvaluationRow {
+    pub submission_id: i64,
+    pub dataset_id: i64,
+    pub scores: String,
+    pub solved: Option<bool>,
+    pub seconds: Option<f64>,
+    pub evaluator_version: String,
+    /// Who measured `seconds`.
+    pub timed_by: TimedBy,
+}
+
+/// Inserts one evaluation. The primary key (submission, dataset) makes a second
+/// scoring of the same posterior an error rather than a duplicate.
+pub async fn insert_evaluation(db: &mut Conn, e: &EvaluationRow) -> Result<(), sqlx::Error> {
+    on!(db, |db| sqlx::query(
+        "INSERT INTO evaluations (submission_id, dataset_id, scores, solved, seconds, evaluator_version, created_at,
+             timed_by)
+         VALUES ($1, $2, $3, $4, $5, $6, $7, $8)",
+    )
+    .bind(e.submission_id)
+    .bind(e.dataset_id)
+    .bind(&e.scores)
+    .bind(e.solved)
+    .bind(e.seconds)
+    .bind(&e.evaluator_version)
+    .bind(now_ms())
+    .bind(e.timed_by)
+    .execute(db)
+    .await
+    .map(|r| r.rows_affected()))
+    .map(drop)
+}
+
+/// Stores a posterior computed by the server (a baseline's).
+/// Removes a submission's scores (evaluation, trace) on one dataset.
+pub async fn clear_scores(db: &mut Conn, submission_id: i64, dataset_id: i64) -> Result<(), sqlx::Error> {
+    for table in ["evaluations", "trace_points", "step_timings", "code_runs"] {
+        on!(db, |db| sqlx::query(sqlx::AssertSqlSafe(format!(
+            "DELETE FROM {table} WHERE submission_id = $1 AND dataset_id = $2"
+        )))
+        .bind(submission_id)
+        .bind(dataset_id)
+        .execute(&mut *db)
+        .await
+        .map(|r| r.rows_affected()))?;
+    }
+    Ok(())
+}
+
+pub async fn insert_posterior(
+    db: &mut Conn,
+    submission_id: i64,
+    dataset_id: i64,
+    content: &[u8],
+    seconds: Option<f64>,
+) -> Result<(), sqlx::Error> {
+    on!(db, |db| sqlx::query(
+        "INSERT INTO posteriors (submission_id, dataset_id, content, reported_seconds) VALUES ($1, $2, $3, $4)
+         ON CONFLICT (submission_id, dataset_id)
+         DO UPDATE SET content = excluded.content, reported_seconds = excluded.reported_seconds",
+    )
+    .bind(submission_id)
+    .bind(dataset_id)
+    .bind(content)
+    .bind(seconds)
+    .execute(db)
+    .await
+    .map(|r| r.rows_affected()))
+    .map(drop)
+}
+
+/// Removes every posterior of a submission (a code submission's, before its module runs again).
+pub async fn delete_posteriors(db: &mut Conn, submission_id: i64) -> Result<(), sqlx::Error> {
+    on!(db, |db| sqlx::query("DELETE FROM posteriors WHERE submission_id = $1")
+        .bind(submission_id)
+        .execute(db)
+        .await
+        .map(|r| r.rows_affected()))
+    .map(drop)
+}
+
+pub async fn evaluations_of_submission(db: &mut Conn, submission_id: i64) -> Result<Vec<EvaluationRow>, sqlx::Error> {
+    on!(db, |db| sqlx::query_as(
+        "SELECT e.submission_id, e.dataset_id, e.scores, e.solved, e.seconds, e.evaluator_version, e.timed_by
+         FROM evaluations e JOIN datasets d ON d.id = e.dataset_id
+         WHERE e.submission_id = $1 ORDER BY d.position",
+    )
+    .bind(submission_id)
+    .fetch_all(db)
+    .await)
+}
+
+pub async fn evaluations_of_suite(db: &mut Conn, suite_id: i64) -> Result<Vec<EvaluationRow>, sqlx::Error> {
+    on!(db, |db| sqlx::query_as(
+        "SELECT e.submission_id, e.dataset_id, e.scores, e.solved, e.seconds, e.evaluator_version, e.timed_by
+         FROM evaluations e JOIN submissions s ON s.id = e.submission_id
+         WHERE s.suite_id = $1 AND s.status = 'done'",
+    )
+    .bind(suite_id)
+    .fetch_all(db)
+    .await)
+}
+
+#[derive(Debug, Clone, sqlx::FromRow)]
+pub struct Posterior {
+    pub dataset_id: i64,
+    pub content: Vec<u8>,
+    pub reported_seconds: Option<f64>,
+}
+
+pub async fn posteriors(db: &mut Conn, submission_id: i64) -> Result<Vec<Posterior>, sqlx::Error> {
+    on!(db, |db| sqlx::query_as(
+        "SELECT dataset_id, content, reported_seconds FROM posteriors WHERE submission_id = $1"
+    )
+    .bind(submission_id)
+    .fetch_all(db)
+    .await)
+}
