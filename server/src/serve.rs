@@ -12,8 +12,8 @@ use tracing::info;
 use crate::archive::Limits;
 use crate::config::Paths;
 use crate::http::{AppState, router};
+use crate::jobs::Worker;
 use crate::submission::Intake;
-use crate::worker::Worker;
 
 /// The settings of both processes.
 #[derive(Debug, Clone)]

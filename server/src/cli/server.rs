@@ -394,7 +394,7 @@ pub fn dataset(cmd: DatasetCommand) -> Result<(), Failure> {
             description: &description,
         };
         let id = crate::import::import(&pool, &paths, &req).await.map_err(|e| Failure::Input(format!("{e:#}")))?;
-        crate::worker::prepare_here(&pool, &paths, id).await.map_err(internal)?;
+        crate::jobs::prepare_here(&pool, &paths, id).await.map_err(internal)?;
         let mut conn = pool.acquire().await.map_err(|e| Failure::Internal(e.to_string()))?;
         let d = crate::db::dataset_by_id(&mut conn, id).await.map_err(|e| Failure::Internal(e.to_string()))?;
         crate::cli::print(&format!(

@@ -188,7 +188,7 @@ async fn no_route_shows_hidden_truth_or_its_files() {
         description: "a hidden sphere",
     };
     let dataset = mapbench::import::import(&s.db, &s.paths, &req).await.unwrap();
-    mapbench::worker::prepare_here(&s.db, &s.paths, dataset).await.unwrap();
+    mapbench::jobs::prepare_here(&s.db, &s.paths, dataset).await.unwrap();
     let globe_initial =
         mapbench_evaluator::formats::write_estimate(&mapbench_evaluator::baselines::initial_estimate(&globe.problem));
     let secrets = Secrets::of(&s, &["tiny-b", "solo-a", "globe-a"]);

@@ -496,7 +496,7 @@ async fn a_dataset_without_truth_is_mapped_onto_its_optimum() {
         description: "no ground truth",
     };
     let dataset = mapbench::import::import(&s.db, &s.paths, &req).await.unwrap();
-    mapbench::worker::prepare_here(&s.db, &s.paths, dataset).await.unwrap();
+    mapbench::jobs::prepare_here(&s.db, &s.paths, dataset).await.unwrap();
     let r = post_submission(
         &c,
         &s,

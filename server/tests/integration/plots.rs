@@ -231,7 +231,7 @@ async fn add_robustness_suite(server: &TestServer, slug: &str) -> Vec<(String, u
     }
     tx.commit().await.unwrap();
     for id in ids {
-        mapbench::worker::prepare_here(&server.db, &server.paths, id).await.unwrap();
+        mapbench::jobs::prepare_here(&server.db, &server.paths, id).await.unwrap();
     }
     problems
         .iter()

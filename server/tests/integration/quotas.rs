@@ -132,7 +132,7 @@ async fn suites_without_hidden_truth_are_unlimited() {
         description: "a training dataset",
     };
     let id = mapbench::import::import(&s.db, &s.paths, &req).await.unwrap();
-    mapbench::worker::prepare_here(&s.db, &s.paths, id).await.unwrap();
+    mapbench::jobs::prepare_here(&s.db, &s.paths, id).await.unwrap();
     set_quota(&s, "open", 1, 72.0).await;
     for _ in 0..3 {
         let r = post_submission(
@@ -183,7 +183,7 @@ async fn only_one_parameter_set_for_every_dataset_is_ranked() {
         description: "added later",
     };
     let id = mapbench::import::import(&s.db, &s.paths, &req).await.unwrap();
-    mapbench::worker::prepare_here(&s.db, &s.paths, id).await.unwrap();
+    mapbench::jobs::prepare_here(&s.db, &s.paths, id).await.unwrap();
     let v: Value = c.get(s.url(&format!("/api/v1/submissions/{fair}"))).send().await.unwrap().json().await.unwrap();
     assert_eq!(v["ranked"], false);
     assert!(v["unranked_because"].as_str().unwrap().contains("no scores for 1 of the suite's datasets"), "{v}");

@@ -1,0 +1,260 @@
+//! The worker: claims jobs from the queue and runs them. CPU work (solving,
+//! scoring) runs on the blocking pool, never on the async executor; a lease
+//! heartbeat runs beside it. Results and the job's completion commit in one
+//! transaction, so a crash at any point either leaves the job to be claimed
+//! again (its lease expires) or has finished it: nothing is lost and nothing
+//! is scored twice.
+//!
+//! This file is the runner (claim, heartbeat, retry, give up) and the helpers
+//! every kind shares; each kind of job is a file: `prepare` (a dataset's
+//! baselines and optimum), `score` (a submission's posteriors or module),
+//! `draw` (a challenge participant's instances). A new kind is a file, a
+//! variant of `queue::JobKind` with its word in `queue::KINDS`, and the arms
+//! the compiler then asks for in `run_claim` and `give_up`.
+
+mod draw;
+mod prepare;
+mod score;
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use crate::db::Pool;
+use crate::model::{self, Status};
+use mapbench_evaluator::{Estimate, Format, PoseGraph};
+use tokio::sync::{Notify, watch};
+use tracing::{error, info, warn};
+
+use crate::code::CodeRunner;
+use crate::config::Paths;
+use crate::db;
+use crate::db::queue::{self, Claim, Ended, JobKind, MAX_ATTEMPTS, MAX_CLAIMS};
+use crate::truth::{self, Hidden};
+
+/// A worker's settings and handles.
+#[derive(Debug, Clone)]
+pub struct Worker {
+    pub pool: Pool,
+    pub paths: Paths,
+    /// Names this worker in leases and logs.
+    pub name: String,
+    pub lease: Duration,
+    /// How often an idle worker looks for work enqueued by other processes.
+    pub poll: Duration,
+    /// Woken when this process enqueues work.
+    pub wake: Arc<Notify>,
+    /// Each reference solver stops after this long.
+    pub solver_time_limit: Option<Duration>,
+    /// Runs modules: code submissions, and the reference solver's WASI row.
+    pub code: Arc<CodeRunner>,
+}
+
+/// Why a job did not complete.
+enum JobError {
+    /// The input's fault (a submission that cannot be scored): the job ends, the submission fails with this message.
+    Rejected(String),
+    /// The server's fault: the job is tried again later.
+    Internal(String),
+}
+
+impl From<sqlx::Error> for JobError {
+    fn from(e: sqlx::Error) -> Self {
+        JobError::Internal(format!("database: {e}"))
+    }
+}
+
+/// A test hook: with MAPBENCH_CRASH_AT set to `claimed` or `scored`, the
+/// process aborts at that point of every job (the tests crash a real worker
+/// mid-job and check that the job is neither lost nor scored twice).
+fn crash_point(point: &str) {
+    if std::env::var("MAPBENCH_CRASH_AT").is_ok_and(|p| p == point) {
+        eprintln!("mapbench: MAPBENCH_CRASH_AT={point}: aborting");
+        std::process::abort();
+    }
+}
+
+impl Worker {
+    /// A worker name unique to this process.
+    pub fn default_name() -> String {
+        format!("worker-{}-{:08x}", std::process::id(), getrandom::u32().unwrap_or(0))
+    }
+
+    /// Runs jobs until `shutdown` turns true.
+    pub async fn run(&self, mut shutdown: watch::Receiver<bool>) {
+        info!(worker = %self.name, "worker started");
+        loop {
+            if *shutdown.borrow() {
+                break;
+            }
+            match queue::claim(&self.pool, &self.name, self.lease).await {
+                Ok(Some(claim)) => {
+                    // A shutdown gives the job back (not counted as an attempt)
+                    // rather than leaving it to its lease.
+                    tokio::select! {
+                        r = self.run_claim(claim.clone()) => {
+                            if let Err(e) = r {
+                                error!(worker = %self.name, "worker: {e}");
+                            }
+                        }
+                        _ = shutdown.changed() => {
+                            match queue::release(&self.pool, &claim).await {
+                                Ok(()) => info!(job = claim.job_id, "shutting down: job given back to the queue"),
+                                Err(e) => warn!(job = claim.job_id, "shutting down: could not give the job back: {e}"),
+                            }
+                            break;
+                        }
+                    }
+                    continue;
+                }
+                Ok(None) => {}
+                Err(e) => error!(worker = %self.name, "worker: {e}"),
+            }
+            tokio::select! {
+                _ = self.wake.notified() => {}
+                _ = tokio::time::sleep(self.poll) => {}
+                _ = shutdown.changed() => {}
+            }
+        }
+        info!(worker = %self.name, "worker stopped");
+    }
+
+    /// Runs a claimed job to its end (done, failed, or given back for a retry).
+    pub async fn run_claim(&self, claim: Claim) -> Result<(), sqlx::Error> {
+        if claim.attempts > MAX_CLAIMS {
+            warn!(job = claim.job_id, attempts = claim.attempts, "job: giving up after repeated crashes");
+            return self.give_up(&claim, "it stopped its worker every time").await;
+        }
+        crash_point("claimed");
+        let heartbeat = self.heartbeat(claim.clone());
+        let result = match claim.kind {
+            JobKind::PrepareDataset(id) => self.prepare_dataset(&claim, id).await,
+            JobKind::ScoreSubmission(id) => self.score_submission(&claim, id).await,
+            JobKind::DrawInstances(id) => self.draw_instances(&claim, id).await,
+        };
+        heartbeat.abort();
+        match result {
+            Ok(()) => Ok(()),
+            Err(JobError::Rejected(msg)) => {
+                let JobKind::ScoreSubmission(id) = claim.kind else { return self.give_up(&claim, &msg).await };
+                info!(job = claim.job_id, submission = id, "submission failed: {msg}");
+                let mut tx = db::write_tx(&self.pool).await?;
+                if queue::complete(&mut tx, &claim, Ended::Failed(&msg)).await? {
+                    db::set_submission_status(&mut tx, id, Status::Failed, Some(&msg)).await?;
+                    tx.commit().await?;
+                }
+                Ok(())
+            }
+            Err(JobError::Internal(msg)) => {
+                if claim.attempts >= MAX_ATTEMPTS {
+                    error!(job = claim.job_id, "job failed {} times, giving up: {msg}", claim.attempts);
+                    self.give_up(&claim, &msg).await
+                } else {
+                    warn!(job = claim.job_id, attempt = claim.attempts, "job failed, will retry: {msg}");
+                    queue::retry_later(&self.pool, &claim, &msg).await
+                }
+            }
+        }
+    }
+
+    /// Ends a job the server could not run. The subject is marked so that
+    /// nothing waits on it forever; the message a submitter sees says that the
+    /// fault was the server's, not which internal error it was.
+    async fn give_up(&self, claim: &Claim, internal: &str) -> Result<(), sqlx::Error> {
+        let mut tx = db::write_tx(&self.pool).await?;
+        if !queue::complete(&mut tx, claim, Ended::Failed(internal)).await? {
+            return Ok(());
+        }
+        match claim.kind {
+            JobKind::ScoreSubmission(id) => {
+                let msg = "the server could not score this submission (an internal error, not a fault of the \
+                           upload); it does not count against any limit";
+                db::set_submission_status(&mut tx, id, Status::Failed, Some(msg)).await?;
+            }
+            JobKind::PrepareDataset(id) => {
+                db::mark_dataset_ready(&mut tx, id, None, Some("the optimum could not be computed")).await?;
+            }
+            JobKind::DrawInstances(id) => {
+                let msg = "the server could not draw these instances (an internal error); ask the host";
+                db::finish_challenge_set(&mut tx, id, None, None, Some(msg)).await?;
+            }
+        }
+        tx.commit().await
+    }
+
+    fn heartbeat(&self, claim: Claim) -> tokio::task::JoinHandle<()> {
+        let pool = self.pool.clone();
+        let lease = self.lease;
+        tokio::spawn(async move {
+            loop {
+                tokio::time::sleep(lease / 3).await;
+                match queue::renew(&pool, &claim, lease).await {
+                    Ok(true) => {}
+                    Ok(false) => {
+                        warn!(job = claim.job_id, "lease lost: the job's results will not be committed");
+                        return;
+                    }
+                    Err(e) => warn!(job = claim.job_id, "lease renewal failed: {e}"),
+                }
+            }
+        })
+    }
+}
+
+fn read_problem(paths: &Paths, file: &str) -> Result<PoseGraph, JobError> {
+    crate::files::read_problem(&paths.problem(file), Some(Format::G2o)).map_err(|e| JobError::Internal(e.to_string()))
+}
+
+/// Runs CPU work on the blocking pool; a panic there is an internal error, not a crash.
+async fn blocking<T: Send + 'static>(f: impl FnOnce() -> Result<T, JobError> + Send + 'static) -> Result<T, JobError> {
+    match tokio::task::spawn_blocking(f).await {
+        Ok(r) => r,
+        Err(e) => Err(JobError::Internal(format!("the job's task ended abnormally: {e}"))),
+    }
+}
+
+/// A dataset's truth and optimum, those its row says exist.
+fn references_of(paths: &Paths, d: &model::Dataset) -> Result<(Option<Estimate>, Option<Estimate>), JobError> {
+    let read = |which, present: bool| match present {
+        true => read_hidden(paths, &d.slug, which).map(Some),
+        false => Ok(None),
+    };
+    Ok((read(Hidden::Truth, d.has_truth)?, read(Hidden::Optimum, d.chi2_optimum.is_some())?))
+}
+
+/// A dataset's truth or optimum, which its row says exists. A missing file
+/// (a truth dir that is not shared with this worker's machine, say) fails the
+/// job, to be retried, rather than scoring without the reference.
+fn read_hidden(paths: &Paths, slug: &str, which: Hidden) -> Result<Estimate, JobError> {
+    truth::read(paths, slug, which)
+        .map_err(|e| JobError::Internal(e.to_string()))?
+        .ok_or_else(|| JobError::Internal(format!("dataset {slug}: its {which:?} is missing under the truth dir")))
+}
+
+/// Runs the dataset's preparation job here, or waits for the worker that claimed it.
+pub async fn prepare_here(pool: &Pool, paths: &Paths, dataset_id: i64) -> anyhow::Result<()> {
+    let worker = Worker {
+        pool: pool.clone(),
+        paths: paths.clone(),
+        name: Worker::default_name(),
+        lease: Duration::from_secs(60),
+        poll: Duration::from_millis(500),
+        wake: Default::default(),
+        solver_time_limit: Some(Duration::from_secs(600)),
+        code: Arc::new(CodeRunner::new(Default::default())),
+    };
+    loop {
+        let Some((job_id, state)) = queue::prepare_job_state(pool, dataset_id).await? else {
+            anyhow::bail!("dataset {dataset_id} has no preparation job");
+        };
+        match state {
+            Status::Done => return Ok(()),
+            Status::Failed => anyhow::bail!("preparing the dataset failed (see the log)"),
+            Status::Queued | Status::Running => {}
+        }
+        if let Some(claim) = queue::claim_job(pool, &worker.name, worker.lease, job_id).await? {
+            worker.run_claim(claim).await?;
+        } else {
+            tokio::time::sleep(worker.poll).await;
+        }
+    }
+}

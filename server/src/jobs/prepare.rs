@@ -1,0 +1,137 @@
+//! Preparing a dataset: the baselines, the optimum, the WASI reference row.
+
+use mapbench_evaluator::PoseGraph;
+use tracing::{info, warn};
+
+use super::{JobError, Worker, blocking, crash_point, read_hidden, read_problem};
+use crate::code::{self, CodeRunner};
+use crate::config::Paths;
+use crate::db;
+use crate::db::queue::{self, Claim, Ended};
+use crate::model::TimedBy;
+use crate::scoring::{self, References};
+use crate::truth::{self, Hidden};
+
+impl Worker {
+    pub(super) async fn prepare_dataset(&self, claim: &Claim, dataset_id: i64) -> Result<(), JobError> {
+        let mut conn = self.pool.acquire().await?;
+        let dataset = db::dataset_by_id(&mut conn, dataset_id).await?;
+        let suite = db::suite_by_id(&mut conn, dataset.suite_id).await?;
+        drop(conn);
+        info!(job = claim.job_id, dataset = %dataset.slug, "preparing dataset: baselines and optimum");
+        let paths = self.paths.clone();
+        let (slug, file) = (dataset.slug.clone(), dataset.problem_file.clone());
+        let time_limit = self.solver_time_limit;
+        let epsilon = suite.solved_epsilon;
+        let job = claim.job_id;
+        let has_truth = dataset.has_truth;
+        let runner = suite.takes_code().then(|| self.code.clone());
+        let (prepared, wasi) = blocking(move || {
+            let problem = read_problem(&paths, &file)?;
+            truth::remove(&paths, &slug, Hidden::Optimum)
+                .map_err(|e| JobError::Internal(format!("removing an old optimum: {}", e.kind())))?;
+            let truth = match has_truth {
+                true => Some(read_hidden(&paths, &slug, Hidden::Truth)?),
+                false => None,
+            };
+            let prepared = scoring::prepare(&problem, truth.as_ref(), epsilon, time_limit, |step| {
+                info!(job, dataset = %slug, "preparing: {step}");
+            })
+            .map_err(|e| JobError::Internal(e.to_string()))?;
+            if let Some(o) = &prepared.optimum {
+                truth::write(&paths, &slug, Hidden::Optimum, &o.estimate)
+                    .map_err(|e| JobError::Internal(format!("writing the optimum: {}", e.kind())))?;
+            }
+            // A suite that takes code also gets the reference solver run as a module, in the sandbox.
+            let wasi = match runner {
+                None => None,
+                Some(runner) => {
+                    info!(job, dataset = %slug, "preparing: {}", code::WASI_BASELINE_KEY);
+                    let refs = References {
+                        truth: truth.as_ref(),
+                        optimum: prepared.optimum.as_ref().map(|o| &o.estimate),
+                        solved_epsilon: epsilon,
+                    };
+                    wasi_baseline(&runner, &paths, &file, &problem, &slug, refs)
+                }
+            };
+            Ok((prepared, wasi))
+        })
+        .await?;
+        crash_point("scored");
+        let mut tx = db::write_tx(&self.pool).await?;
+        for b in &prepared.baselines {
+            let (key, name) = (b.baseline.key(), b.baseline.method_name());
+            let submission_id = db::baseline_submission(&mut tx, dataset.suite_id, key, name).await?;
+            // A dataset prepared again (a suite re-run) replaces its baselines' scores.
+            db::clear_scores(&mut tx, submission_id, dataset_id).await?;
+            db::insert_posterior(&mut tx, submission_id, dataset_id, b.posterior.as_bytes(), Some(b.seconds)).await?;
+            let row = b.scored.clone().evaluation(submission_id, dataset_id, Some(b.seconds), TimedBy::Server);
+            db::insert_evaluation(&mut tx, &row).await?;
+            if let Some(report) = &b.report {
+                db::insert_trace(&mut tx, submission_id, &scoring::solver_trace(dataset_id, report)).await?;
+            }
+        }
+        if suite.takes_code() {
+            // Cleared even when the run failed: an old score was against the old optimum.
+            let submission_id =
+                db::baseline_submission(&mut tx, dataset.suite_id, code::WASI_BASELINE_KEY, code::WASI_BASELINE_NAME)
+                    .await?;
+            db::clear_scores(&mut tx, submission_id, dataset_id).await?;
+            if let Some(w) = &wasi {
+                db::insert_posterior(&mut tx, submission_id, dataset_id, &w.posterior, Some(w.seconds)).await?;
+                let row = w.scored.clone().evaluation(submission_id, dataset_id, Some(w.seconds), TimedBy::Sandbox);
+                db::insert_evaluation(&mut tx, &row).await?;
+                let run =
+                    db::CodeRun { submission_id, dataset_id, seconds: w.seconds, error: None, log: w.log.clone() };
+                db::insert_code_run(&mut tx, &run).await?;
+            }
+        }
+        let chi2_optimum = prepared.optimum.as_ref().map(|o| o.chi2);
+        let error = prepared.optimum.is_none().then_some("no solver reached a finite chi2");
+        db::mark_dataset_ready(&mut tx, dataset_id, chi2_optimum, error).await?;
+        if queue::complete(&mut tx, claim, Ended::Done).await? {
+            tx.commit().await?;
+            info!(
+                job = claim.job_id,
+                dataset = %dataset.slug,
+                chi2_optimum = chi2_optimum.unwrap_or(f64::NAN),
+                found_by = prepared.optimum.as_ref().map_or("none", |o| o.found_by.as_str()),
+                "dataset ready"
+            );
+        } else {
+            warn!(job = claim.job_id, "lease lost before commit: results dropped");
+        }
+        Ok(())
+    }
+}
+
+/// The reference solver's WASI row on one dataset, scored like a baseline.
+#[derive(Debug)]
+struct WasiBaseline {
+    posterior: Vec<u8>,
+    seconds: f64,
+    log: String,
+    scored: scoring::Scored,
+}
+
+/// Runs the embedded reference module on a problem. A server that cannot
+/// (built without it, or the run failed) logs why and shows no such row.
+fn wasi_baseline(
+    runner: &CodeRunner,
+    paths: &Paths,
+    file: &str,
+    problem: &PoseGraph,
+    slug: &str,
+    refs: References<'_>,
+) -> Option<WasiBaseline> {
+    let attempt = || -> Result<WasiBaseline, String> {
+        let module = runner.reference()?;
+        let bytes = std::fs::read(paths.problem(file)).map_err(|e| format!("reading the problem: {}", e.kind()))?;
+        let outcome = runner.run(module, problem, bytes, slug, false)?;
+        let (estimate, posterior) = outcome.posterior?;
+        let scored = scoring::score(problem, code::WASI_BASELINE_KEY, &estimate, refs).map_err(|e| e.to_string())?;
+        Ok(WasiBaseline { posterior, seconds: outcome.seconds, log: outcome.log, scored })
+    };
+    attempt().map_err(|e| warn!(dataset = %slug, "no {} row: {e}", code::WASI_BASELINE_KEY)).ok()
+}
