@@ -11,13 +11,22 @@
 use std::collections::HashMap;
 
 use askama::Template;
-use serde_json::json;
+use serde_json::{Value, json};
 
+use super::board::*;
+use super::dataset::*;
+use super::docs::*;
+use super::overfitting::*;
+use super::submission::*;
+use super::submit::*;
 use super::*;
+use crate::db;
+use crate::http::api;
+use crate::http::views::SubmissionView;
 use crate::http::{Boards, Listing};
-use crate::leaderboard;
-use crate::leaderboard::{Entry, Score};
-use crate::model::{self, TimedBy};
+use crate::leaderboard::{self, Entry, Score, TIE_TOLERANCE};
+use crate::metrics::{self, Metric};
+use crate::model::{self, Accepts, AccountId, SuiteKind, TimedBy};
 
 fn signed_in() -> Nav {
     Nav { account: Some("ada".into()), account_id: Some(AccountId(1)), csrf: "c".repeat(64), admin: false }

@@ -1,0 +1,369 @@
+//! The front page (the suites) and a suite's leaderboard, robustness curves included.
+
+use std::collections::HashMap;
+
+use askama::Template;
+use askama_web::WebTemplate;
+use axum::extract::rejection::QueryRejection;
+use axum::extract::{Path, Query, State};
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
+use serde::Deserialize;
+use serde_json::Value;
+
+use crate::db::{self};
+use crate::http::api::{self};
+use crate::http::session::Viewer;
+use crate::http::{HttpError, pick_metric};
+use crate::leaderboard::{Leaderboard, Robustness};
+use crate::metrics::{self, Metric};
+use crate::model::{Accepts, SuiteKind, TimedBy};
+use crate::plots::{Axis, Chart, Series};
+use crate::text::{NONE, fmt_num};
+
+use super::dataset::accepts_in_words;
+use super::submission::hardware_short;
+use super::{Nav, Shared, WebError, fmt_opt, fmt_rank};
+
+#[derive(Debug, Template, WebTemplate)]
+#[template(path = "index.html")]
+pub(super) struct IndexPage {
+    pub(super) nav: Nav,
+    pub(super) suites: Vec<api::SuiteView>,
+}
+
+pub(super) async fn index(State(state): Shared, viewer: Viewer) -> Result<IndexPage, WebError> {
+    Ok(IndexPage { nav: Nav::from(&viewer), suites: api::suite_views(&state, viewer.id()).await? })
+}
+
+// ---- leaderboard ----
+
+#[derive(Debug, Deserialize)]
+pub(super) struct MetricQuery {
+    metric: Option<String>,
+}
+
+#[derive(Debug)]
+pub(super) struct MetricOption {
+    key: &'static str,
+    label: &'static str,
+    selected: bool,
+}
+
+#[derive(Debug)]
+pub(super) struct CellView {
+    value: String,
+    rank: Option<usize>,
+    /// With the time metrics, the other time beside it: normalised time beside
+    /// seconds ("×0.52"), and seconds beside normalised time ("3.2 s").
+    other: Option<String>,
+}
+
+#[derive(Debug)]
+pub(super) struct RowView {
+    rank: String,
+    method: String,
+    submission_id: Option<i64>,
+    /// The method's page (not for baselines, nor anonymous rows but to their owner).
+    method_id: Option<i64>,
+    anonymous: bool,
+    /// Shown only to its owner (the viewer): not published yet.
+    private: bool,
+    baseline: bool,
+    ground_truth: bool,
+    average_rank: String,
+    cells: Vec<CellView>,
+    /// The hardware in short ("server" for the baselines), and its full text in a tooltip.
+    hardware: String,
+    hardware_full: String,
+    reference_seconds: String,
+    /// Its times were measured by the server running a module (a code submission, the WASI baseline).
+    sandbox_timed: bool,
+}
+
+#[derive(Debug, Template, WebTemplate)]
+#[template(path = "leaderboard.html")]
+pub(super) struct LeaderboardPage {
+    nav: Nav,
+    slug: String,
+    name: String,
+    description: String,
+    metric: &'static Metric,
+    /// Shown with the "solved" metric.
+    solved_epsilon: String,
+    metrics: Vec<MetricOption>,
+    columns: Vec<ColumnView>,
+    rows: Vec<RowView>,
+    ranked_rows: usize,
+    json_url: String,
+    csv_url: String,
+    /// Robustness suites only.
+    robustness: Option<RobustnessView>,
+    /// The submission quota, where the suite's truth is hidden ("3 per account in 72 hours").
+    quota: Option<String>,
+    /// A challenge suite (each participant has problems of their own).
+    challenge: bool,
+    /// What it takes when that is code too (in words).
+    takes: Option<&'static str>,
+}
+
+/// A dataset column's heading.
+#[derive(Debug)]
+pub(super) struct ColumnView {
+    slug: String,
+    /// A dataset's column (it links to its page); not a challenge's mean.
+    dataset: bool,
+    /// "deg 3.20": the average node degree (the paper asks for it beside every result).
+    degree: Option<String>,
+    noise: Option<String>,
+}
+
+/// The robustness plot and table of a robustness suite.
+#[derive(Debug)]
+pub(super) struct RobustnessView {
+    /// An SVG made by `plots` (rendered with `|safe`).
+    plot: String,
+    levels: Vec<LevelHead>,
+    rows: Vec<RobustRow>,
+}
+
+/// A noise level's column heading: the level and how many datasets it has.
+#[derive(Debug)]
+pub(super) struct LevelHead {
+    noise: String,
+    datasets: usize,
+}
+
+#[derive(Debug)]
+pub(super) struct RobustRow {
+    rank: String,
+    method: String,
+    submission_id: i64,
+    baseline: bool,
+    auc: String,
+    /// Per level: "2 / 3".
+    cells: Vec<String>,
+}
+
+/// "Fraction solved vs noise level": one curve per entry, the baselines hollow.
+pub(super) fn robustness_plot(r: &Robustness) -> String {
+    let chart = Chart::new(
+        "Fraction solved vs noise level",
+        Axis::linear("noise level (rotation sigma, rad)"),
+        Axis::linear("fraction solved").with_range(0.0, 1.0),
+    )
+    .with_dodge(3.0)
+    .with_secondary_label("hollow: baselines");
+    r.curves
+        .iter()
+        .fold(chart, |chart, c| {
+            let points = r.levels.iter().map(|l| l.noise_level).zip(c.fractions.iter().copied()).collect();
+            chart.with_series(
+                Series::line_points(c.method.clone(), points)
+                    .with_key(c.submission_id.to_string())
+                    .secondary(c.baseline),
+            )
+        })
+        .render()
+}
+
+pub(super) fn robustness_view(r: &Robustness) -> RobustnessView {
+    RobustnessView {
+        plot: robustness_plot(r),
+        levels: r
+            .levels
+            .iter()
+            .map(|l| LevelHead { noise: fmt_num(l.noise_level), datasets: l.dataset_ids.len() })
+            .collect(),
+        rows: r
+            .curves
+            .iter()
+            .map(|c| RobustRow {
+                rank: c.rank.map_or_else(|| NONE.to_owned(), |k| k.to_string()),
+                method: c.method.clone(),
+                submission_id: c.submission_id,
+                baseline: c.baseline,
+                auc: c.auc.map_or_else(|| NONE.to_owned(), |a| format!("{a:.3}")),
+                cells: c.solved.iter().zip(&r.levels).map(|(k, l)| format!("{k} / {}", l.dataset_ids.len())).collect(),
+            })
+            .collect(),
+    }
+}
+
+pub(super) fn row_views(board: &Leaderboard) -> Vec<RowView> {
+    board
+        .rows
+        .iter()
+        .map(|r| RowView {
+            rank: match (r.ground_truth, r.rank) {
+                (true, _) => String::new(),
+                (false, Some(k)) => k.to_string(),
+                (false, None) => NONE.to_owned(),
+            },
+            method: r.method.clone(),
+            submission_id: r.submission_id,
+            method_id: None,
+            anonymous: false,
+            private: false,
+            baseline: r.baseline,
+            ground_truth: r.ground_truth,
+            average_rank: r.average_rank.map_or_else(|| NONE.to_owned(), fmt_rank),
+            cells: r
+                .values
+                .iter()
+                .map(|(_, c)| CellView { value: fmt_opt(c.value), rank: c.rank, other: None })
+                .collect(),
+            hardware: String::new(),
+            hardware_full: String::new(),
+            reference_seconds: String::new(),
+            sandbox_timed: false,
+        })
+        .collect()
+}
+
+/// How a companion value is written in a cell.
+type ShowValue = fn(f64) -> String;
+
+/// The other time metric of `key`, shown beside it in the cells.
+pub(super) fn companion_metric(key: &str) -> Option<(&'static Metric, ShowValue)> {
+    fn normalised(v: f64) -> String {
+        format!("×{}", fmt_num(v))
+    }
+    fn seconds(v: f64) -> String {
+        format!("{} s", fmt_num(v))
+    }
+    match key {
+        "seconds" => Some((metrics::ranked_metric("normalized_seconds")?, normalised)),
+        "normalized_seconds" => Some((metrics::ranked_metric("seconds")?, seconds)),
+        _ => None,
+    }
+}
+
+/// Fills in what each row shows of its submission: its method's page, its
+/// privacy, its hardware and its reference seconds (a baseline's: the
+/// server's Gauss-Newton baseline on the first dataset, as the leaderboard uses).
+pub(super) fn add_listings(rows: &mut [RowView], listings: &HashMap<i64, crate::http::Listing>) {
+    for row in rows.iter_mut().filter(|r| !r.ground_truth) {
+        let Some(l) = row.submission_id.and_then(|id| listings.get(&id)) else { continue };
+        row.method_id = l.method_id;
+        row.anonymous = l.anonymous;
+        row.private = !l.public;
+        row.reference_seconds = fmt_opt(l.reference_seconds);
+        row.sandbox_timed = l.timed_by == TimedBy::Sandbox;
+        if row.sandbox_timed {
+            row.hardware = "server, WASI sandbox".to_owned();
+            row.hardware_full =
+                "timed by the scoring server, which ran the module in its sandbox on each dataset".to_owned();
+        } else if l.baseline {
+            row.hardware = "server".to_owned();
+            row.hardware_full = "the scoring server (baselines run there)".to_owned();
+        } else {
+            let hw = l
+                .hardware
+                .as_deref()
+                .map(|t| serde_json::from_str::<Value>(t).unwrap_or_else(|_| Value::String(t.to_owned())))
+                .unwrap_or(Value::Null);
+            row.hardware = hardware_short(&hw, 60).unwrap_or_else(|| "hardware not given".to_owned());
+            row.hardware_full = hardware_short(&hw, 400).unwrap_or_default();
+        }
+    }
+}
+
+pub(super) async fn suite_page(
+    State(state): Shared,
+    viewer: Viewer,
+    Path(slug): Path<String>,
+    query: Result<Query<MetricQuery>, QueryRejection>,
+) -> Result<Response, WebError> {
+    let Query(q) = query.map_err(|e| WebError::new(StatusCode::BAD_REQUEST, e.body_text()))?;
+    let metric = pick_metric(q.metric.as_deref())?;
+    // Anybody who is not signed in sees the same page: it is kept until the
+    // database's revision moves (any process's change to what it shows).
+    let cache_key = viewer.account.is_none().then(|| (slug.clone(), metric.key));
+    let revision = match cache_key {
+        Some(_) => state.pages.revision(&state.pool).await?,
+        None => 0,
+    };
+    if let Some(key) = &cache_key
+        && let Some(html) = state.pages.get(key, revision)
+    {
+        return Ok(axum::response::Html(html).into_response());
+    }
+    let suite = api::find_suite(&state, &slug).await?;
+    let mut metrics = vec![metric];
+    metrics.extend(companion_metric(metric.key).map(|(other, _)| other));
+    let boards = crate::http::load_boards(&state.pool, &suite, metrics, viewer.id()).await?;
+    let page = LeaderboardPage::new(Nav::from(&viewer), suite, metric, boards)?;
+    let Some(key) = cache_key else { return Ok(page.into_response()) };
+    let html = page.render().map_err(|e| WebError::from(HttpError::internal(format!("rendering: {e}"))))?;
+    let html = state.pages.put(key, revision, html);
+    Ok(axum::response::Html(html).into_response())
+}
+
+impl LeaderboardPage {
+    /// The page of a suite's boards, ranked by `metric` (first) and by its
+    /// companion time metric (second, when it has one).
+    pub(super) fn new(
+        nav: Nav,
+        suite: db::Suite,
+        metric: &'static Metric,
+        boards: crate::http::Boards,
+    ) -> Result<Self, WebError> {
+        let crate::http::Boards { boards, robustness, listings, datasets } = boards;
+        let mut boards = boards.into_iter();
+        let board = boards.next().ok_or_else(|| WebError::new(StatusCode::INTERNAL_SERVER_ERROR, "no leaderboard"))?;
+        let mut rows = row_views(&board);
+        if let (Some((_, show)), Some(other_board)) = (companion_metric(metric.key), boards.next()) {
+            // The same rows ranked by the other time: only its values are used.
+            for (row, r) in rows.iter_mut().zip(&board.rows) {
+                let Some(o) = other_board
+                    .rows
+                    .iter()
+                    .find(|o| o.submission_id == r.submission_id && o.ground_truth == r.ground_truth)
+                else {
+                    continue;
+                };
+                for (cell, (slug, _)) in row.cells.iter_mut().zip(&r.values) {
+                    cell.other = o.values.iter().find(|(s, _)| s == slug).and_then(|(_, c)| c.value).map(show);
+                }
+            }
+        }
+        add_listings(&mut rows, &listings);
+        let columns = board
+            .columns
+            .iter()
+            .map(|slug| {
+                let d = datasets.iter().find(|d| &d.slug == slug);
+                ColumnView {
+                    slug: slug.clone(),
+                    dataset: d.is_some(),
+                    degree: d.map(|d| format!("deg {:.2}", d.avg_degree)),
+                    noise: d.and_then(|d| d.noise_level).map(|n| format!("σ {}", fmt_num(n))),
+                }
+            })
+            .collect();
+        let quota = crate::submission::limits_submissions(&suite, &datasets)
+            .then(|| format!("{} per account in {} hours", suite.quota_count, fmt_num(suite.quota_hours)));
+        let takes = (suite.accepts != Accepts::Files).then(|| accepts_in_words(suite.accepts, suite.problems_hidden));
+        Ok(LeaderboardPage {
+            nav,
+            takes,
+            json_url: format!("/api/v1/suites/{}/leaderboard?metric={}", suite.slug, metric.key),
+            csv_url: format!("/api/v1/suites/{}/leaderboard?metric={}&format=csv", suite.slug, metric.key),
+            slug: suite.slug,
+            name: suite.name,
+            description: suite.description,
+            metric,
+            solved_epsilon: fmt_num(suite.solved_epsilon),
+            metrics: metrics::ranked_metrics()
+                .map(|m| MetricOption { key: m.key, label: m.label, selected: m.key == metric.key })
+                .collect(),
+            columns,
+            ranked_rows: rows.iter().filter(|r| !r.ground_truth).count(),
+            rows,
+            robustness: robustness.map(|r| robustness_view(&r)),
+            challenge: suite.kind == SuiteKind::Challenge,
+            quota,
+        })
+    }
+}

@@ -1,0 +1,598 @@
+//! A submission's page: scores, convergence and step plots, maps.
+
+use std::collections::HashMap;
+
+use askama::Template;
+use askama_web::WebTemplate;
+use axum::extract::{Path, State};
+use axum::http::StatusCode;
+use serde_json::Value;
+
+use crate::db::{self, TracePoint};
+use crate::http::AppState;
+use crate::http::api::{self};
+use crate::http::session::Viewer;
+use crate::http::views::{DatasetResult, StepTiming, SubmissionView};
+use crate::metrics::{self};
+use crate::model::{self, TimedBy};
+use crate::plots::{Axis, Chart, Series};
+use crate::text::{NONE, fmt_num};
+
+use super::docs::map_ranges;
+use super::{Nav, Shared, WebError, fmt_opt, fmt_time};
+
+/// The per-dataset score columns of a submission page: (JSON key, heading):
+/// the metrics with a column, then the evaluator's version.
+pub(super) fn score_columns() -> impl Iterator<Item = (&'static str, &'static str)> {
+    let scores = metrics::ALL.iter().filter_map(|m| Some((m.key, m.column?)));
+    scores.chain([("evaluator_version", "evaluator")])
+}
+
+#[derive(Debug)]
+pub(super) struct ResultView {
+    dataset: String,
+    cells: Vec<String>,
+}
+
+/// A plot of a submission page: an SVG made by `plots` (rendered with `|safe`).
+#[derive(Debug)]
+pub(super) struct PlotView {
+    /// An anchor-friendly identifier ("chi2-linear").
+    kind: &'static str,
+    svg: String,
+}
+
+/// A dataset's per-step timing (the paper's Fig. 6).
+#[derive(Debug)]
+pub(super) struct StepsView {
+    steps: String,
+    mean: String,
+    max: String,
+    p99: String,
+    total: String,
+    /// max / mean: how far the worst step is above the amortised cost.
+    peak_ratio: String,
+    plots: Vec<PlotView>,
+    /// Markers on every step (up to [`STEP_MARKERS`] steps), else the line only.
+    markers: bool,
+}
+
+/// A dataset's plots on a submission page.
+#[derive(Debug)]
+pub(super) struct DatasetPlots {
+    dataset: String,
+    /// Snapshots in the trace.
+    snapshots: usize,
+    chi2_plots: Vec<PlotView>,
+    mse_plots: Vec<PlotView>,
+    /// "chi2 of the ground truth: 1234.5" (the reference line), when known.
+    truth_line: Option<String>,
+    steps: Option<StepsView>,
+}
+
+/// Steps up to which each step gets a marker (and its exact values in the SVG).
+pub(super) const STEP_MARKERS: usize = 2000;
+
+pub(super) fn finite(x: Option<f64>) -> Option<f64> {
+    x.filter(|x| x.is_finite())
+}
+
+/// A number of a result's scores (`DatasetResult::scores`).
+pub(super) fn score_at(r: &DatasetResult, key: &str) -> Option<f64> {
+    finite(r.scores.get(key).and_then(Value::as_f64))
+}
+
+/// (seconds, value) of every trace point that has the value.
+pub(super) fn trace_points(trace: &[TracePoint], value: fn(&TracePoint) -> Option<f64>) -> Vec<(f64, f64)> {
+    trace.iter().filter_map(|p| Some((finite(Some(p.seconds))?, finite(value(p))?))).collect()
+}
+
+/// chi2 vs time, linear and log y, with the ground truth's (and the optimum's) chi2 as reference lines.
+pub(super) fn chi2_plots(
+    method: &str,
+    dataset: &str,
+    points: &[(f64, f64)],
+    truth: Option<f64>,
+    optimum: Option<f64>,
+) -> Vec<PlotView> {
+    let chart = |kind: &'static str, y: Axis, title: String| {
+        let mut c = Chart::new(title, Axis::linear("time (s)"), y)
+            .with_series(Series::line_points(method.to_owned(), points.to_vec()).with_key(dataset.to_owned()));
+        if let Some(t) = truth {
+            c = c.with_ref_line(t, "chi2 of the ground truth");
+        }
+        // On the log axis only: on the linear one both lines sit near 0, one label over the other.
+        if let Some(o) = optimum.filter(|_| kind == "chi2-log") {
+            c = c.with_ref_line(o, "chi2 of the optimum");
+        }
+        PlotView { kind, svg: c.render() }
+    };
+    vec![
+        chart("chi2-linear", Axis::linear("chi2"), format!("{dataset}: chi2 vs time")),
+        chart("chi2-log", Axis::log10("chi2 (log)"), format!("{dataset}: chi2 vs time (log chi2)")),
+    ]
+}
+
+/// MSE_xy vs time, linear and log y.
+pub(super) fn mse_plots(method: &str, dataset: &str, points: &[(f64, f64)]) -> Vec<PlotView> {
+    let chart = |kind: &'static str, y: Axis, title: String| PlotView {
+        kind,
+        svg: Chart::new(title, Axis::linear("time (s)"), y)
+            .with_series(Series::line_points(method.to_owned(), points.to_vec()).with_key(dataset.to_owned()))
+            .render(),
+    };
+    vec![
+        chart("mse-linear", Axis::linear("MSE xy (m²)"), format!("{dataset}: MSE xy vs time")),
+        chart("mse-log", Axis::log10("MSE xy (m², log)"), format!("{dataset}: MSE xy vs time (log MSE)")),
+    ]
+}
+
+/// The cost of each step against its index (the paper's Fig. 6), linear and log y.
+pub(super) fn step_plots(method: &str, dataset: &str, seconds: &[f64], markers: bool) -> Vec<PlotView> {
+    let points: Vec<(f64, f64)> = seconds.iter().enumerate().map(|(i, &s)| (i as f64, s)).collect();
+    let chart = |kind: &'static str, y: Axis, title: String| {
+        let series = if markers {
+            Series::line_points(method.to_owned(), points.clone())
+        } else {
+            Series::line(method.to_owned(), points.clone())
+        };
+        PlotView {
+            kind,
+            svg: Chart::new(title, Axis::linear("step"), y).with_series(series.with_key(dataset.to_owned())).render(),
+        }
+    };
+    vec![
+        chart("steps-linear", Axis::linear("seconds per step"), format!("{dataset}: time per step")),
+        chart("steps-log", Axis::log10("seconds per step (log)"), format!("{dataset}: time per step (log)")),
+    ]
+}
+
+pub(super) fn steps_view(method: &str, dataset: &str, steps: &StepTiming) -> StepsView {
+    let seconds: Vec<f64> =
+        steps.seconds.as_array().map(|a| a.iter().filter_map(Value::as_f64).collect()).unwrap_or_default();
+    let markers = seconds.len() <= STEP_MARKERS;
+    let (mean, max) = (finite(Some(steps.mean_seconds)), finite(Some(steps.max_seconds)));
+    StepsView {
+        steps: steps.steps.to_string(),
+        mean: fmt_opt(mean),
+        max: fmt_opt(max),
+        p99: fmt_opt(finite(Some(steps.p99_seconds))),
+        total: fmt_opt(finite(Some(steps.total_seconds))),
+        peak_ratio: match (mean, max) {
+            (Some(m), Some(x)) if m > 0.0 => fmt_num(x / m),
+            _ => NONE.to_owned(),
+        },
+        plots: if seconds.is_empty() { Vec::new() } else { step_plots(method, dataset, &seconds, markers) },
+        markers,
+    }
+}
+
+pub(super) fn dataset_plots(method: &str, r: &DatasetResult) -> Option<DatasetPlots> {
+    let dataset = r.dataset.clone();
+    let trace = &r.trace;
+    let chi2 = trace_points(trace, |p| p.chi2);
+    let mse = trace_points(trace, |p| p.mse_xy);
+    let truth = score_at(r, "chi2_truth");
+    let steps = r.steps.as_ref().map(|s| steps_view(method, &dataset, s));
+    let chi2_plots = if chi2.len() >= 2 {
+        chi2_plots(method, &dataset, &chi2, truth, score_at(r, "chi2_optimum"))
+    } else {
+        Vec::new()
+    };
+    let mse_plots = if mse.len() >= 2 { mse_plots(method, &dataset, &mse) } else { Vec::new() };
+    if chi2_plots.is_empty() && mse_plots.is_empty() && steps.is_none() {
+        return None;
+    }
+    Some(DatasetPlots {
+        truth_line: truth.filter(|_| !chi2_plots.is_empty()).map(fmt_num),
+        snapshots: trace.len(),
+        dataset,
+        chi2_plots,
+        mse_plots,
+        steps,
+    })
+}
+
+/// A submission's hardware, in short: "CPU model, N cores" from the JSON the
+/// `submit` command attaches, or the text as given (cut to `max` characters).
+pub(super) fn hardware_short(v: &Value, max: usize) -> Option<String> {
+    let s = match v {
+        Value::Object(m) => {
+            let cpu = m.get("cpu").and_then(Value::as_str).map(str::trim).filter(|c| !c.is_empty());
+            let cores = m.get("cores").and_then(Value::as_u64).map(|c| format!("{c} cores"));
+            let parts: Vec<String> = cpu.map(str::to_owned).into_iter().chain(cores).collect();
+            if parts.is_empty() { serde_json::to_string(v).ok()? } else { parts.join(", ") }
+        }
+        Value::String(s) if !s.trim().is_empty() => s.trim().to_owned(),
+        Value::Null | Value::String(_) => return None,
+        other => other.to_string(),
+    };
+    Some(match s.char_indices().nth(max) {
+        Some((i, _)) => format!("{}…", &s[..i]),
+        None => s,
+    })
+}
+
+/// Every field of the hardware JSON, as (key, value) for a small table; a text as one row.
+pub(super) fn hardware_details(v: &Value) -> Vec<(String, String)> {
+    match v {
+        Value::Object(m) => m
+            .iter()
+            .map(|(k, v)| {
+                (
+                    k.clone(),
+                    match v {
+                        Value::String(s) => s.clone(),
+                        other => other.to_string(),
+                    },
+                )
+            })
+            .collect(),
+        Value::Null => Vec::new(),
+        Value::String(s) if s.trim().is_empty() => Vec::new(),
+        Value::String(s) => vec![("description".to_owned(), s.clone())],
+        other => vec![("description".to_owned(), other.to_string())],
+    }
+}
+
+#[derive(Debug, Template, WebTemplate)]
+#[template(path = "submission.html")]
+pub(super) struct SubmissionPage {
+    pub(super) id: i64,
+    pub(super) suite: String,
+    pub(super) method: String,
+    pub(super) baseline: bool,
+    pub(super) description: String,
+    pub(super) paper_url: Option<String>,
+    pub(super) code_url: Option<String>,
+    pub(super) status: String,
+    pub(super) pending: bool,
+    pub(super) error: Option<String>,
+    pub(super) created_at: Option<String>,
+    pub(super) finished_at: Option<String>,
+    pub(super) headings: Vec<&'static str>,
+    pub(super) results: Vec<ResultView>,
+    /// The hardware, in short ("server" for a baseline).
+    pub(super) hardware: Option<String>,
+    pub(super) hardware_details: Vec<(String, String)>,
+    pub(super) reference_seconds: Option<String>,
+    /// Where the reference seconds come from.
+    pub(super) reference_note: &'static str,
+    pub(super) plots: Vec<DatasetPlots>,
+    /// Posteriors over the public truth of training datasets.
+    pub(super) maps: Vec<MapView>,
+    pub(super) nav: Nav,
+    /// The method's page (none for a baseline, or an anonymous submission but to its owner).
+    pub(super) method_id: Option<i64>,
+    /// The owning account's name, unless anonymous (to anybody but the owner).
+    pub(super) owner: Option<String>,
+    pub(super) bibtex: Option<String>,
+    pub(super) anonymous: bool,
+    /// The owner asked for it to be public.
+    published: bool,
+    /// Everybody sees it (published and scored).
+    public: bool,
+    /// The viewer owns it: the page shows the publish and withdraw forms.
+    pub(super) yours: bool,
+    /// Scored but left off the leaderboard, and why.
+    pub(super) unranked_because: Option<String>,
+    /// The server ran a module and measured the times (a code submission, the WASI baseline).
+    pub(super) sandbox_timed: bool,
+    /// The module's run on each dataset.
+    pub(super) runs: Vec<RunView>,
+}
+
+/// One run of a module, as the submission page shows it.
+#[derive(Debug)]
+pub(super) struct RunView {
+    dataset: String,
+    seconds: String,
+    error: Option<String>,
+    log: Option<String>,
+}
+
+/// A link target only if it is a plain web URL (the intake checks this too).
+pub(super) fn web_url(url: Option<&str>) -> Option<String> {
+    url.filter(|u| u.starts_with("https://") || u.starts_with("http://")).map(str::to_owned)
+}
+
+/// A cell of a result's row: its own fields (solved, seconds), or one of its scores.
+pub(super) fn score_cell(r: &DatasetResult, key: &str) -> String {
+    let yes_no = |b: bool| if b { "yes" } else { "no" }.to_owned();
+    match key {
+        "solved" => r.solved.map_or_else(|| NONE.to_owned(), yes_no),
+        "seconds" => fmt_opt(finite(r.seconds)),
+        _ => match r.scores.get(key) {
+            Some(Value::Bool(b)) => yes_no(*b),
+            Some(Value::String(s)) => s.clone(),
+            Some(v) => fmt_opt(v.as_f64()),
+            None => NONE.to_owned(),
+        },
+    }
+}
+
+impl SubmissionPage {
+    /// The page of the API's answer for a submission; `server_reference` is the
+    /// reference seconds of a baseline (the server's Gauss-Newton baseline on
+    /// the suite's first dataset, as on the leaderboard).
+    ///
+    /// A module's times (`timed_by` "sandbox") divide by the WASI reference
+    /// solver's on the same dataset instead: `sandbox_reference`, by slug.
+    pub(super) fn from_view(
+        v: &SubmissionView,
+        server_reference: Option<f64>,
+        sandbox_reference: &HashMap<String, f64>,
+    ) -> Self {
+        let baseline = v.baseline;
+        let sandbox_timed = v.timed_by == TimedBy::Sandbox;
+        let reference = finite(v.reference_seconds).or(if baseline { server_reference } else { None });
+        let results = v
+            .results
+            .iter()
+            .map(|r| {
+                let mut cells: Vec<String> = score_columns().map(|(key, _)| score_cell(r, key)).collect();
+                let reference = match sandbox_timed {
+                    true => sandbox_reference.get(&r.dataset).copied(),
+                    false => reference,
+                };
+                let normalised = match (finite(r.seconds), reference) {
+                    (Some(s), Some(rs)) if rs > 0.0 => Some(s / rs),
+                    _ => None,
+                };
+                cells.push(fmt_opt(normalised));
+                ResultView { dataset: r.dataset.clone(), cells }
+            })
+            .collect();
+        let mut headings: Vec<&'static str> = score_columns().map(|(_, h)| h).collect();
+        headings.push("normalised time");
+        let runs = v
+            .runs
+            .iter()
+            .map(|r| RunView {
+                dataset: r.dataset.clone(),
+                seconds: fmt_opt(finite(Some(r.seconds))),
+                error: r.error.clone(),
+                log: r.log.clone().filter(|l| !l.is_empty()),
+            })
+            .collect();
+        SubmissionPage {
+            hardware: if baseline || sandbox_timed {
+                Some("server (the scoring machine)".to_owned())
+            } else {
+                hardware_short(&v.hardware, 120)
+            },
+            hardware_details: if baseline || sandbox_timed { Vec::new() } else { hardware_details(&v.hardware) },
+            reference_seconds: if sandbox_timed { None } else { reference.map(fmt_num) },
+            reference_note: if baseline && finite(v.reference_seconds).is_none() {
+                "the server's Gauss-Newton baseline on the suite's first dataset"
+            } else {
+                "mapbench solve --reference on the suite's first dataset, on the submitter's machine"
+            },
+            sandbox_timed,
+            runs,
+            plots: v.results.iter().filter_map(|r| dataset_plots(&v.method, r)).collect(),
+            maps: Vec::new(),
+            nav: Nav::default(),
+            method_id: v.method_id,
+            owner: v.owner.clone(),
+            bibtex: v.bibtex.clone(),
+            anonymous: v.anonymous,
+            published: v.published,
+            public: v.public,
+            yours: v.yours,
+            unranked_because: v.unranked_because.clone(),
+            method: v.method.clone(),
+            baseline,
+            results,
+            headings,
+            id: v.id,
+            suite: v.suite.clone(),
+            description: v.description.clone(),
+            paper_url: web_url(v.paper_url.as_deref()),
+            code_url: web_url(v.code_url.as_deref()),
+            pending: !v.status.finished(),
+            status: v.status.as_str().to_owned(),
+            error: v.error.clone().filter(|e| !e.is_empty()),
+            created_at: Some(fmt_time(v.created_at)),
+            finished_at: v.finished_at.map(fmt_time),
+        }
+    }
+}
+
+/// What a suite's times divide by, loaded once: its baseline rows' reference
+/// seconds (`http::baseline_reference_seconds`), and the WASI row's seconds on
+/// each dataset by slug (`http::sandbox_reference_seconds`).
+pub(super) async fn reference_seconds(
+    pool: &db::Pool,
+    suite_slug: &str,
+) -> Result<(Option<f64>, HashMap<String, f64>), sqlx::Error> {
+    let mut conn = pool.acquire().await?;
+    let Some(suite) = db::suite_by_slug(&mut conn, suite_slug).await? else { return Ok((None, HashMap::new())) };
+    let datasets = db::datasets_of_suite(&mut conn, suite.id).await?;
+    // Only the baselines matter here: no viewer's private rows are needed.
+    let submissions = db::ranked_submissions(&mut conn, suite.id, None).await?;
+    let evaluations = db::evaluations_of_suite(&mut conn, suite.id).await?;
+    let server = crate::http::baseline_reference_seconds(&datasets, &submissions, &evaluations);
+    let by_id = crate::http::sandbox_reference_seconds(&submissions, &evaluations);
+    let sandbox = datasets.into_iter().filter_map(|d| Some((d.slug, *by_id.get(&d.id)?))).collect();
+    Ok((server, sandbox))
+}
+
+pub(super) async fn submission_page(
+    State(state): Shared,
+    viewer: Viewer,
+    Path(id): Path<String>,
+) -> Result<SubmissionPage, WebError> {
+    let id = api::submission_id(&id)?;
+    let v = api::submission_json(&state, &viewer, id).await?;
+    let (server_reference, sandbox_reference) = match v.baseline || v.timed_by == TimedBy::Sandbox {
+        true => reference_seconds(&state.pool, &v.suite).await?,
+        false => (None, HashMap::new()),
+    };
+    // A map for each result the answer shows (its rules say which).
+    let shown: Vec<String> = v.results.iter().map(|r| r.dataset.clone()).collect();
+    let maps = map_views(&state, id, &v.suite, &shown).await?;
+    // Rendering the plots (every trace point and step) is CPU work: off the executor.
+    let mut page =
+        tokio::task::spawn_blocking(move || SubmissionPage::from_view(&v, server_reference, &sandbox_reference))
+            .await
+            .map_err(|e| {
+                WebError::new(StatusCode::INTERNAL_SERVER_ERROR, format!("rendering ended abnormally: {e}"))
+            })?;
+    page.maps = maps;
+    page.nav = Nav::from(&viewer);
+    Ok(page)
+}
+
+/// What a map is drawn against.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum MapKind {
+    /// Aligned onto the ground truth of a training dataset (it is public).
+    Truth,
+    /// Aligned onto the optimum of a dataset that has no ground truth.
+    Optimum,
+    /// As submitted, coloured by each vertex's share of chi2: the truth of
+    /// this dataset is hidden, and a map aligned onto it (or coloured by its
+    /// per-vertex errors) would reveal it.
+    Residuals,
+}
+
+/// A submission's map of one dataset.
+#[derive(Debug)]
+pub(super) struct MapView {
+    pub(super) dataset: String,
+    pub(super) svg: String,
+    pub(super) spatial: bool,
+    pub(super) kind: MapKind,
+}
+
+impl MapView {
+    /// The template's switch (askama compares strings more simply than enums).
+    fn kind_key(&self) -> &'static str {
+        match self.kind {
+            MapKind::Truth => "truth",
+            MapKind::Optimum => "optimum",
+            MapKind::Residuals => "residuals",
+        }
+    }
+}
+
+/// The maps of a submission, one per dataset: over the truth where it is
+/// public, over the optimum where there is no truth, and by the map's own
+/// residuals where the truth is hidden.
+pub(super) async fn map_views(
+    state: &AppState,
+    submission_id: i64,
+    suite_slug: &str,
+    shown: &[String],
+) -> Result<Vec<MapView>, WebError> {
+    let mut conn = state.pool.acquire().await?;
+    let Some(suite) = db::suite_by_slug(&mut conn, suite_slug).await? else { return Ok(Vec::new()) };
+    if suite.problems_hidden {
+        // A map draws the problem's shape: none where the problems are hidden.
+        return Ok(Vec::new());
+    }
+    let mut datasets = db::datasets_of_suite(&mut conn, suite.id).await?;
+    datasets.retain(|d| shown.contains(&d.slug));
+    let posteriors = db::posteriors(&mut conn, submission_id).await?;
+    drop(conn);
+    let paths = state.paths.clone();
+    // Parsing and aligning are CPU work: off the executor.
+    tokio::task::spawn_blocking(move || {
+        datasets
+            .iter()
+            .filter_map(|d| {
+                let p = posteriors.iter().find(|p| p.dataset_id == d.id)?;
+                map_view(&paths, d, &p.content)
+            })
+            .collect()
+    })
+    .await
+    .map_err(|e| WebError::new(StatusCode::INTERNAL_SERVER_ERROR, format!("rendering ended abnormally: {e}")))
+}
+
+/// One dataset's map, or none when a file is missing or does not read (the
+/// scores say what went wrong; a map is an extra).
+pub(super) fn map_view(paths: &crate::config::Paths, d: &model::Dataset, posterior: &[u8]) -> Option<MapView> {
+    use crate::truth::{Hidden, read};
+    use mapbench_evaluator::Named;
+    use mapbench_evaluator::evaluation::{aligned_map, residual_map};
+    let name = format!("{}.g2o", d.slug);
+    let problem =
+        crate::files::read_problem(&paths.problem(&d.problem_file), Some(mapbench_evaluator::Format::G2o)).ok()?;
+    let estimate = mapbench_evaluator::read_estimate(&name, posterior, None).ok()?;
+    let posterior = Named { name: &name, estimate: &estimate };
+    let (kind, svg) = if d.training && d.has_truth {
+        let truth = read(paths, &d.slug, Hidden::Truth).ok()??;
+        let map = aligned_map(&problem, posterior, Named { name: "truth", estimate: &truth }).ok()?;
+        (MapKind::Truth, aligned_chart(&d.slug, &map, "ground truth"))
+    } else if !d.has_truth {
+        let optimum = read(paths, &d.slug, Hidden::Optimum).ok()??;
+        let map = aligned_map(&problem, posterior, Named { name: "optimum", estimate: &optimum }).ok()?;
+        (MapKind::Optimum, aligned_chart(&d.slug, &map, "optimum"))
+    } else {
+        (MapKind::Residuals, residual_chart(&d.slug, &residual_map(&problem, posterior).ok()?))
+    };
+    Some(MapView { dataset: d.slug.clone(), svg, spatial: d.dim == 3, kind })
+}
+
+/// The median and the 90th percentile of `values` (nearest rank): the edges
+/// of a map's three colours.
+pub(super) fn colour_bins(mut values: Vec<f64>) -> (f64, f64) {
+    values.sort_by(f64::total_cmp);
+    let at = |q: f64| values.get(((values.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(0.0);
+    (at(0.5), at(0.9))
+}
+
+/// Three series of (x, y) by `value`: up to the median, up to the 90th percentile, beyond.
+pub(super) fn binned_series(points: &[((f64, f64), f64)], what: &str, unit: &str) -> [Series; 3] {
+    let (median, p90) = colour_bins(points.iter().map(|(_, v)| *v).collect());
+    let bin = |keep: &dyn Fn(f64) -> bool| -> Vec<(f64, f64)> {
+        points.iter().filter(|(_, v)| keep(*v)).map(|(xy, _)| *xy).collect()
+    };
+    [
+        Series::points(format!("{what} <= {}{unit} (median)", fmt_num(median)), bin(&|e| e <= median)).with_key("near"),
+        Series::points(format!("{what} <= {}{unit} (90th pct)", fmt_num(p90)), bin(&|e| e > median && e <= p90))
+            .with_key("mid"),
+        Series::points(format!("{what} > {}{unit}", fmt_num(p90)), bin(&|e| e > p90)).with_key("far"),
+    ]
+}
+
+/// The posterior's vertices over the reference's (hollow), in three colours
+/// by position error; x-y (a top view in 3D).
+pub(super) fn aligned_chart(
+    slug: &str,
+    map: &[mapbench_evaluator::accuracy::AlignedVertex],
+    reference: &str,
+) -> String {
+    let reference_xy: Vec<(f64, f64)> = map.iter().map(|v| (v.reference[0], v.reference[1])).collect();
+    let estimate: Vec<((f64, f64), f64)> = map.iter().map(|v| ((v.estimate[0], v.estimate[1]), v.error)).collect();
+    let all: Vec<(f64, f64)> = reference_xy.iter().copied().chain(estimate.iter().map(|(xy, _)| *xy)).collect();
+    let ((x0, x1), (y0, y1)) = map_ranges(&all);
+    let mut chart = Chart::new(
+        format!("{slug}: the posterior aligned onto the {reference}"),
+        Axis::linear("x (m)").with_range(x0, x1),
+        Axis::linear("y (m)").with_range(y0, y1),
+    )
+    .with_series(Series::points(reference, reference_xy).with_key("reference").secondary(true));
+    for series in binned_series(&estimate, "error", " m") {
+        chart = chart.with_series(series);
+    }
+    chart.render()
+}
+
+/// The posterior as submitted, in three colours by each vertex's share of chi2; x-y (a top view in 3D).
+pub(super) fn residual_chart(slug: &str, map: &[mapbench_evaluator::evaluation::ResidualVertex]) -> String {
+    let points: Vec<((f64, f64), f64)> = map.iter().map(|v| ((v.position[0], v.position[1]), v.chi2)).collect();
+    let all: Vec<(f64, f64)> = points.iter().map(|(xy, _)| *xy).collect();
+    let ((x0, x1), (y0, y1)) = map_ranges(&all);
+    let mut chart = Chart::new(
+        format!("{slug}: the posterior by its share of chi2"),
+        Axis::linear("x (m)").with_range(x0, x1),
+        Axis::linear("y (m)").with_range(y0, y1),
+    );
+    for series in binned_series(&points, "chi2 share", "") {
+        chart = chart.with_series(series);
+    }
+    chart.render()
+}
