@@ -284,7 +284,7 @@ pub async fn counts(db: &Pool) -> Result<Counts, sqlx::Error> {
 }
 
 /// Jobs by (kind, state), for /metrics.
-pub async fn counts_by_kind(db: &Pool) -> Result<Vec<(String, String, i64)>, sqlx::Error> {
+pub async fn counts_by_kind(db: &Pool) -> Result<Vec<(String, Status, i64)>, sqlx::Error> {
     on!(db, |db| sqlx::query_as("SELECT kind, state, count(*) FROM jobs GROUP BY kind, state ORDER BY kind, state")
         .fetch_all(db)
         .await)

@@ -27,6 +27,7 @@ use tower_http::request_id::{MakeRequestId, RequestId};
 use super::views::Ready;
 use super::{AppState, HttpError};
 use crate::db::{self, queue};
+use crate::model::Status;
 
 /// The header that carries a request's id.
 pub const REQUEST_ID: &str = "x-request-id";
@@ -182,10 +183,10 @@ pub async fn metrics(
     let jobs = Family::<JobLabels, Gauge>::default();
     let mut queued = 0;
     for (kind, state, n) in queue::counts_by_kind(&state.pool).await? {
-        if state == "queued" {
+        if state == Status::Queued {
             queued += n;
         }
-        jobs.get_or_create(&JobLabels { kind, state }).set(n);
+        jobs.get_or_create(&JobLabels { kind, state: state.as_str().to_owned() }).set(n);
     }
     let depth = Gauge::<i64>::default();
     depth.set(queued);

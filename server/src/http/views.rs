@@ -296,13 +296,22 @@ pub struct ChallengeView {
     pub instances_url: String,
 }
 
+/// Where a participant's instance set is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum SetStatus {
+    /// A worker is drawing the set: ask again in a moment.
+    Drawing,
+    Ready,
+    /// See "error".
+    Failed,
+}
+
 /// A participant's instance set of a challenge suite.
 #[derive(Debug, Serialize, ToSchema)]
 pub struct InstancesView {
     pub suite: String,
-    /// "drawing" (a worker is drawing the set: ask again in a moment),
-    /// "ready", or "failed" (see "error").
-    pub status: String,
+    pub status: SetStatus,
     /// When a worker drew the set (the clock's start), Unix ms.
     pub issued_at: Option<i64>,
     /// Uploads are refused after this (Unix ms).
@@ -319,11 +328,10 @@ impl InstancesView {
         InstancesView {
             suite: suite.slug.clone(),
             status: match (set.drawn(), &set.error) {
-                (true, _) => "ready",
-                (false, Some(_)) => "failed",
-                (false, None) => "drawing",
-            }
-            .to_owned(),
+                (true, _) => SetStatus::Ready,
+                (false, Some(_)) => SetStatus::Failed,
+                (false, None) => SetStatus::Drawing,
+            },
             issued_at: set.issued_at,
             deadline_at: set.deadline_at,
             closed: set.closed(now_ms),

@@ -6,6 +6,7 @@ use serde_json::{Value, json};
 
 use crate::cli::Failure;
 use crate::http::views::{Accepted, DatasetResult};
+use crate::model::Status;
 
 /// An error and its causes, on one line.
 pub(super) fn chain(e: &dyn std::error::Error) -> String {
@@ -152,10 +153,9 @@ pub(super) async fn wait(
         match get_json(client, url, Some(token), &what).await {
             Ok(v) => {
                 errors = 0;
-                let status = v["status"].as_str().unwrap_or("?").to_owned();
-                bar.set_message(format!("submission {id}: {status}"));
+                bar.set_message(format!("submission {id}: {}", v["status"].as_str().unwrap_or("?")));
                 bar.set_position(v["results"].as_array().map_or(0, Vec::len) as u64);
-                if status == "done" || status == "failed" {
+                if serde_json::from_value::<Status>(v["status"].clone()).is_ok_and(Status::finished) {
                     break Ok(v);
                 }
             }
