@@ -2,6 +2,7 @@
 //! password hash (argon2) buys nothing for a token this long.
 
 use crate::db::Pool;
+use crate::model::AccountId;
 use sha2::{Digest, Sha256};
 
 /// Tokens start with this, so that one pasted in the wrong place is recognisable.
@@ -44,6 +45,15 @@ pub async fn verify(db: &Pool, token: &str) -> Result<Option<crate::db::Caller>,
         return Ok(None);
     }
     crate::db::token_by_hash(db, &hash(token)).await
+}
+
+/// Revokes `account`'s own token `token_id` (its sessions end with it);
+/// false when the account has no such live token.
+pub async fn revoke(db: &Pool, account: AccountId, token_id: i64) -> Result<bool, sqlx::Error> {
+    let mut tx = crate::db::write_tx(db).await?;
+    let revoked = crate::db::revoke_token(&mut tx, account, token_id).await?;
+    tx.commit().await?;
+    Ok(revoked)
 }
 
 #[cfg(test)]

@@ -137,29 +137,6 @@ pub async fn insert_account_token(db: &Pool, account: &Account, label: &str, has
     .await)
 }
 
-/// Revokes one of an account's live tokens, and ends the sessions opened
-/// with it; false when it has no such live token.
-pub async fn revoke_token(tx: &mut Tx, account_id: AccountId, token_id: i64) -> Result<bool, sqlx::Error> {
-    let r = on!(tx, |tx| sqlx::query(
-        "UPDATE tokens SET revoked_at = $1 WHERE id = $2 AND account_id = $3 AND revoked_at IS NULL"
-    )
-    .bind(now_ms())
-    .bind(token_id)
-    .bind(account_id)
-    .execute(&mut *tx)
-    .await
-    .map(|r| r.rows_affected()))?;
-    if r != 1 {
-        return Ok(false);
-    }
-    on!(tx, |tx| sqlx::query("DELETE FROM sessions WHERE token_id = $1")
-        .bind(token_id)
-        .execute(&mut *tx)
-        .await
-        .map(|r| r.rows_affected()))?;
-    Ok(true)
-}
-
 #[derive(Debug, Clone, sqlx::FromRow)]
 pub struct Method {
     pub id: i64,

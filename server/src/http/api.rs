@@ -108,10 +108,7 @@ pub(super) async fn revoke_token(
     let account = account_of(&viewer)?;
     let missing = || HttpError::not_found(format!("you have no live token {}", super::clip(&id)));
     let id: i64 = id.parse().map_err(|_| missing())?;
-    let mut tx = db::write_tx(&state.pool).await?;
-    let revoked = db::revoke_token(&mut tx, account.id, id).await?;
-    tx.commit().await?;
-    if !revoked {
+    if !crate::tokens::revoke(&state.pool, account.id, id).await? {
         return Err(missing());
     }
     Ok(Json(views::Revoked { id, revoked: true }))

@@ -345,10 +345,7 @@ async fn revoke_token(
 ) -> Result<Response, WebError> {
     let missing = || WebError::not_found(format!("you have no live token {}", clip(&id)));
     let id: i64 = id.parse().map_err(|_| missing())?;
-    let mut tx = crate::db::write_tx(&state.pool).await?;
-    let revoked = crate::db::revoke_token(&mut tx, account.id, id).await?;
-    tx.commit().await?;
-    if !revoked {
+    if !crate::tokens::revoke(&state.pool, account.id, id).await? {
         return Err(missing());
     }
     Ok(Redirect::to("/account").into_response())
