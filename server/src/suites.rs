@@ -52,6 +52,15 @@ fn manhattan_world(poses: usize, avg_degree: f64, seed: u64) -> anyhow::Result<G
     })?)
 }
 
+/// Sets a suite's submission quota (`count` uploads per `hours`); false when
+/// there is no such suite.
+pub async fn set_quota(pool: &Pool, slug: &str, count: i64, hours: f64) -> Result<bool, sqlx::Error> {
+    let mut tx = db::write_tx(pool).await?;
+    let set = db::set_quota(&mut tx, slug, count, hours).await?;
+    tx.commit().await?;
+    Ok(set)
+}
+
 /// Sets what a suite takes ('files', 'code' or 'both') and whether its
 /// problems are hidden. When it now takes code, each of its datasets is
 /// prepared again (its baselines with the reference solver's WASI row),

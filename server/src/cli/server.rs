@@ -485,13 +485,10 @@ pub fn suite(cmd: SuiteCommand) -> Result<(), Failure> {
     let paths = dirs.paths()?;
     runtime()?.block_on(async {
         let pool = open_database(&paths).await?;
-        let set = async {
-            let mut tx = crate::db::write_tx(&pool).await?;
-            let set = crate::db::set_quota(&mut tx, &suite, count, hours).await?;
-            tx.commit().await?;
-            Ok::<_, sqlx::Error>(set)
-        };
-        if !set.await.map_err(|e| Failure::Internal(format!("database: {e}")))? {
+        if !crate::suites::set_quota(&pool, &suite, count, hours)
+            .await
+            .map_err(|e| Failure::Internal(format!("database: {e}")))?
+        {
             return Err(Failure::Input(format!("there is no suite '{suite}'")));
         }
         let what =

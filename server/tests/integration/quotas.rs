@@ -16,9 +16,7 @@ fn tiny_zip(s: &TestServer) -> Vec<u8> {
 }
 
 async fn set_quota(s: &TestServer, suite: &str, count: i64, hours: f64) {
-    let mut tx = mapbench::db::write_tx(&s.db).await.unwrap();
-    assert!(mapbench::db::set_quota(&mut tx, suite, count, hours).await.unwrap());
-    tx.commit().await.unwrap();
+    assert!(mapbench::suites::set_quota(&s.db, suite, count, hours).await.unwrap());
 }
 
 async fn submit(c: &reqwest::Client, s: &TestServer, token: &str, meta: Value) -> reqwest::Response {
