@@ -155,10 +155,8 @@ pub fn router(state: Arc<AppState>, static_dir: &Path, max_body: usize) -> Route
     // limited, and routed.
     // (The last layer added is the outermost.)
     Router::new()
-        .merge(api::routes())
+        .merge(Router::from(api::router()))
         .merge(pages)
-        .route("/metrics", axum::routing::get(observe::metrics))
-        .route("/readyz", axum::routing::get(observe::readyz))
         .nest_service(
             "/static",
             tower::ServiceBuilder::new()

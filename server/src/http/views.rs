@@ -1,18 +1,19 @@
 //! What the API answers, one type per answer: the handlers serialize these,
 //! and the OpenAPI document at /api/v1/openapi.json is generated from the
-//! same types (`ApiDoc`), so the two cannot drift apart.
+//! same types (each handler's `#[utoipa::path]` names them), so the two
+//! cannot drift apart.
 
 use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
-use utoipa::{OpenApi, ToSchema};
+use utoipa::ToSchema;
 
-pub use super::api::{DatasetView, SuiteView};
+use crate::challenges;
 use crate::db::queue::Counts;
-use crate::db::{TokenRow, TracePoint};
+use crate::db::{Suite, TokenRow, TracePoint};
 use crate::leaderboard::{Cell, Curve};
-use crate::model::{Kind, Status, TimedBy};
+use crate::model::{Accepts, Dataset, Kind, Status, TimedBy};
 use crate::moderation::SuiteRerun;
 
 /// Every error: a status and this body.
@@ -292,7 +293,7 @@ pub struct Ready {
 #[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct ChallengeView {
     #[serde(flatten)]
-    pub rules: crate::challenges::Challenge,
+    pub rules: challenges::Challenge,
     pub instances_url: String,
 }
 
@@ -324,7 +325,7 @@ pub struct InstancesView {
 }
 
 impl InstancesView {
-    pub fn new(suite: &crate::db::Suite, set: &crate::challenges::InstanceSet, now_ms: i64) -> Self {
+    pub fn new(suite: &Suite, set: &challenges::InstanceSet, now_ms: i64) -> Self {
         InstancesView {
             suite: suite.slug.clone(),
             status: match (set.drawn(), &set.error) {
@@ -353,207 +354,96 @@ pub struct SubmissionUpload {
     pub archive: Vec<u8>,
 }
 
-/// The OpenAPI document.
-#[derive(Debug, OpenApi)]
-#[openapi(
-    info(
-        title = "mapbench",
-        description = "Benchmark problems for map optimization, submissions of posterior maps, and their scores. \
-                       Writes need `Authorization: Bearer TOKEN` (`mapbench token create`, or /account)."
-    ),
-    paths(
-        super::api::healthz,
-        super::api::suites,
-        super::api::suite,
-        super::api::instances,
-        super::api::leaderboard,
-        super::api::dataset,
-        super::api::problem,
-        super::api::truth_file,
-        super::api::create_submission,
-        super::api::submission,
-        super::api::publish,
-        super::api::withdraw,
-        super::api::method,
-        super::api::list_tokens,
-        super::api::create_token,
-        super::api::revoke_token,
-        super::api::admin_hide,
-        super::api::admin_unhide,
-        super::api::admin_delete,
-        super::api::admin_rerun,
-        super::api::admin_rerun_suite,
-        super::api::openapi,
-        super::observe::readyz,
-        super::observe::metrics,
-    ),
-    modifiers(&BearerAuth, &Contract)
-)]
-pub struct ApiDoc;
-
-/// What holds for every operation, written once instead of on each: the
-/// answers any of them may give, and the links from one operation's answer
-/// to the next (so that a client, or Schemathesis's stateful phase, can
-/// follow an upload to its status, a suite to its datasets).
-#[derive(Debug)]
-struct Contract;
-
-impl utoipa::Modify for Contract {
-    fn modify(&self, doc: &mut utoipa::openapi::OpenApi) {
-        use utoipa::openapi::{ContentBuilder, Ref, RefOr, ResponseBuilder};
-        let error = |what: &str| {
-            ResponseBuilder::new()
-                .description(what)
-                .content(
-                    "application/json",
-                    ContentBuilder::new().schema(Some(Ref::from_schema_name("ErrorBody"))).build(),
-                )
-                .build()
-        };
-        for (path, item) in doc.paths.paths.iter_mut() {
-            if !path.starts_with("/api/v1/") || path == "/api/v1/openapi.json" || path == "/api/v1/healthz" {
-                continue;
-            }
-            for op in [&mut item.get, &mut item.post, &mut item.delete].into_iter().flatten() {
-                for p in op.parameters.iter_mut().flatten() {
-                    if let Some(schema) = parameter_schema(&p.name) {
-                        p.schema = Some(RefOr::T(schema));
-                    }
-                }
-                let answers = &mut op.responses.responses;
-                let mut add = |code: &str, what: &str| {
-                    answers.entry(code.to_owned()).or_insert_with(|| RefOr::T(error(what)));
-                };
-                add("400", "the URL or the body cannot be read (a NUL in the URL, a malformed body)");
-                add("401", "a token is needed, or the one sent is not valid (a public read with no token is answered)");
-                add("429", "too many requests from this client: Retry-After says when to come back");
-                if op.request_body.is_some() {
-                    add("415", "the body is not of the media type the operation takes");
-                    add("422", "the body reads, but a value in it is not what the operation takes");
-                }
-                if path.starts_with("/api/v1/admin/") {
-                    add("409", "the action does not apply to it now (a baseline, or a job of it is running)");
-                }
-            }
-        }
-        link(
-            doc,
-            "/api/v1/submissions",
-            "post",
-            "202",
-            &[
-                ("status", "submission", "id", "$response.body#/id"),
-                ("publish", "publish", "id", "$response.body#/id"),
-                ("withdraw", "withdraw", "id", "$response.body#/id"),
-            ],
-        );
-        link(doc, "/api/v1/suites", "get", "200", &[("suite", "suite", "slug", "$response.body#/suites/0/slug")]);
-        link(
-            doc,
-            "/api/v1/suites/{slug}",
-            "get",
-            "200",
-            &[
-                ("leaderboard", "leaderboard", "slug", "$request.path.slug"),
-                ("dataset", "dataset", "slug", "$response.body#/datasets/0/slug"),
-                ("problem", "problem", "slug", "$response.body#/datasets/0/slug"),
-            ],
-        );
-        link(
-            doc,
-            "/api/v1/datasets/{slug}",
-            "get",
-            "200",
-            &[
-                ("problem", "problem", "slug", "$request.path.slug"),
-                ("truth", "truth_file", "slug", "$request.path.slug"),
-            ],
-        );
-        link(doc, "/api/v1/submissions/{id}", "get", "200", &[("method", "method", "id", "$response.body#/method_id")]);
-    }
+/// A dataset's public numbers: nothing hidden but aggregate chi2 values.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct DatasetView {
+    pub slug: String,
+    pub suite: String,
+    pub description: String,
+    pub training: bool,
+    pub dim: i64,
+    pub poses: i64,
+    pub landmarks: i64,
+    pub edges: i64,
+    pub avg_degree: f64,
+    pub chi2_initial: f64,
+    pub chi2_truth: Option<f64>,
+    pub chi2_optimum: Option<f64>,
+    pub has_truth: bool,
+    pub noise_level: Option<f64>,
+    /// The optimum and baselines are computed.
+    pub ready: bool,
+    pub source_format: String,
+    /// Null on a suite whose problems are hidden (code submissions read them in the sandbox).
+    pub problem_url: Option<String>,
+    pub problem_sha256: String,
+    pub problem_bytes: i64,
+    /// Training datasets only.
+    pub truth_url: Option<String>,
 }
 
-/// The document as served. utoipa 5 writes a link's fields in snake case
-/// (`operation_id`); OpenAPI's are camel case (`operationId`), so they are
-/// renamed here.
-pub fn document() -> Value {
-    let mut doc = serde_json::to_value(ApiDoc::openapi()).unwrap_or_default();
-    let operations = doc.get_mut("paths").and_then(Value::as_object_mut).into_iter().flat_map(|p| p.values_mut());
-    for op in operations.filter_map(Value::as_object_mut).flat_map(|item| item.values_mut()) {
-        let answers = op.get_mut("responses").and_then(Value::as_object_mut).into_iter().flat_map(|r| r.values_mut());
-        for link in
-            answers.filter_map(|a| a.get_mut("links")).filter_map(Value::as_object_mut).flat_map(|l| l.values_mut())
-        {
-            if let Some(l) = link.as_object_mut() {
-                for (from, to) in [
-                    ("operation_id", "operationId"),
-                    ("operation_ref", "operationRef"),
-                    ("request_body", "requestBody"),
-                ] {
-                    if let Some(v) = l.remove(from) {
-                        l.insert(to.to_owned(), v);
-                    }
-                }
-            }
+impl DatasetView {
+    pub fn new(d: &Dataset, suite: &Suite) -> Self {
+        DatasetView {
+            slug: d.slug.clone(),
+            suite: suite.slug.clone(),
+            description: d.description.clone(),
+            training: d.training,
+            dim: d.dim,
+            poses: d.poses,
+            landmarks: d.landmarks,
+            edges: d.edges,
+            avg_degree: d.avg_degree,
+            chi2_initial: d.chi2_initial,
+            chi2_truth: d.chi2_truth,
+            chi2_optimum: d.chi2_optimum,
+            has_truth: d.has_truth,
+            noise_level: d.noise_level,
+            ready: d.ready_at.is_some(),
+            source_format: d.source_format.clone(),
+            problem_url: (!suite.problems_hidden).then(|| format!("/api/v1/datasets/{}/problem", d.slug)),
+            problem_sha256: d.problem_sha256.clone(),
+            problem_bytes: d.problem_bytes,
+            truth_url: (d.training && d.has_truth && !suite.problems_hidden)
+                .then(|| format!("/api/v1/datasets/{}/truth", d.slug)),
         }
     }
-    doc
 }
 
-/// The values a parameter takes, where the handlers' types say less: a slug
-/// (`import::check_slug`), a leaderboard's format and metric. Anything else
-/// is refused (400, or the 404 of a slug that is no suite's or dataset's).
-fn parameter_schema(name: &str) -> Option<utoipa::openapi::schema::Schema> {
-    use utoipa::openapi::schema::{ObjectBuilder, Schema, Type};
-    let text = || ObjectBuilder::new().schema_type(Type::String);
-    let choice = |values: Vec<&str>| Schema::Object(text().enum_values(Some(values)).build());
-    match name {
-        "slug" => Some(Schema::Object(text().pattern(Some("^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")).build())),
-        "format" => Some(choice(vec!["", "json", "csv"])),
-        "metric" => {
-            let keys = std::iter::once("").chain(crate::metrics::ranked_metrics().map(|m| m.key)).collect();
-            Some(choice(keys))
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct SuiteView {
+    pub slug: String,
+    pub name: String,
+    pub description: String,
+    pub kind: String,
+    pub solved_epsilon: f64,
+    pub leaderboard_url: String,
+    /// A challenge suite's rules: each participant gets instances of their own
+    /// (`instances_url`), and the listed datasets are only the caller's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub challenge: Option<ChallengeView>,
+    /// What it takes: "files" (posteriors), "code" (WASI modules the server
+    /// runs and times) or "both".
+    pub accepts: Accepts,
+    /// Its problems are served to nobody: code submissions read them in the sandbox.
+    pub problems_hidden: bool,
+    pub datasets: Vec<DatasetView>,
+}
+
+impl SuiteView {
+    pub fn new(s: &Suite, datasets: &[Dataset], challenge: Option<challenges::Challenge>) -> Self {
+        SuiteView {
+            slug: s.slug.clone(),
+            name: s.name.clone(),
+            description: s.description.clone(),
+            kind: s.kind.as_str().to_owned(),
+            solved_epsilon: s.solved_epsilon,
+            leaderboard_url: format!("/api/v1/suites/{}/leaderboard", s.slug),
+            challenge: challenge
+                .map(|rules| ChallengeView { rules, instances_url: format!("/api/v1/suites/{}/instances", s.slug) }),
+            accepts: s.accepts,
+            problems_hidden: s.problems_hidden,
+            datasets: datasets.iter().map(|d| DatasetView::new(d, s)).collect(),
         }
-        _ => None,
-    }
-}
-
-/// Adds links (name, operationId, parameter, expression) to an operation's answer.
-fn link(
-    doc: &mut utoipa::openapi::OpenApi,
-    path: &str,
-    method: &str,
-    status: &str,
-    links: &[(&str, &str, &str, &str)],
-) {
-    use utoipa::openapi::RefOr;
-    use utoipa::openapi::link::LinkBuilder;
-    let Some(item) = doc.paths.paths.get_mut(path) else { return };
-    let op = match method {
-        "get" => item.get.as_mut(),
-        "post" => item.post.as_mut(),
-        _ => item.delete.as_mut(),
-    };
-    let Some(RefOr::T(response)) = op.and_then(|op| op.responses.responses.get_mut(status)) else { return };
-    for (name, operation, parameter, expression) in links {
-        let l = LinkBuilder::new().operation_id(*operation).parameter(*parameter, *expression).build();
-        response.links.insert((*name).to_owned(), RefOr::T(l));
-    }
-}
-
-/// Declares the bearer token scheme the paths name.
-#[derive(Debug)]
-struct BearerAuth;
-
-impl utoipa::Modify for BearerAuth {
-    fn modify(&self, doc: &mut utoipa::openapi::OpenApi) {
-        use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
-        let components = doc.components.get_or_insert_with(Default::default);
-        components.add_security_scheme(
-            "token",
-            SecurityScheme::Http(
-                HttpBuilder::new().scheme(HttpAuthScheme::Bearer).description(Some("an API token")).build(),
-            ),
-        );
     }
 }

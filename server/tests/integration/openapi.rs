@@ -46,12 +46,16 @@ fn check(doc: &Value, name: &str, answer: &Value) {
     assert!(errors.is_empty(), "the answer does not match {name}:\n{}\n{answer:#}", errors.join("\n"));
 }
 
-/// The `.route("...")` paths of the API's router, read from its source.
-fn api_routes() -> Vec<String> {
-    let source = include_str!("../../src/http/api.rs");
-    let mut routes: Vec<String> =
-        source.split(".route(\"").skip(1).filter_map(|rest| rest.split('"').next()).map(str::to_owned).collect();
-    routes.extend(["/readyz", "/metrics"].map(String::from));
+/// The plain `.route("...")` registrations in the API's files, read from
+/// their source: every other route is registered with utoipa-axum's
+/// `routes!`, which documents it.
+fn undocumented_routes() -> Vec<String> {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("src/http/api");
+    let mut routes = Vec::new();
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let source = std::fs::read_to_string(entry.unwrap().path()).unwrap();
+        routes.extend(source.split(".route(\"").skip(1).filter_map(|rest| rest.split('"').next()).map(str::to_owned));
+    }
     routes
 }
 
@@ -61,13 +65,25 @@ async fn the_document_is_valid_and_covers_every_route() {
     let c = reqwest::Client::new();
     let doc = document(&c, &s).await;
     assert!(doc["openapi"].as_str().unwrap().starts_with("3."), "{}", doc["openapi"]);
+    // The one route the document leaves out: /healthz, /api/v1/healthz's alias.
+    assert_eq!(undocumented_routes(), ["/healthz"], "a route of src/http/api/ is not registered with routes!");
+    // Each documented operation is routed: no answer is the router's own
+    // 404 (no route) or 405 (no such method on the route).
     let paths = doc["paths"].as_object().unwrap();
-    for route in api_routes() {
-        // /healthz is /api/v1/healthz's alias.
-        if route == "/healthz" {
-            continue;
+    assert!(paths.len() >= 20, "{:?}", paths.keys().collect::<Vec<_>>());
+    for (path, item) in paths {
+        let url = path.replace("{slug}", "no-such-suite").replace("{id}", "999999");
+        for method in item.as_object().unwrap().keys() {
+            let method = reqwest::Method::from_bytes(method.to_uppercase().as_bytes()).unwrap();
+            let r = c.request(method.clone(), s.url(&url)).send().await.unwrap();
+            let status = r.status();
+            let body = r.text().await.unwrap();
+            assert_ne!(status, StatusCode::METHOD_NOT_ALLOWED, "{method} {path} is documented, not routed");
+            assert!(
+                !body.contains("there is no API route") && !body.contains("there is no such page"),
+                "{method} {path} is documented, not routed: {status} {body}"
+            );
         }
-        assert!(paths.contains_key(&route), "the document has no {route}: {:?}", paths.keys().collect::<Vec<_>>());
     }
     assert!(doc["components"]["securitySchemes"]["token"]["scheme"] == "bearer");
 

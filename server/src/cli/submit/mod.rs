@@ -14,8 +14,8 @@ use std::time::Duration;
 use serde_json::{Map, Value, json};
 
 use crate::cli::Failure;
-use crate::http::api::SuiteView;
 use crate::http::views::SubmissionView;
+use crate::http::views::SuiteView;
 use crate::model::Status;
 
 mod hardware;

@@ -14,7 +14,7 @@ use serde_json::Value;
 use crate::db::{self};
 use crate::http::api::{self};
 use crate::http::session::Viewer;
-use crate::http::{HttpError, pick_metric};
+use crate::http::{HttpError, pick_metric, views};
 use crate::leaderboard::{Leaderboard, Robustness};
 use crate::metrics::{self, Metric};
 use crate::model::{Accepts, SuiteKind, TimedBy};
@@ -29,7 +29,7 @@ use super::{Nav, Shared, WebError, fmt_opt, fmt_rank};
 #[template(path = "index.html")]
 pub(super) struct IndexPage {
     pub(super) nav: Nav,
-    pub(super) suites: Vec<api::SuiteView>,
+    pub(super) suites: Vec<views::SuiteView>,
 }
 
 pub(super) async fn index(State(state): Shared, viewer: Viewer) -> Result<IndexPage, WebError> {

@@ -5,8 +5,9 @@ use askama_web::WebTemplate;
 use axum::extract::{Path, State};
 
 use crate::db::{self};
-use crate::http::api::{self, DatasetView};
+use crate::http::api;
 use crate::http::session::Viewer;
+use crate::http::views::DatasetView;
 use crate::model::{self, Accepts};
 use crate::text::fmt_num;
 use mapbench_evaluator::studies::{overfit_ratio, predicted_overfit_ratio};

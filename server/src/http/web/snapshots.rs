@@ -21,8 +21,7 @@ use super::submission::*;
 use super::submit::*;
 use super::*;
 use crate::db;
-use crate::http::api;
-use crate::http::views::SubmissionView;
+use crate::http::views::{self, SubmissionView};
 use crate::http::{Boards, Listing};
 use crate::leaderboard::{self, Entry, Score, TIE_TOLERANCE};
 use crate::metrics::{self, Metric};
@@ -151,7 +150,7 @@ fn render(page: &impl Template) -> String {
 fn index_page() {
     let page = IndexPage {
         nav: Nav::default(),
-        suites: vec![api::SuiteView::new(&suite(SuiteKind::Standard), &datasets(), None)],
+        suites: vec![views::SuiteView::new(&suite(SuiteKind::Standard), &datasets(), None)],
     };
     insta::assert_snapshot!(render(&page));
 }
@@ -198,7 +197,7 @@ fn submit_page_after_a_refusal() {
         publish: true,
         ..FormValues::default()
     };
-    let suites = vec![api::SuiteView::new(&suite(SuiteKind::Standard), &datasets(), None)];
+    let suites = vec![views::SuiteView::new(&suite(SuiteKind::Standard), &datasets(), None)];
     let error = Some("the archive has no posterior for dataset(s) tiny-b of suite 'tiny-2d'".to_owned());
     insta::assert_snapshot!(render(&SubmitPage::new(signed_in(), suites, values, error)));
 }

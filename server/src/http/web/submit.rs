@@ -12,7 +12,7 @@ use serde_json::Value;
 
 use crate::http::api::{self};
 use crate::http::session::{self, Viewer};
-use crate::http::{AppState, HttpError, read_submission_form};
+use crate::http::{AppState, HttpError, read_submission_form, views};
 
 use super::dataset::accepts_in_words;
 use super::{Nav, Shared, WebError};
@@ -97,7 +97,7 @@ pub(super) async fn submit_form_page(
 }
 
 impl SubmitPage {
-    pub(super) fn new(nav: Nav, suites: Vec<api::SuiteView>, values: FormValues, error: Option<String>) -> Self {
+    pub(super) fn new(nav: Nav, suites: Vec<views::SuiteView>, values: FormValues, error: Option<String>) -> Self {
         let suites = suites
             .into_iter()
             .map(|s| SuiteChoice {

@@ -1,0 +1,78 @@
+//! /api/v1/methods: a method, its citation and the submissions the caller may see.
+
+use axum::Json;
+use axum::extract::{Path, State};
+use serde_json::Value;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
+
+use super::{Routes, Shared, stored_json};
+use crate::db;
+use crate::http::session::Viewer;
+use crate::http::{self, AppState, HttpError, views};
+use crate::model;
+
+pub(super) fn routes() -> Routes {
+    OpenApiRouter::default().routes(routes!(method))
+}
+
+/// A method's page as JSON: who made it, how to cite it, and every
+/// submission `viewer` may see (anonymous ones only to their owner).
+pub async fn method_json(state: &AppState, viewer: &Viewer, id: i64) -> Result<views::MethodView, HttpError> {
+    let missing = || HttpError::not_found(format!("there is no method {id}"));
+    let mut conn = state.pool.acquire().await?;
+    let m = db::method(&mut conn, id).await?.ok_or_else(missing)?;
+    let owner = viewer.id() == Some(m.account_id);
+    let all = db::submissions_of_method(&mut conn, id).await?;
+    let suites = db::suites(&state.pool).await?;
+    drop(conn);
+    let shown: Vec<&model::Submission> = all.iter().filter(|s| owner || (s.is_public() && !s.anonymous)).collect();
+    if shown.is_empty() && !owner {
+        return Err(missing());
+    }
+    // The newest submission describes the method.
+    let latest = shown.first();
+    let text = |f: fn(&model::Submission) -> Option<&String>| latest.and_then(|s| f(s)).cloned();
+    let suite_slug = |suite_id: i64| suites.iter().find(|x| x.id == suite_id).map(|x| x.slug.clone());
+    let submissions = shown
+        .iter()
+        .map(|s| views::MethodSubmission {
+            id: s.id,
+            suite: suite_slug(s.suite_id),
+            status: s.status,
+            anonymous: s.anonymous,
+            published: s.published_at.is_some(),
+            public: s.is_public(),
+            created_at: s.created_at,
+            finished_at: s.finished_at,
+            hardware: stored_json(s.hardware.as_deref()),
+            parameters: stored_json(s.parameters.as_deref()),
+            reference_seconds: s.reference_seconds,
+        })
+        .collect();
+    Ok(views::MethodView {
+        id: m.id,
+        name: m.name,
+        owner: m.owner,
+        created_at: m.created_at,
+        description: latest.map(|s| s.description.clone()).unwrap_or_default(),
+        paper_url: text(|s| s.paper_url.as_ref()),
+        code_url: text(|s| s.code_url.as_ref()),
+        bibtex: text(|s| s.bibtex.as_ref()),
+        hardware: latest.map_or(Value::Null, |s| stored_json(s.hardware.as_deref())),
+        parameters: latest.map_or(Value::Null, |s| stored_json(s.parameters.as_deref())),
+        submissions,
+    })
+}
+
+/// A method: its description, citation and the submissions the caller may see.
+#[utoipa::path(get, path = "/api/v1/methods/{id}", tag = "results", params(("id" = i64, Path)),
+    responses((status = 200, body = views::MethodView), (status = 404, body = views::ErrorBody)))]
+pub(super) async fn method(
+    State(state): Shared,
+    viewer: Viewer,
+    Path(id): Path<String>,
+) -> Result<Json<views::MethodView>, HttpError> {
+    let id: i64 = id.parse().map_err(|_| HttpError::not_found(format!("there is no method '{}'", http::clip(&id))))?;
+    Ok(Json(method_json(&state, &viewer, id).await?))
+}
