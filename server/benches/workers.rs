@@ -62,13 +62,13 @@ struct Run {
 
 async fn run(location: Location, paths: Paths, workers: usize, per_level: usize, submissions: usize) -> Run {
     let config = RobustnessConfig { per_level, seed: 8, ..RobustnessConfig::default() };
-    let suite = mapbench::suites::robustness("robustness-bench", "rb", "Robustness bench", "", &config).unwrap();
+    let suite = mapbench::app::suites::robustness("robustness-bench", "rb", "Robustness bench", "", &config).unwrap();
     let truths: Vec<Vec<u8>> = suite.datasets.iter().map(|d| write_estimate(&d.generated.truth).into_bytes()).collect();
     let datasets = truths.len();
     paths.create().unwrap();
     let paths = paths.with_database(location.clone());
     let pool = db::open(&location).await.unwrap();
-    mapbench::suites::store(&pool, &paths, vec![suite]).await.unwrap();
+    mapbench::app::suites::store(&pool, &paths, vec![suite]).await.unwrap();
 
     let mut args = vec!["worker".to_owned(), "--poll-seconds".into(), "0.05".into()];
     args.extend(["--data-dir".into(), paths.data_dir.display().to_string()]);

@@ -4,29 +4,22 @@
 
 #![cfg_attr(test, allow(clippy::panic, clippy::unwrap_used))]
 
-pub mod accounts;
-pub mod backup;
 /// Submission archives (a crate of their own, so that the fuzzer builds them alone).
 pub use mapbench_archive as archive;
-pub mod challenges;
+pub mod app;
 pub mod cli;
 pub mod code;
 pub mod config;
 pub mod db;
 mod files;
 pub mod http;
-pub mod import;
 pub mod jobs;
 pub mod leaderboard;
 pub mod metrics;
 pub mod model;
-pub mod moderation;
 pub mod plots;
 pub mod sandbox;
 pub mod scoring;
 pub mod serve;
-pub mod submission;
-pub mod suites;
 pub mod text;
-pub mod tokens;
 pub mod truth;

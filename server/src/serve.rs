@@ -9,11 +9,11 @@ use anyhow::Context;
 use tokio::sync::{Notify, watch};
 use tracing::info;
 
+use crate::app::intake::Intake;
 use crate::archive::Limits;
 use crate::config::Paths;
 use crate::http::{AppState, router};
 use crate::jobs::Worker;
-use crate::submission::Intake;
 
 /// The settings of both processes.
 #[derive(Debug, Clone)]
@@ -39,7 +39,7 @@ pub struct ServeSettings {
     pub secure_cookies: bool,
     /// Requests per second per client (0: no limit).
     pub rate_limit: u32,
-    pub signup: crate::accounts::Signup,
+    pub signup: crate::app::accounts::Signup,
     pub trusted_proxies: crate::http::client::TrustedProxies,
     /// How long a client may take to send a request.
     pub timeouts: crate::http::connections::Timeouts,
@@ -141,7 +141,7 @@ pub async fn serve(s: Settings, web: ServeSettings) -> anyhow::Result<()> {
     let location = s.paths.database();
     let pool =
         crate::db::open(&location).await.with_context(|| format!("opening the database {}", location.redacted()))?;
-    if web.default_suites && crate::suites::create_defaults_if_empty(&pool, &s.paths).await? {
+    if web.default_suites && crate::app::suites::create_defaults_if_empty(&pool, &s.paths).await? {
         info!("default suites created; the worker now computes their optima and baselines");
     }
     let wake = Arc::new(Notify::new());
@@ -155,7 +155,7 @@ pub async fn serve(s: Settings, web: ServeSettings) -> anyhow::Result<()> {
         rate_limiter: crate::http::ratelimit::RateLimiter::new(web.rate_limit),
         pages: Default::default(),
         http_metrics: Default::default(),
-        passwords: crate::accounts::PasswordGuard::sized_from_memory(),
+        passwords: crate::app::accounts::PasswordGuard::sized_from_memory(),
         signup: web.signup,
         trusted_proxies: web.trusted_proxies.clone(),
     });

@@ -455,8 +455,8 @@ async fn names_fold_case_and_texts_refuse_bidi_controls_and_nul() {
     assert_eq!(sign_in(&c, &s, "ALICE", PASSWORD).await.status(), StatusCode::SEE_OTHER, "case-folded");
     let alice: mapbench::model::AccountId =
         sqlx::query_scalar("SELECT id FROM accounts WHERE name = 'Alice'").fetch_one(&s.pool).await.unwrap();
-    let token = mapbench::tokens::create(&s.db, "aLiCe").await.unwrap();
-    let caller = mapbench::tokens::verify(&s.db, &token).await.unwrap().unwrap();
+    let token = mapbench::app::tokens::create(&s.db, "aLiCe").await.unwrap();
+    let caller = mapbench::app::tokens::verify(&s.db, &token).await.unwrap().unwrap();
     assert_eq!(caller.account_id, alice, "token create --name finds the account case-folded");
 
     for (method, what) in [("gn\u{202E}txt.exe", "U+202E"), ("a\u{2067}b", "U+2067"), ("nul\u{0}x", "NUL")] {
@@ -481,7 +481,8 @@ async fn names_fold_case_and_texts_refuse_bidi_controls_and_nul() {
 async fn sign_up_can_need_approval_or_be_closed() {
     let _memory = MEMORY.read().await;
     let s =
-        common::start_opts(ServerOptions { signup: mapbench::accounts::Signup::Approve, ..Default::default() }).await;
+        common::start_opts(ServerOptions { signup: mapbench::app::accounts::Signup::Approve, ..Default::default() })
+            .await;
     let c = client();
     let form = c.get(s.url("/signup")).send().await.unwrap().text().await.unwrap();
     assert!(form.contains("approves each new account"), "{form}");
@@ -491,7 +492,7 @@ async fn sign_up_can_need_approval_or_be_closed() {
     let account = c.get(s.url("/account")).header("cookie", &session).send().await.unwrap().text().await.unwrap();
     assert!(account.contains("awaits an admin"), "{account}");
     let (newbie, _) = mapbench::db::account_by_name(&s.db, "newbie").await.unwrap().unwrap();
-    let token = mapbench::tokens::create_for(&s.db, &newbie, "t").await.unwrap();
+    let token = mapbench::app::tokens::create_for(&s.db, &newbie, "t").await.unwrap();
     let upload = || {
         let meta = json!({ "suite": "solo", "method": "fresh" });
         common::post_submission(&c, &s, Some(&token), meta, s.file("solo-a").solved().into_bytes(), "a.g2o")
@@ -515,8 +516,8 @@ async fn sign_up_can_need_approval_or_be_closed() {
     assert_eq!(upload().await.status(), StatusCode::ACCEPTED);
     s.stop().await;
 
-    let s =
-        common::start_opts(ServerOptions { signup: mapbench::accounts::Signup::Closed, ..Default::default() }).await;
+    let s = common::start_opts(ServerOptions { signup: mapbench::app::accounts::Signup::Closed, ..Default::default() })
+        .await;
     let r = c.get(s.url("/signup")).send().await.unwrap();
     assert_eq!(r.status(), StatusCode::FORBIDDEN);
     assert!(r.text().await.unwrap().contains("takes no sign-ups"));

@@ -136,8 +136,8 @@ pub struct ServeArgs {
     /// How accounts come to be: open (anybody signs up and submits), approve (an admin approves an
     /// account before it submits to suites with hidden data: mapbench account approve NAME), or closed
     /// (no sign-up; accounts from mapbench token create --name).
-    #[arg(long, env = "MAPBENCH_SIGNUP", value_enum, default_value_t = crate::accounts::Signup::Open)]
-    signup: crate::accounts::Signup,
+    #[arg(long, env = "MAPBENCH_SIGNUP", value_enum, default_value_t = crate::app::accounts::Signup::Open)]
+    signup: crate::app::accounts::Signup,
     /// A reverse proxy (an address or a CIDR, repeatable, or comma-separated) whose X-Forwarded-For
     /// names the client for the rate limits, the sign-in throttle and the logs.
     #[arg(long, env = "MAPBENCH_TRUSTED_PROXY", value_delimiter = ',')]
@@ -383,7 +383,7 @@ pub fn dataset(cmd: DatasetCommand) -> Result<(), Failure> {
     runtime()?.block_on(async {
         paths.create().map_err(|e| Failure::Internal(format!("creating the data and truth dirs: {e}")))?;
         let pool = open_database(&paths).await?;
-        let req = crate::import::ImportRequest {
+        let req = crate::app::import::ImportRequest {
             suite: &suite,
             suite_name: suite_name.as_deref(),
             slug: &slug,
@@ -393,7 +393,7 @@ pub fn dataset(cmd: DatasetCommand) -> Result<(), Failure> {
             training,
             description: &description,
         };
-        let id = crate::import::import(&pool, &paths, &req).await.map_err(|e| Failure::Input(format!("{e:#}")))?;
+        let id = crate::app::import::import(&pool, &paths, &req).await.map_err(|e| Failure::Input(format!("{e:#}")))?;
         crate::jobs::prepare_here(&pool, &paths, id).await.map_err(internal)?;
         let mut conn = pool.acquire().await.map_err(|e| Failure::Internal(e.to_string()))?;
         let d = crate::db::dataset_by_id(&mut conn, id).await.map_err(|e| Failure::Internal(e.to_string()))?;
@@ -414,13 +414,13 @@ pub fn dataset(cmd: DatasetCommand) -> Result<(), Failure> {
 pub fn token(cmd: TokenCommand) -> Result<(), Failure> {
     let TokenCommand::Create { name, dirs } = cmd;
     let name = name.trim();
-    crate::accounts::check_name(name).map_err(|e| Failure::Input(format!("--name '{name}': {e}")))?;
+    crate::app::accounts::check_name(name).map_err(|e| Failure::Input(format!("--name '{name}': {e}")))?;
     let paths = dirs.paths()?;
     runtime()?.block_on(async {
         std::fs::create_dir_all(&paths.data_dir)
             .map_err(|e| Failure::Internal(format!("creating the data dir: {e}")))?;
         let pool = open_database(&paths).await?;
-        let token = crate::tokens::create(&pool, name).await.map_err(internal)?;
+        let token = crate::app::tokens::create(&pool, name).await.map_err(internal)?;
         crate::cli::print(&format!("{token}\n"))
     })
 }
@@ -444,7 +444,7 @@ pub fn suite(cmd: SuiteCommand) -> Result<(), Failure> {
             let paths = dirs.paths()?;
             return runtime()?.block_on(async {
                 let pool = open_database(&paths).await?;
-                let queued = crate::suites::set_accepts(&pool, &suite, accepts, hide_problems)
+                let queued = crate::app::suites::set_accepts(&pool, &suite, accepts, hide_problems)
                     .await
                     .map_err(|e| Failure::Input(format!("{e:#}")))?;
                 let problems = if hide_problems { "; its problems are hidden" } else { "" };
@@ -459,14 +459,14 @@ pub fn suite(cmd: SuiteCommand) -> Result<(), Failure> {
             });
         }
         SuiteCommand::Challenge { suite, name, description, instances, poses, avg_degree, deadline_hours, dirs } => {
-            let generator = crate::challenges::Generator { poses, avg_degree };
-            let rules = crate::challenges::Challenge { generator, instances, deadline_hours };
+            let generator = crate::app::challenges::Generator { poses, avg_degree };
+            let rules = crate::app::challenges::Challenge { generator, instances, deadline_hours };
             rules.check().map_err(|e| Failure::Input(format!("--{}", e.replace('_', "-"))))?;
             let paths = dirs.paths()?;
             return runtime()?.block_on(async {
                 paths.create().map_err(|e| Failure::Internal(format!("creating the data and truth dirs: {e}")))?;
                 let pool = open_database(&paths).await?;
-                crate::challenges::create(&pool, &suite, &name, &description, &rules)
+                crate::app::challenges::create(&pool, &suite, &name, &description, &rules)
                     .await
                     .map_err(|e| Failure::Input(format!("{e:#}")))?;
                 crate::cli::print(&format!(
@@ -485,7 +485,7 @@ pub fn suite(cmd: SuiteCommand) -> Result<(), Failure> {
     let paths = dirs.paths()?;
     runtime()?.block_on(async {
         let pool = open_database(&paths).await?;
-        if !crate::suites::set_quota(&pool, &suite, count, hours)
+        if !crate::app::suites::set_quota(&pool, &suite, count, hours)
             .await
             .map_err(|e| Failure::Internal(format!("database: {e}")))?
         {
@@ -502,7 +502,7 @@ fn default_suites(dirs: &Dirs) -> Result<(), Failure> {
     paths.create().map_err(|e| Failure::Internal(format!("creating the data and truth dirs: {e}")))?;
     runtime()?.block_on(async {
         let pool = open_database(&paths).await?;
-        let created = crate::suites::create_defaults_if_empty(&pool, &paths).await.map_err(internal)?;
+        let created = crate::app::suites::create_defaults_if_empty(&pool, &paths).await.map_err(internal)?;
         pool.close().await;
         crate::cli::print(if created {
             "created the default suites; a worker now computes their optima and baselines\n"
@@ -542,7 +542,7 @@ pub struct BackupArgs {
 
 pub fn backup(a: BackupArgs) -> Result<(), Failure> {
     let paths = a.dirs.paths()?;
-    let manifest = runtime()?.block_on(crate::backup::backup(&paths, &a.out)).map_err(internal)?;
+    let manifest = runtime()?.block_on(crate::app::backup::backup(&paths, &a.out)).map_err(internal)?;
     let bytes: u64 = manifest.files.iter().map(|f| f.bytes).sum();
     let note =
         if manifest.database == "postgres" { " (the database is PostgreSQL's: back it up with pg_dump)" } else { "" };
@@ -562,7 +562,8 @@ pub struct RestoreArgs {
 
 pub fn restore(a: RestoreArgs) -> Result<(), Failure> {
     let paths = a.dirs.paths()?;
-    let manifest = crate::backup::restore(&a.file, &paths, a.force).map_err(|e| Failure::Input(format!("{e:#}")))?;
+    let manifest =
+        crate::app::backup::restore(&a.file, &paths, a.force).map_err(|e| Failure::Input(format!("{e:#}")))?;
     crate::cli::print(&format!(
         "restored {} files (backup of {}) into {} and {}\n",
         manifest.files.len(),

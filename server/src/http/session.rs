@@ -179,7 +179,7 @@ impl FromRequestParts<Arc<AppState>> for Viewer {
     /// stale cookie is only ignored, and so is any cookie on the API's writes.
     async fn from_request_parts(parts: &mut Parts, state: &Arc<AppState>) -> Result<Self, Self::Rejection> {
         if let Some(token) = bearer(&parts.headers) {
-            let caller = crate::tokens::verify(&state.pool, token)
+            let caller = crate::app::tokens::verify(&state.pool, token)
                 .await?
                 .ok_or_else(|| HttpError::new(StatusCode::UNAUTHORIZED, "the API token is not valid"))?;
             return Ok(Viewer { account: Some(caller.account()), csrf: None });
@@ -250,9 +250,7 @@ pub async fn sign_in(state: &AppState, how: SignIn<'_>) -> Result<HeaderValue, H
         client: &client,
         expires_at,
     };
-    let mut tx = db::write_tx(&state.pool).await?;
-    db::insert_session(&mut tx, &new).await?;
-    tx.commit().await?;
+    crate::app::accounts::open_session(&state.pool, &new).await?;
     cookie_header(COOKIE_NAME, &secret, SESSION_DAYS * 86_400, state.secure_cookies)
 }
 

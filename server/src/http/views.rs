@@ -9,12 +9,12 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use utoipa::ToSchema;
 
-use crate::challenges;
+use crate::app::challenges;
+use crate::app::moderation::SuiteRerun;
 use crate::db::queue::Counts;
 use crate::db::{Suite, TokenRow, TracePoint};
 use crate::leaderboard::{Cell, Curve};
 use crate::model::{Accepts, Dataset, Kind, Status, TimedBy};
-use crate::moderation::SuiteRerun;
 
 /// Every error: a status and this body.
 #[derive(Debug, Serialize, ToSchema)]
@@ -347,7 +347,7 @@ impl InstancesView {
 #[serde(deny_unknown_fields)]
 pub struct SubmissionUpload {
     /// The submission's metadata, as JSON.
-    pub meta: crate::submission::Meta,
+    pub meta: crate::app::intake::Meta,
     /// A zip or tar.gz with one `<dataset>.g2o` per dataset (and optional timings and traces), one
     /// `.g2o` file for a one-dataset suite, or for a code submission the `.wasm` module.
     #[schema(value_type = String, format = Binary)]

@@ -9,7 +9,7 @@ impl Worker {
     /// Draws a challenge participant's instances (the worker writes their truth).
     pub(super) async fn draw_instances(&self, claim: &Claim, set_id: i64) -> Result<(), JobError> {
         info!(job = claim.job_id, set = set_id, "drawing a participant's challenge instances");
-        match crate::challenges::draw(&self.pool, &self.paths, claim, set_id).await {
+        match crate::app::challenges::draw(&self.pool, &self.paths, claim, set_id).await {
             Ok(true) => {
                 info!(job = claim.job_id, set = set_id, "instances drawn: their preparation is queued");
                 Ok(())

@@ -8,14 +8,14 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
 
+use mapbench::app::import::{ImportRequest, import};
+use mapbench::app::intake::Intake;
 use mapbench::archive::Limits;
 use mapbench::config::Paths;
 use mapbench::db::Pool;
 use mapbench::http::{AppState, DEFAULT_MAX_BODY, router};
-use mapbench::import::{ImportRequest, import};
 use mapbench::jobs::Worker;
 use mapbench::jobs::prepare_here;
-use mapbench::submission::Intake;
 use mapbench_evaluator::formats::{write_estimate, write_problem};
 use mapbench_evaluator::generate::{ManhattanConfig, manhattan};
 use mapbench_evaluator::solve::{Method, Options, solve};
@@ -144,7 +144,7 @@ pub struct ServerOptions {
     pub rate_limit: u32,
     pub limits: Limits,
     pub timeouts: mapbench::http::connections::Timeouts,
-    pub signup: mapbench::accounts::Signup,
+    pub signup: mapbench::app::accounts::Signup,
     pub trusted_proxies: mapbench::http::client::TrustedProxies,
     /// Password hashes at once (`None`: sized from the memory, as `serve` does).
     pub password_slots: Option<usize>,
@@ -190,7 +190,7 @@ pub async fn start_opts(o: ServerOptions) -> TestServer {
     let files = import_test_suites(&db, &paths, &sources).await;
     // The test suites take any number of submissions (the quota tests set their own).
     sqlx::query("UPDATE suites SET quota_count = 0").execute(&pool).await.unwrap();
-    let token = mapbench::tokens::create(&db, "tests").await.unwrap();
+    let token = mapbench::app::tokens::create(&db, "tests").await.unwrap();
     let wake = Arc::new(Notify::new());
     let state = Arc::new(AppState {
         pool: db.clone(),
@@ -203,8 +203,8 @@ pub async fn start_opts(o: ServerOptions) -> TestServer {
         pages: Default::default(),
         http_metrics: Default::default(),
         passwords: match password_slots {
-            Some(n) => mapbench::accounts::PasswordGuard::new(n),
-            None => mapbench::accounts::PasswordGuard::sized_from_memory(),
+            Some(n) => mapbench::app::accounts::PasswordGuard::new(n),
+            None => mapbench::app::accounts::PasswordGuard::sized_from_memory(),
         },
         signup,
         trusted_proxies,
@@ -323,7 +323,7 @@ pub async fn wait_scored(client: &reqwest::Client, server: &TestServer, id: i64)
 /// Polls a submission with `token` until it is done or failed (at most 60 s).
 /// A token for the account `name` (created when it does not exist).
 pub async fn token_for(server: &TestServer, name: &str) -> String {
-    mapbench::tokens::create(&server.db, name).await.unwrap()
+    mapbench::app::tokens::create(&server.db, name).await.unwrap()
 }
 
 pub async fn wait_scored_as(client: &reqwest::Client, server: &TestServer, id: i64, token: &str) -> serde_json::Value {

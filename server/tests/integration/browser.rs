@@ -387,8 +387,8 @@ async fn good_submission(client: &Client, server: &common::TestServer, archive: 
 /// form without a token, waits until the submission is scored, and reads its
 /// rank on the leaderboard, which must be the rank the API gives.
 async fn signed_in_submission(client: &Client, server: &common::TestServer, archive: &Path) -> Result<()> {
-    let guard = mapbench::accounts::PasswordGuard::new(1);
-    mapbench::accounts::sign_up(&server.db, &guard, Default::default(), ACCOUNT, PASSWORD).await?;
+    let guard = mapbench::app::accounts::PasswordGuard::new(1);
+    mapbench::app::accounts::sign_up(&server.db, &guard, Default::default(), ACCOUNT, PASSWORD).await?;
     client.goto(&server.url("/signin")).await?;
     client.find(Locator::Css("form.signin input#name")).await?.send_keys(ACCOUNT).await?;
     client.find(Locator::Css("form.signin input#password")).await?.send_keys(PASSWORD).await?;
@@ -489,7 +489,7 @@ async fn the_submit_form_works_in_a_browser() {
     let module = tmp.path().join("identity.wasm");
     std::fs::write(&module, common::wasi_module("identity")).unwrap();
     let module = module.canonicalize().unwrap();
-    mapbench::suites::set_accepts(&server.db, "tiny-2d", Accepts::Both, false).await.unwrap();
+    mapbench::app::suites::set_accepts(&server.db, "tiny-2d", Accepts::Both, false).await.unwrap();
     let profile = tmp.path().join("profile");
     std::fs::create_dir_all(&profile).unwrap();
 

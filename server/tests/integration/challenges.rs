@@ -8,7 +8,7 @@
 use crate::common;
 
 use common::{post_submission, token_for, wait_scored_as, zip_of};
-use mapbench::challenges::{Challenge, Generator};
+use mapbench::app::challenges::{Challenge, Generator};
 use mapbench_evaluator::formats::write_estimate;
 use mapbench_evaluator::solve::{Method, Options, solve};
 use serde_json::{Value, json};
@@ -81,8 +81,8 @@ async fn wait_prepared(c: &reqwest::Client, s: &common::TestServer, token: &str)
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn each_participant_gets_instances_of_their_own_and_one_upload_before_the_deadline() {
     let s = common::start().await;
-    mapbench::challenges::create(&s.db, "duel", "Duel", "Two problems each.", &RULES).await.unwrap();
-    let err = mapbench::challenges::create(&s.db, "duel", "Again", "", &RULES).await.unwrap_err();
+    mapbench::app::challenges::create(&s.db, "duel", "Duel", "Two problems each.", &RULES).await.unwrap();
+    let err = mapbench::app::challenges::create(&s.db, "duel", "Again", "", &RULES).await.unwrap_err();
     assert!(err.to_string().contains("already"), "{err}");
     let (ann, ben) = (token_for(&s, "ann").await, token_for(&s, "ben").await);
     let c = reqwest::Client::new();
@@ -266,7 +266,7 @@ async fn each_participant_gets_instances_of_their_own_and_one_upload_before_the_
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_participant_draws_their_instances_from_the_web_page_with_a_post() {
     let s = common::start().await;
-    mapbench::challenges::create(&s.db, "duel", "Duel", "", &RULES).await.unwrap();
+    mapbench::app::challenges::create(&s.db, "duel", "Duel", "", &RULES).await.unwrap();
     let c = reqwest::Client::builder().redirect(reqwest::redirect::Policy::none()).build().unwrap();
     let page = c.get(s.url("/suites/duel/instances")).send().await.unwrap().text().await.unwrap();
     assert!(page.contains("Sign in</a> to draw your instances"), "{page}");
@@ -311,7 +311,7 @@ async fn a_participant_draws_their_instances_from_the_web_page_with_a_post() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_set_the_server_failed_to_draw_is_drawn_again_from_the_page() {
     let s = common::start().await;
-    mapbench::challenges::create(&s.db, "duel", "Duel", "", &RULES).await.unwrap();
+    mapbench::app::challenges::create(&s.db, "duel", "Duel", "", &RULES).await.unwrap();
     let ann = token_for(&s, "ann").await;
     let c = reqwest::Client::builder().redirect(reqwest::redirect::Policy::none()).build().unwrap();
     // The worker cannot write the truth: a file stands where the truth dir was.

@@ -214,7 +214,7 @@ fn wasm_module(imports: &[(&str, &str)]) -> Vec<u8> {
 
 /// Makes `suite` take code (and waits for its WASI rows).
 async fn take_code(server: &TestServer, suite: &str, accepts: Accepts, hidden: bool) {
-    let queued = mapbench::suites::set_accepts(&server.db, suite, accepts, hidden).await.unwrap();
+    let queued = mapbench::app::suites::set_accepts(&server.db, suite, accepts, hidden).await.unwrap();
     assert!(queued > 0);
     let client = reqwest::Client::new();
     let mut board = Value::Null;
@@ -417,7 +417,7 @@ async fn code_submissions_are_refused_with_reasons() {
     let (s, e) = status_and_error(post_code(&server, "solo", "M", wasi_module("identity")).await).await;
     assert_eq!(s, 422, "{e}");
     assert!(e.contains("takes posteriors only"), "{e}");
-    mapbench::suites::set_accepts(&server.db, "solo", Accepts::Both, false).await.unwrap();
+    mapbench::app::suites::set_accepts(&server.db, "solo", Accepts::Both, false).await.unwrap();
     // Not a .wasm file name.
     let meta = json!({"suite": "solo", "method": "M", "kind": "code"});
     let r = post_submission(&client, &server, Some(&server.token), meta.clone(), wasi_module("identity"), "solver.zip")
@@ -439,7 +439,7 @@ async fn code_submissions_are_refused_with_reasons() {
     let (s, e) = status_and_error(r).await;
     assert_eq!((s, e.contains("meta.kind")), (422, true), "{e}");
     // A suite that takes code only refuses posteriors.
-    mapbench::suites::set_accepts(&server.db, "solo", Accepts::Code, false).await.unwrap();
+    mapbench::app::suites::set_accepts(&server.db, "solo", Accepts::Code, false).await.unwrap();
     let files = json!({"suite": "solo", "method": "M"});
     let posterior = server.files.iter().find(|f| f.slug == "solo-a").unwrap().solved().into_bytes();
     let r = post_submission(&client, &server, Some(&server.token), files, posterior, "solo-a.g2o").await;
@@ -487,7 +487,7 @@ async fn a_suite_with_hidden_problems_shows_them_to_nobody() {
         "{error}"
     );
     // Where the problems are public, the same output is quoted, to help.
-    mapbench::suites::set_accepts(&server.db, "solo", Accepts::Both, false).await.unwrap();
+    mapbench::app::suites::set_accepts(&server.db, "solo", Accepts::Both, false).await.unwrap();
     let v = run_code(&server, "solo", "Garble", wasi_module("garble")).await;
     let error = v["runs"][0]["error"].as_str().unwrap();
     assert!(error.contains(":1:") && error.contains("VERTEX_SE2") && !error.contains("is shown"), "{error}");
@@ -501,7 +501,7 @@ async fn a_suite_with_hidden_problems_shows_them_to_nobody() {
     // A training dataset's truth is not served where the problems are hidden.
     let truth = client.get(server.url("/api/v1/datasets/tiny-a/truth")).send().await.unwrap();
     assert_eq!(truth.status(), 200);
-    mapbench::suites::set_accepts(&server.db, "tiny-2d", Accepts::Code, true).await.unwrap();
+    mapbench::app::suites::set_accepts(&server.db, "tiny-2d", Accepts::Code, true).await.unwrap();
     let truth = client.get(server.url("/api/v1/datasets/tiny-a/truth")).send().await.unwrap();
     assert_eq!(truth.status(), 404);
     let d = get_json(&server, "/api/v1/datasets/tiny-a").await;

@@ -12,8 +12,8 @@ use common::{csrf_in, post_submission, sign_in_with_token, wait_idle, wait_score
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 
-const RULES: mapbench::challenges::Challenge = mapbench::challenges::Challenge {
-    generator: mapbench::challenges::Generator { poses: 30, avg_degree: 2.6 },
+const RULES: mapbench::app::challenges::Challenge = mapbench::app::challenges::Challenge {
+    generator: mapbench::app::challenges::Generator { poses: 30, avg_degree: 2.6 },
     instances: 1,
     deadline_hours: 1.0,
 };
@@ -57,7 +57,7 @@ async fn every_form_refuses_another_site_and_a_missing_csrf_value() {
     let s = common::start().await;
     let c = reqwest::Client::builder().redirect(reqwest::redirect::Policy::none()).build().unwrap();
     assert!(mapbench::db::set_admin(&s.db, "tests", true).await.unwrap());
-    mapbench::challenges::create(&s.db, "duel", "Duel", "", &RULES).await.unwrap();
+    mapbench::app::challenges::create(&s.db, "duel", "Duel", "", &RULES).await.unwrap();
     // One private submission (its page has "publish") and one public ("withdraw"; the admin's buttons).
     let zip = || zip_of(&["tiny-a", "tiny-b"].map(|d| (format!("{d}.g2o"), s.file(d).solved().into_bytes())));
     let mut ids = Vec::new();

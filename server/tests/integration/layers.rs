@@ -8,11 +8,20 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
-/// The top-level module a source file belongs to (`http/web/mod.rs` is `http`).
+/// Folders whose modules are layers' nodes of their own: `app/intake.rs` is
+/// `app::intake`, so that a cycle among the use cases shows too.
+const NESTED: [&str; 1] = ["app"];
+
+/// The module a source file belongs to: the top-level one (`http/web/mod.rs`
+/// is `http`), or the child of a folder of `NESTED` (`app/boards.rs` is `app::boards`).
 fn module_of(src: &Path, file: &Path) -> String {
     let rel = file.strip_prefix(src).unwrap();
-    let first = rel.components().next().unwrap().as_os_str().to_string_lossy().into_owned();
-    first.trim_end_matches(".rs").to_owned()
+    let mut names = rel.components().map(|c| c.as_os_str().to_string_lossy().trim_end_matches(".rs").to_owned());
+    let first = names.next().unwrap();
+    match names.next() {
+        Some(child) if NESTED.contains(&first.as_str()) && child != "mod" => format!("{first}::{child}"),
+        _ => first,
+    }
 }
 
 fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
@@ -37,33 +46,55 @@ fn code_of(text: &str) -> String {
     text[..end].lines().map(|l| l.split("//").next().unwrap_or("")).collect::<Vec<_>>().join("\n")
 }
 
-/// The top-level modules named by `crate::` paths: `crate::db::x`, `crate::{db, queue::y}`.
+/// The names at the first level of a path's tail: `db::x` is `db`,
+/// `{db, queue::y}` is `db` and `queue`; a name of `NESTED` takes its child
+/// (`app::boards::load` is `app::boards`, `app::{intake, suites}` both).
+fn names_of(after: &str, refs: &mut BTreeSet<String>) {
+    let ident = |s: &str| s.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect::<String>();
+    let name = |at: &str, refs: &mut BTreeSet<String>| {
+        let first = ident(at);
+        match at[first.len()..].strip_prefix("::") {
+            Some(child) if NESTED.contains(&first.as_str()) => {
+                let mut children = BTreeSet::new();
+                names_of(child, &mut children);
+                if children.is_empty() || children.contains("self") {
+                    refs.insert(first.clone());
+                }
+                refs.extend(children.into_iter().filter(|c| c != "self").map(|c| format!("{first}::{c}")));
+            }
+            _ => {
+                refs.insert(first);
+            }
+        }
+    };
+    if let Some(group) = after.strip_prefix('{') {
+        let mut depth = 0;
+        let mut start = true;
+        for (i, c) in group.char_indices() {
+            match c {
+                '{' => depth += 1,
+                '}' if depth == 0 => break,
+                '}' => depth -= 1,
+                ',' if depth == 0 => start = true,
+                c if start && !c.is_whitespace() => {
+                    name(&group[i..], refs);
+                    start = false;
+                }
+                _ => {}
+            }
+        }
+    } else {
+        name(after, refs);
+    }
+}
+
+/// The modules named by `crate::` paths: `crate::db::x`, `crate::{db, queue::y}`, `crate::app::intake::z`.
 fn crate_refs(code: &str) -> BTreeSet<String> {
     let mut refs = BTreeSet::new();
-    let ident = |s: &str| s.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect::<String>();
     let mut rest = code;
     while let Some(at) = rest.find("crate::") {
         let after = &rest[at + "crate::".len()..];
-        if let Some(group) = after.strip_prefix('{') {
-            // Names at the group's first level.
-            let mut depth = 0;
-            let mut start = true;
-            for (i, c) in group.char_indices() {
-                match c {
-                    '{' => depth += 1,
-                    '}' if depth == 0 => break,
-                    '}' => depth -= 1,
-                    ',' if depth == 0 => start = true,
-                    c if start && !c.is_whitespace() => {
-                        refs.insert(ident(&group[i..]));
-                        start = false;
-                    }
-                    _ => {}
-                }
-            }
-        } else {
-            refs.insert(ident(after));
-        }
+        names_of(after, &mut refs);
         rest = after;
     }
     refs.retain(|r| !r.is_empty());
@@ -154,9 +185,13 @@ fn cycles(deps: &BTreeMap<String, BTreeSet<String>>) -> Vec<Vec<String>> {
 #[test]
 fn the_parser_reads_paths_and_groups() {
     let refs = crate_refs(
-        "use crate::db::{self, Pool};\nuse crate::{queue, http::{a, b}, metrics};\nlet x = crate::text::check(y);",
+        "use crate::db::{self, Pool};\nuse crate::{queue, http::{a, b}, metrics};\nlet x = crate::text::check(y);\n\
+         use crate::app::boards::{self, Listing};\nuse crate::app::{intake, suites::x};\nuse crate::app;",
     );
-    let want: BTreeSet<String> = ["db", "queue", "http", "metrics", "text"].map(String::from).into();
+    let want: BTreeSet<String> =
+        ["db", "queue", "http", "metrics", "text", "app::boards", "app::intake", "app::suites", "app"]
+            .map(String::from)
+            .into();
     assert_eq!(refs, want);
     let deps: BTreeMap<String, BTreeSet<String>> = [
         ("a".to_owned(), ["b".to_owned()].into()),
@@ -209,4 +244,27 @@ fn the_database_layer_never_commits() {
     }
     assert!(files.len() > 5, "the db folder has its files: {files:?}");
     assert!(found.is_empty(), "a function of db/ opens or commits a transaction:\n{}", found.join("\n"));
+}
+
+/// A write transaction is opened by a use case (`app/`) or by the worker
+/// (`jobs/`, which completes its job with the job's results), never by the
+/// pages, the API or the commands: they call a use case, which decides what
+/// commits together.
+#[test]
+fn only_the_use_cases_and_the_worker_open_write_transactions() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut files = Vec::new();
+    rust_files(&src, &mut files);
+    let owners = [src.join("app"), src.join("jobs"), src.join("db")];
+    let mut found = Vec::new();
+    for file in files.iter().filter(|f| !owners.iter().any(|o| f.starts_with(o))) {
+        let code = code_of(&std::fs::read_to_string(file).unwrap());
+        for (n, line) in code.lines().enumerate() {
+            if line.contains("write_tx(") || line.contains(".begin(") || line.contains(".commit()") {
+                found.push(format!("{}:{}: {}", file.display(), n + 1, line.trim()));
+            }
+        }
+    }
+    assert!(files.len() > 30, "read {} files", files.len());
+    assert!(found.is_empty(), "a transaction opened outside app/ and jobs/:\n{}", found.join("\n"));
 }

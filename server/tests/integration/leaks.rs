@@ -177,7 +177,7 @@ async fn no_route_shows_hidden_truth_or_its_files() {
     let (globe_problem, globe_truth) = (s.dir.path().join("globe.g2o"), s.dir.path().join("globe.truth-source.g2o"));
     std::fs::write(&globe_problem, mapbench_evaluator::formats::write_problem(&globe.problem)).unwrap();
     std::fs::write(&globe_truth, mapbench_evaluator::formats::write_estimate(&globe.truth)).unwrap();
-    let req = mapbench::import::ImportRequest {
+    let req = mapbench::app::import::ImportRequest {
         suite: "globe",
         suite_name: None,
         slug: "globe-a",
@@ -187,7 +187,7 @@ async fn no_route_shows_hidden_truth_or_its_files() {
         training: false,
         description: "a hidden sphere",
     };
-    let dataset = mapbench::import::import(&s.db, &s.paths, &req).await.unwrap();
+    let dataset = mapbench::app::import::import(&s.db, &s.paths, &req).await.unwrap();
     mapbench::jobs::prepare_here(&s.db, &s.paths, dataset).await.unwrap();
     let globe_initial =
         mapbench_evaluator::formats::write_estimate(&mapbench_evaluator::baselines::initial_estimate(&globe.problem));

@@ -485,7 +485,7 @@ async fn a_dataset_without_truth_is_mapped_onto_its_optimum() {
     let s = common::start().await;
     let c = reqwest::Client::new();
     let f = common::generate(s.dir.path(), "bare-a", 40, 11);
-    let req = mapbench::import::ImportRequest {
+    let req = mapbench::app::import::ImportRequest {
         suite: "bare",
         suite_name: None,
         slug: "bare-a",
@@ -495,7 +495,7 @@ async fn a_dataset_without_truth_is_mapped_onto_its_optimum() {
         training: false,
         description: "no ground truth",
     };
-    let dataset = mapbench::import::import(&s.db, &s.paths, &req).await.unwrap();
+    let dataset = mapbench::app::import::import(&s.db, &s.paths, &req).await.unwrap();
     mapbench::jobs::prepare_here(&s.db, &s.paths, dataset).await.unwrap();
     let r = post_submission(
         &c,

@@ -11,8 +11,8 @@ use crate::common;
 use std::collections::HashMap;
 
 use common::{TestServer, zip_of};
+use mapbench::app::import::{self, DatasetFiles};
 use mapbench::db::{self, NewSuite};
-use mapbench::import::{self, DatasetFiles};
 use mapbench::model;
 use mapbench::text::fmt_num;
 use mapbench_evaluator::formats::write_estimate;

@@ -16,7 +16,7 @@ fn tiny_zip(s: &TestServer) -> Vec<u8> {
 }
 
 async fn set_quota(s: &TestServer, suite: &str, count: i64, hours: f64) {
-    assert!(mapbench::suites::set_quota(&s.db, suite, count, hours).await.unwrap());
+    assert!(mapbench::app::suites::set_quota(&s.db, suite, count, hours).await.unwrap());
 }
 
 async fn submit(c: &reqwest::Client, s: &TestServer, token: &str, meta: Value) -> reqwest::Response {
@@ -119,7 +119,7 @@ async fn suites_without_hidden_truth_are_unlimited() {
     let s = common::start().await;
     let c = reqwest::Client::new();
     let f = common::generate(s.dir.path(), "open-a", 40, 31);
-    let req = mapbench::import::ImportRequest {
+    let req = mapbench::app::import::ImportRequest {
         suite: "open",
         suite_name: None,
         slug: "open-a",
@@ -129,7 +129,7 @@ async fn suites_without_hidden_truth_are_unlimited() {
         training: true,
         description: "a training dataset",
     };
-    let id = mapbench::import::import(&s.db, &s.paths, &req).await.unwrap();
+    let id = mapbench::app::import::import(&s.db, &s.paths, &req).await.unwrap();
     mapbench::jobs::prepare_here(&s.db, &s.paths, id).await.unwrap();
     set_quota(&s, "open", 1, 72.0).await;
     for _ in 0..3 {
@@ -170,7 +170,7 @@ async fn only_one_parameter_set_for_every_dataset_is_ranked() {
 
     // A dataset added to the suite later: the earlier submission no longer covers the suite.
     let f = common::generate(s.dir.path(), "tiny-c", 50, 41);
-    let req = mapbench::import::ImportRequest {
+    let req = mapbench::app::import::ImportRequest {
         suite: "tiny-2d",
         suite_name: None,
         slug: "tiny-c",
@@ -180,7 +180,7 @@ async fn only_one_parameter_set_for_every_dataset_is_ranked() {
         training: false,
         description: "added later",
     };
-    let id = mapbench::import::import(&s.db, &s.paths, &req).await.unwrap();
+    let id = mapbench::app::import::import(&s.db, &s.paths, &req).await.unwrap();
     mapbench::jobs::prepare_here(&s.db, &s.paths, id).await.unwrap();
     let v: Value = c.get(s.url(&format!("/api/v1/submissions/{fair}"))).send().await.unwrap().json().await.unwrap();
     assert_eq!(v["ranked"], false);

@@ -31,9 +31,9 @@ pub fn admin_of(viewer: &Viewer) -> Result<&db::Account, HttpError> {
     if account.admin { Ok(account) } else { Err(HttpError::new(StatusCode::FORBIDDEN, "admins only")) }
 }
 
-impl From<crate::moderation::ModerationError> for HttpError {
-    fn from(e: crate::moderation::ModerationError) -> Self {
-        use crate::moderation::ModerationError as M;
+impl From<crate::app::moderation::ModerationError> for HttpError {
+    fn from(e: crate::app::moderation::ModerationError) -> Self {
+        use crate::app::moderation::ModerationError as M;
         match e {
             M::NotFound(m) => HttpError::not_found(m),
             M::Conflict(m) => HttpError::new(StatusCode::CONFLICT, m),
@@ -62,7 +62,7 @@ pub(super) async fn admin_hide(
 ) -> Result<Json<views::Hidden>, HttpError> {
     let id = submission_id(&id)?;
     let reason = optional_object::<HideBody>(body)?.reason;
-    crate::moderation::set_hidden(&state.pool, id, Some(&reason)).await?;
+    crate::app::moderation::set_hidden(&state.pool, id, Some(&reason)).await?;
     tracing::info!(submission = id, admin = %admin.name, "submission hidden");
     Ok(Json(views::Hidden { id, hidden: true }))
 }
@@ -77,7 +77,7 @@ pub(super) async fn admin_unhide(
 ) -> Result<Json<views::Hidden>, HttpError> {
     let admin = admin_of(&viewer)?;
     let id = submission_id(&id)?;
-    crate::moderation::set_hidden(&state.pool, id, None).await?;
+    crate::app::moderation::set_hidden(&state.pool, id, None).await?;
     tracing::info!(submission = id, admin = %admin.name, "submission shown again");
     Ok(Json(views::Hidden { id, hidden: false }))
 }
@@ -92,7 +92,7 @@ pub(super) async fn admin_delete(
 ) -> Result<Json<views::Deleted>, HttpError> {
     let admin = admin_of(&viewer)?;
     let id = submission_id(&id)?;
-    crate::moderation::delete(&state.pool, id).await?;
+    crate::app::moderation::delete(&state.pool, id).await?;
     tracing::info!(submission = id, admin = %admin.name, "submission deleted");
     Ok(Json(views::Deleted { id, deleted: true }))
 }
@@ -107,7 +107,7 @@ pub(super) async fn admin_rerun(
 ) -> Result<Response, HttpError> {
     let admin = admin_of(&viewer)?;
     let id = submission_id(&id)?;
-    crate::moderation::rerun(&state.pool, id).await?;
+    crate::app::moderation::rerun(&state.pool, id).await?;
     state.wake.notify_one();
     tracing::info!(submission = id, admin = %admin.name, "submission queued to be scored again");
     Ok((StatusCode::ACCEPTED, Json(views::Requeued { id, status: Status::Queued })).into_response())
@@ -122,7 +122,7 @@ pub(super) async fn admin_rerun_suite(
     Path(slug): Path<String>,
 ) -> Result<Response, HttpError> {
     let admin = admin_of(&viewer)?;
-    let queued = crate::moderation::rerun_suite(&state.pool, &slug).await?;
+    let queued = crate::app::moderation::rerun_suite(&state.pool, &slug).await?;
     state.wake.notify_one();
     tracing::info!(suite = %slug, admin = %admin.name, ?queued, "suite queued to be scored again");
     Ok((

@@ -9,9 +9,10 @@ use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
 use super::{Routes, Shared};
+use crate::app::boards::{self, Listing};
 use crate::db::Suite;
 use crate::http::session::Viewer;
-use crate::http::{self, HttpError, Listing, caching, pick_metric, views};
+use crate::http::{HttpError, caching, pick_metric, views};
 use crate::leaderboard::{self, Leaderboard};
 
 pub(super) fn routes() -> Routes {
@@ -105,8 +106,8 @@ pub(super) async fn leaderboard(
     if caching::matches(&headers, &etag) {
         return Ok(caching::not_modified(&etag, cache));
     }
-    let http::Boards { mut boards, robustness, listings, .. } =
-        http::load_boards(&state.pool, &suite, vec![metric], viewer.id()).await?;
+    let boards::Boards { mut boards, robustness, listings, .. } =
+        boards::load_boards(&state.pool, &suite, vec![metric], viewer.id()).await?;
     let board = boards.pop().ok_or_else(|| HttpError::internal("no leaderboard was ranked"))?;
     let mut response = if csv {
         (

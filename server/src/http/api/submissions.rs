@@ -155,7 +155,7 @@ pub async fn submission_json(state: &AppState, viewer: &Viewer, id: i64) -> Resu
         finished_at: s.finished_at,
         results,
         kind: s.kind,
-        timed_by: http::timed_by(&s),
+        timed_by: crate::app::boards::timed_by(&s),
         runs,
     })
 }

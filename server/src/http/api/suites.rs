@@ -7,7 +7,7 @@ use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
 use super::{Routes, Shared, account_of};
-use crate::challenges;
+use crate::app::challenges;
 use crate::db::{self, Suite};
 use crate::http::session::Viewer;
 use crate::http::views::{self, SuiteView};

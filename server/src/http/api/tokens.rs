@@ -45,7 +45,7 @@ pub(super) async fn create_token(
     body: Option<Json<Value>>,
 ) -> Result<Response, HttpError> {
     let label = optional_object::<NewToken>(body)?.label;
-    let token = crate::tokens::create_for(&state.pool, &account, &label).await?;
+    let token = crate::app::tokens::create_for(&state.pool, &account, &label).await?;
     Ok((StatusCode::CREATED, [(header::CACHE_CONTROL, "no-store")], Json(views::NewTokenView { token }))
         .into_response())
 }
@@ -62,7 +62,7 @@ pub(super) async fn revoke_token(
     let account = account_of(&viewer)?;
     let missing = || HttpError::not_found(format!("you have no live token {}", crate::http::clip(&id)));
     let id: i64 = id.parse().map_err(|_| missing())?;
-    if !crate::tokens::revoke(&state.pool, account.id, id).await? {
+    if !crate::app::tokens::revoke(&state.pool, account.id, id).await? {
         return Err(missing());
     }
     Ok(Json(views::Revoked { id, revoked: true }))

@@ -77,7 +77,7 @@ async fn admin_page(State(state): Shared, viewer: Viewer) -> Result<AdminPage, W
     let suites = db::suites(&state.pool).await?;
     let mut rows = Vec::new();
     for s in &suites {
-        let versions = crate::moderation::evaluator_versions(&state.pool, s.id).await?;
+        let versions = crate::app::moderation::evaluator_versions(&state.pool, s.id).await?;
         rows.push(SuiteRow {
             slug: s.slug.clone(),
             name: s.name.clone(),
@@ -142,10 +142,10 @@ async fn submission_action(
     let id = api::submission_id(&id)?;
     let pool = &state.pool;
     match action.as_str() {
-        "hide" => crate::moderation::set_hidden(pool, id, Some(&form.reason)).await,
-        "unhide" => crate::moderation::set_hidden(pool, id, None).await,
-        "rerun" => crate::moderation::rerun(pool, id).await.inspect(|()| state.wake.notify_one()),
-        "delete" => crate::moderation::delete(pool, id).await,
+        "hide" => crate::app::moderation::set_hidden(pool, id, Some(&form.reason)).await,
+        "unhide" => crate::app::moderation::set_hidden(pool, id, None).await,
+        "rerun" => crate::app::moderation::rerun(pool, id).await.inspect(|()| state.wake.notify_one()),
+        "delete" => crate::app::moderation::delete(pool, id).await,
         other => return Err(WebError::not_found(format!("there is no admin action '{}'", crate::text::clip(other)))),
     }
     .map_err(HttpError::from)?;
@@ -158,7 +158,7 @@ async fn rerun_suite(
     Path(slug): Path<String>,
     AdminForm { admin, .. }: AdminForm<CsrfForm>,
 ) -> Result<Response, WebError> {
-    let queued = crate::moderation::rerun_suite(&state.pool, &slug).await.map_err(HttpError::from)?;
+    let queued = crate::app::moderation::rerun_suite(&state.pool, &slug).await.map_err(HttpError::from)?;
     state.wake.notify_one();
     tracing::info!(suite = %slug, admin = %admin.name, ?queued, "suite queued to be scored again");
     Ok(Redirect::to("/admin").into_response())

@@ -242,7 +242,7 @@ pub(super) fn companion_metric(key: &str) -> Option<(&'static Metric, ShowValue)
 /// Fills in what each row shows of its submission: its method's page, its
 /// privacy, its hardware and its reference seconds (a baseline's: the
 /// server's Gauss-Newton baseline on the first dataset, as the leaderboard uses).
-pub(super) fn add_listings(rows: &mut [RowView], listings: &HashMap<i64, crate::http::Listing>) {
+pub(super) fn add_listings(rows: &mut [RowView], listings: &HashMap<i64, crate::app::boards::Listing>) {
     for row in rows.iter_mut().filter(|r| !r.ground_truth) {
         let Some(l) = row.submission_id.and_then(|id| listings.get(&id)) else { continue };
         row.method_id = l.method_id;
@@ -292,7 +292,7 @@ pub(super) async fn suite_page(
     let suite = api::find_suite(&state, &slug).await?;
     let mut metrics = vec![metric];
     metrics.extend(companion_metric(metric.key).map(|(other, _)| other));
-    let boards = crate::http::load_boards(&state.pool, &suite, metrics, viewer.id()).await?;
+    let boards = crate::app::boards::load_boards(&state.pool, &suite, metrics, viewer.id()).await?;
     let page = LeaderboardPage::new(Nav::from(&viewer), suite, metric, boards)?;
     let Some(key) = cache_key else { return Ok(page.into_response()) };
     let html = page.render().map_err(|e| WebError::from(HttpError::internal(format!("rendering: {e}"))))?;
@@ -307,9 +307,9 @@ impl LeaderboardPage {
         nav: Nav,
         suite: db::Suite,
         metric: &'static Metric,
-        boards: crate::http::Boards,
+        boards: crate::app::boards::Boards,
     ) -> Result<Self, WebError> {
-        let crate::http::Boards { boards, robustness, listings, datasets } = boards;
+        let crate::app::boards::Boards { boards, robustness, listings, datasets } = boards;
         let mut boards = boards.into_iter();
         let board = boards.next().ok_or_else(|| WebError::new(StatusCode::INTERNAL_SERVER_ERROR, "no leaderboard"))?;
         let mut rows = row_views(&board);
@@ -342,7 +342,7 @@ impl LeaderboardPage {
                 }
             })
             .collect();
-        let quota = crate::submission::limits_submissions(&suite, &datasets)
+        let quota = crate::app::intake::limits_submissions(&suite, &datasets)
             .then(|| format!("{} per account in {} hours", suite.quota_count, fmt_num(suite.quota_hours)));
         let takes = (suite.accepts != Accepts::Files).then(|| accepts_in_words(suite.accepts, suite.problems_hidden));
         Ok(LeaderboardPage {

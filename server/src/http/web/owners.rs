@@ -99,8 +99,8 @@ csrf_field!(SigninForm, SignupForm, NewTokenForm);
 
 /// An account error as the web answers it: 503 or 429 with Retry-After
 /// when hashing is busy or the sign-ins are throttled.
-fn account_error(e: crate::accounts::AccountError) -> WebError {
-    use crate::accounts::AccountError as E;
+fn account_error(e: crate::app::accounts::AccountError) -> WebError {
+    use crate::app::accounts::AccountError as E;
     let (status, retry_after) = match &e {
         E::Busy(s) => (StatusCode::SERVICE_UNAVAILABLE, Some(*s)),
         E::Throttled(s) => (StatusCode::TOO_MANY_REQUESTS, Some(*s)),
@@ -121,12 +121,12 @@ async fn signin(
     let signed_in = if form.token.trim().is_empty() {
         let name = form.name.trim();
         let client = client.map(|c| c.0.0);
-        crate::accounts::sign_in(&state.pool, &state.passwords, name, &form.password, client)
+        crate::app::accounts::sign_in(&state.pool, &state.passwords, name, &form.password, client)
             .await
             .map_err(account_error)?
             .map(|a| (a.id, None))
     } else {
-        crate::tokens::verify(&state.pool, &form.token).await?.map(|c| (c.account_id, c.token_id))
+        crate::app::tokens::verify(&state.pool, &form.token).await?.map(|c| (c.account_id, c.token_id))
     };
     let Some((account_id, token_id)) = signed_in else {
         let error = if form.token.trim().is_empty() {
@@ -153,11 +153,11 @@ struct SignupPage {
     signup: &'static str,
 }
 
-fn signup_mode(s: crate::accounts::Signup) -> &'static str {
+fn signup_mode(s: crate::app::accounts::Signup) -> &'static str {
     match s {
-        crate::accounts::Signup::Open => "open",
-        crate::accounts::Signup::Approve => "approve",
-        crate::accounts::Signup::Closed => "closed",
+        crate::app::accounts::Signup::Open => "open",
+        crate::app::accounts::Signup::Approve => "approve",
+        crate::app::accounts::Signup::Closed => "closed",
     }
 }
 
@@ -165,11 +165,12 @@ async fn signup_page(State(state): Shared, viewer: Viewer) -> Response {
     let page = SignupPage {
         nav: Nav::from(&viewer),
         name: String::new(),
-        min_password: crate::accounts::MIN_PASSWORD,
+        min_password: crate::app::accounts::MIN_PASSWORD,
         error: None,
         signup: signup_mode(state.signup),
     };
-    let status = if state.signup == crate::accounts::Signup::Closed { StatusCode::FORBIDDEN } else { StatusCode::OK };
+    let status =
+        if state.signup == crate::app::accounts::Signup::Closed { StatusCode::FORBIDDEN } else { StatusCode::OK };
     (status, page).into_response()
 }
 
@@ -186,13 +187,13 @@ async fn signup(
     headers: HeaderMap,
     BrowserForm { viewer, form }: BrowserForm<SignupForm>,
 ) -> Result<Response, WebError> {
-    use crate::accounts::AccountError;
+    use crate::app::accounts::AccountError;
     let name = form.name.trim();
     let refused = |status: StatusCode, error: String| {
         let page = SignupPage {
             nav: Nav::from(&viewer),
             name: name.to_owned(),
-            min_password: crate::accounts::MIN_PASSWORD,
+            min_password: crate::app::accounts::MIN_PASSWORD,
             error: Some(error),
             signup: signup_mode(state.signup),
         };
@@ -201,7 +202,7 @@ async fn signup(
     if form.password != form.password_again {
         return refused(StatusCode::UNPROCESSABLE_ENTITY, "the two passwords differ".into());
     }
-    match crate::accounts::sign_up(&state.pool, &state.passwords, state.signup, name, &form.password).await {
+    match crate::app::accounts::sign_up(&state.pool, &state.passwords, state.signup, name, &form.password).await {
         Ok(account) => {
             tracing::info!(account = account.id.0, approved = account.approved, "account created");
             let how = SignIn { account_id: account.id, token_id: None, headers: &headers };
@@ -331,7 +332,7 @@ async fn create_token(
     headers: HeaderMap,
     AccountForm { viewer, account, form }: AccountForm<NewTokenForm>,
 ) -> Result<Response, WebError> {
-    let token = crate::tokens::create_for(&state.pool, &account, &form.label).await?;
+    let token = crate::app::tokens::create_for(&state.pool, &account, &form.label).await?;
     let mut response = account_page_for(&state, &viewer, &headers, Some(token)).await?;
     // The token is in this page: keep it out of caches.
     response.headers_mut().insert(axum::http::header::CACHE_CONTROL, axum::http::HeaderValue::from_static("no-store"));
@@ -345,7 +346,7 @@ async fn revoke_token(
 ) -> Result<Response, WebError> {
     let missing = || WebError::not_found(format!("you have no live token {}", clip(&id)));
     let id: i64 = id.parse().map_err(|_| missing())?;
-    if !crate::tokens::revoke(&state.pool, account.id, id).await? {
+    if !crate::app::tokens::revoke(&state.pool, account.id, id).await? {
         return Err(missing());
     }
     Ok(Redirect::to("/account").into_response())
@@ -528,7 +529,7 @@ mod tests {
         let page = SignupPage {
             nav: Nav { account: None, account_id: None, csrf: "b".repeat(64), admin: false },
             name: "ada <".into(),
-            min_password: crate::accounts::MIN_PASSWORD,
+            min_password: crate::app::accounts::MIN_PASSWORD,
             error: Some("the two passwords differ".into()),
             signup: "approve",
         };
@@ -641,10 +642,10 @@ pub struct InstanceView {
 async fn challenge_suite(
     state: &AppState,
     slug: &str,
-) -> Result<(crate::db::Suite, crate::challenges::Challenge), WebError> {
+) -> Result<(crate::db::Suite, crate::app::challenges::Challenge), WebError> {
     let suite = api::find_suite(state, slug).await?;
     let mut conn = state.pool.acquire().await?;
-    match crate::challenges::of(&mut conn, suite.id).await.map_err(HttpError::internal)? {
+    match crate::app::challenges::of(&mut conn, suite.id).await.map_err(HttpError::internal)? {
         Some(rules) => Ok((suite, rules)),
         None => Err(WebError::not_found(format!("suite '{}' is not a challenge", clip(slug)))),
     }
@@ -659,7 +660,7 @@ async fn instances_page(
     let set = match viewer.id() {
         Some(account) => {
             let mut conn = state.pool.acquire().await?;
-            crate::challenges::set_of(&mut conn, suite.id, account).await?
+            crate::app::challenges::set_of(&mut conn, suite.id, account).await?
         }
         None => None,
     };
@@ -697,7 +698,7 @@ async fn issue_instances(
     AccountForm { account, .. }: AccountForm<CsrfForm>,
 ) -> Result<Response, WebError> {
     let (suite, _) = challenge_suite(&state, &slug).await?;
-    crate::challenges::request(&state.pool, &suite, account.id, true).await.map_err(HttpError::internal)?;
+    crate::app::challenges::request(&state.pool, &suite, account.id, true).await.map_err(HttpError::internal)?;
     state.wake.notify_one();
     Ok(Redirect::to(&format!("/suites/{}/instances", suite.slug)).into_response())
 }

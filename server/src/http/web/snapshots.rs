@@ -20,9 +20,9 @@ use super::overfitting::*;
 use super::submission::*;
 use super::submit::*;
 use super::*;
+use crate::app::boards::{Boards, Listing};
 use crate::db;
 use crate::http::views::{self, SubmissionView};
-use crate::http::{Boards, Listing};
 use crate::leaderboard::{self, Entry, Score, TIE_TOLERANCE};
 use crate::metrics::{self, Metric};
 use crate::model::{self, Accepts, AccountId, SuiteKind, TimedBy};
@@ -124,7 +124,7 @@ fn listings() -> HashMap<i64, Listing> {
 }
 
 fn boards(suite: &db::Suite, datasets: Vec<model::Dataset>, metrics: &[&'static Metric]) -> Boards {
-    let columns = crate::http::columns(&datasets);
+    let columns = crate::app::boards::columns(&datasets);
     let entries = entries();
     let robustness = (suite.kind == SuiteKind::Robustness).then(|| {
         let noise: Vec<(i64, Option<f64>)> = datasets.iter().map(|d| (d.id, d.noise_level)).collect();

@@ -400,8 +400,8 @@ impl SubmissionPage {
 }
 
 /// What a suite's times divide by, loaded once: its baseline rows' reference
-/// seconds (`http::baseline_reference_seconds`), and the WASI row's seconds on
-/// each dataset by slug (`http::sandbox_reference_seconds`).
+/// seconds (`boards::baseline_reference_seconds`), and the WASI row's seconds on
+/// each dataset by slug (`boards::sandbox_reference_seconds`).
 pub(super) async fn reference_seconds(
     pool: &db::Pool,
     suite_slug: &str,
@@ -412,8 +412,8 @@ pub(super) async fn reference_seconds(
     // Only the baselines matter here: no viewer's private rows are needed.
     let submissions = db::ranked_submissions(&mut conn, suite.id, None).await?;
     let evaluations = db::evaluations_of_suite(&mut conn, suite.id).await?;
-    let server = crate::http::baseline_reference_seconds(&datasets, &submissions, &evaluations);
-    let by_id = crate::http::sandbox_reference_seconds(&submissions, &evaluations);
+    let server = crate::app::boards::baseline_reference_seconds(&datasets, &submissions, &evaluations);
+    let by_id = crate::app::boards::sandbox_reference_seconds(&submissions, &evaluations);
     let sandbox = datasets.into_iter().filter_map(|d| Some((d.slug, *by_id.get(&d.id)?))).collect();
     Ok((server, sandbox))
 }

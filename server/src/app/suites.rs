@@ -12,9 +12,9 @@ use mapbench_evaluator::generate::{
 };
 use tracing::info;
 
+use crate::app::import::{self, DatasetFiles};
 use crate::config::Paths;
 use crate::db::{self, NewSuite};
-use crate::import::{self, DatasetFiles};
 use crate::model::{Accepts, Kind, SuiteKind};
 
 /// One generated dataset.
@@ -207,12 +207,12 @@ pub async fn create_defaults_if_empty(pool: &Pool, paths: &Paths) -> anyhow::Res
     }
     let (suites, files) = write_files(paths, suites).await?;
     insert(&mut tx, &suites, &files).await?;
-    let rules = crate::challenges::Challenge {
-        generator: crate::challenges::Generator { poses: 500, avg_degree: 3.0 },
+    let rules = crate::app::challenges::Challenge {
+        generator: crate::app::challenges::Generator { poses: 500, avg_degree: 3.0 },
         instances: 3,
         deadline_hours: 72.0,
     };
-    crate::challenges::insert(
+    crate::app::challenges::insert(
         &mut tx,
         "challenge-2d",
         "2D challenge",

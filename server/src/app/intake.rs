@@ -508,8 +508,8 @@ async fn challenge_instances(
     conn: &mut db::Conn,
     suite: &db::Suite,
     account_id: AccountId,
-) -> Result<crate::challenges::InstanceSet, Refusal> {
-    let Some(set) = crate::challenges::set_of(conn, suite.id, account_id).await? else {
+) -> Result<crate::app::challenges::InstanceSet, Refusal> {
+    let Some(set) = crate::app::challenges::set_of(conn, suite.id, account_id).await? else {
         return Err(Refusal::Forbidden(format!(
             "suite '{0}' is a challenge: get your own instances first (GET /api/v1/suites/{0}/instances), \
              then upload one <dataset>.g2o for each",

@@ -328,6 +328,15 @@ pub async fn sign_in(
     }
 }
 
+/// Records a browser's session (its secret's hash, never the secret): the
+/// account is signed in on that browser until `expires_at`, or until the
+/// session's token (if it has one) is revoked.
+pub async fn open_session(pool: &Pool, new: &db::NewSession<'_>) -> Result<(), sqlx::Error> {
+    let mut tx = db::write_tx(pool).await?;
+    db::insert_session(&mut tx, new).await?;
+    tx.commit().await
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -10,10 +10,10 @@ use anyhow::{Context, bail};
 use mapbench_evaluator::generate::{Generated, LoopClosures, ManhattanConfig, manhattan};
 use serde::{Deserialize, Serialize};
 
+use crate::app::import::{self, DatasetFiles};
 use crate::config::Paths;
 use crate::db::queue;
 use crate::db::{self, Conn, NewSuite, Pool};
-use crate::import::{self, DatasetFiles};
 use crate::model::{self, AccountId, SuiteKind};
 use crate::truth::{self, Hidden};
 
