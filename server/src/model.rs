@@ -236,6 +236,21 @@ impl Dataset {
     pub fn result_shows(&self, submission: &Submission, viewer: Option<AccountId>) -> bool {
         self.visible_to(submission.owner_id) || self.visible_to(viewer)
     }
+
+    /// Whether what locates single vertices of this dataset's reference may
+    /// be published: the per-vertex scores (`metrics::shown_when_hidden`
+    /// says which those are) and the alignment onto the reference. Training
+    /// datasets only, and none in a suite whose problems are hidden
+    /// (`problems_hidden`), whose shape they would draw.
+    pub fn publishes_vertices(&self, problems_hidden: bool) -> bool {
+        self.training && !problems_hidden
+    }
+
+    /// Whether its ground truth itself is public (served as a file, drawn
+    /// under the maps): a dataset that has one and publishes its vertices.
+    pub fn publishes_truth(&self, problems_hidden: bool) -> bool {
+        self.has_truth && self.publishes_vertices(problems_hidden)
+    }
 }
 
 /// Who may see a submission: the one definition. Anybody sees the baselines
@@ -320,5 +335,57 @@ mod tests {
         assert!(Accepts::Files.takes(Kind::Files) && !Accepts::Files.takes(Kind::Code));
         assert!(!Accepts::Code.takes(Kind::Files) && Accepts::Code.takes(Kind::Code));
         assert!(Accepts::Both.takes(Kind::Files) && Accepts::Both.takes(Kind::Code));
+    }
+
+    fn dataset(training: bool, has_truth: bool) -> Dataset {
+        Dataset {
+            id: 1,
+            suite_id: 1,
+            slug: "d".into(),
+            position: 0,
+            description: String::new(),
+            training,
+            source_format: "g2o".into(),
+            problem_file: "d.g2o".into(),
+            problem_sha256: String::new(),
+            problem_bytes: 0,
+            has_truth,
+            noise_level: None,
+            dim: 2,
+            poses: 2,
+            landmarks: 0,
+            edges: 1,
+            avg_degree: 1.0,
+            chi2_initial: 0.0,
+            chi2_truth: None,
+            chi2_optimum: None,
+            ready_at: None,
+            prepare_error: None,
+            created_at: 0,
+            account_id: None,
+        }
+    }
+
+    /// What locates single vertices of a reference shows for training
+    /// datasets only, and never where the problems are hidden; the truth
+    /// itself only where there is one.
+    #[test]
+    fn only_training_datasets_of_open_suites_publish_their_vertices() {
+        let cases = [
+            // (training, has truth, problems hidden) -> (vertices, truth)
+            ((true, true, false), (true, true)),
+            ((true, false, false), (true, false)),
+            ((true, true, true), (false, false)),
+            ((false, true, false), (false, false)),
+            ((false, false, false), (false, false)),
+        ];
+        for ((training, has_truth, hidden), want) in cases {
+            let d = dataset(training, has_truth);
+            assert_eq!(
+                (d.publishes_vertices(hidden), d.publishes_truth(hidden)),
+                want,
+                "{training} {has_truth} {hidden}"
+            );
+        }
     }
 }

@@ -404,8 +404,7 @@ impl DatasetView {
             problem_url: (!suite.problems_hidden).then(|| format!("/api/v1/datasets/{}/problem", d.slug)),
             problem_sha256: d.problem_sha256.clone(),
             problem_bytes: d.problem_bytes,
-            truth_url: (d.training && d.has_truth && !suite.problems_hidden)
-                .then(|| format!("/api/v1/datasets/{}/truth", d.slug)),
+            truth_url: d.publishes_truth(suite.problems_hidden).then(|| format!("/api/v1/datasets/{}/truth", d.slug)),
         }
     }
 }

@@ -88,8 +88,7 @@ pub(super) async fn truth_file(
     Path(slug): Path<String>,
 ) -> Result<Response, HttpError> {
     let (d, suite) = find_dataset(&state, viewer.id(), &slug).await?;
-    // A truth draws its problem's shape: none where the problems are hidden.
-    if !(d.training && d.has_truth) || suite.problems_hidden {
+    if !d.publishes_truth(suite.problems_hidden) {
         return Err(HttpError::not_found(format!(
             "dataset '{slug}' does not publish its ground truth (only training datasets do)"
         )));

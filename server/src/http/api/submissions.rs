@@ -85,7 +85,7 @@ pub async fn submission_json(state: &AppState, viewer: &Viewer, id: i64) -> Resu
                 _ => serde_json::Map::new(),
             };
             let dataset = datasets.iter().find(|d| d.id == e.dataset_id);
-            if suite.problems_hidden || !dataset.is_some_and(|d| d.training) {
+            if !dataset.is_some_and(|d| d.publishes_vertices(suite.problems_hidden)) {
                 // Which vertex is worst, by how much, and the alignment to the
                 // truth would locate hidden truth vertices, a submission at a time.
                 scores.retain(|k, _| crate::metrics::shown_when_hidden(k));

@@ -497,13 +497,14 @@ pub(super) async fn map_views(
     let posteriors = db::posteriors(&mut conn, submission_id).await?;
     drop(conn);
     let paths = state.paths.clone();
+    let problems_hidden = suite.problems_hidden;
     // Parsing and aligning are CPU work: off the executor.
     tokio::task::spawn_blocking(move || {
         datasets
             .iter()
             .filter_map(|d| {
                 let p = posteriors.iter().find(|p| p.dataset_id == d.id)?;
-                map_view(&paths, d, &p.content)
+                map_view(&paths, d, problems_hidden, &p.content)
             })
             .collect()
     })
@@ -513,7 +514,12 @@ pub(super) async fn map_views(
 
 /// One dataset's map, or none when a file is missing or does not read (the
 /// scores say what went wrong; a map is an extra).
-pub(super) fn map_view(paths: &crate::config::Paths, d: &model::Dataset, posterior: &[u8]) -> Option<MapView> {
+pub(super) fn map_view(
+    paths: &crate::config::Paths,
+    d: &model::Dataset,
+    problems_hidden: bool,
+    posterior: &[u8],
+) -> Option<MapView> {
     use crate::truth::{Hidden, read};
     use mapbench_evaluator::Named;
     use mapbench_evaluator::evaluation::{aligned_map, residual_map};
@@ -522,7 +528,7 @@ pub(super) fn map_view(paths: &crate::config::Paths, d: &model::Dataset, posteri
         crate::files::read_problem(&paths.problem(&d.problem_file), Some(mapbench_evaluator::Format::G2o)).ok()?;
     let estimate = mapbench_evaluator::read_estimate(&name, posterior, None).ok()?;
     let posterior = Named { name: &name, estimate: &estimate };
-    let (kind, svg) = if d.training && d.has_truth {
+    let (kind, svg) = if d.publishes_truth(problems_hidden) {
         let truth = read(paths, &d.slug, Hidden::Truth).ok()??;
         let map = aligned_map(&problem, posterior, Named { name: "truth", estimate: &truth }).ok()?;
         (MapKind::Truth, aligned_chart(&d.slug, &map, "ground truth"))
