@@ -166,6 +166,18 @@ mod tests {
         let a = [v(1.0, 0.0), v(-1.0, 0.0), v(1.0, 0.0), v(-1.0, 0.0)];
         let b = [v(1.0, 0.0), v(1.0, 0.0), v(-1.0, 0.0), v(-1.0, 0.0)];
         assert!(reason(align2(&a, &b)).contains("uncorrelated"));
+        // Nearly so, at a scale where the threshold's own scale shows: the
+        // cross terms are L*d against spreads of about 4 L^2, a ratio of
+        // d / 4L. Half the threshold is refused, twice it aligns.
+        let far = 1e3;
+        let nearly = |ratio: f64| {
+            let d = 4.0 * far * ratio;
+            let a = [v(far, 0.0), v(-far, 0.0), v(far, 0.0), v(-far, 0.0)];
+            let b = [v(far + d, 0.0), v(far, 0.0), v(-far, 0.0), v(-far, 0.0)];
+            align2(&a, &b)
+        };
+        assert!(reason(nearly(0.5 * DEGENERATE)).contains("uncorrelated"));
+        assert!(nearly(2.0 * DEGENERATE).is_ok());
         // Two points are enough.
         let two = align2(&tri[..2], &[v(5.0, 5.0), v(5.0, 6.0)]).expect("two distinct points align");
         assert!((two.angle() - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
@@ -185,6 +197,17 @@ mod tests {
         let line = [v(0.0, 0.0, 0.0), v(1.0, 0.0, 0.0), v(2.0, 0.0, 0.0), v(3.0, 0.0, 0.0)];
         assert!(reason(align3(&line, &tet)).contains("collinear"));
         assert!(reason(align3(&tet, &line)).contains("collinear"));
+        // Nearly so, at a scale where the threshold's own scale shows: a map
+        // onto itself with H = diag(2 L^2, 2 e^2, 0), singular values in the
+        // ratio e^2 / L^2. Half the threshold is refused, twice it aligns.
+        let far = 1e3;
+        let nearly = |ratio: f64| {
+            let e = far * ratio.sqrt();
+            let a = [v(far, 0.0, 0.0), v(-far, 0.0, 0.0), v(0.0, e, 0.0), v(0.0, -e, 0.0)];
+            align3(&a, &a)
+        };
+        assert!(reason(nearly(0.5 * DEGENERATE)).contains("collinear"));
+        assert!(nearly(2.0 * DEGENERATE).is_ok());
         // Three points that span a plane are enough.
         let a = align3(&tet[..3], &tet[..3]).expect("a triangle aligns");
         assert!(a.rotation.angle() < 1e-12 && a.translation.norm() < 1e-12);
