@@ -44,6 +44,12 @@ impl Baseline {
         }
     }
 
+    /// Whether it solves anything, and so has a time: the initial estimate
+    /// is the problem's own, and is neither timed nor ranked by time.
+    pub fn solves(self) -> bool {
+        self.method().is_some()
+    }
+
     pub fn from_key(key: &str) -> Option<Baseline> {
         Baseline::ALL.into_iter().find(|b| b.key() == key)
     }

@@ -4,7 +4,9 @@
 //!
 //! Ranks are competition ranks (equal values share a rank, the next rank skips:
 //! 1, 2, 2, 4). A row without a value in a column (a submission made before
-//! the dataset joined the suite) ranks below every row that has one. Columns
+//! the dataset joined the suite) ranks below every row that has one; a row
+//! without any value of the metric (the initial estimate's time) is not
+//! ranked by it. Columns
 //! where the metric is undefined for every row (MSE on a dataset without
 //! ground truth) are not ranked. The ground-truth row is shown as the
 //! reference line, not ranked.
@@ -108,27 +110,33 @@ fn truth_value(metric: &Metric, c: &Column) -> Option<f64> {
     }
 }
 
-/// Values this close (relative) are equal: they differ by rounding, not by
-/// the method (two solvers at the same minimum agree to about 1e-15, and the
-/// scores themselves are trusted to about 1e-9 against g2o and evo).
+/// Values of the server's own making this close (relative) are equal: noise
+/// levels, average ranks and robustness areas, which differ by rounding
+/// only. A metric's values tie by the metric's own rule ([`Metric::ties`]).
 pub const TIE_TOLERANCE: f64 = 1e-9;
 
 fn same(a: f64, b: f64) -> bool {
     (a - b).abs() <= TIE_TOLERANCE * a.abs().max(b.abs())
 }
 
-/// Competition ranks of `values` (None ranks last, with no rank of its own).
-fn ranks(values: &[Option<f64>], lower_is_better: bool) -> Vec<Option<usize>> {
-    let present: Vec<f64> = values.iter().flatten().copied().collect();
-    values
-        .iter()
-        .map(|v| {
-            let v = (*v)?;
-            let better =
-                present.iter().filter(|&&o| !same(o, v) && if lower_is_better { o < v } else { o > v }).count();
-            Some(better + 1)
-        })
-        .collect()
+/// Competition ranks of `values` (None ranks last, with no rank of its own),
+/// where `tie` says which neighbours are equal. In order from the best, a
+/// value that ties with the one before it joins that one's group: a group is
+/// a chain of ties, every member has the rank of its first, and two values
+/// that tie always share a rank (printed alike, say), which a rule of "the
+/// number strictly better" could break when ties do not chain transitively.
+fn ranks(values: &[Option<f64>], lower_is_better: bool, tie: impl Fn(f64, f64) -> bool) -> Vec<Option<usize>> {
+    let mut order: Vec<(usize, f64)> = values.iter().enumerate().filter_map(|(i, v)| v.map(|v| (i, v))).collect();
+    order.sort_by(|a, b| if lower_is_better { a.1.total_cmp(&b.1) } else { b.1.total_cmp(&a.1) });
+    let mut out = vec![None; values.len()];
+    let mut group_rank = 1;
+    for (k, &(i, v)) in order.iter().enumerate() {
+        if k > 0 && !tie(order[k - 1].1, v) {
+            group_rank = k + 1;
+        }
+        out[i] = Some(group_rank);
+    }
+    out
 }
 
 /// Ranks `entries` on `columns` by `metric`.
@@ -136,12 +144,13 @@ pub fn rank(metric: &'static Metric, columns: &[Column], entries: &[Entry]) -> L
     let n = entries.len();
     let mut cells: Vec<Vec<Cell>> = vec![Vec::with_capacity(columns.len()); n];
     let mut rank_sums = vec![0.0; n];
+    let mut has_value = vec![false; n];
     let mut ranked_columns = 0usize;
     for c in columns {
         let values: Vec<Option<f64>> =
             entries.iter().map(|e| e.scores.get(&c.dataset_id).and_then(|s| s.value(metric))).collect();
         let present = values.iter().flatten().count();
-        let rs = ranks(&values, metric.lower_is_better);
+        let rs = ranks(&values, metric.lower_is_better, |a, b| metric.ties(a, b));
         if present > 0 {
             ranked_columns += 1;
         }
@@ -150,11 +159,17 @@ pub fn rank(metric: &'static Metric, columns: &[Column], entries: &[Entry]) -> L
                 // A missing value ranks after every present one.
                 rank_sums[i] += r.unwrap_or(present + 1) as f64;
             }
+            has_value[i] |= v.is_some();
             cells[i].push(Cell { value: *v, rank: *r });
         }
     }
-    let average: Vec<Option<f64>> =
-        rank_sums.iter().map(|&s| (ranked_columns > 0).then(|| s / ranked_columns as f64)).collect();
+    // A row with no value of the metric at all is not ranked by it (the
+    // initial estimate by time: it solves nothing).
+    let average: Vec<Option<f64>> = rank_sums
+        .iter()
+        .zip(&has_value)
+        .map(|(&s, &has)| (has && ranked_columns > 0).then(|| s / ranked_columns as f64))
+        .collect();
     let names: Vec<String> = columns.iter().map(|c| c.slug.clone()).collect();
     let truth = columns
         .iter()
@@ -180,7 +195,7 @@ fn table(
         let (x, y) = (average[a].unwrap_or(f64::INFINITY), average[b].unwrap_or(f64::INFINITY));
         x.total_cmp(&y).then(entries[a].submission_id.cmp(&entries[b].submission_id))
     });
-    let overall = ranks(average, true);
+    let overall = ranks(average, true, same);
     let mut rows: Vec<Row> = order
         .into_iter()
         .map(|i| Row {
@@ -221,7 +236,7 @@ pub fn rank_means(metric: &'static Metric, columns: &[Column], entries: &[Entry]
     }
     let values: Vec<Option<f64>> =
         entries.iter().map(|e| mean(e.scores.values().filter_map(|s| s.value(metric)))).collect();
-    let rs = ranks(&values, metric.lower_is_better);
+    let rs = ranks(&values, metric.lower_is_better, |a, b| metric.ties(a, b));
     let cells = values.iter().zip(&rs).map(|(&value, &rank)| vec![Cell { value, rank }]).collect();
     // One column: its rank is the row's average rank.
     let average: Vec<Option<f64>> = rs.iter().map(|r| r.map(|r| r as f64)).collect();
@@ -365,7 +380,7 @@ pub fn robustness(datasets: &[(i64, Option<f64>)], entries: &[Entry]) -> Robustn
         })
         .collect();
     let aucs: Vec<Option<f64>> = curves.iter().map(|c| c.auc).collect();
-    for (c, r) in curves.iter_mut().zip(ranks(&aucs, false)) {
+    for (c, r) in curves.iter_mut().zip(ranks(&aucs, false, same)) {
         c.rank = r;
     }
     curves.sort_by(|a, b| {
@@ -456,6 +471,48 @@ mod tests {
     }
 
     #[test]
+    fn a_six_digit_file_at_the_optimum_ties_with_the_optimum() {
+        // Three baselines at the optimum and GTSAM's writeG2o file of it
+        // (chi2 / chi2_optimum = 1.00000006): all print 438.736, all rank 1.
+        let cols = [col(1, None)];
+        let opt = 438.73601234;
+        let entries = [
+            entry(1, &[(1, opt * 1.00000006)]),
+            entry(101, &[(1, opt)]),
+            entry(102, &[(1, opt * (1.0 + 1e-13))]),
+            entry(103, &[(1, opt * (1.0 + 2e-13))]),
+            entry(2, &[(1, opt * 1.001)]),
+        ];
+        let b = rank(default_metric(), &cols, &entries);
+        let r: Vec<_> = b.rows.iter().map(|r| (r.submission_id, r.values[0].1.rank)).collect();
+        assert_eq!(
+            r,
+            [(Some(1), Some(1)), (Some(101), Some(1)), (Some(102), Some(1)), (Some(103), Some(1)), (Some(2), Some(5))]
+        );
+    }
+
+    #[test]
+    fn values_printed_alike_share_a_rank_and_ties_chain() {
+        // 1.234564 and 1.234565 print alike only with the rounding of the
+        // pages (1.23456 and 1.23457 otherwise): one beyond the relative
+        // tolerance of seconds still ties by its printed value.
+        let seconds = metric("seconds").unwrap();
+        assert!(seconds.ties(0.1234561, 0.1234564), "both print 0.123456");
+        assert!(!seconds.ties(0.123456, 0.123457));
+        // A chain of ties is one group: the third ties the second, which ties
+        // the first, so all three rank 1, though the first and third do not tie.
+        let chi2 = default_metric();
+        let (a, b, c) = (100.0, 100.0008, 100.0016);
+        assert!(chi2.ties(a, b) && chi2.ties(b, c) && !chi2.ties(a, c));
+        let got = ranks(&[Some(c), Some(a), None, Some(b), Some(101.0)], true, |x, y| chi2.ties(x, y));
+        assert_eq!(got, [Some(1), Some(1), None, Some(1), Some(4)]);
+        // The MSE against the optimum: 0 (the optimum itself) ties with what
+        // 6 digits leave of it, not with a millimetre's more.
+        let mse = metric("mse_xy_optimum").unwrap();
+        assert!(mse.ties(0.0, 4.5e-8) && !mse.ties(0.0, 2e-6));
+    }
+
+    #[test]
     fn higher_is_better_for_solved_and_missing_values_rank_last() {
         let cols = [col(1, None), col(2, None)];
         let entries = [entry(1, &[(1, 1.0), (2, 3.0)]), entry(2, &[(1, 3.0)])];
@@ -472,6 +529,25 @@ mod tests {
     fn normalised_time_divides_by_the_reference_seconds() {
         let b = rank(metric("normalized_seconds").unwrap(), &[col(1, None)], &[entry(1, &[(1, 3.0)])]);
         assert_eq!(b.rows[0].values[0].1.value, Some(1.5));
+    }
+
+    #[test]
+    fn a_row_without_any_time_is_not_ranked_by_time() {
+        // The initial estimate solves nothing: no seconds, no rank by time,
+        // below the rows that have one; still ranked by chi2.
+        let cols = [col(1, None), col(2, None)];
+        let mut initial = entry(101, &[(1, 9.0), (2, 9.0)]);
+        for s in initial.scores.values_mut() {
+            s.seconds = None;
+        }
+        let entries = [initial, entry(1, &[(1, 3.0), (2, 4.0)])];
+        for key in ["seconds", "normalized_seconds"] {
+            let b = rank(metric(key).unwrap(), &cols, &entries);
+            let r: Vec<_> = b.rows.iter().map(|r| (r.submission_id, r.rank, r.average_rank)).collect();
+            assert_eq!(r, [(Some(1), Some(1), Some(1.0)), (Some(101), None, None)], "{key}");
+        }
+        let b = rank(default_metric(), &cols, &entries);
+        assert_eq!(b.rows[1].rank, Some(2));
     }
 
     #[test]

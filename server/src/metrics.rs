@@ -7,6 +7,8 @@
 //! excludes ([`NOT_SCORES`]) fails a test, and is withheld from hidden
 //! datasets until it is listed.
 
+use crate::text::fmt_num;
+
 /// Where a metric's value comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Source {
@@ -37,7 +39,7 @@ pub enum TruthValue {
 }
 
 /// One score.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Metric {
     pub key: &'static str,
     /// The leaderboard's heading (ASCII: it is also the CSV's and the API's `metric_label`).
@@ -54,6 +56,61 @@ pub struct Metric {
     pub source: Source,
     pub truth: TruthValue,
     pub explanation: &'static str,
+    /// When two values rank equal ([`Metric::ties`]).
+    pub tie: Tie,
+}
+
+/// When two values of a metric are equal for the ranking: within a relative
+/// tolerance, or a difference below an absolute floor, or printed alike.
+///
+/// The tolerances are what a posterior file can carry: a writer of 6
+/// significant digits (GTSAM's writeG2o, C's `%g`) at the optimum must tie
+/// with the optimum. Rounding the optimum of the shared datasets with ground
+/// truth to 6 digits changed chi2 by 4e-7 (sphere2500) to 5.6e-6
+/// (city10000) relative, MSE against the truth by up to 2.2e-5, RMSE by half
+/// that, and the MSE against the optimum from 0 to at most 4.5e-8 m^2 and
+/// 6.4e-12 rad^2. Each tolerance is about twice the largest of these.
+/// Problems with very precise edges (ring: 1.6e-3 in chi2) cannot be carried
+/// by 6 digits at all.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tie {
+    pub relative: f64,
+    pub floor: f64,
+}
+
+impl Tie {
+    /// The tolerance in words, for /docs/metrics ("1e-5 relative, or 1e-6").
+    pub fn describe(&self) -> String {
+        let relative = format!("{:e} relative", self.relative);
+        if self.floor > 0.0 { format!("{relative}, or {:e}", self.floor) } else { relative }
+    }
+
+    /// Equal to rounding in the last bits: for values the server computes itself.
+    pub const EXACT: Tie = Tie { relative: 1e-9, floor: 0.0 };
+    /// chi2 and its ratios.
+    const CHI2: Tie = Tie { relative: 1e-5, floor: 0.0 };
+    /// Mean squared errors against the ground truth.
+    const MSE: Tie = Tie { relative: 5e-5, floor: 0.0 };
+    /// Their square roots: half the relative change.
+    const RMSE: Tie = Tie { relative: 2.5e-5, floor: 0.0 };
+    /// Mean squared position error against the optimum, where the optimum's
+    /// own value is 0: a millimetre's RMS is below what a file can carry.
+    const MSE_XY_OPTIMUM: Tie = Tie { relative: 5e-5, floor: 1e-6 };
+    /// The same for angles: 1e-5 rad RMS.
+    const MSE_THETA_OPTIMUM: Tie = Tie { relative: 5e-5, floor: 1e-10 };
+}
+
+impl Metric {
+    /// Whether `a` and `b` rank equal: within the metric's [`Tie`], or equal
+    /// as the pages print them (two equal printed values never rank apart).
+    pub fn ties(&self, a: f64, b: f64) -> bool {
+        let d = (a - b).abs();
+        d <= self.tie.relative * a.abs().max(b.abs()) || d <= self.tie.floor || fmt_num(a) == fmt_num(b)
+    }
+
+    const fn with_tie(self, tie: Tie) -> Metric {
+        Metric { tie, ..self }
+    }
 }
 
 /// A score of the evaluator that is shown on the submission page but not ranked.
@@ -68,6 +125,7 @@ const fn shown(key: &'static str, label: &'static str, column: &'static str, exp
         source: Source::Evaluation,
         truth: TruthValue::Unknown,
         explanation,
+        tie: Tie::EXACT,
     }
 }
 
@@ -89,6 +147,7 @@ const fn ranked(
         source: Source::Evaluation,
         truth,
         explanation,
+        tie: Tie::EXACT,
     }
 }
 
@@ -104,13 +163,15 @@ const fn stored(key: &'static str, label: &'static str, locates_vertices: bool, 
         source: Source::Evaluation,
         truth: TruthValue::Unknown,
         explanation,
+        tie: Tie::EXACT,
     }
 }
 
 /// Every score, in the submission page's column order; the ranked ones in
 /// this order are the leaderboard's choices, the first its default.
 pub const ALL: &[Metric] = &[
-    ranked("chi2", "chi2", Some("chi2"), TruthValue::Chi2, "sum of e^T Omega e over the problem's edges"),
+    ranked("chi2", "chi2", Some("chi2"), TruthValue::Chi2, "sum of e^T Omega e over the problem's edges")
+        .with_tie(Tie::CHI2),
     stored("chi2_odometry", "chi2 of the odometry edges", false, "chi2 over the edges between consecutive poses"),
     stored("chi2_loop_closure", "chi2 of the loop closures", false, "chi2 over the other pose-pose edges"),
     stored("chi2_landmark", "chi2 of the landmark edges", false, "chi2 over the pose-landmark edges"),
@@ -121,7 +182,8 @@ pub const ALL: &[Metric] = &[
         Some("chi2 / chi2 truth"),
         TruthValue::One,
         "below 1 means the method fit the noise (overfitting)",
-    ),
+    )
+    .with_tie(Tie::CHI2),
     shown("chi2_optimum", "chi2_optimum", "chi2 optimum", "chi2 of the best minimum the server's solvers found"),
     ranked(
         "chi2_ratio_optimum",
@@ -129,43 +191,50 @@ pub const ALL: &[Metric] = &[
         Some("chi2 / chi2 optimum"),
         TruthValue::Chi2OverOptimum,
         "1 is the best minimum the server's solvers found",
-    ),
+    )
+    .with_tie(Tie::CHI2),
     ranked(
         "mse_xy",
         "MSE xy (m^2)",
         Some("MSE xy (m²)"),
         TruthValue::Zero,
         "mean squared position error against the ground truth, after rigid alignment",
-    ),
+    )
+    .with_tie(Tie::MSE),
     ranked(
         "mse_theta",
         "MSE theta (rad^2)",
         Some("MSE θ (rad²)"),
         TruthValue::Zero,
         "mean squared rotation error against the ground truth, after rigid alignment",
-    ),
-    ranked("rmse_xy", "RMSE xy (m)", Some("RMSE xy (m)"), TruthValue::Zero, "sqrt(MSE xy): evo's APE translation RMSE"),
+    )
+    .with_tie(Tie::MSE),
+    ranked("rmse_xy", "RMSE xy (m)", Some("RMSE xy (m)"), TruthValue::Zero, "sqrt(MSE xy): evo's APE translation RMSE")
+        .with_tie(Tie::RMSE),
     ranked(
         "rmse_theta",
         "RMSE theta (rad)",
         Some("RMSE θ (rad)"),
         TruthValue::Zero,
         "sqrt(MSE theta): evo's APE rotation-angle RMSE",
-    ),
+    )
+    .with_tie(Tie::RMSE),
     ranked(
         "mse_xy_optimum",
         "MSE xy vs optimum (m^2)",
         Some("MSE xy vs optimum (m²)"),
         TruthValue::Unknown,
         "mean squared position error against the optimum",
-    ),
+    )
+    .with_tie(Tie::MSE_XY_OPTIMUM),
     ranked(
         "mse_theta_optimum",
         "MSE theta vs optimum (rad^2)",
         Some("MSE θ vs optimum (rad²)"),
         TruthValue::Unknown,
         "mean squared rotation error against the optimum",
-    ),
+    )
+    .with_tie(Tie::MSE_THETA_OPTIMUM),
     stored("rmse_xy_optimum", "RMSE xy vs optimum (m)", false, "sqrt(MSE xy vs optimum)"),
     stored("rmse_theta_optimum", "RMSE theta vs optimum (rad)", false, "sqrt(MSE theta vs optimum)"),
     stored("max_error_xy", "max error xy (m)", true, "the largest position error against the ground truth"),
@@ -195,6 +264,7 @@ pub const ALL: &[Metric] = &[
         locates_vertices: false,
         source: Source::Solved,
         truth: TruthValue::Unknown,
+        tie: Tie::EXACT,
         explanation: "1 when chi2 <= (1 + eps) chi2_optimum",
     },
     Metric {
@@ -206,6 +276,7 @@ pub const ALL: &[Metric] = &[
         locates_vertices: false,
         source: Source::Seconds,
         truth: TruthValue::Unknown,
+        tie: Tie::EXACT,
         explanation: "wall seconds, reported by the submitter (measured by the server for code submissions \
                       and baselines)",
     },
@@ -218,9 +289,11 @@ pub const ALL: &[Metric] = &[
         locates_vertices: false,
         source: Source::NormalizedSeconds,
         truth: TruthValue::Unknown,
-        explanation: "reported seconds / the reference solver's seconds on the submitter's machine \
-                      (mapbench solve --reference on the suite's first dataset); for code, the server's \
-                      seconds / its WASI reference solver's on the same dataset, in the same sandbox",
+        tie: Tie::EXACT,
+        explanation: "seconds / the reference solver's seconds on the same machine and, wherever one was \
+                      timed, the same dataset (the baselines: the server's Gauss-Newton; code: the WASI \
+                      reference in the same sandbox; a submitter: mapbench solve --reference on each dataset, \
+                      else on the suite's first)",
     },
 ];
 

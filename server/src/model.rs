@@ -190,6 +190,9 @@ pub struct Submission {
     pub hardware: Option<String>,
     pub parameters: Option<String>,
     pub reference_seconds: Option<f64>,
+    /// `meta.reference_timings` as given: JSON, dataset slug -> seconds.
+    #[serde(skip)]
+    pub reference_timings: Option<String>,
     pub meta: String,
     pub status: Status,
     pub error: Option<String>,
@@ -250,6 +253,14 @@ impl Dataset {
     /// under the maps): a dataset that has one and publishes its vertices.
     pub fn publishes_truth(&self, problems_hidden: bool) -> bool {
         self.has_truth && self.publishes_vertices(problems_hidden)
+    }
+}
+
+impl Submission {
+    /// The reference solver's seconds on each dataset, as the submitter
+    /// timed them (`meta.reference_timings`; checked at upload).
+    pub fn reference_timings(&self) -> std::collections::BTreeMap<String, f64> {
+        self.reference_timings.as_deref().and_then(|t| serde_json::from_str(t).ok()).unwrap_or_default()
     }
 }
 

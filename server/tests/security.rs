@@ -654,6 +654,20 @@ async fn text_is_compressed_and_boards_and_files_revalidate() {
         let plain = c.get(s.url(path)).send().await.unwrap();
         assert!(plain.headers().get("content-encoding").is_none(), "{path}: plain unless asked");
     }
+    // A kept leaderboard page is compressed once, when it is kept: served
+    // again from the cache, compressed or not, it is the same page.
+    let plain = c.get(s.url("/suites/tiny-2d")).send().await.unwrap().text().await.unwrap();
+    for accept in ["gzip", "br;q=1, gzip;q=0.5", "*"] {
+        let r = c.get(s.url("/suites/tiny-2d")).header("accept-encoding", accept).send().await.unwrap();
+        assert_eq!(r.headers()["content-encoding"], "gzip", "{accept}");
+        assert_eq!(r.headers()["vary"], "accept-encoding");
+        let bytes = r.bytes().await.unwrap();
+        let mut html = String::new();
+        std::io::Read::read_to_string(&mut flate2::read::GzDecoder::new(&bytes[..]), &mut html).unwrap();
+        assert_eq!(html, plain, "{accept}");
+    }
+    let refused = c.get(s.url("/suites/tiny-2d")).header("accept-encoding", "gzip;q=0").send().await.unwrap();
+    assert!(refused.headers().get("content-encoding").is_none(), "gzip;q=0 refuses gzip");
     // The leaderboard's JSON and CSV: an ETag per revision, 304 while it holds.
     let board = "/api/v1/suites/solo/leaderboard";
     let r = c.get(s.url(board)).send().await.unwrap();

@@ -3,7 +3,7 @@
 //! `leaderboard`, pure). The API, the pages and the page cache read boards
 //! through here.
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 
 use crate::db::{self, Pool};
 use crate::leaderboard::{self, Column, Entry, Leaderboard, Score};
@@ -32,15 +32,16 @@ pub struct Listing {
     pub public: bool,
     /// The hardware as the submitter gave it (JSON text).
     pub hardware: Option<String>,
-    /// The seconds normalised times divide by (the server's for a baseline).
-    pub reference_seconds: Option<f64>,
+    /// What its times divide by, on each dataset.
+    pub references: References,
     /// Who measured its times: the submitter (self-reported), the server (a
     /// native baseline) or its sandbox (a code submission, the WASI baseline).
     pub timed_by: TimedBy,
 }
 
 impl Listing {
-    pub fn new(s: &model::Submission, viewer: Option<AccountId>, server_reference: Option<f64>) -> Self {
+    /// `suite_references`: the suite's reference solvers' seconds per dataset.
+    pub fn new(s: &model::Submission, viewer: Option<AccountId>, suite_references: &SuiteReferences) -> Self {
         let owner = s.owned_by(viewer);
         Listing {
             method_id: s.method_id.filter(|_| owner || !s.anonymous),
@@ -48,13 +49,118 @@ impl Listing {
             anonymous: s.anonymous,
             public: s.is_public(),
             hardware: s.hardware.clone(),
-            // A module's times divide by the WASI row's on each dataset, not by one number.
-            reference_seconds: match (timed_by(s), s.baseline.is_some()) {
-                (TimedBy::Sandbox, _) => None,
-                (_, true) => server_reference,
-                (_, false) => s.reference_seconds,
-            },
+            references: References::of(timed_by(s), s.reference_seconds, s.reference_timings(), suite_references),
             timed_by: timed_by(s),
+        }
+    }
+}
+
+/// How a row's normalised times are made (shown on the board, and in the
+/// leaderboard's JSON as `normalised`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Normalisation {
+    /// Each dataset's time divides by the reference solver's on that
+    /// dataset, on the same machine: the baselines (the server's
+    /// Gauss-Newton), code (the WASI reference in the same sandbox), and
+    /// submitters who timed the reference on every dataset.
+    PerDataset,
+    /// Every time divides by one reference time, on the suite's first dataset.
+    FirstDataset,
+    /// No reference: no normalised time.
+    None,
+}
+
+/// The suite's reference solvers' seconds on each dataset, by slug: the
+/// server's Gauss-Newton baseline (what the baselines divide by) and the WASI
+/// reference row (what modules divide by).
+#[derive(Debug, Clone, Default)]
+pub struct SuiteReferences {
+    pub server: HashMap<String, f64>,
+    pub sandbox: HashMap<String, f64>,
+}
+
+impl SuiteReferences {
+    /// From a suite's submissions and evaluations.
+    pub fn of(
+        datasets: &[model::Dataset],
+        submissions: &[model::Submission],
+        evaluations: &[db::EvaluationRow],
+    ) -> Self {
+        let by_slug = |key: &str| -> HashMap<String, f64> {
+            let Some(row) = submissions.iter().find(|s| s.baseline.as_deref() == Some(key)) else {
+                return HashMap::new();
+            };
+            evaluations
+                .iter()
+                .filter(|e| e.submission_id == row.id)
+                .filter_map(|e| {
+                    let slug = &datasets.iter().find(|d| d.id == e.dataset_id)?.slug;
+                    Some((slug.clone(), e.seconds.filter(|s| s.is_finite() && *s > 0.0)?))
+                })
+                .collect()
+        };
+        SuiteReferences { server: by_slug(REFERENCE_BASELINE), sandbox: by_slug(crate::code::WASI_BASELINE_KEY) }
+    }
+}
+
+/// A suite's [`SuiteReferences`], loaded on their own (for a submission's page).
+pub async fn suite_references(pool: &Pool, suite: &db::Suite) -> Result<SuiteReferences, sqlx::Error> {
+    let mut conn = pool.acquire().await?;
+    let datasets = db::datasets_of_suite(&mut conn, suite.id).await?;
+    // Only the baselines matter here: no viewer's private rows are needed.
+    let submissions = db::ranked_submissions(&mut conn, suite.id, None).await?;
+    let evaluations = db::evaluations_of_suite(&mut conn, suite.id).await?;
+    Ok(SuiteReferences::of(&datasets, &submissions, &evaluations))
+}
+
+/// The baseline whose times the server's rows divide by: Gauss-Newton, the
+/// reference solver's configuration (`mapbench solve --reference`).
+const REFERENCE_BASELINE: &str = "gn";
+
+/// What one row's times divide by, dataset by dataset: the one rule.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct References {
+    /// A reference timed on that dataset, by slug.
+    pub per_dataset: HashMap<String, f64>,
+    /// The submitter's one reference time (on the suite's first dataset),
+    /// for the datasets without their own.
+    pub one: Option<f64>,
+}
+
+impl References {
+    /// The references of a row timed by `timed_by`: the server's and the
+    /// sandbox's rows divide by the suite's reference solver on each
+    /// dataset, a submitter's by what they timed (on each dataset, else on
+    /// the first).
+    pub fn of(
+        timed_by: TimedBy,
+        reference_seconds: Option<f64>,
+        reference_timings: BTreeMap<String, f64>,
+        suite: &SuiteReferences,
+    ) -> Self {
+        match timed_by {
+            TimedBy::Server => References { per_dataset: suite.server.clone(), one: None },
+            TimedBy::Sandbox => References { per_dataset: suite.sandbox.clone(), one: None },
+            TimedBy::Submitter => References {
+                per_dataset: reference_timings.into_iter().filter(|(_, s)| s.is_finite() && *s > 0.0).collect(),
+                one: reference_seconds.filter(|s| s.is_finite() && *s > 0.0),
+            },
+        }
+    }
+
+    /// The seconds a time on `slug` divides by.
+    pub fn on(&self, slug: &str) -> Option<f64> {
+        self.per_dataset.get(slug).copied().or(self.one)
+    }
+
+    pub fn normalisation(&self) -> Normalisation {
+        if !self.per_dataset.is_empty() {
+            Normalisation::PerDataset
+        } else if self.one.is_some() {
+            Normalisation::FirstDataset
+        } else {
+            Normalisation::None
         }
     }
 }
@@ -67,32 +173,6 @@ pub fn timed_by(s: &model::Submission) -> TimedBy {
         (None, Kind::Code) => TimedBy::Sandbox,
         (None, Kind::Files) => TimedBy::Submitter,
     }
-}
-
-/// The WASI baseline's seconds on each dataset: the reference a module's
-/// time on that dataset divides by (both measured in the same sandbox).
-pub fn sandbox_reference_seconds(
-    submissions: &[model::Submission],
-    evaluations: &[db::EvaluationRow],
-) -> HashMap<i64, f64> {
-    let Some(wasi) = submissions.iter().find(|s| s.baseline.as_deref() == Some(crate::code::WASI_BASELINE_KEY)) else {
-        return HashMap::new();
-    };
-    evaluations.iter().filter(|e| e.submission_id == wasi.id).filter_map(|e| Some((e.dataset_id, e.seconds?))).collect()
-}
-
-/// The reference seconds of a suite's baseline rows: its Gauss-Newton
-/// baseline's seconds on the suite's first dataset (the reference solver is
-/// that configuration, and `mapbench submit` times it on that dataset). The
-/// one definition, used by the leaderboard and the submission page.
-pub fn baseline_reference_seconds(
-    datasets: &[model::Dataset],
-    submissions: &[model::Submission],
-    evaluations: &[db::EvaluationRow],
-) -> Option<f64> {
-    let gn = submissions.iter().find(|s| s.baseline.as_deref() == Some("gn"))?.id;
-    let first = datasets.first()?.id;
-    evaluations.iter().find(|e| e.submission_id == gn && e.dataset_id == first)?.seconds
 }
 
 /// A suite's datasets as the ranking functions' columns, in suite order.
@@ -121,19 +201,16 @@ pub async fn load_suite_scores(
     let evaluations = db::evaluations_of_suite(&mut conn, suite.id).await?;
     drop(conn);
     let columns = columns(&datasets);
-    let server_reference = baseline_reference_seconds(&datasets, &submissions, &evaluations);
+    let suite_references = SuiteReferences::of(&datasets, &submissions, &evaluations);
     let listings: HashMap<i64, Listing> =
-        submissions.iter().map(|s| (s.id, Listing::new(s, viewer, server_reference))).collect();
-    let sandbox_reference = sandbox_reference_seconds(&submissions, &evaluations);
+        submissions.iter().map(|s| (s.id, Listing::new(s, viewer, &suite_references))).collect();
+    let slugs: HashMap<i64, &str> = datasets.iter().map(|d| (d.id, d.slug.as_str())).collect();
     let mut scores: HashMap<i64, HashMap<i64, Score>> = HashMap::new();
     for e in evaluations {
         // An evaluation whose scores do not read is not shown.
         let Ok(serde_json::Value::Object(map)) = serde_json::from_str(&e.scores) else { continue };
         let Some(listing) = listings.get(&e.submission_id) else { continue };
-        let reference_seconds = match listing.timed_by {
-            TimedBy::Sandbox => sandbox_reference.get(&e.dataset_id).copied(),
-            TimedBy::Server | TimedBy::Submitter => listing.reference_seconds,
-        };
+        let reference_seconds = slugs.get(&e.dataset_id).and_then(|slug| listing.references.on(slug));
         scores
             .entry(e.submission_id)
             .or_default()

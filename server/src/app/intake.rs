@@ -80,10 +80,17 @@ pub struct Meta {
     /// Wall seconds per dataset slug.
     #[serde(default)]
     pub timings: Option<BTreeMap<String, f64>>,
-    /// `mapbench solve --reference` seconds on the submitter's machine.
+    /// `mapbench solve --reference` seconds on the submitter's machine, on
+    /// the suite's first dataset: every time without its own reference
+    /// (`reference_timings`) divides by it.
     #[serde(default)]
     #[schema(minimum = 0)]
     pub reference_seconds: Option<f64>,
+    /// `mapbench solve --reference` seconds on each dataset (by slug), on the
+    /// submitter's machine: each dataset's time divides by its own
+    /// (`mapbench submit` measures them all).
+    #[serde(default)]
+    pub reference_timings: Option<BTreeMap<String, f64>>,
     /// How to cite the method (one or more BibTeX entries).
     #[serde(default)]
     pub bibtex: Option<String>,
@@ -322,9 +329,14 @@ fn check_kind(kind: Kind, meta: &Meta, suite: &db::Suite) -> Result<(), Refusal>
             "suite '{}' takes posteriors only (\"kind\": \"files\"), not code submissions",
             suite.slug
         ))),
-        Kind::Code if meta.timings.is_some() || meta.reference_seconds.is_some() => Err(unprocessable(
-            "meta.timings, meta.reference_seconds: a code submission is timed by the server; leave them out",
-        )),
+        Kind::Code
+            if meta.timings.is_some() || meta.reference_seconds.is_some() || meta.reference_timings.is_some() =>
+        {
+            Err(unprocessable(
+                "meta.timings, meta.reference_seconds, meta.reference_timings: a code submission is timed by the \
+                 server; leave them out",
+            ))
+        }
         _ => Ok(()),
     }
 }
@@ -408,6 +420,21 @@ pub async fn accept(
         check_seconds(&format!("meta.timings.{slug}"), s)?;
     }
     let reference_seconds = meta.reference_seconds.map(|s| check_seconds("meta.reference_seconds", s)).transpose()?;
+    for (slug, &s) in meta.reference_timings.iter().flatten() {
+        if !datasets.iter().any(|d| &d.slug == slug) {
+            return Err(unprocessable(format!(
+                "meta.reference_timings: suite '{}' has no dataset '{}'",
+                suite.slug,
+                clip(slug)
+            )));
+        }
+        check_seconds(&format!("meta.reference_timings.{slug}"), s)?;
+    }
+    // Kept as given (checked): the leaderboard divides each dataset's time by its own.
+    let reference_timings = match &meta.reference_timings {
+        Some(t) if !t.is_empty() => Some(serde_json::to_string(t).map_err(|e| Refusal::Internal(e.to_string()))?),
+        _ => None,
+    };
     if upload.bytes.is_empty() {
         return Err(Refusal::BadRequest("the \"archive\" part is empty".into()));
     }
@@ -448,6 +475,7 @@ pub async fn accept(
         hardware: json_text("hardware", &meta.hardware)?,
         parameters: json_text("parameters", &meta.parameters)?,
         reference_seconds,
+        reference_timings,
         meta: String::from_utf8_lossy(meta_json).into_owned(),
         posteriors: posteriors.into_iter().map(|(id, p)| (id, p, timings.get(slug_of(id)).copied())).collect(),
         files,

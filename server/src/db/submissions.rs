@@ -35,6 +35,8 @@ pub struct NewSubmission {
     pub hardware: Option<String>,
     pub parameters: Option<String>,
     pub reference_seconds: Option<f64>,
+    /// The reference seconds per dataset slug, as JSON (`meta.reference_timings`).
+    pub reference_timings: Option<String>,
     pub meta: String,
     /// (dataset id, posterior bytes, reported seconds)
     pub posteriors: Vec<(i64, Vec<u8>, Option<f64>)>,
@@ -118,8 +120,9 @@ pub async fn insert_submission(tx: &mut Tx, s: &NewSubmission) -> Result<Inserte
     let id: i64 = on!(tx, |tx| sqlx::query_scalar(
         "INSERT INTO submissions (suite_id, token_id, method, method_id, bibtex, anonymous, published_at,
              same_parameters, description, paper_url, code_url, hardware, parameters, reference_seconds, meta,
-             status, created_at, kind)
-         VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, 'queued', $16, $17) RETURNING id",
+             status, created_at, kind, reference_timings)
+         VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, 'queued', $16, $17, $18)
+         RETURNING id",
     )
     .bind(s.suite_id)
     .bind(s.token_id)
@@ -138,6 +141,7 @@ pub async fn insert_submission(tx: &mut Tx, s: &NewSubmission) -> Result<Inserte
     .bind(&s.meta)
     .bind(now)
     .bind(s.kind)
+    .bind(&s.reference_timings)
     .fetch_one(&mut *tx)
     .await)?;
     for (dataset_id, content, seconds) in &s.posteriors {

@@ -13,7 +13,7 @@ pub mod session;
 pub mod views;
 pub mod web;
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 use std::sync::Arc;
 
@@ -71,10 +71,57 @@ pub struct AppState {
 /// revision read is believed while this process has committed nothing since
 /// (`db::commits`), for at most [`PageCache::POLL`]: the time within which
 /// another process's change (a separate worker's scores) shows.
+///
+/// A page is kept both as it is and gzip-compressed (once, when it is kept):
+/// compressing it again for every client that asks took half the server's
+/// time under load (BENCHMARKS.md section 6).
 #[derive(Debug, Default)]
 pub struct PageCache {
-    pages: std::sync::Mutex<HashMap<PageKey, (i64, axum::body::Bytes)>>,
+    pages: std::sync::Mutex<HashMap<PageKey, (i64, KeptPage)>>,
     known: std::sync::Mutex<Option<KnownRevision>>,
+}
+
+/// A kept page: its HTML, and the same gzip-compressed (reference-counted
+/// buffers: serving either copies nothing).
+#[derive(Debug, Clone)]
+pub struct KeptPage {
+    pub html: axum::body::Bytes,
+    pub gzip: axum::body::Bytes,
+}
+
+impl KeptPage {
+    fn new(html: String) -> Self {
+        use std::io::Write;
+        let mut gz = flate2::write::GzEncoder::new(Vec::with_capacity(html.len() / 4), flate2::Compression::default());
+        // Writing to a Vec cannot fail.
+        let gzip = gz.write_all(html.as_bytes()).and_then(|()| gz.finish()).unwrap_or_default();
+        KeptPage { html: html.into(), gzip: gzip.into() }
+    }
+
+    /// The page as an HTML answer: compressed when the request takes gzip.
+    pub fn response(self, request: &axum::http::HeaderMap) -> Response {
+        use axum::http::{HeaderValue, header};
+        let html = HeaderValue::from_static("text/html; charset=utf-8");
+        let vary = [(header::VARY, HeaderValue::from_static("accept-encoding"))];
+        if accepts_gzip(request) && !self.gzip.is_empty() {
+            let gzip = HeaderValue::from_static("gzip");
+            ([(header::CONTENT_TYPE, html), (header::CONTENT_ENCODING, gzip)], vary, self.gzip).into_response()
+        } else {
+            ([(header::CONTENT_TYPE, html)], vary, self.html).into_response()
+        }
+    }
+}
+
+/// Whether a request's Accept-Encoding takes gzip (not with q=0).
+fn accepts_gzip(headers: &axum::http::HeaderMap) -> bool {
+    headers.get_all(axum::http::header::ACCEPT_ENCODING).iter().filter_map(|v| v.to_str().ok()).any(|v| {
+        v.split(',').any(|item| {
+            let mut parts = item.split(';').map(str::trim);
+            let coding = parts.next().unwrap_or_default();
+            let refused = parts.any(|p| p.strip_prefix("q=").and_then(|q| q.parse::<f64>().ok()) == Some(0.0));
+            (coding.eq_ignore_ascii_case("gzip") || coding == "*") && !refused
+        })
+    })
 }
 
 /// A kept page's key: (suite slug, metric key).
@@ -122,20 +169,20 @@ impl PageCache {
         Ok(revision)
     }
 
-    /// The kept page (a reference-counted buffer: serving it copies nothing).
-    pub fn get(&self, key: &PageKey, revision: i64) -> Option<axum::body::Bytes> {
-        lock(&self.pages).get(key).filter(|(r, _)| *r == revision).map(|(_, html)| html.clone())
+    /// The kept page.
+    pub fn get(&self, key: &PageKey, revision: i64) -> Option<KeptPage> {
+        lock(&self.pages).get(key).filter(|(r, _)| *r == revision).map(|(_, page)| page.clone())
     }
 
-    /// Keeps `html` for `key` at `revision`; returns it.
-    pub fn put(&self, key: PageKey, revision: i64, html: String) -> axum::body::Bytes {
-        let html = axum::body::Bytes::from(html);
+    /// Keeps `html` for `key` at `revision` (and compresses it); returns it.
+    pub fn put(&self, key: PageKey, revision: i64, html: String) -> KeptPage {
+        let page = KeptPage::new(html);
         let mut pages = lock(&self.pages);
         if pages.len() >= Self::MAX_PAGES {
             pages.retain(|_, (r, _)| *r == revision);
         }
-        pages.insert(key, (revision, html.clone()));
-        html
+        pages.insert(key, (revision, page.clone()));
+        page
     }
 }
 
@@ -324,6 +371,8 @@ const META_FIELDS: &[&str] = &[
     "hardware",
     "parameters",
     "reference_seconds",
+    "timings",
+    "reference_timings",
     "publish",
     "anonymous",
     "same_parameters",
@@ -331,6 +380,39 @@ const META_FIELDS: &[&str] = &[
 
 /// The form's checkboxes: sent (as "on", or any value) when ticked, absent when not.
 const CHECKBOX_FIELDS: &[&str] = &["publish", "anonymous", "same_parameters"];
+
+/// The web form's fields of seconds per dataset (`meta.timings`, `meta.reference_timings`).
+const SECONDS_BY_DATASET_FIELDS: &[&str] = &["timings", "reference_timings"];
+
+/// A web form's seconds per dataset: one `<dataset> <seconds>` per line (a
+/// colon, a comma or a tab may stand for the space), or a JSON object as the
+/// API takes it. Whether the datasets are the suite's is the upload's check.
+fn seconds_by_dataset(field: &str, text: &str) -> Result<serde_json::Value, HttpError> {
+    let refused = |m: String| HttpError::new(StatusCode::UNPROCESSABLE_ENTITY, format!("{field}: {m}"));
+    if text.trim_start().starts_with('{') {
+        return serde_json::from_str::<BTreeMap<String, f64>>(text)
+            .map(|m| serde_json::json!(m))
+            .map_err(|e| refused(format!("expected {{\"<dataset>\": seconds, ...}}: {e}")));
+    }
+    let mut out = serde_json::Map::new();
+    for (k, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let line = line.trim();
+        let parsed = line
+            .rsplit_once(|c: char| c.is_whitespace() || matches!(c, ':' | ',' | '='))
+            .map(|(slug, s)| (slug.trim_end_matches([':', ',', '=']).trim(), s.trim().parse::<f64>()));
+        match parsed {
+            Some((slug, Ok(seconds))) if !slug.is_empty() => {
+                if out.insert(slug.to_owned(), serde_json::json!(seconds)).is_some() {
+                    return Err(refused(format!("line {}: dataset '{}' is given twice", k + 1, clip(slug))));
+                }
+            }
+            _ => {
+                return Err(refused(format!("line {}: expected '<dataset> <seconds>', got '{}'", k + 1, clip(line))));
+            }
+        }
+    }
+    Ok(serde_json::Value::Object(out))
+}
 
 /// Who an upload is for. It is settled before the archive is read and
 /// before an upload slot is taken, so that nobody who may not upload can
@@ -491,6 +573,8 @@ async fn read_parts(
                 }
                 let value = if CHECKBOX_FIELDS.contains(&n) {
                     serde_json::Value::Bool(true)
+                } else if SECONDS_BY_DATASET_FIELDS.contains(&n) {
+                    seconds_by_dataset(n, &text)?
                 } else if n == "reference_seconds" {
                     match text.trim().parse::<f64>() {
                         Ok(v) => serde_json::json!(v),

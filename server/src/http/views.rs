@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use utoipa::ToSchema;
 
+use crate::app::boards::Normalisation;
 use crate::app::challenges;
 use crate::app::moderation::SuiteRerun;
 use crate::db::queue::Counts;
@@ -76,6 +77,11 @@ pub struct BoardRow {
     /// WASI module: a code submission or the gn-wasi baseline); null for
     /// the ground-truth row.
     pub timed_by: Option<&'static str>,
+    /// How its normalised times are made: "per_dataset" (each dataset's time
+    /// by the reference solver's on that dataset, on the same machine),
+    /// "first_dataset" (every time by one reference, timed on the suite's
+    /// first dataset) or "none"; null for the ground-truth row.
+    pub normalised: Option<Normalisation>,
 }
 
 #[derive(Debug, Serialize, ToSchema)]
@@ -129,6 +135,10 @@ pub struct SubmissionView {
     /// As submitted: any JSON value (an object, or text).
     pub parameters: Value,
     pub reference_seconds: Option<f64>,
+    /// The reference solver's seconds per dataset slug, as the submitter
+    /// timed them (empty when not given).
+    #[serde(default)]
+    pub reference_timings: BTreeMap<String, f64>,
     /// "queued", "running", "done" or "failed".
     pub status: Status,
     pub error: Option<String>,

@@ -65,8 +65,9 @@ impl Worker {
             let submission_id = db::baseline_submission(&mut tx, dataset.suite_id, key, name).await?;
             // A dataset prepared again (a suite re-run) replaces its baselines' scores.
             db::clear_scores(&mut tx, submission_id, dataset_id).await?;
-            db::insert_posterior(&mut tx, submission_id, dataset_id, b.posterior.as_bytes(), Some(b.seconds)).await?;
-            let row = b.scored.clone().evaluation(submission_id, dataset_id, Some(b.seconds), TimedBy::Server);
+            let seconds = b.baseline.solves().then_some(b.seconds);
+            db::insert_posterior(&mut tx, submission_id, dataset_id, b.posterior.as_bytes(), seconds).await?;
+            let row = b.scored.clone().evaluation(submission_id, dataset_id, seconds, TimedBy::Server);
             db::insert_evaluation(&mut tx, &row).await?;
             if let Some(report) = &b.report {
                 db::insert_trace(&mut tx, submission_id, &scoring::solver_trace(dataset_id, report)).await?;

@@ -188,6 +188,65 @@ async fn the_whole_loop_upload_score_rank() {
     s.stop().await;
 }
 
+/// Issue 19: the initial estimate solves nothing and has no time, and every
+/// row's time divides by a reference on the same dataset where one exists.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn times_rank_rows_that_solve_and_divide_by_a_reference_per_dataset() {
+    let s = common::start().await;
+    let c = client();
+    let meta = json!({
+        "suite": "tiny-2d", "method": "Timed per dataset", "publish": true,
+        "timings": {"tiny-a": 0.5, "tiny-b": 0.25}, "reference_seconds": 0.1,
+        "reference_timings": {"tiny-a": 0.1, "tiny-b": 0.05},
+    });
+    let r = post_submission(&c, &s, Some(&s.token), meta, zip_of(&tiny_archive(&s)), "results.zip").await;
+    assert_eq!(r.status(), 202);
+    let per_dataset = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    let meta = json!({
+        "suite": "tiny-2d", "method": "Timed once", "publish": true,
+        "timings": {"tiny-a": 0.5, "tiny-b": 0.25}, "reference_seconds": 0.1,
+    });
+    let r = post_submission(&c, &s, Some(&s.token), meta, zip_of(&tiny_archive(&s)), "results.zip").await;
+    let once = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    let done = wait_scored(&c, &s, per_dataset).await;
+    assert_eq!(done["reference_timings"], json!({"tiny-a": 0.1, "tiny-b": 0.05}));
+    wait_scored(&c, &s, once).await;
+
+    let board = get_json(&c, s.url("/api/v1/suites/tiny-2d/leaderboard?metric=normalized_seconds")).await;
+    let rows = board["rows"].as_array().unwrap();
+    let row = |pick: &dyn Fn(&Value) -> bool| rows.iter().find(|r| pick(r)).unwrap().clone();
+    let value = |r: &Value, d: &str| r["values"][d]["value"].as_f64();
+    let mine = row(&|r| r["submission_id"] == per_dataset);
+    assert_eq!((value(&mine, "tiny-a"), value(&mine, "tiny-b")), (Some(0.5 / 0.1), Some(0.25 / 0.05)));
+    assert_eq!(mine["normalised"], "per_dataset");
+    let first = row(&|r| r["submission_id"] == once);
+    assert_eq!((value(&first, "tiny-a"), value(&first, "tiny-b")), (Some(0.5 / 0.1), Some(0.25 / 0.1)));
+    assert_eq!(first["normalised"], "first_dataset");
+    // The server's rows divide by its Gauss-Newton on each dataset: the same
+    // algorithm is 1 everywhere, not only on the first dataset.
+    let gn = row(&|r| r["method"].as_str().unwrap().starts_with("Gauss-Newton"));
+    assert_eq!((value(&gn, "tiny-a"), value(&gn, "tiny-b")), (Some(1.0), Some(1.0)));
+    assert_eq!(gn["normalised"], "per_dataset");
+    for metric in ["seconds", "normalized_seconds"] {
+        let board = get_json(&c, s.url(&format!("/api/v1/suites/tiny-2d/leaderboard?metric={metric}"))).await;
+        let rows = board["rows"].as_array().unwrap();
+        let initial = rows.iter().find(|r| r["method"].as_str().unwrap().starts_with("Initial")).unwrap();
+        assert!(initial["rank"].is_null() && initial["average_rank"].is_null(), "{metric}: {initial}");
+        assert!(initial["values"]["tiny-a"]["value"].is_null(), "{metric}: the initial estimate has no time");
+        let last = rows.iter().rfind(|r| r["ground_truth"] != true).unwrap();
+        assert_eq!(last["method"], initial["method"], "{metric}: an untimed row comes after the timed ones");
+    }
+    // The submission page says which rule its times follow.
+    let page = c.get(s.url(&format!("/submissions/{per_dataset}"))).send().await.unwrap().text().await.unwrap();
+    assert!(page.contains("per dataset: mapbench solve --reference on each dataset"), "{page}");
+    // A reference on a dataset the suite does not have is refused.
+    let meta = json!({"suite": "tiny-2d", "method": "Bad", "reference_timings": {"tiny-z": 0.1}});
+    let r = post_submission(&c, &s, Some(&s.token), meta, zip_of(&tiny_archive(&s)), "results.zip").await;
+    assert_eq!(r.status(), 422);
+    assert!(r.text().await.unwrap().contains("meta.reference_timings: suite 'tiny-2d' has no dataset 'tiny-z'"));
+    s.stop().await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn tar_gz_and_single_file_uploads() {
     let s = common::start().await;

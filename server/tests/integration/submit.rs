@@ -155,6 +155,30 @@ async fn a_bad_token_is_refused_with_the_servers_message() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn reference_per_dataset_times_the_reference_on_every_dataset() {
+    let s = common::start().await;
+    let dir = folder(&s, &["tiny-a", "tiny-b"]);
+    let args = ["--suite", "tiny-2d", "--method", "per dataset", "--reference-per-dataset", "--json"];
+    let r = submit(&s, &s.token, &args, dir.path()).await;
+    assert_eq!(r.code, 0, "stdout: {}\nstderr: {}", r.stdout, r.stderr);
+    let v: Value = serde_json::from_str(&r.stdout).unwrap_or_else(|e| panic!("{e}: {}", r.stdout));
+    let timings = v["reference_timings"].as_object().unwrap_or_else(|| panic!("{v}"));
+    let slugs: Vec<&str> = timings.keys().map(String::as_str).collect();
+    assert_eq!(slugs, ["tiny-a", "tiny-b"]);
+    assert!(timings.values().all(|t| t.as_f64().is_some_and(|t| t > 0.0)), "{v}");
+    assert_eq!(v["reference_seconds"], timings["tiny-a"], "the first dataset's is the one reference");
+    let r = submit(
+        &s,
+        &s.token,
+        &["--suite", "tiny-2d", "--method", "m", "--no-reference", "--reference-per-dataset"],
+        dir.path(),
+    )
+    .await;
+    assert_eq!(r.code, 2, "the two flags conflict: {}", r.stderr);
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn json_prints_the_submission() {
     let s = common::start().await;
     let dir = folder(&s, &["solo-a"]);

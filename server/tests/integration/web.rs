@@ -247,6 +247,8 @@ async fn the_form_uploads_end_to_end() {
         ("hardware", "a laptop"),
         ("parameters", "iterations = 20"),
         ("reference_seconds", "0.5"),
+        ("timings", "tiny-a 0.25\r\ntiny-b: 0.5\n"),
+        ("reference_timings", "tiny-a\t0.05\ntiny-b, 0.1"),
         ("token", &server.token),
     ];
     let r = post_form(&c, &server, form(&fields, zip_of(&solved(&server, &["tiny-a", "tiny-b"])))).await;
@@ -281,6 +283,19 @@ async fn the_form_uploads_end_to_end() {
 
     let board = html_ok(&c, &server, "/suites/tiny-2d").await;
     assert!(board.contains(&format!(r#"<a href="/submissions/{id}">Form GN</a>"#)), "the leaderboard lists the method");
+    // The seconds per dataset, and their references, as typed in the form.
+    let v: serde_json::Value = c
+        .get(server.url(&format!("/api/v1/submissions/{id}")))
+        .bearer_auth(&server.token)
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let seconds: Vec<_> = v["results"].as_array().unwrap().iter().map(|r| r["seconds"].as_f64()).collect();
+    assert_eq!(seconds, [Some(0.25), Some(0.5)], "{v}");
+    assert_eq!(v["reference_timings"], serde_json::json!({"tiny-a": 0.05, "tiny-b": 0.1}));
 
     // A one-dataset suite takes a single g2o file.
     let solo = |csrf: &str| {
@@ -343,12 +358,24 @@ async fn refused_uploads_render_the_form_again() {
     assert_eq!(r.status(), StatusCode::UNAUTHORIZED);
     assert!(r.text().await.unwrap().contains("an API token is required"));
 
-    let fields = [("suite", "tiny-2d"), ("method", "Half done"), ("token", &server.token)];
+    let fields = [("suite", "tiny-2d"), ("method", "Half done"), ("timings", "tiny-a 0.25"), ("token", &server.token)];
     let r = post_form(&c, &server, form(&fields, zip_of(&solved(&server, &["tiny-a"])))).await;
     assert_eq!(r.status(), StatusCode::UNPROCESSABLE_ENTITY);
     let body = r.text().await.unwrap();
     assert!(body.contains("tiny-b.g2o") && body.contains("no posterior"), "the missing dataset is named: {body}");
     assert!(body.contains(r#"value="Half done""#));
+    assert!(body.contains(">tiny-a 0.25\n</textarea>"), "the seconds typed are kept: {body}");
+    let bad =
+        [("suite", "tiny-2d"), ("method", "Bad line"), ("timings", "tiny-a 1\ntiny-b soon"), ("token", &server.token)];
+    let r = post_form(&c, &server, form(&bad, zip.clone())).await;
+    assert_eq!(r.status(), StatusCode::UNPROCESSABLE_ENTITY);
+    let body = r.text().await.unwrap();
+    assert!(
+        body.contains(
+            "timings: line 2: expected &#39;&#60;dataset&#62; &#60;seconds&#62;&#39;, got &#39;tiny-b soon&#39;"
+        ),
+        "{body}"
+    );
 
     // A form that cannot be read at all: the form again, empty, with the reason.
     let bad =

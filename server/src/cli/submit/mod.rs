@@ -71,6 +71,11 @@ pub struct SubmitArgs {
     /// Do not measure and send the reference seconds on this machine.
     #[arg(long)]
     no_reference: bool,
+    /// Time the reference solver on every dataset of the suite, not only the
+    /// first, so that each dataset's time divides by its own reference (as
+    /// the server's rows do); takes one reference solve per dataset.
+    #[arg(long, conflicts_with = "no_reference")]
+    reference_per_dataset: bool,
     /// Upload and print the submission's id without waiting for its scores.
     #[arg(long)]
     no_wait: bool,
@@ -200,8 +205,19 @@ async fn run(
     let hardware = hardware::describe();
     say.line(&format!("hardware: {hardware}"));
 
-    let reference_seconds =
-        if a.no_reference { None } else { Some(hardware::reference(&client, &base, &slugs[0], &say).await?) };
+    // The first dataset's reference, and, when asked, every dataset's.
+    let mut reference_timings = Map::new();
+    let reference_seconds = match (a.no_reference, a.reference_per_dataset) {
+        (true, _) => None,
+        (false, false) => Some(hardware::reference(&client, &base, &slugs[0], &say).await?),
+        (false, true) => {
+            for slug in &slugs {
+                let seconds = hardware::reference(&client, &base, slug, &say).await?;
+                reference_timings.insert(slug.clone(), json!(seconds));
+            }
+            reference_timings.get(&slugs[0]).and_then(Value::as_f64)
+        }
+    };
 
     let mut meta = Map::new();
     meta.insert("suite".into(), a.suite.clone().into());
@@ -232,6 +248,9 @@ async fn run(
     }
     if let Some(s) = reference_seconds {
         meta.insert("reference_seconds".into(), json!(s));
+    }
+    if !reference_timings.is_empty() {
+        meta.insert("reference_timings".into(), Value::Object(reference_timings));
     }
     let (id, status_url) = upload::upload(&client, &base, &a.token, Value::Object(meta), archive).await?;
     let page = format!("{base}/submissions/{id}");

@@ -52,6 +52,7 @@ pub fn board_json(
                 anonymous: listing.is_some_and(|l| l.anonymous),
                 public: listing.is_none_or(|l| l.public),
                 timed_by: listing.map(|l| l.timed_by.as_str()),
+                normalised: listing.map(|l| l.references.normalisation()),
             }
         })
         .collect();

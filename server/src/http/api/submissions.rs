@@ -149,6 +149,7 @@ pub async fn submission_json(state: &AppState, viewer: &Viewer, id: i64) -> Resu
         hardware: stored_json(s.hardware.as_deref()),
         parameters: stored_json(s.parameters.as_deref()),
         reference_seconds: s.reference_seconds,
+        reference_timings: s.reference_timings(),
         status: s.status,
         error: s.error.clone(),
         created_at: s.created_at,

@@ -11,6 +11,7 @@ use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 use serde_json::Value;
 
+use crate::app::boards::Normalisation;
 use crate::db::{self};
 use crate::http::api::{self};
 use crate::http::session::Viewer;
@@ -77,6 +78,10 @@ pub(super) struct RowView {
     hardware: String,
     hardware_full: String,
     reference_seconds: String,
+    /// Whose time on each dataset its times divide by, when each dataset has
+    /// its own reference ("WASI reference", ...); else the one reference
+    /// above, timed on the suite's first dataset.
+    reference_per_dataset: Option<&'static str>,
     /// Its times were measured by the server running a module (a code submission, the WASI baseline).
     sandbox_timed: bool,
 }
@@ -216,6 +221,7 @@ pub(super) fn row_views(board: &Leaderboard) -> Vec<RowView> {
             hardware: String::new(),
             hardware_full: String::new(),
             reference_seconds: String::new(),
+            reference_per_dataset: None,
             sandbox_timed: false,
         })
         .collect()
@@ -240,16 +246,22 @@ pub(super) fn companion_metric(key: &str) -> Option<(&'static Metric, ShowValue)
 }
 
 /// Fills in what each row shows of its submission: its method's page, its
-/// privacy, its hardware and its reference seconds (a baseline's: the
-/// server's Gauss-Newton baseline on the first dataset, as the leaderboard uses).
+/// privacy, its hardware and its reference seconds (`boards::References`:
+/// per dataset where it has them, else one on the suite's first dataset).
 pub(super) fn add_listings(rows: &mut [RowView], listings: &HashMap<i64, crate::app::boards::Listing>) {
     for row in rows.iter_mut().filter(|r| !r.ground_truth) {
         let Some(l) = row.submission_id.and_then(|id| listings.get(&id)) else { continue };
         row.method_id = l.method_id;
         row.anonymous = l.anonymous;
         row.private = !l.public;
-        row.reference_seconds = fmt_opt(l.reference_seconds);
+        row.reference_seconds = fmt_opt(l.references.one);
         row.sandbox_timed = l.timed_by == TimedBy::Sandbox;
+        row.reference_per_dataset = match (l.references.normalisation(), l.timed_by) {
+            (Normalisation::PerDataset, TimedBy::Sandbox) => Some("WASI reference"),
+            (Normalisation::PerDataset, TimedBy::Server) => Some("server's Gauss-Newton"),
+            (Normalisation::PerDataset, TimedBy::Submitter) => Some("mapbench solve --reference"),
+            _ => None,
+        };
         if row.sandbox_timed {
             row.hardware = "server, WASI sandbox".to_owned();
             row.hardware_full =
@@ -272,6 +284,7 @@ pub(super) fn add_listings(rows: &mut [RowView], listings: &HashMap<i64, crate::
 pub(super) async fn suite_page(
     State(state): Shared,
     viewer: Viewer,
+    headers: axum::http::HeaderMap,
     Path(slug): Path<String>,
     query: Result<Query<MetricQuery>, QueryRejection>,
 ) -> Result<Response, WebError> {
@@ -285,9 +298,9 @@ pub(super) async fn suite_page(
         None => 0,
     };
     if let Some(key) = &cache_key
-        && let Some(html) = state.pages.get(key, revision)
+        && let Some(page) = state.pages.get(key, revision)
     {
-        return Ok(axum::response::Html(html).into_response());
+        return Ok(page.response(&headers));
     }
     let suite = api::find_suite(&state, &slug).await?;
     let mut metrics = vec![metric];
@@ -296,8 +309,7 @@ pub(super) async fn suite_page(
     let page = LeaderboardPage::new(Nav::from(&viewer), suite, metric, boards)?;
     let Some(key) = cache_key else { return Ok(page.into_response()) };
     let html = page.render().map_err(|e| WebError::from(HttpError::internal(format!("rendering: {e}"))))?;
-    let html = state.pages.put(key, revision, html);
-    Ok(axum::response::Html(html).into_response())
+    Ok(state.pages.put(key, revision, html).response(&headers))
 }
 
 impl LeaderboardPage {

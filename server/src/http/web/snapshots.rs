@@ -20,7 +20,7 @@ use super::overfitting::*;
 use super::submission::*;
 use super::submit::*;
 use super::*;
-use crate::app::boards::{Boards, Listing};
+use crate::app::boards::{Boards, Listing, References};
 use crate::db;
 use crate::http::views::{self, SubmissionView};
 use crate::leaderboard::{self, Entry, Score, TIE_TOLERANCE};
@@ -101,6 +101,11 @@ fn entries() -> Vec<Entry> {
     ]
 }
 
+/// References on the two datasets, by slug.
+fn per_dataset(a: f64, b: f64) -> HashMap<String, f64> {
+    HashMap::from([("tiny-a".to_owned(), a), ("tiny-b".to_owned(), b)])
+}
+
 fn listings() -> HashMap<i64, Listing> {
     let listing = |method_id, baseline, anonymous, public, hardware: Option<&str>| Listing {
         method_id,
@@ -108,12 +113,19 @@ fn listings() -> HashMap<i64, Listing> {
         anonymous,
         public,
         hardware: hardware.map(str::to_owned),
-        reference_seconds: Some(0.5),
+        // The baselines divide by the server's Gauss-Newton on each dataset.
+        references: match baseline {
+            true => References { per_dataset: per_dataset(0.5, 0.75), one: None },
+            false => References { per_dataset: HashMap::new(), one: Some(0.5) },
+        },
         timed_by: if baseline { TimedBy::Server } else { TimedBy::Submitter },
     };
     // A code submission: the server timed its module in the sandbox.
-    let boxed =
-        Listing { timed_by: TimedBy::Sandbox, reference_seconds: None, ..listing(Some(4), false, false, true, None) };
+    let boxed = Listing {
+        timed_by: TimedBy::Sandbox,
+        references: References { per_dataset: per_dataset(0.75, 1.0), one: None },
+        ..listing(Some(4), false, false, true, None)
+    };
     HashMap::from([
         (1, listing(None, true, false, true, None)),
         (2, listing(None, true, false, true, None)),
@@ -298,7 +310,9 @@ fn view(v: Value) -> SubmissionView {
 
 #[test]
 fn submission_page_of_its_owner_private_with_plots_and_maps() {
-    let mut page = SubmissionPage::from_view(&view(submission_json(false)), None, &HashMap::new());
+    let v = view(submission_json(false));
+    let references = References::of(v.timed_by, v.reference_seconds, v.reference_timings.clone(), &Default::default());
+    let mut page = SubmissionPage::from_view(&v, &references);
     page.nav = signed_in();
     page.maps = maps();
     insta::assert_snapshot!(render(&page));
@@ -309,9 +323,11 @@ fn submission_page_of_a_baseline_while_pending() {
     let v = json!({
         "id": 1, "suite": "tiny-2d", "method": "Gauss-Newton (reference)", "baseline": true, "public": true,
         "published": false, "yours": false, "anonymous": false, "description": "Computed by the server.",
-        "status": "running", "created_at": 0, "results": [],
+        "status": "running", "created_at": 0, "results": [], "timed_by": "server",
     });
-    insta::assert_snapshot!(render(&SubmissionPage::from_view(&view(v), Some(0.5), &HashMap::new())));
+    // A baseline divides by the server's Gauss-Newton on each dataset.
+    let references = References { per_dataset: per_dataset(0.5, 0.75), one: None };
+    insta::assert_snapshot!(render(&SubmissionPage::from_view(&view(v), &references)));
 }
 
 #[test]

@@ -1,13 +1,12 @@
 //! A submission's page: scores, convergence and step plots, maps.
 
-use std::collections::HashMap;
-
 use askama::Template;
 use askama_web::WebTemplate;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
 use serde_json::Value;
 
+use crate::app::boards::{self, Normalisation, References, SuiteReferences};
 use crate::db::{self, TracePoint};
 use crate::http::AppState;
 use crate::http::api::{self};
@@ -256,6 +255,8 @@ pub(super) struct SubmissionPage {
     pub(super) hardware: Option<String>,
     pub(super) hardware_details: Vec<(String, String)>,
     pub(super) reference_seconds: Option<String>,
+    /// Each dataset's time divides by a reference timed on that dataset.
+    pub(super) reference_per_dataset: bool,
     /// Where the reference seconds come from.
     pub(super) reference_note: &'static str,
     pub(super) plots: Vec<DatasetPlots>,
@@ -312,30 +313,17 @@ pub(super) fn score_cell(r: &DatasetResult, key: &str) -> String {
 }
 
 impl SubmissionPage {
-    /// The page of the API's answer for a submission; `server_reference` is the
-    /// reference seconds of a baseline (the server's Gauss-Newton baseline on
-    /// the suite's first dataset, as on the leaderboard).
-    ///
-    /// A module's times (`timed_by` "sandbox") divide by the WASI reference
-    /// solver's on the same dataset instead: `sandbox_reference`, by slug.
-    pub(super) fn from_view(
-        v: &SubmissionView,
-        server_reference: Option<f64>,
-        sandbox_reference: &HashMap<String, f64>,
-    ) -> Self {
+    /// The page of the API's answer for a submission, whose times divide by
+    /// `references` (as on the leaderboard).
+    pub(super) fn from_view(v: &SubmissionView, references: &References) -> Self {
         let baseline = v.baseline;
         let sandbox_timed = v.timed_by == TimedBy::Sandbox;
-        let reference = finite(v.reference_seconds).or(if baseline { server_reference } else { None });
         let results = v
             .results
             .iter()
             .map(|r| {
                 let mut cells: Vec<String> = score_columns().map(|(key, _)| score_cell(r, key)).collect();
-                let reference = match sandbox_timed {
-                    true => sandbox_reference.get(&r.dataset).copied(),
-                    false => reference,
-                };
-                let normalised = match (finite(r.seconds), reference) {
+                let normalised = match (finite(r.seconds), references.on(&r.dataset)) {
                     (Some(s), Some(rs)) if rs > 0.0 => Some(s / rs),
                     _ => None,
                 };
@@ -362,11 +350,19 @@ impl SubmissionPage {
                 hardware_short(&v.hardware, 120)
             },
             hardware_details: if baseline || sandbox_timed { Vec::new() } else { hardware_details(&v.hardware) },
-            reference_seconds: if sandbox_timed { None } else { reference.map(fmt_num) },
-            reference_note: if baseline && finite(v.reference_seconds).is_none() {
-                "the server's Gauss-Newton baseline on the suite's first dataset"
-            } else {
-                "mapbench solve --reference on the suite's first dataset, on the submitter's machine"
+            reference_seconds: references.one.map(fmt_num),
+            reference_per_dataset: references.normalisation() == Normalisation::PerDataset,
+            reference_note: match (references.normalisation(), v.timed_by) {
+                (Normalisation::PerDataset, TimedBy::Server) => {
+                    "per dataset: the server's Gauss-Newton baseline on each dataset"
+                }
+                (Normalisation::PerDataset, TimedBy::Sandbox) => {
+                    "per dataset: the WASI reference solver on each dataset, in the same sandbox"
+                }
+                (Normalisation::PerDataset, TimedBy::Submitter) => {
+                    "per dataset: mapbench solve --reference on each dataset, on the submitter's machine"
+                }
+                _ => "mapbench solve --reference on the suite's first dataset, on the submitter's machine",
             },
             sandbox_timed,
             runs,
@@ -399,23 +395,21 @@ impl SubmissionPage {
     }
 }
 
-/// What a suite's times divide by, loaded once: its baseline rows' reference
-/// seconds (`boards::baseline_reference_seconds`), and the WASI row's seconds on
-/// each dataset by slug (`boards::sandbox_reference_seconds`).
-pub(super) async fn reference_seconds(
-    pool: &db::Pool,
-    suite_slug: &str,
-) -> Result<(Option<f64>, HashMap<String, f64>), sqlx::Error> {
-    let mut conn = pool.acquire().await?;
-    let Some(suite) = db::suite_by_slug(&mut conn, suite_slug).await? else { return Ok((None, HashMap::new())) };
-    let datasets = db::datasets_of_suite(&mut conn, suite.id).await?;
-    // Only the baselines matter here: no viewer's private rows are needed.
-    let submissions = db::ranked_submissions(&mut conn, suite.id, None).await?;
-    let evaluations = db::evaluations_of_suite(&mut conn, suite.id).await?;
-    let server = crate::app::boards::baseline_reference_seconds(&datasets, &submissions, &evaluations);
-    let by_id = crate::app::boards::sandbox_reference_seconds(&submissions, &evaluations);
-    let sandbox = datasets.into_iter().filter_map(|d| Some((d.slug, *by_id.get(&d.id)?))).collect();
-    Ok((server, sandbox))
+/// What a submission's times divide by, on each dataset (`boards::References`).
+pub(super) async fn references_of(pool: &db::Pool, v: &SubmissionView) -> Result<References, sqlx::Error> {
+    let suite_references = match v.timed_by {
+        TimedBy::Submitter => SuiteReferences::default(),
+        TimedBy::Server | TimedBy::Sandbox => {
+            let mut conn = pool.acquire().await?;
+            let suite = db::suite_by_slug(&mut conn, &v.suite).await?;
+            drop(conn);
+            match suite {
+                Some(suite) => boards::suite_references(pool, &suite).await?,
+                None => SuiteReferences::default(),
+            }
+        }
+    };
+    Ok(References::of(v.timed_by, v.reference_seconds, v.reference_timings.clone(), &suite_references))
 }
 
 pub(super) async fn submission_page(
@@ -425,20 +419,14 @@ pub(super) async fn submission_page(
 ) -> Result<SubmissionPage, WebError> {
     let id = api::submission_id(&id)?;
     let v = api::submission_json(&state, &viewer, id).await?;
-    let (server_reference, sandbox_reference) = match v.baseline || v.timed_by == TimedBy::Sandbox {
-        true => reference_seconds(&state.pool, &v.suite).await?,
-        false => (None, HashMap::new()),
-    };
+    let references = references_of(&state.pool, &v).await?;
     // A map for each result the answer shows (its rules say which).
     let shown: Vec<String> = v.results.iter().map(|r| r.dataset.clone()).collect();
     let maps = map_views(&state, id, &v.suite, &shown).await?;
     // Rendering the plots (every trace point and step) is CPU work: off the executor.
-    let mut page =
-        tokio::task::spawn_blocking(move || SubmissionPage::from_view(&v, server_reference, &sandbox_reference))
-            .await
-            .map_err(|e| {
-                WebError::new(StatusCode::INTERNAL_SERVER_ERROR, format!("rendering ended abnormally: {e}"))
-            })?;
+    let mut page = tokio::task::spawn_blocking(move || SubmissionPage::from_view(&v, &references))
+        .await
+        .map_err(|e| WebError::new(StatusCode::INTERNAL_SERVER_ERROR, format!("rendering ended abnormally: {e}")))?;
     page.maps = maps;
     page.nav = Nav::from(&viewer);
     Ok(page)

@@ -30,6 +30,9 @@ pub(super) struct FormValues {
     pub(super) hardware: String,
     pub(super) parameters: String,
     pub(super) reference_seconds: String,
+    /// Seconds per dataset, one `<dataset> <seconds>` a line.
+    pub(super) timings: String,
+    pub(super) reference_timings: String,
     pub(super) publish: bool,
     pub(super) anonymous: bool,
     pub(super) same_parameters: bool,
@@ -41,6 +44,8 @@ impl FormValues {
         let text = |key: &str| match fields.get(key) {
             Some(Value::String(s)) => s.clone(),
             Some(Value::Number(n)) => n.to_string(),
+            // Seconds per dataset, as the form takes them again.
+            Some(Value::Object(m)) => m.iter().map(|(slug, s)| format!("{slug} {s}\n")).collect(),
             _ => String::new(),
         };
         FormValues {
@@ -54,6 +59,8 @@ impl FormValues {
             hardware: text("hardware"),
             parameters: text("parameters"),
             reference_seconds: text("reference_seconds"),
+            timings: text("timings"),
+            reference_timings: text("reference_timings"),
             publish: fields.get("publish") == Some(&Value::Bool(true)),
             anonymous: fields.get("anonymous") == Some(&Value::Bool(true)),
             same_parameters: fields.get("same_parameters") == Some(&Value::Bool(true)),
