@@ -33,6 +33,10 @@ sleep 2
 # nginx serving the page as mapbench renders it now.
 mkdir -p "$work/www" && chmod 755 "$work/www"
 curl -s "$base$page" > "$work/www/index.html"
+# Both serve the page gzip-compressed to a client that asks (as oha does by
+# default) and plain otherwise: nginx from a compressed copy made once
+# (gzip_static), as mapbench keeps its page compressed once per revision.
+gzip -k -6 "$work/www/index.html"
 port=$(python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
 cat > "$work/nginx.conf" <<EOF
 worker_processes auto;
@@ -49,7 +53,7 @@ http {
     server {
         listen 127.0.0.1:$port;
         root $work/www;
-        location / { default_type text/html; try_files /index.html =404; }
+        location / { default_type text/html; gzip_static on; gzip_vary on; try_files /index.html =404; }
     }
 }
 EOF
@@ -57,22 +61,29 @@ mkdir -p "$work/tmp"
 nginx -c "$work/nginx.conf"
 sleep 0.5
 
-run() { # name url
-    oha -z "${seconds}s" -c "$conns" --no-tui --output-format json "$2" > "$work/$1.json"
+run() { # name url [oha flags]
+    oha -z "${seconds}s" -c "$conns" --no-tui --output-format json "${@:3}" "$2" > "$work/$1.json"
     python3 - "$1" "$work/$1.json" <<'PY'
 import json, sys
 name, path = sys.argv[1], sys.argv[2]
 r = json.load(open(path))
 s, p = r["summary"], r["latencyPercentiles"]
 codes = r.get("statusCodeDistribution", {})
-print(f"{name:9s} {s['requestsPerSec']:10.0f} req/s   p50 {p['p50'] * 1000:6.2f} ms   p99 {p['p99'] * 1000:6.2f} ms   status {codes}")
+print(f"{name:15s} {s['requestsPerSec']:10.0f} req/s   p50 {p['p50'] * 1000:6.2f} ms   p99 {p['p99'] * 1000:6.2f} ms   status {codes}")
 PY
 }
-echo "page: $page ($(wc -c < "$work/www/index.html") bytes), $conns connections, $seconds s each"
+echo "page: $page ($(wc -c < "$work/www/index.html") bytes, $(wc -c < "$work/www/index.html.gz") gzip-compressed), $conns connections, $seconds s each"
+ratio() {
+    python3 - "$work/nginx$1.json" "$work/mapbench$1.json" "$2" <<'PY'
+import json, sys
+n, m = (json.load(open(p))["summary"]["requestsPerSec"] for p in sys.argv[1:3])
+print(f"mapbench / nginx ({sys.argv[3]}): {m / n:.2f} of nginx's requests per second")
+PY
+}
+# Compressed (what browsers ask for), then plain.
 run nginx "http://127.0.0.1:$port/"
 run mapbench "$base$page"
-python3 - "$work/nginx.json" "$work/mapbench.json" <<'PY'
-import json, sys
-n, m = (json.load(open(p))["summary"]["requestsPerSec"] for p in sys.argv[1:])
-print(f"mapbench / nginx: {m / n:.2f} of nginx's requests per second")
-PY
+ratio "" "gzip"
+run nginx-plain "http://127.0.0.1:$port/" --disable-compression
+run mapbench-plain "$base$page" --disable-compression
+ratio "-plain" "plain"
