@@ -66,6 +66,10 @@ pub struct Entry {
     pub method: String,
     pub baseline: bool,
     pub scores: HashMap<i64, Score>,
+    /// Shown to everybody (a baseline, a published one); else only to its
+    /// owner, who is the viewer: then it ranks beside the public rows
+    /// without moving them ([`ranks_beside`]).
+    pub public: bool,
 }
 
 /// A ranked value.
@@ -139,9 +143,30 @@ fn ranks(values: &[Option<f64>], lower_is_better: bool, tie: impl Fn(f64, f64) -
     out
 }
 
+/// [`ranks`] of the public values; each private value (`public[i]` false)
+/// gets the rank it would have among the public ones alone, so that an
+/// owner's private rows (their own re-runs, say) never renumber the board
+/// everybody else sees: beside them, the public rows keep their public ranks.
+fn ranks_beside(
+    values: &[Option<f64>],
+    public: &[bool],
+    lower_is_better: bool,
+    tie: impl Fn(f64, f64) -> bool + Copy,
+) -> Vec<Option<usize>> {
+    let shown: Vec<Option<f64>> = values.iter().zip(public).map(|(v, &p)| v.filter(|_| p)).collect();
+    let mut out = ranks(&shown, lower_is_better, tie);
+    for (i, v) in values.iter().enumerate().filter(|&(i, _)| !public[i]) {
+        let mut with = shown.clone();
+        with[i] = *v;
+        out[i] = ranks(&with, lower_is_better, tie)[i];
+    }
+    out
+}
+
 /// Ranks `entries` on `columns` by `metric`.
 pub fn rank(metric: &'static Metric, columns: &[Column], entries: &[Entry]) -> Leaderboard {
     let n = entries.len();
+    let public: Vec<bool> = entries.iter().map(|e| e.public).collect();
     let mut cells: Vec<Vec<Cell>> = vec![Vec::with_capacity(columns.len()); n];
     let mut rank_sums = vec![0.0; n];
     let mut has_value = vec![false; n];
@@ -149,8 +174,8 @@ pub fn rank(metric: &'static Metric, columns: &[Column], entries: &[Entry]) -> L
     for c in columns {
         let values: Vec<Option<f64>> =
             entries.iter().map(|e| e.scores.get(&c.dataset_id).and_then(|s| s.value(metric))).collect();
-        let present = values.iter().flatten().count();
-        let rs = ranks(&values, metric.lower_is_better, |a, b| metric.ties(a, b));
+        let present = values.iter().zip(&public).filter(|(v, p)| v.is_some() && **p).count();
+        let rs = ranks_beside(&values, &public, metric.lower_is_better, |a, b| metric.ties(a, b));
         if present > 0 {
             ranked_columns += 1;
         }
@@ -195,7 +220,8 @@ fn table(
         let (x, y) = (average[a].unwrap_or(f64::INFINITY), average[b].unwrap_or(f64::INFINITY));
         x.total_cmp(&y).then(entries[a].submission_id.cmp(&entries[b].submission_id))
     });
-    let overall = ranks(average, true, same);
+    let public: Vec<bool> = entries.iter().map(|e| e.public).collect();
+    let overall = ranks_beside(average, &public, true, same);
     let mut rows: Vec<Row> = order
         .into_iter()
         .map(|i| Row {
@@ -236,7 +262,8 @@ pub fn rank_means(metric: &'static Metric, columns: &[Column], entries: &[Entry]
     }
     let values: Vec<Option<f64>> =
         entries.iter().map(|e| mean(e.scores.values().filter_map(|s| s.value(metric)))).collect();
-    let rs = ranks(&values, metric.lower_is_better, |a, b| metric.ties(a, b));
+    let public: Vec<bool> = entries.iter().map(|e| e.public).collect();
+    let rs = ranks_beside(&values, &public, metric.lower_is_better, |a, b| metric.ties(a, b));
     let cells = values.iter().zip(&rs).map(|(&value, &rank)| vec![Cell { value, rank }]).collect();
     // One column: its rank is the row's average rank.
     let average: Vec<Option<f64>> = rs.iter().map(|r| r.map(|r| r as f64)).collect();
@@ -408,7 +435,7 @@ mod tests {
                 (d, Score { scores: m, solved: Some(c < 2.0), seconds: Some(c), reference_seconds: Some(2.0) })
             })
             .collect();
-        Entry { submission_id: id, method: format!("m{id}"), baseline: id > 100, scores }
+        Entry { submission_id: id, method: format!("m{id}"), baseline: id > 100, scores, public: true }
     }
 
     #[test]
@@ -513,6 +540,40 @@ mod tests {
     }
 
     #[test]
+    fn private_rows_rank_beside_the_public_ones_without_moving_them() {
+        // The owner's two private re-runs (8, 9) are better than everybody:
+        // each shows rank 1, and the public rows keep the ranks everybody sees.
+        let cols = [col(1, None), col(2, None)];
+        let private = |mut e: Entry| {
+            e.public = false;
+            e
+        };
+        let entries = [
+            entry(1, &[(1, 3.0), (2, 4.0)]),
+            entry(2, &[(1, 5.0), (2, 6.0)]),
+            private(entry(8, &[(1, 1.0), (2, 1.0)])),
+            private(entry(9, &[(1, 1.0), (2, 5.0)])),
+        ];
+        let b = rank(default_metric(), &cols, &entries);
+        let r: Vec<_> = b.rows.iter().map(|r| (r.submission_id, r.rank, r.values[1].1.rank)).collect();
+        // Equal average ranks in submission order.
+        assert_eq!(
+            r,
+            [
+                (Some(1), Some(1), Some(1)),
+                (Some(8), Some(1), Some(1)),
+                (Some(9), Some(2), Some(2)),
+                (Some(2), Some(2), Some(2))
+            ]
+        );
+        let public = rank(default_metric(), &cols, &entries[..2]);
+        let ranks = |b: &Leaderboard, id| b.rows.iter().find(|r| r.submission_id == Some(id)).map(|r| r.rank);
+        for id in [1, 2] {
+            assert_eq!(ranks(&b, id), ranks(&public, id), "{id}: as everybody else sees it");
+        }
+    }
+
+    #[test]
     fn higher_is_better_for_solved_and_missing_values_rank_last() {
         let cols = [col(1, None), col(2, None)];
         let entries = [entry(1, &[(1, 1.0), (2, 3.0)]), entry(2, &[(1, 3.0)])];
@@ -597,7 +658,7 @@ mod tests {
                 (d, Score { scores: serde_json::Map::new(), solved: s, seconds: None, reference_seconds: None })
             })
             .collect();
-        Entry { submission_id: id, method: format!("m{id}"), baseline, scores }
+        Entry { submission_id: id, method: format!("m{id}"), baseline, scores, public: true }
     }
 
     #[test]

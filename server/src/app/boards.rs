@@ -225,7 +225,8 @@ pub async fn load_suite_scores(
             if s.unranked_because(missing).is_some() {
                 return None;
             }
-            Some(Entry { submission_id: s.id, method: s.method, baseline: s.baseline.is_some(), scores: sc })
+            let public = s.is_public();
+            Some(Entry { submission_id: s.id, method: s.method, baseline: s.baseline.is_some(), scores: sc, public })
         })
         .collect();
     Ok(SuiteScores { datasets, columns, entries, listings })

@@ -31,6 +31,9 @@ pub enum Refusal {
     /// Not allowed now: a challenge's deadline passed, or its one upload is made.
     #[error("{0}")]
     Forbidden(String),
+    /// The same as an earlier submission of the caller's (409).
+    #[error("{0}")]
+    Conflict(String),
     /// Over a quota: try again after `retry_after` seconds.
     #[error("{message}")]
     TooMany { message: String, retry_after: u64 },
@@ -103,6 +106,10 @@ pub struct Meta {
     /// One parameter set for every dataset of the suite: only such submissions are ranked.
     #[serde(default)]
     pub same_parameters: bool,
+    /// Take it even when it uploads the same bytes as one of the caller's
+    /// earlier submissions on the suite (a re-run on purpose; else a 409).
+    #[serde(default)]
+    pub allow_duplicate: bool,
 }
 
 const MAX_TEXT: usize = 10_000;
@@ -457,6 +464,7 @@ pub async fn accept(
         Kind::Files => check_archive(&intake, upload.bytes, &suite.slug, &datasets).await?,
     };
     let slug_of = |id: i64| datasets.iter().find(|d| d.id == id).map(|d| d.slug.as_str()).unwrap_or_default();
+    let content_sha256 = content_sha256(&posteriors, &files, slug_of);
     let new = NewSubmission {
         suite_id: suite.id,
         kind,
@@ -476,6 +484,8 @@ pub async fn accept(
         parameters: json_text("parameters", &meta.parameters)?,
         reference_seconds,
         reference_timings,
+        content_sha256,
+        allow_duplicate: meta.allow_duplicate,
         meta: String::from_utf8_lossy(meta_json).into_owned(),
         posteriors: posteriors.into_iter().map(|(id, p)| (id, p, timings.get(slug_of(id)).copied())).collect(),
         files,
@@ -490,6 +500,12 @@ pub async fn accept(
             let (issued, deadline) = set.unwrap_or_default();
             Err(closed(&suite, issued, deadline))
         }
+        db::Inserted::Duplicate { submission_id } => Err(Refusal::Conflict(format!(
+            "submission {submission_id} of yours on suite '{}' uploaded exactly these files: the same again would \
+             take a quota place and rank twice (send \"allow_duplicate\": true in meta, or mapbench submit --force, \
+             to run it again on purpose)",
+            suite.slug
+        ))),
         db::Inserted::AlreadyEntered { submission_id } => Err(Refusal::Forbidden(format!(
             "suite '{}' is a challenge: it takes one submission per participant, and yours is submission \
              {submission_id} (one that failed on the server's side would not count)",
@@ -583,9 +599,32 @@ pub fn limits_submissions(suite: &db::Suite, datasets: &[Dataset]) -> bool {
 }
 
 /// The quota an account has on `suite`, if one applies.
-fn quota_of(suite: &db::Suite, datasets: &[Dataset]) -> Option<db::Quota> {
+pub fn quota_of(suite: &db::Suite, datasets: &[Dataset]) -> Option<db::Quota> {
     (limits_submissions(suite, datasets) && suite.quota_hours > 0.0)
         .then(|| db::Quota { count: suite.quota_count, window_ms: (suite.quota_hours * 3_600_000.0).round() as i64 })
+}
+
+/// The sha256 of what a submission uploads: each posterior with its
+/// dataset's slug and length, and every other file with its path, in name
+/// order, so that two uploads have the same hash only when they carry the
+/// same bytes for the same datasets.
+fn content_sha256<'d>(
+    posteriors: &[(i64, Vec<u8>)],
+    files: &[(String, Vec<u8>)],
+    slug_of: impl Fn(i64) -> &'d str,
+) -> String {
+    use sha2::{Digest, Sha256};
+    let mut parts: Vec<(&str, &[u8])> = posteriors.iter().map(|(id, p)| (slug_of(*id), p.as_slice())).collect();
+    parts.extend(files.iter().map(|(path, c)| (path.as_str(), c.as_slice())));
+    parts.sort_by(|a, b| a.0.cmp(b.0));
+    let mut hash = Sha256::new();
+    for (name, bytes) in parts {
+        hash.update((name.len() as u64).to_le_bytes());
+        hash.update(name.as_bytes());
+        hash.update((bytes.len() as u64).to_le_bytes());
+        hash.update(bytes);
+    }
+    hex::encode(hash.finalize())
 }
 
 fn over_quota(suite: &db::Suite, next_at: i64) -> Refusal {

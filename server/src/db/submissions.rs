@@ -37,6 +37,11 @@ pub struct NewSubmission {
     pub reference_seconds: Option<f64>,
     /// The reference seconds per dataset slug, as JSON (`meta.reference_timings`).
     pub reference_timings: Option<String>,
+    /// The sha256 of what was uploaded (`model::content_sha256`).
+    pub content_sha256: String,
+    /// Stored even when the account already has a submission of the same
+    /// content on the suite (`meta.allow_duplicate`: a re-run on purpose).
+    pub allow_duplicate: bool,
     pub meta: String,
     /// (dataset id, posterior bytes, reported seconds)
     pub posteriors: Vec<(i64, Vec<u8>, Option<f64>)>,
@@ -65,30 +70,25 @@ pub enum Inserted {
     },
     /// The challenge participant's deadline passed.
     Closed,
+    /// The account's submission `submission_id` on the suite uploaded the same bytes.
+    Duplicate {
+        submission_id: i64,
+    },
 }
 
 /// Stores a submission, its files and its scoring job in one transaction,
-/// unless the account's quota is used up. The count and the insert share the
+/// unless the account's quota is used up (or, on a challenge, its one entry
+/// is made, or the account already has a submission of the same content on
+/// the suite and did not allow a duplicate). The count and the insert share the
 /// transaction (BEGIN IMMEDIATE), so two uploads at once cannot both take
 /// the last place. Submissions that failed on the server's side (status
 /// 'failed': every upload was checked before it was accepted) do not count.
 pub async fn insert_submission(tx: &mut Tx, s: &NewSubmission) -> Result<Inserted, sqlx::Error> {
     let now = now_ms();
     if let Some(q) = s.quota.filter(|q| q.count > 0) {
-        let recent: Vec<i64> = on!(tx, |tx| sqlx::query_scalar(
-            "SELECT s.created_at FROM submissions s JOIN methods m ON m.id = s.method_id
-             WHERE m.account_id = $1 AND s.suite_id = $2 AND s.created_at > $3 AND s.status != 'failed'
-             ORDER BY s.created_at DESC",
-        )
-        .bind(s.account_id)
-        .bind(s.suite_id)
-        .bind(now - q.window_ms)
-        .fetch_all(&mut *tx)
-        .await)?;
-        if recent.len() as i64 >= q.count {
-            // The place frees up when the count-th newest leaves the window.
-            let freeing = recent[q.count as usize - 1];
-            return Ok(Inserted::OverQuota { next_at: freeing + q.window_ms });
+        let used = quota_used(tx, s.account_id, s.suite_id, q, now).await?;
+        if let Some(next_at) = used.next_at {
+            return Ok(Inserted::OverQuota { next_at });
         }
     }
     if s.challenge_deadline.is_some_and(|d| now > d) {
@@ -107,6 +107,22 @@ pub async fn insert_submission(tx: &mut Tx, s: &NewSubmission) -> Result<Inserte
             return Ok(Inserted::AlreadyEntered { submission_id });
         }
     }
+    // After the challenge's checks, whose refusal says more.
+    if !s.allow_duplicate {
+        let same: Option<i64> = on!(tx, |tx| sqlx::query_scalar(
+            "SELECT s.id FROM submissions s JOIN methods m ON m.id = s.method_id
+             WHERE m.account_id = $1 AND s.suite_id = $2 AND s.content_sha256 = $3 AND s.status != 'failed'
+             ORDER BY s.id LIMIT 1",
+        )
+        .bind(s.account_id)
+        .bind(s.suite_id)
+        .bind(&s.content_sha256)
+        .fetch_optional(&mut *tx)
+        .await)?;
+        if let Some(submission_id) = same {
+            return Ok(Inserted::Duplicate { submission_id });
+        }
+    }
     // The method, created on its first submission (the no-op update makes RETURNING see an existing row).
     let method_id: i64 = on!(tx, |tx| sqlx::query_scalar(
         "INSERT INTO methods (account_id, name, created_at) VALUES ($1, $2, $3)
@@ -120,8 +136,8 @@ pub async fn insert_submission(tx: &mut Tx, s: &NewSubmission) -> Result<Inserte
     let id: i64 = on!(tx, |tx| sqlx::query_scalar(
         "INSERT INTO submissions (suite_id, token_id, method, method_id, bibtex, anonymous, published_at,
              same_parameters, description, paper_url, code_url, hardware, parameters, reference_seconds, meta,
-             status, created_at, kind, reference_timings)
-         VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, 'queued', $16, $17, $18)
+             status, created_at, kind, reference_timings, content_sha256)
+         VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, 'queued', $16, $17, $18, $19)
          RETURNING id",
     )
     .bind(s.suite_id)
@@ -142,6 +158,7 @@ pub async fn insert_submission(tx: &mut Tx, s: &NewSubmission) -> Result<Inserte
     .bind(now)
     .bind(s.kind)
     .bind(&s.reference_timings)
+    .bind(&s.content_sha256)
     .fetch_one(&mut *tx)
     .await)?;
     for (dataset_id, content, seconds) in &s.posteriors {
@@ -167,6 +184,77 @@ pub async fn insert_submission(tx: &mut Tx, s: &NewSubmission) -> Result<Inserte
     }
     queue::enqueue(tx, queue::JobKind::ScoreSubmission(id)).await?;
     Ok(Inserted::Stored(id))
+}
+
+/// An account's use of a suite's quota, now.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct QuotaUse {
+    /// Places taken in the window: submissions that did not fail on the
+    /// server's side, and the places of deleted ones.
+    pub used: i64,
+    /// When the next place frees (Unix ms), when none is left.
+    pub next_at: Option<i64>,
+}
+
+/// How much of quota `q` the account has used on the suite at `now`: the one
+/// count that the upload checks and /account shows. Works on a transaction
+/// (the upload's) or a connection.
+pub async fn quota_used(
+    db: &mut Conn,
+    account_id: AccountId,
+    suite_id: i64,
+    q: Quota,
+    now: i64,
+) -> Result<QuotaUse, sqlx::Error> {
+    let recent: Vec<i64> = on!(db, |db| sqlx::query_scalar(
+        "SELECT created_at FROM (
+             SELECT s.created_at FROM submissions s JOIN methods m ON m.id = s.method_id
+             WHERE m.account_id = $1 AND s.suite_id = $2 AND s.created_at > $3 AND s.status != 'failed'
+             UNION ALL
+             SELECT created_at FROM spent_quota WHERE account_id = $1 AND suite_id = $2 AND created_at > $3
+         ) AS taken ORDER BY created_at DESC",
+    )
+    .bind(account_id)
+    .bind(suite_id)
+    .bind(now - q.window_ms)
+    .fetch_all(db)
+    .await)?;
+    let used = recent.len() as i64;
+    // The place frees up when the count-th newest leaves the window.
+    let next_at = (q.count > 0 && used >= q.count).then(|| recent[q.count as usize - 1] + q.window_ms);
+    Ok(QuotaUse { used, next_at })
+}
+
+/// Deletes a submission and everything of it (its posteriors, files,
+/// scores, traces and jobs go with it), keeping the quota place it took.
+pub async fn delete_submission(tx: &mut Tx, s: &Submission) -> Result<(), sqlx::Error> {
+    if let Some(owner) = s.owner_id
+        && s.status != Status::Failed
+    {
+        on!(tx, |tx| sqlx::query("INSERT INTO spent_quota (account_id, suite_id, created_at) VALUES ($1, $2, $3)")
+            .bind(owner)
+            .bind(s.suite_id)
+            .bind(s.created_at)
+            .execute(&mut *tx)
+            .await
+            .map(|r| r.rows_affected()))?;
+    }
+    on!(tx, |tx| sqlx::query("DELETE FROM submissions WHERE id = $1")
+        .bind(s.id)
+        .execute(&mut *tx)
+        .await
+        .map(|r| r.rows_affected()))?;
+    Ok(())
+}
+
+/// Every submission of an account, newest first.
+pub async fn submissions_of_account(db: &mut Conn, account: AccountId) -> Result<Vec<Submission>, sqlx::Error> {
+    on!(db, |db| sqlx::query_as(sqlx::AssertSqlSafe(format!(
+        "{SELECT_SUBMISSION} WHERE m.account_id = $1 ORDER BY s.id DESC"
+    )))
+    .bind(account)
+    .fetch_all(db)
+    .await)
 }
 
 pub async fn submission(db: &mut Conn, id: i64) -> Result<Option<Submission>, sqlx::Error> {

@@ -265,6 +265,7 @@ impl From<Refusal> for HttpError {
             Refusal::Unprocessable(m) => HttpError::new(StatusCode::UNPROCESSABLE_ENTITY, m),
             Refusal::NotFound(m) => HttpError::not_found(m),
             Refusal::Forbidden(m) => HttpError::new(StatusCode::FORBIDDEN, m),
+            Refusal::Conflict(m) => HttpError::new(StatusCode::CONFLICT, m),
             Refusal::TooMany { message, retry_after } => {
                 HttpError { status: StatusCode::TOO_MANY_REQUESTS, message, retry_after: Some(retry_after) }
             }
@@ -376,10 +377,11 @@ const META_FIELDS: &[&str] = &[
     "publish",
     "anonymous",
     "same_parameters",
+    "allow_duplicate",
 ];
 
 /// The form's checkboxes: sent (as "on", or any value) when ticked, absent when not.
-const CHECKBOX_FIELDS: &[&str] = &["publish", "anonymous", "same_parameters"];
+const CHECKBOX_FIELDS: &[&str] = &["publish", "anonymous", "same_parameters", "allow_duplicate"];
 
 /// The web form's fields of seconds per dataset (`meta.timings`, `meta.reference_timings`).
 const SECONDS_BY_DATASET_FIELDS: &[&str] = &["timings", "reference_timings"];

@@ -201,6 +201,53 @@ pub struct StepTiming {
     pub seconds: Value,
 }
 
+/// The caller's own submissions and quotas (`GET /api/v1/submissions?mine=true`).
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct OwnSubmissions {
+    pub account: String,
+    /// Newest first.
+    pub submissions: Vec<OwnSubmission>,
+    /// Every suite whose uploads the caller's quota limits (suites with hidden truth or problems).
+    pub quotas: Vec<QuotaView>,
+}
+
+/// One of the caller's submissions, in short.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct OwnSubmission {
+    pub id: i64,
+    pub suite: String,
+    pub method: String,
+    /// "files" or "code".
+    pub kind: Kind,
+    /// "queued", "running", "done" or "failed".
+    pub status: Status,
+    /// Shown to everybody (published and scored, not hidden).
+    pub public: bool,
+    pub published: bool,
+    /// Milliseconds since 1970.
+    pub created_at: i64,
+    pub finished_at: Option<i64>,
+    /// Its status and scores (`GET`), and where it is deleted (`DELETE`, private ones only).
+    pub url: String,
+    /// Its web page.
+    pub page: String,
+}
+
+/// A suite's quota, as the caller has used it now.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct QuotaView {
+    pub suite: String,
+    /// At most this many submissions ...
+    pub count: i64,
+    /// ... in any window of this many hours.
+    pub window_hours: f64,
+    /// Places taken now (submissions that did not fail on the server's side, deleted ones too).
+    pub used: i64,
+    pub left: i64,
+    /// When the next place frees (milliseconds since 1970); null while places are left.
+    pub next_free_at: Option<i64>,
+}
+
 /// The answer to publish and withdraw.
 #[derive(Debug, Serialize, ToSchema)]
 pub struct Publication {

@@ -291,7 +291,9 @@ pub fn targz_of(files: &[(String, Vec<u8>)]) -> Vec<u8> {
 
 /// Posts a submission through the API. It is published as soon as it is
 /// scored and declares one parameter set (most tests read the public
-/// leaderboard) unless `meta` says `"publish": false` or `"same_parameters": false`.
+/// leaderboard) unless `meta` says `"publish": false` or `"same_parameters": false`;
+/// and it is taken even when the same files were sent before (most tests send
+/// the solved tiny problems again and again) unless `"allow_duplicate": false`.
 pub async fn post_submission(
     client: &reqwest::Client,
     server: &TestServer,
@@ -303,6 +305,7 @@ pub async fn post_submission(
     if let Some(m) = meta.as_object_mut() {
         m.entry("publish").or_insert(serde_json::Value::Bool(true));
         m.entry("same_parameters").or_insert(serde_json::Value::Bool(true));
+        m.entry("allow_duplicate").or_insert(serde_json::Value::Bool(true));
     }
     let form = reqwest::multipart::Form::new()
         .part("meta", reqwest::multipart::Part::text(meta.to_string()).mime_str("application/json").unwrap())

@@ -126,7 +126,8 @@ pub async fn submit_as(
     let entries: Vec<(String, Vec<u8>)> =
         files.iter().map(|f| (format!("{}.g2o", f.slug), f.solved().into_bytes())).collect();
     let form = reqwest::multipart::Form::new()
-        .text("meta", json!({"suite": suite, "method": method, "publish": true, "same_parameters": true}).to_string())
+        .text("meta", json!({"suite": suite, "method": method, "publish": true, "same_parameters": true, "allow_duplicate": true})
+                .to_string())
         .part("archive", reqwest::multipart::Part::bytes(super::zip_of(&entries)).file_name("r.zip"));
     let r = c.post(format!("{base}/api/v1/submissions")).bearer_auth(token).multipart(form).send().await.unwrap();
     assert_eq!(r.status(), 202);

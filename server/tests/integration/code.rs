@@ -370,6 +370,7 @@ async fn a_code_submission_is_run_timed_and_ranked_by_the_server() {
         .text("kind", "code")
         .text("method", "Form WASI")
         .text("same_parameters", "on")
+        .text("allow_duplicate", "on")
         .text("token", server.token.clone())
         .part("archive", reqwest::multipart::Part::bytes(wasi_module("identity")).file_name("identity.wasm"));
     let no_redirect = reqwest::Client::builder().redirect(reqwest::redirect::Policy::none()).build().unwrap();

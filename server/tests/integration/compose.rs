@@ -296,8 +296,8 @@ async fn upload(http: &reqwest::Client, base: &str, token: &str, method: &str) -
         std::io::Write::write_all(&mut zip, content).unwrap();
     }
     let zip = zip.finish().unwrap().into_inner();
-    let meta =
-        serde_json::json!({ "suite": "manhattan-2d", "method": method, "publish": true, "same_parameters": true });
+    let meta = serde_json::json!({ "suite": "manhattan-2d", "method": method, "publish": true, "same_parameters": true,
+            "allow_duplicate": true });
     let form = reqwest::multipart::Form::new()
         .text("meta", meta.to_string())
         .part("archive", reqwest::multipart::Part::bytes(zip).file_name("r.zip"));

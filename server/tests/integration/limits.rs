@@ -89,7 +89,8 @@ async fn a_hundred_concurrent_uploads_are_each_accepted_or_refused_and_none_is_l
         let (c, url, token, zip) = (c.clone(), s.url("/api/v1/submissions"), s.token.clone(), zip.clone());
         tasks.spawn(async move {
             let meta =
-                json!({"suite": "tiny-2d", "method": format!("load {k}"), "publish": true, "same_parameters": true});
+                json!({"suite": "tiny-2d", "method": format!("load {k}"), "publish": true, "same_parameters": true,
+                    "allow_duplicate": true});
             let form = reqwest::multipart::Form::new()
                 .part("meta", reqwest::multipart::Part::text(meta.to_string()).mime_str("application/json").unwrap())
                 .part("archive", reqwest::multipart::Part::bytes(zip).file_name("r.zip"));

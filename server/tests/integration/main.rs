@@ -27,6 +27,7 @@ mod limits;
 mod moderation;
 mod observability;
 mod openapi;
+mod own;
 mod pages;
 mod plots;
 mod postgres;

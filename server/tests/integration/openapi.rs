@@ -149,6 +149,7 @@ async fn real_answers_match_their_schemas() {
         ("/api/v1/datasets/tiny-a", None, "DatasetView"),
         ("/api/v1/datasets/tiny-b", None, "DatasetView"),
         ("/api/v1/tokens", Some(s.token.as_str()), "Tokens"),
+        ("/api/v1/submissions?mine=true", Some(s.token.as_str()), "OwnSubmissions"),
         ("/readyz", None, "Ready"),
     ] {
         let (status, answer) = get(path, token).await;

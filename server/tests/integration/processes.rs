@@ -296,7 +296,8 @@ async fn upload_until_killed(c: reqwest::Client, base: String, token: String, zi
         let form = reqwest::multipart::Form::new()
             .text(
                 "meta",
-                json!({"suite": "kill", "method": "GN", "publish": true, "same_parameters": true}).to_string(),
+                json!({"suite": "kill", "method": "GN", "publish": true, "same_parameters": true, "allow_duplicate": true})
+                    .to_string(),
             )
             .part("archive", reqwest::multipart::Part::bytes(zip.clone()).file_name("r.zip"));
         let Ok(r) = c.post(format!("{base}/api/v1/submissions")).bearer_auth(&token).multipart(form).send().await

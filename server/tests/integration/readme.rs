@@ -112,15 +112,20 @@ async fn the_readme_examples_work_as_written() {
     let dirs: Vec<String> = ["--data-dir", &data.display().to_string(), "--truth-dir", &truth.display().to_string()]
         .map(String::from)
         .to_vec();
-    let out = Command::new(BIN)
-        .args(["token", "create", "--name", "readme"])
-        .args(&dirs)
-        .env("RUST_LOG", "warn")
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let token =
-        String::from_utf8(out.stdout).unwrap().split_whitespace().find(|w| w.starts_with("mb_")).unwrap().to_owned();
+    let token_of = |name: &str| {
+        let out = Command::new(BIN)
+            .args(["token", "create", "--name", name])
+            .args(&dirs)
+            .env("RUST_LOG", "warn")
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        String::from_utf8(out.stdout).unwrap().split_whitespace().find(|w| w.starts_with("mb_")).unwrap().to_owned()
+    };
+    let token = token_of("readme");
+    // The Python block is another researcher's: the same files again from
+    // one account would be refused as a duplicate (409).
+    let python_token = token_of("readme-python");
 
     let mut child = Command::new(BIN)
         .args(["serve", "--addr", "127.0.0.1:0"])
@@ -178,7 +183,7 @@ async fn the_readme_examples_work_as_written() {
     }
     let work = tmp.path().join("python");
     std::fs::create_dir_all(&work).unwrap();
-    let printed = run_example("python3", &["-c"], &example("python"), &work, &base, &token);
+    let printed = run_example("python3", &["-c"], &example("python"), &work, &base, &python_token);
     let rank =
         printed.lines().find_map(|l| l.strip_prefix("rank ")).unwrap_or_else(|| panic!("no rank printed:\n{printed}"));
     assert!(rank.trim().parse::<u64>().is_ok(), "{printed}");

@@ -201,7 +201,7 @@ async fn json_prints_the_submission() {
     let r = submit(
         &s,
         &s.token,
-        &["--suite", "solo", "--method", "no wait", "--no-reference", "--json", "--no-wait"],
+        &["--suite", "solo", "--method", "no wait", "--no-reference", "--json", "--no-wait", "--force"],
         dir.path(),
     )
     .await;

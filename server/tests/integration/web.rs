@@ -312,7 +312,7 @@ async fn the_form_uploads_end_to_end() {
     assert_eq!(r.status(), StatusCode::SEE_OTHER, "{}", r.text().await.unwrap());
 
     // The token may come as a Bearer header instead.
-    let fields = [("suite", "tiny-2d"), ("method", "Bearer GN")];
+    let fields = [("suite", "tiny-2d"), ("method", "Bearer GN"), ("allow_duplicate", "on")];
     let (cookie, csrf) = common::open_form(&c, &server, "/submit").await;
     let r = c
         .post(server.url("/submit"))

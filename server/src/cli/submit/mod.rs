@@ -76,6 +76,10 @@ pub struct SubmitArgs {
     /// the server's rows do); takes one reference solve per dataset.
     #[arg(long, conflicts_with = "no_reference")]
     reference_per_dataset: bool,
+    /// Submit even when the same files were submitted before to the suite
+    /// (a re-run on purpose; the server refuses a duplicate otherwise).
+    #[arg(long)]
+    force: bool,
     /// Upload and print the submission's id without waiting for its scores.
     #[arg(long)]
     no_wait: bool,
@@ -241,6 +245,9 @@ async fn run(
     }
     if a.same_parameters {
         meta.insert("same_parameters".into(), true.into());
+    }
+    if a.force {
+        meta.insert("allow_duplicate".into(), true.into());
     }
     meta.insert("hardware".into(), hardware);
     if let Some(t) = timings {

@@ -29,7 +29,7 @@ pub use admin::admin_of;
 pub use datasets::find_dataset;
 pub use leaderboard::board_json;
 pub use methods::method_json;
-pub use submissions::{submission_id, submission_json, visible_submission};
+pub use submissions::{not_deleted, own_json, submission_id, submission_json, visible_submission};
 pub use suites::{find_suite, suite_views};
 
 type Shared = State<Arc<AppState>>;

@@ -16,8 +16,8 @@ use crate::model::{self, Status};
 
 pub(super) fn routes() -> Routes {
     OpenApiRouter::default()
-        .routes(routes!(create_submission))
-        .routes(routes!(submission))
+        .routes(routes!(create_submission, own_submissions))
+        .routes(routes!(submission, delete_submission))
         .routes(routes!(publish))
         .routes(routes!(withdraw))
 }
@@ -32,6 +32,7 @@ pub(super) fn routes() -> Routes {
         (status = 403, body = views::ErrorBody, description = "not allowed now: a challenge's deadline, an account awaiting approval"),
         (status = 404, body = views::ErrorBody, description = "the metadata names no suite of this server"),
         (status = 408, body = views::ErrorBody, description = "the body came too slowly"),
+        (status = 409, body = views::ErrorBody, description = "the same files as an earlier submission of the caller's on the suite (meta.allow_duplicate takes it)"),
         (status = 413, body = views::ErrorBody), (status = 422, body = views::ErrorBody), (status = 429, body = views::ErrorBody),
         (status = 503, body = views::ErrorBody)))]
 pub(super) async fn create_submission(
@@ -49,6 +50,108 @@ pub(super) async fn create_submission(
     let url = format!("/api/v1/submissions/{id}");
     Ok((StatusCode::ACCEPTED, [(header::LOCATION, url.clone())], Json(views::Accepted { id, status_url: url }))
         .into_response())
+}
+
+#[derive(Debug, serde::Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+pub(super) struct ListQuery {
+    /// The caller's own submissions: the one listing there is.
+    #[allow(dead_code)]
+    #[param(inline)]
+    mine: Mine,
+}
+
+/// `?mine=true`, the only value.
+#[derive(Debug, serde::Deserialize, utoipa::ToSchema)]
+pub(super) enum Mine {
+    #[serde(rename = "true")]
+    True,
+}
+
+/// The caller's own submissions, newest first, with each suite's quota:
+/// places used and left, and when the next one frees. Only `?mine=true` is
+/// listed (anybody's public submissions are on the leaderboards).
+#[utoipa::path(get, path = "/api/v1/submissions", tag = "results", security(("token" = [])), params(ListQuery),
+    responses((status = 200, body = views::OwnSubmissions), (status = 400, body = views::ErrorBody), (status = 401, body = views::ErrorBody)))]
+pub(super) async fn own_submissions(
+    State(state): Shared,
+    viewer: Viewer,
+    query: Result<axum::extract::Query<ListQuery>, axum::extract::rejection::QueryRejection>,
+) -> Result<Json<views::OwnSubmissions>, HttpError> {
+    let account = super::account_of(&viewer)?;
+    query.map_err(|_| {
+        HttpError::new(
+            StatusCode::BAD_REQUEST,
+            "only your own submissions are listed: ?mine=true (anybody's public ones are on the leaderboards)",
+        )
+    })?;
+    Ok(Json(own_json(&state, account).await?))
+}
+
+/// The caller's submissions and quotas (the API's answer, and /account's).
+pub async fn own_json(state: &AppState, account: &db::Account) -> Result<views::OwnSubmissions, HttpError> {
+    let own = crate::app::publication::own(&state.pool, account.id).await?;
+    let submissions = own
+        .submissions
+        .iter()
+        .map(|s| views::OwnSubmission {
+            id: s.id,
+            suite: own.suite_slugs.get(&s.suite_id).cloned().unwrap_or_default(),
+            method: s.method.clone(),
+            kind: s.kind,
+            status: s.status,
+            public: s.is_public(),
+            published: s.published_at.is_some(),
+            created_at: s.created_at,
+            finished_at: s.finished_at,
+            url: format!("/api/v1/submissions/{}", s.id),
+            page: format!("/submissions/{}", s.id),
+        })
+        .collect();
+    let quotas = own
+        .quotas
+        .iter()
+        .map(|q| views::QuotaView {
+            suite: q.suite.clone(),
+            count: q.quota.count,
+            window_hours: q.quota.window_ms as f64 / 3_600_000.0,
+            used: q.used.used,
+            left: (q.quota.count - q.used.used).max(0),
+            next_free_at: q.used.next_at,
+        })
+        .collect();
+    Ok(views::OwnSubmissions { account: account.name.clone(), submissions, quotas })
+}
+
+/// Deletes the caller's own private submission, with its files and scores
+/// (a published one is withdrawn first; the quota place it took stays taken
+/// until it leaves the window). Nothing else of the caller's changes.
+#[utoipa::path(delete, path = "/api/v1/submissions/{id}", tag = "results", security(("token" = [])), params(("id" = i64, Path)),
+    responses((status = 204, description = "deleted"), (status = 401, body = views::ErrorBody), (status = 404, body = views::ErrorBody),
+        (status = 409, body = views::ErrorBody, description = "published (withdraw it first), still being scored, or a challenge entry")))]
+pub(super) async fn delete_submission(
+    State(state): Shared,
+    viewer: Viewer,
+    Path(id): Path<String>,
+) -> Result<StatusCode, HttpError> {
+    let id = submission_id(&id)?;
+    let account = super::account_of(&viewer)?;
+    crate::app::publication::delete(&state.pool, account.id, id).await?.map_err(|r| not_deleted(id, r))?;
+    Ok(StatusCode::NO_CONTENT)
+}
+
+/// Why a submission was not deleted, as an answer (the API's and the page's).
+pub fn not_deleted(id: i64, r: crate::app::publication::NotDeleted) -> HttpError {
+    use crate::app::publication::NotDeleted;
+    let conflict = |m: &str| HttpError::new(StatusCode::CONFLICT, format!("submission {id}: {m}"));
+    match r {
+        NotDeleted::NotYours => HttpError::not_found(format!("there is no submission {id} of yours")),
+        NotDeleted::Published => conflict("it is published: withdraw it first, then delete it"),
+        NotDeleted::Unfinished => conflict("it is still being scored: delete it once it is done"),
+        NotDeleted::ChallengeEntry => {
+            conflict("a challenge entry stays: a participant's one submission is not deleted")
+        }
+    }
 }
 
 /// A submission `viewer` may see: anybody else gets the 404 of a submission

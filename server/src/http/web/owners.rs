@@ -41,6 +41,7 @@ pub fn routes() -> Router<Arc<AppState>> {
         .route("/methods/{id}", get(method_page))
         .route("/submissions/{id}/publish", post(publish))
         .route("/submissions/{id}/withdraw", post(withdraw))
+        .route("/submissions/{id}/delete", post(delete))
         .route("/suites/{slug}/instances", get(instances_page).post(issue_instances))
 }
 
@@ -240,6 +241,33 @@ struct AccountPage {
     sessions: Vec<SessionView>,
     /// A token just created: shown this once.
     new_token: Option<String>,
+    submissions: Vec<OwnRow>,
+    quotas: Vec<QuotaRow>,
+}
+
+/// One of the account's submissions, on /account.
+#[derive(Debug)]
+struct OwnRow {
+    id: i64,
+    suite: String,
+    method: String,
+    status: &'static str,
+    created_at: String,
+    /// "public", "private", or "published, not scored yet".
+    visibility: &'static str,
+    /// Private and finished: it may be deleted.
+    deletable: bool,
+}
+
+/// A suite's quota, on /account.
+#[derive(Debug)]
+struct QuotaRow {
+    suite: String,
+    count: i64,
+    window_hours: String,
+    left: i64,
+    /// When the next place frees, while none is left.
+    next_free_at: Option<String>,
 }
 
 #[derive(Debug)]
@@ -290,6 +318,7 @@ async fn account_page_for(
             revoked_at: t.revoked_at.map(fmt_time),
         })
         .collect();
+    let own = api::own_json(state, account).await?;
     let page = AccountPage {
         nav: Nav::from(viewer),
         name: account.name.clone(),
@@ -298,6 +327,34 @@ async fn account_page_for(
         tokens,
         sessions,
         new_token,
+        submissions: own
+            .submissions
+            .into_iter()
+            .map(|s| OwnRow {
+                visibility: match (s.public, s.published) {
+                    (true, _) => "public",
+                    (false, true) => "published, not scored yet",
+                    (false, false) => "private",
+                },
+                deletable: !s.published && s.status.finished(),
+                id: s.id,
+                suite: s.suite,
+                method: s.method,
+                status: s.status.as_str(),
+                created_at: fmt_time(s.created_at),
+            })
+            .collect(),
+        quotas: own
+            .quotas
+            .into_iter()
+            .map(|q| QuotaRow {
+                suite: q.suite,
+                count: q.count,
+                window_hours: crate::text::fmt_num(q.window_hours),
+                left: q.left,
+                next_free_at: q.next_free_at.map(fmt_time),
+            })
+            .collect(),
     };
     Ok(page.into_response())
 }
@@ -379,6 +436,17 @@ async fn withdraw(
     BrowserForm { viewer, .. }: BrowserForm<CsrfForm>,
 ) -> Result<Response, WebError> {
     set_publication(&state, &viewer, &id, false).await
+}
+
+/// Deletes the viewer's own private submission (`app::publication::delete`).
+async fn delete(
+    State(state): Shared,
+    Path(id): Path<String>,
+    AccountForm { account, .. }: AccountForm<CsrfForm>,
+) -> Result<Response, WebError> {
+    let id = api::submission_id(&id)?;
+    crate::app::publication::delete(&state.pool, account.id, id).await?.map_err(|r| api::not_deleted(id, r))?;
+    Ok(Redirect::to("/account#submissions").into_response())
 }
 
 // ---- a method's page ----
@@ -574,6 +642,33 @@ mod tests {
                 },
             ],
             new_token: Some(format!("mb_{}", "0".repeat(64))),
+            submissions: vec![
+                OwnRow {
+                    id: 12,
+                    suite: "hidden-2d".into(),
+                    method: "Ada's <GN>".into(),
+                    status: "done",
+                    created_at: fmt_time(1_700_000_200_000),
+                    visibility: "private",
+                    deletable: true,
+                },
+                OwnRow {
+                    id: 11,
+                    suite: "tiny-2d".into(),
+                    method: "Ada's <GN>".into(),
+                    status: "done",
+                    created_at: fmt_time(1_700_000_100_000),
+                    visibility: "public",
+                    deletable: false,
+                },
+            ],
+            quotas: vec![QuotaRow {
+                suite: "hidden-2d".into(),
+                count: 3,
+                window_hours: "24".into(),
+                left: 0,
+                next_free_at: Some(fmt_time(1_700_086_600_000)),
+            }],
         };
         insta::assert_snapshot!(page.render().unwrap());
     }

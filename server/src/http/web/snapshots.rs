@@ -88,7 +88,7 @@ fn score(chi2: f64, mse: f64, seconds: f64, solved: bool) -> Score {
 
 fn entry(id: i64, method: &str, baseline: bool, values: [(f64, f64, f64, bool); 2]) -> Entry {
     let scores = values.iter().enumerate().map(|(k, &(c, m, t, s))| (k as i64 + 1, score(c, m, t, s))).collect();
-    Entry { submission_id: id, method: method.into(), baseline, scores }
+    Entry { submission_id: id, method: method.into(), baseline, scores, public: true }
 }
 
 fn entries() -> Vec<Entry> {
@@ -137,7 +137,10 @@ fn listings() -> HashMap<i64, Listing> {
 
 fn boards(suite: &db::Suite, datasets: Vec<model::Dataset>, metrics: &[&'static Metric]) -> Boards {
     let columns = crate::app::boards::columns(&datasets);
-    let entries = entries();
+    let listings = listings();
+    // A row is public as its listing says (Ada's is private: she is the viewer).
+    let entries: Vec<Entry> =
+        entries().into_iter().map(|e| Entry { public: listings[&e.submission_id].public, ..e }).collect();
     let robustness = (suite.kind == SuiteKind::Robustness).then(|| {
         let noise: Vec<(i64, Option<f64>)> = datasets.iter().map(|d| (d.id, d.noise_level)).collect();
         leaderboard::robustness(&noise, &entries)
@@ -145,7 +148,7 @@ fn boards(suite: &db::Suite, datasets: Vec<model::Dataset>, metrics: &[&'static 
     Boards {
         boards: metrics.iter().map(|m| leaderboard::rank(m, &columns, &entries)).collect(),
         robustness,
-        listings: listings(),
+        listings,
         datasets,
     }
 }

@@ -36,6 +36,7 @@ pub(super) struct FormValues {
     pub(super) publish: bool,
     pub(super) anonymous: bool,
     pub(super) same_parameters: bool,
+    pub(super) allow_duplicate: bool,
 }
 
 impl FormValues {
@@ -64,6 +65,7 @@ impl FormValues {
             publish: fields.get("publish") == Some(&Value::Bool(true)),
             anonymous: fields.get("anonymous") == Some(&Value::Bool(true)),
             same_parameters: fields.get("same_parameters") == Some(&Value::Bool(true)),
+            allow_duplicate: fields.get("allow_duplicate") == Some(&Value::Bool(true)),
         }
     }
 }
