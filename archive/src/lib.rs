@@ -62,13 +62,16 @@ pub fn kind(bytes: &[u8]) -> Kind {
 }
 
 /// A checked entry name: relative, no `..`, no empty or `.` components (but a
-/// leading `./`), no backslashes or control characters.
+/// leading `./`), no control characters. A backslash is a separator, as
+/// Windows's archivers write it, and the name is checked after it is one
+/// (so `..\\x` is refused as `../x` is); the name returned has none.
 fn checked_name(raw: &str, limits: &Limits) -> Result<String, ArchiveError> {
     let shown: String = raw.chars().take(80).flat_map(char::escape_debug).collect();
     if raw.len() > limits.max_name_len {
         return Err(refuse(format!("archive entry '{shown}...': name longer than {} bytes", limits.max_name_len)));
     }
-    if raw.starts_with('/') || raw.contains('\\') || raw.chars().any(char::is_control) || raw.contains(':') {
+    let raw = &raw.replace('\\', "/");
+    if raw.starts_with('/') || raw.chars().any(char::is_control) || raw.contains(':') {
         return Err(refuse(format!("archive entry '{shown}': not a plain relative path")));
     }
     let name = raw.strip_prefix("./").unwrap_or(raw);
@@ -119,6 +122,21 @@ impl Budget<'_> {
 
 /// Unpacks an upload. A plain file becomes one entry named `plain_name`.
 pub fn unpack(bytes: &[u8], plain_name: &str, limits: &Limits) -> Result<Vec<Entry>, ArchiveError> {
+    unpack_noted(bytes, plain_name, limits).map(|u| u.entries)
+}
+
+/// An unpacked upload, and what was tidied on the way.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Unpacked {
+    pub entries: Vec<Entry>,
+    /// The names of the entries that the archiver added ([`archiver_entry`]), left out.
+    pub ignored: Vec<String>,
+    /// The folder around every entry, taken away (`results/` of `results/a.g2o`).
+    pub folder: Option<String>,
+}
+
+/// [`unpack`], saying what it tidied.
+pub fn unpack_noted(bytes: &[u8], plain_name: &str, limits: &Limits) -> Result<Unpacked, ArchiveError> {
     let mut budget = Budget { limits, entries: 0, bytes: 0 };
     let mut entries = match kind(bytes) {
         Kind::Plain => {
@@ -126,20 +144,35 @@ pub fn unpack(bytes: &[u8], plain_name: &str, limits: &Limits) -> Result<Vec<Ent
             if bytes.len() as u64 > max {
                 return Err(refuse(format!("the file is larger than {max} bytes")));
             }
-            return Ok(vec![Entry { path: plain_name.to_owned(), content: bytes.to_vec() }]);
+            let entries = vec![Entry { path: plain_name.to_owned(), content: bytes.to_vec() }];
+            return Ok(Unpacked { entries, ignored: Vec::new(), folder: None });
         }
         Kind::Zip => unzip(bytes, &mut budget)?,
         Kind::TarGz => untar(bytes, &mut budget)?,
     };
+    let (litter, kept): (Vec<Entry>, Vec<Entry>) = entries.drain(..).partition(|e| archiver_entry(&e.path));
+    entries = kept;
+    let mut ignored: Vec<String> = litter.into_iter().map(|e| e.path).collect();
+    ignored.sort();
     if entries.is_empty() {
         return Err(refuse("the archive holds no files"));
     }
-    strip_common_folder(&mut entries);
+    let folder = strip_common_folder(&mut entries);
     entries.sort_by(|a, b| a.path.cmp(&b.path));
     if let Some(w) = entries.windows(2).find(|w| w[0].path == w[1].path) {
         return Err(refuse(format!("archive entry '{}' appears twice", w[0].path)));
     }
-    Ok(entries)
+    Ok(Unpacked { entries, ignored, folder })
+}
+
+/// Whether an entry is one that an archiver adds on its own, nobody's
+/// results: macOS's resource forks (`__MACOSX/`, `._name`) and folder
+/// settings (`.DS_Store`), Windows's thumbnails and folder settings.
+pub fn archiver_entry(path: &str) -> bool {
+    let name = path.rsplit('/').next().unwrap_or(path);
+    path.split('/').any(|part| part == "__MACOSX")
+        || name.starts_with("._")
+        || [".DS_Store", "Thumbs.db", "desktop.ini"].contains(&name)
 }
 
 fn unzip(bytes: &[u8], budget: &mut Budget<'_>) -> Result<Vec<Entry>, ArchiveError> {
@@ -237,18 +270,19 @@ fn untar(bytes: &[u8], budget: &mut Budget<'_>) -> Result<Vec<Entry>, ArchiveErr
 }
 
 /// "results/a.g2o, results/b.g2o" becomes "a.g2o, b.g2o": archives made by
-/// zipping a folder are common.
-fn strip_common_folder(entries: &mut [Entry]) {
-    let Some(first) = entries.first() else { return };
-    let Some((folder, _)) = first.path.split_once('/') else { return };
+/// zipping a folder are common. Returns the folder taken away.
+fn strip_common_folder(entries: &mut [Entry]) -> Option<String> {
+    let first = entries.first()?;
+    let (folder, _) = first.path.split_once('/')?;
     let prefix = format!("{folder}/");
     // The folder must not itself be a dataset's trace folder.
     if folder.ends_with(".trace") || !entries.iter().all(|e| e.path.starts_with(&prefix)) {
-        return;
+        return None;
     }
     for e in entries.iter_mut() {
         e.path = e.path[prefix.len()..].to_owned();
     }
+    Some(prefix)
 }
 
 #[cfg(test)]
@@ -295,6 +329,22 @@ mod tests {
     }
 
     #[test]
+    fn archivers_own_entries_are_left_out_before_the_folder_is_stripped() {
+        let zip = zip_of(&[
+            ("results/a.g2o", b"1"),
+            ("results/.DS_Store", b"x"),
+            ("__MACOSX/results/._a.g2o", b"x"),
+            ("results\\Thumbs.db", b"x"),
+        ]);
+        let u = unpack_noted(&zip, "", &Limits::default()).unwrap();
+        assert_eq!(u.entries, vec![Entry { path: "a.g2o".into(), content: b"1".to_vec() }]);
+        assert_eq!(u.ignored, ["__MACOSX/results/._a.g2o", "results/.DS_Store", "results/Thumbs.db"]);
+        assert_eq!(u.folder.as_deref(), Some("results/"));
+        let err = unpack(&zip_of(&[(".DS_Store", b"x")]), "", &Limits::default()).unwrap_err();
+        assert!(err.0.contains("holds no files"), "{err}");
+    }
+
+    #[test]
     fn a_common_folder_is_stripped() {
         let e = unpack(&zip_of(&[("out/a.g2o", b"1"), ("out/b.trace/x.g2o", b"2")]), "", &Limits::default()).unwrap();
         assert_eq!(e.iter().map(|e| e.path.as_str()).collect::<Vec<_>>(), ["a.g2o", "b.trace/x.g2o"]);
@@ -302,7 +352,7 @@ mod tests {
 
     #[test]
     fn traversal_and_absolute_names_are_refused() {
-        for bad in ["../a.g2o", "x/../../a.g2o", "/etc/passwd", "a//b.g2o", "C:\\a.g2o"] {
+        for bad in ["../a.g2o", "x/../../a.g2o", "/etc/passwd", "a//b.g2o", "C:\\a.g2o", "..\\a.g2o", "\\etc\\x"] {
             let err = unpack(&zip_of(&[(bad, b"1")]), "", &Limits::default()).unwrap_err();
             assert!(err.0.contains("archive entry"), "{bad}: {err}");
         }

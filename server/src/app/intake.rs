@@ -190,16 +190,36 @@ pub fn parse_meta(json: &[u8]) -> Result<Meta, Refusal> {
 /// An archive's posteriors (by dataset, in suite order) and its other files (path, bytes).
 type Sorted<'d> = (Vec<(&'d Dataset, Vec<u8>)>, Vec<(String, Vec<u8>)>);
 
-/// Splits an archive's entries into one posterior per dataset and the other
-/// files (per-step timings, traces), refusing anything else.
+/// What the archive's reader tidied, in words, for the answer.
+fn notices_of(u: &archive::Unpacked) -> Vec<String> {
+    let mut notices = Vec::new();
+    if !u.ignored.is_empty() {
+        let shown: Vec<String> = u.ignored.iter().take(3).map(|p| clip(p)).collect();
+        let more = if u.ignored.len() > shown.len() { ", ..." } else { "" };
+        notices.push(format!(
+            "ignored {} entries that the archiver added ({}{more})",
+            u.ignored.len(),
+            shown.join(", ")
+        ));
+    }
+    if let Some(folder) = &u.folder {
+        notices.push(format!("read the archive's folder '{}' as its top level", clip(folder)));
+    }
+    notices
+}
+
 fn sort_entries<'d>(entries: Vec<archive::Entry>, suite: &str, datasets: &'d [Dataset]) -> Result<Sorted<'d>, Refusal> {
     let by_slug: BTreeMap<&str, &Dataset> = datasets.iter().map(|d| (d.slug.as_str(), d)).collect();
+    let expected = || datasets.iter().map(|d| format!("{}.g2o", d.slug)).collect::<Vec<_>>().join(", ");
     let known = |slug: &str| -> Result<(), Refusal> {
         if by_slug.contains_key(slug) {
             Ok(())
         } else {
             let slug = clip(slug);
-            Err(unprocessable(format!("archive entry for '{slug}': suite '{suite}' has no dataset '{slug}'")))
+            Err(unprocessable(format!(
+                "archive entry for '{slug}': suite '{suite}' has no dataset '{slug}' (it expects {})",
+                expected()
+            )))
         }
     };
     let mut posteriors: BTreeMap<&str, Vec<u8>> = BTreeMap::new();
@@ -223,8 +243,9 @@ fn sort_entries<'d>(entries: Vec<archive::Entry>, suite: &str, datasets: &'d [Da
         } else {
             return Err(unprocessable(format!(
                 "archive entry '{}': not a posterior (<dataset>.g2o), per-step timings (<dataset>.steps.csv) \
-                 or a trace (<dataset>.trace.csv, <dataset>.trace/<name>.g2o)",
-                clip(&e.path)
+                 or a trace (<dataset>.trace.csv, <dataset>.trace/<name>.g2o); suite '{suite}' expects {}",
+                clip(&e.path),
+                expected()
             )));
         }
     }
@@ -361,13 +382,21 @@ fn check_module(upload: &Upload) -> Result<(), Refusal> {
     crate::sandbox::Sandbox::check(&upload.bytes).map_err(|e| unprocessable(format!("{}: {e}", clip(name))))
 }
 
-/// Validates and stores a submission; returns its id.
+/// A stored submission: its id, and what the upload's check tidied (an
+/// archiver's own entries ignored, say), for the answer.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Accepted {
+    pub id: i64,
+    pub notices: Vec<String>,
+}
+
+/// Validates and stores a submission.
 pub async fn accept(
     intake: Arc<Intake>,
     caller: &db::Caller,
     meta_json: &[u8],
     upload: Upload,
-) -> Result<i64, Refusal> {
+) -> Result<Accepted, Refusal> {
     let meta = parse_meta(meta_json)?;
     // The suite first: metadata for a suite that is not there is answered 404, whatever else it says.
     let mut conn = intake.pool.acquire().await?;
@@ -445,7 +474,7 @@ pub async fn accept(
     if upload.bytes.is_empty() {
         return Err(Refusal::BadRequest("the \"archive\" part is empty".into()));
     }
-    let (posteriors, files) = match kind {
+    let (posteriors, files, notices) = match kind {
         Kind::Code => {
             if upload.bytes.len() as u64 > intake.limits.max_file_bytes {
                 return Err(Refusal::BadRequest(format!(
@@ -459,7 +488,7 @@ pub async fn accept(
             tokio::task::spawn_blocking(move || check_module(&module))
                 .await
                 .map_err(|e| Refusal::Internal(format!("module check ended abnormally: {e}")))??;
-            (Vec::new(), vec![(crate::code::MODULE_FILE.to_owned(), upload.bytes.to_vec())])
+            (Vec::new(), vec![(crate::code::MODULE_FILE.to_owned(), upload.bytes.to_vec())], Vec::new())
         }
         Kind::Files => check_archive(&intake, upload.bytes, &suite.slug, &datasets).await?,
     };
@@ -494,7 +523,7 @@ pub async fn accept(
     let inserted = db::insert_submission(&mut tx, &new).await?;
     tx.commit().await?;
     match inserted {
-        db::Inserted::Stored(id) => Ok(id),
+        db::Inserted::Stored(id) => Ok(Accepted { id, notices }),
         db::Inserted::OverQuota { next_at } => Err(over_quota(&suite, next_at)),
         db::Inserted::Closed => {
             let (issued, deadline) = set.unwrap_or_default();
@@ -522,7 +551,7 @@ async fn check_archive(
     upload: axum::body::Bytes,
     suite_slug: &str,
     datasets: &[Dataset],
-) -> Result<(Vec<(i64, Vec<u8>)>, Vec<(String, Vec<u8>)>), Refusal> {
+) -> Result<(Vec<(i64, Vec<u8>)>, Vec<(String, Vec<u8>)>, Vec<String>), Refusal> {
     if archive::kind(&upload) == archive::Kind::Plain && datasets.len() > 1 {
         return Err(Refusal::BadRequest(format!(
             "suite '{}' has {} datasets: upload a zip or tar.gz with one <dataset>.g2o for each",
@@ -537,11 +566,12 @@ async fn check_archive(
     let datasets_for_check = datasets.to_vec();
     // Unpacking and parsing are CPU work: off the async executor.
     tokio::task::spawn_blocking(move || {
-        let entries = archive::unpack(&upload, &plain_name, &limits).map_err(|e| Refusal::BadRequest(e.0))?;
-        let (posteriors, files) = sort_entries(entries, &suite_slug, &datasets_for_check)?;
+        let unpacked = archive::unpack_noted(&upload, &plain_name, &limits).map_err(|e| Refusal::BadRequest(e.0))?;
+        let notices = notices_of(&unpacked);
+        let (posteriors, files) = sort_entries(unpacked.entries, &suite_slug, &datasets_for_check)?;
         check_posteriors(&paths, &posteriors, &files)?;
         let posteriors: Vec<(i64, Vec<u8>)> = posteriors.into_iter().map(|(d, p)| (d.id, p)).collect();
-        Ok::<_, Refusal>((posteriors, files))
+        Ok::<_, Refusal>((posteriors, files, notices))
     })
     .await
     .map_err(|e| Refusal::Internal(format!("upload check ended abnormally: {e}")))?

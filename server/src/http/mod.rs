@@ -648,7 +648,11 @@ pub async fn check_token(state: &AppState, token: Option<&str>) -> Result<db::Ca
 }
 
 /// Accepts the submission for `caller` (already authenticated); returns its id.
-pub async fn submit_as(state: &AppState, caller: &db::Caller, form: SubmissionForm) -> Result<i64, HttpError> {
+pub async fn submit_as(
+    state: &AppState,
+    caller: &db::Caller,
+    form: SubmissionForm,
+) -> Result<crate::app::intake::Accepted, HttpError> {
     let meta = form.meta_json()?;
     let Some(archive) = form.archive else {
         return Err(HttpError::new(
@@ -657,9 +661,9 @@ pub async fn submit_as(state: &AppState, caller: &db::Caller, form: SubmissionFo
         ));
     };
     let upload = crate::app::intake::Upload { bytes: archive, file_name: form.archive_name };
-    let id = crate::app::intake::accept(state.intake.clone(), caller, &meta, upload).await?;
+    let accepted = crate::app::intake::accept(state.intake.clone(), caller, &meta, upload).await?;
     drop(form.slot);
     state.wake.notify_one();
-    tracing::info!(submission = id, "submission queued");
-    Ok(id)
+    tracing::info!(submission = accepted.id, notices = accepted.notices.len(), "submission queued");
+    Ok(accepted)
 }

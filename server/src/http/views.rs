@@ -99,6 +99,10 @@ pub struct Accepted {
     pub id: i64,
     /// Poll it until "status" is "done" or "failed".
     pub status_url: String,
+    /// What the upload's check tidied and let pass: entries an archiver
+    /// added (macOS's `__MACOSX/`, `.DS_Store`), a folder around everything.
+    #[serde(default)]
+    pub notices: Vec<String>,
 }
 
 /// A submission's status and per-dataset scores, as the caller may see them.

@@ -247,6 +247,58 @@ async fn times_rank_rows_that_solve_and_divide_by_a_reference_per_dataset() {
     s.stop().await;
 }
 
+/// Archives as macOS's and Windows's file managers make them: a folder
+/// around everything, the archiver's own entries, backslashes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn archives_from_file_managers_are_taken_with_a_notice() {
+    let s = common::start().await;
+    let c = client();
+    let (a, b) = (s.file("tiny-a").solved().into_bytes(), s.file("tiny-b").solved().into_bytes());
+    let mac = vec![
+        ("results/tiny-a.g2o".to_owned(), a.clone()),
+        ("results/tiny-b.g2o".to_owned(), b.clone()),
+        ("results/.DS_Store".to_owned(), vec![0, 0, 0, 1]),
+        ("__MACOSX/results/._tiny-a.g2o".to_owned(), vec![0, 5, 22, 7]),
+    ];
+    let meta = json!({"suite": "tiny-2d", "method": "from a Mac"});
+    let r = post_submission(&c, &s, Some(&s.token), meta, zip_of(&mac), "results.zip").await;
+    assert_eq!(r.status(), 202);
+    let body: Value = r.json().await.unwrap();
+    let notices: Vec<&str> = body["notices"].as_array().unwrap().iter().map(|n| n.as_str().unwrap()).collect();
+    assert_eq!(notices.len(), 2, "{body}");
+    assert!(notices[0].starts_with("ignored 2 entries that the archiver added ("), "{body}");
+    assert!(notices[0].contains("results/.DS_Store") && notices[0].contains("__MACOSX/results/._tiny-a.g2o"), "{body}");
+    assert_eq!(notices[1], "read the archive's folder 'results/' as its top level");
+    let done = wait_scored(&c, &s, body["id"].as_i64().unwrap()).await;
+    assert_eq!(done["status"], "done", "{done}");
+    // Windows's separators, and its thumbnails.
+    let windows = vec![
+        ("out\\tiny-a.g2o".to_owned(), a.clone()),
+        ("out\\tiny-b.g2o".to_owned(), b.clone()),
+        ("out\\Thumbs.db".to_owned(), vec![1]),
+    ];
+    let meta = json!({"suite": "tiny-2d", "method": "from Windows"});
+    let r = post_submission(&c, &s, Some(&s.token), meta, zip_of(&windows), "out.zip").await;
+    let status = r.status();
+    let body: Value = r.json().await.unwrap();
+    assert_eq!(status, 202, "{body}");
+    assert_eq!(body["notices"].as_array().unwrap().len(), 2, "{body}");
+    // A plain upload has none.
+    let plain = vec![("tiny-a.g2o".to_owned(), a.clone()), ("tiny-b.g2o".to_owned(), b.clone())];
+    let meta = json!({"suite": "tiny-2d", "method": "plain"});
+    let body: Value =
+        post_submission(&c, &s, Some(&s.token), meta, zip_of(&plain), "r.zip").await.json().await.unwrap();
+    assert_eq!(body["notices"], json!([]));
+    // A wrong name is told what the suite expects.
+    let wrong = vec![("tiny-a.g2o".to_owned(), a), ("tiny-c.g2o".to_owned(), b)];
+    let meta = json!({"suite": "tiny-2d", "method": "wrong"});
+    let r = post_submission(&c, &s, Some(&s.token), meta, zip_of(&wrong), "r.zip").await;
+    assert_eq!(r.status(), 422);
+    let error = r.json::<Value>().await.unwrap()["error"].as_str().unwrap().to_owned();
+    assert!(error.contains("has no dataset 'tiny-c' (it expects tiny-a.g2o, tiny-b.g2o)"), "{error}");
+    s.stop().await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn tar_gz_and_single_file_uploads() {
     let s = common::start().await;

@@ -116,6 +116,9 @@ pub(super) async fn upload(
     let r = check(sent, what).await?;
     let v: Value = r.json().await.map_err(|e| network(what, &e))?;
     let accepted: Accepted = typed(v, what)?;
+    for notice in &accepted.notices {
+        eprintln!("note: {notice}");
+    }
     let status_url = match accepted.status_url {
         u if u.starts_with("http://") || u.starts_with("https://") => u,
         u => format!("{base}{u}"),

@@ -46,9 +46,14 @@ pub(super) async fn create_submission(
         HttpError::new(e.status(), format!("the body is not a multipart form (meta and archive): {}", e.body_text()))
     })?;
     let (form, caller) = read_submission_form(&state, mp, http::Uploader::Token(caller)).await?;
-    let id = http::submit_as(&state, &caller, form).await?;
+    let accepted = http::submit_as(&state, &caller, form).await?;
+    let (id, notices) = (accepted.id, accepted.notices);
     let url = format!("/api/v1/submissions/{id}");
-    Ok((StatusCode::ACCEPTED, [(header::LOCATION, url.clone())], Json(views::Accepted { id, status_url: url }))
+    Ok((
+        StatusCode::ACCEPTED,
+        [(header::LOCATION, url.clone())],
+        Json(views::Accepted { id, status_url: url, notices }),
+    )
         .into_response())
 }
 

@@ -170,7 +170,7 @@ pub(super) async fn submit_upload(
         Err(r) => return refused(&state, nav(), r.error, FormValues::from_fields(&r.fields)).await,
     };
     let values = FormValues::from_fields(&form.fields);
-    let outcome = crate::http::submit_as(&state, &caller, form).await.map(|id| (id, caller));
+    let outcome = crate::http::submit_as(&state, &caller, form).await.map(|a| (a.id, caller));
     match outcome {
         Ok((id, caller)) => {
             let to = Redirect::to(&format!("/submissions/{id}"));
