@@ -101,6 +101,8 @@ enum Command {
     },
     /// Submit a folder of posteriors to a server (with this machine's hardware and reference time); waits for the scores.
     Submit(submit::SubmitArgs),
+    /// Fetch every problem of a suite from a server into a folder (with a manifest of their SHA-256s).
+    Fetch(submit::fetch::FetchArgs),
     /// Back up the database (a consistent copy, taken while the server runs), the problems and the truth
     /// dir into one tar.gz with a manifest of SHA-256s.
     Backup(server::BackupArgs),
@@ -174,6 +176,7 @@ pub fn run() -> ExitCode {
         Command::Admin { cmd } => server::admin(cmd),
         Command::Suite { cmd } => server::suite(cmd),
         Command::Submit(args) => submit::submit(args),
+        Command::Fetch(args) => submit::fetch::fetch(args),
         Command::Backup(args) => server::backup(args),
         Command::Restore(args) => server::restore(args),
         Command::Healthcheck(args) => server::healthcheck(args),

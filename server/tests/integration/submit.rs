@@ -212,3 +212,57 @@ async fn json_prints_the_submission() {
     assert_eq!(v["status_url"], s.url(&format!("/api/v1/submissions/{id}")));
     s.stop().await;
 }
+
+/// Runs `mapbench fetch` against the server (bounded: 120 s).
+async fn fetch(s: &common::TestServer, args: &[&str]) -> Run {
+    let mut cmd = tokio::process::Command::new(BIN);
+    cmd.arg("fetch").args(args).args(["--server", &s.base]);
+    cmd.env_remove("MAPBENCH_SERVER").env_remove("MAPBENCH_TOKEN").kill_on_drop(true);
+    let out = tokio::time::timeout(Duration::from_secs(120), cmd.output()).await.unwrap().unwrap();
+    Run {
+        code: out.status.code().unwrap_or(-1),
+        stdout: String::from_utf8(out.stdout).unwrap(),
+        stderr: String::from_utf8(out.stderr).unwrap(),
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn fetch_writes_every_problem_of_a_suite_and_its_manifest() {
+    let s = common::start().await;
+    // The API's zip: a manifest and each problem as the single download serves it.
+    let r = reqwest::get(s.url("/api/v1/suites/tiny-2d/problems")).await.unwrap();
+    assert_eq!(r.status(), 200);
+    assert_eq!(r.headers()["content-type"], "application/zip");
+    let bytes = r.bytes().await.unwrap().to_vec();
+    let mut zip = zip::ZipArchive::new(std::io::Cursor::new(bytes)).unwrap();
+    let names: Vec<String> = (0..zip.len()).map(|i| zip.by_index(i).unwrap().name().unwrap().into_owned()).collect();
+    assert_eq!(names, ["manifest.json", "tiny-a.g2o", "tiny-b.g2o"]);
+    let manifest: Value = serde_json::from_reader(zip.by_name("manifest.json").unwrap()).unwrap();
+    assert_eq!(manifest["suite"], "tiny-2d");
+    assert_eq!(manifest["datasets"][1]["posterior"], "tiny-b.g2o");
+    let missing = reqwest::get(s.url("/api/v1/suites/nope/problems")).await.unwrap();
+    assert_eq!(missing.status(), 404);
+
+    // The command writes them, checked against the manifest.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("problems");
+    let r = fetch(&s, &["tiny-2d", out.to_str().unwrap()]).await;
+    assert_eq!(r.code, 0, "stdout: {}\nstderr: {}", r.stdout, r.stderr);
+    assert!(r.stderr.contains("fetched 2 problem(s) of suite 'tiny-2d'"), "{}", r.stderr);
+    for slug in ["tiny-a", "tiny-b"] {
+        let served =
+            reqwest::get(s.url(&format!("/api/v1/datasets/{slug}/problem"))).await.unwrap().bytes().await.unwrap();
+        assert_eq!(std::fs::read(out.join(format!("{slug}.g2o"))).unwrap(), served.to_vec(), "{slug}");
+    }
+    let written: Value = serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(written, manifest);
+    // Nothing is overwritten unless asked.
+    let again = fetch(&s, &["tiny-2d", out.to_str().unwrap()]).await;
+    assert_eq!(again.code, 2, "{}", again.stderr);
+    assert!(again.stderr.contains("already there (--force overwrites)"), "{}", again.stderr);
+    assert_eq!(fetch(&s, &["tiny-2d", out.to_str().unwrap(), "--force"]).await.code, 0);
+    let unknown = fetch(&s, &["nope", out.to_str().unwrap()]).await;
+    assert_eq!(unknown.code, 2);
+    assert!(unknown.stderr.contains("there is no suite 'nope'"), "{}", unknown.stderr);
+    s.stop().await;
+}

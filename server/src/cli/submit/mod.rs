@@ -18,6 +18,7 @@ use crate::http::views::SubmissionView;
 use crate::http::views::SuiteView;
 use crate::model::Status;
 
+pub mod fetch;
 mod hardware;
 mod pack;
 mod upload;
@@ -110,16 +111,22 @@ impl Say {
     }
 }
 
-pub fn submit(a: SubmitArgs) -> Result<(), Failure> {
-    let base = a.server.trim().trim_end_matches('/').to_owned();
+/// A server's base URL as the client takes it: plain http://, no trailing slash.
+fn http_base(server: &str) -> Result<String, Failure> {
+    let base = server.trim().trim_end_matches('/').to_owned();
     if base.starts_with("https://") {
         return Err(Failure::Input(format!(
             "--server {base}: this build of mapbench speaks plain HTTP only (no TLS); use an http:// URL"
         )));
     }
     if !base.starts_with("http://") {
-        return Err(Failure::Input(format!("--server: expected an http:// URL, got '{}'", a.server)));
+        return Err(Failure::Input(format!("--server: expected an http:// URL, got '{server}'")));
     }
+    Ok(base)
+}
+
+pub fn submit(a: SubmitArgs) -> Result<(), Failure> {
+    let base = http_base(&a.server)?;
     let timeout = Duration::try_from_secs_f64(a.timeout).ok().filter(|d| !d.is_zero()).ok_or_else(|| {
         Failure::Input(format!("--timeout: expected a positive number of seconds, got {}", a.timeout))
     })?;

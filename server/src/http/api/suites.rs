@@ -15,7 +15,11 @@ use crate::http::{AppState, HttpError};
 use crate::model::{AccountId, Dataset, SuiteKind};
 
 pub(super) fn routes() -> Routes {
-    OpenApiRouter::default().routes(routes!(suites)).routes(routes!(suite)).routes(routes!(instances))
+    OpenApiRouter::default()
+        .routes(routes!(suites))
+        .routes(routes!(suite))
+        .routes(routes!(problems))
+        .routes(routes!(instances))
 }
 
 /// Every suite, with the datasets `viewer` sees.
@@ -45,6 +49,81 @@ pub(super) async fn suites(State(state): Shared, viewer: Viewer) -> Result<Json<
 pub async fn find_suite(state: &AppState, slug: &str) -> Result<Suite, HttpError> {
     let mut conn = state.pool.acquire().await?;
     db::suite_by_slug(&mut conn, slug).await?.ok_or_else(|| HttpError::not_found(format!("there is no suite '{slug}'")))
+}
+
+/// Every problem of a suite that the caller sees, in one zip: `<dataset>.g2o`
+/// for each (canonical g2o, as `/api/v1/datasets/{slug}/problem` serves it)
+/// and `manifest.json` with each one's slug, SHA-256, size and the name its
+/// posterior must have in the results archive.
+#[utoipa::path(get, path = "/api/v1/suites/{slug}/problems", tag = "problems", params(("slug" = String, Path)),
+    responses((status = 200, content_type = "application/zip", body = Vec<u8>, description = "a zip: manifest.json and <dataset>.g2o"),
+        (status = 404, body = views::ErrorBody, description = "no such suite, or its problems are hidden")))]
+pub(super) async fn problems(
+    State(state): Shared,
+    viewer: Viewer,
+    Path(slug): Path<String>,
+) -> Result<axum::response::Response, HttpError> {
+    use axum::http::header;
+    use axum::response::IntoResponse;
+    let s = find_suite(&state, &slug).await?;
+    if s.problems_hidden {
+        return Err(HttpError::not_found(format!(
+            "suite '{slug}' hides its problems: submit a WASI module (\"kind\": \"code\"), which reads them on the \
+             server, in its sandbox"
+        )));
+    }
+    let mut conn = state.pool.acquire().await?;
+    let datasets = db::datasets_seen_by(&mut conn, s.id, viewer.id()).await?;
+    drop(conn);
+    let mut files = Vec::with_capacity(datasets.len());
+    for d in &datasets {
+        let bytes = tokio::fs::read(state.paths.problem(&d.problem_file))
+            .await
+            .map_err(|e| HttpError::internal(format!("reading problem {}: {e}", d.slug)))?;
+        files.push((d.clone(), bytes));
+    }
+    // Hashing and compressing are CPU work: off the executor.
+    let suite_slug = s.slug.clone();
+    let zip = tokio::task::spawn_blocking(move || problems_zip(&suite_slug, &files))
+        .await
+        .map_err(|e| HttpError::internal(format!("packing the problems ended abnormally: {e}")))?
+        .map_err(|e| HttpError::internal(format!("packing the problems: {e}")))?;
+    Ok((
+        [
+            (header::CONTENT_TYPE, "application/zip".to_owned()),
+            (header::CONTENT_DISPOSITION, format!("attachment; filename=\"{}-problems.zip\"", s.slug)),
+        ],
+        zip,
+    )
+        .into_response())
+}
+
+/// The zip of [`problems`].
+fn problems_zip(suite: &str, files: &[(Dataset, Vec<u8>)]) -> Result<Vec<u8>, zip::result::ZipError> {
+    use sha2::{Digest, Sha256};
+    use std::io::Write;
+    let manifest = serde_json::json!({
+        "suite": suite,
+        "results": "one <dataset>.g2o posterior per dataset (the names below), in a zip or a tar.gz, \
+                    or the one .g2o file of a one-dataset suite",
+        "datasets": files.iter().map(|(d, bytes)| serde_json::json!({
+            "slug": d.slug,
+            "problem": format!("{}.g2o", d.slug),
+            "sha256": hex::encode(Sha256::digest(bytes)),
+            "bytes": bytes.len(),
+            "posterior": format!("{}.g2o", d.slug),
+            "training": d.training,
+        })).collect::<Vec<_>>(),
+    });
+    let mut zip = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
+    let options = zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Deflated);
+    zip.start_file("manifest.json", options)?;
+    zip.write_all(serde_json::to_string_pretty(&manifest).unwrap_or_default().as_bytes())?;
+    for (d, bytes) in files {
+        zip.start_file(format!("{}.g2o", d.slug), options)?;
+        zip.write_all(bytes)?;
+    }
+    Ok(zip.finish()?.into_inner())
 }
 
 /// One suite, with its datasets.
