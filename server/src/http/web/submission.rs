@@ -212,11 +212,15 @@ pub(super) fn hardware_short(v: &Value, max: usize) -> Option<String> {
     })
 }
 
-/// Every field of the hardware JSON, as (key, value) for a small table; a text as one row.
+/// The fields of the hardware JSON that [`hardware_short`] does not show
+/// already, as (key, value) for a small table: nothing is said twice. A text,
+/// or an object without a CPU or cores (shown whole in short), has none.
 pub(super) fn hardware_details(v: &Value) -> Vec<(String, String)> {
+    const SHORT: [&str; 2] = ["cpu", "cores"];
     match v {
-        Value::Object(m) => m
+        Value::Object(m) if SHORT.iter().any(|k| m.contains_key(*k)) => m
             .iter()
+            .filter(|(k, _)| !SHORT.contains(&k.as_str()))
             .map(|(k, v)| {
                 (
                     k.clone(),
@@ -227,10 +231,7 @@ pub(super) fn hardware_details(v: &Value) -> Vec<(String, String)> {
                 )
             })
             .collect(),
-        Value::Null => Vec::new(),
-        Value::String(s) if s.trim().is_empty() => Vec::new(),
-        Value::String(s) => vec![("description".to_owned(), s.clone())],
-        other => vec![("description".to_owned(), other.to_string())],
+        _ => Vec::new(),
     }
 }
 
