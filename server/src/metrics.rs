@@ -7,7 +7,17 @@
 //! excludes ([`NOT_SCORES`]) fails a test, and is withheld from hidden
 //! datasets until it is listed.
 
+use mapbench_evaluator::Dim;
+
 use crate::text::fmt_num;
+
+/// A heading with its "xy" (positions) as "xyz" in space.
+fn in_dimension(heading: &str, dim: Option<Dim>) -> String {
+    match dim {
+        Some(Dim::Three) => heading.split(' ').map(|w| if w == "xy" { "xyz" } else { w }).collect::<Vec<_>>().join(" "),
+        Some(Dim::Two) | None => heading.to_owned(),
+    }
+}
 
 /// Where a metric's value comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -101,6 +111,17 @@ impl Tie {
 }
 
 impl Metric {
+    /// Its leaderboard heading on a suite of dimension `dim`: positions are
+    /// "xy" in the plane and "xyz" in space (the key stays `mse_xy`).
+    pub fn label_in(&self, dim: Option<Dim>) -> String {
+        in_dimension(self.label, dim)
+    }
+
+    /// Its submission page heading, as [`Metric::label_in`].
+    pub fn column_in(&self, dim: Option<Dim>) -> Option<String> {
+        self.column.map(|c| in_dimension(c, dim))
+    }
+
     /// Whether `a` and `b` rank equal: within the metric's [`Tie`], or equal
     /// as the pages print them (two equal printed values never rank apart).
     pub fn ties(&self, a: f64, b: f64) -> bool {
@@ -392,6 +413,16 @@ mod tests {
         for m in ALL.iter().filter(|m| m.source == Source::Evaluation) {
             assert!(keys.iter().any(|k| k == m.key), "{} is not a key of the evaluation", m.key);
         }
+    }
+
+    #[test]
+    fn positions_are_xyz_in_space() {
+        let mse = metric("mse_xy").unwrap();
+        assert_eq!(mse.label_in(Some(Dim::Three)), "MSE xyz (m^2)");
+        assert_eq!(mse.column_in(Some(Dim::Three)).as_deref(), Some("MSE xyz (m²)"));
+        assert_eq!(mse.label_in(Some(Dim::Two)), mse.label);
+        assert_eq!(metric("max_error_xy_optimum").unwrap().label_in(Some(Dim::Three)), "max error xyz vs optimum (m)");
+        assert_eq!(metric("mse_theta").unwrap().label_in(Some(Dim::Three)), "MSE theta (rad^2)");
     }
 
     #[test]

@@ -242,6 +242,21 @@ pub struct Boards {
     pub listings: HashMap<i64, Listing>,
     /// The suite's datasets, in column order.
     pub datasets: Vec<model::Dataset>,
+    /// The suite's dimension, when its datasets agree on one (the headings' "xy" or "xyz").
+    pub dim: Option<mapbench_evaluator::Dim>,
+}
+
+/// The dimension of `datasets`, when they all have the same.
+pub fn dim_of(datasets: &[model::Dataset]) -> Option<mapbench_evaluator::Dim> {
+    let first = datasets.first()?.dim;
+    if datasets.iter().any(|d| d.dim != first) {
+        return None;
+    }
+    match first {
+        2 => Some(mapbench_evaluator::Dim::Two),
+        3 => Some(mapbench_evaluator::Dim::Three),
+        _ => None,
+    }
 }
 
 /// Loads a suite's scores once, as `viewer` may see them, and ranks them by
@@ -268,7 +283,8 @@ pub async fn load_boards(
             let noise: Vec<(i64, Option<f64>)> = datasets.iter().map(|d| (d.id, d.noise_level)).collect();
             leaderboard::robustness(&noise, &entries)
         });
-        Boards { boards, robustness, listings, datasets }
+        let dim = dim_of(&datasets);
+        Boards { boards, robustness, listings, datasets, dim }
     })
     .await
     .map_err(|e| sqlx::Error::Protocol(format!("ranking ended abnormally: {e}")))

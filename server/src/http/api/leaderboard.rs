@@ -34,6 +34,7 @@ pub fn board_json(
     board: &Leaderboard,
     robustness: Option<&leaderboard::Robustness>,
     listings: &std::collections::HashMap<i64, Listing>,
+    dim: Option<mapbench_evaluator::Dim>,
 ) -> views::LeaderboardView {
     let rows = board
         .rows
@@ -64,7 +65,7 @@ pub fn board_json(
     views::LeaderboardView {
         suite: suite.slug.clone(),
         metric: board.metric.key.to_owned(),
-        metric_label: board.metric.label.to_owned(),
+        metric_label: board.metric.label_in(dim),
         lower_is_better: board.metric.lower_is_better,
         datasets: board.columns.clone(),
         rows,
@@ -107,7 +108,7 @@ pub(super) async fn leaderboard(
     if caching::matches(&headers, &etag) {
         return Ok(caching::not_modified(&etag, cache));
     }
-    let boards::Boards { mut boards, robustness, listings, .. } =
+    let boards::Boards { mut boards, robustness, listings, dim, .. } =
         boards::load_boards(&state.pool, &suite, vec![metric], viewer.id()).await?;
     let board = boards.pop().ok_or_else(|| HttpError::internal("no leaderboard was ranked"))?;
     let mut response = if csv {
@@ -120,7 +121,7 @@ pub(super) async fn leaderboard(
         )
             .into_response()
     } else {
-        Json(board_json(&suite, &board, robustness.as_ref(), &listings)).into_response()
+        Json(board_json(&suite, &board, robustness.as_ref(), &listings, dim)).into_response()
     };
     caching::set(response.headers_mut(), &etag, cache);
     Ok(response)

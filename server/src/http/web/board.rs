@@ -47,7 +47,7 @@ pub(super) struct MetricQuery {
 #[derive(Debug)]
 pub(super) struct MetricOption {
     key: &'static str,
-    label: &'static str,
+    label: String,
     selected: bool,
 }
 
@@ -94,6 +94,8 @@ pub(super) struct LeaderboardPage {
     name: String,
     description: String,
     metric: &'static Metric,
+    /// The metric's heading in the suite's dimension ("MSE xyz" in space).
+    metric_label: String,
     /// Shown with the "solved" metric.
     solved_epsilon: String,
     metrics: Vec<MetricOption>,
@@ -321,7 +323,7 @@ impl LeaderboardPage {
         metric: &'static Metric,
         boards: crate::app::boards::Boards,
     ) -> Result<Self, WebError> {
-        let crate::app::boards::Boards { boards, robustness, listings, datasets } = boards;
+        let crate::app::boards::Boards { boards, robustness, listings, datasets, dim } = boards;
         let mut boards = boards.into_iter();
         let board = boards.next().ok_or_else(|| WebError::new(StatusCode::INTERNAL_SERVER_ERROR, "no leaderboard"))?;
         let mut rows = row_views(&board);
@@ -366,9 +368,10 @@ impl LeaderboardPage {
             name: suite.name,
             description: suite.description,
             metric,
+            metric_label: metric.label_in(dim),
             solved_epsilon: fmt_num(suite.solved_epsilon),
             metrics: metrics::ranked_metrics()
-                .map(|m| MetricOption { key: m.key, label: m.label, selected: m.key == metric.key })
+                .map(|m| MetricOption { key: m.key, label: m.label_in(dim), selected: m.key == metric.key })
                 .collect(),
             columns,
             ranked_rows: rows.iter().filter(|r| !r.ground_truth).count(),

@@ -149,6 +149,7 @@ fn boards(suite: &db::Suite, datasets: Vec<model::Dataset>, metrics: &[&'static 
         boards: metrics.iter().map(|m| leaderboard::rank(m, &columns, &entries)).collect(),
         robustness,
         listings,
+        dim: crate::app::boards::dim_of(&datasets),
         datasets,
     }
 }
@@ -175,6 +176,25 @@ fn leaderboard_page_signed_in_with_a_private_and_an_anonymous_row() {
     let s = suite(SuiteKind::Standard);
     let boards = boards(&s, datasets(), &[metric("chi2")]);
     insta::assert_snapshot!(render(&LeaderboardPage::new(signed_in(), s, metric("chi2"), boards).unwrap()));
+}
+
+#[test]
+fn a_suite_in_space_names_its_positions_xyz() {
+    let s = suite(SuiteKind::Standard);
+    let mut ds = datasets();
+    for d in &mut ds {
+        d.dim = 3;
+    }
+    let spatial = boards(&s, ds, &[metric("mse_xy")]);
+    let page = render(&LeaderboardPage::new(Nav::default(), s, metric("mse_xy"), spatial).unwrap());
+    assert!(page.contains("<strong>MSE xyz (m^2)</strong>"), "{page}");
+    assert!(page.contains(">RMSE xyz (m)</option>") && !page.contains(" xy (m"), "{page}");
+    let planar = suite(SuiteKind::Standard);
+    let boards = boards(&planar, datasets(), &[metric("mse_xy")]);
+    assert!(
+        render(&LeaderboardPage::new(Nav::default(), planar, metric("mse_xy"), boards).unwrap())
+            .contains("<strong>MSE xy (m^2)</strong>")
+    );
 }
 
 #[test]

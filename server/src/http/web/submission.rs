@@ -16,15 +16,30 @@ use crate::metrics::{self};
 use crate::model::{self, TimedBy};
 use crate::plots::{Axis, Chart, Series};
 use crate::text::{NONE, fmt_num};
+use mapbench_evaluator::Dim;
 
 use super::docs::map_ranges;
 use super::{Nav, Shared, WebError, fmt_opt, fmt_time};
 
-/// The per-dataset score columns of a submission page: (JSON key, heading):
-/// the metrics with a column, then the evaluator's version.
-pub(super) fn score_columns() -> impl Iterator<Item = (&'static str, &'static str)> {
-    let scores = metrics::ALL.iter().filter_map(|m| Some((m.key, m.column?)));
-    scores.chain([("evaluator_version", "evaluator")])
+/// The per-dataset score columns of a submission page: (JSON key, heading
+/// in the dimension `dim`): the metrics with a column, then the evaluator's version.
+pub(super) fn score_columns(dim: Option<Dim>) -> impl Iterator<Item = (&'static str, String)> {
+    let scores = metrics::ALL.iter().filter_map(move |m| Some((m.key, m.column_in(dim)?)));
+    scores.chain([("evaluator_version", "evaluator".to_owned())])
+}
+
+/// The dimension of a submission's results (each says its problem's "dim"),
+/// when they agree on one.
+fn dim_of(results: &[DatasetResult]) -> Option<Dim> {
+    let dims: Vec<Option<i64>> = results.iter().map(|r| r.scores.get("dim").and_then(Value::as_i64)).collect();
+    match dims.first().copied().flatten() {
+        Some(d) if dims.iter().all(|x| *x == Some(d)) => match d {
+            2 => Some(Dim::Two),
+            3 => Some(Dim::Three),
+            _ => None,
+        },
+        _ => None,
+    }
 }
 
 #[derive(Debug)]
@@ -250,7 +265,7 @@ pub(super) struct SubmissionPage {
     pub(super) error: Option<String>,
     pub(super) created_at: Option<String>,
     pub(super) finished_at: Option<String>,
-    pub(super) headings: Vec<&'static str>,
+    pub(super) headings: Vec<String>,
     pub(super) results: Vec<ResultView>,
     /// The hardware, in short ("server" for a baseline).
     pub(super) hardware: Option<String>,
@@ -323,7 +338,7 @@ impl SubmissionPage {
             .results
             .iter()
             .map(|r| {
-                let mut cells: Vec<String> = score_columns().map(|(key, _)| score_cell(r, key)).collect();
+                let mut cells: Vec<String> = score_columns(None).map(|(key, _)| score_cell(r, key)).collect();
                 let normalised = match (finite(r.seconds), references.on(&r.dataset)) {
                     (Some(s), Some(rs)) if rs > 0.0 => Some(s / rs),
                     _ => None,
@@ -332,8 +347,8 @@ impl SubmissionPage {
                 ResultView { dataset: r.dataset.clone(), cells }
             })
             .collect();
-        let mut headings: Vec<&'static str> = score_columns().map(|(_, h)| h).collect();
-        headings.push("normalised time");
+        let mut headings: Vec<String> = score_columns(dim_of(&v.results)).map(|(_, h)| h).collect();
+        headings.push("normalised time".to_owned());
         let runs = v
             .runs
             .iter()
