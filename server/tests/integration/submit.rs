@@ -266,3 +266,46 @@ async fn fetch_writes_every_problem_of_a_suite_and_its_manifest() {
     assert!(unknown.stderr.contains("there is no suite 'nope'"), "{}", unknown.stderr);
     s.stop().await;
 }
+
+/// Runs `mapbench submit` without a folder (bounded: 120 s).
+async fn submit_module(s: &common::TestServer, args: &[&str]) -> Run {
+    let mut cmd = tokio::process::Command::new(BIN);
+    cmd.arg("submit").args(["--server", &s.base, "--token", &s.token, "--timeout", "60"]).args(args);
+    cmd.env_remove("MAPBENCH_SERVER").env_remove("MAPBENCH_TOKEN").kill_on_drop(true);
+    let out = tokio::time::timeout(Duration::from_secs(120), cmd.output()).await.unwrap().unwrap();
+    Run {
+        code: out.status.code().unwrap_or(-1),
+        stdout: String::from_utf8(out.stdout).unwrap(),
+        stderr: String::from_utf8(out.stderr).unwrap(),
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn code_sends_a_module_that_the_server_runs_and_times() {
+    let s = common::start().await;
+    mapbench::app::suites::set_accepts(&s.db, "tiny-2d", mapbench::model::Accepts::Both, false).await.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let module = dir.path().join("solver.wasm");
+    std::fs::write(&module, common::wasi_module("identity")).unwrap();
+    let m = module.to_str().unwrap();
+    let r = submit_module(&s, &["--suite", "tiny-2d", "--method", "cli module", "--code", m, "--json"]).await;
+    assert_eq!(r.code, 0, "stdout: {}\nstderr: {}", r.stdout, r.stderr);
+    let v: Value = serde_json::from_str(&r.stdout).unwrap_or_else(|e| panic!("{e}: {}", r.stdout));
+    assert_eq!(
+        (v["kind"].as_str(), v["timed_by"].as_str(), v["status"].as_str()),
+        (Some("code"), Some("sandbox"), Some("done")),
+        "{v}"
+    );
+    assert!(v["reference_seconds"].is_null(), "the server times a module: {v}");
+    assert_eq!(v["runs"].as_array().unwrap().len(), 2, "{v}");
+    // A module or a folder, not both; and a module that is not there.
+    let both =
+        submit_module(&s, &["--suite", "tiny-2d", "--method", "m", "--code", m, dir.path().to_str().unwrap()]).await;
+    assert_eq!(both.code, 2, "{}", both.stderr);
+    let missing = submit_module(&s, &["--suite", "tiny-2d", "--method", "m", "--code", "nope.wasm"]).await;
+    assert_eq!(missing.code, 2);
+    assert!(missing.stderr.contains("--code nope.wasm: not a file"), "{}", missing.stderr);
+    let neither = submit_module(&s, &["--suite", "tiny-2d", "--method", "m"]).await;
+    assert_eq!(neither.code, 2, "a folder or --code is required: {}", neither.stderr);
+    s.stop().await;
+}

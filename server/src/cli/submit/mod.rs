@@ -90,9 +90,14 @@ pub struct SubmitArgs {
     /// Wait at most this many seconds for the scores.
     #[arg(long, default_value_t = 600.0)]
     timeout: f64,
+    /// A WASI module to submit instead of posteriors, for a suite that takes
+    /// code: the server runs it on every dataset in its sandbox, and times it.
+    #[arg(long, value_name = "FILE.wasm", conflicts_with_all = ["dir", "timings", "reference_per_dataset"])]
+    code: Option<PathBuf>,
     /// The folder with <dataset>.g2o for each of the suite's datasets, and optionally
     /// <dataset>.steps.csv, <dataset>.trace.csv and <dataset>.trace/*.g2o.
-    dir: PathBuf,
+    #[arg(required_unless_present = "code")]
+    dir: Option<PathBuf>,
 }
 
 /// Messages that are not the result: on stdout, unless stdout holds JSON.
@@ -133,8 +138,12 @@ pub fn submit(a: SubmitArgs) -> Result<(), Failure> {
     if a.method.trim().is_empty() {
         return Err(Failure::Input("--method: a method name is required".into()));
     }
-    if !a.dir.is_dir() {
-        return Err(Failure::Input(format!("{}: not a folder", a.dir.display())));
+    match (&a.code, &a.dir) {
+        (Some(module), _) if !module.is_file() => {
+            return Err(Failure::Input(format!("--code {}: not a file", module.display())));
+        }
+        (None, Some(dir)) if !dir.is_dir() => return Err(Failure::Input(format!("{}: not a folder", dir.display()))),
+        _ => {}
     }
     let timings = a.timings.as_deref().map(read_timings).transpose()?;
     let rt = tokio::runtime::Builder::new_current_thread()
@@ -189,27 +198,23 @@ async fn run(
             )));
         }
     }
-    let packed = pack::collect(&a.dir, &slugs)?;
-    for note in &packed.ignored {
-        eprintln!("note: ignoring {note}");
-    }
-    if !packed.missing.is_empty() {
-        return Err(Failure::Input(format!(
-            "{}: no posterior for dataset(s) {} of suite '{}' (expected {}); nothing was uploaded",
-            a.dir.display(),
-            packed.missing.join(", "),
-            a.suite,
-            packed.missing.iter().map(|s| format!("{s}.g2o")).collect::<Vec<_>>().join(", ")
-        )));
-    }
-    let archive = pack::zip(&packed.files)?;
-    say.line(&format!(
-        "packed {} files for {} dataset(s) of suite '{}' ({} bytes zipped)",
-        packed.files.len(),
-        slugs.len(),
-        a.suite,
-        archive.len()
-    ));
+    let (archive, file_name) = match (&a.code, &a.dir) {
+        (Some(module), _) => {
+            let bytes =
+                std::fs::read(module).map_err(|e| Failure::Input(format!("--code {}: {e}", module.display())))?;
+            say.line(&format!(
+                "submitting the module {} ({} bytes) to suite '{}'",
+                module.display(),
+                bytes.len(),
+                a.suite
+            ));
+            (bytes, "module.wasm")
+        }
+        (None, dir) => {
+            let dir = dir.as_deref().unwrap_or(Path::new("."));
+            (pack_folder(dir, &slugs, &a.suite, &say)?, "results.zip")
+        }
+    };
 
     probe_token(&client, &base, &a.token).await?;
 
@@ -218,7 +223,8 @@ async fn run(
 
     // The first dataset's reference, and, when asked, every dataset's.
     let mut reference_timings = Map::new();
-    let reference_seconds = match (a.no_reference, a.reference_per_dataset) {
+    // A module is timed by the server, beside its own reference in the same sandbox.
+    let reference_seconds = match (a.no_reference || a.code.is_some(), a.reference_per_dataset) {
         (true, _) => None,
         (false, false) => Some(hardware::reference(&client, &base, &slugs[0], &say).await?),
         (false, true) => {
@@ -233,6 +239,9 @@ async fn run(
     let mut meta = Map::new();
     meta.insert("suite".into(), a.suite.clone().into());
     meta.insert("method".into(), a.method.trim().into());
+    if a.code.is_some() {
+        meta.insert("kind".into(), "code".into());
+    }
     for (key, value) in [("description", &a.description), ("paper_url", &a.paper_url), ("code_url", &a.code_url)] {
         if let Some(v) = value {
             meta.insert(key.into(), v.clone().into());
@@ -266,7 +275,7 @@ async fn run(
     if !reference_timings.is_empty() {
         meta.insert("reference_timings".into(), Value::Object(reference_timings));
     }
-    let (id, status_url) = upload::upload(&client, &base, &a.token, Value::Object(meta), archive).await?;
+    let (id, status_url) = upload::upload(&client, &base, &a.token, Value::Object(meta), archive, file_name).await?;
     let page = format!("{base}/submissions/{id}");
     if a.no_wait {
         if a.json {
@@ -307,6 +316,32 @@ fn parameters(text: &str) -> Value {
         Ok(v @ Value::Object(_)) => v,
         _ => Value::String(text.to_owned()),
     }
+}
+
+/// Packs a folder's posteriors (and traces) for the suite's datasets into a zip.
+fn pack_folder(dir: &Path, slugs: &[String], suite: &str, say: &Say) -> Result<Vec<u8>, Failure> {
+    let packed = pack::collect(dir, slugs)?;
+    for note in &packed.ignored {
+        eprintln!("note: ignoring {note}");
+    }
+    if !packed.missing.is_empty() {
+        return Err(Failure::Input(format!(
+            "{}: no posterior for dataset(s) {} of suite '{}' (expected {}); nothing was uploaded",
+            dir.display(),
+            packed.missing.join(", "),
+            suite,
+            packed.missing.iter().map(|s| format!("{s}.g2o")).collect::<Vec<_>>().join(", ")
+        )));
+    }
+    let archive = pack::zip(&packed.files)?;
+    say.line(&format!(
+        "packed {} files for {} dataset(s) of suite '{}' ({} bytes zipped)",
+        packed.files.len(),
+        slugs.len(),
+        suite,
+        archive.len()
+    ));
+    Ok(archive)
 }
 
 #[cfg(test)]

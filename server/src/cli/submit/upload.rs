@@ -86,6 +86,7 @@ pub(super) async fn upload(
     token: &str,
     meta: Value,
     archive: Vec<u8>,
+    file_name: &str,
 ) -> Result<(i64, String), Failure> {
     let what = "uploading the submission";
     let bar = spinner(format!("uploading {} KiB ...", archive.len().div_ceil(1024)));
@@ -95,8 +96,8 @@ pub(super) async fn upload(
         .part(
             "archive",
             reqwest::multipart::Part::bytes(archive)
-                .file_name("results.zip")
-                .mime_str("application/zip")
+                .file_name(file_name.to_owned())
+                .mime_str(if file_name.ends_with(".wasm") { "application/wasm" } else { "application/zip" })
                 .map_err(part)?,
         );
     let sent = client
