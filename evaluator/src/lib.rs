@@ -17,6 +17,8 @@ pub mod generate;
 pub mod geometry;
 pub mod graph;
 #[cfg(feature = "solvers")]
+pub mod precision;
+#[cfg(feature = "solvers")]
 pub mod solve;
 #[cfg(feature = "solvers")]
 pub mod studies;

@@ -81,7 +81,7 @@ pub struct Metric {
 /// that, and the MSE against the optimum from 0 to at most 4.5e-8 m^2 and
 /// 6.4e-12 rad^2. Each tolerance is about twice the largest of these.
 /// Problems with very precise edges (ring: 1.6e-3 in chi2) cannot be carried
-/// by 6 digits at all.
+/// by 6 digits at all: the submission page says so (`evaluator::precision`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Tie {
     pub relative: f64,
@@ -319,7 +319,10 @@ pub const ALL: &[Metric] = &[
 ];
 
 /// Keys of a stored evaluation that are no scores of the estimate: the
-/// problem's public numbers and the evaluator's version. Published everywhere.
+/// problem's public numbers, the evaluator's version, and what the file's
+/// own precision tells (`scoring::score`: the digits it was written with, and
+/// the chi2 it would likely have had with all of them; chi2 is public, since
+/// anybody can compute it on the public problem). Published everywhere.
 pub const NOT_SCORES: &[&str] = &[
     "dim",
     "poses",
@@ -336,6 +339,8 @@ pub const NOT_SCORES: &[&str] = &[
     "initial_from_edges",
     "non_positive_definite_information",
     "evaluator_version",
+    "significant_digits",
+    "chi2_full_precision",
 ];
 
 /// The metric of a key.

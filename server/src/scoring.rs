@@ -6,6 +6,7 @@ use std::time::Duration;
 
 use mapbench_evaluator::baselines::{Baseline, Optimum, optimum, run_baseline};
 use mapbench_evaluator::formats::write_estimate;
+use mapbench_evaluator::precision;
 use mapbench_evaluator::solve::Report;
 use mapbench_evaluator::{
     Estimate, EvalError, Evaluation, Named, ParseError, PoseGraph, evaluate, read_estimate, solved, timing,
@@ -34,6 +35,11 @@ pub struct References<'a> {
 
 /// Scores one posterior. `name` is the posterior's file name, for messages;
 /// the references are named only by their role.
+///
+/// A posterior written with few digits ([`precision::FEW_DIGITS`]) also gets
+/// `significant_digits` and `chi2_full_precision` (what the same map would
+/// likely have scored at full precision), so that its page can say why its
+/// chi2 sits above the optimum.
 pub fn score(problem: &PoseGraph, name: &str, posterior: &Estimate, refs: References<'_>) -> Result<Scored, EvalError> {
     let e = evaluate(
         problem,
@@ -41,7 +47,17 @@ pub fn score(problem: &PoseGraph, name: &str, posterior: &Estimate, refs: Refere
         refs.truth.map(|t| Named { name: "truth", estimate: t }),
         refs.optimum.map(|o| Named { name: "optimum", estimate: o }),
     )?;
-    Ok(stored(&e, refs.solved_epsilon))
+    let mut scored = stored(&e, refs.solved_epsilon);
+    let digits = precision::position_digits(posterior);
+    if digits <= precision::FEW_DIGITS
+        && let Ok(full) = precision::chi2_at_full_precision(problem, posterior, digits)
+        && let Ok(serde_json::Value::Object(mut scores)) = serde_json::from_str(&scored.scores)
+    {
+        scores.insert("significant_digits".into(), digits.into());
+        scores.insert("chi2_full_precision".into(), full.into());
+        scored.scores = serde_json::Value::Object(scores).to_string();
+    }
+    Ok(scored)
 }
 
 impl Scored {

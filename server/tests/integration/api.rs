@@ -247,6 +247,58 @@ async fn times_rank_rows_that_solve_and_divide_by_a_reference_per_dataset() {
     s.stop().await;
 }
 
+/// Every number of a posterior's vertex lines with 6 significant digits, as `%g` writes them.
+fn six_digits(text: &str) -> String {
+    let line = |l: &str| {
+        let mut words = l.split_whitespace();
+        let head: Vec<&str> = words.by_ref().take(2).collect();
+        let rest: Vec<String> =
+            words.map(|w| w.parse::<f64>().map_or_else(|_| w.to_owned(), |v| format!("{v:.5e}"))).collect();
+        format!("{} {}\n", head.join(" "), rest.join(" "))
+    };
+    text.lines().map(line).collect()
+}
+
+/// Issue 19: a posterior written with few digits is told so, with the chi2
+/// that full precision would likely have reached.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_posterior_written_with_few_digits_is_told_what_it_lost() {
+    let s = common::start().await;
+    let c = client();
+    let files: Vec<(String, Vec<u8>)> = ["tiny-a", "tiny-b"]
+        .iter()
+        .map(|d| (format!("{d}.g2o"), six_digits(&s.file(d).solved()).into_bytes()))
+        .collect();
+    let meta = json!({"suite": "tiny-2d", "method": "six digits"});
+    let r = post_submission(&c, &s, Some(&s.token), meta, zip_of(&files), "r.zip").await;
+    assert_eq!(r.status(), 202);
+    let id = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    let done = wait_scored(&c, &s, id).await;
+    for r in done["results"].as_array().unwrap() {
+        assert_eq!(r["significant_digits"], 6, "{r}");
+        let (chi2, full) = (r["chi2"].as_f64().unwrap(), r["chi2_full_precision"].as_f64().unwrap());
+        assert!(full <= chi2, "{r}");
+        assert!(full >= r["chi2_optimum"].as_f64().unwrap() * (1.0 - 1e-9), "{r}");
+    }
+    let page =
+        c.get(s.url(&format!("/submissions/{id}"))).bearer_auth(&s.token).send().await.unwrap().text().await.unwrap();
+    assert!(page.contains("tiny-a: the posterior was written with 6 significant digits"), "{page}");
+    // Full precision: nothing to say.
+    let full = post_submission(
+        &c,
+        &s,
+        Some(&s.token),
+        json!({"suite": "tiny-2d", "method": "full"}),
+        zip_of(&tiny_archive(&s)),
+        "r.zip",
+    )
+    .await;
+    let id = full.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    let done = wait_scored(&c, &s, id).await;
+    assert!(done["results"][0].get("significant_digits").is_none(), "{done}");
+    s.stop().await;
+}
+
 /// Archives as macOS's and Windows's file managers make them: a folder
 /// around everything, the archiver's own entries, backslashes.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

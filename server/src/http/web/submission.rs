@@ -28,6 +28,20 @@ pub(super) fn score_columns(dim: Option<Dim>) -> impl Iterator<Item = (&'static 
     scores.chain([("evaluator_version", "evaluator".to_owned())])
 }
 
+/// What a result's posterior lost to being written with few digits
+/// (`scoring::score` adds the digits and the likely chi2 at full precision).
+fn precision_note(r: &DatasetResult) -> Option<String> {
+    let digits = r.scores.get("significant_digits")?.as_u64()?;
+    let full = r.scores.get("chi2_full_precision")?.as_f64()?;
+    let chi2 = r.scores.get("chi2").and_then(Value::as_f64).map_or_else(|| NONE.to_owned(), |c| format!("{c:.6}"));
+    Some(format!(
+        "{}: the posterior was written with {digits} significant digits, which cannot hold a minimum exactly: \
+         its chi2 is {chi2}, and at full precision the same map would likely reach {full:.6}. Write 17 digits \
+         (%.17g) to be scored on what the method reached.",
+        r.dataset,
+    ))
+}
+
 /// The dimension of a submission's results (each says its problem's "dim"),
 /// when they agree on one.
 fn dim_of(results: &[DatasetResult]) -> Option<Dim> {
@@ -266,6 +280,9 @@ pub(super) struct SubmissionPage {
     pub(super) created_at: Option<String>,
     pub(super) finished_at: Option<String>,
     pub(super) headings: Vec<String>,
+    /// Datasets whose posterior was written with few digits, and what chi2
+    /// full precision would likely have reached.
+    pub(super) precision_notes: Vec<String>,
     pub(super) results: Vec<ResultView>,
     /// The hardware, in short ("server" for a baseline).
     pub(super) hardware: Option<String>,
@@ -397,6 +414,7 @@ impl SubmissionPage {
             baseline,
             results,
             headings,
+            precision_notes: v.results.iter().filter_map(precision_note).collect(),
             id: v.id,
             suite: v.suite.clone(),
             description: v.description.clone(),
