@@ -291,6 +291,19 @@ pub struct MethodSubmission {
     pub hardware: Value,
     pub parameters: Value,
     pub reference_seconds: Option<f64>,
+    /// Its main scores per dataset, in suite order (the caller may see them:
+    /// a challenge instance's only to its participant).
+    #[serde(default)]
+    pub scores: Vec<MethodScore>,
+}
+
+/// A submission's main scores on one dataset, for a method's page.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct MethodScore {
+    pub dataset: String,
+    pub chi2: Option<f64>,
+    pub chi2_ratio_optimum: Option<f64>,
+    pub solved: Option<bool>,
 }
 
 #[derive(Debug, Serialize, ToSchema)]

@@ -133,6 +133,21 @@ async fn results_are_private_until_their_owner_publishes_them() {
     let listed: Vec<i64> =
         method["submissions"].as_array().unwrap().iter().map(|x| x["id"].as_i64().unwrap()).collect();
     assert_eq!(listed, [id]);
+    // Each submission with its main scores per dataset, on the page too.
+    let scores = method["submissions"][0]["scores"].as_array().unwrap().clone();
+    let datasets: Vec<&str> = scores.iter().map(|x| x["dataset"].as_str().unwrap()).collect();
+    assert_eq!(datasets, ["tiny-a", "tiny-b"]);
+    assert!(scores.iter().all(|x| x["chi2"].as_f64().is_some() && x["solved"] == true), "{method}");
+    let (_, html) = get(&c, &s, &format!("/methods/{method_id}"), None).await;
+    assert!(html.contains("<td class=\"scores\">tiny-a "), "{html}");
+    // A newer submission without a BibTeX keeps the method's newest given.
+    let meta = json!({"suite": "tiny-2d", "method": "Private GN", "publish": true});
+    let newer = post_submission(&c, &s, Some(&s.token), meta, tiny_zip(&s), "r.zip").await;
+    let newer = newer.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    wait_scored(&c, &s, newer).await;
+    let (_, method) = get_json(&c, &s, &format!("/api/v1/methods/{method_id}"), None).await;
+    assert_eq!(method["submissions"][0]["id"], newer);
+    assert_eq!(method["bibtex"], "@misc{pgn, title = {Private {GN}}}", "{method}");
 
     // Withdrawn: private again.
     let (status, v) = post(&c, &s, &format!("/api/v1/submissions/{id}/withdraw"), Some(&s.token)).await;

@@ -25,18 +25,25 @@ pub async fn method_json(state: &AppState, viewer: &Viewer, id: i64) -> Result<v
     let owner = viewer.id() == Some(m.account_id);
     let all = db::submissions_of_method(&mut conn, id).await?;
     let suites = db::suites(&state.pool).await?;
-    drop(conn);
     let shown: Vec<&model::Submission> = all.iter().filter(|s| owner || (s.is_public() && !s.anonymous)).collect();
     if shown.is_empty() && !owner {
         return Err(missing());
     }
-    // The newest submission describes the method.
+    let mut scores = Vec::with_capacity(shown.len());
+    for s in &shown {
+        scores.push(main_scores(&mut conn, s, viewer).await?);
+    }
+    drop(conn);
+    // The newest submission describes the method; its links and its BibTeX
+    // are the newest given (a re-run without them does not take them away).
     let latest = shown.first();
-    let text = |f: fn(&model::Submission) -> Option<&String>| latest.and_then(|s| f(s)).cloned();
+    let text = |f: fn(&model::Submission) -> Option<&String>| shown.iter().find_map(|s| f(s)).cloned();
     let suite_slug = |suite_id: i64| suites.iter().find(|x| x.id == suite_id).map(|x| x.slug.clone());
     let submissions = shown
         .iter()
-        .map(|s| views::MethodSubmission {
+        .zip(scores)
+        .map(|(s, scores)| views::MethodSubmission {
+            scores,
             id: s.id,
             suite: suite_slug(s.suite_id),
             status: s.status,
@@ -63,6 +70,31 @@ pub async fn method_json(state: &AppState, viewer: &Viewer, id: i64) -> Result<v
         parameters: latest.map_or(Value::Null, |s| stored_json(s.parameters.as_deref())),
         submissions,
     })
+}
+
+/// A submission's chi2, chi2 / chi2_optimum and solved per dataset, in suite
+/// order, where its results show to `viewer` (`Dataset::result_shows`).
+async fn main_scores(
+    conn: &mut db::Conn,
+    s: &model::Submission,
+    viewer: &Viewer,
+) -> Result<Vec<views::MethodScore>, HttpError> {
+    let datasets = db::datasets_of_suite(conn, s.suite_id).await?;
+    let evaluations = db::evaluations_of_submission(conn, s.id).await?;
+    Ok(datasets
+        .iter()
+        .filter(|d| d.result_shows(s, viewer.id()))
+        .filter_map(|d| {
+            let e = evaluations.iter().find(|e| e.dataset_id == d.id)?;
+            let scores: serde_json::Map<String, Value> = serde_json::from_str(&e.scores).unwrap_or_default();
+            Some(views::MethodScore {
+                dataset: d.slug.clone(),
+                chi2: scores.get("chi2").and_then(Value::as_f64),
+                chi2_ratio_optimum: scores.get("chi2_ratio_optimum").and_then(Value::as_f64),
+                solved: e.solved,
+            })
+        })
+        .collect())
 }
 
 /// A method: its description, citation and the submissions the caller may see.

@@ -25,7 +25,7 @@ use crate::http::client::ClientAddr;
 use crate::http::session::{self, SignIn, Viewer};
 use crate::http::views::MethodView;
 use crate::http::{AppState, HttpError, api};
-use crate::text::clip;
+use crate::text::{NONE, clip, fmt_num};
 
 type Shared = State<Arc<AppState>>;
 
@@ -350,7 +350,7 @@ async fn account_page_for(
             .map(|q| QuotaRow {
                 suite: q.suite,
                 count: q.count,
-                window_hours: crate::text::fmt_num(q.window_hours),
+                window_hours: fmt_num(q.window_hours),
                 left: q.left,
                 next_free_at: q.next_free_at.map(fmt_time),
             })
@@ -460,6 +460,8 @@ struct MethodSubmission {
     anonymous: bool,
     /// "public", or for the owner "private" / "published, not scored yet".
     visibility: &'static str,
+    /// Its chi2 per dataset, with the ratio to the optimum ("tiny-a 120.25 (×1.0001, solved)").
+    scores: Vec<String>,
 }
 
 #[derive(Debug, Template, WebTemplate)]
@@ -515,6 +517,21 @@ impl MethodPage {
                     (_, true) => "published, shown once scored",
                     _ => "private",
                 },
+                scores: s
+                    .scores
+                    .iter()
+                    .map(|c| {
+                        let ratio = c.chi2_ratio_optimum.map(|r| format!("×{} of the optimum", fmt_num(r)));
+                        let solved = c.solved.map(|s| if s { "solved" } else { "not solved" }.to_owned());
+                        let detail: Vec<String> = ratio.into_iter().chain(solved).collect();
+                        let chi2 = c.chi2.map_or_else(|| NONE.to_owned(), fmt_num);
+                        if detail.is_empty() {
+                            format!("{} {chi2}", c.dataset)
+                        } else {
+                            format!("{} {chi2} ({})", c.dataset, detail.join(", "))
+                        }
+                    })
+                    .collect(),
             })
             .collect();
         MethodPage {
@@ -766,7 +783,7 @@ async fn instances_page(
         name: suite.name,
         instances: rules.instances,
         poses: rules.generator.poses,
-        deadline_hours: crate::text::fmt_num(rules.deadline_hours),
+        deadline_hours: fmt_num(rules.deadline_hours),
         set: set.map(|set| InstanceSetView {
             issued: set.issued_at.map(fmt_time),
             deadline: set.deadline_at.map(fmt_time),
