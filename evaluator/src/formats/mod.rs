@@ -7,6 +7,7 @@
 //! panics on any input.
 
 mod build;
+pub mod convention;
 pub mod lines;
 pub mod records;
 mod write;

@@ -18,6 +18,7 @@ mod challenges;
 mod cli;
 mod code;
 mod compose;
+mod conventions;
 mod forms;
 mod generate;
 mod jobs;

@@ -261,6 +261,13 @@ async fn fetch_writes_every_problem_of_a_suite_and_its_manifest() {
     assert_eq!(again.code, 2, "{}", again.stderr);
     assert!(again.stderr.contains("already there (--force overwrites)"), "{}", again.stderr);
     assert_eq!(fetch(&s, &["tiny-2d", out.to_str().unwrap(), "--force"]).await.code, 0);
+    // In GTSAM's convention (a 2D suite: the same problems, said so in the manifest).
+    let gtsam = dir.path().join("gtsam");
+    let r = fetch(&s, &["tiny-2d", gtsam.to_str().unwrap(), "--convention", "gtsam"]).await;
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let written: Value = serde_json::from_str(&std::fs::read_to_string(gtsam.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(written["convention"], "gtsam");
+    assert_eq!(fetch(&s, &["tiny-2d", gtsam.to_str().unwrap(), "--convention", "ceres"]).await.code, 2);
     let unknown = fetch(&s, &["nope", out.to_str().unwrap()]).await;
     assert_eq!(unknown.code, 2);
     assert!(unknown.stderr.contains("there is no suite 'nope'"), "{}", unknown.stderr);

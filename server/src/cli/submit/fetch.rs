@@ -25,6 +25,10 @@ pub struct FetchArgs {
     /// Overwrite files that are already in the folder.
     #[arg(long)]
     force: bool,
+    /// The library whose residuals the information matrices are for: g2o
+    /// (what is scored) or gtsam (for GTSAM's readG2o; /docs/metrics says why).
+    #[arg(long, default_value = "g2o", value_parser = ["g2o", "gtsam"])]
+    convention: String,
 }
 
 pub fn fetch(a: FetchArgs) -> Result<(), Failure> {
@@ -36,8 +40,9 @@ pub fn fetch(a: FetchArgs) -> Result<(), Failure> {
     let what = format!("fetching the problems of suite '{}'", a.suite);
     let bytes = rt.block_on(async {
         let client = reqwest::Client::new();
-        let mut request =
-            client.get(format!("{base}/api/v1/suites/{}/problems", a.suite)).timeout(Duration::from_secs(600));
+        let mut request = client
+            .get(format!("{base}/api/v1/suites/{}/problems?convention={}", a.suite, a.convention))
+            .timeout(Duration::from_secs(600));
         if let Some(t) = a.token.as_deref().filter(|t| !t.trim().is_empty()) {
             request = request.bearer_auth(t.trim());
         }

@@ -14,6 +14,8 @@ use crate::http::views::{self, DatasetView};
 use crate::http::{AppState, HttpError};
 use crate::model::{AccountId, Dataset};
 use crate::truth::{self, Hidden};
+use mapbench_evaluator::formats::convention::{Convention, in_convention};
+use mapbench_evaluator::formats::write_problem;
 
 pub(super) fn routes() -> Routes {
     OpenApiRouter::default().routes(routes!(dataset)).routes(routes!(problem)).routes(routes!(truth_file))
@@ -57,14 +59,78 @@ fn g2o_download(name: &str, bytes: Vec<u8>) -> Response {
         .into_response()
 }
 
-/// The problem to solve, as canonical g2o (what the posterior is scored on).
-#[utoipa::path(get, path = "/api/v1/datasets/{slug}/problem", tag = "problems", params(("slug" = String, Path)),
-    responses((status = 200, content_type = "text/plain", body = String, description = "g2o"), (status = 404, body = views::ErrorBody)))]
+/// Whose residuals a served problem's information matrices are for.
+#[derive(Debug, Clone, Copy, Default, serde::Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub(super) enum ConventionName {
+    /// g2o's, the scored cost: the problem as it is stored.
+    #[default]
+    G2o,
+    /// GTSAM's readG2o: the 3D rotation information a quarter (cross terms a
+    /// half), so that GTSAM minimises the scored cost; 2D as it is.
+    Gtsam,
+}
+
+impl From<ConventionName> for Convention {
+    fn from(c: ConventionName) -> Self {
+        match c {
+            ConventionName::G2o => Convention::G2o,
+            ConventionName::Gtsam => Convention::Gtsam,
+        }
+    }
+}
+
+#[derive(Debug, Default, serde::Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+pub(super) struct ConventionQuery {
+    /// `g2o` (the default) or `gtsam` (/docs/metrics#conventions says why).
+    #[param(inline)]
+    convention: Option<ConventionName>,
+}
+
+impl ConventionQuery {
+    /// The convention asked for: a 400 names the known ones.
+    pub(super) fn read(
+        q: Result<axum::extract::Query<ConventionQuery>, axum::extract::rejection::QueryRejection>,
+    ) -> Result<Convention, HttpError> {
+        let axum::extract::Query(q) =
+            q.map_err(|_| HttpError::new(axum::http::StatusCode::BAD_REQUEST, "convention: expected g2o or gtsam"))?;
+        Ok(q.convention.unwrap_or_default().into())
+    }
+}
+
+/// A dataset's problem as the server stores it (canonical g2o), or in another
+/// library's convention (parsed, its information rescaled, written again: CPU
+/// work, off the executor).
+pub(super) async fn problem_bytes(state: &AppState, d: &Dataset, convention: Convention) -> Result<Vec<u8>, HttpError> {
+    let bytes = tokio::fs::read(state.paths.problem(&d.problem_file))
+        .await
+        .map_err(|e| HttpError::internal(format!("reading problem {}: {e}", d.slug)))?;
+    if convention == Convention::G2o {
+        return Ok(bytes);
+    }
+    let name = format!("{}.g2o", d.slug);
+    tokio::task::spawn_blocking(move || {
+        let problem = mapbench_evaluator::read_problem(&name, &bytes, Some(mapbench_evaluator::Format::G2o))
+            .map_err(|e| HttpError::internal(format!("the stored problem {name} does not read: {e}")))?;
+        Ok(write_problem(&in_convention(&problem, convention)).into_bytes())
+    })
+    .await
+    .map_err(|e| HttpError::internal(format!("converting a problem ended abnormally: {e}")))?
+}
+
+/// The problem to solve, as canonical g2o (what the posterior is scored on),
+/// or with `?convention=gtsam` its information rescaled for GTSAM's readG2o.
+#[utoipa::path(get, path = "/api/v1/datasets/{slug}/problem", tag = "problems", params(("slug" = String, Path), ConventionQuery),
+    responses((status = 200, content_type = "text/plain", body = String, description = "g2o"),
+        (status = 400, body = views::ErrorBody), (status = 404, body = views::ErrorBody)))]
 pub(super) async fn problem(
     State(state): Shared,
     viewer: Viewer,
     Path(slug): Path<String>,
+    query: Result<axum::extract::Query<ConventionQuery>, axum::extract::rejection::QueryRejection>,
 ) -> Result<Response, HttpError> {
+    let convention = ConventionQuery::read(query)?;
     let (d, suite) = find_dataset(&state, viewer.id(), &slug).await?;
     if suite.problems_hidden {
         return Err(HttpError::not_found(format!(
@@ -73,9 +139,7 @@ pub(super) async fn problem(
             suite.slug
         )));
     }
-    let bytes = tokio::fs::read(state.paths.problem(&d.problem_file))
-        .await
-        .map_err(|e| HttpError::internal(format!("reading problem {}: {e}", d.slug)))?;
+    let bytes = problem_bytes(&state, &d, convention).await?;
     Ok(g2o_download(&format!("{}.g2o", d.slug), bytes))
 }
 

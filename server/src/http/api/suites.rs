@@ -55,16 +55,20 @@ pub async fn find_suite(state: &AppState, slug: &str) -> Result<Suite, HttpError
 /// for each (canonical g2o, as `/api/v1/datasets/{slug}/problem` serves it)
 /// and `manifest.json` with each one's slug, SHA-256, size and the name its
 /// posterior must have in the results archive.
-#[utoipa::path(get, path = "/api/v1/suites/{slug}/problems", tag = "problems", params(("slug" = String, Path)),
+#[utoipa::path(get, path = "/api/v1/suites/{slug}/problems", tag = "problems",
+    params(("slug" = String, Path), super::datasets::ConventionQuery),
     responses((status = 200, content_type = "application/zip", body = Vec<u8>, description = "a zip: manifest.json and <dataset>.g2o"),
+        (status = 400, body = views::ErrorBody),
         (status = 404, body = views::ErrorBody, description = "no such suite, or its problems are hidden")))]
 pub(super) async fn problems(
     State(state): Shared,
     viewer: Viewer,
     Path(slug): Path<String>,
+    query: Result<axum::extract::Query<super::datasets::ConventionQuery>, axum::extract::rejection::QueryRejection>,
 ) -> Result<axum::response::Response, HttpError> {
     use axum::http::header;
     use axum::response::IntoResponse;
+    let convention = super::datasets::ConventionQuery::read(query)?;
     let s = find_suite(&state, &slug).await?;
     if s.problems_hidden {
         return Err(HttpError::not_found(format!(
@@ -77,14 +81,11 @@ pub(super) async fn problems(
     drop(conn);
     let mut files = Vec::with_capacity(datasets.len());
     for d in &datasets {
-        let bytes = tokio::fs::read(state.paths.problem(&d.problem_file))
-            .await
-            .map_err(|e| HttpError::internal(format!("reading problem {}: {e}", d.slug)))?;
-        files.push((d.clone(), bytes));
+        files.push((d.clone(), super::datasets::problem_bytes(&state, d, convention).await?));
     }
     // Hashing and compressing are CPU work: off the executor.
     let suite_slug = s.slug.clone();
-    let zip = tokio::task::spawn_blocking(move || problems_zip(&suite_slug, &files))
+    let zip = tokio::task::spawn_blocking(move || problems_zip(&suite_slug, convention.name(), &files))
         .await
         .map_err(|e| HttpError::internal(format!("packing the problems ended abnormally: {e}")))?
         .map_err(|e| HttpError::internal(format!("packing the problems: {e}")))?;
@@ -99,11 +100,12 @@ pub(super) async fn problems(
 }
 
 /// The zip of [`problems`].
-fn problems_zip(suite: &str, files: &[(Dataset, Vec<u8>)]) -> Result<Vec<u8>, zip::result::ZipError> {
+fn problems_zip(suite: &str, convention: &str, files: &[(Dataset, Vec<u8>)]) -> Result<Vec<u8>, zip::result::ZipError> {
     use sha2::{Digest, Sha256};
     use std::io::Write;
     let manifest = serde_json::json!({
         "suite": suite,
+        "convention": convention,
         "results": "one <dataset>.g2o posterior per dataset (the names below), in a zip or a tar.gz, \
                     or the one .g2o file of a one-dataset suite",
         "datasets": files.iter().map(|(d, bytes)| serde_json::json!({
