@@ -528,3 +528,68 @@ async fn a_dataset_without_truth_is_mapped_onto_its_optimum() {
     assert_eq!(sorted(drawn), sorted(map.iter().map(|v| (v.estimate[0], v.estimate[1])).collect()));
     s.stop().await;
 }
+
+/// Issue 19: two submissions side by side, every score's difference per
+/// dataset and the maps overlaid; only two the viewer may see, of one suite.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_submissions_compare_score_by_score_with_their_maps_overlaid() {
+    let s = common::start().await;
+    let c = reqwest::Client::new();
+    let solved = |d: &str| (format!("{d}.g2o"), s.file(d).solved().into_bytes());
+    let good = zip_of(&[solved("tiny-a"), solved("tiny-b")]);
+    let worse = zip_of(&[solved("tiny-a"), ("tiny-b.g2o".to_owned(), s.file("tiny-b").initial().into_bytes())]);
+    let mut ids = Vec::new();
+    for (method, zip) in [("Good", good), ("Worse", worse)] {
+        let r =
+            post_submission(&c, &s, Some(&s.token), json!({"suite": "tiny-2d", "method": method}), zip, "r.zip").await;
+        let id = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+        wait_scored(&c, &s, id).await;
+        ids.push(id);
+    }
+    let (a, b) = (ids[0], ids[1]);
+    let page = html_ok(&c, &s, &format!("/compare?a={a}&b={b}")).await;
+    assert!(page.contains(r#"<section class="compare" id="compare-tiny-a">"#), "{page}");
+    assert!(page.contains(r#"<section class="compare" id="compare-tiny-b">"#));
+    // tiny-a is the same file in both: no difference; tiny-b is the initial estimate in b.
+    let tiny_a = &page[page.find("compare-tiny-a").unwrap()..page.find("compare-tiny-b").unwrap()];
+    assert!(tiny_a.contains(r#"<td class="num delta">0</td>"#), "{tiny_a}");
+    let tiny_b = &page[page.find("compare-tiny-b").unwrap()..];
+    assert!(tiny_b.contains(r#"<td class="num delta">+"#), "chi2 grows: {tiny_b}");
+    assert!(tiny_b.contains(r#"<td class="num delta">differs</td>"#), "solved differs: {tiny_b}");
+    assert!(page.contains(r#"<figure class="plot map map-compare" data-dataset="tiny-b">"#), "{page}");
+    assert!(page.contains(&format!("tiny-b: submission {b} aligned onto submission {a}")));
+    // The submission page offers it.
+    let own = html_ok(&c, &s, &format!("/submissions/{a}")).await;
+    assert!(own.contains(&format!(r#"<input type="hidden" name="a" value="{a}">"#)), "{own}");
+    // Two of one suite, both given, both visible.
+    let solo = post_submission(
+        &c,
+        &s,
+        Some(&s.token),
+        json!({"suite": "solo", "method": "Solo"}),
+        s.file("solo-a").solved().into_bytes(),
+        "solo-a.g2o",
+    )
+    .await;
+    let solo = solo.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    wait_scored(&c, &s, solo).await;
+    let base = s.url("");
+    let status = |path: String| {
+        let (c, url) = (c.clone(), format!("{base}{path}"));
+        async move { c.get(url).send().await.unwrap().status() }
+    };
+    assert_eq!(status(format!("/compare?a={a}&b={solo}")).await, StatusCode::BAD_REQUEST);
+    assert_eq!(status(format!("/compare?a={a}")).await, StatusCode::BAD_REQUEST);
+    let private = post_submission(
+        &c,
+        &s,
+        Some(&s.token),
+        json!({"suite": "tiny-2d", "method": "Mine", "publish": false}),
+        zip_of(&[solved("tiny-a"), solved("tiny-b")]),
+        "r.zip",
+    )
+    .await;
+    let private = private.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    assert_eq!(status(format!("/compare?a={a}&b={private}")).await, StatusCode::NOT_FOUND, "not to anybody else");
+    s.stop().await;
+}

@@ -9,6 +9,7 @@
 
 mod admin;
 mod board;
+mod compare;
 mod dataset;
 mod docs;
 mod forms;
@@ -43,6 +44,7 @@ pub fn routes() -> Router<Arc<AppState>> {
         .route("/datasets/{slug}", get(dataset::dataset_page))
         .route("/submit", get(submit::submit_page).post(submit::submit_upload))
         .route("/submissions/{id}", get(submission::submission_page))
+        .route("/compare", get(compare::compare_page))
         .route("/docs/metrics", get(docs::metrics_page))
         .route("/overfitting", get(overfitting::overfitting_page))
         .merge(owners::routes())
