@@ -233,7 +233,7 @@ async fn each_participant_gets_instances_of_their_own_and_one_upload_before_the_
         .into_iter()
         .map(String::from)
         .chain(ids.iter().map(|id| format!("/submissions/{id}")))
-        .chain([format!("/submissions/{gn}")])
+        .chain([format!("/submissions/{gn}"), format!("/compare?a={}&b={gn}", ids[0])])
         .collect();
     for token in [Some(ben.as_str()), None] {
         let read = crate::leaks::crawl(&s, &found, token, &start).await;

@@ -19,20 +19,26 @@ struct Run {
     stderr: String,
 }
 
-/// Runs `mapbench submit` with the server's URL, the given token and args (bounded: 120 s).
-async fn submit(s: &common::TestServer, token: &str, args: &[&str], dir: &Path) -> Run {
+/// Runs the binary with `args`, without the environment's server and token (bounded: 120 s).
+async fn run_bin(args: &[&str]) -> Run {
     let mut cmd = tokio::process::Command::new(BIN);
-    cmd.arg("submit").args(["--server", &s.base, "--token", token, "--timeout", "60"]).args(args).arg(dir);
-    cmd.env_remove("MAPBENCH_SERVER").env_remove("MAPBENCH_TOKEN").kill_on_drop(true);
+    cmd.args(args).env_remove("MAPBENCH_SERVER").env_remove("MAPBENCH_TOKEN").kill_on_drop(true);
     let out = tokio::time::timeout(Duration::from_secs(120), cmd.output())
         .await
-        .unwrap_or_else(|_| panic!("mapbench submit {args:?} did not end within 120 s"))
+        .unwrap_or_else(|_| panic!("mapbench {args:?} did not end within 120 s"))
         .unwrap();
     Run {
         code: out.status.code().unwrap_or(-1),
         stdout: String::from_utf8(out.stdout).unwrap(),
         stderr: String::from_utf8(out.stderr).unwrap(),
     }
+}
+
+/// Runs `mapbench submit` with the server's URL, the given token and args.
+async fn submit(s: &common::TestServer, token: &str, args: &[&str], dir: &Path) -> Run {
+    let dir = dir.to_str().unwrap();
+    let head = ["submit", "--server", &s.base, "--token", token, "--timeout", "60"];
+    run_bin(&[&head[..], args, &[dir]].concat()).await
 }
 
 /// A folder with the good posteriors of the given datasets.
@@ -213,17 +219,9 @@ async fn json_prints_the_submission() {
     s.stop().await;
 }
 
-/// Runs `mapbench fetch` against the server (bounded: 120 s).
+/// Runs `mapbench fetch` against the server.
 async fn fetch(s: &common::TestServer, args: &[&str]) -> Run {
-    let mut cmd = tokio::process::Command::new(BIN);
-    cmd.arg("fetch").args(args).args(["--server", &s.base]);
-    cmd.env_remove("MAPBENCH_SERVER").env_remove("MAPBENCH_TOKEN").kill_on_drop(true);
-    let out = tokio::time::timeout(Duration::from_secs(120), cmd.output()).await.unwrap().unwrap();
-    Run {
-        code: out.status.code().unwrap_or(-1),
-        stdout: String::from_utf8(out.stdout).unwrap(),
-        stderr: String::from_utf8(out.stderr).unwrap(),
-    }
+    run_bin(&[&["fetch"][..], args, &["--server", &s.base]].concat()).await
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -274,17 +272,10 @@ async fn fetch_writes_every_problem_of_a_suite_and_its_manifest() {
     s.stop().await;
 }
 
-/// Runs `mapbench submit` without a folder (bounded: 120 s).
+/// Runs `mapbench submit` without a folder.
 async fn submit_module(s: &common::TestServer, args: &[&str]) -> Run {
-    let mut cmd = tokio::process::Command::new(BIN);
-    cmd.arg("submit").args(["--server", &s.base, "--token", &s.token, "--timeout", "60"]).args(args);
-    cmd.env_remove("MAPBENCH_SERVER").env_remove("MAPBENCH_TOKEN").kill_on_drop(true);
-    let out = tokio::time::timeout(Duration::from_secs(120), cmd.output()).await.unwrap().unwrap();
-    Run {
-        code: out.status.code().unwrap_or(-1),
-        stdout: String::from_utf8(out.stdout).unwrap(),
-        stderr: String::from_utf8(out.stderr).unwrap(),
-    }
+    let head = ["submit", "--server", &s.base, "--token", &s.token, "--timeout", "60"];
+    run_bin(&[&head[..], args].concat()).await
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -73,7 +73,9 @@ pub async fn method_json(state: &AppState, viewer: &Viewer, id: i64) -> Result<v
 }
 
 /// A submission's chi2, chi2 / chi2_optimum and solved per dataset, in suite
-/// order, where its results show to `viewer` (`Dataset::result_shows`).
+/// order, of the datasets `viewer` sees (`Dataset::visible_to`): a challenge
+/// instance's name and scores stay on its participant's own submission page,
+/// never on the method's page where others would read them.
 async fn main_scores(
     conn: &mut db::Conn,
     s: &model::Submission,
@@ -83,7 +85,7 @@ async fn main_scores(
     let evaluations = db::evaluations_of_submission(conn, s.id).await?;
     Ok(datasets
         .iter()
-        .filter(|d| d.result_shows(s, viewer.id()))
+        .filter(|d| d.visible_to(viewer.id()))
         .filter_map(|d| {
             let e = evaluations.iter().find(|e| e.dataset_id == d.id)?;
             let scores: serde_json::Map<String, Value> = serde_json::from_str(&e.scores).unwrap_or_default();

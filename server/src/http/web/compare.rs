@@ -130,8 +130,23 @@ pub(super) async fn compare_page(
         ));
     }
     let headings: Vec<(&'static str, String)> = score_columns(None).collect();
-    let common: Vec<(&DatasetResult, &DatasetResult)> =
-        va.results.iter().filter_map(|ra| Some((ra, vb.results.iter().find(|rb| rb.dataset == ra.dataset)?))).collect();
+    // The datasets the viewer sees: a challenge participant's instances stay
+    // on the participant's own submission page, as on the method's page.
+    let seen: Vec<String> = {
+        let mut conn = state.pool.acquire().await?;
+        match db::suite_by_slug(&mut conn, &va.suite).await? {
+            Some(suite) => {
+                db::datasets_seen_by(&mut conn, suite.id, viewer.id()).await?.into_iter().map(|d| d.slug).collect()
+            }
+            None => Vec::new(),
+        }
+    };
+    let common: Vec<(&DatasetResult, &DatasetResult)> = va
+        .results
+        .iter()
+        .filter(|ra| seen.contains(&ra.dataset))
+        .filter_map(|ra| Some((ra, vb.results.iter().find(|rb| rb.dataset == ra.dataset)?)))
+        .collect();
     let datasets = common
         .iter()
         .map(|(ra, rb)| DatasetDeltas { dataset: ra.dataset.clone(), rows: deltas(ra, rb, &headings) })
