@@ -509,3 +509,46 @@ async fn a_suite_with_hidden_problems_shows_them_to_nobody() {
     assert!(d["truth_url"].is_null() && d["problem_url"].is_null(), "{d}");
     server.stop().await;
 }
+
+/// Issue 19: a module in C++ (examples/cpp-gauss-newton: Eigen's sparse
+/// Cholesky, built by Debian's clang for wasm32-wasi) is taken, run, and
+/// reaches the optimum. Skips with a message where that toolchain is absent
+/// (`.ci/run` installs it).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_cpp_module_built_with_clang_solves_the_suite() {
+    let example = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/cpp-gauss-newton");
+    let out = tempfile::tempdir().unwrap();
+    let module = out.path().join("gauss-newton.wasm");
+    let built =
+        std::process::Command::new("make").arg("-C").arg(&example).arg(format!("OUT={}", module.display())).output();
+    match built {
+        Ok(b) if b.status.success() => {}
+        Ok(b) => {
+            eprintln!(
+                "skipping: the C++ example does not build here (clang, lld, wasi-libc, libc++-dev-wasm32, \
+                 libclang-rt-dev-wasm32, libeigen3-dev): {}",
+                String::from_utf8_lossy(&b.stderr).lines().last().unwrap_or_default()
+            );
+            return;
+        }
+        Err(e) => {
+            eprintln!("skipping: no make ({e})");
+            return;
+        }
+    }
+    let server = common::start().await;
+    let client = reqwest::Client::new();
+    take_code(&server, "tiny-2d", Accepts::Both, false).await;
+    let r = post_code(&server, "tiny-2d", "Gauss-Newton in C++", std::fs::read(&module).unwrap()).await;
+    assert_eq!(r.status(), 202, "{}", r.text().await.unwrap());
+    let id = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    let v = wait_scored(&client, &server, id).await;
+    assert_eq!((v["status"].as_str(), v["timed_by"].as_str()), (Some("done"), Some("sandbox")), "{v}");
+    for result in v["results"].as_array().unwrap() {
+        assert_eq!(result["solved"], true, "{result}");
+        let (chi2, optimum) = (result["chi2"].as_f64().unwrap(), result["chi2_optimum"].as_f64().unwrap());
+        assert!(relative(chi2, optimum) < 1e-6, "{}: {chi2} vs {optimum}", result["dataset"]);
+    }
+    assert!(v["runs"][0]["log"].as_str().unwrap().contains("iteration 1: chi2"), "{v}");
+    server.stop().await;
+}
