@@ -265,22 +265,35 @@ fn sort_entries<'d>(entries: Vec<archive::Entry>, suite: &str, datasets: &'d [Da
 /// Also checks each dataset's per-step timings and convergence trace: the
 /// files parse, the trace names exactly the snapshots in its folder, and every
 /// snapshot fits the problem as a posterior must.
+///
+/// Returns a notice for each posterior written with few significant digits
+/// (`evaluator::precision`): taken, and said at once, since its chi2 cannot
+/// reach a minimum exactly (its page says what full precision would reach).
 fn check_posteriors(
     paths: &Paths,
     posteriors: &[(&Dataset, Vec<u8>)],
     files: &[(String, Vec<u8>)],
-) -> Result<(), Refusal> {
+) -> Result<Vec<String>, Refusal> {
+    let mut notices = Vec::new();
     let file = |path: &str| files.iter().find(|(p, _)| p == path).map(|(_, c)| c.as_slice());
     for (d, bytes) in posteriors {
         let refuse = |e: &dyn std::fmt::Display| unprocessable(format!("dataset {}: {e}", d.slug));
         let name = format!("{}.g2o", d.slug);
         let problem = crate::files::read_problem(&paths.problem(&d.problem_file), Some(Format::G2o))
             .map_err(|e| Refusal::Internal(format!("reading problem {}: {e}", d.slug)))?;
+        // Checks one estimate; returns the significant digits it was written with.
         let fits = |name: &str, bytes: &[u8]| {
             let estimate = read_estimate_of(name, bytes, None, problem.vertex_count()).map_err(|e| refuse(&e))?;
-            check_estimate(&problem, Named { name, estimate: &estimate }).map_err(|e| refuse(&e))
+            check_estimate(&problem, Named { name, estimate: &estimate }).map_err(|e| refuse(&e))?;
+            Ok::<_, Refusal>(mapbench_evaluator::precision::position_digits(&estimate))
         };
-        fits(&name, bytes)?;
+        let digits = fits(&name, bytes)?;
+        if digits <= mapbench_evaluator::precision::FEW_DIGITS {
+            notices.push(format!(
+                "{name} is written with {digits} significant digits: its chi2 cannot reach a minimum exactly \
+                 (its page will say what full precision would likely reach; write 17 digits, %.17g)"
+            ));
+        }
         let steps = format!("{}.steps.csv", d.slug);
         if let Some(b) = file(&steps) {
             timing::parse_steps(&steps, b).map_err(|e| refuse(&e))?;
@@ -309,7 +322,7 @@ fn check_posteriors(
             return Err(refuse(&format!("{folder}{} is not named by {trace}", clip(extra))));
         }
     }
-    Ok(())
+    Ok(notices)
 }
 
 /// Everything a submission needs besides the request.
@@ -567,9 +580,9 @@ async fn check_archive(
     // Unpacking and parsing are CPU work: off the async executor.
     tokio::task::spawn_blocking(move || {
         let unpacked = archive::unpack_noted(&upload, &plain_name, &limits).map_err(|e| Refusal::BadRequest(e.0))?;
-        let notices = notices_of(&unpacked);
+        let mut notices = notices_of(&unpacked);
         let (posteriors, files) = sort_entries(unpacked.entries, &suite_slug, &datasets_for_check)?;
-        check_posteriors(&paths, &posteriors, &files)?;
+        notices.extend(check_posteriors(&paths, &posteriors, &files)?);
         let posteriors: Vec<(i64, Vec<u8>)> = posteriors.into_iter().map(|(d, p)| (d.id, p)).collect();
         Ok::<_, Refusal>((posteriors, files, notices))
     })

@@ -272,7 +272,14 @@ async fn a_posterior_written_with_few_digits_is_told_what_it_lost() {
     let meta = json!({"suite": "tiny-2d", "method": "six digits"});
     let r = post_submission(&c, &s, Some(&s.token), meta, zip_of(&files), "r.zip").await;
     assert_eq!(r.status(), 202);
-    let id = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    let accepted: Value = r.json().await.unwrap();
+    // Said at upload already.
+    let notices = accepted["notices"].as_array().unwrap();
+    assert!(
+        notices.iter().any(|n| n.as_str().unwrap().starts_with("tiny-a.g2o is written with 6 significant digits")),
+        "{accepted}"
+    );
+    let id = accepted["id"].as_i64().unwrap();
     let done = wait_scored(&c, &s, id).await;
     for r in done["results"].as_array().unwrap() {
         assert_eq!(r["significant_digits"], 6, "{r}");
