@@ -49,6 +49,12 @@ const LEGEND_ROW: f64 = 19.0;
 /// axis range's ends are drawn whole.
 const INSET: f64 = 8.0;
 const MARKER_RADIUS: f64 = 4.5;
+
+/// A series of more points than this is drawn as one path of dots (each a
+/// zero-length stroke with a round cap), without a marker, a tooltip and the
+/// exact values per point: a marker each made a 3500-pose map 700 kB. Dots
+/// that fall on one half-pixel cell are drawn once.
+const DENSE: usize = 600;
 /// Legend names and titles longer than this are cut (the full text is in a `<title>`).
 const LEGEND_CHARS: usize = 26;
 const TITLE_CHARS: usize = 96;
@@ -847,7 +853,9 @@ impl Chart {
             let _ = write!(out, r#" data-key="{}""#, escape(k));
         }
         out.push('>');
-        if matches!(s.style, Style::Points | Style::LinePoints) {
+        if matches!(s.style, Style::Points | Style::LinePoints) && s.points.len() > DENSE {
+            Self::dense_points(out, f, i, s, offset, colour);
+        } else if matches!(s.style, Style::Points | Style::LinePoints) {
             let shape_d = marker_path(shape, MARKER_RADIUS);
             let (fill, stroke, sw) = marker_paint(s.secondary, colour);
             for Placed { index, x, y, cx, cy } in Self::placed(f, s, offset).into_iter().flatten() {
@@ -865,6 +873,26 @@ impl Chart {
             }
         }
         out.push_str("</g>");
+    }
+
+    /// A dense series as one path of dots ([`DENSE`]); a secondary one lighter.
+    fn dense_points(out: &mut String, f: &Frame, i: usize, s: &Series, offset: f64, colour: &str) {
+        let mut seen = std::collections::HashSet::new();
+        let mut d = String::new();
+        for p in Self::placed(f, s, offset).into_iter().flatten() {
+            if seen.insert(((p.cx * 2.0).round() as i64, (p.cy * 2.0).round() as i64)) {
+                let _ = write!(d, "M{} {}h0", px((p.cx * 10.0).round() / 10.0), px((p.cy * 10.0).round() / 10.0));
+            }
+        }
+        let (width, opacity) =
+            if s.secondary { (MARKER_RADIUS * 1.6, " stroke-opacity=\"0.35\"") } else { (MARKER_RADIUS * 1.4, "") };
+        let _ = write!(
+            out,
+            r#"<path class="pts" data-series="{i}" data-points="{n}" d="{d}" fill="none" stroke="{colour}" stroke-width="{w}" stroke-linecap="round"{opacity}><title>{t}: {n} points</title></path>"#,
+            n = s.points.len(),
+            w = px(width),
+            t = escape(&s.name)
+        );
     }
 
     fn legend(&self, out: &mut String, f: &Frame) {
@@ -1162,6 +1190,28 @@ mod tests {
             assert_eq!(svg.matches("</svg>").count(), 1);
             assert!(svg.contains("&lt;script&gt;alert(&quot;x&quot;)&lt;/script&gt;&amp;&#39;"));
         }
+    }
+
+    #[test]
+    fn a_dense_map_is_one_path_of_dots_and_stays_small() {
+        // Two series of 10,000 points each, a map of a 10,000-pose dataset over its reference.
+        let spiral = |k: f64| -> Vec<(f64, f64)> {
+            (0..10_000).map(|i| f64::from(i) / 100.0).map(|t| ((t + k) * t.cos(), (t + k) * t.sin())).collect()
+        };
+        let chart = Chart::new("map", Axis::linear("x (m)"), Axis::linear("y (m)"))
+            .with_series(Series::points("reference", spiral(0.5)).secondary(true))
+            .with_series(Series::points("posterior", spiral(0.0)));
+        let svg = chart.render();
+        println!("a map of two series of 10,000 points: {} bytes", svg.len());
+        assert!(svg.len() < 300_000, "{} bytes", svg.len());
+        assert_eq!(svg.matches(r#"<path class="pts""#).count(), 2);
+        assert!(!svg.contains(r#"class="pt""#), "no marker per point");
+        assert!(svg.contains(r#"data-points="10000""#) && svg.contains("stroke-linecap=\"round\""));
+        // A small series keeps its markers and their exact values.
+        let small = Chart::new("few", Axis::linear("x"), Axis::linear("y"))
+            .with_series(Series::points("a", vec![(0.0, 0.0), (1.0, 1.0)]))
+            .render();
+        assert_eq!(small.matches(r#"class="pt""#).count(), 2);
     }
 
     #[test]
