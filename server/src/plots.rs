@@ -822,11 +822,17 @@ impl Chart {
         let (colour, dash, _) = look(i);
         let mut d = String::new();
         let mut pen_down = false;
+        // A dense line (a large map's trajectory) leaves out the points within
+        // half a pixel of the last one drawn: the same line, a fraction of the bytes.
+        let dense = s.points.len() > DENSE;
+        let mut last: Option<(f64, f64)> = None;
         for p in Self::placed(f, s, offset) {
             match p {
+                Some(p) if dense && pen_down && last.is_some_and(|(x, y)| (p.cx - x).hypot(p.cy - y) < 0.5) => {}
                 Some(p) => {
                     let _ = write!(d, "{}{} {}", if pen_down { "L" } else { "M" }, px(p.cx), px(p.cy));
                     pen_down = true;
+                    last = Some((p.cx, p.cy));
                 }
                 None => pen_down = false,
             }

@@ -461,9 +461,14 @@ async fn maps_show_the_truth_only_where_it_is_public() {
     let posterior = mapbench_evaluator::read_estimate("p", f.solved().as_bytes(), None).unwrap();
     let shares = mapbench_evaluator::evaluation::residual_map(&problem_of("tiny-b").await, named(&posterior)).unwrap();
     let svg = figure_svg(&html, "map map-residuals", "tiny-b");
-    let series = series_points(svg);
+    let mut series = series_points(svg);
     let keys: Vec<&str> = series.iter().map(|(k, _)| k.as_str()).collect();
-    assert_eq!(keys, ["near", "mid", "far"], "three colours, no reference series");
+    assert_eq!(keys, ["trajectory", "near", "mid", "far"], "the trajectory and three colours, no reference series");
+    // The trajectory: one line through the poses in id order, under the points.
+    let line = &svg[svg.find(r#"<path class="line""#).expect("a trajectory line")..];
+    let d = attr(&line[..line.find('>').unwrap()], "d").unwrap();
+    assert_eq!(d.matches(['M', 'L']).count(), shares.iter().filter(|v| v.pose).count(), "{d}");
+    assert!(series.remove(0).1.is_empty(), "a line, no markers");
     let mut by_share: Vec<f64> = shares.iter().map(|v| v.chi2).collect();
     by_share.sort_by(f64::total_cmp);
     let at = |q: f64| by_share[((by_share.len() as f64 - 1.0) * q).round() as usize];

@@ -586,6 +586,11 @@ pub(super) fn binned_series(points: &[((f64, f64), f64)], what: &str, unit: &str
     ]
 }
 
+/// The poses joined in id order: the trajectory, a thin line under the points.
+fn trajectory(poses: impl Iterator<Item = (f64, f64)>) -> Series {
+    Series::line("trajectory (poses in id order)", poses.collect()).with_key("trajectory").secondary(true)
+}
+
 /// The posterior's vertices over the reference's (hollow), in three colours
 /// by position error; x-y (a top view in 3D).
 pub(super) fn aligned_chart(
@@ -602,7 +607,8 @@ pub(super) fn aligned_chart(
         Axis::linear("x (m)").with_range(x0, x1),
         Axis::linear("y (m)").with_range(y0, y1),
     )
-    .with_series(Series::points(reference, reference_xy).with_key("reference").secondary(true));
+    .with_series(Series::points(reference, reference_xy).with_key("reference").secondary(true))
+    .with_series(trajectory(map.iter().filter(|v| v.pose).map(|v| (v.estimate[0], v.estimate[1]))));
     for series in binned_series(&estimate, "error", " m") {
         chart = chart.with_series(series);
     }
@@ -618,7 +624,8 @@ pub(super) fn residual_chart(slug: &str, map: &[mapbench_evaluator::evaluation::
         format!("{slug}: the posterior by its share of chi2"),
         Axis::linear("x (m)").with_range(x0, x1),
         Axis::linear("y (m)").with_range(y0, y1),
-    );
+    )
+    .with_series(trajectory(map.iter().filter(|v| v.pose).map(|v| (v.position[0], v.position[1]))));
     for series in binned_series(&points, "chi2 share", "") {
         chart = chart.with_series(series);
     }
