@@ -127,11 +127,17 @@ pub async fn of(conn: &mut Conn, suite_id: i64) -> anyhow::Result<Option<Challen
 /// A participant's instance set, if they have asked for one.
 pub async fn set_of(conn: &mut Conn, suite_id: i64, account_id: AccountId) -> Result<Option<InstanceSet>, sqlx::Error> {
     let Some(row) = db::challenge_set(conn, suite_id, account_id).await? else { return Ok(None) };
-    let datasets = db::datasets_seen_by(conn, suite_id, Some(account_id))
-        .await?
-        .into_iter()
-        .filter(|d| d.account_id == Some(account_id))
-        .collect();
+    // The instances show once the set is drawn, as its row said when it was
+    // read: a worker that commits the drawing between the two reads must not
+    // show them to a participant whose clock has not started.
+    let datasets = match row.issued_at {
+        Some(_) => db::datasets_seen_by(conn, suite_id, Some(account_id))
+            .await?
+            .into_iter()
+            .filter(|d| d.account_id == Some(account_id))
+            .collect(),
+        None => Vec::new(),
+    };
     Ok(Some(InstanceSet {
         id: row.id,
         issued_at: row.issued_at,
