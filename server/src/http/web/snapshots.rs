@@ -179,6 +179,29 @@ fn leaderboard_page_signed_in_with_a_private_and_an_anonymous_row() {
 }
 
 #[test]
+fn a_map_in_space_has_a_side_view_of_its_heights() {
+    use mapbench_evaluator::accuracy::AlignedVertex;
+    let map: Vec<AlignedVertex> = (0..3)
+        .map(|k| {
+            let x = f64::from(k);
+            AlignedVertex {
+                id: k as u64,
+                pose: true,
+                estimate: [x, 1.0, 10.0 * x],
+                reference: [x, 1.0, 10.0 * x],
+                error: 0.0,
+            }
+        })
+        .collect();
+    let top = aligned_chart("s", &map, "ground truth", View::Top);
+    let side = aligned_chart("s", &map, "ground truth", View::Side);
+    assert!(side.contains("from the side (x-z)") && side.contains(">z (m)<"), "{side}");
+    assert!(!top.contains("z (m)"));
+    // The side view draws z upwards: the heights 0, 10, 20 as the points' y.
+    assert!(side.contains(r#"data-y="20.0""#) && !top.contains(r#"data-y="20.0""#), "{side}");
+}
+
+#[test]
 fn a_suite_in_space_names_its_positions_xyz() {
     let s = suite(SuiteKind::Standard);
     let mut ds = datasets();
@@ -298,19 +321,22 @@ fn maps() -> Vec<MapView> {
     vec![
         MapView {
             dataset: "tiny-a".into(),
-            svg: aligned_chart("tiny-a", &aligned, "ground truth"),
+            svg: aligned_chart("tiny-a", &aligned, "ground truth", View::Top),
+            side: None,
             spatial: false,
             kind: MapKind::Truth,
         },
         MapView {
             dataset: "tiny-b".into(),
-            svg: residual_chart("tiny-b", &residuals),
+            svg: residual_chart("tiny-b", &residuals, View::Top),
+            side: None,
             spatial: false,
             kind: MapKind::Residuals,
         },
         MapView {
             dataset: "bare-a".into(),
-            svg: aligned_chart("bare-a", &aligned, "optimum"),
+            svg: aligned_chart("bare-a", &aligned, "optimum", View::Top),
+            side: None,
             spatial: true,
             kind: MapKind::Optimum,
         },

@@ -484,8 +484,27 @@ pub(super) enum MapKind {
 pub(super) struct MapView {
     pub(super) dataset: String,
     pub(super) svg: String,
+    /// A 3D dataset's side view (x-z), beside the top view in `svg`.
+    pub(super) side: Option<String>,
     pub(super) spatial: bool,
     pub(super) kind: MapKind,
+}
+
+/// Which plane a map shows: the top view (x-y), or a 3D problem's side view (x-z).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum View {
+    Top,
+    Side,
+}
+
+impl View {
+    /// The coordinate drawn upwards, its axis title, and the chart title's words.
+    fn vertical(self) -> (usize, &'static str, &'static str) {
+        match self {
+            View::Top => (1, "y (m)", ""),
+            View::Side => (2, "z (m)", ", from the side (x-z)"),
+        }
+    }
 }
 
 impl MapView {
@@ -550,18 +569,21 @@ pub(super) fn map_view(
         crate::files::read_problem(&paths.problem(&d.problem_file), Some(mapbench_evaluator::Format::G2o)).ok()?;
     let estimate = mapbench_evaluator::read_estimate(&name, posterior, None).ok()?;
     let posterior = Named { name: &name, estimate: &estimate };
-    let (kind, svg) = if d.publishes_truth(problems_hidden) {
+    let spatial = d.dim == 3;
+    let views = |chart: &dyn Fn(View) -> String| (chart(View::Top), spatial.then(|| chart(View::Side)));
+    let (kind, (svg, side)) = if d.publishes_truth(problems_hidden) {
         let truth = read(paths, &d.slug, Hidden::Truth).ok()??;
         let map = aligned_map(&problem, posterior, Named { name: "truth", estimate: &truth }).ok()?;
-        (MapKind::Truth, aligned_chart(&d.slug, &map, "ground truth"))
+        (MapKind::Truth, views(&|v| aligned_chart(&d.slug, &map, "ground truth", v)))
     } else if !d.has_truth {
         let optimum = read(paths, &d.slug, Hidden::Optimum).ok()??;
         let map = aligned_map(&problem, posterior, Named { name: "optimum", estimate: &optimum }).ok()?;
-        (MapKind::Optimum, aligned_chart(&d.slug, &map, "optimum"))
+        (MapKind::Optimum, views(&|v| aligned_chart(&d.slug, &map, "optimum", v)))
     } else {
-        (MapKind::Residuals, residual_chart(&d.slug, &residual_map(&problem, posterior).ok()?))
+        let map = residual_map(&problem, posterior).ok()?;
+        (MapKind::Residuals, views(&|v| residual_chart(&d.slug, &map, v)))
     };
-    Some(MapView { dataset: d.slug.clone(), svg, spatial: d.dim == 3, kind })
+    Some(MapView { dataset: d.slug.clone(), svg, side, spatial, kind })
 }
 
 /// The median and the 90th percentile of `values` (nearest rank): the edges
@@ -588,7 +610,7 @@ pub(super) fn binned_series(points: &[((f64, f64), f64)], what: &str, unit: &str
 
 /// The poses joined in id order: the trajectory, a thin line under the points.
 fn trajectory(poses: impl Iterator<Item = (f64, f64)>) -> Series {
-    Series::line("trajectory (poses in id order)", poses.collect()).with_key("trajectory").secondary(true)
+    Series::line("trajectory", poses.collect()).with_key("trajectory").secondary(true)
 }
 
 /// The posterior's vertices over the reference's (hollow), in three colours
@@ -597,18 +619,20 @@ pub(super) fn aligned_chart(
     slug: &str,
     map: &[mapbench_evaluator::accuracy::AlignedVertex],
     reference: &str,
+    view: View,
 ) -> String {
-    let reference_xy: Vec<(f64, f64)> = map.iter().map(|v| (v.reference[0], v.reference[1])).collect();
-    let estimate: Vec<((f64, f64), f64)> = map.iter().map(|v| ((v.estimate[0], v.estimate[1]), v.error)).collect();
+    let (up, up_title, seen) = view.vertical();
+    let reference_xy: Vec<(f64, f64)> = map.iter().map(|v| (v.reference[0], v.reference[up])).collect();
+    let estimate: Vec<((f64, f64), f64)> = map.iter().map(|v| ((v.estimate[0], v.estimate[up]), v.error)).collect();
     let all: Vec<(f64, f64)> = reference_xy.iter().copied().chain(estimate.iter().map(|(xy, _)| *xy)).collect();
     let ((x0, x1), (y0, y1)) = map_ranges(&all);
     let mut chart = Chart::new(
-        format!("{slug}: the posterior aligned onto the {reference}"),
+        format!("{slug}: the posterior aligned onto the {reference}{seen}"),
         Axis::linear("x (m)").with_range(x0, x1),
-        Axis::linear("y (m)").with_range(y0, y1),
+        Axis::linear(up_title).with_range(y0, y1),
     )
     .with_series(Series::points(reference, reference_xy).with_key("reference").secondary(true))
-    .with_series(trajectory(map.iter().filter(|v| v.pose).map(|v| (v.estimate[0], v.estimate[1]))));
+    .with_series(trajectory(map.iter().filter(|v| v.pose).map(|v| (v.estimate[0], v.estimate[up]))));
     for series in binned_series(&estimate, "error", " m") {
         chart = chart.with_series(series);
     }
@@ -616,16 +640,17 @@ pub(super) fn aligned_chart(
 }
 
 /// The posterior as submitted, in three colours by each vertex's share of chi2; x-y (a top view in 3D).
-pub(super) fn residual_chart(slug: &str, map: &[mapbench_evaluator::evaluation::ResidualVertex]) -> String {
-    let points: Vec<((f64, f64), f64)> = map.iter().map(|v| ((v.position[0], v.position[1]), v.chi2)).collect();
+pub(super) fn residual_chart(slug: &str, map: &[mapbench_evaluator::evaluation::ResidualVertex], view: View) -> String {
+    let (up, up_title, seen) = view.vertical();
+    let points: Vec<((f64, f64), f64)> = map.iter().map(|v| ((v.position[0], v.position[up]), v.chi2)).collect();
     let all: Vec<(f64, f64)> = points.iter().map(|(xy, _)| *xy).collect();
     let ((x0, x1), (y0, y1)) = map_ranges(&all);
     let mut chart = Chart::new(
-        format!("{slug}: the posterior by its share of chi2"),
+        format!("{slug}: the posterior by its share of chi2{seen}"),
         Axis::linear("x (m)").with_range(x0, x1),
-        Axis::linear("y (m)").with_range(y0, y1),
+        Axis::linear(up_title).with_range(y0, y1),
     )
-    .with_series(trajectory(map.iter().filter(|v| v.pose).map(|v| (v.position[0], v.position[1]))));
+    .with_series(trajectory(map.iter().filter(|v| v.pose).map(|v| (v.position[0], v.position[up]))));
     for series in binned_series(&points, "chi2 share", "") {
         chart = chart.with_series(series);
     }
