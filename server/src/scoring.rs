@@ -47,12 +47,15 @@ pub fn score(problem: &PoseGraph, name: &str, posterior: &Estimate, refs: Refere
         refs.truth.map(|t| Named { name: "truth", estimate: t }),
         refs.optimum.map(|o| Named { name: "optimum", estimate: o }),
     )?;
-    let mut scored = stored(&e, refs.solved_epsilon);
     let digits = precision::position_digits(posterior);
-    if digits <= precision::FEW_DIGITS
-        && let Ok(full) = precision::chi2_at_full_precision(problem, posterior, digits)
-        && let Ok(serde_json::Value::Object(mut scores)) = serde_json::from_str(&scored.scores)
+    let full = (digits <= precision::FEW_DIGITS)
+        .then(|| precision::chi2_at_full_precision(problem, posterior, digits).ok())
+        .flatten();
+    let mut scored = stored(&e, refs.solved_epsilon);
+    if let Some(full) = full
+        && let Ok(serde_json::Value::Object(mut scores)) = serde_json::to_value(&e)
     {
+        // The evaluation's own keys, and what the file's precision tells, serialised once.
         scores.insert("significant_digits".into(), digits.into());
         scores.insert("chi2_full_precision".into(), full.into());
         scored.scores = serde_json::Value::Object(scores).to_string();

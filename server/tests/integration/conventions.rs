@@ -14,12 +14,12 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
+use common::process;
+
 use mapbench_evaluator::{Named, evaluate, read_estimate, read_problem};
 use serde_json::Value;
 
 use crate::common;
-
-const BIN: &str = env!("CARGO_BIN_EXE_mapbench");
 
 fn peers() -> Option<(PathBuf, PathBuf)> {
     let python = std::env::var_os("MAPBENCH_PEERS_PYTHON")
@@ -54,30 +54,16 @@ async fn gtsam_reaches_the_optimum_on_a_gtsam_convention_download() {
         eprintln!("skipping: no peers' Python with GTSAM (../shared/peers/setup.sh, or MAPBENCH_PEERS_PYTHON)");
         return;
     };
-    let tmp = tempfile::tempdir().unwrap();
-    let (data, truth) = (tmp.path().join("data"), tmp.path().join("truth"));
-    let dirs = ["--data-dir", data.to_str().unwrap(), "--truth-dir", truth.to_str().unwrap()];
-    let import = Command::new(BIN)
-        .args(["dataset", "import", "--suite", "conventions", "--slug", "sphere2500", "--problem"])
-        .arg(datasets.join("3d/sphere2500.g2o"))
-        .arg("--truth")
-        .arg(datasets.join("3d/sphere2500_groundtruth.g2o"))
-        .args(dirs)
-        .env("RUST_LOG", "warn")
-        .output()
-        .unwrap();
-    assert!(import.status.success(), "{}", String::from_utf8_lossy(&import.stderr));
-    let mut child = Command::new(BIN)
-        .args(["serve", "--addr", "127.0.0.1:0"])
-        .args(dirs)
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    std::io::BufRead::read_line(&mut std::io::BufReader::new(child.stdout.take().unwrap()), &mut line).unwrap();
-    let base = line.trim().strip_prefix("listening on ").unwrap().to_owned();
+    // A real server on a data dir with sphere2500 imported, as a host runs them.
+    let d = process::dirs();
+    let problem = datasets.join("3d/sphere2500.g2o").display().to_string();
+    let truth = datasets.join("3d/sphere2500_groundtruth.g2o").display().to_string();
+    let mut import: Vec<String> =
+        ["dataset", "import", "--suite", "conventions", "--slug", "sphere2500"].map(String::from).into();
+    import.extend(["--problem".into(), problem, "--truth".into(), truth]);
+    import.extend(process::dir_args(&d));
+    process::run(&import);
+    let (server, base) = process::serve(&d, &[], &[]);
     let c = reqwest::Client::new();
     let get = |url: String| {
         let c = c.clone();
@@ -92,15 +78,14 @@ async fn gtsam_reaches_the_optimum_on_a_gtsam_convention_download() {
     assert_eq!(bad.status(), 400);
     let dataset: Value = get(format!("{base}/api/v1/datasets/sphere2500")).await.json().await.unwrap();
     let optimum = dataset["chi2_optimum"].as_f64().unwrap();
-    let _ = child.kill();
-    let _ = child.wait();
+    drop(server);
 
     let problem = read_problem("sphere2500.g2o", &stored, None).unwrap();
     let scored = |posterior: &[u8]| {
         let estimate = read_estimate("gtsam.g2o", posterior, None).unwrap();
         evaluate(&problem, Named { name: "gtsam.g2o", estimate: &estimate }, None, None).unwrap().chi2.total
     };
-    let (plain_path, gtsam_path) = (tmp.path().join("plain.g2o"), tmp.path().join("gtsam.g2o"));
+    let (plain_path, gtsam_path) = (d.root.join("plain.g2o"), d.root.join("gtsam.g2o"));
     std::fs::write(&plain_path, &stored).unwrap();
     std::fs::write(&gtsam_path, &gtsam).unwrap();
     let plain = scored(&gtsam_solve(&python, &script, &plain_path));

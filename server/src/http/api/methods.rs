@@ -29,9 +29,15 @@ pub async fn method_json(state: &AppState, viewer: &Viewer, id: i64) -> Result<v
     if shown.is_empty() && !owner {
         return Err(missing());
     }
+    // Each suite's datasets once, however many of its submissions are shown.
+    let mut datasets: std::collections::HashMap<i64, Vec<model::Dataset>> = std::collections::HashMap::new();
     let mut scores = Vec::with_capacity(shown.len());
     for s in &shown {
-        scores.push(main_scores(&mut conn, s, viewer).await?);
+        if let std::collections::hash_map::Entry::Vacant(slot) = datasets.entry(s.suite_id) {
+            slot.insert(db::datasets_of_suite(&mut conn, s.suite_id).await?);
+        }
+        let evaluations = db::evaluations_of_submission(&mut conn, s.id).await?;
+        scores.push(main_scores(&datasets[&s.suite_id], &evaluations, viewer));
     }
     drop(conn);
     // The newest submission describes the method; its links and its BibTeX
@@ -76,14 +82,12 @@ pub async fn method_json(state: &AppState, viewer: &Viewer, id: i64) -> Result<v
 /// order, of the datasets `viewer` sees (`Dataset::visible_to`): a challenge
 /// instance's name and scores stay on its participant's own submission page,
 /// never on the method's page where others would read them.
-async fn main_scores(
-    conn: &mut db::Conn,
-    s: &model::Submission,
+fn main_scores(
+    datasets: &[model::Dataset],
+    evaluations: &[db::EvaluationRow],
     viewer: &Viewer,
-) -> Result<Vec<views::MethodScore>, HttpError> {
-    let datasets = db::datasets_of_suite(conn, s.suite_id).await?;
-    let evaluations = db::evaluations_of_submission(conn, s.id).await?;
-    Ok(datasets
+) -> Vec<views::MethodScore> {
+    datasets
         .iter()
         .filter(|d| d.visible_to(viewer.id()))
         .filter_map(|d| {
@@ -96,7 +100,7 @@ async fn main_scores(
                 solved: e.solved,
             })
         })
-        .collect())
+        .collect()
 }
 
 /// A method: its description, citation and the submissions the caller may see.
