@@ -75,13 +75,14 @@ pub struct Metric {
 ///
 /// The tolerances are what a posterior file can carry: a writer of 6
 /// significant digits (GTSAM's writeG2o, C's `%g`) at the optimum must tie
-/// with the optimum. Rounding the optimum of the shared datasets with ground
-/// truth to 6 digits changed chi2 by 4e-7 (sphere2500) to 5.6e-6
-/// (city10000) relative, MSE against the truth by up to 2.2e-5, RMSE by half
-/// that, and the MSE against the optimum from 0 to at most 4.5e-8 m^2 and
-/// 6.4e-12 rad^2. Each tolerance is about twice the largest of these.
-/// Problems with very precise edges (ring: 1.6e-3 in chi2) cannot be carried
-/// by 6 digits at all: the submission page says so (`evaluator::precision`).
+/// with the optimum. Rounding the optimum of five shared datasets with ground
+/// truth to 6 digits (BENCHMARKS.md, "Ties") changed chi2 by 4e-7
+/// (sphere2500), 4.4e-6 (m3500) and 5.6e-6 (city10000) relative, MSE against
+/// the truth by up to 2.2e-5, RMSE by half that, and the MSE against the
+/// optimum from 0 to at most 4.5e-8 m^2 and 6.4e-12 rad^2. Each tolerance is
+/// about twice the largest of these. Problems with very precise edges cannot
+/// be carried by 6 digits at all (chi2 rose 2.5e-4 on ringcity, 1.6e-3 on
+/// ring): the submission page says so (`evaluator::precision`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Tie {
     pub relative: f64,
