@@ -55,6 +55,14 @@ pub fn edge_counts<S: Space>(g: &Graph<S>) -> EdgeCounts {
     EdgeCounts { odometry, loop_closure: g.pose_edges.len() - odometry, landmark: g.landmark_edges.len() }
 }
 
+/// The loop closures of `g` (its pose-pose edges between poses that are not
+/// consecutive in id order), as the (from, to) vertex indices: what a map draws
+/// as thin lines, by the same rule that splits [`Chi2`].
+pub fn loop_closures<S: Space>(g: &Graph<S>) -> Vec<(u32, u32)> {
+    let ranks = pose_ranks(g);
+    g.pose_edges.iter().filter(|e| !is_odometry(&ranks, e.from, e.to)).map(|e| (e.from, e.to)).collect()
+}
+
 /// Which kind of edge, for the split of [`Chi2`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum EdgeKind {

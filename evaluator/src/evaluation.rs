@@ -246,6 +246,15 @@ pub fn aligned_map(
     }
 }
 
+/// The problem's loop closures as pairs of vertex indices in the problem's
+/// order (the order of [`aligned_map`]'s and [`residual_map`]'s rows).
+pub fn loop_closures(problem: &PoseGraph) -> Vec<(u32, u32)> {
+    match problem {
+        PoseGraph::Planar(g) => crate::chi2::loop_closures(g),
+        PoseGraph::Spatial(g) => crate::chi2::loop_closures(g),
+    }
+}
+
 /// One vertex of an estimate as submitted, with its share of chi2 (see
 /// [`crate::chi2::vertex_chi2`]): for drawing a map where no reference may be shown.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]

@@ -654,6 +654,9 @@ fn use_problem(g: &PoseGraph) -> Result<(), TestCaseError> {
     let stats = problem_stats(g);
     prop_assert_eq!(stats.vertices, stats.poses + stats.landmarks);
     prop_assert_eq!(stats.edges, stats.odometry_edges + stats.loop_closure_edges + stats.landmark_edges);
+    let closures = mapbench_evaluator::evaluation::loop_closures(g);
+    prop_assert_eq!(closures.len(), stats.loop_closure_edges);
+    prop_assert!(closures.iter().all(|&(a, b)| (a as usize) < stats.vertices && (b as usize) < stats.vertices));
     let initial = g.initial_estimate();
     let me = Named { name: FILE, estimate: &initial };
     match evaluate(g, me, Some(me), Some(me)) {

@@ -115,6 +115,7 @@ async fn run(location: Location, paths: Paths, workers: usize, per_level: usize,
             // The same posteriors each time: a benchmark's duplicates on purpose.
             content_sha256: String::new(),
             allow_duplicate: true,
+            notices: None,
             meta: "{}".into(),
             posteriors: ids.iter().zip(&truths).map(|(&id, t)| (id, t.clone(), Some(1.0))).collect(),
             files: Vec::new(),

@@ -193,6 +193,9 @@ pub struct Submission {
     /// `meta.reference_timings` as given: JSON, dataset slug -> seconds.
     #[serde(skip)]
     pub reference_timings: Option<String>,
+    /// What the upload's checks noticed: a JSON array of strings, or NULL.
+    #[serde(skip)]
+    pub notices: Option<String>,
     pub meta: String,
     pub status: Status,
     pub error: Option<String>,
@@ -257,6 +260,11 @@ impl Dataset {
 }
 
 impl Submission {
+    /// What the upload's checks noticed (archive litter ignored, few digits, ...).
+    pub fn notices(&self) -> Vec<String> {
+        self.notices.as_deref().and_then(|t| serde_json::from_str(t).ok()).unwrap_or_default()
+    }
+
     /// The reference solver's seconds on each dataset, as the submitter
     /// timed them (`meta.reference_timings`; checked at upload).
     pub fn reference_timings(&self) -> std::collections::BTreeMap<String, f64> {

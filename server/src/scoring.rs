@@ -33,13 +33,43 @@ pub struct References<'a> {
     pub solved_epsilon: f64,
 }
 
+/// What a posterior's digits tell, when it was written with few
+/// ([`precision::FEW_DIGITS`] or less): how many, and the chi2 that the same
+/// map would likely have scored at full precision.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FewDigits {
+    pub significant_digits: u32,
+    pub chi2_full_precision: f64,
+}
+
+/// The posterior's [`FewDigits`], or `None` when it carries enough of them.
+pub fn few_digits(problem: &PoseGraph, posterior: &Estimate) -> Option<FewDigits> {
+    let digits = precision::position_digits(posterior);
+    if digits > precision::FEW_DIGITS {
+        return None;
+    }
+    let full = precision::chi2_at_full_precision(problem, posterior, digits).ok()?;
+    Some(FewDigits { significant_digits: digits, chi2_full_precision: full })
+}
+
+/// An evaluation's scores as JSON, with `significant_digits` and
+/// `chi2_full_precision` when the posterior had few digits: what the server
+/// stores and `mapbench score --json` prints.
+pub fn scores_json(e: &Evaluation, few: Option<FewDigits>) -> serde_json::Value {
+    // An Evaluation holds numbers and strings only: serialising cannot fail.
+    let mut value = serde_json::to_value(e).unwrap_or_default();
+    if let (Some(f), serde_json::Value::Object(scores)) = (few, &mut value) {
+        scores.insert("significant_digits".into(), f.significant_digits.into());
+        scores.insert("chi2_full_precision".into(), f.chi2_full_precision.into());
+    }
+    value
+}
+
 /// Scores one posterior. `name` is the posterior's file name, for messages;
 /// the references are named only by their role.
 ///
-/// A posterior written with few digits ([`precision::FEW_DIGITS`]) also gets
-/// `significant_digits` and `chi2_full_precision` (what the same map would
-/// likely have scored at full precision), so that its page can say why its
-/// chi2 sits above the optimum.
+/// A posterior written with few digits also gets the [`FewDigits`] keys, so
+/// that its page can say why its chi2 sits above the optimum.
 pub fn score(problem: &PoseGraph, name: &str, posterior: &Estimate, refs: References<'_>) -> Result<Scored, EvalError> {
     let e = evaluate(
         problem,
@@ -47,20 +77,11 @@ pub fn score(problem: &PoseGraph, name: &str, posterior: &Estimate, refs: Refere
         refs.truth.map(|t| Named { name: "truth", estimate: t }),
         refs.optimum.map(|o| Named { name: "optimum", estimate: o }),
     )?;
-    let digits = precision::position_digits(posterior);
-    let full = (digits <= precision::FEW_DIGITS)
-        .then(|| precision::chi2_at_full_precision(problem, posterior, digits).ok())
-        .flatten();
-    let mut scored = stored(&e, refs.solved_epsilon);
-    if let Some(full) = full
-        && let Ok(serde_json::Value::Object(mut scores)) = serde_json::to_value(&e)
-    {
-        // The evaluation's own keys, and what the file's precision tells, serialised once.
-        scores.insert("significant_digits".into(), digits.into());
-        scores.insert("chi2_full_precision".into(), full.into());
-        scored.scores = serde_json::Value::Object(scores).to_string();
-    }
-    Ok(scored)
+    Ok(Scored {
+        scores: scores_json(&e, few_digits(problem, posterior)).to_string(),
+        solved: e.optimum.map(|o| solved(e.chi2.total, o.chi2_reference, refs.solved_epsilon)),
+        evaluator_version: e.evaluator_version,
+    })
 }
 
 impl Scored {
@@ -82,15 +103,6 @@ impl Scored {
             evaluator_version: self.evaluator_version.to_owned(),
             timed_by,
         }
-    }
-}
-
-fn stored(e: &Evaluation, epsilon: f64) -> Scored {
-    Scored {
-        // An Evaluation holds numbers and strings only: serialising cannot fail.
-        scores: serde_json::to_string(e).unwrap_or_default(),
-        solved: e.optimum.map(|o| solved(e.chi2.total, o.chi2_reference, epsilon)),
-        evaluator_version: e.evaluator_version,
     }
 }
 

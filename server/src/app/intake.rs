@@ -528,6 +528,10 @@ pub async fn accept(
         reference_timings,
         content_sha256,
         allow_duplicate: meta.allow_duplicate,
+        notices: (!notices.is_empty())
+            .then(|| serde_json::to_string(&notices))
+            .transpose()
+            .map_err(|e| Refusal::Internal(e.to_string()))?,
         meta: String::from_utf8_lossy(meta_json).into_owned(),
         posteriors: posteriors.into_iter().map(|(id, p)| (id, p, timings.get(slug_of(id)).copied())).collect(),
         files,

@@ -231,7 +231,13 @@ fn score(
     }
     let evaluation =
         evaluate(&problem_graph, Named { name: &estimate_name, estimate: &estimate }, named(&truth), named(&optimum))?;
-    let text = if as_json { json(&evaluation)? } else { evaluation_table(&evaluation) };
+    // The keys the server stores, precision's among them.
+    let few = crate::scoring::few_digits(&problem_graph, &estimate);
+    let text = if as_json {
+        json(&crate::scoring::scores_json(&evaluation, few))?
+    } else {
+        evaluation_table(&evaluation, few)
+    };
     print(&text)
 }
 
@@ -270,7 +276,7 @@ fn stats_table(s: &ProblemStats) -> String {
     out
 }
 
-fn evaluation_table(e: &Evaluation) -> String {
+fn evaluation_table(e: &Evaluation, few: Option<crate::scoring::FewDigits>) -> String {
     let mut out = stats_table(&e.problem);
     out.push('\n');
     row(&mut out, "chi2", format!("{:.6}", e.chi2.total));
@@ -294,6 +300,10 @@ fn evaluation_table(e: &Evaluation) -> String {
         row(&mut out, "chi2 / chi2 optimum", format!("{:.6}", o.chi2_ratio));
         row(&mut out, "MSE xy vs optimum", format!("{:.9}", a.mse_xy));
         row(&mut out, "MSE theta vs optimum", format!("{:.9}", a.mse_theta));
+    }
+    if let Some(f) = few {
+        row(&mut out, "significant digits", format!("{} (few: chi2 suffers from the rounding)", f.significant_digits));
+        row(&mut out, "chi2 full precision", format!("{:.6} (likely, the same map unrounded)", f.chi2_full_precision));
     }
     row(&mut out, "evaluator version", e.evaluator_version);
     out

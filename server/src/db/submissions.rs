@@ -42,6 +42,8 @@ pub struct NewSubmission {
     /// Stored even when the account already has a submission of the same
     /// content on the suite (`meta.allow_duplicate`: a re-run on purpose).
     pub allow_duplicate: bool,
+    /// What the upload's checks noticed, as a JSON array (`None`: nothing).
+    pub notices: Option<String>,
     pub meta: String,
     /// (dataset id, posterior bytes, reported seconds)
     pub posteriors: Vec<(i64, Vec<u8>, Option<f64>)>,
@@ -136,8 +138,8 @@ pub async fn insert_submission(tx: &mut Tx, s: &NewSubmission) -> Result<Inserte
     let id: i64 = on!(tx, |tx| sqlx::query_scalar(
         "INSERT INTO submissions (suite_id, token_id, method, method_id, bibtex, anonymous, published_at,
              same_parameters, description, paper_url, code_url, hardware, parameters, reference_seconds, meta,
-             status, created_at, kind, reference_timings, content_sha256)
-         VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, 'queued', $16, $17, $18, $19)
+             status, created_at, kind, reference_timings, content_sha256, notices)
+         VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, 'queued', $16, $17, $18, $19, $20)
          RETURNING id",
     )
     .bind(s.suite_id)
@@ -159,6 +161,7 @@ pub async fn insert_submission(tx: &mut Tx, s: &NewSubmission) -> Result<Inserte
     .bind(s.kind)
     .bind(&s.reference_timings)
     .bind(&s.content_sha256)
+    .bind(&s.notices)
     .fetch_one(&mut *tx)
     .await)?;
     for (dataset_id, content, seconds) in &s.posteriors {

@@ -143,6 +143,10 @@ pub struct SubmissionView {
     /// timed them (empty when not given).
     #[serde(default)]
     pub reference_timings: BTreeMap<String, f64>,
+    /// What the upload's checks noticed and let through (as the upload's
+    /// 202 said): to the owner only, empty to anybody else.
+    #[serde(default)]
+    pub notices: Vec<String>,
     /// "queued", "running", "done" or "failed".
     pub status: Status,
     pub error: Option<String>,

@@ -328,8 +328,17 @@ async fn archives_from_file_managers_are_taken_with_a_notice() {
     assert!(notices[0].starts_with("ignored 2 entries that the archiver added ("), "{body}");
     assert!(notices[0].contains("results/.DS_Store") && notices[0].contains("__MACOSX/results/._tiny-a.g2o"), "{body}");
     assert_eq!(notices[1], "read the archive's folder 'results/' as its top level");
-    let done = wait_scored(&c, &s, body["id"].as_i64().unwrap()).await;
+    let id = body["id"].as_i64().unwrap();
+    let done = wait_scored(&c, &s, id).await;
     assert_eq!(done["status"], "done", "{done}");
+    // Kept with the submission for its owner (the web form's upload shows them on its page) ...
+    assert_eq!(done["notices"], body["notices"], "{done}");
+    // ... and nobody else's business.
+    let url = s.url(&format!("/api/v1/submissions/{id}"));
+    let r = c.post(format!("{url}/publish")).bearer_auth(&s.token).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    let public: Value = c.get(&url).send().await.unwrap().json().await.unwrap();
+    assert_eq!((public["public"].clone(), public["notices"].clone()), (json!(true), json!([])), "{public}");
     // Windows's separators, and its thumbnails.
     let windows = vec![
         ("out\\tiny-a.g2o".to_owned(), a.clone()),

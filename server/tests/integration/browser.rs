@@ -361,6 +361,15 @@ async fn good_submission(client: &Client, server: &common::TestServer, archive: 
     datasets.sort();
     ensure!(datasets == ["tiny-a", "tiny-b"], "the scores table lists both datasets: {datasets:?}");
 
+    // What the upload's checks noticed, as the API's 202 says it: on the owner's page.
+    let notices = texts(client, "section.upload-notices li").await?;
+    ensure!(
+        notices.len() == 1
+            && notices[0].contains("ignored 2 entries that the archiver added")
+            && notices[0].contains("__MACOSX"),
+        "the page says the archive's litter was ignored: {notices:?}"
+    );
+
     // Submitting signed the browser in: it sees its private result and publishes it.
     let header = client.find(Locator::Css("header.site .account")).await?.text().await?;
     ensure!(header.contains("Signed in as tests"), "the header names the account: {header}");
@@ -480,10 +489,13 @@ async fn the_submit_form_works_in_a_browser() {
     let tmp = tempfile::tempdir().unwrap();
     let server = common::start().await;
     let archive = tmp.path().join("posteriors.zip");
-    let files: Vec<(String, Vec<u8>)> = ["tiny-a", "tiny-b"]
+    let mut files: Vec<(String, Vec<u8>)> = ["tiny-a", "tiny-b"]
         .iter()
         .map(|slug| (format!("{slug}.g2o"), server.file(slug).solved().into_bytes()))
         .collect();
+    // As macOS's Finder zips: the upload's notices say these were ignored.
+    files.push(("__MACOSX/._tiny-a.g2o".to_owned(), b"\0\x05\x16\x07".to_vec()));
+    files.push((".DS_Store".to_owned(), b"Bud1".to_vec()));
     std::fs::write(&archive, common::zip_of(&files)).unwrap();
     let archive = archive.canonicalize().unwrap();
     let module = tmp.path().join("identity.wasm");

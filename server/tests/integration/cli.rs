@@ -93,6 +93,38 @@ fn score_json_has_chi2_and_with_truth_the_accuracy() {
     assert!(text.contains("chi2 / chi2 truth") && text.contains("RMSE xy (m)"), "{text}");
 }
 
+/// Issue 19: `mapbench score` says what the server says of a posterior written
+/// with few digits: the same keys, `significant_digits` and `chi2_full_precision`.
+#[test]
+fn score_tells_a_posterior_written_with_few_digits_what_it_lost() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (p, o) = (golden("landmarks2d_problem.g2o"), golden("landmarks2d_g2o_gn.g2o"));
+    let full = json_of(&mapbench(&["score", "--problem", &p, "--estimate", &o, "--json"]));
+    assert!(full.get("significant_digits").is_none() && full.get("chi2_full_precision").is_none(), "{full}");
+    // The optimum as a 6-digit writer (GTSAM's writeG2o, C++'s default) leaves it.
+    let six: String = std::fs::read_to_string(&o)
+        .expect("read")
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(|l| {
+            let mut words = l.split_whitespace();
+            let head = [words.next().unwrap_or_default(), words.next().unwrap_or_default()].join(" ");
+            let rest: Vec<String> = words.map(|w| format!("{:.5e}", w.parse::<f64>().expect("a number"))).collect();
+            format!("{head} {}\n", rest.join(" "))
+        })
+        .collect();
+    let six = write(dir.path(), "six.g2o", &six);
+    let v = json_of(&mapbench(&["score", "--problem", &p, "--estimate", &six, "--json"]));
+    assert_eq!(v["significant_digits"], 6, "{v}");
+    let (chi2, at_full) = (v["chi2"].as_f64().expect("chi2"), v["chi2_full_precision"].as_f64().expect("a number"));
+    let optimum = full["chi2"].as_f64().expect("chi2");
+    assert!(chi2 > optimum && at_full < chi2, "rounding costs chi2, full precision wins it back: {chi2} {at_full}");
+    assert!(at_full >= optimum * (1.0 - 1e-9), "no lower than the optimum: {at_full} {optimum}");
+    let out = mapbench(&["score", "--problem", &p, "--estimate", &six]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("significant digits     6") && text.contains("chi2 full precision"), "{text}");
+}
+
 #[test]
 fn bad_input_exits_2_with_file_line_and_reason() {
     let dir = tempfile::tempdir().expect("tempdir");

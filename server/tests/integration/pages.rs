@@ -405,20 +405,103 @@ async fn metrics_page_shows_the_chi2_anomaly() {
     s.stop().await;
 }
 
-/// (data-key, points) of every series of an SVG.
-fn series_points(svg: &str) -> Vec<(String, Vec<(f64, f64)>)> {
-    svg.split(r#"<g class="series" "#)
+/// One marker of a map: (id, data-x, data-y, data-value, fill), in order.
+type Marker = (u64, f64, f64, f64, String);
+
+/// Every vertex marker of a map (`<path class="pt pose|landmark" ...>`).
+fn map_markers(svg: &str) -> Vec<Marker> {
+    svg.split(r#"<path class="pt "#)
         .skip(1)
-        .map(|g| {
-            let tag = format!(" {}", &g[..g.find('>').unwrap()]);
-            (attr(&tag, "data-key").unwrap_or_default(), points(g))
+        .map(|p| {
+            let tag = format!(" {}", &p[..p.find('>').unwrap()]);
+            let num = |name: &str| attr(&tag, name).unwrap().parse::<f64>().unwrap();
+            (
+                attr(&tag, "data-id").unwrap().parse().unwrap(),
+                num("data-x"),
+                num("data-y"),
+                num("data-value"),
+                attr(&tag, "fill").unwrap(),
+            )
         })
         .collect()
 }
 
-fn sorted(mut v: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
-    v.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
-    v
+/// The pixel of a map's value pair, from its axes' ticks (a tick's label
+/// pixel and `data-value`): x from the x-ticks, y from the y-ticks (labels 4 px below).
+fn pixel_of(svg: &str) -> impl Fn(f64, f64) -> (f64, f64) {
+    let ticks = |group: &str, at: &str, shift: f64| -> (f64, f64) {
+        let g = svg.split(&format!(r#"<g class="{group}""#)).nth(1).unwrap().split("</g>").next().unwrap();
+        let t: Vec<(f64, f64)> = g
+            .split(r#"<text class="tick" "#)
+            .skip(1)
+            .map(|t| {
+                let tag = format!(" {}", &t[..t.find('>').unwrap()]);
+                (
+                    attr(&tag, "data-value").unwrap().parse().unwrap(),
+                    attr(&tag, at).unwrap().parse::<f64>().unwrap() - shift,
+                )
+            })
+            .collect();
+        let ((v0, p0), (v1, p1)) = (t[0], t[t.len() - 1]);
+        let scale = (p1 - p0) / (v1 - v0);
+        (scale, p0 - v0 * scale)
+    };
+    let (sx, ox) = ticks("x-ticks", "x", 0.0);
+    let (sy, oy) = ticks("y-ticks", "y", 4.0);
+    move |x, y| (ox + sx * x, oy + sy * y)
+}
+
+/// The points of a path's data of absolute M and L commands.
+fn path_points(d: &str) -> Vec<(f64, f64)> {
+    d.split(['M', 'L'])
+        .filter(|p| !p.is_empty())
+        .map(|p| {
+            let (x, y) = p.split_once(' ').unwrap();
+            (x.parse().unwrap(), y.parse().unwrap())
+        })
+        .collect()
+}
+
+/// The `d` of the first `<path class="{class}" ...>`.
+fn path_d<'a>(svg: &'a str, class: &str) -> Option<&'a str> {
+    let tag = svg.split(&format!(r#"<path class="{class}" "#)).nth(1)?;
+    let i = tag.find(r#" d=""#)? + 4;
+    tag[i..].split('"').next()
+}
+
+/// The reference dashed under a map is drawn at `expected` (one point per pose).
+fn assert_reference_drawn_at(svg: &str, expected: &[(f64, f64)]) {
+    let at = pixel_of(svg);
+    let drawn = path_points(path_d(svg, "reference-line").expect("a dashed reference"));
+    assert_eq!(drawn.len(), expected.len());
+    for (d, &(x, y)) in drawn.iter().zip(expected) {
+        let want = at(x, y);
+        // Written to a tenth of a pixel; the ticks' labels to a hundredth.
+        assert!((d.0 - want.0).abs() < 0.07 && (d.1 - want.1).abs() < 0.07, "{d:?} vs {want:?}");
+    }
+}
+
+/// A map's trajectory: how many segments its paths draw (one per pair of consecutive poses on a small map).
+fn trajectory_segments(svg: &str) -> usize {
+    svg.split(r#"<path class="segment" "#)
+        .skip(1)
+        .map(|p| {
+            let i = p.find(r#" d=""#).unwrap() + 4;
+            p[i..].split('"').next().unwrap().matches('L').count()
+        })
+        .sum()
+}
+
+/// Each marker's fill is its value's colour on the map's scale.
+fn assert_coloured_by_value(markers: &[Marker]) {
+    use mapbench::plots::map::{ColourScale, level_colour};
+    let scale = ColourScale::of(markers.iter().map(|m| m.3));
+    for m in markers {
+        assert_eq!(m.4, level_colour(scale.level(m.3).unwrap()), "{m:?} on {scale:?}");
+    }
+    let (lo, hi) =
+        (markers.iter().map(|m| m.3).fold(f64::INFINITY, f64::min), markers.iter().map(|m| m.3).fold(0.0, f64::max));
+    assert!(hi > lo, "values that differ: {markers:?}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -449,38 +532,40 @@ async fn maps_show_the_truth_only_where_it_is_public() {
     let map =
         mapbench_evaluator::evaluation::aligned_map(&problem_of("tiny-a").await, named(&posterior), named(&truth))
             .unwrap();
-    let pts = points(figure_svg(&html, "map map-truth", "tiny-a"));
-    assert_eq!(pts.len(), 2 * map.len());
-    let truth_xy: Vec<(f64, f64)> = map.iter().map(|v| (v.reference[0], v.reference[1])).collect();
-    assert_eq!(pts[..map.len()], truth_xy[..]);
-    let aligned: Vec<(f64, f64)> = map.iter().map(|v| (v.estimate[0], v.estimate[1])).collect();
-    assert_eq!(sorted(pts[map.len()..].to_vec()), sorted(aligned));
+    let svg = figure_svg(&html, "map map-truth", "tiny-a");
+    let markers = map_markers(svg);
+    assert_eq!(markers.len(), map.len(), "a marker per vertex");
+    for (m, v) in markers.iter().zip(&map) {
+        assert_eq!(
+            (m.0, m.1, m.2, m.3),
+            (v.id, v.estimate[0], v.estimate[1], v.error),
+            "the aligned posterior, by error"
+        );
+    }
+    assert_coloured_by_value(&markers);
+    // The truth dashed underneath, the trajectory through the poses, the loop closures, the colour bar.
+    let truth_poses: Vec<(f64, f64)> =
+        map.iter().filter(|v| v.pose).map(|v| (v.reference[0], v.reference[1])).collect();
+    assert_reference_drawn_at(svg, &truth_poses);
+    assert_eq!(trajectory_segments(svg), truth_poses.len() - 1);
+    let closures = mapbench_evaluator::evaluation::loop_closures(&problem_of("tiny-a").await).len();
+    assert!(closures > 0 && svg.contains(&format!(r#"<path class="closures" data-closures="{closures}""#)), "{svg}");
+    assert!(svg.contains(r#"<g class="colour-bar""#) && svg.contains("position error (m)"));
 
-    // tiny-b (hidden truth): the posterior as submitted, binned by its chi2 shares; no truth anywhere.
+    // tiny-b (hidden truth): the posterior as submitted, coloured by its chi2 shares; no truth anywhere.
     let f = s.file("tiny-b");
     let posterior = mapbench_evaluator::read_estimate("p", f.solved().as_bytes(), None).unwrap();
     let shares = mapbench_evaluator::evaluation::residual_map(&problem_of("tiny-b").await, named(&posterior)).unwrap();
     let svg = figure_svg(&html, "map map-residuals", "tiny-b");
-    let mut series = series_points(svg);
-    let keys: Vec<&str> = series.iter().map(|(k, _)| k.as_str()).collect();
-    assert_eq!(keys, ["trajectory", "near", "mid", "far"], "the trajectory and three colours, no reference series");
-    // The trajectory: one line through the poses in id order, under the points.
-    let line = &svg[svg.find(r#"<path class="line""#).expect("a trajectory line")..];
-    let d = attr(&line[..line.find('>').unwrap()], "d").unwrap();
-    assert_eq!(d.matches(['M', 'L']).count(), shares.iter().filter(|v| v.pose).count(), "{d}");
-    assert!(series.remove(0).1.is_empty(), "a line, no markers");
-    let mut by_share: Vec<f64> = shares.iter().map(|v| v.chi2).collect();
-    by_share.sort_by(f64::total_cmp);
-    let at = |q: f64| by_share[((by_share.len() as f64 - 1.0) * q).round() as usize];
-    let (median, p90) = (at(0.5), at(0.9));
-    let expect = |keep: &dyn Fn(f64) -> bool| {
-        sorted(shares.iter().filter(|v| keep(v.chi2)).map(|v| (v.position[0], v.position[1])).collect())
-    };
-    assert_eq!(sorted(series[0].1.clone()), expect(&|c| c <= median));
-    assert_eq!(sorted(series[1].1.clone()), expect(&|c| c > median && c <= p90));
-    assert_eq!(sorted(series[2].1.clone()), expect(&|c| c > p90));
-    // The three series hold exactly the posterior's positions: nothing of the truth is drawn.
-    assert_eq!(series.iter().map(|(_, p)| p.len()).sum::<usize>(), shares.len());
+    let markers = map_markers(svg);
+    assert_eq!(markers.len(), shares.len());
+    for (m, v) in markers.iter().zip(&shares) {
+        assert_eq!((m.0, m.1, m.2, m.3), (v.id, v.position[0], v.position[1], v.chi2), "as submitted, by chi2 share");
+    }
+    assert_coloured_by_value(&markers);
+    assert_eq!(trajectory_segments(svg), shares.iter().filter(|v| v.pose).count() - 1);
+    assert!(svg.contains("share of chi2"));
+    assert!(!svg.contains("reference"), "nothing drawn under it: {svg}");
     assert!(!svg.contains("ground truth") && !svg.contains("optimum"), "no reference is named: {svg}");
     s.stop().await;
 }
@@ -525,12 +610,13 @@ async fn a_dataset_without_truth_is_mapped_onto_its_optimum() {
         mapbench_evaluator::Named { name: "o", estimate: &optimum },
     )
     .unwrap();
-    let series = series_points(figure_svg(&html, "map map-optimum", "bare-a"));
-    assert_eq!(series[0].0, "reference");
-    let optimum_xy: Vec<(f64, f64)> = map.iter().map(|v| (v.reference[0], v.reference[1])).collect();
-    assert_eq!(series[0].1, optimum_xy, "the optimum is drawn");
-    let drawn: Vec<(f64, f64)> = series[1..].iter().flat_map(|(_, p)| p.clone()).collect();
-    assert_eq!(sorted(drawn), sorted(map.iter().map(|v| (v.estimate[0], v.estimate[1])).collect()));
+    let svg = figure_svg(&html, "map map-optimum", "bare-a");
+    let optimum_poses: Vec<(f64, f64)> =
+        map.iter().filter(|v| v.pose).map(|v| (v.reference[0], v.reference[1])).collect();
+    assert_reference_drawn_at(svg, &optimum_poses);
+    assert!(svg.contains(r#"<g class="reference" data-name="optimum">"#), "the optimum is drawn");
+    let drawn: Vec<(f64, f64)> = map_markers(svg).iter().map(|m| (m.1, m.2)).collect();
+    assert_eq!(drawn, map.iter().map(|v| (v.estimate[0], v.estimate[1])).collect::<Vec<_>>());
     s.stop().await;
 }
 
@@ -596,5 +682,61 @@ async fn two_submissions_compare_score_by_score_with_their_maps_overlaid() {
     .await;
     let private = private.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
     assert_eq!(status(format!("/compare?a={a}&b={private}")).await, StatusCode::NOT_FOUND, "not to anybody else");
+    s.stop().await;
+}
+
+/// Issue 19: the maps of a real 10,000-pose dataset (City10000) and of a 3D
+/// one (Sphere2500, top and side) stay small on a real submission's page.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn maps_of_large_real_datasets_stay_small() {
+    let Some(data) = common::datasets_dir() else { return };
+    let s = common::start().await;
+    let c = reqwest::Client::new();
+    let mut files = Vec::new();
+    for (slug, problem, truth) in [
+        ("city10000", "2d/city10000.g2o", "2d/city10000_groundtruth.g2o"),
+        ("sphere2500", "3d/sphere2500.g2o", "3d/sphere2500_groundtruth.g2o"),
+    ] {
+        let (problem, truth) = (data.join(problem), data.join(truth));
+        let req = mapbench::app::import::ImportRequest {
+            suite: "large",
+            suite_name: None,
+            slug,
+            problem: &problem,
+            truth: Some(&truth),
+            format: None,
+            training: true,
+            description: "a real dataset",
+        };
+        let dataset = mapbench::app::import::import(&s.db, &s.paths, &req).await.unwrap();
+        mapbench::jobs::prepare_here(&s.db, &s.paths, dataset).await.unwrap();
+        // A good submission: the optimum itself, aligned onto the truth.
+        let optimum = mapbench::truth::read(&s.paths, slug, mapbench::truth::Hidden::Optimum).unwrap().unwrap();
+        files.push((format!("{slug}.g2o"), mapbench_evaluator::formats::write_estimate(&optimum).into_bytes()));
+    }
+    let meta = json!({"suite": "large", "method": "optimum"});
+    let r = post_submission(&c, &s, Some(&s.token), meta, zip_of(&files), "r.zip").await;
+    let id = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    assert_eq!(wait_scored(&c, &s, id).await["status"], "done");
+    let page =
+        c.get(s.url(&format!("/submissions/{id}"))).bearer_auth(&s.token).send().await.unwrap().text().await.unwrap();
+    let svgs: Vec<&str> = page
+        .split("<svg ")
+        .skip(1)
+        .map(|rest| &rest[..rest.find("</svg>").unwrap()])
+        .filter(|svg| svg.contains(r#"<g class="map""#))
+        .collect();
+    assert_eq!(svgs.len(), 3, "city10000's map, sphere2500's top and side views");
+    for svg in &svgs {
+        let title = attr(&format!(" {}", &svg[..svg.find('>').unwrap()]), "aria-label").unwrap();
+        println!("{title}: {} kB", svg.len() / 1000);
+        assert!(svg.len() < 300_000, "{title}: {} bytes", svg.len());
+        assert!(
+            svg.contains(r#"<path class="reference-line""#) && svg.contains(r#"<path class="closures""#),
+            "{title}"
+        );
+    }
+    println!("the submission's page: {} kB", page.len() / 1000);
+    assert!(page.len() < 1_000_000, "{} bytes", page.len());
     s.stop().await;
 }

@@ -258,6 +258,7 @@ pub async fn submission_json(state: &AppState, viewer: &Viewer, id: i64) -> Resu
         parameters: stored_json(s.parameters.as_deref()),
         reference_seconds: s.reference_seconds,
         reference_timings: s.reference_timings(),
+        notices: if owner { s.notices() } else { Vec::new() },
         status: s.status,
         error: s.error.clone(),
         created_at: s.created_at,

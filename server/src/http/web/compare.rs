@@ -13,10 +13,9 @@ use crate::db;
 use crate::http::api::{self};
 use crate::http::session::Viewer;
 use crate::http::views::DatasetResult;
-use crate::plots::{Axis, Chart, Series};
+use crate::plots::map::{Map, Reference, Vertex};
 use crate::text::{NONE, fmt_num};
 
-use super::docs::map_ranges;
 use super::submission::{score_cell, score_columns};
 use super::{Nav, Shared, WebError};
 
@@ -82,7 +81,7 @@ fn deltas(a: &DatasetResult, b: &DatasetResult, headings: &[(&'static str, Strin
 }
 
 /// Two posteriors of one dataset overlaid: b aligned onto a (the rigid
-/// alignment the MSE uses), a's positions hollow under b's.
+/// alignment the MSE uses), a dashed under b, b coloured by its distance to a.
 fn overlay(
     paths: &crate::config::Paths,
     d: &crate::model::Dataset,
@@ -90,24 +89,28 @@ fn overlay(
     b: (i64, &[u8]),
 ) -> Option<String> {
     use mapbench_evaluator::Named;
-    use mapbench_evaluator::evaluation::aligned_map;
+    use mapbench_evaluator::evaluation::{aligned_map, loop_closures};
     let problem =
         crate::files::read_problem(&paths.problem(&d.problem_file), Some(mapbench_evaluator::Format::G2o)).ok()?;
     let ea = mapbench_evaluator::read_estimate("a.g2o", a.1, None).ok()?;
     let eb = mapbench_evaluator::read_estimate("b.g2o", b.1, None).ok()?;
     let map =
         aligned_map(&problem, Named { name: "b.g2o", estimate: &eb }, Named { name: "a.g2o", estimate: &ea }).ok()?;
-    let under: Vec<(f64, f64)> = map.iter().map(|v| (v.reference[0], v.reference[1])).collect();
-    let over: Vec<(f64, f64)> = map.iter().map(|v| (v.estimate[0], v.estimate[1])).collect();
-    let all: Vec<(f64, f64)> = under.iter().chain(&over).copied().collect();
-    let ((x0, x1), (y0, y1)) = map_ranges(&all);
-    let chart = Chart::new(
-        format!("{}: submission {} aligned onto submission {}", d.slug, b.0, a.0),
-        Axis::linear("x (m)").with_range(x0, x1),
-        Axis::linear("y (m)").with_range(y0, y1),
-    )
-    .with_series(Series::points(format!("submission {}", a.0), under).with_key("a").secondary(true))
-    .with_series(Series::points(format!("submission {}", b.0), over).with_key("b"));
+    let chart = Map {
+        title: format!("{}: submission {} aligned onto submission {}", d.slug, b.0, a.0),
+        x_title: "x (m)".into(),
+        y_title: "y (m)".into(),
+        vertices: map
+            .iter()
+            .map(|v| Vertex { id: v.id, pose: v.pose, at: (v.estimate[0], v.estimate[1]), value: v.error })
+            .collect(),
+        value_title: format!("distance to submission {} (m)", a.0),
+        reference: Some(Reference {
+            name: format!("submission {}", a.0),
+            at: map.iter().map(|v| (v.reference[0], v.reference[1])).collect(),
+        }),
+        closures: loop_closures(&problem),
+    };
     Some(chart.render())
 }
 

@@ -54,27 +54,6 @@ pub(super) struct Anomaly {
     mse_ratio: String,
 }
 
-/// Axis ranges holding every point, with the plot area's aspect ratio (so that a metre is as long on both axes).
-pub(super) fn map_ranges(points: &[(f64, f64)]) -> ((f64, f64), (f64, f64)) {
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
-    for &(x, y) in points {
-        (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
-    }
-    let pad = 0.5;
-    let (mut x0, mut x1, mut y0, mut y1) = (x0 - pad, x1 + pad, y0 - pad, y1 + pad);
-    // The plot area of an 800 x 400 chart with a legend: about 456 x 290 pixels inside the insets.
-    let aspect = 456.0 / 290.0;
-    let (w, h) = (x1 - x0, y1 - y0);
-    if w / h < aspect {
-        let grow = (h * aspect - w) / 2.0;
-        (x0, x1) = (x0 - grow, x1 + grow);
-    } else {
-        let grow = (w / aspect - h) / 2.0;
-        (y0, y1) = (y0 - grow, y1 + grow);
-    }
-    ((x0, x1), (y0, y1))
-}
-
 /// The page's view of the evaluator's anomaly (`studies::chi2_anomaly`):
 /// the numbers formatted, the two maps drawn.
 pub(super) fn compute_anomaly() -> Option<Anomaly> {
@@ -95,7 +74,7 @@ pub(super) fn compute_anomaly() -> Option<Anomaly> {
     let truth_xy: Vec<(f64, f64)> = a.truth_xy.iter().map(|&[x, y]| (x, y)).collect();
     let stretched_xy: Vec<(f64, f64)> = a.stretched_xy.iter().map(|&[x, y]| (x, y)).collect();
     let all: Vec<(f64, f64)> = truth_xy.iter().chain(&stretched_xy).copied().collect();
-    let ((x0, x1), (y0, y1)) = map_ranges(&all);
+    let ((x0, x1), (y0, y1)) = crate::plots::map::equal_aspect(&all);
     let axes = || (Axis::linear("x (m)").with_range(x0, x1), Axis::linear("y (m)").with_range(y0, y1));
     let (ax, ay) = axes();
     let truth_plot = Chart::new(format!("A: the ground truth (chi2 {}, MSE xy 0)", fmt_num(a.truth.chi2)), ax, ay)

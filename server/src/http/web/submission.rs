@@ -14,11 +14,11 @@ use crate::http::session::Viewer;
 use crate::http::views::{DatasetResult, StepTiming, SubmissionView};
 use crate::metrics::{self};
 use crate::model::{self, TimedBy};
+use crate::plots::map::{Map, Reference, Vertex};
 use crate::plots::{Axis, Chart, Series};
 use crate::text::{NONE, fmt_num};
 use mapbench_evaluator::Dim;
 
-use super::docs::map_ranges;
 use super::{Nav, Shared, WebError, fmt_opt, fmt_time};
 
 /// The per-dataset score columns of a submission page: (JSON key, heading
@@ -283,6 +283,8 @@ pub(super) struct SubmissionPage {
     /// Datasets whose posterior was written with few digits, and what chi2
     /// full precision would likely have reached.
     pub(super) precision_notes: Vec<String>,
+    /// What the upload's checks noticed (the owner's only, as the API's 202 said).
+    pub(super) upload_notices: Vec<String>,
     pub(super) results: Vec<ResultView>,
     /// The hardware, in short ("server" for a baseline).
     pub(super) hardware: Option<String>,
@@ -415,6 +417,7 @@ impl SubmissionPage {
             results,
             headings,
             precision_notes: v.results.iter().filter_map(precision_note).collect(),
+            upload_notices: v.notices.clone(),
             id: v.id,
             suite: v.suite.clone(),
             description: v.description.clone(),
@@ -563,96 +566,78 @@ pub(super) fn map_view(
 ) -> Option<MapView> {
     use crate::truth::{Hidden, read};
     use mapbench_evaluator::Named;
-    use mapbench_evaluator::evaluation::{aligned_map, residual_map};
+    use mapbench_evaluator::evaluation::{aligned_map, loop_closures, residual_map};
     let name = format!("{}.g2o", d.slug);
     let problem =
         crate::files::read_problem(&paths.problem(&d.problem_file), Some(mapbench_evaluator::Format::G2o)).ok()?;
     let estimate = mapbench_evaluator::read_estimate(&name, posterior, None).ok()?;
     let posterior = Named { name: &name, estimate: &estimate };
     let spatial = d.dim == 3;
+    let closures = loop_closures(&problem);
     let views = |chart: &dyn Fn(View) -> String| (chart(View::Top), spatial.then(|| chart(View::Side)));
     let (kind, (svg, side)) = if d.publishes_truth(problems_hidden) {
         let truth = read(paths, &d.slug, Hidden::Truth).ok()??;
         let map = aligned_map(&problem, posterior, Named { name: "truth", estimate: &truth }).ok()?;
-        (MapKind::Truth, views(&|v| aligned_chart(&d.slug, &map, "ground truth", v)))
+        (MapKind::Truth, views(&|v| aligned_chart(&d.slug, &map, &closures, "ground truth", v)))
     } else if !d.has_truth {
         let optimum = read(paths, &d.slug, Hidden::Optimum).ok()??;
         let map = aligned_map(&problem, posterior, Named { name: "optimum", estimate: &optimum }).ok()?;
-        (MapKind::Optimum, views(&|v| aligned_chart(&d.slug, &map, "optimum", v)))
+        (MapKind::Optimum, views(&|v| aligned_chart(&d.slug, &map, &closures, "optimum", v)))
     } else {
         let map = residual_map(&problem, posterior).ok()?;
-        (MapKind::Residuals, views(&|v| residual_chart(&d.slug, &map, v)))
+        (MapKind::Residuals, views(&|v| residual_chart(&d.slug, &map, &closures, v)))
     };
     Some(MapView { dataset: d.slug.clone(), svg, side, spatial, kind })
 }
 
-/// The median and the 90th percentile of `values` (nearest rank): the edges
-/// of a map's three colours.
-pub(super) fn colour_bins(mut values: Vec<f64>) -> (f64, f64) {
-    values.sort_by(f64::total_cmp);
-    let at = |q: f64| values.get(((values.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(0.0);
-    (at(0.5), at(0.9))
-}
-
-/// Three series of (x, y) by `value`: up to the median, up to the 90th percentile, beyond.
-pub(super) fn binned_series(points: &[((f64, f64), f64)], what: &str, unit: &str) -> [Series; 3] {
-    let (median, p90) = colour_bins(points.iter().map(|(_, v)| *v).collect());
-    let bin = |keep: &dyn Fn(f64) -> bool| -> Vec<(f64, f64)> {
-        points.iter().filter(|(_, v)| keep(*v)).map(|(xy, _)| *xy).collect()
-    };
-    [
-        Series::points(format!("{what} <= {}{unit} (median)", fmt_num(median)), bin(&|e| e <= median)).with_key("near"),
-        Series::points(format!("{what} <= {}{unit} (90th pct)", fmt_num(p90)), bin(&|e| e > median && e <= p90))
-            .with_key("mid"),
-        Series::points(format!("{what} > {}{unit}", fmt_num(p90)), bin(&|e| e > p90)).with_key("far"),
-    ]
-}
-
-/// The poses joined in id order: the trajectory, a thin line under the points.
-fn trajectory(poses: impl Iterator<Item = (f64, f64)>) -> Series {
-    Series::line("trajectory", poses.collect()).with_key("trajectory").secondary(true)
-}
-
-/// The posterior's vertices over the reference's (hollow), in three colours
-/// by position error; x-y (a top view in 3D).
+/// The posterior aligned onto the reference (dashed underneath), coloured by
+/// each vertex's position error, with the problem's loop closures.
 pub(super) fn aligned_chart(
     slug: &str,
     map: &[mapbench_evaluator::accuracy::AlignedVertex],
+    closures: &[(u32, u32)],
     reference: &str,
     view: View,
 ) -> String {
     let (up, up_title, seen) = view.vertical();
-    let reference_xy: Vec<(f64, f64)> = map.iter().map(|v| (v.reference[0], v.reference[up])).collect();
-    let estimate: Vec<((f64, f64), f64)> = map.iter().map(|v| ((v.estimate[0], v.estimate[up]), v.error)).collect();
-    let all: Vec<(f64, f64)> = reference_xy.iter().copied().chain(estimate.iter().map(|(xy, _)| *xy)).collect();
-    let ((x0, x1), (y0, y1)) = map_ranges(&all);
-    let mut chart = Chart::new(
-        format!("{slug}: the posterior aligned onto the {reference}{seen}"),
-        Axis::linear("x (m)").with_range(x0, x1),
-        Axis::linear(up_title).with_range(y0, y1),
-    )
-    .with_series(Series::points(reference, reference_xy).with_key("reference").secondary(true))
-    .with_series(trajectory(map.iter().filter(|v| v.pose).map(|v| (v.estimate[0], v.estimate[up]))));
-    for series in binned_series(&estimate, "error", " m") {
-        chart = chart.with_series(series);
+    Map {
+        title: format!("{slug}: the posterior aligned onto the {reference}{seen}"),
+        x_title: "x (m)".into(),
+        y_title: up_title.into(),
+        vertices: map
+            .iter()
+            .map(|v| Vertex { id: v.id, pose: v.pose, at: (v.estimate[0], v.estimate[up]), value: v.error })
+            .collect(),
+        value_title: "position error (m)".into(),
+        reference: Some(Reference {
+            name: reference.into(),
+            at: map.iter().map(|v| (v.reference[0], v.reference[up])).collect(),
+        }),
+        closures: closures.to_vec(),
     }
-    chart.render()
+    .render()
 }
 
-/// The posterior as submitted, in three colours by each vertex's share of chi2; x-y (a top view in 3D).
-pub(super) fn residual_chart(slug: &str, map: &[mapbench_evaluator::evaluation::ResidualVertex], view: View) -> String {
+/// The posterior as submitted, coloured by each vertex's share of chi2, with
+/// the problem's loop closures; nothing of a reference.
+pub(super) fn residual_chart(
+    slug: &str,
+    map: &[mapbench_evaluator::evaluation::ResidualVertex],
+    closures: &[(u32, u32)],
+    view: View,
+) -> String {
     let (up, up_title, seen) = view.vertical();
-    let points: Vec<((f64, f64), f64)> = map.iter().map(|v| ((v.position[0], v.position[up]), v.chi2)).collect();
-    let all: Vec<(f64, f64)> = points.iter().map(|(xy, _)| *xy).collect();
-    let ((x0, x1), (y0, y1)) = map_ranges(&all);
-    let mut chart = Chart::new(
-        format!("{slug}: the posterior by its share of chi2{seen}"),
-        Axis::linear("x (m)").with_range(x0, x1),
-        Axis::linear(up_title).with_range(y0, y1),
-    )
-    .with_series(trajectory(map.iter().filter(|v| v.pose).map(|v| (v.position[0], v.position[up]))));
-    for series in binned_series(&points, "chi2 share", "") {
-        chart = chart.with_series(series);
+    Map {
+        title: format!("{slug}: the posterior by its share of chi2{seen}"),
+        x_title: "x (m)".into(),
+        y_title: up_title.into(),
+        vertices: map
+            .iter()
+            .map(|v| Vertex { id: v.id, pose: v.pose, at: (v.position[0], v.position[up]), value: v.chi2 })
+            .collect(),
+        value_title: "share of chi2".into(),
+        reference: None,
+        closures: closures.to_vec(),
     }
-    chart.render()
+    .render()
 }

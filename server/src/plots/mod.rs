@@ -33,6 +33,8 @@
 
 use std::fmt::Write as _;
 
+pub mod map;
+
 /// The viewBox width.
 pub const WIDTH: f64 = 800.0;
 /// The viewBox height.
@@ -518,18 +520,26 @@ impl Chart {
         let ys = points.iter().map(|p| p.1).chain(
             self.ref_lines.iter().map(|r| r.y).filter(|&y| y.is_finite() && (self.y.scale == Scale::Linear || y > 0.0)),
         );
-        let x_range = min_max(points.iter().map(|p| p.0));
-        let y_range = min_max(ys);
+        let x_range = min_max(points.iter().map(|p| p.0))?;
+        let y_range = min_max(ys)?;
+        Some(Frame::new(&self.x, &self.y, x_range, y_range, self.has_legend()))
+    }
+}
+
+impl Frame {
+    /// The plot area of an 800 x 400 chart (narrower with a legend column)
+    /// and its axes' mappings over `data`'s ranges or the axes' fixed ones.
+    fn new(x_axis: &Axis, y_axis: &Axis, x_range: (f64, f64), y_range: (f64, f64), legend: bool) -> Frame {
         let (left, top) = (MARGIN_LEFT, MARGIN_TOP);
-        let right = WIDTH - if self.has_legend() { LEGEND_WIDTH } else { MARGIN_RIGHT };
+        let right = WIDTH - if legend { LEGEND_WIDTH } else { MARGIN_RIGHT };
         let bottom = HEIGHT - MARGIN_BOTTOM;
-        let x_ticks = axis_ticks(&self.x, x_range?, 7);
-        let y_ticks = axis_ticks(&self.y, y_range?, 6);
+        let x_ticks = axis_ticks(x_axis, x_range, 7);
+        let y_ticks = axis_ticks(y_axis, y_range, 6);
         let x =
-            Mapping { scale: self.x.scale, lo: x_ticks.lo, hi: x_ticks.hi, px_lo: left + INSET, px_hi: right - INSET };
+            Mapping { scale: x_axis.scale, lo: x_ticks.lo, hi: x_ticks.hi, px_lo: left + INSET, px_hi: right - INSET };
         let y =
-            Mapping { scale: self.y.scale, lo: y_ticks.lo, hi: y_ticks.hi, px_lo: bottom - INSET, px_hi: top + INSET };
-        Some(Frame { left, top, right, bottom, x, y, x_ticks, y_ticks })
+            Mapping { scale: y_axis.scale, lo: y_ticks.lo, hi: y_ticks.hi, px_lo: bottom - INSET, px_hi: top + INSET };
+        Frame { left, top, right, bottom, x, y, x_ticks, y_ticks }
     }
 }
 
@@ -678,13 +688,97 @@ fn render_empty(chart: &Chart) -> String {
     out
 }
 
+/// The grid, the frame, the ticks and the axis titles of frame `f`.
+fn grid_and_axes(out: &mut String, f: &Frame, x_title: &str, y_title: &str) {
+    out.push_str(r#"<g class="grid">"#);
+    for &v in &f.x_ticks.values {
+        if let Some(x) = f.x.map(v) {
+            let _ = write!(
+                out,
+                r#"<line x1="{x}" y1="{t}" x2="{x}" y2="{b}" stroke="{GRID}"/>"#,
+                x = px(x),
+                t = px(f.top),
+                b = px(f.bottom)
+            );
+        }
+    }
+    for &v in &f.y_ticks.values {
+        if let Some(y) = f.y.map(v) {
+            let _ = write!(
+                out,
+                r#"<line x1="{l}" y1="{y}" x2="{r}" y2="{y}" stroke="{GRID}"/>"#,
+                y = px(y),
+                l = px(f.left),
+                r = px(f.right)
+            );
+        }
+    }
+    out.push_str("</g>");
+    let _ = write!(
+        out,
+        r#"<rect class="frame" x="{}" y="{}" width="{}" height="{}" fill="none" stroke="{FRAME}"/>"#,
+        px(f.left),
+        px(f.top),
+        px(f.right - f.left),
+        px(f.bottom - f.top)
+    );
+    out.push_str(r#"<g class="x-ticks" text-anchor="middle">"#);
+    for (v, label) in f.x_ticks.values.iter().zip(&f.x_ticks.labels) {
+        if let Some(x) = f.x.map(*v) {
+            let _ = write!(
+                out,
+                r#"<line x1="{x}" y1="{b}" x2="{x}" y2="{b5}" stroke="{FRAME}"/><text class="tick" x="{x}" y="{ty}" data-value="{e}">{l}</text>"#,
+                x = px(x),
+                b = px(f.bottom),
+                b5 = px(f.bottom + 5.0),
+                ty = px(f.bottom + 18.0),
+                e = exact(*v),
+                l = escape(label)
+            );
+        }
+    }
+    out.push_str("</g>");
+    out.push_str(r#"<g class="y-ticks" text-anchor="end">"#);
+    for (v, label) in f.y_ticks.values.iter().zip(&f.y_ticks.labels) {
+        if let Some(y) = f.y.map(*v) {
+            let _ = write!(
+                out,
+                r#"<line x1="{l5}" y1="{y}" x2="{l}" y2="{y}" stroke="{FRAME}"/><text class="tick" x="{tx}" y="{ty}" data-value="{e}">{lab}</text>"#,
+                y = px(y),
+                l = px(f.left),
+                l5 = px(f.left - 5.0),
+                tx = px(f.left - 8.0),
+                ty = px(y + 4.0),
+                e = exact(*v),
+                lab = escape(label)
+            );
+        }
+    }
+    out.push_str("</g>");
+    let _ = write!(
+        out,
+        r#"<text class="axis-title x" x="{}" y="{}" text-anchor="middle" fill="{MUTED}">{}</text>"#,
+        px((f.left + f.right) / 2.0),
+        px(HEIGHT - 12.0),
+        escape(x_title)
+    );
+    let (cx, cy) = (18.0, (f.top + f.bottom) / 2.0);
+    let _ = write!(
+        out,
+        r#"<text class="axis-title y" x="{x}" y="{y}" text-anchor="middle" fill="{MUTED}" transform="rotate(-90 {x} {y})">{t}</text>"#,
+        x = px(cx),
+        y = px(cy),
+        t = escape(y_title)
+    );
+}
+
 impl Chart {
     /// The chart as one `<svg>` element, every text escaped.
     pub fn render(&self) -> String {
         let Some(f) = self.frame() else { return render_empty(self) };
         let mut out = String::with_capacity(4096);
         open_svg(&mut out, &self.title);
-        self.grid_and_axes(&mut out, &f);
+        grid_and_axes(&mut out, &f, &self.x.title, &self.y.title);
         self.reference_lines(&mut out, &f);
         // Every line first, then every marker, so that no line hides a point.
         let n = self.series.len();
@@ -698,89 +792,6 @@ impl Chart {
         self.legend(&mut out, &f);
         out.push_str("</svg>");
         out
-    }
-
-    fn grid_and_axes(&self, out: &mut String, f: &Frame) {
-        out.push_str(r#"<g class="grid">"#);
-        for &v in &f.x_ticks.values {
-            if let Some(x) = f.x.map(v) {
-                let _ = write!(
-                    out,
-                    r#"<line x1="{x}" y1="{t}" x2="{x}" y2="{b}" stroke="{GRID}"/>"#,
-                    x = px(x),
-                    t = px(f.top),
-                    b = px(f.bottom)
-                );
-            }
-        }
-        for &v in &f.y_ticks.values {
-            if let Some(y) = f.y.map(v) {
-                let _ = write!(
-                    out,
-                    r#"<line x1="{l}" y1="{y}" x2="{r}" y2="{y}" stroke="{GRID}"/>"#,
-                    y = px(y),
-                    l = px(f.left),
-                    r = px(f.right)
-                );
-            }
-        }
-        out.push_str("</g>");
-        let _ = write!(
-            out,
-            r#"<rect class="frame" x="{}" y="{}" width="{}" height="{}" fill="none" stroke="{FRAME}"/>"#,
-            px(f.left),
-            px(f.top),
-            px(f.right - f.left),
-            px(f.bottom - f.top)
-        );
-        out.push_str(r#"<g class="x-ticks" text-anchor="middle">"#);
-        for (v, label) in f.x_ticks.values.iter().zip(&f.x_ticks.labels) {
-            if let Some(x) = f.x.map(*v) {
-                let _ = write!(
-                    out,
-                    r#"<line x1="{x}" y1="{b}" x2="{x}" y2="{b5}" stroke="{FRAME}"/><text class="tick" x="{x}" y="{ty}" data-value="{e}">{l}</text>"#,
-                    x = px(x),
-                    b = px(f.bottom),
-                    b5 = px(f.bottom + 5.0),
-                    ty = px(f.bottom + 18.0),
-                    e = exact(*v),
-                    l = escape(label)
-                );
-            }
-        }
-        out.push_str("</g>");
-        out.push_str(r#"<g class="y-ticks" text-anchor="end">"#);
-        for (v, label) in f.y_ticks.values.iter().zip(&f.y_ticks.labels) {
-            if let Some(y) = f.y.map(*v) {
-                let _ = write!(
-                    out,
-                    r#"<line x1="{l5}" y1="{y}" x2="{l}" y2="{y}" stroke="{FRAME}"/><text class="tick" x="{tx}" y="{ty}" data-value="{e}">{lab}</text>"#,
-                    y = px(y),
-                    l = px(f.left),
-                    l5 = px(f.left - 5.0),
-                    tx = px(f.left - 8.0),
-                    ty = px(y + 4.0),
-                    e = exact(*v),
-                    lab = escape(label)
-                );
-            }
-        }
-        out.push_str("</g>");
-        let _ = write!(
-            out,
-            r#"<text class="axis-title x" x="{}" y="{}" text-anchor="middle" fill="{MUTED}">{}</text>"#,
-            px((f.left + f.right) / 2.0),
-            px(HEIGHT - 12.0),
-            escape(&self.x.title)
-        );
-        let (cx, cy) = (18.0, (f.top + f.bottom) / 2.0);
-        let _ = write!(
-            out,
-            r#"<text class="axis-title y" x="{x}" y="{y}" text-anchor="middle" fill="{MUTED}" transform="rotate(-90 {x} {y})">{t}</text>"#,
-            x = px(cx),
-            y = px(cy),
-            t = escape(&self.y.title)
-        );
     }
 
     fn reference_lines(&self, out: &mut String, f: &Frame) {
