@@ -19,9 +19,11 @@ use super::{AppState, HttpError};
 
 /// The pages have no script, no inline style and no frame; plots are inline
 /// SVG (markup, not script). `form-action` keeps even an injected form from
-/// posting elsewhere.
+/// posting elsewhere. `connect-src 'self'` lets tools that run in the page
+/// (Lighthouse reads /robots.txt so) fetch from this site; no script of the
+/// page's own can run to use it.
 pub const CONTENT_SECURITY_POLICY_VALUE: &str = "default-src 'none'; style-src 'self'; img-src 'self' data:; \
-     form-action 'self'; frame-ancestors 'none'; base-uri 'none'";
+     connect-src 'self'; form-action 'self'; frame-ancestors 'none'; base-uri 'none'";
 
 /// A year, as the HSTS preload list asks.
 const HSTS: &str = "max-age=31536000";

@@ -601,3 +601,25 @@ async fn leaderboard_pages_are_kept_until_the_revision_moves() {
     other.close().await;
     server.stop().await;
 }
+
+/// What crawlers and browsers ask of every site: robots.txt (every page but the
+/// API's and the host's), the icon each page links, and a description per page.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn robots_icon_and_descriptions_are_there() {
+    let s = common::start().await;
+    let c = client();
+    let (status, kind, robots) = page(&c, &s, "/robots.txt").await;
+    assert_eq!((status, kind.as_str()), (StatusCode::OK, "text/plain; charset=utf-8"));
+    assert_eq!(robots, "User-agent: *\nDisallow: /api/\nDisallow: /admin\nAllow: /\n");
+    let home = html_ok(&c, &s, "/").await;
+    assert!(home.contains(r#"<link rel="icon" href="/static/icon.svg" type="image/svg+xml">"#), "{home}");
+    let (status, kind, icon) = page(&c, &s, "/static/icon.svg").await;
+    assert_eq!((status, kind.as_str()), (StatusCode::OK, "image/svg+xml"));
+    assert!(icon.starts_with("<svg "));
+    // Each page says what it is in its own words (search engines show them).
+    let board = html_ok(&c, &s, "/suites/tiny-2d").await;
+    assert!(board.contains(r#"<meta name="description" content="The "#) && board.contains("leaderboard of mapbench"));
+    let dataset = html_ok(&c, &s, "/datasets/tiny-a").await;
+    assert!(dataset.contains(r#"<meta name="description" content="The mapbench dataset tiny-a: "#), "{dataset}");
+    s.stop().await;
+}

@@ -47,9 +47,19 @@ pub fn routes() -> Router<Arc<AppState>> {
         .route("/compare", get(compare::compare_page))
         .route("/docs/metrics", get(docs::metrics_page))
         .route("/overfitting", get(overfitting::overfitting_page))
+        .route("/robots.txt", get(robots))
         .merge(owners::routes())
         .merge(admin::routes())
         .fallback(not_found)
+}
+
+/// What crawlers may read: every page (a crawler that follows a link to a
+/// form or an account page meets a sign-in page), not the API, whose answers
+/// are the pages' numbers again, and not the host's own pages.
+const ROBOTS: &str = "User-agent: *\nDisallow: /api/\nDisallow: /admin\nAllow: /\n";
+
+async fn robots() -> impl IntoResponse {
+    ([(axum::http::header::CONTENT_TYPE, "text/plain; charset=utf-8")], ROBOTS)
 }
 
 // ---- the signed-in account, on every page ----
