@@ -107,6 +107,14 @@ pub fn chi2<S: Space>(g: &Graph<S>, values: &[Value<S>]) -> Chi2 {
     out
 }
 
+/// Each edge's e^T Omega e, in the evaluator's edge order (pose-pose edges,
+/// then landmark edges): what an inlier set selects from.
+pub fn edge_chi2<S: Space>(g: &Graph<S>, values: &[Value<S>]) -> Vec<f64> {
+    let mut out = Vec::with_capacity(g.edge_count());
+    for_each_edge(g, values, |_, _, _, c| out.push(c));
+    out
+}
+
 /// Each vertex's share of chi2: half of every edge's e^T Omega e goes to each
 /// of its two vertices, so the shares add up to the total. Where a map's
 /// shares are high, its own measurements disagree with it; computing them

@@ -26,6 +26,7 @@
 
 mod landmarks;
 mod manhattan;
+pub mod outliers;
 pub mod rng;
 mod sphere;
 

@@ -332,3 +332,144 @@ fn inverse_variance_is_rounded_to_15_digits() {
     assert_eq!(inverse_variance(0.02), 2500.0);
     assert_eq!(se3_information(0.1, 0.02)[(3, 3)], 10000.0);
 }
+
+// ---- false loop closures ----
+
+mod false_closures {
+    use super::*;
+    use crate::generate::outliers::{Corruption, Kind, LOCAL_SPAN, corrupt};
+
+    fn m3500_like() -> Generated {
+        manhattan(&ManhattanConfig { poses: 400, seed: 5, ..ManhattanConfig::default() }).unwrap()
+    }
+
+    fn graph(p: &PoseGraph) -> &Graph<Planar> {
+        match p {
+            PoseGraph::Planar(g) => g,
+            PoseGraph::Spatial(_) => unreachable!("2D"),
+        }
+    }
+
+    #[test]
+    fn random_closures_are_counted_by_the_ratio_mixed_in_and_deterministic() {
+        let g = m3500_like();
+        let c = Corruption { ratio: 0.5, kind: Kind::Random, seed: 7, ..Corruption::default() };
+        let out = corrupt(&g.problem, &c, &mut |_| {}).unwrap();
+        let (before, after) = (graph(&g.problem), graph(&out.problem));
+        let closures = edge_counts(before).loop_closure;
+        assert_eq!(out.true_closures, closures);
+        assert_eq!(out.added, (0.5 * closures as f64).round() as usize);
+        assert_eq!(after.pose_edges.len(), before.pose_edges.len() + out.added);
+        assert_eq!(out.inliers.len(), after.edge_count());
+        assert_eq!(out.inliers.iter().filter(|t| !**t).count(), out.added);
+        // The true edges keep their order; the false ones are among them, not after them.
+        let kept: Vec<_> = after.pose_edges.iter().zip(&out.inliers).filter(|(_, t)| **t).map(|(e, _)| *e).collect();
+        assert_eq!(kept, before.pose_edges);
+        let first_false = out.inliers.iter().position(|t| !*t).unwrap();
+        assert!(first_false < after.pose_edges.len() / 2, "mixed in: the first false edge is at {first_false}");
+        // Never between consecutive poses; each information one of the true closures'.
+        let infos: Vec<_> = before.pose_edges.iter().map(|e| e.information).collect();
+        for (e, _) in after.pose_edges.iter().zip(&out.inliers).filter(|(_, t)| !**t) {
+            assert!(e.from.abs_diff(e.to) > 1, "{} {}", e.from, e.to);
+            assert!(infos.contains(&e.information));
+        }
+        // The same seed, the same bytes; another seed, others.
+        let again = corrupt(&g.problem, &c, &mut |_| {}).unwrap();
+        assert_eq!(write_problem(&again.problem), write_problem(&out.problem));
+        assert_eq!(again.inliers, out.inliers);
+        let other = corrupt(&g.problem, &Corruption { seed: 8, ..c }, &mut |_| {}).unwrap();
+        assert_ne!(write_problem(&other.problem), write_problem(&out.problem));
+        // Read back as the served file, the order holds.
+        let text = write_problem(&out.problem);
+        let back = read_problem("p.g2o", text.as_bytes(), Some(Format::G2o)).unwrap();
+        assert_eq!(graph(&back).pose_edges.len(), after.pose_edges.len());
+    }
+
+    #[test]
+    fn local_closures_join_poses_a_few_steps_apart() {
+        let g = m3500_like();
+        let c = Corruption { ratio: 0.3, kind: Kind::Local, seed: 2, ..Corruption::default() };
+        let out = corrupt(&g.problem, &c, &mut |_| {}).unwrap();
+        let after = graph(&out.problem);
+        for (e, _) in after.pose_edges.iter().zip(&out.inliers).filter(|(_, t)| !**t) {
+            let steps = e.from.abs_diff(e.to) as usize;
+            assert!((2..=LOCAL_SPAN).contains(&steps), "{steps}");
+        }
+    }
+
+    #[test]
+    fn a_group_agrees_with_itself() {
+        let g = m3500_like();
+        let c = Corruption { ratio: 0.2, kind: Kind::Group, group_size: 5, seed: 3 };
+        let out = corrupt(&g.problem, &c, &mut |_| {}).unwrap();
+        let after = graph(&out.problem);
+        let mut false_edges: Vec<_> =
+            after.pose_edges.iter().zip(&out.inliers).filter(|(_, t)| !**t).map(|(e, _)| *e).collect();
+        false_edges.sort_by_key(|e| (e.from, e.to));
+        // Groups of consecutive pairs (a + j, b + j) ...
+        let first = false_edges[0];
+        let group: Vec<_> =
+            false_edges.iter().filter(|e| e.to as i64 - e.from as i64 == first.to as i64 - first.from as i64).collect();
+        assert!(group.len() >= 2, "{false_edges:?}");
+        // ... whose measurements all place the second place at one pose from the
+        // first: moving the poses after b rigidly to where the group says, each
+        // of the group's residuals vanishes.
+        let x = |i: u32| pose(&after.vertices.values[i as usize]);
+        let (a, b) = (group[0].from, group[0].to);
+        let moved_b = x(a) * group[0].measurement;
+        let shift = moved_b * x(b).inverse();
+        for e in &group {
+            let residual = se2_residual(&x(e.from), &(shift * x(e.to)), &e.measurement);
+            assert!(residual.norm() < 1e-9, "{residual:?} on {} {}", e.from, e.to);
+        }
+        let _ = (a, b);
+    }
+
+    #[test]
+    fn what_cannot_be_corrupted_says_why() {
+        let g = m3500_like();
+        let bad = |c: Corruption| corrupt(&g.problem, &c, &mut |_| {}).unwrap_err().to_string();
+        assert!(bad(Corruption { ratio: -1.0, ..Corruption::default() }).contains("the ratio must be"));
+        assert!(bad(Corruption { ratio: f64::NAN, ..Corruption::default() }).contains("the ratio must be"));
+        assert!(bad(Corruption { kind: Kind::Group, group_size: 0, ..Corruption::default() }).contains("--group-size"));
+        let odometry_only = manhattan(&ManhattanConfig {
+            poses: 50,
+            loop_closures: LoopClosures::AvgDegree { avg_degree: 2.0, min_radius: 0 },
+            ..ManhattanConfig::default()
+        });
+        if let Ok(o) = odometry_only
+            && edge_counts(graph(&o.problem)).loop_closure == 0
+        {
+            let zero = corrupt(&o.problem, &Corruption::default(), &mut |_| {}).unwrap();
+            assert_eq!(zero.added, 0, "0.1 of no closures is none");
+        }
+        // Ratio 0: the problem as it was, every edge true.
+        let none = corrupt(&g.problem, &Corruption { ratio: 0.0, ..Corruption::default() }, &mut |_| {}).unwrap();
+        assert_eq!(write_problem(&none.problem), write_problem(&g.problem));
+        assert!(none.inliers.iter().all(|t| *t));
+    }
+}
+
+mod inlier_scores {
+    use super::*;
+    use crate::generate::outliers::{Corruption, Kind, corrupt};
+    use crate::outliers::{chi2_inliers, clean, edge_count};
+    use crate::{Named, evaluate};
+
+    #[test]
+    fn chi2_over_the_true_edges_is_the_clean_problems_chi2() {
+        let g = manhattan(&ManhattanConfig { poses: 200, seed: 9, ..ManhattanConfig::default() }).unwrap();
+        let c = Corruption { ratio: 0.5, kind: Kind::Random, seed: 4, ..Corruption::default() };
+        let out = corrupt(&g.problem, &c, &mut |_| {}).unwrap();
+        let truth = Named { name: "truth", estimate: &g.truth };
+        let inliers = chi2_inliers(&out.problem, truth, &out.inliers).unwrap();
+        let clean = clean(&out.problem, &out.inliers);
+        assert_eq!(edge_count(&clean), edge_count(&g.problem));
+        let on_clean = evaluate(&clean, truth, None, None).unwrap().chi2.total;
+        let on_original = evaluate(&g.problem, truth, None, None).unwrap().chi2.total;
+        assert!((inliers - on_clean).abs() <= 1e-9 * on_clean, "{inliers} {on_clean}");
+        assert!((inliers - on_original).abs() <= 1e-9 * on_original, "the true edges are the original's");
+        let all = evaluate(&out.problem, truth, None, None).unwrap().chi2.total;
+        assert!(all > 10.0 * inliers, "the false edges dominate chi2 at the truth: {all} vs {inliers}");
+    }
+}

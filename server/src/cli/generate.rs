@@ -24,6 +24,10 @@ pub enum GenerateCommand {
     Sphere(SphereArgs),
     /// 2D poses with point landmarks like Victoria Park: odometry and EDGE_SE2_XY observations within range.
     Landmarks(LandmarksArgs),
+    /// False loop closures added to a problem (2D or 3D, any format the readers take): DIR/problem.g2o
+    /// with them mixed in, DIR/inliers.txt (the answer: one line per edge, 1 true, 0 false) and
+    /// DIR/truth.g2o when --truth is given.
+    Outliers(OutliersArgs),
     /// The robustness suite: noise levels x problems of a few hundred poses, each with its truth and
     /// reference optimum, and an index.json describing them.
     Robustness(RobustnessArgs),
@@ -54,6 +58,111 @@ pub struct RobustnessArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct OutliersArgs {
+    /// The problem to corrupt.
+    problem: PathBuf,
+    /// Its ground truth (vertex lines with the problem's ids), copied to DIR/truth.g2o.
+    #[arg(long)]
+    truth: Option<PathBuf>,
+    /// The problem's format, when its tags do not tell.
+    #[arg(long)]
+    format: Option<mapbench_evaluator::Format>,
+    /// False closures over the problem's true loop closures (0.1: one false for ten true).
+    #[arg(long, allow_negative_numbers = true)]
+    ratio: f64,
+    /// random (two poses drawn uniformly), local (at most 30 poses apart) or group (--group-size
+    /// mutually consistent closures between the same two places).
+    #[arg(long, value_parser = ["random", "local", "group"])]
+    kind: String,
+    /// Closures per group (--kind group).
+    #[arg(long, default_value_t = 10)]
+    group_size: usize,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// The folder to write into (created; its problem.g2o, inliers.txt and truth.g2o are overwritten).
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Print the summary to stdout instead of stderr.
+    #[arg(long)]
+    json: bool,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// What `mapbench generate outliers` made.
+#[derive(Serialize)]
+struct OutliersReport {
+    generator: &'static str,
+    kind: &'static str,
+    ratio: f64,
+    seed: u64,
+    true_loop_closures: usize,
+    false_loop_closures: usize,
+    edges: usize,
+    problem: String,
+    inliers: String,
+    truth: Option<String>,
+}
+
+/// A progress bar shows from this many false closures on.
+const OUTLIERS_BAR_FROM: usize = 20_000;
+
+fn outliers(a: &OutliersArgs) -> Result<(), Failure> {
+    use mapbench_evaluator::generate::outliers::{Corruption, Kind, corrupt};
+    use mapbench_evaluator::{Named, check_estimate, outliers::write_inliers};
+    let kind =
+        Kind::parse(&a.kind).ok_or_else(|| Failure::Input(format!("--kind {}: not random, local or group", a.kind)))?;
+    let problem = crate::files::read_problem(&a.problem, a.format)?;
+    let truth = match &a.truth {
+        Some(p) => {
+            let t = crate::files::read_estimate(p, None)?;
+            let name = p.display().to_string();
+            check_estimate(&problem, Named { name: &name, estimate: &t }).map_err(|e| Failure::Input(e.to_string()))?;
+            Some(t)
+        }
+        None => None,
+    };
+    let c = Corruption { ratio: a.ratio, kind, group_size: a.group_size, seed: a.seed };
+    let wanted = (a.ratio.max(0.0) * mapbench_evaluator::problem_stats(&problem).loop_closure_edges as f64) as u64;
+    let bar = if a.quiet || (wanted as usize) < OUTLIERS_BAR_FROM {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(wanted)
+    };
+    let out = corrupt(&problem, &c, &mut |n| bar.set_position(n as u64)).map_err(generate_error)?;
+    bar.finish_and_clear();
+    std::fs::create_dir_all(&a.out)
+        .map_err(|e| Failure::Input(format!("{}: cannot create the folder: {e}", a.out.display())))?;
+    let (problem_path, inliers_path, truth_path) =
+        (a.out.join("problem.g2o"), a.out.join("inliers.txt"), a.out.join("truth.g2o"));
+    write(&problem_path, &write_problem(&out.problem))?;
+    write(&inliers_path, &write_inliers(&out.inliers))?;
+    if let Some(t) = &truth {
+        write(&truth_path, &write_estimate(t))?;
+    }
+    let report = OutliersReport {
+        generator: "outliers",
+        kind: kind.name(),
+        ratio: a.ratio,
+        seed: a.seed,
+        true_loop_closures: out.true_closures,
+        false_loop_closures: out.added,
+        edges: out.inliers.len(),
+        problem: problem_path.display().to_string(),
+        inliers: inliers_path.display().to_string(),
+        truth: truth.as_ref().map(|_| truth_path.display().to_string()),
+    };
+    let line = serde_json::to_string(&report).map_err(|e| Failure::Internal(format!("summary: {e}")))?;
+    let written = if a.json {
+        writeln!(std::io::stdout().lock(), "{line}")
+    } else {
+        writeln!(std::io::stderr().lock(), "{line}")
+    };
+    written.map_err(|e| Failure::Internal(format!("writing the summary: {e}")))
 }
 
 #[derive(Serialize)]
@@ -404,6 +513,7 @@ fn write(path: &Path, text: &str) -> Result<(), Failure> {
 pub fn run(cmd: GenerateCommand) -> Result<(), Failure> {
     let (generator, common, generated) = match &cmd {
         GenerateCommand::Robustness(a) => return robustness(a),
+        GenerateCommand::Outliers(a) => return outliers(a),
         GenerateCommand::Manhattan(a) => ("manhattan", &a.common, manhattan(a)),
         GenerateCommand::Sphere(a) => ("sphere", &a.common, sphere(a)),
         GenerateCommand::Landmarks(a) => ("landmarks", &a.common, landmarks(a)),

@@ -59,6 +59,17 @@ enum Command {
         /// The problem's format, when its tags do not tell.
         #[arg(long)]
         format: Option<Format>,
+        /// The problem's inlier set (`inliers.txt`: one line per edge, 1 true, 0 false, in the
+        /// problem's edge order): adds chi2_inliers, chi2_inliers_ratio, mse_xy_clean, mse_theta_clean
+        /// and the outlier_* keys (null without --weights).
+        #[arg(long)]
+        inliers: Option<PathBuf>,
+        /// The method's weights (`<dataset>.weights.csv`: edge,weight per edge, weight in [0, 1]).
+        #[arg(long, requires = "inliers")]
+        weights: Option<PathBuf>,
+        /// The clean optimum (the optimum of the true edges alone); computed when not given.
+        #[arg(long, requires = "inliers")]
+        clean_optimum: Option<PathBuf>,
         /// Print one JSON object instead of a table.
         #[arg(long)]
         json: bool,
@@ -163,8 +174,9 @@ pub fn run() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Info { file, format, json } => info(file, format, json),
-        Command::Score { problem, estimate, truth, optimum, format, json } => {
-            score(problem, estimate, [truth, optimum], format, json)
+        Command::Score { problem, estimate, truth, optimum, format, inliers, weights, clean_optimum, json } => {
+            let outliers = inliers.map(|inliers| OutlierFiles { inliers, weights, clean_optimum });
+            score(problem, estimate, [truth, optimum], format, outliers, json)
         }
         Command::Solve(args) => solve(args),
         Command::Study { cmd } => study::run(cmd),
@@ -212,11 +224,55 @@ fn info(file: PathBuf, format: Option<Format>, as_json: bool) -> Result<(), Fail
     print(&text)
 }
 
+/// `mapbench score`'s files of an outlier dataset.
+struct OutlierFiles {
+    inliers: PathBuf,
+    weights: Option<PathBuf>,
+    clean_optimum: Option<PathBuf>,
+}
+
+fn read_bytes(path: &std::path::Path) -> Result<Vec<u8>, Failure> {
+    std::fs::read(path).map_err(|e| Failure::Input(format!("{}: cannot read: {e}", path.display())))
+}
+
+/// The outlier scores of `estimate`: against the given clean optimum, or one
+/// solved here as the server does (Gauss-Newton and Levenberg-Marquardt on
+/// the true edges, from the initial estimate and from the truth).
+fn outlier_scores(
+    problem: &mapbench_evaluator::PoseGraph,
+    estimate: Named<'_>,
+    truth: Option<&mapbench_evaluator::Estimate>,
+    files: &OutlierFiles,
+) -> Result<mapbench_evaluator::outliers::OutlierScores, Failure> {
+    use mapbench_evaluator::baselines::{Baseline, optimum, run_baseline};
+    use mapbench_evaluator::outliers::{clean, edge_count, read_inliers, read_weights};
+    let edges = edge_count(problem);
+    let name = |p: &PathBuf| p.display().to_string();
+    let inliers = read_inliers(&name(&files.inliers), &read_bytes(&files.inliers)?, edges)?;
+    let weights = match &files.weights {
+        Some(p) => Some(read_weights(&name(p), &read_bytes(p)?, edges)?),
+        None => None,
+    };
+    let clean_optimum = match &files.clean_optimum {
+        Some(p) => files::read_estimate(p, None)?,
+        None => {
+            let clean = clean(problem, &inliers);
+            let runs: Vec<_> = [Baseline::Gn, Baseline::Lm].iter().map(|&b| run_baseline(&clean, b, None)).collect();
+            optimum(&clean, truth, &runs, None)
+                .ok_or_else(|| Failure::Input("the true edges have no optimum with a finite chi2".into()))?
+                .estimate
+        }
+    };
+    let reference = Named { name: "clean optimum", estimate: &clean_optimum };
+    Ok(mapbench_evaluator::outliers::outlier_scores(problem, estimate, &inliers, Some(reference), weights.as_deref())?)
+}
+
 fn score(
     problem: PathBuf,
     estimate: PathBuf,
     references: [Option<PathBuf>; 2],
     format: Option<Format>,
+    outliers: Option<OutlierFiles>,
     as_json: bool,
 ) -> Result<(), Failure> {
     let problem_graph = files::read_problem(&problem, format)?;
@@ -233,10 +289,25 @@ fn score(
         evaluate(&problem_graph, Named { name: &estimate_name, estimate: &estimate }, named(&truth), named(&optimum))?;
     // The keys the server stores, precision's among them.
     let few = crate::scoring::few_digits(&problem_graph, &estimate);
+    let posterior = Named { name: &estimate_name, estimate: &estimate };
+    let outlier = match &outliers {
+        Some(files) => Some(outlier_scores(&problem_graph, posterior, truth.as_ref().map(|t| &t.1), files)?),
+        None => None,
+    };
     let text = if as_json {
-        json(&crate::scoring::scores_json(&evaluation, few))?
+        let mut value = crate::scoring::scores_json(&evaluation, few);
+        if let (Some(o), serde_json::Value::Object(keys)) = (&outlier, &mut value)
+            && let Ok(serde_json::Value::Object(more)) = serde_json::to_value(o)
+        {
+            keys.extend(more);
+        }
+        json(&value)?
     } else {
-        evaluation_table(&evaluation, few)
+        let mut table = evaluation_table(&evaluation, few);
+        if let Some(o) = &outlier {
+            outlier_table(&mut table, o);
+        }
+        table
     };
     print(&text)
 }
@@ -274,6 +345,20 @@ fn stats_table(s: &ProblemStats) -> String {
         row(&mut out, "initial estimate", "composed from the edges (no vertex lines)");
     }
     out
+}
+
+fn outlier_table(out: &mut String, o: &mapbench_evaluator::outliers::OutlierScores) {
+    let or_none = |v: Option<f64>, digits: usize| v.map_or_else(|| "-".to_owned(), |v| format!("{v:.digits$}"));
+    out.push('\n');
+    row(out, "chi2 inliers", format!("{:.6}", o.chi2_inliers));
+    row(out, "chi2 inliers / clean", or_none(o.chi2_inliers_ratio, 6));
+    row(out, "MSE xy vs clean", or_none(o.mse_xy_clean, 9));
+    row(out, "MSE theta vs clean", or_none(o.mse_theta_clean, 9));
+    let c = &o.classification;
+    row(out, "outlier precision", or_none(c.outlier_precision, 6));
+    row(out, "outlier recall", or_none(c.outlier_recall, 6));
+    row(out, "outlier F1", or_none(c.outlier_f1, 6));
+    row(out, "outlier AP", or_none(c.outlier_ap, 6));
 }
 
 fn evaluation_table(e: &Evaluation, few: Option<crate::scoring::FewDigits>) -> String {

@@ -1,7 +1,7 @@
 //! `mapbench info` and `mapbench score` as a user runs them: the real binary,
 //! real files, exit codes and messages.
 
-#![allow(clippy::panic)]
+#![allow(clippy::panic, clippy::unwrap_used)]
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -206,4 +206,106 @@ fn score_on_city10000_matches_the_golden_numbers() {
         let (ours, theirs) = (v[k].as_f64().expect("ours"), case[k].as_f64().expect("theirs"));
         assert!((ours - theirs).abs() <= 1e-9 * theirs.abs(), "{k}: {ours} vs {theirs}");
     }
+}
+
+/// Issue 20: `mapbench score --inliers` adds the outlier dataset's keys, and
+/// `--weights` the classification's; a posterior that rejects exactly the
+/// false edges has precision = recall = 1, one that keeps them all recall 0.
+#[test]
+fn score_with_an_inlier_set_gives_the_outlier_keys() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = |name: &str| dir.path().join(name).to_str().expect("utf-8").to_owned();
+    let run = |args: &[&str]| {
+        let out = mapbench(args);
+        assert!(out.status.success(), "{args:?}: {}", stderr(&out));
+        out
+    };
+    run(&[
+        "generate",
+        "manhattan",
+        "--poses",
+        "300",
+        "--seed",
+        "4",
+        "--out-problem",
+        &d("p.g2o"),
+        "--out-truth",
+        &d("t.g2o"),
+    ]);
+    run(&[
+        "generate",
+        "outliers",
+        &d("p.g2o"),
+        "--truth",
+        &d("t.g2o"),
+        "--ratio",
+        "0.3",
+        "--kind",
+        "random",
+        "--out",
+        &d("c"),
+    ]);
+    let inliers = std::fs::read_to_string(d("c/inliers.txt")).expect("inliers");
+    let weights = |keep_false: bool| -> String {
+        let rows: Vec<String> = inliers
+            .lines()
+            .enumerate()
+            .map(|(k, l)| format!("{k},{}", if l == "1" || keep_false { 1 } else { 0 }))
+            .collect();
+        format!("edge,weight\n{}\n", rows.join("\n"))
+    };
+    let (exact, keeps_all) =
+        (write(dir.path(), "exact.csv", &weights(false)), write(dir.path(), "all.csv", &weights(true)));
+    let (problem, truth, inlier_file) = (d("c/problem.g2o"), d("t.g2o"), d("c/inliers.txt"));
+    let score = |extra: &[&str]| {
+        let mut args = vec!["score", "--problem", &problem, "--estimate", &truth, "--inliers", &inlier_file, "--json"];
+        args.extend_from_slice(extra);
+        json_of(&mapbench(&args))
+    };
+    let v = score(&[]);
+    for key in ["chi2_inliers", "chi2_inliers_ratio", "mse_xy_clean", "mse_theta_clean"] {
+        assert!(v[key].is_f64(), "{key} in {v}");
+    }
+    for key in ["outlier_precision", "outlier_recall", "outlier_f1", "outlier_ap"] {
+        assert!(v[key].is_null(), "{key}: null without weights, never guessed: {v}");
+    }
+    // The truth fits the true edges as it fit the problem before the corruption.
+    let before = json_of(&mapbench(&["score", "--problem", &d("p.g2o"), "--estimate", &d("t.g2o"), "--json"]));
+    let (a, b) = (v["chi2_inliers"].as_f64().unwrap(), before["chi2"].as_f64().unwrap());
+    assert!((a - b).abs() <= 1e-9 * b && v["chi2"].as_f64().unwrap() > a, "{a} {b}");
+    let v = score(&["--weights", &exact]);
+    for key in ["outlier_precision", "outlier_recall", "outlier_f1", "outlier_ap"] {
+        assert_eq!(v[key], 1.0, "{key} in {v}");
+    }
+    let v = score(&["--weights", &keeps_all]);
+    assert_eq!((v["outlier_recall"].as_f64(), v["outlier_precision"].is_null()), (Some(0.0), true), "{v}");
+    // A bad weights file names its line.
+    let bad = write(dir.path(), "bad.csv", "edge,weight\n0,1\n1,2\n");
+    let out = mapbench(&[
+        "score",
+        "--problem",
+        &d("c/problem.g2o"),
+        "--estimate",
+        &d("t.g2o"),
+        "--inliers",
+        &d("c/inliers.txt"),
+        "--weights",
+        &bad,
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("bad.csv:3: the weight 2 of edge 1 is not in [0, 1]"), "{}", stderr(&out));
+    // The table names them too.
+    let out = run(&[
+        "score",
+        "--problem",
+        &d("c/problem.g2o"),
+        "--estimate",
+        &d("t.g2o"),
+        "--inliers",
+        &d("c/inliers.txt"),
+        "--weights",
+        &exact,
+    ]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("chi2 inliers") && text.contains("outlier recall         1.000000"), "{text}");
 }

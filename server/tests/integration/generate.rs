@@ -2,7 +2,7 @@
 //! and a truth, prints a one-line JSON summary, gives the same bytes for the
 //! same seed, and refuses bad flags with exit code 2.
 
-#![allow(clippy::panic)]
+#![allow(clippy::panic, clippy::unwrap_used)]
 
 use std::path::Path;
 use std::process::{Command, Output};
@@ -151,4 +151,91 @@ fn bad_flags_exit_2_with_a_reason() {
     let out = mapbench(&["generate", "manhattan", "--poses", "20", "--out-problem", &missing, "--out-truth", &t]);
     assert_eq!(out.status.code(), Some(2));
     assert!(text(&out.stderr).contains("cannot write"), "{}", text(&out.stderr));
+}
+
+/// Issue 20: false loop closures added to a problem of each dimension: the
+/// corrupted problem, the inlier set (one line per edge) and the truth, the
+/// same bytes for the same seed, refusals with exit code 2.
+#[test]
+fn outliers_corrupt_a_problem_with_its_answer_beside_it() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    for (tag, args) in [
+        ("m", &["manhattan", "--poses", "400", "--seed", "1"][..]),
+        ("s", &["sphere", "--poses", "400", "--seed", "1"][..]),
+    ] {
+        let (s, problem, truth) = generate(dir.path(), tag, args);
+        let closures = info(&problem)["loop_closure_edges"].as_u64().expect("closures");
+        for kind in ["random", "local", "group"] {
+            let out_dir = path(dir.path(), &format!("{tag}-{kind}"));
+            let run = |seed: &str| {
+                let out = mapbench(&[
+                    "generate",
+                    "outliers",
+                    &problem,
+                    "--truth",
+                    &truth,
+                    "--ratio",
+                    "0.5",
+                    "--kind",
+                    kind,
+                    "--group-size",
+                    "4",
+                    "--seed",
+                    seed,
+                    "--out",
+                    &out_dir,
+                    "--json",
+                ]);
+                assert!(out.status.success(), "{kind}: {}", text(&out.stderr));
+                let report: Value = serde_json::from_slice(&out.stdout).expect("one JSON line");
+                let read = |name: &str| std::fs::read_to_string(Path::new(&out_dir).join(name)).expect(name);
+                (report, read("problem.g2o"), read("inliers.txt"), read("truth.g2o"))
+            };
+            let (report, corrupted, inliers, copied) = run("5");
+            let added = (0.5 * closures as f64).round() as u64;
+            assert_eq!(report["false_loop_closures"], added, "{report}");
+            assert_eq!(report["true_loop_closures"], closures);
+            let stats = info(&path(Path::new(&out_dir), "problem.g2o"));
+            assert_eq!(stats["edges"].as_u64().unwrap(), s["edges"].as_u64().unwrap() + added);
+            assert_eq!(inliers.lines().count() as u64, stats["edges"].as_u64().unwrap());
+            assert_eq!(inliers.lines().filter(|l| *l == "0").count() as u64, added);
+            assert_eq!(
+                copied,
+                std::fs::read_to_string(&truth).unwrap(),
+                "the truth is the problem's: the vertices stay"
+            );
+            // The truth scores the true edges as before and pays for the false ones.
+            let scored = mapbench(&[
+                "score",
+                "--problem",
+                &path(Path::new(&out_dir), "problem.g2o"),
+                "--estimate",
+                &truth,
+                "--json",
+            ]);
+            let scored: Value = serde_json::from_slice(&scored.stdout).expect("score JSON");
+            assert!(scored["chi2"].as_f64().unwrap() > 2.0 * s["chi2_truth"].as_f64().unwrap(), "{kind}: {scored}");
+            let again = run("5");
+            assert_eq!((again.1, again.2), (corrupted.clone(), inliers.clone()), "{kind}: deterministic");
+            assert_ne!(run("6").1, corrupted, "{kind}: another seed, other closures");
+        }
+    }
+    // Refusals say why.
+    let (_, problem, _) = generate(dir.path(), "r", &["manhattan", "--poses", "100", "--seed", "1"]);
+    let out_dir = path(dir.path(), "r-out");
+    for (args, says) in [
+        (vec!["--ratio", "-1", "--kind", "random"], "the ratio must be a number from 0 to 100"),
+        (vec!["--ratio", "0.1", "--kind", "near"], "invalid value 'near'"),
+        (vec!["--ratio", "0.1", "--kind", "group", "--group-size", "0"], "--group-size"),
+    ] {
+        let mut all = vec!["generate", "outliers", &problem, "--out", &out_dir];
+        all.extend(args);
+        let out = mapbench(&all);
+        assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+        assert!(text(&out.stderr).contains(says), "{says}: {}", text(&out.stderr));
+    }
+    let out =
+        mapbench(&["generate", "outliers", "missing.g2o", "--ratio", "0.1", "--kind", "random", "--out", &out_dir]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("missing.g2o"), "{}", text(&out.stderr));
 }
