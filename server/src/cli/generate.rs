@@ -156,13 +156,7 @@ fn outliers(a: &OutliersArgs) -> Result<(), Failure> {
         inliers: inliers_path.display().to_string(),
         truth: truth.as_ref().map(|_| truth_path.display().to_string()),
     };
-    let line = serde_json::to_string(&report).map_err(|e| Failure::Internal(format!("summary: {e}")))?;
-    let written = if a.json {
-        writeln!(std::io::stdout().lock(), "{line}")
-    } else {
-        writeln!(std::io::stderr().lock(), "{line}")
-    };
-    written.map_err(|e| Failure::Internal(format!("writing the summary: {e}")))
+    print_summary(&report, a.json)
 }
 
 #[derive(Serialize)]
@@ -534,11 +528,13 @@ pub fn run(cmd: GenerateCommand) -> Result<(), Failure> {
         problem: common.out_problem.display().to_string(),
         truth: common.out_truth.display().to_string(),
     };
-    let line = serde_json::to_string(&report).map_err(|e| Failure::Internal(format!("summary: {e}")))?;
-    let written = if common.json {
-        writeln!(std::io::stdout().lock(), "{line}")
-    } else {
-        writeln!(std::io::stderr().lock(), "{line}")
-    };
+    print_summary(&report, common.json)
+}
+
+/// A generator's one-line JSON summary: on stdout with `--json`, else on stderr.
+fn print_summary(report: &impl Serialize, json: bool) -> Result<(), Failure> {
+    let line = serde_json::to_string(report).map_err(|e| Failure::Internal(format!("summary: {e}")))?;
+    let written =
+        if json { writeln!(std::io::stdout().lock(), "{line}") } else { writeln!(std::io::stderr().lock(), "{line}") };
     written.map_err(|e| Failure::Internal(format!("writing the summary: {e}")))
 }

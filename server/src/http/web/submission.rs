@@ -590,6 +590,36 @@ pub(super) fn map_view(
     Some(MapView { dataset: d.slug.clone(), svg, side, spatial, kind })
 }
 
+/// A submission's map of one dataset in `view`: `at` picks a vertex's
+/// position (3 coordinates) and its colour's value.
+fn map_chart<V>(
+    title: String,
+    rows: &[V],
+    at: impl Fn(&V) -> (u64, bool, [f64; 3], f64),
+    value_title: &str,
+    reference: Option<Reference>,
+    closures: &[(u32, u32)],
+    view: View,
+) -> String {
+    let (up, up_title, _) = view.vertical();
+    Map {
+        title,
+        x_title: "x (m)".into(),
+        y_title: up_title.into(),
+        vertices: rows
+            .iter()
+            .map(|r| {
+                let (id, pose, p, value) = at(r);
+                Vertex { id, pose, at: (p[0], p[up]), value }
+            })
+            .collect(),
+        value_title: value_title.into(),
+        reference,
+        closures: closures.to_vec(),
+    }
+    .render()
+}
+
 /// The posterior aligned onto the reference (dashed underneath), coloured by
 /// each vertex's position error, with the problem's loop closures.
 pub(super) fn aligned_chart(
@@ -599,23 +629,18 @@ pub(super) fn aligned_chart(
     reference: &str,
     view: View,
 ) -> String {
-    let (up, up_title, seen) = view.vertical();
-    Map {
-        title: format!("{slug}: the posterior aligned onto the {reference}{seen}"),
-        x_title: "x (m)".into(),
-        y_title: up_title.into(),
-        vertices: map
-            .iter()
-            .map(|v| Vertex { id: v.id, pose: v.pose, at: (v.estimate[0], v.estimate[up]), value: v.error })
-            .collect(),
-        value_title: "position error (m)".into(),
-        reference: Some(Reference {
-            name: reference.into(),
-            at: map.iter().map(|v| (v.reference[0], v.reference[up])).collect(),
-        }),
-        closures: closures.to_vec(),
-    }
-    .render()
+    let (up, _, seen) = view.vertical();
+    let under =
+        Reference { name: reference.into(), at: map.iter().map(|v| (v.reference[0], v.reference[up])).collect() };
+    map_chart(
+        format!("{slug}: the posterior aligned onto the {reference}{seen}"),
+        map,
+        |v| (v.id, v.pose, v.estimate, v.error),
+        "position error (m)",
+        Some(under),
+        closures,
+        view,
+    )
 }
 
 /// The posterior as submitted, coloured by each vertex's share of chi2, with
@@ -626,18 +651,14 @@ pub(super) fn residual_chart(
     closures: &[(u32, u32)],
     view: View,
 ) -> String {
-    let (up, up_title, seen) = view.vertical();
-    Map {
-        title: format!("{slug}: the posterior by its share of chi2{seen}"),
-        x_title: "x (m)".into(),
-        y_title: up_title.into(),
-        vertices: map
-            .iter()
-            .map(|v| Vertex { id: v.id, pose: v.pose, at: (v.position[0], v.position[up]), value: v.chi2 })
-            .collect(),
-        value_title: "share of chi2".into(),
-        reference: None,
-        closures: closures.to_vec(),
-    }
-    .render()
+    let (_, _, seen) = view.vertical();
+    map_chart(
+        format!("{slug}: the posterior by its share of chi2{seen}"),
+        map,
+        |v| (v.id, v.pose, v.position, v.chi2),
+        "share of chi2",
+        None,
+        closures,
+        view,
+    )
 }
