@@ -228,8 +228,10 @@ fn sort_entries<'d>(entries: Vec<archive::Entry>, suite: &str, datasets: &'d [Da
         if let Some(slug) = e.path.strip_suffix(".g2o").filter(|s| !s.contains('/')) {
             known(slug)?;
             posteriors.insert(by_slug[slug].slug.as_str(), e.content);
-        } else if let Some(slug) =
-            e.path.strip_suffix(".steps.csv").or_else(|| e.path.strip_suffix(".trace.csv")).filter(|s| !s.contains('/'))
+        } else if let Some(slug) = [".steps.csv", ".trace.csv", ".weights.csv"]
+            .iter()
+            .find_map(|ext| e.path.strip_suffix(ext))
+            .filter(|s| !s.contains('/'))
         {
             known(slug)?;
             files.push((e.path, e.content));
@@ -242,8 +244,9 @@ fn sort_entries<'d>(entries: Vec<archive::Entry>, suite: &str, datasets: &'d [Da
             files.push((e.path, e.content));
         } else {
             return Err(unprocessable(format!(
-                "archive entry '{}': not a posterior (<dataset>.g2o), per-step timings (<dataset>.steps.csv) \
-                 or a trace (<dataset>.trace.csv, <dataset>.trace/<name>.g2o); suite '{suite}' expects {}",
+                "archive entry '{}': not a posterior (<dataset>.g2o), per-step timings (<dataset>.steps.csv), \
+                 a trace (<dataset>.trace.csv, <dataset>.trace/<name>.g2o) or edge weights (<dataset>.weights.csv); \
+                 suite '{suite}' expects {}",
                 clip(&e.path),
                 expected()
             )));
@@ -297,6 +300,12 @@ fn check_posteriors(
         let steps = format!("{}.steps.csv", d.slug);
         if let Some(b) = file(&steps) {
             timing::parse_steps(&steps, b).map_err(|e| refuse(&e))?;
+        }
+        // A robust method's weight per edge (evaluator::outliers): one per edge of the problem, in [0, 1].
+        let weights = format!("{}.weights.csv", d.slug);
+        if let Some(b) = file(&weights) {
+            let edges = mapbench_evaluator::outliers::edge_count(&problem);
+            mapbench_evaluator::outliers::read_weights(&weights, b, edges).map_err(|e| refuse(&e))?;
         }
         let trace = format!("{}.trace.csv", d.slug);
         let folder = format!("{}.trace/", d.slug);

@@ -673,3 +673,60 @@ async fn a_truth_missing_under_the_truth_dir_fails_the_job_instead_of_scoring_wi
         0
     );
 }
+
+/// Issue 20: a robust method's `<dataset>.weights.csv` rides with its
+/// posterior; a bad one (a NaN, a weight outside [0, 1], an unknown edge, a
+/// wrong count) is a 422 naming its line, and nothing is stored.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn weights_files_are_checked_at_upload_naming_the_line() {
+    let s = common::start().await;
+    let c = client();
+    let text = c.get(s.url("/api/v1/datasets/tiny-a/problem")).send().await.unwrap().text().await.unwrap();
+    let problem = mapbench_evaluator::read_problem("p", text.as_bytes(), None).unwrap();
+    let edges = mapbench_evaluator::outliers::edge_count(&problem);
+    let rows = |weight: &dyn Fn(usize) -> String, count: usize| -> Vec<u8> {
+        let lines: Vec<String> = (0..count).map(|k| format!("{k},{}", weight(k))).collect();
+        format!("edge,weight\n{}\n", lines.join("\n")).into_bytes()
+    };
+    let upload = async |method: &str, weights: Vec<u8>| {
+        let mut files = tiny_archive(&s);
+        files.push(("tiny-a.weights.csv".to_owned(), weights));
+        let meta = json!({"suite": "tiny-2d", "method": method});
+        let r = post_submission(&c, &s, Some(&s.token), meta, zip_of(&files), "r.zip").await;
+        let status = r.status();
+        (status, r.json::<Value>().await.unwrap())
+    };
+    let (status, body) = upload("weighted", rows(&|k| if k % 7 == 3 { "0.2".into() } else { "1".into() }, edges)).await;
+    assert_eq!(status, 202, "{body}");
+    assert_eq!(wait_scored(&c, &s, body["id"].as_i64().unwrap()).await["status"], "done");
+    for (weights, says) in [
+        (
+            rows(&|k| if k == 1 { "NaN".into() } else { "1".into() }, edges),
+            "tiny-a.weights.csv:3: the weight NaN of edge 1 is not in [0, 1]".to_owned(),
+        ),
+        (
+            rows(&|k| if k == 0 { "1.5".into() } else { "1".into() }, edges),
+            "tiny-a.weights.csv:2: the weight 1.5 of edge 0 is not in [0, 1]".to_owned(),
+        ),
+        (
+            rows(&|_| "1".into(), edges - 1),
+            format!(
+                "tiny-a.weights.csv: {} weights for the problem's {edges} edges (edge {} has none)",
+                edges - 1,
+                edges - 1
+            ),
+        ),
+        (format!("edge,weight\n{edges},1\n").into_bytes(), format!("tiny-a.weights.csv:2: there is no edge {edges}")),
+    ] {
+        let (status, body) = upload("bad weights", weights).await;
+        assert_eq!(status, 422, "{body}");
+        let error = body["error"].as_str().unwrap();
+        assert!(error.starts_with("dataset tiny-a: ") && error.contains(&says), "{says}: {error}");
+    }
+    let stored: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM submissions WHERE method = 'bad weights'")
+        .fetch_one(&s.pool)
+        .await
+        .unwrap();
+    assert_eq!(stored, 0, "nothing of a refused upload is kept");
+    s.stop().await;
+}

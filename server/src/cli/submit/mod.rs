@@ -95,7 +95,7 @@ pub struct SubmitArgs {
     #[arg(long, value_name = "FILE.wasm", conflicts_with_all = ["dir", "timings", "reference_per_dataset"])]
     code: Option<PathBuf>,
     /// The folder with <dataset>.g2o for each of the suite's datasets, and optionally
-    /// <dataset>.steps.csv, <dataset>.trace.csv and <dataset>.trace/*.g2o.
+    /// <dataset>.steps.csv, <dataset>.trace.csv, <dataset>.trace/*.g2o and <dataset>.weights.csv.
     #[arg(required_unless_present = "code")]
     dir: Option<PathBuf>,
 }

@@ -44,7 +44,7 @@ pub(super) fn collect(dir: &Path, slugs: &[String]) -> Result<Packed, Failure> {
             }
             continue;
         }
-        let slug = [".g2o", ".steps.csv", ".trace.csv"]
+        let slug = [".g2o", ".steps.csv", ".trace.csv", ".weights.csv"]
             .iter()
             .find_map(|ext| name.strip_suffix(ext).map(|s| (s, *ext)))
             .filter(|(s, _)| slug_set.contains(s));
@@ -85,7 +85,7 @@ mod tests {
     fn the_folder_is_sorted_into_files_missing_and_ignored() {
         let dir = tempfile::tempdir().unwrap();
         let d = dir.path();
-        for f in ["a.g2o", "a.steps.csv", "a.trace.csv", "notes.txt", "c.g2o", "a.truth.g2o"] {
+        for f in ["a.g2o", "a.steps.csv", "a.trace.csv", "a.weights.csv", "notes.txt", "c.g2o", "a.truth.g2o"] {
             std::fs::write(d.join(f), "x").unwrap();
         }
         std::fs::create_dir(d.join("a.trace")).unwrap();
@@ -94,11 +94,11 @@ mod tests {
         std::fs::create_dir(d.join("other")).unwrap();
         let p = collect(d, &["a".into(), "b".into()]).unwrap();
         let names: Vec<&str> = p.files.iter().map(|(n, _)| n.as_str()).collect();
-        assert_eq!(names, ["a.g2o", "a.steps.csv", "a.trace.csv", "a.trace/0.g2o"]);
+        assert_eq!(names, ["a.g2o", "a.steps.csv", "a.trace.csv", "a.trace/0.g2o", "a.weights.csv"]);
         assert_eq!(p.missing, ["b"]);
         assert_eq!(p.ignored.len(), 5, "{:?}", p.ignored);
         let zipped = zip(&p.files).unwrap();
         let z = zip::ZipArchive::new(std::io::Cursor::new(zipped)).unwrap();
-        assert_eq!(z.len(), 4);
+        assert_eq!(z.len(), 5);
     }
 }
