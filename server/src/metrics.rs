@@ -259,6 +259,46 @@ pub const ALL: &[Metric] = &[
     .with_tie(Tie::MSE_THETA_OPTIMUM),
     stored("rmse_xy_optimum", "RMSE xy vs optimum (m)", false, "sqrt(MSE xy vs optimum)"),
     stored("rmse_theta_optimum", "RMSE theta vs optimum (rad)", false, "sqrt(MSE theta vs optimum)"),
+    // Outlier datasets (false loop closures; DESIGN.md section 3): in the
+    // API and on /docs/metrics; ranked once the track's suites are (issue 20).
+    stored("chi2_inliers", "chi2 of the true edges", false, "chi2 over the true edges only (the hidden inlier set)"),
+    stored(
+        "chi2_inliers_ratio",
+        "chi2 inliers / clean optimum",
+        false,
+        "chi2_inliers over the clean optimum's (the optimum of the true edges alone)",
+    ),
+    stored(
+        "mse_xy_clean",
+        "MSE xy vs clean optimum (m^2)",
+        false,
+        "mean squared position error against the clean optimum",
+    ),
+    stored(
+        "mse_theta_clean",
+        "MSE theta vs clean optimum (rad^2)",
+        false,
+        "mean squared rotation error against the clean optimum",
+    ),
+    stored(
+        "outlier_precision",
+        "outlier precision",
+        false,
+        "of the edges the declared weights reject (< 0.5), the share that are false; null without weights",
+    ),
+    stored(
+        "outlier_recall",
+        "outlier recall",
+        false,
+        "of the false edges, the share the weights reject; null without weights",
+    ),
+    stored("outlier_f1", "outlier F1", false, "the harmonic mean of outlier precision and recall"),
+    stored(
+        "outlier_ap",
+        "outlier AP",
+        false,
+        "average precision of the edges ranked by ascending weight, the false edges the positives",
+    ),
     stored("max_error_xy", "max error xy (m)", true, "the largest position error against the ground truth"),
     stored("max_error_xy_id", "vertex of the max error xy", true, "the vertex with the largest position error"),
     stored("max_error_theta", "max error theta (rad)", true, "the largest rotation error against the ground truth"),
@@ -398,10 +438,23 @@ mod tests {
             Some(Named { name: "o.g2o", estimate: &truth }),
         )
         .unwrap();
-        match serde_json::to_value(&e).unwrap() {
-            serde_json::Value::Object(m) => m.keys().cloned().collect(),
-            other => panic!("an evaluation is an object, not {other}"),
+        // And an outlier dataset's (`scoring::score` adds them to the evaluation's).
+        let outliers = mapbench_evaluator::outliers::outlier_scores(
+            &p,
+            Named { name: "e.g2o", estimate: &estimate },
+            &[true, true, false],
+            Some(Named { name: "t.g2o", estimate: &truth }),
+            Some(&[1.0, 1.0, 0.2]),
+        )
+        .unwrap();
+        let mut keys = Vec::new();
+        for value in [serde_json::to_value(&e).unwrap(), serde_json::to_value(outliers).unwrap()] {
+            match value {
+                serde_json::Value::Object(m) => keys.extend(m.keys().cloned()),
+                other => panic!("an evaluation is an object, not {other}"),
+            }
         }
+        keys
     }
 
     #[test]

@@ -31,6 +31,30 @@ pub struct References<'a> {
     pub optimum: Option<&'a Estimate>,
     /// The suite's epsilon for "solved".
     pub solved_epsilon: f64,
+    /// An outlier dataset's inlier set and clean optimum.
+    pub outliers: Option<OutlierReferences<'a>>,
+}
+
+/// What an outlier dataset is scored against besides (DESIGN.md section 3).
+#[derive(Debug, Clone, Copy)]
+pub struct OutlierReferences<'a> {
+    pub inliers: &'a [bool],
+    pub clean_optimum: Option<&'a Estimate>,
+}
+
+/// An outlier dataset's clean optimum: the optimum (as [`optimum`] finds it:
+/// Gauss-Newton and Levenberg-Marquardt from the initial estimate and from
+/// the truth) of the problem's true edges alone. `None` when no candidate has
+/// a finite chi2.
+pub fn clean_optimum(
+    problem: &PoseGraph,
+    inliers: &[bool],
+    truth: Option<&Estimate>,
+    time_limit: Option<Duration>,
+) -> Option<Estimate> {
+    let clean = mapbench_evaluator::outliers::clean(problem, inliers);
+    let runs: Vec<_> = [Baseline::Gn, Baseline::Lm].iter().map(|&b| run_baseline(&clean, b, time_limit)).collect();
+    optimum(&clean, truth, &runs, time_limit).map(|o| o.estimate)
 }
 
 /// What a posterior's digits tell, when it was written with few
@@ -70,15 +94,36 @@ pub fn scores_json(e: &Evaluation, few: Option<FewDigits>) -> serde_json::Value 
 ///
 /// A posterior written with few digits also gets the [`FewDigits`] keys, so
 /// that its page can say why its chi2 sits above the optimum.
-pub fn score(problem: &PoseGraph, name: &str, posterior: &Estimate, refs: References<'_>) -> Result<Scored, EvalError> {
+///
+/// On an outlier dataset the scores also hold `chi2_inliers`,
+/// `chi2_inliers_ratio`, `mse_xy_clean`, `mse_theta_clean` and the
+/// `outlier_*` keys of `weights` (the posterior's declared weights; null without).
+pub fn score(
+    problem: &PoseGraph,
+    name: &str,
+    posterior: &Estimate,
+    refs: References<'_>,
+    weights: Option<&[f64]>,
+) -> Result<Scored, EvalError> {
+    let estimate = Named { name, estimate: posterior };
     let e = evaluate(
         problem,
-        Named { name, estimate: posterior },
+        estimate,
         refs.truth.map(|t| Named { name: "truth", estimate: t }),
         refs.optimum.map(|o| Named { name: "optimum", estimate: o }),
     )?;
+    let mut scores = scores_json(&e, few_digits(problem, posterior));
+    if let Some(o) = refs.outliers {
+        let clean = o.clean_optimum.map(|c| Named { name: "clean optimum", estimate: c });
+        let more = mapbench_evaluator::outliers::outlier_scores(problem, estimate, o.inliers, clean, weights)?;
+        if let (serde_json::Value::Object(keys), Ok(serde_json::Value::Object(more))) =
+            (&mut scores, serde_json::to_value(more))
+        {
+            keys.extend(more);
+        }
+    }
     Ok(Scored {
-        scores: scores_json(&e, few_digits(problem, posterior)).to_string(),
+        scores: scores.to_string(),
         solved: e.optimum.map(|o| solved(e.chi2.total, o.chi2_reference, refs.solved_epsilon)),
         evaluator_version: e.evaluator_version,
     })
@@ -206,14 +251,18 @@ pub struct BaselineResult {
 #[derive(Debug, Clone)]
 pub struct Prepared {
     pub optimum: Option<Optimum>,
+    /// An outlier dataset's clean optimum.
+    pub clean_optimum: Option<Estimate>,
     pub baselines: Vec<BaselineResult>,
 }
 
-/// Runs the baselines, finds the optimum, and scores the baselines against the
-/// truth and the optimum. Each solver stops at `time_limit`.
+/// Runs the baselines, finds the optimum (and on an outlier dataset, given
+/// its `inliers`, the clean optimum), and scores the baselines against them.
+/// Each solver stops at `time_limit`.
 pub fn prepare(
     problem: &PoseGraph,
     truth: Option<&Estimate>,
+    inliers: Option<&[bool]>,
     solved_epsilon: f64,
     time_limit: Option<Duration>,
     mut progress: impl FnMut(&str),
@@ -225,10 +274,15 @@ pub fn prepare(
     }
     progress("optimum");
     let optimum = optimum(problem, truth, &runs, time_limit);
-    let refs = References { truth, optimum: optimum.as_ref().map(|o| &o.estimate), solved_epsilon };
+    let clean = inliers.and_then(|i| {
+        progress("clean optimum");
+        clean_optimum(problem, i, truth, time_limit)
+    });
+    let outliers = inliers.map(|inliers| OutlierReferences { inliers, clean_optimum: clean.as_ref() });
+    let refs = References { truth, optimum: optimum.as_ref().map(|o| &o.estimate), solved_epsilon, outliers };
     let mut baselines = Vec::new();
     for run in runs {
-        let scored = score(problem, run.baseline.key(), &run.estimate, refs)?;
+        let scored = score(problem, run.baseline.key(), &run.estimate, refs, None)?;
         baselines.push(BaselineResult {
             baseline: run.baseline,
             posterior: write_estimate(&run.estimate),
@@ -237,5 +291,5 @@ pub fn prepare(
             report: run.report,
         });
     }
-    Ok(Prepared { optimum, baselines })
+    Ok(Prepared { optimum, clean_optimum: clean, baselines })
 }

@@ -14,6 +14,8 @@ use crate::config::{Paths, write_atomically};
 pub enum Hidden {
     Truth,
     Optimum,
+    /// The optimum of an outlier dataset's true edges alone (`evaluator::outliers::clean`).
+    CleanOptimum,
 }
 
 impl Hidden {
@@ -21,6 +23,7 @@ impl Hidden {
         match self {
             Hidden::Truth => "truth",
             Hidden::Optimum => "optimum",
+            Hidden::CleanOptimum => "clean-optimum",
         }
     }
 }
@@ -53,4 +56,32 @@ pub fn read(paths: &Paths, slug: &str, which: Hidden) -> Result<Option<Estimate>
         Err(e) => return Err(ParseError::new(which.suffix(), 0, format!("cannot read: {}", e.kind()))),
     };
     read_estimate(which.suffix(), &bytes, Some(Format::G2o)).map(Some)
+}
+
+/// Where an outlier dataset's inlier set is kept (one line per edge, 1 true, 0 false).
+pub fn inliers_path(paths: &Paths, slug: &str) -> PathBuf {
+    paths.truth_dir.join(format!("{slug}.inliers.txt"))
+}
+
+/// Keeps a dataset's inlier set under the truth dir.
+pub fn write_inliers(paths: &Paths, slug: &str, inliers: &[bool]) -> std::io::Result<()> {
+    write_atomically(&inliers_path(paths, slug), mapbench_evaluator::outliers::write_inliers(inliers).as_bytes())
+}
+
+/// Removes a dataset's inlier set if it has one.
+pub fn remove_inliers(paths: &Paths, slug: &str) -> std::io::Result<()> {
+    match std::fs::remove_file(inliers_path(paths, slug)) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(e),
+        _ => Ok(()),
+    }
+}
+
+/// A dataset's inlier set for a problem of `edges` edges, `None` when it has
+/// none. Errors name it only as "inliers".
+pub fn read_inliers(paths: &Paths, slug: &str, edges: usize) -> Result<Option<Vec<bool>>, ParseError> {
+    match std::fs::read(inliers_path(paths, slug)) {
+        Ok(b) => mapbench_evaluator::outliers::read_inliers("inliers", &b, edges).map(Some),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(ParseError::new("inliers", 0, format!("cannot read: {}", e.kind()))),
+    }
 }

@@ -253,6 +253,7 @@ fn files_of<'a>(slug: &'a str, g: &'a Generated, account_id: AccountId) -> Datas
         description: DESCRIPTION,
         problem: &g.problem,
         truth: Some(&g.truth),
+        inliers: None,
         source_format: "g2o",
         training: false,
         noise_level: None,

@@ -39,6 +39,8 @@ pub struct DatasetFiles<'a> {
     pub description: &'a str,
     pub problem: &'a PoseGraph,
     pub truth: Option<&'a Estimate>,
+    /// An outlier dataset's inlier set: one per edge, in the evaluator's edge order.
+    pub inliers: Option<&'a [bool]>,
     pub source_format: &'a str,
     pub training: bool,
     pub noise_level: Option<f64>,
@@ -83,8 +85,20 @@ pub fn write_files(paths: &Paths, d: &DatasetFiles<'_>) -> anyhow::Result<Writte
         }
         None => truth::remove(paths, d.slug, Hidden::Truth).context("removing a stale ground truth")?,
     }
+    match d.inliers {
+        Some(i) if i.len() != mapbench_evaluator::outliers::edge_count(&canonical) => {
+            anyhow::bail!(
+                "the inlier set has {} entries for the problem's {} edges",
+                i.len(),
+                mapbench_evaluator::outliers::edge_count(&canonical)
+            )
+        }
+        Some(i) => truth::write_inliers(paths, d.slug, i).context("writing the inlier set under the truth dir")?,
+        None => truth::remove_inliers(paths, d.slug).context("removing a stale inlier set")?,
+    }
     // An optimum left from an earlier dataset of this name would be scored against.
     truth::remove(paths, d.slug, Hidden::Optimum).context("removing a stale optimum")?;
+    truth::remove(paths, d.slug, Hidden::CleanOptimum).context("removing a stale clean optimum")?;
     Ok(Written {
         problem_file,
         sha256: hex::encode(Sha256::digest(text.as_bytes())),
@@ -121,6 +135,8 @@ pub struct ImportRequest<'a> {
     pub slug: &'a str,
     pub problem: &'a Path,
     pub truth: Option<&'a Path>,
+    /// An inlier set (`inliers.txt`, as `mapbench generate outliers` writes it): kept hidden.
+    pub inliers: Option<&'a Path>,
     pub format: Option<Format>,
     pub training: bool,
     pub description: &'a str,
@@ -139,13 +155,24 @@ pub async fn import(pool: &Pool, paths: &Paths, req: &ImportRequest<'_>) -> anyh
     }
     let problem_path = req.problem.to_owned();
     let truth_path = req.truth.map(Path::to_owned);
+    let inliers_path = req.inliers.map(Path::to_owned);
     let format = req.format;
-    let (problem, truth, source_format) = tokio::task::spawn_blocking(move || {
+    let (problem, truth, inliers, source_format) = tokio::task::spawn_blocking(move || {
         let problem = crate::files::read_problem(&problem_path, format)?;
         let name = problem_path.display().to_string();
         let source = crate::files::format_of(&problem_path, &name, format)?;
         let truth = truth_path.map(|t| crate::files::read_estimate(&t, None)).transpose()?;
-        Ok::<_, mapbench_evaluator::ParseError>((problem, truth, source))
+        let inliers = match inliers_path {
+            Some(p) => {
+                let name = p.display().to_string();
+                let bytes = std::fs::read(&p)
+                    .map_err(|e| mapbench_evaluator::ParseError::new(&name, 0, format!("cannot read: {e}")))?;
+                let edges = mapbench_evaluator::outliers::edge_count(&problem);
+                Some(mapbench_evaluator::outliers::read_inliers(&name, &bytes, edges)?)
+            }
+            None => None,
+        };
+        Ok::<_, mapbench_evaluator::ParseError>((problem, truth, inliers, source))
     })
     .await??;
     let d = DatasetFiles {
@@ -153,6 +180,7 @@ pub async fn import(pool: &Pool, paths: &Paths, req: &ImportRequest<'_>) -> anyh
         description: req.description,
         problem: &problem,
         truth: truth.as_ref(),
+        inliers: inliers.as_deref(),
         source_format: source_format.name(),
         training: req.training,
         noise_level: None,

@@ -275,6 +275,7 @@ fn files_of(d: &GeneratedDataset) -> DatasetFiles<'_> {
         description: &d.description,
         problem: &d.generated.problem,
         truth: Some(&d.generated.truth),
+        inliers: None,
         source_format: "g2o",
         training: d.training,
         noise_level: d.noise_level,

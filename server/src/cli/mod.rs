@@ -244,8 +244,7 @@ fn outlier_scores(
     truth: Option<&mapbench_evaluator::Estimate>,
     files: &OutlierFiles,
 ) -> Result<mapbench_evaluator::outliers::OutlierScores, Failure> {
-    use mapbench_evaluator::baselines::{Baseline, optimum, run_baseline};
-    use mapbench_evaluator::outliers::{clean, edge_count, read_inliers, read_weights};
+    use mapbench_evaluator::outliers::{edge_count, read_inliers, read_weights};
     let edges = edge_count(problem);
     let name = |p: &PathBuf| p.display().to_string();
     let inliers = read_inliers(&name(&files.inliers), &read_bytes(&files.inliers)?, edges)?;
@@ -255,13 +254,8 @@ fn outlier_scores(
     };
     let clean_optimum = match &files.clean_optimum {
         Some(p) => files::read_estimate(p, None)?,
-        None => {
-            let clean = clean(problem, &inliers);
-            let runs: Vec<_> = [Baseline::Gn, Baseline::Lm].iter().map(|&b| run_baseline(&clean, b, None)).collect();
-            optimum(&clean, truth, &runs, None)
-                .ok_or_else(|| Failure::Input("the true edges have no optimum with a finite chi2".into()))?
-                .estimate
-        }
+        None => crate::scoring::clean_optimum(problem, &inliers, truth, None)
+            .ok_or_else(|| Failure::Input("the true edges have no optimum with a finite chi2".into()))?,
     };
     let reference = Named { name: "clean optimum", estimate: &clean_optimum };
     Ok(mapbench_evaluator::outliers::outlier_scores(problem, estimate, &inliers, Some(reference), weights.as_deref())?)

@@ -172,6 +172,11 @@ pub enum DatasetCommand {
         /// The ground truth (vertex lines with the problem's ids): kept under the truth dir.
         #[arg(long)]
         truth: Option<PathBuf>,
+        /// An outlier dataset's inlier set (inliers.txt of `mapbench generate outliers`: one line per
+        /// edge, 1 true, 0 false): kept under the truth dir, never served; preparing the dataset also
+        /// solves its true edges alone (the clean optimum).
+        #[arg(long)]
+        inliers: Option<PathBuf>,
         /// The problem's format, when its tags do not tell.
         #[arg(long)]
         format: Option<Format>,
@@ -378,7 +383,18 @@ pub fn worker(a: WorkerArgs) -> Result<(), Failure> {
 
 pub fn dataset(cmd: DatasetCommand) -> Result<(), Failure> {
     crate::serve::init_logging();
-    let DatasetCommand::Import { suite, suite_name, slug, problem, truth, format, training, description, dirs } = cmd;
+    let DatasetCommand::Import {
+        suite,
+        suite_name,
+        slug,
+        problem,
+        truth,
+        inliers,
+        format,
+        training,
+        description,
+        dirs,
+    } = cmd;
     let paths = dirs.paths()?;
     runtime()?.block_on(async {
         paths.create().map_err(|e| Failure::Internal(format!("creating the data and truth dirs: {e}")))?;
@@ -389,6 +405,7 @@ pub fn dataset(cmd: DatasetCommand) -> Result<(), Failure> {
             slug: &slug,
             problem: &problem,
             truth: truth.as_deref(),
+            inliers: inliers.as_deref(),
             format,
             training,
             description: &description,

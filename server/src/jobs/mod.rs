@@ -221,6 +221,29 @@ fn references_of(paths: &Paths, d: &model::Dataset) -> Result<(Option<Estimate>,
     Ok((read(Hidden::Truth, d.has_truth)?, read(Hidden::Optimum, d.chi2_optimum.is_some())?))
 }
 
+/// An outlier dataset's inlier set and clean optimum, `None` for any other dataset.
+fn outliers_of(paths: &Paths, d: &model::Dataset, problem: &PoseGraph) -> Result<Option<Outliers>, JobError> {
+    let edges = mapbench_evaluator::outliers::edge_count(problem);
+    let Some(inliers) = truth::read_inliers(paths, &d.slug, edges).map_err(|e| JobError::Internal(e.to_string()))?
+    else {
+        return Ok(None);
+    };
+    let clean = truth::read(paths, &d.slug, Hidden::CleanOptimum).map_err(|e| JobError::Internal(e.to_string()))?;
+    Ok(Some(Outliers { inliers, clean }))
+}
+
+/// What [`outliers_of`] reads.
+struct Outliers {
+    inliers: Vec<bool>,
+    clean: Option<Estimate>,
+}
+
+impl Outliers {
+    fn references(&self) -> crate::scoring::OutlierReferences<'_> {
+        crate::scoring::OutlierReferences { inliers: &self.inliers, clean_optimum: self.clean.as_ref() }
+    }
+}
+
 /// A dataset's truth or optimum, which its row says exists. A missing file
 /// (a truth dir that is not shared with this worker's machine, say) fails the
 /// job, to be retried, rather than scoring without the reference.

@@ -34,13 +34,22 @@ impl Worker {
                 true => Some(read_hidden(&paths, &slug, Hidden::Truth)?),
                 false => None,
             };
-            let prepared = scoring::prepare(&problem, truth.as_ref(), epsilon, time_limit, |step| {
-                info!(job, dataset = %slug, "preparing: {step}");
-            })
-            .map_err(|e| JobError::Internal(e.to_string()))?;
+            truth::remove(&paths, &slug, Hidden::CleanOptimum)
+                .map_err(|e| JobError::Internal(format!("removing an old clean optimum: {}", e.kind())))?;
+            let edges = mapbench_evaluator::outliers::edge_count(&problem);
+            let inliers = truth::read_inliers(&paths, &slug, edges).map_err(|e| JobError::Internal(e.to_string()))?;
+            let prepared =
+                scoring::prepare(&problem, truth.as_ref(), inliers.as_deref(), epsilon, time_limit, |step| {
+                    info!(job, dataset = %slug, "preparing: {step}");
+                })
+                .map_err(|e| JobError::Internal(e.to_string()))?;
             if let Some(o) = &prepared.optimum {
                 truth::write(&paths, &slug, Hidden::Optimum, &o.estimate)
                     .map_err(|e| JobError::Internal(format!("writing the optimum: {}", e.kind())))?;
+            }
+            if let Some(clean) = &prepared.clean_optimum {
+                truth::write(&paths, &slug, Hidden::CleanOptimum, clean)
+                    .map_err(|e| JobError::Internal(format!("writing the clean optimum: {}", e.kind())))?;
             }
             // A suite that takes code also gets the reference solver run as a module, in the sandbox.
             let wasi = match runner {
@@ -51,6 +60,10 @@ impl Worker {
                         truth: truth.as_ref(),
                         optimum: prepared.optimum.as_ref().map(|o| &o.estimate),
                         solved_epsilon: epsilon,
+                        outliers: inliers.as_deref().map(|inliers| scoring::OutlierReferences {
+                            inliers,
+                            clean_optimum: prepared.clean_optimum.as_ref(),
+                        }),
                     };
                     wasi_baseline(&runner, &paths, &file, &problem, &slug, refs)
                 }
@@ -131,7 +144,8 @@ fn wasi_baseline(
         let bytes = std::fs::read(paths.problem(file)).map_err(|e| format!("reading the problem: {}", e.kind()))?;
         let outcome = runner.run(module, problem, bytes, slug, false)?;
         let (estimate, posterior) = outcome.posterior?;
-        let scored = scoring::score(problem, code::WASI_BASELINE_KEY, &estimate, refs).map_err(|e| e.to_string())?;
+        let scored =
+            scoring::score(problem, code::WASI_BASELINE_KEY, &estimate, refs, None).map_err(|e| e.to_string())?;
         Ok(WasiBaseline { posterior, seconds: outcome.seconds, log: outcome.log, scored })
     };
     attempt().map_err(|e| warn!(dataset = %slug, "no {} row: {e}", code::WASI_BASELINE_KEY)).ok()

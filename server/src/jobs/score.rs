@@ -3,7 +3,7 @@
 use mapbench_evaluator::{Estimate, Format, Named, check_estimate, read_estimate};
 use tracing::{info, warn};
 
-use super::{JobError, Worker, blocking, crash_point, read_problem, references_of};
+use super::{JobError, Outliers, Worker, blocking, crash_point, outliers_of, read_problem, references_of};
 use crate::code;
 use crate::db;
 use crate::db::queue::{self, Claim, Ended};
@@ -37,6 +37,7 @@ impl Worker {
                 let Some(d) = datasets.iter().find(|d| d.id == p.dataset_id) else { continue };
                 let problem = read_problem(&paths, &d.problem_file)?;
                 let (truth, optimum) = references_of(&paths, d)?;
+                let outliers = outliers_of(&paths, d, &problem)?;
                 let name = format!("{}.g2o", d.slug);
                 // The submitter's faults: a posterior that does not parse or fit.
                 let rejected = |e: &dyn std::fmt::Display| JobError::Rejected(format!("dataset {}: {e}", d.slug));
@@ -44,8 +45,25 @@ impl Worker {
                 check_estimate(&problem, Named { name: &name, estimate: &posterior }).map_err(|e| rejected(&e))?;
                 // Past that check a failure concerns the references (hidden): the server's fault,
                 // and its message is not shown to the submitter.
-                let refs = References { truth: truth.as_ref(), optimum: optimum.as_ref(), solved_epsilon: epsilon };
-                let s = scoring::score(&problem, &name, &posterior, refs).map_err(|e| match e {
+                let weights_file = format!("{}.weights.csv", d.slug);
+                let weights = match files.iter().find(|(path, _)| *path == weights_file) {
+                    Some((_, b)) => Some(
+                        mapbench_evaluator::outliers::read_weights(
+                            &weights_file,
+                            b,
+                            mapbench_evaluator::outliers::edge_count(&problem),
+                        )
+                        .map_err(|e| rejected(&e))?,
+                    ),
+                    None => None,
+                };
+                let refs = References {
+                    truth: truth.as_ref(),
+                    optimum: optimum.as_ref(),
+                    solved_epsilon: epsilon,
+                    outliers: outliers.as_ref().map(Outliers::references),
+                };
+                let s = scoring::score(&problem, &name, &posterior, refs, weights.as_deref()).map_err(|e| match e {
                     // All of the posterior's points in one place: no alignment, the upload's fault.
                     mapbench_evaluator::EvalError::DegenerateAlignment(_) => rejected(&e),
                     _ => JobError::Internal(format!("dataset {}: scoring against the references: {e}", d.slug)),
@@ -116,12 +134,18 @@ impl Worker {
                 let problem = mapbench_evaluator::read_problem(&d.problem_file, &bytes, Some(Format::G2o))
                     .map_err(|e| JobError::Internal(e.to_string()))?;
                 let (truth, optimum) = references_of(&paths, d)?;
+                let outliers = outliers_of(&paths, d, &problem)?;
                 let mut outcome = runner.run(&module, &problem, bytes, &d.slug, hidden).map_err(JobError::Internal)?;
-                let refs = References { truth: truth.as_ref(), optimum: optimum.as_ref(), solved_epsilon: epsilon };
+                let refs = References {
+                    truth: truth.as_ref(),
+                    optimum: optimum.as_ref(),
+                    solved_epsilon: epsilon,
+                    outliers: outliers.as_ref().map(Outliers::references),
+                };
                 let name = format!("{}.g2o", d.slug);
                 let mut scored = None;
                 if let Ok((estimate, _)) = &outcome.posterior {
-                    match scoring::score(&problem, &name, estimate, refs) {
+                    match scoring::score(&problem, &name, estimate, refs, None) {
                         Ok(s) => scored = Some(s),
                         // A posterior that fits but cannot be scored (all its points in
                         // one place: no alignment) is the module's failure, not the server's.

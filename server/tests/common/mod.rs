@@ -115,6 +115,7 @@ pub async fn import_test_suites(pool: &Pool, paths: &Paths, dir: &Path) -> Vec<F
             slug,
             problem: &f.problem_path,
             truth: Some(&f.truth_path),
+            inliers: None,
             format: None,
             training,
             description: "test dataset",

@@ -183,6 +183,7 @@ async fn no_route_shows_hidden_truth_or_its_files() {
         slug: "globe-a",
         problem: &globe_problem,
         truth: Some(&globe_truth),
+        inliers: None,
         format: None,
         training: false,
         description: "a hidden sphere",

@@ -29,6 +29,7 @@ mod limits;
 mod moderation;
 mod observability;
 mod openapi;
+mod outliers;
 mod own;
 mod pages;
 mod plots;

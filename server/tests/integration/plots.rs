@@ -214,6 +214,7 @@ async fn add_robustness_suite(server: &TestServer, slug: &str) -> Vec<(String, u
             description: &descriptions[i],
             problem: &p.generated.problem,
             truth: Some(&p.generated.truth),
+            inliers: None,
             source_format: "g2o",
             training: false,
             noise_level: Some(p.sigma_theta),

@@ -1,0 +1,110 @@
+//! Issue 20: an outlier dataset (false loop closures, a hidden inlier set)
+//! against a real server: imported with its inlier set, prepared with its
+//! clean optimum, its baselines and a submission scored with the outlier
+//! keys, and the inlier set on no page, download or answer.
+
+#![allow(clippy::unwrap_used, clippy::panic)]
+
+use serde_json::{Value, json};
+
+use crate::common::{self, post_submission, wait_scored, zip_of};
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_outlier_dataset_is_scored_on_its_true_edges_and_keeps_its_answer_hidden() {
+    let s = common::start().await;
+    let c = reqwest::Client::new();
+    // A Manhattan world with a third false closures in groups, as `mapbench generate outliers` writes it.
+    let g = common::generate(s.dir.path(), "corrupt-src", 200, 21);
+    let corruption = mapbench_evaluator::generate::outliers::Corruption {
+        ratio: 0.3,
+        kind: mapbench_evaluator::generate::outliers::Kind::Group,
+        group_size: 4,
+        seed: 9,
+    };
+    let problem =
+        mapbench_evaluator::read_problem("p", std::fs::read(&g.problem_path).unwrap().as_slice(), None).unwrap();
+    let out = mapbench_evaluator::generate::outliers::corrupt(&problem, &corruption, &mut |_| {}).unwrap();
+    let dir = s.dir.path().join("corrupted");
+    std::fs::create_dir_all(&dir).unwrap();
+    let inliers_text = mapbench_evaluator::outliers::write_inliers(&out.inliers);
+    std::fs::write(dir.join("problem.g2o"), mapbench_evaluator::formats::write_problem(&out.problem)).unwrap();
+    std::fs::write(dir.join("inliers.txt"), &inliers_text).unwrap();
+    let truth_path = dir.join("truth.g2o");
+    std::fs::write(&truth_path, g.truth_text()).unwrap();
+    let (problem_path, inliers_path) = (dir.join("problem.g2o"), dir.join("inliers.txt"));
+    let req = mapbench::app::import::ImportRequest {
+        suite: "robust",
+        suite_name: None,
+        slug: "grid-g30",
+        problem: &problem_path,
+        truth: Some(&truth_path),
+        inliers: Some(&inliers_path),
+        format: None,
+        training: false,
+        description: "false loop closures in groups",
+    };
+    let dataset = mapbench::app::import::import(&s.db, &s.paths, &req).await.unwrap();
+    mapbench::jobs::prepare_here(&s.db, &s.paths, dataset).await.unwrap();
+    assert!(mapbench::truth::read(&s.paths, "grid-g30", mapbench::truth::Hidden::CleanOptimum).unwrap().is_some());
+
+    // The baselines are scored on the true edges too: plain Gauss-Newton, fitting the false ones, fails visibly.
+    let board: Value = c.get(s.url("/api/v1/suites/robust/leaderboard")).send().await.unwrap().json().await.unwrap();
+    let gn = board["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["method"].as_str().unwrap().starts_with("Gauss-Newton"))
+        .unwrap();
+    let gn: Value = c
+        .get(s.url(&format!("/api/v1/submissions/{}", gn["submission_id"])))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let r = &gn["results"][0];
+    assert!(r["chi2_inliers_ratio"].as_f64().unwrap() > 1.5, "GN fits the false closures: {r}");
+    assert!(r["mse_xy_clean"].as_f64().unwrap() > 0.01, "{r}");
+    assert!(r["outlier_recall"].is_null(), "a baseline without weights declares nothing: {r}");
+
+    // A submission of the clean optimum that rejects exactly the false edges.
+    let clean = mapbench::truth::read(&s.paths, "grid-g30", mapbench::truth::Hidden::CleanOptimum).unwrap().unwrap();
+    let weights: Vec<String> = out.inliers.iter().enumerate().map(|(k, t)| format!("{k},{}", u8::from(*t))).collect();
+    let files = vec![
+        ("grid-g30.g2o".to_owned(), mapbench_evaluator::formats::write_estimate(&clean).into_bytes()),
+        ("grid-g30.weights.csv".to_owned(), format!("edge,weight\n{}\n", weights.join("\n")).into_bytes()),
+    ];
+    let meta = json!({"suite": "robust", "method": "oracle", "publish": true});
+    let r = post_submission(&c, &s, Some(&s.token), meta, zip_of(&files), "r.zip").await;
+    let id = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    let done = wait_scored(&c, &s, id).await;
+    let r = &done["results"][0];
+    for key in ["outlier_precision", "outlier_recall", "outlier_f1", "outlier_ap", "chi2_inliers_ratio"] {
+        assert!((r[key].as_f64().unwrap() - 1.0).abs() < 1e-9, "{key} in {r}");
+    }
+    assert!(r["mse_xy_clean"].as_f64().unwrap() < 1e-12, "{r}");
+
+    // The answer shows nowhere: not in the problem, the pages, the answers.
+    let false_edges = out.inliers.iter().filter(|t| !**t).count();
+    assert!(false_edges > 10);
+    let needle = inliers_text.replace('\n', "");
+    for path in [
+        "/api/v1/datasets/grid-g30/problem",
+        "/datasets/grid-g30",
+        "/suites/robust",
+        &format!("/submissions/{id}"),
+        &format!("/api/v1/submissions/{id}"),
+        "/api/v1/suites/robust/leaderboard",
+        "/api/v1/datasets/grid-g30",
+    ] {
+        let body = c.get(s.url(path)).bearer_auth(&s.token).send().await.unwrap().text().await.unwrap();
+        assert!(
+            !body.contains("inliers.txt")
+                && !body.contains(&needle[..64])
+                && !body.replace(['\n', ' ', ','], "").contains(&needle[..64]),
+            "{path}"
+        );
+    }
+    s.stop().await;
+}
