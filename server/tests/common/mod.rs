@@ -320,6 +320,28 @@ pub async fn post_submission(
 
 /// Polls a submission of the server's token until it is done or failed (at
 /// most 60 s), as its owner (a private submission shows only to its owner).
+/// A baseline's submission as the API answers it: the row of the suite's
+/// leaderboard whose method starts with `method` ("Gauss-Newton", say).
+pub async fn baseline_view(
+    client: &reqwest::Client,
+    server: &TestServer,
+    suite: &str,
+    method: &str,
+) -> serde_json::Value {
+    let get = |path: String| {
+        let url = server.url(&path);
+        async move { client.get(url).send().await.unwrap().json::<serde_json::Value>().await.unwrap() }
+    };
+    let board = get(format!("/api/v1/suites/{suite}/leaderboard")).await;
+    let row = board["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["method"].as_str().unwrap().starts_with(method))
+        .unwrap_or_else(|| panic!("no {method} row on {suite}: {board}"));
+    get(format!("/api/v1/submissions/{}", row["submission_id"])).await
+}
+
 pub async fn wait_scored(client: &reqwest::Client, server: &TestServer, id: i64) -> serde_json::Value {
     wait_scored_as(client, server, id, &server.token).await
 }

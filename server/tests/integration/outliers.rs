@@ -48,21 +48,7 @@ async fn an_outlier_dataset_is_scored_on_its_true_edges_and_keeps_its_answer_hid
     assert!(mapbench::truth::read(&s.paths, "grid-g30", mapbench::truth::Hidden::CleanOptimum).unwrap().is_some());
 
     // The baselines are scored on the true edges too: plain Gauss-Newton, fitting the false ones, fails visibly.
-    let board: Value = c.get(s.url("/api/v1/suites/robust/leaderboard")).send().await.unwrap().json().await.unwrap();
-    let gn = board["rows"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|r| r["method"].as_str().unwrap().starts_with("Gauss-Newton"))
-        .unwrap();
-    let gn: Value = c
-        .get(s.url(&format!("/api/v1/submissions/{}", gn["submission_id"])))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let gn = common::baseline_view(&c, &s, "robust", "Gauss-Newton").await;
     let r = &gn["results"][0];
     assert!(r["chi2_inliers_ratio"].as_f64().unwrap() > 1.5, "GN fits the false closures: {r}");
     assert!(r["mse_xy_clean"].as_f64().unwrap() > 0.01, "{r}");

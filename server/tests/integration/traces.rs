@@ -78,21 +78,7 @@ async fn every_snapshot_is_scored_and_steps_are_summarised() {
     assert!(done["results"][1]["steps"].is_null(), "tiny-b has no steps file");
 
     // The baselines' traces are their solvers' iterations.
-    let board: Value = c.get(s.url("/api/v1/suites/tiny-2d/leaderboard")).send().await.unwrap().json().await.unwrap();
-    let gn = board["rows"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|r| r["method"].as_str().unwrap().starts_with("Gauss-Newton"))
-        .unwrap();
-    let gn: Value = c
-        .get(s.url(&format!("/api/v1/submissions/{}", gn["submission_id"])))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let gn = common::baseline_view(&c, &s, "tiny-2d", "Gauss-Newton").await;
     let trace = gn["results"][0]["trace"].as_array().unwrap();
     assert!(trace.len() >= 2, "{trace:?}");
     let chi2: Vec<f64> = trace.iter().map(|p| p["chi2"].as_f64().unwrap()).collect();
