@@ -252,6 +252,13 @@ impl Dataset {
         self.training && !problems_hidden
     }
 
+    /// Whether its inlier set, if it has one (an outlier dataset), is public:
+    /// as its truth, a training dataset's whose problem is public. Anywhere
+    /// else the set is the answer the scores are kept against.
+    pub fn publishes_inliers(&self, problems_hidden: bool) -> bool {
+        self.publishes_vertices(problems_hidden)
+    }
+
     /// Whether its ground truth itself is public (served as a file, drawn
     /// under the maps): a dataset that has one and publishes its vertices.
     pub fn publishes_truth(&self, problems_hidden: bool) -> bool {

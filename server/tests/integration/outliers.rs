@@ -71,6 +71,17 @@ async fn an_outlier_dataset_is_scored_on_its_true_edges_and_keeps_its_answer_hid
     }
     assert!(r["mse_xy_clean"].as_f64().unwrap() < 1e-12, "{r}");
 
+    // A training outlier dataset publishes its inlier set, as its truth; a hidden one keeps it.
+    let hidden = c.get(s.url("/api/v1/datasets/grid-g30/inliers")).send().await.unwrap();
+    assert_eq!(hidden.status(), 404);
+    let req = mapbench::app::import::ImportRequest { slug: "grid-g30-train", training: true, ..req };
+    let training = mapbench::app::import::import(&s.db, &s.paths, &req).await.unwrap();
+    mapbench::jobs::prepare_here(&s.db, &s.paths, training).await.unwrap();
+    let served = c.get(s.url("/api/v1/datasets/grid-g30-train/inliers")).send().await.unwrap();
+    assert_eq!(served.status(), 200);
+    assert_eq!(served.text().await.unwrap(), inliers_text);
+    assert_eq!(c.get(s.url("/api/v1/datasets/tiny-a/inliers")).send().await.unwrap().status(), 404, "none to serve");
+
     // The answer shows nowhere: not in the problem, the pages, the answers.
     let false_edges = out.inliers.iter().filter(|t| !**t).count();
     assert!(false_edges > 10);
@@ -83,6 +94,7 @@ async fn an_outlier_dataset_is_scored_on_its_true_edges_and_keeps_its_answer_hid
         &format!("/api/v1/submissions/{id}"),
         "/api/v1/suites/robust/leaderboard",
         "/api/v1/datasets/grid-g30",
+        "/api/v1/datasets/grid-g30/inliers",
     ] {
         let body = c.get(s.url(path)).bearer_auth(&s.token).send().await.unwrap().text().await.unwrap();
         assert!(

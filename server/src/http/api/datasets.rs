@@ -18,7 +18,11 @@ use mapbench_evaluator::formats::convention::{Convention, in_convention};
 use mapbench_evaluator::formats::write_problem;
 
 pub(super) fn routes() -> Routes {
-    OpenApiRouter::default().routes(routes!(dataset)).routes(routes!(problem)).routes(routes!(truth_file))
+    OpenApiRouter::default()
+        .routes(routes!(dataset))
+        .routes(routes!(problem))
+        .routes(routes!(truth_file))
+        .routes(routes!(inliers_file))
 }
 
 /// A dataset that `viewer` may see: a challenge instance shows to its participant only.
@@ -161,4 +165,37 @@ pub(super) async fn truth_file(
         .await
         .map_err(|e| HttpError::internal(format!("reading a training truth: {}", e.kind())))?;
     Ok(g2o_download(&format!("{}.truth.g2o", d.slug), bytes))
+}
+
+/// The inlier set of a training outlier dataset (`inliers.txt`: one line per
+/// edge of its problem, 1 true, 0 false); any other dataset keeps its own
+/// hidden, or has none: 404.
+#[utoipa::path(get, path = "/api/v1/datasets/{slug}/inliers", tag = "problems", params(("slug" = String, Path)),
+    responses((status = 200, content_type = "text/plain", body = String, description = "inliers.txt"), (status = 404, body = views::ErrorBody)))]
+pub(super) async fn inliers_file(
+    State(state): Shared,
+    viewer: Viewer,
+    Path(slug): Path<String>,
+) -> Result<Response, HttpError> {
+    let (d, suite) = find_dataset(&state, viewer.id(), &slug).await?;
+    let none = || {
+        HttpError::not_found(format!(
+            "dataset '{slug}' publishes no inlier set (only training datasets with false loop closures do)"
+        ))
+    };
+    if !d.publishes_inliers(suite.problems_hidden) {
+        return Err(none());
+    }
+    match tokio::fs::read(truth::inliers_path(&state.paths, &d.slug)).await {
+        Ok(bytes) => Ok((
+            [
+                (header::CONTENT_TYPE, "text/plain; charset=utf-8".to_owned()),
+                (header::CONTENT_DISPOSITION, format!("attachment; filename=\"{}.inliers.txt\"", d.slug)),
+            ],
+            bytes,
+        )
+            .into_response()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(none()),
+        Err(e) => Err(HttpError::internal(format!("reading a training inlier set: {}", e.kind()))),
+    }
 }
