@@ -394,6 +394,20 @@ pub fn ranked_metrics() -> impl Iterator<Item = &'static Metric> + Clone {
     ALL.iter().filter(|m| m.ranked)
 }
 
+/// The scores of an outlier dataset (false loop closures; DESIGN.md section 3),
+/// which only such a dataset's results have: the submission page shows them
+/// in a table of their own, where a result has them.
+pub const OUTLIER_KEYS: &[&str] = &[
+    "chi2_inliers",
+    "chi2_inliers_ratio",
+    "mse_xy_clean",
+    "mse_theta_clean",
+    "outlier_precision",
+    "outlier_recall",
+    "outlier_f1",
+    "outlier_ap",
+];
+
 /// A ranked metric by its key (`?metric=`).
 pub fn ranked_metric(key: &str) -> Option<&'static Metric> {
     ranked_metrics().find(|m| m.key == key)
@@ -482,6 +496,14 @@ mod tests {
         assert_eq!(mse.label_in(Some(Dim::Two)), mse.label);
         assert_eq!(metric("max_error_xy_optimum").unwrap().label_in(Some(Dim::Three)), "max error xyz vs optimum (m)");
         assert_eq!(metric("mse_theta").unwrap().label_in(Some(Dim::Three)), "MSE theta (rad^2)");
+    }
+
+    #[test]
+    fn the_outlier_keys_are_listed_scores() {
+        for key in OUTLIER_KEYS {
+            let m = metric(key).unwrap_or_else(|| panic!("{key} has a row"));
+            assert!(!m.locates_vertices && m.column.is_none(), "{key}: not a column of every dataset");
+        }
     }
 
     #[test]

@@ -71,6 +71,16 @@ async fn an_outlier_dataset_is_scored_on_its_true_edges_and_keeps_its_answer_hid
     }
     assert!(r["mse_xy_clean"].as_f64().unwrap() < 1e-12, "{r}");
 
+    // Its page has the table of the true edges' scores.
+    let page = c.get(s.url(&format!("/submissions/{id}"))).send().await.unwrap().text().await.unwrap();
+    let table = &page[page.find(r#"<section class="outliers" id="outliers">"#).expect("the outliers table")..];
+    let row = &table[table.find("grid-g30</a></th>").unwrap()..];
+    let row = &row[..row.find("</tr>").unwrap()];
+    assert_eq!(row.matches(r#"<td class="num">1</td>"#).count(), 5, "precision, recall, F1, AP, the ratio: {row}");
+    assert!(table.contains("outlier recall") && table.contains("chi2 of the true edges"), "{table}");
+    let plain = c.get(s.url("/submissions/1")).send().await.unwrap().text().await.unwrap();
+    assert!(!plain.contains(r#"id="outliers""#), "no such table where no dataset has false closures");
+
     // A training outlier dataset publishes its inlier set, as its truth; a hidden one keeps it.
     let hidden = c.get(s.url("/api/v1/datasets/grid-g30/inliers")).send().await.unwrap();
     assert_eq!(hidden.status(), 404);

@@ -286,6 +286,9 @@ pub(super) struct SubmissionPage {
     /// What the upload's checks noticed (the owner's only, as the API's 202 said).
     pub(super) upload_notices: Vec<String>,
     pub(super) results: Vec<ResultView>,
+    /// An outlier dataset's scores (its true edges, the declared weights), where a result has them.
+    pub(super) outlier_headings: Vec<String>,
+    pub(super) outlier_results: Vec<ResultView>,
     /// The hardware, in short ("server" for a baseline).
     pub(super) hardware: Option<String>,
     pub(super) hardware_details: Vec<(String, String)>,
@@ -368,6 +371,20 @@ impl SubmissionPage {
             .collect();
         let mut headings: Vec<String> = score_columns(dim_of(&v.results)).map(|(_, h)| h).collect();
         headings.push("normalised time".to_owned());
+        let outlier_headings: Vec<String> = metrics::OUTLIER_KEYS
+            .iter()
+            .filter_map(|k| metrics::metric(k))
+            .map(|m| m.label_in(dim_of(&v.results)))
+            .collect();
+        let outlier_results: Vec<ResultView> = v
+            .results
+            .iter()
+            .filter(|r| r.scores.contains_key("chi2_inliers"))
+            .map(|r| ResultView {
+                dataset: r.dataset.clone(),
+                cells: metrics::OUTLIER_KEYS.iter().map(|k| score_cell(r, k)).collect(),
+            })
+            .collect();
         let runs = v
             .runs
             .iter()
@@ -415,6 +432,8 @@ impl SubmissionPage {
             method: v.method.clone(),
             baseline,
             results,
+            outlier_headings,
+            outlier_results,
             headings,
             precision_notes: v.results.iter().filter_map(precision_note).collect(),
             upload_notices: v.notices.clone(),
