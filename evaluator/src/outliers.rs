@@ -180,7 +180,9 @@ pub fn outlier_scores(
     if let Some(optimum) = clean_optimum {
         let reference = chi2_inliers(problem, optimum, inliers)?;
         ratio = (reference > 0.0).then(|| chi2 / reference);
-        let against = crate::evaluate(&clean(problem, inliers), estimate, None, Some(optimum))?;
+        // The alignment and the MSEs need the vertices only: the problem's own
+        // edges serve (no copy of the clean problem per posterior).
+        let against = crate::evaluate(problem, estimate, None, Some(optimum))?;
         if let Some(o) = against.optimum {
             (mse_xy, mse_theta) = (Some(o.accuracy.mse_xy), Some(o.accuracy.mse_theta));
         }

@@ -89,6 +89,14 @@ pub fn scores_json(e: &Evaluation, few: Option<FewDigits>) -> serde_json::Value 
     value
 }
 
+/// An outlier dataset's keys added to a posterior's scores (as
+/// [`scores_json`] gives them): what the server stores and `mapbench score` prints.
+pub fn add_outlier_scores(scores: &mut serde_json::Value, o: &mapbench_evaluator::outliers::OutlierScores) {
+    if let (serde_json::Value::Object(keys), Ok(serde_json::Value::Object(more))) = (scores, serde_json::to_value(o)) {
+        keys.extend(more);
+    }
+}
+
 /// Scores one posterior. `name` is the posterior's file name, for messages;
 /// the references are named only by their role.
 ///
@@ -116,11 +124,7 @@ pub fn score(
     if let Some(o) = refs.outliers {
         let clean = o.clean_optimum.map(|c| Named { name: "clean optimum", estimate: c });
         let more = mapbench_evaluator::outliers::outlier_scores(problem, estimate, o.inliers, clean, weights)?;
-        if let (serde_json::Value::Object(keys), Ok(serde_json::Value::Object(more))) =
-            (&mut scores, serde_json::to_value(more))
-        {
-            keys.extend(more);
-        }
+        add_outlier_scores(&mut scores, &more);
     }
     Ok(Scored {
         scores: scores.to_string(),

@@ -290,10 +290,8 @@ fn score(
     };
     let text = if as_json {
         let mut value = crate::scoring::scores_json(&evaluation, few);
-        if let (Some(o), serde_json::Value::Object(keys)) = (&outlier, &mut value)
-            && let Ok(serde_json::Value::Object(more)) = serde_json::to_value(o)
-        {
-            keys.extend(more);
+        if let Some(o) = &outlier {
+            crate::scoring::add_outlier_scores(&mut value, o);
         }
         json(&value)?
     } else {

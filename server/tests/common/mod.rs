@@ -433,3 +433,15 @@ pub async fn wait_idle(s: &TestServer) {
     }
     panic!("the jobs did not finish within 60 s");
 }
+
+/// Every number of a posterior's vertex lines with 6 significant digits, as `%g` writes them.
+pub fn six_digits(text: &str) -> String {
+    let line = |l: &str| {
+        let mut words = l.split_whitespace();
+        let head: Vec<&str> = words.by_ref().take(2).collect();
+        let rest: Vec<String> =
+            words.map(|w| w.parse::<f64>().map_or_else(|_| w.to_owned(), |v| format!("{v:.5e}"))).collect();
+        format!("{} {}\n", head.join(" "), rest.join(" "))
+    };
+    text.lines().map(line).collect()
+}

@@ -5,7 +5,7 @@
 
 use crate::common;
 
-use common::{post_submission, targz_of, wait_scored, zip_of};
+use common::{post_submission, six_digits, targz_of, wait_scored, zip_of};
 use mapbench_evaluator::{Named, evaluate, read_estimate};
 use serde_json::{Value, json};
 
@@ -245,18 +245,6 @@ async fn times_rank_rows_that_solve_and_divide_by_a_reference_per_dataset() {
     assert_eq!(r.status(), 422);
     assert!(r.text().await.unwrap().contains("meta.reference_timings: suite 'tiny-2d' has no dataset 'tiny-z'"));
     s.stop().await;
-}
-
-/// Every number of a posterior's vertex lines with 6 significant digits, as `%g` writes them.
-fn six_digits(text: &str) -> String {
-    let line = |l: &str| {
-        let mut words = l.split_whitespace();
-        let head: Vec<&str> = words.by_ref().take(2).collect();
-        let rest: Vec<String> =
-            words.map(|w| w.parse::<f64>().map_or_else(|_| w.to_owned(), |v| format!("{v:.5e}"))).collect();
-        format!("{} {}\n", head.join(" "), rest.join(" "))
-    };
-    text.lines().map(line).collect()
 }
 
 /// Issue 19: a posterior written with few digits is told so, with the chi2

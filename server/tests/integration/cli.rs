@@ -102,17 +102,7 @@ fn score_tells_a_posterior_written_with_few_digits_what_it_lost() {
     let full = json_of(&mapbench(&["score", "--problem", &p, "--estimate", &o, "--json"]));
     assert!(full.get("significant_digits").is_none() && full.get("chi2_full_precision").is_none(), "{full}");
     // The optimum as a 6-digit writer (GTSAM's writeG2o, C++'s default) leaves it.
-    let six: String = std::fs::read_to_string(&o)
-        .expect("read")
-        .lines()
-        .filter(|l| !l.starts_with('#'))
-        .map(|l| {
-            let mut words = l.split_whitespace();
-            let head = [words.next().unwrap_or_default(), words.next().unwrap_or_default()].join(" ");
-            let rest: Vec<String> = words.map(|w| format!("{:.5e}", w.parse::<f64>().expect("a number"))).collect();
-            format!("{head} {}\n", rest.join(" "))
-        })
-        .collect();
+    let six = crate::common::six_digits(&std::fs::read_to_string(&o).expect("read"));
     let six = write(dir.path(), "six.g2o", &six);
     let v = json_of(&mapbench(&["score", "--problem", &p, "--estimate", &six, "--json"]));
     assert_eq!(v["significant_digits"], 6, "{v}");

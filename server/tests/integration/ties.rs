@@ -12,20 +12,7 @@ use mapbench::metrics::ALL;
 use mapbench_evaluator::formats::write_estimate;
 use mapbench_evaluator::{Named, baselines, evaluate, read_estimate};
 
-use crate::common;
-
-/// Every number of a vertex file with 6 significant digits.
-fn six_digits(text: &str) -> String {
-    text.lines()
-        .map(|l| {
-            let mut words = l.split_whitespace();
-            let head = [words.next().unwrap_or_default(), words.next().unwrap_or_default()].join(" ");
-            let rest: Vec<String> =
-                words.map(|w| w.parse::<f64>().map_or(w.to_owned(), |v| format!("{v:.5e}"))).collect();
-            format!("{head} {}\n", rest.join(" "))
-        })
-        .collect()
-}
+use crate::common::{self, six_digits};
 
 #[test]
 fn a_six_digit_file_of_the_optimum_ties_with_the_optimum() {

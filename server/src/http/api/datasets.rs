@@ -52,7 +52,7 @@ pub(super) async fn dataset(
     Ok(Json(DatasetView::new(&d, &s)))
 }
 
-fn g2o_download(name: &str, bytes: Vec<u8>) -> Response {
+fn text_download(name: &str, bytes: Vec<u8>) -> Response {
     (
         [
             (header::CONTENT_TYPE, "text/plain; charset=utf-8".to_owned()),
@@ -144,7 +144,7 @@ pub(super) async fn problem(
         )));
     }
     let bytes = problem_bytes(&state, &d, convention).await?;
-    Ok(g2o_download(&format!("{}.g2o", d.slug), bytes))
+    Ok(text_download(&format!("{}.g2o", d.slug), bytes))
 }
 
 /// The ground truth of a training dataset, as g2o (other datasets keep theirs hidden: 404).
@@ -164,7 +164,7 @@ pub(super) async fn truth_file(
     let bytes = tokio::fs::read(truth::path(&state.paths, &d.slug, Hidden::Truth))
         .await
         .map_err(|e| HttpError::internal(format!("reading a training truth: {}", e.kind())))?;
-    Ok(g2o_download(&format!("{}.truth.g2o", d.slug), bytes))
+    Ok(text_download(&format!("{}.truth.g2o", d.slug), bytes))
 }
 
 /// The inlier set of a training outlier dataset (`inliers.txt`: one line per
@@ -187,14 +187,7 @@ pub(super) async fn inliers_file(
         return Err(none());
     }
     match tokio::fs::read(truth::inliers_path(&state.paths, &d.slug)).await {
-        Ok(bytes) => Ok((
-            [
-                (header::CONTENT_TYPE, "text/plain; charset=utf-8".to_owned()),
-                (header::CONTENT_DISPOSITION, format!("attachment; filename=\"{}.inliers.txt\"", d.slug)),
-            ],
-            bytes,
-        )
-            .into_response()),
+        Ok(bytes) => Ok(text_download(&format!("{}.inliers.txt", d.slug), bytes)),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(none()),
         Err(e) => Err(HttpError::internal(format!("reading a training inlier set: {}", e.kind()))),
     }
