@@ -1,7 +1,8 @@
 //! The server's own rows on every leaderboard (DESIGN.md section 2): the
 //! initial estimate as given, Gauss-Seidel relaxation, Gauss-Newton and
-//! Levenberg-Marquardt; and the optimum a dataset is scored against, which is
-//! the lowest chi2 minimum those solvers find.
+//! Levenberg-Marquardt; on a dataset with false loop closures also the robust
+//! back-ends (Huber, Cauchy, DCS, GNC-TLS); and the optimum a dataset is
+//! scored against, which is the lowest chi2 minimum GN and LM find.
 
 use std::time::Duration;
 
@@ -19,10 +20,17 @@ pub enum Baseline {
     GaussSeidel,
     Gn,
     Lm,
+    Huber,
+    Cauchy,
+    Dcs,
+    GncTls,
 }
 
 impl Baseline {
+    /// The rows on every dataset.
     pub const ALL: [Baseline; 4] = [Baseline::Initial, Baseline::GaussSeidel, Baseline::Gn, Baseline::Lm];
+    /// The rows added on a dataset with false loop closures (one with an inlier set).
+    pub const ROBUST: [Baseline; 4] = [Baseline::Huber, Baseline::Cauchy, Baseline::Dcs, Baseline::GncTls];
 
     /// The stable key stored with the row.
     pub fn key(self) -> &'static str {
@@ -31,6 +39,10 @@ impl Baseline {
             Baseline::GaussSeidel => "gauss-seidel",
             Baseline::Gn => "gn",
             Baseline::Lm => "lm",
+            Baseline::Huber => "huber",
+            Baseline::Cauchy => "cauchy",
+            Baseline::Dcs => "dcs",
+            Baseline::GncTls => "gnc-tls",
         }
     }
 
@@ -41,6 +53,10 @@ impl Baseline {
             Baseline::GaussSeidel => "Gauss-Seidel relaxation",
             Baseline::Gn => "Gauss-Newton, sparse Cholesky",
             Baseline::Lm => "Levenberg-Marquardt, sparse Cholesky",
+            Baseline::Huber => "Huber M-estimator, reweighted LM",
+            Baseline::Cauchy => "Cauchy M-estimator, reweighted LM",
+            Baseline::Dcs => "Dynamic covariance scaling (DCS)",
+            Baseline::GncTls => "Graduated non-convexity, truncated least squares",
         }
     }
 
@@ -51,7 +67,7 @@ impl Baseline {
     }
 
     pub fn from_key(key: &str) -> Option<Baseline> {
-        Baseline::ALL.into_iter().find(|b| b.key() == key)
+        Baseline::ALL.into_iter().chain(Baseline::ROBUST).find(|b| b.key() == key)
     }
 
     fn method(self) -> Option<Method> {
@@ -60,6 +76,10 @@ impl Baseline {
             Baseline::GaussSeidel => Some(Method::GaussSeidel),
             Baseline::Gn => Some(Method::GaussNewton),
             Baseline::Lm => Some(Method::LevenbergMarquardt),
+            Baseline::Huber => Some(Method::Huber),
+            Baseline::Cauchy => Some(Method::Cauchy),
+            Baseline::Dcs => Some(Method::Dcs),
+            Baseline::GncTls => Some(Method::GncTls),
         }
     }
 }
@@ -166,7 +186,7 @@ mod tests {
 
     #[test]
     fn keys_round_trip() {
-        for b in Baseline::ALL {
+        for b in Baseline::ALL.into_iter().chain(Baseline::ROBUST) {
             assert_eq!(Baseline::from_key(b.key()), Some(b));
         }
         assert_eq!(Baseline::from_key("truth"), None);

@@ -48,6 +48,13 @@ fn is_odometry(ranks: &[u32], from: u32, to: u32) -> bool {
     a.abs_diff(b) == 1
 }
 
+/// Whether each pose-pose edge of `g` (in file order) joins consecutive poses:
+/// the odometry that the robust solvers trust, by the rule that splits [`Chi2`].
+pub(crate) fn odometry_mask<S: Space>(g: &Graph<S>) -> Vec<bool> {
+    let ranks = pose_ranks(g);
+    g.pose_edges.iter().map(|e| is_odometry(&ranks, e.from, e.to)).collect()
+}
+
 /// Counts the edges of each kind.
 pub fn edge_counts<S: Space>(g: &Graph<S>) -> EdgeCounts {
     let ranks = pose_ranks(g);

@@ -302,6 +302,12 @@ pub fn solved(chi2: f64, chi2_optimum: f64, epsilon: f64) -> bool {
     chi2 <= (1.0 + epsilon) * chi2_optimum
 }
 
+/// DESIGN.md section 3's "solved" on an outlier dataset: MSE_xy against the
+/// clean optimum <= epsilon (square metres), the global minimum of the true edges found.
+pub fn solved_clean(mse_xy_clean: f64, epsilon: f64) -> bool {
+    mse_xy_clean <= epsilon
+}
+
 /// Scores `estimate` on `problem`, against the ground truth and the optimum where given.
 pub fn evaluate(
     problem: &PoseGraph,

@@ -66,6 +66,15 @@ pub fn write_inliers(inliers: &[bool]) -> String {
     inliers.iter().map(|&t| if t { "1\n" } else { "0\n" }).collect()
 }
 
+/// Weights as `<dataset>.weights.csv` (`edge,weight`, one row per edge, full precision).
+pub fn write_weights(weights: &[f64]) -> String {
+    let mut out = String::from("edge,weight\n");
+    for (k, w) in weights.iter().enumerate() {
+        out.push_str(&format!("{k},{w}\n"));
+    }
+    out
+}
+
 /// Reads a method's weights, one per edge of `edges`.
 pub fn read_weights(file: &str, bytes: &[u8], edges: usize) -> Result<Vec<f64>, ParseError> {
     let text = std::str::from_utf8(bytes).map_err(|e| ParseError::new(file, 0, format!("not UTF-8 text: {e}")))?;

@@ -9,7 +9,8 @@ use mapbench_evaluator::formats::write_estimate;
 use mapbench_evaluator::precision;
 use mapbench_evaluator::solve::Report;
 use mapbench_evaluator::{
-    Estimate, EvalError, Evaluation, Named, ParseError, PoseGraph, evaluate, read_estimate, solved, timing,
+    Estimate, EvalError, Evaluation, Named, ParseError, PoseGraph, evaluate, read_estimate, solved, solved_clean,
+    timing,
 };
 
 use crate::db::{EvaluationRow, StepTimingRow, TracePoint};
@@ -29,10 +30,25 @@ pub struct Scored {
 pub struct References<'a> {
     pub truth: Option<&'a Estimate>,
     pub optimum: Option<&'a Estimate>,
-    /// The suite's epsilon for "solved".
-    pub solved_epsilon: f64,
+    /// The suite's thresholds for "solved".
+    pub thresholds: Thresholds,
     /// An outlier dataset's inlier set and clean optimum.
     pub outliers: Option<OutlierReferences<'a>>,
+}
+
+/// A suite's thresholds for "solved" (DESIGN.md section 3): chi2 within
+/// `solved_epsilon` of the optimum's; on an outlier dataset, MSE_xy within
+/// `outlier_epsilon` (m^2) of the clean optimum.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Thresholds {
+    pub solved_epsilon: f64,
+    pub outlier_epsilon: f64,
+}
+
+impl Thresholds {
+    pub fn of(suite: &crate::db::Suite) -> Self {
+        Thresholds { solved_epsilon: suite.solved_epsilon, outlier_epsilon: suite.outlier_epsilon }
+    }
 }
 
 /// What an outlier dataset is scored against besides (DESIGN.md section 3).
@@ -121,16 +137,15 @@ pub fn score(
         refs.optimum.map(|o| Named { name: "optimum", estimate: o }),
     )?;
     let mut scores = scores_json(&e, few_digits(problem, posterior));
+    let mut solved = e.optimum.map(|o| solved(e.chi2.total, o.chi2_reference, refs.thresholds.solved_epsilon));
     if let Some(o) = refs.outliers {
         let clean = o.clean_optimum.map(|c| Named { name: "clean optimum", estimate: c });
         let more = mapbench_evaluator::outliers::outlier_scores(problem, estimate, o.inliers, clean, weights)?;
         add_outlier_scores(&mut scores, &more);
+        // The full chi2's optimum fits the false edges too: the clean optimum is the minimum to find.
+        solved = more.mse_xy_clean.map(|m| solved_clean(m, refs.thresholds.outlier_epsilon));
     }
-    Ok(Scored {
-        scores: scores.to_string(),
-        solved: e.optimum.map(|o| solved(e.chi2.total, o.chi2_reference, refs.solved_epsilon)),
-        evaluator_version: e.evaluator_version,
-    })
+    Ok(Scored { scores: scores.to_string(), solved, evaluator_version: e.evaluator_version })
 }
 
 impl Scored {
@@ -267,12 +282,15 @@ pub fn prepare(
     problem: &PoseGraph,
     truth: Option<&Estimate>,
     inliers: Option<&[bool]>,
-    solved_epsilon: f64,
+    thresholds: Thresholds,
     time_limit: Option<Duration>,
     mut progress: impl FnMut(&str),
 ) -> Result<Prepared, EvalError> {
     let mut runs = Vec::new();
-    for b in Baseline::ALL {
+    // The robust back-ends on a dataset with false loop closures: there plain
+    // least squares fails, and their weights put precision and recall on the board.
+    let robust = if inliers.is_some() { &Baseline::ROBUST[..] } else { &[] };
+    for &b in Baseline::ALL.iter().chain(robust) {
         progress(b.key());
         runs.push(run_baseline(problem, b, time_limit));
     }
@@ -283,10 +301,11 @@ pub fn prepare(
         clean_optimum(problem, i, truth, time_limit)
     });
     let outliers = inliers.map(|inliers| OutlierReferences { inliers, clean_optimum: clean.as_ref() });
-    let refs = References { truth, optimum: optimum.as_ref().map(|o| &o.estimate), solved_epsilon, outliers };
+    let refs = References { truth, optimum: optimum.as_ref().map(|o| &o.estimate), thresholds, outliers };
     let mut baselines = Vec::new();
     for run in runs {
-        let scored = score(problem, run.baseline.key(), &run.estimate, refs, None)?;
+        let weights = run.report.as_ref().and_then(|r| r.weights.as_deref());
+        let scored = score(problem, run.baseline.key(), &run.estimate, refs, weights)?;
         baselines.push(BaselineResult {
             baseline: run.baseline,
             posterior: write_estimate(&run.estimate),

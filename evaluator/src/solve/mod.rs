@@ -7,6 +7,7 @@
 //! and divergence or a failed factorisation is reported, not hidden.
 
 mod linearize;
+mod robust;
 mod system;
 
 use std::time::{Duration, Instant};
@@ -27,6 +28,14 @@ pub enum Method {
     GaussNewton,
     LevenbergMarquardt,
     GaussSeidel,
+    /// Iteratively reweighted Gauss-Newton on the Huber M-estimator.
+    Huber,
+    /// Iteratively reweighted Gauss-Newton on the Cauchy M-estimator.
+    Cauchy,
+    /// Dynamic covariance scaling (Agarwal et al. 2013), by the same reweighting.
+    Dcs,
+    /// Graduated non-convexity with the truncated-least-squares cost (Yang et al. 2020).
+    GncTls,
 }
 
 impl Method {
@@ -35,7 +44,16 @@ impl Method {
             Method::GaussNewton => "gn",
             Method::LevenbergMarquardt => "lm",
             Method::GaussSeidel => "gauss-seidel",
+            Method::Huber => "huber",
+            Method::Cauchy => "cauchy",
+            Method::Dcs => "dcs",
+            Method::GncTls => "gnc-tls",
         }
+    }
+
+    /// Whether it down-weights edges (and so reports a weight per edge).
+    pub fn is_robust(self) -> bool {
+        matches!(self, Method::Huber | Method::Cauchy | Method::Dcs | Method::GncTls)
     }
 }
 
@@ -46,7 +64,11 @@ impl std::str::FromStr for Method {
             "gn" | "gauss-newton" => Ok(Method::GaussNewton),
             "lm" | "levenberg-marquardt" => Ok(Method::LevenbergMarquardt),
             "gauss-seidel" | "gs" => Ok(Method::GaussSeidel),
-            _ => Err(format!("unknown method '{s}' (expected gn, lm or gauss-seidel)")),
+            "huber" => Ok(Method::Huber),
+            "cauchy" => Ok(Method::Cauchy),
+            "dcs" => Ok(Method::Dcs),
+            "gnc-tls" => Ok(Method::GncTls),
+            _ => Err(format!("unknown method '{s}' (expected gn, lm, gauss-seidel, huber, cauchy, dcs or gnc-tls)")),
         }
     }
 }
@@ -61,6 +83,10 @@ pub struct Options {
     pub relative_tolerance: f64,
     /// ... or by less than this.
     pub absolute_tolerance: f64,
+    /// The robust methods' kernel width: the Mahalanobis distance sqrt(e^T Omega e)
+    /// at which the kernel starts to down-weight an edge. `None`: the square
+    /// root of the chi-square distribution's 0.99 quantile for the edge's dimension.
+    pub kernel_width: Option<f64>,
 }
 
 impl Options {
@@ -70,7 +96,14 @@ impl Options {
     /// is then of the order of 1e-12 relative.
     pub fn new(method: Method) -> Self {
         let max_iterations = if method == Method::GaussSeidel { 1000 } else { 100 };
-        Options { method, max_iterations, time_limit: None, relative_tolerance: 1e-6, absolute_tolerance: 1e-9 }
+        Options {
+            method,
+            max_iterations,
+            time_limit: None,
+            relative_tolerance: 1e-6,
+            absolute_tolerance: 1e-9,
+            kernel_width: None,
+        }
     }
 }
 
@@ -118,6 +151,11 @@ pub struct Report {
     /// weighed them with its nearest positive semi-definite matrix instead.
     pub projected_information: usize,
     pub trace: Vec<TracePoint>,
+    /// A robust method's final weight per edge (pose-pose edges in file order,
+    /// then pose-landmark edges), in [0, 1]: the factor its information was
+    /// scaled by; below 0.5 the edge counts as rejected.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub weights: Option<Vec<f64>>,
 }
 
 /// A solver's result: the estimate and the report.
@@ -231,6 +269,30 @@ impl<const P: usize, const L: usize> Weights<P, L> {
         Weights { pose, landmark, projected }
     }
 
+    /// Each edge's e^T W e at `values` (pose-pose edges, then pose-landmark
+    /// edges): what [`Self::objective`] sums, for the robust methods.
+    fn costs<S: Linearize<P, L>>(&self, g: &Graph<S>, values: &[Value<S>], out: &mut Vec<f64>) {
+        out.clear();
+        for (e, w) in g.pose_edges.iter().zip(&self.pose) {
+            out.push(match (&values[e.from as usize], &values[e.to as usize]) {
+                (Value::Pose(xi), Value::Pose(xj)) => {
+                    let r = S::pose_residual(xi, xj, &e.measurement);
+                    r.dot(&(w * r))
+                }
+                _ => 0.0,
+            });
+        }
+        for (e, w) in g.landmark_edges.iter().zip(&self.landmark) {
+            out.push(match (&values[e.pose as usize], &values[e.landmark as usize]) {
+                (Value::Pose(xi), Value::Landmark(l)) => {
+                    let r = S::landmark_residual(xi, &e.offset, l, &e.measurement);
+                    r.dot(&(w * r))
+                }
+                _ => 0.0,
+            });
+        }
+    }
+
     /// What the solvers minimise: chi2 itself unless some matrices were replaced.
     fn objective<S: Linearize<P, L>>(&self, g: &Graph<S>, values: &[Value<S>]) -> f64 {
         if self.projected == 0 {
@@ -267,6 +329,9 @@ struct Normal<'g, S: Linearize<P, L>, const P: usize, const L: usize> {
     system: System,
     pose_slots: Vec<Slot>,
     landmark_slots: Vec<Slot>,
+    /// The robust methods' factor per edge (pose edges, then landmark edges)
+    /// on its information matrix; empty: every factor is 1.
+    scale: Vec<f64>,
 }
 
 impl<'g, S: Linearize<P, L>, const P: usize, const L: usize> Normal<'g, S, P, L> {
@@ -287,7 +352,7 @@ impl<'g, S: Linearize<P, L>, const P: usize, const L: usize> Normal<'g, S, P, L>
         };
         let pose_slots = couplings[..g.pose_edges.len()].iter().map(slot).collect();
         let landmark_slots = couplings[g.pose_edges.len()..].iter().map(slot).collect();
-        Ok(Normal { g, weights, system, pose_slots, landmark_slots })
+        Ok(Normal { g, weights, system, pose_slots, landmark_slots, scale: Vec::new() })
     }
 
     fn objective(&self, values: &[Value<S>]) -> f64 {
@@ -315,6 +380,12 @@ impl<'g, S: Linearize<P, L>, const P: usize, const L: usize> Normal<'g, S, P, L>
 
     /// Linearises at `values`: fills H and -b, and returns the objective there.
     fn linearize(&mut self, values: &[Value<S>]) -> f64 {
+        self.fill(values);
+        self.objective(values)
+    }
+
+    /// Fills H and -b at `values`, each edge's information scaled by its factor.
+    fn fill(&mut self, values: &[Value<S>]) {
         self.system.clear();
         let g = self.g;
         for (k, e) in g.pose_edges.iter().enumerate() {
@@ -322,7 +393,10 @@ impl<'g, S: Linearize<P, L>, const P: usize, const L: usize> Normal<'g, S, P, L>
                 continue;
             };
             let (r, ji, jj) = S::pose_edge(xi, xj, &e.measurement);
-            let w = self.weights.pose[k];
+            let w = match self.scale.get(k) {
+                Some(&f) => self.weights.pose[k] * f,
+                None => self.weights.pose[k],
+            };
             let wr = w * r;
             let (wji, wjj) = (w * ji, w * jj);
             let slot = self.pose_slots[k];
@@ -340,7 +414,10 @@ impl<'g, S: Linearize<P, L>, const P: usize, const L: usize> Normal<'g, S, P, L>
                 continue;
             };
             let (r, ji, jl) = S::landmark_edge(xi, &e.offset, l, &e.measurement);
-            let w = self.weights.landmark[k];
+            let w = match self.scale.get(g.pose_edges.len() + k) {
+                Some(&f) => self.weights.landmark[k] * f,
+                None => self.weights.landmark[k],
+            };
             let wr = w * r;
             let (wji, wjl) = (w * ji, w * jl);
             let slot = self.landmark_slots[k];
@@ -348,7 +425,6 @@ impl<'g, S: Linearize<P, L>, const P: usize, const L: usize> Normal<'g, S, P, L>
             self.accumulate(slot.b, &jl, &wjl, &wr);
             self.couple(slot, &ji, &wjl, &wji, &jl);
         }
-        self.objective(values)
     }
 
     fn accumulate<const N: usize, const E: usize>(
@@ -405,7 +481,11 @@ impl<'g, S: crate::graph::Space> Run<'g, S> {
     }
     /// Records chi2 after an iteration (the objective itself when no matrix was replaced).
     fn record(&mut self, iteration: usize, values: &[Value<S>], objective: f64) {
-        let chi2 = if self.projected == 0 { objective } else { chi2(self.g, values).total };
+        let chi2 = if self.projected == 0 && !self.options.method.is_robust() {
+            objective
+        } else {
+            chi2(self.g, values).total
+        };
         self.trace.push(TracePoint { iteration, chi2, seconds: self.started.elapsed().as_secs_f64() });
     }
     fn small_decrease(&self, before: f64, after: f64) -> bool {
@@ -426,6 +506,7 @@ impl<'g, S: crate::graph::Space> Run<'g, S> {
             stop,
             projected_information: self.projected,
             trace: self.trace,
+            weights: None,
         }
     }
 }
@@ -451,7 +532,8 @@ fn solve_graph<S: Linearize<P, L>, const P: usize, const L: usize>(
     };
     match options.method {
         Method::GaussNewton => gauss_newton(&mut normal, start, run),
-        _ => levenberg_marquardt(&mut normal, start, run),
+        Method::LevenbergMarquardt | Method::GaussSeidel => levenberg_marquardt(&mut normal, start, run),
+        Method::Huber | Method::Cauchy | Method::Dcs | Method::GncTls => robust::solve(&mut normal, start, run),
     }
 }
 
@@ -507,8 +589,46 @@ fn levenberg_marquardt<S: Linearize<P, L>, const P: usize, const L: usize>(
     start: Vec<Value<S>>,
     mut run: Run<'_, S>,
 ) -> (Vec<Value<S>>, Report) {
+    let mut iterations = 0;
+    let max = run.options.max_iterations;
+    let (values, stop) = damped(normal, start, &mut run, &mut Chi2Objective, &mut iterations, max);
+    let report = run.report(&values, iterations, stop);
+    (values, report)
+}
+
+/// What [`damped`] minimises, and how it linearises there.
+trait Objective<S: Linearize<P, L>, const P: usize, const L: usize> {
+    /// Fills the normal equations at `values`; returns the objective there.
+    fn linearize(&mut self, normal: &mut Normal<'_, S, P, L>, values: &[Value<S>]) -> f64;
+    /// The objective at `values`.
+    fn value(&mut self, normal: &Normal<'_, S, P, L>, values: &[Value<S>]) -> f64;
+}
+
+/// chi2 (with the solvers' information matrices): the plain least-squares problem.
+struct Chi2Objective;
+
+impl<S: Linearize<P, L>, const P: usize, const L: usize> Objective<S, P, L> for Chi2Objective {
+    fn linearize(&mut self, normal: &mut Normal<'_, S, P, L>, values: &[Value<S>]) -> f64 {
+        normal.linearize(values)
+    }
+    fn value(&mut self, normal: &Normal<'_, S, P, L>, values: &[Value<S>]) -> f64 {
+        normal.objective(values)
+    }
+}
+
+/// Levenberg-Marquardt iterations on `objective` from `start`, counted in
+/// `iterations` (each a factorisation) until it reaches `max`: the estimate
+/// and why it stopped. The trace goes to `run`.
+fn damped<S: Linearize<P, L>, const P: usize, const L: usize>(
+    normal: &mut Normal<'_, S, P, L>,
+    start: Vec<Value<S>>,
+    run: &mut Run<'_, S>,
+    objective: &mut impl Objective<S, P, L>,
+    iterations: &mut usize,
+    max: usize,
+) -> (Vec<Value<S>>, Stop) {
     let mut values = start;
-    let mut current = normal.linearize(&values);
+    let mut current = objective.linearize(normal, &values);
     let mut diagonal = normal.system.diagonal();
     // Marquardt's scaling: damp each variable by its own curvature (bounded away from 0).
     // Levenberg's damping, lambda * I (as GTSAM's default): on the datasets here it
@@ -517,9 +637,8 @@ fn levenberg_marquardt<S: Linearize<P, L>, const P: usize, const L: usize>(
     let scale = vec![1.0; diagonal.len()];
     let mut lambda = 1e-5;
     let mut nu = 2.0;
-    let mut iterations = 0;
     let stop = loop {
-        if iterations >= run.options.max_iterations {
+        if *iterations >= max {
             break Stop::MaxIterations;
         }
         if run.out_of_time() {
@@ -530,7 +649,7 @@ fn levenberg_marquardt<S: Linearize<P, L>, const P: usize, const L: usize>(
             break Stop::Converged;
         }
         normal.system.set_diagonal(&diagonal, lambda, &scale);
-        iterations += 1;
+        *iterations += 1;
         if normal.system.solve().is_err() {
             lambda *= nu;
             nu *= 2.0;
@@ -541,14 +660,14 @@ fn levenberg_marquardt<S: Linearize<P, L>, const P: usize, const L: usize>(
         let predicted: f64 = normal.system.rhs.iter().zip(&step).map(|(r, s)| r * s).sum::<f64>()
             + lambda * scale.iter().zip(&step).map(|(d, s)| d * s * s).sum::<f64>();
         let next = retract::<S, P, L>(&values, &normal.system.layout, &step);
-        let next_objective = normal.objective(&next);
+        let next_objective = objective.value(normal, &next);
         let rho = (current - next_objective) / predicted;
         if next_objective.is_finite() && next_objective < current && rho > 0.0 {
             let previous = current;
             values = next;
-            current = normal.linearize(&values);
+            current = objective.linearize(normal, &values);
             diagonal = normal.system.diagonal();
-            run.record(iterations, &values, current);
+            run.record(*iterations, &values, current);
             lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
             nu = 2.0;
             if run.small_decrease(previous, current) {
@@ -556,13 +675,12 @@ fn levenberg_marquardt<S: Linearize<P, L>, const P: usize, const L: usize>(
             }
         } else {
             normal.system.set_diagonal(&diagonal, 0.0, &scale);
-            run.record(iterations, &values, current);
+            run.record(*iterations, &values, current);
             lambda *= nu;
             nu *= 2.0;
         }
     };
-    let report = run.report(&values, iterations, stop);
-    (values, report)
+    (values, stop)
 }
 
 /// Nonlinear block Gauss-Seidel relaxation: each sweep visits the vertices in

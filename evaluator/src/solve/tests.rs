@@ -97,3 +97,97 @@ fn solving_from_another_start_uses_it() {
     assert_eq!(s.report.chi2_initial, scored(&p, &truth));
     assert!((s.report.chi2 - G2O_GN_2D).abs() < 1e-6 * G2O_GN_2D);
 }
+
+// ---- the robust methods, on a Manhattan world with false loop closures ----
+
+mod robust {
+    use super::*;
+    use crate::generate::outliers::{Corruption, Kind, corrupt};
+    use crate::generate::{ManhattanConfig, manhattan};
+    use crate::outliers::{OutlierScores, clean, outlier_scores};
+
+    struct Case {
+        problem: PoseGraph,
+        inliers: Vec<bool>,
+        clean_optimum: Estimate,
+    }
+
+    fn case(ratio: f64, kind: Kind) -> Case {
+        let g = manhattan(&ManhattanConfig { poses: 400, seed: 5, ..ManhattanConfig::default() }).expect("generates");
+        let c = Corruption { ratio, kind, group_size: 5, seed: 7 };
+        let out = corrupt(&g.problem, &c, &mut |_| {}).expect("corrupts");
+        let clean_optimum = solve(&clean(&out.problem, &out.inliers), &Options::new(Method::GaussNewton)).estimate;
+        Case { problem: out.problem, inliers: out.inliers, clean_optimum }
+    }
+
+    fn scores(c: &Case, s: &Solution) -> OutlierScores {
+        let estimate = Named { name: "posterior", estimate: &s.estimate };
+        let clean = Named { name: "clean optimum", estimate: &c.clean_optimum };
+        outlier_scores(&c.problem, estimate, &c.inliers, Some(clean), s.report.weights.as_deref()).expect("scores")
+    }
+
+    #[test]
+    fn robust_methods_survive_where_least_squares_fails() {
+        let c = case(0.3, Kind::Random);
+        let gn = solve(&c.problem, &Options::new(Method::GaussNewton));
+        assert!(gn.report.weights.is_none(), "least squares declares no weights");
+        let plain = scores(&c, &gn);
+        assert!(plain.chi2_inliers_ratio.unwrap() > 10.0, "{plain:?}");
+        for method in [Method::Huber, Method::Cauchy, Method::Dcs, Method::GncTls] {
+            let s = solve(&c.problem, &Options::new(method));
+            let w = s.report.weights.as_deref().expect("weights");
+            assert_eq!(w.len(), c.inliers.len());
+            assert!(w.iter().all(|w| (0.0..=1.0).contains(w)), "{method:?}");
+            // Odometry is trusted: the edges between consecutive poses keep weight 1.
+            let PoseGraph::Planar(g) = &c.problem else { unreachable!("2D") };
+            for (e, w) in g.pose_edges.iter().zip(w) {
+                if e.from.abs_diff(e.to) == 1 {
+                    assert_eq!(*w, 1.0, "{method:?}");
+                }
+            }
+            let o = scores(&c, &s);
+            // The reported chi2 is the problem's own, of the estimate returned.
+            assert_eq!(s.report.chi2, scored(&c.problem, &s.estimate));
+            assert!(o.chi2_inliers < plain.chi2_inliers, "{method:?}: {o:?} against {plain:?}");
+            if matches!(method, Method::Dcs | Method::GncTls) {
+                // Every false closure found, hardly a true one lost, and the clean optimum reached.
+                assert_eq!(o.classification.outlier_recall, Some(1.0), "{method:?}: {o:?}");
+                assert!(o.classification.outlier_precision.unwrap() >= 0.95, "{method:?}: {o:?}");
+                assert!(o.mse_xy_clean.unwrap() < 1e-3, "{method:?}: {o:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn gnc_rejects_a_group_of_mutually_consistent_closures() {
+        let c = case(0.1, Kind::Group);
+        let s = solve(&c.problem, &Options::new(Method::GncTls));
+        let o = scores(&c, &s);
+        assert_eq!(o.classification.outlier_recall, Some(1.0), "{o:?}");
+        assert!(o.mse_xy_clean.unwrap() < 1e-3, "{o:?}");
+    }
+
+    #[test]
+    fn the_kernel_width_is_the_callers() {
+        let c = case(0.3, Kind::Random);
+        // A width beyond every residual: nothing is down-weighted, so GNC-TLS
+        // is least squares, and Huber's weights are all 1.
+        let wide = |method| Options { kernel_width: Some(1e9), ..Options::new(method) };
+        let tls = solve(&c.problem, &wide(Method::GncTls));
+        assert!(tls.report.weights.as_deref().unwrap().iter().all(|&w| w == 1.0));
+        let lm = solve(&c.problem, &Options::new(Method::LevenbergMarquardt));
+        assert!(
+            (tls.report.chi2 - lm.report.chi2).abs() <= 1e-6 * lm.report.chi2,
+            "{} {}",
+            tls.report.chi2,
+            lm.report.chi2
+        );
+        let huber = solve(&c.problem, &wide(Method::Huber));
+        assert!(huber.report.weights.as_deref().unwrap().iter().all(|&w| w == 1.0));
+        // A narrow one rejects more than the default.
+        let rejected = |s: &Solution| s.report.weights.as_deref().unwrap().iter().filter(|&&w| w < 0.5).count();
+        let narrow = solve(&c.problem, &Options { kernel_width: Some(0.5), ..Options::new(Method::GncTls) });
+        let default = solve(&c.problem, &Options::new(Method::GncTls));
+        assert!(rejected(&narrow) > rejected(&default), "{} {}", rejected(&narrow), rejected(&default));
+    }
+}

@@ -127,9 +127,20 @@ enum Command {
 struct SolveArgs {
     /// The problem file.
     problem: PathBuf,
-    /// gn (Gauss-Newton), lm (Levenberg-Marquardt) or gauss-seidel; all on the problem's chi2.
+    /// gn (Gauss-Newton), lm (Levenberg-Marquardt) or gauss-seidel, on the problem's
+    /// chi2; or a robust method for problems with false loop closures, which
+    /// down-weights loop closures and landmark edges: huber, cauchy, dcs or gnc-tls.
     #[arg(long, default_value = "gn", conflicts_with = "reference")]
     method: Method,
+    /// A robust method's kernel width: the Mahalanobis distance at which it starts
+    /// to down-weight an edge (default: the square root of the chi-square 0.99
+    /// quantile for the edge's dimension; DCS's Phi is its square).
+    #[arg(long)]
+    kernel_width: Option<f64>,
+    /// Write a robust method's weight per edge here, as `<dataset>.weights.csv`
+    /// (edge,weight) for an archive.
+    #[arg(long)]
+    weights: Option<PathBuf>,
     /// Stop after this many iterations (default: 100 for gn and lm, 1000 for gauss-seidel).
     #[arg(long)]
     max_iters: Option<usize>,
@@ -398,6 +409,24 @@ fn solve(args: SolveArgs) -> Result<(), Failure> {
         }
         options.time_limit = Some(std::time::Duration::from_secs_f64(t));
     }
+    if let Some(w) = args.kernel_width {
+        if !options.method.is_robust() {
+            return Err(Failure::Input(format!(
+                "--kernel-width is for the robust methods (huber, cauchy, dcs, gnc-tls), not {}",
+                options.method.name()
+            )));
+        }
+        if !(w.is_finite() && w > 0.0) {
+            return Err(Failure::Input(format!("--kernel-width must be a positive number, not {w}")));
+        }
+        options.kernel_width = Some(w);
+    }
+    if args.weights.is_some() && !options.method.is_robust() {
+        return Err(Failure::Input(format!(
+            "--weights is for the robust methods (huber, cauchy, dcs, gnc-tls): {} weighs every edge 1",
+            options.method.name()
+        )));
+    }
     let mut solution = solve::solve(&problem, &options);
     // Report the chi2 of the posterior as written: the file holds each angle and
     // quaternion as text, and reading it back can move a value by an ulp, so this
@@ -411,6 +440,10 @@ fn solve(args: SolveArgs) -> Result<(), Failure> {
         .total;
     if let Some(out) = &args.out {
         std::fs::write(out, written).map_err(|e| Failure::Internal(format!("writing {}: {e}", out.display())))?;
+    }
+    if let (Some(path), Some(weights)) = (&args.weights, &solution.report.weights) {
+        std::fs::write(path, mapbench_evaluator::outliers::write_weights(weights))
+            .map_err(|e| Failure::Internal(format!("writing {}: {e}", path.display())))?;
     }
     let report = &solution.report;
     let text = if args.json {
@@ -437,5 +470,9 @@ fn report_table(r: &Report) -> String {
     row(&mut out, "chi2", format!("{:.6}", r.chi2));
     row(&mut out, "seconds", format!("{:.6}", r.seconds));
     row(&mut out, "stop", format!("{:?}", r.stop));
+    if let Some(w) = &r.weights {
+        let rejected = w.iter().filter(|&&w| w < mapbench_evaluator::outliers::REJECTED_BELOW).count();
+        row(&mut out, "edges rejected", format!("{rejected} of {} (weight below 0.5)", w.len()));
+    }
     out
 }

@@ -13,6 +13,8 @@ pub struct Suite {
     pub description: String,
     pub kind: SuiteKind,
     pub solved_epsilon: f64,
+    /// "solved" on an outlier dataset: MSE_xy within this many m^2 of the clean optimum.
+    pub outlier_epsilon: f64,
     pub created_at: i64,
     /// At most this many submissions per account per `quota_hours` when the
     /// suite has hidden truth (0: unlimited).

@@ -494,6 +494,9 @@ pub struct SuiteView {
     pub description: String,
     pub kind: String,
     pub solved_epsilon: f64,
+    /// "solved" on an outlier dataset: MSE_xy against the clean optimum within this many m^2.
+    #[serde(default)]
+    pub outlier_epsilon: f64,
     pub leaderboard_url: String,
     /// A challenge suite's rules: each participant gets instances of their own
     /// (`instances_url`), and the listed datasets are only the caller's.
@@ -515,6 +518,7 @@ impl SuiteView {
             description: s.description.clone(),
             kind: s.kind.as_str().to_owned(),
             solved_epsilon: s.solved_epsilon,
+            outlier_epsilon: s.outlier_epsilon,
             leaderboard_url: format!("/api/v1/suites/{}/leaderboard", s.slug),
             challenge: challenge
                 .map(|rules| ChallengeView { rules, instances_url: format!("/api/v1/suites/{}/instances", s.slug) }),

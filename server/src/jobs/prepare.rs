@@ -22,7 +22,7 @@ impl Worker {
         let paths = self.paths.clone();
         let (slug, file) = (dataset.slug.clone(), dataset.problem_file.clone());
         let time_limit = self.solver_time_limit;
-        let epsilon = suite.solved_epsilon;
+        let thresholds = scoring::Thresholds::of(&suite);
         let job = claim.job_id;
         let has_truth = dataset.has_truth;
         let runner = suite.takes_code().then(|| self.code.clone());
@@ -39,7 +39,7 @@ impl Worker {
             let edges = mapbench_evaluator::outliers::edge_count(&problem);
             let inliers = truth::read_inliers(&paths, &slug, edges).map_err(|e| JobError::Internal(e.to_string()))?;
             let prepared =
-                scoring::prepare(&problem, truth.as_ref(), inliers.as_deref(), epsilon, time_limit, |step| {
+                scoring::prepare(&problem, truth.as_ref(), inliers.as_deref(), thresholds, time_limit, |step| {
                     info!(job, dataset = %slug, "preparing: {step}");
                 })
                 .map_err(|e| JobError::Internal(e.to_string()))?;
@@ -59,7 +59,7 @@ impl Worker {
                     let refs = References {
                         truth: truth.as_ref(),
                         optimum: prepared.optimum.as_ref().map(|o| &o.estimate),
-                        solved_epsilon: epsilon,
+                        thresholds,
                         outliers: inliers.as_deref().map(|inliers| scoring::OutlierReferences {
                             inliers,
                             clean_optimum: prepared.clean_optimum.as_ref(),

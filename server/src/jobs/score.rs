@@ -30,7 +30,7 @@ impl Worker {
         tx.commit().await?;
         info!(job = claim.job_id, submission = submission_id, suite = %suite.slug, "scoring submission");
         let paths = self.paths.clone();
-        let epsilon = suite.solved_epsilon;
+        let thresholds = scoring::Thresholds::of(&suite);
         let scored = blocking(move || {
             let mut out = Vec::new();
             for p in posteriors {
@@ -60,7 +60,7 @@ impl Worker {
                 let refs = References {
                     truth: truth.as_ref(),
                     optimum: optimum.as_ref(),
-                    solved_epsilon: epsilon,
+                    thresholds,
                     outliers: outliers.as_ref().map(Outliers::references),
                 };
                 let s = scoring::score(&problem, &name, &posterior, refs, weights.as_deref()).map_err(|e| match e {
@@ -120,7 +120,7 @@ impl Worker {
         tx.commit().await?;
         info!(job = claim.job_id, submission = submission_id, suite = %suite.slug, "running a code submission");
         let (runner, paths, job) = (self.code.clone(), self.paths.clone(), claim.job_id);
-        let (epsilon, hidden) = (suite.solved_epsilon, suite.problems_hidden);
+        let (thresholds, hidden) = (scoring::Thresholds::of(suite), suite.problems_hidden);
         let runs = blocking(move || {
             let module = match runner.compile(&module).map_err(JobError::Internal)? {
                 Ok(m) => m,
@@ -139,7 +139,7 @@ impl Worker {
                 let refs = References {
                     truth: truth.as_ref(),
                     optimum: optimum.as_ref(),
-                    solved_epsilon: epsilon,
+                    thresholds,
                     outliers: outliers.as_ref().map(Outliers::references),
                 };
                 let name = format!("{}.g2o", d.slug);

@@ -298,4 +298,46 @@ fn score_with_an_inlier_set_gives_the_outlier_keys() {
     ]);
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("chi2 inliers") && text.contains("outlier recall         1.000000"), "{text}");
+
+    // A robust solver's weights, in the --json and as a weights file that `score` reads back.
+    let (posterior, declared) = (d("gnc.g2o"), d("gnc.weights.csv"));
+    let solved = json_of(&run(&[
+        "solve",
+        &problem,
+        "--method",
+        "gnc-tls",
+        "--out",
+        &posterior,
+        "--weights",
+        &declared,
+        "--json",
+    ]));
+    assert_eq!(solved["method"], "gnc-tls");
+    let w = solved["weights"].as_array().expect("weights in the --json");
+    assert_eq!(w.len(), inliers.lines().count());
+    let v = json_of(&mapbench(&[
+        "score",
+        "--problem",
+        &problem,
+        "--estimate",
+        &posterior,
+        "--inliers",
+        &inlier_file,
+        "--weights",
+        &declared,
+        "--json",
+    ]));
+    assert!(v["outlier_recall"].as_f64().unwrap() > 0.9, "{v}");
+    assert!(v["mse_xy_clean"].as_f64().unwrap() < 1e-3, "{v}");
+    // Plain least squares has no weights to write, nor a kernel.
+    for extra in [["--weights", declared.as_str()], ["--kernel-width", "2"]] {
+        let mut args = vec!["solve", &problem, "--method", "gn"];
+        args.extend_from_slice(&extra);
+        let out = mapbench(&args);
+        assert_eq!(out.status.code(), Some(2), "{extra:?}");
+        assert!(stderr(&out).contains("robust methods (huber, cauchy, dcs, gnc-tls)"), "{}", stderr(&out));
+    }
+    let out = mapbench(&["solve", &problem, "--method", "huber", "--kernel-width=-1"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("--kernel-width must be a positive number"), "{}", stderr(&out));
 }

@@ -53,6 +53,22 @@ async fn an_outlier_dataset_is_scored_on_its_true_edges_and_keeps_its_answer_hid
     assert!(r["chi2_inliers_ratio"].as_f64().unwrap() > 1.5, "GN fits the false closures: {r}");
     assert!(r["mse_xy_clean"].as_f64().unwrap() > 0.01, "{r}");
     assert!(r["outlier_recall"].is_null(), "a baseline without weights declares nothing: {r}");
+    assert_eq!(r["solved"], json!(false), "solved is against the clean optimum: {r}");
+
+    // The robust back-ends are baselines here, with their weights' precision and recall.
+    for name in ["Huber", "Cauchy", "Dynamic covariance scaling", "Graduated non-convexity"] {
+        let b = common::baseline_view(&c, &s, "robust", name).await;
+        let r = &b["results"][0];
+        assert!(r["outlier_precision"].is_number() && r["outlier_recall"].is_number(), "{name}: {r}");
+        assert!(r["chi2_inliers_ratio"].as_f64().unwrap() < gn["results"][0]["chi2_inliers_ratio"].as_f64().unwrap());
+    }
+    let gnc = common::baseline_view(&c, &s, "robust", "Graduated non-convexity").await;
+    let r = &gnc["results"][0];
+    assert_eq!(r["outlier_recall"].as_f64(), Some(1.0), "GNC-TLS finds every false closure: {r}");
+    assert!(r["mse_xy_clean"].as_f64().unwrap() < 1e-3, "{r}");
+    assert_eq!(r["solved"], json!(true), "{r}");
+    let suite = c.get(s.url("/api/v1/suites/robust")).send().await.unwrap().json::<Value>().await.unwrap();
+    assert_eq!(suite["outlier_epsilon"], json!(0.1), "{suite}");
 
     // A submission of the clean optimum that rejects exactly the false edges.
     let clean = mapbench::truth::read(&s.paths, "grid-g30", mapbench::truth::Hidden::CleanOptimum).unwrap().unwrap();

@@ -39,6 +39,7 @@ fn suite(kind: SuiteKind) -> db::Suite {
         description: "Two small Manhattan worlds.".into(),
         kind,
         solved_epsilon: 0.01,
+        outlier_epsilon: 0.1,
         created_at: 0,
         quota_count: 3,
         quota_hours: 72.0,
