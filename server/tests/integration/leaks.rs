@@ -1,8 +1,8 @@
 //! Leak tests: every page, every API route, every export and every error a
 //! crawler reaches (as anybody, as the owner of the submissions, and as an
 //! admin) is scanned for the hidden ground truth and optima (their
-//! coordinates as the server would write them) and for the paths of the
-//! hidden files.
+//! coordinates as the server would write them), an outlier dataset's clean
+//! optimum and inlier set, and for the paths of the hidden files.
 
 #![allow(clippy::unwrap_used, clippy::panic)]
 
@@ -47,6 +47,9 @@ struct Secrets {
     /// hidden file, whatever the text (a Manhattan truth sits on integers).
     positions: std::collections::HashSet<(u64, u64)>,
     paths: Vec<String>,
+    /// An outlier dataset's inlier set, one digit per edge and as written
+    /// (no page may hold a run of 64 of its bits).
+    inliers: Vec<String>,
 }
 
 fn xy_bits(e: &Estimate) -> Vec<(u64, u64)> {
@@ -81,8 +84,13 @@ impl Secrets {
             let problem = std::fs::read_to_string(s.paths.problem(&format!("{slug}.g2o"))).unwrap();
             let initial = mapbench_evaluator::read_estimate("p", problem.as_bytes(), None).unwrap();
             let public: std::collections::HashSet<(u64, u64)> = xy_bits(&initial).into_iter().collect();
-            for which in [mapbench::truth::Hidden::Truth, mapbench::truth::Hidden::Optimum] {
-                let e = mapbench::truth::read(&s.paths, slug, which).unwrap().unwrap();
+            use mapbench::truth::Hidden;
+            for which in [Hidden::Truth, Hidden::Optimum, Hidden::CleanOptimum] {
+                // Only an outlier dataset has a clean optimum.
+                let Some(e) = mapbench::truth::read(&s.paths, slug, which).unwrap() else {
+                    assert_eq!(which, Hidden::CleanOptimum, "{slug}'s {which:?}");
+                    continue;
+                };
                 coordinates.extend(self::coordinates(&e).into_iter().filter(|c| !problem.contains(c.as_str())));
                 // Grid points (a Manhattan truth) are in every Manhattan world: not evidence.
                 let off_grid =
@@ -92,16 +100,26 @@ impl Secrets {
         }
         // The truth dir, and the hidden files' names (a training dataset's truth is public by design).
         let mut paths = vec![s.paths.truth_dir.display().to_string()];
+        let mut inliers = Vec::new();
         for slug in hidden {
             paths.extend([format!("{slug}.truth.g2o"), format!("{slug}.optimum.g2o")]);
+            let file = mapbench::truth::inliers_path(&s.paths, slug);
+            if let Ok(text) = std::fs::read_to_string(&file) {
+                let bits = text.replace('\n', "");
+                inliers.extend([bits[..64].to_owned(), text[..128].to_owned()]);
+                paths.extend([format!("{slug}.inliers.txt"), format!("{slug}.clean-optimum.g2o")]);
+            }
         }
-        Secrets { coordinates, positions, paths }
+        Secrets { coordinates, positions, paths, inliers }
     }
 
     /// The secrets in `body`, if any.
     fn found_in(&self, body: &str) -> Vec<String> {
+        let compact = body.replace(['\n', ' ', ','], "");
         let mut found: Vec<String> =
             self.coordinates.iter().chain(&self.paths).filter(|s| body.contains(s.as_str())).cloned().collect();
+        found
+            .extend(self.inliers.iter().filter(|s| body.contains(s.as_str()) || compact.contains(s.as_str())).cloned());
         let drawn = markers(body).into_iter().filter(|m| self.positions.contains(m)).count();
         if drawn > 0 {
             found.push(format!("{drawn} plot markers at hidden positions"));
@@ -192,7 +210,29 @@ async fn no_route_shows_hidden_truth_or_its_files() {
     mapbench::jobs::prepare_here(&s.db, &s.paths, dataset).await.unwrap();
     let globe_initial =
         mapbench_evaluator::formats::write_estimate(&mapbench_evaluator::baselines::initial_estimate(&globe.problem));
-    let secrets = Secrets::of(&s, &["tiny-b", "solo-a", "globe-a"]);
+    // A hidden outlier dataset: its inlier set and clean optimum are secrets too.
+    let g = common::generate(s.dir.path(), "robust-src", 150, 31);
+    let source = mapbench_evaluator::read_problem("p", &std::fs::read(&g.problem_path).unwrap(), None).unwrap();
+    let corruption = mapbench_evaluator::generate::outliers::Corruption { ratio: 0.4, seed: 5, ..Default::default() };
+    let corrupted = mapbench_evaluator::generate::outliers::corrupt(&source, &corruption, &mut |_| {}).unwrap();
+    let (robust_problem, robust_inliers, robust_truth) =
+        (s.dir.path().join("robust.g2o"), s.dir.path().join("robust-in.txt"), s.dir.path().join("robust-t.g2o"));
+    std::fs::write(&robust_problem, mapbench_evaluator::formats::write_problem(&corrupted.problem)).unwrap();
+    std::fs::write(&robust_inliers, mapbench_evaluator::outliers::write_inliers(&corrupted.inliers)).unwrap();
+    std::fs::write(&robust_truth, g.truth_text()).unwrap();
+    let req = mapbench::app::import::ImportRequest {
+        suite: "robust",
+        slug: "robust-a",
+        problem: &robust_problem,
+        truth: Some(&robust_truth),
+        inliers: Some(&robust_inliers),
+        description: "false loop closures",
+        ..req
+    };
+    let dataset = mapbench::app::import::import(&s.db, &s.paths, &req).await.unwrap();
+    mapbench::jobs::prepare_here(&s.db, &s.paths, dataset).await.unwrap();
+    let secrets = Secrets::of(&s, &["tiny-b", "solo-a", "globe-a", "robust-a"]);
+    assert_eq!(secrets.inliers.len(), 2, "the inlier set is among the secrets");
     assert!(secrets.coordinates.len() > 100, "enough to find: {}", secrets.coordinates.len());
     assert!(secrets.positions.len() > 150, "the truth's and the optimum's positions: {}", secrets.positions.len());
 
@@ -222,6 +262,19 @@ async fn no_route_shows_hidden_truth_or_its_files() {
         let r = post_submission(&c, &s, Some(&s.token), meta, body.into_bytes(), "x.g2o").await;
         ids.push(r.json::<serde_json::Value>().await.unwrap()["id"].as_i64().unwrap());
     }
+    // On the outlier dataset, a robust method's posterior with its weights.
+    let gnc = mapbench_evaluator::solve::Options::new(mapbench_evaluator::solve::Method::GncTls);
+    let solved = mapbench_evaluator::solve::solve(&corrupted.problem, &gnc);
+    let robust_files = vec![
+        ("robust-a.g2o".to_owned(), mapbench_evaluator::formats::write_estimate(&solved.estimate).into_bytes()),
+        (
+            "robust-a.weights.csv".to_owned(),
+            mapbench_evaluator::outliers::write_weights(solved.report.weights.as_deref().unwrap()).into_bytes(),
+        ),
+    ];
+    let meta = json!({"suite": "robust", "method": "Robust"});
+    let r = post_submission(&c, &s, Some(&s.token), meta, zip_of(&robust_files), "r.zip").await;
+    ids.push(r.json::<serde_json::Value>().await.unwrap()["id"].as_i64().unwrap());
     for &id in &ids {
         assert_eq!(wait_scored(&c, &s, id).await["status"], "done");
     }
@@ -254,12 +307,14 @@ async fn no_route_shows_hidden_truth_or_its_files() {
         "/api/v1/datasets/tiny-b/truth",
         "/api/v1/datasets/solo-a/truth",
         "/api/v1/datasets/tiny-b/optimum",
+        "/api/v1/datasets/robust-a/inliers",
+        "/api/v1/datasets/robust-a/clean-optimum",
         "/suites/tiny-2d?metric=nope",
         "/api/v1/suites/tiny-2d/leaderboard?format=xml",
     ]
     .map(String::from)
     .to_vec();
-    for suite in ["tiny-2d", "solo", "globe"] {
+    for suite in ["tiny-2d", "solo", "globe", "robust"] {
         for metric in mapbench::metrics::ranked_metrics() {
             start.push(format!("/suites/{suite}?metric={}", metric.key));
             start.push(format!("/api/v1/suites/{suite}/leaderboard?metric={}", metric.key));

@@ -1,0 +1,127 @@
+#!/usr/bin/env python3
+"""Robust back-ends against GTSAM's, side by side in one run (issue 20).
+
+For each dataset and ratio of random false loop closures: `mapbench generate
+outliers` corrupts the problem (fixed seeds: these are benchmark problems, not a
+host's hidden ones), the clean optimum is solved once (`mapbench solve` on the
+true edges), and each method runs twice, as `mapbench solve --method M --json
+--weights W` (its `seconds`: solver time, no file I/O) and as
+scripts/gtsam_robust.py in the peers' virtualenv (its `seconds`:
+`optimize()` alone), with the same kernel width. Both posteriors and both
+weight files are scored by `mapbench score --inliers --weights
+--clean-optimum`, so the two tools are measured by one definition.
+
+  python3 scripts/compare_robust.py --peers-python /tmp/mapbench-peers/bin/python \\
+      --datasets ../shared/datasets [--markdown]
+"""
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+DATASETS = [("2d/m3500_carlone.g2o", "2d/m3500_groundtruth.g2o"), ("2d/intel_sesync.g2o", None)]
+RATIOS = [0.1, 0.5]
+METHODS = ["huber", "cauchy", "dcs", "gnc-tls"]
+# Extra rows: (dataset, ratio, method, kernel width).
+EXTRA = [("2d/m3500_carlone.g2o", 0.5, "gnc-tls", 0.5), ("2d/intel_sesync.g2o", 0.5, "gnc-tls", 0.5)]
+SEED = 7
+
+
+def run(cmd, timeout=None):
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True, timeout=timeout).stdout
+    return json.loads(out[out.index("{"):])
+
+
+def clean_problem(problem, inliers, out):
+    keep = [line.strip() == "1" for line in Path(inliers).read_text().splitlines()]
+    k, lines = 0, []
+    for line in Path(problem).read_text().splitlines():
+        if line.startswith("EDGE"):
+            if keep[k]:
+                lines.append(line)
+            k += 1
+        else:
+            lines.append(line)
+    Path(out).write_text("\n".join(lines) + "\n")
+
+
+def main():
+    here = Path(__file__).resolve().parent.parent
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--peers-python", default="/tmp/mapbench-peers/bin/python")
+    ap.add_argument("--datasets", default=str(here.parent / "shared" / "datasets"))
+    ap.add_argument("--binary", default=str(here / "target" / "release" / "mapbench"))
+    ap.add_argument("--timeout", type=float, default=1800, help="seconds for one GTSAM run")
+    ap.add_argument("--markdown", action="store_true")
+    args = ap.parse_args()
+    b, datasets = args.binary, Path(args.datasets)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        for problem, truth in DATASETS:
+            for ratio in RATIOS:
+                d = tmp / f"{Path(problem).stem}_{ratio}"
+                cmd = [b, "generate", "outliers", str(datasets / problem), "--ratio", str(ratio), "--kind", "random",
+                       "--seed", str(SEED), "--out", str(d), "--quiet"]
+                if truth:
+                    cmd += ["--truth", str(datasets / truth)]
+                subprocess.run(cmd, check=True)
+                clean_problem(d / "problem.g2o", d / "inliers.txt", d / "clean.g2o")
+                subprocess.run([b, "solve", str(d / "clean.g2o"), "--out", str(d / "clean_optimum.g2o")],
+                               check=True, capture_output=True)
+                runs = [(m, None) for m in METHODS]
+                runs += [(m, w) for (p, r, m, w) in EXTRA if p == problem and r == ratio]
+                for method, width in runs:
+                    wide = ["--kernel-width", str(width)] if width else []
+                    row = {"dataset": problem, "ratio": ratio, "method": method, "width": width}
+                    for tool in ["mapbench", "gtsam"]:
+                        post, weights = d / f"{tool}_{method}_{width}.g2o", d / f"{tool}_{method}_{width}.csv"
+                        try:
+                            if tool == "mapbench":
+                                r = run([b, "solve", str(d / "problem.g2o"), "--method", method, "--json",
+                                         "--out", str(post), "--weights", str(weights)] + wide)
+                            else:
+                                r = run([args.peers_python, str(here / "scripts" / "gtsam_robust.py"),
+                                         str(d / "problem.g2o"), "--method", method, "--out", str(post),
+                                         "--weights", str(weights)] + wide, timeout=args.timeout)
+                        except subprocess.TimeoutExpired:
+                            row[tool] = {"timeout": args.timeout}
+                            continue
+                        score = [b, "score", "--problem", str(d / "problem.g2o"), "--estimate", str(post),
+                                 "--inliers", str(d / "inliers.txt"), "--weights", str(weights),
+                                 "--clean-optimum", str(d / "clean_optimum.g2o"), "--json"]
+                        if truth:
+                            score += ["--truth", str(d / "truth.g2o")]
+                        s = run(score)
+                        row[tool] = {"seconds": r["seconds"], "precision": s["outlier_precision"],
+                                     "recall": s["outlier_recall"], "mse_xy_clean": s["mse_xy_clean"],
+                                     "chi2_inliers_ratio": s["chi2_inliers_ratio"]}
+                    rows.append(row)
+                    print(json.dumps(row), file=sys.stderr, flush=True)
+    if not args.markdown:
+        json.dump(rows, sys.stdout, indent=1)
+        return
+    print("| dataset | ratio | method (width) | mapbench P / R | GTSAM P / R | mapbench MSE_xy_clean | GTSAM MSE_xy_clean "
+          "| mapbench s | GTSAM s | time ratio |")
+    print("|---|---:|---|---:|---:|---:|---:|---:|---:|---:|")
+
+    def pr(t):
+        if "timeout" in t:
+            return "-"
+        return f"{t['precision']:.3f} / {t['recall']:.3f}" if t["precision"] is not None else f"- / {t['recall']}"
+
+    for r in rows:
+        o, g = r["mapbench"], r["gtsam"]
+        width = r["width"] if r["width"] else "default"
+        gs = f"> {g['timeout']:.0f} (timeout)" if "timeout" in g else f"{g['seconds']:.3f}"
+        ratio = "-" if "timeout" in g else f"{o['seconds'] / g['seconds']:.2f}"
+        gm = "-" if "timeout" in g else f"{g['mse_xy_clean']:.3g}"
+        print(f"| {r['dataset']} | {r['ratio']} | {r['method']} ({width}) | {pr(o)} | {pr(g)} | "
+              f"{o['mse_xy_clean']:.3g} | {gm} | {o['seconds']:.3f} | {gs} | {ratio} |")
+
+
+if __name__ == "__main__":
+    main()
