@@ -25,6 +25,8 @@ pub struct GeneratedDataset {
     pub generated: Generated,
     pub training: bool,
     pub noise_level: Option<f64>,
+    /// An outlier dataset's inlier set (its problem has false loop closures).
+    pub inliers: Option<Vec<bool>>,
 }
 
 /// A generated suite, before it is stored.
@@ -40,7 +42,14 @@ pub struct GeneratedSuite {
 }
 
 fn dataset(slug: &str, description: String, generated: Generated) -> GeneratedDataset {
-    GeneratedDataset { slug: slug.to_owned(), description, generated, training: false, noise_level: None }
+    GeneratedDataset {
+        slug: slug.to_owned(),
+        description,
+        generated,
+        training: false,
+        noise_level: None,
+        inliers: None,
+    }
 }
 
 fn manhattan_world(poses: usize, avg_degree: f64, seed: u64) -> anyhow::Result<Generated> {
@@ -151,7 +160,70 @@ fn generate(seed: u64) -> anyhow::Result<Vec<GeneratedSuite>> {
          its robustness curve.",
         &config,
     )?;
-    Ok(vec![manhattan_suite, sphere_suite, landmark_suite, robustness_suite])
+    let outliers_suite = outliers(s(9))?;
+    Ok(vec![manhattan_suite, sphere_suite, landmark_suite, robustness_suite, outliers_suite])
+}
+
+/// The false-loop-closure track's default suite: small Manhattan worlds with
+/// false closures at each ratio (false over true closures) and kind, two
+/// problems each, and one training problem whose truth and inlier set are public.
+fn outliers(seed: u64) -> anyhow::Result<GeneratedSuite> {
+    use mapbench_evaluator::generate::outliers::{Corruption, Kind, corrupt};
+    let s = |k: u64| seed.wrapping_add(k.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    const POSES: usize = 200;
+    const GROUP: usize = 5;
+    let corrupted = |slug: String, ratio: f64, kind: Kind, k: u64| -> anyhow::Result<GeneratedDataset> {
+        let world = manhattan_world(POSES, 3.0, s(k))?;
+        let c = Corruption { ratio, kind, group_size: GROUP, seed: s(k + 1000) };
+        let out = corrupt(&world.problem, &c, &mut |_| {})?;
+        let what = match (ratio, kind) {
+            (0.0, _) => "no false loop closures".to_owned(),
+            (_, Kind::Group) => format!("{} false loop closures in groups of {GROUP} (ratio {ratio})", out.added),
+            (_, Kind::Local) => format!("{} false loop closures a few steps long (ratio {ratio})", out.added),
+            (_, Kind::Random) => format!("{} false loop closures between random poses (ratio {ratio})", out.added),
+        };
+        let description = format!("{POSES} poses, {} true loop closures, {what}", out.true_closures);
+        let generated = Generated { problem: out.problem, ..world };
+        Ok(GeneratedDataset {
+            slug,
+            description,
+            generated,
+            training: false,
+            noise_level: None,
+            inliers: Some(out.inliers),
+        })
+    };
+    let mut training = corrupted("outliers-training".into(), 0.2, Kind::Random, 1)?;
+    training.training = true;
+    training.description.push_str(" (training: its ground truth and inlier set are public)");
+    let mut datasets = vec![training];
+    let mut k = 2;
+    for index in 0..2 {
+        datasets.push(corrupted(format!("outliers-r0-p{index}"), 0.0, Kind::Random, k)?);
+        k += 1;
+    }
+    for ratio in [0.1, 0.2, 0.5, 1.0] {
+        for (kind, name) in [(Kind::Random, "random"), (Kind::Local, "local"), (Kind::Group, "group")] {
+            for index in 0..2 {
+                let slug = format!("outliers-r{}-{name}-p{index}", (ratio * 100.0_f64).round());
+                datasets.push(corrupted(slug, ratio, kind, k)?);
+                k += 1;
+            }
+        }
+    }
+    Ok(GeneratedSuite {
+        slug: "outliers-2d".into(),
+        name: "2D false loop closures".into(),
+        description: "Small Manhattan worlds with false loop closures mixed in (random, local, or in mutually \
+                      consistent groups), from none to as many as true ones. The inlier sets are hidden; a \
+                      method solves a problem when its map is within 0.1 m^2 (MSE) of the optimum of the true \
+                      edges alone. Archives may declare each edge's weight (<dataset>.weights.csv) for precision \
+                      and recall."
+            .into(),
+        kind: SuiteKind::Standard,
+        accepts: Accepts::Files,
+        datasets,
+    })
 }
 
 /// A robustness suite: `config.per_level` problems at each noise level, named
@@ -175,6 +247,7 @@ pub fn robustness(
                 generated: p.generated,
                 training: false,
                 noise_level: Some(p.sigma_theta),
+                inliers: None,
             });
         }
     }
@@ -275,7 +348,7 @@ fn files_of(d: &GeneratedDataset) -> DatasetFiles<'_> {
         description: &d.description,
         problem: &d.generated.problem,
         truth: Some(&d.generated.truth),
-        inliers: None,
+        inliers: d.inliers.as_deref(),
         source_format: "g2o",
         training: d.training,
         noise_level: d.noise_level,

@@ -209,6 +209,14 @@ async fn first_start_creates_the_default_suites_with_their_baselines() {
     let levels: std::collections::BTreeSet<String> =
         robust["datasets"].as_array().unwrap().iter().map(|d| d["noise_level"].to_string()).collect();
     assert!(levels.len() >= 3, "several noise levels: {levels:?}");
+    // The false-loop-closure suite: every ratio and kind, one training problem, the inlier sets hidden.
+    let outliers = by("outliers-2d");
+    let od = outliers["datasets"].as_array().unwrap();
+    assert_eq!(od.len(), 27, "{outliers}");
+    assert_eq!(od.iter().filter(|d| d["training"] == true).count(), 1);
+    for slug in ["outliers-r0-p0", "outliers-r10-random-p0", "outliers-r50-local-p1", "outliers-r100-group-p0"] {
+        assert!(od.iter().any(|d| d["slug"] == slug), "{slug} in {outliers}");
+    }
 
     let mut slugs = Vec::new();
     let challenge = by("challenge-2d");
@@ -221,11 +229,13 @@ async fn first_start_creates_the_default_suites_with_their_baselines() {
         let rows = board["rows"].as_array().unwrap();
         let baselines: Vec<&str> =
             rows.iter().filter(|r| r["baseline"] == true).map(|r| r["method"].as_str().unwrap()).collect();
-        // The four native baselines; where the suite takes code, the WASI reference too.
-        let expected = if s["accepts"] == "files" { 4 } else { 5 };
-        assert_eq!(baselines.len(), expected, "{slug}: {baselines:?}");
+        // The four native baselines; where the suite takes code, the WASI
+        // reference too; where its datasets have false closures, the four robust ones.
+        let sandboxed = usize::from(s["accepts"] != "files");
+        let robust = if slug == "outliers-2d" { 4 } else { 0 };
+        assert_eq!(baselines.len(), 4 + sandboxed + robust, "{slug}: {baselines:?}");
         let timed_in_sandbox = rows.iter().filter(|r| r["baseline"] == true && r["timed_by"] == "sandbox").count();
-        assert_eq!(timed_in_sandbox, expected - 4, "{slug}");
+        assert_eq!(timed_in_sandbox, sandboxed, "{slug}");
         assert!(rows.iter().any(|r| r["ground_truth"] == true), "{slug}: the truth row");
         for d in s["datasets"].as_array().unwrap() {
             assert!(d["chi2_optimum"].as_f64().unwrap() <= d["chi2_initial"].as_f64().unwrap());
@@ -236,6 +246,10 @@ async fn first_start_creates_the_default_suites_with_their_baselines() {
     for slug in &slugs {
         assert!(d.truth.join(format!("{slug}.truth.g2o")).is_file(), "{slug}");
         assert!(d.truth.join(format!("{slug}.optimum.g2o")).is_file(), "{slug}");
+        if slug.starts_with("outliers-") {
+            assert!(d.truth.join(format!("{slug}.inliers.txt")).is_file(), "{slug}");
+            assert!(d.truth.join(format!("{slug}.clean-optimum.g2o")).is_file(), "{slug}");
+        }
     }
     for f in files_under(&d.data) {
         let name = f.file_name().unwrap().to_string_lossy().into_owned();
