@@ -57,17 +57,25 @@ def one_run(n_submissions):
                                    text=True, check=True).stdout.strip()
             # N submissions from one account: lift the hidden-truth suite's quota (3 per 72 h).
             subprocess.run([MB, "suite", "quota", "manhattan-2d", "--count", "0"] + dirs, capture_output=True, check=True)
-            buf = io.BytesIO()
-            with zipfile.ZipFile(buf, "w") as z:
-                for d in ("manhattan-small", "manhattan-medium", "manhattan-large"):
-                    prob = os.path.join(tmp, d + ".problem.g2o")
-                    urllib.request.urlretrieve(f"{base}/api/v1/datasets/{d}/problem", prob)
-                    out = os.path.join(tmp, d + ".g2o")
-                    subprocess.run([MB, "solve", "--method", "lm", "--out", out, prob], capture_output=True, check=True)
-                    z.write(out, d + ".g2o")
-            archive = buf.getvalue()
+            posteriors = []
+            for d in ("manhattan-small", "manhattan-medium", "manhattan-large"):
+                prob = os.path.join(tmp, d + ".problem.g2o")
+                urllib.request.urlretrieve(f"{base}/api/v1/datasets/{d}/problem", prob)
+                out = os.path.join(tmp, d + ".g2o")
+                subprocess.run([MB, "solve", "--method", "lm", "--out", out, prob], capture_output=True, check=True)
+                posteriors.append((d + ".g2o", open(out, "rb").read()))
+
+            def archive(i):
+                # Each upload differs by a comment line: the server refuses one already submitted (409).
+                buf = io.BytesIO()
+                with zipfile.ZipFile(buf, "w") as z:
+                    for k, (name, data) in enumerate(posteriors):
+                        z.writestr(name, data + (f"# submission {i}\n".encode() if k == 0 else b""))
+                return buf.getvalue()
+
+            archives = [archive(i) for i in range(n_submissions)]
             t1 = time.perf_counter()
-            ids = [post_submission(base, token, {"suite": "manhattan-2d", "method": f"lm {i}"}, archive)
+            ids = [post_submission(base, token, {"suite": "manhattan-2d", "method": f"lm {i}"}, archives[i])
                    for i in range(n_submissions)]
             accepted = time.perf_counter() - t1
             for i in ids:
