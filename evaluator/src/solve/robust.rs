@@ -1,12 +1,13 @@
 //! Robust solvers, for problems with false loop closures: the Huber and
 //! Cauchy M-estimators and dynamic covariance scaling (DCS, Agarwal et al.
-//! 2013) by iteratively reweighted Gauss-Newton, and graduated non-convexity
-//! with the truncated-least-squares cost (GNC-TLS, Yang et al. 2020).
+//! 2013) by iteratively reweighted Levenberg-Marquardt, and graduated
+//! non-convexity with the truncated-least-squares cost (GNC-TLS, Yang et al. 2020).
 //!
-//! Each edge's cost s = e^T Omega e goes through a kernel rho(s); an iteration
-//! weighs each edge's information by rho'(s) at the current estimate (so the
-//! Gauss-Newton step of the weighted problem follows the robust cost's
-//! gradient) and halves the step until the robust cost falls. Odometry (edges
+//! Each edge's cost s = e^T Omega e goes through a kernel rho(s); every
+//! linearisation weighs each edge's information by rho'(s) at the current
+//! estimate (so the step of the weighted problem follows the robust cost's
+//! gradient), and Levenberg-Marquardt accepts a step when the robust cost
+//! falls (as GTSAM's robust noise models do). Odometry (edges
 //! between consecutive poses) is trusted, as the robust back-ends in the
 //! literature trust it: only loop closures and landmark edges are
 //! down-weighted, which is also where false edges are. The kernel width c is a
@@ -17,17 +18,19 @@
 //! - DCS with Phi = c2: rho = s up to Phi, then Phi (3 s - Phi) / (Phi + s),
 //!   whose weight is DCS's scale squared, (2 Phi / (Phi + s))^2;
 //! - GNC-TLS: the truncated cost min(s, c2), reached through GNC's surrogate
-//!   with mu growing by 1.4 from c2 / (2 s_max - c2), each weight step followed
-//!   by Gauss-Newton to convergence at the weights, until the weights are 0 or
-//!   1 (GTSAM's `GncOptimizer` follows the same schedule).
+//!   with mu growing by 1.4 from c2 / (2 s_max - c2) (s_max at the
+//!   least-squares solution of every edge), each weight update followed by
+//!   Levenberg-Marquardt to convergence at the weights from the initial
+//!   estimate, until the weights are 0 or 1 (GTSAM's `GncOptimizer` follows
+//!   the same schedule).
 //!
 //! The weight each edge ends with is reported (1 for odometry).
 
 use super::{Linearize, Normal, Objective, Run, Stop, damped};
 use crate::graph::Value;
 
-/// The square root of the chi-square distribution's 0.99 quantile for 1 to 6
-/// degrees of freedom: the default kernel width per edge dimension.
+/// The chi-square distribution's 0.99 quantile for 1 to 6 degrees of
+/// freedom: the default kernel width squared per edge dimension.
 const WIDTH2_DEFAULT: [f64; 6] = [6.635, 9.210, 11.345, 13.277, 15.086, 16.812];
 
 /// GNC's growth of mu per weight update, and its weights' tolerance of 0 and 1 (GTSAM's defaults).
