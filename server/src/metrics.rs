@@ -260,7 +260,8 @@ pub const ALL: &[Metric] = &[
     stored("rmse_xy_optimum", "RMSE xy vs optimum (m)", false, "sqrt(MSE xy vs optimum)"),
     stored("rmse_theta_optimum", "RMSE theta vs optimum (rad)", false, "sqrt(MSE theta vs optimum)"),
     // Outlier datasets (false loop closures; DESIGN.md section 3): in the
-    // API and on /docs/metrics; ranked once the track's suites are (issue 20).
+    // API and on /docs/metrics. Ranked once a dataset row says it has an
+    // inlier set, so that a board offers them only where they exist (issue 20).
     stored("chi2_inliers", "chi2 of the true edges", false, "chi2 over the true edges only (the hidden inlier set)"),
     stored(
         "chi2_inliers_ratio",
@@ -327,7 +328,8 @@ pub const ALL: &[Metric] = &[
         source: Source::Solved,
         truth: TruthValue::Unknown,
         tie: Tie::EXACT,
-        explanation: "1 when chi2 <= (1 + eps) chi2_optimum",
+        explanation: "1 when chi2 <= (1 + eps) chi2_optimum; on a dataset with false loop closures, when \
+                      MSE xy vs the clean optimum <= eps_outlier",
     },
     Metric {
         key: "seconds",
