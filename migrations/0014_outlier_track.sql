@@ -68,5 +68,9 @@ CREATE TRIGGER revision_submissions_delete AFTER DELETE ON submissions BEGIN UPD
 -- "solved" on an outlier dataset (DESIGN.md section 3): MSE_xy against the
 -- clean optimum within this many square metres.
 ALTER TABLE suites ADD COLUMN outlier_epsilon REAL NOT NULL DEFAULT 0.1;
+-- An outlier dataset's corruption, public (the false edges are not): false
+-- closures over true ones, and how they were placed; NULL for other datasets.
+ALTER TABLE datasets ADD COLUMN outlier_ratio REAL;
+ALTER TABLE datasets ADD COLUMN outlier_kind TEXT CHECK (outlier_kind IN ('random', 'local', 'group'));
 COMMIT;
 PRAGMA foreign_keys = ON;

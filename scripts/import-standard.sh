@@ -60,7 +60,7 @@ corrupt() { # slug name problem truth-or-"" ratio kind [flags...]
     [[ "$kind" == group ]] && what="false loop closures in groups of 10"
     "$MB" dataset import --suite outliers-classic --suite-name "False loop closures: the classics" --slug "$slug" \
         --problem "$work/$slug/problem.g2o" "${truth_out[@]}" --inliers "$work/$slug/inliers.txt" \
-        --description "$name with $what (ratio $ratio)" "$@"
+        --outlier-ratio "$ratio" --outlier-kind "$kind" --description "$name with $what (ratio $ratio)" "$@"
     rm -rf "${work:?}/$slug"
 }
 for ratio in 0.1 0.5; do

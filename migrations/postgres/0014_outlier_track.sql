@@ -5,3 +5,5 @@ ALTER TABLE submissions ADD CONSTRAINT submissions_baseline_check
                         'huber', 'cauchy', 'dcs', 'gnc-tls',
                         'incremental-batch', 'incremental-naive', 'incremental-smoothing'));
 ALTER TABLE suites ADD COLUMN outlier_epsilon DOUBLE PRECISION NOT NULL DEFAULT 0.1;
+ALTER TABLE datasets ADD COLUMN outlier_ratio DOUBLE PRECISION;
+ALTER TABLE datasets ADD COLUMN outlier_kind TEXT CHECK (outlier_kind IN ('random', 'local', 'group'));

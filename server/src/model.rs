@@ -159,6 +159,10 @@ pub struct Dataset {
     pub problem_bytes: i64,
     pub has_truth: bool,
     pub noise_level: Option<f64>,
+    /// An outlier dataset's false closures over its true ones, and their kind
+    /// (random, local, group), where known.
+    pub outlier_ratio: Option<f64>,
+    pub outlier_kind: Option<String>,
     pub dim: i64,
     pub poses: i64,
     pub landmarks: i64,
@@ -377,6 +381,8 @@ mod tests {
             problem_bytes: 0,
             has_truth,
             noise_level: None,
+            outlier_ratio: None,
+            outlier_kind: None,
             dim: 2,
             poses: 2,
             landmarks: 0,

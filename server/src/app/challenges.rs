@@ -254,6 +254,7 @@ fn files_of<'a>(slug: &'a str, g: &'a Generated, account_id: AccountId) -> Datas
         problem: &g.problem,
         truth: Some(&g.truth),
         inliers: None,
+        outliers: None,
         source_format: "g2o",
         training: false,
         noise_level: None,

@@ -3,6 +3,7 @@
 //! its optimum and baselines. Used by `mapbench dataset import` and by the
 //! default suites.
 
+use mapbench_evaluator::generate::outliers::Kind;
 use std::path::Path;
 
 use crate::db::{Conn, Pool};
@@ -41,6 +42,8 @@ pub struct DatasetFiles<'a> {
     pub truth: Option<&'a Estimate>,
     /// An outlier dataset's inlier set: one per edge, in the evaluator's edge order.
     pub inliers: Option<&'a [bool]>,
+    /// How its false closures were made (public: the ratio and the kind), where known.
+    pub outliers: Option<(f64, Kind)>,
     pub source_format: &'a str,
     pub training: bool,
     pub noise_level: Option<f64>,
@@ -120,6 +123,7 @@ pub async fn insert(db: &mut Conn, suite_id: i64, d: &DatasetFiles<'_>, w: &Writ
         problem_sha256: &w.sha256,
         problem_bytes: w.bytes,
         noise_level: d.noise_level,
+        outliers: d.outliers.map(|(ratio, kind)| (ratio, kind.name())),
         stats: &w.stats,
         chi2_truth: w.chi2_truth,
         account_id: d.owner,
@@ -137,6 +141,8 @@ pub struct ImportRequest<'a> {
     pub truth: Option<&'a Path>,
     /// An inlier set (`inliers.txt`, as `mapbench generate outliers` writes it): kept hidden.
     pub inliers: Option<&'a Path>,
+    /// The ratio and kind its false closures were made with (shown; needs `inliers`).
+    pub outliers: Option<(f64, Kind)>,
     pub format: Option<Format>,
     pub training: bool,
     pub description: &'a str,
@@ -147,6 +153,9 @@ pub struct ImportRequest<'a> {
 pub async fn import(pool: &Pool, paths: &Paths, req: &ImportRequest<'_>) -> anyhow::Result<i64> {
     check_slug("suite", req.suite)?;
     check_slug("dataset", req.slug)?;
+    if req.outliers.is_some() && req.inliers.is_none() {
+        bail!("an outlier ratio and kind describe a dataset with an inlier set (--inliers)");
+    }
     {
         let mut conn = pool.acquire().await?;
         if db::dataset_slug_taken(&mut conn, req.slug).await? {
@@ -181,6 +190,7 @@ pub async fn import(pool: &Pool, paths: &Paths, req: &ImportRequest<'_>) -> anyh
         problem: &problem,
         truth: truth.as_ref(),
         inliers: inliers.as_deref(),
+        outliers: req.outliers,
         source_format: source_format.name(),
         training: req.training,
         noise_level: None,

@@ -25,8 +25,10 @@ pub struct GeneratedDataset {
     pub generated: Generated,
     pub training: bool,
     pub noise_level: Option<f64>,
-    /// An outlier dataset's inlier set (its problem has false loop closures).
+    /// An outlier dataset's inlier set (its problem has false loop closures),
+    /// and the ratio and kind they were made with.
     pub inliers: Option<Vec<bool>>,
+    pub outliers: Option<(f64, mapbench_evaluator::generate::outliers::Kind)>,
 }
 
 /// A generated suite, before it is stored.
@@ -49,6 +51,7 @@ fn dataset(slug: &str, description: String, generated: Generated) -> GeneratedDa
         training: false,
         noise_level: None,
         inliers: None,
+        outliers: None,
     }
 }
 
@@ -191,6 +194,7 @@ fn outliers(seed: u64) -> anyhow::Result<GeneratedSuite> {
             training: false,
             noise_level: None,
             inliers: Some(out.inliers),
+            outliers: Some((ratio, kind)),
         })
     };
     let mut training = corrupted("outliers-training".into(), 0.2, Kind::Random, 1)?;
@@ -248,6 +252,7 @@ pub fn robustness(
                 training: false,
                 noise_level: Some(p.sigma_theta),
                 inliers: None,
+                outliers: None,
             });
         }
     }
@@ -349,6 +354,7 @@ fn files_of(d: &GeneratedDataset) -> DatasetFiles<'_> {
         problem: &d.generated.problem,
         truth: Some(&d.generated.truth),
         inliers: d.inliers.as_deref(),
+        outliers: d.outliers,
         source_format: "g2o",
         training: d.training,
         noise_level: d.noise_level,

@@ -177,6 +177,13 @@ pub enum DatasetCommand {
         /// solves its true edges alone (the clean optimum).
         #[arg(long)]
         inliers: Option<PathBuf>,
+        /// The false closures' ratio (false over true loop closures, as `generate outliers
+        /// --ratio`), shown with the dataset; with --outlier-kind and --inliers.
+        #[arg(long, requires_all = ["outlier_kind", "inliers"])]
+        outlier_ratio: Option<f64>,
+        /// How they were placed: random, local or group (as `generate outliers --kind`).
+        #[arg(long, requires_all = ["outlier_ratio", "inliers"], value_parser = parse_kind)]
+        outlier_kind: Option<mapbench_evaluator::generate::outliers::Kind>,
         /// The problem's format, when its tags do not tell.
         #[arg(long)]
         format: Option<Format>,
@@ -390,11 +397,16 @@ pub fn dataset(cmd: DatasetCommand) -> Result<(), Failure> {
         problem,
         truth,
         inliers,
+        outlier_ratio,
+        outlier_kind,
         format,
         training,
         description,
         dirs,
     } = cmd;
+    if let Some(r) = outlier_ratio.filter(|r| !(r.is_finite() && *r >= 0.0)) {
+        return Err(Failure::Input(format!("--outlier-ratio must be a number of at least 0, not {r}")));
+    }
     let paths = dirs.paths()?;
     runtime()?.block_on(async {
         paths.create().map_err(|e| Failure::Internal(format!("creating the data and truth dirs: {e}")))?;
@@ -406,6 +418,7 @@ pub fn dataset(cmd: DatasetCommand) -> Result<(), Failure> {
             problem: &problem,
             truth: truth.as_deref(),
             inliers: inliers.as_deref(),
+            outliers: outlier_ratio.zip(outlier_kind),
             format,
             training,
             description: &description,
@@ -622,4 +635,10 @@ pub fn healthcheck(a: HealthcheckArgs) -> Result<(), Failure> {
             Err(Failure::Internal(format!("{url}: {status} {}", body.trim())))
         }
     })
+}
+
+/// `--outlier-kind`: one of `generate outliers --kind`'s.
+fn parse_kind(s: &str) -> Result<mapbench_evaluator::generate::outliers::Kind, String> {
+    mapbench_evaluator::generate::outliers::Kind::parse(s)
+        .ok_or_else(|| format!("'{s}' is not a kind of false closure (random, local or group)"))
 }

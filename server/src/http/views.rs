@@ -449,6 +449,12 @@ pub struct DatasetView {
     pub chi2_optimum: Option<f64>,
     pub has_truth: bool,
     pub noise_level: Option<f64>,
+    /// A dataset with false loop closures: how many over the true ones, and
+    /// how they were placed (random, local, group); null elsewhere, or where not told.
+    #[serde(default)]
+    pub outlier_ratio: Option<f64>,
+    #[serde(default)]
+    pub outlier_kind: Option<String>,
     /// The optimum and baselines are computed.
     pub ready: bool,
     pub source_format: String,
@@ -477,6 +483,8 @@ impl DatasetView {
             chi2_optimum: d.chi2_optimum,
             has_truth: d.has_truth,
             noise_level: d.noise_level,
+            outlier_ratio: d.outlier_ratio,
+            outlier_kind: d.outlier_kind.clone(),
             ready: d.ready_at.is_some(),
             source_format: d.source_format.clone(),
             problem_url: (!suite.problems_hidden).then(|| format!("/api/v1/datasets/{}/problem", d.slug)),

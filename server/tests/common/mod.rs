@@ -116,6 +116,7 @@ pub async fn import_test_suites(pool: &Pool, paths: &Paths, dir: &Path) -> Vec<F
             problem: &f.problem_path,
             truth: Some(&f.truth_path),
             inliers: None,
+            outliers: None,
             format: None,
             training,
             description: "test dataset",

@@ -202,6 +202,7 @@ async fn no_route_shows_hidden_truth_or_its_files() {
         problem: &globe_problem,
         truth: Some(&globe_truth),
         inliers: None,
+        outliers: None,
         format: None,
         training: false,
         description: "a hidden sphere",
@@ -226,6 +227,7 @@ async fn no_route_shows_hidden_truth_or_its_files() {
         problem: &robust_problem,
         truth: Some(&robust_truth),
         inliers: Some(&robust_inliers),
+        outliers: None,
         description: "false loop closures",
         ..req
     };

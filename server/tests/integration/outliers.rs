@@ -39,6 +39,7 @@ async fn an_outlier_dataset_is_scored_on_its_true_edges_and_keeps_its_answer_hid
         problem: &problem_path,
         truth: Some(&truth_path),
         inliers: Some(&inliers_path),
+        outliers: Some((0.3, mapbench_evaluator::generate::outliers::Kind::Group)),
         format: None,
         training: false,
         description: "false loop closures in groups",
@@ -69,6 +70,9 @@ async fn an_outlier_dataset_is_scored_on_its_true_edges_and_keeps_its_answer_hid
     assert_eq!(r["solved"], json!(true), "{r}");
     let suite = c.get(s.url("/api/v1/suites/robust")).send().await.unwrap().json::<Value>().await.unwrap();
     assert_eq!(suite["outlier_epsilon"], json!(0.1), "{suite}");
+    // The corruption's ratio and kind are public (which edges are false is not).
+    let listed = &suite["datasets"][0];
+    assert_eq!((&listed["outlier_ratio"], &listed["outlier_kind"]), (&json!(0.3), &json!("group")), "{listed}");
 
     // A submission of the clean optimum that rejects exactly the false edges.
     let clean = mapbench::truth::read(&s.paths, "grid-g30", mapbench::truth::Hidden::CleanOptimum).unwrap().unwrap();

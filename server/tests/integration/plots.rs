@@ -215,6 +215,7 @@ async fn add_robustness_suite(server: &TestServer, slug: &str) -> Vec<(String, u
             problem: &p.generated.problem,
             truth: Some(&p.generated.truth),
             inliers: None,
+            outliers: None,
             source_format: "g2o",
             training: false,
             noise_level: Some(p.sigma_theta),

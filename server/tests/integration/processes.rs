@@ -214,9 +214,16 @@ async fn first_start_creates_the_default_suites_with_their_baselines() {
     let od = outliers["datasets"].as_array().unwrap();
     assert_eq!(od.len(), 27, "{outliers}");
     assert_eq!(od.iter().filter(|d| d["training"] == true).count(), 1);
-    for slug in ["outliers-r0-p0", "outliers-r10-random-p0", "outliers-r50-local-p1", "outliers-r100-group-p0"] {
-        assert!(od.iter().any(|d| d["slug"] == slug), "{slug} in {outliers}");
+    for (slug, ratio, kind) in [
+        ("outliers-r0-p0", 0.0, "random"),
+        ("outliers-r10-random-p0", 0.1, "random"),
+        ("outliers-r50-local-p1", 0.5, "local"),
+        ("outliers-r100-group-p0", 1.0, "group"),
+    ] {
+        let d = od.iter().find(|d| d["slug"] == slug).unwrap_or_else(|| panic!("{slug} in {outliers}"));
+        assert_eq!((d["outlier_ratio"].as_f64(), d["outlier_kind"].as_str()), (Some(ratio), Some(kind)), "{d}");
     }
+    assert!(by("manhattan-2d")["datasets"][0]["outlier_ratio"].is_null());
 
     let mut slugs = Vec::new();
     let challenge = by("challenge-2d");

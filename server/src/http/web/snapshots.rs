@@ -62,6 +62,8 @@ fn dataset(id: i64, slug: &str, training: bool, noise_level: Option<f64>) -> mod
         problem_bytes: 4096 + id,
         has_truth: true,
         noise_level,
+        outlier_ratio: None,
+        outlier_kind: None,
         dim: 2,
         poses: 60,
         landmarks: 0,
