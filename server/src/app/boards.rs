@@ -239,11 +239,40 @@ pub struct Boards {
     pub boards: Vec<Leaderboard>,
     /// Robustness suites: the fraction solved per noise level, and its area.
     pub robustness: Option<leaderboard::Robustness>,
+    /// Datasets with false loop closures: per kind of closure, the fraction
+    /// solved per ratio of false to true closures, and its area.
+    pub outliers: Vec<OutlierCurves>,
     pub listings: HashMap<i64, Listing>,
     /// The suite's datasets, in column order.
     pub datasets: Vec<model::Dataset>,
     /// The suite's dimension, when its datasets agree on one (the headings' "xy" or "xyz").
     pub dim: Option<mapbench_evaluator::Dim>,
+}
+
+/// One kind of false closure's curves (the robustness curve's sibling): the
+/// "noise level" is the ratio of false to true closures.
+#[derive(Debug)]
+pub struct OutlierCurves {
+    pub kind: String,
+    pub robustness: leaderboard::Robustness,
+}
+
+/// The curves of each kind of false closure that `datasets` have (the training
+/// ones left out); the datasets without false closures belong to every kind's.
+pub fn outlier_curves(datasets: &[model::Dataset], entries: &[Entry]) -> Vec<OutlierCurves> {
+    let scored: Vec<&model::Dataset> = datasets.iter().filter(|d| !d.training && d.outlier_ratio.is_some()).collect();
+    ["random", "local", "group"]
+        .into_iter()
+        .filter(|&kind| scored.iter().any(|d| d.outlier_kind.as_deref() == Some(kind) && d.outlier_ratio > Some(0.0)))
+        .map(|kind| {
+            let levels: Vec<(i64, Option<f64>)> = scored
+                .iter()
+                .filter(|d| d.outlier_kind.as_deref() == Some(kind) || d.outlier_ratio == Some(0.0))
+                .map(|d| (d.id, d.outlier_ratio))
+                .collect();
+            OutlierCurves { kind: kind.to_owned(), robustness: leaderboard::robustness(&levels, entries) }
+        })
+        .collect()
 }
 
 /// The dimension of `datasets`, when they all have the same.
@@ -283,8 +312,9 @@ pub async fn load_boards(
             let noise: Vec<(i64, Option<f64>)> = datasets.iter().map(|d| (d.id, d.noise_level)).collect();
             leaderboard::robustness(&noise, &entries)
         });
+        let outliers = outlier_curves(&datasets, &entries);
         let dim = dim_of(&datasets);
-        Boards { boards, robustness, listings, datasets, dim }
+        Boards { boards, robustness, outliers, listings, datasets, dim }
     })
     .await
     .map_err(|e| sqlx::Error::Protocol(format!("ranking ended abnormally: {e}")))

@@ -224,6 +224,17 @@ async fn first_start_creates_the_default_suites_with_their_baselines() {
         assert_eq!((d["outlier_ratio"].as_f64(), d["outlier_kind"].as_str()), (Some(ratio), Some(kind)), "{d}");
     }
     assert!(by("manhattan-2d")["datasets"][0]["outlier_ratio"].is_null());
+    // Its board draws the fraction solved against the ratio, one plot per kind, ranked by area.
+    let page = c.get(format!("{base}/suites/outliers-2d")).send().await.unwrap().text().await.unwrap();
+    for kind in ["random", "local", "group"] {
+        let at = page.find(&format!(r#"id="outliers-{kind}""#)).unwrap_or_else(|| panic!("{kind} curves"));
+        let table = &page[at..];
+        let table = &table[..table.find("</table>").unwrap()];
+        assert!(table.contains("Graduated non-convexity") && table.contains("ratio 0.5"), "{kind}: {table}");
+        assert!(table.contains("ratio 0<span"), "the datasets without false closures count for {kind}");
+    }
+    let plain = c.get(format!("{base}/suites/manhattan-2d")).send().await.unwrap().text().await.unwrap();
+    assert!(!plain.contains(r#"id="outlier-curves""#));
 
     let mut slugs = Vec::new();
     let challenge = by("challenge-2d");

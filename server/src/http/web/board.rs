@@ -106,6 +106,8 @@ pub(super) struct LeaderboardPage {
     csv_url: String,
     /// Robustness suites only.
     robustness: Option<RobustnessView>,
+    /// Suites with false loop closures: a plot and table per kind of closure.
+    outlier_curves: Vec<OutlierCurvesView>,
     /// The submission quota, where the suite's truth is hidden ("3 per account in 72 hours").
     quota: Option<String>,
     /// A challenge suite (each participant has problems of their own).
@@ -134,6 +136,13 @@ pub(super) struct RobustnessView {
     rows: Vec<RobustRow>,
 }
 
+/// One kind of false closure's curves on the leaderboard page.
+#[derive(Debug)]
+pub(super) struct OutlierCurvesView {
+    kind: String,
+    curves: RobustnessView,
+}
+
 /// A noise level's column heading: the level and how many datasets it has.
 #[derive(Debug)]
 pub(super) struct LevelHead {
@@ -154,13 +163,14 @@ pub(super) struct RobustRow {
 
 /// "Fraction solved vs noise level": one curve per entry, the baselines hollow.
 pub(super) fn robustness_plot(r: &Robustness) -> String {
-    let chart = Chart::new(
-        "Fraction solved vs noise level",
-        Axis::linear("noise level (rotation sigma, rad)"),
-        Axis::linear("fraction solved").with_range(0.0, 1.0),
-    )
-    .with_dodge(3.0)
-    .with_secondary_label("hollow: baselines");
+    curves_plot(r, "Fraction solved vs noise level", "noise level (rotation sigma, rad)")
+}
+
+/// Fraction solved against `x` (the levels of `r`): one curve per entry, the baselines hollow.
+fn curves_plot(r: &Robustness, title: &str, x: &str) -> String {
+    let chart = Chart::new(title, Axis::linear(x), Axis::linear("fraction solved").with_range(0.0, 1.0))
+        .with_dodge(3.0)
+        .with_secondary_label("hollow: baselines");
     r.curves
         .iter()
         .fold(chart, |chart, c| {
@@ -175,8 +185,19 @@ pub(super) fn robustness_plot(r: &Robustness) -> String {
 }
 
 pub(super) fn robustness_view(r: &Robustness) -> RobustnessView {
+    curves_view(r, robustness_plot(r))
+}
+
+/// A kind of false closure's curves: fraction solved against the ratio of false to true closures.
+fn outlier_curves_view(o: &crate::app::boards::OutlierCurves) -> OutlierCurvesView {
+    let title = format!("Fraction solved vs ratio of false closures: {}", o.kind);
+    let plot = curves_plot(&o.robustness, &title, "false loop closures / true loop closures");
+    OutlierCurvesView { kind: o.kind.clone(), curves: curves_view(&o.robustness, plot) }
+}
+
+fn curves_view(r: &Robustness, plot: String) -> RobustnessView {
     RobustnessView {
-        plot: robustness_plot(r),
+        plot,
         levels: r
             .levels
             .iter()
@@ -323,7 +344,7 @@ impl LeaderboardPage {
         metric: &'static Metric,
         boards: crate::app::boards::Boards,
     ) -> Result<Self, WebError> {
-        let crate::app::boards::Boards { boards, robustness, listings, datasets, dim } = boards;
+        let crate::app::boards::Boards { boards, robustness, outliers, listings, datasets, dim } = boards;
         let mut boards = boards.into_iter();
         let board = boards.next().ok_or_else(|| WebError::new(StatusCode::INTERNAL_SERVER_ERROR, "no leaderboard"))?;
         let mut rows = row_views(&board);
@@ -377,6 +398,7 @@ impl LeaderboardPage {
             ranked_rows: rows.iter().filter(|r| !r.ground_truth).count(),
             rows,
             robustness: robustness.map(|r| robustness_view(&r)),
+            outlier_curves: outliers.iter().map(outlier_curves_view).collect(),
             challenge: suite.kind == SuiteKind::Challenge,
             quota,
         })

@@ -151,6 +151,7 @@ fn boards(suite: &db::Suite, datasets: Vec<model::Dataset>, metrics: &[&'static 
     Boards {
         boards: metrics.iter().map(|m| leaderboard::rank(m, &columns, &entries)).collect(),
         robustness,
+        outliers: crate::app::boards::outlier_curves(&datasets, &entries),
         listings,
         dim: crate::app::boards::dim_of(&datasets),
         datasets,
