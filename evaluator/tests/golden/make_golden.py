@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Golden reference numbers for mapbench's evaluator, computed by g2o (g2opy) and evo.
 
-Run from the project root (/work/main):
+Run from the project root (the checkout, beside ../shared):
 
     /tmp/mapbench-peers/bin/python evaluator/tests/golden/make_golden.py \\
         --datasets ../shared/datasets --out evaluator/tests/golden/peers.json
