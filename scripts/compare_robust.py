@@ -11,8 +11,11 @@ scripts/gtsam_robust.py in the peers' virtualenv (its `seconds`:
 weight files are scored by `mapbench score --inliers --weights
 --clean-optimum`, so the two tools are measured by one definition.
 
-  python3 scripts/compare_robust.py --peers-python /tmp/mapbench-peers/bin/python \\
+  python3 scripts/compare_robust.py --peers-python "$VENV/bin/python" \\
       --datasets ../shared/datasets [--markdown]
+
+($VENV: the peers' virtualenv, ../shared/peers/setup.sh; by default the one
+that script makes in the temporary directory.)
 """
 
 import argparse
@@ -51,7 +54,8 @@ def clean_problem(problem, inliers, out):
 def main():
     here = Path(__file__).resolve().parent.parent
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--peers-python", default="/tmp/mapbench-peers/bin/python")
+    peers_venv = Path(tempfile.gettempdir()) / "mapbench-peers"
+    ap.add_argument("--peers-python", default=str(peers_venv / "bin" / "python"))
     ap.add_argument("--datasets", default=str(here.parent / "shared" / "datasets"))
     ap.add_argument("--binary", default=str(here / "target" / "release" / "mapbench"))
     ap.add_argument("--timeout", type=float, default=1800, help="seconds for one GTSAM run")

@@ -100,10 +100,14 @@ pub async fn set_accepts(pool: &Pool, slug: &str, accepts: Accepts, problems_hid
     Ok(queued)
 }
 
+/// The `k`th problem's own stream of the suites' seed.
+fn stream(seed: u64, k: u64) -> u64 {
+    seed.wrapping_add(k.wrapping_mul(0x9E37_79B9_7F4A_7C15))
+}
+
 /// Generates every default suite from `seed`.
 fn generate(seed: u64) -> anyhow::Result<Vec<GeneratedSuite>> {
-    // Each problem gets its own stream of the seed.
-    let s = |k: u64| seed.wrapping_add(k.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let s = |k: u64| stream(seed, k);
     let mut small = dataset(
         "manhattan-small",
         "500 poses, average degree 2.6 (training: its ground truth is public)".into(),
@@ -172,7 +176,7 @@ fn generate(seed: u64) -> anyhow::Result<Vec<GeneratedSuite>> {
 /// problems each, and one training problem whose truth and inlier set are public.
 fn outliers(seed: u64) -> anyhow::Result<GeneratedSuite> {
     use mapbench_evaluator::generate::outliers::{Corruption, Kind, corrupt};
-    let s = |k: u64| seed.wrapping_add(k.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let s = |k: u64| stream(seed, k);
     const POSES: usize = 200;
     const GROUP: usize = 5;
     let corrupted = |slug: String, ratio: f64, kind: Kind, k: u64| -> anyhow::Result<GeneratedDataset> {

@@ -271,31 +271,25 @@ fn score_with_an_inlier_set_gives_the_outlier_keys() {
     assert_eq!((v["outlier_recall"].as_f64(), v["outlier_precision"].is_null()), (Some(0.0), true), "{v}");
     // A bad weights file names its line.
     let bad = write(dir.path(), "bad.csv", "edge,weight\n0,1\n1,2\n");
-    let out = mapbench(&[
-        "score",
-        "--problem",
-        &d("c/problem.g2o"),
-        "--estimate",
-        &d("t.g2o"),
-        "--inliers",
-        &d("c/inliers.txt"),
-        "--weights",
-        &bad,
-    ]);
+    let score_table = |weights: &str| {
+        mapbench(&[
+            "score",
+            "--problem",
+            &problem,
+            "--estimate",
+            &truth,
+            "--inliers",
+            &inlier_file,
+            "--weights",
+            weights,
+        ])
+    };
+    let out = score_table(&bad);
     assert_eq!(out.status.code(), Some(2));
     assert!(stderr(&out).contains("bad.csv:3: the weight 2 of edge 1 is not in [0, 1]"), "{}", stderr(&out));
     // The table names them too.
-    let out = run(&[
-        "score",
-        "--problem",
-        &d("c/problem.g2o"),
-        "--estimate",
-        &d("t.g2o"),
-        "--inliers",
-        &d("c/inliers.txt"),
-        "--weights",
-        &exact,
-    ]);
+    let out = score_table(&exact);
+    assert!(out.status.success(), "{}", stderr(&out));
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("chi2 inliers") && text.contains("outlier recall         1.000000"), "{text}");
 
