@@ -148,9 +148,7 @@ struct Reweighted<'e> {
 impl<S: Linearize<P, L>, const P: usize, const L: usize> Objective<S, P, L> for Reweighted<'_> {
     fn linearize(&mut self, normal: &mut Normal<'_, S, P, L>, values: &[Value<S>]) -> f64 {
         normal.weights.costs(normal.g, values, &mut self.costs);
-        let mut scale = std::mem::take(&mut normal.scale);
-        self.edges.weights(&self.costs, &mut scale);
-        normal.scale = scale;
+        self.edges.weights(&self.costs, &mut normal.scale);
         normal.fill(values);
         self.edges.objective(&self.costs)
     }
@@ -235,13 +233,11 @@ fn graduated<S: Linearize<P, L>, const P: usize, const L: usize>(
             break;
         }
         updates += 1;
-        let mut scale = std::mem::take(&mut normal.scale);
-        for (k, w) in scale.iter_mut().enumerate() {
+        for (k, w) in normal.scale.iter_mut().enumerate() {
             if edges.robust[k] {
                 *w = tls_weight(objective.costs[k], edges.c2[k], mu);
             }
         }
-        normal.scale = scale;
         let max = *iterations + inner;
         // Each solve starts from the initial estimate, as GTSAM's GncOptimizer does: from
         // the last one (cheaper) it stayed in the basin least squares with every
