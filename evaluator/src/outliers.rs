@@ -160,6 +160,50 @@ pub fn clean(problem: &PoseGraph, inliers: &[bool]) -> PoseGraph {
     }
 }
 
+/// The ratio of false closures to true loop closures that `inliers` make of
+/// `problem` (what `mapbench generate outliers --ratio` asks for), `None`
+/// when it has no true loop closure. A false edge counts whatever it joins.
+pub fn false_closure_ratio(problem: &PoseGraph, inliers: &[bool]) -> Option<f64> {
+    fn true_closures<S: Space>(g: &Graph<S>, inliers: &[bool]) -> usize {
+        crate::chi2::odometry_mask(g).iter().zip(inliers).filter(|(odometry, t)| !**odometry && **t).count()
+    }
+    let closures = match problem {
+        PoseGraph::Planar(g) => true_closures(g, inliers),
+        PoseGraph::Spatial(g) => true_closures(g, inliers),
+    };
+    let false_edges = inliers.iter().filter(|t| !**t).count();
+    (closures > 0).then(|| false_edges as f64 / closures as f64)
+}
+
+/// What a map shows of one loop closure of an outlier dataset whose inlier
+/// set is public (a training dataset): true or false, and whether the
+/// method's weights kept it (`None` without weights).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ClosureClass {
+    pub true_edge: bool,
+    pub kept: Option<bool>,
+}
+
+/// The class of each loop closure of `problem`, in the order of
+/// [`crate::evaluation::loop_closures`] (the same rule picks them).
+pub fn closure_classes(problem: &PoseGraph, inliers: &[bool], weights: Option<&[f64]>) -> Vec<ClosureClass> {
+    fn classes<S: Space>(g: &Graph<S>, inliers: &[bool], weights: Option<&[f64]>) -> Vec<ClosureClass> {
+        crate::chi2::odometry_mask(g)
+            .iter()
+            .enumerate()
+            .filter(|(_, odometry)| !**odometry)
+            .map(|(i, _)| ClosureClass {
+                true_edge: inliers.get(i).copied().unwrap_or(true),
+                kept: weights.and_then(|w| w.get(i)).map(|&w| w >= REJECTED_BELOW),
+            })
+            .collect()
+    }
+    match problem {
+        PoseGraph::Planar(g) => classes(g, inliers, weights),
+        PoseGraph::Spatial(g) => classes(g, inliers, weights),
+    }
+}
+
 /// A posterior's scores on an outlier dataset, beside its usual ones.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct OutlierScores {
@@ -277,6 +321,26 @@ mod tests {
         assert_eq!((none_false.outlier_recall, none_false.outlier_precision), (None, Some(0.0)));
         assert_eq!(none_false.outlier_f1, None);
         assert_eq!(none_false.outlier_ap, None);
+    }
+
+    #[test]
+    fn the_ratio_and_the_closures_classes_follow_the_inlier_set() {
+        // A square walk 0-1-2-3 with closures 3-0 (true), 0-2 and 1-3 (false).
+        let text = "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nVERTEX_SE2 2 1 1 0\nVERTEX_SE2 3 0 1 0\n\
+                    EDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\nEDGE_SE2 1 2 1 0 0 1 0 0 1 0 1\n\
+                    EDGE_SE2 0 2 1 0 0 1 0 0 1 0 1\nEDGE_SE2 2 3 1 0 0 1 0 0 1 0 1\n\
+                    EDGE_SE2 3 0 1 0 0 1 0 0 1 0 1\nEDGE_SE2 1 3 1 0 0 1 0 0 1 0 1\n";
+        let p = crate::read_problem("p.g2o", text.as_bytes(), Some(crate::Format::G2o)).unwrap();
+        let inliers = [true, true, false, true, true, false];
+        assert_eq!(false_closure_ratio(&p, &inliers), Some(2.0));
+        assert_eq!(false_closure_ratio(&p, &[true, true, false, true, false, false]), None);
+        assert_eq!(crate::evaluation::loop_closures(&p), [(0, 2), (3, 0), (1, 3)]);
+        let weights = [1.0, 1.0, 0.1, 1.0, 0.2, 0.9];
+        let classes: Vec<(bool, Option<bool>)> =
+            closure_classes(&p, &inliers, Some(&weights)).iter().map(|c| (c.true_edge, c.kept)).collect();
+        assert_eq!(classes, [(false, Some(false)), (true, Some(false)), (false, Some(true))]);
+        let plain: Vec<Option<bool>> = closure_classes(&p, &inliers, None).iter().map(|c| c.kept).collect();
+        assert_eq!(plain, [None, None, None]);
     }
 
     #[test]

@@ -68,6 +68,9 @@ pub struct Metric {
     pub explanation: &'static str,
     /// When two values rank equal ([`Metric::ties`]).
     pub tie: Tie,
+    /// Ranked only on a suite with false loop closures ([`offered_on`]):
+    /// elsewhere no result has it.
+    pub outliers_only: bool,
 }
 
 /// When two values of a metric are equal for the ranking: within a relative
@@ -133,6 +136,11 @@ impl Metric {
     const fn with_tie(self, tie: Tie) -> Metric {
         Metric { tie, ..self }
     }
+
+    /// A score of the outlier datasets, ranked on the suites that have them.
+    const fn ranked_on_outliers(self, lower_is_better: bool) -> Metric {
+        Metric { ranked: true, outliers_only: true, lower_is_better, ..self }
+    }
 }
 
 /// A score of the evaluator that is shown on the submission page but not ranked.
@@ -148,6 +156,7 @@ const fn shown(key: &'static str, label: &'static str, column: &'static str, exp
         truth: TruthValue::Unknown,
         explanation,
         tie: Tie::EXACT,
+        outliers_only: false,
     }
 }
 
@@ -170,6 +179,7 @@ const fn ranked(
         truth,
         explanation,
         tie: Tie::EXACT,
+        outliers_only: false,
     }
 }
 
@@ -186,6 +196,7 @@ const fn stored(key: &'static str, label: &'static str, locates_vertices: bool, 
         truth: TruthValue::Unknown,
         explanation,
         tie: Tie::EXACT,
+        outliers_only: false,
     }
 }
 
@@ -259,47 +270,57 @@ pub const ALL: &[Metric] = &[
     .with_tie(Tie::MSE_THETA_OPTIMUM),
     stored("rmse_xy_optimum", "RMSE xy vs optimum (m)", false, "sqrt(MSE xy vs optimum)"),
     stored("rmse_theta_optimum", "RMSE theta vs optimum (rad)", false, "sqrt(MSE theta vs optimum)"),
-    // Outlier datasets (false loop closures; DESIGN.md section 3): in the
-    // API and on /docs/metrics. Ranked once a dataset row says it has an
-    // inlier set, so that a board offers them only where they exist (issue 20).
+    // Outlier datasets (false loop closures; DESIGN.md section 3): ranked on
+    // the suites that have such datasets ([`offered_on`]), where every result
+    // has them (precision and recall where the method declared its weights).
     stored("chi2_inliers", "chi2 of the true edges", false, "chi2 over the true edges only (the hidden inlier set)"),
     stored(
         "chi2_inliers_ratio",
         "chi2 inliers / clean optimum",
         false,
         "chi2_inliers over the clean optimum's (the optimum of the true edges alone)",
-    ),
+    )
+    .with_tie(Tie::CHI2)
+    .ranked_on_outliers(true),
     stored(
         "mse_xy_clean",
         "MSE xy vs clean optimum (m^2)",
         false,
         "mean squared position error against the clean optimum",
-    ),
+    )
+    .with_tie(Tie::MSE_XY_OPTIMUM)
+    .ranked_on_outliers(true),
     stored(
         "mse_theta_clean",
         "MSE theta vs clean optimum (rad^2)",
         false,
         "mean squared rotation error against the clean optimum",
-    ),
+    )
+    .with_tie(Tie::MSE_THETA_OPTIMUM)
+    .ranked_on_outliers(true),
     stored(
         "outlier_precision",
         "outlier precision",
         false,
         "of the edges the declared weights reject (< 0.5), the share that are false; null without weights",
-    ),
+    )
+    .ranked_on_outliers(false),
     stored(
         "outlier_recall",
         "outlier recall",
         false,
         "of the false edges, the share the weights reject; null without weights",
-    ),
-    stored("outlier_f1", "outlier F1", false, "the harmonic mean of outlier precision and recall"),
+    )
+    .ranked_on_outliers(false),
+    stored("outlier_f1", "outlier F1", false, "the harmonic mean of outlier precision and recall")
+        .ranked_on_outliers(false),
     stored(
         "outlier_ap",
         "outlier AP",
         false,
         "average precision of the edges ranked by ascending weight, the false edges the positives",
-    ),
+    )
+    .ranked_on_outliers(false),
     stored("max_error_xy", "max error xy (m)", true, "the largest position error against the ground truth"),
     stored("max_error_xy_id", "vertex of the max error xy", true, "the vertex with the largest position error"),
     stored("max_error_theta", "max error theta (rad)", true, "the largest rotation error against the ground truth"),
@@ -328,6 +349,7 @@ pub const ALL: &[Metric] = &[
         source: Source::Solved,
         truth: TruthValue::Unknown,
         tie: Tie::EXACT,
+        outliers_only: false,
         explanation: "1 when chi2 <= (1 + eps) chi2_optimum; on a dataset with false loop closures, when \
                       MSE xy vs the clean optimum <= eps_outlier",
     },
@@ -341,6 +363,7 @@ pub const ALL: &[Metric] = &[
         source: Source::Seconds,
         truth: TruthValue::Unknown,
         tie: Tie::EXACT,
+        outliers_only: false,
         explanation: "wall seconds, reported by the submitter (measured by the server for code submissions \
                       and baselines)",
     },
@@ -354,6 +377,7 @@ pub const ALL: &[Metric] = &[
         source: Source::NormalizedSeconds,
         truth: TruthValue::Unknown,
         tie: Tie::EXACT,
+        outliers_only: false,
         explanation: "seconds / the reference solver's seconds on the same machine and, wherever one was \
                       timed, the same dataset (the baselines: the server's Gauss-Newton; code: the WASI \
                       reference in the same sandbox; a submitter: mapbench solve --reference on each dataset, \
@@ -409,6 +433,13 @@ pub const OUTLIER_KEYS: &[&str] = &[
     "outlier_f1",
     "outlier_ap",
 ];
+
+/// Whether a suite whose datasets are `datasets` offers `metric` (its board's
+/// choices, `?metric=`): the outlier scores only where some dataset has false
+/// loop closures (an inlier set, whose ratio every such dataset row records).
+pub fn offered_on(metric: &Metric, datasets: &[crate::model::Dataset]) -> bool {
+    !metric.outliers_only || datasets.iter().any(|d| d.outlier_ratio.is_some())
+}
 
 /// A ranked metric by its key (`?metric=`).
 pub fn ranked_metric(key: &str) -> Option<&'static Metric> {
@@ -519,7 +550,12 @@ mod tests {
                 m.key
             );
         }
-        assert!(default_metric().ranked);
+        assert!(default_metric().ranked && !default_metric().outliers_only);
+        for m in ALL.iter().filter(|m| m.outliers_only) {
+            assert!(m.ranked && OUTLIER_KEYS.contains(&m.key), "{}: an outlier score, ranked where it exists", m.key);
+        }
+        let precision = metric("outlier_precision").unwrap();
+        assert!(!precision.lower_is_better, "the more false edges found, the better");
     }
 
     #[test]

@@ -61,6 +61,8 @@ pub struct Written {
     pub bytes: i64,
     pub stats: ProblemStats,
     pub chi2_truth: Option<f64>,
+    /// The ratio of false to true loop closures of its inlier set, if it has one.
+    pub inlier_ratio: Option<f64>,
 }
 
 /// Writes a dataset's problem (public) and truth (hidden) files.
@@ -108,6 +110,7 @@ pub fn write_files(paths: &Paths, d: &DatasetFiles<'_>) -> anyhow::Result<Writte
         bytes: text.len() as i64,
         stats: problem_stats(&canonical),
         chi2_truth: truth.map(|(_, c)| c),
+        inlier_ratio: d.inliers.and_then(|i| mapbench_evaluator::outliers::false_closure_ratio(&canonical, i)),
     })
 }
 
@@ -123,7 +126,10 @@ pub async fn insert(db: &mut Conn, suite_id: i64, d: &DatasetFiles<'_>, w: &Writ
         problem_sha256: &w.sha256,
         problem_bytes: w.bytes,
         noise_level: d.noise_level,
-        outliers: d.outliers.map(|(ratio, kind)| (ratio, kind.name())),
+        // The ratio it was made with, else its inlier set's: every dataset
+        // with an inlier set has one (what `metrics::offered_on` asks).
+        outlier_ratio: d.outliers.map(|(ratio, _)| ratio).or(w.inlier_ratio),
+        outlier_kind: d.outliers.map(|(_, kind)| kind.name()),
         stats: &w.stats,
         chi2_truth: w.chi2_truth,
         account_id: d.owner,

@@ -15,8 +15,10 @@ pub struct NewDataset<'a> {
     pub problem_sha256: &'a str,
     pub problem_bytes: i64,
     pub noise_level: Option<f64>,
-    /// An outlier dataset's ratio and kind of false closures.
-    pub outliers: Option<(f64, &'a str)>,
+    /// An outlier dataset's ratio of false to true closures, and the kind of
+    /// its false closures where it is known (the generator's).
+    pub outlier_ratio: Option<f64>,
+    pub outlier_kind: Option<&'a str>,
     pub stats: &'a mapbench_evaluator::ProblemStats,
     pub chi2_truth: Option<f64>,
     /// A challenge instance's participant.
@@ -55,8 +57,8 @@ pub async fn insert_dataset(db: &mut Conn, d: &NewDataset<'_>) -> Result<i64, sq
     .bind(stats)
     .bind(now)
     .bind(d.account_id)
-    .bind(d.outliers.map(|(ratio, _)| ratio))
-    .bind(d.outliers.map(|(_, kind)| kind))
+    .bind(d.outlier_ratio)
+    .bind(d.outlier_kind)
     .fetch_one(&mut *db)
     .await)?;
     queue::enqueue(db, queue::JobKind::PrepareDataset(id)).await?;

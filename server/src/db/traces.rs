@@ -92,6 +92,35 @@ pub async fn step_timings(db: &mut Conn, submission_id: i64) -> Result<Vec<StepT
     .await)
 }
 
+/// One of a submission's archive files by its path, if it has it.
+pub async fn submission_file(db: &mut Conn, submission_id: i64, path: &str) -> Result<Option<Vec<u8>>, sqlx::Error> {
+    on!(db, |db| sqlx::query_scalar("SELECT content FROM submission_files WHERE submission_id = $1 AND path = $2")
+        .bind(submission_id)
+        .bind(path)
+        .fetch_optional(db)
+        .await)
+}
+
+/// Keeps `content` as a submission's file `path`, replacing one of that path
+/// (a baseline's weights when its dataset is prepared again).
+pub async fn put_submission_file(
+    db: &mut Conn,
+    submission_id: i64,
+    path: &str,
+    content: &[u8],
+) -> Result<(), sqlx::Error> {
+    on!(db, |db| sqlx::query(
+        "INSERT INTO submission_files (submission_id, path, content) VALUES ($1, $2, $3)
+         ON CONFLICT (submission_id, path) DO UPDATE SET content = excluded.content",
+    )
+    .bind(submission_id)
+    .bind(path)
+    .bind(content)
+    .execute(&mut *db)
+    .await
+    .map(|_| ()))
+}
+
 /// A submission's other archive files (steps, traces), as uploaded.
 pub async fn submission_files(db: &mut Conn, submission_id: i64) -> Result<Vec<(String, Vec<u8>)>, sqlx::Error> {
     on!(db, |db| sqlx::query_as("SELECT path, content FROM submission_files WHERE submission_id = $1 ORDER BY path")

@@ -53,6 +53,20 @@ pub struct LeaderboardView {
     /// Robustness suites only: the fraction solved per noise level.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub robustness: Option<RobustnessView>,
+    /// Suites with false loop closures only: per kind of closure (random,
+    /// local, group), the fraction solved per ratio of false to true
+    /// closures (its `levels`), ranked by the area under it.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub outliers: Vec<OutlierCurvesView>,
+}
+
+/// One kind of false closure's curves on a leaderboard.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct OutlierCurvesView {
+    /// "random", "local" or "group".
+    pub kind: String,
+    /// Its `levels` are ratios of false to true closures (0 included: the datasets without false ones).
+    pub curves: RobustnessView,
 }
 
 #[derive(Debug, Serialize, ToSchema)]
@@ -86,7 +100,7 @@ pub struct BoardRow {
 
 #[derive(Debug, Serialize, ToSchema)]
 pub struct RobustnessView {
-    /// Noise levels (rotation sigma, rad), ascending.
+    /// Noise levels (rotation sigma, rad) or, for false closures, ratios; ascending.
     pub levels: Vec<f64>,
     pub datasets_per_level: Vec<usize>,
     /// Best AUC first.

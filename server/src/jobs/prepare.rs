@@ -84,6 +84,18 @@ impl Worker {
             db::insert_evaluation(&mut tx, &row).await?;
             if let Some(report) = &b.report {
                 db::insert_trace(&mut tx, submission_id, &scoring::solver_trace(dataset_id, report)).await?;
+                // A robust baseline's weights: what a training dataset's map draws as
+                // its rejections (kept like a submitter's `<dataset>.weights.csv`).
+                if let Some(w) = &report.weights {
+                    let text = mapbench_evaluator::outliers::write_weights(w);
+                    db::put_submission_file(
+                        &mut tx,
+                        submission_id,
+                        &format!("{}.weights.csv", dataset.slug),
+                        text.as_bytes(),
+                    )
+                    .await?;
+                }
             }
         }
         if suite.takes_code() {

@@ -99,6 +99,65 @@ pub struct Map {
     pub reference: Option<Reference>,
     /// Loop closures as pairs of indices into `vertices`.
     pub closures: Vec<(u32, u32)>,
+    /// Where the map may tell them (a training dataset with false loop
+    /// closures): each closure's class, in the order of `closures`; empty:
+    /// all alike.
+    pub closure_classes: Vec<ClosureClass>,
+}
+
+pub use mapbench_evaluator::outliers::ClosureClass;
+
+/// How a group of loop closures is drawn: the `data-key` of its path and of
+/// its legend entry, its stroke, its width and dash, and its words.
+struct ClosureStyle {
+    key: &'static str,
+    stroke: &'static str,
+    extra: &'static str,
+    words: &'static str,
+}
+
+/// The loop closures' groups: all alike, or by class (true or false, kept or
+/// rejected by the method's weights). Colours from Okabe and Ito's set, told
+/// apart by the colour-blind; the false ones drawn wider.
+const CLOSURE_STYLES: [ClosureStyle; 7] = [
+    ClosureStyle { key: "closures", stroke: CLOSURE, extra: r#" stroke-width="0.6""#, words: "loop closures" },
+    ClosureStyle { key: "true-kept", stroke: CLOSURE, extra: r#" stroke-width="0.6""#, words: "true, kept" },
+    ClosureStyle {
+        key: "true-rejected",
+        stroke: "#e69f00",
+        extra: r#" stroke-width="1.2" stroke-dasharray="3 2""#,
+        words: "true, rejected",
+    },
+    ClosureStyle { key: "false-kept", stroke: "#d55e00", extra: r#" stroke-width="1.6""#, words: "false, kept" },
+    ClosureStyle {
+        key: "false-rejected",
+        stroke: "#0072b2",
+        extra: r#" stroke-width="1.2" stroke-dasharray="3 2""#,
+        words: "false, rejected",
+    },
+    ClosureStyle { key: "true", stroke: CLOSURE, extra: r#" stroke-width="0.6""#, words: "true closures" },
+    ClosureStyle { key: "false", stroke: "#d55e00", extra: r#" stroke-width="1.6""#, words: "false closures" },
+];
+
+/// The style of a closure of class `c` (`None`: no classes).
+fn closure_style(c: Option<&ClosureClass>) -> usize {
+    match c {
+        None => 0,
+        Some(ClosureClass { true_edge: true, kept: Some(true) }) => 1,
+        Some(ClosureClass { true_edge: true, kept: Some(false) }) => 2,
+        Some(ClosureClass { true_edge: false, kept: Some(true) }) => 3,
+        Some(ClosureClass { true_edge: false, kept: Some(false) }) => 4,
+        Some(ClosureClass { true_edge: true, kept: None }) => 5,
+        Some(ClosureClass { true_edge: false, kept: None }) => 6,
+    }
+}
+
+/// One group of closures as drawn: its style, how many it has and how many were drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct DrawnClosures {
+    style: usize,
+    total: usize,
+    drawn: usize,
 }
 
 /// How values map to colour levels: 0 to the [`COLOUR_QUANTILE`] of the values.
@@ -187,7 +246,7 @@ impl Map {
         self.trajectory(&mut out, &scale, &place);
         self.markers(&mut out, &scale, &place);
         out.push_str("</g>");
-        self.legend(&mut out, &f, &scale, drawn_closures);
+        self.legend(&mut out, &f, &scale, &drawn_closures);
         out.push_str("</svg>");
         out
     }
@@ -204,34 +263,45 @@ impl Map {
         self.vertices.len() > DENSE
     }
 
-    /// The loop closures, one thin path; returns how many were drawn.
-    fn closures_path(&self, out: &mut String, place: &dyn Fn((f64, f64)) -> Option<(f64, f64)>) -> usize {
-        if self.closures.is_empty() {
-            return 0;
+    /// The loop closures, one thin path per group ([`CLOSURE_STYLES`]), each
+    /// group thinned to [`MAX_CLOSURES`] on its own (so that a few false
+    /// closures are never thinned away among many true ones).
+    fn closures_path(&self, out: &mut String, place: &dyn Fn((f64, f64)) -> Option<(f64, f64)>) -> Vec<DrawnClosures> {
+        let classes = (self.closure_classes.len() == self.closures.len()).then_some(&self.closure_classes);
+        let mut groups: Vec<Vec<(u32, u32)>> = vec![Vec::new(); CLOSURE_STYLES.len()];
+        for (k, &pair) in self.closures.iter().enumerate() {
+            groups[closure_style(classes.map(|c| &c[k]))].push(pair);
         }
-        let stride = self.closures.len().div_ceil(MAX_CLOSURES);
-        let mut seen = HashSet::new();
-        let mut d = String::new();
-        let mut drawn = 0;
-        for &(a, b) in self.closures.iter().step_by(stride) {
-            let (Some(va), Some(vb)) = (self.vertices.get(a as usize), self.vertices.get(b as usize)) else { continue };
-            let (Some(p), Some(q)) = (place(va.at), place(vb.at)) else { continue };
-            let cell = |p: (f64, f64)| (p.0.round() as i64, p.1.round() as i64);
-            let (cp, cq) = (cell(p), cell(q));
-            // One line per pair of pixels, either way round; none shorter than a pixel.
-            if (p.0 - q.0).hypot(p.1 - q.1) < 1.0 || !seen.insert(if cp <= cq { (cp, cq) } else { (cq, cp) }) {
-                continue;
+        let mut drawn_groups = Vec::new();
+        for (style, pairs) in groups.iter().enumerate().filter(|(_, p)| !p.is_empty()) {
+            let stride = pairs.len().div_ceil(MAX_CLOSURES);
+            let mut seen = HashSet::new();
+            let mut d = String::new();
+            let mut drawn = 0;
+            for &(a, b) in pairs.iter().step_by(stride) {
+                let (Some(va), Some(vb)) = (self.vertices.get(a as usize), self.vertices.get(b as usize)) else {
+                    continue;
+                };
+                let (Some(p), Some(q)) = (place(va.at), place(vb.at)) else { continue };
+                let cell = |p: (f64, f64)| (p.0.round() as i64, p.1.round() as i64);
+                let (cp, cq) = (cell(p), cell(q));
+                // One line per pair of pixels, either way round; none shorter than a pixel.
+                if (p.0 - q.0).hypot(p.1 - q.1) < 1.0 || !seen.insert(if cp <= cq { (cp, cq) } else { (cq, cp) }) {
+                    continue;
+                }
+                let _ = write!(d, "M{} {}L{} {}", px1(p.0), px1(p.1), px1(q.0), px1(q.1));
+                drawn += 1;
             }
-            let _ = write!(d, "M{} {}L{} {}", px1(p.0), px1(p.1), px1(q.0), px1(q.1));
-            drawn += 1;
+            let ClosureStyle { key, stroke, extra, words } = &CLOSURE_STYLES[style];
+            let _ = write!(
+                out,
+                r#"<path class="closures" data-key="{key}" data-closures="{n}" data-drawn="{drawn}" d="{d}" fill="none" stroke="{stroke}"{extra} stroke-opacity="0.55"><title>{t}</title></path>"#,
+                n = pairs.len(),
+                t = escape(&closures_label(words, pairs.len(), drawn)),
+            );
+            drawn_groups.push(DrawnClosures { style, total: pairs.len(), drawn });
         }
-        let _ = write!(
-            out,
-            r#"<path class="closures" data-closures="{n}" data-drawn="{drawn}" d="{d}" fill="none" stroke="{CLOSURE}" stroke-width="0.6" stroke-opacity="0.55"><title>{t}</title></path>"#,
-            n = self.closures.len(),
-            t = escape(&closures_label(self.closures.len(), drawn)),
-        );
-        drawn
+        drawn_groups
     }
 
     /// The reference: its trajectory dashed, its landmarks as small grey dots.
@@ -354,7 +424,7 @@ impl Map {
     }
 
     /// The legend's entries, then the colour bar with its ticks.
-    fn legend(&self, out: &mut String, f: &Frame, scale: &ColourScale, drawn_closures: usize) {
+    fn legend(&self, out: &mut String, f: &Frame, scale: &ColourScale, drawn_closures: &[DrawnClosures]) {
         let x0 = f.right + 16.0;
         let mid = level_colour(LEVELS / 2);
         // (data-key, the sample's look, the text)
@@ -366,9 +436,13 @@ impl Map {
         if self.has_landmarks() {
             entries.push(("landmarks", Sample::Square(&mid), "landmarks".to_owned()));
         }
-        if !self.closures.is_empty() {
-            let text = closures_label(self.closures.len(), drawn_closures);
-            entries.push(("closures", Sample::Line(CLOSURE, r#" stroke-width="1""#), text));
+        for g in drawn_closures {
+            let style = &CLOSURE_STYLES[g.style];
+            entries.push((
+                style.key,
+                Sample::Line(style.stroke, style.extra),
+                closures_label(style.words, g.total, g.drawn),
+            ));
         }
         if let Some(r) = &self.reference {
             let dashed = r#" stroke-width="1.3" stroke-dasharray="5 3""#;
@@ -490,8 +564,8 @@ enum Sample<'a> {
     Square(&'a str),
 }
 
-fn closures_label(total: usize, drawn: usize) -> String {
-    if drawn < total { format!("loop closures ({drawn} of {total})") } else { format!("loop closures ({total})") }
+fn closures_label(words: &str, total: usize, drawn: usize) -> String {
+    if drawn < total { format!("{words} ({drawn} of {total})") } else { format!("{words} ({total})") }
 }
 
 /// How far (in pixels) a dense map's simplified lines may stray from the
@@ -582,7 +656,43 @@ mod tests {
             vertices,
             value_title: "position error (m)".into(),
             reference: Some(reference),
+            closure_classes: Vec::new(),
         }
+    }
+
+    #[test]
+    fn a_training_maps_closures_are_drawn_by_class_each_in_the_legend() {
+        let mut map = square_walk(40, 0);
+        // 20 closures: 17 true kept, 1 true rejected, 1 false kept, 1 false rejected.
+        let class = |true_edge, kept| ClosureClass { true_edge, kept: Some(kept) };
+        map.closure_classes = (0..20).map(|_| class(true, true)).collect();
+        map.closure_classes[3] = class(true, false);
+        map.closure_classes[7] = class(false, true);
+        map.closure_classes[11] = class(false, false);
+        let svg = map.render();
+        for (key, n, words) in [
+            ("true-kept", 17, "true, kept (17)"),
+            ("true-rejected", 1, "true, rejected (1)"),
+            ("false-kept", 1, "false, kept (1)"),
+            ("false-rejected", 1, "false, rejected (1)"),
+        ] {
+            assert!(svg.contains(&format!(r#"data-key="{key}" data-closures="{n}" data-drawn="{n}""#)), "{key}: {svg}");
+            assert!(
+                svg.contains(&format!(r#"<g class="legend-entry" data-key="{key}"><title>{words}</title>"#)),
+                "{key}"
+            );
+        }
+        assert!(!svg.contains(r#"data-key="closures""#), "no unclassed group");
+        // Without the method's weights: true and false only.
+        for c in &mut map.closure_classes {
+            c.kept = None;
+        }
+        let svg = map.render();
+        assert!(
+            svg.contains(r#"data-key="true" data-closures="18""#)
+                && svg.contains(r#"data-key="false" data-closures="2""#)
+        );
+        assert!(svg.contains("<title>false closures (2)</title>"), "{svg}");
     }
 
     #[test]
@@ -621,7 +731,10 @@ mod tests {
         assert!(svg.contains(r#"aria-label="a &lt;map&gt;""#), "escaped");
         assert_eq!(svg.matches(r#"<path class="pt pose""#).count(), 40);
         assert_eq!(svg.matches(r#"<path class="pt landmark""#).count(), 3);
-        assert!(svg.contains(r#"<path class="closures" data-closures="20" data-drawn="20""#), "{svg}");
+        assert!(
+            svg.contains(r#"<path class="closures" data-key="closures" data-closures="20" data-drawn="20""#),
+            "{svg}"
+        );
         assert!(svg.contains(r#"<path class="reference-line" data-points="40""#));
         assert!(svg.contains(r#"stroke-dasharray="5 3""#));
         assert!(svg.contains(r#"<path class="reference-landmarks" data-points="3""#));

@@ -112,6 +112,65 @@ async fn an_outlier_dataset_is_scored_on_its_true_edges_and_keeps_its_answer_hid
     assert_eq!(served.text().await.unwrap(), inliers_text);
     assert_eq!(c.get(s.url("/api/v1/datasets/tiny-a/inliers")).send().await.unwrap().status(), 404, "none to serve");
 
+    // Its map draws the false closures and the method's rejections (GNC-TLS
+    // keeps its weights as a baseline); the hidden dataset's map draws its
+    // closures all alike.
+    let gnc_id = common::baseline_view(&c, &s, "robust", "Graduated non-convexity").await["id"].as_i64().unwrap();
+    let page = c.get(s.url(&format!("/submissions/{gnc_id}"))).send().await.unwrap().text().await.unwrap();
+    assert_eq!(page.matches(r#"<path class="closures" data-key="closures""#).count(), 1, "the hidden one's");
+    assert_eq!(page.matches(r#"<path class="closures" data-key="false-rejected""#).count(), 1, "the training one's");
+    assert_eq!(page.matches(r#"<path class="closures" data-key="true-kept""#).count(), 1);
+    assert!(!page.contains(r#"data-key="false-kept""#), "GNC-TLS rejects every false closure here");
+    let rejected = format!(r#"data-key="false-rejected" data-closures="{}""#, out.added);
+    assert!(page.contains(&rejected) && page.contains("<title>false, rejected ("), "{rejected}");
+
+    // Precision and recall rank a suite with false closures, and only such a suite.
+    let board = c.get(s.url("/api/v1/suites/robust/leaderboard?metric=outlier_recall")).send().await.unwrap();
+    assert_eq!(board.status(), 200);
+    let board: Value = board.json().await.unwrap();
+    assert_eq!(board["lower_is_better"], json!(false), "{board}");
+    let row = board["rows"].as_array().unwrap().iter().find(|r| r["submission_id"] == json!(gnc_id)).unwrap();
+    assert_eq!((row["rank"].as_i64(), row["values"]["grid-g30"]["value"].as_f64()), (Some(1), Some(1.0)), "{row}");
+    let gn_row = board["rows"].as_array().unwrap().iter().find(|r| r["method"].as_str().unwrap().starts_with("Gauss-Newton")).unwrap();
+    assert!(gn_row["rank"].is_null() && gn_row["values"]["grid-g30"]["value"].is_null(), "no weights: {gn_row}");
+    // The curves per kind are in the board's JSON, as on its page.
+    let kinds: Vec<&str> = board["outliers"].as_array().unwrap().iter().map(|o| o["kind"].as_str().unwrap()).collect();
+    assert_eq!(kinds, ["group"], "{board}");
+    assert!(
+        board["outliers"][0]["curves"]["curves"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|c| c["submission_id"] == json!(gnc_id))
+    );
+    let refused = c.get(s.url("/api/v1/suites/tiny-2d/leaderboard?metric=outlier_recall")).send().await.unwrap();
+    assert_eq!(refused.status(), 400);
+    let e: Value = refused.json().await.unwrap();
+    assert!(e["error"].as_str().unwrap().contains("ranks suites with false loop closures only"), "{e}");
+    assert!(
+        c.get(s.url("/api/v1/suites/tiny-2d/leaderboard"))
+            .send()
+            .await
+            .unwrap()
+            .json::<Value>()
+            .await
+            .unwrap()
+            .get("outliers")
+            .is_none()
+    );
+    let offered = |page: String| page.contains(r#"<option value="outlier_recall""#);
+    assert!(offered(c.get(s.url("/suites/robust")).send().await.unwrap().text().await.unwrap()));
+    assert!(!offered(c.get(s.url("/suites/tiny-2d")).send().await.unwrap().text().await.unwrap()));
+    assert_eq!(c.get(s.url("/suites/tiny-2d?metric=outlier_f1")).send().await.unwrap().status(), 400);
+
+    // An inlier set imported without its ratio: the ratio is the set's own.
+    let req = mapbench::app::import::ImportRequest { slug: "grid-g30-plain", training: false, outliers: None, ..req };
+    mapbench::app::import::import(&s.db, &s.paths, &req).await.unwrap();
+    let listed = c.get(s.url("/api/v1/datasets/grid-g30-plain")).send().await.unwrap().json::<Value>().await.unwrap();
+    let ratio = out.added as f64 / out.true_closures as f64;
+    assert!((listed["outlier_ratio"].as_f64().unwrap() - ratio).abs() < 1e-12, "{ratio}: {listed}");
+    assert!(listed["outlier_kind"].is_null(), "{listed}");
+
     // The answer shows nowhere: not in the problem, the pages, the answers.
     let false_edges = out.inliers.iter().filter(|t| !**t).count();
     assert!(false_edges > 10);

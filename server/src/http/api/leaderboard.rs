@@ -12,7 +12,7 @@ use super::{Routes, Shared};
 use crate::app::boards::{self, Listing};
 use crate::db::Suite;
 use crate::http::session::Viewer;
-use crate::http::{HttpError, caching, pick_metric, views};
+use crate::http::{HttpError, caching, check_offered, pick_metric, views};
 use crate::leaderboard::{self, Leaderboard};
 
 pub(super) fn routes() -> Routes {
@@ -33,6 +33,7 @@ pub fn board_json(
     suite: &Suite,
     board: &Leaderboard,
     robustness: Option<&leaderboard::Robustness>,
+    outliers: &[boards::OutlierCurves],
     listings: &std::collections::HashMap<i64, Listing>,
     dim: Option<mapbench_evaluator::Dim>,
 ) -> views::LeaderboardView {
@@ -57,11 +58,11 @@ pub fn board_json(
             }
         })
         .collect();
-    let robustness = robustness.map(|r| views::RobustnessView {
+    let curves = |r: &leaderboard::Robustness| views::RobustnessView {
         levels: r.levels.iter().map(|l| l.noise_level).collect(),
         datasets_per_level: r.levels.iter().map(|l| l.dataset_ids.len()).collect(),
         curves: r.curves.clone(),
-    });
+    };
     views::LeaderboardView {
         suite: suite.slug.clone(),
         metric: board.metric.key.to_owned(),
@@ -69,7 +70,11 @@ pub fn board_json(
         lower_is_better: board.metric.lower_is_better,
         datasets: board.columns.clone(),
         rows,
-        robustness,
+        robustness: robustness.map(curves),
+        outliers: outliers
+            .iter()
+            .map(|o| views::OutlierCurvesView { kind: o.kind.clone(), curves: curves(&o.robustness) })
+            .collect(),
     }
 }
 
@@ -108,8 +113,9 @@ pub(super) async fn leaderboard(
     if caching::matches(&headers, &etag) {
         return Ok(caching::not_modified(&etag, cache));
     }
-    let boards::Boards { mut boards, robustness, listings, dim, .. } =
+    let boards::Boards { mut boards, robustness, outliers, listings, datasets, dim } =
         boards::load_boards(&state.pool, &suite, vec![metric], viewer.id()).await?;
+    check_offered(metric, &datasets)?;
     let board = boards.pop().ok_or_else(|| HttpError::internal("no leaderboard was ranked"))?;
     let mut response = if csv {
         (
@@ -121,7 +127,7 @@ pub(super) async fn leaderboard(
         )
             .into_response()
     } else {
-        Json(board_json(&suite, &board, robustness.as_ref(), &listings, dim)).into_response()
+        Json(board_json(&suite, &board, robustness.as_ref(), &outliers, &listings, dim)).into_response()
     };
     caching::set(response.headers_mut(), &etag, cache);
     Ok(response)

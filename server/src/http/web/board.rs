@@ -345,6 +345,7 @@ impl LeaderboardPage {
         boards: crate::app::boards::Boards,
     ) -> Result<Self, WebError> {
         let crate::app::boards::Boards { boards, robustness, outliers, listings, datasets, dim } = boards;
+        crate::http::check_offered(metric, &datasets)?;
         let mut boards = boards.into_iter();
         let board = boards.next().ok_or_else(|| WebError::new(StatusCode::INTERNAL_SERVER_ERROR, "no leaderboard"))?;
         let mut rows = row_views(&board);
@@ -392,6 +393,7 @@ impl LeaderboardPage {
             metric_label: metric.label_in(dim),
             solved_epsilon: fmt_num(suite.solved_epsilon),
             metrics: metrics::ranked_metrics()
+                .filter(|m| metrics::offered_on(m, &datasets))
                 .map(|m| MetricOption { key: m.key, label: m.label_in(dim), selected: m.key == metric.key })
                 .collect(),
             columns,

@@ -110,6 +110,7 @@ fn overlay(
             at: map.iter().map(|v| (v.reference[0], v.reference[1])).collect(),
         }),
         closures: loop_closures(&problem),
+        closure_classes: Vec::new(),
     };
     Some(chart.render())
 }

@@ -197,8 +197,8 @@ fn a_map_in_space_has_a_side_view_of_its_heights() {
             }
         })
         .collect();
-    let top = aligned_chart("s", &map, &[], "ground truth", View::Top);
-    let side = aligned_chart("s", &map, &[], "ground truth", View::Side);
+    let top = aligned_chart("s", &map, &[], &[], "ground truth", View::Top);
+    let side = aligned_chart("s", &map, &[], &[], "ground truth", View::Side);
     assert!(side.contains("from the side (x-z)") && side.contains(">z (m)<"), "{side}");
     assert!(!top.contains("z (m)"));
     // The side view draws z upwards: the heights 0, 10, 20 as the points' y.
@@ -325,21 +325,21 @@ fn maps() -> Vec<MapView> {
     vec![
         MapView {
             dataset: "tiny-a".into(),
-            svg: aligned_chart("tiny-a", &aligned, &[(0, 3)], "ground truth", View::Top),
+            svg: aligned_chart("tiny-a", &aligned, &[(0, 3)], &[], "ground truth", View::Top),
             side: None,
             spatial: false,
             kind: MapKind::Truth,
         },
         MapView {
             dataset: "tiny-b".into(),
-            svg: residual_chart("tiny-b", &residuals, &[(0, 2)], View::Top),
+            svg: residual_chart("tiny-b", &residuals, &[(0, 2)], &[], View::Top),
             side: None,
             spatial: false,
             kind: MapKind::Residuals,
         },
         MapView {
             dataset: "bare-a".into(),
-            svg: aligned_chart("bare-a", &aligned, &[], "optimum", View::Top),
+            svg: aligned_chart("bare-a", &aligned, &[], &[], "optimum", View::Top),
             side: None,
             spatial: true,
             kind: MapKind::Optimum,

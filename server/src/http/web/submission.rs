@@ -14,7 +14,7 @@ use crate::http::session::Viewer;
 use crate::http::views::{DatasetResult, StepTiming, SubmissionView};
 use crate::metrics::{self};
 use crate::model::{self, TimedBy};
-use crate::plots::map::{Map, Reference, Vertex};
+use crate::plots::map::{ClosureClass, Map, Reference, Vertex};
 use crate::plots::{Axis, Chart, Series};
 use crate::text::{NONE, fmt_num};
 use mapbench_evaluator::Dim;
@@ -558,6 +558,13 @@ pub(super) async fn map_views(
     let mut datasets = db::datasets_of_suite(&mut conn, suite.id).await?;
     datasets.retain(|d| shown.contains(&d.slug));
     let posteriors = db::posteriors(&mut conn, submission_id).await?;
+    // A training dataset with false closures draws the method's rejections.
+    let mut weights = std::collections::HashMap::new();
+    for d in datasets.iter().filter(|d| d.outlier_ratio.is_some() && d.publishes_inliers(suite.problems_hidden)) {
+        if let Some(w) = db::submission_file(&mut conn, submission_id, &format!("{}.weights.csv", d.slug)).await? {
+            weights.insert(d.id, w);
+        }
+    }
     drop(conn);
     let paths = state.paths.clone();
     let problems_hidden = suite.problems_hidden;
@@ -567,7 +574,7 @@ pub(super) async fn map_views(
             .iter()
             .filter_map(|d| {
                 let p = posteriors.iter().find(|p| p.dataset_id == d.id)?;
-                map_view(&paths, d, problems_hidden, &p.content)
+                map_view(&paths, d, problems_hidden, &p.content, weights.get(&d.id).map(Vec::as_slice))
             })
             .collect()
     })
@@ -576,12 +583,16 @@ pub(super) async fn map_views(
 }
 
 /// One dataset's map, or none when a file is missing or does not read (the
-/// scores say what went wrong; a map is an extra).
+/// scores say what went wrong; a map is an extra). Where the dataset's inlier
+/// set is public (a training dataset with false closures), its loop closures
+/// are drawn true or false, and kept or rejected by `weights` (the
+/// submission's `<dataset>.weights.csv`) when it has them.
 pub(super) fn map_view(
     paths: &crate::config::Paths,
     d: &model::Dataset,
     problems_hidden: bool,
     posterior: &[u8],
+    weights: Option<&[u8]>,
 ) -> Option<MapView> {
     use crate::truth::{Hidden, read};
     use mapbench_evaluator::Named;
@@ -593,18 +604,27 @@ pub(super) fn map_view(
     let posterior = Named { name: &name, estimate: &estimate };
     let spatial = d.dim == 3;
     let closures = loop_closures(&problem);
+    let classes = if d.publishes_inliers(problems_hidden) {
+        let edges = mapbench_evaluator::outliers::edge_count(&problem);
+        let inliers = crate::truth::read_inliers(paths, &d.slug, edges).ok().flatten();
+        let weights = weights.and_then(|b| mapbench_evaluator::outliers::read_weights("weights", b, edges).ok());
+        inliers
+            .map_or_else(Vec::new, |i| mapbench_evaluator::outliers::closure_classes(&problem, &i, weights.as_deref()))
+    } else {
+        Vec::new()
+    };
     let views = |chart: &dyn Fn(View) -> String| (chart(View::Top), spatial.then(|| chart(View::Side)));
     let (kind, (svg, side)) = if d.publishes_truth(problems_hidden) {
         let truth = read(paths, &d.slug, Hidden::Truth).ok()??;
         let map = aligned_map(&problem, posterior, Named { name: "truth", estimate: &truth }).ok()?;
-        (MapKind::Truth, views(&|v| aligned_chart(&d.slug, &map, &closures, "ground truth", v)))
+        (MapKind::Truth, views(&|v| aligned_chart(&d.slug, &map, &closures, &classes, "ground truth", v)))
     } else if !d.has_truth {
         let optimum = read(paths, &d.slug, Hidden::Optimum).ok()??;
         let map = aligned_map(&problem, posterior, Named { name: "optimum", estimate: &optimum }).ok()?;
-        (MapKind::Optimum, views(&|v| aligned_chart(&d.slug, &map, &closures, "optimum", v)))
+        (MapKind::Optimum, views(&|v| aligned_chart(&d.slug, &map, &closures, &classes, "optimum", v)))
     } else {
         let map = residual_map(&problem, posterior).ok()?;
-        (MapKind::Residuals, views(&|v| residual_chart(&d.slug, &map, &closures, v)))
+        (MapKind::Residuals, views(&|v| residual_chart(&d.slug, &map, &closures, &classes, v)))
     };
     Some(MapView { dataset: d.slug.clone(), svg, side, spatial, kind })
 }
@@ -617,7 +637,7 @@ fn map_chart<V>(
     at: impl Fn(&V) -> (u64, bool, [f64; 3], f64),
     value_title: &str,
     reference: Option<Reference>,
-    closures: &[(u32, u32)],
+    (closures, classes): (&[(u32, u32)], &[ClosureClass]),
     view: View,
 ) -> String {
     let (up, up_title, _) = view.vertical();
@@ -635,6 +655,7 @@ fn map_chart<V>(
         value_title: value_title.into(),
         reference,
         closures: closures.to_vec(),
+        closure_classes: classes.to_vec(),
     }
     .render()
 }
@@ -645,6 +666,7 @@ pub(super) fn aligned_chart(
     slug: &str,
     map: &[mapbench_evaluator::accuracy::AlignedVertex],
     closures: &[(u32, u32)],
+    classes: &[ClosureClass],
     reference: &str,
     view: View,
 ) -> String {
@@ -657,7 +679,7 @@ pub(super) fn aligned_chart(
         |v| (v.id, v.pose, v.estimate, v.error),
         "position error (m)",
         Some(under),
-        closures,
+        (closures, classes),
         view,
     )
 }
@@ -668,6 +690,7 @@ pub(super) fn residual_chart(
     slug: &str,
     map: &[mapbench_evaluator::evaluation::ResidualVertex],
     closures: &[(u32, u32)],
+    classes: &[ClosureClass],
     view: View,
 ) -> String {
     let (_, _, seen) = view.vertical();
@@ -677,7 +700,7 @@ pub(super) fn residual_chart(
         |v| (v.id, v.pose, v.position, v.chi2),
         "share of chi2",
         None,
-        closures,
+        (closures, classes),
         view,
     )
 }
