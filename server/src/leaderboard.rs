@@ -256,22 +256,66 @@ pub const MEAN_COLUMN: &str = "mean over instances";
 /// for (a participant's own; a baseline's, every participant's), ranked as
 /// one column. For "solved" the mean is the fraction solved.
 pub fn rank_means(metric: &'static Metric, columns: &[Column], entries: &[Entry]) -> Leaderboard {
+    let all: Vec<i64> = columns.iter().map(|c| c.dataset_id).collect();
+    rank_groups(metric, &[Group { name: MEAN_COLUMN.to_owned(), dataset_ids: all }], columns, entries)
+}
+
+/// A column of datasets ranked together by their mean ([`rank_groups`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Group {
+    pub name: String,
+    pub dataset_ids: Vec<i64>,
+}
+
+/// Ranks `entries` with one column per group of datasets: each row's value
+/// there is the mean of `metric` over the group's datasets it has a value
+/// for (for "solved", the fraction solved), ranked per column as
+/// [`rank`] ranks datasets, and the rows by their average rank. A robustness
+/// suite of a thousand problems is read this way, a column per noise level.
+pub fn rank_groups(metric: &'static Metric, groups: &[Group], columns: &[Column], entries: &[Entry]) -> Leaderboard {
     fn mean(values: impl Iterator<Item = f64>) -> Option<f64> {
         let (sum, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
         (n > 0).then(|| sum / n as f64)
     }
-    let values: Vec<Option<f64>> =
-        entries.iter().map(|e| mean(e.scores.values().filter_map(|s| s.value(metric)))).collect();
     let public: Vec<bool> = entries.iter().map(|e| e.public).collect();
-    let rs = ranks_beside(&values, &public, metric.lower_is_better, |a, b| metric.ties(a, b));
-    let cells = values.iter().zip(&rs).map(|(&value, &rank)| vec![Cell { value, rank }]).collect();
-    // One column: its rank is the row's average rank.
-    let average: Vec<Option<f64>> = rs.iter().map(|r| r.map(|r| r as f64)).collect();
-    let truth = columns
+    let n = entries.len();
+    let mut cells: Vec<Vec<Cell>> = vec![Vec::with_capacity(groups.len()); n];
+    let mut rank_sums = vec![0.0; n];
+    let mut ranked_groups = 0usize;
+    for g in groups {
+        let values: Vec<Option<f64>> =
+            entries.iter().map(|e| mean(g.dataset_ids.iter().filter_map(|d| e.scores.get(d)?.value(metric)))).collect();
+        let present = values.iter().zip(&public).filter(|(v, p)| v.is_some() && **p).count();
+        let rs = ranks_beside(&values, &public, metric.lower_is_better, |a, b| metric.ties(a, b));
+        if present > 0 {
+            ranked_groups += 1;
+        }
+        for (i, (v, r)) in values.iter().zip(&rs).enumerate() {
+            if present > 0 {
+                rank_sums[i] += r.unwrap_or(present + 1) as f64;
+            }
+            cells[i].push(Cell { value: *v, rank: *r });
+        }
+    }
+    let average: Vec<Option<f64>> = cells
         .iter()
-        .any(|c| c.chi2_truth.is_some())
-        .then(|| vec![mean(columns.iter().filter_map(|c| truth_value(metric, c)))]);
-    table(metric, vec![MEAN_COLUMN.to_owned()], entries, cells, &average, truth)
+        .zip(&rank_sums)
+        .map(|(c, &s)| (ranked_groups > 0 && c.iter().any(|c| c.value.is_some())).then(|| s / ranked_groups as f64))
+        .collect();
+    let truth = columns.iter().any(|c| c.chi2_truth.is_some()).then(|| {
+        groups
+            .iter()
+            .map(|g| {
+                mean(
+                    columns
+                        .iter()
+                        .filter(|c| g.dataset_ids.contains(&c.dataset_id))
+                        .filter_map(|c| truth_value(metric, c)),
+                )
+            })
+            .collect()
+    });
+    table(metric, groups.iter().map(|g| g.name.clone()).collect(), entries, cells, &average, truth)
 }
 
 /// The leaderboard as CSV: rank, method, submission_id, baseline,
@@ -333,6 +377,10 @@ pub struct Curve {
     pub solved: Vec<usize>,
     /// Per level: the fraction of its datasets solved, 0 to 1.
     pub fractions: Vec<f64>,
+    /// Per level: the 95% Wilson score interval of that fraction (a binomial
+    /// interval: two curves whose intervals do not overlap differ).
+    pub lower: Vec<f64>,
+    pub upper: Vec<f64>,
     /// The area under the curve, normalised by the noise range (1: everything solved).
     pub auc: Option<f64>,
 }
@@ -359,6 +407,24 @@ pub fn noise_levels(datasets: &[(i64, Option<f64>)]) -> Vec<Level> {
         }
     }
     levels
+}
+
+/// The normal quantile of a two-sided 95% interval.
+const Z95: f64 = 1.959_963_984_540_054;
+
+/// The 95% Wilson score interval of `k` successes in `n` trials: unlike the
+/// normal approximation it stays within [0, 1] and is not empty at 0 or n
+/// solved. (0, 1) when `n` is 0.
+pub fn wilson(k: usize, n: usize) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let (n, p) = (n as f64, k as f64 / n as f64);
+    let z2 = Z95 * Z95;
+    let denominator = 1.0 + z2 / n;
+    let centre = (p + z2 / (2.0 * n)) / denominator;
+    let half = Z95 * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt() / denominator;
+    ((centre - half).max(0.0), (centre + half).min(1.0))
 }
 
 /// The area under the piecewise-linear curve through (xs, ys) (trapezoids),
@@ -395,6 +461,7 @@ pub fn robustness(datasets: &[(i64, Option<f64>)], entries: &[Entry]) -> Robustn
                 .collect();
             let fractions: Vec<f64> =
                 solved.iter().zip(&levels).map(|(&k, l)| k as f64 / l.dataset_ids.len() as f64).collect();
+            let (lower, upper) = solved.iter().zip(&levels).map(|(&k, l)| wilson(k, l.dataset_ids.len())).unzip();
             Curve {
                 submission_id: e.submission_id,
                 method: e.method.clone(),
@@ -403,6 +470,8 @@ pub fn robustness(datasets: &[(i64, Option<f64>)], entries: &[Entry]) -> Robustn
                 auc: auc(&xs, &fractions),
                 solved,
                 fractions,
+                lower,
+                upper,
             }
         })
         .collect();
@@ -710,6 +779,14 @@ mod tests {
 
     #[test]
     fn robustness_without_levels_has_no_auc() {
+        // The 95% interval of 1 in 10 solved is (0.0179, 0.4042) (Wilson's, as R's prop.test without correction).
+        let (lo, hi) = wilson(1, 10);
+        assert!((lo - 0.017_875).abs() < 1e-5 && (hi - 0.404_155).abs() < 1e-5, "{lo} {hi}");
+        assert_eq!(wilson(0, 0), (0.0, 1.0));
+        let (lo, hi) = wilson(100, 100);
+        assert!(lo > 0.96 && lo < 0.97 && (hi - 1.0).abs() < 1e-12, "all solved still has an interval: {lo}");
+        let (lo, hi) = wilson(50, 100);
+        assert!((lo + hi - 1.0).abs() < 1e-12 && hi - lo < 0.2, "symmetric at a half: {lo} {hi}");
         let r = robustness(&[(1, None)], &[solved_entry(1, false, &[(1, Some(true))])]);
         assert!(r.levels.is_empty());
         assert_eq!(r.curves[0].auc, None);

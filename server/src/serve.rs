@@ -33,7 +33,8 @@ pub struct Settings {
 pub struct ServeSettings {
     pub addr: SocketAddr,
     pub static_dir: PathBuf,
-    pub default_suites: bool,
+    /// Create the default suites on the first start, with these knobs.
+    pub default_suites: Option<crate::app::suites::Defaults>,
     pub max_body: usize,
     pub limits: Limits,
     pub secure_cookies: bool,
@@ -141,8 +142,15 @@ pub async fn serve(s: Settings, web: ServeSettings) -> anyhow::Result<()> {
     let location = s.paths.database();
     let pool =
         crate::db::open(&location).await.with_context(|| format!("opening the database {}", location.redacted()))?;
-    if web.default_suites && crate::app::suites::create_defaults_if_empty(&pool, &s.paths).await? {
+    if let Some(defaults) = web.default_suites
+        && crate::app::suites::create_defaults_if_empty(&pool, &s.paths, defaults).await?
+    {
         info!("default suites created; the worker now computes their optima and baselines");
+    }
+    // A planned suite whose chain of fills ended short (a job failed for good) goes on.
+    let resumed = crate::app::planned::resume(&pool).await?;
+    if resumed > 0 {
+        info!(suites = resumed, "planned suites missing datasets: their generation is queued again");
     }
     let wake = Arc::new(Notify::new());
     let state = Arc::new(AppState {

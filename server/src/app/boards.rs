@@ -237,6 +237,10 @@ pub async fn load_suite_scores(
 pub struct Boards {
     /// The leaderboard by each metric asked for, in that order.
     pub boards: Vec<Leaderboard>,
+    /// Robustness suites: the same, with a column per noise level (each
+    /// row's mean over the level's datasets) instead of one per dataset:
+    /// what the page shows of a suite of a thousand problems.
+    pub by_level: Vec<Leaderboard>,
     /// Robustness suites: the fraction solved per noise level, and its area.
     pub robustness: Option<leaderboard::Robustness>,
     /// Datasets with false loop closures: per kind of closure, the fraction
@@ -275,6 +279,16 @@ pub fn outlier_curves(datasets: &[model::Dataset], entries: &[Entry]) -> Vec<Out
         .collect()
 }
 
+/// A robustness suite's noise levels as the columns of its level board,
+/// named "level k" in ascending order.
+pub fn level_groups(noise: &[(i64, Option<f64>)]) -> Vec<leaderboard::Group> {
+    leaderboard::noise_levels(noise)
+        .into_iter()
+        .enumerate()
+        .map(|(k, l)| leaderboard::Group { name: format!("level {}", k + 1), dataset_ids: l.dataset_ids })
+        .collect()
+}
+
 /// The dimension of `datasets`, when they all have the same.
 pub fn dim_of(datasets: &[model::Dataset]) -> Option<mapbench_evaluator::Dim> {
     let first = datasets.first()?.dim;
@@ -307,14 +321,19 @@ pub async fn load_boards(
     tokio::task::spawn_blocking(move || {
         let rank: fn(&'static Metric, &[Column], &[Entry]) -> Leaderboard =
             if challenge { leaderboard::rank_means } else { leaderboard::rank };
-        let boards = metrics.into_iter().map(|m| rank(m, &columns, &entries)).collect();
-        let robustness = robust.then(|| {
-            let noise: Vec<(i64, Option<f64>)> = datasets.iter().map(|d| (d.id, d.noise_level)).collect();
-            leaderboard::robustness(&noise, &entries)
-        });
+        let boards = metrics.iter().map(|&m| rank(m, &columns, &entries)).collect();
+        let noise: Vec<(i64, Option<f64>)> = datasets.iter().map(|d| (d.id, d.noise_level)).collect();
+        let robustness = robust.then(|| leaderboard::robustness(&noise, &entries));
+        let by_level = match robust {
+            false => Vec::new(),
+            true => {
+                let groups = level_groups(&noise);
+                metrics.iter().map(|&m| leaderboard::rank_groups(m, &groups, &columns, &entries)).collect()
+            }
+        };
         let outliers = outlier_curves(&datasets, &entries);
         let dim = dim_of(&datasets);
-        Boards { boards, robustness, outliers, listings, datasets, dim }
+        Boards { boards, by_level, robustness, outliers, listings, datasets, dim }
     })
     .await
     .map_err(|e| sqlx::Error::Protocol(format!("ranking ended abnormally: {e}")))

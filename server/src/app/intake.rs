@@ -31,7 +31,8 @@ pub enum Refusal {
     /// Not allowed now: a challenge's deadline passed, or its one upload is made.
     #[error("{0}")]
     Forbidden(String),
-    /// The same as an earlier submission of the caller's (409).
+    /// The same as an earlier submission of the caller's, or a suite still
+    /// being generated (409).
     #[error("{0}")]
     Conflict(String),
     /// Over a quota: try again after `retry_after` seconds.
@@ -466,6 +467,17 @@ pub async fn accept(
     drop(conn);
     if datasets.is_empty() {
         return Err(unprocessable(format!("suite '{}' has no datasets yet", suite.slug)));
+    }
+    // A suite generated in the background takes submissions once it is whole:
+    // a submission made before would miss the datasets that came after it.
+    if let Some(p) = crate::app::planned::Progress::of(&suite, &datasets)
+        && !p.complete()
+    {
+        return Err(Refusal::Conflict(format!(
+            "suite '{}' is still being generated: {} of its {} datasets are there (the workers add them in \
+             the background); it takes submissions once all are",
+            suite.slug, p.generated, p.planned
+        )));
     }
     if hides_truth(&datasets) && !caller.approved {
         return Err(awaiting_approval(&suite));

@@ -10,6 +10,7 @@ pub mod challenges;
 pub mod import;
 pub mod intake;
 pub mod moderation;
+pub mod planned;
 pub mod publication;
 pub mod suites;
 pub mod tokens;

@@ -156,19 +156,8 @@ fn generate(seed: u64) -> anyhow::Result<Vec<GeneratedSuite>> {
             dataset("landmarks-medium", "1000 poses, 150 landmarks".into(), landmarks_of(1000, 150, 7)?),
         ],
     };
-    let config =
-        RobustnessConfig { levels: 4, per_level: 3, poses: 150, seed: s(8), sigma_xy: 0.1, sigma_theta_step: 0.08 };
-    let robustness_suite = robustness(
-        "robustness-2d",
-        "robust",
-        "2D robustness",
-        "Small Manhattan worlds at growing rotation noise (the paper's section VI). A method solves a \
-         problem when its chi2 is within 1% of the optimum's; the fraction solved per noise level is \
-         its robustness curve.",
-        &config,
-    )?;
     let outliers_suite = outliers(s(9))?;
-    Ok(vec![manhattan_suite, sphere_suite, landmark_suite, robustness_suite, outliers_suite])
+    Ok(vec![manhattan_suite, sphere_suite, landmark_suite, outliers_suite])
 }
 
 /// The false-loop-closure track's default suite: small Manhattan worlds with
@@ -234,8 +223,28 @@ fn outliers(seed: u64) -> anyhow::Result<GeneratedSuite> {
     })
 }
 
-/// A robustness suite: `config.per_level` problems at each noise level, named
+/// One robustness problem: level `level` (1-based), problem `index`, named
 /// `{prefix}-l{level}-p{index}` (dataset slugs are unique across suites).
+pub fn robustness_dataset(
+    config: &RobustnessConfig,
+    prefix: &str,
+    level: usize,
+    index: usize,
+) -> anyhow::Result<GeneratedDataset> {
+    let p = robustness_problem(config, level, index)?;
+    Ok(GeneratedDataset {
+        slug: format!("{prefix}-l{level}-p{index}"),
+        description: format!("noise level {level}: rotation sigma {:.3} rad, {} poses", p.sigma_theta, config.poses),
+        generated: p.generated,
+        training: false,
+        noise_level: Some(p.sigma_theta),
+        inliers: None,
+        outliers: None,
+    })
+}
+
+/// A robustness suite: `config.per_level` problems at each noise level
+/// ([`robustness_dataset`]), generated at once.
 pub fn robustness(
     slug: &str,
     prefix: &str,
@@ -246,18 +255,7 @@ pub fn robustness(
     let mut datasets = Vec::new();
     for level in 1..=config.levels {
         for index in 0..config.per_level {
-            let p = robustness_problem(config, level, index)?;
-            let description =
-                format!("noise level {level}: rotation sigma {:.2} rad, {} poses", p.sigma_theta, config.poses);
-            datasets.push(GeneratedDataset {
-                slug: format!("{prefix}-l{level}-p{index}"),
-                description,
-                generated: p.generated,
-                training: false,
-                noise_level: Some(p.sigma_theta),
-                inliers: None,
-                outliers: None,
-            });
+            datasets.push(robustness_dataset(config, prefix, level, index)?);
         }
     }
     Ok(GeneratedSuite {
@@ -265,15 +263,41 @@ pub fn robustness(
         name: name.to_owned(),
         description: description.to_owned(),
         kind: SuiteKind::Robustness,
-        // A thousand problems: the WASI row would double their preparation.
         accepts: Accepts::Files,
         datasets,
     })
 }
 
+/// The default robustness suite's plan: the paper's scale, 10 rotation noise
+/// levels of 0.032 to 0.32 rad with `per_level` small Manhattan worlds each
+/// (100 by default: a thousand problems), generated in the background.
+pub fn default_robustness_plan(per_level: usize) -> crate::app::planned::Plan {
+    crate::app::planned::Plan::Robustness {
+        prefix: "robust".into(),
+        levels: 10,
+        per_level,
+        poses: 150,
+        sigma_xy: 0.1,
+        sigma_theta_step: 0.032,
+    }
+}
+
+/// The default suites' knobs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Defaults {
+    /// Problems per noise level of `robustness-2d` (`serve --robustness-per-level`).
+    pub robustness_per_level: usize,
+}
+
+impl Default for Defaults {
+    fn default() -> Self {
+        Defaults { robustness_per_level: 100 }
+    }
+}
+
 /// Creates the default suites when the database has none. The worker then
 /// prepares each dataset (optimum and baselines).
-pub async fn create_defaults_if_empty(pool: &Pool, paths: &Paths) -> anyhow::Result<bool> {
+pub async fn create_defaults_if_empty(pool: &Pool, paths: &Paths, defaults: Defaults) -> anyhow::Result<bool> {
     if db::suite_count(pool).await? > 0 {
         return Ok(false);
     }
@@ -289,6 +313,26 @@ pub async fn create_defaults_if_empty(pool: &Pool, paths: &Paths) -> anyhow::Res
     }
     let (suites, files) = write_files(paths, suites).await?;
     insert(&mut tx, &suites, &files).await?;
+    // The robustness suite at the paper's scale: its datasets come in batches
+    // from the workers (`app::planned`), after this start.
+    let new = NewSuite {
+        slug: "robustness-2d",
+        name: "2D robustness",
+        description: "Small Manhattan worlds at growing rotation noise (the paper's section VI), many per noise \
+                      level. A method solves a problem when its chi2 is within 1% of the optimum's; the fraction \
+                      solved per noise level is its robustness curve, with a 95% binomial interval. Submit one \
+                      archive of posteriors, or one module.",
+        kind: SuiteKind::Robustness,
+    };
+    let robustness_id = db::insert_suite(&mut tx, &new).await?;
+    db::set_suite_accepts(&mut tx, robustness_id, Accepts::Both, false).await?;
+    let plan = default_robustness_plan(defaults.robustness_per_level);
+    crate::app::planned::plan(&mut tx, robustness_id, &plan).await?;
+    info!(
+        suite = "robustness-2d",
+        planned = plan.planned(),
+        "suite created: its datasets are generated in the background"
+    );
     let rules = crate::app::challenges::Challenge {
         generator: crate::app::challenges::Generator { poses: 500, avg_degree: 3.0 },
         instances: 3,
@@ -351,7 +395,7 @@ async fn insert(tx: &mut db::Conn, suites: &[GeneratedSuite], files: &[import::W
     Ok(())
 }
 
-fn files_of(d: &GeneratedDataset) -> DatasetFiles<'_> {
+pub(crate) fn files_of(d: &GeneratedDataset) -> DatasetFiles<'_> {
     DatasetFiles {
         slug: &d.slug,
         description: &d.description,

@@ -114,6 +114,10 @@ pub struct ServeArgs {
     /// Do not create the default suites on the first start (for a server that imports its own).
     #[arg(long, env = "MAPBENCH_NO_DEFAULT_SUITES")]
     no_default_suites: bool,
+    /// Problems per noise level (of 10) of the default robustness suite, which
+    /// the workers generate and prepare in the background after the first start.
+    #[arg(long, env = "MAPBENCH_ROBUSTNESS_PER_LEVEL", default_value_t = 100, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    robustness_per_level: u32,
     /// The largest upload accepted (the request body), in MiB.
     #[arg(long, env = "MAPBENCH_MAX_UPLOAD_MB", default_value_t = 256)]
     max_upload_mb: usize,
@@ -219,6 +223,10 @@ pub enum SuiteCommand {
     Defaults {
         #[command(flatten)]
         dirs: Dirs,
+        /// Problems per noise level (of 10) of the robustness suite, generated
+        /// by the workers in the background.
+        #[arg(long, env = "MAPBENCH_ROBUSTNESS_PER_LEVEL", default_value_t = 100, value_parser = clap::value_parser!(u32).range(1..=1000))]
+        robustness_per_level: u32,
     },
     /// Set how many submissions an account may make to a suite with hidden
     /// truth per window (the default is 3 per 72 hours; 0 lifts the limit).
@@ -351,7 +359,8 @@ pub fn serve(a: ServeArgs) -> Result<(), Failure> {
     let web = ServeSettings {
         addr: a.addr,
         static_dir: static_dir(a.static_dir),
-        default_suites: !a.no_default_suites,
+        default_suites: (!a.no_default_suites)
+            .then_some(crate::app::suites::Defaults { robustness_per_level: a.robustness_per_level as usize }),
         max_body: a.max_upload_mb.saturating_mul(1 << 20),
         limits: Limits {
             max_entries: a.max_archive_entries,
@@ -457,7 +466,12 @@ pub fn token(cmd: TokenCommand) -> Result<(), Failure> {
 
 pub fn suite(cmd: SuiteCommand) -> Result<(), Failure> {
     let (suite, count, hours, dirs) = match cmd {
-        SuiteCommand::Defaults { dirs } => return default_suites(&dirs),
+        SuiteCommand::Defaults { dirs, robustness_per_level } => {
+            return default_suites(
+                &dirs,
+                crate::app::suites::Defaults { robustness_per_level: robustness_per_level as usize },
+            );
+        }
         SuiteCommand::Quota { suite, count, hours, dirs } => (suite, count, hours, dirs),
         SuiteCommand::Accept { suite, accepts, hide_problems, dirs } => {
             let accepts = match accepts {
@@ -527,12 +541,12 @@ pub fn suite(cmd: SuiteCommand) -> Result<(), Failure> {
     })
 }
 
-fn default_suites(dirs: &Dirs) -> Result<(), Failure> {
+fn default_suites(dirs: &Dirs, defaults: crate::app::suites::Defaults) -> Result<(), Failure> {
     let paths = dirs.paths()?;
     paths.create().map_err(|e| Failure::Internal(format!("creating the data and truth dirs: {e}")))?;
     runtime()?.block_on(async {
         let pool = open_database(&paths).await?;
-        let created = crate::app::suites::create_defaults_if_empty(&pool, &paths).await.map_err(internal)?;
+        let created = crate::app::suites::create_defaults_if_empty(&pool, &paths, defaults).await.map_err(internal)?;
         pool.close().await;
         crate::cli::print(if created {
             "created the default suites; a worker now computes their optima and baselines\n"

@@ -23,6 +23,8 @@ pub enum JobKind {
     ScoreSubmission(i64),
     /// Draw a challenge participant's instance set (`challenge_sets.id`).
     DrawInstances(i64),
+    /// Generate the next batch of a planned suite's missing datasets (`suites.id`; `app::planned`).
+    FillSuite(i64),
 }
 
 /// A claimed job.
@@ -56,10 +58,11 @@ pub async fn has_open_job(tx: &mut Conn, column: &str, id: i64) -> Result<bool, 
 /// one subject (migration 0010), so a new kind is a variant and a word here;
 /// a worker claims only the words it knows, and leaves a newer server's jobs
 /// to a worker of that version.
-const KINDS: [&str; 3] = [PREPARE_DATASET, SCORE_SUBMISSION, DRAW_INSTANCES];
+const KINDS: [&str; 4] = [PREPARE_DATASET, SCORE_SUBMISSION, DRAW_INSTANCES, FILL_SUITE];
 const PREPARE_DATASET: &str = "prepare_dataset";
 const SCORE_SUBMISSION: &str = "score_submission";
 const DRAW_INSTANCES: &str = "draw_instances";
+const FILL_SUITE: &str = "fill_suite";
 
 impl JobKind {
     fn word(self) -> &'static str {
@@ -67,27 +70,30 @@ impl JobKind {
             JobKind::PrepareDataset(_) => PREPARE_DATASET,
             JobKind::ScoreSubmission(_) => SCORE_SUBMISSION,
             JobKind::DrawInstances(_) => DRAW_INSTANCES,
+            JobKind::FillSuite(_) => FILL_SUITE,
         }
     }
 }
 
 pub async fn enqueue(db: &mut Conn, kind: JobKind) -> Result<i64, sqlx::Error> {
     let name = kind.word();
-    let (dataset, submission, set) = match kind {
-        JobKind::PrepareDataset(d) => (Some(d), None, None),
-        JobKind::ScoreSubmission(s) => (None, Some(s), None),
-        JobKind::DrawInstances(c) => (None, None, Some(c)),
+    let (dataset, submission, set, suite) = match kind {
+        JobKind::PrepareDataset(d) => (Some(d), None, None, None),
+        JobKind::ScoreSubmission(s) => (None, Some(s), None, None),
+        JobKind::DrawInstances(c) => (None, None, Some(c), None),
+        JobKind::FillSuite(s) => (None, None, None, Some(s)),
     };
     let now = now_ms();
     on!(db, |db| {
         sqlx::query_scalar(
-            "INSERT INTO jobs (kind, dataset_id, submission_id, challenge_set_id, run_after, created_at)
-         VALUES ($1, $2, $3, $4, $5, $6) RETURNING id",
+            "INSERT INTO jobs (kind, dataset_id, submission_id, challenge_set_id, suite_id, run_after, created_at)
+         VALUES ($1, $2, $3, $4, $5, $6, $7) RETURNING id",
         )
         .bind(name)
         .bind(dataset)
         .bind(submission)
         .bind(set)
+        .bind(suite)
         .bind(now)
         .bind(now)
         .fetch_one(db)
@@ -108,21 +114,26 @@ struct ClaimRow {
     dataset_id: Option<i64>,
     submission_id: Option<i64>,
     challenge_set_id: Option<i64>,
+    suite_id: Option<i64>,
     attempts: i64,
 }
 
 fn to_claim(row: ClaimRow, lease: String) -> Option<Claim> {
-    let kind = match (row.kind.as_str(), row.dataset_id, row.submission_id, row.challenge_set_id) {
-        (PREPARE_DATASET, Some(d), _, _) => JobKind::PrepareDataset(d),
-        (SCORE_SUBMISSION, _, Some(s), _) => JobKind::ScoreSubmission(s),
-        (DRAW_INSTANCES, _, _, Some(c)) => JobKind::DrawInstances(c),
+    let kind = match (row.kind.as_str(), row.dataset_id, row.submission_id, row.challenge_set_id, row.suite_id) {
+        (PREPARE_DATASET, Some(d), ..) => JobKind::PrepareDataset(d),
+        (SCORE_SUBMISSION, _, Some(s), ..) => JobKind::ScoreSubmission(s),
+        (DRAW_INSTANCES, _, _, Some(c), _) => JobKind::DrawInstances(c),
+        (FILL_SUITE, .., Some(s)) => JobKind::FillSuite(s),
         _ => return None,
     };
     Some(Claim { job_id: row.id, kind, attempts: row.attempts, lease })
 }
 
 /// The claimable jobs: queued and due, or running with an expired lease.
-/// Datasets are prepared first; a submission is scored only once every
+/// A submission that can be scored goes first (scoring takes milliseconds,
+/// preparing a suite of a thousand datasets minutes: nobody's upload waits
+/// behind a suite filling in the background), then the other jobs in the
+/// order they came; a submission is scored only once every
 /// dataset it has a posterior for is ready (its optimum is known), so that
 /// a challenge participant's new instances hold up nobody else's scores. A
 /// code submission, which has no posteriors until it runs, waits for every
@@ -168,8 +179,8 @@ async fn claim_where(
         "UPDATE jobs SET state = 'running', attempts = attempts + 1, lease_owner = $2, lease_expires_at = $3,
              started_at = $1
          WHERE id = (SELECT j.id FROM jobs j WHERE {CLAIMABLE} AND j.kind IN ({known}) AND ($4 IS NULL OR j.id = $4)
-                     ORDER BY j.kind = 'score_submission', j.id LIMIT 1 {lock})
-         RETURNING id, kind, dataset_id, submission_id, challenge_set_id, attempts"
+                     ORDER BY j.kind <> 'score_submission', j.id LIMIT 1 {lock})
+         RETURNING id, kind, dataset_id, submission_id, challenge_set_id, suite_id, attempts"
     );
     let row: Option<ClaimRow> = on!(db, |db| sqlx::query_as(sqlx::AssertSqlSafe(sql))
         .bind(now)

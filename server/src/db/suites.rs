@@ -24,6 +24,9 @@ pub struct Suite {
     pub accepts: Accepts,
     /// Its problems are served to nobody: modules read them in the sandbox.
     pub problems_hidden: bool,
+    /// The plan of the datasets a worker generates for it in the background
+    /// (JSON, `app::planned::Plan`); `None`: its datasets are what it has.
+    pub generator: Option<String>,
 }
 
 impl Suite {
@@ -86,6 +89,16 @@ pub async fn set_quota(tx: &mut Tx, slug: &str, count: i64, hours: f64) -> Resul
         .await
         .map(|r| r.rows_affected()))?;
     Ok(r == 1)
+}
+
+/// Stores a suite's plan (`Suite::generator`).
+pub async fn set_suite_generator(db: &mut Conn, suite_id: i64, generator: &str) -> Result<(), sqlx::Error> {
+    on!(db, |db| sqlx::query("UPDATE suites SET generator = $1 WHERE id = $2")
+        .bind(generator)
+        .bind(suite_id)
+        .execute(db)
+        .await
+        .map(|_| ()))
 }
 
 pub async fn suite_by_id(db: &mut Conn, id: i64) -> Result<Suite, sqlx::Error> {

@@ -529,7 +529,21 @@ pub struct SuiteView {
     pub accepts: Accepts,
     /// Its problems are served to nobody: code submissions read them in the sandbox.
     pub problems_hidden: bool,
+    /// A suite whose datasets the workers generate in the background (the
+    /// robustness suite at the paper's scale): how many it will have, how
+    /// many are there and how many are prepared (the boards rank those); it
+    /// takes submissions once `generated` reaches `planned`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub progress: Option<ProgressView>,
     pub datasets: Vec<DatasetView>,
+}
+
+/// A planned suite's progress.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct ProgressView {
+    pub planned: usize,
+    pub generated: usize,
+    pub ready: usize,
 }
 
 impl SuiteView {
@@ -546,6 +560,11 @@ impl SuiteView {
                 .map(|rules| ChallengeView { rules, instances_url: format!("/api/v1/suites/{}/instances", s.slug) }),
             accepts: s.accepts,
             problems_hidden: s.problems_hidden,
+            progress: crate::app::planned::Progress::of(s, datasets).map(|p| ProgressView {
+                planned: p.planned,
+                generated: p.generated,
+                ready: p.ready,
+            }),
             datasets: datasets.iter().map(|d| DatasetView::new(d, s)).collect(),
         }
     }

@@ -1,4 +1,5 @@
-//! Drawing a challenge participant's instance set.
+//! Generating datasets in a worker: a challenge participant's instance set,
+//! and a planned suite's next batch.
 
 use tracing::{info, warn};
 
@@ -19,6 +20,23 @@ impl Worker {
                 Ok(())
             }
             Err(e) => Err(JobError::Internal(format!("drawing instances: {e:#}"))),
+        }
+    }
+}
+
+impl Worker {
+    /// Generates the next batch of a planned suite's datasets (`app::planned`).
+    pub(super) async fn fill_suite(&self, claim: &Claim, suite_id: i64) -> Result<(), JobError> {
+        match crate::app::planned::fill(&self.pool, &self.paths, claim, suite_id).await {
+            Ok(Some(f)) => {
+                info!(job = claim.job_id, suite = suite_id, added = f.added, missing = f.missing, "suite filled in");
+                Ok(())
+            }
+            Ok(None) => {
+                warn!(job = claim.job_id, "lease lost before commit: no datasets were stored");
+                Ok(())
+            }
+            Err(e) => Err(JobError::Internal(format!("generating the suite's datasets: {e:#}"))),
         }
     }
 }

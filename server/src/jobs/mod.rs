@@ -130,6 +130,7 @@ impl Worker {
             JobKind::PrepareDataset(id) => self.prepare_dataset(&claim, id).await,
             JobKind::ScoreSubmission(id) => self.score_submission(&claim, id).await,
             JobKind::DrawInstances(id) => self.draw_instances(&claim, id).await,
+            JobKind::FillSuite(id) => self.fill_suite(&claim, id).await,
         };
         heartbeat.abort();
         match result {
@@ -177,6 +178,8 @@ impl Worker {
                 let msg = "the server could not draw these instances (an internal error); ask the host";
                 db::finish_challenge_set(&mut tx, id, None, None, Some(msg)).await?;
             }
+            // The suite stays short until the next start queues its fill again (`planned::resume`).
+            JobKind::FillSuite(_) => {}
         }
         tx.commit().await
     }

@@ -133,11 +133,14 @@ pub struct Series {
     pub style: Style,
     /// Drawn thinner, with hollow markers (baselines, beside the entries).
     pub secondary: bool,
+    /// Per point, an interval of y (lower, upper) drawn as a translucent band
+    /// in the series' colour under the lines (a confidence interval); empty: none.
+    pub band: Vec<(f64, f64)>,
 }
 
 impl Series {
     pub fn new(name: impl Into<String>, style: Style, points: Vec<(f64, f64)>) -> Self {
-        Series { name: name.into(), key: None, points, labels: Vec::new(), style, secondary: false }
+        Series { name: name.into(), key: None, points, labels: Vec::new(), style, secondary: false, band: Vec::new() }
     }
 
     pub fn line(name: impl Into<String>, points: Vec<(f64, f64)>) -> Self {
@@ -150,6 +153,12 @@ impl Series {
 
     pub fn line_points(name: impl Into<String>, points: Vec<(f64, f64)>) -> Self {
         Series::new(name, Style::LinePoints, points)
+    }
+
+    /// Per point, the interval of y to shade around it.
+    pub fn with_band(mut self, band: Vec<(f64, f64)>) -> Self {
+        self.band = band;
+        self
     }
 
     pub fn with_labels(mut self, labels: Vec<String>) -> Self {
@@ -783,6 +792,10 @@ impl Chart {
         // Every line first, then every marker, so that no line hides a point.
         let n = self.series.len();
         let offset = |i: usize| self.dodge * (i as f64 - (n as f64 - 1.0) / 2.0);
+        // The bands under everything else.
+        for (i, s) in self.series.iter().enumerate() {
+            Self::series_band(&mut out, &f, i, s, offset(i));
+        }
         for (i, s) in self.series.iter().enumerate() {
             self.series_line(&mut out, &f, i, s, offset(i));
         }
@@ -824,6 +837,34 @@ impl Chart {
             .enumerate()
             .map(|(index, &(x, y))| f.place(x, y).map(|(cx, cy)| Placed { index, x, y, cx: cx + offset, cy }))
             .collect()
+    }
+
+    /// A series' band: one polygon along the upper ends and back along the lower.
+    fn series_band(out: &mut String, f: &Frame, i: usize, s: &Series, offset: f64) {
+        if s.band.len() != s.points.len() || s.points.is_empty() {
+            return;
+        }
+        let mut upper = Vec::new();
+        let mut lower = Vec::new();
+        for (&(x, _), &(lo, hi)) in s.points.iter().zip(&s.band) {
+            if let (Some((cx, top)), Some((_, bottom))) = (f.place(x, hi), f.place(x, lo)) {
+                upper.push((cx + offset, top));
+                lower.push((cx + offset, bottom));
+            }
+        }
+        if upper.is_empty() {
+            return;
+        }
+        let mut d = String::new();
+        for (k, (x, y)) in upper.iter().chain(lower.iter().rev()).enumerate() {
+            let _ = write!(d, "{}{} {}", if k == 0 { "M" } else { "L" }, px(*x), px(*y));
+        }
+        let (colour, _, _) = look(i);
+        let _ = write!(
+            out,
+            r#"<path class="band" data-series="{i}" d="{d}Z" fill="{colour}" fill-opacity="0.12" stroke="none"><title>{}</title></path>"#,
+            escape(&format!("{}: 95% interval", s.name))
+        );
     }
 
     fn series_line(&self, out: &mut String, f: &Frame, i: usize, s: &Series, offset: f64) {

@@ -25,6 +25,8 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
+use crate::common::process::ROBUSTNESS_PER_LEVEL;
+
 const BIN: &str = env!("CARGO_BIN_EXE_mapbench");
 
 fn compose() -> Value {
@@ -85,6 +87,7 @@ fn spawn(service: &Value, root: &Path, stdout: Stdio) -> Child {
     Command::new(BIN)
         .args(command(service))
         .envs(environment(service, root))
+        .env(ROBUSTNESS_PER_LEVEL.0, ROBUSTNESS_PER_LEVEL.1)
         .stdout(stdout)
         .stderr(Stdio::null())
         .spawn()
@@ -127,6 +130,7 @@ async fn the_services_run_as_composed() {
         let out = Command::new(BIN)
             .args(command(&c["services"]["setup"]))
             .envs(environment(&c["services"]["setup"], root))
+            .env(ROBUSTNESS_PER_LEVEL.0, ROBUSTNESS_PER_LEVEL.1)
             .output()
             .unwrap();
         assert!(out.status.success(), "setup: {}", String::from_utf8_lossy(&out.stderr));

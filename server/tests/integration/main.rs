@@ -32,6 +32,7 @@ mod openapi;
 mod outliers;
 mod own;
 mod pages;
+mod planned;
 mod plots;
 mod postgres;
 mod processes;

@@ -131,7 +131,12 @@ async fn an_outlier_dataset_is_scored_on_its_true_edges_and_keeps_its_answer_hid
     assert_eq!(board["lower_is_better"], json!(false), "{board}");
     let row = board["rows"].as_array().unwrap().iter().find(|r| r["submission_id"] == json!(gnc_id)).unwrap();
     assert_eq!((row["rank"].as_i64(), row["values"]["grid-g30"]["value"].as_f64()), (Some(1), Some(1.0)), "{row}");
-    let gn_row = board["rows"].as_array().unwrap().iter().find(|r| r["method"].as_str().unwrap().starts_with("Gauss-Newton")).unwrap();
+    let gn_row = board["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["method"].as_str().unwrap().starts_with("Gauss-Newton"))
+        .unwrap();
     assert!(gn_row["rank"].is_null() && gn_row["values"]["grid-g30"]["value"].is_null(), "no weights: {gn_row}");
     // The curves per kind are in the board's JSON, as on its page.
     let kinds: Vec<&str> = board["outliers"].as_array().unwrap().iter().map(|o| o["kind"].as_str().unwrap()).collect();

@@ -412,7 +412,11 @@ async fn two_first_starts_at_once_create_the_default_suites_once() {
     args.extend(common::process::dir_args(&d));
     let run = |args: Vec<String>| {
         std::thread::spawn(move || {
-            let out = std::process::Command::new(common::process::BIN).args(&args).output().unwrap();
+            let out = std::process::Command::new(common::process::BIN)
+                .args(&args)
+                .env(common::process::ROBUSTNESS_PER_LEVEL.0, common::process::ROBUSTNESS_PER_LEVEL.1)
+                .output()
+                .unwrap();
             assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
             String::from_utf8(out.stdout).unwrap()
         })

@@ -208,7 +208,10 @@ async fn first_start_creates_the_default_suites_with_their_baselines() {
     assert_eq!(robust["kind"], "robustness");
     let levels: std::collections::BTreeSet<String> =
         robust["datasets"].as_array().unwrap().iter().map(|d| d["noise_level"].to_string()).collect();
-    assert!(levels.len() >= 3, "several noise levels: {levels:?}");
+    assert_eq!(levels.len(), 10, "ten noise levels: {levels:?}");
+    // Generated in the background (2 per level in these tests, 100 by default), all there and prepared.
+    assert_eq!(robust["progress"], json!({"planned": 20, "generated": 20, "ready": 20}), "{robust}");
+    assert_eq!(robust["accepts"], "both", "an archive or a module");
     // The false-loop-closure suite: every ratio and kind, one training problem, the inlier sets hidden.
     let outliers = by("outliers-2d");
     let od = outliers["datasets"].as_array().unwrap();

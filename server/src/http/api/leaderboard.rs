@@ -113,7 +113,7 @@ pub(super) async fn leaderboard(
     if caching::matches(&headers, &etag) {
         return Ok(caching::not_modified(&etag, cache));
     }
-    let boards::Boards { mut boards, robustness, outliers, listings, datasets, dim } =
+    let boards::Boards { mut boards, robustness, outliers, listings, datasets, dim, .. } =
         boards::load_boards(&state.pool, &suite, vec![metric], viewer.id()).await?;
     check_offered(metric, &datasets)?;
     let board = boards.pop().ok_or_else(|| HttpError::internal("no leaderboard was ranked"))?;

@@ -114,6 +114,10 @@ pub(super) struct LeaderboardPage {
     challenge: bool,
     /// What it takes when that is code too (in words).
     takes: Option<&'static str>,
+    /// A suite generated in the background, while it is: how far it is.
+    progress: Option<String>,
+    /// The table has a column per noise level (a robustness suite).
+    by_level: bool,
 }
 
 /// A dataset column's heading.
@@ -178,6 +182,7 @@ fn curves_plot(r: &Robustness, title: &str, x: &str) -> String {
             chart.with_series(
                 Series::line_points(c.method.clone(), points)
                     .with_key(c.submission_id.to_string())
+                    .with_band(c.lower.iter().copied().zip(c.upper.iter().copied()).collect())
                     .secondary(c.baseline),
             )
         })
@@ -304,6 +309,23 @@ pub(super) fn add_listings(rows: &mut [RowView], listings: &HashMap<i64, crate::
     }
 }
 
+/// A planned suite's progress in words, while it is not all prepared.
+fn progress_in_words(p: &crate::app::planned::Progress) -> Option<String> {
+    if p.ready >= p.planned {
+        return None;
+    }
+    let takes = if p.complete() {
+        "it takes submissions now; they are scored once every dataset is prepared".to_owned()
+    } else {
+        format!("it takes submissions once all {} are there", p.planned)
+    };
+    Some(format!(
+        "{} of {} datasets are ready ({} generated so far): the workers generate and prepare the rest in the \
+         background, and the boards rank what is ready; {takes}.",
+        p.ready, p.planned, p.generated
+    ))
+}
+
 pub(super) async fn suite_page(
     State(state): Shared,
     viewer: Viewer,
@@ -344,9 +366,11 @@ impl LeaderboardPage {
         metric: &'static Metric,
         boards: crate::app::boards::Boards,
     ) -> Result<Self, WebError> {
-        let crate::app::boards::Boards { boards, robustness, outliers, listings, datasets, dim } = boards;
+        let crate::app::boards::Boards { boards, by_level, robustness, outliers, listings, datasets, dim } = boards;
         crate::http::check_offered(metric, &datasets)?;
-        let mut boards = boards.into_iter();
+        // A robustness suite reads by noise level (its JSON and CSV keep every dataset).
+        let by_level_page = !by_level.is_empty();
+        let mut boards = if by_level_page { by_level } else { boards }.into_iter();
         let board = boards.next().ok_or_else(|| WebError::new(StatusCode::INTERNAL_SERVER_ERROR, "no leaderboard"))?;
         let mut rows = row_views(&board);
         if let (Some((_, show)), Some(other_board)) = (companion_metric(metric.key), boards.next()) {
@@ -365,10 +389,23 @@ impl LeaderboardPage {
             }
         }
         add_listings(&mut rows, &listings);
+        let levels = robustness.as_ref().map(|r| r.levels.as_slice()).unwrap_or_default();
         let columns = board
             .columns
             .iter()
-            .map(|slug| {
+            .enumerate()
+            .map(|(k, slug)| {
+                if by_level_page && let Some(level) = levels.get(k) {
+                    return ColumnView {
+                        slug: match level.dataset_ids.len() {
+                            1 => format!("{slug} (1 problem)"),
+                            n => format!("{slug} ({n} problems)"),
+                        },
+                        dataset: false,
+                        degree: None,
+                        noise: Some(format!("σ {}", fmt_num(level.noise_level))),
+                    };
+                }
                 let d = datasets.iter().find(|d| &d.slug == slug);
                 ColumnView {
                     slug: slug.clone(),
@@ -381,6 +418,7 @@ impl LeaderboardPage {
         let quota = crate::app::intake::limits_submissions(&suite, &datasets)
             .then(|| format!("{} per account in {} hours", suite.quota_count, fmt_num(suite.quota_hours)));
         let takes = (suite.accepts != Accepts::Files).then(|| accepts_in_words(suite.accepts, suite.problems_hidden));
+        let progress = crate::app::planned::Progress::of(&suite, &datasets).and_then(|p| progress_in_words(&p));
         Ok(LeaderboardPage {
             nav,
             takes,
@@ -403,6 +441,8 @@ impl LeaderboardPage {
             outlier_curves: outliers.iter().map(outlier_curves_view).collect(),
             challenge: suite.kind == SuiteKind::Challenge,
             quota,
+            progress,
+            by_level: by_level_page,
         })
     }
 }

@@ -45,6 +45,7 @@ fn suite(kind: SuiteKind) -> db::Suite {
         quota_hours: 72.0,
         accepts: Accepts::Both,
         problems_hidden: false,
+        generator: None,
     }
 }
 
@@ -148,8 +149,17 @@ fn boards(suite: &db::Suite, datasets: Vec<model::Dataset>, metrics: &[&'static 
         let noise: Vec<(i64, Option<f64>)> = datasets.iter().map(|d| (d.id, d.noise_level)).collect();
         leaderboard::robustness(&noise, &entries)
     });
+    let noise: Vec<(i64, Option<f64>)> = datasets.iter().map(|d| (d.id, d.noise_level)).collect();
+    let groups = crate::app::boards::level_groups(&noise);
+    let by_level = match suite.kind {
+        SuiteKind::Robustness => {
+            metrics.iter().map(|m| leaderboard::rank_groups(m, &groups, &columns, &entries)).collect()
+        }
+        _ => Vec::new(),
+    };
     Boards {
         boards: metrics.iter().map(|m| leaderboard::rank(m, &columns, &entries)).collect(),
+        by_level,
         robustness,
         outliers: crate::app::boards::outlier_curves(&datasets, &entries),
         listings,
