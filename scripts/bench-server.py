@@ -1,7 +1,9 @@
 #!/usr/bin/env python3
 """Times the server as a host sees it (release build, a fresh data dir):
-1. first start: generating the default suites, computing every optimum and
-   scoring the baselines, until the last dataset is ready;
+1. first start: until the first answer (the suites' list), until every
+   default dataset is ready but those of the suites generated in the
+   background (robustness-2d), and until those too are all there and ready
+   (--robustness-per-level, 100 by default as on a host);
 2. submissions: N uploads of Levenberg-Marquardt posteriors for manhattan-2d,
    from the first POST to the last one scored.
 Standard library only. Usage: scripts/bench-server.py [--runs 3] [--submissions 20]
@@ -39,20 +41,32 @@ def post_submission(base, token, meta, archive):
         return json.loads(r.read())["id"]
 
 
-def one_run(n_submissions):
+def one_run(n_submissions, per_level):
     with tempfile.TemporaryDirectory() as tmp:
         dirs = ["--data-dir", os.path.join(tmp, "data"), "--truth-dir", os.path.join(tmp, "truth")]
         t0 = time.perf_counter()
-        p = subprocess.Popen([MB, "serve", "--addr", "127.0.0.1:0", "--poll-seconds", "0.05", "--rate-limit", "0"] + dirs,
+        p = subprocess.Popen([MB, "serve", "--addr", "127.0.0.1:0", "--poll-seconds", "0.05", "--rate-limit", "0",
+                              "--robustness-per-level", str(per_level)] + dirs,
                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         try:
             base = p.stdout.readline().strip().removeprefix("listening on ")
+            first = ready = None
             while True:
-                suites = get(base + "/api/v1/suites")["suites"]
-                if suites and all(d["ready"] for s in suites for d in s["datasets"]):
+                try:
+                    suites = get(base + "/api/v1/suites")["suites"]
+                except OSError:
+                    time.sleep(0.01)
+                    continue
+                now = time.perf_counter() - t0
+                first = first if first is not None else now
+                planned = [s for s in suites if "progress" in s]
+                others = [s for s in suites if "progress" not in s]
+                if ready is None and others and all(d["ready"] for s in others for d in s["datasets"]):
+                    ready = now
+                if ready is not None and all(s["progress"]["ready"] == s["progress"]["planned"] for s in planned):
                     break
                 time.sleep(0.05)
-            ready = time.perf_counter() - t0
+            complete = time.perf_counter() - t0
             token = subprocess.run([MB, "token", "create", "--name", "bench"] + dirs, capture_output=True,
                                    text=True, check=True).stdout.strip()
             # N submissions from one account: lift the hidden-truth suite's quota (3 per 72 h).
@@ -82,7 +96,7 @@ def one_run(n_submissions):
                 while get(f"{base}/api/v1/submissions/{i}", token)["status"] not in ("done", "failed"):
                     time.sleep(0.02)
             scored = time.perf_counter() - t1
-            return ready, accepted / n_submissions, scored / n_submissions
+            return first, ready, complete, accepted / n_submissions, scored / n_submissions
         finally:
             p.terminate()
             p.wait()
@@ -92,14 +106,16 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--submissions", type=int, default=20)
+    ap.add_argument("--robustness-per-level", type=int, default=100)
     a = ap.parse_args()
     if not os.path.exists(MB):
         sys.exit("build first: cargo build --release")
-    rows = [one_run(a.submissions) for _ in range(a.runs)]
-    for name, k in (("default suites ready (s)", 0), ("upload accepted, per submission (s)", 1),
-                    ("upload to scored, per submission (s)", 2)):
+    rows = [one_run(a.submissions, a.robustness_per_level) for _ in range(a.runs)]
+    for name, k in (("first answer (s)", 0), ("default suites ready but robustness (s)", 1),
+                    ("robustness-2d generated and ready (s)", 2), ("upload accepted, per submission (s)", 3),
+                    ("upload to scored, per submission (s)", 4)):
         v = sorted(r[k] for r in rows)
-        print(f"{name:40s} min {v[0]:.3f}  median {v[len(v) // 2]:.3f}  max {v[-1]:.3f}")
+        print(f"{name:42s} min {v[0]:.3f}  median {v[len(v) // 2]:.3f}  max {v[-1]:.3f}")
 
 
 if __name__ == "__main__":

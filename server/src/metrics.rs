@@ -434,9 +434,11 @@ pub const OUTLIER_KEYS: &[&str] = &[
     "outlier_ap",
 ];
 
-/// Whether a suite whose datasets are `datasets` offers `metric` (its board's
-/// choices, `?metric=`): the outlier scores only where some dataset has false
-/// loop closures (an inlier set, whose ratio every such dataset row records).
+/// Whether a suite whose datasets are `datasets` offers `metric` among its
+/// board's choices: the outlier scores only where some dataset has false loop
+/// closures (an inlier set, whose ratio every such dataset row records).
+/// Asked for elsewhere (`?metric=`), such a metric ranks nothing: no result
+/// there has it.
 pub fn offered_on(metric: &Metric, datasets: &[crate::model::Dataset]) -> bool {
     !metric.outliers_only || datasets.iter().any(|d| d.outlier_ratio.is_some())
 }

@@ -7,6 +7,7 @@ pub mod accounts;
 pub mod backup;
 pub mod boards;
 pub mod challenges;
+pub mod generated;
 pub mod import;
 pub mod intake;
 pub mod moderation;

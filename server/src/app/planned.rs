@@ -16,8 +16,8 @@ use mapbench_evaluator::generate::robustness::RobustnessConfig;
 use serde::{Deserialize, Serialize};
 use tracing::{info, warn};
 
+use crate::app::generated::{GeneratedDataset, files_of, robustness_dataset};
 use crate::app::import;
-use crate::app::suites::{GeneratedDataset, files_of, robustness_dataset};
 use crate::config::Paths;
 use crate::db::{self, Pool, queue};
 

@@ -6,30 +6,18 @@
 
 use crate::db::Pool;
 use anyhow::Context;
-use mapbench_evaluator::generate::robustness::{RobustnessConfig, robustness_problem};
+use mapbench_evaluator::generate::robustness::RobustnessConfig;
 use mapbench_evaluator::generate::{
     Generated, LandmarksConfig, LoopClosures, ManhattanConfig, SphereConfig, landmarks, manhattan, sphere,
 };
 use tracing::info;
 
-use crate::app::import::{self, DatasetFiles};
+use crate::app::generated::files_of;
+pub use crate::app::generated::{GeneratedDataset, robustness_dataset};
+use crate::app::import;
 use crate::config::Paths;
 use crate::db::{self, NewSuite};
 use crate::model::{Accepts, Kind, SuiteKind};
-
-/// One generated dataset.
-#[derive(Debug)]
-pub struct GeneratedDataset {
-    pub slug: String,
-    pub description: String,
-    pub generated: Generated,
-    pub training: bool,
-    pub noise_level: Option<f64>,
-    /// An outlier dataset's inlier set (its problem has false loop closures),
-    /// and the ratio and kind they were made with.
-    pub inliers: Option<Vec<bool>>,
-    pub outliers: Option<(f64, mapbench_evaluator::generate::outliers::Kind)>,
-}
 
 /// A generated suite, before it is stored.
 #[derive(Debug)]
@@ -223,26 +211,6 @@ fn outliers(seed: u64) -> anyhow::Result<GeneratedSuite> {
     })
 }
 
-/// One robustness problem: level `level` (1-based), problem `index`, named
-/// `{prefix}-l{level}-p{index}` (dataset slugs are unique across suites).
-pub fn robustness_dataset(
-    config: &RobustnessConfig,
-    prefix: &str,
-    level: usize,
-    index: usize,
-) -> anyhow::Result<GeneratedDataset> {
-    let p = robustness_problem(config, level, index)?;
-    Ok(GeneratedDataset {
-        slug: format!("{prefix}-l{level}-p{index}"),
-        description: format!("noise level {level}: rotation sigma {:.3} rad, {} poses", p.sigma_theta, config.poses),
-        generated: p.generated,
-        training: false,
-        noise_level: Some(p.sigma_theta),
-        inliers: None,
-        outliers: None,
-    })
-}
-
 /// A robustness suite: `config.per_level` problems at each noise level
 /// ([`robustness_dataset`]), generated at once.
 pub fn robustness(
@@ -393,19 +361,4 @@ async fn insert(tx: &mut db::Conn, suites: &[GeneratedSuite], files: &[import::W
         info!(suite = suite.slug, datasets = suite.datasets.len(), "suite created");
     }
     Ok(())
-}
-
-pub(crate) fn files_of(d: &GeneratedDataset) -> DatasetFiles<'_> {
-    DatasetFiles {
-        slug: &d.slug,
-        description: &d.description,
-        problem: &d.generated.problem,
-        truth: Some(&d.generated.truth),
-        inliers: d.inliers.as_deref(),
-        outliers: d.outliers,
-        source_format: "g2o",
-        training: d.training,
-        noise_level: d.noise_level,
-        owner: None,
-    }
 }

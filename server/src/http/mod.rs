@@ -332,24 +332,6 @@ pub fn pick_metric(key: Option<&str>) -> Result<&'static Metric, HttpError> {
     }
 }
 
-/// A 400 when the suite of `datasets` does not offer `metric` (the outlier
-/// scores on a suite without false loop closures), naming the ones it offers.
-pub fn check_offered(metric: &Metric, datasets: &[model::Dataset]) -> Result<(), HttpError> {
-    if metrics::offered_on(metric, datasets) {
-        return Ok(());
-    }
-    let offered: Vec<&str> =
-        metrics::ranked_metrics().filter(|m| metrics::offered_on(m, datasets)).map(|m| m.key).collect();
-    Err(HttpError::new(
-        StatusCode::BAD_REQUEST,
-        format!(
-            "metric '{}' ranks suites with false loop closures only; this one offers: {}",
-            metric.key,
-            offered.join(", ")
-        ),
-    ))
-}
-
 /// The token of an `Authorization: Bearer` header.
 pub fn bearer(headers: &axum::http::HeaderMap) -> Option<&str> {
     headers.get(axum::http::header::AUTHORIZATION)?.to_str().ok()?.strip_prefix("Bearer ").map(str::trim)

@@ -148,10 +148,16 @@ async fn an_outlier_dataset_is_scored_on_its_true_edges_and_keeps_its_answer_hid
             .iter()
             .any(|c| c["submission_id"] == json!(gnc_id))
     );
-    let refused = c.get(s.url("/api/v1/suites/tiny-2d/leaderboard?metric=outlier_recall")).send().await.unwrap();
-    assert_eq!(refused.status(), 400);
-    let e: Value = refused.json().await.unwrap();
-    assert!(e["error"].as_str().unwrap().contains("ranks suites with false loop closures only"), "{e}");
+    // Elsewhere it ranks nothing (no result has it), and is not offered.
+    let elsewhere: Value = c
+        .get(s.url("/api/v1/suites/tiny-2d/leaderboard?metric=outlier_recall"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert!(elsewhere["rows"].as_array().unwrap().iter().all(|r| r["rank"].is_null()), "{elsewhere}");
     assert!(
         c.get(s.url("/api/v1/suites/tiny-2d/leaderboard"))
             .send()
@@ -166,7 +172,7 @@ async fn an_outlier_dataset_is_scored_on_its_true_edges_and_keeps_its_answer_hid
     let offered = |page: String| page.contains(r#"<option value="outlier_recall""#);
     assert!(offered(c.get(s.url("/suites/robust")).send().await.unwrap().text().await.unwrap()));
     assert!(!offered(c.get(s.url("/suites/tiny-2d")).send().await.unwrap().text().await.unwrap()));
-    assert_eq!(c.get(s.url("/suites/tiny-2d?metric=outlier_f1")).send().await.unwrap().status(), 400);
+    assert_eq!(c.get(s.url("/suites/tiny-2d?metric=outlier_f1")).send().await.unwrap().status(), 200);
 
     // An inlier set imported without its ratio: the ratio is the set's own.
     let req = mapbench::app::import::ImportRequest { slug: "grid-g30-plain", training: false, outliers: None, ..req };

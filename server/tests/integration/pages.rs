@@ -549,7 +549,11 @@ async fn maps_show_the_truth_only_where_it_is_public() {
     assert_reference_drawn_at(svg, &truth_poses);
     assert_eq!(trajectory_segments(svg), truth_poses.len() - 1);
     let closures = mapbench_evaluator::evaluation::loop_closures(&problem_of("tiny-a").await).len();
-    assert!(closures > 0 && svg.contains(&format!(r#"<path class="closures" data-closures="{closures}""#)), "{svg}");
+    assert!(
+        closures > 0
+            && svg.contains(&format!(r#"<path class="closures" data-key="closures" data-closures="{closures}""#)),
+        "{svg}"
+    );
     assert!(svg.contains(r#"<g class="colour-bar""#) && svg.contains("position error (m)"));
 
     // tiny-b (hidden truth): the posterior as submitted, coloured by its chi2 shares; no truth anywhere.

@@ -391,16 +391,17 @@ async fn robustness_curves_match_the_stored_evaluations() {
     let csv = c.get(server.url("/api/v1/suites/robust-t/leaderboard?format=csv")).send().await.unwrap();
     assert!(csv.text().await.unwrap().starts_with("rank,method,submission_id,baseline,ground_truth,average_rank,"));
 
-    // The per-dataset columns show the degree and the noise level.
+    // The table's columns are the noise levels, each with its sigma and its
+    // number of problems (the JSON keeps a column per dataset).
     let d = db::all_datasets(&server.db).await.unwrap().into_iter().find(|d| d.slug == "rt-l2-p0").unwrap();
+    let table = &body[body.find(r#"<p class="by-level">"#).expect("the board by noise level")..];
+    let per_level = board["robustness"]["datasets_per_level"][1].as_u64().unwrap();
     assert_in_order(
-        &body,
-        &[
-            r#"<a href="/datasets/rt-l2-p0">rt-l2-p0</a>"#,
-            &format!("deg {:.2}", d.avg_degree),
-            &format!("σ {}", fmt_num(d.noise_level.unwrap())),
-        ],
+        table,
+        &[&format!("level 2 ({per_level} problems)"), &format!("σ {}", fmt_num(d.noise_level.unwrap()))],
     );
+    assert!(!table.contains(r#"<a href="/datasets/rt-l2-p0">"#), "no column per dataset on the page");
+    assert!(board["datasets"].as_array().unwrap().iter().any(|d| d == "rt-l2-p0"), "the JSON has them");
     server.stop().await;
 }
 

@@ -186,6 +186,13 @@ async fn first_start_creates_the_default_suites_with_their_baselines() {
             .iter()
             .flat_map(|s| s["datasets"].as_array().unwrap().clone())
             .all(|d| d["ready"] == true);
+        // And the suites generated in the background are whole.
+        let all_ready = all_ready
+            && v["suites"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .all(|s| s.get("progress").is_none_or(|p| p["ready"] == p["planned"]));
         if all_ready && !v["suites"].as_array().unwrap().is_empty() {
             break v;
         }

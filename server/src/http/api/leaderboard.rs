@@ -12,7 +12,7 @@ use super::{Routes, Shared};
 use crate::app::boards::{self, Listing};
 use crate::db::Suite;
 use crate::http::session::Viewer;
-use crate::http::{HttpError, caching, check_offered, pick_metric, views};
+use crate::http::{HttpError, caching, pick_metric, views};
 use crate::leaderboard::{self, Leaderboard};
 
 pub(super) fn routes() -> Routes {
@@ -113,9 +113,8 @@ pub(super) async fn leaderboard(
     if caching::matches(&headers, &etag) {
         return Ok(caching::not_modified(&etag, cache));
     }
-    let boards::Boards { mut boards, robustness, outliers, listings, datasets, dim, .. } =
+    let boards::Boards { mut boards, robustness, outliers, listings, dim, .. } =
         boards::load_boards(&state.pool, &suite, vec![metric], viewer.id()).await?;
-    check_offered(metric, &datasets)?;
     let board = boards.pop().ok_or_else(|| HttpError::internal("no leaderboard was ranked"))?;
     let mut response = if csv {
         (

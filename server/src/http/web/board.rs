@@ -367,7 +367,6 @@ impl LeaderboardPage {
         boards: crate::app::boards::Boards,
     ) -> Result<Self, WebError> {
         let crate::app::boards::Boards { boards, by_level, robustness, outliers, listings, datasets, dim } = boards;
-        crate::http::check_offered(metric, &datasets)?;
         // A robustness suite reads by noise level (its JSON and CSV keep every dataset).
         let by_level_page = !by_level.is_empty();
         let mut boards = if by_level_page { by_level } else { boards }.into_iter();
