@@ -37,7 +37,7 @@ async fn a_planned_suite_fills_in_the_background_and_opens_when_whole() {
         name: "planned".into(),
         description: String::new(),
         kind: mapbench::model::SuiteKind::Robustness,
-        accepts: mapbench::model::Accepts::Files,
+        accepts: mapbench::model::Accepts::Both,
         datasets: vec![robustness_dataset(&config, "tp", 1, 0).unwrap()],
     };
     mapbench::app::suites::store(&s.db, &s.paths, vec![suite]).await.unwrap();
@@ -62,6 +62,11 @@ async fn a_planned_suite_fills_in_the_background_and_opens_when_whole() {
     let e: Value = early.json().await.unwrap();
     let message = e["error"].as_str().unwrap();
     assert!(message.contains("still being generated: 1 of its 120 datasets"), "{message}");
+    // A module too.
+    let module = mapbench::sandbox::reference_module().expect("built with the WASI reference solver").to_vec();
+    let code_meta = json!({"suite": "tp-2d", "method": "module", "kind": "code"});
+    let early = post_submission(&c, &s, Some(&s.token), code_meta.clone(), module.clone(), "solver.wasm").await;
+    assert_eq!(early.status(), 409, "a module waits for the whole suite too");
     let page = c.get(s.url("/suites/tp-2d")).send().await.unwrap().text().await.unwrap();
     assert!(page.contains(r#"id="progress""#) && page.contains("of 120 datasets are ready (1 generated so far)"));
 
@@ -132,6 +137,13 @@ async fn a_planned_suite_fills_in_the_background_and_opens_when_whole() {
     let id = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
     let done = wait_scored(&c, &s, id).await;
     assert_eq!(done["status"], "done", "{done}");
+    assert_eq!(done["results"].as_array().unwrap().len(), 120);
+    // Or one module, which the server runs on every problem.
+    let r = post_submission(&c, &s, Some(&s.token), code_meta, module, "solver.wasm").await;
+    assert_eq!(r.status(), 202);
+    let id = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    let done = wait_scored(&c, &s, id).await;
+    assert_eq!((done["status"].as_str(), done["kind"].as_str()), (Some("done"), Some("code")), "{done}");
     assert_eq!(done["results"].as_array().unwrap().len(), 120);
     s.stop().await;
 }
