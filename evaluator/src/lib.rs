@@ -16,6 +16,7 @@ pub mod formats;
 pub mod generate;
 pub mod geometry;
 pub mod graph;
+pub mod online;
 pub mod outliers;
 #[cfg(feature = "solvers")]
 pub mod precision;

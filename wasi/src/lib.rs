@@ -5,7 +5,8 @@
 //! `wasm32-wasip1`, are modules of that kind: `gauss-newton` is the server's
 //! reference solver (its WASI baseline row), `identity` the README's minimal
 //! example, and `spin`, `hog`, `peek`, `garble`, `nap`, `collapse` and `quit` misbehave on purpose for the
-//! sandbox's tests.
+//! sandbox's tests. `dead-reckoning` answers the online protocol instead
+//! (ONLINE.md): a problem fed a vertex at a time, each step answered.
 
 use std::io::{Read, Write};
 
