@@ -18,8 +18,19 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 const TARGET: &str = "wasm32-wasip1";
-const MODULES: [&str; 10] =
-    ["gauss-newton", "identity", "spin", "hog", "peek", "garble", "nap", "collapse", "quit", "dead-reckoning"];
+const MODULES: [&str; 11] = [
+    "gauss-newton",
+    "identity",
+    "spin",
+    "hog",
+    "peek",
+    "garble",
+    "nap",
+    "collapse",
+    "quit",
+    "dead-reckoning",
+    "incremental-batch",
+];
 
 fn main() {
     let out = PathBuf::from(std::env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));

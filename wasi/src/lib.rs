@@ -5,8 +5,10 @@
 //! `wasm32-wasip1`, are modules of that kind: `gauss-newton` is the server's
 //! reference solver (its WASI baseline row), `identity` the README's minimal
 //! example, and `spin`, `hog`, `peek`, `garble`, `nap`, `collapse` and `quit` misbehave on purpose for the
-//! sandbox's tests. `dead-reckoning` answers the online protocol instead
-//! (ONLINE.md): a problem fed a vertex at a time, each step answered.
+//! sandbox's tests. `dead-reckoning` and `incremental-batch` answer the
+//! online protocol instead (ONLINE.md): a problem fed a vertex at a time,
+//! each step answered; the second is the reference online method that
+//! solves everything every 100 steps.
 
 use std::io::{Read, Write};
 
