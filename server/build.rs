@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 const TARGET: &str = "wasm32-wasip1";
-const MODULES: [&str; 11] = [
+const MODULES: [&str; 12] = [
     "gauss-newton",
     "identity",
     "spin",
@@ -30,6 +30,7 @@ const MODULES: [&str; 11] = [
     "quit",
     "dead-reckoning",
     "incremental-batch",
+    "incremental-naive",
 ];
 
 fn main() {

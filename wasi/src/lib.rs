@@ -5,12 +5,14 @@
 //! `wasm32-wasip1`, are modules of that kind: `gauss-newton` is the server's
 //! reference solver (its WASI baseline row), `identity` the README's minimal
 //! example, and `spin`, `hog`, `peek`, `garble`, `nap`, `collapse` and `quit` misbehave on purpose for the
-//! sandbox's tests. `dead-reckoning` and `incremental-batch` answer the
-//! online protocol instead (ONLINE.md): a problem fed a vertex at a time,
-//! each step answered; the second is the reference online method that
-//! solves everything every 100 steps.
+//! sandbox's tests. `dead-reckoning`, `incremental-batch` and
+//! `incremental-naive` answer the online protocol instead (ONLINE.md): a
+//! problem fed a vertex at a time, each step answered; the two references
+//! share the protocol's loop, [`online`].
 
 use std::io::{Read, Write};
+
+pub mod online;
 
 /// Reads all of stdin.
 pub fn read_stdin() -> std::io::Result<Vec<u8>> {

@@ -76,6 +76,14 @@ fn chi2(problem: &PoseGraph, e: &Estimate) -> f64 {
     evaluate(problem, Named { name: "e", estimate: e }, None, None).unwrap().chi2.total
 }
 
+/// The run's last estimate is the batch optimum of the whole problem (the reference solver's).
+fn ends_at_the_optimum(problem: &PoseGraph, run: &Run) {
+    let (_, last) = run.estimates.last().unwrap();
+    let batch = mapbench_evaluator::solve::solve(problem, &mapbench_evaluator::solve::reference_options());
+    let (online, optimum) = (chi2(problem, last), batch.report.chi2);
+    assert!((online - optimum).abs() <= 1e-6 * optimum, "online {online}, batch {optimum}");
+}
+
 #[test]
 fn dead_reckoning_answers_every_step_and_estimates_the_initial_guess() {
     let problem = manhattan(300, 4);
@@ -91,10 +99,7 @@ fn dead_reckoning_answers_every_step_and_estimates_the_initial_guess() {
 fn incremental_batch_ends_at_the_batch_optimum_and_spikes_where_it_solves() {
     let problem = manhattan(450, 9);
     let run = drive(env!("CARGO_BIN_EXE_incremental-batch"), &problem);
-    let (_, last) = run.estimates.last().unwrap();
-    let batch = mapbench_evaluator::solve::solve(&problem, &mapbench_evaluator::solve::reference_options());
-    let (online, optimum) = (chi2(&problem, last), batch.report.chi2);
-    assert!((online - optimum).abs() <= 1e-6 * optimum, "online {online}, batch {optimum}");
+    ends_at_the_optimum(&problem, &run);
     // The shape of its step times, not their size: a solve every 100 steps
     // (steps 99, 199, ... and the last) costs far more than the steps between.
     let mut solving: Vec<Duration> = run
@@ -116,4 +121,11 @@ fn incremental_batch_ends_at_the_batch_optimum_and_spikes_where_it_solves() {
     assert_eq!(solving.len(), 5);
     let (spike, flat) = (solving[solving.len() / 2], others[others.len() / 2]);
     assert!(spike > 5 * flat, "a solve's step ({spike:?}) against a plain one's ({flat:?})");
+}
+
+#[test]
+fn incremental_naive_is_at_the_optimum_of_every_prefix() {
+    let problem = manhattan(120, 3);
+    let run = drive(env!("CARGO_BIN_EXE_incremental-naive"), &problem);
+    ends_at_the_optimum(&problem, &run);
 }

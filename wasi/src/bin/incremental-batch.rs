@@ -6,7 +6,6 @@
 //! newest solved pose, so that an `ESTIMATE` there is dead reckoning from the
 //! corrected map. Its step times are flat between solves and spike at each.
 
-use std::io::{BufRead, Write};
 use std::process::ExitCode;
 
 use mapbench_evaluator::formats::write_estimate;
@@ -56,7 +55,8 @@ impl Method {
         Ok(p)
     }
 
-    fn step(&mut self) -> Result<(), String> {
+    /// Counts a step, and solves when one is due.
+    fn advance(&mut self) -> Result<(), String> {
         self.steps += 1;
         if self.steps.is_multiple_of(EVERY) || self.steps == self.total {
             let mut p = self.current()?;
@@ -71,7 +71,7 @@ impl Method {
         Ok(())
     }
 
-    fn estimate(&self) -> Result<String, String> {
+    fn carried_estimate(&self) -> Result<String, String> {
         Ok(match self.current()? {
             PoseGraph::Planar(g) => write_estimate(&Estimate::Planar(g.vertices)),
             PoseGraph::Spatial(g) => write_estimate(&Estimate::Spatial(g.vertices)),
@@ -79,38 +79,25 @@ impl Method {
     }
 }
 
-fn main() -> ExitCode {
-    let run = || -> Result<(), String> {
-        let mut out = std::io::stdout().lock();
-        let mut m = Method { text: String::new(), steps: 0, total: 0, solved: None };
-        for line in std::io::stdin().lock().lines() {
-            let line = line.map_err(|e| format!("reading stdin: {e}"))?;
-            let mut fields = line.split_ascii_whitespace();
-            let reply = match fields.next() {
-                Some("MAPBENCH-ONLINE") => {
-                    m.total = fields.nth(2).and_then(|v| v.parse().ok()).ok_or("a header without its vertex count")?;
-                    continue;
-                }
-                Some("STEP") => {
-                    m.step()?;
-                    format!("DONE {}\n", fields.next().unwrap_or_default())
-                }
-                Some("ESTIMATE") => format!("{}END\n", m.estimate()?),
-                _ => {
-                    m.text.push_str(&line);
-                    m.text.push('\n');
-                    continue;
-                }
-            };
-            out.write_all(reply.as_bytes()).and_then(|()| out.flush()).map_err(|e| format!("writing stdout: {e}"))?;
-        }
-        Ok(())
-    };
-    match run() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("incremental-batch: {e}");
-            ExitCode::FAILURE
-        }
+impl mapbench_wasi::online::OnlineMethod for Method {
+    fn begin(&mut self, steps: usize) {
+        self.total = steps;
     }
+    fn line(&mut self, line: &str) {
+        self.text.push_str(line);
+        self.text.push('\n');
+    }
+    fn step(&mut self, _k: usize) -> Result<(), String> {
+        self.advance()
+    }
+    fn estimate(&mut self) -> Result<String, String> {
+        self.carried_estimate()
+    }
+}
+
+fn main() -> ExitCode {
+    mapbench_wasi::online::main(
+        "incremental-batch",
+        &mut Method { text: String::new(), steps: 0, total: 0, solved: None },
+    )
 }
