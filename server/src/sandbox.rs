@@ -11,6 +11,13 @@
 //! is replaced by one that answers ENOSYS. The server measures the run's wall
 //! time itself.
 //!
+//! Online runs (ONLINE.md, [`Sandbox::run_online`]): the same module and
+//! bounds, but stdin and stdout are in-memory pipes that the server drives a
+//! step at a time from its own thread while the module runs on another; each
+//! step is timed from its last line written to its `DONE` read, a step over
+//! its limit or a broken reply stops the module (a flag its next epoch check
+//! reads, and the pipes closed under it).
+//!
 //! Self-contained on purpose (it depends on nothing else of the crate): the
 //! worker runs code submissions and the server's own reference module with
 //! it, and the benchmark times it beside the native solver.
@@ -267,6 +274,244 @@ impl Sandbox {
         };
         Run { stdout: stdout.contents().to_vec(), stderr: stderr.contents().to_vec(), seconds, outcome }
     }
+}
+
+/// The bounds of an online run (ONLINE.md): the run's, and each step's.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct OnlineLimits {
+    pub run: Limits,
+    /// The longest a step may take, from its last line sent to its `DONE` read
+    /// (also the longest an estimate may take to arrive).
+    pub step: Duration,
+}
+
+/// Why an online run stopped short.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum OnlineFailure {
+    /// The module's own failure: a trap, an exit status, a limit of the run.
+    #[error("{0}")]
+    Run(Failure),
+    #[error("step {step}: no 'DONE {step}' within the per-step limit of {} s", .limit.as_secs_f64())]
+    StepLimit { step: usize, limit: Duration },
+    /// A reply that breaks the protocol (already worded, quoting the module
+    /// only where that was allowed).
+    #[error("{0}")]
+    Protocol(String),
+}
+
+/// What an online run produced: each step's time as the server measured it,
+/// the estimates asked for at the checkpoints (by step), the log.
+#[derive(Debug, Clone)]
+pub struct OnlineRun {
+    pub step_seconds: Vec<f64>,
+    pub estimates: Vec<(usize, Vec<u8>)>,
+    pub stderr: Vec<u8>,
+    /// Wall seconds of the whole run.
+    pub seconds: f64,
+    pub outcome: Result<(), OnlineFailure>,
+}
+
+/// The longest line the server reads from an online module (a vertex line is
+/// at most a few hundred bytes).
+const MAX_LINE: u64 = 64 << 10;
+
+/// The in-memory pipes' buffers between the server and an online module.
+const PIPE_BYTES: usize = 256 << 10;
+
+impl Sandbox {
+    /// Runs `module` online (ONLINE.md): feeds it `stream` a step at a time,
+    /// times each step from its last line written to its `DONE` read, asks
+    /// for an estimate after each step of `checkpoints`, and stops at the
+    /// first failure. The module runs on a thread of its own; this thread
+    /// drives it. `quote`: whether messages may quote the module's output.
+    pub fn run_online(
+        &self,
+        module: &Module,
+        stream: &mapbench_evaluator::online::Stream,
+        checkpoints: &[usize],
+        limits: &OnlineLimits,
+        quote: bool,
+    ) -> OnlineRun {
+        use std::sync::atomic::{AtomicBool, Ordering};
+        let (host_in, guest_in) = tokio::io::duplex(PIPE_BYTES);
+        let (guest_out, host_out) = tokio::io::duplex(PIPE_BYTES);
+        let stderr = MemoryOutputPipe::new(limits.run.stderr_bytes);
+        let wasi = WasiCtxBuilder::new()
+            .stdin(wasmtime_wasi::cli::AsyncStdinStream::new(guest_in))
+            .stdout(wasmtime_wasi::cli::AsyncStdoutStream::new(PIPE_BYTES, guest_out))
+            .stderr(stderr.clone())
+            .allow_tcp(false)
+            .allow_udp(false)
+            .allow_ip_name_lookup(false)
+            .build_p1();
+        let start = Instant::now();
+        let deadline = start + limits.run.time;
+        // Set when the server gives up on the module (a step over its limit, a
+        // broken reply): its next epoch check traps.
+        let abort = Arc::new(AtomicBool::new(false));
+        let guest = {
+            let (engine, linker, module, run) = (self.engine.clone(), self.linker.clone(), module.clone(), limits.run);
+            let (abort, stopped) = (abort.clone(), abort.clone());
+            std::thread::Builder::new().name("sandbox-online".into()).spawn(move || {
+                let mut store =
+                    Store::new(&engine, State { wasi, cap: MemoryCap { memory_bytes: run.memory_bytes, hit: false } });
+                store.limiter(|s| &mut s.cap);
+                store.set_epoch_deadline(1);
+                store.epoch_deadline_callback(move |_| {
+                    match abort.load(Ordering::Relaxed) || Instant::now() >= deadline {
+                        true => Err(wasmtime::Error::new(TimedOut)),
+                        false => Ok(UpdateDeadline::Continue(1)),
+                    }
+                });
+                let result = linker
+                    .instantiate(&mut store, &module)
+                    .and_then(|instance| instance.get_typed_func::<(), ()>(&mut store, "_start"))
+                    .and_then(|start| start.call(&mut store, ()));
+                let memory_hit = store.data().cap.hit;
+                match result {
+                    Ok(()) => None,
+                    Err(e) => match e.downcast_ref::<wasmtime_wasi::I32Exit>() {
+                        Some(exit) if exit.0 == 0 => None,
+                        Some(exit) => Some(Failure::Exit(exit.0)),
+                        // Stopped by the server: the reason is the server's.
+                        None if e.downcast_ref::<TimedOut>().is_some() && stopped.load(Ordering::Relaxed) => None,
+                        None if e.downcast_ref::<TimedOut>().is_some() => Some(Failure::TimeLimit(run.time)),
+                        None if memory_hit => Some(Failure::MemoryLimit(run.memory_bytes)),
+                        None => Some(Failure::Trap(
+                            e.downcast_ref::<wasmtime::Trap>()
+                                .map_or_else(|| format!("{e:#}"), |t| t.to_string())
+                                .lines()
+                                .next()
+                                .unwrap_or_default()
+                                .to_owned(),
+                        )),
+                    },
+                }
+            })
+        };
+        let Ok(guest) = guest else {
+            let failure = OnlineFailure::Run(Failure::Trap("the server could not start the module's thread".into()));
+            return OnlineRun {
+                step_seconds: Vec::new(),
+                estimates: Vec::new(),
+                stderr: Vec::new(),
+                seconds: 0.0,
+                outcome: Err(failure),
+            };
+        };
+        let mut recorded = Recorded { step_seconds: Vec::with_capacity(stream.steps.len()), estimates: Vec::new() };
+        let driven = drive((host_in, host_out), stream, checkpoints, limits, deadline, quote, &mut recorded);
+        let Recorded { step_seconds, estimates } = recorded;
+        if driven.is_err() {
+            abort.store(true, Ordering::Relaxed);
+        }
+        let own = guest.join().unwrap_or_else(|_| Some(Failure::Trap("the module's thread panicked".into())));
+        let seconds = start.elapsed().as_secs_f64();
+        // The module's own failure explains a protocol error that followed it (its output ended).
+        let outcome = match (own, driven) {
+            (Some(f), _) => Err(OnlineFailure::Run(f)),
+            (None, r) => r,
+        };
+        OnlineRun { step_seconds, estimates, stderr: stderr.contents().to_vec(), seconds, outcome }
+    }
+}
+
+/// What the server's side records of a run as it goes.
+struct Recorded {
+    step_seconds: Vec<f64>,
+    estimates: Vec<(usize, Vec<u8>)>,
+}
+
+/// The server's side of an online run: writes the steps into the module's
+/// stdin, reads the replies from its stdout (`pipes`: the server's ends).
+fn drive(
+    (host_in, host_out): (tokio::io::DuplexStream, tokio::io::DuplexStream),
+    stream: &mapbench_evaluator::online::Stream,
+    checkpoints: &[usize],
+    limits: &OnlineLimits,
+    deadline: Instant,
+    quote: bool,
+    recorded: &mut Recorded,
+) -> Result<(), OnlineFailure> {
+    let Recorded { step_seconds, estimates } = recorded;
+    use mapbench_evaluator::online::{END, ESTIMATE, check_done};
+    use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_time()
+        .build()
+        .map_err(|e| OnlineFailure::Protocol(format!("the server could not drive the module: {e}")))?;
+    runtime.block_on(async move {
+        let mut to = host_in;
+        let mut from = BufReader::new(host_out);
+        let mut line = String::new();
+        // The step's limit, or what is left of the run's.
+        let within = |started: Instant| (started + limits.step).min(deadline);
+        async fn read_line(
+            from: &mut BufReader<tokio::io::DuplexStream>,
+            line: &mut String,
+            until: Instant,
+        ) -> Option<usize> {
+            line.clear();
+            let mut limited = (&mut *from).take(MAX_LINE);
+            tokio::time::timeout_at(until.into(), limited.read_line(line)).await.ok()?.ok()
+        }
+        /// Whether `bytes` were written and flushed before `until`.
+        async fn send(to: &mut tokio::io::DuplexStream, bytes: &[u8], until: Instant) -> bool {
+            let written = async {
+                to.write_all(bytes).await?;
+                to.flush().await
+            };
+            matches!(tokio::time::timeout_at(until.into(), written).await, Ok(Ok(())))
+        }
+        let ended = |what: String| OnlineFailure::Protocol(format!("the module's output ended where {what} was due"));
+        let now = Instant::now();
+        if !send(&mut to, stream.header.as_bytes(), within(now)).await {
+            return Err(ended("reading the header".into()));
+        }
+        for (k, step) in stream.steps.iter().enumerate() {
+            let started = Instant::now();
+            if !send(&mut to, step.as_bytes(), within(started)).await {
+                return Err(OnlineFailure::StepLimit { step: k, limit: limits.step });
+            }
+            let sent = Instant::now();
+            match read_line(&mut from, &mut line, within(sent)).await {
+                None => return Err(OnlineFailure::StepLimit { step: k, limit: limits.step }),
+                Some(0) => return Err(ended(format!("'DONE {k}'"))),
+                Some(_) => step_seconds.push(sent.elapsed().as_secs_f64()),
+            }
+            check_done(line.trim_end(), k, quote).map_err(|e| OnlineFailure::Protocol(e.to_string()))?;
+            if checkpoints.contains(&k) {
+                let asked = Instant::now();
+                if !send(&mut to, format!("{ESTIMATE}\n").as_bytes(), within(asked)).await {
+                    return Err(ended(format!("reading ESTIMATE after step {k}")));
+                }
+                let mut estimate = Vec::new();
+                loop {
+                    match read_line(&mut from, &mut line, within(asked)).await {
+                        None => {
+                            return Err(OnlineFailure::Protocol(format!(
+                                "after step {k}: no estimate ended by END within {} s",
+                                limits.step.as_secs_f64()
+                            )));
+                        }
+                        Some(0) => return Err(ended(format!("the estimate after step {k}"))),
+                        Some(_) if line.trim_end() == END => break,
+                        Some(_) => estimate.extend_from_slice(line.as_bytes()),
+                    }
+                    if estimate.len() > limits.run.stdout_bytes {
+                        return Err(OnlineFailure::Run(Failure::OutputLimit {
+                            stdout: limits.run.stdout_bytes,
+                            stderr: limits.run.stderr_bytes,
+                        }));
+                    }
+                }
+                estimates.push((k, estimate));
+            }
+        }
+        // The end of the input: the module exits.
+        drop(to);
+        Ok(())
+    })
 }
 
 /// The epoch callback's trap: the time limit.

@@ -4,8 +4,8 @@
 //! exit code is 0 on success. This crate's binaries, built for
 //! `wasm32-wasip1`, are modules of that kind: `gauss-newton` is the server's
 //! reference solver (its WASI baseline row), `identity` the README's minimal
-//! example, and `spin`, `hog`, `peek`, `garble`, `nap`, `collapse` and `quit` misbehave on purpose for the
-//! sandbox's tests. `dead-reckoning`, `incremental-batch` and
+//! example, and `spin`, `hog`, `peek`, `garble`, `nap`, `collapse` and `quit` (and `out-of-order`, online) misbehave on
+//! purpose for the sandbox's tests. `dead-reckoning`, `incremental-batch` and
 //! `incremental-naive` answer the online protocol instead (ONLINE.md): a
 //! problem fed a vertex at a time, each step answered; the two references
 //! share the protocol's loop, [`online`].

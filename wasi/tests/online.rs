@@ -63,13 +63,8 @@ fn drive(bin: &str, problem: &PoseGraph) -> Run {
 }
 
 fn manhattan(poses: usize, seed: u64) -> PoseGraph {
-    mapbench_evaluator::generate::manhattan(&mapbench_evaluator::generate::ManhattanConfig {
-        poses,
-        seed,
-        ..Default::default()
-    })
-    .unwrap()
-    .problem
+    let config = mapbench_evaluator::generate::ManhattanConfig::sized(poses, seed);
+    mapbench_evaluator::generate::manhattan(&config).unwrap().problem
 }
 
 fn chi2(problem: &PoseGraph, e: &Estimate) -> f64 {

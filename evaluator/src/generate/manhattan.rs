@@ -46,6 +46,13 @@ pub struct ManhattanConfig {
     pub fix_first: bool,
 }
 
+impl ManhattanConfig {
+    /// The defaults with `poses` poses from `seed`.
+    pub fn sized(poses: usize, seed: u64) -> Self {
+        ManhattanConfig { poses, seed, ..ManhattanConfig::default() }
+    }
+}
+
 impl Default for ManhattanConfig {
     fn default() -> Self {
         ManhattanConfig {

@@ -28,6 +28,7 @@ mod lighthouse;
 mod limits;
 mod moderation;
 mod observability;
+mod online;
 mod openapi;
 mod outliers;
 mod own;
