@@ -1,0 +1,83 @@
+//! The online protocol's costs in the sandbox (ONLINE.md): each reference
+//! module run online on the same problems, every step timed by the server as
+//! it times submissions, reported as the amortised (mean) and worst-case
+//! (p99, max) step times. `dead-reckoning` does no work: its step time is the
+//! protocol's own overhead per step.
+//!
+//! `cargo bench -p mapbench --bench online` (release). M3500 comes from
+//! ../shared/datasets or $MAPBENCH_DATASETS (skipped when absent); the
+//! Manhattan worlds are generated. incremental-naive runs on the smallest
+//! problem only (it re-solves everything at every step).
+
+#![allow(clippy::unwrap_used, clippy::panic)]
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use mapbench::sandbox::{Limits, OnlineLimits, Sandbox};
+use mapbench_evaluator::online::{checkpoints, stream};
+use mapbench_evaluator::{Format, PoseGraph, read_problem};
+
+fn datasets_dir() -> Option<PathBuf> {
+    let dir = std::env::var_os("MAPBENCH_DATASETS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/datasets"));
+    dir.is_dir().then_some(dir)
+}
+
+fn module(name: &str) -> Vec<u8> {
+    std::fs::read(PathBuf::from(env!("MAPBENCH_WASI_MODULES")).join(format!("{name}.wasm"))).unwrap()
+}
+
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+}
+
+fn main() {
+    let mut problems: Vec<(String, PoseGraph)> = Vec::new();
+    for poses in [1000, 5000] {
+        let config = mapbench_evaluator::generate::ManhattanConfig::sized(poses, 7);
+        problems
+            .push((format!("manhattan {poses}"), mapbench_evaluator::generate::manhattan(&config).unwrap().problem));
+    }
+    match datasets_dir() {
+        Some(dir) => {
+            let bytes = std::fs::read(dir.join("2d/m3500_carlone.g2o")).unwrap();
+            problems.push(("m3500_carlone".into(), read_problem("m3500", &bytes, Some(Format::G2o)).unwrap()));
+        }
+        None => println!("online bench: no datasets dir: M3500 skipped"),
+    }
+    let sandbox = Sandbox::new().unwrap();
+    let limits = OnlineLimits {
+        run: Limits { time: Duration::from_secs(1800), ..Limits::default() },
+        step: Duration::from_secs(60),
+    };
+    println!("| problem | module | steps | total s | mean ms | p99 ms | max ms | mean / incremental-batch's |");
+    println!("|---|---|---:|---:|---:|---:|---:|---:|");
+    for (k, (name, problem)) in problems.iter().enumerate() {
+        let s = stream(problem);
+        let marks = checkpoints(s.steps.len());
+        let mut batch_mean = None;
+        for m in ["incremental-batch", "dead-reckoning", "incremental-naive"] {
+            if m == "incremental-naive" && k > 0 {
+                continue;
+            }
+            let compiled = sandbox.compile(&module(m)).unwrap();
+            let run = sandbox.run_online(&compiled, &s, &marks, &limits, true);
+            assert_eq!(run.outcome, Ok(()), "{m} on {name}");
+            let mut t = run.step_seconds.clone();
+            t.sort_by(f64::total_cmp);
+            let total: f64 = t.iter().sum();
+            let mean = total / t.len() as f64;
+            let ratio = batch_mean.map_or_else(|| "1".to_owned(), |b: f64| format!("{:.3}", mean / b));
+            batch_mean.get_or_insert(mean);
+            println!(
+                "| {name} | {m} | {} | {total:.3} | {:.4} | {:.4} | {:.3} | {ratio} |",
+                t.len(),
+                mean * 1e3,
+                quantile(&t, 0.99) * 1e3,
+                t[t.len() - 1] * 1e3
+            );
+        }
+    }
+}
