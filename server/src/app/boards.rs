@@ -237,10 +237,9 @@ pub async fn load_suite_scores(
 pub struct Boards {
     /// The leaderboard by each metric asked for, in that order.
     pub boards: Vec<Leaderboard>,
-    /// Robustness suites: the same, with a column per noise level (each
-    /// row's mean over the level's datasets) instead of one per dataset:
-    /// what the page shows of a suite of a thousand problems.
-    pub by_level: Vec<Leaderboard>,
+    /// Whether their columns are noise levels ([`Layout::ByLevel`] on a
+    /// robustness suite), not datasets.
+    pub by_level: bool,
     /// Robustness suites: the fraction solved per noise level, and its area.
     pub robustness: Option<leaderboard::Robustness>,
     /// Datasets with false loop closures: per kind of closure, the fraction
@@ -302,13 +301,26 @@ pub fn dim_of(datasets: &[model::Dataset]) -> Option<mapbench_evaluator::Dim> {
     }
 }
 
+/// The columns of a board.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Layout {
+    /// One per dataset (the API's JSON and CSV).
+    Datasets,
+    /// On a robustness suite, one per noise level, each row's mean over the
+    /// level's datasets: what the page shows of a suite of a thousand
+    /// problems (elsewhere, one per dataset).
+    ByLevel,
+}
+
 /// Loads a suite's scores once, as `viewer` may see them, and ranks them by
-/// each of `metrics` (and, for a robustness suite, computes its curves).
+/// each of `metrics` with the columns of `layout` (and, for a robustness
+/// suite, computes its curves).
 pub async fn load_boards(
     pool: &Pool,
     suite: &db::Suite,
     metrics: Vec<&'static Metric>,
     viewer: Option<AccountId>,
+    layout: Layout,
 ) -> Result<Boards, sqlx::Error> {
     let SuiteScores { mut datasets, columns, entries, listings } = load_suite_scores(pool, suite, viewer).await?;
     let robust = suite.kind == SuiteKind::Robustness;
@@ -321,16 +333,16 @@ pub async fn load_boards(
     tokio::task::spawn_blocking(move || {
         let rank: fn(&'static Metric, &[Column], &[Entry]) -> Leaderboard =
             if challenge { leaderboard::rank_means } else { leaderboard::rank };
-        let boards = metrics.iter().map(|&m| rank(m, &columns, &entries)).collect();
         let noise: Vec<(i64, Option<f64>)> = datasets.iter().map(|d| (d.id, d.noise_level)).collect();
-        let robustness = robust.then(|| leaderboard::robustness(&noise, &entries));
-        let by_level = match robust {
-            false => Vec::new(),
+        let by_level = robust && layout == Layout::ByLevel;
+        let boards = match by_level {
             true => {
                 let groups = level_groups(&noise);
-                metrics.iter().map(|&m| leaderboard::rank_groups(m, &groups, &columns, &entries)).collect()
+                metrics.into_iter().map(|m| leaderboard::rank_groups(m, &groups, &columns, &entries)).collect()
             }
+            false => metrics.into_iter().map(|m| rank(m, &columns, &entries)).collect(),
         };
+        let robustness = robust.then(|| leaderboard::robustness(&noise, &entries));
         let outliers = outlier_curves(&datasets, &entries);
         let dim = dim_of(&datasets);
         Boards { boards, by_level, robustness, outliers, listings, datasets, dim }

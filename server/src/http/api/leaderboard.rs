@@ -114,7 +114,7 @@ pub(super) async fn leaderboard(
         return Ok(caching::not_modified(&etag, cache));
     }
     let boards::Boards { mut boards, robustness, outliers, listings, dim, .. } =
-        boards::load_boards(&state.pool, &suite, vec![metric], viewer.id()).await?;
+        boards::load_boards(&state.pool, &suite, vec![metric], viewer.id(), boards::Layout::Datasets).await?;
     let board = boards.pop().ok_or_else(|| HttpError::internal("no leaderboard was ranked"))?;
     let mut response = if csv {
         (

@@ -350,7 +350,9 @@ pub(super) async fn suite_page(
     let suite = api::find_suite(&state, &slug).await?;
     let mut metrics = vec![metric];
     metrics.extend(companion_metric(metric.key).map(|(other, _)| other));
-    let boards = crate::app::boards::load_boards(&state.pool, &suite, metrics, viewer.id()).await?;
+    let boards =
+        crate::app::boards::load_boards(&state.pool, &suite, metrics, viewer.id(), crate::app::boards::Layout::ByLevel)
+            .await?;
     let page = LeaderboardPage::new(Nav::from(&viewer), suite, metric, boards)?;
     let Some(key) = cache_key else { return Ok(page.into_response()) };
     let html = page.render().map_err(|e| WebError::from(HttpError::internal(format!("rendering: {e}"))))?;
@@ -367,9 +369,7 @@ impl LeaderboardPage {
         boards: crate::app::boards::Boards,
     ) -> Result<Self, WebError> {
         let crate::app::boards::Boards { boards, by_level, robustness, outliers, listings, datasets, dim } = boards;
-        // A robustness suite reads by noise level (its JSON and CSV keep every dataset).
-        let by_level_page = !by_level.is_empty();
-        let mut boards = if by_level_page { by_level } else { boards }.into_iter();
+        let mut boards = boards.into_iter();
         let board = boards.next().ok_or_else(|| WebError::new(StatusCode::INTERNAL_SERVER_ERROR, "no leaderboard"))?;
         let mut rows = row_views(&board);
         if let (Some((_, show)), Some(other_board)) = (companion_metric(metric.key), boards.next()) {
@@ -394,7 +394,7 @@ impl LeaderboardPage {
             .iter()
             .enumerate()
             .map(|(k, slug)| {
-                if by_level_page && let Some(level) = levels.get(k) {
+                if by_level && let Some(level) = levels.get(k) {
                     return ColumnView {
                         slug: match level.dataset_ids.len() {
                             1 => format!("{slug} (1 problem)"),
@@ -441,7 +441,7 @@ impl LeaderboardPage {
             challenge: suite.kind == SuiteKind::Challenge,
             quota,
             progress,
-            by_level: by_level_page,
+            by_level,
         })
     }
 }

@@ -145,20 +145,16 @@ fn boards(suite: &db::Suite, datasets: Vec<model::Dataset>, metrics: &[&'static 
     // A row is public as its listing says (Ada's is private: she is the viewer).
     let entries: Vec<Entry> =
         entries().into_iter().map(|e| Entry { public: listings[&e.submission_id].public, ..e }).collect();
-    let robustness = (suite.kind == SuiteKind::Robustness).then(|| {
-        let noise: Vec<(i64, Option<f64>)> = datasets.iter().map(|d| (d.id, d.noise_level)).collect();
-        leaderboard::robustness(&noise, &entries)
-    });
     let noise: Vec<(i64, Option<f64>)> = datasets.iter().map(|d| (d.id, d.noise_level)).collect();
+    let robustness = (suite.kind == SuiteKind::Robustness).then(|| leaderboard::robustness(&noise, &entries));
     let groups = crate::app::boards::level_groups(&noise);
-    let by_level = match suite.kind {
-        SuiteKind::Robustness => {
-            metrics.iter().map(|m| leaderboard::rank_groups(m, &groups, &columns, &entries)).collect()
-        }
-        _ => Vec::new(),
-    };
+    // The page's layout: a robustness suite by noise level.
+    let by_level = suite.kind == SuiteKind::Robustness;
     Boards {
-        boards: metrics.iter().map(|m| leaderboard::rank(m, &columns, &entries)).collect(),
+        boards: match by_level {
+            true => metrics.iter().map(|m| leaderboard::rank_groups(m, &groups, &columns, &entries)).collect(),
+            false => metrics.iter().map(|m| leaderboard::rank(m, &columns, &entries)).collect(),
+        },
         by_level,
         robustness,
         outliers: crate::app::boards::outlier_curves(&datasets, &entries),
