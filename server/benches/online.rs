@@ -11,19 +11,16 @@
 
 #![allow(clippy::unwrap_used, clippy::panic)]
 
+mod common;
+
+use common::datasets_dir;
+
 use std::path::PathBuf;
 use std::time::Duration;
 
 use mapbench::sandbox::{Limits, OnlineLimits, Sandbox};
 use mapbench_evaluator::online::{checkpoints, stream};
 use mapbench_evaluator::{Format, PoseGraph, read_problem};
-
-fn datasets_dir() -> Option<PathBuf> {
-    let dir = std::env::var_os("MAPBENCH_DATASETS")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/datasets"));
-    dir.is_dir().then_some(dir)
-}
 
 fn module(name: &str) -> Vec<u8> {
     std::fs::read(PathBuf::from(env!("MAPBENCH_WASI_MODULES")).join(format!("{name}.wasm"))).unwrap()

@@ -10,20 +10,16 @@
 
 #![allow(clippy::unwrap_used, clippy::panic)]
 
-use std::path::PathBuf;
+mod common;
+
+use common::datasets_dir;
+
 use std::time::{Duration, Instant};
 
 use mapbench::sandbox::{Limits, Sandbox, reference_module};
 use mapbench_evaluator::formats::write_estimate;
 use mapbench_evaluator::solve::{reference_options, solve};
 use mapbench_evaluator::{Format, Named, evaluate, read_problem};
-
-fn datasets_dir() -> Option<PathBuf> {
-    let dir = std::env::var_os("MAPBENCH_DATASETS")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/datasets"));
-    dir.is_dir().then_some(dir)
-}
 
 fn median(mut xs: Vec<f64>) -> f64 {
     xs.sort_by(f64::total_cmp);

@@ -343,6 +343,11 @@ pub async fn baseline_view(
     get(format!("/api/v1/submissions/{}", row["submission_id"])).await
 }
 
+/// `GET path` without a token, its body as JSON (whatever the status).
+pub async fn get_json(client: &reqwest::Client, server: &TestServer, path: &str) -> serde_json::Value {
+    client.get(server.url(path)).send().await.unwrap().json().await.unwrap()
+}
+
 pub async fn wait_scored(client: &reqwest::Client, server: &TestServer, id: i64) -> serde_json::Value {
     wait_scored_as(client, server, id, &server.token).await
 }

@@ -7,7 +7,7 @@
 
 use serde_json::{Value, json};
 
-use crate::common::{self, post_submission, wait_scored, zip_of};
+use crate::common::{self, get_json, post_submission, wait_scored, zip_of};
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_outlier_dataset_is_scored_on_its_true_edges_and_keeps_its_answer_hidden() {
@@ -149,26 +149,9 @@ async fn an_outlier_dataset_is_scored_on_its_true_edges_and_keeps_its_answer_hid
             .any(|c| c["submission_id"] == json!(gnc_id))
     );
     // Elsewhere it ranks nothing (no result has it), and is not offered.
-    let elsewhere: Value = c
-        .get(s.url("/api/v1/suites/tiny-2d/leaderboard?metric=outlier_recall"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let elsewhere = get_json(&c, &s, "/api/v1/suites/tiny-2d/leaderboard?metric=outlier_recall").await;
     assert!(elsewhere["rows"].as_array().unwrap().iter().all(|r| r["rank"].is_null()), "{elsewhere}");
-    assert!(
-        c.get(s.url("/api/v1/suites/tiny-2d/leaderboard"))
-            .send()
-            .await
-            .unwrap()
-            .json::<Value>()
-            .await
-            .unwrap()
-            .get("outliers")
-            .is_none()
-    );
+    assert!(get_json(&c, &s, "/api/v1/suites/tiny-2d/leaderboard").await.get("outliers").is_none());
     let offered = |page: String| page.contains(r#"<option value="outlier_recall""#);
     assert!(offered(c.get(s.url("/suites/robust")).send().await.unwrap().text().await.unwrap()));
     assert!(!offered(c.get(s.url("/suites/tiny-2d")).send().await.unwrap().text().await.unwrap()));
@@ -177,7 +160,7 @@ async fn an_outlier_dataset_is_scored_on_its_true_edges_and_keeps_its_answer_hid
     // An inlier set imported without its ratio: the ratio is the set's own.
     let req = mapbench::app::import::ImportRequest { slug: "grid-g30-plain", training: false, outliers: None, ..req };
     mapbench::app::import::import(&s.db, &s.paths, &req).await.unwrap();
-    let listed = c.get(s.url("/api/v1/datasets/grid-g30-plain")).send().await.unwrap().json::<Value>().await.unwrap();
+    let listed = get_json(&c, &s, "/api/v1/datasets/grid-g30-plain").await;
     let ratio = out.added as f64 / out.true_closures as f64;
     assert!((listed["outlier_ratio"].as_f64().unwrap() - ratio).abs() < 1e-12, "{ratio}: {listed}");
     assert!(listed["outlier_kind"].is_null(), "{listed}");

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
 
-use crate::common::{self, post_submission, wait_scored, zip_of};
+use crate::common::{self, get_json, post_submission, wait_scored, zip_of};
 use mapbench::app::planned::{BATCH, Plan};
 use mapbench::app::suites::{GeneratedSuite, robustness_dataset};
 use mapbench_evaluator::generate::robustness::RobustnessConfig;
@@ -47,12 +47,8 @@ async fn a_planned_suite_fills_in_the_background_and_opens_when_whole() {
         mapbench::db::set_suite_generator(&mut tx, id, &serde_json::to_string(&plan).unwrap()).await.unwrap();
         tx.commit().await.unwrap();
     }
-    let progress = |c: reqwest::Client, url: String| async move {
-        let v: Value = c.get(url).send().await.unwrap().json().await.unwrap();
-        v["progress"].clone()
-    };
-    let suite_url = s.url("/api/v1/suites/tp-2d");
-    assert_eq!(progress(c.clone(), suite_url.clone()).await["generated"], json!(1));
+    let suite_url = "/api/v1/suites/tp-2d";
+    assert_eq!(get_json(&c, &s, suite_url).await["progress"]["generated"], json!(1));
 
     // Short of its plan it takes no submission, and says why.
     let files = vec![("tp-l1-p0.g2o".to_owned(), std::fs::read(s.paths.problem("tp-l1-p0.g2o")).unwrap())];
@@ -76,11 +72,11 @@ async fn a_planned_suite_fills_in_the_background_and_opens_when_whole() {
     let start = Instant::now();
     let mut partial_levels = None;
     loop {
-        let p = progress(c.clone(), suite_url.clone()).await;
+        let p = get_json(&c, &s, suite_url).await["progress"].clone();
         let generated = p["generated"].as_u64().unwrap();
         if partial_levels.is_none() && generated > 1 && generated < 120 {
             // Mid-way every level has grown alike (index by index across the levels).
-            let v: Value = c.get(suite_url.clone()).send().await.unwrap().json().await.unwrap();
+            let v = get_json(&c, &s, suite_url).await;
             let mut per_level = [0usize; 3];
             for d in v["datasets"].as_array().unwrap() {
                 let slug = d["slug"].as_str().unwrap();
@@ -99,7 +95,7 @@ async fn a_planned_suite_fills_in_the_background_and_opens_when_whole() {
         let (lo, hi) = (levels.iter().min().unwrap(), levels.iter().max().unwrap());
         assert!(hi - lo <= 1, "the levels grow alike: {levels:?}");
     }
-    let v: Value = c.get(suite_url.clone()).send().await.unwrap().json().await.unwrap();
+    let v = get_json(&c, &s, suite_url).await;
     let slugs: std::collections::BTreeSet<&str> =
         v["datasets"].as_array().unwrap().iter().map(|d| d["slug"].as_str().unwrap()).collect();
     assert_eq!(slugs.len(), 120);
@@ -113,8 +109,7 @@ async fn a_planned_suite_fills_in_the_background_and_opens_when_whole() {
         assert!(page.contains(&format!("level {level} (40 problems)")), "level {level}");
     }
     assert!(page.contains(r#"<path class="band""#), "a band per curve");
-    let board: Value =
-        c.get(s.url("/api/v1/suites/tp-2d/leaderboard?metric=solved")).send().await.unwrap().json().await.unwrap();
+    let board = get_json(&c, &s, "/api/v1/suites/tp-2d/leaderboard?metric=solved").await;
     assert_eq!(board["datasets"].as_array().unwrap().len(), 120, "the JSON has every dataset");
     let curve = &board["robustness"]["curves"][0];
     for k in 0..3 {
