@@ -163,44 +163,11 @@ fn ranks_beside(
     out
 }
 
-/// Ranks `entries` on `columns` by `metric`.
+/// Ranks `entries` on `columns` by `metric`: each dataset a column of its own.
 pub fn rank(metric: &'static Metric, columns: &[Column], entries: &[Entry]) -> Leaderboard {
-    let n = entries.len();
-    let public: Vec<bool> = entries.iter().map(|e| e.public).collect();
-    let mut cells: Vec<Vec<Cell>> = vec![Vec::with_capacity(columns.len()); n];
-    let mut rank_sums = vec![0.0; n];
-    let mut has_value = vec![false; n];
-    let mut ranked_columns = 0usize;
-    for c in columns {
-        let values: Vec<Option<f64>> =
-            entries.iter().map(|e| e.scores.get(&c.dataset_id).and_then(|s| s.value(metric))).collect();
-        let present = values.iter().zip(&public).filter(|(v, p)| v.is_some() && **p).count();
-        let rs = ranks_beside(&values, &public, metric.lower_is_better, |a, b| metric.ties(a, b));
-        if present > 0 {
-            ranked_columns += 1;
-        }
-        for (i, (v, r)) in values.iter().zip(&rs).enumerate() {
-            if present > 0 {
-                // A missing value ranks after every present one.
-                rank_sums[i] += r.unwrap_or(present + 1) as f64;
-            }
-            has_value[i] |= v.is_some();
-            cells[i].push(Cell { value: *v, rank: *r });
-        }
-    }
-    // A row with no value of the metric at all is not ranked by it (the
-    // initial estimate by time: it solves nothing).
-    let average: Vec<Option<f64>> = rank_sums
-        .iter()
-        .zip(&has_value)
-        .map(|(&s, &has)| (has && ranked_columns > 0).then(|| s / ranked_columns as f64))
-        .collect();
-    let names: Vec<String> = columns.iter().map(|c| c.slug.clone()).collect();
-    let truth = columns
-        .iter()
-        .any(|c| c.chi2_truth.is_some())
-        .then(|| columns.iter().map(|c| truth_value(metric, c)).collect());
-    table(metric, names, entries, cells, &average, truth)
+    let groups: Vec<Group> =
+        columns.iter().map(|c| Group { name: c.slug.clone(), dataset_ids: vec![c.dataset_id] }).collect();
+    rank_groups(metric, &groups, columns, entries)
 }
 
 /// The ranked table: `entries` ordered by their average rank (ties by
@@ -269,9 +236,11 @@ pub struct Group {
 
 /// Ranks `entries` with one column per group of datasets: each row's value
 /// there is the mean of `metric` over the group's datasets it has a value
-/// for (for "solved", the fraction solved), ranked per column as
-/// [`rank`] ranks datasets, and the rows by their average rank. A robustness
-/// suite of a thousand problems is read this way, a column per noise level.
+/// for (for "solved", the fraction solved), ranked per column (a missing
+/// value after every present one; a column nobody has a value in is not
+/// ranked), and the rows by their average rank (a row with no value at all
+/// has none). A dataset per group is the Middlebury table ([`rank`]); a
+/// robustness suite of a thousand problems is read a noise level per group.
 pub fn rank_groups(metric: &'static Metric, groups: &[Group], columns: &[Column], entries: &[Entry]) -> Leaderboard {
     fn mean(values: impl Iterator<Item = f64>) -> Option<f64> {
         let (sum, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
