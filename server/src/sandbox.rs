@@ -270,7 +270,7 @@ impl Sandbox {
             Ok(()) => Ok(()),
             // proc_exit(0) ends a run as well as returning from _start does.
             Err(e) if e.downcast_ref::<wasmtime_wasi::I32Exit>().is_some_and(|x| x.0 == 0) => Ok(()),
-            Err(e) => Err(failure(e, memory_hit, limits, &stdout, &stderr)),
+            Err(e) => Err(failure(e, memory_hit, limits, Some(&stdout), &stderr)),
         };
         Run { stdout: stdout.contents().to_vec(), stderr: stderr.contents().to_vec(), seconds, outcome }
     }
@@ -351,7 +351,7 @@ impl Sandbox {
         let abort = Arc::new(AtomicBool::new(false));
         let guest = {
             let (engine, linker, module, run) = (self.engine.clone(), self.linker.clone(), module.clone(), limits.run);
-            let (abort, stopped) = (abort.clone(), abort.clone());
+            let (abort, stopped, log) = (abort.clone(), abort.clone(), stderr.clone());
             std::thread::Builder::new().name("sandbox-online".into()).spawn(move || {
                 let mut store =
                     Store::new(&engine, State { wasi, cap: MemoryCap { memory_bytes: run.memory_bytes, hit: false } });
@@ -370,22 +370,11 @@ impl Sandbox {
                 let memory_hit = store.data().cap.hit;
                 match result {
                     Ok(()) => None,
-                    Err(e) => match e.downcast_ref::<wasmtime_wasi::I32Exit>() {
-                        Some(exit) if exit.0 == 0 => None,
-                        Some(exit) => Some(Failure::Exit(exit.0)),
-                        // Stopped by the server: the reason is the server's.
-                        None if e.downcast_ref::<TimedOut>().is_some() && stopped.load(Ordering::Relaxed) => None,
-                        None if e.downcast_ref::<TimedOut>().is_some() => Some(Failure::TimeLimit(run.time)),
-                        None if memory_hit => Some(Failure::MemoryLimit(run.memory_bytes)),
-                        None => Some(Failure::Trap(
-                            e.downcast_ref::<wasmtime::Trap>()
-                                .map_or_else(|| format!("{e:#}"), |t| t.to_string())
-                                .lines()
-                                .next()
-                                .unwrap_or_default()
-                                .to_owned(),
-                        )),
-                    },
+                    // proc_exit(0) ends a run as well as returning from _start does.
+                    Err(e) if e.downcast_ref::<wasmtime_wasi::I32Exit>().is_some_and(|x| x.0 == 0) => None,
+                    // Stopped by the server: the reason is the server's.
+                    Err(e) if e.downcast_ref::<TimedOut>().is_some() && stopped.load(Ordering::Relaxed) => None,
+                    Err(e) => Some(failure(e, memory_hit, &run, None, &log)),
                 }
             })
         };
@@ -466,7 +455,7 @@ fn drive(
         let ended = |what: String| OnlineFailure::Protocol(format!("the module's output ended where {what} was due"));
         let now = Instant::now();
         if !send(&mut to, stream.header.as_bytes(), within(now)).await {
-            return Err(ended("reading the header".into()));
+            return Err(OnlineFailure::Protocol("the module did not read the header".into()));
         }
         for (k, step) in stream.steps.iter().enumerate() {
             let started = Instant::now();
@@ -483,7 +472,7 @@ fn drive(
             if checkpoints.contains(&k) {
                 let asked = Instant::now();
                 if !send(&mut to, format!("{ESTIMATE}\n").as_bytes(), within(asked)).await {
-                    return Err(ended(format!("reading ESTIMATE after step {k}")));
+                    return Err(OnlineFailure::Protocol(format!("the module did not read ESTIMATE after step {k}")));
                 }
                 let mut estimate = Vec::new();
                 loop {
@@ -519,11 +508,13 @@ fn drive(
 #[error("time limit")]
 struct TimedOut;
 
+/// Why a run that ended in `e` failed. `stdout`: its buffer, where it has one
+/// (an online run's stdout is a pipe the server reads as it goes).
 fn failure(
     e: wasmtime::Error,
     memory_hit: bool,
     limits: &Limits,
-    stdout: &MemoryOutputPipe,
+    stdout: Option<&MemoryOutputPipe>,
     stderr: &MemoryOutputPipe,
 ) -> Failure {
     if let Some(exit) = e.downcast_ref::<wasmtime_wasi::I32Exit>() {
@@ -537,7 +528,7 @@ fn failure(
     }
     let full = |pipe: &MemoryOutputPipe, cap: usize| pipe.contents().len() * 10 >= cap * 9;
     if format!("{e:#}").contains("beyond capacity")
-        || full(stdout, limits.stdout_bytes)
+        || stdout.is_some_and(|out| full(out, limits.stdout_bytes))
         || full(stderr, limits.stderr_bytes)
     {
         return Failure::OutputLimit { stdout: limits.stdout_bytes, stderr: limits.stderr_bytes };
