@@ -206,3 +206,44 @@ pub async fn fill(pool: &Pool, paths: &Paths, claim: &queue::Claim, suite_id: i6
     info!(suite = %suite.slug, added = fresh.len(), missing, "planned suite filled in");
     Ok(Some(Filled { added: fresh.len(), missing }))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plan() -> Plan {
+        Plan::Robustness {
+            prefix: "t".into(),
+            levels: 3,
+            per_level: 40,
+            poses: 30,
+            sigma_xy: 0.1,
+            sigma_theta_step: 0.05,
+        }
+    }
+
+    #[test]
+    fn a_batch_takes_every_level_alike_and_skips_what_is_there() {
+        let p = plan();
+        assert_eq!(p.planned(), 120);
+        let have = vec!["t-l1-p0".to_owned(), "t-l2-p0".to_owned()];
+        let missing = p.missing(&have);
+        assert_eq!(missing.len(), 118);
+        assert_eq!(missing[0], ("t-l3-p0".to_owned(), 3, 0), "index by index across the levels");
+        // With the two there, the batch leaves the levels within one of each other.
+        let mut per_level = [1usize, 1, 0];
+        for (_, level, _) in missing.iter().take(BATCH) {
+            per_level[level - 1] += 1;
+        }
+        assert_eq!(per_level, [18, 17, 17]);
+        assert!(p.slugs().contains("t-l3-p39") && !p.slugs().contains("t-l4-p0"));
+    }
+
+    #[test]
+    fn a_plan_reads_back_as_stored_and_a_bad_one_is_none() {
+        let text = serde_json::to_string(&plan()).unwrap();
+        assert!(text.starts_with(r#"{"generator":"robustness","#), "{text}");
+        assert_eq!(serde_json::from_str::<Plan>(&text).unwrap(), plan());
+        assert!(serde_json::from_str::<Plan>(r#"{"generator":"sphere"}"#).is_err());
+    }
+}

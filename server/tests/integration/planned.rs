@@ -91,10 +91,11 @@ async fn a_planned_suite_fills_in_the_background_and_opens_when_whole() {
         assert!(start.elapsed() < Duration::from_secs(180), "not filled: {p}");
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
-    if let Some(levels) = partial_levels {
-        let (lo, hi) = (levels.iter().min().unwrap(), levels.iter().max().unwrap());
-        assert!(hi - lo <= 1, "the levels grow alike: {levels:?}");
-    }
+    // A batch's 50 preparations come before the next fill: the half-way
+    // state lasts long beyond a poll.
+    let levels = partial_levels.expect("the suite was seen half generated");
+    let (lo, hi) = (levels.iter().min().unwrap(), levels.iter().max().unwrap());
+    assert!(hi - lo <= 1, "the levels grow alike: {levels:?}");
     let v = get_json(&c, &s, suite_url).await;
     let slugs: std::collections::BTreeSet<&str> =
         v["datasets"].as_array().unwrap().iter().map(|d| d["slug"].as_str().unwrap()).collect();
