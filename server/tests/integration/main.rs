@@ -1,9 +1,10 @@
 //! mapbench's integration tests: real servers on port 0, real SQLite files,
 //! the real binary, a real browser, PostgreSQL and Docker where they run. One
 //! test binary with a module per area, because each binary links the whole
-//! server with wasmtime: one link instead of one per file. Two stay binaries
-//! of their own: `security.rs` measures this process's memory, and `fuzz.rs`
-//! builds and runs the fuzz crate for minutes.
+//! server with wasmtime: one link instead of one per file. Three stay binaries
+//! of their own: `security.rs` measures this process's memory, `fuzz.rs`
+//! builds and runs the fuzz crate for minutes, and `lighthouse.rs` times
+//! pages, which needs the cores to itself.
 //!
 //! One area: `cargo test -p mapbench --test integration api::`.
 
@@ -24,7 +25,6 @@ mod generate;
 mod jobs;
 mod layers;
 mod leaks;
-mod lighthouse;
 mod limits;
 mod moderation;
 mod observability;

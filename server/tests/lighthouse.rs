@@ -4,15 +4,22 @@
 //!
 //! Lighthouse is an npm package (`.ci/run` installs lighthouse@12.2.3 under
 //! target/lighthouse); the test skips with the command when it is missing.
+//!
+//! A test binary of its own: Lighthouse times the pages on this machine, and
+//! cargo runs test binaries one after another, so no other test shares the
+//! cores while it measures (inside the integration binary, 130 tests running
+//! beside it once cost a page its 95).
 
 #![allow(clippy::unwrap_used, clippy::panic)]
+
+mod common;
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use serde_json::{Value, json};
 
-use crate::common::{self, post_submission, wait_scored, zip_of};
+use common::{post_submission, wait_scored, zip_of};
 
 /// The least score (of 1) each category must reach.
 const LEAST: f64 = 0.95;
