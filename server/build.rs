@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 const TARGET: &str = "wasm32-wasip1";
-const MODULES: [&str; 13] = [
+const MODULES: [&str; 14] = [
     "gauss-newton",
     "identity",
     "spin",
@@ -32,6 +32,7 @@ const MODULES: [&str; 13] = [
     "incremental-batch",
     "incremental-naive",
     "out-of-order",
+    "forgetful",
 ];
 
 fn main() {

@@ -17,8 +17,9 @@
 
 use std::collections::{HashMap, HashSet};
 
-use crate::formats::write_problem;
-use crate::graph::PoseGraph;
+use crate::ParseError;
+use crate::formats::{Format, read_problem, write_problem};
+use crate::graph::{Estimate, PoseGraph, Vertices};
 
 /// The protocol's version, the header's second field.
 pub const VERSION: u32 = 1;
@@ -96,6 +97,33 @@ pub fn stream(problem: &PoseGraph) -> Stream {
     Stream { header, steps }
 }
 
+/// What a method has been sent once step `k` is: the problem of the first
+/// k + 1 vertices (in id order, with their `FIX` lines and, in 3D, the
+/// offsets) and the edges they complete. An estimate asked for after step k
+/// is a posterior of this problem.
+pub fn prefix(stream: &Stream, k: usize) -> Result<PoseGraph, ParseError> {
+    let mut text = String::new();
+    let sent = stream.header.lines().skip(1).chain(stream.steps.iter().take(k + 1).flat_map(|s| s.lines()));
+    for line in sent.filter(|l| !l.starts_with("STEP ")) {
+        text.push_str(line);
+        text.push('\n');
+    }
+    read_problem(&format!("the problem after step {k}"), text.as_bytes(), Some(Format::G2o))
+}
+
+/// The first `n` vertices of `estimate` in id order: a reference (truth,
+/// optimum) cut to what a [`prefix`] of `n` vertices holds.
+pub fn first_vertices(estimate: &Estimate, n: usize) -> Estimate {
+    fn cut<S: crate::graph::Space>(v: &Vertices<S>, n: usize) -> Vertices<S> {
+        let n = n.min(v.len());
+        Vertices::from_columns(v.ids[..n].to_vec(), v.values[..n].to_vec(), v.lines[..n].to_vec())
+    }
+    match estimate {
+        Estimate::Planar(v) => Estimate::Planar(cut(v, n)),
+        Estimate::Spatial(v) => Estimate::Spatial(cut(v, n)),
+    }
+}
+
 /// After which steps the server asks for an estimate: about ten, spaced
 /// evenly on a log scale of the step count, and always after the last.
 pub fn checkpoints(steps: usize) -> Vec<usize> {
@@ -146,6 +174,24 @@ mod tests {
                           EDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\nEDGE_SE2 1 2 1 0 0 1 0 0 1 0 1\n\
                           EDGE_SE2 3 0 1 0 0 1 0 0 1 0 1\nEDGE_SE2 2 3 1 0 0 1 0 0 1 0 1\n\
                           EDGE_SE2 1 3 1 0 0 1 0 0 1 0 1\n";
+
+    #[test]
+    fn a_prefix_is_the_vertices_sent_and_the_edges_they_complete() {
+        let p = read_problem("p.g2o", SQUARE.as_bytes(), Some(Format::G2o)).unwrap();
+        let s = stream(&p);
+        let after = |k: usize| match prefix(&s, k).unwrap() {
+            PoseGraph::Planar(g) => (g.vertices.ids.clone(), g.pose_edges.len()),
+            PoseGraph::Spatial(_) => panic!("2D"),
+        };
+        assert_eq!(after(0), (vec![0], 0));
+        assert_eq!(after(2), (vec![0, 1, 2], 2));
+        assert_eq!(after(3), (vec![0, 1, 2, 3], 5));
+        let truth =
+            read_estimate("t.g2o", "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nVERTEX_SE2 2 1 1 0\n".as_bytes(), None)
+                .unwrap();
+        assert_eq!(first_vertices(&truth, 2).len(), 2);
+        assert_eq!(first_vertices(&truth, 9).len(), 3);
+    }
 
     #[test]
     fn each_step_is_a_vertex_and_the_edges_it_completes_in_file_order() {

@@ -71,6 +71,8 @@ pub struct Metric {
     /// Ranked only on a suite with false loop closures ([`offered_on`]):
     /// elsewhere no result has it.
     pub outliers_only: bool,
+    /// Ranked only on an online suite ([`offered_on`]): elsewhere no result has it.
+    pub online_only: bool,
 }
 
 /// When two values of a metric are equal for the ranking: within a relative
@@ -137,6 +139,11 @@ impl Metric {
         Metric { tie, ..self }
     }
 
+    /// An online run's step time (`scoring::STEP_KEYS`), ranked on online suites.
+    const fn ranked_online(self) -> Metric {
+        Metric { ranked: true, online_only: true, ..self }
+    }
+
     /// A score of the outlier datasets, ranked on the suites that have them.
     const fn ranked_on_outliers(self, lower_is_better: bool) -> Metric {
         Metric { ranked: true, outliers_only: true, lower_is_better, ..self }
@@ -157,6 +164,7 @@ const fn shown(key: &'static str, label: &'static str, column: &'static str, exp
         explanation,
         tie: Tie::EXACT,
         outliers_only: false,
+        online_only: false,
     }
 }
 
@@ -180,6 +188,7 @@ const fn ranked(
         explanation,
         tie: Tie::EXACT,
         outliers_only: false,
+        online_only: false,
     }
 }
 
@@ -197,6 +206,7 @@ const fn stored(key: &'static str, label: &'static str, locates_vertices: bool, 
         explanation,
         tie: Tie::EXACT,
         outliers_only: false,
+        online_only: false,
     }
 }
 
@@ -321,6 +331,39 @@ pub const ALL: &[Metric] = &[
         "average precision of the edges ranked by ascending weight, the false edges the positives",
     )
     .ranked_on_outliers(false),
+    // Online suites (ONLINE.md): each step timed by the server, in the sandbox.
+    stored(
+        "step_mean_normalised",
+        "amortised step time / incremental-batch",
+        false,
+        "the mean time per step over incremental-batch's on the same dataset, run beside it in the same sandbox",
+    )
+    .ranked_online(),
+    stored(
+        "step_max_normalised",
+        "worst step time / incremental-batch",
+        false,
+        "the longest step's time over incremental-batch's longest on the same dataset",
+    )
+    .ranked_online(),
+    stored(
+        "step_p99_normalised",
+        "p99 step time / incremental-batch",
+        false,
+        "the 99th percentile step time over incremental-batch's",
+    ),
+    stored(
+        "step_total_normalised",
+        "total step time / incremental-batch",
+        false,
+        "the sum of the step times over incremental-batch's",
+    ),
+    stored("step_mean_seconds", "amortised step time (s)", false, "the mean time per step, measured by the server")
+        .ranked_online(),
+    stored("step_max_seconds", "worst step time (s)", false, "the longest step's time, measured by the server")
+        .ranked_online(),
+    stored("step_p99_seconds", "p99 step time (s)", false, "the 99th percentile of the step times (nearest rank)"),
+    stored("step_total_seconds", "total step time (s)", false, "the sum of the step times"),
     stored("max_error_xy", "max error xy (m)", true, "the largest position error against the ground truth"),
     stored("max_error_xy_id", "vertex of the max error xy", true, "the vertex with the largest position error"),
     stored("max_error_theta", "max error theta (rad)", true, "the largest rotation error against the ground truth"),
@@ -350,6 +393,7 @@ pub const ALL: &[Metric] = &[
         truth: TruthValue::Unknown,
         tie: Tie::EXACT,
         outliers_only: false,
+        online_only: false,
         explanation: "1 when chi2 <= (1 + eps) chi2_optimum; on a dataset with false loop closures, when \
                       MSE xy vs the clean optimum <= eps_outlier",
     },
@@ -364,6 +408,7 @@ pub const ALL: &[Metric] = &[
         truth: TruthValue::Unknown,
         tie: Tie::EXACT,
         outliers_only: false,
+        online_only: false,
         explanation: "wall seconds, reported by the submitter (measured by the server for code submissions \
                       and baselines)",
     },
@@ -378,6 +423,7 @@ pub const ALL: &[Metric] = &[
         truth: TruthValue::Unknown,
         tie: Tie::EXACT,
         outliers_only: false,
+        online_only: false,
         explanation: "seconds / the reference solver's seconds on the same machine and, wherever one was \
                       timed, the same dataset (the baselines: the server's Gauss-Newton; code: the WASI \
                       reference in the same sandbox; a submitter: mapbench solve --reference on each dataset, \
@@ -434,13 +480,13 @@ pub const OUTLIER_KEYS: &[&str] = &[
     "outlier_ap",
 ];
 
-/// Whether a suite whose datasets are `datasets` offers `metric` among its
+/// Whether a suite (`online` or not) whose datasets are `datasets` offers `metric` among its
 /// board's choices: the outlier scores only where some dataset has false loop
-/// closures (an inlier set, whose ratio every such dataset row records).
-/// Asked for elsewhere (`?metric=`), such a metric ranks nothing: no result
+/// closures (an inlier set, whose ratio every such dataset row records), the
+/// step times only on an online suite. Asked for elsewhere (`?metric=`), such a metric ranks nothing: no result
 /// there has it.
-pub fn offered_on(metric: &Metric, datasets: &[crate::model::Dataset]) -> bool {
-    !metric.outliers_only || datasets.iter().any(|d| d.outlier_ratio.is_some())
+pub fn offered_on(metric: &Metric, online: bool, datasets: &[crate::model::Dataset]) -> bool {
+    (!metric.outliers_only || datasets.iter().any(|d| d.outlier_ratio.is_some())) && (!metric.online_only || online)
 }
 
 /// A ranked metric by its key (`?metric=`).
@@ -451,6 +497,11 @@ pub fn ranked_metric(key: &str) -> Option<&'static Metric> {
 /// The leaderboard's default metric.
 pub fn default_metric() -> &'static Metric {
     &ALL[0]
+}
+
+/// An online suite's default metric: the amortised step time over the reference's.
+pub fn default_online_metric() -> &'static Metric {
+    ranked_metric("step_mean_normalised").unwrap_or(default_metric())
 }
 
 /// Whether a stored key may be shown for a dataset whose truth and optimum

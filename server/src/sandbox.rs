@@ -558,3 +558,19 @@ pub fn reference_module() -> Option<&'static [u8]> {
     #[cfg(not(mapbench_reference_wasm))]
     return None;
 }
+
+/// An online reference solver's module (`code::OnlineReference::key`), built
+/// by build.rs from ../wasi; `None` without the wasm32-wasip1 target.
+pub fn online_reference_module(key: &str) -> Option<&'static [u8]> {
+    #[cfg(mapbench_reference_wasm)]
+    return match key {
+        "incremental-batch" => Some(include_bytes!(concat!(env!("MAPBENCH_WASI_MODULES"), "/incremental-batch.wasm"))),
+        "incremental-naive" => Some(include_bytes!(concat!(env!("MAPBENCH_WASI_MODULES"), "/incremental-naive.wasm"))),
+        _ => None,
+    };
+    #[cfg(not(mapbench_reference_wasm))]
+    return {
+        let _ = key;
+        None
+    };
+}

@@ -148,7 +148,36 @@ pub fn score(
     Ok(Scored { scores: scores.to_string(), solved, evaluator_version: e.evaluator_version })
 }
 
+/// One number of a run's step times.
+pub type StepNumber = fn(&timing::StepTiming) -> f64;
+
+/// The keys an online run's per-step times add to its scores: each of the
+/// amortised (mean), p99, worst-case (max) and total step time, in seconds
+/// and divided by `incremental-batch`'s on the same dataset, run beside it
+/// (ONLINE.md).
+pub const STEP_KEYS: [(&str, StepNumber); 4] = [
+    ("step_mean", |t| t.mean_seconds),
+    ("step_p99", |t| t.p99_seconds),
+    ("step_max", |t| t.max_seconds),
+    ("step_total", |t| t.total_seconds),
+];
+
 impl Scored {
+    /// These scores with an online run's step times (`own`), each also
+    /// normalised by the reference's (`reference`; null without one, or
+    /// where the reference's is 0).
+    pub fn with_steps(mut self, own: &timing::StepTiming, reference: Option<&timing::StepTiming>) -> Scored {
+        if let Ok(serde_json::Value::Object(mut keys)) = serde_json::from_str::<serde_json::Value>(&self.scores) {
+            for (key, of) in STEP_KEYS {
+                let normalised = reference.map(of).filter(|r| *r > 0.0).map(|r| of(own) / r);
+                keys.insert(format!("{key}_seconds"), of(own).into());
+                keys.insert(format!("{key}_normalised"), normalised.into());
+            }
+            self.scores = serde_json::Value::Object(keys).to_string();
+        }
+        self
+    }
+
     /// The row that stores these scores for one submission on one dataset,
     /// with its seconds and who measured them.
     pub fn evaluation(
@@ -206,6 +235,7 @@ pub fn extras(
                 max_seconds: t.max_seconds,
                 p99_seconds: t.p99_seconds,
                 seconds: serde_json::to_string(&seconds).unwrap_or_default(),
+                timed_by: TimedBy::Submitter,
             });
         }
     }
@@ -231,8 +261,57 @@ pub fn extras(
                 mse_theta: e.truth.map(|c| c.accuracy.mse_theta),
                 mse_xy_optimum: e.optimum.map(|c| c.accuracy.mse_xy),
                 mse_theta_optimum: e.optimum.map(|c| c.accuracy.mse_theta),
+                step: None,
             });
         }
+    }
+    Ok(out)
+}
+
+/// An online run's trace and step timing (ONLINE.md): each checkpoint's
+/// estimate scored like a snapshot, at the step it followed and the seconds
+/// of the steps up to it; every step's time as the sandbox measured it.
+pub fn online_extras(
+    dataset_id: i64,
+    step_seconds: &[f64],
+    checkpoints: &[crate::code::Checkpoint],
+    refs: References<'_>,
+) -> Result<Extras, EvalError> {
+    use mapbench_evaluator::online::first_vertices;
+    let mut out = Extras::default();
+    if let Some(t) = timing::step_timing(step_seconds) {
+        out.steps = Some(StepTimingRow {
+            dataset_id,
+            steps: t.steps as i64,
+            total_seconds: t.total_seconds,
+            mean_seconds: t.mean_seconds,
+            max_seconds: t.max_seconds,
+            p99_seconds: t.p99_seconds,
+            seconds: serde_json::to_string(step_seconds).unwrap_or_default(),
+            timed_by: TimedBy::Sandbox,
+        });
+    }
+    for c in checkpoints {
+        let (k, n) = (c.step, c.estimate.len());
+        let name = format!("the estimate after step {k}");
+        // The references cut to the vertices sent so far (the optimum's are the whole problem's).
+        let (truth, optimum) = (refs.truth.map(|t| first_vertices(t, n)), refs.optimum.map(|o| first_vertices(o, n)));
+        let e = evaluate(
+            &c.problem,
+            Named { name: &name, estimate: &c.estimate },
+            truth.as_ref().map(|t| Named { name: "truth", estimate: t }),
+            optimum.as_ref().map(|o| Named { name: "optimum", estimate: o }),
+        )?;
+        out.trace.push(TracePoint {
+            dataset_id,
+            seconds: step_seconds.iter().take(k + 1).sum(),
+            chi2: Some(e.chi2.total),
+            mse_xy: e.truth.map(|c| c.accuracy.mse_xy),
+            mse_theta: e.truth.map(|c| c.accuracy.mse_theta),
+            mse_xy_optimum: e.optimum.map(|c| c.accuracy.mse_xy),
+            mse_theta_optimum: e.optimum.map(|c| c.accuracy.mse_theta),
+            step: Some(k as i64),
+        });
     }
     Ok(out)
 }
@@ -250,6 +329,7 @@ pub fn solver_trace(dataset_id: i64, report: &Report) -> Vec<TracePoint> {
             mse_theta: None,
             mse_xy_optimum: None,
             mse_theta_optimum: None,
+            step: None,
         })
         .collect()
 }

@@ -26,6 +26,7 @@ pub struct Settings {
     pub solver_time_limit: Option<Duration>,
     /// The bounds of each run of a module (code submissions, the WASI baseline).
     pub code_limits: crate::sandbox::Limits,
+    pub online: crate::code::OnlineSettings,
 }
 
 /// `serve`'s own settings.
@@ -88,7 +89,7 @@ fn spawn_workers(
     stop: &watch::Receiver<bool>,
 ) -> Vec<tokio::task::JoinHandle<()>> {
     // One sandbox (an engine, its ticker, the compiled reference module) for the process's workers.
-    let code = Arc::new(crate::code::CodeRunner::new(s.code_limits));
+    let code = Arc::new(crate::code::CodeRunner::new(s.code_limits, s.online));
     (0..s.workers)
         .map(|_| {
             let w = Worker {

@@ -168,7 +168,7 @@ impl References {
 /// Who measured a submission's times (`Listing::timed_by`): the one definition.
 pub fn timed_by(s: &model::Submission) -> TimedBy {
     match (s.baseline.as_deref(), s.kind) {
-        (Some(crate::code::WASI_BASELINE_KEY), _) => TimedBy::Sandbox,
+        (Some(key), _) if crate::code::runs_in_sandbox(key) => TimedBy::Sandbox,
         (Some(_), _) => TimedBy::Server,
         (None, Kind::Code) => TimedBy::Sandbox,
         (None, Kind::Files) => TimedBy::Submitter,

@@ -28,6 +28,8 @@ pub struct GeneratedSuite {
     pub kind: SuiteKind,
     /// What it takes (`db::Suite::accepts`).
     pub accepts: Accepts,
+    /// Whether it is online (`db::Suite::online`).
+    pub online: bool,
     pub datasets: Vec<GeneratedDataset>,
 }
 
@@ -67,12 +69,28 @@ pub async fn set_quota(pool: &Pool, slug: &str, count: i64, hours: f64) -> Resul
 /// and is not ready meanwhile, so that no submission is scored while its
 /// optimum is rewritten; returns how many were queued.
 pub async fn set_accepts(pool: &Pool, slug: &str, accepts: Accepts, problems_hidden: bool) -> anyhow::Result<usize> {
+    set_accepts_online(pool, slug, accepts, problems_hidden, false).await
+}
+
+/// [`set_accepts`], and whether the suite is online (ONLINE.md: its datasets
+/// are fed to modules a step at a time, each step timed in the sandbox, with
+/// the online references run on each), which takes modules only.
+pub async fn set_accepts_online(
+    pool: &Pool,
+    slug: &str,
+    accepts: Accepts,
+    problems_hidden: bool,
+    online: bool,
+) -> anyhow::Result<usize> {
     let mut tx = pool.write_tx().await?;
     let Some(suite) = db::suite_by_slug(&mut tx, slug).await? else { anyhow::bail!("there is no suite '{slug}'") };
     if suite.kind == SuiteKind::Challenge {
         anyhow::bail!("suite '{slug}' is a challenge: it takes its participants' posteriors only");
     }
-    db::set_suite_accepts(&mut tx, suite.id, accepts, problems_hidden).await?;
+    if online && accepts != Accepts::Code {
+        anyhow::bail!("an online suite takes modules only (code), not '{}'", accepts.as_str());
+    }
+    db::set_suite_accepts(&mut tx, suite.id, accepts, problems_hidden, online).await?;
     let mut queued = 0;
     if accepts.takes(Kind::Code) {
         for d in db::datasets_of_suite(&mut tx, suite.id).await? {
@@ -94,7 +112,7 @@ fn stream(seed: u64, k: u64) -> u64 {
 }
 
 /// Generates every default suite from `seed`.
-fn generate(seed: u64) -> anyhow::Result<Vec<GeneratedSuite>> {
+fn generate(seed: u64, defaults: Defaults) -> anyhow::Result<Vec<GeneratedSuite>> {
     let s = |k: u64| stream(seed, k);
     let mut small = dataset(
         "manhattan-small",
@@ -110,6 +128,7 @@ fn generate(seed: u64) -> anyhow::Result<Vec<GeneratedSuite>> {
             .into(),
         kind: SuiteKind::Standard,
         accepts: Accepts::Both,
+        online: false,
         datasets: vec![
             small,
             dataset("manhattan-medium", "1500 poses, average degree 3.2".into(), manhattan_world(1500, 3.2, s(2))?),
@@ -125,6 +144,7 @@ fn generate(seed: u64) -> anyhow::Result<Vec<GeneratedSuite>> {
             .into(),
         kind: SuiteKind::Standard,
         accepts: Accepts::Both,
+        online: false,
         datasets: vec![
             dataset("sphere-small", "400 poses".into(), sphere_of(400, 4)?),
             dataset("sphere-medium", "1000 poses".into(), sphere_of(1000, 5)?),
@@ -139,13 +159,41 @@ fn generate(seed: u64) -> anyhow::Result<Vec<GeneratedSuite>> {
         description: "Synthetic 2D pose/feature graphs: odometry and range-limited point observations.".into(),
         kind: SuiteKind::Standard,
         accepts: Accepts::Both,
+        online: false,
         datasets: vec![
             dataset("landmarks-small", "300 poses, 60 landmarks".into(), landmarks_of(300, 60, 6)?),
             dataset("landmarks-medium", "1000 poses, 150 landmarks".into(), landmarks_of(1000, 150, 7)?),
         ],
     };
     let outliers_suite = outliers(s(9))?;
-    Ok(vec![manhattan_suite, sphere_suite, landmark_suite, outliers_suite])
+    let online_suite = online(s(10), defaults.online_largest_poses)?;
+    Ok(vec![manhattan_suite, sphere_suite, landmark_suite, outliers_suite, online_suite])
+}
+
+/// The online track's default suite (ONLINE.md): five Manhattan worlds of
+/// `largest` / 5 to `largest` poses (1,000 to 5,000 by default), fed to
+/// modules a step at a time.
+fn online(seed: u64, largest: usize) -> anyhow::Result<GeneratedSuite> {
+    let s = |k: u64| stream(seed, k);
+    let mut datasets = Vec::new();
+    for k in 1..=5 {
+        let poses = (largest * k as usize / 5).max(2);
+        let world = manhattan(&ManhattanConfig::sized(poses, s(k)))?;
+        datasets.push(dataset(&format!("online-{poses}"), format!("{poses} poses, fed one at a time"), world));
+    }
+    Ok(GeneratedSuite {
+        slug: "online-2d".into(),
+        name: "2D online".into(),
+        description: "Manhattan worlds fed to a module one pose at a time with the edges it completes \
+                      (ONLINE.md); the server times every step in its sandbox. Ranked by the amortised step \
+                      time over the incremental-batch reference's on the same dataset, the worst case beside \
+                      it. Submit one module."
+            .into(),
+        kind: SuiteKind::Standard,
+        accepts: Accepts::Code,
+        online: true,
+        datasets,
+    })
 }
 
 /// The false-loop-closure track's default suite: small Manhattan worlds with
@@ -207,6 +255,7 @@ fn outliers(seed: u64) -> anyhow::Result<GeneratedSuite> {
             .into(),
         kind: SuiteKind::Standard,
         accepts: Accepts::Files,
+        online: false,
         datasets,
     })
 }
@@ -232,6 +281,7 @@ pub fn robustness(
         description: description.to_owned(),
         kind: SuiteKind::Robustness,
         accepts: Accepts::Files,
+        online: false,
         datasets,
     })
 }
@@ -255,11 +305,13 @@ pub fn default_robustness_plan(per_level: usize) -> crate::app::planned::Plan {
 pub struct Defaults {
     /// Problems per noise level of `robustness-2d` (`serve --robustness-per-level`).
     pub robustness_per_level: usize,
+    /// Poses of the largest dataset of `online-2d` (`serve --online-largest-poses`).
+    pub online_largest_poses: usize,
 }
 
 impl Default for Defaults {
     fn default() -> Self {
-        Defaults { robustness_per_level: 100 }
+        Defaults { robustness_per_level: 100, online_largest_poses: 5000 }
     }
 }
 
@@ -271,7 +323,7 @@ pub async fn create_defaults_if_empty(pool: &Pool, paths: &Paths, defaults: Defa
     }
     let seed = getrandom::u64().map_err(|e| anyhow::anyhow!("no randomness for the suites' seed: {e}"))?;
     info!("first start: generating the default suites from a secret random seed");
-    let suites = tokio::task::spawn_blocking(move || generate(seed)).await??;
+    let suites = tokio::task::spawn_blocking(move || generate(seed, defaults)).await??;
     // Under the writers' lock from the second look to the commit: two
     // processes starting at once on one database (and shared folders) must
     // not both write the files, nor both insert.
@@ -293,7 +345,7 @@ pub async fn create_defaults_if_empty(pool: &Pool, paths: &Paths, defaults: Defa
         kind: SuiteKind::Robustness,
     };
     let robustness_id = db::insert_suite(&mut tx, &new).await?;
-    db::set_suite_accepts(&mut tx, robustness_id, Accepts::Both, false).await?;
+    db::set_suite_accepts(&mut tx, robustness_id, Accepts::Both, false, false).await?;
     let plan = default_robustness_plan(defaults.robustness_per_level);
     crate::app::planned::plan(&mut tx, robustness_id, &plan).await?;
     info!(
@@ -353,7 +405,7 @@ async fn insert(tx: &mut db::Conn, suites: &[GeneratedSuite], files: &[import::W
     for suite in suites {
         let new = NewSuite { slug: &suite.slug, name: &suite.name, description: &suite.description, kind: suite.kind };
         let suite_id = db::insert_suite(tx, &new).await?;
-        db::set_suite_accepts(tx, suite_id, suite.accepts, false).await?;
+        db::set_suite_accepts(tx, suite_id, suite.accepts, false, suite.online).await?;
         for d in &suite.datasets {
             let f = files.next().context("one set of files per dataset")?;
             import::insert(tx, suite_id, &files_of(d), f).await?;

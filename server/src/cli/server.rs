@@ -69,6 +69,12 @@ pub struct WorkerArgs {
     /// The most memory a submitted module may use, in MiB.
     #[arg(long, env = "MAPBENCH_CODE_MEMORY_MB", default_value_t = 2048)]
     code_memory_mb: usize,
+    /// On an online suite, each step of a module (its DONE after the step's lines) must come within this many seconds.
+    #[arg(long, env = "MAPBENCH_ONLINE_STEP_LIMIT", default_value_t = 60.0)]
+    online_step_limit: f64,
+    /// The online reference incremental-naive (a solve from scratch at every step) runs on problems of at most this many vertices.
+    #[arg(long, env = "MAPBENCH_ONLINE_NAIVE_MAX_VERTICES", default_value_t = 1000)]
+    online_naive_max_vertices: usize,
 }
 
 fn seconds(what: &str, s: f64) -> Result<Duration, Failure> {
@@ -99,6 +105,10 @@ impl WorkerArgs {
                 },
                 ..Default::default()
             },
+            online: crate::code::OnlineSettings {
+                step_limit: seconds("--online-step-limit", self.online_step_limit)?,
+                naive_max_vertices: self.online_naive_max_vertices,
+            },
         })
     }
 }
@@ -118,6 +128,9 @@ pub struct ServeArgs {
     /// the workers generate and prepare in the background after the first start.
     #[arg(long, env = "MAPBENCH_ROBUSTNESS_PER_LEVEL", default_value_t = 100, value_parser = clap::value_parser!(u32).range(1..=1000))]
     robustness_per_level: u32,
+    /// Poses of the largest problem of the default online suite (five, from a fifth of this up).
+    #[arg(long, env = "MAPBENCH_ONLINE_LARGEST_POSES", default_value_t = 5000, value_parser = clap::value_parser!(u32).range(10..=100_000))]
+    online_largest_poses: u32,
     /// The largest upload accepted (the request body), in MiB.
     #[arg(long, env = "MAPBENCH_MAX_UPLOAD_MB", default_value_t = 256)]
     max_upload_mb: usize,
@@ -227,6 +240,9 @@ pub enum SuiteCommand {
         /// by the workers in the background.
         #[arg(long, env = "MAPBENCH_ROBUSTNESS_PER_LEVEL", default_value_t = 100, value_parser = clap::value_parser!(u32).range(1..=1000))]
         robustness_per_level: u32,
+        /// Poses of the largest problem of the online suite (five, from a fifth of this up).
+        #[arg(long, env = "MAPBENCH_ONLINE_LARGEST_POSES", default_value_t = 5000, value_parser = clap::value_parser!(u32).range(10..=100_000))]
+        online_largest_poses: u32,
     },
     /// Set how many submissions an account may make to a suite with hidden
     /// truth per window (the default is 3 per 72 hours; 0 lifts the limit).
@@ -255,6 +271,11 @@ pub enum SuiteCommand {
         /// inside the sandbox, and no map drawn over one is shown.
         #[arg(long)]
         hide_problems: bool,
+        /// Make it online (with "code" only; ONLINE.md): its datasets are fed
+        /// to modules a step at a time and every step is timed in the
+        /// sandbox, beside the online reference solvers run on each dataset.
+        #[arg(long)]
+        online: bool,
         #[command(flatten)]
         dirs: Dirs,
     },
@@ -359,8 +380,10 @@ pub fn serve(a: ServeArgs) -> Result<(), Failure> {
     let web = ServeSettings {
         addr: a.addr,
         static_dir: static_dir(a.static_dir),
-        default_suites: (!a.no_default_suites)
-            .then_some(crate::app::suites::Defaults { robustness_per_level: a.robustness_per_level as usize }),
+        default_suites: (!a.no_default_suites).then_some(crate::app::suites::Defaults {
+            robustness_per_level: a.robustness_per_level as usize,
+            online_largest_poses: a.online_largest_poses as usize,
+        }),
         max_body: a.max_upload_mb.saturating_mul(1 << 20),
         limits: Limits {
             max_entries: a.max_archive_entries,
@@ -466,14 +489,17 @@ pub fn token(cmd: TokenCommand) -> Result<(), Failure> {
 
 pub fn suite(cmd: SuiteCommand) -> Result<(), Failure> {
     let (suite, count, hours, dirs) = match cmd {
-        SuiteCommand::Defaults { dirs, robustness_per_level } => {
+        SuiteCommand::Defaults { dirs, robustness_per_level, online_largest_poses } => {
             return default_suites(
                 &dirs,
-                crate::app::suites::Defaults { robustness_per_level: robustness_per_level as usize },
+                crate::app::suites::Defaults {
+                    robustness_per_level: robustness_per_level as usize,
+                    online_largest_poses: online_largest_poses as usize,
+                },
             );
         }
         SuiteCommand::Quota { suite, count, hours, dirs } => (suite, count, hours, dirs),
-        SuiteCommand::Accept { suite, accepts, hide_problems, dirs } => {
+        SuiteCommand::Accept { suite, accepts, hide_problems, online, dirs } => {
             let accepts = match accepts {
                 Accepts::Files => model::Accepts::Files,
                 Accepts::Code => model::Accepts::Code,
@@ -488,12 +514,13 @@ pub fn suite(cmd: SuiteCommand) -> Result<(), Failure> {
             let paths = dirs.paths()?;
             return runtime()?.block_on(async {
                 let pool = open_database(&paths).await?;
-                let queued = crate::app::suites::set_accepts(&pool, &suite, accepts, hide_problems)
+                let queued = crate::app::suites::set_accepts_online(&pool, &suite, accepts, hide_problems, online)
                     .await
                     .map_err(|e| Failure::Input(format!("{e:#}")))?;
                 let problems = if hide_problems { "; its problems are hidden" } else { "" };
+                let online = if online { ", online (a step at a time)" } else { "" };
                 crate::cli::print(&format!(
-                    "{suite}: takes {}{problems}{}\n",
+                    "{suite}: takes {}{online}{problems}{}\n",
                     accepts.as_str(),
                     match queued {
                         0 => String::new(),

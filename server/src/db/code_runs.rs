@@ -55,10 +55,12 @@ pub async fn set_suite_accepts(
     suite_id: i64,
     accepts: Accepts,
     problems_hidden: bool,
+    online: bool,
 ) -> Result<(), sqlx::Error> {
-    on!(db, |db| sqlx::query("UPDATE suites SET accepts = $1, problems_hidden = $2 WHERE id = $3")
+    on!(db, |db| sqlx::query("UPDATE suites SET accepts = $1, problems_hidden = $2, online = $3 WHERE id = $4")
         .bind(accepts)
         .bind(problems_hidden)
+        .bind(online)
         .bind(suite_id)
         .execute(db)
         .await

@@ -27,6 +27,9 @@ pub struct Suite {
     /// The plan of the datasets a worker generates for it in the background
     /// (JSON, `app::planned::Plan`); `None`: its datasets are what it has.
     pub generator: Option<String>,
+    /// Its datasets are fed to modules a step at a time (ONLINE.md), each step
+    /// timed by the server; it takes modules only.
+    pub online: bool,
 }
 
 impl Suite {

@@ -321,9 +321,11 @@ pub async fn api_errors(request: axum::extract::Request, next: axum::middleware:
     Response::from_parts(parts, axum::body::Body::from(body))
 }
 
-/// The metric named in a query, or the default; an unknown name is a 400 listing the known ones.
-pub fn pick_metric(key: Option<&str>) -> Result<&'static Metric, HttpError> {
+/// The metric named in a query, or the default (an `online` suite's is its
+/// amortised step time); an unknown name is a 400 listing the known ones.
+pub fn pick_metric(key: Option<&str>, online: bool) -> Result<&'static Metric, HttpError> {
     match key {
+        None | Some("") if online => Ok(metrics::default_online_metric()),
         None | Some("") => Ok(metrics::default_metric()),
         Some(k) => metrics::ranked_metric(k).ok_or_else(|| {
             let known: Vec<&str> = metrics::ranked_metrics().map(|m| m.key).collect();

@@ -218,6 +218,10 @@ pub struct StepTiming {
     /// Worst case.
     pub max_seconds: f64,
     pub p99_seconds: f64,
+    /// Who measured them: the submitter (`<dataset>.steps.csv`) or the
+    /// sandbox (an online suite, where each is also divided by
+    /// incremental-batch's in the `step_*_normalised` scores).
+    pub timed_by: TimedBy,
     /// Every step's seconds.
     #[schema(value_type = Vec<f64>)]
     pub seconds: Value,
@@ -529,6 +533,9 @@ pub struct SuiteView {
     pub accepts: Accepts,
     /// Its problems are served to nobody: code submissions read them in the sandbox.
     pub problems_hidden: bool,
+    /// Its datasets are fed to modules a step at a time (ONLINE.md) and each
+    /// step is timed in the sandbox; its board ranks `step_mean_normalised`.
+    pub online: bool,
     /// A suite whose datasets the workers generate in the background (the
     /// robustness suite at the paper's scale): how many it will have, how
     /// many are there and how many are prepared (the boards rank those); it
@@ -560,6 +567,7 @@ impl SuiteView {
                 .map(|rules| ChallengeView { rules, instances_url: format!("/api/v1/suites/{}/instances", s.slug) }),
             accepts: s.accepts,
             problems_hidden: s.problems_hidden,
+            online: s.online,
             progress: crate::app::planned::Progress::of(s, datasets).map(|p| ProgressView {
                 planned: p.planned,
                 generated: p.generated,

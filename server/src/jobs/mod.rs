@@ -13,6 +13,7 @@
 //! the compiler then asks for in `run_claim` and `give_up`.
 
 mod draw;
+mod online;
 mod prepare;
 mod score;
 
@@ -266,7 +267,7 @@ pub async fn prepare_here(pool: &Pool, paths: &Paths, dataset_id: i64) -> anyhow
         poll: Duration::from_millis(500),
         wake: Default::default(),
         solver_time_limit: Some(Duration::from_secs(600)),
-        code: Arc::new(CodeRunner::new(Default::default())),
+        code: Arc::new(CodeRunner::new(Default::default(), Default::default())),
     };
     loop {
         let Some((job_id, state)) = queue::prepare_job_state(pool, dataset_id).await? else {

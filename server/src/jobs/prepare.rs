@@ -3,8 +3,8 @@
 use mapbench_evaluator::PoseGraph;
 use tracing::{info, warn};
 
-use super::{JobError, Worker, blocking, crash_point, read_hidden, read_problem};
-use crate::code::{self, CodeRunner};
+use super::{JobError, Worker, blocking, crash_point, online, read_hidden, read_problem};
+use crate::code::{self, CodeRunner, OnlineReference};
 use crate::config::Paths;
 use crate::db;
 use crate::db::queue::{self, Claim, Ended};
@@ -26,7 +26,8 @@ impl Worker {
         let job = claim.job_id;
         let has_truth = dataset.has_truth;
         let runner = suite.takes_code().then(|| self.code.clone());
-        let (prepared, wasi) = blocking(move || {
+        let online_runner = suite.online.then(|| self.code.clone());
+        let (prepared, wasi, online_rows) = blocking(move || {
             let problem = read_problem(&paths, &file)?;
             truth::remove(&paths, &slug, Hidden::Optimum)
                 .map_err(|e| JobError::Internal(format!("removing an old optimum: {}", e.kind())))?;
@@ -68,7 +69,34 @@ impl Worker {
                     wasi_baseline(&runner, &paths, &file, &problem, &slug, refs)
                 }
             };
-            Ok((prepared, wasi))
+            // An online dataset: the reference online solvers, each step timed in the sandbox,
+            // their times divided by incremental-batch's (the first to run).
+            let mut online_rows = Vec::new();
+            if let Some(runner) = online_runner {
+                let refs = References {
+                    truth: truth.as_ref(),
+                    optimum: prepared.optimum.as_ref().map(|o| &o.estimate),
+                    thresholds,
+                    outliers: None,
+                };
+                let mut batch = None;
+                for which in online::references_for(&runner, problem_vertices(&problem)) {
+                    info!(job, dataset = %slug, "preparing: {} (online)", which.key());
+                    let Some(run) = online::reference_run(&runner, which, &problem, &slug) else { continue };
+                    let own = mapbench_evaluator::timing::step_timing(&run.step_seconds);
+                    let reference = match which {
+                        OnlineReference::Batch => own,
+                        _ => batch,
+                    };
+                    let name = format!("{}.g2o", which.key());
+                    let r = online::score(run, &problem, dataset_id, &name, refs, reference.as_ref(), false);
+                    if which == OnlineReference::Batch {
+                        batch = own;
+                    }
+                    online_rows.push((which, r));
+                }
+            }
+            Ok((prepared, wasi, online_rows))
         })
         .await?;
         crash_point("scored");
@@ -112,6 +140,10 @@ impl Worker {
                     db::CodeRun { submission_id, dataset_id, seconds: w.seconds, error: None, log: w.log.clone() };
                 db::insert_code_run(&mut tx, &run).await?;
             }
+        }
+        for (which, r) in &online_rows {
+            let submission_id = db::baseline_submission(&mut tx, dataset.suite_id, which.key(), which.name()).await?;
+            online::store(&mut tx, submission_id, dataset_id, r).await?;
         }
         let chi2_optimum = prepared.optimum.as_ref().map(|o| o.chi2);
         let error = prepared.optimum.is_none().then_some("no solver reached a finite chi2");
@@ -161,4 +193,12 @@ fn wasi_baseline(
         Ok(WasiBaseline { posterior, seconds: outcome.seconds, log: outcome.log, scored })
     };
     attempt().map_err(|e| warn!(dataset = %slug, "no {} row: {e}", code::WASI_BASELINE_KEY)).ok()
+}
+
+/// How many vertices a problem has (what the naive reference's bound counts).
+fn problem_vertices(problem: &PoseGraph) -> usize {
+    match problem {
+        PoseGraph::Planar(g) => g.vertices.len(),
+        PoseGraph::Spatial(g) => g.vertices.len(),
+    }
 }

@@ -3,7 +3,7 @@
 use mapbench_evaluator::{Estimate, Format, Named, check_estimate, read_estimate};
 use tracing::{info, warn};
 
-use super::{JobError, Outliers, Worker, blocking, crash_point, outliers_of, read_problem, references_of};
+use super::{JobError, Outliers, Worker, blocking, crash_point, online, outliers_of, read_problem, references_of};
 use crate::code;
 use crate::db;
 use crate::db::queue::{self, Claim, Ended};
@@ -120,7 +120,7 @@ impl Worker {
         tx.commit().await?;
         info!(job = claim.job_id, submission = submission_id, suite = %suite.slug, "running a code submission");
         let (runner, paths, job) = (self.code.clone(), self.paths.clone(), claim.job_id);
-        let (thresholds, hidden) = (scoring::Thresholds::of(suite), suite.problems_hidden);
+        let (thresholds, hidden, is_online) = (scoring::Thresholds::of(suite), suite.problems_hidden, suite.online);
         let runs = blocking(move || {
             let module = match runner.compile(&module).map_err(JobError::Internal)? {
                 Ok(m) => m,
@@ -135,7 +135,6 @@ impl Worker {
                     .map_err(|e| JobError::Internal(e.to_string()))?;
                 let (truth, optimum) = references_of(&paths, d)?;
                 let outliers = outliers_of(&paths, d, &problem)?;
-                let mut outcome = runner.run(&module, &problem, bytes, &d.slug, hidden).map_err(JobError::Internal)?;
                 let refs = References {
                     truth: truth.as_ref(),
                     optimum: optimum.as_ref(),
@@ -143,6 +142,19 @@ impl Worker {
                     outliers: outliers.as_ref().map(Outliers::references),
                 };
                 let name = format!("{}.g2o", d.slug);
+                if is_online {
+                    let run = runner.run_online(&module, &problem, &d.slug, hidden).map_err(JobError::Internal)?;
+                    // The reference right after it, on this worker: what its step times divide by.
+                    let reference = online::batch_timing(&runner, &problem, &d.slug);
+                    let r = online::score(run, &problem, d.id, &name, refs, reference.as_ref(), hidden);
+                    match &r.scored {
+                        Err(e) => info!(job, dataset = %d.slug, seconds = r.seconds, "online module failed: {e}"),
+                        Ok(_) => info!(job, dataset = %d.slug, seconds = r.seconds, "online module ran"),
+                    }
+                    out.push((d.id, Ran::Online(r)));
+                    continue;
+                }
+                let mut outcome = runner.run(&module, &problem, bytes, &d.slug, hidden).map_err(JobError::Internal)?;
                 let mut scored = None;
                 if let Ok((estimate, _)) = &outcome.posterior {
                     match scoring::score(&problem, &name, estimate, refs, None) {
@@ -161,7 +173,7 @@ impl Worker {
                     Err(e) => info!(job, dataset = %d.slug, seconds = outcome.seconds, "module failed: {e}"),
                     Ok(_) => info!(job, dataset = %d.slug, seconds = outcome.seconds, "module ran"),
                 }
-                out.push((d.id, outcome, scored));
+                out.push((d.id, Ran::Batch(outcome, scored)));
             }
             Ok(out)
         })
@@ -172,7 +184,15 @@ impl Worker {
         // A run again (a re-run) replaces every earlier result of the module.
         db::delete_posteriors(&mut tx, submission_id).await?;
         let mut failed = 0;
-        for (dataset_id, outcome, scored) in runs {
+        for (dataset_id, ran) in runs {
+            let (outcome, scored) = match ran {
+                Ran::Online(r) => {
+                    failed += usize::from(r.scored.is_err());
+                    online::store(&mut tx, submission_id, dataset_id, &r).await?;
+                    continue;
+                }
+                Ran::Batch(outcome, scored) => (outcome, scored),
+            };
             db::clear_scores(&mut tx, submission_id, dataset_id).await?;
             let error = outcome.posterior.as_ref().err().cloned();
             failed += usize::from(error.is_some());
@@ -194,4 +214,10 @@ impl Worker {
         }
         Ok(())
     }
+}
+
+/// A module's run on one dataset: the whole problem at once, or online.
+enum Ran {
+    Batch(code::Outcome, Option<scoring::Scored>),
+    Online(online::OnlineResult),
 }

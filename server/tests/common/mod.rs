@@ -230,7 +230,7 @@ pub async fn start_opts(o: ServerOptions) -> TestServer {
         poll: Duration::from_millis(100),
         wake,
         solver_time_limit: Some(Duration::from_secs(60)),
-        code: Arc::new(mapbench::code::CodeRunner::new(code_limits())),
+        code: Arc::new(mapbench::code::CodeRunner::new(code_limits(), online_settings())),
     };
     let worker = tokio::spawn(async move { worker.run(stop_rx).await });
     TestServer { base, dir, paths, db, pool, token, files, stop, tasks: vec![server, worker] }
@@ -253,6 +253,11 @@ pub fn datasets_dir() -> Option<PathBuf> {
 /// The sandbox's limits in tests: small, so the misbehaving modules stop soon.
 pub fn code_limits() -> mapbench::sandbox::Limits {
     mapbench::sandbox::Limits { memory_bytes: 256 << 20, time: Duration::from_secs(5), ..Default::default() }
+}
+
+/// Online runs in tests: a step that takes more than 2 s fails (ONLINE.md).
+pub fn online_settings() -> mapbench::code::OnlineSettings {
+    mapbench::code::OnlineSettings { step_limit: Duration::from_secs(2), naive_max_vertices: 150 }
 }
 
 /// A WASI module of ../wasi, as build.rs built it (`gauss-newton`, `identity`, `spin`, `hog`, `peek`).

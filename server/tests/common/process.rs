@@ -53,19 +53,17 @@ pub fn dir_args(d: &Dirs) -> Vec<String> {
     args
 }
 
-/// The default robustness suite in these tests: 2 problems per noise level
-/// (20 in all) instead of the host's 100, so that a first start is prepared
-/// in seconds; BENCHMARKS.md times the real size. A test may set it again.
-pub const ROBUSTNESS_PER_LEVEL: (&str, &str) = ("MAPBENCH_ROBUSTNESS_PER_LEVEL", "2");
+/// The default suites in these tests, small so that a first start is
+/// prepared in seconds (BENCHMARKS.md times the real sizes): the robustness
+/// suite with 2 problems per noise level (20 in all) instead of the host's
+/// 100, the online suite's problems of 50 to 250 poses instead of 1,000 to
+/// 5,000. A test may set them again.
+pub const SMALL_DEFAULTS: [(&str, &str); 2] =
+    [("MAPBENCH_ROBUSTNESS_PER_LEVEL", "2"), ("MAPBENCH_ONLINE_LARGEST_POSES", "250")];
 
 /// Runs a command to its end; returns stdout, failing the test (with stderr) if it failed.
 pub fn run(args: &[String]) -> String {
-    let out = Command::new(BIN)
-        .args(args)
-        .env("RUST_LOG", "warn")
-        .env(ROBUSTNESS_PER_LEVEL.0, ROBUSTNESS_PER_LEVEL.1)
-        .output()
-        .unwrap();
+    let out = Command::new(BIN).args(args).env("RUST_LOG", "warn").envs(SMALL_DEFAULTS).output().unwrap();
     assert!(out.status.success(), "mapbench {args:?}: {}", String::from_utf8_lossy(&out.stderr));
     String::from_utf8(out.stdout).unwrap()
 }
@@ -76,7 +74,7 @@ pub fn serve(d: &Dirs, extra: &[&str], env: &[(&str, &str)]) -> (Process, String
     let mut cmd = Command::new(BIN);
     cmd.arg("serve").args(["--addr", "127.0.0.1:0", "--poll-seconds", "0.1"]).args(dir_args(d)).args(extra);
     cmd.stdout(Stdio::piped()).stderr(log);
-    cmd.env(ROBUSTNESS_PER_LEVEL.0, ROBUSTNESS_PER_LEVEL.1);
+    cmd.envs(SMALL_DEFAULTS);
     for (k, v) in env {
         cmd.env(k, v);
     }

@@ -25,7 +25,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-use crate::common::process::ROBUSTNESS_PER_LEVEL;
+use crate::common::process::SMALL_DEFAULTS;
 
 const BIN: &str = env!("CARGO_BIN_EXE_mapbench");
 
@@ -87,7 +87,7 @@ fn spawn(service: &Value, root: &Path, stdout: Stdio) -> Child {
     Command::new(BIN)
         .args(command(service))
         .envs(environment(service, root))
-        .env(ROBUSTNESS_PER_LEVEL.0, ROBUSTNESS_PER_LEVEL.1)
+        .envs(SMALL_DEFAULTS)
         .stdout(stdout)
         .stderr(Stdio::null())
         .spawn()
@@ -130,7 +130,7 @@ async fn the_services_run_as_composed() {
         let out = Command::new(BIN)
             .args(command(&c["services"]["setup"]))
             .envs(environment(&c["services"]["setup"], root))
-            .env(ROBUSTNESS_PER_LEVEL.0, ROBUSTNESS_PER_LEVEL.1)
+            .envs(SMALL_DEFAULTS)
             .output()
             .unwrap();
         assert!(out.status.success(), "setup: {}", String::from_utf8_lossy(&out.stderr));

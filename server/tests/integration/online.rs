@@ -12,7 +12,8 @@ use mapbench::sandbox::{Failure, Limits, OnlineFailure, OnlineLimits, Sandbox};
 use mapbench_evaluator::online::{checkpoints, stream};
 use mapbench_evaluator::{Named, check_estimate, read_estimate};
 
-use crate::common::wasi_module;
+use crate::common::{self, TestServer, post_submission, wait_scored, wasi_module};
+use serde_json::{Value, json};
 
 fn manhattan(poses: usize, seed: u64) -> mapbench_evaluator::PoseGraph {
     let config = mapbench_evaluator::generate::ManhattanConfig::sized(poses, seed);
@@ -116,4 +117,157 @@ fn a_module_that_exits_early_says_so() {
         Err(OnlineFailure::Run(Failure::Exit(code))) => assert_ne!(code, 0),
         other => panic!("an exit status, not {other:?}"),
     }
+}
+
+// ---- an online suite, through a server ----
+
+/// Stores an online suite of Manhattan worlds of `poses` each (taking
+/// modules only) and waits until its datasets and their reference rows are there.
+async fn online_suite(s: &TestServer, slug: &str, poses: &[usize]) -> Value {
+    use mapbench::app::suites::{GeneratedDataset, GeneratedSuite};
+    let datasets = poses
+        .iter()
+        .enumerate()
+        .map(|(k, &n)| GeneratedDataset {
+            slug: format!("{slug}-{n}"),
+            description: String::new(),
+            generated: mapbench_evaluator::generate::manhattan(&mapbench_evaluator::generate::ManhattanConfig::sized(
+                n,
+                40 + k as u64,
+            ))
+            .unwrap(),
+            training: false,
+            noise_level: None,
+            inliers: None,
+            outliers: None,
+        })
+        .collect();
+    let suite = GeneratedSuite {
+        slug: slug.into(),
+        name: "online test".into(),
+        description: String::new(),
+        kind: mapbench::model::SuiteKind::Standard,
+        accepts: mapbench::model::Accepts::Code,
+        online: true,
+        datasets,
+    };
+    mapbench::app::suites::store(&s.db, &s.paths, vec![suite]).await.unwrap();
+    // Any number of submissions (its truth is hidden: 3 per 72 hours by default).
+    assert!(mapbench::app::suites::set_quota(&s.db, slug, 0, 72.0).await.unwrap());
+    let c = reqwest::Client::new();
+    for _ in 0..1200 {
+        let v: Value = c.get(s.url(&format!("/api/v1/suites/{slug}"))).send().await.unwrap().json().await.unwrap();
+        if v["datasets"].as_array().is_some_and(|d| d.iter().all(|d| d["ready"] == true)) {
+            return v;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    panic!("the online suite {slug} was not prepared within 120 s");
+}
+
+async fn get_json(s: &TestServer, path: &str) -> Value {
+    reqwest::Client::new().get(s.url(path)).bearer_auth(&s.token).send().await.unwrap().json().await.unwrap()
+}
+
+/// Submits a module to `suite` and waits until it is scored; the submission as its owner sees it.
+async fn run_module(s: &TestServer, suite: &str, method: &str, module: &str) -> Value {
+    let meta = json!({"suite": suite, "method": method, "kind": "code", "publish": true});
+    let c = reqwest::Client::new();
+    let r = post_submission(&c, s, Some(&s.token), meta, wasi_module(module), "solver.wasm").await;
+    assert_eq!(r.status(), 202, "{method}");
+    let id = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    wait_scored(&c, s, id).await
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_online_suite_times_every_step_beside_the_references_and_ranks_by_their_ratio() {
+    let s = common::start().await;
+    // The naive reference runs up to 150 vertices in these tests (common::online_settings).
+    let suite = online_suite(&s, "ol", &[60, 200]).await;
+    assert_eq!(suite["online"], true);
+    assert_eq!(suite["accepts"], "code");
+
+    // The references' rows: incremental-batch on both (its own ratio 1), naive on the small one only.
+    let board = get_json(&s, "/api/v1/suites/ol/leaderboard").await;
+    assert_eq!(board["metric"], "step_mean_normalised", "an online board ranks the amortised time: {board}");
+    let rows = board["rows"].as_array().unwrap();
+    let row = |key: &str| {
+        let name = mapbench::code::OnlineReference::ALL.into_iter().find(|r| r.key() == key).unwrap().name();
+        rows.iter().find(|r| r["method"] == name).unwrap_or_else(|| panic!("no {key} row: {board}")).clone()
+    };
+    let batch = row("incremental-batch");
+    assert_eq!(batch["timed_by"], "sandbox");
+    for d in ["ol-60", "ol-200"] {
+        assert_eq!(batch["values"][d]["value"].as_f64(), Some(1.0), "{batch}");
+    }
+    let naive = row("incremental-naive");
+    assert!(naive["values"]["ol-60"]["value"].as_f64().unwrap() > 0.0, "{naive}");
+    assert!(naive["values"]["ol-200"]["value"].is_null(), "naive is skipped above the host's size: {naive}");
+    // Both end at the batch optimum.
+    for r in [&batch, &naive] {
+        let v = get_json(&s, &format!("/api/v1/submissions/{}", r["submission_id"])).await;
+        for result in v["results"].as_array().unwrap() {
+            assert_eq!(result["solved"], true, "{}: {result}", r["method"]);
+            assert_eq!(result["steps"]["timed_by"], "sandbox");
+        }
+    }
+
+    // A module: every step timed by the server, a checkpoint trace, scored and ranked.
+    let v = run_module(&s, "ol", "Dead reckoning", "dead-reckoning").await;
+    assert_eq!(v["status"], "done", "{v}");
+    assert_eq!(v["ranked"], true, "{v}");
+    for result in v["results"].as_array().unwrap() {
+        let n = if result["dataset"] == "ol-60" { 60 } else { 200 };
+        let steps = &result["steps"];
+        assert_eq!((steps["steps"].as_i64(), &steps["timed_by"]), (Some(n), &json!("sandbox")), "{result}");
+        assert_eq!(steps["seconds"].as_array().unwrap().len(), n as usize);
+        let ratio = result["step_mean_normalised"].as_f64().unwrap();
+        assert!(ratio > 0.0 && ratio.is_finite(), "{result}");
+        assert!(result["step_max_seconds"].as_f64().unwrap() >= result["step_mean_seconds"].as_f64().unwrap());
+        // The checkpoints: about ten, log-spaced, the last after the last step; chi2 of each.
+        let trace = result["trace"].as_array().unwrap();
+        let at: Vec<i64> = trace.iter().map(|p| p["step"].as_i64().unwrap()).collect();
+        assert_eq!(at, checkpoints(n as usize).iter().map(|&k| k as i64).collect::<Vec<_>>());
+        assert!(trace.iter().all(|p| p["chi2"].as_f64().is_some()), "{result}");
+        // Dead reckoning does not solve: not at the optimum.
+        assert_eq!(result["solved"], false);
+        // The result's seconds: its steps' total.
+        assert!((result["seconds"].as_f64().unwrap() - steps["total_seconds"].as_f64().unwrap()).abs() < 1e-9);
+    }
+    let id = v["id"].as_i64().unwrap();
+    let board = get_json(&s, "/api/v1/suites/ol/leaderboard").await;
+    let mine = board["rows"].as_array().unwrap().iter().find(|r| r["submission_id"] == id).unwrap().clone();
+    assert!(mine["values"]["ol-200"]["value"].as_f64().is_some(), "{mine}");
+    // The page: the paper's Fig. 6 with the references on the same axes, and the checkpoints against the step.
+    let page = reqwest::Client::new()
+        .get(s.url(&format!("/submissions/{id}")))
+        .bearer_auth(&s.token)
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(page.contains("ol-60: time per step") && page.contains("ol-60: time per step (log)"), "Fig. 6");
+    assert!(page.contains(r#"data-key="ol-60/Incremental batch"#), "the batch reference's curve on the plot");
+    assert!(page.contains(r#"data-key="ol-60/Incremental naive"#), "the naive reference's curve on the plot");
+    assert!(page.contains("ol-200: chi2 vs step"), "checkpoints against the step");
+    let board_page = reqwest::get(s.url("/suites/ol")).await.unwrap().text().await.unwrap();
+    assert!(board_page.contains("worst ×"), "the worst case beside the amortised time");
+
+    // Modules that break the protocol fail their datasets, each with its message (the problems are public: quoted).
+    let v = run_module(&s, "ol", "Out of order", "out-of-order").await;
+    let errors: Vec<&str> = v["runs"].as_array().unwrap().iter().map(|r| r["error"].as_str().unwrap()).collect();
+    assert!(errors.iter().all(|e| e.contains("after step 1, expected the line 'DONE 1', read 'DONE 2'")), "{errors:?}");
+    assert_eq!(v["ranked"], false);
+    let v = run_module(&s, "ol", "Forgetful", "forgetful").await;
+    let errors: Vec<&str> = v["runs"].as_array().unwrap().iter().map(|r| r["error"].as_str().unwrap()).collect();
+    assert!(
+        errors.iter().all(|e| e.contains("its estimate after step") && e.contains("is no posterior")),
+        "{errors:?}"
+    );
+    let v = run_module(&s, "ol", "Spin", "spin").await;
+    let errors: Vec<&str> = v["runs"].as_array().unwrap().iter().map(|r| r["error"].as_str().unwrap()).collect();
+    assert!(errors.iter().all(|e| e.contains("step 0: no 'DONE 0' within the per-step limit of 2 s")), "{errors:?}");
+    s.stop().await;
 }

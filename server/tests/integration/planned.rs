@@ -38,6 +38,7 @@ async fn a_planned_suite_fills_in_the_background_and_opens_when_whole() {
         description: String::new(),
         kind: mapbench::model::SuiteKind::Robustness,
         accepts: mapbench::model::Accepts::Both,
+        online: false,
         datasets: vec![robustness_dataset(&config, "tp", 1, 0).unwrap()],
     };
     mapbench::app::suites::store(&s.db, &s.paths, vec![suite]).await.unwrap();

@@ -414,7 +414,7 @@ async fn two_first_starts_at_once_create_the_default_suites_once() {
         std::thread::spawn(move || {
             let out = std::process::Command::new(common::process::BIN)
                 .args(&args)
-                .env(common::process::ROBUSTNESS_PER_LEVEL.0, common::process::ROBUSTNESS_PER_LEVEL.1)
+                .envs(common::process::SMALL_DEFAULTS)
                 .output()
                 .unwrap();
             assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));

@@ -131,7 +131,7 @@ async fn the_readme_examples_work_as_written() {
         .args(["serve", "--addr", "127.0.0.1:0"])
         .args(&dirs)
         .env("RUST_LOG", "warn")
-        .env(crate::common::process::ROBUSTNESS_PER_LEVEL.0, crate::common::process::ROBUSTNESS_PER_LEVEL.1)
+        .envs(crate::common::process::SMALL_DEFAULTS)
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()

@@ -92,7 +92,7 @@ pub(super) async fn leaderboard(
     Query(q): Query<BoardQuery>,
 ) -> Result<Response, HttpError> {
     let suite = super::find_suite(&state, &slug).await?;
-    let metric = pick_metric(q.metric.as_deref())?;
+    let metric = pick_metric(q.metric.as_deref(), suite.online)?;
     let csv = match q.format.as_deref() {
         None | Some("" | "json") => false,
         Some("csv") => true,

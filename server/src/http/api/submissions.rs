@@ -214,6 +214,7 @@ pub async fn submission_json(state: &AppState, viewer: &Viewer, id: i64) -> Resu
                     mean_seconds: t.mean_seconds,
                     max_seconds: t.max_seconds,
                     p99_seconds: t.p99_seconds,
+                    timed_by: t.timed_by,
                     seconds: serde_json::from_str::<Value>(&t.seconds).unwrap_or(Value::Null),
                 }),
             }

@@ -266,7 +266,16 @@ pub(super) fn companion_metric(key: &str) -> Option<(&'static Metric, ShowValue)
     fn seconds(v: f64) -> String {
         format!("{} s", fmt_num(v))
     }
+    fn worst(v: f64) -> String {
+        format!("worst ×{}", fmt_num(v))
+    }
+    fn worst_seconds(v: f64) -> String {
+        format!("worst {} s", fmt_num(v))
+    }
     match key {
+        // An online suite's amortised time with its worst case beside it.
+        "step_mean_normalised" => Some((metrics::ranked_metric("step_max_normalised")?, worst)),
+        "step_mean_seconds" => Some((metrics::ranked_metric("step_max_seconds")?, worst_seconds)),
         "seconds" => Some((metrics::ranked_metric("normalized_seconds")?, normalised)),
         "normalized_seconds" => Some((metrics::ranked_metric("seconds")?, seconds)),
         _ => None,
@@ -334,10 +343,14 @@ pub(super) async fn suite_page(
     query: Result<Query<MetricQuery>, QueryRejection>,
 ) -> Result<Response, WebError> {
     let Query(q) = query.map_err(|e| WebError::new(StatusCode::BAD_REQUEST, e.body_text()))?;
-    let metric = pick_metric(q.metric.as_deref())?;
+    // A metric named is checked before any lookup; none named is the suite's default ("" in the cache's key).
+    let named = match q.metric.as_deref() {
+        None | Some("") => "",
+        Some(_) => pick_metric(q.metric.as_deref(), false)?.key,
+    };
     // Anybody who is not signed in sees the same page: it is kept until the
     // database's revision moves (any process's change to what it shows).
-    let cache_key = viewer.account.is_none().then(|| (slug.clone(), metric.key));
+    let cache_key = viewer.account.is_none().then(|| (slug.clone(), named));
     let revision = match cache_key {
         Some(_) => state.pages.revision(&state.pool).await?,
         None => 0,
@@ -348,6 +361,7 @@ pub(super) async fn suite_page(
         return Ok(page.response(&headers));
     }
     let suite = api::find_suite(&state, &slug).await?;
+    let metric = pick_metric(q.metric.as_deref(), suite.online)?;
     let mut metrics = vec![metric];
     metrics.extend(companion_metric(metric.key).map(|(other, _)| other));
     let boards =
@@ -430,7 +444,7 @@ impl LeaderboardPage {
             metric_label: metric.label_in(dim),
             solved_epsilon: fmt_num(suite.solved_epsilon),
             metrics: metrics::ranked_metrics()
-                .filter(|m| metrics::offered_on(m, &datasets))
+                .filter(|m| metrics::offered_on(m, suite.online, &datasets))
                 .map(|m| MetricOption { key: m.key, label: m.label_in(dim), selected: m.key == metric.key })
                 .collect(),
             columns,

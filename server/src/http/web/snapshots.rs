@@ -46,6 +46,7 @@ fn suite(kind: SuiteKind) -> db::Suite {
         accepts: Accepts::Both,
         problems_hidden: false,
         generator: None,
+        online: false,
     }
 }
 

@@ -110,10 +110,35 @@ pub(super) fn score_at(r: &DatasetResult, key: &str) -> Option<f64> {
     finite(r.scores.get(key).and_then(Value::as_f64))
 }
 
-/// (seconds, value) of every trace point that has the value.
+/// (seconds, value) of every trace point that has the value; (step, value)
+/// where the points are an online run's checkpoints (each has its step).
 pub(super) fn trace_points(trace: &[TracePoint], value: fn(&TracePoint) -> Option<f64>) -> Vec<(f64, f64)> {
-    trace.iter().filter_map(|p| Some((finite(Some(p.seconds))?, finite(value(p))?))).collect()
+    let by_step = by_step(trace);
+    trace
+        .iter()
+        .filter_map(|p| {
+            let x = if by_step { p.step.map(|k| k as f64) } else { Some(p.seconds) };
+            Some((finite(x)?, finite(value(p))?))
+        })
+        .collect()
 }
+
+/// Whether a trace is an online run's checkpoints, drawn against the step.
+fn by_step(trace: &[TracePoint]) -> bool {
+    !trace.is_empty() && trace.iter().all(|p| p.step.is_some())
+}
+
+/// The x axis of a trace's plots, and the words of their titles.
+fn trace_axis(by_step: bool) -> (Axis, &'static str) {
+    match by_step {
+        true => (Axis::linear("step"), "step"),
+        false => (Axis::linear("time (s)"), "time"),
+    }
+}
+
+/// The online references' step times on one dataset (name, seconds of each
+/// step), drawn beside a submission's (the paper's Fig. 6).
+pub(super) type ReferenceSteps = Vec<(String, Vec<f64>)>;
 
 /// chi2 vs time, linear and log y, with the ground truth's (and the optimum's) chi2 as reference lines.
 pub(super) fn chi2_plots(
@@ -122,9 +147,10 @@ pub(super) fn chi2_plots(
     points: &[(f64, f64)],
     truth: Option<f64>,
     optimum: Option<f64>,
+    by_step: bool,
 ) -> Vec<PlotView> {
     let chart = |kind: &'static str, y: Axis, title: String| {
-        let mut c = Chart::new(title, Axis::linear("time (s)"), y)
+        let mut c = Chart::new(title, trace_axis(by_step).0, y)
             .with_series(Series::line_points(method.to_owned(), points.to_vec()).with_key(dataset.to_owned()));
         if let Some(t) = truth {
             c = c.with_ref_line(t, "chi2 of the ground truth");
@@ -135,39 +161,50 @@ pub(super) fn chi2_plots(
         }
         PlotView { kind, svg: c.render() }
     };
+    let x = trace_axis(by_step).1;
     vec![
-        chart("chi2-linear", Axis::linear("chi2"), format!("{dataset}: chi2 vs time")),
-        chart("chi2-log", Axis::log10("chi2 (log)"), format!("{dataset}: chi2 vs time (log chi2)")),
+        chart("chi2-linear", Axis::linear("chi2"), format!("{dataset}: chi2 vs {x}")),
+        chart("chi2-log", Axis::log10("chi2 (log)"), format!("{dataset}: chi2 vs {x} (log chi2)")),
     ]
 }
 
 /// MSE_xy vs time, linear and log y.
-pub(super) fn mse_plots(method: &str, dataset: &str, points: &[(f64, f64)]) -> Vec<PlotView> {
+pub(super) fn mse_plots(method: &str, dataset: &str, points: &[(f64, f64)], by_step: bool) -> Vec<PlotView> {
     let chart = |kind: &'static str, y: Axis, title: String| PlotView {
         kind,
-        svg: Chart::new(title, Axis::linear("time (s)"), y)
+        svg: Chart::new(title, trace_axis(by_step).0, y)
             .with_series(Series::line_points(method.to_owned(), points.to_vec()).with_key(dataset.to_owned()))
             .render(),
     };
+    let x = trace_axis(by_step).1;
     vec![
-        chart("mse-linear", Axis::linear("MSE xy (m²)"), format!("{dataset}: MSE xy vs time")),
-        chart("mse-log", Axis::log10("MSE xy (m², log)"), format!("{dataset}: MSE xy vs time (log MSE)")),
+        chart("mse-linear", Axis::linear("MSE xy (m²)"), format!("{dataset}: MSE xy vs {x}")),
+        chart("mse-log", Axis::log10("MSE xy (m², log)"), format!("{dataset}: MSE xy vs {x} (log MSE)")),
     ]
 }
 
 /// The cost of each step against its index (the paper's Fig. 6), linear and log y.
-pub(super) fn step_plots(method: &str, dataset: &str, seconds: &[f64], markers: bool) -> Vec<PlotView> {
-    let points: Vec<(f64, f64)> = seconds.iter().enumerate().map(|(i, &s)| (i as f64, s)).collect();
+/// On an online suite the references' steps are drawn on the same axes.
+pub(super) fn step_plots(
+    method: &str,
+    dataset: &str,
+    seconds: &[f64],
+    markers: bool,
+    references: &[(String, Vec<f64>)],
+) -> Vec<PlotView> {
+    let indexed = |s: &[f64]| -> Vec<(f64, f64)> { s.iter().enumerate().map(|(i, &t)| (i as f64, t)).collect() };
+    let points = indexed(seconds);
     let chart = |kind: &'static str, y: Axis, title: String| {
         let series = if markers {
             Series::line_points(method.to_owned(), points.clone())
         } else {
             Series::line(method.to_owned(), points.clone())
         };
-        PlotView {
-            kind,
-            svg: Chart::new(title, Axis::linear("step"), y).with_series(series.with_key(dataset.to_owned())).render(),
+        let mut chart = Chart::new(title, Axis::linear("step"), y).with_series(series.with_key(dataset.to_owned()));
+        for (name, s) in references.iter().filter(|(name, _)| name != method) {
+            chart = chart.with_series(Series::line(name.clone(), indexed(s)).with_key(format!("{dataset}/{name}")));
         }
+        PlotView { kind, svg: chart.render() }
     };
     vec![
         chart("steps-linear", Axis::linear("seconds per step"), format!("{dataset}: time per step")),
@@ -175,7 +212,12 @@ pub(super) fn step_plots(method: &str, dataset: &str, seconds: &[f64], markers: 
     ]
 }
 
-pub(super) fn steps_view(method: &str, dataset: &str, steps: &StepTiming) -> StepsView {
+pub(super) fn steps_view(
+    method: &str,
+    dataset: &str,
+    steps: &StepTiming,
+    references: &[(String, Vec<f64>)],
+) -> StepsView {
     let seconds: Vec<f64> =
         steps.seconds.as_array().map(|a| a.iter().filter_map(Value::as_f64).collect()).unwrap_or_default();
     let markers = seconds.len() <= STEP_MARKERS;
@@ -190,24 +232,30 @@ pub(super) fn steps_view(method: &str, dataset: &str, steps: &StepTiming) -> Ste
             (Some(m), Some(x)) if m > 0.0 => fmt_num(x / m),
             _ => NONE.to_owned(),
         },
-        plots: if seconds.is_empty() { Vec::new() } else { step_plots(method, dataset, &seconds, markers) },
+        plots: if seconds.is_empty() { Vec::new() } else { step_plots(method, dataset, &seconds, markers, references) },
         markers,
     }
 }
 
-pub(super) fn dataset_plots(method: &str, r: &DatasetResult) -> Option<DatasetPlots> {
+/// `references`: the online references' steps on this dataset, drawn beside its own.
+pub(super) fn dataset_plots(
+    method: &str,
+    r: &DatasetResult,
+    references: &[(String, Vec<f64>)],
+) -> Option<DatasetPlots> {
     let dataset = r.dataset.clone();
     let trace = &r.trace;
     let chi2 = trace_points(trace, |p| p.chi2);
     let mse = trace_points(trace, |p| p.mse_xy);
     let truth = score_at(r, "chi2_truth");
-    let steps = r.steps.as_ref().map(|s| steps_view(method, &dataset, s));
+    let steps = r.steps.as_ref().map(|s| steps_view(method, &dataset, s, references));
+    let step = by_step(trace);
     let chi2_plots = if chi2.len() >= 2 {
-        chi2_plots(method, &dataset, &chi2, truth, score_at(r, "chi2_optimum"))
+        chi2_plots(method, &dataset, &chi2, truth, score_at(r, "chi2_optimum"), step)
     } else {
         Vec::new()
     };
-    let mse_plots = if mse.len() >= 2 { mse_plots(method, &dataset, &mse) } else { Vec::new() };
+    let mse_plots = if mse.len() >= 2 { mse_plots(method, &dataset, &mse, step) } else { Vec::new() };
     if chi2_plots.is_empty() && mse_plots.is_empty() && steps.is_none() {
         return None;
     }
@@ -353,7 +401,18 @@ pub(super) fn score_cell(r: &DatasetResult, key: &str) -> String {
 impl SubmissionPage {
     /// The page of the API's answer for a submission, whose times divide by
     /// `references` (as on the leaderboard).
+    /// The page without online references (the snapshots' pages).
+    #[cfg(test)]
     pub(super) fn from_view(v: &SubmissionView, references: &References) -> Self {
+        Self::with_online_references(v, references, &[])
+    }
+
+    /// The page, with the online references' steps (by dataset slug) drawn beside the submission's.
+    pub(super) fn with_online_references(
+        v: &SubmissionView,
+        references: &References,
+        online: &[(String, ReferenceSteps)],
+    ) -> Self {
         let baseline = v.baseline;
         let sandbox_timed = v.timed_by == TimedBy::Sandbox;
         let results = v
@@ -418,7 +477,14 @@ impl SubmissionPage {
             },
             sandbox_timed,
             runs,
-            plots: v.results.iter().filter_map(|r| dataset_plots(&v.method, r)).collect(),
+            plots: v
+                .results
+                .iter()
+                .filter_map(|r| {
+                    let of = online.iter().find(|(slug, _)| *slug == r.dataset).map_or(&[][..], |(_, s)| &s[..]);
+                    dataset_plots(&v.method, r, of)
+                })
+                .collect(),
             maps: Vec::new(),
             nav: Nav::default(),
             method_id: v.method_id,
@@ -451,6 +517,26 @@ impl SubmissionPage {
     }
 }
 
+/// On an online suite, the online references' step times on each dataset
+/// (by slug); empty elsewhere.
+async fn online_references(pool: &db::Pool, suite: &str) -> Result<Vec<(String, ReferenceSteps)>, sqlx::Error> {
+    let mut conn = pool.acquire().await?;
+    let Some(suite) = db::suite_by_slug(&mut conn, suite).await? else { return Ok(Vec::new()) };
+    if !suite.online {
+        return Ok(Vec::new());
+    }
+    let keys: Vec<&str> = crate::code::OnlineReference::ALL.iter().map(|r| r.key()).collect();
+    let mut out: Vec<(String, ReferenceSteps)> = Vec::new();
+    for (method, dataset, seconds) in db::baseline_step_times(&mut conn, suite.id, &keys).await? {
+        let seconds: Vec<f64> = serde_json::from_str(&seconds).unwrap_or_default();
+        match out.iter_mut().find(|(slug, _)| *slug == dataset) {
+            Some((_, refs)) => refs.push((method, seconds)),
+            None => out.push((dataset, vec![(method, seconds)])),
+        }
+    }
+    Ok(out)
+}
+
 /// What a submission's times divide by, on each dataset (`boards::References`).
 pub(super) async fn references_of(pool: &db::Pool, v: &SubmissionView) -> Result<References, sqlx::Error> {
     let suite_references = match v.timed_by {
@@ -476,13 +562,17 @@ pub(super) async fn submission_page(
     let id = api::submission_id(&id)?;
     let v = api::submission_json(&state, &viewer, id).await?;
     let references = references_of(&state.pool, &v).await?;
+    let online = online_references(&state.pool, &v.suite).await?;
     // A map for each result the answer shows (its rules say which).
     let shown: Vec<String> = v.results.iter().map(|r| r.dataset.clone()).collect();
     let maps = map_views(&state, id, &v.suite, &shown).await?;
     // Rendering the plots (every trace point and step) is CPU work: off the executor.
-    let mut page = tokio::task::spawn_blocking(move || SubmissionPage::from_view(&v, &references))
-        .await
-        .map_err(|e| WebError::new(StatusCode::INTERNAL_SERVER_ERROR, format!("rendering ended abnormally: {e}")))?;
+    let mut page =
+        tokio::task::spawn_blocking(move || SubmissionPage::with_online_references(&v, &references, &online))
+            .await
+            .map_err(|e| {
+                WebError::new(StatusCode::INTERNAL_SERVER_ERROR, format!("rendering ended abnormally: {e}"))
+            })?;
     page.maps = maps;
     page.nav = Nav::from(&viewer);
     Ok(page)
