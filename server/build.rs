@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 const TARGET: &str = "wasm32-wasip1";
-const MODULES: [&str; 14] = [
+const MODULES: [&str; 15] = [
     "gauss-newton",
     "identity",
     "spin",
@@ -31,6 +31,7 @@ const MODULES: [&str; 14] = [
     "dead-reckoning",
     "incremental-batch",
     "incremental-naive",
+    "incremental-smoothing",
     "out-of-order",
     "forgetful",
 ];

@@ -566,6 +566,9 @@ pub fn online_reference_module(key: &str) -> Option<&'static [u8]> {
     return match key {
         "incremental-batch" => Some(include_bytes!(concat!(env!("MAPBENCH_WASI_MODULES"), "/incremental-batch.wasm"))),
         "incremental-naive" => Some(include_bytes!(concat!(env!("MAPBENCH_WASI_MODULES"), "/incremental-naive.wasm"))),
+        "incremental-smoothing" => {
+            Some(include_bytes!(concat!(env!("MAPBENCH_WASI_MODULES"), "/incremental-smoothing.wasm")))
+        }
         _ => None,
     };
     #[cfg(not(mapbench_reference_wasm))]

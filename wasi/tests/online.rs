@@ -2,7 +2,8 @@
 //! natively and driven through pipes as the server drives them in the
 //! sandbox: every step answered in order, an estimate at each checkpoint.
 //! Dead reckoning ends at the problem's initial estimate; incremental-batch
-//! ends at the batch optimum, its steps spiking where it solves.
+//! ends at the batch optimum, its steps spiking where it solves;
+//! incremental-smoothing ends there too and stays near each prefix's optimum.
 
 #![allow(clippy::unwrap_used, clippy::panic)]
 
@@ -123,4 +124,28 @@ fn incremental_naive_is_at_the_optimum_of_every_prefix() {
     let problem = manhattan(120, 3);
     let run = drive(env!("CARGO_BIN_EXE_incremental-naive"), &problem);
     ends_at_the_optimum(&problem, &run);
+}
+
+#[test]
+fn incremental_smoothing_ends_at_the_batch_optimum_and_stays_near_it_on_the_way() {
+    for problem in [manhattan(500, 14), sphere(300, 6)] {
+        let run = drive(env!("CARGO_BIN_EXE_incremental-smoothing"), &problem);
+        ends_at_the_optimum(&problem, &run);
+    }
+    // On the way, each checkpoint's estimate is near the optimum of the problem sent so far
+    // (a Gauss-Newton step per step, relinearised where vertices moved), unlike dead reckoning.
+    let problem = manhattan(400, 2);
+    let run = drive(env!("CARGO_BIN_EXE_incremental-smoothing"), &problem);
+    let stream = stream(&problem);
+    for (k, estimate) in run.estimates.iter().filter(|(k, _)| *k >= 50) {
+        let so_far = mapbench_evaluator::online::prefix(&stream, *k).unwrap();
+        let optimum = mapbench_evaluator::solve::solve(&so_far, &mapbench_evaluator::solve::reference_options());
+        let ours = chi2(&so_far, estimate);
+        assert!(ours <= 1.05 * optimum.report.chi2 + 1e-9, "after step {k}: {ours} against {}", optimum.report.chi2);
+    }
+}
+
+fn sphere(poses: usize, seed: u64) -> PoseGraph {
+    let config = mapbench_evaluator::generate::SphereConfig { poses, seed, ..Default::default() };
+    mapbench_evaluator::generate::sphere(&config).unwrap().problem
 }

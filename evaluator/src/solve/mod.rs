@@ -6,6 +6,7 @@
 //! Stopping rules, iteration and time limits are options; every stop says why,
 //! and divergence or a failed factorisation is reported, not hidden.
 
+pub mod incremental;
 mod linearize;
 mod robust;
 mod system;
@@ -16,7 +17,13 @@ use nalgebra::{SMatrix, SVector};
 use serde::Serialize;
 
 pub use linearize::Linearize;
-use system::{Layout, LinearError, NONE, System};
+pub use system::LinearError;
+use system::{Layout, NONE, System};
+
+/// A fill-reducing ordering (AMD) of `n` nodes joined by `pairs`: position -> node.
+pub fn fill_reducing_order(n: usize, pairs: &[(usize, usize)]) -> Result<Vec<usize>, LinearError> {
+    system::fill_reducing_order(n, pairs)
+}
 
 use crate::chi2::chi2;
 use crate::graph::{Estimate, Graph, IncidentEdge, PoseGraph, Value, Vertices};

@@ -264,6 +264,41 @@ impl System {
     }
 }
 
+/// AMD of a symmetric pattern given by its upper triangle by columns (each
+/// column's rows ascending, its diagonal last): position -> index.
+fn amd_of_upper(n: usize, col_ptr: Vec<usize>, row_idx: Vec<usize>) -> Result<Vec<usize>, LinearError> {
+    let nnz = row_idx.len();
+    let pattern = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx);
+    let mut perm = vec![0usize; n];
+    let mut perm_inv = vec![0usize; n];
+    let mut buffer =
+        MemBuffer::try_new(amd::order_scratch::<usize>(n, nnz)).map_err(|e| LinearError::Setup(format!("{e:?}")))?;
+    amd::order(&mut perm, &mut perm_inv, pattern.as_ref(), Default::default(), MemStack::new(&mut buffer))
+        .map_err(|e| LinearError::Setup(format!("{e:?}")))?;
+    Ok(perm)
+}
+
+/// A fill-reducing ordering (AMD) of `n` nodes joined by `pairs`: position -> node.
+pub fn fill_reducing_order(n: usize, pairs: &[(usize, usize)]) -> Result<Vec<usize>, LinearError> {
+    let mut upper: Vec<(usize, usize)> =
+        pairs.iter().filter(|(a, b)| a != b).map(|&(a, b)| if a < b { (b, a) } else { (a, b) }).collect();
+    upper.sort_unstable();
+    upper.dedup();
+    let mut col_ptr = Vec::with_capacity(n + 1);
+    let mut row_idx = Vec::with_capacity(upper.len() + n);
+    col_ptr.push(0);
+    let mut k = 0;
+    for b in 0..n {
+        while k < upper.len() && upper[k].0 == b {
+            row_idx.push(upper[k].1);
+            k += 1;
+        }
+        row_idx.push(b);
+        col_ptr.push(row_idx.len());
+    }
+    amd_of_upper(n, col_ptr, row_idx)
+}
+
 /// A fill-reducing ordering (AMD) of the block graph, expanded to scalars: the
 /// blocks of a vertex stay together, and ordering the small block graph is
 /// cheaper and gives the factorisation dense blocks to work on.
@@ -282,14 +317,7 @@ fn block_ordering(layout: &Layout, pairs: &[(u32, u32, usize)]) -> Result<(Vec<u
         row_idx.push(b);
         col_ptr.push(row_idx.len());
     }
-    let nnz = row_idx.len();
-    let pattern = SymbolicSparseColMat::new_checked(blocks, blocks, col_ptr, None, row_idx);
-    let mut perm = vec![0usize; blocks];
-    let mut perm_inv = vec![0usize; blocks];
-    let mut buffer = MemBuffer::try_new(amd::order_scratch::<usize>(blocks, nnz))
-        .map_err(|e| LinearError::Setup(format!("{e:?}")))?;
-    amd::order(&mut perm, &mut perm_inv, pattern.as_ref(), Default::default(), MemStack::new(&mut buffer))
-        .map_err(|e| LinearError::Setup(format!("{e:?}")))?;
+    let perm = amd_of_upper(blocks, col_ptr, row_idx)?;
     let mut fwd = Vec::with_capacity(layout.n);
     for &b in &perm {
         let s = layout.start[b];

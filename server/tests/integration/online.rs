@@ -25,12 +25,12 @@ fn limits(step: Duration) -> OnlineLimits {
 }
 
 #[test]
-fn the_reference_modules_answer_every_step_and_incremental_batch_ends_at_the_optimum() {
+fn the_reference_modules_answer_every_step_and_end_at_the_batch_optimum() {
     let sandbox = Sandbox::new().unwrap();
     let problem = manhattan(350, 12);
     let s = stream(&problem);
     let marks = checkpoints(s.steps.len());
-    for name in ["dead-reckoning", "incremental-batch"] {
+    for name in ["dead-reckoning", "incremental-batch", "incremental-smoothing"] {
         let module = sandbox.compile(&wasi_module(name)).unwrap();
         let run = sandbox.run_online(&module, &s, &marks, &limits(Duration::from_secs(20)), true);
         assert_eq!(run.outcome, Ok(()), "{name}: {}", String::from_utf8_lossy(&run.stderr));
@@ -41,14 +41,17 @@ fn the_reference_modules_answer_every_step_and_incremental_batch_ends_at_the_opt
         let (_, last) = run.estimates.last().unwrap();
         let estimate = read_estimate("last", last, None).unwrap();
         check_estimate(&problem, Named { name: "last", estimate: &estimate }).unwrap();
-        if name == "incremental-batch" {
+        if name != "dead-reckoning" {
             let chi2 = mapbench_evaluator::evaluate(&problem, Named { name: "e", estimate: &estimate }, None, None)
                 .unwrap()
                 .chi2
                 .total;
             let optimum =
                 mapbench_evaluator::solve::solve(&problem, &mapbench_evaluator::solve::reference_options()).report.chi2;
-            assert!((chi2 - optimum).abs() <= 1e-6 * optimum, "{chi2} against the batch optimum {optimum}");
+            assert!((chi2 - optimum).abs() <= 1e-6 * optimum, "{name}: {chi2} against the batch optimum {optimum}");
+            if name != "incremental-batch" {
+                continue;
+            }
             // The shape of the server-measured times: a solve every 100 steps and at the last.
             let solving: Vec<f64> = [99, 199, 299, 349].iter().map(|&k| run.step_seconds[k]).collect();
             let mut others: Vec<f64> = run
@@ -203,8 +206,10 @@ async fn an_online_suite_times_every_step_beside_the_references_and_ranks_by_the
     let naive = row("incremental-naive");
     assert!(naive["values"]["ol-60"]["value"].as_f64().unwrap() > 0.0, "{naive}");
     assert!(naive["values"]["ol-200"]["value"].is_null(), "naive is skipped above the host's size: {naive}");
-    // Both end at the batch optimum.
-    for r in [&batch, &naive] {
+    // All three end at the batch optimum.
+    let smoothing = row("incremental-smoothing");
+    assert!(smoothing["values"]["ol-200"]["value"].as_f64().unwrap() > 0.0, "{smoothing}");
+    for r in [&batch, &naive, &smoothing] {
         let v = get_json(&s, &format!("/api/v1/submissions/{}", r["submission_id"])).await;
         for result in v["results"].as_array().unwrap() {
             assert_eq!(result["solved"], true, "{}: {result}", r["method"]);

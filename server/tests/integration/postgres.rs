@@ -429,7 +429,9 @@ async fn two_first_starts_at_once_create_the_default_suites_once() {
     let pool = PgPool::connect(&db.url).await.unwrap();
     let suites: Vec<String> =
         sqlx::query_scalar("SELECT slug FROM suites ORDER BY slug").fetch_all(&pool).await.unwrap();
-    assert_eq!(suites, ["challenge-2d", "landmarks-2d", "manhattan-2d", "outliers-2d", "robustness-2d", "sphere-3d"]);
+    let expected =
+        ["challenge-2d", "landmarks-2d", "manhattan-2d", "online-2d", "outliers-2d", "robustness-2d", "sphere-3d"];
+    assert_eq!(suites, expected);
     pool.close().await;
     db.drop().await;
 }

@@ -245,6 +245,15 @@ async fn first_start_creates_the_default_suites_with_their_baselines() {
     }
     let plain = c.get(format!("{base}/suites/manhattan-2d")).send().await.unwrap().text().await.unwrap();
     assert!(!plain.contains(r#"id="outlier-curves""#));
+    // The online suite: five Manhattan worlds (1,000 to 5,000 poses by default; 50 to 250 in
+    // these tests), modules only, ranked by the amortised step time over incremental-batch's.
+    let online = by("online-2d");
+    assert_eq!((&online["online"], &online["accepts"]), (&json!(true), &json!("code")), "{online}");
+    let sizes: Vec<i64> = online["datasets"].as_array().unwrap().iter().map(|d| d["poses"].as_i64().unwrap()).collect();
+    assert_eq!(sizes, [50, 100, 150, 200, 250]);
+    let board: Value =
+        c.get(format!("{base}/api/v1/suites/online-2d/leaderboard")).send().await.unwrap().json().await.unwrap();
+    assert_eq!(board["metric"], "step_mean_normalised");
 
     let mut slugs = Vec::new();
     let challenge = by("challenge-2d");
@@ -258,9 +267,11 @@ async fn first_start_creates_the_default_suites_with_their_baselines() {
         let baselines: Vec<&str> =
             rows.iter().filter(|r| r["baseline"] == true).map(|r| r["method"].as_str().unwrap()).collect();
         // The four native baselines; where the suite takes code, the WASI
-        // reference too; where its datasets have false closures, the four robust ones.
-        let sandboxed = usize::from(s["accepts"] != "files");
+        // reference too; where its datasets have false closures, the four robust
+        // ones; on the online suite the online references (naive on its small problems).
         let robust = if slug == "outliers-2d" { 4 } else { 0 };
+        let online = if s["online"] == true { mapbench::code::OnlineReference::ALL.len() } else { 0 };
+        let sandboxed = usize::from(s["accepts"] != "files") + online;
         assert_eq!(baselines.len(), 4 + sandboxed + robust, "{slug}: {baselines:?}");
         let timed_in_sandbox = rows.iter().filter(|r| r["baseline"] == true && r["timed_by"] == "sandbox").count();
         assert_eq!(timed_in_sandbox, sandboxed, "{slug}");
