@@ -4,10 +4,11 @@
 //! (p99, max) step times. `dead-reckoning` does no work: its step time is the
 //! protocol's own overhead per step.
 //!
-//! `cargo bench -p mapbench --bench online` (release). M3500 comes from
-//! ../shared/datasets or $MAPBENCH_DATASETS (skipped when absent); the
-//! Manhattan worlds are generated. incremental-naive runs on the smallest
-//! problem only (it re-solves everything at every step).
+//! `cargo bench -p mapbench --bench online` (release). The Manhattan worlds
+//! are the default online suite's sizes (1,000 to 5,000 poses), generated;
+//! M3500 comes from ../shared/datasets or $MAPBENCH_DATASETS (skipped when
+//! absent). incremental-naive runs where the server runs it by default (at
+//! most 1,000 vertices: it re-solves everything at every step).
 
 #![allow(clippy::unwrap_used, clippy::panic)]
 
@@ -32,7 +33,7 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
 
 fn main() {
     let mut problems: Vec<(String, PoseGraph)> = Vec::new();
-    for poses in [1000, 5000] {
+    for poses in [1000, 2000, 3000, 4000, 5000] {
         let config = mapbench_evaluator::generate::ManhattanConfig::sized(poses, 7);
         problems
             .push((format!("manhattan {poses}"), mapbench_evaluator::generate::manhattan(&config).unwrap().problem));
@@ -51,12 +52,13 @@ fn main() {
     };
     println!("| problem | module | steps | total s | mean ms | p99 ms | max ms | mean / incremental-batch's |");
     println!("|---|---|---:|---:|---:|---:|---:|---:|");
-    for (k, (name, problem)) in problems.iter().enumerate() {
+    let naive_max = mapbench::code::OnlineSettings::default().naive_max_vertices;
+    for (name, problem) in &problems {
         let s = stream(problem);
         let marks = checkpoints(s.steps.len());
         let mut batch_mean = None;
-        for m in ["incremental-batch", "dead-reckoning", "incremental-naive"] {
-            if m == "incremental-naive" && k > 0 {
+        for m in ["incremental-batch", "dead-reckoning", "incremental-smoothing", "incremental-naive"] {
+            if m == "incremental-naive" && s.steps.len() > naive_max {
                 continue;
             }
             let compiled = sandbox.compile(&module(m)).unwrap();

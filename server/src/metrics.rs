@@ -554,6 +554,10 @@ mod tests {
                 other => panic!("an evaluation is an object, not {other}"),
             }
         }
+        // And an online run's (`scoring::Scored::with_steps`).
+        for (key, _) in crate::scoring::STEP_KEYS {
+            keys.extend([format!("{key}_seconds"), format!("{key}_normalised")]);
+        }
         keys
     }
 

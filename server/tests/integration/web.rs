@@ -161,9 +161,9 @@ async fn every_page_renders() {
     let board = html_ok(&c, &server, "/suites/tiny-2d").await;
     assert!(board.contains(r#"<select id="metric" name="metric">"#));
     for m in mapbench::metrics::ranked_metrics() {
-        // The outlier scores only where some dataset has false loop closures.
+        // The outlier scores only where some dataset has false loop closures, the step times on online suites.
         let offered = board.contains(&format!(r#"<option value="{}""#, m.key));
-        assert_eq!(offered, !m.outliers_only, "metric option {}", m.key);
+        assert_eq!(offered, !m.outliers_only && !m.online_only, "metric option {}", m.key);
     }
     assert!(board.contains(r#"<option value="chi2" selected>"#), "the default metric is selected");
     assert!(board.contains("lower is better"));

@@ -284,7 +284,7 @@ fn submission_json(public: bool) -> Value {
         "mse_theta": 0.001, "rmse_xy": 0.1, "rmse_theta": 0.0316228, "mse_xy_optimum": 0.0,
         "mse_theta_optimum": 0.0, "trace": trace,
         "steps": {"steps": 4, "total_seconds": 0.1, "mean_seconds": 0.025, "max_seconds": 0.04,
-                  "p99_seconds": 0.04, "seconds": [0.01, 0.02, 0.03, 0.04]},
+                  "p99_seconds": 0.04, "timed_by": "submitter", "seconds": [0.01, 0.02, 0.03, 0.04]},
     });
     let b = json!({
         "dataset": "tiny-b", "solved": true, "seconds": 0.5, "chi2": 140.0, "chi2_truth": 180.5,
