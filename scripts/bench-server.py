@@ -2,7 +2,9 @@
 """Times the server as a host sees it (release build, a fresh data dir):
 1. first start: until the first answer (the suites' list), until every
    default dataset is ready but those of the suites generated in the
-   background (robustness-2d), and until those too are all there and ready
+   background (robustness-2d) and of the online suite (online-2d), until the
+   online suite's are (their three online references run in the sandbox),
+   and until the background suite's are all there and ready
    (--robustness-per-level, 100 by default as on a host);
 2. submissions: N uploads of Levenberg-Marquardt posteriors for manhattan-2d,
    from the first POST to the last one scored.
@@ -50,7 +52,7 @@ def one_run(n_submissions, per_level):
                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         try:
             base = p.stdout.readline().strip().removeprefix("listening on ")
-            first = ready = None
+            first = ready = online_ready = None
             while True:
                 try:
                     suites = get(base + "/api/v1/suites")["suites"]
@@ -60,10 +62,14 @@ def one_run(n_submissions, per_level):
                 now = time.perf_counter() - t0
                 first = first if first is not None else now
                 planned = [s for s in suites if "progress" in s]
-                others = [s for s in suites if "progress" not in s]
+                online = [s for s in suites if s.get("online")]
+                others = [s for s in suites if "progress" not in s and not s.get("online")]
                 if ready is None and others and all(d["ready"] for s in others for d in s["datasets"]):
                     ready = now
-                if ready is not None and all(s["progress"]["ready"] == s["progress"]["planned"] for s in planned):
+                if online_ready is None and online and all(d["ready"] for s in online for d in s["datasets"]):
+                    online_ready = now
+                if (ready is not None and online_ready is not None
+                        and all(s["progress"]["ready"] == s["progress"]["planned"] for s in planned)):
                     break
                 time.sleep(0.05)
             complete = time.perf_counter() - t0
@@ -96,7 +102,7 @@ def one_run(n_submissions, per_level):
                 while get(f"{base}/api/v1/submissions/{i}", token)["status"] not in ("done", "failed"):
                     time.sleep(0.02)
             scored = time.perf_counter() - t1
-            return first, ready, complete, accepted / n_submissions, scored / n_submissions
+            return first, ready, online_ready, complete, accepted / n_submissions, scored / n_submissions
         finally:
             p.terminate()
             p.wait()
@@ -111,9 +117,9 @@ def main():
     if not os.path.exists(MB):
         sys.exit("build first: cargo build --release")
     rows = [one_run(a.submissions, a.robustness_per_level) for _ in range(a.runs)]
-    for name, k in (("first answer (s)", 0), ("default suites ready but robustness (s)", 1),
-                    ("robustness-2d generated and ready (s)", 2), ("upload accepted, per submission (s)", 3),
-                    ("upload to scored, per submission (s)", 4)):
+    for name, k in (("first answer (s)", 0), ("default suites ready but robustness, online (s)", 1),
+                    ("online-2d ready (s)", 2), ("robustness-2d generated and ready (s)", 3),
+                    ("upload accepted, per submission (s)", 4), ("upload to scored, per submission (s)", 5)):
         v = sorted(r[k] for r in rows)
         print(f"{name:42s} min {v[0]:.3f}  median {v[len(v) // 2]:.3f}  max {v[-1]:.3f}")
 
