@@ -157,6 +157,11 @@ async fn online_suite(s: &TestServer, slug: &str, poses: &[usize]) -> Value {
     mapbench::app::suites::store(&s.db, &s.paths, vec![suite]).await.unwrap();
     // Any number of submissions (its truth is hidden: 3 per 72 hours by default).
     assert!(mapbench::app::suites::set_quota(&s.db, slug, 0, 72.0).await.unwrap());
+    online_ready(s, slug).await
+}
+
+/// Waits until every dataset of `slug` is ready; the suite's view.
+async fn online_ready(s: &TestServer, slug: &str) -> Value {
     let c = reqwest::Client::new();
     for _ in 0..1200 {
         let v: Value = c.get(s.url(&format!("/api/v1/suites/{slug}"))).send().await.unwrap().json().await.unwrap();
@@ -274,5 +279,18 @@ async fn an_online_suite_times_every_step_beside_the_references_and_ranks_by_the
     let v = run_module(&s, "ol", "Spin", "spin").await;
     let errors: Vec<&str> = v["runs"].as_array().unwrap().iter().map(|r| r["error"].as_str().unwrap()).collect();
     assert!(errors.iter().all(|e| e.contains("step 0: no 'DONE 0' within the per-step limit of 2 s")), "{errors:?}");
+
+    // Where the problems are hidden, the messages quote nothing the module wrote.
+    mapbench::app::suites::set_accepts_online(&s.db, "ol", mapbench::model::Accepts::Code, true, true).await.unwrap();
+    online_ready(&s, "ol").await;
+    let v = run_module(&s, "ol", "Forgetful, hidden", "forgetful").await;
+    for run in v["runs"].as_array().unwrap() {
+        let e = run["error"].as_str().unwrap();
+        assert!(e.contains("is no posterior") && e.contains("does not fit the problem"), "{e}");
+        assert!(!e.contains("vertex ") && !e.contains("VERTEX"), "no vertex named: {e}");
+    }
+    let v = run_module(&s, "ol", "Out of order, hidden", "out-of-order").await;
+    let e = v["runs"][0]["error"].as_str().unwrap();
+    assert!(e.contains("read a line of 6 bytes") && !e.contains("DONE 2"), "{e}");
     s.stop().await;
 }
