@@ -226,18 +226,7 @@ pub fn extras(
     let steps_name = format!("{slug}.steps.csv");
     if let Some(bytes) = file(&steps_name) {
         let seconds = timing::parse_steps(&steps_name, bytes).map_err(mismatch)?;
-        if let Some(t) = timing::step_timing(&seconds) {
-            out.steps = Some(StepTimingRow {
-                dataset_id,
-                steps: t.steps as i64,
-                total_seconds: t.total_seconds,
-                mean_seconds: t.mean_seconds,
-                max_seconds: t.max_seconds,
-                p99_seconds: t.p99_seconds,
-                seconds: serde_json::to_string(&seconds).unwrap_or_default(),
-                timed_by: TimedBy::Submitter,
-            });
-        }
+        out.steps = step_timing_row(dataset_id, &seconds, TimedBy::Submitter);
     }
     let trace_name = format!("{slug}.trace.csv");
     if let Some(bytes) = file(&trace_name) {
@@ -268,6 +257,21 @@ pub fn extras(
     Ok(out)
 }
 
+/// Each step's seconds and their summary as stored; `None` without steps.
+fn step_timing_row(dataset_id: i64, seconds: &[f64], timed_by: TimedBy) -> Option<StepTimingRow> {
+    let t = timing::step_timing(seconds)?;
+    Some(StepTimingRow {
+        dataset_id,
+        steps: t.steps as i64,
+        total_seconds: t.total_seconds,
+        mean_seconds: t.mean_seconds,
+        max_seconds: t.max_seconds,
+        p99_seconds: t.p99_seconds,
+        seconds: serde_json::to_string(seconds).unwrap_or_default(),
+        timed_by,
+    })
+}
+
 /// An online run's trace and step timing (ONLINE.md): each checkpoint's
 /// estimate scored like a snapshot, at the step it followed and the seconds
 /// of the steps up to it; every step's time as the sandbox measured it.
@@ -278,19 +282,7 @@ pub fn online_extras(
     refs: References<'_>,
 ) -> Result<Extras, EvalError> {
     use mapbench_evaluator::online::first_vertices;
-    let mut out = Extras::default();
-    if let Some(t) = timing::step_timing(step_seconds) {
-        out.steps = Some(StepTimingRow {
-            dataset_id,
-            steps: t.steps as i64,
-            total_seconds: t.total_seconds,
-            mean_seconds: t.mean_seconds,
-            max_seconds: t.max_seconds,
-            p99_seconds: t.p99_seconds,
-            seconds: serde_json::to_string(step_seconds).unwrap_or_default(),
-            timed_by: TimedBy::Sandbox,
-        });
-    }
+    let mut out = Extras { trace: Vec::new(), steps: step_timing_row(dataset_id, step_seconds, TimedBy::Sandbox) };
     for c in checkpoints {
         let (k, n) = (c.step, c.estimate.len());
         let name = format!("the estimate after step {k}");
