@@ -60,12 +60,21 @@ def main():
     ap.add_argument("--binary", default=str(here / "target" / "release" / "mapbench"))
     ap.add_argument("--timeout", type=float, default=1800, help="seconds for one GTSAM run")
     ap.add_argument("--markdown", action="store_true")
+    ap.add_argument("--methods", default=",".join(METHODS),
+                    help="comma-separated methods to run (default: all; the GNC rows take most of the time)")
+    ap.add_argument("--only", default=None, help="run only the dataset whose file name contains this")
     args = ap.parse_args()
+    methods = [m for m in args.methods.split(",") if m]
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown:
+        ap.error(f"--methods: unknown {', '.join(unknown)} (known: {', '.join(METHODS)})")
     b, datasets = args.binary, Path(args.datasets)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         for problem, truth in DATASETS:
+            if args.only and args.only not in problem:
+                continue
             for ratio in RATIOS:
                 d = tmp / f"{Path(problem).stem}_{ratio}"
                 cmd = [b, "generate", "outliers", str(datasets / problem), "--ratio", str(ratio), "--kind", "random",
@@ -76,8 +85,8 @@ def main():
                 clean_problem(d / "problem.g2o", d / "inliers.txt", d / "clean.g2o")
                 subprocess.run([b, "solve", str(d / "clean.g2o"), "--out", str(d / "clean_optimum.g2o")],
                                check=True, capture_output=True)
-                runs = [(m, None) for m in METHODS]
-                runs += [(m, w) for (p, r, m, w) in EXTRA if p == problem and r == ratio]
+                runs = [(m, None) for m in methods]
+                runs += [(m, w) for (p, r, m, w) in EXTRA if p == problem and r == ratio and m in methods]
                 for method, width in runs:
                     wide = ["--kernel-width", str(width)] if width else []
                     row = {"dataset": problem, "ratio": ratio, "method": method, "width": width}
