@@ -13,7 +13,7 @@ ms), so that the polling's period does not enter the figure (polling
 faster would load the server it measures: 8 clients every 2 ms are
 thousands of queries a second).
 Prints the median, p90, p99 and max over all submissions.
-Standard library only. Usage: scripts/bench-upload.py [--clients 8] [--per-client 25] [--workers 1]
+Standard library only. Usage: scripts/bench-upload.py [--clients 8] [--per-client 25] [--workers 1] [--binary PATH]
 """
 import argparse, io, json, os, subprocess, sys, tempfile, threading, time, urllib.request, zipfile
 
@@ -56,28 +56,30 @@ def main():
     ap.add_argument("--clients", type=int, default=8)
     ap.add_argument("--per-client", type=int, default=25)
     ap.add_argument("--workers", type=int, default=1, help="serve --workers (jobs at once in the server)")
+    ap.add_argument("--binary", default=MB, help="the mapbench to measure (default: the release build; another one for an A/B)")
     ap.add_argument("--datasets", default=os.environ.get("MAPBENCH_DATASETS",
                                                          os.path.join(ROOT, "..", "shared", "datasets")))
     a = ap.parse_args()
-    if not os.path.exists(MB):
-        sys.exit("build first: cargo build --release")
+    mb = a.binary
+    if not os.path.exists(mb):
+        sys.exit(f"no {mb}: build first (cargo build --release)")
     problem = os.path.join(a.datasets, "2d", "m3500_carlone.g2o")
     truth = os.path.join(a.datasets, "2d", "m3500_groundtruth.g2o")
     if not os.path.exists(problem):
         sys.exit(f"no {problem}: set --datasets or $MAPBENCH_DATASETS")
     with tempfile.TemporaryDirectory() as tmp:
         dirs = ["--data-dir", os.path.join(tmp, "data"), "--truth-dir", os.path.join(tmp, "truth")]
-        imp = [MB, "dataset", "import", "--suite", "load", "--slug", "m3500", "--problem", problem] + dirs
+        imp = [mb, "dataset", "import", "--suite", "load", "--slug", "m3500", "--problem", problem] + dirs
         if os.path.exists(truth):
             imp += ["--truth", truth]
         subprocess.run(imp, capture_output=True, check=True)
-        subprocess.run([MB, "suite", "quota", "load", "--count", "0"] + dirs, capture_output=True, check=True)
-        token = subprocess.run([MB, "token", "create", "--name", "bench"] + dirs, capture_output=True, text=True,
+        subprocess.run([mb, "suite", "quota", "load", "--count", "0"] + dirs, capture_output=True, check=True)
+        token = subprocess.run([mb, "token", "create", "--name", "bench"] + dirs, capture_output=True, text=True,
                                check=True).stdout.strip()
         posterior = os.path.join(tmp, "m3500.g2o")
-        subprocess.run([MB, "solve", "--method", "gn", "--out", posterior, problem], capture_output=True, check=True)
+        subprocess.run([mb, "solve", "--method", "gn", "--out", posterior, problem], capture_output=True, check=True)
         data = open(posterior, "rb").read()
-        p = subprocess.Popen([MB, "serve", "--addr", "127.0.0.1:0", "--no-default-suites", "--rate-limit", "0",
+        p = subprocess.Popen([mb, "serve", "--addr", "127.0.0.1:0", "--no-default-suites", "--rate-limit", "0",
                               "--poll-seconds", "0.05", "--workers", str(a.workers)] + dirs,
                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         try:

@@ -17,6 +17,7 @@ pub mod jobs;
 pub mod leaderboard;
 pub mod metrics;
 pub mod model;
+mod parsed;
 pub mod plots;
 pub mod sandbox;
 pub mod scoring;

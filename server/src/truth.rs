@@ -58,6 +58,11 @@ pub fn read(paths: &Paths, slug: &str, which: Hidden) -> Result<Option<Estimate>
     read_estimate(which.suffix(), &bytes, Some(Format::G2o)).map(Some)
 }
 
+/// [`read`], parsed once for the process while the file stays the same (`crate::parsed`).
+pub fn read_shared(paths: &Paths, slug: &str, which: Hidden) -> Result<Option<std::sync::Arc<Estimate>>, ParseError> {
+    crate::parsed::estimate(&path(paths, slug, which), which.suffix())
+}
+
 /// Where an outlier dataset's inlier set is kept (one line per edge, 1 true, 0 false).
 pub fn inliers_path(paths: &Paths, slug: &str) -> PathBuf {
     paths.truth_dir.join(format!("{slug}.inliers.txt"))

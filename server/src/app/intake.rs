@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use crate::db::Pool;
-use mapbench_evaluator::{Format, Named, check_estimate, read_estimate_of, timing};
+use mapbench_evaluator::{Named, check_estimate, read_estimate_of, timing};
 use serde::Deserialize;
 
 use crate::archive::{self, Limits};
@@ -283,7 +283,7 @@ fn check_posteriors(
     for (d, bytes) in posteriors {
         let refuse = |e: &dyn std::fmt::Display| unprocessable(format!("dataset {}: {e}", d.slug));
         let name = format!("{}.g2o", d.slug);
-        let problem = crate::files::read_problem(&paths.problem(&d.problem_file), Some(Format::G2o))
+        let problem = crate::parsed::problem(&paths.problem(&d.problem_file))
             .map_err(|e| Refusal::Internal(format!("reading problem {}: {e}", d.slug)))?;
         // Checks one estimate; returns the significant digits it was written with.
         let fits = |name: &str, bytes: &[u8]| {

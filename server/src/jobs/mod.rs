@@ -22,7 +22,7 @@ use std::time::Duration;
 
 use crate::db::Pool;
 use crate::model::{self, Status};
-use mapbench_evaluator::{Estimate, Format, PoseGraph};
+use mapbench_evaluator::{Estimate, PoseGraph};
 use tokio::sync::{Notify, watch};
 use tracing::{error, info, warn};
 
@@ -204,8 +204,9 @@ impl Worker {
     }
 }
 
-fn read_problem(paths: &Paths, file: &str) -> Result<PoseGraph, JobError> {
-    crate::files::read_problem(&paths.problem(file), Some(Format::G2o)).map_err(|e| JobError::Internal(e.to_string()))
+/// A dataset's problem, parsed once for the process (`crate::parsed`).
+fn read_problem(paths: &Paths, file: &str) -> Result<Arc<PoseGraph>, JobError> {
+    crate::parsed::problem(&paths.problem(file)).map_err(|e| JobError::Internal(e.to_string()))
 }
 
 /// Runs CPU work on the blocking pool; a panic there is an internal error, not a crash.
@@ -216,8 +217,11 @@ async fn blocking<T: Send + 'static>(f: impl FnOnce() -> Result<T, JobError> + S
     }
 }
 
+/// A hidden reference, when the dataset has it, as `crate::parsed` shares it.
+type Reference = Option<Arc<Estimate>>;
+
 /// A dataset's truth and optimum, those its row says exist.
-fn references_of(paths: &Paths, d: &model::Dataset) -> Result<(Option<Estimate>, Option<Estimate>), JobError> {
+fn references_of(paths: &Paths, d: &model::Dataset) -> Result<(Reference, Reference), JobError> {
     let read = |which, present: bool| match present {
         true => read_hidden(paths, &d.slug, which).map(Some),
         false => Ok(None),
@@ -232,27 +236,28 @@ fn outliers_of(paths: &Paths, d: &model::Dataset, problem: &PoseGraph) -> Result
     else {
         return Ok(None);
     };
-    let clean = truth::read(paths, &d.slug, Hidden::CleanOptimum).map_err(|e| JobError::Internal(e.to_string()))?;
+    let clean =
+        truth::read_shared(paths, &d.slug, Hidden::CleanOptimum).map_err(|e| JobError::Internal(e.to_string()))?;
     Ok(Some(Outliers { inliers, clean }))
 }
 
 /// What [`outliers_of`] reads.
 struct Outliers {
     inliers: Vec<bool>,
-    clean: Option<Estimate>,
+    clean: Reference,
 }
 
 impl Outliers {
     fn references(&self) -> crate::scoring::OutlierReferences<'_> {
-        crate::scoring::OutlierReferences { inliers: &self.inliers, clean_optimum: self.clean.as_ref() }
+        crate::scoring::OutlierReferences { inliers: &self.inliers, clean_optimum: self.clean.as_deref() }
     }
 }
 
 /// A dataset's truth or optimum, which its row says exists. A missing file
 /// (a truth dir that is not shared with this worker's machine, say) fails the
 /// job, to be retried, rather than scoring without the reference.
-fn read_hidden(paths: &Paths, slug: &str, which: Hidden) -> Result<Estimate, JobError> {
-    truth::read(paths, slug, which)
+fn read_hidden(paths: &Paths, slug: &str, which: Hidden) -> Result<Arc<Estimate>, JobError> {
+    truth::read_shared(paths, slug, which)
         .map_err(|e| JobError::Internal(e.to_string()))?
         .ok_or_else(|| JobError::Internal(format!("dataset {slug}: its {which:?} is missing under the truth dir")))
 }

@@ -40,7 +40,7 @@ impl Worker {
             let edges = mapbench_evaluator::outliers::edge_count(&problem);
             let inliers = truth::read_inliers(&paths, &slug, edges).map_err(|e| JobError::Internal(e.to_string()))?;
             let prepared =
-                scoring::prepare(&problem, truth.as_ref(), inliers.as_deref(), thresholds, time_limit, |step| {
+                scoring::prepare(&problem, truth.as_deref(), inliers.as_deref(), thresholds, time_limit, |step| {
                     info!(job, dataset = %slug, "preparing: {step}");
                 })
                 .map_err(|e| JobError::Internal(e.to_string()))?;
@@ -58,7 +58,7 @@ impl Worker {
                 Some(runner) => {
                     info!(job, dataset = %slug, "preparing: {}", code::WASI_BASELINE_KEY);
                     let refs = References {
-                        truth: truth.as_ref(),
+                        truth: truth.as_deref(),
                         optimum: prepared.optimum.as_ref().map(|o| &o.estimate),
                         thresholds,
                         outliers: inliers.as_deref().map(|inliers| scoring::OutlierReferences {
@@ -74,7 +74,7 @@ impl Worker {
             let mut online_rows = Vec::new();
             if let Some(runner) = online_runner {
                 let refs = References {
-                    truth: truth.as_ref(),
+                    truth: truth.as_deref(),
                     optimum: prepared.optimum.as_ref().map(|o| &o.estimate),
                     thresholds,
                     outliers: None,

@@ -58,8 +58,8 @@ impl Worker {
                     None => None,
                 };
                 let refs = References {
-                    truth: truth.as_ref(),
-                    optimum: optimum.as_ref(),
+                    truth: truth.as_deref(),
+                    optimum: optimum.as_deref(),
                     thresholds,
                     outliers: outliers.as_ref().map(Outliers::references),
                 };
@@ -136,8 +136,8 @@ impl Worker {
                 let (truth, optimum) = references_of(&paths, d)?;
                 let outliers = outliers_of(&paths, d, &problem)?;
                 let refs = References {
-                    truth: truth.as_ref(),
-                    optimum: optimum.as_ref(),
+                    truth: truth.as_deref(),
+                    optimum: optimum.as_deref(),
                     thresholds,
                     outliers: outliers.as_ref().map(Outliers::references),
                 };

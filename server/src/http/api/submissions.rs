@@ -178,10 +178,19 @@ pub async fn submission_json(state: &AppState, viewer: &Viewer, id: i64) -> Resu
     // An anonymous submission shows nobody but its owner who made it.
     let named = owner || !s.anonymous;
     let suite = db::suite_by_id(&mut conn, s.suite_id).await?;
-    let datasets = db::datasets_of_suite(&mut conn, s.suite_id).await?;
-    let evaluations = db::evaluations_of_submission(&mut conn, id).await?;
-    let traces = db::traces(&mut conn, id).await?;
-    let steps = db::step_timings(&mut conn, id).await?;
+    // A queued submission has no results yet (requeueing deletes them first,
+    // app::moderation): a client polling it reads its row and its suite, and no more.
+    let queued = s.status == Status::Queued;
+    let (datasets, evaluations, traces, steps) = if queued {
+        Default::default()
+    } else {
+        (
+            db::datasets_of_suite(&mut conn, s.suite_id).await?,
+            db::evaluations_of_submission(&mut conn, id).await?,
+            db::traces(&mut conn, id).await?,
+            db::step_timings(&mut conn, id).await?,
+        )
+    };
     let shows =
         |dataset_id: i64| datasets.iter().find(|d| d.id == dataset_id).is_some_and(|d| d.result_shows(&s, viewer.id()));
     let results = evaluations
@@ -220,8 +229,8 @@ pub async fn submission_json(state: &AppState, viewer: &Viewer, id: i64) -> Resu
             }
         })
         .collect();
-    let runs = db::code_runs(&mut conn, id)
-        .await?
+    let runs = if queued { Vec::new() } else { db::code_runs(&mut conn, id).await? };
+    let runs = runs
         .into_iter()
         .filter(|r| shows(r.dataset_id))
         .map(|r| views::CodeRun {

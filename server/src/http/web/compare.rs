@@ -90,8 +90,7 @@ fn overlay(
 ) -> Option<String> {
     use mapbench_evaluator::Named;
     use mapbench_evaluator::evaluation::{aligned_map, loop_closures};
-    let problem =
-        crate::files::read_problem(&paths.problem(&d.problem_file), Some(mapbench_evaluator::Format::G2o)).ok()?;
+    let problem = crate::parsed::problem(&paths.problem(&d.problem_file)).ok()?;
     let ea = mapbench_evaluator::read_estimate("a.g2o", a.1, None).ok()?;
     let eb = mapbench_evaluator::read_estimate("b.g2o", b.1, None).ok()?;
     let map =

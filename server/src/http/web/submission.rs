@@ -688,8 +688,7 @@ pub(super) fn map_view(
     use mapbench_evaluator::Named;
     use mapbench_evaluator::evaluation::{aligned_map, loop_closures, residual_map};
     let name = format!("{}.g2o", d.slug);
-    let problem =
-        crate::files::read_problem(&paths.problem(&d.problem_file), Some(mapbench_evaluator::Format::G2o)).ok()?;
+    let problem = crate::parsed::problem(&paths.problem(&d.problem_file)).ok()?;
     let estimate = mapbench_evaluator::read_estimate(&name, posterior, None).ok()?;
     let posterior = Named { name: &name, estimate: &estimate };
     let spatial = d.dim == 3;
