@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Times the server as a host sees it (release build, a fresh data dir):
-1. first start: until the first answer (the suites' list), until every
+1. first start: until the first page (the home page's HTML), until the
+   first answer of the API (the suites' list), until every
    default dataset is ready but those of the suites generated in the
    background (robustness-2d) and of the online suite (online-2d), until the
    online suite's are (their three online references run in the sandbox),
@@ -52,6 +53,16 @@ def one_run(n_submissions, per_level):
                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         try:
             base = p.stdout.readline().strip().removeprefix("listening on ")
+            # The first page a visitor would see: the home page, rendered while the suites prepare.
+            while True:
+                try:
+                    with urllib.request.urlopen(base + "/") as r:
+                        if r.status == 200 and b"<html" in r.read():
+                            break
+                except OSError:
+                    pass
+                time.sleep(0.01)
+            first_page = time.perf_counter() - t0
             first = ready = online_ready = None
             while True:
                 try:
@@ -102,7 +113,7 @@ def one_run(n_submissions, per_level):
                 while get(f"{base}/api/v1/submissions/{i}", token)["status"] not in ("done", "failed"):
                     time.sleep(0.02)
             scored = time.perf_counter() - t1
-            return first, ready, online_ready, complete, accepted / n_submissions, scored / n_submissions
+            return first_page, first, ready, online_ready, complete, accepted / n_submissions, scored / n_submissions
         finally:
             p.terminate()
             p.wait()
@@ -117,9 +128,10 @@ def main():
     if not os.path.exists(MB):
         sys.exit("build first: cargo build --release")
     rows = [one_run(a.submissions, a.robustness_per_level) for _ in range(a.runs)]
-    for name, k in (("first answer (s)", 0), ("default suites ready but robustness, online (s)", 1),
-                    ("online-2d ready (s)", 2), ("robustness-2d generated and ready (s)", 3),
-                    ("upload accepted, per submission (s)", 4), ("upload to scored, per submission (s)", 5)):
+    for name, k in (("first page, the home page (s)", 0), ("first answer of the API (s)", 1),
+                    ("default suites ready but robustness, online (s)", 2),
+                    ("online-2d ready (s)", 3), ("robustness-2d generated and ready (s)", 4),
+                    ("upload accepted, per submission (s)", 5), ("upload to scored, per submission (s)", 6)):
         v = sorted(r[k] for r in rows)
         print(f"{name:42s} min {v[0]:.3f}  median {v[len(v) // 2]:.3f}  max {v[-1]:.3f}")
 
