@@ -11,37 +11,12 @@
    from the first POST to the last one scored.
 Standard library only. Usage: scripts/bench-server.py [--runs 3] [--submissions 20]
 """
-import argparse, io, json, os, subprocess, sys, tempfile, time, urllib.request, zipfile
+import argparse, io, os, subprocess, sys, tempfile, time, urllib.request, zipfile
+
+from benchhttp import get, post_submission  # scripts/benchhttp.py
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MB = os.path.join(ROOT, "target", "release", "mapbench")
-
-
-def get(url, token=None):
-    req = urllib.request.Request(url)
-    if token:  # a private submission shows only to its owner
-        req.add_header("Authorization", f"Bearer {token}")
-    with urllib.request.urlopen(req) as r:
-        return json.loads(r.read())
-
-
-def post_submission(base, token, meta, archive):
-    boundary = "mapbenchbench"
-    body = io.BytesIO()
-    for name, value, ctype, fname in (("meta", json.dumps(meta).encode(), "application/json", None),
-                                      ("archive", archive, "application/zip", "r.zip")):
-        body.write(f"--{boundary}\r\nContent-Disposition: form-data; name=\"{name}\"".encode())
-        if fname:
-            body.write(f"; filename=\"{fname}\"".encode())
-        body.write(f"\r\nContent-Type: {ctype}\r\n\r\n".encode())
-        body.write(value)
-        body.write(b"\r\n")
-    body.write(f"--{boundary}--\r\n".encode())
-    req = urllib.request.Request(base + "/api/v1/submissions", data=body.getvalue(), method="POST")
-    req.add_header("Content-Type", f"multipart/form-data; boundary={boundary}")
-    req.add_header("Authorization", f"Bearer {token}")
-    with urllib.request.urlopen(req) as r:
-        return json.loads(r.read())["id"]
 
 
 def one_run(n_submissions, per_level):

@@ -15,36 +15,12 @@ thousands of queries a second).
 Prints the median, p90, p99 and max over all submissions.
 Standard library only. Usage: scripts/bench-upload.py [--clients 8] [--per-client 25] [--workers 1] [--binary PATH]
 """
-import argparse, io, json, os, subprocess, sys, tempfile, threading, time, urllib.request, zipfile
+import argparse, io, os, subprocess, sys, tempfile, threading, time, urllib.request, zipfile
+
+from benchhttp import get, post_submission  # scripts/benchhttp.py
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MB = os.path.join(ROOT, "target", "release", "mapbench")
-
-
-def get(url, token):
-    req = urllib.request.Request(url)
-    req.add_header("Authorization", f"Bearer {token}")
-    with urllib.request.urlopen(req) as r:
-        return json.loads(r.read())
-
-
-def post(base, token, meta, archive):
-    boundary = "mapbenchbench"
-    body = io.BytesIO()
-    for name, value, ctype, fname in (("meta", json.dumps(meta).encode(), "application/json", None),
-                                      ("archive", archive, "application/zip", "r.zip")):
-        body.write(f"--{boundary}\r\nContent-Disposition: form-data; name=\"{name}\"".encode())
-        if fname:
-            body.write(f"; filename=\"{fname}\"".encode())
-        body.write(f"\r\nContent-Type: {ctype}\r\n\r\n".encode())
-        body.write(value)
-        body.write(b"\r\n")
-    body.write(f"--{boundary}--\r\n".encode())
-    req = urllib.request.Request(base + "/api/v1/submissions", data=body.getvalue(), method="POST")
-    req.add_header("Content-Type", f"multipart/form-data; boundary={boundary}")
-    req.add_header("Authorization", f"Bearer {token}")
-    with urllib.request.urlopen(req) as r:
-        return json.loads(r.read())["id"]
 
 
 def quantile(v, q):
@@ -101,7 +77,7 @@ def main():
                 for k in range(a.per_client):
                     i = c * a.per_client + k
                     try:
-                        sid = post(base, token, {"suite": "load", "method": f"m {i}"}, archives[i])
+                        sid = post_submission(base, token, {"suite": "load", "method": f"m {i}"}, archives[i])
                         while get(f"{base}/api/v1/submissions/{sid}", token)["status"] not in ("done", "failed"):
                             time.sleep(0.02)
                         with lock:
