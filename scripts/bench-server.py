@@ -10,16 +10,19 @@
 2. submissions: N uploads of Levenberg-Marquardt posteriors for manhattan-2d,
    from the first POST to the last one scored.
 Standard library only. Usage: scripts/bench-server.py [--runs 3] [--submissions 20]
+[--binary PATH] [--ready-only]. --ready-only stops each run once the default
+suites but the background and online ones are ready (the first start's
+figure, for A/B runs of two builds: give them in turn with --binary).
 """
 import argparse, io, os, subprocess, sys, tempfile, time, urllib.request, zipfile
 
 from benchhttp import get, post_submission  # scripts/benchhttp.py
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-MB = os.path.join(ROOT, "target", "release", "mapbench")
+MB = os.path.join(ROOT, "target", "release", "mapbench")  # --binary replaces it
 
 
-def one_run(n_submissions, per_level):
+def one_run(n_submissions, per_level, ready_only=False):
     with tempfile.TemporaryDirectory() as tmp:
         dirs = ["--data-dir", os.path.join(tmp, "data"), "--truth-dir", os.path.join(tmp, "truth")]
         t0 = time.perf_counter()
@@ -54,6 +57,8 @@ def one_run(n_submissions, per_level):
                     ready = now
                 if online_ready is None and online and all(d["ready"] for s in online for d in s["datasets"]):
                     online_ready = now
+                if ready is not None and ready_only:
+                    return first_page, first, ready, None, None, None, None
                 if (ready is not None and online_ready is not None
                         and all(s["progress"]["ready"] == s["progress"]["planned"] for s in planned)):
                     break
@@ -99,15 +104,21 @@ def main():
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--submissions", type=int, default=20)
     ap.add_argument("--robustness-per-level", type=int, default=100)
+    ap.add_argument("--binary", default=MB, help="the mapbench binary to time (default: the release build)")
+    ap.add_argument("--ready-only", action="store_true",
+                    help="stop each run when the default suites but robustness-2d and online-2d are ready")
     a = ap.parse_args()
+    globals()["MB"] = a.binary
     if not os.path.exists(MB):
         sys.exit("build first: cargo build --release")
-    rows = [one_run(a.submissions, a.robustness_per_level) for _ in range(a.runs)]
+    rows = [one_run(a.submissions, a.robustness_per_level, a.ready_only) for _ in range(a.runs)]
     for name, k in (("first page, the home page (s)", 0), ("first answer of the API (s)", 1),
                     ("default suites ready but robustness, online (s)", 2),
                     ("online-2d ready (s)", 3), ("robustness-2d generated and ready (s)", 4),
                     ("upload accepted, per submission (s)", 5), ("upload to scored, per submission (s)", 6)):
-        v = sorted(r[k] for r in rows)
+        v = sorted(r[k] for r in rows if r[k] is not None)
+        if not v:
+            continue
         print(f"{name:42s} min {v[0]:.3f}  median {v[len(v) // 2]:.3f}  max {v[-1]:.3f}")
 
 

@@ -5,7 +5,7 @@
 //! g2o updates them: in the plane additively on (x, y, theta); in space by a
 //! right perturbation X * (exp(phi), rho). Landmarks are updated additively.
 
-use nalgebra::{Matrix3, SMatrix, SVector, Translation3, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{Matrix3, SMatrix, SVector, Translation3, UnitComplex, UnitQuaternion, Vector2, Vector3};
 
 use crate::geometry::{Point2, Point3, Pose2, Pose3, pose2, wrap_angle};
 use crate::graph::{Planar, Se3Residual, Space, Spatial, se2_residual, se3_residual};
@@ -18,6 +18,17 @@ pub trait Linearize<const P: usize, const L: usize>: Space {
         xj: &Self::Pose,
         z: &Self::Pose,
     ) -> (SVector<f64, P>, SMatrix<f64, P, P>, SMatrix<f64, P, P>);
+    /// e and the Jacobian at one end of a pose-pose edge (de/dx_i when
+    /// `at_from`, else de/dx_j), for solvers that move one vertex at a time.
+    fn pose_edge_at(
+        xi: &Self::Pose,
+        xj: &Self::Pose,
+        z: &Self::Pose,
+        at_from: bool,
+    ) -> (SVector<f64, P>, SMatrix<f64, P, P>) {
+        let (e, ji, jj) = Self::pose_edge(xi, xj, z);
+        (e, if at_from { ji } else { jj })
+    }
     /// e, de/dx_i, de/dl of a pose-landmark edge.
     fn landmark_edge(
         xi: &Self::Pose,
@@ -35,9 +46,11 @@ pub trait Linearize<const P: usize, const L: usize>: Space {
     fn point_information(info: &Self::PointInfo) -> SMatrix<f64, L, L>;
 }
 
-/// d(R(theta)^T v)/dtheta.
-fn d_rot_t(theta: f64, v: &Vector2<f64>) -> Vector2<f64> {
-    let (s, c) = theta.sin_cos();
+/// d(R(theta)^T v)/dtheta, from the rotation's own cosine and sine (its
+/// angle would cost an atan2 and a sin_cos more per edge: half of a
+/// Gauss-Seidel sweep's time in the plane).
+fn d_rot_t(rotation: &UnitComplex<f64>, v: &Vector2<f64>) -> Vector2<f64> {
+    let (c, s) = (rotation.re, rotation.im);
     Vector2::new(-s * v.x + c * v.y, -c * v.x - s * v.y)
 }
 
@@ -48,7 +61,7 @@ impl Linearize<3, 2> for Planar {
         let rit = xi.rotation.inverse().to_rotation_matrix().into_inner();
         let a = rzt * rit;
         let dt = xj.translation.vector - xi.translation.vector;
-        let dth = rzt * d_rot_t(xi.rotation.angle(), &dt);
+        let dth = rzt * d_rot_t(&xi.rotation, &dt);
         let mut ji = SMatrix::<f64, 3, 3>::zeros();
         ji.fixed_view_mut::<2, 2>(0, 0).copy_from(&(-a));
         ji[(0, 2)] = dth.x;
@@ -70,7 +83,7 @@ impl Linearize<3, 2> for Planar {
         let d = l - xi.translation.vector;
         let rit = xi.rotation.inverse().to_rotation_matrix().into_inner();
         let e = rit * d - z;
-        let dth = d_rot_t(xi.rotation.angle(), &d);
+        let dth = d_rot_t(&xi.rotation, &d);
         let mut ji = SMatrix::<f64, 2, 3>::zeros();
         ji.fixed_view_mut::<2, 2>(0, 0).copy_from(&(-rit));
         ji[(0, 2)] = dth.x;
@@ -114,28 +127,47 @@ fn adjoint(t: &Pose3) -> SMatrix<f64, 6, 6> {
     a
 }
 
+/// The compact quaternion's sign and parts of `delta`: (s, w I, v).
+fn half_rotation(delta: &Pose3) -> (f64, Matrix3<f64>, Vector3<f64>) {
+    let q = delta.rotation.as_ref().coords; // x, y, z, w
+    let s = if q[3] < 0.0 { -0.5 } else { 0.5 };
+    (s, Matrix3::identity() * q[3], Vector3::new(q[0], q[1], q[2]))
+}
+
+/// de/dx_j of g2o's EDGE_SE3:QUAT residual at delta = Z^-1 X_i^-1 X_j:
+/// D * Exp(dj) moves the translation by R rho and the rotation by (1, phi/2).
+fn se3_jacobian_j(delta: &Pose3) -> SMatrix<f64, 6, 6> {
+    let (s, wi, v) = half_rotation(delta);
+    let mut right = SMatrix::<f64, 6, 6>::zeros();
+    right.fixed_view_mut::<3, 3>(0, 0).copy_from(&delta.rotation.to_rotation_matrix().into_inner());
+    right.fixed_view_mut::<3, 3>(3, 3).copy_from(&((wi + skew(&v)) * s));
+    right
+}
+
+/// de/dx_i of the same residual. Exp(eps) * D moves D's translation by
+/// rho - [t_D]x phi and its rotation by (1, phi/2) q; and Z^-1 Exp(-di) =
+/// Exp(-Ad(Z^-1) di) Z^-1. Multiplied out by 3x3 blocks, with Z^-1 = (R, t):
+/// J_i = -[[R, [t - t_D]x R], [0, s (w I - [v]x) R]].
+fn se3_jacobian_i(z: &Pose3, delta: &Pose3) -> SMatrix<f64, 6, 6> {
+    let (s, wi, v) = half_rotation(delta);
+    let zi = z.inverse();
+    let r = zi.rotation.to_rotation_matrix().into_inner();
+    let mut ji = SMatrix::<f64, 6, 6>::zeros();
+    ji.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-r));
+    ji.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-(skew(&(zi.translation.vector - delta.translation.vector)) * r)));
+    ji.fixed_view_mut::<3, 3>(3, 3).copy_from(&(-((wi - skew(&v)) * s * r)));
+    ji
+}
+
 impl Linearize<6, 3> for Spatial {
     fn pose_edge(xi: &Pose3, xj: &Pose3, z: &Pose3) -> (SVector<f64, 6>, SMatrix<f64, 6, 6>, SMatrix<f64, 6, 6>) {
         let Se3Residual { residual: e, delta } = se3_residual(xi, xj, z);
-        let q = delta.rotation.as_ref().coords; // x, y, z, w
-        let s = if q[3] < 0.0 { -0.5 } else { 0.5 };
-        let (w, v) = (q[3], Vector3::new(q[0], q[1], q[2]));
-        let wi = Matrix3::identity() * w;
-        // D * Exp(dj): translation t + R rho, rotation q (1, phi/2).
-        let mut right = SMatrix::<f64, 6, 6>::zeros();
-        right.fixed_view_mut::<3, 3>(0, 0).copy_from(&delta.rotation.to_rotation_matrix().into_inner());
-        right.fixed_view_mut::<3, 3>(3, 3).copy_from(&((wi + skew(&v)) * s));
-        // Exp(eps) * D moves D's translation by rho - [t_D]x phi and its rotation by
-        // (1, phi/2) q; and Z^-1 Exp(-di) = Exp(-Ad(Z^-1) di) Z^-1. Multiplied out by
-        // 3x3 blocks, with Z^-1 = (R, t):
-        // J_i = -[[R, [t - t_D]x R], [0, s (w I - [v]x) R]].
-        let zi = z.inverse();
-        let r = zi.rotation.to_rotation_matrix().into_inner();
-        let mut ji = SMatrix::<f64, 6, 6>::zeros();
-        ji.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-r));
-        ji.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-(skew(&(zi.translation.vector - delta.translation.vector)) * r)));
-        ji.fixed_view_mut::<3, 3>(3, 3).copy_from(&(-((wi - skew(&v)) * s * r)));
-        (e, ji, right)
+        (e, se3_jacobian_i(z, &delta), se3_jacobian_j(&delta))
+    }
+
+    fn pose_edge_at(xi: &Pose3, xj: &Pose3, z: &Pose3, at_from: bool) -> (SVector<f64, 6>, SMatrix<f64, 6, 6>) {
+        let Se3Residual { residual: e, delta } = se3_residual(xi, xj, z);
+        (e, if at_from { se3_jacobian_i(z, &delta) } else { se3_jacobian_j(&delta) })
     }
 
     fn landmark_edge(

@@ -772,16 +772,14 @@ fn relax_vertex<S: Linearize<P, L>, const P: usize, const L: usize>(
                         else {
                             continue;
                         };
-                        let (r, ji, jj) = S::pose_edge(xi, xj, &e.measurement);
-                        let w = weights.pose[k as usize];
-                        let j = if e.from == e.to {
-                            ji + jj
-                        } else if e.from as usize == v {
-                            ji
+                        let (r, j) = if e.from == e.to {
+                            let (r, ji, jj) = S::pose_edge(xi, xj, &e.measurement);
+                            (r, ji + jj)
                         } else {
-                            jj
+                            // Only this end's Jacobian: the other end is held.
+                            S::pose_edge_at(xi, xj, &e.measurement, e.from as usize == v)
                         };
-                        add_term(&mut h, &mut b, &j, &w, &r);
+                        add_term(&mut h, &mut b, &j, &weights.pose[k as usize], &r);
                     }
                     IncidentEdge::Landmark(k) => {
                         let e = &g.landmark_edges[k as usize];
