@@ -65,9 +65,18 @@ impl Location {
 /// A pool of connections to one of the backends.
 #[derive(Debug, Clone)]
 pub enum Pool {
-    Sqlite(SqlitePool),
+    Sqlite(SqlitePool, WriteGate),
     Postgres(PgPool),
 }
+
+/// The turn of this process's SQLite writers: a write transaction (and the
+/// queue's claim) waits here, in order, before it asks SQLite for the write
+/// lock. SQLite's own wait for a locked database polls: it sleeps 1, 2, 5,
+/// 10 ms and more between tries, however soon the lock is free, which under
+/// a few concurrent uploads was most of a submission's time from upload to
+/// scored (BENCHMARKS.md section 15). Other processes on the same file still
+/// meet at SQLite's lock, with its busy timeout.
+pub type WriteGate = std::sync::Arc<tokio::sync::Mutex<()>>;
 
 /// One value per backend: what [`on!`] matches on.
 #[derive(Debug)]
@@ -130,7 +139,7 @@ async fn open_sqlite(path: &std::path::Path) -> Result<Pool, sqlx::Error> {
         .connect_with(options)
         .await?;
     MIGRATOR.run(&pool).await?;
-    Ok(Pool::Sqlite(pool))
+    Ok(Pool::Sqlite(pool, WriteGate::default()))
 }
 
 /// Write transactions committed by this process, through every pool that
@@ -159,7 +168,7 @@ const WRITE_LOCK: i64 = 0x6d61_7062_656e_6368; // "mapbench"
 impl Pool {
     pub fn backend(&self) -> Backend<&SqlitePool, &PgPool> {
         match self {
-            Pool::Sqlite(p) => Backend::Sqlite(p),
+            Pool::Sqlite(p, _) => Backend::Sqlite(p),
             Pool::Postgres(p) => Backend::Postgres(p),
         }
     }
@@ -171,7 +180,7 @@ impl Pool {
     /// The SQLite pool, for tests that read the file directly.
     pub fn as_sqlite(&self) -> Option<&SqlitePool> {
         match self {
-            Pool::Sqlite(p) => Some(p),
+            Pool::Sqlite(p, _) => Some(p),
             Pool::Postgres(_) => None,
         }
     }
@@ -179,7 +188,7 @@ impl Pool {
     /// A connection of the pool, outside any transaction.
     pub async fn acquire(&self) -> Result<Conn, sqlx::Error> {
         Ok(match self {
-            Pool::Sqlite(p) => Conn::Sqlite(p.acquire().await?),
+            Pool::Sqlite(p, _) => Conn::Sqlite(p.acquire().await?),
             Pool::Postgres(p) => Conn::Postgres(p.acquire().await?),
         })
     }
@@ -191,27 +200,39 @@ impl Pool {
     /// writers take one advisory lock, held to the end of the transaction,
     /// which gives the quota's count-then-insert the same guarantee.
     pub async fn write_tx(&self) -> Result<Tx, sqlx::Error> {
-        Ok(Tx(match self {
-            Pool::Sqlite(p) => Conn::SqliteTx(p.begin_with("BEGIN IMMEDIATE").await?),
+        Ok(match self {
+            Pool::Sqlite(p, gate) => {
+                let turn = gate.clone().lock_owned().await;
+                Tx(Conn::SqliteTx(p.begin_with("BEGIN IMMEDIATE").await?), Some(turn))
+            }
             Pool::Postgres(p) => {
                 let mut tx = p.begin().await?;
                 sqlx::query("SELECT pg_advisory_xact_lock($1)").bind(WRITE_LOCK).execute(&mut *tx).await?;
-                Conn::PostgresTx(tx)
+                Tx(Conn::PostgresTx(tx), None)
             }
-        }))
+        })
+    }
+
+    /// This process's turn to write to SQLite ([`WriteGate`]), for a
+    /// single-statement write on the hot path; none on PostgreSQL.
+    pub async fn write_turn(&self) -> Option<tokio::sync::OwnedMutexGuard<()>> {
+        match self {
+            Pool::Sqlite(_, gate) => Some(gate.clone().lock_owned().await),
+            Pool::Postgres(_) => None,
+        }
     }
 
     /// The migrations this backend's schema has.
     pub fn migrator(&self) -> &'static sqlx::migrate::Migrator {
         match self {
-            Pool::Sqlite(_) => &MIGRATOR,
+            Pool::Sqlite(..) => &MIGRATOR,
             Pool::Postgres(_) => &POSTGRES_MIGRATOR,
         }
     }
 
     pub async fn close(&self) {
         match self {
-            Pool::Sqlite(p) => p.close().await,
+            Pool::Sqlite(p, _) => p.close().await,
             Pool::Postgres(p) => p.close().await,
         }
     }
@@ -227,6 +248,10 @@ pub enum Conn {
 }
 
 impl Conn {
+    pub fn is_postgres(&self) -> bool {
+        matches!(self, Conn::Postgres(_) | Conn::PostgresTx(_))
+    }
+
     pub fn backend(&mut self) -> Backend<&mut SqliteConnection, &mut PgConnection> {
         match self {
             Conn::Sqlite(c) => Backend::Sqlite(&mut **c),
@@ -237,14 +262,16 @@ impl Conn {
     }
 }
 
-/// A write transaction ([`Pool::write_tx`]); dropped without
-/// [`commit`](Tx::commit), it rolls back.
+/// A write transaction ([`Pool::write_tx`]), with its writer's turn on
+/// SQLite (given up after the transaction: fields drop in order); dropped
+/// without [`commit`](Tx::commit), it rolls back.
 #[derive(Debug)]
-pub struct Tx(Conn);
+pub struct Tx(Conn, Option<tokio::sync::OwnedMutexGuard<()>>);
 
 impl Tx {
     pub async fn commit(self) -> Result<(), sqlx::Error> {
-        match self.0 {
+        let Tx(conn, _turn) = self;
+        match conn {
             Conn::SqliteTx(t) => t.commit().await,
             Conn::PostgresTx(t) => {
                 t.commit().await?;

@@ -147,8 +147,10 @@ const CLAIMABLE: &str =
          SELECT 1 FROM submissions s JOIN datasets d ON d.suite_id = s.suite_id
          WHERE s.id = j.submission_id AND s.kind = 'code' AND d.ready_at IS NULL))";
 
-/// Claims the next job, if any, for `lease_for`.
-pub async fn claim(db: &Pool, worker: &str, lease_for: Duration) -> Result<Option<Claim>, sqlx::Error> {
+/// Claims the next job, if any, for `lease_for`, in the caller's write
+/// transaction (the worker marks a submission it claims as running in the
+/// same one: `jobs::Worker::claim`).
+pub async fn claim(db: &mut Conn, worker: &str, lease_for: Duration) -> Result<Option<Claim>, sqlx::Error> {
     claim_where(db, worker, lease_for, None).await
 }
 
@@ -159,11 +161,14 @@ pub async fn claim_job(
     lease_for: Duration,
     job_id: i64,
 ) -> Result<Option<Claim>, sqlx::Error> {
-    claim_where(db, worker, lease_for, Some(job_id)).await
+    // A single statement: it commits itself, after this process's writers before it (`WriteGate`).
+    let _turn = db.write_turn().await;
+    let mut conn = db.acquire().await?;
+    claim_where(&mut conn, worker, lease_for, Some(job_id)).await
 }
 
 async fn claim_where(
-    db: &Pool,
+    db: &mut Conn,
     worker: &str,
     lease_for: Duration,
     job_id: Option<i64>,

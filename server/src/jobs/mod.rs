@@ -87,7 +87,7 @@ impl Worker {
             if *shutdown.borrow() {
                 break;
             }
-            match queue::claim(&self.pool, &self.name, self.lease).await {
+            match self.claim().await {
                 Ok(Some(claim)) => {
                     // A shutdown gives the job back (not counted as an attempt)
                     // rather than leaving it to its lease.
@@ -117,6 +117,19 @@ impl Worker {
             }
         }
         info!(worker = %self.name, "worker stopped");
+    }
+
+    /// Claims the next job; a submission to score is marked running in the
+    /// same transaction (its status is what the submitter polls, and one
+    /// write is one wait for the writers' lock, not two).
+    async fn claim(&self) -> Result<Option<Claim>, sqlx::Error> {
+        let mut tx = db::write_tx(&self.pool).await?;
+        let claim = queue::claim(&mut tx, &self.name, self.lease).await?;
+        if let Some(Claim { kind: JobKind::ScoreSubmission(id), .. }) = &claim {
+            db::set_submission_status(&mut tx, *id, Status::Running, None).await?;
+        }
+        tx.commit().await?;
+        Ok(claim)
     }
 
     /// Runs a claimed job to its end (done, failed, or given back for a retry).

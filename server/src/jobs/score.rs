@@ -24,10 +24,7 @@ impl Worker {
         if submission.kind == Kind::Code {
             return self.score_code(claim, &submission, &suite, datasets, files).await;
         }
-        // A write to submissions takes the writers' lock, as every such write does.
-        let mut tx = db::write_tx(&self.pool).await?;
-        db::set_submission_status(&mut tx, submission_id, Status::Running, None).await?;
-        tx.commit().await?;
+        // Its status is running since the claim (`Worker::claim`).
         info!(job = claim.job_id, submission = submission_id, suite = %suite.slug, "scoring submission");
         let paths = self.paths.clone();
         let thresholds = scoring::Thresholds::of(&suite);
@@ -115,9 +112,6 @@ impl Worker {
         let Some((_, module)) = files.into_iter().find(|(p, _)| p == code::MODULE_FILE) else {
             return Err(JobError::Internal(format!("submission {submission_id}: its module is not stored")));
         };
-        let mut tx = db::write_tx(&self.pool).await?;
-        db::set_submission_status(&mut tx, submission_id, Status::Running, None).await?;
-        tx.commit().await?;
         info!(job = claim.job_id, submission = submission_id, suite = %suite.slug, "running a code submission");
         let (runner, paths, job) = (self.code.clone(), self.paths.clone(), claim.job_id);
         let (thresholds, hidden, is_online) = (scoring::Thresholds::of(suite), suite.problems_hidden, suite.online);
