@@ -6,7 +6,9 @@
 //!
 //! `cargo bench -p mapbench --bench wasi` (release). Datasets come from
 //! ../shared/datasets or $MAPBENCH_DATASETS; MAPBENCH_BENCH_RUNS sets the
-//! runs per measurement (default 7; the median is reported).
+//! runs per measurement (default 7; the median is reported);
+//! MAPBENCH_BENCH_MODULE=FILE runs that module instead of the embedded one
+//! (another build of `wasi/src/bin/gauss-newton.rs`, for an A/B of build settings).
 
 #![allow(clippy::unwrap_used, clippy::panic)]
 
@@ -31,7 +33,8 @@ fn main() {
         println!("wasi bench: no datasets (../shared/datasets or MAPBENCH_DATASETS): skipped");
         return;
     };
-    let Some(module_bytes) = reference_module() else {
+    let other = std::env::var_os("MAPBENCH_BENCH_MODULE").map(|f| std::fs::read(&f).unwrap());
+    let Some(module_bytes) = other.as_deref().or(reference_module()) else {
         println!("wasi bench: built without the WASI reference module (rustup target add wasm32-wasip1): skipped");
         return;
     };
