@@ -78,6 +78,21 @@ pub enum Pool {
 /// meet at SQLite's lock, with its busy timeout.
 pub type WriteGate = std::sync::Arc<tokio::sync::Mutex<()>>;
 
+/// How long a SQLite writer waits for the lock: SQLite's busy timeout, and
+/// the same bound on the wait at the [`WriteGate`] (a writer that waited
+/// this long fails, as SQLite's "database is locked" would, and never hangs).
+const WRITE_WAIT: Duration = Duration::from_secs(30);
+
+/// This process's turn to write to SQLite, within [`WRITE_WAIT`].
+async fn turn(gate: &WriteGate) -> Result<tokio::sync::OwnedMutexGuard<()>, sqlx::Error> {
+    tokio::time::timeout(WRITE_WAIT, gate.clone().lock_owned()).await.map_err(|_| {
+        sqlx::Error::Protocol(format!(
+            "waited {} s for this process's other SQLite writers: the database is locked",
+            WRITE_WAIT.as_secs()
+        ))
+    })
+}
+
 /// One value per backend: what [`on!`] matches on.
 #[derive(Debug)]
 pub enum Backend<S, P> {
@@ -124,7 +139,7 @@ async fn open_sqlite(path: &std::path::Path) -> Result<Pool, sqlx::Error> {
         // FULL: a submission answered with 202 survives a power loss too.
         .synchronous(SqliteSynchronous::Full)
         .foreign_keys(true)
-        .busy_timeout(Duration::from_secs(30));
+        .busy_timeout(WRITE_WAIT);
     let pool = SqlitePoolOptions::new()
         .max_connections(8)
         .after_connect(|conn, _| {
@@ -202,7 +217,7 @@ impl Pool {
     pub async fn write_tx(&self) -> Result<Tx, sqlx::Error> {
         Ok(match self {
             Pool::Sqlite(p, gate) => {
-                let turn = gate.clone().lock_owned().await;
+                let turn = turn(gate).await?;
                 Tx(Conn::SqliteTx(p.begin_with("BEGIN IMMEDIATE").await?), Some(turn))
             }
             Pool::Postgres(p) => {
@@ -215,10 +230,10 @@ impl Pool {
 
     /// This process's turn to write to SQLite ([`WriteGate`]), for a
     /// single-statement write on the hot path; none on PostgreSQL.
-    pub async fn write_turn(&self) -> Option<tokio::sync::OwnedMutexGuard<()>> {
+    pub async fn write_turn(&self) -> Result<Option<tokio::sync::OwnedMutexGuard<()>>, sqlx::Error> {
         match self {
-            Pool::Sqlite(_, gate) => Some(gate.clone().lock_owned().await),
-            Pool::Postgres(_) => None,
+            Pool::Sqlite(_, gate) => Ok(Some(turn(gate).await?)),
+            Pool::Postgres(_) => Ok(None),
         }
     }
 

@@ -162,7 +162,7 @@ pub async fn claim_job(
     job_id: i64,
 ) -> Result<Option<Claim>, sqlx::Error> {
     // A single statement: it commits itself, after this process's writers before it (`WriteGate`).
-    let _turn = db.write_turn().await;
+    let _turn = db.write_turn().await?;
     let mut conn = db.acquire().await?;
     claim_where(&mut conn, worker, lease_for, Some(job_id)).await
 }

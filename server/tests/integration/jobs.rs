@@ -43,3 +43,38 @@ async fn a_new_kind_of_job_needs_no_table_change_and_waits_for_a_worker_that_kno
     check_job_kinds!(&s.pool, &s.db, dataset);
     s.stop().await;
 }
+
+/// SQLite writers of one process take their turn at the writers' gate
+/// (`db::WriteGate`), in the order they asked, holding no connection while
+/// they wait (SQLite's own wait would hold one each and retry on a timer, in
+/// no particular order).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sqlite_writers_of_one_process_take_their_turn_in_order() {
+    use mapbench::db::Backend;
+    let s = common::start().await;
+    sqlx::query("CREATE TABLE turn_order (n INTEGER NOT NULL)").execute(&s.pool).await.unwrap();
+    let first = s.db.write_tx().await.unwrap();
+    let mut writers = Vec::new();
+    for n in 0..4_i64 {
+        let db = s.db.clone();
+        writers.push(tokio::spawn(async move {
+            let mut tx = db.write_tx().await.unwrap();
+            let Backend::Sqlite(c) = tx.backend() else { panic!("a SQLite pool") };
+            sqlx::query("INSERT INTO turn_order (n) VALUES ($1)").bind(n).execute(c).await.unwrap();
+            tx.commit().await.unwrap();
+        }));
+        // Each asks before the next does.
+        tokio::time::sleep(Duration::from_millis(30)).await;
+    }
+    let in_use = s.pool.size() as usize - s.pool.num_idle();
+    assert!(in_use <= 2, "the waiting writers hold no connection: {in_use} in use");
+    assert!(writers.iter().all(|w| !w.is_finished()), "no writer gets in while the first holds the lock");
+    first.commit().await.unwrap();
+    for w in writers {
+        w.await.unwrap();
+    }
+    let order: Vec<i64> =
+        sqlx::query_scalar("SELECT n FROM turn_order ORDER BY rowid").fetch_all(&s.pool).await.unwrap();
+    assert_eq!(order, [0, 1, 2, 3], "in the order they asked");
+    s.stop().await;
+}
