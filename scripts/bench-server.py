@@ -19,14 +19,14 @@ import argparse, io, os, subprocess, sys, tempfile, time, urllib.request, zipfil
 from benchhttp import get, post_submission  # scripts/benchhttp.py
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-MB = os.path.join(ROOT, "target", "release", "mapbench")  # --binary replaces it
+MB = os.path.join(ROOT, "target", "release", "mapbench")
 
 
-def one_run(n_submissions, per_level, ready_only=False):
+def one_run(mb, n_submissions, per_level, ready_only=False):
     with tempfile.TemporaryDirectory() as tmp:
         dirs = ["--data-dir", os.path.join(tmp, "data"), "--truth-dir", os.path.join(tmp, "truth")]
         t0 = time.perf_counter()
-        p = subprocess.Popen([MB, "serve", "--addr", "127.0.0.1:0", "--poll-seconds", "0.05", "--rate-limit", "0",
+        p = subprocess.Popen([mb, "serve", "--addr", "127.0.0.1:0", "--poll-seconds", "0.05", "--rate-limit", "0",
                               "--robustness-per-level", str(per_level)] + dirs,
                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         try:
@@ -64,16 +64,16 @@ def one_run(n_submissions, per_level, ready_only=False):
                     break
                 time.sleep(0.05)
             complete = time.perf_counter() - t0
-            token = subprocess.run([MB, "token", "create", "--name", "bench"] + dirs, capture_output=True,
+            token = subprocess.run([mb, "token", "create", "--name", "bench"] + dirs, capture_output=True,
                                    text=True, check=True).stdout.strip()
             # N submissions from one account: lift the hidden-truth suite's quota (3 per 72 h).
-            subprocess.run([MB, "suite", "quota", "manhattan-2d", "--count", "0"] + dirs, capture_output=True, check=True)
+            subprocess.run([mb, "suite", "quota", "manhattan-2d", "--count", "0"] + dirs, capture_output=True, check=True)
             posteriors = []
             for d in ("manhattan-small", "manhattan-medium", "manhattan-large"):
                 prob = os.path.join(tmp, d + ".problem.g2o")
                 urllib.request.urlretrieve(f"{base}/api/v1/datasets/{d}/problem", prob)
                 out = os.path.join(tmp, d + ".g2o")
-                subprocess.run([MB, "solve", "--method", "lm", "--out", out, prob], capture_output=True, check=True)
+                subprocess.run([mb, "solve", "--method", "lm", "--out", out, prob], capture_output=True, check=True)
                 posteriors.append((d + ".g2o", open(out, "rb").read()))
 
             def archive(i):
@@ -108,10 +108,9 @@ def main():
     ap.add_argument("--ready-only", action="store_true",
                     help="stop each run when the default suites but robustness-2d and online-2d are ready")
     a = ap.parse_args()
-    globals()["MB"] = a.binary
-    if not os.path.exists(MB):
+    if not os.path.exists(a.binary):
         sys.exit("build first: cargo build --release")
-    rows = [one_run(a.submissions, a.robustness_per_level, a.ready_only) for _ in range(a.runs)]
+    rows = [one_run(a.binary, a.submissions, a.robustness_per_level, a.ready_only) for _ in range(a.runs)]
     for name, k in (("first page, the home page (s)", 0), ("first answer of the API (s)", 1),
                     ("default suites ready but robustness, online (s)", 2),
                     ("online-2d ready (s)", 3), ("robustness-2d generated and ready (s)", 4),

@@ -69,8 +69,7 @@ pub enum Pool {
     Postgres(PgPool),
 }
 
-/// The turn of this process's SQLite writers: a write transaction (and the
-/// queue's claim) waits here, in order, before it asks SQLite for the write
+/// The turn of this process's SQLite writers: a write transaction waits here, in order, before it asks SQLite for the write
 /// lock. SQLite's own wait for a locked database polls: it sleeps 1, 2, 5,
 /// 10 ms and more between tries, however soon the lock is free, which under
 /// a few concurrent uploads was most of a submission's time from upload to
@@ -226,15 +225,6 @@ impl Pool {
                 Tx(Conn::PostgresTx(tx), None)
             }
         })
-    }
-
-    /// This process's turn to write to SQLite ([`WriteGate`]), for a
-    /// single-statement write on the hot path; none on PostgreSQL.
-    pub async fn write_turn(&self) -> Result<Option<tokio::sync::OwnedMutexGuard<()>>, sqlx::Error> {
-        match self {
-            Pool::Sqlite(_, gate) => Ok(Some(turn(gate).await?)),
-            Pool::Postgres(_) => Ok(None),
-        }
     }
 
     /// The migrations this backend's schema has.

@@ -154,17 +154,15 @@ pub async fn claim(db: &mut Conn, worker: &str, lease_for: Duration) -> Result<O
     claim_where(db, worker, lease_for, None).await
 }
 
-/// Claims one particular job, if it is claimable (the import command prepares its own dataset).
+/// Claims one particular job, if it is claimable, in the caller's write
+/// transaction (the import command prepares its own dataset).
 pub async fn claim_job(
-    db: &Pool,
+    db: &mut Conn,
     worker: &str,
     lease_for: Duration,
     job_id: i64,
 ) -> Result<Option<Claim>, sqlx::Error> {
-    // A single statement: it commits itself, after this process's writers before it (`WriteGate`).
-    let _turn = db.write_turn().await?;
-    let mut conn = db.acquire().await?;
-    claim_where(&mut conn, worker, lease_for, Some(job_id)).await
+    claim_where(db, worker, lease_for, Some(job_id)).await
 }
 
 async fn claim_where(

@@ -296,7 +296,10 @@ pub async fn prepare_here(pool: &Pool, paths: &Paths, dataset_id: i64) -> anyhow
             Status::Failed => anyhow::bail!("preparing the dataset failed (see the log)"),
             Status::Queued | Status::Running => {}
         }
-        if let Some(claim) = queue::claim_job(pool, &worker.name, worker.lease, job_id).await? {
+        let mut tx = db::write_tx(pool).await?;
+        let claimed = queue::claim_job(&mut tx, &worker.name, worker.lease, job_id).await?;
+        tx.commit().await?;
+        if let Some(claim) = claimed {
             worker.run_claim(claim).await?;
         } else {
             tokio::time::sleep(worker.poll).await;

@@ -26,7 +26,9 @@ macro_rules! check_job_kinds {
         assert!(none.is_err(), "a job of no subject is refused");
         let blank = sqlx::query(insert).bind("").bind($dataset).fetch_one($pool).await;
         assert!(blank.is_err(), "a job of no kind is refused");
-        let claimed = mapbench::db::queue::claim_job($db, "test", Duration::from_secs(60), newer).await.unwrap();
+        let mut tx = mapbench::db::write_tx($db).await.unwrap();
+        let claimed = mapbench::db::queue::claim_job(&mut tx, "test", Duration::from_secs(60), newer).await.unwrap();
+        tx.commit().await.unwrap();
         assert_eq!(claimed, None, "no worker of this version claims a kind it does not know");
         let state: String =
             sqlx::query_scalar("SELECT state FROM jobs WHERE id = $1").bind(newer).fetch_one($pool).await.unwrap();
