@@ -25,40 +25,53 @@ pub struct EdgeCounts {
     pub landmark: usize,
 }
 
-/// The rank of each pose among the poses in id order (landmarks get `u32::MAX`),
-/// so that "consecutive" skips landmark ids that share the pose id space.
-fn pose_ranks<S: Space>(g: &Graph<S>) -> Vec<u32> {
-    let mut rank = 0u32;
-    g.vertices
-        .values
-        .iter()
-        .map(|v| {
-            if v.is_pose() {
-                rank += 1;
-                rank - 1
-            } else {
-                u32::MAX
-            }
-        })
-        .collect()
-}
+/// The rank of each pose among the poses in id order, so that "consecutive"
+/// skips landmark ids that share the pose id space. Without landmarks a pose's
+/// rank is its index, and no table is built (nor read at random, edge by edge).
+struct PoseRanks(Option<Vec<u32>>);
 
-fn is_odometry(ranks: &[u32], from: u32, to: u32) -> bool {
-    let (a, b) = (ranks[from as usize], ranks[to as usize]);
-    a.abs_diff(b) == 1
+impl PoseRanks {
+    fn of<S: Space>(g: &Graph<S>) -> Self {
+        if g.vertices.values.iter().all(Value::is_pose) {
+            return PoseRanks(None);
+        }
+        let mut rank = 0u32;
+        let ranks = g
+            .vertices
+            .values
+            .iter()
+            .map(|v| {
+                if v.is_pose() {
+                    rank += 1;
+                    rank - 1
+                } else {
+                    u32::MAX
+                }
+            })
+            .collect();
+        PoseRanks(Some(ranks))
+    }
+
+    /// Whether an edge from `from` to `to` (vertex indices) joins consecutive poses.
+    fn is_odometry(&self, from: u32, to: u32) -> bool {
+        match &self.0 {
+            None => from.abs_diff(to) == 1,
+            Some(ranks) => ranks[from as usize].abs_diff(ranks[to as usize]) == 1,
+        }
+    }
 }
 
 /// Whether each pose-pose edge of `g` (in file order) joins consecutive poses:
 /// the odometry that the robust solvers trust, by the rule that splits [`Chi2`].
 pub(crate) fn odometry_mask<S: Space>(g: &Graph<S>) -> Vec<bool> {
-    let ranks = pose_ranks(g);
-    g.pose_edges.iter().map(|e| is_odometry(&ranks, e.from, e.to)).collect()
+    let ranks = PoseRanks::of(g);
+    g.pose_edges.iter().map(|e| ranks.is_odometry(e.from, e.to)).collect()
 }
 
 /// Counts the edges of each kind.
 pub fn edge_counts<S: Space>(g: &Graph<S>) -> EdgeCounts {
-    let ranks = pose_ranks(g);
-    let odometry = g.pose_edges.iter().filter(|e| is_odometry(&ranks, e.from, e.to)).count();
+    let ranks = PoseRanks::of(g);
+    let odometry = g.pose_edges.iter().filter(|e| ranks.is_odometry(e.from, e.to)).count();
     EdgeCounts { odometry, loop_closure: g.pose_edges.len() - odometry, landmark: g.landmark_edges.len() }
 }
 
@@ -66,8 +79,8 @@ pub fn edge_counts<S: Space>(g: &Graph<S>) -> EdgeCounts {
 /// consecutive in id order), as the (from, to) vertex indices: what a map draws
 /// as thin lines, by the same rule that splits [`Chi2`].
 pub fn loop_closures<S: Space>(g: &Graph<S>) -> Vec<(u32, u32)> {
-    let ranks = pose_ranks(g);
-    g.pose_edges.iter().filter(|e| !is_odometry(&ranks, e.from, e.to)).map(|e| (e.from, e.to)).collect()
+    let ranks = PoseRanks::of(g);
+    g.pose_edges.iter().filter(|e| !ranks.is_odometry(e.from, e.to)).map(|e| (e.from, e.to)).collect()
 }
 
 /// Which kind of edge, for the split of [`Chi2`].
@@ -83,14 +96,14 @@ enum EdgeKind {
 /// edge's chi2 is computed.
 fn for_each_edge<S: Space>(g: &Graph<S>, values: &[Value<S>], mut f: impl FnMut(EdgeKind, u32, u32, f64)) {
     assert_eq!(values.len(), g.vertices.len(), "one value per vertex");
-    let ranks = pose_ranks(g);
+    let ranks = PoseRanks::of(g);
     let pose = |i: u32| match &values[i as usize] {
         Value::Pose(p) => p,
         Value::Landmark(_) => unreachable!("the graph's edges were checked against vertex kinds"),
     };
     for e in &g.pose_edges {
         let c = S::pose_edge_chi2(pose(e.from), pose(e.to), &e.measurement, &e.information);
-        let kind = if is_odometry(&ranks, e.from, e.to) { EdgeKind::Odometry } else { EdgeKind::LoopClosure };
+        let kind = if ranks.is_odometry(e.from, e.to) { EdgeKind::Odometry } else { EdgeKind::LoopClosure };
         f(kind, e.from, e.to, c);
     }
     for e in &g.landmark_edges {
@@ -104,14 +117,29 @@ fn for_each_edge<S: Space>(g: &Graph<S>, values: &[Value<S>], mut f: impl FnMut(
 
 /// chi2 of `values` (one per vertex of `g`, in `g`'s order, kinds matching) on `g`'s edges.
 pub fn chi2<S: Space>(g: &Graph<S>, values: &[Value<S>]) -> Chi2 {
+    chi2_and_counts(g, values).0
+}
+
+/// [`chi2`] and [`edge_counts`] in one pass over the edges (a problem's stats need both).
+pub fn chi2_and_counts<S: Space>(g: &Graph<S>, values: &[Value<S>]) -> (Chi2, EdgeCounts) {
     let mut out = Chi2::default();
+    let mut counts = EdgeCounts::default();
     for_each_edge(g, values, |kind, _, _, c| match kind {
-        EdgeKind::Odometry => out.odometry += c,
-        EdgeKind::LoopClosure => out.loop_closure += c,
-        EdgeKind::Landmark => out.landmark += c,
+        EdgeKind::Odometry => {
+            out.odometry += c;
+            counts.odometry += 1;
+        }
+        EdgeKind::LoopClosure => {
+            out.loop_closure += c;
+            counts.loop_closure += 1;
+        }
+        EdgeKind::Landmark => {
+            out.landmark += c;
+            counts.landmark += 1;
+        }
     });
     out.total = out.odometry + out.loop_closure + out.landmark;
-    out
+    (out, counts)
 }
 
 /// Each edge's e^T Omega e, in the evaluator's edge order (pose-pose edges,

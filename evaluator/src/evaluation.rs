@@ -7,7 +7,7 @@ use std::borrow::Cow;
 use serde::Serialize;
 
 use crate::accuracy::{Accuracy, accuracy2, accuracy3};
-use crate::chi2::{Chi2, chi2, edge_counts};
+use crate::chi2::{Chi2, chi2, chi2_and_counts};
 use crate::error::{EvalError, ParseError};
 use crate::graph::{Estimate, Graph, PoseGraph, Space, Value, VertexKind, Vertices};
 
@@ -43,7 +43,7 @@ pub struct ProblemStats {
 }
 
 fn stats_of<S: Space>(g: &Graph<S>) -> ProblemStats {
-    let counts = edge_counts(g);
+    let (chi2_initial, counts) = chi2_and_counts(g, &g.vertices.values);
     let poses = g.vertices.poses();
     let vertices = g.vertices.len();
     let edges = g.edge_count();
@@ -57,7 +57,7 @@ fn stats_of<S: Space>(g: &Graph<S>) -> ProblemStats {
         loop_closure_edges: counts.loop_closure,
         landmark_edges: counts.landmark,
         avg_degree: if vertices == 0 { 0.0 } else { 2.0 * edges as f64 / vertices as f64 },
-        chi2_initial: chi2(g, &g.vertices.values).total,
+        chi2_initial: chi2_initial.total,
         fixed: g.fixed.len(),
         equivalences: g.equivalences.len(),
         initial_from_edges: g.estimate_from_edges,

@@ -8,7 +8,10 @@ use std::path::Path;
 use mapbench_evaluator::formats::{Detector, Reader};
 use mapbench_evaluator::{Estimate, Format, ParseError, PoseGraph};
 
-const CHUNK: usize = 1 << 20;
+// 128 KiB: the chunk is still in the core's L2 cache when the parser reads it
+// after the copy out of the page cache (1 MiB chunks made `mapbench info` on a
+// 240 MB file spend a third more time in the kernel; BENCHMARKS.md section 2).
+const CHUNK: usize = 1 << 17;
 
 /// Feeds the file to `feed` chunk by chunk until the end, or until `feed` answers `Ok(false)`.
 fn stream(path: &Path, name: &str, mut feed: impl FnMut(&[u8]) -> Result<bool, ParseError>) -> Result<(), ParseError> {

@@ -291,11 +291,17 @@ fn finish_graph<S: Space>(
         ParseError::new(file, line as usize, format!("vertex {id} is a {is}, but this edge needs a {want} there"))
     };
 
+    // Without landmarks every vertex is a pose, and the check below would only
+    // read the values of both ends of every edge (at random: cache misses).
+    let all_poses = vertices.values.iter().all(Value::is_pose);
     for (k, e) in parts.pose_edges.iter_mut().enumerate() {
         let [a, b] = parts.pose_ends[k];
         let line = parts.pose_lines[k];
         e.from = resolve(a, line, "edge")?;
         e.to = resolve(b, line, "edge")?;
+        if all_poses {
+            continue;
+        }
         for (id, ix) in [(a, e.from), (b, e.to)] {
             if !vertices.values[ix as usize].is_pose() {
                 return Err(kind_error(id, line, "pose", "landmark"));

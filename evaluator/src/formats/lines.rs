@@ -47,21 +47,29 @@ impl LineChunks {
         LineChunks { carry: Vec::new(), next_line: 1 }
     }
 
-    /// Calls `f` with the whole lines that `chunk` completes (and their first line number).
+    /// Calls `f` with the whole lines that `chunk` completes (and their first
+    /// line number): first the line that the carried bytes start, if any, on
+    /// its own, then the chunk's whole lines in place (never copied).
     pub fn feed<E>(&mut self, chunk: &[u8], mut f: impl FnMut(&[u8], usize) -> Result<(), E>) -> Result<(), E> {
-        let Some(last_nl) = chunk.iter().rposition(|&b| b == b'\n') else {
+        let Some(last_nl) = memchr::memrchr(b'\n', chunk) else {
             self.carry.extend_from_slice(chunk);
             return Ok(());
         };
-        let (whole, rest) = chunk.split_at(last_nl + 1);
-        let first = self.next_line;
-        self.next_line += memchr_count(whole);
-        if self.carry.is_empty() {
+        let (mut whole, rest) = chunk.split_at(last_nl + 1);
+        if !self.carry.is_empty() {
+            let first_nl = memchr::memchr(b'\n', whole).unwrap_or(last_nl);
+            let (end_of_carried, after) = whole.split_at(first_nl + 1);
+            self.carry.extend_from_slice(end_of_carried);
+            let line = self.next_line;
+            self.next_line += 1;
+            f(&self.carry, line)?;
+            self.carry.clear();
+            whole = after;
+        }
+        if !whole.is_empty() {
+            let first = self.next_line;
+            self.next_line += memchr::memchr_iter(b'\n', whole).count();
             f(whole, first)?;
-        } else {
-            let mut joined = std::mem::take(&mut self.carry);
-            joined.extend_from_slice(whole);
-            f(&joined, first)?;
         }
         self.carry.extend_from_slice(rest);
         Ok(())
@@ -76,13 +84,6 @@ impl LineChunks {
         }
         Ok(())
     }
-}
-
-/// The number of newlines in `bytes`. Counted in blocks of 255 bytes into a
-/// `u8` (which cannot overflow there), which the compiler turns into vector
-/// code: several times faster than a plain `filter().count()`.
-fn memchr_count(bytes: &[u8]) -> usize {
-    bytes.chunks(255).map(|block| block.iter().fold(0u8, |n, &b| n + u8::from(b == b'\n')) as usize).sum()
 }
 
 /// Calls `f` for every line that is not blank and not a `#` comment; the

@@ -8,6 +8,7 @@
 
 mod build;
 pub mod convention;
+mod fast;
 pub mod lines;
 pub mod records;
 mod write;
@@ -246,8 +247,43 @@ fn parse_lines(
     bytes: &[u8],
     first_line: usize,
 ) -> Result<(), ParseError> {
-    let text = lines::as_text(file, bytes, first_line)?;
-    lines::for_each_line(file, text, first_line, |line| {
+    let vertices_only = keep == Keep::Vertices;
+    let mut number = first_line;
+    let mut rest = bytes;
+    while !rest.is_empty() {
+        // The common lines in their plainest spelling go the fast way; every
+        // other line (and any line the fast way declines) the general way,
+        // which reads it whole and names what is wrong with it.
+        let used = match fast::line(format, vertices_only, rest) {
+            Some(fast::Taken::Record(record, used)) => {
+                builder.push(record, number)?;
+                used
+            }
+            Some(fast::Taken::Skipped(used)) => used,
+            None => {
+                let used = memchr::memchr(b'\n', rest).map_or(rest.len(), |k| k + 1);
+                parse_general(file, format, keep, builder, &rest[..used], number)?;
+                used
+            }
+        };
+        rest = &rest[used..];
+        number += 1;
+    }
+    Ok(())
+}
+
+/// One line (with its '\n', if any) by the general path: split into fields,
+/// then read as its tag says.
+fn parse_general(
+    file: &str,
+    format: Format,
+    keep: Keep,
+    builder: &mut build::Builder<'_>,
+    line: &[u8],
+    number: usize,
+) -> Result<(), ParseError> {
+    let text = lines::as_text(file, line, number)?;
+    lines::for_each_line(file, text, number, |line| {
         if keep == Keep::Vertices && !records::is_vertex_tag(format, line.tag()) {
             if !records::known_tags(format).contains(&line.tag()) {
                 return Err(records::unknown(file, format, line));

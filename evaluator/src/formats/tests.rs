@@ -189,3 +189,141 @@ fn written_g2o_reads_back_to_the_same_graph() {
     assert_eq!(a.landmark_edges, b.landmark_edges);
     assert_eq!(a.fixed, b.fixed);
 }
+
+// ---------------------------------------------------------------------------
+// The fast path (fast.rs) against the general path, line by line
+// ---------------------------------------------------------------------------
+
+/// The general path's record of one line of a g2o file (`None` for a line it
+/// skips: blank, a comment, an edge in an estimate).
+fn general(line: &[u8], vertices_only: bool) -> Result<Option<records::Record>, ParseError> {
+    let text = lines::as_text("f", line, 1)?;
+    let mut out = None;
+    lines::for_each_line("f", text, 1, |l| {
+        if !vertices_only || records::is_vertex_tag(Format::G2o, l.tag()) {
+            out = Some(records::parse_line("f", Format::G2o, l)?);
+        }
+        Ok(())
+    })?;
+    Ok(out)
+}
+
+/// Whenever the fast path takes a line, the general path reads the same record
+/// from it (or skips it too), and the fast path has used the whole line.
+/// `Ok(true)`: taken; `Ok(false)`: handed to the general path.
+fn agrees(line: &[u8], vertices_only: bool) -> Result<bool, String> {
+    let shown = String::from_utf8_lossy(line);
+    let (record, used) = match fast::line(Format::G2o, vertices_only, line) {
+        None => return Ok(false),
+        Some(fast::Taken::Record(record, used)) => (Some(record), used),
+        Some(fast::Taken::Skipped(used)) => (None, used),
+    };
+    if used != line.len() {
+        return Err(format!("{shown:?}: used {used} of {} bytes", line.len()));
+    }
+    match general(line, vertices_only) {
+        Ok(r) if r == record => Ok(true),
+        other => Err(format!("{shown:?}: fast {record:?}, general {other:?}")),
+    }
+}
+
+#[test]
+fn the_fast_path_takes_the_plain_lines_of_the_four_pose_tags() {
+    let plain = [
+        "VERTEX_SE2 0 1.5 -2.25e-3 0.1\n",
+        "EDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\n",
+        "VERTEX_SE3:QUAT 3 1 2 3 0 0 0 1\r\n",
+        "EDGE_SE3:QUAT 0 1 1 2 3 0.1 0.2 0.3 0.9 1 0 0 0 0 0 1 0 0 0 0 1 0 0 0 4 0 0 4 0 4\n",
+        "VERTEX_SE2\t7\t0 0 0  ",
+    ];
+    for line in plain {
+        assert_eq!(agrees(line.as_bytes(), false), Ok(true), "{line:?}");
+    }
+    // An estimate's reader skips edge lines, as the general path does.
+    assert!(matches!(fast::line(Format::G2o, true, plain[1].as_bytes()), Some(fast::Taken::Skipped(31))));
+    assert_eq!(agrees(plain[1].as_bytes(), true), Ok(true));
+    assert_eq!(agrees(plain[0].as_bytes(), true), Ok(true));
+    // Not ASCII: the general path checks that it is UTF-8.
+    assert!(fast::line(Format::G2o, true, "EDGE_SE2 \u{661}\n".as_bytes()).is_none());
+}
+
+#[test]
+fn the_fast_path_hands_every_other_spelling_to_the_general_path() {
+    let declined = [
+        " VERTEX_SE2 0 0 0 0\n",                   // a leading blank
+        "VERTEX_SE2 +5 0 0 0\n",                   // an id the general path reads (u64's parse takes '+')
+        "VERTEX_SE2 0 0 0 0 #c\n",                 // a field after the last
+        "VERTEX_SE2 0 0 0\n",                      // one too few
+        "VERTEX_SE2 0 0 0 1e400\n",                // not finite
+        "VERTEX_SE2 0 0 0 0x1\n",                  // not a number
+        "VERTEX_SE2 18446744073709551616 0 0 0\n", // id overflow
+        "VERTEX_SE2 0 0 0 \u{661}\n",              // not ASCII
+        "VERTEX_SE2 0 0 0 0\x0B\n",                // vertical tab: not a blank for either path
+        "VERTEX_SE3:QUAT 0 0 0 0 0 0 0 0\n",       // zero quaternion
+        "EDGE_SE2_XY 0 1 1 0 1 0 1\n",             // another tag
+        "# VERTEX_SE2 0 0 0 0\n",
+        "\n",
+    ];
+    for line in declined {
+        assert!(fast::line(Format::G2o, false, line.as_bytes()).is_none(), "{line:?}");
+    }
+    // TORO and iSAM files take the general path.
+    assert!(fast::line(Format::Toro, false, b"VERTEX_SE2 0 0 0 0\n").is_none());
+}
+
+use proptest::strategy::Strategy;
+
+proptest::proptest! {
+    #![proptest_config(proptest::test_runner::Config { failure_persistence: None, ..proptest::test_runner::Config::with_cases(10_000) })]
+
+    /// Lines near the four pose tags' spelling: right and wrong tags, field
+    /// counts one off, every kind of separator, numbers and non-numbers that
+    /// look alike, odd line ends.
+    #[test]
+    fn the_fast_path_reads_what_the_general_path_reads(
+        tag in proptest::sample::select(vec![
+            "VERTEX_SE2", "EDGE_SE2", "VERTEX_SE3:QUAT", "EDGE_SE3:QUAT", "EDGE_SE2_XY", "VERTEX_SE2x", " EDGE_SE2",
+        ]),
+        extra in proptest::prop_oneof![4 => proptest::strategy::Just(0i32), 1 => proptest::strategy::Just(-1), 1 => proptest::strategy::Just(1)],
+        fields in proptest::collection::vec(
+            (
+                proptest::prop_oneof![
+                    30 => proptest::strategy::Just(" "),
+                    1 => proptest::sample::select(vec!["\t", "  ", " \r ", "\x0C", "\x0B", ""]),
+                ],
+                proptest::prop_oneof![
+                    1 => proptest::sample::select(vec![
+                        "0", "1", "007", "+5", "-1", "18446744073709551615", "18446744073709551616", "1.5", ".5",
+                        "5.", "-0", "1e5", "1E-5", "1e", "e5", "nan", "inf", "-inf", "1e400", "1e-400", "0x10",
+                        "1_0", "\u{661}", "1.5.2", "--1", "+.5", "#",
+                    ]).prop_map(str::to_owned),
+                    8 => proptest::num::f64::NORMAL.prop_map(|v| format!("{v}")),
+                    4 => proptest::num::f64::NORMAL.prop_map(|v| format!("{v:e}")),
+                    16 => (0u64..1000).prop_map(|v| v.to_string()),
+                ],
+            ),
+            31,
+        ),
+        end in proptest::sample::select(vec!["", "\n", "\n", "\r\n", " \n", " x\n", "\t\n"]),
+        vertices_only: bool,
+    ) {
+        let wanted = match tag.trim() {
+            "VERTEX_SE2" => 4,
+            "EDGE_SE2" => 11,
+            "VERTEX_SE3:QUAT" => 8,
+            "EDGE_SE3:QUAT" => 30,
+            _ => 7,
+        };
+        let n = usize::try_from(wanted + extra).unwrap_or(0).min(fields.len());
+        let mut line = tag.to_owned();
+        for (sep, field) in &fields[..n] {
+            line.push_str(sep);
+            line.push_str(field);
+        }
+        line.push_str(end);
+        // (About one line in twelve is taken whole.)
+        if let Err(e) = agrees(line.as_bytes(), vertices_only) {
+            return Err(proptest::test_runner::TestCaseError::fail(e));
+        }
+    }
+}
