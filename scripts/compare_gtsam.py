@@ -7,8 +7,13 @@ run --repeat times as separate processes, medians compared. chi2 is compared
 in g2o's convention: ours is g2o's chi2 by construction, GTSAM's result is
 re-scored by the peer script (chi2_g2o_convention_final).
 
+With --g2o, the Gauss-Newton sets are also solved by g2o itself
+(../shared/peers/g2o_solve.py, its optimize() seconds, median of --repeat
+runs) for as many iterations as ours took (g2o has no convergence test), and
+the table gets the time per iteration of each and their ratio.
+
   python3 scripts/compare_gtsam.py --peers-python /tmp/mapbench-peers/bin/python \
-      --datasets ../shared/datasets --repeat 3 [--markdown]
+      --datasets ../shared/datasets --repeat 3 [--g2o] [--gn-only]
 """
 
 import argparse
@@ -47,6 +52,12 @@ def gtsam(python, peers, path, method, repeat):
     }
 
 
+def g2o(python, peers, path, method, iterations, repeat):
+    r = run_json([python, str(peers / "g2o_solve.py"), str(path), "--method", method,
+                  "--iters", str(iterations), "--repeat", str(repeat)])
+    return {"chi2": r["chi2_final"], "iterations": r["iterations"], "seconds": r["optimize_s"]}
+
+
 def main():
     here = Path(__file__).resolve().parent.parent
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -55,11 +66,15 @@ def main():
     ap.add_argument("--peers", default=str(here.parent / "shared" / "peers"))
     ap.add_argument("--binary", default=str(here / "target" / "release" / "mapbench"))
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--markdown", action="store_true")
+    ap.add_argument("--markdown", action="store_true", help="(the table is always markdown)")
+    ap.add_argument("--g2o", action="store_true", help="also g2o on the Gauss-Newton sets, per iteration")
+    ap.add_argument("--gn-only", action="store_true", help="the Gauss-Newton sets only")
     args = ap.parse_args()
     datasets, peers = Path(args.datasets), Path(args.peers)
     rows = []
-    for method, sets in (("gn", GN_SETS), ("lm", LM_SETS)):
+    groups = (("gn", GN_SETS),) if args.gn_only else (("gn", GN_SETS), ("lm", LM_SETS))
+    g2o_rows = []
+    for method, sets in groups:
         for name in sets:
             path = datasets / name
             a = ours(args.binary, path, method, args.repeat)
@@ -68,6 +83,10 @@ def main():
             extra = gtsam(args.peers_python, peers, path, "gn", 1) if method == "lm" else None
             rows.append((method, name, a, b, extra))
             print(f"{method} {name}: ours {a}  gtsam {b}  gtsam-gn {extra}", file=sys.stderr)
+            if args.g2o and method == "gn":
+                c = g2o(args.peers_python, peers, path, method, a["iterations"], args.repeat)
+                g2o_rows.append((name, a, c))
+                print(f"{method} {name}: g2o {c}", file=sys.stderr)
     print("| solver | dataset | mapbench chi2 | GTSAM chi2 (g2o convention) | chi2 rel. diff | mapbench s (iters) | GTSAM s (iters) | time ratio |")
     print("|---|---|---:|---:|---:|---:|---:|---:|")
     for method, name, a, b, extra in rows:
@@ -80,6 +99,14 @@ def main():
             f"| {method} | {name}{note} | {a['chi2']:.9g} | {b['chi2']:.9g} | {rel:+.2e} | "
             f"{a['seconds']:.4f} ({a['iterations']}) | {b['seconds']:.4f} ({b['iterations']}) | {ratio:.2f} |"
         )
+    if g2o_rows:
+        print()
+        print("| dataset | mapbench chi2 | g2o chi2 | mapbench ms / iteration | g2o ms / iteration | ratio |")
+        print("|---|---:|---:|---:|---:|---:|")
+        for name, a, c in g2o_rows:
+            ours_ms = 1000 * a["seconds"] / a["iterations"]
+            g2o_ms = 1000 * c["seconds"] / c["iterations"]
+            print(f"| {name} | {a['chi2']:.9g} | {c['chi2']:.9g} | {ours_ms:.2f} | {g2o_ms:.2f} | {ours_ms / g2o_ms:.2f} |")
 
 
 if __name__ == "__main__":

@@ -353,12 +353,14 @@ impl<'g, S: Linearize<P, L>, const P: usize, const L: usize> Normal<'g, S, P, L>
             .chain(g.landmark_edges.iter().map(|e| (b(e.pose), b(e.landmark))))
             .collect();
         let system = System::new(layout, couplings.iter().copied())?;
-        let slot = |&(a, b): &(u32, u32)| {
+        // The system numbers the blocks in its own (elimination) order.
+        let b = |v: u32| system.layout.block_of[v as usize];
+        let slot = |(a, b): (u32, u32)| {
             let offset = if a != NONE && b != NONE && a != b { system.pair_offset(a, b) } else { 0 };
             Slot { a, b, offset }
         };
-        let pose_slots = couplings[..g.pose_edges.len()].iter().map(slot).collect();
-        let landmark_slots = couplings[g.pose_edges.len()..].iter().map(slot).collect();
+        let pose_slots = g.pose_edges.iter().map(|e| slot((b(e.from), b(e.to)))).collect();
+        let landmark_slots = g.landmark_edges.iter().map(|e| slot((b(e.pose), b(e.landmark)))).collect();
         Ok(Normal { g, weights, system, pose_slots, landmark_slots, scale: Vec::new() })
     }
 
@@ -379,9 +381,9 @@ impl<'g, S: Linearize<P, L>, const P: usize, const L: usize> Normal<'g, S, P, L>
             return;
         }
         if slot.a < slot.b {
-            self.system.add_off_diagonal(slot.b, slot.offset, &(ja.transpose() * wjb));
+            self.system.add_off_diagonal(slot.a, slot.offset, &(ja.transpose() * wjb));
         } else {
-            self.system.add_off_diagonal(slot.a, slot.offset, &(jb.transpose() * wja));
+            self.system.add_off_diagonal(slot.b, slot.offset, &(jb.transpose() * wja));
         }
     }
 

@@ -7,7 +7,6 @@
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
-use faer::perm::PermRef;
 use faer::sparse::linalg::cholesky::{
     CholeskySymbolicParams, SymbolicCholesky, SymmetricOrdering, factorize_symbolic_cholesky,
 };
@@ -49,6 +48,19 @@ impl Layout {
         }
         Layout { block_of, start, size, n }
     }
+
+    /// The same blocks numbered in `order` (position -> block; `position` its inverse).
+    fn reordered(&self, order: &[usize], position: &[u32]) -> Self {
+        let block_of = self.block_of.iter().map(|&b| if b == NONE { NONE } else { position[b as usize] }).collect();
+        let size: Vec<usize> = order.iter().map(|&b| self.size[b]).collect();
+        let mut start = Vec::with_capacity(size.len());
+        let mut n = 0;
+        for &s in &size {
+            start.push(n);
+            n += s;
+        }
+        Layout { block_of, start, size, n }
+    }
 }
 
 /// Why a linear solve failed.
@@ -61,17 +73,18 @@ pub enum LinearError {
     Setup(String),
 }
 
-/// The normal equations with their fixed pattern (upper triangle, by columns).
+/// The normal equations with their fixed pattern: the lower triangle by
+/// columns, the blocks in the factorisation's order (see [`System::new`]).
 pub struct System {
+    /// The blocks in the fill-reducing order: block k is the k-th to be eliminated.
     pub layout: Layout,
     col_ptr: Vec<usize>,
-    /// Per block: where its diagonal block starts within each of its columns.
-    diag_offset: Vec<usize>,
-    /// Per pair of blocks (a < b): its position within b's columns, sorted by (b, a).
+    /// Per pair of blocks (a < b): its position within a's columns after the
+    /// diagonal block's part, sorted by (a, b).
     pairs: Vec<(u32, u32, usize)>,
     symbolic_pattern: SymbolicSparseColMat<usize>,
     symbolic: SymbolicCholesky<usize>,
-    /// H's values (upper triangle) and the right-hand side -b.
+    /// H's values (lower triangle) and the right-hand side -b.
     pub values: Vec<f64>,
     pub rhs: Vec<f64>,
     /// The last solution; `rhs` is kept, so a damped system can be solved again.
@@ -87,57 +100,65 @@ impl std::fmt::Debug for System {
 }
 
 impl System {
-    /// The pattern of `layout` with the given couplings (pairs of vertex blocks; fixed ends are skipped).
+    /// The pattern of `layout` with the given couplings (pairs of its vertex
+    /// blocks; fixed ends are skipped).
+    ///
+    /// The blocks are put in a fill-reducing order (AMD of the block graph)
+    /// here, once: the system's layout numbers them in that order, and H is
+    /// filled as the factorisation takes it (its lower triangle, by columns).
+    /// So faer factorises it in place, where with H in vertex order it copied
+    /// and permuted the whole matrix at every factorisation (a tenth of a 2D
+    /// Gauss-Newton run, BENCHMARKS.md section 4). Callers take block ids from
+    /// the returned system's layout.
     pub fn new(layout: Layout, couplings: impl Iterator<Item = (u32, u32)>) -> Result<Self, LinearError> {
         let blocks = layout.start.len();
-        let mut pairs: Vec<(u32, u32)> = couplings
-            .filter(|&(a, b)| a != NONE && b != NONE && a != b)
-            .map(|(a, b)| if a < b { (b, a) } else { (a, b) })
-            .collect();
-        pairs.sort_unstable();
-        pairs.dedup();
-        // Each column of block b holds: the rows of its neighbours a < b (ascending), then its diagonal block.
-        let mut offsets = Vec::with_capacity(pairs.len());
-        let mut diag_offset = Vec::with_capacity(blocks);
-        let mut k = 0;
-        for b in 0..blocks {
-            let mut off = 0;
-            while k < pairs.len() && pairs[k].0 as usize == b {
-                let a = pairs[k].1;
-                offsets.push((b as u32, a, off));
-                off += layout.size[a as usize];
-                k += 1;
-            }
-            diag_offset.push(off);
+        let in_vertex_order = sorted_pairs(couplings);
+        let order = block_ordering(blocks, &in_vertex_order)?;
+        let mut position = vec![0u32; blocks];
+        for (k, &b) in order.iter().enumerate() {
+            position[b] = k as u32;
         }
+        let layout = layout.reordered(&order, &position);
+        let relabel = |b: u32| if b == NONE { NONE } else { position[b as usize] };
+        let pairs = sorted_pairs(in_vertex_order.iter().map(|&(a, b)| (relabel(a), relabel(b))));
+
+        // Each column of block a holds: its diagonal block's rows from the
+        // diagonal down, then the rows of its neighbours b > a (ascending).
+        let mut offsets = Vec::with_capacity(pairs.len());
         let mut col_ptr = Vec::with_capacity(layout.n + 1);
         let mut row_idx = Vec::new();
         col_ptr.push(0);
         let mut k = 0;
-        for b in 0..blocks {
+        for a in 0..blocks {
             let first = k;
-            while k < offsets.len() && offsets[k].0 as usize == b {
+            let mut off = 0;
+            while k < pairs.len() && pairs[k].0 as usize == a {
+                let b = pairs[k].1;
+                offsets.push((a as u32, b, off));
+                off += layout.size[b as usize];
                 k += 1;
             }
-            for c in 0..layout.size[b] {
-                for &(_, a, _) in &offsets[first..k] {
-                    let s = layout.start[a as usize];
-                    row_idx.extend(s..s + layout.size[a as usize]);
+            let s = layout.start[a];
+            for c in 0..layout.size[a] {
+                row_idx.extend(s + c..s + layout.size[a]);
+                for &(_, b, _) in &offsets[first..k] {
+                    let t = layout.start[b as usize];
+                    row_idx.extend(t..t + layout.size[b as usize]);
                 }
-                let s = layout.start[b];
-                row_idx.extend(s..=s + c);
                 col_ptr.push(row_idx.len());
             }
         }
         let nnz = row_idx.len();
         let n = layout.n;
+        // faer's symbolic analysis reads a pattern in the identity ordering as
+        // an upper triangle whatever side it is told, so it gets H's upper one.
+        let (upper_col_ptr, upper_row_idx) = transposed(n, &col_ptr, &row_idx);
+        let upper = SymbolicSparseColMat::new_checked(n, n, upper_col_ptr, None, upper_row_idx);
         let symbolic_pattern = SymbolicSparseColMat::new_checked(n, n, col_ptr.clone(), None, row_idx);
-        let (fwd, inv) = block_ordering(&layout, &offsets)?;
-        let perm = PermRef::new_checked(&fwd, &inv, n);
         let symbolic = factorize_symbolic_cholesky(
-            symbolic_pattern.as_ref(),
+            upper.as_ref(),
             Side::Upper,
-            SymmetricOrdering::Custom(perm),
+            SymmetricOrdering::Identity,
             // Pose graphs have dense 3x3 / 6x6 blocks: the supernodal factorisation
             // works on them with dense kernels, which faer's automatic choice
             // does not always see (on parking_garage it picks the simplicial one: 0.087 s
@@ -157,7 +178,6 @@ impl System {
         Ok(System {
             layout,
             col_ptr,
-            diag_offset,
             pairs: offsets,
             symbolic_pattern,
             symbolic,
@@ -175,32 +195,34 @@ impl System {
         self.rhs.fill(0.0);
     }
 
-    /// Where the pair of blocks (a < b) sits within b's columns.
+    /// Where the pair of blocks (a < b) sits within a's columns.
     pub fn pair_offset(&self, a: u32, b: u32) -> usize {
-        let (b, a) = if a < b { (b, a) } else { (a, b) };
-        let k = self.pairs.partition_point(|&(pb, pa, _)| (pb, pa) < (b, a));
-        debug_assert!(self.pairs[k].0 == b && self.pairs[k].1 == a, "pair in the pattern");
+        let (a, b) = if a < b { (a, b) } else { (b, a) };
+        let k = self.pairs.partition_point(|&(pa, pb, _)| (pa, pb) < (a, b));
+        debug_assert!(self.pairs[k].0 == a && self.pairs[k].1 == b, "pair in the pattern");
         self.pairs[k].2
     }
 
-    /// H[a, a] += m (upper triangle of the diagonal block).
+    /// H[a, a] += m (lower triangle of the diagonal block).
     pub fn add_diagonal<const N: usize>(&mut self, a: u32, m: &SMatrix<f64, N, N>) {
-        let (start, off) = (self.layout.start[a as usize], self.diag_offset[a as usize]);
+        let start = self.layout.start[a as usize];
         for c in 0..N {
-            let base = self.col_ptr[start + c] + off;
-            for r in 0..=c {
-                self.values[base + r] += m[(r, c)];
+            let base = self.col_ptr[start + c];
+            for r in c..N {
+                self.values[base + r - c] += m[(r, c)];
             }
         }
     }
 
-    /// H[a, b] += m for blocks a < b, where `offset` is [`Self::pair_offset`]`(a, b)`.
-    pub fn add_off_diagonal<const R: usize, const C: usize>(&mut self, b: u32, offset: usize, m: &SMatrix<f64, R, C>) {
-        let start = self.layout.start[b as usize];
-        for c in 0..C {
-            let base = self.col_ptr[start + c] + offset;
-            for r in 0..R {
-                self.values[base + r] += m[(r, c)];
+    /// H[a, b] += m for blocks a < b, where `offset` is [`Self::pair_offset`]`(a, b)`:
+    /// stored as H[b, a] = m^T in a's columns.
+    pub fn add_off_diagonal<const R: usize, const C: usize>(&mut self, a: u32, offset: usize, m: &SMatrix<f64, R, C>) {
+        let start = self.layout.start[a as usize];
+        for c in 0..R {
+            // Past the diagonal block's R - c rows in column c.
+            let base = self.col_ptr[start + c] + (R - c) + offset;
+            for r in 0..C {
+                self.values[base + r] += m[(c, r)];
             }
         }
     }
@@ -217,8 +239,8 @@ impl System {
     pub fn diagonal(&self) -> Vec<f64> {
         let mut d = Vec::with_capacity(self.layout.n);
         for col in 0..self.layout.n {
-            // The diagonal entry is the last of each upper-triangle column.
-            d.push(self.values[self.col_ptr[col + 1] - 1]);
+            // The diagonal entry is the first of each lower-triangle column.
+            d.push(self.values[self.col_ptr[col]]);
         }
         d
     }
@@ -227,7 +249,7 @@ impl System {
     /// damping; with lambda = 0 it restores the undamped system).
     pub fn set_diagonal(&mut self, diagonal: &[f64], lambda: f64, scale: &[f64]) {
         for col in 0..self.layout.n {
-            let k = self.col_ptr[col + 1] - 1;
+            let k = self.col_ptr[col];
             self.values[k] = diagonal[col] + lambda * scale[col];
         }
     }
@@ -246,7 +268,7 @@ impl System {
             .factorize_numeric_llt(
                 &mut self.factor,
                 h,
-                Side::Upper,
+                Side::Lower,
                 LltRegularization::default(),
                 Par::Seq,
                 stack,
@@ -299,33 +321,153 @@ pub fn fill_reducing_order(n: usize, pairs: &[(usize, usize)]) -> Result<Vec<usi
     amd_of_upper(n, col_ptr, row_idx)
 }
 
-/// A fill-reducing ordering (AMD) of the block graph, expanded to scalars: the
-/// blocks of a vertex stay together, and ordering the small block graph is
-/// cheaper and gives the factorisation dense blocks to work on.
-fn block_ordering(layout: &Layout, pairs: &[(u32, u32, usize)]) -> Result<(Vec<usize>, Vec<usize>), LinearError> {
-    let blocks = layout.start.len();
+/// The transpose of an n x n pattern by columns (rows ascending in each column):
+/// a lower triangle's upper one.
+fn transposed(n: usize, col_ptr: &[usize], row_idx: &[usize]) -> (Vec<usize>, Vec<usize>) {
+    let mut t_col_ptr = vec![0usize; n + 1];
+    for &i in row_idx {
+        t_col_ptr[i + 1] += 1;
+    }
+    for i in 0..n {
+        t_col_ptr[i + 1] += t_col_ptr[i];
+    }
+    let mut next = t_col_ptr.clone();
+    let mut t_row_idx = vec![0usize; row_idx.len()];
+    for j in 0..n {
+        for &i in &row_idx[col_ptr[j]..col_ptr[j + 1]] {
+            t_row_idx[next[i]] = j;
+            next[i] += 1;
+        }
+    }
+    (t_col_ptr, t_row_idx)
+}
+
+/// The distinct pairs (a, b) with a < b of the couplings between two
+/// different blocks, sorted (fixed ends skipped).
+fn sorted_pairs(couplings: impl Iterator<Item = (u32, u32)>) -> Vec<(u32, u32)> {
+    let mut pairs: Vec<(u32, u32)> = couplings
+        .filter(|&(a, b)| a != NONE && b != NONE && a != b)
+        .map(|(a, b)| if a < b { (a, b) } else { (b, a) })
+        .collect();
+    pairs.sort_unstable();
+    pairs.dedup();
+    pairs
+}
+
+/// A fill-reducing ordering (AMD) of the block graph given by its pairs
+/// (a < b, sorted): position -> block. The blocks of a vertex stay together:
+/// ordering the small block graph is cheaper than the scalars, and gives the
+/// factorisation dense blocks to work on.
+fn block_ordering(blocks: usize, pairs: &[(u32, u32)]) -> Result<Vec<usize>, LinearError> {
     // The upper triangle of the block graph by columns: neighbours a < b, then b itself.
+    let mut by_column: Vec<(u32, u32)> = pairs.iter().map(|&(a, b)| (b, a)).collect();
+    by_column.sort_unstable();
     let mut col_ptr = Vec::with_capacity(blocks + 1);
     let mut row_idx = Vec::with_capacity(pairs.len() + blocks);
     col_ptr.push(0);
     let mut k = 0;
     for b in 0..blocks {
-        while k < pairs.len() && pairs[k].0 as usize == b {
-            row_idx.push(pairs[k].1 as usize);
+        while k < by_column.len() && by_column[k].0 as usize == b {
+            row_idx.push(by_column[k].1 as usize);
             k += 1;
         }
         row_idx.push(b);
         col_ptr.push(row_idx.len());
     }
-    let perm = amd_of_upper(blocks, col_ptr, row_idx)?;
-    let mut fwd = Vec::with_capacity(layout.n);
-    for &b in &perm {
-        let s = layout.start[b];
-        fwd.extend(s..s + layout.size[b]);
+    amd_of_upper(blocks, col_ptr, row_idx)
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::{DMatrix, DVector};
+
+    use super::*;
+
+    /// Deterministic numbers in [-1, 1).
+    struct Numbers(u64);
+    impl Numbers {
+        fn next(&mut self) -> f64 {
+            self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (self.0 >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+        }
     }
-    let mut inv = vec![0usize; layout.n];
-    for (new, &old) in fwd.iter().enumerate() {
-        inv[old] = new;
+
+    /// H[a, b] += m through the system's block calls, for blocks of 2 or 3 scalars.
+    fn add(sys: &mut System, a: u32, b: u32, m: &DMatrix<f64>) {
+        fn fixed<const R: usize, const C: usize>(m: &DMatrix<f64>) -> SMatrix<f64, R, C> {
+            SMatrix::<f64, R, C>::from_iterator(m.iter().copied())
+        }
+        if a == b {
+            match m.nrows() {
+                2 => sys.add_diagonal(a, &fixed::<2, 2>(m)),
+                _ => sys.add_diagonal(a, &fixed::<3, 3>(m)),
+            }
+            return;
+        }
+        // The call takes the earlier block's rows.
+        let (a, b, m) = if a < b { (a, b, m.clone()) } else { (b, a, m.transpose()) };
+        let offset = sys.pair_offset(a, b);
+        match (m.nrows(), m.ncols()) {
+            (2, 2) => sys.add_off_diagonal(a, offset, &fixed::<2, 2>(&m)),
+            (2, 3) => sys.add_off_diagonal(a, offset, &fixed::<2, 3>(&m)),
+            (3, 2) => sys.add_off_diagonal(a, offset, &fixed::<3, 2>(&m)),
+            _ => sys.add_off_diagonal(a, offset, &fixed::<3, 3>(&m)),
+        }
     }
-    Ok((fwd, inv))
+
+    /// The blocks go in the system's own order and H in its lower triangle;
+    /// whatever the order, the step is the one a dense Cholesky gives, in the
+    /// layout's scalars.
+    #[test]
+    fn the_system_solves_what_a_dense_cholesky_solves() {
+        let sizes = [3usize, 2, 3, 3, 2, 3, 2];
+        let fixed = [false, false, true, false, false, false, false];
+        let vertex_pairs = [(4, 0), (0, 1), (1, 3), (3, 4), (2, 3), (0, 3), (6, 5), (5, 1), (4, 0), (6, 0)];
+        let layout = Layout::new(sizes.iter().copied(), &fixed);
+        let couplings: Vec<(u32, u32)> =
+            vertex_pairs.iter().map(|&(u, v)| (layout.block_of[u], layout.block_of[v])).collect();
+        let Ok(mut sys) = System::new(layout, couplings.into_iter()) else { panic!("a valid pattern") };
+        let (n, block_of) = (sys.layout.n, sys.layout.block_of.clone());
+        let mut numbers = Numbers(7);
+        let mut dense = DMatrix::<f64>::zeros(n, n);
+        let add_dense = |sys: &System, dense: &mut DMatrix<f64>, a: u32, b: u32, m: &DMatrix<f64>| {
+            let (ra, rb) = (sys.layout.start[a as usize], sys.layout.start[b as usize]);
+            let mut view = dense.view_mut((ra, rb), (m.nrows(), m.ncols()));
+            view += m;
+        };
+        for &(u, v) in &vertex_pairs {
+            let (a, b) = (block_of[u], block_of[v]);
+            if a == NONE || b == NONE {
+                continue;
+            }
+            let m = DMatrix::from_fn(sizes[u], sizes[v], |_, _| numbers.next());
+            add(&mut sys, a, b, &m);
+            add_dense(&sys, &mut dense, a, b, &m);
+            add_dense(&sys, &mut dense, b, a, &m.transpose());
+        }
+        // Diagonal blocks that make H diagonally dominant, so positive definite.
+        for (v, &size) in sizes.iter().enumerate() {
+            let a = block_of[v];
+            if a == NONE {
+                continue;
+            }
+            let s = DMatrix::from_fn(size, size, |_, _| 0.1 * numbers.next());
+            let m = &s + s.transpose() + DMatrix::identity(size, size) * 20.0;
+            add(&mut sys, a, a, &m);
+            add_dense(&sys, &mut dense, a, a, &m);
+        }
+        let rhs = DVector::from_fn(n, |_, _| numbers.next());
+        sys.rhs.copy_from_slice(rhs.as_slice());
+        assert_eq!(sys.solve(), Ok(()));
+        let Some(chol) = dense.clone().cholesky() else { panic!("H is positive definite") };
+        let want = chol.solve(&rhs);
+        for (got, want) in sys.step().iter().zip(want.iter()) {
+            assert!((got - want).abs() < 1e-12, "{got} against {want}");
+        }
+        // And the diagonal is read where it was written.
+        let diagonal = sys.diagonal();
+        for (k, d) in diagonal.iter().enumerate() {
+            assert_eq!(*d, dense[(k, k)]);
+        }
+    }
 }
