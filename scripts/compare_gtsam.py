@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
 """Reference solvers against GTSAM, side by side in one run.
 
-For each dataset: `mapbench solve --method gn|lm --json` (solver seconds, file
-I/O excluded) and ../shared/peers/gtsam_solve.py (optimize() seconds), each
-run --repeat times as separate processes, medians compared. chi2 is compared
+For each dataset: `mapbench solve --method gn|lm --repeat R --json` (solver
+seconds, file I/O excluded) and ../shared/peers/gtsam_solve.py (optimize()
+seconds), each solving --repeat times in one process, medians compared (with
+--cold, ours in a process each, as before issue 22). chi2 is compared
 in g2o's convention: ours is g2o's chi2 by construction, GTSAM's result is
 re-scored by the peer script (chi2_g2o_convention_final).
 
@@ -32,8 +33,13 @@ def run_json(cmd):
     return json.loads(out[out.index("{"):])
 
 
-def ours(binary, path, method, repeat):
-    runs = [run_json([binary, "solve", "--method", method, "--json", str(path)]) for _ in range(repeat)]
+def ours(binary, path, method, repeat, cold):
+    if cold:
+        # Each solve in a process of its own: each pays for its fresh memory.
+        runs = [run_json([binary, "solve", "--method", method, "--json", str(path)]) for _ in range(repeat)]
+    else:
+        # As the peers' scripts time theirs: repeated solves in one process, the median.
+        runs = [run_json([binary, "solve", "--method", method, "--repeat", str(repeat), "--json", str(path)])]
     return {
         "chi2": runs[0]["chi2"],
         "iterations": runs[0]["iterations"],
@@ -69,6 +75,8 @@ def main():
     ap.add_argument("--markdown", action="store_true", help="(the table is always markdown)")
     ap.add_argument("--g2o", action="store_true", help="also g2o on the Gauss-Newton sets, per iteration")
     ap.add_argument("--gn-only", action="store_true", help="the Gauss-Newton sets only")
+    ap.add_argument("--cold", action="store_true",
+                    help="time our solves in a process each (the peers' are repeated in one process)")
     args = ap.parse_args()
     datasets, peers = Path(args.datasets), Path(args.peers)
     rows = []
@@ -77,7 +85,7 @@ def main():
     for method, sets in groups:
         for name in sets:
             path = datasets / name
-            a = ours(args.binary, path, method, args.repeat)
+            a = ours(args.binary, path, method, args.repeat, args.cold)
             b = gtsam(args.peers_python, peers, path, method, args.repeat)
             # GN for GTSAM on the LM sets, to show where plain GN fails from the same start.
             extra = gtsam(args.peers_python, peers, path, "gn", 1) if method == "lm" else None

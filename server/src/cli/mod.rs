@@ -160,6 +160,12 @@ struct SolveArgs {
     /// machines, and print the seconds to report.
     #[arg(long)]
     reference: bool,
+    /// Solve this many times from the same start, in this process, and report
+    /// the run of the median solver time (the result is the same each time).
+    /// The first solve in a process also pays for its fresh memory; the peers'
+    /// scripts time repeated runs in one process the same way.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    repeat: u32,
 }
 
 /// A failure, sorted by whose fault it is.
@@ -427,7 +433,10 @@ fn solve(args: SolveArgs) -> Result<(), Failure> {
             options.method.name()
         )));
     }
-    let mut solution = solve::solve(&problem, &options);
+    let mut runs: Vec<solve::Solution> = (0..args.repeat).map(|_| solve::solve(&problem, &options)).collect();
+    runs.sort_by(|a, b| a.report.seconds.total_cmp(&b.report.seconds));
+    let mut solution = runs.swap_remove(runs.len() / 2);
+    drop(runs);
     // Report the chi2 of the posterior as written: the file holds each angle and
     // quaternion as text, and reading it back can move a value by an ulp, so this
     // is the number `mapbench score` gives for the file, to the last digit.

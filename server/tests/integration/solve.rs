@@ -41,6 +41,19 @@ fn the_written_posterior_scores_the_reported_chi2() {
 }
 
 #[test]
+fn repeated_solves_report_the_same_result() {
+    let problem = golden("landmarks2d_problem.g2o");
+    let once = json_of(&mapbench(&["solve", "--json", &problem]));
+    let thrice = json_of(&mapbench(&["solve", "--repeat", "3", "--json", &problem]));
+    for key in ["iterations", "chi2_initial", "chi2", "stop"] {
+        assert_eq!(once[key], thrice[key], "{key}");
+    }
+    let zero = mapbench(&["solve", "--repeat", "0", &problem]);
+    assert_eq!(zero.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&zero.stderr).contains("--repeat"), "names the flag");
+}
+
+#[test]
 fn reference_prints_the_seconds_to_report() {
     let out = mapbench(&["solve", "--reference", &golden("landmarks2d_problem.g2o")]);
     assert!(out.status.success());
