@@ -12,7 +12,7 @@ weight files are scored by `mapbench score --inliers --weights
 --clean-optimum`, so the two tools are measured by one definition.
 
   python3 scripts/compare_robust.py --peers-python "$VENV/bin/python" \\
-      --datasets ../shared/datasets [--markdown]
+      --datasets ../shared/datasets [--markdown] [--repeat K]
 
 ($VENV: the peers' virtualenv, ../shared/peers/setup.sh; by default the one
 that script makes in the temporary directory.)
@@ -63,6 +63,9 @@ def main():
     ap.add_argument("--methods", default=",".join(METHODS),
                     help="comma-separated methods to run (default: all; the GNC rows take most of the time)")
     ap.add_argument("--only", default=None, help="run only the dataset whose file name contains this")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="solves per run in one process, both tools (the median's run is reported): "
+                         "with more than one, neither pays for a first solve's fresh memory")
     args = ap.parse_args()
     methods = [m for m in args.methods.split(",") if m]
     unknown = [m for m in methods if m not in METHODS]
@@ -95,10 +98,12 @@ def main():
                         try:
                             if tool == "mapbench":
                                 r = run([b, "solve", str(d / "problem.g2o"), "--method", method, "--json",
+                                         "--repeat", str(args.repeat),
                                          "--out", str(post), "--weights", str(weights)] + wide)
                             else:
                                 r = run([args.peers_python, str(here / "scripts" / "gtsam_robust.py"),
                                          str(d / "problem.g2o"), "--method", method, "--out", str(post),
+                                         "--repeat", str(args.repeat),
                                          "--weights", str(weights)] + wide, timeout=args.timeout)
                         except subprocess.TimeoutExpired:
                             row[tool] = {"timeout": args.timeout}
