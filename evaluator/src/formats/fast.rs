@@ -16,7 +16,7 @@
 //! to be ASCII.
 
 use super::Format;
-use super::lines::MAX_FIELDS;
+use super::lines::{MAX_FIELDS, is_blank};
 use super::records::{Record, from_upper};
 use crate::geometry::{pose2, pose3, unit_quaternion};
 
@@ -84,11 +84,6 @@ struct Scan<'a> {
     i: usize,
 }
 
-/// The bytes the general path splits fields at: ASCII whitespace but '\n'.
-fn is_blank(b: u8) -> bool {
-    matches!(b, b' ' | b'\t' | b'\r' | b'\x0C')
-}
-
 impl Scan<'_> {
     /// Whether the line starts with `tag` followed by a blank (then past the tag).
     fn tag(&mut self, tag: &[u8]) -> bool {
@@ -103,10 +98,14 @@ impl Scan<'_> {
     /// one (a field ends only at a blank).
     fn separator(&mut self) -> Option<()> {
         let start = self.i;
+        self.skip_blanks();
+        (self.i > start).then_some(())
+    }
+
+    fn skip_blanks(&mut self) {
         while self.bytes.get(self.i).is_some_and(|&b| is_blank(b)) {
             self.i += 1;
         }
-        (self.i > start).then_some(())
     }
 
     /// The next field as a vertex id: decimal digits only, no overflow.
@@ -142,9 +141,7 @@ impl Scan<'_> {
     /// Past trailing blanks and the '\n' (or at the end): the bytes used.
     /// `None` if anything else follows the last field.
     fn line_end(&mut self) -> Option<usize> {
-        while self.bytes.get(self.i).is_some_and(|&b| is_blank(b)) {
-            self.i += 1;
-        }
+        self.skip_blanks();
         match self.bytes.get(self.i) {
             None => Some(self.i),
             Some(b'\n') => Some(self.i + 1),

@@ -86,6 +86,12 @@ impl LineChunks {
     }
 }
 
+/// Whether a byte separates fields within a line: ASCII whitespace but '\n'
+/// (so CR, tab and form feed do; vertical tab does not).
+pub(super) fn is_blank(b: u8) -> bool {
+    b != b'\n' && b.is_ascii_whitespace()
+}
+
 /// Calls `f` for every line that is not blank and not a `#` comment; the
 /// first line of `text` is line `first_line` of the file.
 /// CRLF line ends are fine. A line with more than [`MAX_FIELDS`] fields is an error.
@@ -106,7 +112,7 @@ pub fn for_each_line<'a>(
         // At the start of line `number`.
         line.len = 0;
         loop {
-            while i < end && bytes[i] != b'\n' && bytes[i].is_ascii_whitespace() {
+            while i < end && is_blank(bytes[i]) {
                 i += 1;
             }
             if i == end || bytes[i] == b'\n' {

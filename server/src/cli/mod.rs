@@ -433,10 +433,15 @@ fn solve(args: SolveArgs) -> Result<(), Failure> {
             options.method.name()
         )));
     }
-    let mut runs: Vec<solve::Solution> = (0..args.repeat).map(|_| solve::solve(&problem, &options)).collect();
-    runs.sort_by(|a, b| a.report.seconds.total_cmp(&b.report.seconds));
-    let mut solution = runs.swap_remove(runs.len() / 2);
-    drop(runs);
+    let mut solution = solve::solve(&problem, &options);
+    if args.repeat > 1 {
+        // The solvers are deterministic: every run ends at the same estimate, so
+        // only the first is kept, with the report (times) of the median run.
+        let mut reports = vec![solution.report];
+        reports.extend((1..args.repeat).map(|_| solve::solve(&problem, &options).report));
+        reports.sort_by(|a, b| a.seconds.total_cmp(&b.seconds));
+        solution.report = reports.swap_remove(reports.len() / 2);
+    }
     // Report the chi2 of the posterior as written: the file holds each angle and
     // quaternion as text, and reading it back can move a value by an ulp, so this
     // is the number `mapbench score` gives for the file, to the last digit.
