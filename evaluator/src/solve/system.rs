@@ -107,8 +107,8 @@ impl System {
     /// here, once: the system's layout numbers them in that order, and H is
     /// filled as the factorisation takes it (its lower triangle, by columns).
     /// So faer factorises it in place, where with H in vertex order it copied
-    /// and permuted the whole matrix at every factorisation (a tenth of a 2D
-    /// Gauss-Newton run, BENCHMARKS.md section 4). Callers take block ids from
+    /// and permuted the whole matrix at every factorisation (6 % of an M3500
+    /// Gauss-Newton run's profile, BENCHMARKS.md section 4). Callers take block ids from
     /// the returned system's layout.
     pub fn new(layout: Layout, couplings: impl Iterator<Item = (u32, u32)>) -> Result<Self, LinearError> {
         let blocks = layout.start.len();
