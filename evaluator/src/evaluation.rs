@@ -192,15 +192,16 @@ fn evaluate_in<S: Space>(
     g: &Graph<S>,
     estimate: (&str, &Vertices<S>),
     references: [Option<(&str, &Vertices<S>)>; 2],
+    known_chi2: [Option<f64>; 2],
     accuracy: AccuracyFn<S>,
 ) -> Result<(Chi2, [Option<Comparison>; 2]), EvalError> {
     let values = match_estimate(estimate.0, g, estimate.1).map_err(EvalError::Mismatch)?;
     let c = chi2(g, &values);
     let mut out = [None, None];
-    for (slot, reference) in out.iter_mut().zip(references) {
+    for ((slot, reference), known) in out.iter_mut().zip(references).zip(known_chi2) {
         if let Some((name, r)) = reference {
             let rv = match_estimate(name, g, r).map_err(EvalError::Mismatch)?;
-            let chi2_reference = chi2(g, &rv).total;
+            let chi2_reference = known.unwrap_or_else(|| chi2(g, &rv).total);
             *slot = Some(Comparison {
                 chi2_reference,
                 chi2_ratio: c.total / chi2_reference,
@@ -209,6 +210,40 @@ fn evaluate_in<S: Space>(
         }
     }
     Ok((c, out))
+}
+
+/// What every evaluation of one problem against the same references shares:
+/// the problem's numbers and each reference's chi2 (a third of an M3500
+/// evaluation's time). [`evaluate`] computes them for its one estimate; a
+/// caller that scores many estimates against the same references (the
+/// server's worker, for every submission) computes them once with
+/// [`prepare`] and scores each estimate with [`evaluate_prepared`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvaluationBase {
+    pub problem: ProblemStats,
+    /// chi2 of the truth and of the optimum on the problem's edges, where given.
+    chi2_references: [Option<f64>; 2],
+}
+
+/// The [`EvaluationBase`] of scoring on `problem` against these references.
+pub fn prepare(
+    problem: &PoseGraph,
+    truth: Option<Named<'_>>,
+    optimum: Option<Named<'_>>,
+) -> Result<EvaluationBase, EvalError> {
+    fn chi2_of<S: Space>(g: &Graph<S>, name: &str, r: &Vertices<S>) -> Result<f64, EvalError> {
+        Ok(chi2(g, &match_estimate(name, g, r).map_err(EvalError::Mismatch)?).total)
+    }
+    let mut chi2_references = [None, None];
+    for (slot, r) in chi2_references.iter_mut().zip([truth, optimum]) {
+        let Some(r) = r else { continue };
+        *slot = Some(match (problem, r.estimate) {
+            (PoseGraph::Planar(g), Estimate::Planar(v)) => chi2_of(g, r.name, v)?,
+            (PoseGraph::Spatial(g), Estimate::Spatial(v)) => chi2_of(g, r.name, v)?,
+            _ => return Err(dim_error(r.name, r.estimate, problem)),
+        });
+    }
+    Ok(EvaluationBase { problem: problem_stats(problem), chi2_references })
 }
 
 /// Whether `estimate` fits `problem`: the same dimension, the same ids, each a
@@ -315,8 +350,22 @@ pub fn evaluate(
     truth: Option<Named<'_>>,
     optimum: Option<Named<'_>>,
 ) -> Result<Evaluation, EvalError> {
-    let stats = problem_stats(problem);
+    let prepared = EvaluationBase { problem: problem_stats(problem), chi2_references: [None, None] };
+    evaluate_prepared(problem, &prepared, estimate, truth, optimum)
+}
+
+/// [`evaluate`] with the part that depends on the problem and the references
+/// only taken from `prepared`, which [`prepare`] made for this problem and
+/// these same references (a reference it was not given has its chi2 computed here).
+pub fn evaluate_prepared(
+    problem: &PoseGraph,
+    prepared: &EvaluationBase,
+    estimate: Named<'_>,
+    truth: Option<Named<'_>>,
+    optimum: Option<Named<'_>>,
+) -> Result<Evaluation, EvalError> {
     let refs = [truth, optimum];
+    let known = prepared.chi2_references;
     let (chi2, [truth, optimum]) = match problem {
         PoseGraph::Planar(g) => {
             let Estimate::Planar(e) = estimate.estimate else {
@@ -329,7 +378,7 @@ pub fn evaluate(
                     *slot = Some((r.name, v));
                 }
             }
-            evaluate_in(g, (estimate.name, e), rs, accuracy2)?
+            evaluate_in(g, (estimate.name, e), rs, known, accuracy2)?
         }
         PoseGraph::Spatial(g) => {
             let Estimate::Spatial(e) = estimate.estimate else {
@@ -342,10 +391,10 @@ pub fn evaluate(
                     *slot = Some((r.name, v));
                 }
             }
-            evaluate_in(g, (estimate.name, e), rs, accuracy3)?
+            evaluate_in(g, (estimate.name, e), rs, known, accuracy3)?
         }
     };
-    Ok(Evaluation { problem: stats, chi2, truth, optimum, evaluator_version: crate::VERSION })
+    Ok(Evaluation { problem: prepared.problem.clone(), chi2, truth, optimum, evaluator_version: crate::VERSION })
 }
 
 /// The flat JSON form of an evaluation: the problem's numbers, then the

@@ -27,7 +27,10 @@ pub mod studies;
 pub mod timing;
 
 pub use error::{EvalError, ParseError};
-pub use evaluation::{Evaluation, Named, ProblemStats, check_estimate, evaluate, problem_stats, solved, solved_clean};
+pub use evaluation::{
+    Evaluation, EvaluationBase, Named, ProblemStats, check_estimate, evaluate, evaluate_prepared, prepare,
+    problem_stats, solved, solved_clean,
+};
 pub use formats::{Format, read_estimate, read_estimate_of, read_problem};
 pub use graph::{Dim, Estimate, PoseGraph};
 

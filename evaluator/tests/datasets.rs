@@ -8,7 +8,9 @@ mod common;
 use std::path::Path;
 
 use mapbench_evaluator::formats::detect;
-use mapbench_evaluator::{Format, Named, evaluate, problem_stats, read_estimate, read_problem};
+use mapbench_evaluator::{
+    Format, Named, evaluate, evaluate_prepared, prepare, problem_stats, read_estimate, read_problem,
+};
 
 /// One row of a SOURCES.md file table.
 #[derive(Debug)]
@@ -130,6 +132,18 @@ fn every_listed_ground_truth_fits_its_problem() {
             None,
         )
         .unwrap_or_else(|e| panic!("{} with {truth_file}: {e}", row.file));
+        // Scoring against references prepared once (the server's worker) gives the same evaluation.
+        let named = |e| Some(Named { name: truth_file, estimate: e });
+        let both = evaluate(&problem, Named { name: &row.file, estimate: &initial }, named(&truth), named(&truth));
+        let prepared = prepare(&problem, named(&truth), named(&truth)).expect("references fit");
+        let again = evaluate_prepared(
+            &problem,
+            &prepared,
+            Named { name: &row.file, estimate: &initial },
+            named(&truth),
+            named(&truth),
+        );
+        assert_eq!(both.expect("scores"), again.expect("prepared scores"), "{}: prepared evaluation", row.file);
         let t = e.truth.expect("truth scores");
         // The truth fits the measurements about as well as the noise allows:
         // chi2_truth is of the order of the number of measurement dimensions, far below the initial chi2.
