@@ -16,10 +16,10 @@
 use std::collections::HashMap;
 use std::fs::Metadata;
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::{Arc, Mutex, OnceLock, Weak};
 use std::time::SystemTime;
 
-use mapbench_evaluator::{Estimate, Format, ParseError, PoseGraph};
+use mapbench_evaluator::{Estimate, EvalError, EvaluationBase, Format, Named, ParseError, PoseGraph};
 
 /// The files' total size on disk each kind's cache holds at most.
 const BUDGET_BYTES: u64 = 256 << 20;
@@ -143,6 +143,75 @@ pub fn estimate(path: &Path, name: &str) -> Result<Option<Arc<Estimate>>, ParseE
     shared(ESTIMATES.get_or_init(Default::default), path, name, parse)
 }
 
+/// How many problems' [`prepared`] parts are kept.
+const PREPARED_ENTRIES: usize = 64;
+
+/// One [`prepared`] part and the parsed files it was computed from. Holding
+/// a `Weak` keeps each file's allocation, so no other parse can take its
+/// address while the entry exists: the same pointer is the same parse.
+struct PreparedEntry {
+    problem: Weak<PoseGraph>,
+    truth: Option<Weak<Estimate>>,
+    optimum: Option<Weak<Estimate>>,
+    value: Arc<EvaluationBase>,
+}
+
+impl PreparedEntry {
+    fn is_for(&self, problem: &Arc<PoseGraph>, truth: Option<&Arc<Estimate>>, optimum: Option<&Arc<Estimate>>) -> bool {
+        fn same<T>(w: Option<&Weak<T>>, a: Option<&Arc<T>>) -> bool {
+            match (w, a) {
+                (Some(w), Some(a)) => std::ptr::eq(w.as_ptr(), Arc::as_ptr(a)),
+                (None, None) => true,
+                _ => false,
+            }
+        }
+        std::ptr::eq(self.problem.as_ptr(), Arc::as_ptr(problem))
+            && same(self.truth.as_ref(), truth)
+            && same(self.optimum.as_ref(), optimum)
+    }
+
+    /// Whether every file it was computed from is still held by the caches (or a caller).
+    fn alive(&self) -> bool {
+        let alive = |w: &Option<Weak<Estimate>>| w.as_ref().is_none_or(|w| w.strong_count() > 0);
+        self.problem.strong_count() > 0 && alive(&self.truth) && alive(&self.optimum)
+    }
+}
+
+/// The part of scoring on `problem` against `truth` and `optimum` that every
+/// submission shares (the problem's numbers, each reference's chi2: see
+/// [`EvaluationBase`]), computed once for these parses. A file parsed again (it
+/// changed, or left the cache) is a new parse, so its part is computed again.
+pub fn prepared(
+    problem: &Arc<PoseGraph>,
+    truth: Option<&Arc<Estimate>>,
+    optimum: Option<&Arc<Estimate>>,
+) -> Result<Arc<EvaluationBase>, EvalError> {
+    static PREPARED: OnceLock<Mutex<Vec<PreparedEntry>>> = OnceLock::new();
+    let cache = PREPARED.get_or_init(Default::default);
+    let found = {
+        let entries = cache.lock().unwrap_or_else(|e| e.into_inner());
+        entries.iter().find(|e| e.is_for(problem, truth, optimum)).map(|e| e.value.clone())
+    };
+    if let Some(value) = found {
+        return Ok(value);
+    }
+    let truth_named = truth.map(|t| Named { name: "truth", estimate: t });
+    let optimum_named = optimum.map(|o| Named { name: "optimum", estimate: o });
+    let value = Arc::new(mapbench_evaluator::prepare(problem, truth_named, optimum_named)?);
+    let mut entries = cache.lock().unwrap_or_else(|e| e.into_inner());
+    entries.retain(PreparedEntry::alive);
+    if entries.len() >= PREPARED_ENTRIES {
+        entries.remove(0);
+    }
+    entries.push(PreparedEntry {
+        problem: Arc::downgrade(problem),
+        truth: truth.map(Arc::downgrade),
+        optimum: optimum.map(Arc::downgrade),
+        value: value.clone(),
+    });
+    Ok(value)
+}
+
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used, clippy::panic)]
@@ -184,6 +253,27 @@ mod tests {
         std::fs::remove_file(&path).unwrap();
         assert!(estimate(&path, "optimum").unwrap().is_none(), "a removed file is gone, not served from memory");
         assert!(problem(&path).is_err());
+    }
+
+    #[test]
+    fn the_prepared_part_is_computed_once_per_parse_of_its_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let (p, t) = (dir.path().join("p.g2o"), dir.path().join("p.truth.g2o"));
+        write_atomically(&p, PROBLEM.as_bytes()).unwrap();
+        write_atomically(&t, b"VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 2 0 0\n").unwrap();
+        let (graph, truth) = (problem(&p).unwrap(), estimate(&t, "truth").unwrap().unwrap());
+        let a = prepared(&graph, Some(&truth), None).unwrap();
+        assert!(Arc::ptr_eq(&a, &prepared(&graph, Some(&truth), None).unwrap()), "computed once");
+        let without = prepared(&graph, None, None).unwrap();
+        assert!(!Arc::ptr_eq(&a, &without), "other references, another part");
+        // The truth replaced: a new parse, and the part computed from it.
+        write_atomically(&t, b"VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\n").unwrap();
+        let moved = estimate(&t, "truth").unwrap().unwrap();
+        let b = prepared(&graph, Some(&moved), None).unwrap();
+        assert!(!Arc::ptr_eq(&a, &b));
+        let fresh = mapbench_evaluator::prepare(&graph, Some(Named { name: "truth", estimate: &moved }), None).unwrap();
+        assert_eq!(*b, fresh);
+        assert_ne!(*a, *b, "the truth's chi2 moved with it");
     }
 
     #[test]

@@ -9,8 +9,8 @@ use mapbench_evaluator::formats::write_estimate;
 use mapbench_evaluator::precision;
 use mapbench_evaluator::solve::Report;
 use mapbench_evaluator::{
-    Estimate, EvalError, Evaluation, Named, ParseError, PoseGraph, evaluate, read_estimate, solved, solved_clean,
-    timing,
+    Estimate, EvalError, Evaluation, EvaluationBase, Named, ParseError, PoseGraph, evaluate, evaluate_prepared,
+    read_estimate, solved, solved_clean, timing,
 };
 
 use crate::db::{EvaluationRow, StepTimingRow, TracePoint};
@@ -43,6 +43,18 @@ pub struct References<'a> {
 pub struct Thresholds {
     pub solved_epsilon: f64,
     pub outlier_epsilon: f64,
+}
+
+impl<'a> References<'a> {
+    /// The truth, named by its role (the only name a hidden reference has in messages).
+    pub fn truth_named(&self) -> Option<Named<'a>> {
+        self.truth.map(|t| Named { name: "truth", estimate: t })
+    }
+
+    /// The optimum, named by its role.
+    pub fn optimum_named(&self) -> Option<Named<'a>> {
+        self.optimum.map(|o| Named { name: "optimum", estimate: o })
+    }
 }
 
 impl Thresholds {
@@ -129,13 +141,23 @@ pub fn score(
     refs: References<'_>,
     weights: Option<&[f64]>,
 ) -> Result<Scored, EvalError> {
+    let base = mapbench_evaluator::prepare(problem, refs.truth_named(), refs.optimum_named())?;
+    score_on(problem, &base, name, posterior, refs, weights)
+}
+
+/// [`score`] with the part every posterior of the dataset shares computed
+/// beforehand (`base`, by [`mapbench_evaluator::prepare`] for this problem and
+/// `refs`' truth and optimum: the worker keeps it with the parsed files).
+pub fn score_on(
+    problem: &PoseGraph,
+    base: &EvaluationBase,
+    name: &str,
+    posterior: &Estimate,
+    refs: References<'_>,
+    weights: Option<&[f64]>,
+) -> Result<Scored, EvalError> {
     let estimate = Named { name, estimate: posterior };
-    let e = evaluate(
-        problem,
-        estimate,
-        refs.truth.map(|t| Named { name: "truth", estimate: t }),
-        refs.optimum.map(|o| Named { name: "optimum", estimate: o }),
-    )?;
+    let e = evaluate_prepared(problem, base, estimate, refs.truth_named(), refs.optimum_named())?;
     let mut scores = scores_json(&e, few_digits(problem, posterior));
     let mut solved = e.optimum.map(|o| solved(e.chi2.total, o.chi2_reference, refs.thresholds.solved_epsilon));
     if let Some(o) = refs.outliers {
@@ -230,17 +252,19 @@ pub fn extras(
     }
     let trace_name = format!("{slug}.trace.csv");
     if let Some(bytes) = file(&trace_name) {
+        let base = mapbench_evaluator::prepare(problem, refs.truth_named(), refs.optimum_named())?;
         for entry in timing::parse_trace(&trace_name, slug, bytes).map_err(mismatch)? {
             let path = format!("{slug}.trace/{}", entry.file);
             let Some(snapshot) = file(&path) else {
                 return Err(mismatch(ParseError::new(&trace_name, entry.line, format!("{path} is missing"))));
             };
             let estimate = read_estimate(&path, snapshot, None).map_err(mismatch)?;
-            let e = evaluate(
+            let e = evaluate_prepared(
                 problem,
+                &base,
                 Named { name: &path, estimate: &estimate },
-                refs.truth.map(|t| Named { name: "truth", estimate: t }),
-                refs.optimum.map(|o| Named { name: "optimum", estimate: o }),
+                refs.truth_named(),
+                refs.optimum_named(),
             )?;
             out.trace.push(TracePoint {
                 dataset_id,

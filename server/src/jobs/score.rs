@@ -60,7 +60,10 @@ impl Worker {
                     thresholds,
                     outliers: outliers.as_ref().map(Outliers::references),
                 };
-                let s = scoring::score(&problem, &name, &posterior, refs, weights.as_deref()).map_err(|e| match e {
+                let base = crate::parsed::prepared(&problem, truth.as_ref(), optimum.as_ref());
+                let scored =
+                    base.and_then(|b| scoring::score_on(&problem, &b, &name, &posterior, refs, weights.as_deref()));
+                let s = scored.map_err(|e| match e {
                     // All of the posterior's points in one place: no alignment, the upload's fault.
                     mapbench_evaluator::EvalError::DegenerateAlignment(_) => rejected(&e),
                     _ => JobError::Internal(format!("dataset {}: scoring against the references: {e}", d.slug)),
