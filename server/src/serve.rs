@@ -101,6 +101,7 @@ fn spawn_workers(
                 wake: wake.clone(),
                 solver_time_limit: s.solver_time_limit,
                 code: code.clone(),
+                lanes: Default::default(),
             };
             let stop = stop.clone();
             tokio::spawn(async move { w.run(stop).await })

@@ -48,6 +48,41 @@ pub struct Worker {
     pub solver_time_limit: Option<Duration>,
     /// Runs modules: code submissions, and the reference solver's WASI row.
     pub code: Arc<CodeRunner>,
+    /// The worker's one CPU slot, which its two lanes share (see [`Worker::run`]).
+    pub lanes: Lanes,
+}
+
+/// What a worker's two lanes share: one slot for CPU work (a job's solving or
+/// scoring runs only while it holds it), and how many long jobs are in
+/// flight (a dataset to prepare, instances to draw, a suite to fill, a module
+/// to run), behind which no lane claims ahead.
+#[derive(Debug, Clone)]
+pub struct Lanes {
+    cpu: Arc<tokio::sync::Semaphore>,
+    long: Arc<watch::Sender<usize>>,
+}
+
+impl Default for Lanes {
+    fn default() -> Self {
+        Lanes { cpu: Arc::new(tokio::sync::Semaphore::new(1)), long: Arc::new(watch::Sender::new(0)) }
+    }
+}
+
+impl Lanes {
+    /// Counts a long job in flight until the guard is dropped.
+    fn long_job(&self) -> LongJob {
+        self.long.send_modify(|n| *n += 1);
+        LongJob(self.long.clone())
+    }
+}
+
+/// See [`Lanes::long_job`].
+struct LongJob(Arc<watch::Sender<usize>>);
+
+impl Drop for LongJob {
+    fn drop(&mut self) {
+        self.0.send_modify(|n| *n -= 1);
+    }
 }
 
 /// Why a job did not complete.
@@ -80,12 +115,31 @@ impl Worker {
         format!("worker-{}-{:08x}", std::process::id(), getrandom::u32().unwrap_or(0))
     }
 
-    /// Runs jobs until `shutdown` turns true.
-    pub async fn run(&self, mut shutdown: watch::Receiver<bool>) {
+    /// Runs jobs until `shutdown` turns true, in two lanes that share one CPU
+    /// slot: while one lane's job holds the slot, the other claims the next job
+    /// and reads its rows, so that back-to-back submissions do not wait for the
+    /// database between their scorings (8 clients uploading at once: BENCHMARKS.md
+    /// section 15). A worker still runs one job's CPU work at a time, as before.
+    /// A lane claims ahead only behind a submission's scoring, which is short:
+    /// behind a long job it waits until that ends, so that a job does not sit
+    /// claimed here while another process's worker is idle (a claim racing the
+    /// start of a long job can still wait behind that one job). A job claimed
+    /// ahead shows as running while it waits for the slot.
+    pub async fn run(&self, shutdown: watch::Receiver<bool>) {
         info!(worker = %self.name, "worker started");
+        tokio::join!(self.lane(shutdown.clone()), self.lane(shutdown));
+        info!(worker = %self.name, "worker stopped");
+    }
+
+    async fn lane(&self, mut shutdown: watch::Receiver<bool>) {
         loop {
             if *shutdown.borrow() {
                 break;
+            }
+            let mut long = self.lanes.long.subscribe();
+            tokio::select! {
+                _ = long.wait_for(|n| *n == 0) => {}
+                _ = shutdown.changed() => continue,
             }
             match self.claim().await {
                 Ok(Some(claim)) => {
@@ -116,7 +170,6 @@ impl Worker {
                 _ = shutdown.changed() => {}
             }
         }
-        info!(worker = %self.name, "worker stopped");
     }
 
     /// Claims the next job; a submission to score is marked running in the
@@ -139,6 +192,7 @@ impl Worker {
             return self.give_up(&claim, "it stopped its worker every time").await;
         }
         crash_point("claimed");
+        let _long = (!matches!(claim.kind, JobKind::ScoreSubmission(_))).then(|| self.lanes.long_job());
         let heartbeat = self.heartbeat(claim.clone());
         let result = match claim.kind {
             JobKind::PrepareDataset(id) => self.prepare_dataset(&claim, id).await,
@@ -222,9 +276,22 @@ fn read_problem(paths: &Paths, file: &str) -> Result<Arc<PoseGraph>, JobError> {
     crate::parsed::problem(&paths.problem(file)).map_err(|e| JobError::Internal(e.to_string()))
 }
 
-/// Runs CPU work on the blocking pool; a panic there is an internal error, not a crash.
-async fn blocking<T: Send + 'static>(f: impl FnOnce() -> Result<T, JobError> + Send + 'static) -> Result<T, JobError> {
-    match tokio::task::spawn_blocking(f).await {
+/// Runs CPU work on the blocking pool once the worker's CPU slot (of its
+/// `lanes`) is free; a panic there is an internal error, not a crash. The
+/// slot is held by the work itself, so a job abandoned at shutdown keeps it
+/// until its work ends.
+async fn blocking<T: Send + 'static>(
+    lanes: &Lanes,
+    f: impl FnOnce() -> Result<T, JobError> + Send + 'static,
+) -> Result<T, JobError> {
+    let Ok(slot) = lanes.cpu.clone().acquire_owned().await else {
+        return Err(JobError::Internal("the worker's CPU slot is closed".into()));
+    };
+    let work = move || {
+        let _slot = slot;
+        f()
+    };
+    match tokio::task::spawn_blocking(work).await {
         Ok(r) => r,
         Err(e) => Err(JobError::Internal(format!("the job's task ended abnormally: {e}"))),
     }
@@ -286,6 +353,7 @@ pub async fn prepare_here(pool: &Pool, paths: &Paths, dataset_id: i64) -> anyhow
         wake: Default::default(),
         solver_time_limit: Some(Duration::from_secs(600)),
         code: Arc::new(CodeRunner::new(Default::default(), Default::default())),
+        lanes: Lanes::default(),
     };
     loop {
         let Some((job_id, state)) = queue::prepare_job_state(pool, dataset_id).await? else {
@@ -304,5 +372,67 @@ pub async fn prepare_here(pool: &Pool, paths: &Paths, dataset_id: i64) -> anyhow
         } else {
             tokio::time::sleep(worker.poll).await;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::panic)]
+    use super::*;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::mpsc;
+
+    /// CPU work that runs until `release` sends, flagging when it starts.
+    fn held(started: Arc<AtomicBool>, release: mpsc::Receiver<()>) -> impl FnOnce() -> Result<(), JobError> {
+        move || {
+            started.store(true, Ordering::SeqCst);
+            release.recv().map_err(|e| JobError::Internal(e.to_string()))
+        }
+    }
+
+    async fn until(flag: &AtomicBool) {
+        while !flag.load(Ordering::SeqCst) {
+            tokio::time::sleep(Duration::from_millis(2)).await;
+        }
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_workers_lanes_run_one_cpu_work_at_a_time_even_when_a_job_is_abandoned() {
+        let lanes = Lanes::default();
+        let (first_started, second_started) = (Arc::new(AtomicBool::new(false)), Arc::new(AtomicBool::new(false)));
+        let (release_first, first_rx) = mpsc::channel();
+        let (release_second, second_rx) = mpsc::channel();
+        let l = lanes.clone();
+        let first = tokio::spawn({
+            let f = held(first_started.clone(), first_rx);
+            async move { blocking(&l, f).await }
+        });
+        until(&first_started).await;
+        // The first job is abandoned (a shutdown drops it) while its work runs: the slot stays taken.
+        first.abort();
+        let l = lanes.clone();
+        let second = tokio::spawn({
+            let f = held(second_started.clone(), second_rx);
+            async move { blocking(&l, f).await }
+        });
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        assert!(!second_started.load(Ordering::SeqCst), "the second work waits for the first's to end");
+        release_first.send(()).unwrap();
+        until(&second_started).await;
+        release_second.send(()).unwrap();
+        assert!(second.await.unwrap().is_ok());
+    }
+
+    #[tokio::test]
+    async fn no_lane_claims_ahead_while_a_long_job_runs() {
+        let lanes = Lanes::default();
+        let mut long = lanes.long.subscribe();
+        let (a, b) = (lanes.long_job(), lanes.long_job());
+        drop(a);
+        let waiting = tokio::time::timeout(Duration::from_millis(50), long.wait_for(|n| *n == 0)).await.is_err();
+        assert!(waiting, "one long job still runs");
+        drop(b);
+        let ready = tokio::time::timeout(Duration::from_millis(50), long.wait_for(|n| *n == 0)).await.is_ok();
+        assert!(ready, "none runs: a lane may claim");
     }
 }

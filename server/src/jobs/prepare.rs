@@ -27,7 +27,7 @@ impl Worker {
         let has_truth = dataset.has_truth;
         let runner = suite.takes_code().then(|| self.code.clone());
         let online_runner = suite.online.then(|| self.code.clone());
-        let (prepared, wasi, online_rows) = blocking(move || {
+        let (prepared, wasi, online_rows) = blocking(&self.lanes, move || {
             let problem = read_problem(&paths, &file)?;
             truth::remove(&paths, &slug, Hidden::Optimum)
                 .map_err(|e| JobError::Internal(format!("removing an old optimum: {}", e.kind())))?;

@@ -22,13 +22,14 @@ impl Worker {
         let files = db::submission_files(&mut conn, submission_id).await?;
         drop(conn);
         if submission.kind == Kind::Code {
+            let _long = self.lanes.long_job();
             return self.score_code(claim, &submission, &suite, datasets, files).await;
         }
         // Its status is running since the claim (`Worker::claim`).
         info!(job = claim.job_id, submission = submission_id, suite = %suite.slug, "scoring submission");
         let paths = self.paths.clone();
         let thresholds = scoring::Thresholds::of(&suite);
-        let scored = blocking(move || {
+        let scored = blocking(&self.lanes, move || {
             let mut out = Vec::new();
             for p in posteriors {
                 let Some(d) = datasets.iter().find(|d| d.id == p.dataset_id) else { continue };
@@ -118,7 +119,7 @@ impl Worker {
         info!(job = claim.job_id, submission = submission_id, suite = %suite.slug, "running a code submission");
         let (runner, paths, job) = (self.code.clone(), self.paths.clone(), claim.job_id);
         let (thresholds, hidden, is_online) = (scoring::Thresholds::of(suite), suite.problems_hidden, suite.online);
-        let runs = blocking(move || {
+        let runs = blocking(&self.lanes, move || {
             let module = match runner.compile(&module).map_err(JobError::Internal)? {
                 Ok(m) => m,
                 Err(e) => return Err(JobError::Rejected(format!("the module cannot run: {e}"))),

@@ -231,6 +231,7 @@ pub async fn start_opts(o: ServerOptions) -> TestServer {
         wake,
         solver_time_limit: Some(Duration::from_secs(60)),
         code: Arc::new(mapbench::code::CodeRunner::new(code_limits(), online_settings())),
+        lanes: Default::default(),
     };
     let worker = tokio::spawn(async move { worker.run(stop_rx).await });
     TestServer { base, dir, paths, db, pool, token, files, stop, tasks: vec![server, worker] }
