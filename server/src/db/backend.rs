@@ -138,6 +138,11 @@ async fn open_sqlite(path: &std::path::Path) -> Result<Pool, sqlx::Error> {
         // FULL: a submission answered with 202 survives a power loss too.
         .synchronous(SqliteSynchronous::Full)
         .foreign_keys(true)
+        // No checkpoint at commit: SQLite's automatic one runs inside the commit
+        // that fills the WAL to 1000 pages (every 15 or so uploads of an M3500
+        // posterior), about 20 ms during which this process's writers wait at
+        // the write gate. The checkpointer below does it beside them instead.
+        .pragma("wal_autocheckpoint", "0")
         .busy_timeout(WRITE_WAIT);
     let pool = SqlitePoolOptions::new()
         .max_connections(8)
@@ -153,7 +158,37 @@ async fn open_sqlite(path: &std::path::Path) -> Result<Pool, sqlx::Error> {
         .connect_with(options)
         .await?;
     MIGRATOR.run(&pool).await?;
+    spawn_checkpointer(pool.clone());
     Ok(Pool::Sqlite(pool, WriteGate::default()))
+}
+
+/// How often the checkpointer looks for commits to copy into the database file.
+const CHECKPOINT_EVERY: Duration = Duration::from_millis(200);
+
+/// Copies the WAL's committed pages into the database file (a passive
+/// checkpoint: it takes no write lock, and it stops short of pages a reader
+/// still needs), whenever this process has committed since the last time, so
+/// that the WAL restarts from its beginning instead of growing; until the
+/// pool closes. Another process's commits are checkpointed by that process's
+/// own checkpointer, and SQLite checkpoints a database whose last connection closes.
+fn spawn_checkpointer(pool: SqlitePool) {
+    tokio::spawn(async move {
+        let mut tick = tokio::time::interval(CHECKPOINT_EVERY);
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        let mut seen = commits();
+        while !pool.is_closed() {
+            tick.tick().await;
+            let now = commits();
+            if now == seen {
+                continue;
+            }
+            match sqlx::query("PRAGMA wal_checkpoint(PASSIVE)").execute(&pool).await {
+                Ok(_) => seen = now,
+                Err(sqlx::Error::PoolClosed) => break,
+                Err(e) => tracing::warn!("checkpointing the SQLite WAL: {e}"),
+            }
+        }
+    });
 }
 
 /// Write transactions committed by this process, through every pool that
@@ -304,7 +339,34 @@ impl std::ops::DerefMut for Tx {
 
 #[cfg(test)]
 mod tests {
+    #![allow(clippy::unwrap_used)]
     use super::*;
+
+    #[tokio::test]
+    async fn the_checkpointer_keeps_the_wal_from_growing() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("db.sqlite");
+        let Pool::Sqlite(pool, _) = open(&Location::Sqlite(path.clone())).await.unwrap() else { unreachable!() };
+        sqlx::query("CREATE TABLE scratch (b BLOB)").execute(&pool).await.unwrap();
+        let blob = vec![7u8; 256 << 10];
+        let wal = || std::fs::metadata(dir.path().join("db.sqlite-wal")).map_or(0, |m| m.len());
+        // Five batches of 2.5 MB, each after the checkpointer's turn: the WAL is
+        // reused from its start each time, where without checkpoints it would
+        // hold all 12.5 MB (SQLite's own checkpoint at commit is off).
+        let batch = 10 * blob.len() as u64;
+        let mut largest = 0;
+        for _ in 0..5 {
+            for _ in 0..10 {
+                sqlx::query("INSERT INTO scratch (b) VALUES ($1)").bind(&blob).execute(&pool).await.unwrap();
+            }
+            largest = largest.max(wal());
+            tokio::time::sleep(3 * CHECKPOINT_EVERY).await;
+        }
+        assert!(largest >= batch, "the batches went through the WAL ({largest} bytes)");
+        assert!(largest < 2 * batch, "the WAL grew to {largest} bytes for batches of {batch}");
+        let rows: i64 = sqlx::query_scalar("SELECT count(*) FROM scratch").fetch_one(&pool).await.unwrap();
+        assert_eq!(rows, 50);
+    }
 
     #[test]
     fn database_urls_name_a_backend_or_are_refused() {
