@@ -267,6 +267,11 @@ pub async fn submission(db: &mut Conn, id: i64) -> Result<Option<Submission>, sq
         .await)
 }
 
+/// A submission's kind (posteriors or a module), `None` when it does not exist.
+pub async fn submission_kind(db: &mut Conn, id: i64) -> Result<Option<Kind>, sqlx::Error> {
+    on!(db, |db| sqlx::query_scalar("SELECT kind FROM submissions WHERE id = $1").bind(id).fetch_optional(db).await)
+}
+
 /// Publishes a submission (`Some(now)`) or makes it private again (`None`).
 pub async fn set_published(tx: &mut Tx, id: i64, published_at: Option<i64>) -> Result<(), sqlx::Error> {
     // Through the writers' lock: on PostgreSQL every writer to a table the

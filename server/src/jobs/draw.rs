@@ -10,6 +10,8 @@ impl Worker {
     /// Draws a challenge participant's instances (the worker writes their truth).
     pub(super) async fn draw_instances(&self, claim: &Claim, set_id: i64) -> Result<(), JobError> {
         info!(job = claim.job_id, set = set_id, "drawing a participant's challenge instances");
+        // Its generation runs on the blocking pool: in this worker's CPU slot.
+        let _slot = self.lanes.slot().await?;
         match crate::app::challenges::draw(&self.pool, &self.paths, claim, set_id).await {
             Ok(true) => {
                 info!(job = claim.job_id, set = set_id, "instances drawn: their preparation is queued");
@@ -27,6 +29,7 @@ impl Worker {
 impl Worker {
     /// Generates the next batch of a planned suite's datasets (`app::planned`).
     pub(super) async fn fill_suite(&self, claim: &Claim, suite_id: i64) -> Result<(), JobError> {
+        let _slot = self.lanes.slot().await?;
         match crate::app::planned::fill(&self.pool, &self.paths, claim, suite_id).await {
             Ok(Some(f)) => {
                 info!(job = claim.job_id, suite = suite_id, added = f.added, missing = f.missing, "suite filled in");

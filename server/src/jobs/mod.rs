@@ -53,22 +53,41 @@ pub struct Worker {
 }
 
 /// What a worker's two lanes share: one slot for CPU work (a job's solving or
-/// scoring runs only while it holds it), and how many long jobs are in
-/// flight (a dataset to prepare, instances to draw, a suite to fill, a module
-/// to run), behind which no lane claims ahead.
+/// scoring runs only while it holds it), the turn to claim, and how many jobs
+/// that run alone are in flight (see [`Worker::run`]).
 #[derive(Debug, Clone)]
 pub struct Lanes {
     cpu: Arc<tokio::sync::Semaphore>,
+    claiming: Arc<tokio::sync::Mutex<()>>,
     long: Arc<watch::Sender<usize>>,
 }
 
 impl Default for Lanes {
     fn default() -> Self {
-        Lanes { cpu: Arc::new(tokio::sync::Semaphore::new(1)), long: Arc::new(watch::Sender::new(0)) }
+        Lanes {
+            cpu: Arc::new(tokio::sync::Semaphore::new(1)),
+            claiming: Arc::default(),
+            long: Arc::new(watch::Sender::new(0)),
+        }
     }
 }
 
 impl Lanes {
+    /// The turn to claim: one lane at a time, and only while no job that runs
+    /// alone is in flight. The lane that has it counts the job it claims
+    /// (when that runs alone) before letting it go, so that no claim slips in between.
+    async fn turn_to_claim(&self) -> tokio::sync::OwnedMutexGuard<()> {
+        let turn = self.claiming.clone().lock_owned().await;
+        // The count falls when the other lane's job ends, which needs no turn.
+        let _ = self.long.subscribe().wait_for(|n| *n == 0).await;
+        turn
+    }
+
+    /// The CPU slot; [`blocking`] takes it for the work it runs.
+    async fn slot(&self) -> Result<tokio::sync::OwnedSemaphorePermit, JobError> {
+        self.cpu.clone().acquire_owned().await.map_err(|_| JobError::Internal("the worker's CPU slot is closed".into()))
+    }
+
     /// Counts a long job in flight until the guard is dropped.
     fn long_job(&self) -> LongJob {
         self.long.send_modify(|n| *n += 1);
@@ -120,11 +139,15 @@ impl Worker {
     /// and reads its rows, so that back-to-back submissions do not wait for the
     /// database between their scorings (8 clients uploading at once: BENCHMARKS.md
     /// section 15). A worker still runs one job's CPU work at a time, as before.
-    /// A lane claims ahead only behind a submission's scoring, which is short:
-    /// behind a long job it waits until that ends, so that a job does not sit
-    /// claimed here while another process's worker is idle (a claim racing the
-    /// start of a long job can still wait behind that one job). A job claimed
-    /// ahead shows as running while it waits for the slot.
+    ///
+    /// Some jobs run alone: no lane claims while one is in flight. Those are
+    /// the long ones (a dataset to prepare, instances to draw, a suite to fill,
+    /// a module to run), so that no job sits claimed here for their length
+    /// while another process's worker is idle; and any job claimed before
+    /// that did not end (a crash, a lost lease, a retry), so that a job that
+    /// stops its worker does not take a job claimed beside it down with it
+    /// (its attempts would count towards giving up). A job claimed ahead shows
+    /// as running while it waits for the slot.
     pub async fn run(&self, shutdown: watch::Receiver<bool>) {
         info!(worker = %self.name, "worker started");
         tokio::join!(self.lane(shutdown.clone()), self.lane(shutdown));
@@ -136,13 +159,22 @@ impl Worker {
             if *shutdown.borrow() {
                 break;
             }
-            let mut long = self.lanes.long.subscribe();
-            tokio::select! {
-                _ = long.wait_for(|n| *n == 0) => {}
-                _ = shutdown.changed() => continue,
-            }
-            match self.claim().await {
-                Ok(Some(claim)) => {
+            let turn = tokio::select! {
+                t = self.lanes.turn_to_claim() => t,
+                r = shutdown.changed() => match r {
+                    Ok(()) => continue,
+                    // No sender: nobody can ask for a shutdown, nor let it go on.
+                    Err(_) => break,
+                },
+            };
+            let claimed = self.claim().await;
+            let alone = match &claimed {
+                Ok(Some((_, true))) => Some(self.lanes.long_job()),
+                _ => None,
+            };
+            drop(turn);
+            match claimed {
+                Ok(Some((claim, _))) => {
                     // A shutdown gives the job back (not counted as an attempt)
                     // rather than leaving it to its lease.
                     tokio::select! {
@@ -159,6 +191,7 @@ impl Worker {
                             break;
                         }
                     }
+                    drop(alone);
                     continue;
                 }
                 Ok(None) => {}
@@ -175,14 +208,24 @@ impl Worker {
     /// Claims the next job; a submission to score is marked running in the
     /// same transaction (its status is what the submitter polls, and one
     /// write is one wait for the writers' lock, not two).
-    async fn claim(&self) -> Result<Option<Claim>, sqlx::Error> {
+    ///
+    /// With it: whether the job runs alone (see [`Worker::run`]).
+    async fn claim(&self) -> Result<Option<(Claim, bool)>, sqlx::Error> {
         let mut tx = db::write_tx(&self.pool).await?;
-        let claim = queue::claim(&mut tx, &self.name, self.lease).await?;
-        if let Some(Claim { kind: JobKind::ScoreSubmission(id), .. }) = &claim {
-            db::set_submission_status(&mut tx, *id, Status::Running, None).await?;
-        }
+        let Some(claim) = queue::claim(&mut tx, &self.name, self.lease).await? else {
+            tx.commit().await?;
+            return Ok(None);
+        };
+        let long = match claim.kind {
+            JobKind::ScoreSubmission(id) => {
+                db::set_submission_status(&mut tx, id, Status::Running, None).await?;
+                db::submission_kind(&mut tx, id).await? == Some(model::Kind::Code)
+            }
+            JobKind::PrepareDataset(_) | JobKind::DrawInstances(_) | JobKind::FillSuite(_) => true,
+        };
         tx.commit().await?;
-        Ok(claim)
+        let alone = long || claim.attempts > 1;
+        Ok(Some((claim, alone)))
     }
 
     /// Runs a claimed job to its end (done, failed, or given back for a retry).
@@ -192,7 +235,6 @@ impl Worker {
             return self.give_up(&claim, "it stopped its worker every time").await;
         }
         crash_point("claimed");
-        let _long = (!matches!(claim.kind, JobKind::ScoreSubmission(_))).then(|| self.lanes.long_job());
         let heartbeat = self.heartbeat(claim.clone());
         let result = match claim.kind {
             JobKind::PrepareDataset(id) => self.prepare_dataset(&claim, id).await,
@@ -284,9 +326,7 @@ async fn blocking<T: Send + 'static>(
     lanes: &Lanes,
     f: impl FnOnce() -> Result<T, JobError> + Send + 'static,
 ) -> Result<T, JobError> {
-    let Ok(slot) = lanes.cpu.clone().acquire_owned().await else {
-        return Err(JobError::Internal("the worker's CPU slot is closed".into()));
-    };
+    let slot = lanes.slot().await?;
     let work = move || {
         let _slot = slot;
         f()
@@ -424,15 +464,19 @@ mod tests {
     }
 
     #[tokio::test]
-    async fn no_lane_claims_ahead_while_a_long_job_runs() {
+    async fn no_lane_claims_while_a_job_that_runs_alone_is_in_flight_nor_while_the_other_claims() {
         let lanes = Lanes::default();
-        let mut long = lanes.long.subscribe();
+        let gets_turn = |lanes: &Lanes| {
+            let lanes = lanes.clone();
+            async move { tokio::time::timeout(Duration::from_millis(50), lanes.turn_to_claim()).await.is_ok() }
+        };
         let (a, b) = (lanes.long_job(), lanes.long_job());
         drop(a);
-        let waiting = tokio::time::timeout(Duration::from_millis(50), long.wait_for(|n| *n == 0)).await.is_err();
-        assert!(waiting, "one long job still runs");
+        assert!(!gets_turn(&lanes).await, "one job that runs alone is still in flight");
         drop(b);
-        let ready = tokio::time::timeout(Duration::from_millis(50), long.wait_for(|n| *n == 0)).await.is_ok();
-        assert!(ready, "none runs: a lane may claim");
+        let turn = lanes.turn_to_claim().await;
+        assert!(!gets_turn(&lanes).await, "the other lane is claiming");
+        drop(turn);
+        assert!(gets_turn(&lanes).await, "nothing in flight, nobody claiming: a lane may claim");
     }
 }

@@ -22,7 +22,6 @@ impl Worker {
         let files = db::submission_files(&mut conn, submission_id).await?;
         drop(conn);
         if submission.kind == Kind::Code {
-            let _long = self.lanes.long_job();
             return self.score_code(claim, &submission, &suite, datasets, files).await;
         }
         // Its status is running since the claim (`Worker::claim`).
