@@ -77,6 +77,47 @@ async fn a_crash_mid_job_loses_nothing_and_scores_nothing_twice() {
     assert_eq!(open, 0, "the queue ends empty");
 }
 
+/// A job claimed again after its worker stopped runs alone: the worker's
+/// other lane claims nothing beside it (`jobs::Worker::run`), so a job that
+/// stops its worker every time does not use up the attempts of the job
+/// queued behind it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_job_claimed_again_after_a_crash_runs_alone() {
+    let d = dirs();
+    let src = d.root.join("src");
+    std::fs::create_dir_all(&src).unwrap();
+    let a = common::generate(&src, "alone-a", 60, 21);
+    import(&d, "alone", &a);
+    unlimited(&d, "alone");
+    let token = token(&d);
+    let c = reqwest::Client::new();
+    let db = pool(&d).await;
+    // Two submissions, queued by a server that runs no worker.
+    let (mut p, base) = serve(&d, &["--workers", "0"], &[]);
+    let first = submit(&c, &base, &token, "alone", &[&a]).await;
+    let second = submit(&c, &base, &token, "alone", &[&a]).await;
+    kill_9(&mut p);
+    // Every job stops its worker after scoring, before its commit.
+    let lease = ["--lease-seconds", "1"];
+    for round in 1..=3 {
+        let (mut p, _) = serve(&d, &lease, &[("MAPBENCH_CRASH_AT", "scored")]);
+        assert!(!wait_exit(&mut p, Duration::from_secs(30)).success());
+        assert_eq!(job_of(&db, first).await, ("running".into(), round), "the first job is claimed first each time");
+        // Until the leases expire.
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+    }
+    // The second may have been claimed beside the first's first run (a fresh
+    // job), never beside a rerun.
+    let (_, attempts) = job_of(&db, second).await;
+    assert!(attempts <= 1, "the second job was claimed {attempts} times beside a job that stopped its worker");
+    let (_p, base) = serve(&d, &lease, &[]);
+    for id in [first, second] {
+        let v = wait_done(&c, &base, id, Duration::from_secs(30)).await;
+        assert_eq!(v["status"], "done", "{v}");
+    }
+    assert_eq!(evaluations(&db, first).await + evaluations(&db, second).await, 2);
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_log_names_each_request_by_its_id() {
     let d = dirs();
