@@ -50,7 +50,8 @@ pub(crate) async fn open_database(paths: &Paths) -> Result<crate::db::Pool, Fail
 pub struct WorkerArgs {
     #[command(flatten)]
     dirs: Dirs,
-    /// Jobs run at once in this process (serve: 0 runs none, for a server beside
+    /// Workers in this process, each running one job's CPU work at a time and
+    /// claiming the next job meanwhile (serve: 0 runs none, for a server beside
     /// separate `mapbench worker` processes).
     #[arg(long, env = "MAPBENCH_WORKERS", default_value_t = 1)]
     workers: usize,
