@@ -234,9 +234,10 @@ pub struct Extras {
 /// Scores a dataset's convergence trace (every snapshot, against the same
 /// references as the posterior) and its per-step timings, when the archive
 /// has them. The upload check has already parsed them, so a failure here is
-/// the input's.
+/// the input's. `base` is the dataset's, as [`score_on`] takes it.
 pub fn extras(
     problem: &PoseGraph,
+    base: &EvaluationBase,
     dataset_id: i64,
     slug: &str,
     files: &Files,
@@ -252,7 +253,6 @@ pub fn extras(
     }
     let trace_name = format!("{slug}.trace.csv");
     if let Some(bytes) = file(&trace_name) {
-        let base = mapbench_evaluator::prepare(problem, refs.truth_named(), refs.optimum_named())?;
         for entry in timing::parse_trace(&trace_name, slug, bytes).map_err(mismatch)? {
             let path = format!("{slug}.trace/{}", entry.file);
             let Some(snapshot) = file(&path) else {
@@ -261,7 +261,7 @@ pub fn extras(
             let estimate = read_estimate(&path, snapshot, None).map_err(mismatch)?;
             let e = evaluate_prepared(
                 problem,
-                &base,
+                base,
                 Named { name: &path, estimate: &estimate },
                 refs.truth_named(),
                 refs.optimum_named(),

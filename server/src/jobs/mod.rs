@@ -53,54 +53,29 @@ pub struct Worker {
 }
 
 /// What a worker's two lanes share: one slot for CPU work (a job's solving or
-/// scoring runs only while it holds it), the turn to claim, and how many jobs
-/// that run alone are in flight (see [`Worker::run`]).
+/// scoring runs only while it holds it), and the turn to claim (see [`Worker::run`]).
 #[derive(Debug, Clone)]
 pub struct Lanes {
     cpu: Arc<tokio::sync::Semaphore>,
     claiming: Arc<tokio::sync::Mutex<()>>,
-    long: Arc<watch::Sender<usize>>,
 }
 
 impl Default for Lanes {
     fn default() -> Self {
-        Lanes {
-            cpu: Arc::new(tokio::sync::Semaphore::new(1)),
-            claiming: Arc::default(),
-            long: Arc::new(watch::Sender::new(0)),
-        }
+        Lanes { cpu: Arc::new(tokio::sync::Semaphore::new(1)), claiming: Arc::default() }
     }
 }
 
 impl Lanes {
-    /// The turn to claim: one lane at a time, and only while no job that runs
-    /// alone is in flight. The lane that has it counts the job it claims
-    /// (when that runs alone) before letting it go, so that no claim slips in between.
+    /// The turn to claim: one lane at a time. A lane that claims a job that
+    /// runs alone keeps it until that job ends.
     async fn turn_to_claim(&self) -> tokio::sync::OwnedMutexGuard<()> {
-        let turn = self.claiming.clone().lock_owned().await;
-        // The count falls when the other lane's job ends, which needs no turn.
-        let _ = self.long.subscribe().wait_for(|n| *n == 0).await;
-        turn
+        self.claiming.clone().lock_owned().await
     }
 
     /// The CPU slot; [`blocking`] takes it for the work it runs.
     async fn slot(&self) -> Result<tokio::sync::OwnedSemaphorePermit, JobError> {
         self.cpu.clone().acquire_owned().await.map_err(|_| JobError::Internal("the worker's CPU slot is closed".into()))
-    }
-
-    /// Counts a long job in flight until the guard is dropped.
-    fn long_job(&self) -> LongJob {
-        self.long.send_modify(|n| *n += 1);
-        LongJob(self.long.clone())
-    }
-}
-
-/// See [`Lanes::long_job`].
-struct LongJob(Arc<watch::Sender<usize>>);
-
-impl Drop for LongJob {
-    fn drop(&mut self) {
-        self.0.send_modify(|n| *n -= 1);
     }
 }
 
@@ -168,11 +143,8 @@ impl Worker {
                 },
             };
             let claimed = self.claim().await;
-            let alone = match &claimed {
-                Ok(Some((_, true))) => Some(self.lanes.long_job()),
-                _ => None,
-            };
-            drop(turn);
+            // A job that runs alone keeps the turn until it ends; any other lets it go now.
+            let alone = matches!(claimed, Ok(Some((_, true)))).then_some(turn);
             match claimed {
                 Ok(Some((claim, _))) => {
                     // A shutdown gives the job back (not counted as an attempt)
@@ -464,19 +436,15 @@ mod tests {
     }
 
     #[tokio::test]
-    async fn no_lane_claims_while_a_job_that_runs_alone_is_in_flight_nor_while_the_other_claims() {
+    async fn one_lane_claims_at_a_time() {
         let lanes = Lanes::default();
         let gets_turn = |lanes: &Lanes| {
             let lanes = lanes.clone();
             async move { tokio::time::timeout(Duration::from_millis(50), lanes.turn_to_claim()).await.is_ok() }
         };
-        let (a, b) = (lanes.long_job(), lanes.long_job());
-        drop(a);
-        assert!(!gets_turn(&lanes).await, "one job that runs alone is still in flight");
-        drop(b);
         let turn = lanes.turn_to_claim().await;
-        assert!(!gets_turn(&lanes).await, "the other lane is claiming");
+        assert!(!gets_turn(&lanes).await, "the other lane is claiming, or runs a job that runs alone");
         drop(turn);
-        assert!(gets_turn(&lanes).await, "nothing in flight, nobody claiming: a lane may claim");
+        assert!(gets_turn(&lanes).await, "nobody claiming: a lane may claim");
     }
 }

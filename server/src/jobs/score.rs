@@ -60,15 +60,20 @@ impl Worker {
                     thresholds,
                     outliers: outliers.as_ref().map(Outliers::references),
                 };
-                let base = crate::parsed::prepared(&problem, truth.as_ref(), optimum.as_ref());
-                let scored =
-                    base.and_then(|b| scoring::score_on(&problem, &b, &name, &posterior, refs, weights.as_deref()));
-                let s = scored.map_err(|e| match e {
-                    // All of the posterior's points in one place: no alignment, the upload's fault.
-                    mapbench_evaluator::EvalError::DegenerateAlignment(_) => rejected(&e),
-                    _ => JobError::Internal(format!("dataset {}: scoring against the references: {e}", d.slug)),
-                })?;
-                let extras = scoring::extras(&problem, d.id, &d.slug, &files, refs).map_err(|e| match e {
+                let against = |e: &dyn std::fmt::Display| {
+                    JobError::Internal(format!("dataset {}: scoring against the references: {e}", d.slug))
+                };
+                let base =
+                    crate::parsed::prepared(&problem, truth.as_ref(), optimum.as_ref()).map_err(|e| against(&e))?;
+                let s =
+                    scoring::score_on(&problem, &base, &name, &posterior, refs, weights.as_deref()).map_err(|e| {
+                        match e {
+                            // All of the posterior's points in one place: no alignment, the upload's fault.
+                            mapbench_evaluator::EvalError::DegenerateAlignment(_) => rejected(&e),
+                            _ => against(&e),
+                        }
+                    })?;
+                let extras = scoring::extras(&problem, &base, d.id, &d.slug, &files, refs).map_err(|e| match e {
                     mapbench_evaluator::EvalError::Mismatch(_) => rejected(&e),
                     _ => JobError::Internal(format!("dataset {}: scoring a trace against the references: {e}", d.slug)),
                 })?;
