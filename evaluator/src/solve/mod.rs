@@ -567,7 +567,10 @@ fn gauss_newton<S: Linearize<P, L>, const P: usize, const L: usize>(
             break Stop::LinearSolveFailed;
         }
         let next = retract::<S, P, L>(&values, &normal.system.layout, normal.system.step());
-        let next_objective = normal.linearize(&next);
+        // The objective first: the normal equations are filled at the new
+        // estimate only when another iteration follows (the last one's fill
+        // was 4 % of a small problem's solve).
+        let next_objective = normal.objective(&next);
         iterations += 1;
         run.record(iterations, &next, next_objective);
         if !next_objective.is_finite() {
@@ -588,6 +591,7 @@ fn gauss_newton<S: Linearize<P, L>, const P: usize, const L: usize>(
         if rising >= 3 {
             break Stop::Diverged;
         }
+        normal.fill(&values);
     };
     let report = run.report(&best, iterations, stop);
     (best, report)
@@ -607,8 +611,8 @@ fn levenberg_marquardt<S: Linearize<P, L>, const P: usize, const L: usize>(
 
 /// What [`damped`] minimises, and how it linearises there.
 trait Objective<S: Linearize<P, L>, const P: usize, const L: usize> {
-    /// Fills the normal equations at `values`; returns the objective there.
-    fn linearize(&mut self, normal: &mut Normal<'_, S, P, L>, values: &[Value<S>]) -> f64;
+    /// Fills the normal equations at `values`.
+    fn fill(&mut self, normal: &mut Normal<'_, S, P, L>, values: &[Value<S>]);
     /// The objective at `values`.
     fn value(&mut self, normal: &Normal<'_, S, P, L>, values: &[Value<S>]) -> f64;
 }
@@ -617,8 +621,8 @@ trait Objective<S: Linearize<P, L>, const P: usize, const L: usize> {
 struct Chi2Objective;
 
 impl<S: Linearize<P, L>, const P: usize, const L: usize> Objective<S, P, L> for Chi2Objective {
-    fn linearize(&mut self, normal: &mut Normal<'_, S, P, L>, values: &[Value<S>]) -> f64 {
-        normal.linearize(values)
+    fn fill(&mut self, normal: &mut Normal<'_, S, P, L>, values: &[Value<S>]) {
+        normal.fill(values);
     }
     fn value(&mut self, normal: &Normal<'_, S, P, L>, values: &[Value<S>]) -> f64 {
         normal.objective(values)
@@ -637,7 +641,8 @@ fn damped<S: Linearize<P, L>, const P: usize, const L: usize>(
     max: usize,
 ) -> (Vec<Value<S>>, Stop) {
     let mut values = start;
-    let mut current = objective.linearize(normal, &values);
+    let mut current = objective.value(normal, &values);
+    objective.fill(normal, &values);
     let mut diagonal = normal.system.diagonal();
     // Marquardt's scaling: damp each variable by its own curvature (bounded away from 0).
     // Levenberg's damping, lambda * I (as GTSAM's default): on the datasets here it
@@ -674,14 +679,16 @@ fn damped<S: Linearize<P, L>, const P: usize, const L: usize>(
         if next_objective.is_finite() && next_objective < current && rho > 0.0 {
             let previous = current;
             values = next;
-            current = objective.linearize(normal, &values);
-            diagonal = normal.system.diagonal();
+            current = next_objective;
             run.record(*iterations, &values, current);
-            lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
-            nu = 2.0;
+            // Linearised again only when another iteration follows (see `gauss_newton`).
             if run.small_decrease(previous, current) {
                 break Stop::Converged;
             }
+            objective.fill(normal, &values);
+            diagonal = normal.system.diagonal();
+            lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
+            nu = 2.0;
         } else {
             normal.system.set_diagonal(&diagonal, 0.0, &scale);
             run.record(*iterations, &values, current);

@@ -146,11 +146,10 @@ struct Reweighted<'e> {
 }
 
 impl<S: Linearize<P, L>, const P: usize, const L: usize> Objective<S, P, L> for Reweighted<'_> {
-    fn linearize(&mut self, normal: &mut Normal<'_, S, P, L>, values: &[Value<S>]) -> f64 {
+    fn fill(&mut self, normal: &mut Normal<'_, S, P, L>, values: &[Value<S>]) {
         normal.weights.costs(normal.g, values, &mut self.costs);
         self.edges.weights(&self.costs, &mut normal.scale);
         normal.fill(values);
-        self.edges.objective(&self.costs)
     }
     fn value(&mut self, normal: &Normal<'_, S, P, L>, values: &[Value<S>]) -> f64 {
         normal.weights.costs(normal.g, values, &mut self.costs);
@@ -170,9 +169,8 @@ impl Weighted {
 }
 
 impl<S: Linearize<P, L>, const P: usize, const L: usize> Objective<S, P, L> for Weighted {
-    fn linearize(&mut self, normal: &mut Normal<'_, S, P, L>, values: &[Value<S>]) -> f64 {
+    fn fill(&mut self, normal: &mut Normal<'_, S, P, L>, values: &[Value<S>]) {
         normal.fill(values);
-        self.value(normal, values)
     }
     fn value(&mut self, normal: &Normal<'_, S, P, L>, values: &[Value<S>]) -> f64 {
         normal.weights.costs(normal.g, values, &mut self.costs);

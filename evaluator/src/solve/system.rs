@@ -151,8 +151,10 @@ impl System {
         let nnz = row_idx.len();
         let n = layout.n;
         // faer's symbolic analysis reads a pattern in the identity ordering as
-        // an upper triangle whatever side it is told, so it gets H's upper one.
-        let (upper_col_ptr, upper_row_idx) = transposed(n, &col_ptr, &row_idx);
+        // an upper triangle whatever side it is told, so it gets H's upper one,
+        // built from the blocks as the lower one was (a scalar transpose of the
+        // lower one took as long as the analysis itself on small problems).
+        let (upper_col_ptr, upper_row_idx) = upper_pattern(&layout, &offsets, nnz);
         let upper = SymbolicSparseColMat::new_checked(n, n, upper_col_ptr, None, upper_row_idx);
         let symbolic_pattern = SymbolicSparseColMat::new_checked(n, n, col_ptr.clone(), None, row_idx);
         let symbolic = factorize_symbolic_cholesky(
@@ -321,25 +323,33 @@ pub fn fill_reducing_order(n: usize, pairs: &[(usize, usize)]) -> Result<Vec<usi
     amd_of_upper(n, col_ptr, row_idx)
 }
 
-/// The transpose of an n x n pattern by columns (rows ascending in each column):
-/// a lower triangle's upper one.
-fn transposed(n: usize, col_ptr: &[usize], row_idx: &[usize]) -> (Vec<usize>, Vec<usize>) {
-    let mut t_col_ptr = vec![0usize; n + 1];
-    for &i in row_idx {
-        t_col_ptr[i + 1] += 1;
-    }
-    for i in 0..n {
-        t_col_ptr[i + 1] += t_col_ptr[i];
-    }
-    let mut next = t_col_ptr.clone();
-    let mut t_row_idx = vec![0usize; row_idx.len()];
-    for j in 0..n {
-        for &i in &row_idx[col_ptr[j]..col_ptr[j + 1]] {
-            t_row_idx[next[i]] = j;
-            next[i] += 1;
+/// The upper triangle by columns of the block pattern with the given pairs
+/// (a < b, sorted, as [`System::new`] keeps them) and `nnz` entries: each
+/// column of block b holds the rows of its neighbours a < b (ascending), then
+/// its own diagonal block's rows down to the diagonal.
+fn upper_pattern(layout: &Layout, pairs: &[(u32, u32, usize)], nnz: usize) -> (Vec<usize>, Vec<usize>) {
+    let mut by_column: Vec<(u32, u32)> = pairs.iter().map(|&(a, b, _)| (b, a)).collect();
+    by_column.sort_unstable();
+    let mut col_ptr = Vec::with_capacity(layout.n + 1);
+    let mut row_idx = Vec::with_capacity(nnz);
+    col_ptr.push(0);
+    let mut k = 0;
+    for b in 0..layout.start.len() {
+        let first = k;
+        while k < by_column.len() && by_column[k].0 as usize == b {
+            k += 1;
+        }
+        let s = layout.start[b];
+        for c in 0..layout.size[b] {
+            for &(_, a) in &by_column[first..k] {
+                let t = layout.start[a as usize];
+                row_idx.extend(t..t + layout.size[a as usize]);
+            }
+            row_idx.extend(s..=s + c);
+            col_ptr.push(row_idx.len());
         }
     }
-    (t_col_ptr, t_row_idx)
+    (col_ptr, row_idx)
 }
 
 /// The distinct pairs (a, b) with a < b of the couplings between two
