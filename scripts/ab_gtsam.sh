@@ -8,12 +8,12 @@
 #   scripts/ab_gtsam.sh DATASET ROUNDS BINARY [BINARY ...]
 #   scripts/ab_gtsam.sh 3d/sphere2500 8 target/mapbench-pre target/mapbench-new
 #
-# PEERS_PYTHON (default /tmp/mapbench-peers/bin/python) and DATASETS (default
-# ../shared/datasets) as for scripts/compare_gtsam.py.
+# PEERS_PYTHON: the peers' virtualenv's python (see ../shared/peers/setup.sh;
+# required). DATASETS: default ../shared/datasets.
 set -euo pipefail
 dataset=$1 rounds=$2
 shift 2
-python=${PEERS_PYTHON:-/tmp/mapbench-peers/bin/python}
+python=${PEERS_PYTHON:?set PEERS_PYTHON to the python of the peers virtualenv (../shared/peers/setup.sh)}
 datasets=${DATASETS:-../shared/datasets}
 file="$datasets/$dataset.g2o"
 seconds() { python3 -c "import json,sys; print(json.load(sys.stdin)['$1'])"; }

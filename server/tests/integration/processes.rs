@@ -37,25 +37,40 @@ async fn evaluations(pool: &sqlx::SqlitePool, submission: i64) -> i64 {
         .unwrap()
 }
 
+/// What the crash tests start from: a suite of generated datasets (slug,
+/// poses, seed) without a quota, the import commands' outputs, a token, an
+/// HTTP client and the database.
+struct Fixture {
+    files: Vec<common::Files>,
+    imported: Vec<String>,
+    token: String,
+    client: reqwest::Client,
+    db: sqlx::SqlitePool,
+}
+
+async fn fixture(d: &Dirs, suite: &str, datasets: &[(&str, usize, u64)]) -> Fixture {
+    let src = d.root.join("src");
+    std::fs::create_dir_all(&src).unwrap();
+    let files: Vec<common::Files> =
+        datasets.iter().map(|&(slug, poses, seed)| common::generate(&src, slug, poses, seed)).collect();
+    let imported = files.iter().map(|f| import(d, suite, f)).collect();
+    unlimited(d, suite);
+    Fixture { files, imported, token: token(d), client: reqwest::Client::new(), db: pool(d).await }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_crash_mid_job_loses_nothing_and_scores_nothing_twice() {
     let d = dirs();
-    let src = d.root.join("src");
-    std::fs::create_dir_all(&src).unwrap();
-    let a = common::generate(&src, "crash-a", 60, 11);
-    let b = common::generate(&src, "crash-b", 70, 12);
-    assert!(import(&d, "crash", &a).contains("imported crash-a into suite crash"));
-    import(&d, "crash", &b);
-    unlimited(&d, "crash");
-    let token = token(&d);
+    let Fixture { files, imported, token, client: c, db } =
+        fixture(&d, "crash", &[("crash-a", 60, 11), ("crash-b", 70, 12)]).await;
+    let (a, b) = (&files[0], &files[1]);
+    assert!(imported[0].contains("imported crash-a into suite crash"));
     assert!(token.starts_with("mb_"));
-    let c = reqwest::Client::new();
-    let db = pool(&d).await;
 
     // 1: the worker dies right after claiming the job.
     let lease = ["--lease-seconds", "1"];
     let (mut p, base) = serve(&d, &lease, &[("MAPBENCH_CRASH_AT", "claimed")]);
-    let id = submit(&c, &base, &token, "crash", &[&a, &b]).await;
+    let id = submit(&c, &base, &token, "crash", &[a, b]).await;
     assert!(!wait_exit(&mut p, Duration::from_secs(30)).success());
     assert_eq!(job_of(&db, id).await, ("running".into(), 1));
     assert_eq!(evaluations(&db, id).await, 0);
@@ -84,18 +99,12 @@ async fn a_crash_mid_job_loses_nothing_and_scores_nothing_twice() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_job_claimed_again_after_a_crash_runs_alone() {
     let d = dirs();
-    let src = d.root.join("src");
-    std::fs::create_dir_all(&src).unwrap();
-    let a = common::generate(&src, "alone-a", 60, 21);
-    import(&d, "alone", &a);
-    unlimited(&d, "alone");
-    let token = token(&d);
-    let c = reqwest::Client::new();
-    let db = pool(&d).await;
+    let Fixture { files, token, client: c, db, .. } = fixture(&d, "alone", &[("alone-a", 60, 21)]).await;
+    let a = &files[0];
     // Two submissions, queued by a server that runs no worker.
     let (mut p, base) = serve(&d, &["--workers", "0"], &[]);
-    let first = submit(&c, &base, &token, "alone", &[&a]).await;
-    let second = submit(&c, &base, &token, "alone", &[&a]).await;
+    let first = submit(&c, &base, &token, "alone", &[a]).await;
+    let second = submit(&c, &base, &token, "alone", &[a]).await;
     kill_9(&mut p);
     // Every job stops its worker after scoring, before its commit.
     let lease = ["--lease-seconds", "1"];
