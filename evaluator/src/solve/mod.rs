@@ -328,6 +328,8 @@ struct Slot {
     a: u32,
     b: u32,
     offset: usize,
+    /// Whether the pair (a, b) is in H's pattern (see [`Normal::leave_out_weightless`]).
+    coupled: bool,
 }
 
 struct Normal<'g, S: Linearize<P, L>, const P: usize, const L: usize> {
@@ -339,29 +341,75 @@ struct Normal<'g, S: Linearize<P, L>, const P: usize, const L: usize> {
     /// The robust methods' factor per edge (pose edges, then landmark edges)
     /// on its information matrix; empty: every factor is 1.
     scale: Vec<f64>,
+    /// The blocks in vertex order, to build the pattern again.
+    base: Layout,
+    /// Per edge (pose edges, then landmark edges): left out of H's pattern
+    /// (its factor in `scale` is 0); empty: none is.
+    left_out: Vec<bool>,
 }
 
 impl<'g, S: Linearize<P, L>, const P: usize, const L: usize> Normal<'g, S, P, L> {
     fn new(g: &'g Graph<S>, fixed: &[bool], weights: Weights<P, L>) -> Result<Self, LinearError> {
         let sizes = g.vertices.values.iter().map(|v| if v.is_pose() { P } else { L });
-        let layout = Layout::new(sizes, fixed);
-        let b = |v: u32| layout.block_of[v as usize];
+        let base = Layout::new(sizes, fixed);
+        let (system, pose_slots, landmark_slots) = Self::pattern(g, &base, &[])?;
+        Ok(Normal { g, weights, system, pose_slots, landmark_slots, scale: Vec::new(), base, left_out: Vec::new() })
+    }
+
+    /// The system of `g`'s edges but the `left_out` ones, and each edge's slot in it.
+    fn pattern(g: &Graph<S>, base: &Layout, left_out: &[bool]) -> Result<(System, Vec<Slot>, Vec<Slot>), LinearError> {
+        let b = |v: u32| base.block_of[v as usize];
+        let coupled = |k: usize| !left_out.get(k).copied().unwrap_or(false);
+        let n = g.pose_edges.len();
         let couplings: Vec<(u32, u32)> = g
             .pose_edges
             .iter()
             .map(|e| (b(e.from), b(e.to)))
             .chain(g.landmark_edges.iter().map(|e| (b(e.pose), b(e.landmark))))
+            .enumerate()
+            .filter(|&(k, _)| coupled(k))
+            .map(|(_, p)| p)
             .collect();
-        let system = System::new(layout, couplings.iter().copied())?;
+        let system = System::new(base.clone(), couplings.iter().copied())?;
         // The system numbers the blocks in its own (elimination) order.
         let b = |v: u32| system.layout.block_of[v as usize];
-        let slot = |(a, b): (u32, u32)| {
-            let offset = if a != NONE && b != NONE && a != b { system.pair_offset(a, b) } else { 0 };
-            Slot { a, b, offset }
+        let slot = |(a, b): (u32, u32), coupled: bool| {
+            let coupled = coupled && a != NONE && b != NONE && a != b;
+            let offset = if coupled { system.pair_offset(a, b) } else { 0 };
+            Slot { a, b, offset, coupled }
         };
-        let pose_slots = g.pose_edges.iter().map(|e| slot((b(e.from), b(e.to)))).collect();
-        let landmark_slots = g.landmark_edges.iter().map(|e| slot((b(e.pose), b(e.landmark)))).collect();
-        Ok(Normal { g, weights, system, pose_slots, landmark_slots, scale: Vec::new() })
+        let pose_slots = g.pose_edges.iter().enumerate().map(|(k, e)| slot((b(e.from), b(e.to)), coupled(k))).collect();
+        let landmark_slots = g
+            .landmark_edges
+            .iter()
+            .enumerate()
+            .map(|(k, e)| slot((b(e.pose), b(e.landmark)), coupled(n + k)))
+            .collect();
+        Ok((system, pose_slots, landmark_slots))
+    }
+
+    /// Builds H's pattern again without the edges whose factor in `scale` is
+    /// 0 (GNC-TLS's rejected edges), when that set changed since the last
+    /// build. Such an edge adds nothing to H or b (`fill` skips it), but its
+    /// coupling of two far-apart poses stays in the factor as fill: on M3500
+    /// with 10 % false closures the factor of every edge has 2.4 times the
+    /// entries of the factor without them (BENCHMARKS.md section 13).
+    /// Exact: the system is the same, only its zeros are not stored.
+    fn leave_out_weightless(&mut self) -> Result<(), LinearError> {
+        let left_out: Vec<bool> = self.scale.iter().map(|&f| f == 0.0).collect();
+        let same = match (left_out.iter().any(|&l| l), self.left_out.iter().any(|&l| l)) {
+            (true, true) => left_out == self.left_out,
+            (now, before) => now == before,
+        };
+        if same {
+            return Ok(());
+        }
+        let (system, pose_slots, landmark_slots) = Self::pattern(self.g, &self.base, &left_out)?;
+        self.system = system;
+        self.pose_slots = pose_slots;
+        self.landmark_slots = landmark_slots;
+        self.left_out = left_out;
+        Ok(())
     }
 
     fn objective(&self, values: &[Value<S>]) -> f64 {
@@ -377,7 +425,7 @@ impl<'g, S: Linearize<P, L>, const P: usize, const L: usize> Normal<'g, S, P, L>
         wja: &SMatrix<f64, E, RA>,
         jb: &SMatrix<f64, E, RB>,
     ) {
-        if slot.a == NONE || slot.b == NONE || slot.a == slot.b {
+        if !slot.coupled {
             return;
         }
         if slot.a < slot.b {
@@ -401,11 +449,13 @@ impl<'g, S: Linearize<P, L>, const P: usize, const L: usize> Normal<'g, S, P, L>
             let (Value::Pose(xi), Value::Pose(xj)) = (&values[e.from as usize], &values[e.to as usize]) else {
                 continue;
             };
-            let (r, ji, jj) = S::pose_edge(xi, xj, &e.measurement);
             let w = match self.scale.get(k) {
+                // Weightless: nothing to add (and perhaps no place for it, see `leave_out_weightless`).
+                Some(&0.0) => continue,
                 Some(&f) => self.weights.pose[k] * f,
                 None => self.weights.pose[k],
             };
+            let (r, ji, jj) = S::pose_edge(xi, xj, &e.measurement);
             let wr = w * r;
             let (wji, wjj) = (w * ji, w * jj);
             let slot = self.pose_slots[k];
@@ -422,11 +472,12 @@ impl<'g, S: Linearize<P, L>, const P: usize, const L: usize> Normal<'g, S, P, L>
             let (Value::Pose(xi), Value::Landmark(l)) = (&values[e.pose as usize], &values[e.landmark as usize]) else {
                 continue;
             };
-            let (r, ji, jl) = S::landmark_edge(xi, &e.offset, l, &e.measurement);
             let w = match self.scale.get(g.pose_edges.len() + k) {
+                Some(&0.0) => continue,
                 Some(&f) => self.weights.landmark[k] * f,
                 None => self.weights.landmark[k],
             };
+            let (r, ji, jl) = S::landmark_edge(xi, &e.offset, l, &e.measurement);
             let wr = w * r;
             let (wji, wjl) = (w * ji, w * jl);
             let slot = self.landmark_slots[k];

@@ -22,7 +22,9 @@
 //!   least-squares solution of every edge), each weight update followed by
 //!   Levenberg-Marquardt to convergence at the weights from the initial
 //!   estimate, until the weights are 0 or 1 (GTSAM's `GncOptimizer` follows
-//!   the same schedule).
+//!   the same schedule). The edges of weight 0 are left out of the normal
+//!   equations' pattern for that solve: they add nothing, and their
+//!   couplings of far-apart poses would only fill the factor in.
 //!
 //! The weight each edge ends with is reported (1 for odometry).
 
@@ -235,6 +237,10 @@ fn graduated<S: Linearize<P, L>, const P: usize, const L: usize>(
             if edges.robust[k] {
                 *w = tls_weight(objective.costs[k], edges.c2[k], mu);
             }
+        }
+        if normal.leave_out_weightless().is_err() {
+            stop = Stop::LinearSolveFailed;
+            break;
         }
         let max = *iterations + inner;
         // Each solve starts from the initial estimate, as GTSAM's GncOptimizer does: from

@@ -2,8 +2,9 @@
 //! pattern fixed by the graph, and their solution by sparse Cholesky (faer).
 //!
 //! The pattern and its fill-reducing ordering (AMD) and symbolic factorisation
-//! are computed once; every iteration only refills the values and factorises
-//! numerically.
+//! are computed once per pattern (a solve builds one; GNC-TLS another when its
+//! set of weightless edges changes); every iteration only refills the values
+//! and factorises numerically.
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
@@ -189,6 +190,12 @@ impl System {
             factor,
             buffer,
         })
+    }
+
+    /// The number of entries of the Cholesky factor.
+    #[cfg(test)]
+    pub fn factor_len(&self) -> usize {
+        self.factor.len()
     }
 
     /// Zeroes H and -b for a new linearisation.

@@ -168,6 +168,49 @@ mod robust {
     }
 
     #[test]
+    fn weightless_edges_leave_the_pattern_and_the_step_unchanged() {
+        let c = case(0.3, Kind::Random);
+        let PoseGraph::Planar(g) = &c.problem else { unreachable!("2D") };
+        let fixed = fixed_vertices(g);
+        let mut normal = Normal::<_, 3, 2>::new(g, &fixed, Weights::new(g)).expect("system");
+        // Each false closure weightless, one true closure at half weight.
+        let half = c.inliers.iter().zip(&g.pose_edges).position(|(&i, e)| i && e.from.abs_diff(e.to) > 1).unwrap();
+        normal.scale = c.inliers.iter().map(|&i| if i { 1.0 } else { 0.0 }).collect();
+        normal.scale[half] = 0.5;
+        let start = &g.vertices.values;
+        let step = |normal: &mut Normal<'_, _, 3, 2>| {
+            normal.fill(start);
+            normal.system.solve().expect("solves");
+            // In vertex order: the two patterns number the blocks apart.
+            let layout = &normal.system.layout;
+            let x = normal.system.step();
+            layout
+                .block_of
+                .iter()
+                .filter(|&&b| b != NONE)
+                .flat_map(|&b| x[layout.start[b as usize]..][..3].to_vec())
+                .collect::<Vec<f64>>()
+        };
+        let full = step(&mut normal);
+        let (entries, factor) = (normal.system.values.len(), normal.system.factor_len());
+        normal.leave_out_weightless().expect("builds");
+        let lean = step(&mut normal);
+        assert!(normal.system.values.len() < entries && normal.system.factor_len() < factor);
+        let scale = full.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        assert!(full.iter().zip(&lean).all(|(a, b)| (a - b).abs() <= 1e-9 * scale), "the same system");
+        // A weight back above 0 puts its edge back in the pattern.
+        let back = c.inliers.iter().position(|&i| !i).unwrap();
+        normal.scale[back] = 0.25;
+        normal.leave_out_weightless().expect("builds");
+        let with_one = step(&mut normal);
+        let mut reference = Normal::<_, 3, 2>::new(g, &fixed, Weights::new(g)).expect("system");
+        reference.scale = normal.scale.clone();
+        let expected = step(&mut reference);
+        assert!(expected.iter().zip(&with_one).all(|(a, b)| (a - b).abs() <= 1e-9 * scale));
+        assert!(expected.iter().zip(&lean).any(|(a, b)| (a - b).abs() > 1e-6 * scale), "the edge counts");
+    }
+
+    #[test]
     fn the_kernel_width_is_the_callers() {
         let c = case(0.3, Kind::Random);
         // A width beyond every residual: nothing is down-weighted, so GNC-TLS
