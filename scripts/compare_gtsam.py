@@ -11,17 +11,24 @@ re-scored by the peer script (chi2_g2o_convention_final).
 With --g2o, the Gauss-Newton sets are also solved by g2o itself
 (../shared/peers/g2o_solve.py, its optimize() seconds, median of --repeat
 runs) for as many iterations as ours took (g2o has no convergence test), and
-the table gets the time per iteration of each and their ratio.
+the table gets the time per iteration of each and their ratio. g2o gets the
+3D files with every quaternion normalised (a copy in a temporary directory):
+it builds its rotations from the quaternions as written, so on the raw files
+it minimises a chi2 that is not ours by about 1e-8 relative at the start and
+5e-6 at parking_garage's optimum (DESIGN.md, "Quaternions"); ours normalises
+on read, and on the normalised copy the two chi2 agree to 1e-14.
 
-  python3 scripts/compare_gtsam.py --peers-python /tmp/mapbench-peers/bin/python \
+  python3 scripts/compare_gtsam.py [--peers-python $VENV/bin/python] \
       --datasets ../shared/datasets --repeat 3 [--g2o] [--gn-only]
 """
 
 import argparse
 import json
+import math
 import statistics
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 GN_SETS = ["2d/m3500_carlone.g2o", "2d/city10000.g2o", "2d/intel_sesync.g2o", "3d/sphere2500.g2o", "3d/parking_garage.g2o"]
@@ -58,6 +65,26 @@ def gtsam(python, peers, path, method, repeat):
     }
 
 
+# Where the quaternion (x, y, z, w) of each 3D line starts.
+QUATERNION_AT = {"VERTEX_SE3:QUAT": 5, "EDGE_SE3:QUAT": 6}
+
+
+def normalised_copy(path, directory):
+    """`path` with every VERTEX_SE3:QUAT / EDGE_SE3:QUAT quaternion divided by its norm."""
+    out = Path(directory) / path.name
+    with open(path) as src, open(out, "w") as dst:
+        for line in src:
+            fields = line.split()
+            at = QUATERNION_AT.get(fields[0]) if fields else None
+            if at is not None:
+                q = [float(x) for x in fields[at:at + 4]]
+                norm = math.sqrt(sum(x * x for x in q))
+                fields[at:at + 4] = [repr(x / norm) for x in q]
+                line = " ".join(fields) + "\n"
+            dst.write(line)
+    return out
+
+
 def g2o(python, peers, path, method, iterations, repeat):
     r = run_json([python, str(peers / "g2o_solve.py"), str(path), "--method", method,
                   "--iters", str(iterations), "--repeat", str(repeat)])
@@ -67,7 +94,7 @@ def g2o(python, peers, path, method, iterations, repeat):
 def main():
     here = Path(__file__).resolve().parent.parent
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--peers-python", default="/tmp/mapbench-peers/bin/python")
+    ap.add_argument("--peers-python", default=str(Path(tempfile.gettempdir()) / "mapbench-peers" / "bin" / "python"))
     ap.add_argument("--datasets", default=str(here.parent / "shared" / "datasets"))
     ap.add_argument("--peers", default=str(here.parent / "shared" / "peers"))
     ap.add_argument("--binary", default=str(here / "target" / "release" / "mapbench"))
@@ -92,7 +119,9 @@ def main():
             rows.append((method, name, a, b, extra))
             print(f"{method} {name}: ours {a}  gtsam {b}  gtsam-gn {extra}", file=sys.stderr)
             if args.g2o and method == "gn":
-                c = g2o(args.peers_python, peers, path, method, a["iterations"], args.repeat)
+                with tempfile.TemporaryDirectory() as tmp:
+                    g2o_path = normalised_copy(path, tmp) if name.startswith("3d/") else path
+                    c = g2o(args.peers_python, peers, g2o_path, method, a["iterations"], args.repeat)
                 g2o_rows.append((name, a, c))
                 print(f"{method} {name}: g2o {c}", file=sys.stderr)
     print("| solver | dataset | mapbench chi2 | GTSAM chi2 (g2o convention) | chi2 rel. diff | mapbench s (iters) | GTSAM s (iters) | time ratio |")
