@@ -188,7 +188,7 @@ mod robust {
                 .block_of
                 .iter()
                 .filter(|&&b| b != NONE)
-                .flat_map(|&b| x[layout.start[b as usize]..][..3].to_vec())
+                .flat_map(|&b| x[layout.start[b as usize]..][..layout.size[b as usize]].to_vec())
                 .collect::<Vec<f64>>()
         };
         let full = step(&mut normal);
@@ -208,6 +208,36 @@ mod robust {
         let expected = step(&mut reference);
         assert!(expected.iter().zip(&with_one).all(|(a, b)| (a - b).abs() <= 1e-9 * scale));
         assert!(expected.iter().zip(&lean).any(|(a, b)| (a - b).abs() > 1e-6 * scale), "the edge counts");
+    }
+
+    #[test]
+    fn weightless_landmark_edges_leave_the_pattern_too() {
+        let p = problem(PROBLEM_2D);
+        let PoseGraph::Planar(g) = &p else { unreachable!("2D") };
+        let fixed = fixed_vertices(g);
+        let step = |normal: &mut Normal<'_, _, 3, 2>| {
+            normal.fill(&g.vertices.values);
+            normal.system.solve().expect("solves");
+            let (layout, x) = (&normal.system.layout, normal.system.step());
+            let blocks = layout.block_of.iter().filter(|&&b| b != NONE);
+            blocks
+                .flat_map(|&b| x[layout.start[b as usize]..][..layout.size[b as usize]].to_vec())
+                .collect::<Vec<f64>>()
+        };
+        // Every tenth landmark observation weightless.
+        let poses = g.pose_edges.len();
+        let scale: Vec<f64> =
+            (0..poses + g.landmark_edges.len()).map(|k| if k >= poses && k % 10 == 0 { 0.0 } else { 1.0 }).collect();
+        let mut full = Normal::<_, 3, 2>::new(g, &fixed, Weights::new(g)).expect("system");
+        full.scale.clone_from(&scale);
+        let expected = step(&mut full);
+        let mut lean = Normal::<_, 3, 2>::new(g, &fixed, Weights::new(g)).expect("system");
+        lean.scale = scale;
+        lean.leave_out_weightless().expect("builds");
+        assert!(lean.system.values.len() < full.system.values.len());
+        let got = step(&mut lean);
+        let size = expected.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        assert!(expected.iter().zip(&got).all(|(a, b)| (a - b).abs() <= 1e-9 * size), "the same system");
     }
 
     #[test]
