@@ -397,11 +397,9 @@ impl<'g, S: Linearize<P, L>, const P: usize, const L: usize> Normal<'g, S, P, L>
     /// Exact: the system is the same, only its zeros are not stored.
     fn leave_out_weightless(&mut self) -> Result<(), LinearError> {
         let left_out: Vec<bool> = self.scale.iter().map(|&f| f == 0.0).collect();
-        let same = match (left_out.iter().any(|&l| l), self.left_out.iter().any(|&l| l)) {
-            (true, true) => left_out == self.left_out,
-            (now, before) => now == before,
-        };
-        if same {
+        // An empty set and one of no edge are the same pattern.
+        let none = |l: &[bool]| !l.contains(&true);
+        if left_out == self.left_out || (none(&left_out) && none(&self.left_out)) {
             return Ok(());
         }
         let (system, pose_slots, landmark_slots) = Self::pattern(self.g, &self.base, &left_out)?;

@@ -167,6 +167,19 @@ mod robust {
         assert!(o.mse_xy_clean.unwrap() < 1e-3, "{o:?}");
     }
 
+    /// The Gauss-Newton step of `normal` filled at `values`, in vertex order
+    /// (two patterns number the blocks apart).
+    fn step_in_vertex_order(
+        normal: &mut Normal<'_, crate::graph::Planar, 3, 2>,
+        values: &[Value<crate::graph::Planar>],
+    ) -> Vec<f64> {
+        normal.fill(values);
+        normal.system.solve().expect("solves");
+        let (layout, x) = (&normal.system.layout, normal.system.step());
+        let blocks = layout.block_of.iter().filter(|&&b| b != NONE);
+        blocks.flat_map(|&b| x[layout.start[b as usize]..][..layout.size[b as usize]].to_vec()).collect()
+    }
+
     #[test]
     fn weightless_edges_leave_the_pattern_and_the_step_unchanged() {
         let c = case(0.3, Kind::Random);
@@ -177,20 +190,7 @@ mod robust {
         let half = c.inliers.iter().zip(&g.pose_edges).position(|(&i, e)| i && e.from.abs_diff(e.to) > 1).unwrap();
         normal.scale = c.inliers.iter().map(|&i| if i { 1.0 } else { 0.0 }).collect();
         normal.scale[half] = 0.5;
-        let start = &g.vertices.values;
-        let step = |normal: &mut Normal<'_, _, 3, 2>| {
-            normal.fill(start);
-            normal.system.solve().expect("solves");
-            // In vertex order: the two patterns number the blocks apart.
-            let layout = &normal.system.layout;
-            let x = normal.system.step();
-            layout
-                .block_of
-                .iter()
-                .filter(|&&b| b != NONE)
-                .flat_map(|&b| x[layout.start[b as usize]..][..layout.size[b as usize]].to_vec())
-                .collect::<Vec<f64>>()
-        };
+        let step = |normal: &mut Normal<'_, _, 3, 2>| step_in_vertex_order(normal, &g.vertices.values);
         let full = step(&mut normal);
         let (entries, factor) = (normal.system.values.len(), normal.system.factor_len());
         normal.leave_out_weightless().expect("builds");
@@ -215,15 +215,7 @@ mod robust {
         let p = problem(PROBLEM_2D);
         let PoseGraph::Planar(g) = &p else { unreachable!("2D") };
         let fixed = fixed_vertices(g);
-        let step = |normal: &mut Normal<'_, _, 3, 2>| {
-            normal.fill(&g.vertices.values);
-            normal.system.solve().expect("solves");
-            let (layout, x) = (&normal.system.layout, normal.system.step());
-            let blocks = layout.block_of.iter().filter(|&&b| b != NONE);
-            blocks
-                .flat_map(|&b| x[layout.start[b as usize]..][..layout.size[b as usize]].to_vec())
-                .collect::<Vec<f64>>()
-        };
+        let step = |normal: &mut Normal<'_, _, 3, 2>| step_in_vertex_order(normal, &g.vertices.values);
         // Every tenth landmark observation weightless.
         let poses = g.pose_edges.len();
         let scale: Vec<f64> =
