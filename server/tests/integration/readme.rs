@@ -157,11 +157,27 @@ async fn the_readme_examples_work_as_written() {
     let s = submission(&c, &base, &token, id).await;
     assert_eq!(s["status"], "done", "{s}");
     assert_eq!(s["ranked"], true, "{s}");
-    assert!(s["results"].as_array().unwrap().iter().all(|r| r["solved"] == true), "{s}");
     assert_eq!(s["public"], true, "the block published it: {s}");
     let board: Value =
         c.get(format!("{base}/api/v1/suites/manhattan-2d/leaderboard")).send().await.unwrap().json().await.unwrap();
     assert_eq!(rows_of(&board, "My optimizer"), [id], "the published submission is on the board: {board}");
+    // The block's optimizer is the reference Gauss-Newton: its chi2 is the
+    // server's Gauss-Newton baseline's on every dataset, and it is solved
+    // wherever that baseline is. The suites come from a random seed, and on a
+    // few seeds in a thousand Gauss-Newton from the initial estimate ends in
+    // a worse minimum than Levenberg-Marquardt from the truth (the optimum).
+    let gn = board["rows"].as_array().unwrap().iter().find(|r| r["method"] == "Gauss-Newton, sparse Cholesky").unwrap();
+    for r in s["results"].as_array().unwrap() {
+        let d = r["dataset"].as_str().unwrap();
+        let (ours, theirs) = (r["chi2"].as_f64().unwrap(), gn["values"][d]["value"].as_f64().unwrap());
+        assert!((ours - theirs).abs() <= 1e-9 * theirs, "{d}: chi2 {ours}, the Gauss-Newton baseline's {theirs}");
+        let optimum = r["chi2_optimum"].as_f64().unwrap();
+        if ours <= (1.0 + 1e-9) * optimum {
+            assert_eq!(r["solved"], true, "{d}: {r}");
+        } else {
+            eprintln!("{d}: Gauss-Newton from the initial estimate ends at chi2 {ours}, the optimum is {optimum}");
+        }
+    }
 
     // A code submission with curl: the README's minimal module, as build.rs built it.
     let work: PathBuf = tmp.path().join("code");
