@@ -1,18 +1,17 @@
 //! Code submissions: what the worker does with a module. It compiles the
 //! module once, runs it on each dataset's problem in the sandbox
-//! (`sandbox.rs`), and reads what it printed as the posterior. The server's
+//! (`sandbox/`), and reads what it printed as the posterior. The server's
 //! own reference solver, compiled to WASI and embedded in the binary, runs
 //! the same way as the `gn-wasi` baseline, so that the times of both are
 //! measured alike. CPU work only: the worker calls it off the async runtime.
 
+use std::path::PathBuf;
 use std::sync::OnceLock;
 use std::time::Duration;
 
+use crate::sandbox::{self, Limits, Program, Sandbox};
 use mapbench_evaluator::formats::write_estimate;
 use mapbench_evaluator::{Estimate, Named, PoseGraph, check_estimate, read_estimate};
-use wasmtime::Module;
-
-use crate::sandbox::{self, Limits, Sandbox};
 
 /// The module's path among a code submission's files.
 pub const MODULE_FILE: &str = "solver.wasm";
@@ -36,11 +35,14 @@ pub const LOG_BYTES: usize = 64 << 10;
 pub struct CodeRunner {
     /// Started on first use: a worker that never runs a module starts no engine.
     sandbox: OnceLock<Result<Sandbox, String>>,
+    /// The `mapbench` binary whose child processes run the batch runs
+    /// (`None`: they run in the worker's own threads, with epoch checks).
+    children: Option<PathBuf>,
     pub limits: Limits,
-    reference: OnceLock<Result<Module, String>>,
+    reference: OnceLock<Result<Program, String>>,
     pub online: OnlineSettings,
     /// The online references' modules, by [`OnlineReference::ALL`]'s order.
-    online_references: [OnceLock<Result<Module, String>>; 3],
+    online_references: [OnceLock<Result<Program, String>>; 3],
 }
 
 /// The host's bounds of online runs (ONLINE.md).
@@ -134,6 +136,7 @@ impl CodeRunner {
     pub fn new(limits: Limits, online: OnlineSettings) -> CodeRunner {
         CodeRunner {
             sandbox: OnceLock::new(),
+            children: None,
             limits,
             reference: OnceLock::new(),
             online,
@@ -141,18 +144,28 @@ impl CodeRunner {
         }
     }
 
+    /// The same, its batch runs in child processes of `exe` (the `mapbench`
+    /// binary): no epoch checks in the module's code (see `sandbox::process`).
+    pub fn with_children(self, exe: PathBuf) -> CodeRunner {
+        CodeRunner { children: Some(exe), ..self }
+    }
+
     fn sandbox(&self) -> Result<&Sandbox, String> {
-        self.sandbox.get_or_init(Sandbox::new).as_ref().map_err(Clone::clone)
+        let start = || match &self.children {
+            Some(exe) => Sandbox::with_children(exe.clone()),
+            None => Sandbox::new(),
+        };
+        self.sandbox.get_or_init(start).as_ref().map_err(Clone::clone)
     }
 
     /// Compiles a submitted module.
-    pub fn compile(&self, bytes: &[u8]) -> Result<Result<Module, sandbox::Invalid>, String> {
+    pub fn compile(&self, bytes: &[u8]) -> Result<Result<Program, sandbox::Invalid>, String> {
         Ok(self.sandbox()?.compile(bytes))
     }
 
     /// The reference solver's module, compiled once per process; an error
     /// when this binary was built without it.
-    pub fn reference(&self) -> Result<&Module, String> {
+    pub fn reference(&self) -> Result<&Program, String> {
         let compiled = self.reference.get_or_init(|| {
             let bytes = sandbox::reference_module().ok_or_else(|| {
                 "this binary was built without the WASI reference solver (rustup target add wasm32-wasip1, then \
@@ -165,7 +178,7 @@ impl CodeRunner {
     }
 
     /// An online reference's module, compiled once per process.
-    pub fn online_reference(&self, which: OnlineReference) -> Result<&Module, String> {
+    pub fn online_reference(&self, which: OnlineReference) -> Result<&Program, String> {
         let compiled = self.online_references[which.index()].get_or_init(|| {
             let bytes = sandbox::online_reference_module(which.key()).ok_or_else(|| {
                 format!("this binary was built without the {} module (rustup target add wasm32-wasip1)", which.key())
@@ -182,7 +195,7 @@ impl CodeRunner {
     /// what the module wrote.
     pub fn run_online(
         &self,
-        module: &Module,
+        module: &Program,
         problem: &PoseGraph,
         slug: &str,
         hidden: bool,
@@ -242,7 +255,7 @@ impl CodeRunner {
     /// could encode the problem, a few bits per run).
     pub fn run(
         &self,
-        module: &Module,
+        module: &Program,
         problem: &PoseGraph,
         problem_bytes: Vec<u8>,
         slug: &str,
@@ -250,7 +263,7 @@ impl CodeRunner {
     ) -> Result<Outcome, String> {
         let limits =
             Limits { stdout_bytes: self.limits.stdout_bytes.min(2 * problem_bytes.len() + (1 << 20)), ..self.limits };
-        let run = self.sandbox()?.run(module, problem_bytes, &limits);
+        let run = self.sandbox()?.run(module, problem_bytes, &limits)?;
         let log = log_of(&run.stderr);
         let posterior = match run.outcome {
             Err(sandbox::Failure::Exit(_)) if hidden => Err("the module exited with a non-zero status".to_owned()),

@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use tokio::sync::{Notify, watch};
-use tracing::info;
+use tracing::{info, warn};
 
 use crate::app::intake::Intake;
 use crate::archive::Limits;
@@ -88,8 +88,16 @@ fn spawn_workers(
     wake: &Arc<Notify>,
     stop: &watch::Receiver<bool>,
 ) -> Vec<tokio::task::JoinHandle<()>> {
-    // One sandbox (an engine, its ticker, the compiled reference module) for the process's workers.
-    let code = Arc::new(crate::code::CodeRunner::new(s.code_limits, s.online));
+    // One sandbox (an engine, its ticker, the compiled reference module) for the process's workers;
+    // its batch runs in child processes of this binary (`mapbench sandbox-process`).
+    let code = crate::code::CodeRunner::new(s.code_limits, s.online);
+    let code = Arc::new(match std::env::current_exe() {
+        Ok(exe) => code.with_children(exe),
+        Err(e) => {
+            warn!("modules run in the worker's threads, with epoch checks: this binary's path: {e}");
+            code
+        }
+    });
     (0..s.workers)
         .map(|_| {
             let w = Worker {

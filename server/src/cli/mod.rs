@@ -121,6 +121,9 @@ enum Command {
     Restore(server::RestoreArgs),
     /// Exit 0 when a server answers /readyz with 200 (a container's health check: no curl needed).
     Healthcheck(server::HealthcheckArgs),
+    /// The sandbox's child process: serves runs of modules on stdin and stdout (started by the worker).
+    #[command(hide = true)]
+    SandboxProcess,
 }
 
 #[derive(Debug, clap::Args)]
@@ -209,6 +212,7 @@ pub fn run() -> ExitCode {
         Command::Backup(args) => server::backup(args),
         Command::Restore(args) => server::restore(args),
         Command::Healthcheck(args) => server::healthcheck(args),
+        Command::SandboxProcess => crate::sandbox::process::serve().map_err(Failure::Internal),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

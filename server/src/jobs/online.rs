@@ -7,12 +7,12 @@
 use mapbench_evaluator::PoseGraph;
 use mapbench_evaluator::timing::{StepTiming, step_timing};
 use tracing::{info, warn};
-use wasmtime::Module;
 
 use super::JobError;
 use crate::code::{CodeRunner, OnlineOutcome, OnlineReference};
 use crate::db;
 use crate::model::TimedBy;
+use crate::sandbox::Program;
 use crate::scoring::{self, Extras, References, Scored};
 
 /// One online run on one dataset, scored and ready to store.
@@ -69,7 +69,7 @@ pub(super) fn reference_run(
     slug: &str,
 ) -> Option<OnlineOutcome> {
     let attempt = || -> Result<OnlineOutcome, String> {
-        let module: &Module = runner.online_reference(which)?;
+        let module: &Program = runner.online_reference(which)?;
         let run = runner.run_online(module, problem, slug, false)?;
         run.posterior.as_ref().map_err(Clone::clone)?;
         Ok(run)

@@ -230,7 +230,11 @@ pub async fn start_opts(o: ServerOptions) -> TestServer {
         poll: Duration::from_millis(100),
         wake,
         solver_time_limit: Some(Duration::from_secs(60)),
-        code: Arc::new(mapbench::code::CodeRunner::new(code_limits(), online_settings())),
+        // Batch runs in child processes of the binary, as `serve` runs them.
+        code: Arc::new(
+            mapbench::code::CodeRunner::new(code_limits(), online_settings())
+                .with_children(env!("CARGO_BIN_EXE_mapbench").into()),
+        ),
         lanes: Default::default(),
     };
     let worker = tokio::spawn(async move { worker.run(stop_rx).await });

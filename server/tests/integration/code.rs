@@ -27,6 +27,16 @@ fn relative(a: f64, b: f64) -> f64 {
     (a - b).abs() / a.abs().max(b.abs())
 }
 
+/// Both ways the sandbox runs a module: in child processes of the binary
+/// without epoch checks (as the worker runs batch runs), and in this process
+/// with them (as online runs are). Every batch test below runs on both.
+fn sandboxes() -> [(&'static str, Sandbox); 2] {
+    [
+        ("in a child process", Sandbox::with_children(env!("CARGO_BIN_EXE_mapbench").into()).unwrap()),
+        ("in this process", Sandbox::new().unwrap()),
+    ]
+}
+
 /// The embedded reference module reaches the native solver's chi2 on
 /// generated problems (2D and 3D) and on the real datasets when present.
 #[test]
@@ -34,8 +44,6 @@ fn the_reference_module_reaches_the_native_chi2() {
     let bytes = mapbench::sandbox::reference_module()
         .expect("built with the WASI reference solver (rustup target add wasm32-wasip1)");
     assert_eq!(bytes, wasi_module("gauss-newton").as_slice(), "the embedded module is the one build.rs built");
-    let sandbox = Sandbox::new().unwrap();
-    let module = sandbox.compile(bytes).unwrap();
     let mut problems = Vec::new();
     let g = mapbench_evaluator::generate::manhattan(&mapbench_evaluator::generate::ManhattanConfig {
         poses: 300,
@@ -59,58 +67,74 @@ fn the_reference_module_reaches_the_native_chi2() {
         }
         None => eprintln!("the_reference_module_reaches_the_native_chi2: no datasets dir, generated problems only"),
     }
-    for (name, bytes) in problems {
-        let problem = read_problem(&name, &bytes, Some(Format::G2o)).unwrap();
-        let native = solve(&problem, &reference_options());
-        let run = sandbox.run(&module, bytes, &Limits::default());
-        assert_eq!(run.outcome, Ok(()), "{name}: {}", String::from_utf8_lossy(&run.stderr));
-        let wasi = chi2(&problem, &run.stdout);
-        assert!(relative(wasi, native.report.chi2) < 1e-9, "{name}: WASI chi2 {wasi}, native {}", native.report.chi2);
-        assert!(native.report.chi2 < native.report.chi2_initial, "{name}: the solver moved nothing");
-        let log = String::from_utf8_lossy(&run.stderr);
-        assert!(log.contains("gauss-newton:") && log.contains("iterations"), "{name}: {log}");
+    for (how, sandbox) in sandboxes() {
+        let module = sandbox.compile(bytes).unwrap();
+        for (name, bytes) in &problems {
+            let problem = read_problem(name, bytes, Some(Format::G2o)).unwrap();
+            let native = solve(&problem, &reference_options());
+            let run = sandbox.run(&module, bytes.clone(), &Limits::default()).unwrap();
+            assert_eq!(run.outcome, Ok(()), "{name} {how}: {}", String::from_utf8_lossy(&run.stderr));
+            let wasi = chi2(&problem, &run.stdout);
+            let close = relative(wasi, native.report.chi2) < 1e-9;
+            assert!(close, "{name} {how}: WASI chi2 {wasi}, native {}", native.report.chi2);
+            assert!(native.report.chi2 < native.report.chi2_initial, "{name}: the solver moved nothing");
+            let log = String::from_utf8_lossy(&run.stderr);
+            assert!(log.contains("gauss-newton:") && log.contains("iterations"), "{name} {how}: {log}");
+        }
     }
 }
 
 #[test]
 fn a_module_that_loops_forever_is_stopped_at_its_time_limit() {
-    let sandbox = Sandbox::new().unwrap();
-    let module = sandbox.compile(&wasi_module("spin")).unwrap();
-    let limits = Limits { time: Duration::from_millis(700), ..code_limits() };
-    let t = Instant::now();
-    let run = sandbox.run(&module, Vec::new(), &limits);
-    assert_eq!(run.outcome, Err(Failure::TimeLimit(limits.time)));
-    assert!(run.seconds >= 0.7 && t.elapsed() < Duration::from_secs(10), "stopped after {} s", run.seconds);
-    assert!(String::from_utf8_lossy(&run.stderr).contains("spin: looping forever"));
-    assert!(run.outcome.unwrap_err().to_string().contains("time limit of 0.7 s"));
+    for (how, sandbox) in sandboxes() {
+        let module = sandbox.compile(&wasi_module("spin")).unwrap();
+        let limits = Limits { time: Duration::from_millis(700), ..code_limits() };
+        let t = Instant::now();
+        let run = sandbox.run(&module, Vec::new(), &limits).unwrap();
+        assert_eq!(run.outcome, Err(Failure::TimeLimit(limits.time)), "{how}");
+        let stopped = run.seconds >= 0.7 && t.elapsed() < Duration::from_secs(10);
+        assert!(stopped, "{how}: stopped after {} s ({:?} here)", run.seconds, t.elapsed());
+        // What it wrote before the limit is kept, as its log.
+        assert!(String::from_utf8_lossy(&run.stderr).contains("spin: looping forever"), "{how}");
+        assert!(run.outcome.unwrap_err().to_string().contains("time limit of 0.7 s"), "{how}");
+        // The sandbox runs the next module as if nothing happened (a child
+        // stopped at the limit is gone, another one is started).
+        let identity = sandbox.compile(&wasi_module("identity")).unwrap();
+        let run = sandbox.run(&identity, b"VERTEX_SE2 0 1 2 0.5\n".to_vec(), &limits).unwrap();
+        assert_eq!((run.outcome, run.stdout.as_slice()), (Ok(()), &b"VERTEX_SE2 0 1 2 0.5\n"[..]), "{how}");
+    }
 }
 
 #[test]
 fn a_module_that_sleeps_is_refused_the_sleep_not_left_waiting_in_the_host() {
-    let sandbox = Sandbox::new().unwrap();
-    let module = sandbox.compile(&wasi_module("nap")).unwrap();
-    let t = Instant::now();
-    let run = sandbox.run(&module, Vec::new(), &code_limits());
-    assert!(t.elapsed() < Duration::from_secs(3), "the sleep held the run for {:?}", t.elapsed());
-    let log = String::from_utf8_lossy(&run.stderr);
-    assert!(matches!(run.outcome, Err(Failure::Trap(_))), "{:?}: {log}", run.outcome);
-    assert!(log.contains("nap: sleeping") && !log.contains("nap: awake"), "{log}");
+    for (how, sandbox) in sandboxes() {
+        let module = sandbox.compile(&wasi_module("nap")).unwrap();
+        let t = Instant::now();
+        let run = sandbox.run(&module, Vec::new(), &code_limits()).unwrap();
+        assert!(t.elapsed() < Duration::from_secs(3), "{how}: the sleep held the run for {:?}", t.elapsed());
+        let log = String::from_utf8_lossy(&run.stderr);
+        assert!(matches!(run.outcome, Err(Failure::Trap(_))), "{how}: {:?}: {log}", run.outcome);
+        assert!(log.contains("nap: sleeping") && !log.contains("nap: awake"), "{how}: {log}");
+    }
 }
 
 #[test]
 fn a_module_that_allocates_too_much_fails_cleanly_and_the_sandbox_goes_on() {
-    let sandbox = Sandbox::new().unwrap();
-    let hog = sandbox.compile(&wasi_module("hog")).unwrap();
-    let limits = Limits { memory_bytes: 200 << 20, ..code_limits() };
-    let run = sandbox.run(&hog, Vec::new(), &limits);
-    assert_eq!(run.outcome, Err(Failure::MemoryLimit(200 << 20)), "{}", String::from_utf8_lossy(&run.stderr));
-    let log = String::from_utf8_lossy(&run.stderr);
-    assert!(log.contains("hog: 128 MiB held") && !log.contains("hog: 256 MiB held"), "{log}");
-    // The same sandbox runs the next module as if nothing happened.
-    let identity = sandbox.compile(&wasi_module("identity")).unwrap();
-    let run = sandbox.run(&identity, b"VERTEX_SE2 0 1 2 0.5\n".to_vec(), &limits);
-    assert_eq!(run.outcome, Ok(()));
-    assert_eq!(run.stdout, b"VERTEX_SE2 0 1 2 0.5\n");
+    for (how, sandbox) in sandboxes() {
+        let hog = sandbox.compile(&wasi_module("hog")).unwrap();
+        let limits = Limits { memory_bytes: 200 << 20, ..code_limits() };
+        let run = sandbox.run(&hog, Vec::new(), &limits).unwrap();
+        let log = String::from_utf8_lossy(&run.stderr);
+        assert_eq!(run.outcome, Err(Failure::MemoryLimit(200 << 20)), "{how}: {log}");
+        assert!(log.contains("hog: 128 MiB held") && !log.contains("hog: 256 MiB held"), "{how}: {log}");
+        // The same sandbox runs the next module as if nothing happened.
+        let identity = sandbox.compile(&wasi_module("identity")).unwrap();
+        for _ in 0..2 {
+            let run = sandbox.run(&identity, b"VERTEX_SE2 0 1 2 0.5\n".to_vec(), &limits).unwrap();
+            assert_eq!(run.outcome, Ok(()), "{how}");
+            assert_eq!(run.stdout, b"VERTEX_SE2 0 1 2 0.5\n", "{how}");
+        }
+    }
 }
 
 #[test]
@@ -119,20 +143,21 @@ fn a_module_that_opens_a_file_gets_an_error_not_the_file() {
     let secret = dir.path().join("truth.g2o");
     std::fs::write(&secret, "VERTEX_SE2 0 4.2 4.2 0.42 the-secret-truth\n").unwrap();
     let problem = format!("# peek: {}\nVERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\n", secret.display());
-    let sandbox = Sandbox::new().unwrap();
-    let module = sandbox.compile(&wasi_module("peek")).unwrap();
     // The host has environment variables; the module sees none.
     assert!(std::env::vars_os().count() > 0);
-    let run = sandbox.run(&module, problem.into_bytes(), &code_limits());
-    assert_eq!(run.outcome, Ok(()));
-    let log = String::from_utf8_lossy(&run.stderr);
-    assert!(!log.contains("the-secret-truth") && !log.contains("peek: read"), "{log}");
-    assert!(log.contains(&format!("peek: cannot read {}", secret.display())), "{log}");
-    assert!(log.contains("peek: cannot read /etc/passwd"), "{log}");
-    assert!(log.contains("peek: cannot write stolen.g2o"), "{log}");
-    assert!(log.contains("peek: 0 environment variables"), "{log}");
-    assert!(!dir.path().join("stolen.g2o").exists() && !std::path::Path::new("stolen.g2o").exists());
-    assert_eq!(run.stdout, b"VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\n");
+    for (how, sandbox) in sandboxes() {
+        let module = sandbox.compile(&wasi_module("peek")).unwrap();
+        let run = sandbox.run(&module, problem.clone().into_bytes(), &code_limits()).unwrap();
+        assert_eq!(run.outcome, Ok(()), "{how}");
+        let log = String::from_utf8_lossy(&run.stderr);
+        assert!(!log.contains("the-secret-truth") && !log.contains("peek: read"), "{how}: {log}");
+        assert!(log.contains(&format!("peek: cannot read {}", secret.display())), "{how}: {log}");
+        assert!(log.contains("peek: cannot read /etc/passwd"), "{how}: {log}");
+        assert!(log.contains("peek: cannot write stolen.g2o"), "{how}: {log}");
+        assert!(log.contains("peek: 0 environment variables"), "{how}: {log}");
+        assert!(!dir.path().join("stolen.g2o").exists() && !std::path::Path::new("stolen.g2o").exists());
+        assert_eq!(run.stdout, b"VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\n", "{how}");
+    }
 }
 
 #[test]

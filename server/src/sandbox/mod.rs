@@ -18,11 +18,20 @@
 //! its limit or a broken reply stops the module (a flag its next epoch check
 //! reads, and the pipes closed under it).
 //!
+//! Batch runs may run in child processes instead ([`Sandbox::with_children`],
+//! [`process`]): there the engine has no epoch checks (they cost the solver
+//! about 1.45x), and the time limit is enforced by the child's own clock and,
+//! failing that, by the parent killing it. Online runs stay in this process.
+//!
 //! Self-contained on purpose (it depends on nothing else of the crate): the
 //! worker runs code submissions and the server's own reference module with
 //! it, and the benchmark times it beside the native solver.
 
+pub mod process;
+
+use std::path::PathBuf;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use wasmtime::{Config, Engine, Linker, Module, ResourceLimiter, Store, UpdateDeadline};
@@ -53,7 +62,7 @@ impl Default for Limits {
 }
 
 /// Why a run did not produce a posterior.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error, serde::Serialize, serde::Deserialize)]
 pub enum Failure {
     #[error("stopped at the time limit of {} s", .0.as_secs_f64())]
     TimeLimit(Duration),
@@ -65,6 +74,9 @@ pub enum Failure {
     Exit(i32),
     #[error("trapped: {0}")]
     Trap(String),
+    /// A run in a child process whose process ended without its result.
+    #[error("stopped: its sandbox process ended without a result ({0})")]
+    Ended(String),
 }
 
 /// What one run produced.
@@ -82,12 +94,31 @@ pub struct Run {
 #[error("{0}")]
 pub struct Invalid(pub String);
 
+/// A compiled module, with its bytes (what a child process compiles again).
+#[derive(Clone)]
+pub struct Program {
+    module: Module,
+    bytes: Arc<[u8]>,
+    /// Unique in this process: a child keeps its compiled modules by it.
+    id: u64,
+}
+
+impl std::fmt::Debug for Program {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Program").field("id", &self.id).field("bytes", &self.bytes.len()).finish_non_exhaustive()
+    }
+}
+
 /// The engine and the WASI imports, shared by every run; compiled modules
 /// belong to it.
 #[derive(Clone)]
 pub struct Sandbox {
     engine: Engine,
     linker: Arc<Linker<State>>,
+    /// Whether compiled code checks the epoch (the time limit within this process).
+    epochs: bool,
+    /// Where batch runs go, when not in this process.
+    children: Option<Arc<process::Children>>,
 }
 
 impl std::fmt::Debug for Sandbox {
@@ -140,28 +171,23 @@ impl ResourceLimiter for MemoryCap {
 /// WASI preview 1's errno for "function not supported".
 const ENOSYS: i32 = 52;
 
-/// The engine's settings: one definition, for the runs and for the upload's check.
-fn config() -> Config {
+/// The engine's settings: one definition, for the runs and for the upload's
+/// check; `epochs` only in the process that must stop a module by itself.
+fn config(epochs: bool) -> Config {
     let mut config = Config::new();
-    config.epoch_interruption(true);
+    config.epoch_interruption(epochs);
     config
 }
 
+/// The next [`Program::id`].
+static PROGRAMS: AtomicU64 = AtomicU64::new(1);
+
 impl Sandbox {
     /// An engine with epoch interruption (and a thread that ticks it while
-    /// the engine lives), and the WASI preview 1 imports.
+    /// the engine lives), and the WASI preview 1 imports. Every run is in this process.
     pub fn new() -> Result<Sandbox, String> {
-        let engine = Engine::new(&config()).map_err(|e| format!("starting the WebAssembly engine: {e}"))?;
-        let mut linker = Linker::new(&engine);
-        wasmtime_wasi::p1::add_to_linker_sync(&mut linker, |s: &mut State| &mut s.wasi)
-            .map_err(|e| format!("linking WASI: {e}"))?;
-        // poll_oneoff blocks the thread in the host (a sleep of any length),
-        // where the epoch cannot stop it: a solver has no need of it.
-        linker.allow_shadowing(true);
-        linker
-            .func_wrap("wasi_snapshot_preview1", "poll_oneoff", |_: i32, _: i32, _: i32, _: i32| -> i32 { ENOSYS })
-            .map_err(|e| format!("linking WASI: {e}"))?;
-        let weak = engine.weak();
+        let sandbox = Sandbox::build(true)?;
+        let weak = sandbox.engine.weak();
         std::thread::Builder::new()
             .name("sandbox-epoch".into())
             .spawn(move || {
@@ -172,7 +198,34 @@ impl Sandbox {
                 }
             })
             .map_err(|e| format!("starting the sandbox's ticker: {e}"))?;
-        Ok(Sandbox { engine, linker: Arc::new(linker) })
+        Ok(sandbox)
+    }
+
+    /// The same, but batch runs ([`Self::run`]) go to child processes of
+    /// `exe` (the `mapbench` binary, whose `sandbox-process` command serves
+    /// them), compiled without epoch checks.
+    pub fn with_children(exe: PathBuf) -> Result<Sandbox, String> {
+        Ok(Sandbox { children: Some(Arc::new(process::Children::new(exe))), ..Sandbox::new()? })
+    }
+
+    /// A child process's sandbox: no epoch checks, so nothing in this
+    /// process can stop a module (the child's clock and the parent do).
+    fn for_child() -> Result<Sandbox, String> {
+        Sandbox::build(false)
+    }
+
+    fn build(epochs: bool) -> Result<Sandbox, String> {
+        let engine = Engine::new(&config(epochs)).map_err(|e| format!("starting the WebAssembly engine: {e}"))?;
+        let mut linker = Linker::new(&engine);
+        wasmtime_wasi::p1::add_to_linker_sync(&mut linker, |s: &mut State| &mut s.wasi)
+            .map_err(|e| format!("linking WASI: {e}"))?;
+        // poll_oneoff blocks the thread in the host (a sleep of any length),
+        // where the epoch cannot stop it: a solver has no need of it.
+        linker.allow_shadowing(true);
+        linker
+            .func_wrap("wasi_snapshot_preview1", "poll_oneoff", |_: i32, _: i32, _: i32, _: i32| -> i32 { ENOSYS })
+            .map_err(|e| format!("linking WASI: {e}"))?;
+        Ok(Sandbox { engine, linker: Arc::new(linker), epochs, children: None })
     }
 
     /// Checks a module without compiling it: a command (it exports `_start`
@@ -223,21 +276,46 @@ impl Sandbox {
             ));
         }
         static VALIDATOR: std::sync::OnceLock<Result<Engine, String>> = std::sync::OnceLock::new();
-        let engine = VALIDATOR.get_or_init(|| Engine::new(&config()).map_err(|e| e.to_string()));
+        let engine = VALIDATOR.get_or_init(|| Engine::new(&config(true)).map_err(|e| e.to_string()));
         let engine = engine.as_ref().map_err(|e| Invalid(format!("the server cannot check modules: {e}")))?;
         Module::validate(engine, bytes).map_err(|e| Invalid(format!("not a valid WebAssembly module: {e:#}")))
     }
 
     /// Compiles a module (CPU work: seconds for a large one).
-    pub fn compile(&self, bytes: &[u8]) -> Result<Module, Invalid> {
+    pub fn compile(&self, bytes: &[u8]) -> Result<Program, Invalid> {
+        let module = self.compile_here(bytes)?;
+        Ok(Program { module, bytes: bytes.into(), id: PROGRAMS.fetch_add(1, Ordering::Relaxed) })
+    }
+
+    fn compile_here(&self, bytes: &[u8]) -> Result<Module, Invalid> {
         Self::check(bytes)?;
         Module::new(&self.engine, bytes).map_err(|e| Invalid(format!("it does not compile: {e}")))
     }
 
-    /// Runs `module` once with `stdin` as its input, within `limits`.
-    pub fn run(&self, module: &Module, stdin: Vec<u8>, limits: &Limits) -> Run {
-        let stdout = MemoryOutputPipe::new(limits.stdout_bytes);
-        let stderr = MemoryOutputPipe::new(limits.stderr_bytes);
+    /// Runs `program` once with `stdin` as its input, within `limits`: in a
+    /// child process when the sandbox has them, else in this thread. `Err`:
+    /// the host could not run it (no child process), not the module's failure.
+    pub fn run(&self, program: &Program, stdin: Vec<u8>, limits: &Limits) -> Result<Run, String> {
+        match &self.children {
+            Some(children) => children.run(program, &stdin, limits),
+            None => {
+                let stdout = MemoryOutputPipe::new(limits.stdout_bytes);
+                let stderr = MemoryOutputPipe::new(limits.stderr_bytes);
+                Ok(self.run_with(&program.module, stdin, limits, stdout, stderr))
+            }
+        }
+    }
+
+    /// Runs `module` in this thread, its output into the pipes given; stopped
+    /// at the time limit only where the engine checks the epoch.
+    fn run_with(
+        &self,
+        module: &Module,
+        stdin: Vec<u8>,
+        limits: &Limits,
+        stdout: MemoryOutputPipe,
+        stderr: MemoryOutputPipe,
+    ) -> Run {
         // No preopens, no env, no args, no network: the builder grants none of
         // them unless asked, and sockets are refused explicitly besides.
         let wasi = WasiCtxBuilder::new()
@@ -253,11 +331,13 @@ impl Sandbox {
         store.limiter(|s| &mut s.cap);
         let start = Instant::now();
         let deadline = start + limits.time;
-        store.set_epoch_deadline(1);
-        store.epoch_deadline_callback(move |_| match Instant::now() >= deadline {
-            true => Err(wasmtime::Error::new(TimedOut)),
-            false => Ok(UpdateDeadline::Continue(1)),
-        });
+        if self.epochs {
+            store.set_epoch_deadline(1);
+            store.epoch_deadline_callback(move |_| match Instant::now() >= deadline {
+                true => Err(wasmtime::Error::new(TimedOut)),
+                false => Ok(UpdateDeadline::Continue(1)),
+            });
+        }
         let result = self
             .linker
             .instantiate(&mut store, module)
@@ -326,13 +406,13 @@ impl Sandbox {
     /// drives it. `quote`: whether messages may quote the module's output.
     pub fn run_online(
         &self,
-        module: &Module,
+        program: &Program,
         stream: &mapbench_evaluator::online::Stream,
         checkpoints: &[usize],
         limits: &OnlineLimits,
         quote: bool,
     ) -> OnlineRun {
-        use std::sync::atomic::{AtomicBool, Ordering};
+        use std::sync::atomic::AtomicBool;
         let (host_in, guest_in) = tokio::io::duplex(PIPE_BYTES);
         let (guest_out, host_out) = tokio::io::duplex(PIPE_BYTES);
         let stderr = MemoryOutputPipe::new(limits.run.stderr_bytes);
@@ -350,7 +430,8 @@ impl Sandbox {
         // broken reply): its next epoch check traps.
         let abort = Arc::new(AtomicBool::new(false));
         let guest = {
-            let (engine, linker, module, run) = (self.engine.clone(), self.linker.clone(), module.clone(), limits.run);
+            let (engine, linker, module, run) =
+                (self.engine.clone(), self.linker.clone(), program.module.clone(), limits.run);
             let (abort, stopped, log) = (abort.clone(), abort.clone(), stderr.clone());
             std::thread::Builder::new().name("sandbox-online".into()).spawn(move || {
                 let mut store =

@@ -1,0 +1,304 @@
+//! Runs in child processes: a module's batch run in a `mapbench
+//! sandbox-process` child, whose engine compiles without epoch interruption.
+//!
+//! Why: the epoch check that Cranelift puts at every loop header and function
+//! entry is what lets a thread stop a module at its time limit, and it costs
+//! the reference solver about 1.45x (BENCHMARKS section 9). A process can be
+//! stopped from outside instead. The child runs the module on a thread of its
+//! own and waits for it with the time limit; at the limit it sends what the
+//! module had written (its log) and exits, which ends the module's thread.
+//! The parent kills a child that has not answered a little after the limit,
+//! so a run ends whatever the child does.
+//!
+//! A child serves one run after another (its compiled modules kept by id), and
+//! the parent keeps a few idle children for the next runs: a module is
+//! compiled once per child, not once per run. A child whose run ended at a
+//! limit, or that broke the protocol, is not used again.
+//!
+//! The protocol, on the child's stdin and stdout (lengths and numbers as
+//! little-endian u64, `bytes` a length and then the bytes):
+//! - request: module id, memory limit, stdout limit, stderr limit, time limit
+//!   in nanoseconds, the module as `bytes`, the run's stdin as `bytes`;
+//! - reply: `C` once the module is compiled (the run starts), or `I` and a
+//!   message as `bytes` when it does not compile; after `C`: the run's seconds
+//!   (an f64's bits), its outcome as JSON `bytes`, its stdout and its stderr as
+//!   `bytes`.
+
+use std::collections::VecDeque;
+use std::io::{BufReader, BufWriter, Read, Write};
+use std::path::PathBuf;
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::Mutex;
+use std::sync::mpsc::{Receiver, RecvTimeoutError};
+use std::time::{Duration, Instant};
+
+use wasmtime::Module;
+use wasmtime_wasi::p2::pipe::MemoryOutputPipe;
+
+use super::{Failure, Limits, Program, Run, Sandbox};
+
+/// Idle children kept for later runs.
+const IDLE: usize = 4;
+
+/// Compiled modules a child keeps (the reference and a few submissions).
+const MODULES: usize = 4;
+
+/// How long a child may take to compile a module before it counts as stuck.
+const COMPILE_LIMIT: Duration = Duration::from_secs(120);
+
+/// How long after the time limit the parent waits for the child's own answer.
+const GRACE: Duration = Duration::from_secs(2);
+
+/// The children of one sandbox: how to start one, and the idle ones.
+pub(super) struct Children {
+    exe: PathBuf,
+    idle: Mutex<Vec<Proc>>,
+}
+
+/// One child, with a thread that reads its replies.
+struct Proc {
+    child: Child,
+    stdin: BufWriter<ChildStdin>,
+    replies: Receiver<Reply>,
+}
+
+enum Reply {
+    Compiled,
+    Invalid(String),
+    Done(Run),
+    /// The child's stdout ended or broke the protocol (why).
+    Ended(String),
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        // Killed even when idle: a child holds nothing that outlives it.
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Children {
+    pub(super) fn new(exe: PathBuf) -> Children {
+        Children { exe, idle: Mutex::new(Vec::new()) }
+    }
+
+    fn spawn(&self) -> Result<Proc, String> {
+        let mut child = Command::new(&self.exe)
+            .arg("sandbox-process")
+            .env_clear()
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .map_err(|e| format!("starting the sandbox process {}: {e}", self.exe.display()))?;
+        let (Some(stdin), Some(stdout)) = (child.stdin.take(), child.stdout.take()) else {
+            return Err("the sandbox process has no pipes".into());
+        };
+        let (send, replies) = std::sync::mpsc::channel();
+        std::thread::Builder::new()
+            .name("sandbox-replies".into())
+            .spawn(move || {
+                let mut from = BufReader::new(stdout);
+                loop {
+                    let reply = read_reply(&mut from).unwrap_or_else(Reply::Ended);
+                    let ended = matches!(reply, Reply::Ended(_));
+                    if send.send(reply).is_err() || ended {
+                        break;
+                    }
+                }
+            })
+            .map_err(|e| format!("starting the sandbox's reader: {e}"))?;
+        Ok(Proc { child, stdin: BufWriter::new(stdin), replies })
+    }
+
+    /// Runs `program` in a child. `Err`: the host could not run it (no child,
+    /// a child that failed before the run began), not the module's failure.
+    pub(super) fn run(&self, program: &Program, stdin: &[u8], limits: &Limits) -> Result<Run, String> {
+        let idle = self.idle.lock().map_err(|_| "the sandbox's pool is poisoned".to_owned())?.pop();
+        // An idle child that has gone since (killed from outside, say) is
+        // replaced once by a fresh one.
+        let proc = match idle.map(|p| start_run(p, program, stdin, limits)) {
+            Some(Ok(p)) => p,
+            Some(Err(_)) | None => start_run(self.spawn()?, program, stdin, limits)?,
+        };
+        let started = Instant::now();
+        let ended = |failure: Failure| Run {
+            stdout: Vec::new(),
+            stderr: Vec::new(),
+            seconds: started.elapsed().as_secs_f64(),
+            outcome: Err(failure),
+        };
+        let run = match proc.replies.recv_timeout(limits.time + GRACE) {
+            Ok(Reply::Done(run)) => run,
+            Ok(Reply::Ended(why)) => ended(Failure::Ended(why)),
+            Ok(Reply::Compiled | Reply::Invalid(_)) => ended(Failure::Ended("it answered out of turn".into())),
+            Err(RecvTimeoutError::Timeout) => ended(Failure::TimeLimit(limits.time)),
+            Err(RecvTimeoutError::Disconnected) => ended(Failure::Ended("its replies stopped".into())),
+        };
+        // A child that stopped a run at its time limit has exited, and one that
+        // ended is gone: neither is kept (dropping one kills and reaps it).
+        let reusable = !matches!(run.outcome, Err(Failure::TimeLimit(_) | Failure::Ended(_)));
+        if let (true, Ok(mut idle)) = (reusable, self.idle.lock())
+            && idle.len() < IDLE
+        {
+            idle.push(proc);
+        }
+        Ok(run)
+    }
+}
+
+/// Sends the run to `proc` and waits until it has compiled the module.
+fn start_run(mut proc: Proc, program: &Program, stdin: &[u8], limits: &Limits) -> Result<Proc, String> {
+    write_request(&mut proc.stdin, program, stdin, limits)
+        .map_err(|e| format!("sending the run to the sandbox process: {e}"))?;
+    match proc.replies.recv_timeout(COMPILE_LIMIT) {
+        Ok(Reply::Compiled) => Ok(proc),
+        Ok(Reply::Invalid(e)) => Err(format!("the sandbox process could not compile the module: {e}")),
+        Ok(Reply::Ended(why)) => Err(format!("the sandbox process ended before the run: {why}")),
+        Ok(Reply::Done(_)) => Err("the sandbox process answered out of turn".into()),
+        Err(_) => Err("the sandbox process did not compile the module in time".into()),
+    }
+}
+
+fn write_request(to: &mut impl Write, program: &Program, stdin: &[u8], limits: &Limits) -> std::io::Result<()> {
+    let time = u64::try_from(limits.time.as_nanos()).unwrap_or(u64::MAX);
+    for n in [program.id, limits.memory_bytes as u64, limits.stdout_bytes as u64, limits.stderr_bytes as u64, time] {
+        to.write_all(&n.to_le_bytes())?;
+    }
+    write_bytes(to, &program.bytes)?;
+    write_bytes(to, stdin)?;
+    to.flush()
+}
+
+fn write_bytes(to: &mut impl Write, bytes: &[u8]) -> std::io::Result<()> {
+    to.write_all(&(bytes.len() as u64).to_le_bytes())?;
+    to.write_all(bytes)
+}
+
+fn read_u64(from: &mut impl Read) -> std::io::Result<u64> {
+    let mut b = [0u8; 8];
+    from.read_exact(&mut b)?;
+    Ok(u64::from_le_bytes(b))
+}
+
+/// A length, then as many bytes (read as they come, so a wrong length ends
+/// at the end of the stream rather than in one huge allocation).
+fn read_bytes(from: &mut impl Read) -> std::io::Result<Vec<u8>> {
+    let n = read_u64(from)?;
+    let mut bytes = Vec::new();
+    let read = from.take(n).read_to_end(&mut bytes)?;
+    if read as u64 != n {
+        return Err(std::io::Error::new(std::io::ErrorKind::UnexpectedEof, "the stream ended inside a message"));
+    }
+    Ok(bytes)
+}
+
+fn read_reply(from: &mut impl Read) -> Result<Reply, String> {
+    let mut tag = [0u8; 1];
+    from.read_exact(&mut tag).map_err(|e| format!("reading its reply: {e}"))?;
+    let io = |e: std::io::Error| format!("reading its reply: {e}");
+    match tag[0] {
+        b'C' => Ok(Reply::Compiled),
+        b'I' => Ok(Reply::Invalid(String::from_utf8_lossy(&read_bytes(from).map_err(io)?).into_owned())),
+        b'R' => {
+            let seconds = f64::from_bits(read_u64(from).map_err(io)?);
+            let outcome: Result<(), Failure> =
+                serde_json::from_slice(&read_bytes(from).map_err(io)?).map_err(|e| format!("its outcome: {e}"))?;
+            let stdout = read_bytes(from).map_err(io)?;
+            let stderr = read_bytes(from).map_err(io)?;
+            Ok(Reply::Done(Run { stdout, stderr, seconds, outcome }))
+        }
+        other => Err(format!("an unknown reply {other:#04x}")),
+    }
+}
+
+/// The child's side (`mapbench sandbox-process`): serves runs read from stdin
+/// until it ends, each reply on stdout. Returns at the end of its input; a
+/// run stopped at its time limit ends the process (see the module's comment).
+pub fn serve() -> Result<(), String> {
+    let sandbox = Sandbox::for_child()?;
+    let mut modules: VecDeque<(u64, Module)> = VecDeque::new();
+    let mut from = BufReader::new(std::io::stdin().lock());
+    let mut to = BufWriter::new(std::io::stdout().lock());
+    let io = |e: std::io::Error| format!("the sandbox process: {e}");
+    loop {
+        let id = match read_u64(&mut from) {
+            Ok(id) => id,
+            Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => return Ok(()),
+            Err(e) => return Err(io(e)),
+        };
+        let mut n = [0u64; 4];
+        for x in &mut n {
+            *x = read_u64(&mut from).map_err(io)?;
+        }
+        let size = |x: u64| usize::try_from(x).unwrap_or(usize::MAX);
+        let limits = Limits {
+            memory_bytes: size(n[0]),
+            stdout_bytes: size(n[1]),
+            stderr_bytes: size(n[2]),
+            time: Duration::from_nanos(n[3]),
+        };
+        let bytes = read_bytes(&mut from).map_err(io)?;
+        let stdin = read_bytes(&mut from).map_err(io)?;
+        let module = match modules.iter().find(|(k, _)| *k == id) {
+            Some((_, m)) => m.clone(),
+            None => match sandbox.compile_here(&bytes) {
+                Ok(m) => {
+                    if modules.len() == MODULES {
+                        modules.pop_front();
+                    }
+                    modules.push_back((id, m.clone()));
+                    m
+                }
+                Err(e) => {
+                    to.write_all(b"I").map_err(io)?;
+                    write_bytes(&mut to, e.0.as_bytes()).map_err(io)?;
+                    to.flush().map_err(io)?;
+                    continue;
+                }
+            },
+        };
+        to.write_all(b"C").and_then(|()| to.flush()).map_err(io)?;
+        let (run, stopped) = run_bounded(&sandbox, module, stdin, limits)?;
+        to.write_all(b"R").map_err(io)?;
+        to.write_all(&run.seconds.to_bits().to_le_bytes()).map_err(io)?;
+        let outcome = serde_json::to_vec(&run.outcome).map_err(|e| format!("the sandbox process: {e}"))?;
+        write_bytes(&mut to, &outcome).map_err(io)?;
+        write_bytes(&mut to, &run.stdout).map_err(io)?;
+        write_bytes(&mut to, &run.stderr).map_err(io)?;
+        to.flush().map_err(io)?;
+        if stopped {
+            // The module's thread is still running: only the end of the process stops it.
+            std::process::exit(0);
+        }
+    }
+}
+
+/// Runs the module on a thread of its own and waits for it up to the time
+/// limit; true when it was still running then (its output so far is the run's).
+fn run_bounded(sandbox: &Sandbox, module: Module, stdin: Vec<u8>, limits: Limits) -> Result<(Run, bool), String> {
+    let stdout = MemoryOutputPipe::new(limits.stdout_bytes);
+    let stderr = MemoryOutputPipe::new(limits.stderr_bytes);
+    let (send, done) = std::sync::mpsc::channel();
+    let (sandbox_, out, err) = (sandbox.clone(), stdout.clone(), stderr.clone());
+    let started = Instant::now();
+    std::thread::Builder::new()
+        .name("sandbox-run".into())
+        .spawn(move || {
+            let _ = send.send(sandbox_.run_with(&module, stdin, &limits, out, err));
+        })
+        .map_err(|e| format!("the sandbox process: starting the run: {e}"))?;
+    Ok(match done.recv_timeout(limits.time) {
+        Ok(run) => (run, false),
+        Err(_) => {
+            let run = Run {
+                stdout: stdout.contents().to_vec(),
+                stderr: stderr.contents().to_vec(),
+                seconds: started.elapsed().as_secs_f64(),
+                outcome: Err(Failure::TimeLimit(limits.time)),
+            };
+            (run, true)
+        }
+    })
+}
