@@ -291,7 +291,17 @@ fn run_bounded(sandbox: &Sandbox, module: Module, stdin: Vec<u8>, limits: Limits
         .map_err(|e| format!("the sandbox process: starting the run: {e}"))?;
     Ok(match done.recv_timeout(limits.time) {
         Ok(run) => (run, false),
-        Err(_) => {
+        Err(RecvTimeoutError::Disconnected) => {
+            // The run's thread ended without a result: it panicked (and is gone).
+            let run = Run {
+                stdout: Vec::new(),
+                stderr: stderr.contents().to_vec(),
+                seconds: started.elapsed().as_secs_f64(),
+                outcome: Err(Failure::Trap("the module's thread panicked".into())),
+            };
+            (run, false)
+        }
+        Err(RecvTimeoutError::Timeout) => {
             let run = Run {
                 stdout: stdout.contents().to_vec(),
                 stderr: stderr.contents().to_vec(),

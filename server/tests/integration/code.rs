@@ -105,6 +105,32 @@ fn a_module_that_loops_forever_is_stopped_at_its_time_limit() {
     }
 }
 
+/// The parent's own limit: a child process that says it compiled the module
+/// and then never answers is killed a little after the time limit, and one
+/// that cannot be started is the host's error, not the module's failure.
+#[test]
+fn a_child_process_that_does_not_answer_is_killed_and_one_that_is_missing_is_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let mute = dir.path().join("mute");
+    // Reads the request (so the parent's write ends), claims the compile, then sleeps.
+    // (A background job's stdin is /dev/null unless given another descriptor.)
+    std::fs::write(&mute, "#!/bin/sh\nexec 3<&0\n/bin/cat <&3 > /dev/null &\nprintf C\nexec /bin/sleep 60\n").unwrap();
+    std::fs::set_permissions(&mute, std::os::unix::fs::PermissionsExt::from_mode(0o755)).unwrap();
+    let sandbox = Sandbox::with_children(mute).unwrap();
+    let module = sandbox.compile(&wasi_module("identity")).unwrap();
+    let limits = Limits { time: Duration::from_millis(300), ..code_limits() };
+    let t = Instant::now();
+    let run = sandbox.run(&module, b"VERTEX_SE2 0 0 0 0\n".to_vec(), &limits).unwrap();
+    assert_eq!(run.outcome, Err(Failure::TimeLimit(limits.time)));
+    assert!(t.elapsed() < Duration::from_secs(10), "killed after {:?}", t.elapsed());
+    assert!(run.stdout.is_empty() && run.stderr.is_empty());
+
+    let missing = Sandbox::with_children(dir.path().join("no-such-binary")).unwrap();
+    let module = missing.compile(&wasi_module("identity")).unwrap();
+    let e = missing.run(&module, Vec::new(), &limits).unwrap_err();
+    assert!(e.contains("starting the sandbox process") && e.contains("no-such-binary"), "{e}");
+}
+
 #[test]
 fn a_module_that_sleeps_is_refused_the_sleep_not_left_waiting_in_the_host() {
     for (how, sandbox) in sandboxes() {
