@@ -123,7 +123,11 @@ enum Command {
     Healthcheck(server::HealthcheckArgs),
     /// The sandbox's child process: serves runs of modules on stdin and stdout (started by the worker).
     #[command(hide = true)]
-    SandboxProcess,
+    SandboxProcess {
+        /// The protocol the worker speaks (the two must be the same build's).
+        #[arg(long)]
+        protocol: u32,
+    },
 }
 
 #[derive(Debug, clap::Args)]
@@ -212,7 +216,7 @@ pub fn run() -> ExitCode {
         Command::Backup(args) => server::backup(args),
         Command::Restore(args) => server::restore(args),
         Command::Healthcheck(args) => server::healthcheck(args),
-        Command::SandboxProcess => crate::sandbox::process::serve().map_err(Failure::Internal),
+        Command::SandboxProcess { protocol } => crate::sandbox::process::serve(protocol).map_err(Failure::Internal),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

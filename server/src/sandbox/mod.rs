@@ -598,12 +598,11 @@ fn failure(
     stdout: Option<&MemoryOutputPipe>,
     stderr: &MemoryOutputPipe,
 ) -> Failure {
-    if let Some(exit) = e.downcast_ref::<wasmtime_wasi::I32Exit>() {
-        return Failure::Exit(exit.0);
-    }
     if e.downcast_ref::<TimedOut>().is_some() {
         return Failure::TimeLimit(limits.time);
     }
+    // A limit the run reached explains an exit that followed it (a module
+    // whose write failed at a full stdout exits with its own status).
     if memory_hit {
         return Failure::MemoryLimit(limits.memory_bytes);
     }
@@ -613,6 +612,9 @@ fn failure(
         || full(stderr, limits.stderr_bytes)
     {
         return Failure::OutputLimit { stdout: limits.stdout_bytes, stderr: limits.stderr_bytes };
+    }
+    if let Some(exit) = e.downcast_ref::<wasmtime_wasi::I32Exit>() {
+        return Failure::Exit(exit.0);
     }
     let trap = match e.downcast_ref::<wasmtime::Trap>() {
         Some(t) => t.to_string(),

@@ -49,6 +49,14 @@ const COMPILE_LIMIT: Duration = Duration::from_secs(120);
 /// How long after the time limit the parent waits for the child's own answer.
 const GRACE: Duration = Duration::from_secs(2);
 
+/// The protocol's version, given to the child on its command line: a binary
+/// replaced under a running worker speaks its own, and refuses another.
+pub const PROTOCOL: u32 = 1;
+
+/// How often a child at work looks whether its parent is still there (a
+/// child whose worker died stops its run instead of loading the machine).
+const PARENT_CHECK: Duration = Duration::from_millis(100);
+
 /// The children of one sandbox: how to start one, and the idle ones.
 pub(super) struct Children {
     exe: PathBuf,
@@ -85,7 +93,7 @@ impl Children {
 
     fn spawn(&self) -> Result<Proc, String> {
         let mut child = Command::new(&self.exe)
-            .arg("sandbox-process")
+            .args(["sandbox-process", "--protocol", &PROTOCOL.to_string()])
             .env_clear()
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
@@ -93,6 +101,7 @@ impl Children {
             .spawn()
             .map_err(|e| format!("starting the sandbox process {}: {e}", self.exe.display()))?;
         let (Some(stdin), Some(stdout)) = (child.stdin.take(), child.stdout.take()) else {
+            let _ = child.kill().and_then(|()| child.wait());
             return Err("the sandbox process has no pipes".into());
         };
         let (send, replies) = std::sync::mpsc::channel();
@@ -108,7 +117,10 @@ impl Children {
                     }
                 }
             })
-            .map_err(|e| format!("starting the sandbox's reader: {e}"))?;
+            .map_err(|e| {
+                let _ = child.kill().and_then(|()| child.wait());
+                format!("starting the sandbox's reader: {e}")
+            })?;
         Ok(Proc { child, stdin: BufWriter::new(stdin), replies })
     }
 
@@ -216,7 +228,10 @@ fn read_reply(from: &mut impl Read) -> Result<Reply, String> {
 /// The child's side (`mapbench sandbox-process`): serves runs read from stdin
 /// until it ends, each reply on stdout. Returns at the end of its input; a
 /// run stopped at its time limit ends the process (see the module's comment).
-pub fn serve() -> Result<(), String> {
+pub fn serve(protocol: u32) -> Result<(), String> {
+    if protocol != PROTOCOL {
+        return Err(format!("the sandbox process speaks protocol {PROTOCOL}, not {protocol}: another build"));
+    }
     let sandbox = Sandbox::for_child()?;
     let mut modules: VecDeque<(u64, Module)> = VecDeque::new();
     let mut from = BufReader::new(std::io::stdin().lock());
@@ -289,7 +304,21 @@ fn run_bounded(sandbox: &Sandbox, module: Module, stdin: Vec<u8>, limits: Limits
             let _ = send.send(sandbox_.run_with(&module, stdin, &limits, out, err));
         })
         .map_err(|e| format!("the sandbox process: starting the run: {e}"))?;
-    Ok(match done.recv_timeout(limits.time) {
+    let parent = std::os::unix::process::parent_id();
+    let deadline = started + limits.time;
+    let waited = loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        match done.recv_timeout(left.min(PARENT_CHECK)) {
+            Err(RecvTimeoutError::Timeout) if !left.is_zero() => {
+                if std::os::unix::process::parent_id() != parent {
+                    // Orphaned: nobody will read the result.
+                    std::process::exit(1);
+                }
+            }
+            other => break other,
+        }
+    };
+    Ok(match waited {
         Ok(run) => (run, false),
         Err(RecvTimeoutError::Disconnected) => {
             // The run's thread ended without a result: it panicked (and is gone).
@@ -302,8 +331,10 @@ fn run_bounded(sandbox: &Sandbox, module: Module, stdin: Vec<u8>, limits: Limits
             (run, false)
         }
         Err(RecvTimeoutError::Timeout) => {
+            // Its log only: a failed run's stdout is not read, and the log
+            // must reach the parent before its own limit.
             let run = Run {
-                stdout: stdout.contents().to_vec(),
+                stdout: Vec::new(),
                 stderr: stderr.contents().to_vec(),
                 seconds: started.elapsed().as_secs_f64(),
                 outcome: Err(Failure::TimeLimit(limits.time)),

@@ -92,7 +92,8 @@ fn a_module_that_loops_forever_is_stopped_at_its_time_limit() {
         let t = Instant::now();
         let run = sandbox.run(&module, Vec::new(), &limits).unwrap();
         assert_eq!(run.outcome, Err(Failure::TimeLimit(limits.time)), "{how}");
-        let stopped = run.seconds >= 0.7 && t.elapsed() < Duration::from_secs(10);
+        // At the limit, not at the parent's backstop two seconds later.
+        let stopped = run.seconds >= 0.7 && run.seconds < 1.5 && t.elapsed() < Duration::from_secs(10);
         assert!(stopped, "{how}: stopped after {} s ({:?} here)", run.seconds, t.elapsed());
         // What it wrote before the limit is kept, as its log.
         assert!(String::from_utf8_lossy(&run.stderr).contains("spin: looping forever"), "{how}");
@@ -102,6 +103,21 @@ fn a_module_that_loops_forever_is_stopped_at_its_time_limit() {
         let identity = sandbox.compile(&wasi_module("identity")).unwrap();
         let run = sandbox.run(&identity, b"VERTEX_SE2 0 1 2 0.5\n".to_vec(), &limits).unwrap();
         assert_eq!((run.outcome, run.stdout.as_slice()), (Ok(()), &b"VERTEX_SE2 0 1 2 0.5\n"[..]), "{how}");
+    }
+}
+
+#[test]
+fn a_module_that_writes_too_much_is_stopped_at_the_output_limit() {
+    let vertices: String = (0..200).map(|k| format!("VERTEX_SE2 {k} 0 0 0\n")).collect();
+    for (how, sandbox) in sandboxes() {
+        let identity = sandbox.compile(&wasi_module("identity")).unwrap();
+        let limits = Limits { stdout_bytes: 1 << 10, ..code_limits() };
+        let run = sandbox.run(&identity, vertices.clone().into_bytes(), &limits).unwrap();
+        assert_eq!(run.outcome, Err(Failure::OutputLimit { stdout: 1 << 10, stderr: limits.stderr_bytes }), "{how}");
+        // Within the limit, the same module and sandbox run as usual.
+        let few: String = vertices.lines().take(5).map(|l| format!("{l}\n")).collect();
+        let run = sandbox.run(&identity, few.clone().into_bytes(), &limits).unwrap();
+        assert_eq!((run.outcome, run.stdout.as_slice()), (Ok(()), few.as_bytes()), "{how}");
     }
 }
 
