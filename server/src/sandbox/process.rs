@@ -162,8 +162,23 @@ impl Children {
 
 /// Sends the run to `proc` and waits until it has compiled the module.
 fn start_run(mut proc: Proc, program: &Program, stdin: &[u8], limits: &Limits) -> Result<Proc, String> {
-    write_request(&mut proc.stdin, program, stdin, limits)
-        .map_err(|e| format!("sending the run to the sandbox process: {e}"))?;
+    // Written from a thread of its own, so that a child that stops reading
+    // cannot hold this one: at the limit the child is killed, which ends the write.
+    let written = std::thread::scope(|s| {
+        let (done, wrote) = std::sync::mpsc::channel();
+        let to = &mut proc.stdin;
+        s.spawn(move || {
+            let _ = done.send(write_request(to, program, stdin, limits));
+        });
+        match wrote.recv_timeout(COMPILE_LIMIT) {
+            Ok(result) => result.map_err(|e| format!("sending the run to the sandbox process: {e}")),
+            Err(_) => {
+                let _ = proc.child.kill();
+                Err("the sandbox process did not read the run in time".to_owned())
+            }
+        }
+    });
+    written?;
     match proc.replies.recv_timeout(COMPILE_LIMIT) {
         Ok(Reply::Compiled) => Ok(proc),
         Ok(Reply::Invalid(e)) => Err(format!("the sandbox process could not compile the module: {e}")),
