@@ -121,6 +121,33 @@ fn a_module_that_writes_too_much_is_stopped_at_the_output_limit() {
     }
 }
 
+/// Several threads share one sandbox's children, each run with its own
+/// input and output; more programs than a child keeps compiled are compiled
+/// again when they come back.
+#[test]
+fn runs_from_several_threads_share_the_children_and_their_compiled_modules() {
+    let sandbox = Sandbox::with_children(env!("CARGO_BIN_EXE_mapbench").into()).unwrap();
+    let (identity, garble) = (wasi_module("identity"), wasi_module("garble"));
+    // Each compile is another program to a child (its own id), as two
+    // submissions of one module are; two modules in turn, so that a child
+    // that ran the wrong one would print the wrong lines.
+    let programs: Vec<_> =
+        (0..6).map(|k| (k % 2 == 1, sandbox.compile(if k % 2 == 0 { &identity } else { &garble }).unwrap())).collect();
+    std::thread::scope(|s| {
+        for t in 0..4 {
+            let (sandbox, programs) = (&sandbox, &programs);
+            s.spawn(move || {
+                for (k, (garbles, program)) in programs.iter().chain(&programs[..2]).enumerate() {
+                    let input = format!("VERTEX_SE2 {t} {k} 0 0\n");
+                    let run = sandbox.run(program, input.clone().into_bytes(), &code_limits()).unwrap();
+                    let expected = if *garbles { format!("VERTEX_SE2 {input}") } else { input };
+                    assert_eq!((run.outcome, run.stdout), (Ok(()), expected.into_bytes()), "thread {t}, program {k}");
+                }
+            });
+        }
+    });
+}
+
 /// The parent's own limit: a child process that says it compiled the module
 /// and then never answers is killed a little after the time limit, and one
 /// that cannot be started is the host's error, not the module's failure.
