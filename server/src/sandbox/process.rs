@@ -151,7 +151,8 @@ impl Children {
         // A child that stopped a run at its time limit has exited, and one that
         // ended is gone: neither is kept (dropping one kills and reaps it).
         let reusable = !matches!(run.outcome, Err(Failure::TimeLimit(_) | Failure::Ended(_)));
-        if let (true, Ok(mut idle)) = (reusable, self.idle.lock())
+        if reusable
+            && let Ok(mut idle) = self.idle.lock()
             && idle.len() < IDLE
         {
             idle.push(proc);
@@ -308,10 +309,9 @@ pub fn serve(protocol: u32) -> Result<(), String> {
 /// Runs the module on a thread of its own and waits for it up to the time
 /// limit; true when it was still running then (its output so far is the run's).
 fn run_bounded(sandbox: &Sandbox, module: Module, stdin: Vec<u8>, limits: Limits) -> Result<(Run, bool), String> {
-    let stdout = MemoryOutputPipe::new(limits.stdout_bytes);
     let stderr = MemoryOutputPipe::new(limits.stderr_bytes);
     let (send, done) = std::sync::mpsc::channel();
-    let (sandbox_, out, err) = (sandbox.clone(), stdout.clone(), stderr.clone());
+    let (sandbox_, out, err) = (sandbox.clone(), MemoryOutputPipe::new(limits.stdout_bytes), stderr.clone());
     let started = Instant::now();
     std::thread::Builder::new()
         .name("sandbox-run".into())
@@ -333,28 +333,18 @@ fn run_bounded(sandbox: &Sandbox, module: Module, stdin: Vec<u8>, limits: Limits
             other => break other,
         }
     };
+    // Its log only: a failed run's stdout is not read, and at the limit the
+    // log must reach the parent before the parent's own limit.
+    let failed = |failure| Run {
+        stdout: Vec::new(),
+        stderr: stderr.contents().to_vec(),
+        seconds: started.elapsed().as_secs_f64(),
+        outcome: Err(failure),
+    };
     Ok(match waited {
         Ok(run) => (run, false),
-        Err(RecvTimeoutError::Disconnected) => {
-            // The run's thread ended without a result: it panicked (and is gone).
-            let run = Run {
-                stdout: Vec::new(),
-                stderr: stderr.contents().to_vec(),
-                seconds: started.elapsed().as_secs_f64(),
-                outcome: Err(Failure::Trap("the module's thread panicked".into())),
-            };
-            (run, false)
-        }
-        Err(RecvTimeoutError::Timeout) => {
-            // Its log only: a failed run's stdout is not read, and the log
-            // must reach the parent before its own limit.
-            let run = Run {
-                stdout: Vec::new(),
-                stderr: stderr.contents().to_vec(),
-                seconds: started.elapsed().as_secs_f64(),
-                outcome: Err(Failure::TimeLimit(limits.time)),
-            };
-            (run, true)
-        }
+        // The run's thread ended without a result: it panicked (and is gone).
+        Err(RecvTimeoutError::Disconnected) => (failed(Failure::Trap("the module's thread panicked".into())), false),
+        Err(RecvTimeoutError::Timeout) => (failed(Failure::TimeLimit(limits.time)), true),
     })
 }
