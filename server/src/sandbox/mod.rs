@@ -74,9 +74,6 @@ pub enum Failure {
     Exit(i32),
     #[error("trapped: {0}")]
     Trap(String),
-    /// A run in a child process whose process ended without its result.
-    #[error("stopped: its sandbox process ended without a result ({0})")]
-    Ended(String),
 }
 
 /// What one run produced.

@@ -23,13 +23,21 @@
 //!   message as `bytes` when it does not compile; after `C`: the run's seconds
 //!   (an f64's bits), its outcome as JSON `bytes`, its stdout and its stderr as
 //!   `bytes`.
+//!
+//! The parent trusts no length the child sends: the run's stdout and stderr
+//! may be at most the run's limits, a message at most [`MESSAGE_LIMIT`], so a
+//! child that broke out of its module cannot make the worker allocate more.
+//! A child that ends during a run without its reply did not end by the
+//! module (whose every failure the child reports): that is the host's error,
+//! and the job is tried again.
 
 use std::collections::VecDeque;
 use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::PathBuf;
 use std::process::{Child, ChildStdin, Command, Stdio};
-use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use wasmtime::Module;
@@ -53,6 +61,13 @@ const GRACE: Duration = Duration::from_secs(2);
 /// replaced under a running worker speaks its own, and refuses another.
 pub const PROTOCOL: u32 = 1;
 
+/// The longest outcome or compile message a child may send.
+const MESSAGE_LIMIT: usize = 1 << 20;
+
+/// How long the parent waits for a child that ended its replies to exit, to
+/// say how it ended.
+const EXIT_WAIT: Duration = Duration::from_secs(1);
+
 /// How often a child at work looks whether its parent is still there (a
 /// child whose worker died stops its run instead of loading the machine).
 const PARENT_CHECK: Duration = Duration::from_millis(100);
@@ -68,6 +83,8 @@ struct Proc {
     child: Child,
     stdin: BufWriter<ChildStdin>,
     replies: Receiver<Reply>,
+    /// The current run's stdout and stderr limits, read by the reply thread.
+    caps: Arc<[AtomicUsize; 2]>,
 }
 
 enum Reply {
@@ -105,12 +122,15 @@ impl Children {
             return Err("the sandbox process has no pipes".into());
         };
         let (send, replies) = std::sync::mpsc::channel();
+        let caps: Arc<[AtomicUsize; 2]> = Arc::new([AtomicUsize::new(0), AtomicUsize::new(0)]);
+        let caps_ = caps.clone();
         std::thread::Builder::new()
             .name("sandbox-replies".into())
             .spawn(move || {
                 let mut from = BufReader::new(stdout);
                 loop {
-                    let reply = read_reply(&mut from).unwrap_or_else(Reply::Ended);
+                    let caps = [caps_[0].load(Ordering::Acquire), caps_[1].load(Ordering::Acquire)];
+                    let reply = read_reply(&mut from, caps).unwrap_or_else(Reply::Ended);
                     let ended = matches!(reply, Reply::Ended(_));
                     if send.send(reply).is_err() || ended {
                         break;
@@ -121,11 +141,12 @@ impl Children {
                 let _ = child.kill().and_then(|()| child.wait());
                 format!("starting the sandbox's reader: {e}")
             })?;
-        Ok(Proc { child, stdin: BufWriter::new(stdin), replies })
+        Ok(Proc { child, stdin: BufWriter::new(stdin), replies, caps })
     }
 
     /// Runs `program` in a child. `Err`: the host could not run it (no child,
-    /// a child that failed before the run began), not the module's failure.
+    /// a child that failed before the run began or ended during it without its
+    /// reply), not the module's failure.
     pub(super) fn run(&self, program: &Program, stdin: &[u8], limits: &Limits) -> Result<Run, String> {
         let idle = self.idle.lock().map_err(|_| "the sandbox's pool is poisoned".to_owned())?.pop();
         // An idle child that has gone since (killed from outside, say) is
@@ -135,22 +156,21 @@ impl Children {
             Some(Err(_)) | None => start_run(self.spawn()?, program, stdin, limits)?,
         };
         let started = Instant::now();
-        let ended = |failure: Failure| Run {
-            stdout: Vec::new(),
-            stderr: Vec::new(),
-            seconds: started.elapsed().as_secs_f64(),
-            outcome: Err(failure),
-        };
         let run = match proc.replies.recv_timeout(limits.time + GRACE) {
             Ok(Reply::Done(run)) => run,
-            Ok(Reply::Ended(why)) => ended(Failure::Ended(why)),
-            Ok(Reply::Compiled | Reply::Invalid(_)) => ended(Failure::Ended("it answered out of turn".into())),
-            Err(RecvTimeoutError::Timeout) => ended(Failure::TimeLimit(limits.time)),
-            Err(RecvTimeoutError::Disconnected) => ended(Failure::Ended("its replies stopped".into())),
+            Ok(Reply::Ended(why)) => return Err(proc.ended(&why)),
+            Ok(Reply::Compiled | Reply::Invalid(_)) => return Err(proc.ended("it answered out of turn")),
+            Err(RecvTimeoutError::Timeout) => Run {
+                stdout: Vec::new(),
+                stderr: Vec::new(),
+                seconds: started.elapsed().as_secs_f64(),
+                outcome: Err(Failure::TimeLimit(limits.time)),
+            },
+            Err(RecvTimeoutError::Disconnected) => return Err(proc.ended("its replies stopped")),
         };
-        // A child that stopped a run at its time limit has exited, and one that
-        // ended is gone: neither is kept (dropping one kills and reaps it).
-        let reusable = !matches!(run.outcome, Err(Failure::TimeLimit(_) | Failure::Ended(_)));
+        // A child that stopped a run at its time limit has exited: it is not
+        // kept (dropping one kills and reaps it).
+        let reusable = !matches!(run.outcome, Err(Failure::TimeLimit(_)));
         if reusable
             && let Ok(mut idle) = self.idle.lock()
             && idle.len() < IDLE
@@ -161,8 +181,34 @@ impl Children {
     }
 }
 
+impl Proc {
+    /// The host's error for a child that ended during a run without its
+    /// reply (`why`: what the reply thread saw), with how the process ended:
+    /// a signal the parent did not send is the host's (its out-of-memory
+    /// killer, an operator), never the module's, whose failures the child reports.
+    fn ended(mut self, why: &str) -> String {
+        let waited = Instant::now();
+        let status = loop {
+            match self.child.try_wait() {
+                Ok(Some(status)) => break Some(status),
+                Ok(None) if waited.elapsed() < EXIT_WAIT => std::thread::sleep(Duration::from_millis(10)),
+                Ok(None) | Err(_) => break None,
+            }
+        };
+        let how = match status.map(|s| (s.code(), std::os::unix::process::ExitStatusExt::signal(&s))) {
+            Some((_, Some(signal))) => format!("it was killed by signal {signal}"),
+            Some((Some(code), _)) => format!("it exited with status {code}"),
+            _ => "it did not exit, and was killed".to_owned(),
+        };
+        format!("the sandbox process ended during the run without its result ({why}; {how})")
+    }
+}
+
 /// Sends the run to `proc` and waits until it has compiled the module.
 fn start_run(mut proc: Proc, program: &Program, stdin: &[u8], limits: &Limits) -> Result<Proc, String> {
+    // Before the request: the reply thread reads the run's reply with them.
+    proc.caps[0].store(limits.stdout_bytes, Ordering::Release);
+    proc.caps[1].store(limits.stderr_bytes, Ordering::Release);
     // Written from a thread of its own, so that a child that stops reading
     // cannot hold this one: at the limit the child is killed, which ends the write.
     let written = std::thread::scope(|s| {
@@ -210,10 +256,14 @@ fn read_u64(from: &mut impl Read) -> std::io::Result<u64> {
     Ok(u64::from_le_bytes(b))
 }
 
-/// A length, then as many bytes (read as they come, so a wrong length ends
-/// at the end of the stream rather than in one huge allocation).
-fn read_bytes(from: &mut impl Read) -> std::io::Result<Vec<u8>> {
+/// A length of at most `limit`, then as many bytes (read as they come, so a
+/// wrong length ends at the end of the stream rather than in one huge allocation).
+fn read_bytes(from: &mut impl Read, limit: usize) -> std::io::Result<Vec<u8>> {
     let n = read_u64(from)?;
+    if n > limit as u64 {
+        let e = format!("a message of {n} bytes, over its limit of {limit}");
+        return Err(std::io::Error::new(std::io::ErrorKind::InvalidData, e));
+    }
     let mut bytes = Vec::new();
     let read = from.take(n).read_to_end(&mut bytes)?;
     if read as u64 != n {
@@ -222,19 +272,20 @@ fn read_bytes(from: &mut impl Read) -> std::io::Result<Vec<u8>> {
     Ok(bytes)
 }
 
-fn read_reply(from: &mut impl Read) -> Result<Reply, String> {
+/// One reply; `caps`: the run's stdout and stderr limits.
+fn read_reply(from: &mut impl Read, caps: [usize; 2]) -> Result<Reply, String> {
     let mut tag = [0u8; 1];
     from.read_exact(&mut tag).map_err(|e| format!("reading its reply: {e}"))?;
     let io = |e: std::io::Error| format!("reading its reply: {e}");
     match tag[0] {
         b'C' => Ok(Reply::Compiled),
-        b'I' => Ok(Reply::Invalid(String::from_utf8_lossy(&read_bytes(from).map_err(io)?).into_owned())),
+        b'I' => Ok(Reply::Invalid(String::from_utf8_lossy(&read_bytes(from, MESSAGE_LIMIT).map_err(io)?).into_owned())),
         b'R' => {
             let seconds = f64::from_bits(read_u64(from).map_err(io)?);
-            let outcome: Result<(), Failure> =
-                serde_json::from_slice(&read_bytes(from).map_err(io)?).map_err(|e| format!("its outcome: {e}"))?;
-            let stdout = read_bytes(from).map_err(io)?;
-            let stderr = read_bytes(from).map_err(io)?;
+            let outcome: Result<(), Failure> = serde_json::from_slice(&read_bytes(from, MESSAGE_LIMIT).map_err(io)?)
+                .map_err(|e| format!("its outcome: {e}"))?;
+            let stdout = read_bytes(from, caps[0]).map_err(io)?;
+            let stderr = read_bytes(from, caps[1]).map_err(io)?;
             Ok(Reply::Done(Run { stdout, stderr, seconds, outcome }))
         }
         other => Err(format!("an unknown reply {other:#04x}")),
@@ -270,8 +321,9 @@ pub fn serve(protocol: u32) -> Result<(), String> {
             stderr_bytes: size(n[2]),
             time: Duration::from_nanos(n[3]),
         };
-        let bytes = read_bytes(&mut from).map_err(io)?;
-        let stdin = read_bytes(&mut from).map_err(io)?;
+        // The parent is trusted: its lengths are what it sends.
+        let bytes = read_bytes(&mut from, usize::MAX).map_err(io)?;
+        let stdin = read_bytes(&mut from, usize::MAX).map_err(io)?;
         let module = match modules.iter().find(|(k, _)| *k == id) {
             Some((_, m)) => m.clone(),
             None => match sandbox.compile_here(&bytes) {

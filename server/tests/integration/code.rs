@@ -174,6 +174,45 @@ fn a_child_process_that_does_not_answer_is_killed_and_one_that_is_missing_is_an_
     assert!(e.contains("starting the sandbox process") && e.contains("no-such-binary"), "{e}");
 }
 
+/// A fake sandbox process from a shell script: it reads the request, claims
+/// the compile, then does `then`.
+fn fake_child(dir: &std::path::Path, name: &str, then: &str) -> Sandbox {
+    let path = dir.join(name);
+    std::fs::write(&path, format!("#!/bin/sh\nexec 3<&0\n/bin/cat <&3 > /dev/null &\nprintf C\n{then}\n")).unwrap();
+    std::fs::set_permissions(&path, std::os::unix::fs::PermissionsExt::from_mode(0o755)).unwrap();
+    Sandbox::with_children(path).unwrap()
+}
+
+/// A child that dies during a run (the host's out-of-memory killer, an
+/// operator's kill) is the host's error, so the job is tried again, not the
+/// module's failure; and a child whose reply claims more output than the
+/// run's limits is refused before the parent allocates it.
+#[test]
+fn a_child_process_killed_during_a_run_or_answering_too_much_is_the_hosts_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = b"VERTEX_SE2 0 0 0 0\n".to_vec();
+
+    let killed = fake_child(dir.path(), "killed", "kill -9 $$");
+    let module = killed.compile(&wasi_module("identity")).unwrap();
+    let e = killed.run(&module, input.clone(), &code_limits()).unwrap_err();
+    assert!(e.contains("ended during the run") && e.contains("killed by signal 9"), "{e}");
+
+    let exited = fake_child(dir.path(), "exited", "exit 3");
+    let module = exited.compile(&wasi_module("identity")).unwrap();
+    let e = exited.run(&module, input.clone(), &code_limits()).unwrap_err();
+    assert!(e.contains("ended during the run") && e.contains("exited with status 3"), "{e}");
+
+    // A reply: 'R', the seconds (0.0), the outcome `{"Ok":null}`, then a
+    // stdout length of 2^62 bytes, which no limit allows.
+    let reply = r#"printf 'R\0\0\0\0\0\0\0\0\013\0\0\0\0\0\0\0{"Ok":null}\0\0\0\0\0\0\0\100'; exec /bin/sleep 60"#;
+    let boastful = fake_child(dir.path(), "boastful", reply);
+    let module = boastful.compile(&wasi_module("identity")).unwrap();
+    let t = Instant::now();
+    let e = boastful.run(&module, input, &code_limits()).unwrap_err();
+    assert!(e.contains("over its limit of") && e.contains(&code_limits().stdout_bytes.to_string()), "{e}");
+    assert!(t.elapsed() < Duration::from_secs(10), "answered after {:?}", t.elapsed());
+}
+
 #[test]
 fn a_module_that_sleeps_is_refused_the_sleep_not_left_waiting_in_the_host() {
     for (how, sandbox) in sandboxes() {
