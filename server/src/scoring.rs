@@ -217,6 +217,8 @@ impl Scored {
             seconds,
             evaluator_version: self.evaluator_version.to_owned(),
             timed_by,
+            // The one place a time is stamped with the sandbox that measured it.
+            sandbox_version: (timed_by == TimedBy::Sandbox).then(|| crate::sandbox::VERSION.to_owned()),
         }
     }
 }

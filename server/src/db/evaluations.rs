@@ -13,6 +13,8 @@ pub struct EvaluationRow {
     pub evaluator_version: String,
     /// Who measured `seconds`.
     pub timed_by: TimedBy,
+    /// The sandbox's version, where the sandbox timed it (`crate::sandbox::VERSION`).
+    pub sandbox_version: Option<String>,
 }
 
 /// Inserts one evaluation. The primary key (submission, dataset) makes a second
@@ -20,8 +22,8 @@ pub struct EvaluationRow {
 pub async fn insert_evaluation(db: &mut Conn, e: &EvaluationRow) -> Result<(), sqlx::Error> {
     on!(db, |db| sqlx::query(
         "INSERT INTO evaluations (submission_id, dataset_id, scores, solved, seconds, evaluator_version, created_at,
-             timed_by)
-         VALUES ($1, $2, $3, $4, $5, $6, $7, $8)",
+             timed_by, sandbox_version)
+         VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9)",
     )
     .bind(e.submission_id)
     .bind(e.dataset_id)
@@ -31,6 +33,7 @@ pub async fn insert_evaluation(db: &mut Conn, e: &EvaluationRow) -> Result<(), s
     .bind(&e.evaluator_version)
     .bind(now_ms())
     .bind(e.timed_by)
+    .bind(&e.sandbox_version)
     .execute(db)
     .await
     .map(|r| r.rows_affected()))
@@ -87,7 +90,8 @@ pub async fn delete_posteriors(db: &mut Conn, submission_id: i64) -> Result<(), 
 
 pub async fn evaluations_of_submission(db: &mut Conn, submission_id: i64) -> Result<Vec<EvaluationRow>, sqlx::Error> {
     on!(db, |db| sqlx::query_as(
-        "SELECT e.submission_id, e.dataset_id, e.scores, e.solved, e.seconds, e.evaluator_version, e.timed_by
+        "SELECT e.submission_id, e.dataset_id, e.scores, e.solved, e.seconds, e.evaluator_version, e.timed_by,
+             e.sandbox_version
          FROM evaluations e JOIN datasets d ON d.id = e.dataset_id
          WHERE e.submission_id = $1 ORDER BY d.position",
     )
@@ -98,7 +102,8 @@ pub async fn evaluations_of_submission(db: &mut Conn, submission_id: i64) -> Res
 
 pub async fn evaluations_of_suite(db: &mut Conn, suite_id: i64) -> Result<Vec<EvaluationRow>, sqlx::Error> {
     on!(db, |db| sqlx::query_as(
-        "SELECT e.submission_id, e.dataset_id, e.scores, e.solved, e.seconds, e.evaluator_version, e.timed_by
+        "SELECT e.submission_id, e.dataset_id, e.scores, e.solved, e.seconds, e.evaluator_version, e.timed_by,
+             e.sandbox_version
          FROM evaluations e JOIN submissions s ON s.id = e.submission_id
          WHERE s.suite_id = $1 AND s.status = 'done'",
     )

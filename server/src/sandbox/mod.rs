@@ -39,6 +39,17 @@ use wasmtime_wasi::WasiCtxBuilder;
 use wasmtime_wasi::p1::WasiP1Ctx;
 use wasmtime_wasi::p2::pipe::{MemoryInputPipe, MemoryOutputPipe};
 
+/// How this build's sandbox times a run, stored with every time it measured
+/// (`evaluations.sandbox_version`): times of two versions are not comparable,
+/// so /admin flags a suite holding times of another. Bump it with any change
+/// to how modules are compiled or run (the engine's settings, wasmtime, where
+/// runs happen).
+/// - "1" (stored as NULL): every run in the worker's process, compiled with epoch checks;
+/// - "2": batch runs in child processes compiled without them (online runs
+///   as in "1"; a host whose binary cannot find its own path falls back to
+///   "1" for batch runs too, and says so in its log).
+pub const VERSION: &str = "2";
+
 /// How often the ticker advances the engine's epoch: the resolution of the time limit.
 const TICK: Duration = Duration::from_millis(10);
 

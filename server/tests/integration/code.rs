@@ -538,6 +538,61 @@ async fn a_code_submission_is_run_timed_and_ranked_by_the_server() {
     server.stop().await;
 }
 
+/// Every time the sandbox measured is stored with the sandbox's version, and
+/// /admin flags a suite holding times of another version (measured before an
+/// upgrade that changed how modules run), since those are not comparable.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sandbox_times_carry_the_sandbox_version_and_older_ones_are_flagged() {
+    let server = common::start().await;
+    let client = reqwest::Client::new();
+    take_code(&server, "tiny-2d", Accepts::Both, false).await;
+    let v = run_code(&server, "tiny-2d", "Versioned", wasi_module("identity")).await;
+    assert_eq!(v["status"], "done", "{v}");
+    let versions = || async {
+        sqlx::query_as::<_, (String, Option<String>, i64)>(
+            "SELECT timed_by, sandbox_version, count(*) FROM evaluations GROUP BY 1, 2 ORDER BY 1, 2",
+        )
+        .fetch_all(&server.pool)
+        .await
+        .unwrap()
+    };
+    let stamped = versions().await;
+    assert_eq!(
+        stamped.iter().filter(|(by, _, _)| by == "sandbox").collect::<Vec<_>>(),
+        [&("sandbox".to_owned(), Some(mapbench::sandbox::VERSION.to_owned()), 4)],
+        "the WASI row and the submission, 2 datasets each: {stamped:?}"
+    );
+    assert!(stamped.iter().all(|(by, v, _)| by == "sandbox" || v.is_none()), "{stamped:?}");
+
+    let token = common::token_for(&server, "boss").await;
+    assert!(mapbench::db::set_admin(&server.db, "boss", true).await.unwrap());
+    let no_redirect = reqwest::Client::builder().redirect(reqwest::redirect::Policy::none()).build().unwrap();
+    let signed_in = common::sign_in_with_token(&no_redirect, &server, &token, "/").await;
+    let admin = common::set_cookie(&signed_in, "mapbench_session").unwrap();
+    let suite_row = |page: &str| {
+        let at = page.find(r#"<small class="slug">tiny-2d</small>"#).unwrap();
+        page[at..at + page[at..].find("</tr>").unwrap()].to_owned()
+    };
+    let page = client.get(server.url("/admin")).header("cookie", &admin).send().await.unwrap().text().await.unwrap();
+    let row = suite_row(&page);
+    assert!(row.contains(&format!("{} × 4", mapbench::sandbox::VERSION)) && !row.contains("older scores"), "{row}");
+
+    // As if two of the times had been measured before the version was kept.
+    sqlx::query(
+        "UPDATE evaluations SET sandbox_version = NULL WHERE submission_id = (SELECT max(submission_id) FROM evaluations)",
+    )
+    .execute(&server.pool)
+    .await
+    .unwrap();
+    let page = client.get(server.url("/admin")).header("cookie", &admin).send().await.unwrap().text().await.unwrap();
+    let row = suite_row(&page);
+    assert!(
+        row.contains(&format!("1 × 2, {} × 2", mapbench::sandbox::VERSION)) && row.contains("older scores"),
+        "{row}"
+    );
+    server.stop().await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn code_submissions_are_refused_with_reasons() {
     let server = common::start().await;

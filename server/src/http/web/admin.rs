@@ -44,7 +44,10 @@ struct SuiteRow {
     name: String,
     /// "0.4.0 × 12, 0.3.0 × 2"
     versions: String,
-    /// Some scores were made by another evaluator than this server's.
+    /// Of the times the sandbox measured: "2 × 12, 1 × 3" (empty: none).
+    sandbox_versions: String,
+    /// Some scores were made by another evaluator than this server's, or
+    /// some times measured by another sandbox.
     stale: bool,
 }
 
@@ -66,6 +69,7 @@ struct SubmissionRow {
 struct AdminPage {
     nav: Nav,
     evaluator_version: &'static str,
+    sandbox_version: &'static str,
     suites: Vec<SuiteRow>,
     submissions: Vec<SubmissionRow>,
     /// Accounts awaiting approval (`--signup approve`).
@@ -78,10 +82,17 @@ async fn admin_page(State(state): Shared, viewer: Viewer) -> Result<AdminPage, W
     let mut rows = Vec::new();
     for s in &suites {
         let versions = crate::app::moderation::evaluator_versions(&state.pool, s.id).await?;
+        let sandbox: Vec<(String, i64)> = crate::app::moderation::sandbox_versions(&state.pool, s.id)
+            .await?
+            .into_iter()
+            .map(|(v, n)| (v.unwrap_or_else(|| "1".to_owned()), n))
+            .collect();
         rows.push(SuiteRow {
             slug: s.slug.clone(),
             name: s.name.clone(),
-            stale: versions.iter().any(|(v, _)| v != mapbench_evaluator::VERSION),
+            stale: versions.iter().any(|(v, _)| v != mapbench_evaluator::VERSION)
+                || sandbox.iter().any(|(v, _)| v != crate::sandbox::VERSION),
+            sandbox_versions: sandbox.iter().map(|(v, n)| format!("{v} × {n}")).collect::<Vec<_>>().join(", "),
             versions: if versions.is_empty() {
                 "no scores yet".to_owned()
             } else {
@@ -119,6 +130,7 @@ async fn admin_page(State(state): Shared, viewer: Viewer) -> Result<AdminPage, W
     Ok(AdminPage {
         nav: Nav::from(&viewer),
         evaluator_version: mapbench_evaluator::VERSION,
+        sandbox_version: crate::sandbox::VERSION,
         suites: rows,
         submissions,
         awaiting,
@@ -191,12 +203,23 @@ mod tests {
                 admin: true,
             },
             evaluator_version: "9.9.9",
-            suites: vec![SuiteRow {
-                slug: "tiny-2d".into(),
-                name: "Tiny <2D>".into(),
-                versions: "9.9.8 × 2, 9.9.9 × 10".into(),
-                stale: true,
-            }],
+            sandbox_version: "2",
+            suites: vec![
+                SuiteRow {
+                    slug: "tiny-2d".into(),
+                    name: "Tiny <2D>".into(),
+                    versions: "9.9.8 × 2, 9.9.9 × 10".into(),
+                    sandbox_versions: String::new(),
+                    stale: true,
+                },
+                SuiteRow {
+                    slug: "code-2d".into(),
+                    name: "Code 2D".into(),
+                    versions: "9.9.9 × 10".into(),
+                    sandbox_versions: "1 × 2, 2 × 3".into(),
+                    stale: true,
+                },
+            ],
             submissions: vec![
                 SubmissionRow {
                     id: 9,
