@@ -13,7 +13,11 @@ ms), so that the polling's period does not enter the figure (polling
 faster would load the server it measures: 8 clients every 2 ms are
 thousands of queries a second).
 Prints the median, p90, p99 and max over all submissions.
+With --code MODULE the suite takes code, and each submission is that WASI
+module (each copy with a custom section of its own, so that no two are the
+same upload): the time then includes the module's checks, compiles and run.
 Standard library only. Usage: scripts/bench-upload.py [--clients 8] [--per-client 25] [--workers 1] [--binary PATH]
+[--code MODULE]
 """
 import argparse, io, os, subprocess, sys, tempfile, threading, time, urllib.request, zipfile
 
@@ -33,6 +37,7 @@ def main():
     ap.add_argument("--per-client", type=int, default=25)
     ap.add_argument("--workers", type=int, default=1, help="serve --workers (jobs at once in the server)")
     ap.add_argument("--binary", default=MB, help="the mapbench to measure (default: the release build; another one for an A/B)")
+    ap.add_argument("--code", help="a WASI module to submit as code (e.g. the reference gauss-newton.wasm)")
     ap.add_argument("--datasets", default=os.environ.get("MAPBENCH_DATASETS",
                                                          os.path.join(ROOT, "..", "shared", "datasets")))
     a = ap.parse_args()
@@ -50,6 +55,9 @@ def main():
             imp += ["--truth", truth]
         subprocess.run(imp, capture_output=True, check=True)
         subprocess.run([mb, "suite", "quota", "load", "--count", "0"] + dirs, capture_output=True, check=True)
+        if a.code:
+            subprocess.run([mb, "suite", "accept", "load", "code"] + dirs, capture_output=True, check=True)
+            module = open(a.code, "rb").read()
         token = subprocess.run([mb, "token", "create", "--name", "bench"] + dirs, capture_output=True, text=True,
                                check=True).stdout.strip()
         posterior = os.path.join(tmp, "m3500.g2o")
@@ -62,6 +70,10 @@ def main():
             base = p.stdout.readline().strip().removeprefix("listening on ")
 
             def archive(i):
+                if a.code:
+                    # A custom section (id 0): its size, its name's length and name, then nothing.
+                    name = f"copy {i}".encode()
+                    return module + bytes([0, len(name) + 1, len(name)]) + name
                 buf = io.BytesIO()
                 with zipfile.ZipFile(buf, "w") as z:
                     z.writestr("m3500.g2o", data + f"# submission {i}\n".encode())
@@ -77,7 +89,10 @@ def main():
                 for k in range(a.per_client):
                     i = c * a.per_client + k
                     try:
-                        sid = post_submission(base, token, {"suite": "load", "method": f"m {i}"}, archives[i])
+                        meta = {"suite": "load", "method": f"m {i}"}
+                        if a.code:
+                            meta["kind"] = "code"
+                        sid = post_submission(base, token, meta, archives[i], "solver.wasm" if a.code else "r.zip")
                         while get(f"{base}/api/v1/submissions/{sid}", token)["status"] not in ("done", "failed"):
                             time.sleep(0.02)
                         with lock:
@@ -95,7 +110,7 @@ def main():
             for sid in ids:
                 while (v := get(f"{base}/api/v1/submissions/{sid}", token))["status"] not in ("done", "failed"):
                     time.sleep(0.05)
-                if v["status"] != "done":
+                if v["status"] != "done" or v.get("error"):
                     errors.append(f"submission {sid}: {v['status']} {v.get('error')}")
                 latencies.append((v["finished_at"] - v["created_at"]) / 1e3)
             wall = time.perf_counter() - t0

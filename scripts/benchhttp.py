@@ -14,12 +14,12 @@ def get(url, token=None):
         return json.loads(r.read())
 
 
-def post_submission(base, token, meta, archive):
-    """Uploads `archive` (zip bytes) with `meta` as a multipart form; returns the submission's id."""
+def post_submission(base, token, meta, archive, filename="r.zip"):
+    """Uploads `archive` (zip bytes, or a module's) with `meta` as a multipart form; returns the submission's id."""
     boundary = "mapbenchbench"
     body = io.BytesIO()
     for name, value, ctype, fname in (("meta", json.dumps(meta).encode(), "application/json", None),
-                                      ("archive", archive, "application/zip", "r.zip")):
+                                      ("archive", archive, "application/zip", filename)):
         body.write(f"--{boundary}\r\nContent-Disposition: form-data; name=\"{name}\"".encode())
         if fname:
             body.write(f"; filename=\"{fname}\"".encode())

@@ -85,6 +85,10 @@ pub enum Failure {
     Exit(i32),
     #[error("trapped: {0}")]
     Trap(String),
+    /// A module that passed the check but that the engine could not compile
+    /// (an implementation limit, say), found where the run was to start.
+    #[error("was refused by the sandbox: {0}")]
+    Compile(String),
 }
 
 /// What one run produced.
@@ -97,15 +101,24 @@ pub struct Run {
     pub outcome: Result<(), Failure>,
 }
 
+impl Run {
+    /// A run that never started: the engine could not compile the module.
+    fn refused(why: String) -> Run {
+        Run { stdout: Vec::new(), stderr: Vec::new(), seconds: 0.0, outcome: Err(Failure::Compile(why)) }
+    }
+}
+
 /// A module that cannot be run at all.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("{0}")]
 pub struct Invalid(pub String);
 
-/// A compiled module, with its bytes (what a child process compiles again).
+/// A checked module, with its bytes (what a child process compiles).
 #[derive(Clone)]
 pub struct Program {
-    module: Module,
+    /// Compiled in this process on its first run here (online runs, a
+    /// sandbox without children): batch runs in children never need it.
+    module: Arc<std::sync::OnceLock<Module>>,
     bytes: Arc<[u8]>,
     /// Unique in this process: a child keeps its compiled modules by it.
     id: u64,
@@ -289,10 +302,30 @@ impl Sandbox {
         Module::validate(engine, bytes).map_err(|e| Invalid(format!("not a valid WebAssembly module: {e:#}")))
     }
 
-    /// Compiles a module (CPU work: seconds for a large one).
+    /// Checks a module and makes it a [`Program`]. Without children it is
+    /// compiled here and now (CPU work: seconds for a large one), so that a
+    /// module the engine cannot compile is refused here; with children it is
+    /// compiled by each child that runs it, and here only for a run in this
+    /// process (an online run), so a batch-only suite compiles it once per
+    /// child instead of once more in the worker.
     pub fn compile(&self, bytes: &[u8]) -> Result<Program, Invalid> {
-        let module = self.compile_here(bytes)?;
-        Ok(Program { module, bytes: bytes.into(), id: PROGRAMS.fetch_add(1, Ordering::Relaxed) })
+        Self::check(bytes)?;
+        let program =
+            Program { module: Arc::default(), bytes: bytes.into(), id: PROGRAMS.fetch_add(1, Ordering::Relaxed) };
+        if self.children.is_none() {
+            self.module_of(&program)?;
+        }
+        Ok(program)
+    }
+
+    /// `program` compiled in this process (the first time, by this call).
+    fn module_of(&self, program: &Program) -> Result<Module, Invalid> {
+        if let Some(module) = program.module.get() {
+            return Ok(module.clone());
+        }
+        let module =
+            Module::new(&self.engine, &program.bytes).map_err(|e| Invalid(format!("it does not compile: {e}")))?;
+        Ok(program.module.get_or_init(|| module).clone())
     }
 
     fn compile_here(&self, bytes: &[u8]) -> Result<Module, Invalid> {
@@ -307,9 +340,13 @@ impl Sandbox {
         match &self.children {
             Some(children) => children.run(program, &stdin, limits),
             None => {
+                let module = match self.module_of(program) {
+                    Ok(m) => m,
+                    Err(e) => return Ok(Run::refused(e.0)),
+                };
                 let stdout = MemoryOutputPipe::new(limits.stdout_bytes);
                 let stderr = MemoryOutputPipe::new(limits.stderr_bytes);
-                Ok(self.run_with(&program.module, stdin, limits, stdout, stderr))
+                Ok(self.run_with(&module, stdin, limits, stdout, stderr))
             }
         }
     }
@@ -421,6 +458,19 @@ impl Sandbox {
         quote: bool,
     ) -> OnlineRun {
         use std::sync::atomic::AtomicBool;
+        let module = match self.module_of(program) {
+            Ok(m) => m,
+            Err(e) => {
+                let refused = Run::refused(e.0);
+                return OnlineRun {
+                    step_seconds: Vec::new(),
+                    estimates: Vec::new(),
+                    stderr: Vec::new(),
+                    seconds: 0.0,
+                    outcome: refused.outcome.map_err(OnlineFailure::Run),
+                };
+            }
+        };
         let (host_in, guest_in) = tokio::io::duplex(PIPE_BYTES);
         let (guest_out, host_out) = tokio::io::duplex(PIPE_BYTES);
         let stderr = MemoryOutputPipe::new(limits.run.stderr_bytes);
@@ -438,8 +488,7 @@ impl Sandbox {
         // broken reply): its next epoch check traps.
         let abort = Arc::new(AtomicBool::new(false));
         let guest = {
-            let (engine, linker, module, run) =
-                (self.engine.clone(), self.linker.clone(), program.module.clone(), limits.run);
+            let (engine, linker, module, run) = (self.engine.clone(), self.linker.clone(), module, limits.run);
             let (abort, stopped, log) = (abort.clone(), abort.clone(), stderr.clone());
             std::thread::Builder::new().name("sandbox-online".into()).spawn(move || {
                 let mut store =

@@ -155,6 +155,14 @@ impl Children {
             Some(Ok(p)) => p,
             Some(Err(_)) | None => start_run(self.spawn()?, program, stdin, limits)?,
         };
+        let proc = match proc {
+            Started::Running(proc) => proc,
+            // The child is fine, and serves the next run.
+            Started::Refused(proc, why) => {
+                self.keep(proc);
+                return Ok(Run::refused(why));
+            }
+        };
         let started = Instant::now();
         let run = match proc.replies.recv_timeout(limits.time + GRACE) {
             Ok(Reply::Done(run)) => run,
@@ -170,14 +178,19 @@ impl Children {
         };
         // A child that stopped a run at its time limit has exited: it is not
         // kept (dropping one kills and reaps it).
-        let reusable = !matches!(run.outcome, Err(Failure::TimeLimit(_)));
-        if reusable
-            && let Ok(mut idle) = self.idle.lock()
+        if !matches!(run.outcome, Err(Failure::TimeLimit(_))) {
+            self.keep(proc);
+        }
+        Ok(run)
+    }
+
+    /// Keeps a child for later runs, if fewer than [`IDLE`] are idle.
+    fn keep(&self, proc: Proc) {
+        if let Ok(mut idle) = self.idle.lock()
             && idle.len() < IDLE
         {
             idle.push(proc);
         }
-        Ok(run)
     }
 }
 
@@ -204,8 +217,17 @@ impl Proc {
     }
 }
 
+/// A child that has the run.
+enum Started {
+    /// It compiled the module and runs it.
+    Running(Proc),
+    /// It could not compile the module (why): the module's failure, and the
+    /// first place it shows, since the worker does not compile batch runs.
+    Refused(Proc, String),
+}
+
 /// Sends the run to `proc` and waits until it has compiled the module.
-fn start_run(mut proc: Proc, program: &Program, stdin: &[u8], limits: &Limits) -> Result<Proc, String> {
+fn start_run(mut proc: Proc, program: &Program, stdin: &[u8], limits: &Limits) -> Result<Started, String> {
     // Before the request: the reply thread reads the run's reply with them.
     proc.caps[0].store(limits.stdout_bytes, Ordering::Release);
     proc.caps[1].store(limits.stderr_bytes, Ordering::Release);
@@ -227,8 +249,8 @@ fn start_run(mut proc: Proc, program: &Program, stdin: &[u8], limits: &Limits) -
     });
     written?;
     match proc.replies.recv_timeout(COMPILE_LIMIT) {
-        Ok(Reply::Compiled) => Ok(proc),
-        Ok(Reply::Invalid(e)) => Err(format!("the sandbox process could not compile the module: {e}")),
+        Ok(Reply::Compiled) => Ok(Started::Running(proc)),
+        Ok(Reply::Invalid(e)) => Ok(Started::Refused(proc, e)),
         Ok(Reply::Ended(why)) => Err(format!("the sandbox process ended before the run: {why}")),
         Ok(Reply::Done(_)) => Err("the sandbox process answered out of turn".into()),
         Err(_) => Err("the sandbox process did not compile the module in time".into()),

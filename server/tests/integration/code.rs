@@ -174,11 +174,11 @@ fn a_child_process_that_does_not_answer_is_killed_and_one_that_is_missing_is_an_
     assert!(e.contains("starting the sandbox process") && e.contains("no-such-binary"), "{e}");
 }
 
-/// A fake sandbox process from a shell script: it reads the request, claims
-/// the compile, then does `then`.
+/// A fake sandbox process from a shell script: it reads the request, then
+/// does `then`.
 fn fake_child(dir: &std::path::Path, name: &str, then: &str) -> Sandbox {
     let path = dir.join(name);
-    std::fs::write(&path, format!("#!/bin/sh\nexec 3<&0\n/bin/cat <&3 > /dev/null &\nprintf C\n{then}\n")).unwrap();
+    std::fs::write(&path, format!("#!/bin/sh\nexec 3<&0\n/bin/cat <&3 > /dev/null &\n{then}\n")).unwrap();
     std::fs::set_permissions(&path, std::os::unix::fs::PermissionsExt::from_mode(0o755)).unwrap();
     Sandbox::with_children(path).unwrap()
 }
@@ -192,25 +192,40 @@ fn a_child_process_killed_during_a_run_or_answering_too_much_is_the_hosts_error(
     let dir = tempfile::tempdir().unwrap();
     let input = b"VERTEX_SE2 0 0 0 0\n".to_vec();
 
-    let killed = fake_child(dir.path(), "killed", "kill -9 $$");
+    let killed = fake_child(dir.path(), "killed", "printf C; kill -9 $$");
     let module = killed.compile(&wasi_module("identity")).unwrap();
     let e = killed.run(&module, input.clone(), &code_limits()).unwrap_err();
     assert!(e.contains("ended during the run") && e.contains("killed by signal 9"), "{e}");
 
-    let exited = fake_child(dir.path(), "exited", "exit 3");
+    let exited = fake_child(dir.path(), "exited", "printf C; exit 3");
     let module = exited.compile(&wasi_module("identity")).unwrap();
     let e = exited.run(&module, input.clone(), &code_limits()).unwrap_err();
     assert!(e.contains("ended during the run") && e.contains("exited with status 3"), "{e}");
 
     // A reply: 'R', the seconds (0.0), the outcome `{"Ok":null}`, then a
     // stdout length of 2^62 bytes, which no limit allows.
-    let reply = r#"printf 'R\0\0\0\0\0\0\0\0\013\0\0\0\0\0\0\0{"Ok":null}\0\0\0\0\0\0\0\100'; exec /bin/sleep 60"#;
+    let reply =
+        r#"printf C; printf 'R\0\0\0\0\0\0\0\0\013\0\0\0\0\0\0\0{"Ok":null}\0\0\0\0\0\0\0\100'; exec /bin/sleep 60"#;
     let boastful = fake_child(dir.path(), "boastful", reply);
     let module = boastful.compile(&wasi_module("identity")).unwrap();
     let t = Instant::now();
     let e = boastful.run(&module, input, &code_limits()).unwrap_err();
     assert!(e.contains("over its limit of") && e.contains(&code_limits().stdout_bytes.to_string()), "{e}");
     assert!(t.elapsed() < Duration::from_secs(10), "answered after {:?}", t.elapsed());
+}
+
+/// With children, the worker only checks a module, and each child compiles
+/// it: a child that cannot (an engine's limit the check does not see) makes
+/// that run the module's failure, with the child's reason, not the host's error.
+#[test]
+fn a_module_a_child_cannot_compile_is_the_modules_failure() {
+    let dir = tempfile::tempdir().unwrap();
+    let refusing =
+        fake_child(dir.path(), "refusing", r"printf 'I\017\0\0\0\0\0\0\0too many locals'; exec /bin/sleep 60");
+    let module = refusing.compile(&wasi_module("identity")).unwrap();
+    let run = refusing.run(&module, b"VERTEX_SE2 0 0 0 0\n".to_vec(), &code_limits()).unwrap();
+    assert_eq!(run.outcome, Err(Failure::Compile("too many locals".into())));
+    assert_eq!(run.outcome.unwrap_err().to_string(), "was refused by the sandbox: too many locals");
 }
 
 #[test]
