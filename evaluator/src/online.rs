@@ -31,7 +31,7 @@ pub const END: &str = "END";
 pub const ESTIMATE: &str = "ESTIMATE";
 
 /// A problem as the online protocol feeds it.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Stream {
     /// The header line and, in 3D, the offset lines: sent before step 0.
     pub header: String,

@@ -1,4 +1,4 @@
-//! Code submissions: what the worker does with a module. It compiles the
+//! Code submissions: what the worker does with a module. It checks the
 //! module once, runs it on each dataset's problem in the sandbox
 //! (`sandbox/`), and reads what it printed as the posterior. The server's
 //! own reference solver, compiled to WASI and embedded in the binary, runs
@@ -158,12 +158,13 @@ impl CodeRunner {
         self.sandbox.get_or_init(start).as_ref().map_err(Clone::clone)
     }
 
-    /// Compiles a submitted module.
+    /// Checks a submitted module, ready to run (compiled where it runs: in
+    /// each child process, or here in a sandbox without them).
     pub fn compile(&self, bytes: &[u8]) -> Result<Result<Program, sandbox::Invalid>, String> {
         Ok(self.sandbox()?.compile(bytes))
     }
 
-    /// The reference solver's module, compiled once per process; an error
+    /// The reference solver's module, checked once per process; an error
     /// when this binary was built without it.
     pub fn reference(&self) -> Result<&Program, String> {
         let compiled = self.reference.get_or_init(|| {
@@ -177,7 +178,7 @@ impl CodeRunner {
         compiled.as_ref().map_err(Clone::clone)
     }
 
-    /// An online reference's module, compiled once per process.
+    /// An online reference's module, checked once per process.
     pub fn online_reference(&self, which: OnlineReference) -> Result<&Program, String> {
         let compiled = self.online_references[which.index()].get_or_init(|| {
             let bytes = sandbox::online_reference_module(which.key()).ok_or_else(|| {
@@ -203,7 +204,7 @@ impl CodeRunner {
         let stream = mapbench_evaluator::online::stream(problem);
         let marks = mapbench_evaluator::online::checkpoints(stream.steps.len());
         let limits = sandbox::OnlineLimits { run: self.limits, step: self.online.step_limit };
-        let run = self.sandbox()?.run_online(module, &stream, &marks, &limits, !hidden);
+        let run = self.sandbox()?.run_online(module, &stream, &marks, &limits, !hidden)?;
         let log = log_of(&run.stderr);
         let mut checkpoints = Vec::with_capacity(run.estimates.len());
         let mut posterior = match run.outcome {

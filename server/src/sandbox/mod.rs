@@ -18,10 +18,12 @@
 //! its limit or a broken reply stops the module (a flag its next epoch check
 //! reads, and the pipes closed under it).
 //!
-//! Batch runs may run in child processes instead ([`Sandbox::with_children`],
-//! [`process`]): there the engine has no epoch checks (they cost the solver
-//! about 1.45x), and the time limit is enforced by the child's own clock and,
-//! failing that, by the parent killing it. Online runs stay in this process.
+//! Runs may go to child processes instead ([`Sandbox::with_children`],
+//! [`process`]), as the worker's do: there the engine has no epoch checks
+//! (they cost the solver about 1.45x), the time limit is enforced by the
+//! child's own clock and, failing that, by the parent killing it, and an
+//! online run stopped short with its module still running ends with the
+//! child's process.
 //!
 //! Self-contained on purpose (it depends on nothing else of the crate): the
 //! worker runs code submissions and the server's own reference module with
@@ -32,6 +34,7 @@ pub mod process;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::RecvTimeoutError;
 use std::time::{Duration, Instant};
 
 use wasmtime::{Config, Engine, Linker, Module, ResourceLimiter, Store, UpdateDeadline};
@@ -45,9 +48,9 @@ use wasmtime_wasi::p2::pipe::{MemoryInputPipe, MemoryOutputPipe};
 /// to how modules are compiled or run (the engine's settings, wasmtime, where
 /// runs happen).
 /// - "1" (stored as NULL): every run in the worker's process, compiled with epoch checks;
-/// - "2": batch runs in child processes compiled without them (online runs
-///   as in "1"; a host whose binary cannot find its own path falls back to
-///   "1" for batch runs too, and says so in its log).
+/// - "2": every run, batch and online, in a child process compiled without
+///   them (a host whose binary cannot find its own path falls back to "1",
+///   and says so in its log).
 pub const VERSION: &str = "2";
 
 /// How often the ticker advances the engine's epoch: the resolution of the time limit.
@@ -116,8 +119,8 @@ pub struct Invalid(pub String);
 /// A checked module, with its bytes (what a child process compiles).
 #[derive(Clone)]
 pub struct Program {
-    /// Compiled in this process on its first run here (online runs, a
-    /// sandbox without children): batch runs in children never need it.
+    /// Compiled in this process on its first run here (a sandbox without
+    /// children): runs in children never need it.
     module: Arc<std::sync::OnceLock<Module>>,
     bytes: Arc<[u8]>,
     /// Unique in this process: a child keeps its compiled modules by it.
@@ -138,7 +141,7 @@ pub struct Sandbox {
     linker: Arc<Linker<State>>,
     /// Whether compiled code checks the epoch (the time limit within this process).
     epochs: bool,
-    /// Where batch runs go, when not in this process.
+    /// Where runs go, when not in this process.
     children: Option<Arc<process::Children>>,
 }
 
@@ -305,9 +308,8 @@ impl Sandbox {
     /// Checks a module and makes it a [`Program`]. Without children it is
     /// compiled here and now (CPU work: seconds for a large one), so that a
     /// module the engine cannot compile is refused here; with children it is
-    /// compiled by each child that runs it, and here only for a run in this
-    /// process (an online run), so a batch-only suite compiles it once per
-    /// child instead of once more in the worker.
+    /// compiled by each child that runs it and never here (once per child,
+    /// not once more in the worker).
     pub fn compile(&self, bytes: &[u8]) -> Result<Program, Invalid> {
         Self::check(bytes)?;
         let program =
@@ -411,7 +413,7 @@ pub struct OnlineLimits {
 }
 
 /// Why an online run stopped short.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error, serde::Serialize, serde::Deserialize)]
 pub enum OnlineFailure {
     /// The module's own failure: a trap, an exit status, a limit of the run.
     #[error("{0}")]
@@ -426,7 +428,7 @@ pub enum OnlineFailure {
 
 /// What an online run produced: each step's time as the server measured it,
 /// the estimates asked for at the checkpoints (by step), the log.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct OnlineRun {
     pub step_seconds: Vec<f64>,
     pub estimates: Vec<(usize, Vec<u8>)>,
@@ -443,12 +445,27 @@ const MAX_LINE: u64 = 64 << 10;
 /// The in-memory pipes' buffers between the server and an online module.
 const PIPE_BYTES: usize = 256 << 10;
 
+impl OnlineRun {
+    /// A run that never got as far as its first step.
+    fn failed(failure: OnlineFailure) -> OnlineRun {
+        OnlineRun {
+            step_seconds: Vec::new(),
+            estimates: Vec::new(),
+            stderr: Vec::new(),
+            seconds: 0.0,
+            outcome: Err(failure),
+        }
+    }
+}
+
 impl Sandbox {
     /// Runs `module` online (ONLINE.md): feeds it `stream` a step at a time,
     /// times each step from its last line written to its `DONE` read, asks
     /// for an estimate after each step of `checkpoints`, and stops at the
-    /// first failure. The module runs on a thread of its own; this thread
-    /// drives it. `quote`: whether messages may quote the module's output.
+    /// first failure. In a child process when the sandbox has them (the
+    /// child drives the module, as this thread does otherwise). `quote`:
+    /// whether messages may quote the module's output. `Err`: the host could
+    /// not run it, not the module's failure.
     pub fn run_online(
         &self,
         program: &Program,
@@ -456,21 +473,29 @@ impl Sandbox {
         checkpoints: &[usize],
         limits: &OnlineLimits,
         quote: bool,
-    ) -> OnlineRun {
+    ) -> Result<OnlineRun, String> {
+        if let Some(children) = &self.children {
+            return children.run_online(program, stream, checkpoints, limits, quote);
+        }
+        Ok(match self.module_of(program) {
+            Ok(module) => self.run_online_with(module, stream, checkpoints, limits, quote).0,
+            Err(e) => OnlineRun::failed(OnlineFailure::Run(Failure::Compile(e.0))),
+        })
+    }
+
+    /// [`Sandbox::run_online`] in this process. The module runs on a thread of
+    /// its own, driven from this one. True beside the run: the module's
+    /// thread was still running at the end (an engine without epoch checks
+    /// cannot stop it: only the end of the process does).
+    fn run_online_with(
+        &self,
+        module: Module,
+        stream: &mapbench_evaluator::online::Stream,
+        checkpoints: &[usize],
+        limits: &OnlineLimits,
+        quote: bool,
+    ) -> (OnlineRun, bool) {
         use std::sync::atomic::AtomicBool;
-        let module = match self.module_of(program) {
-            Ok(m) => m,
-            Err(e) => {
-                let refused = Run::refused(e.0);
-                return OnlineRun {
-                    step_seconds: Vec::new(),
-                    estimates: Vec::new(),
-                    stderr: Vec::new(),
-                    seconds: 0.0,
-                    outcome: refused.outcome.map_err(OnlineFailure::Run),
-                };
-            }
-        };
         let (host_in, guest_in) = tokio::io::duplex(PIPE_BYTES);
         let (guest_out, host_out) = tokio::io::duplex(PIPE_BYTES);
         let stderr = MemoryOutputPipe::new(limits.run.stderr_bytes);
@@ -487,59 +512,77 @@ impl Sandbox {
         // Set when the server gives up on the module (a step over its limit, a
         // broken reply): its next epoch check traps.
         let abort = Arc::new(AtomicBool::new(false));
-        let guest = {
-            let (engine, linker, module, run) = (self.engine.clone(), self.linker.clone(), module, limits.run);
+        let (finished, guest) = std::sync::mpsc::channel();
+        let started = {
+            let (engine, linker, run, epochs) = (self.engine.clone(), self.linker.clone(), limits.run, self.epochs);
             let (abort, stopped, log) = (abort.clone(), abort.clone(), stderr.clone());
             std::thread::Builder::new().name("sandbox-online".into()).spawn(move || {
                 let mut store =
                     Store::new(&engine, State { wasi, cap: MemoryCap { memory_bytes: run.memory_bytes, hit: false } });
                 store.limiter(|s| &mut s.cap);
-                store.set_epoch_deadline(1);
-                store.epoch_deadline_callback(move |_| {
-                    match abort.load(Ordering::Relaxed) || Instant::now() >= deadline {
-                        true => Err(wasmtime::Error::new(TimedOut)),
-                        false => Ok(UpdateDeadline::Continue(1)),
-                    }
-                });
+                if epochs {
+                    store.set_epoch_deadline(1);
+                    store.epoch_deadline_callback(move |_| {
+                        match abort.load(Ordering::Relaxed) || Instant::now() >= deadline {
+                            true => Err(wasmtime::Error::new(TimedOut)),
+                            false => Ok(UpdateDeadline::Continue(1)),
+                        }
+                    });
+                }
                 let result = linker
                     .instantiate(&mut store, &module)
                     .and_then(|instance| instance.get_typed_func::<(), ()>(&mut store, "_start"))
                     .and_then(|start| start.call(&mut store, ()));
                 let memory_hit = store.data().cap.hit;
-                match result {
+                let own = match result {
                     Ok(()) => None,
                     // proc_exit(0) ends a run as well as returning from _start does.
                     Err(e) if e.downcast_ref::<wasmtime_wasi::I32Exit>().is_some_and(|x| x.0 == 0) => None,
                     // Stopped by the server: the reason is the server's.
                     Err(e) if e.downcast_ref::<TimedOut>().is_some() && stopped.load(Ordering::Relaxed) => None,
                     Err(e) => Some(failure(e, memory_hit, &run, None, &log)),
-                }
+                };
+                let _ = finished.send(own);
             })
         };
-        let Ok(guest) = guest else {
+        if started.is_err() {
             let failure = OnlineFailure::Run(Failure::Trap("the server could not start the module's thread".into()));
-            return OnlineRun {
-                step_seconds: Vec::new(),
-                estimates: Vec::new(),
-                stderr: Vec::new(),
-                seconds: 0.0,
-                outcome: Err(failure),
-            };
-        };
+            return (OnlineRun::failed(failure), false);
+        }
         let mut recorded = Recorded { step_seconds: Vec::with_capacity(stream.steps.len()), estimates: Vec::new() };
         let driven = drive((host_in, host_out), stream, checkpoints, limits, deadline, quote, &mut recorded);
         let Recorded { step_seconds, estimates } = recorded;
         if driven.is_err() {
             abort.store(true, Ordering::Relaxed);
         }
-        let own = guest.join().unwrap_or_else(|_| Some(Failure::Trap("the module's thread panicked".into())));
+        // With epoch checks the module's thread ends by itself (at the abort
+        // or the run's deadline). Without, it is given until the deadline once
+        // the input is over (the module exits then), and a moment after a
+        // failure, which it may have caused by exiting; still running after
+        // that, it is stopped with the process.
+        let wait = match (self.epochs, &driven) {
+            (true, _) => None,
+            (false, Ok(())) => Some(deadline.saturating_duration_since(Instant::now())),
+            (false, Err(_)) => Some(Duration::from_millis(100)),
+        };
+        let received = match wait {
+            None => guest.recv().map_err(|_| RecvTimeoutError::Disconnected),
+            Some(w) => guest.recv_timeout(w),
+        };
+        let (own, running) = match received {
+            Ok(own) => (own, false),
+            // Still running after its input ended: the run's time limit. After
+            // a failure of the driver's, that failure is the run's.
+            Err(RecvTimeoutError::Timeout) => (driven.is_ok().then_some(Failure::TimeLimit(limits.run.time)), true),
+            Err(RecvTimeoutError::Disconnected) => (Some(Failure::Trap("the module's thread panicked".into())), false),
+        };
         let seconds = start.elapsed().as_secs_f64();
         // The module's own failure explains a protocol error that followed it (its output ended).
         let outcome = match (own, driven) {
             (Some(f), _) => Err(OnlineFailure::Run(f)),
             (None, r) => r,
         };
-        OnlineRun { step_seconds, estimates, stderr: stderr.contents().to_vec(), seconds, outcome }
+        (OnlineRun { step_seconds, estimates, stderr: stderr.contents().to_vec(), seconds, outcome }, running)
     }
 }
 

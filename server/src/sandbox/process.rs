@@ -1,4 +1,4 @@
-//! Runs in child processes: a module's batch run in a `mapbench
+//! Runs in child processes: a module's run, batch or online, in a `mapbench
 //! sandbox-process` child, whose engine compiles without epoch interruption.
 //!
 //! Why: the epoch check that Cranelift puts at every loop header and function
@@ -7,8 +7,12 @@
 //! stopped from outside instead. The child runs the module on a thread of its
 //! own and waits for it with the time limit; at the limit it sends what the
 //! module had written (its log) and exits, which ends the module's thread.
-//! The parent kills a child that has not answered a little after the limit,
-//! so a run ends whatever the child does.
+//! An online run is driven by the child as the worker would drive it in its
+//! own process (`Sandbox::run_online`), and when it stops short with the
+//! module still running (a step over its limit) the child exits after its
+//! reply too. The parent kills a child that has not answered a little after
+//! the limit, so a run ends whatever the child does. So no module runs in
+//! the worker's process, which holds the database.
 //!
 //! A child serves one run after another (its compiled modules kept by id), and
 //! the parent keeps a few idle children for the next runs: a module is
@@ -17,12 +21,17 @@
 //!
 //! The protocol, on the child's stdin and stdout (lengths and numbers as
 //! little-endian u64, `bytes` a length and then the bytes):
-//! - request: module id, memory limit, stdout limit, stderr limit, time limit
-//!   in nanoseconds, the module as `bytes`, the run's stdin as `bytes`;
+//! - request: its kind (`B` batch, `O` online), module id, memory limit,
+//!   stdout limit, stderr limit, time limit in nanoseconds, the module as
+//!   `bytes`; then for `B` the run's stdin as `bytes`; for `O` the per-step
+//!   limit in nanoseconds, whether messages may quote the module (0 or 1),
+//!   the stream and the checkpoints as JSON `bytes`;
 //! - reply: `C` once the module is compiled (the run starts), or `I` and a
-//!   message as `bytes` when it does not compile; after `C`: the run's seconds
-//!   (an f64's bits), its outcome as JSON `bytes`, its stdout and its stderr as
-//!   `bytes`.
+//!   message as `bytes` when it does not compile; after `C`, for `B`: `R`, the
+//!   run's seconds (an f64's bits), its outcome as JSON `bytes`, its stdout and
+//!   its stderr as `bytes`; for `O`: `O`, the seconds, the outcome as JSON
+//!   `bytes`, the number of steps timed and each one's seconds, the number of
+//!   estimates and each one's step and `bytes`, the stderr as `bytes`.
 //!
 //! The parent trusts no length the child sends: the run's stdout and stderr
 //! may be at most the run's limits, a message at most [`MESSAGE_LIMIT`], so a
@@ -43,7 +52,9 @@ use std::time::{Duration, Instant};
 use wasmtime::Module;
 use wasmtime_wasi::p2::pipe::MemoryOutputPipe;
 
-use super::{Failure, Limits, Program, Run, Sandbox};
+use mapbench_evaluator::online::Stream;
+
+use super::{Failure, Limits, OnlineFailure, OnlineLimits, OnlineRun, Program, Run, Sandbox};
 
 /// Idle children kept for later runs.
 const IDLE: usize = 4;
@@ -59,7 +70,7 @@ const GRACE: Duration = Duration::from_secs(2);
 
 /// The protocol's version, given to the child on its command line: a binary
 /// replaced under a running worker speaks its own, and refuses another.
-pub const PROTOCOL: u32 = 1;
+pub const PROTOCOL: u32 = 2;
 
 /// The longest outcome or compile message a child may send.
 const MESSAGE_LIMIT: usize = 1 << 20;
@@ -83,14 +94,40 @@ struct Proc {
     child: Child,
     stdin: BufWriter<ChildStdin>,
     replies: Receiver<Reply>,
-    /// The current run's stdout and stderr limits, read by the reply thread.
-    caps: Arc<[AtomicUsize; 2]>,
+    /// The current run's limits on its reply, read by the reply thread.
+    caps: Arc<Caps>,
+}
+
+/// What a reply may hold: stdout (or each estimate) and stderr bytes, steps
+/// timed, estimates.
+#[derive(Default)]
+struct Caps([AtomicUsize; 4]);
+
+impl Caps {
+    fn set(&self, caps: [usize; 4]) {
+        for (c, v) in self.0.iter().zip(caps) {
+            c.store(v, Ordering::Release);
+        }
+    }
+
+    fn get(&self) -> [usize; 4] {
+        [0, 1, 2, 3].map(|k| self.0[k].load(Ordering::Acquire))
+    }
+}
+
+/// A run's request, as the child reads it.
+enum Request<'a> {
+    Batch { stdin: &'a [u8] },
+    Online { stream: &'a Stream, checkpoints: &'a [usize], step: Duration, quote: bool },
 }
 
 enum Reply {
     Compiled,
     Invalid(String),
     Done(Run),
+    /// An online run's result, and whether the child stopped it with the
+    /// module still running (the child has exited then).
+    Online(OnlineRun, bool),
     /// The child's stdout ended or broke the protocol (why).
     Ended(String),
 }
@@ -122,15 +159,14 @@ impl Children {
             return Err("the sandbox process has no pipes".into());
         };
         let (send, replies) = std::sync::mpsc::channel();
-        let caps: Arc<[AtomicUsize; 2]> = Arc::new([AtomicUsize::new(0), AtomicUsize::new(0)]);
+        let caps = Arc::new(Caps::default());
         let caps_ = caps.clone();
         std::thread::Builder::new()
             .name("sandbox-replies".into())
             .spawn(move || {
                 let mut from = BufReader::new(stdout);
                 loop {
-                    let caps = [caps_[0].load(Ordering::Acquire), caps_[1].load(Ordering::Acquire)];
-                    let reply = read_reply(&mut from, caps).unwrap_or_else(Reply::Ended);
+                    let reply = read_reply(&mut from, caps_.get()).unwrap_or_else(Reply::Ended);
                     let ended = matches!(reply, Reply::Ended(_));
                     if send.send(reply).is_err() || ended {
                         break;
@@ -148,26 +184,15 @@ impl Children {
     /// a child that failed before the run began or ended during it without its
     /// reply), not the module's failure.
     pub(super) fn run(&self, program: &Program, stdin: &[u8], limits: &Limits) -> Result<Run, String> {
-        let idle = self.idle.lock().map_err(|_| "the sandbox's pool is poisoned".to_owned())?.pop();
-        // An idle child that has gone since (killed from outside, say) is
-        // replaced once by a fresh one.
-        let proc = match idle.map(|p| start_run(p, program, stdin, limits)) {
-            Some(Ok(p)) => p,
-            Some(Err(_)) | None => start_run(self.spawn()?, program, stdin, limits)?,
-        };
-        let proc = match proc {
-            Started::Running(proc) => proc,
-            // The child is fine, and serves the next run.
-            Started::Refused(proc, why) => {
-                self.keep(proc);
-                return Ok(Run::refused(why));
-            }
+        let proc = match self.start(program, limits, &Request::Batch { stdin })? {
+            Ok(proc) => proc,
+            Err(why) => return Ok(Run::refused(why)),
         };
         let started = Instant::now();
         let run = match proc.replies.recv_timeout(limits.time + GRACE) {
             Ok(Reply::Done(run)) => run,
             Ok(Reply::Ended(why)) => return Err(proc.ended(&why)),
-            Ok(Reply::Compiled | Reply::Invalid(_)) => return Err(proc.ended("it answered out of turn")),
+            Ok(_) => return Err(proc.ended("it answered out of turn")),
             Err(RecvTimeoutError::Timeout) => Run {
                 stdout: Vec::new(),
                 stderr: Vec::new(),
@@ -182,6 +207,60 @@ impl Children {
             self.keep(proc);
         }
         Ok(run)
+    }
+
+    /// Runs `program` online in a child (`Sandbox::run_online`). `Err` as for [`Children::run`].
+    pub(super) fn run_online(
+        &self,
+        program: &Program,
+        stream: &Stream,
+        checkpoints: &[usize],
+        limits: &OnlineLimits,
+        quote: bool,
+    ) -> Result<OnlineRun, String> {
+        let request = Request::Online { stream, checkpoints, step: limits.step, quote };
+        let proc = match self.start(program, &limits.run, &request)? {
+            Ok(proc) => proc,
+            Err(why) => return Ok(OnlineRun::failed(OnlineFailure::Run(Failure::Compile(why)))),
+        };
+        let started = Instant::now();
+        let (run, stopped) = match proc.replies.recv_timeout(limits.run.time + GRACE) {
+            Ok(Reply::Online(run, stopped)) => (run, stopped),
+            Ok(Reply::Ended(why)) => return Err(proc.ended(&why)),
+            Ok(_) => return Err(proc.ended("it answered out of turn")),
+            Err(RecvTimeoutError::Timeout) => {
+                let mut run = OnlineRun::failed(OnlineFailure::Run(Failure::TimeLimit(limits.run.time)));
+                run.seconds = started.elapsed().as_secs_f64();
+                (run, true)
+            }
+            Err(RecvTimeoutError::Disconnected) => return Err(proc.ended("its replies stopped")),
+        };
+        // A child that stopped its run with the module still running has exited.
+        if !stopped {
+            self.keep(proc);
+        }
+        Ok(run)
+    }
+
+    /// A child that has compiled `program` and started the run, or (inside)
+    /// the child's reason why it could not compile it: the module's failure,
+    /// and the first place it shows, since the worker does not compile batch
+    /// runs. An idle child that has gone since (killed from outside, say) is
+    /// replaced once by a fresh one.
+    fn start(&self, program: &Program, limits: &Limits, request: &Request) -> Result<Result<Proc, String>, String> {
+        let idle = self.idle.lock().map_err(|_| "the sandbox's pool is poisoned".to_owned())?.pop();
+        let started = match idle.map(|p| start_run(p, program, limits, request)) {
+            Some(Ok(started)) => started,
+            Some(Err(_)) | None => start_run(self.spawn()?, program, limits, request)?,
+        };
+        Ok(match started {
+            Started::Running(proc) => Ok(proc),
+            // The child is fine, and serves the next run.
+            Started::Refused(proc, why) => {
+                self.keep(proc);
+                Err(why)
+            }
+        })
     }
 
     /// Keeps a child for later runs, if fewer than [`IDLE`] are idle.
@@ -221,23 +300,25 @@ impl Proc {
 enum Started {
     /// It compiled the module and runs it.
     Running(Proc),
-    /// It could not compile the module (why): the module's failure, and the
-    /// first place it shows, since the worker does not compile batch runs.
+    /// It could not compile the module (why).
     Refused(Proc, String),
 }
 
 /// Sends the run to `proc` and waits until it has compiled the module.
-fn start_run(mut proc: Proc, program: &Program, stdin: &[u8], limits: &Limits) -> Result<Started, String> {
+fn start_run(mut proc: Proc, program: &Program, limits: &Limits, request: &Request) -> Result<Started, String> {
     // Before the request: the reply thread reads the run's reply with them.
-    proc.caps[0].store(limits.stdout_bytes, Ordering::Release);
-    proc.caps[1].store(limits.stderr_bytes, Ordering::Release);
+    let (steps, estimates) = match request {
+        Request::Batch { .. } => (0, 0),
+        Request::Online { stream, checkpoints, .. } => (stream.steps.len(), checkpoints.len()),
+    };
+    proc.caps.set([limits.stdout_bytes, limits.stderr_bytes, steps, estimates]);
     // Written from a thread of its own, so that a child that stops reading
     // cannot hold this one: at the limit the child is killed, which ends the write.
     let written = std::thread::scope(|s| {
         let (done, wrote) = std::sync::mpsc::channel();
         let to = &mut proc.stdin;
         s.spawn(move || {
-            let _ = done.send(write_request(to, program, stdin, limits));
+            let _ = done.send(write_request(to, program, limits, request));
         });
         match wrote.recv_timeout(COMPILE_LIMIT) {
             Ok(result) => result.map_err(|e| format!("sending the run to the sandbox process: {e}")),
@@ -252,18 +333,34 @@ fn start_run(mut proc: Proc, program: &Program, stdin: &[u8], limits: &Limits) -
         Ok(Reply::Compiled) => Ok(Started::Running(proc)),
         Ok(Reply::Invalid(e)) => Ok(Started::Refused(proc, e)),
         Ok(Reply::Ended(why)) => Err(format!("the sandbox process ended before the run: {why}")),
-        Ok(Reply::Done(_)) => Err("the sandbox process answered out of turn".into()),
+        Ok(Reply::Done(_) | Reply::Online(..)) => Err("the sandbox process answered out of turn".into()),
         Err(_) => Err("the sandbox process did not compile the module in time".into()),
     }
 }
 
-fn write_request(to: &mut impl Write, program: &Program, stdin: &[u8], limits: &Limits) -> std::io::Result<()> {
-    let time = u64::try_from(limits.time.as_nanos()).unwrap_or(u64::MAX);
-    for n in [program.id, limits.memory_bytes as u64, limits.stdout_bytes as u64, limits.stderr_bytes as u64, time] {
+fn nanos(d: Duration) -> u64 {
+    u64::try_from(d.as_nanos()).unwrap_or(u64::MAX)
+}
+
+fn write_request(to: &mut impl Write, program: &Program, limits: &Limits, request: &Request) -> std::io::Result<()> {
+    to.write_all(match request {
+        Request::Batch { .. } => b"B",
+        Request::Online { .. } => b"O",
+    })?;
+    let (memory, stdout, stderr) = (limits.memory_bytes as u64, limits.stdout_bytes as u64, limits.stderr_bytes as u64);
+    for n in [program.id, memory, stdout, stderr, nanos(limits.time)] {
         to.write_all(&n.to_le_bytes())?;
     }
     write_bytes(to, &program.bytes)?;
-    write_bytes(to, stdin)?;
+    match request {
+        Request::Batch { stdin } => write_bytes(to, stdin)?,
+        Request::Online { stream, checkpoints, step, quote } => {
+            to.write_all(&nanos(*step).to_le_bytes())?;
+            to.write_all(&u64::from(*quote).to_le_bytes())?;
+            write_bytes(to, &serde_json::to_vec(stream)?)?;
+            write_bytes(to, &serde_json::to_vec(checkpoints)?)?;
+        }
+    }
     to.flush()
 }
 
@@ -281,34 +378,58 @@ fn read_u64(from: &mut impl Read) -> std::io::Result<u64> {
 /// A length of at most `limit`, then as many bytes (read as they come, so a
 /// wrong length ends at the end of the stream rather than in one huge allocation).
 fn read_bytes(from: &mut impl Read, limit: usize) -> std::io::Result<Vec<u8>> {
-    let n = read_u64(from)?;
-    if n > limit as u64 {
-        let e = format!("a message of {n} bytes, over its limit of {limit}");
-        return Err(std::io::Error::new(std::io::ErrorKind::InvalidData, e));
-    }
+    let n = read_count(from, limit)?;
     let mut bytes = Vec::new();
-    let read = from.take(n).read_to_end(&mut bytes)?;
-    if read as u64 != n {
+    let read = from.take(n as u64).read_to_end(&mut bytes)?;
+    if read != n {
         return Err(std::io::Error::new(std::io::ErrorKind::UnexpectedEof, "the stream ended inside a message"));
     }
     Ok(bytes)
 }
 
-/// One reply; `caps`: the run's stdout and stderr limits.
-fn read_reply(from: &mut impl Read, caps: [usize; 2]) -> Result<Reply, String> {
+/// A count or a length of at most `limit`.
+fn read_count(from: &mut impl Read, limit: usize) -> std::io::Result<usize> {
+    let n = read_u64(from)?;
+    match usize::try_from(n) {
+        Ok(n) if n <= limit => Ok(n),
+        _ => Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("a message of {n} bytes or items, over its limit of {limit}"),
+        )),
+    }
+}
+
+/// One reply; `caps`: the run's limits on it ([`Caps`]).
+fn read_reply(from: &mut impl Read, caps: [usize; 4]) -> Result<Reply, String> {
+    let [stdout_cap, stderr_cap, steps_cap, estimates_cap] = caps;
     let mut tag = [0u8; 1];
     from.read_exact(&mut tag).map_err(|e| format!("reading its reply: {e}"))?;
     let io = |e: std::io::Error| format!("reading its reply: {e}");
+    let float = |from: &mut _| read_u64(from).map(f64::from_bits).map_err(io);
     match tag[0] {
         b'C' => Ok(Reply::Compiled),
         b'I' => Ok(Reply::Invalid(String::from_utf8_lossy(&read_bytes(from, MESSAGE_LIMIT).map_err(io)?).into_owned())),
         b'R' => {
-            let seconds = f64::from_bits(read_u64(from).map_err(io)?);
+            let seconds = float(from)?;
             let outcome: Result<(), Failure> = serde_json::from_slice(&read_bytes(from, MESSAGE_LIMIT).map_err(io)?)
                 .map_err(|e| format!("its outcome: {e}"))?;
-            let stdout = read_bytes(from, caps[0]).map_err(io)?;
-            let stderr = read_bytes(from, caps[1]).map_err(io)?;
+            let stdout = read_bytes(from, stdout_cap).map_err(io)?;
+            let stderr = read_bytes(from, stderr_cap).map_err(io)?;
             Ok(Reply::Done(Run { stdout, stderr, seconds, outcome }))
+        }
+        b'O' => {
+            let seconds = float(from)?;
+            let stopped = read_u64(from).map_err(io)? != 0;
+            let outcome: Result<(), OnlineFailure> =
+                serde_json::from_slice(&read_bytes(from, MESSAGE_LIMIT).map_err(io)?)
+                    .map_err(|e| format!("its outcome: {e}"))?;
+            let steps = read_count(from, steps_cap).map_err(io)?;
+            let step_seconds = (0..steps).map(|_| float(from)).collect::<Result<Vec<_>, _>>()?;
+            let estimates = (0..read_count(from, estimates_cap).map_err(io)?)
+                .map(|_| Ok((read_count(from, usize::MAX).map_err(io)?, read_bytes(from, stdout_cap).map_err(io)?)))
+                .collect::<Result<Vec<_>, String>>()?;
+            let stderr = read_bytes(from, stderr_cap).map_err(io)?;
+            Ok(Reply::Online(OnlineRun { step_seconds, estimates, stderr, seconds, outcome }, stopped))
         }
         other => Err(format!("an unknown reply {other:#04x}")),
     }
@@ -316,7 +437,7 @@ fn read_reply(from: &mut impl Read, caps: [usize; 2]) -> Result<Reply, String> {
 
 /// The child's side (`mapbench sandbox-process`): serves runs read from stdin
 /// until it ends, each reply on stdout. Returns at the end of its input; a
-/// run stopped at its time limit ends the process (see the module's comment).
+/// run stopped with its module still running ends the process (see the module's comment).
 pub fn serve(protocol: u32) -> Result<(), String> {
     if protocol != PROTOCOL {
         return Err(format!("the sandbox process speaks protocol {PROTOCOL}, not {protocol}: another build"));
@@ -327,25 +448,39 @@ pub fn serve(protocol: u32) -> Result<(), String> {
     let mut to = BufWriter::new(std::io::stdout().lock());
     let io = |e: std::io::Error| format!("the sandbox process: {e}");
     loop {
-        let id = match read_u64(&mut from) {
-            Ok(id) => id,
+        let mut kind = [0u8; 1];
+        match from.read_exact(&mut kind) {
+            Ok(()) => {}
             Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => return Ok(()),
             Err(e) => return Err(io(e)),
-        };
-        let mut n = [0u64; 4];
+        }
+        let mut n = [0u64; 5];
         for x in &mut n {
             *x = read_u64(&mut from).map_err(io)?;
         }
         let size = |x: u64| usize::try_from(x).unwrap_or(usize::MAX);
+        let [id, memory, stdout, stderr, time] = n;
         let limits = Limits {
-            memory_bytes: size(n[0]),
-            stdout_bytes: size(n[1]),
-            stderr_bytes: size(n[2]),
-            time: Duration::from_nanos(n[3]),
+            memory_bytes: size(memory),
+            stdout_bytes: size(stdout),
+            stderr_bytes: size(stderr),
+            time: Duration::from_nanos(time),
         };
         // The parent is trusted: its lengths are what it sends.
         let bytes = read_bytes(&mut from, usize::MAX).map_err(io)?;
-        let stdin = read_bytes(&mut from, usize::MAX).map_err(io)?;
+        let run = match &kind {
+            b"B" => Requested::Batch(read_bytes(&mut from, usize::MAX).map_err(io)?),
+            b"O" => {
+                let step = Duration::from_nanos(read_u64(&mut from).map_err(io)?);
+                let quote = read_u64(&mut from).map_err(io)? != 0;
+                let json = |e: serde_json::Error| format!("the sandbox process: the request: {e}");
+                let stream = serde_json::from_slice(&read_bytes(&mut from, usize::MAX).map_err(io)?).map_err(json)?;
+                let checkpoints =
+                    serde_json::from_slice(&read_bytes(&mut from, usize::MAX).map_err(io)?).map_err(json)?;
+                Requested::Online { stream, checkpoints, limits: OnlineLimits { run: limits, step }, quote }
+            }
+            other => return Err(format!("the sandbox process: an unknown request {:#04x}", other[0])),
+        };
         let module = match modules.iter().find(|(k, _)| *k == id) {
             Some((_, m)) => m.clone(),
             None => match sandbox.compile_here(&bytes) {
@@ -365,19 +500,52 @@ pub fn serve(protocol: u32) -> Result<(), String> {
             },
         };
         to.write_all(b"C").and_then(|()| to.flush()).map_err(io)?;
-        let (run, stopped) = run_bounded(&sandbox, module, stdin, limits)?;
-        to.write_all(b"R").map_err(io)?;
-        to.write_all(&run.seconds.to_bits().to_le_bytes()).map_err(io)?;
-        let outcome = serde_json::to_vec(&run.outcome).map_err(|e| format!("the sandbox process: {e}"))?;
-        write_bytes(&mut to, &outcome).map_err(io)?;
-        write_bytes(&mut to, &run.stdout).map_err(io)?;
-        write_bytes(&mut to, &run.stderr).map_err(io)?;
+        let stopped = match run {
+            Requested::Batch(stdin) => {
+                let (run, stopped) = run_bounded(&sandbox, module, stdin, limits)?;
+                to.write_all(b"R").map_err(io)?;
+                to.write_all(&run.seconds.to_bits().to_le_bytes()).map_err(io)?;
+                let outcome = serde_json::to_vec(&run.outcome).map_err(|e| format!("the sandbox process: {e}"))?;
+                write_bytes(&mut to, &outcome).map_err(io)?;
+                write_bytes(&mut to, &run.stdout).map_err(io)?;
+                write_bytes(&mut to, &run.stderr).map_err(io)?;
+                stopped
+            }
+            Requested::Online { stream, checkpoints, limits, quote } => {
+                let (run, stopped) = sandbox.run_online_with(module, &stream, &checkpoints, &limits, quote);
+                write_online(&mut to, &run, stopped).map_err(io)?;
+                stopped
+            }
+        };
         to.flush().map_err(io)?;
         if stopped {
             // The module's thread is still running: only the end of the process stops it.
             std::process::exit(0);
         }
     }
+}
+
+/// A request's run, as the child read it.
+enum Requested {
+    Batch(Vec<u8>),
+    Online { stream: Stream, checkpoints: Vec<usize>, limits: OnlineLimits, quote: bool },
+}
+
+fn write_online(to: &mut impl Write, run: &OnlineRun, stopped: bool) -> std::io::Result<()> {
+    to.write_all(b"O")?;
+    to.write_all(&run.seconds.to_bits().to_le_bytes())?;
+    to.write_all(&u64::from(stopped).to_le_bytes())?;
+    write_bytes(to, &serde_json::to_vec(&run.outcome)?)?;
+    to.write_all(&(run.step_seconds.len() as u64).to_le_bytes())?;
+    for s in &run.step_seconds {
+        to.write_all(&s.to_bits().to_le_bytes())?;
+    }
+    to.write_all(&(run.estimates.len() as u64).to_le_bytes())?;
+    for (step, estimate) in &run.estimates {
+        to.write_all(&(*step as u64).to_le_bytes())?;
+        write_bytes(to, estimate)?;
+    }
+    write_bytes(to, &run.stderr)
 }
 
 /// Runs the module on a thread of its own and waits for it up to the time

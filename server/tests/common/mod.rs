@@ -256,6 +256,18 @@ pub fn datasets_dir() -> Option<PathBuf> {
 }
 
 /// The sandbox's limits in tests: small, so the misbehaving modules stop soon.
+/// Both ways the sandbox runs a module: in child processes of the binary
+/// without epoch checks (as the worker runs every run), and in this process
+/// with them (a host whose binary cannot find its own path). The sandbox
+/// tests run on both.
+pub fn sandboxes() -> [(&'static str, mapbench::sandbox::Sandbox); 2] {
+    use mapbench::sandbox::Sandbox;
+    [
+        ("in a child process", Sandbox::with_children(env!("CARGO_BIN_EXE_mapbench").into()).unwrap()),
+        ("in this process", Sandbox::new().unwrap()),
+    ]
+}
+
 pub fn code_limits() -> mapbench::sandbox::Limits {
     mapbench::sandbox::Limits { memory_bytes: 256 << 20, time: Duration::from_secs(5), ..Default::default() }
 }

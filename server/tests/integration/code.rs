@@ -10,7 +10,7 @@ use crate::common;
 
 use std::time::{Duration, Instant};
 
-use common::{TestServer, code_limits, post_submission, wait_scored, wasi_module};
+use common::{TestServer, code_limits, post_submission, sandboxes, wait_scored, wasi_module};
 use mapbench::model::Accepts;
 use mapbench::sandbox::{Failure, Limits, Sandbox};
 use mapbench_evaluator::formats::write_problem;
@@ -25,16 +25,6 @@ fn chi2(problem: &mapbench_evaluator::PoseGraph, posterior: &[u8]) -> f64 {
 
 fn relative(a: f64, b: f64) -> f64 {
     (a - b).abs() / a.abs().max(b.abs())
-}
-
-/// Both ways the sandbox runs a module: in child processes of the binary
-/// without epoch checks (as the worker runs batch runs), and in this process
-/// with them (as online runs are). Every batch test below runs on both.
-fn sandboxes() -> [(&'static str, Sandbox); 2] {
-    [
-        ("in a child process", Sandbox::with_children(env!("CARGO_BIN_EXE_mapbench").into()).unwrap()),
-        ("in this process", Sandbox::new().unwrap()),
-    ]
 }
 
 /// The embedded reference module reaches the native solver's chi2 on

@@ -8,11 +8,11 @@
 
 use std::time::Duration;
 
-use mapbench::sandbox::{Failure, Limits, OnlineFailure, OnlineLimits, Sandbox};
+use mapbench::sandbox::{Failure, Limits, OnlineFailure, OnlineLimits};
 use mapbench_evaluator::online::{checkpoints, stream};
 use mapbench_evaluator::{Named, check_estimate, read_estimate};
 
-use crate::common::{self, TestServer, post_submission, wait_scored, wasi_module};
+use crate::common::{self, TestServer, post_submission, sandboxes, wait_scored, wasi_module};
 use serde_json::{Value, json};
 
 fn manhattan(poses: usize, seed: u64) -> mapbench_evaluator::PoseGraph {
@@ -26,13 +26,16 @@ fn limits(step: Duration) -> OnlineLimits {
 
 #[test]
 fn the_reference_modules_answer_every_step_and_end_at_the_batch_optimum() {
-    let sandbox = Sandbox::new().unwrap();
     let problem = manhattan(350, 12);
     let s = stream(&problem);
     let marks = checkpoints(s.steps.len());
-    for name in ["dead-reckoning", "incremental-batch", "incremental-smoothing"] {
-        let module = sandbox.compile(&wasi_module(name)).unwrap();
-        let run = sandbox.run_online(&module, &s, &marks, &limits(Duration::from_secs(20)), true);
+    let runs = sandboxes().into_iter().flat_map(|(how, sandbox)| {
+        ["dead-reckoning", "incremental-batch", "incremental-smoothing"].map(|m| (how, sandbox.clone(), m))
+    });
+    for (how, sandbox, module_name) in runs {
+        let name = format!("{module_name} ({how})");
+        let module = sandbox.compile(&wasi_module(module_name)).unwrap();
+        let run = sandbox.run_online(&module, &s, &marks, &limits(Duration::from_secs(20)), true).unwrap();
         assert_eq!(run.outcome, Ok(()), "{name}: {}", String::from_utf8_lossy(&run.stderr));
         assert_eq!(run.step_seconds.len(), 350, "{name}: every step timed");
         assert!(run.step_seconds.iter().all(|t| *t >= 0.0 && t.is_finite()));
@@ -41,7 +44,7 @@ fn the_reference_modules_answer_every_step_and_end_at_the_batch_optimum() {
         let (_, last) = run.estimates.last().unwrap();
         let estimate = read_estimate("last", last, None).unwrap();
         check_estimate(&problem, Named { name: "last", estimate: &estimate }).unwrap();
-        if name != "dead-reckoning" {
+        if module_name != "dead-reckoning" {
             let chi2 = mapbench_evaluator::evaluate(&problem, Named { name: "e", estimate: &estimate }, None, None)
                 .unwrap()
                 .chi2
@@ -49,7 +52,7 @@ fn the_reference_modules_answer_every_step_and_end_at_the_batch_optimum() {
             let optimum =
                 mapbench_evaluator::solve::solve(&problem, &mapbench_evaluator::solve::reference_options()).report.chi2;
             assert!((chi2 - optimum).abs() <= 1e-6 * optimum, "{name}: {chi2} against the batch optimum {optimum}");
-            if name != "incremental-batch" {
+            if module_name != "incremental-batch" {
                 continue;
             }
             // The shape of the server-measured times: a solve every 100 steps and at the last.
@@ -72,54 +75,81 @@ fn the_reference_modules_answer_every_step_and_end_at_the_batch_optimum() {
 
 #[test]
 fn a_module_that_never_answers_stops_at_the_per_step_limit() {
-    let sandbox = Sandbox::new().unwrap();
     let s = stream(&manhattan(30, 1));
     let marks = checkpoints(s.steps.len());
-    // spin never reads and never answers: stopped at the limit, not left running.
-    let module = sandbox.compile(&wasi_module("spin")).unwrap();
-    let started = std::time::Instant::now();
-    let run = sandbox.run_online(&module, &s, &marks, &limits(Duration::from_millis(300)), true);
-    assert_eq!(run.outcome, Err(OnlineFailure::StepLimit { step: 0, limit: Duration::from_millis(300) }));
-    assert_eq!(run.outcome.unwrap_err().to_string(), "step 0: no 'DONE 0' within the per-step limit of 0.3 s");
-    assert!(started.elapsed() < Duration::from_secs(10), "stopped, not left running");
-    // A batch module (identity) echoes the vertex lines: no DONE, a protocol error.
-    let module = sandbox.compile(&wasi_module("identity")).unwrap();
-    let run = sandbox.run_online(&module, &s, &marks, &limits(Duration::from_millis(300)), true);
-    let e = run.outcome.unwrap_err().to_string();
-    assert!(e.starts_with("after step 0, expected the line 'DONE 0', read 'VERTEX_SE2 0 "), "{e}");
+    for (how, sandbox) in sandboxes() {
+        // spin never reads and never answers: stopped at the limit, not left running.
+        let module = sandbox.compile(&wasi_module("spin")).unwrap();
+        for _ in 0..2 {
+            // Twice: a child that stopped a spinning module has exited, and the next run gets another.
+            let started = std::time::Instant::now();
+            let run = sandbox.run_online(&module, &s, &marks, &limits(Duration::from_millis(300)), true).unwrap();
+            let limit = Duration::from_millis(300);
+            assert_eq!(run.outcome, Err(OnlineFailure::StepLimit { step: 0, limit }), "{how}");
+            let e = run.outcome.unwrap_err().to_string();
+            assert_eq!(e, "step 0: no 'DONE 0' within the per-step limit of 0.3 s", "{how}");
+            assert!(started.elapsed() < Duration::from_secs(10), "{how}: stopped, not left running");
+        }
+        // A batch module (identity) echoes the vertex lines: no DONE, a protocol error.
+        let module = sandbox.compile(&wasi_module("identity")).unwrap();
+        let run = sandbox.run_online(&module, &s, &marks, &limits(Duration::from_millis(300)), true).unwrap();
+        let e = run.outcome.unwrap_err().to_string();
+        assert!(e.starts_with("after step 0, expected the line 'DONE 0', read 'VERTEX_SE2 0 "), "{how}: {e}");
+    }
 }
 
 #[test]
 fn a_reply_out_of_order_fails_with_the_step_and_quotes_only_where_allowed() {
-    let sandbox = Sandbox::new().unwrap();
     let s = stream(&manhattan(30, 2));
-    let module = sandbox.compile(&wasi_module("out-of-order")).unwrap();
-    let run = sandbox.run_online(&module, &s, &[], &limits(Duration::from_secs(5)), true);
-    let e = run.outcome.unwrap_err();
-    assert_eq!(e.to_string(), "after step 1, expected the line 'DONE 1', read 'DONE 2'");
-    assert_eq!(run.step_seconds.len(), 2, "step 0 answered, step 1 timed before its reply was read");
-    let hidden = sandbox.run_online(&module, &s, &[], &limits(Duration::from_secs(5)), false);
-    assert_eq!(
-        hidden.outcome.unwrap_err().to_string(),
-        "after step 1, expected the line 'DONE 1', read a line of 6 bytes"
-    );
-    // Its estimate after step 0 arrives, and is no posterior.
-    let run = sandbox.run_online(&module, &s, &[0], &limits(Duration::from_secs(5)), true);
-    let (k, estimate) = &run.estimates[0];
-    assert_eq!(*k, 0);
-    assert!(read_estimate("estimate", estimate, None).is_err(), "{}", String::from_utf8_lossy(estimate));
+    for (how, sandbox) in sandboxes() {
+        let module = sandbox.compile(&wasi_module("out-of-order")).unwrap();
+        let run = sandbox.run_online(&module, &s, &[], &limits(Duration::from_secs(5)), true).unwrap();
+        let e = run.outcome.unwrap_err();
+        assert_eq!(e.to_string(), "after step 1, expected the line 'DONE 1', read 'DONE 2'", "{how}");
+        assert_eq!(run.step_seconds.len(), 2, "{how}: step 0 answered, step 1 timed before its reply was read");
+        let hidden = sandbox.run_online(&module, &s, &[], &limits(Duration::from_secs(5)), false).unwrap();
+        assert_eq!(
+            hidden.outcome.unwrap_err().to_string(),
+            "after step 1, expected the line 'DONE 1', read a line of 6 bytes",
+            "{how}"
+        );
+        // Its estimate after step 0 arrives, and is no posterior.
+        let run = sandbox.run_online(&module, &s, &[0], &limits(Duration::from_secs(5)), true).unwrap();
+        let (k, estimate) = &run.estimates[0];
+        assert_eq!(*k, 0, "{how}");
+        assert!(read_estimate("estimate", estimate, None).is_err(), "{how}: {}", String::from_utf8_lossy(estimate));
+    }
 }
 
 #[test]
 fn a_module_that_exits_early_says_so() {
-    let sandbox = Sandbox::new().unwrap();
     let s = stream(&manhattan(30, 3));
-    let module = sandbox.compile(&wasi_module("quit")).unwrap();
-    let run = sandbox.run_online(&module, &s, &[], &limits(Duration::from_secs(5)), true);
-    match run.outcome {
-        Err(OnlineFailure::Run(Failure::Exit(code))) => assert_ne!(code, 0),
-        other => panic!("an exit status, not {other:?}"),
+    for (how, sandbox) in sandboxes() {
+        let module = sandbox.compile(&wasi_module("quit")).unwrap();
+        let run = sandbox.run_online(&module, &s, &[], &limits(Duration::from_secs(5)), true).unwrap();
+        match run.outcome {
+            Err(OnlineFailure::Run(Failure::Exit(code))) => assert_ne!(code, 0, "{how}"),
+            other => panic!("{how}: an exit status, not {other:?}"),
+        }
     }
+}
+
+/// The same online run gives the same result in a child process as in this
+/// process (the child drives the module as the worker would), but for the
+/// times, which are each process's own.
+#[test]
+fn an_online_run_in_a_child_process_is_the_run_in_this_process() {
+    let problem = manhattan(200, 5);
+    let s = stream(&problem);
+    let marks = checkpoints(s.steps.len());
+    let [(_, child), (_, here)] = sandboxes();
+    let runs = [&child, &here].map(|sandbox| {
+        let module = sandbox.compile(&wasi_module("incremental-batch")).unwrap();
+        sandbox.run_online(&module, &s, &marks, &limits(Duration::from_secs(20)), true).unwrap()
+    });
+    let [a, b] = &runs;
+    assert_eq!((&a.outcome, &a.estimates, &a.stderr), (&b.outcome, &b.estimates, &b.stderr));
+    assert_eq!(a.step_seconds.len(), b.step_seconds.len());
 }
 
 // ---- an online suite, through a server ----
