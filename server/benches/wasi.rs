@@ -44,12 +44,15 @@ fn main() {
     let sandbox = Sandbox::with_children(env!("CARGO_BIN_EXE_mapbench").into()).unwrap();
     let in_process = Sandbox::new().unwrap();
     let limits = Limits { time: Duration::from_secs(600), ..Limits::default() };
-    let t = Instant::now();
+    // With children the sandbox only checks the module (each child compiles
+    // it): the compile timed is the in-process one, as a child's is.
     let module = sandbox.compile(module_bytes).unwrap();
+    let t = Instant::now();
     let module_here = in_process.compile(module_bytes).unwrap();
     let compile_seconds = t.elapsed().as_secs_f64();
     println!(
-        "reference module: {} KiB, compiled in {compile_seconds:.3} s (once per submission); {runs} runs each, median",
+        "reference module: {} KiB, compiled in {compile_seconds:.3} s (once per submission, in each child that \
+         runs it); {runs} runs each, median",
         module_bytes.len() >> 10
     );
     println!(

@@ -35,8 +35,8 @@ pub const LOG_BYTES: usize = 64 << 10;
 pub struct CodeRunner {
     /// Started on first use: a worker that never runs a module starts no engine.
     sandbox: OnceLock<Result<Sandbox, String>>,
-    /// The `mapbench` binary whose child processes run the batch runs
-    /// (`None`: they run in the worker's own threads, with epoch checks).
+    /// The `mapbench` binary whose child processes run the modules (`None`:
+    /// they run in the worker's own threads, with epoch checks).
     children: Option<PathBuf>,
     pub limits: Limits,
     reference: OnceLock<Result<Program, String>>,
@@ -119,6 +119,8 @@ pub struct OnlineOutcome {
     pub log: String,
     /// The estimate after the last step (as the server writes it), or why there is none.
     pub posterior: Result<(Estimate, Vec<u8>), String>,
+    /// The version of the sandbox that timed it (`Sandbox::version`).
+    pub sandbox: &'static str,
 }
 
 /// One module's run on one dataset, read.
@@ -130,6 +132,8 @@ pub struct Outcome {
     pub log: String,
     /// Its posterior (and the posterior as the server writes it), or why there is none.
     pub posterior: Result<(Estimate, Vec<u8>), String>,
+    /// The version of the sandbox that timed it (`Sandbox::version`).
+    pub sandbox: &'static str,
 }
 
 impl CodeRunner {
@@ -144,7 +148,7 @@ impl CodeRunner {
         }
     }
 
-    /// The same, its batch runs in child processes of `exe` (the `mapbench`
+    /// The same, its runs (batch and online) in child processes of `exe` (the `mapbench`
     /// binary): no epoch checks in the module's code (see `sandbox::process`).
     pub fn with_children(self, exe: PathBuf) -> CodeRunner {
         CodeRunner { children: Some(exe), ..self }
@@ -242,6 +246,7 @@ impl CodeRunner {
             checkpoints,
             log,
             posterior: posterior.map_err(|e| text(e.as_bytes())),
+            sandbox: self.sandbox()?.version(),
         })
     }
 
@@ -274,7 +279,8 @@ impl CodeRunner {
                 (e, written)
             }),
         };
-        Ok(Outcome { seconds: run.seconds, log, posterior: posterior.map_err(|e| text(e.as_bytes())) })
+        let sandbox = self.sandbox()?.version();
+        Ok(Outcome { seconds: run.seconds, log, posterior: posterior.map_err(|e| text(e.as_bytes())), sandbox })
     }
 }
 

@@ -201,13 +201,39 @@ impl Scored {
     }
 
     /// The row that stores these scores for one submission on one dataset,
-    /// with its seconds and who measured them.
+    /// with its seconds and who measured them (not the sandbox: see
+    /// [`Scored::sandbox_evaluation`]).
     pub fn evaluation(
         self,
         submission_id: i64,
         dataset_id: i64,
         seconds: Option<f64>,
         timed_by: TimedBy,
+    ) -> EvaluationRow {
+        debug_assert_ne!(timed_by, TimedBy::Sandbox, "a time the sandbox measured carries its version");
+        self.row(submission_id, dataset_id, seconds, timed_by, None)
+    }
+
+    /// The row for scores whose seconds the sandbox measured: the one place
+    /// such a time is stamped with the version of the sandbox that measured
+    /// it (`Sandbox::version`), since times of two versions are not comparable.
+    pub fn sandbox_evaluation(
+        self,
+        submission_id: i64,
+        dataset_id: i64,
+        seconds: Option<f64>,
+        sandbox: &str,
+    ) -> EvaluationRow {
+        self.row(submission_id, dataset_id, seconds, TimedBy::Sandbox, Some(sandbox.to_owned()))
+    }
+
+    fn row(
+        self,
+        submission_id: i64,
+        dataset_id: i64,
+        seconds: Option<f64>,
+        timed_by: TimedBy,
+        sandbox_version: Option<String>,
     ) -> EvaluationRow {
         EvaluationRow {
             submission_id,
@@ -217,8 +243,7 @@ impl Scored {
             seconds,
             evaluator_version: self.evaluator_version.to_owned(),
             timed_by,
-            // The one place a time is stamped with the sandbox that measured it.
-            sandbox_version: (timed_by == TimedBy::Sandbox).then(|| crate::sandbox::VERSION.to_owned()),
+            sandbox_version,
         }
     }
 }

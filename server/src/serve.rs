@@ -88,8 +88,8 @@ fn spawn_workers(
     wake: &Arc<Notify>,
     stop: &watch::Receiver<bool>,
 ) -> Vec<tokio::task::JoinHandle<()>> {
-    // One sandbox (an engine, its ticker, the compiled reference module) for the process's workers;
-    // its batch runs in child processes of this binary (`mapbench sandbox-process`).
+    // One sandbox (an engine, its ticker, the reference modules) for the process's workers;
+    // its runs in child processes of this binary (`mapbench sandbox-process`).
     let code = crate::code::CodeRunner::new(s.code_limits, s.online);
     let code = Arc::new(match std::env::current_exe() {
         Ok(exe) => code.with_children(exe),

@@ -165,11 +165,12 @@ pub async fn rerun_suite(pool: &Pool, slug: &str) -> Result<SuiteRerun, Moderati
 }
 
 /// How many of a suite's sandbox-timed scores each sandbox version timed
-/// (`None`: timed before versions were kept, by version 1).
-pub async fn sandbox_versions(pool: &Pool, suite_id: i64) -> Result<Vec<(Option<String>, i64)>, sqlx::Error> {
+/// (those timed before versions were kept: version 1).
+pub async fn sandbox_versions(pool: &Pool, suite_id: i64) -> Result<Vec<(String, i64)>, sqlx::Error> {
     on!(pool, |pool| sqlx::query_as(
-        "SELECT e.sandbox_version, count(*) FROM evaluations e JOIN submissions s ON s.id = e.submission_id
-         WHERE s.suite_id = $1 AND e.timed_by = 'sandbox' GROUP BY e.sandbox_version ORDER BY e.sandbox_version",
+        "SELECT COALESCE(e.sandbox_version, '1') AS v, count(*) FROM evaluations e
+         JOIN submissions s ON s.id = e.submission_id
+         WHERE s.suite_id = $1 AND e.timed_by = 'sandbox' GROUP BY v ORDER BY v",
     )
     .bind(suite_id)
     .fetch_all(pool)

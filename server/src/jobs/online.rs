@@ -11,7 +11,6 @@ use tracing::{info, warn};
 use super::JobError;
 use crate::code::{CodeRunner, OnlineOutcome, OnlineReference};
 use crate::db;
-use crate::model::TimedBy;
 use crate::sandbox::Program;
 use crate::scoring::{self, Extras, References, Scored};
 
@@ -23,6 +22,8 @@ pub(super) struct OnlineResult {
     pub log: String,
     /// The posterior as the server writes it with its scores, or why there is none.
     pub scored: Result<(Vec<u8>, Scored, Extras), String>,
+    /// The version of the sandbox that timed it.
+    pub sandbox: &'static str,
 }
 
 impl OnlineResult {
@@ -45,7 +46,7 @@ pub(super) fn score(
     reference: Option<&StepTiming>,
     hidden: bool,
 ) -> OnlineResult {
-    let OnlineOutcome { seconds, step_seconds, checkpoints, log, posterior } = run;
+    let OnlineOutcome { seconds, step_seconds, checkpoints, log, posterior, sandbox } = run;
     let scored = posterior.and_then(|(estimate, written)| {
         let own = step_timing(&step_seconds).ok_or_else(|| "the problem has no steps".to_owned())?;
         let unscorable = |e: mapbench_evaluator::EvalError| match hidden {
@@ -56,32 +57,42 @@ pub(super) fn score(
         let extras = scoring::online_extras(dataset_id, &step_seconds, &checkpoints, refs).map_err(unscorable)?;
         Ok((written, s.with_steps(&own, reference), extras))
     });
-    OnlineResult { seconds, log, scored }
+    OnlineResult { seconds, log, scored, sandbox }
 }
 
-/// Runs an online reference on a problem; `None` (with a warning) when it
-/// cannot (a binary built without it, or its run failed: the server's
-/// module, so the server's fault, logged and shown as no row).
+/// Runs an online reference on a problem; `Ok(None)` (with a warning) when
+/// it cannot (a binary built without it, or its run failed: the server's
+/// module, so the server's fault, logged and shown as no row). `Err`: the
+/// sandbox could not run it (a child process that died, say), which may
+/// pass: the caller decides whether to try again.
 pub(super) fn reference_run(
     runner: &CodeRunner,
     which: OnlineReference,
     problem: &PoseGraph,
     slug: &str,
-) -> Option<OnlineOutcome> {
-    let attempt = || -> Result<OnlineOutcome, String> {
-        let module: &Program = runner.online_reference(which)?;
-        let run = runner.run_online(module, problem, slug, false)?;
-        run.posterior.as_ref().map_err(Clone::clone)?;
-        Ok(run)
+) -> Result<Option<OnlineOutcome>, String> {
+    let no_row = |e: &str| warn!(dataset = %slug, "no {} row: {e}", which.key());
+    let module: &Program = match runner.online_reference(which) {
+        Ok(m) => m,
+        Err(e) => {
+            no_row(&e);
+            return Ok(None);
+        }
     };
-    attempt().map_err(|e| warn!(dataset = %slug, "no {} row: {e}", which.key())).ok()
+    let run = runner.run_online(module, problem, slug, false)?;
+    Ok(match &run.posterior {
+        Ok(_) => Some(run),
+        Err(e) => {
+            no_row(e);
+            None
+        }
+    })
 }
 
 /// The step times of `incremental-batch` on `problem`, run now: what an
-/// online run's are divided by.
-pub(super) fn batch_timing(runner: &CodeRunner, problem: &PoseGraph, slug: &str) -> Option<StepTiming> {
-    let run = reference_run(runner, OnlineReference::Batch, problem, slug)?;
-    step_timing(&run.step_seconds)
+/// online run's are divided by (`Err` as for [`reference_run`]).
+pub(super) fn batch_timing(runner: &CodeRunner, problem: &PoseGraph, slug: &str) -> Result<Option<StepTiming>, String> {
+    Ok(reference_run(runner, OnlineReference::Batch, problem, slug)?.and_then(|run| step_timing(&run.step_seconds)))
 }
 
 /// The references that run on a problem of `vertices`: all but the naive
@@ -109,7 +120,7 @@ pub(super) async fn store(
     if let Ok((posterior, s, extras)) = &r.scored {
         let seconds = r.step_seconds();
         db::insert_posterior(tx, submission_id, dataset_id, posterior, seconds).await?;
-        db::insert_evaluation(tx, &s.clone().evaluation(submission_id, dataset_id, seconds, TimedBy::Sandbox)).await?;
+        db::insert_evaluation(tx, &s.clone().sandbox_evaluation(submission_id, dataset_id, seconds, r.sandbox)).await?;
         db::insert_trace(tx, submission_id, &extras.trace).await?;
         if let Some(steps) = &extras.steps {
             db::insert_step_timing(tx, submission_id, steps).await?;

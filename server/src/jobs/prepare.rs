@@ -82,7 +82,13 @@ impl Worker {
                 let mut batch = None;
                 for which in online::references_for(&runner, problem_vertices(&problem)) {
                     info!(job, dataset = %slug, "preparing: {} (online)", which.key());
-                    let Some(run) = online::reference_run(&runner, which, &problem, &slug) else { continue };
+                    // A host error leaves the row out, as a failed run does: the
+                    // dataset is usable without it, and a re-run of the suite brings it.
+                    let run = online::reference_run(&runner, which, &problem, &slug).unwrap_or_else(|e| {
+                        warn!(job, dataset = %slug, "no {} row: {e}", which.key());
+                        None
+                    });
+                    let Some(run) = run else { continue };
                     let own = mapbench_evaluator::timing::step_timing(&run.step_seconds);
                     let reference = match which {
                         OnlineReference::Batch => own,
@@ -134,7 +140,7 @@ impl Worker {
             db::clear_scores(&mut tx, submission_id, dataset_id).await?;
             if let Some(w) = &wasi {
                 db::insert_posterior(&mut tx, submission_id, dataset_id, &w.posterior, Some(w.seconds)).await?;
-                let row = w.scored.clone().evaluation(submission_id, dataset_id, Some(w.seconds), TimedBy::Sandbox);
+                let row = w.scored.clone().sandbox_evaluation(submission_id, dataset_id, Some(w.seconds), w.sandbox);
                 db::insert_evaluation(&mut tx, &row).await?;
                 let run =
                     db::CodeRun { submission_id, dataset_id, seconds: w.seconds, error: None, log: w.log.clone() };
@@ -169,12 +175,16 @@ impl Worker {
 struct WasiBaseline {
     posterior: Vec<u8>,
     seconds: f64,
+    /// The version of the sandbox that timed it.
+    sandbox: &'static str,
     log: String,
     scored: scoring::Scored,
 }
 
 /// Runs the embedded reference module on a problem. A server that cannot
-/// (built without it, or the run failed) logs why and shows no such row.
+/// (built without it, the run failed, or the sandbox could not run it) logs
+/// why and shows no such row: the dataset is usable without it, and a re-run
+/// of the suite brings it.
 fn wasi_baseline(
     runner: &CodeRunner,
     paths: &Paths,
@@ -190,7 +200,7 @@ fn wasi_baseline(
         let (estimate, posterior) = outcome.posterior?;
         let scored =
             scoring::score(problem, code::WASI_BASELINE_KEY, &estimate, refs, None).map_err(|e| e.to_string())?;
-        Ok(WasiBaseline { posterior, seconds: outcome.seconds, log: outcome.log, scored })
+        Ok(WasiBaseline { posterior, seconds: outcome.seconds, sandbox: outcome.sandbox, log: outcome.log, scored })
     };
     attempt().map_err(|e| warn!(dataset = %slug, "no {} row: {e}", code::WASI_BASELINE_KEY)).ok()
 }

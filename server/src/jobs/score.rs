@@ -147,7 +147,8 @@ impl Worker {
                 if is_online {
                     let run = runner.run_online(&module, &problem, &d.slug, hidden).map_err(JobError::Internal)?;
                     // The reference right after it, on this worker: what its step times divide by.
-                    let reference = online::batch_timing(&runner, &problem, &d.slug);
+                    // A host error (a child process that died) is tried again with the job.
+                    let reference = online::batch_timing(&runner, &problem, &d.slug).map_err(JobError::Internal)?;
                     let r = online::score(run, &problem, d.id, &name, refs, reference.as_ref(), hidden);
                     match &r.scored {
                         Err(e) => info!(job, dataset = %d.slug, seconds = r.seconds, "online module failed: {e}"),
@@ -202,7 +203,7 @@ impl Worker {
             db::insert_code_run(&mut tx, &run).await?;
             if let (Ok((_, posterior)), Some(s)) = (&outcome.posterior, scored) {
                 db::insert_posterior(&mut tx, submission_id, dataset_id, posterior, Some(outcome.seconds)).await?;
-                let row = s.evaluation(submission_id, dataset_id, Some(outcome.seconds), TimedBy::Sandbox);
+                let row = s.sandbox_evaluation(submission_id, dataset_id, Some(outcome.seconds), outcome.sandbox);
                 db::insert_evaluation(&mut tx, &row).await?;
             }
         }

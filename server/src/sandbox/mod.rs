@@ -16,7 +16,7 @@
 //! step at a time from its own thread while the module runs on another; each
 //! step is timed from its last line written to its `DONE` read, a step over
 //! its limit or a broken reply stops the module (a flag its next epoch check
-//! reads, and the pipes closed under it).
+//! reads, and the pipes closed under it; in a child process, the child's exit).
 //!
 //! Runs may go to child processes instead ([`Sandbox::with_children`],
 //! [`process`]), as the worker's do: there the engine has no epoch checks
@@ -47,11 +47,15 @@ use wasmtime_wasi::p2::pipe::{MemoryInputPipe, MemoryOutputPipe};
 /// so /admin flags a suite holding times of another. Bump it with any change
 /// to how modules are compiled or run (the engine's settings, wasmtime, where
 /// runs happen).
-/// - "1" (stored as NULL): every run in the worker's process, compiled with epoch checks;
-/// - "2": every run, batch and online, in a child process compiled without
-///   them (a host whose binary cannot find its own path falls back to "1",
-///   and says so in its log).
+/// - "1" (stored as NULL before it was kept): every run in the worker's
+///   process, compiled with epoch checks; still what a sandbox without
+///   children is ([`IN_PROCESS_VERSION`]: a host whose binary cannot find its
+///   own path, which says so in its log);
+/// - "2": every run, batch and online, in a child process compiled without them.
 pub const VERSION: &str = "2";
+
+/// The version of a sandbox that runs modules in its own process.
+pub const IN_PROCESS_VERSION: &str = "1";
 
 /// How often the ticker advances the engine's epoch: the resolution of the time limit.
 const TICK: Duration = Duration::from_millis(10);
@@ -225,11 +229,21 @@ impl Sandbox {
         Ok(sandbox)
     }
 
-    /// The same, but batch runs ([`Self::run`]) go to child processes of
-    /// `exe` (the `mapbench` binary, whose `sandbox-process` command serves
-    /// them), compiled without epoch checks.
+    /// The same, but every run ([`Self::run`], [`Self::run_online`]) goes to
+    /// child processes of `exe` (the `mapbench` binary, whose
+    /// `sandbox-process` command serves them), compiled without epoch checks.
     pub fn with_children(exe: PathBuf) -> Result<Sandbox, String> {
-        Ok(Sandbox { children: Some(Arc::new(process::Children::new(exe))), ..Sandbox::new()? })
+        // No ticker: no module runs in this process.
+        Ok(Sandbox { children: Some(Arc::new(process::Children::new(exe))), ..Sandbox::build(true)? })
+    }
+
+    /// How this sandbox times runs ([`VERSION`] with children, else
+    /// [`IN_PROCESS_VERSION`]): what its times are stored with.
+    pub fn version(&self) -> &'static str {
+        match self.children {
+            Some(_) => VERSION,
+            None => IN_PROCESS_VERSION,
+        }
     }
 
     /// A child process's sandbox: no epoch checks, so nothing in this
@@ -549,21 +563,23 @@ impl Sandbox {
             let failure = OnlineFailure::Run(Failure::Trap("the server could not start the module's thread".into()));
             return (OnlineRun::failed(failure), false);
         }
-        let mut recorded = Recorded { step_seconds: Vec::with_capacity(stream.steps.len()), estimates: Vec::new() };
+        let mut recorded =
+            Recorded { step_seconds: Vec::with_capacity(stream.steps.len()), estimates: Vec::new(), gone: false };
         let driven = drive((host_in, host_out), stream, checkpoints, limits, deadline, quote, &mut recorded);
-        let Recorded { step_seconds, estimates } = recorded;
+        let Recorded { step_seconds, estimates, gone } = recorded;
         if driven.is_err() {
             abort.store(true, Ordering::Relaxed);
         }
         // With epoch checks the module's thread ends by itself (at the abort
         // or the run's deadline). Without, it is given until the deadline once
-        // the input is over (the module exits then), and a moment after a
-        // failure, which it may have caused by exiting; still running after
-        // that, it is stopped with the process.
+        // the input is over (the module exits then), a moment when its side of
+        // the pipes closed (it is exiting), and no time after another failure;
+        // still running then, it is stopped with the process.
         let wait = match (self.epochs, &driven) {
             (true, _) => None,
             (false, Ok(())) => Some(deadline.saturating_duration_since(Instant::now())),
-            (false, Err(_)) => Some(Duration::from_millis(100)),
+            (false, Err(_)) if gone => Some(Duration::from_millis(100)),
+            (false, Err(_)) => Some(Duration::ZERO),
         };
         let received = match wait {
             None => guest.recv().map_err(|_| RecvTimeoutError::Disconnected),
@@ -577,10 +593,14 @@ impl Sandbox {
             Err(RecvTimeoutError::Disconnected) => (Some(Failure::Trap("the module's thread panicked".into())), false),
         };
         let seconds = start.elapsed().as_secs_f64();
-        // The module's own failure explains a protocol error that followed it (its output ended).
+        // The module's own failure explains the run's end where its side of
+        // the pipes closed (it exited or trapped), and where the driver had
+        // nothing to say; a step over its limit or a broken reply is the
+        // run's failure whatever the module did after it (both engines alike).
         let outcome = match (own, driven) {
-            (Some(f), _) => Err(OnlineFailure::Run(f)),
-            (None, r) => r,
+            (Some(f), Ok(())) => Err(OnlineFailure::Run(f)),
+            (Some(f), Err(_)) if gone => Err(OnlineFailure::Run(f)),
+            (_, r) => r,
         };
         (OnlineRun { step_seconds, estimates, stderr: stderr.contents().to_vec(), seconds, outcome }, running)
     }
@@ -590,6 +610,8 @@ impl Sandbox {
 struct Recorded {
     step_seconds: Vec<f64>,
     estimates: Vec<(usize, Vec<u8>)>,
+    /// The module's side of the pipes closed (its output ended, or its input).
+    gone: bool,
 }
 
 /// The server's side of an online run: writes the steps into the module's
@@ -603,7 +625,7 @@ fn drive(
     quote: bool,
     recorded: &mut Recorded,
 ) -> Result<(), OnlineFailure> {
-    let Recorded { step_seconds, estimates } = recorded;
+    let Recorded { step_seconds, estimates, gone } = recorded;
     use mapbench_evaluator::online::{END, ESTIMATE, check_done};
     use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
     let runtime = tokio::runtime::Builder::new_current_thread()
@@ -625,34 +647,49 @@ fn drive(
             let mut limited = (&mut *from).take(MAX_LINE);
             tokio::time::timeout_at(until.into(), limited.read_line(line)).await.ok()?.ok()
         }
-        /// Whether `bytes` were written and flushed before `until`.
-        async fn send(to: &mut tokio::io::DuplexStream, bytes: &[u8], until: Instant) -> bool {
+        /// Writes and flushes `bytes` before `until`. `Err(true)`: the
+        /// module's input is closed (it is gone); `Err(false)`: it did not read them in time.
+        async fn send(to: &mut tokio::io::DuplexStream, bytes: &[u8], until: Instant) -> Result<(), bool> {
             let written = async {
                 to.write_all(bytes).await?;
                 to.flush().await
             };
-            matches!(tokio::time::timeout_at(until.into(), written).await, Ok(Ok(())))
+            match tokio::time::timeout_at(until.into(), written).await {
+                Ok(Ok(())) => Ok(()),
+                Ok(Err(_)) => Err(true),
+                Err(_) => Err(false),
+            }
         }
         let ended = |what: String| OnlineFailure::Protocol(format!("the module's output ended where {what} was due"));
         let now = Instant::now();
-        if !send(&mut to, stream.header.as_bytes(), within(now)).await {
+        if let Err(closed) = send(&mut to, stream.header.as_bytes(), within(now)).await {
+            *gone |= closed;
             return Err(OnlineFailure::Protocol("the module did not read the header".into()));
         }
         for (k, step) in stream.steps.iter().enumerate() {
             let started = Instant::now();
-            if !send(&mut to, step.as_bytes(), within(started)).await {
-                return Err(OnlineFailure::StepLimit { step: k, limit: limits.step });
+            match send(&mut to, step.as_bytes(), within(started)).await {
+                Ok(()) => {}
+                Err(false) => return Err(OnlineFailure::StepLimit { step: k, limit: limits.step }),
+                Err(true) => {
+                    *gone = true;
+                    return Err(OnlineFailure::Protocol(format!("the module stopped reading before step {k}")));
+                }
             }
             let sent = Instant::now();
             match read_line(&mut from, &mut line, within(sent)).await {
                 None => return Err(OnlineFailure::StepLimit { step: k, limit: limits.step }),
-                Some(0) => return Err(ended(format!("'DONE {k}'"))),
+                Some(0) => {
+                    *gone = true;
+                    return Err(ended(format!("'DONE {k}'")));
+                }
                 Some(_) => step_seconds.push(sent.elapsed().as_secs_f64()),
             }
             check_done(line.trim_end(), k, quote).map_err(|e| OnlineFailure::Protocol(e.to_string()))?;
             if checkpoints.contains(&k) {
                 let asked = Instant::now();
-                if !send(&mut to, format!("{ESTIMATE}\n").as_bytes(), within(asked)).await {
+                if let Err(closed) = send(&mut to, format!("{ESTIMATE}\n").as_bytes(), within(asked)).await {
+                    *gone |= closed;
                     return Err(OnlineFailure::Protocol(format!("the module did not read ESTIMATE after step {k}")));
                 }
                 let mut estimate = Vec::new();
@@ -664,7 +701,10 @@ fn drive(
                                 limits.step.as_secs_f64()
                             )));
                         }
-                        Some(0) => return Err(ended(format!("the estimate after step {k}"))),
+                        Some(0) => {
+                            *gone = true;
+                            return Err(ended(format!("the estimate after step {k}")));
+                        }
                         Some(_) if line.trim_end() == END => break,
                         Some(_) => estimate.extend_from_slice(line.as_bytes()),
                     }

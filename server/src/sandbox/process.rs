@@ -29,9 +29,11 @@
 //! - reply: `C` once the module is compiled (the run starts), or `I` and a
 //!   message as `bytes` when it does not compile; after `C`, for `B`: `R`, the
 //!   run's seconds (an f64's bits), its outcome as JSON `bytes`, its stdout and
-//!   its stderr as `bytes`; for `O`: `O`, the seconds, the outcome as JSON
-//!   `bytes`, the number of steps timed and each one's seconds, the number of
-//!   estimates and each one's step and `bytes`, the stderr as `bytes`.
+//!   its stderr as `bytes`; for `O`: `O`, the seconds, whether the child
+//!   stopped the run with the module still running (0 or 1: it exits after
+//!   the reply), the outcome as JSON `bytes`, the number of steps timed and
+//!   each one's seconds, the number of estimates and each one's step and
+//!   `bytes`, the stderr as `bytes`.
 //!
 //! The parent trusts no length the child sends: the run's stdout and stderr
 //! may be at most the run's limits, a message at most [`MESSAGE_LIMIT`], so a
@@ -79,8 +81,8 @@ const MESSAGE_LIMIT: usize = 1 << 20;
 /// say how it ended.
 const EXIT_WAIT: Duration = Duration::from_secs(1);
 
-/// How often a child at work looks whether its parent is still there (a
-/// child whose worker died stops its run instead of loading the machine).
+/// How often a child looks whether its parent is still there (a child
+/// whose worker died stops its run instead of loading the machine).
 const PARENT_CHECK: Duration = Duration::from_millis(100);
 
 /// The children of one sandbox: how to start one, and the idle ones.
@@ -244,8 +246,8 @@ impl Children {
 
     /// A child that has compiled `program` and started the run, or (inside)
     /// the child's reason why it could not compile it: the module's failure,
-    /// and the first place it shows, since the worker does not compile batch
-    /// runs. An idle child that has gone since (killed from outside, say) is
+    /// and the first place it shows, since the worker does not compile
+    /// modules. An idle child that has gone since (killed from outside, say) is
     /// replaced once by a fresh one.
     fn start(&self, program: &Program, limits: &Limits, request: &Request) -> Result<Result<Proc, String>, String> {
         let idle = self.idle.lock().map_err(|_| "the sandbox's pool is poisoned".to_owned())?.pop();
@@ -443,6 +445,20 @@ pub fn serve(protocol: u32) -> Result<(), String> {
         return Err(format!("the sandbox process speaks protocol {PROTOCOL}, not {protocol}: another build"));
     }
     let sandbox = Sandbox::for_child()?;
+    // A child whose worker died stops whatever it runs (nobody will read the
+    // result) instead of loading the machine until the run's limit.
+    let parent = std::os::unix::process::parent_id();
+    std::thread::Builder::new()
+        .name("sandbox-parent".into())
+        .spawn(move || {
+            loop {
+                std::thread::sleep(PARENT_CHECK);
+                if std::os::unix::process::parent_id() != parent {
+                    std::process::exit(1);
+                }
+            }
+        })
+        .map_err(|e| format!("the sandbox process: starting its watch of the parent: {e}"))?;
     let mut modules: VecDeque<(u64, Module)> = VecDeque::new();
     let mut from = BufReader::new(std::io::stdin().lock());
     let mut to = BufWriter::new(std::io::stdout().lock());
@@ -561,20 +577,7 @@ fn run_bounded(sandbox: &Sandbox, module: Module, stdin: Vec<u8>, limits: Limits
             let _ = send.send(sandbox_.run_with(&module, stdin, &limits, out, err));
         })
         .map_err(|e| format!("the sandbox process: starting the run: {e}"))?;
-    let parent = std::os::unix::process::parent_id();
-    let deadline = started + limits.time;
-    let waited = loop {
-        let left = deadline.saturating_duration_since(Instant::now());
-        match done.recv_timeout(left.min(PARENT_CHECK)) {
-            Err(RecvTimeoutError::Timeout) if !left.is_zero() => {
-                if std::os::unix::process::parent_id() != parent {
-                    // Orphaned: nobody will read the result.
-                    std::process::exit(1);
-                }
-            }
-            other => break other,
-        }
-    };
+    let waited = done.recv_timeout(limits.time);
     // Its log only: a failed run's stdout is not read, and at the limit the
     // log must reach the parent before the parent's own limit.
     let failed = |failure| Run {

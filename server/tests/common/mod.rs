@@ -255,7 +255,6 @@ pub fn datasets_dir() -> Option<PathBuf> {
     }
 }
 
-/// The sandbox's limits in tests: small, so the misbehaving modules stop soon.
 /// Both ways the sandbox runs a module: in child processes of the binary
 /// without epoch checks (as the worker runs every run), and in this process
 /// with them (a host whose binary cannot find its own path). The sandbox
@@ -268,6 +267,7 @@ pub fn sandboxes() -> [(&'static str, mapbench::sandbox::Sandbox); 2] {
     ]
 }
 
+/// The sandbox's limits in tests: small, so the misbehaving modules stop soon.
 pub fn code_limits() -> mapbench::sandbox::Limits {
     mapbench::sandbox::Limits { memory_bytes: 256 << 20, time: Duration::from_secs(5), ..Default::default() }
 }

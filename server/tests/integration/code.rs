@@ -561,6 +561,9 @@ async fn sandbox_times_carry_the_sandbox_version_and_older_ones_are_flagged() {
         .await
         .unwrap()
     };
+    // The sandbox of the tests' server runs its modules in child processes; one without would be version 1.
+    let [(_, child), (_, here)] = sandboxes();
+    assert_eq!((child.version(), here.version()), (mapbench::sandbox::VERSION, mapbench::sandbox::IN_PROCESS_VERSION));
     let stamped = versions().await;
     assert_eq!(
         stamped.iter().filter(|(by, _, _)| by == "sandbox").collect::<Vec<_>>(),
@@ -580,7 +583,7 @@ async fn sandbox_times_carry_the_sandbox_version_and_older_ones_are_flagged() {
     };
     let page = client.get(server.url("/admin")).header("cookie", &admin).send().await.unwrap().text().await.unwrap();
     let row = suite_row(&page);
-    assert!(row.contains(&format!("{} × 4", mapbench::sandbox::VERSION)) && !row.contains("older scores"), "{row}");
+    assert!(row.contains(&format!("{} × 4", mapbench::sandbox::VERSION)) && !row.contains("older"), "{row}");
 
     // As if two of the times had been measured before the version was kept.
     sqlx::query(
@@ -592,7 +595,9 @@ async fn sandbox_times_carry_the_sandbox_version_and_older_ones_are_flagged() {
     let page = client.get(server.url("/admin")).header("cookie", &admin).send().await.unwrap().text().await.unwrap();
     let row = suite_row(&page);
     assert!(
-        row.contains(&format!("1 × 2, {} × 2", mapbench::sandbox::VERSION)) && row.contains("older scores"),
+        row.contains(&format!("1 × 2, {} × 2", mapbench::sandbox::VERSION))
+            && row.contains("older times")
+            && !row.contains("older scores"),
         "{row}"
     );
     server.stop().await;

@@ -44,11 +44,12 @@ struct SuiteRow {
     name: String,
     /// "0.4.0 × 12, 0.3.0 × 2"
     versions: String,
-    /// Of the times the sandbox measured: "2 × 12, 1 × 3" (empty: none).
+    /// Of the times the sandbox measured: "1 × 3, 2 × 12" (empty: none).
     sandbox_versions: String,
-    /// Some scores were made by another evaluator than this server's, or
-    /// some times measured by another sandbox.
-    stale: bool,
+    /// Some scores were made by another evaluator than this server's.
+    scores_stale: bool,
+    /// Some times were measured by another sandbox than this server's.
+    times_stale: bool,
 }
 
 #[derive(Debug)]
@@ -82,16 +83,12 @@ async fn admin_page(State(state): Shared, viewer: Viewer) -> Result<AdminPage, W
     let mut rows = Vec::new();
     for s in &suites {
         let versions = crate::app::moderation::evaluator_versions(&state.pool, s.id).await?;
-        let sandbox: Vec<(String, i64)> = crate::app::moderation::sandbox_versions(&state.pool, s.id)
-            .await?
-            .into_iter()
-            .map(|(v, n)| (v.unwrap_or_else(|| "1".to_owned()), n))
-            .collect();
+        let sandbox = crate::app::moderation::sandbox_versions(&state.pool, s.id).await?;
         rows.push(SuiteRow {
             slug: s.slug.clone(),
             name: s.name.clone(),
-            stale: versions.iter().any(|(v, _)| v != mapbench_evaluator::VERSION)
-                || sandbox.iter().any(|(v, _)| v != crate::sandbox::VERSION),
+            scores_stale: versions.iter().any(|(v, _)| v != mapbench_evaluator::VERSION),
+            times_stale: sandbox.iter().any(|(v, _)| v != crate::sandbox::VERSION),
             sandbox_versions: sandbox.iter().map(|(v, n)| format!("{v} × {n}")).collect::<Vec<_>>().join(", "),
             versions: if versions.is_empty() {
                 "no scores yet".to_owned()
@@ -210,14 +207,16 @@ mod tests {
                     name: "Tiny <2D>".into(),
                     versions: "9.9.8 × 2, 9.9.9 × 10".into(),
                     sandbox_versions: String::new(),
-                    stale: true,
+                    scores_stale: true,
+                    times_stale: false,
                 },
                 SuiteRow {
                     slug: "code-2d".into(),
                     name: "Code 2D".into(),
                     versions: "9.9.9 × 10".into(),
                     sandbox_versions: "1 × 2, 2 × 3".into(),
-                    stale: true,
+                    scores_stale: false,
+                    times_stale: true,
                 },
             ],
             submissions: vec![
