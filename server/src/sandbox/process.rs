@@ -257,9 +257,11 @@ impl Children {
         };
         Ok(match started {
             Started::Running(proc) => Ok(proc),
-            // The child is fine, and serves the next run.
             Started::Refused(proc, why) => {
-                self.keep(proc);
+                // A child that answered is fine, and serves the next run.
+                if let Some(proc) = proc {
+                    self.keep(proc);
+                }
                 Err(why)
             }
         })
@@ -302,8 +304,9 @@ impl Proc {
 enum Started {
     /// It compiled the module and runs it.
     Running(Proc),
-    /// It could not compile the module (why).
-    Refused(Proc, String),
+    /// It could not compile the module (why), and is kept if it answered
+    /// (`None`: it was still compiling at the limit, and is killed).
+    Refused(Option<Proc>, String),
 }
 
 /// Sends the run to `proc` and waits until it has compiled the module.
@@ -333,10 +336,14 @@ fn start_run(mut proc: Proc, program: &Program, limits: &Limits, request: &Reque
     written?;
     match proc.replies.recv_timeout(COMPILE_LIMIT) {
         Ok(Reply::Compiled) => Ok(Started::Running(proc)),
-        Ok(Reply::Invalid(e)) => Ok(Started::Refused(proc, e)),
+        Ok(Reply::Invalid(e)) => Ok(Started::Refused(Some(proc), e)),
         Ok(Reply::Ended(why)) => Err(format!("the sandbox process ended before the run: {why}")),
         Ok(Reply::Done(_) | Reply::Online(..)) => Err("the sandbox process answered out of turn".into()),
-        Err(_) => Err("the sandbox process did not compile the module in time".into()),
+        // The module's: compiling a module of the upload's size takes seconds.
+        Err(RecvTimeoutError::Timeout) => {
+            Ok(Started::Refused(None, format!("it did not compile within {} s", COMPILE_LIMIT.as_secs())))
+        }
+        Err(RecvTimeoutError::Disconnected) => Err("the sandbox process's replies stopped before the run".into()),
     }
 }
 
@@ -460,6 +467,8 @@ pub fn serve(protocol: u32) -> Result<(), String> {
         })
         .map_err(|e| format!("the sandbox process: starting its watch of the parent: {e}"))?;
     let mut modules: VecDeque<(u64, Module)> = VecDeque::new();
+    // And the modules it could not compile, with why: not tried again on the next dataset.
+    let mut refused: VecDeque<(u64, String)> = VecDeque::new();
     let mut from = BufReader::new(std::io::stdin().lock());
     let mut to = BufWriter::new(std::io::stdout().lock());
     let io = |e: std::io::Error| format!("the sandbox process: {e}");
@@ -497,23 +506,26 @@ pub fn serve(protocol: u32) -> Result<(), String> {
             }
             other => return Err(format!("the sandbox process: an unknown request {:#04x}", other[0])),
         };
-        let module = match modules.iter().find(|(k, _)| *k == id) {
-            Some((_, m)) => m.clone(),
-            None => match sandbox.compile_here(&bytes) {
-                Ok(m) => {
-                    if modules.len() == MODULES {
-                        modules.pop_front();
-                    }
-                    modules.push_back((id, m.clone()));
-                    m
+        let compiled = match (modules.iter().find(|(k, _)| *k == id), refused.iter().find(|(k, _)| *k == id)) {
+            (Some((_, m)), _) => Ok(m.clone()),
+            (None, Some((_, why))) => Err(why.clone()),
+            (None, None) => {
+                let compiled = sandbox.compile_here(&bytes).map_err(|e| e.0);
+                match &compiled {
+                    Ok(m) => remember(&mut modules, id, m.clone()),
+                    Err(why) => remember(&mut refused, id, why.clone()),
                 }
-                Err(e) => {
-                    to.write_all(b"I").map_err(io)?;
-                    write_bytes(&mut to, e.0.as_bytes()).map_err(io)?;
-                    to.flush().map_err(io)?;
-                    continue;
-                }
-            },
+                compiled
+            }
+        };
+        let module = match compiled {
+            Ok(m) => m,
+            Err(why) => {
+                to.write_all(b"I").map_err(io)?;
+                write_bytes(&mut to, why.as_bytes()).map_err(io)?;
+                to.flush().map_err(io)?;
+                continue;
+            }
         };
         to.write_all(b"C").and_then(|()| to.flush()).map_err(io)?;
         let stopped = match run {
@@ -539,6 +551,14 @@ pub fn serve(protocol: u32) -> Result<(), String> {
             std::process::exit(0);
         }
     }
+}
+
+/// Keeps `value` by `id`, forgetting the oldest past [`MODULES`].
+fn remember<T>(kept: &mut VecDeque<(u64, T)>, id: u64, value: T) {
+    if kept.len() == MODULES {
+        kept.pop_front();
+    }
+    kept.push_back((id, value));
 }
 
 /// A request's run, as the child read it.
