@@ -168,7 +168,7 @@ impl Children {
             .spawn(move || {
                 let mut from = BufReader::new(stdout);
                 loop {
-                    let reply = read_reply(&mut from, caps_.get()).unwrap_or_else(Reply::Ended);
+                    let reply = read_reply(&mut from, &caps_).unwrap_or_else(Reply::Ended);
                     let ended = matches!(reply, Reply::Ended(_));
                     if send.send(reply).is_err() || ended {
                         break;
@@ -408,11 +408,12 @@ fn read_count(from: &mut impl Read, limit: usize) -> std::io::Result<usize> {
     }
 }
 
-/// One reply; `caps`: the run's limits on it ([`Caps`]).
-fn read_reply(from: &mut impl Read, caps: [usize; 4]) -> Result<Reply, String> {
-    let [stdout_cap, stderr_cap, steps_cap, estimates_cap] = caps;
+/// One reply; `caps`: the current run's limits on it, read once the reply has
+/// begun (the parent sets them before it sends the request the reply answers).
+fn read_reply(from: &mut impl Read, caps: &Caps) -> Result<Reply, String> {
     let mut tag = [0u8; 1];
     from.read_exact(&mut tag).map_err(|e| format!("reading its reply: {e}"))?;
+    let [stdout_cap, stderr_cap, steps_cap, estimates_cap] = caps.get();
     let io = |e: std::io::Error| format!("reading its reply: {e}");
     let float = |from: &mut _| read_u64(from).map(f64::from_bits).map_err(io);
     match tag[0] {
