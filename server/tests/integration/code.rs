@@ -750,3 +750,35 @@ async fn a_cpp_module_built_with_clang_solves_the_suite() {
     assert!(v["runs"][0]["log"].as_str().unwrap().contains("iteration 1: chi2"), "{v}");
     server.stop().await;
 }
+
+/// A sandbox process whose worker died stops (nobody will read its reply),
+/// idle or at work, instead of holding the machine: here its parent, a
+/// shell, exits while the child still has its input open.
+#[test]
+fn a_sandbox_process_whose_parent_died_exits() {
+    use std::io::BufRead;
+    let exe = env!("CARGO_BIN_EXE_mapbench");
+    let script = r#"exec 3<&0; "$0" sandbox-process --protocol 2 <&3 & echo $!; sleep 0.3"#;
+    let mut shell = std::process::Command::new("/bin/sh")
+        .args(["-c", script, exe])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Kept open: the child does not see the end of its input.
+    let _input = shell.stdin.take().unwrap();
+    let mut line = String::new();
+    std::io::BufReader::new(shell.stdout.take().unwrap()).read_line(&mut line).unwrap();
+    let pid: u32 = line.trim().parse().unwrap();
+    assert!(shell.wait().unwrap().success());
+    // Gone, or a zombie waiting for whoever adopted it.
+    let running = || {
+        std::fs::read_to_string(format!("/proc/{pid}/stat"))
+            .is_ok_and(|s| s.rsplit(')').next().is_some_and(|rest| !rest.trim_start().starts_with('Z')))
+    };
+    let t = Instant::now();
+    while running() && t.elapsed() < Duration::from_secs(10) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(!running(), "the orphaned sandbox process {pid} still runs after {:?}", t.elapsed());
+}
