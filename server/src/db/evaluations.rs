@@ -13,7 +13,7 @@ pub struct EvaluationRow {
     pub evaluator_version: String,
     /// Who measured `seconds`.
     pub timed_by: TimedBy,
-    /// The sandbox's version, where the sandbox timed it (`crate::sandbox::VERSION`).
+    /// The version of the sandbox that timed it, where the sandbox did (`Sandbox::version`).
     pub sandbox_version: Option<String>,
 }
 

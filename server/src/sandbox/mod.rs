@@ -339,13 +339,18 @@ impl Sandbox {
         if let Some(module) = program.module.get() {
             return Ok(module.clone());
         }
-        let module =
-            Module::new(&self.engine, &program.bytes).map_err(|e| Invalid(format!("it does not compile: {e}")))?;
+        let module = self.compile_checked(&program.bytes)?;
         Ok(program.module.get_or_init(|| module).clone())
     }
 
+    /// Checks and compiles a module (a child's compile of what it is sent).
     fn compile_here(&self, bytes: &[u8]) -> Result<Module, Invalid> {
         Self::check(bytes)?;
+        self.compile_checked(bytes)
+    }
+
+    /// Compiles a module that passed [`Sandbox::check`].
+    fn compile_checked(&self, bytes: &[u8]) -> Result<Module, Invalid> {
         Module::new(&self.engine, bytes).map_err(|e| Invalid(format!("it does not compile: {e}")))
     }
 

@@ -46,7 +46,6 @@ use std::collections::VecDeque;
 use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::PathBuf;
 use std::process::{Child, ChildStdin, Command, Stdio};
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -103,17 +102,15 @@ struct Proc {
 /// What a reply may hold: stdout (or each estimate) and stderr bytes, steps
 /// timed, estimates.
 #[derive(Default)]
-struct Caps([AtomicUsize; 4]);
+struct Caps(Mutex<[usize; 4]>);
 
 impl Caps {
     fn set(&self, caps: [usize; 4]) {
-        for (c, v) in self.0.iter().zip(caps) {
-            c.store(v, Ordering::Release);
-        }
+        *self.0.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = caps;
     }
 
     fn get(&self) -> [usize; 4] {
-        [0, 1, 2, 3].map(|k| self.0[k].load(Ordering::Acquire))
+        *self.0.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 }
 
@@ -532,12 +529,7 @@ pub fn serve(protocol: u32) -> Result<(), String> {
         let stopped = match run {
             Requested::Batch(stdin) => {
                 let (run, stopped) = run_bounded(&sandbox, module, stdin, limits)?;
-                to.write_all(b"R").map_err(io)?;
-                to.write_all(&run.seconds.to_bits().to_le_bytes()).map_err(io)?;
-                let outcome = serde_json::to_vec(&run.outcome).map_err(|e| format!("the sandbox process: {e}"))?;
-                write_bytes(&mut to, &outcome).map_err(io)?;
-                write_bytes(&mut to, &run.stdout).map_err(io)?;
-                write_bytes(&mut to, &run.stderr).map_err(io)?;
+                write_batch(&mut to, &run).map_err(io)?;
                 stopped
             }
             Requested::Online { stream, checkpoints, limits, quote } => {
@@ -566,6 +558,14 @@ fn remember<T>(kept: &mut VecDeque<(u64, T)>, id: u64, value: T) {
 enum Requested {
     Batch(Vec<u8>),
     Online { stream: Stream, checkpoints: Vec<usize>, limits: OnlineLimits, quote: bool },
+}
+
+fn write_batch(to: &mut impl Write, run: &Run) -> std::io::Result<()> {
+    to.write_all(b"R")?;
+    to.write_all(&run.seconds.to_bits().to_le_bytes())?;
+    write_bytes(to, &serde_json::to_vec(&run.outcome)?)?;
+    write_bytes(to, &run.stdout)?;
+    write_bytes(to, &run.stderr)
 }
 
 fn write_online(to: &mut impl Write, run: &OnlineRun, stopped: bool) -> std::io::Result<()> {
