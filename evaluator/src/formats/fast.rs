@@ -14,6 +14,14 @@
 //! line it skips for an estimate is one the general path skips (tests.rs
 //! checks both on the same lines); every byte of a line it takes has been seen
 //! to be ASCII.
+//!
+//! Most files give their edges a handful of information matrices, written the
+//! same way each time. So the bytes after an edge line's measurement are kept
+//! with the matrix they gave ([`Repeats`]), and a next line of the same tag
+//! with the same bytes there gets that matrix without parsing them again: the
+//! same bytes read the same way, so the record is the one a parse would give.
+
+use nalgebra::{Matrix3, Matrix6};
 
 use super::Format;
 use super::lines::{MAX_FIELDS, is_blank};
@@ -31,10 +39,47 @@ pub enum Taken {
     Skipped(usize),
 }
 
+/// The last information block of each edge tag the fast path took: the bytes
+/// from the end of the measurement to the line's end (its blanks and '\r'
+/// included, its '\n' not), and the matrix they gave.
+#[derive(Debug, Default)]
+pub struct Repeats {
+    planar: Repeat<Matrix3<f64>>,
+    spatial: Repeat<Matrix6<f64>>,
+}
+
+#[derive(Debug, Default)]
+struct Repeat<T> {
+    bytes: Vec<u8>,
+    value: Option<T>,
+}
+
+impl<T: Copy> Repeat<T> {
+    /// The matrix of the last block if the rest of the line is its bytes
+    /// (then the scan is at the line's end).
+    fn same(&self, s: &mut Scan<'_>) -> Option<T> {
+        let value = self.value?;
+        let rest = &s.bytes[s.i..];
+        let len = self.bytes.len();
+        let same = rest.get(..len) == Some(&self.bytes[..]) && rest.get(len).is_none_or(|&b| b == b'\n');
+        if same {
+            s.i += len;
+        }
+        same.then_some(value)
+    }
+
+    fn keep(&mut self, block: &[u8], value: T) {
+        self.bytes.clear();
+        self.bytes.extend_from_slice(block);
+        self.value = Some(value);
+    }
+}
+
 /// The line at the start of `bytes`, or `None` to hand it to the general path.
 /// `vertices_only`: an estimate's reader, which keeps vertex lines only.
+/// `repeats`: the information blocks of the lines before, from one reader.
 #[inline]
-pub fn line(format: Format, vertices_only: bool, bytes: &[u8]) -> Option<Taken> {
+pub fn line(format: Format, vertices_only: bool, bytes: &[u8], repeats: &mut Repeats) -> Option<Taken> {
     if format != Format::G2o {
         return None;
     }
@@ -63,15 +108,35 @@ pub fn line(format: Format, vertices_only: bool, bytes: &[u8]) -> Option<Taken> 
         b'E' if s.tag(b"EDGE_SE2") => {
             let (from, to) = (s.id()?, s.id()?);
             let [x, y, th] = s.nums()?;
-            let info: [f64; 6] = s.nums()?;
-            Record::Edge2 { from, to, measurement: pose2(x, y, th), information: from_upper(&info) }
+            let information = match repeats.planar.same(&mut s) {
+                Some(information) => information,
+                None => {
+                    let start = s.i;
+                    let information = from_upper(&s.nums::<6>()?);
+                    let used = s.line_end()?;
+                    let block = &bytes[start..used];
+                    repeats.planar.keep(block.strip_suffix(b"\n").unwrap_or(block), information);
+                    information
+                }
+            };
+            Record::Edge2 { from, to, measurement: pose2(x, y, th), information }
         }
         b'E' if s.tag(b"EDGE_SE3:QUAT") => {
             let (from, to) = (s.id()?, s.id()?);
             let [x, y, z, qx, qy, qz, qw] = s.nums()?;
-            let info: [f64; 21] = s.nums()?;
             let measurement = pose3([x, y, z], unit_quaternion(qx, qy, qz, qw).ok()?);
-            Record::Edge3 { from, to, measurement, information: from_upper(&info) }
+            let information = match repeats.spatial.same(&mut s) {
+                Some(information) => information,
+                None => {
+                    let start = s.i;
+                    let information = from_upper(&s.nums::<21>()?);
+                    let used = s.line_end()?;
+                    let block = &bytes[start..used];
+                    repeats.spatial.keep(block.strip_suffix(b"\n").unwrap_or(block), information);
+                    information
+                }
+            };
+            Record::Edge3 { from, to, measurement, information }
         }
         _ => return None,
     };

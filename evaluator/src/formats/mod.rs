@@ -193,6 +193,7 @@ pub struct Reader<'f> {
     keep: Keep,
     chunks: lines::LineChunks,
     builder: build::Builder<'f>,
+    repeats: fast::Repeats,
 }
 
 impl<'f> Reader<'f> {
@@ -215,17 +216,24 @@ impl<'f> Reader<'f> {
 
     fn new(file: &'f str, format: Format, keep: Keep) -> Self {
         let mode = if keep == Keep::All { build::Mode::Problem } else { build::Mode::Estimate };
-        Reader { file, format, keep, chunks: lines::LineChunks::new(), builder: build::Builder::new(file, mode) }
+        Reader {
+            file,
+            format,
+            keep,
+            chunks: lines::LineChunks::new(),
+            builder: build::Builder::new(file, mode),
+            repeats: fast::Repeats::default(),
+        }
     }
 
     pub fn feed(&mut self, chunk: &[u8]) -> Result<(), ParseError> {
-        let Reader { file, format, keep, chunks, builder } = self;
-        chunks.feed(chunk, |bytes, first| parse_lines(file, *format, *keep, builder, bytes, first))
+        let Reader { file, format, keep, chunks, builder, repeats } = self;
+        chunks.feed(chunk, |bytes, first| parse_lines(file, *format, *keep, builder, repeats, bytes, first))
     }
 
     fn flush(&mut self) -> Result<(), ParseError> {
-        let Reader { file, format, keep, chunks, builder } = self;
-        chunks.finish(|bytes, first| parse_lines(file, *format, *keep, builder, bytes, first))
+        let Reader { file, format, keep, chunks, builder, repeats } = self;
+        chunks.finish(|bytes, first| parse_lines(file, *format, *keep, builder, repeats, bytes, first))
     }
 
     pub fn finish_problem(mut self) -> Result<PoseGraph, ParseError> {
@@ -244,6 +252,7 @@ fn parse_lines(
     format: Format,
     keep: Keep,
     builder: &mut build::Builder<'_>,
+    repeats: &mut fast::Repeats,
     bytes: &[u8],
     first_line: usize,
 ) -> Result<(), ParseError> {
@@ -254,7 +263,7 @@ fn parse_lines(
         // The common lines in their plainest spelling go the fast way; every
         // other line (and any line the fast way declines) the general way,
         // which reads it whole and names what is wrong with it.
-        let used = match fast::line(format, vertices_only, rest) {
+        let used = match fast::line(format, vertices_only, rest, repeats) {
             Some(fast::Taken::Record(record, used)) => {
                 builder.push(record, number)?;
                 used

@@ -212,8 +212,13 @@ fn general(line: &[u8], vertices_only: bool) -> Result<Option<records::Record>, 
 /// from it (or skips it too), and the fast path has used the whole line.
 /// `Ok(true)`: taken; `Ok(false)`: handed to the general path.
 fn agrees(line: &[u8], vertices_only: bool) -> Result<bool, String> {
+    agrees_after(line, vertices_only, &mut fast::Repeats::default())
+}
+
+/// [`agrees`] with the information blocks of the lines read before.
+fn agrees_after(line: &[u8], vertices_only: bool, repeats: &mut fast::Repeats) -> Result<bool, String> {
     let shown = String::from_utf8_lossy(line);
-    let (record, used) = match fast::line(Format::G2o, vertices_only, line) {
+    let (record, used) = match fast::line(Format::G2o, vertices_only, line, repeats) {
         None => return Ok(false),
         Some(fast::Taken::Record(record, used)) => (Some(record), used),
         Some(fast::Taken::Skipped(used)) => (None, used),
@@ -240,11 +245,46 @@ fn the_fast_path_takes_the_plain_lines_of_the_four_pose_tags() {
         assert_eq!(agrees(line.as_bytes(), false), Ok(true), "{line:?}");
     }
     // An estimate's reader skips edge lines, as the general path does.
-    assert!(matches!(fast::line(Format::G2o, true, plain[1].as_bytes()), Some(fast::Taken::Skipped(31))));
+    assert!(matches!(
+        fast::line(Format::G2o, true, plain[1].as_bytes(), &mut fast::Repeats::default()),
+        Some(fast::Taken::Skipped(31))
+    ));
     assert_eq!(agrees(plain[1].as_bytes(), true), Ok(true));
     assert_eq!(agrees(plain[0].as_bytes(), true), Ok(true));
     // Not ASCII: the general path checks that it is UTF-8.
-    assert!(fast::line(Format::G2o, true, "EDGE_SE2 \u{661}\n".as_bytes()).is_none());
+    assert!(fast::line(Format::G2o, true, "EDGE_SE2 \u{661}\n".as_bytes(), &mut fast::Repeats::default()).is_none());
+}
+
+#[test]
+fn a_repeated_information_block_reads_as_a_parse_of_it_would() {
+    // One reader's lines in turn: the same block, then blocks that differ from
+    // it in one byte, in a blank, in the line's end, or by what follows them.
+    let lines = [
+        "EDGE_SE2 0 1 1 0 0 100.0 0.0 0.0 100.0 0.0 400.0\n",
+        "EDGE_SE2 1 2 0.5 0.25 -0.1 100.0 0.0 0.0 100.0 0.0 400.0\n",
+        "EDGE_SE2 1 2 0.5 0.25 -0.1 100.0 0.0 0.0 100.0 0.0 400.5\n",
+        "EDGE_SE2 1 2 0.5 0.25 -0.1 100.0 0.0 0.0 100.0 0.0 400.5 \n",
+        "EDGE_SE2 1 2 0.5 0.25 -0.1 100.0 0.0 0.0 100.0 0.0 400.5 \r\n",
+        "EDGE_SE2 1 2 0.5 0.25 -0.1 100.0 0.0 0.0 100.0 0.0 400.5 \r",
+        "EDGE_SE2 1 2 0.5 0.25 -0.1 100.0  0.0 0.0 100.0 0.0 400.5 \r",
+        "EDGE_SE2 3 4 7 8 9  100.0  0.0 0.0 100.0 0.0 400.5 \r",
+        "EDGE_SE3:QUAT 0 1 1 2 3 0 0 0 1 1 0 0 0 0 0 1 0 0 0 0 1 0 0 0 4 0 0 4 0 4\n",
+        "EDGE_SE3:QUAT 1 2 3 2 1 0.6 0 0 0.8 1 0 0 0 0 0 1 0 0 0 0 1 0 0 0 4 0 0 4 0 4\n",
+        "EDGE_SE2 5 6 1 1 1  100.0  0.0 0.0 100.0 0.0 400.5 \r",
+        "EDGE_SE3:QUAT 1 2 3 2 1 0.6 0 0 0.8 1 0 0 0 0 0 1 0 0 0 0 1 0 0 0 4 0 0 4 0 5\n",
+    ];
+    let mut repeats = fast::Repeats::default();
+    for line in lines {
+        assert_eq!(agrees_after(line.as_bytes(), false, &mut repeats), Ok(true), "{line:?}");
+    }
+    // The kept block followed by anything but the line's end is not it.
+    for line in [
+        "EDGE_SE3:QUAT 1 2 3 2 1 0.6 0 0 0.8 1 0 0 0 0 0 1 0 0 0 0 1 0 0 0 4 0 0 4 0 5 6\n",
+        "EDGE_SE3:QUAT 1 2 3 2 1 0.6 0 0 0.8 1 0 0 0 0 0 1 0 0 0 0 1 0 0 0 4 0 0 4 0 50\n",
+        "EDGE_SE3:QUAT 1 2 3 2 1 0.6 0 0 0.8 1 0 0 0 0 0 1 0 0 0 0 1 0 0 0 4 0 0 4 0 5\x0B\n",
+    ] {
+        assert_eq!(agrees_after(line.as_bytes(), false, &mut repeats), Ok(line.contains(" 50\n")), "{line:?}");
+    }
 }
 
 #[test]
@@ -265,10 +305,10 @@ fn the_fast_path_hands_every_other_spelling_to_the_general_path() {
         "\n",
     ];
     for line in declined {
-        assert!(fast::line(Format::G2o, false, line.as_bytes()).is_none(), "{line:?}");
+        assert!(fast::line(Format::G2o, false, line.as_bytes(), &mut fast::Repeats::default()).is_none(), "{line:?}");
     }
     // TORO and iSAM files take the general path.
-    assert!(fast::line(Format::Toro, false, b"VERTEX_SE2 0 0 0 0\n").is_none());
+    assert!(fast::line(Format::Toro, false, b"VERTEX_SE2 0 0 0 0\n", &mut fast::Repeats::default()).is_none());
 }
 
 use proptest::strategy::Strategy;
@@ -321,9 +361,13 @@ proptest::proptest! {
             line.push_str(field);
         }
         line.push_str(end);
-        // (About one line in twelve is taken whole.)
-        if let Err(e) = agrees(line.as_bytes(), vertices_only) {
-            return Err(proptest::test_runner::TestCaseError::fail(e));
+        // (About one line in twelve is taken whole.) The second read of the
+        // line finds its information block kept from the first.
+        let mut repeats = fast::Repeats::default();
+        for _ in 0..2 {
+            if let Err(e) = agrees_after(line.as_bytes(), vertices_only, &mut repeats) {
+                return Err(proptest::test_runner::TestCaseError::fail(e));
+            }
         }
     }
 }
