@@ -233,8 +233,15 @@ impl Sandbox {
     /// child processes of `exe` (the `mapbench` binary, whose
     /// `sandbox-process` command serves them), compiled without epoch checks.
     pub fn with_children(exe: PathBuf) -> Result<Sandbox, String> {
+        Sandbox::with_children_and_compile_limit(exe, process::COMPILE_LIMIT)
+    }
+
+    /// [`Sandbox::with_children`], with a child given `compile_limit` (120 s
+    /// there) to read a run and compile its module: a module still compiling
+    /// then fails its run, and the child is killed.
+    pub fn with_children_and_compile_limit(exe: PathBuf, compile_limit: Duration) -> Result<Sandbox, String> {
         // No ticker: no module runs in this process.
-        Ok(Sandbox { children: Some(Arc::new(process::Children::new(exe))), ..Sandbox::build(true)? })
+        Ok(Sandbox { children: Some(Arc::new(process::Children::new(exe, compile_limit))), ..Sandbox::build(true)? })
     }
 
     /// How this sandbox times runs ([`VERSION`] with children, else

@@ -64,7 +64,7 @@ const IDLE: usize = 4;
 const MODULES: usize = 4;
 
 /// How long a child may take to compile a module before it counts as stuck.
-const COMPILE_LIMIT: Duration = Duration::from_secs(120);
+pub const COMPILE_LIMIT: Duration = Duration::from_secs(120);
 
 /// How long after the time limit the parent waits for the child's own answer.
 const GRACE: Duration = Duration::from_secs(2);
@@ -88,6 +88,8 @@ const PARENT_CHECK: Duration = Duration::from_millis(100);
 pub(super) struct Children {
     exe: PathBuf,
     idle: Mutex<Vec<Proc>>,
+    /// How long a child may take to read a run and compile its module.
+    compile_limit: Duration,
 }
 
 /// One child, with a thread that reads its replies.
@@ -140,8 +142,8 @@ impl Drop for Proc {
 }
 
 impl Children {
-    pub(super) fn new(exe: PathBuf) -> Children {
-        Children { exe, idle: Mutex::new(Vec::new()) }
+    pub(super) fn new(exe: PathBuf, compile_limit: Duration) -> Children {
+        Children { exe, idle: Mutex::new(Vec::new()), compile_limit }
     }
 
     fn spawn(&self) -> Result<Proc, String> {
@@ -248,9 +250,9 @@ impl Children {
     /// replaced once by a fresh one.
     fn start(&self, program: &Program, limits: &Limits, request: &Request) -> Result<Result<Proc, String>, String> {
         let idle = self.idle.lock().map_err(|_| "the sandbox's pool is poisoned".to_owned())?.pop();
-        let started = match idle.map(|p| start_run(p, program, limits, request)) {
+        let started = match idle.map(|p| start_run(p, program, limits, request, self.compile_limit)) {
             Some(Ok(started)) => started,
-            Some(Err(_)) | None => start_run(self.spawn()?, program, limits, request)?,
+            Some(Err(_)) | None => start_run(self.spawn()?, program, limits, request, self.compile_limit)?,
         };
         Ok(match started {
             Started::Running(proc) => Ok(proc),
@@ -306,8 +308,15 @@ enum Started {
     Refused(Option<Proc>, String),
 }
 
-/// Sends the run to `proc` and waits until it has compiled the module.
-fn start_run(mut proc: Proc, program: &Program, limits: &Limits, request: &Request) -> Result<Started, String> {
+/// Sends the run to `proc` and waits until it has compiled the module, at
+/// most `compile_limit` for each.
+fn start_run(
+    mut proc: Proc,
+    program: &Program,
+    limits: &Limits,
+    request: &Request,
+    compile_limit: Duration,
+) -> Result<Started, String> {
     // Before the request: the reply thread reads the run's reply with them.
     let (steps, estimates) = match request {
         Request::Batch { .. } => (0, 0),
@@ -322,7 +331,7 @@ fn start_run(mut proc: Proc, program: &Program, limits: &Limits, request: &Reque
         s.spawn(move || {
             let _ = done.send(write_request(to, program, limits, request));
         });
-        match wrote.recv_timeout(COMPILE_LIMIT) {
+        match wrote.recv_timeout(compile_limit) {
             Ok(result) => result.map_err(|e| format!("sending the run to the sandbox process: {e}")),
             Err(_) => {
                 let _ = proc.child.kill();
@@ -331,14 +340,14 @@ fn start_run(mut proc: Proc, program: &Program, limits: &Limits, request: &Reque
         }
     });
     written?;
-    match proc.replies.recv_timeout(COMPILE_LIMIT) {
+    match proc.replies.recv_timeout(compile_limit) {
         Ok(Reply::Compiled) => Ok(Started::Running(proc)),
         Ok(Reply::Invalid(e)) => Ok(Started::Refused(Some(proc), e)),
         Ok(Reply::Ended(why)) => Err(format!("the sandbox process ended before the run: {why}")),
         Ok(Reply::Done(_) | Reply::Online(..)) => Err("the sandbox process answered out of turn".into()),
         // The module's: compiling a module of the upload's size takes seconds.
         Err(RecvTimeoutError::Timeout) => {
-            Ok(Started::Refused(None, format!("it did not compile within {} s", COMPILE_LIMIT.as_secs())))
+            Ok(Started::Refused(None, format!("it did not compile within {} s", compile_limit.as_secs_f64())))
         }
         Err(RecvTimeoutError::Disconnected) => Err("the sandbox process's replies stopped before the run".into()),
     }

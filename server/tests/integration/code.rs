@@ -167,10 +167,34 @@ fn a_child_process_that_does_not_answer_is_killed_and_one_that_is_missing_is_an_
 /// A fake sandbox process from a shell script: it reads the request, then
 /// does `then`.
 fn fake_child(dir: &std::path::Path, name: &str, then: &str) -> Sandbox {
+    Sandbox::with_children(fake_child_script(dir, name, then)).unwrap()
+}
+
+fn fake_child_script(dir: &std::path::Path, name: &str, then: &str) -> std::path::PathBuf {
     let path = dir.join(name);
     std::fs::write(&path, format!("#!/bin/sh\nexec 3<&0\n/bin/cat <&3 > /dev/null &\n{then}\n")).unwrap();
     std::fs::set_permissions(&path, std::os::unix::fs::PermissionsExt::from_mode(0o755)).unwrap();
-    Sandbox::with_children(path).unwrap()
+    path
+}
+
+/// A child still compiling a module at the compile limit (120 s on a host)
+/// fails that run, as the module's failure (a module of the upload's size
+/// compiles in seconds), and is killed; the run does not wait longer.
+#[test]
+fn a_module_still_compiling_at_the_limit_fails_its_run_and_its_child_is_killed() {
+    let dir = tempfile::tempdir().unwrap();
+    let pid_file = dir.path().join("pid");
+    let silent =
+        fake_child_script(dir.path(), "silent", &format!("echo $$ > {}; exec /bin/sleep 60", pid_file.display()));
+    let sandbox = Sandbox::with_children_and_compile_limit(silent, Duration::from_millis(300)).unwrap();
+    let module = sandbox.compile(&wasi_module("identity")).unwrap();
+    let t = Instant::now();
+    let run = sandbox.run(&module, b"VERTEX_SE2 0 0 0 0\n".to_vec(), &code_limits()).unwrap();
+    let took = t.elapsed();
+    assert_eq!(run.outcome, Err(Failure::Compile("it did not compile within 0.3 s".into())));
+    assert!(took >= Duration::from_millis(300) && took < Duration::from_secs(5), "answered after {took:?}");
+    let pid = std::fs::read_to_string(&pid_file).unwrap();
+    assert!(!std::path::Path::new(&format!("/proc/{}", pid.trim())).exists(), "the child {pid} still runs");
 }
 
 /// A child that dies during a run (the host's out-of-memory killer, an
