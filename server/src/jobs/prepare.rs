@@ -7,7 +7,7 @@ use super::{JobError, Worker, blocking, crash_point, online, read_hidden, read_p
 use crate::code::{self, CodeRunner, OnlineReference};
 use crate::config::Paths;
 use crate::db;
-use crate::db::queue::{self, Claim, Ended};
+use crate::db::queue::{self, Claim, Ended, MAX_ATTEMPTS};
 use crate::model::TimedBy;
 use crate::scoring::{self, References};
 use crate::truth::{self, Hidden};
@@ -27,7 +27,18 @@ impl Worker {
         let has_truth = dataset.has_truth;
         let runner = suite.takes_code().then(|| self.code.clone());
         let online_runner = suite.online.then(|| self.code.clone());
+        // The sandbox's own failure (a child process that died) tries the
+        // preparation again; on its last attempt the row is left out instead,
+        // so that a host whose sandbox keeps failing still gets the dataset.
+        let last_attempt = claim.attempts >= MAX_ATTEMPTS;
         let (prepared, wasi, online_rows) = blocking(&self.lanes, move || {
+            let host_error = |row: &str, e: String| match last_attempt {
+                false => Err(JobError::Internal(format!("the {row} row: {e}"))),
+                true => {
+                    warn!(job, dataset = %slug, "no {row} row, the sandbox failed on the last attempt: {e}");
+                    Ok(())
+                }
+            };
             let problem = read_problem(&paths, &file)?;
             truth::remove(&paths, &slug, Hidden::Optimum)
                 .map_err(|e| JobError::Internal(format!("removing an old optimum: {}", e.kind())))?;
@@ -66,7 +77,13 @@ impl Worker {
                             clean_optimum: prepared.clean_optimum.as_ref(),
                         }),
                     };
-                    wasi_baseline(&runner, &paths, &file, &problem, &slug, refs)
+                    match wasi_baseline(&runner, &paths, &file, &problem, &slug, refs) {
+                        Ok(row) => row,
+                        Err(e) => {
+                            host_error(code::WASI_BASELINE_KEY, e)?;
+                            None
+                        }
+                    }
                 }
             };
             // An online dataset: the reference online solvers, each step timed in the sandbox,
@@ -82,12 +99,13 @@ impl Worker {
                 let mut batch = None;
                 for which in online::references_for(&runner, problem_vertices(&problem)) {
                     info!(job, dataset = %slug, "preparing: {} (online)", which.key());
-                    // A host error leaves the row out, as a failed run does: the
-                    // dataset is usable without it, and a re-run of the suite brings it.
-                    let run = online::reference_run(&runner, which, &problem, &slug).unwrap_or_else(|e| {
-                        warn!(job, dataset = %slug, "no {} row: {e}", which.key());
-                        None
-                    });
+                    let run = match online::reference_run(&runner, which, &problem, &slug) {
+                        Ok(run) => run,
+                        Err(e) => {
+                            host_error(which.key(), e)?;
+                            None
+                        }
+                    };
                     let Some(run) = run else { continue };
                     let own = mapbench_evaluator::timing::step_timing(&run.step_seconds);
                     let reference = match which {
@@ -182,9 +200,9 @@ struct WasiBaseline {
 }
 
 /// Runs the embedded reference module on a problem. A server that cannot
-/// (built without it, the run failed, or the sandbox could not run it) logs
-/// why and shows no such row: the dataset is usable without it, and a re-run
-/// of the suite brings it.
+/// (built without it, or the run failed) logs why and shows no such row: the
+/// dataset is usable without it, and a re-run of the suite brings it. `Err`:
+/// the host's error (reading the problem, a sandbox process that died).
 fn wasi_baseline(
     runner: &CodeRunner,
     paths: &Paths,
@@ -192,17 +210,34 @@ fn wasi_baseline(
     problem: &PoseGraph,
     slug: &str,
     refs: References<'_>,
-) -> Option<WasiBaseline> {
-    let attempt = || -> Result<WasiBaseline, String> {
-        let module = runner.reference()?;
-        let bytes = std::fs::read(paths.problem(file)).map_err(|e| format!("reading the problem: {}", e.kind()))?;
-        let outcome = runner.run(module, problem, bytes, slug, false)?;
-        let (estimate, posterior) = outcome.posterior?;
-        let scored =
-            scoring::score(problem, code::WASI_BASELINE_KEY, &estimate, refs, None).map_err(|e| e.to_string())?;
-        Ok(WasiBaseline { posterior, seconds: outcome.seconds, sandbox: outcome.sandbox, log: outcome.log, scored })
+) -> Result<Option<WasiBaseline>, String> {
+    let no_row = |e: &str| warn!(dataset = %slug, "no {} row: {e}", code::WASI_BASELINE_KEY);
+    let module = match runner.reference() {
+        Ok(module) => module,
+        Err(e) => {
+            no_row(&e);
+            return Ok(None);
+        }
     };
-    attempt().map_err(|e| warn!(dataset = %slug, "no {} row: {e}", code::WASI_BASELINE_KEY)).ok()
+    let bytes = std::fs::read(paths.problem(file)).map_err(|e| format!("reading the problem: {}", e.kind()))?;
+    let outcome = runner.run(module, problem, bytes, slug, false)?;
+    let scored = outcome.posterior.and_then(|(estimate, posterior)| {
+        let scored = scoring::score(problem, code::WASI_BASELINE_KEY, &estimate, refs, None);
+        Ok((posterior, scored.map_err(|e| e.to_string())?))
+    });
+    Ok(match scored {
+        Ok((posterior, scored)) => Some(WasiBaseline {
+            posterior,
+            seconds: outcome.seconds,
+            sandbox: outcome.sandbox,
+            log: outcome.log,
+            scored,
+        }),
+        Err(e) => {
+            no_row(&e);
+            None
+        }
+    })
 }
 
 /// How many vertices a problem has (what the naive reference's bound counts).

@@ -152,6 +152,9 @@ pub struct ServerOptions {
     pub password_slots: Option<usize>,
     pub upload_slots: usize,
     pub secure_cookies: bool,
+    /// The program the worker's sandbox starts for its child processes
+    /// (`None`: this package's binary, as `serve` starts itself).
+    pub sandbox_exe: Option<PathBuf>,
 }
 
 impl Default for ServerOptions {
@@ -166,6 +169,7 @@ impl Default for ServerOptions {
             password_slots: None,
             upload_slots: mapbench::http::DEFAULT_UPLOAD_SLOTS,
             secure_cookies: false,
+            sandbox_exe: None,
         }
     }
 }
@@ -181,6 +185,7 @@ pub async fn start_opts(o: ServerOptions) -> TestServer {
         password_slots,
         upload_slots,
         secure_cookies,
+        sandbox_exe,
     } = o;
     let dir = tempfile::tempdir().unwrap();
     let paths = Paths::new(dir.path().join("data"), dir.path().join("truth"));
@@ -233,7 +238,7 @@ pub async fn start_opts(o: ServerOptions) -> TestServer {
         // Batch runs in child processes of the binary, as `serve` runs them.
         code: Arc::new(
             mapbench::code::CodeRunner::new(code_limits(), online_settings())
-                .with_children(env!("CARGO_BIN_EXE_mapbench").into()),
+                .with_children(sandbox_exe.unwrap_or_else(|| env!("CARGO_BIN_EXE_mapbench").into())),
         ),
         lanes: Default::default(),
     };

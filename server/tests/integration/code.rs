@@ -432,6 +432,58 @@ async fn owners_page(server: &TestServer, id: i64) -> String {
     r.send().await.unwrap().text().await.unwrap()
 }
 
+/// A sandbox process that dies while a dataset is prepared (the host's
+/// out-of-memory killer, say) is the host's error: the preparation is tried
+/// again. On its last attempt the dataset is made ready without the WASI row
+/// rather than failed, so a host whose sandbox keeps failing keeps its datasets.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_sandbox_process_that_dies_while_a_dataset_is_prepared_gets_the_preparation_tried_again() {
+    let dir = tempfile::tempdir().unwrap();
+    let killed = fake_child_script(dir.path(), "killed", "printf C; kill -9 $$");
+    let server = common::start_opts(common::ServerOptions { sandbox_exe: Some(killed), ..Default::default() }).await;
+    assert_eq!(mapbench::app::suites::set_accepts(&server.db, "tiny-2d", Accepts::Both, false).await.unwrap(), 2);
+    let jobs = || async {
+        sqlx::query_as::<_, (String, i64, Option<String>)>(
+            "SELECT j.state, j.attempts, j.last_error FROM jobs j JOIN datasets d ON d.id = j.dataset_id
+             WHERE d.slug IN ('tiny-a', 'tiny-b')
+               AND j.id IN (SELECT max(id) FROM jobs WHERE kind = 'prepare_dataset' GROUP BY dataset_id)",
+        )
+        .fetch_all(&server.pool)
+        .await
+        .unwrap()
+    };
+    let mut seen_retry = false;
+    let t = Instant::now();
+    let ended = loop {
+        let now = jobs().await;
+        seen_retry |= now.iter().any(|(state, attempts, _)| state == "queued" && *attempts >= 1);
+        if now.len() == 2 && now.iter().all(|(state, _, _)| state == "done") {
+            break now;
+        }
+        assert!(t.elapsed() < Duration::from_secs(90), "the preparations did not end: {now:?}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
+    assert!(seen_retry, "no preparation was queued again: {ended:?}");
+    for (_, attempts, error) in &ended {
+        assert_eq!(*attempts, 3, "{ended:?}");
+        let error = error.as_deref().unwrap_or_default();
+        assert!(error.contains("the gn-wasi row") && error.contains("killed by signal 9"), "{error}");
+    }
+    // Ready, with every baseline but the WASI row.
+    let ready: Vec<(String, Option<f64>, Option<String>)> = sqlx::query_as(
+        "SELECT slug, chi2_optimum, prepare_error FROM datasets WHERE slug IN ('tiny-a', 'tiny-b') AND ready_at IS NOT NULL",
+    )
+    .fetch_all(&server.pool)
+    .await
+    .unwrap();
+    assert_eq!(ready.len(), 2, "{ready:?}");
+    assert!(ready.iter().all(|(_, chi2, error)| chi2.is_some() && error.is_none()), "{ready:?}");
+    let board = get_json(&server, "/api/v1/suites/tiny-2d/leaderboard").await;
+    let rows = board["rows"].as_array().unwrap();
+    assert!(rows.iter().any(|r| r["method"] == "Gauss-Newton, sparse Cholesky"), "{board}");
+    assert!(!rows.iter().any(|r| r["method"] == mapbench::code::WASI_BASELINE_NAME), "{board}");
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_code_submission_is_run_timed_and_ranked_by_the_server() {
     let server = common::start().await;
