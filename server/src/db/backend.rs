@@ -62,10 +62,12 @@ impl Location {
     }
 }
 
-/// A pool of connections to one of the backends.
+/// A pool of connections to one of the backends. SQLite's comes with this
+/// process's [`WriteGate`] and a pool of one connection of its own for the
+/// writes [`Pool::rerunnable_tx`] makes.
 #[derive(Debug, Clone)]
 pub enum Pool {
-    Sqlite(SqlitePool, WriteGate),
+    Sqlite(SqlitePool, WriteGate, SqlitePool),
     Postgres(PgPool),
 }
 
@@ -144,9 +146,8 @@ async fn open_sqlite(path: &std::path::Path) -> Result<Pool, sqlx::Error> {
         // the write gate. The checkpointer below does it beside them instead.
         .pragma("wal_autocheckpoint", "0")
         .busy_timeout(WRITE_WAIT);
-    let pool = SqlitePoolOptions::new()
-        .max_connections(8)
-        .after_connect(|conn, _| {
+    let counted = |connections: u32| {
+        SqlitePoolOptions::new().max_connections(connections).after_connect(|conn, _| {
             Box::pin(async move {
                 conn.lock_handle().await?.set_commit_hook(|| {
                     COMMITS.fetch_add(1, Ordering::AcqRel);
@@ -155,11 +156,13 @@ async fn open_sqlite(path: &std::path::Path) -> Result<Pool, sqlx::Error> {
                 Ok(())
             })
         })
-        .connect_with(options)
-        .await?;
+    };
+    let pool = counted(8).connect_with(options.clone()).await?;
     MIGRATOR.run(&pool).await?;
+    // One connection: this process's writers take turns at the gate anyway.
+    let rerunnable = counted(1).connect_with(options.synchronous(SqliteSynchronous::Normal)).await?;
     spawn_checkpointer(pool.clone());
-    Ok(Pool::Sqlite(pool, WriteGate::default()))
+    Ok(Pool::Sqlite(pool, WriteGate::default(), rerunnable))
 }
 
 /// How often the checkpointer looks for commits to copy into the database file.
@@ -217,7 +220,7 @@ const WRITE_LOCK: i64 = 0x6d61_7062_656e_6368; // "mapbench"
 impl Pool {
     pub fn backend(&self) -> Backend<&SqlitePool, &PgPool> {
         match self {
-            Pool::Sqlite(p, _) => Backend::Sqlite(p),
+            Pool::Sqlite(p, ..) => Backend::Sqlite(p),
             Pool::Postgres(p) => Backend::Postgres(p),
         }
     }
@@ -229,7 +232,7 @@ impl Pool {
     /// The SQLite pool, for tests that read the file directly.
     pub fn as_sqlite(&self) -> Option<&SqlitePool> {
         match self {
-            Pool::Sqlite(p, _) => Some(p),
+            Pool::Sqlite(p, ..) => Some(p),
             Pool::Postgres(_) => None,
         }
     }
@@ -237,7 +240,7 @@ impl Pool {
     /// A connection of the pool, outside any transaction.
     pub async fn acquire(&self) -> Result<Conn, sqlx::Error> {
         Ok(match self {
-            Pool::Sqlite(p, _) => Conn::Sqlite(p.acquire().await?),
+            Pool::Sqlite(p, ..) => Conn::Sqlite(p.acquire().await?),
             Pool::Postgres(p) => Conn::Postgres(p.acquire().await?),
         })
     }
@@ -250,13 +253,40 @@ impl Pool {
     /// which gives the quota's count-then-insert the same guarantee.
     pub async fn write_tx(&self) -> Result<Tx, sqlx::Error> {
         Ok(match self {
-            Pool::Sqlite(p, gate) => {
+            Pool::Sqlite(p, gate, _) => {
                 let turn = turn(gate).await?;
                 Tx(Conn::SqliteTx(p.begin_with("BEGIN IMMEDIATE").await?), Some(turn))
             }
             Pool::Postgres(p) => {
                 let mut tx = p.begin().await?;
                 sqlx::query("SELECT pg_advisory_xact_lock($1)").bind(WRITE_LOCK).execute(&mut *tx).await?;
+                Tx(Conn::PostgresTx(tx), None)
+            }
+        })
+    }
+
+    /// A write transaction whose commit does not wait for the disk: for the
+    /// worker's writes that a job run again would write again (a claim, a
+    /// submission's scores). A power loss (not a crash of the process) may
+    /// undo such a commit. The job is then queued, or running on a lease
+    /// that runs out, so it runs again and nothing is lost. Its scores are
+    /// the same numbers; only a module's times are measured anew. The next
+    /// [`write_tx`](Pool::write_tx) commit also flushes every commit before
+    /// it (the log on disk is one sequence). What a caller was promised (an
+    /// upload answered 202, a token, an account, a challenge's draw) commits
+    /// through `write_tx`, which waits for the disk. SQLite: synchronous
+    /// NORMAL on a connection of its own; PostgreSQL: synchronous_commit off
+    /// for this transaction.
+    pub async fn rerunnable_tx(&self) -> Result<Tx, sqlx::Error> {
+        Ok(match self {
+            Pool::Sqlite(_, gate, rerunnable) => {
+                let turn = turn(gate).await?;
+                Tx(Conn::SqliteTx(rerunnable.begin_with("BEGIN IMMEDIATE").await?), Some(turn))
+            }
+            Pool::Postgres(p) => {
+                let mut tx = p.begin().await?;
+                sqlx::query("SELECT pg_advisory_xact_lock($1)").bind(WRITE_LOCK).execute(&mut *tx).await?;
+                sqlx::query("SET LOCAL synchronous_commit = off").execute(&mut *tx).await?;
                 Tx(Conn::PostgresTx(tx), None)
             }
         })
@@ -272,7 +302,10 @@ impl Pool {
 
     pub async fn close(&self) {
         match self {
-            Pool::Sqlite(p, _) => p.close().await,
+            Pool::Sqlite(p, _, rerunnable) => {
+                rerunnable.close().await;
+                p.close().await;
+            }
             Pool::Postgres(p) => p.close().await,
         }
     }
@@ -346,7 +379,7 @@ mod tests {
     async fn the_checkpointer_keeps_the_wal_from_growing() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("db.sqlite");
-        let Pool::Sqlite(pool, _) = open(&Location::Sqlite(path.clone())).await.unwrap() else { unreachable!() };
+        let Pool::Sqlite(pool, ..) = open(&Location::Sqlite(path.clone())).await.unwrap() else { unreachable!() };
         sqlx::query("CREATE TABLE scratch (b BLOB)").execute(&pool).await.unwrap();
         let blob = vec![7u8; 256 << 10];
         let wal = || std::fs::metadata(dir.path().join("db.sqlite-wal")).map_or(0, |m| m.len());
@@ -366,6 +399,35 @@ mod tests {
         assert!(largest < 2 * batch, "the WAL grew to {largest} bytes for batches of {batch}");
         let rows: i64 = sqlx::query_scalar("SELECT count(*) FROM scratch").fetch_one(&pool).await.unwrap();
         assert_eq!(rows, 50);
+    }
+
+    /// What each kind of write transaction waits for: `write_tx` for the disk
+    /// (SQLite's synchronous FULL, 2), `rerunnable_tx` not (NORMAL, 1). Both
+    /// commits are seen by the other pool and counted, and the pool's other
+    /// connections stay FULL after a rerunnable commit.
+    #[tokio::test]
+    async fn a_rerunnable_write_skips_the_flush_and_a_durable_one_does_not() {
+        let dir = tempfile::tempdir().unwrap();
+        let db = open(&Location::Sqlite(dir.path().join("db.sqlite"))).await.unwrap();
+        let Pool::Sqlite(pool, ..) = &db else { unreachable!() };
+        sqlx::query("CREATE TABLE scratch (n INTEGER)").execute(pool).await.unwrap();
+        for (rerunnable, want) in [(true, 1), (false, 2), (true, 1), (false, 2)] {
+            let before = commits();
+            let mut tx = match rerunnable {
+                true => db.rerunnable_tx().await.unwrap(),
+                false => db.write_tx().await.unwrap(),
+            };
+            let Backend::Sqlite(c) = tx.backend() else { unreachable!() };
+            let level: i64 = sqlx::query_scalar("PRAGMA synchronous").fetch_one(&mut *c).await.unwrap();
+            assert_eq!(level, want, "rerunnable: {rerunnable}");
+            sqlx::query("INSERT INTO scratch (n) VALUES (1)").execute(c).await.unwrap();
+            tx.commit().await.unwrap();
+            assert!(commits() > before, "the commit was counted");
+        }
+        let rows: i64 = sqlx::query_scalar("SELECT count(*) FROM scratch").fetch_one(pool).await.unwrap();
+        assert_eq!(rows, 4);
+        let level: i64 = sqlx::query_scalar("PRAGMA synchronous").fetch_one(pool).await.unwrap();
+        assert_eq!(level, 2, "the shared pool's connections wait for the disk");
     }
 
     #[test]

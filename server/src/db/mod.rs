@@ -35,6 +35,11 @@ pub async fn write_tx(db: &Pool) -> Result<Tx, sqlx::Error> {
     db.write_tx().await
 }
 
+/// [`Pool::rerunnable_tx`]: a write that a job run again would make again.
+pub async fn rerunnable_tx(db: &Pool) -> Result<Tx, sqlx::Error> {
+    db.rerunnable_tx().await
+}
+
 /// How many migrations the database has applied successfully.
 pub async fn applied_migrations(db: &Pool) -> Result<i64, sqlx::Error> {
     on!(db, |db| sqlx::query_scalar("SELECT count(*) FROM _sqlx_migrations WHERE success").fetch_one(db).await)

@@ -183,7 +183,8 @@ impl Worker {
     ///
     /// With it: whether the job runs alone (see [`Worker::run`]).
     async fn claim(&self) -> Result<Option<(Claim, bool)>, sqlx::Error> {
-        let mut tx = db::write_tx(&self.pool).await?;
+        // A claim lost to a power loss leaves the job queued.
+        let mut tx = db::rerunnable_tx(&self.pool).await?;
         let Some(claim) = queue::claim(&mut tx, &self.name, self.lease).await? else {
             tx.commit().await?;
             return Ok(None);

@@ -83,7 +83,8 @@ impl Worker {
         })
         .await?;
         crash_point("scored");
-        let mut tx = db::write_tx(&self.pool).await?;
+        // Scores lost to a power loss are scored again (their job is still running on its lease).
+        let mut tx = db::rerunnable_tx(&self.pool).await?;
         for (dataset_id, s, seconds, extras) in scored {
             db::insert_trace(&mut tx, submission_id, &extras.trace).await?;
             if let Some(steps) = &extras.steps {
@@ -183,7 +184,8 @@ impl Worker {
         .await?;
         crash_point("scored");
         let total = runs.len();
-        let mut tx = db::write_tx(&self.pool).await?;
+        // Lost to a power loss, the module runs again (its times measured anew).
+        let mut tx = db::rerunnable_tx(&self.pool).await?;
         // A run again (a re-run) replaces every earlier result of the module.
         db::delete_posteriors(&mut tx, submission_id).await?;
         let mut failed = 0;

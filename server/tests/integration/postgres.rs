@@ -435,3 +435,27 @@ async fn two_first_starts_at_once_create_the_default_suites_once() {
     pool.close().await;
     db.drop().await;
 }
+
+/// On PostgreSQL a rerunnable write (a claim, a submission's scores) commits
+/// without waiting for the server's log flush, for its own transaction only;
+/// every other write waits for it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_rerunnable_write_skips_the_log_flush_and_only_it() {
+    let Some(db) = TestDatabase::create("rerunnable").await else { return };
+    let pool = mapbench::db::open(&mapbench::db::Location::Postgres(db.url.clone())).await.unwrap();
+    for _ in 0..2 {
+        for (rerunnable, want) in [(true, "off"), (false, "on")] {
+            // One at a time: each takes the writers' lock.
+            let mut tx = match rerunnable {
+                true => pool.rerunnable_tx().await.unwrap(),
+                false => pool.write_tx().await.unwrap(),
+            };
+            let mapbench::db::Backend::Postgres(c) = tx.backend() else { unreachable!() };
+            let level: String = sqlx::query_scalar("SHOW synchronous_commit").fetch_one(c).await.unwrap();
+            assert_eq!(level, want);
+            tx.commit().await.unwrap();
+        }
+    }
+    pool.close().await;
+    db.drop().await;
+}
