@@ -198,7 +198,7 @@ fn spawn_checkpointer(pool: SqlitePool) {
 /// [`open`] made. On SQLite each connection's commit hook counts them (every
 /// commit, a single statement's too); on PostgreSQL [`Tx::commit`] does:
 /// every write to a table that moves the revision goes through
-/// [`Pool::write_tx`] (single statements outside one are the queue's, and
+/// [`Pool::write_tx`] or [`Pool::rerunnable_tx`] (single statements outside one are the queue's, and
 /// the sessions', accounts' and tokens', which no cached page shows). While this count stands still, nothing this process does has
 /// moved the [`revision`](super::revision), so the page cache need not read
 /// it (other processes' commits it polls for).
@@ -267,10 +267,12 @@ impl Pool {
 
     /// A write transaction whose commit does not wait for the disk: for the
     /// worker's writes that a job run again would write again (a claim, a
-    /// submission's scores). A power loss (not a crash of the process) may
-    /// undo such a commit. The job is then queued, or running on a lease
-    /// that runs out, so it runs again and nothing is lost. Its scores are
-    /// the same numbers; only a module's times are measured anew. The next
+    /// submission's scores). A power loss or a crash of the machine (on
+    /// PostgreSQL, of the database server too; never a crash of this
+    /// process) may undo such a commit. The job is then queued, or running on
+    /// a lease that runs out, so it runs again and nothing is lost. A
+    /// posterior's scores are the same numbers; a module's run is measured
+    /// anew (its times, and so a time limit's verdict). The next
     /// [`write_tx`](Pool::write_tx) commit also flushes every commit before
     /// it (the log on disk is one sequence). What a caller was promised (an
     /// upload answered 202, a token, an account, a challenge's draw) commits
@@ -335,7 +337,7 @@ impl Conn {
     }
 }
 
-/// A write transaction ([`Pool::write_tx`]), with its writer's turn on
+/// A write transaction ([`Pool::write_tx`], [`Pool::rerunnable_tx`]), with its writer's turn on
 /// SQLite (given up after the transaction: fields drop in order); dropped
 /// without [`commit`](Tx::commit), it rolls back.
 #[derive(Debug)]
@@ -351,7 +353,7 @@ impl Tx {
                 COMMITS.fetch_add(1, Ordering::AcqRel);
                 Ok(())
             }
-            // write_tx makes only the two above.
+            // write_tx and rerunnable_tx make only the two above.
             Conn::Sqlite(_) | Conn::Postgres(_) => Ok(()),
         }
     }

@@ -88,7 +88,7 @@ const PARENT_CHECK: Duration = Duration::from_millis(100);
 pub(super) struct Children {
     exe: PathBuf,
     idle: Mutex<Vec<Proc>>,
-    /// How long a child may take to read a run and compile its module.
+    /// How long a child may take to read a run, and then again to compile its module.
     compile_limit: Duration,
 }
 

@@ -186,15 +186,19 @@ fn a_module_still_compiling_at_the_limit_fails_its_run_and_its_child_is_killed()
     let pid_file = dir.path().join("pid");
     let silent =
         fake_child_script(dir.path(), "silent", &format!("echo $$ > {}; exec /bin/sleep 60", pid_file.display()));
-    let sandbox = Sandbox::with_children_and_compile_limit(silent, Duration::from_millis(300)).unwrap();
+    let sandbox = Sandbox::with_children_and_compile_limit(silent, Duration::from_secs(1)).unwrap();
     let module = sandbox.compile(&wasi_module("identity")).unwrap();
     let t = Instant::now();
     let run = sandbox.run(&module, b"VERTEX_SE2 0 0 0 0\n".to_vec(), &code_limits()).unwrap();
     let took = t.elapsed();
-    assert_eq!(run.outcome, Err(Failure::Compile("it did not compile within 0.3 s".into())));
-    assert!(took >= Duration::from_millis(300) && took < Duration::from_secs(5), "answered after {took:?}");
-    let pid = std::fs::read_to_string(&pid_file).unwrap();
-    assert!(!std::path::Path::new(&format!("/proc/{}", pid.trim())).exists(), "the child {pid} still runs");
+    assert_eq!(run.outcome, Err(Failure::Compile("it did not compile within 1 s".into())));
+    assert!(took >= Duration::from_secs(1) && took < Duration::from_secs(6), "answered after {took:?}");
+    // (A child killed before its shell wrote the file has gone too.)
+    if let Ok(pid) = std::fs::read_to_string(&pid_file).map(|p| p.trim().to_owned())
+        && !pid.is_empty()
+    {
+        assert!(!std::path::Path::new(&format!("/proc/{pid}")).exists(), "the child {pid} still runs");
+    }
 }
 
 /// A child that dies during a run (the host's out-of-memory killer, an

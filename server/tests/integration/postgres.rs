@@ -443,8 +443,11 @@ async fn two_first_starts_at_once_create_the_default_suites_once() {
 async fn a_rerunnable_write_skips_the_log_flush_and_only_it() {
     let Some(db) = TestDatabase::create("rerunnable").await else { return };
     let pool = mapbench::db::open(&mapbench::db::Location::Postgres(db.url.clone())).await.unwrap();
+    // What the server is set to (on by default): every write but a rerunnable one keeps it.
+    let mapbench::db::Pool::Postgres(pg) = &pool else { unreachable!() };
+    let server: String = sqlx::query_scalar("SHOW synchronous_commit").fetch_one(pg).await.unwrap();
     for _ in 0..2 {
-        for (rerunnable, want) in [(true, "off"), (false, "on")] {
+        for (rerunnable, want) in [(true, "off"), (false, server.as_str())] {
             // One at a time: each takes the writers' lock.
             let mut tx = match rerunnable {
                 true => pool.rerunnable_tx().await.unwrap(),
