@@ -99,7 +99,7 @@ impl Worker {
                 let mut batch = None;
                 for which in online::references_for(&runner, problem_vertices(&problem)) {
                     info!(job, dataset = %slug, "preparing: {} (online)", which.key());
-                    let run = match online::reference_run(&runner, which, &problem, &slug) {
+                    let run = match once_more(|| online::reference_run(&runner, which, &problem, &slug)) {
                         Ok(run) => run,
                         Err(e) => {
                             host_error(which.key(), e)?;
@@ -219,8 +219,8 @@ fn wasi_baseline(
             return Ok(None);
         }
     };
-    let bytes = std::fs::read(paths.problem(file)).map_err(|e| format!("reading the problem: {}", e.kind()))?;
-    let outcome = runner.run(module, problem, bytes, slug, false)?;
+    let read = || std::fs::read(paths.problem(file)).map_err(|e| format!("reading the problem: {}", e.kind()));
+    let outcome = once_more(|| runner.run(module, problem, read()?, slug, false))?;
     let scored = outcome.posterior.and_then(|(estimate, posterior)| {
         let scored = scoring::score(problem, code::WASI_BASELINE_KEY, &estimate, refs, None);
         Ok((posterior, scored.map_err(|e| e.to_string())?))
@@ -237,6 +237,17 @@ fn wasi_baseline(
             no_row(&e);
             None
         }
+    })
+}
+
+/// A reference row's run in the sandbox, tried once more at once after the
+/// host's error (in a fresh child process): a child killed from outside (an
+/// operator, the out-of-memory killer) costs that run, not the whole
+/// preparation, which is tried again only when the second run fails too.
+fn once_more<T>(mut run: impl FnMut() -> Result<T, String>) -> Result<T, String> {
+    run().or_else(|e| {
+        warn!("the sandbox failed (trying once more): {e}");
+        run()
     })
 }
 

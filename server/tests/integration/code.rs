@@ -488,6 +488,34 @@ async fn a_sandbox_process_that_dies_while_a_dataset_is_prepared_gets_the_prepar
     assert!(!rows.iter().any(|r| r["method"] == mapbench::code::WASI_BASELINE_NAME), "{board}");
 }
 
+/// A sandbox process killed once while a dataset is prepared costs that run,
+/// not the preparation: the row is run again at once in a fresh child, and
+/// the dataset is ready with it on the job's first attempt.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_sandbox_process_killed_once_is_replaced_within_the_preparation() {
+    let dir = tempfile::tempdir().unwrap();
+    // The first child dies during its run; every later one is the real sandbox.
+    let (script, marker) = (dir.path().join("once"), dir.path().join("killed-once"));
+    let body = format!(
+        "#!/bin/sh\nif [ -e {m} ]; then exec {real} \"$@\"; fi\n: > {m}\nexec 3<&0\n/bin/cat <&3 > /dev/null &\nprintf C; kill -9 $$\n",
+        m = marker.display(),
+        real = env!("CARGO_BIN_EXE_mapbench"),
+    );
+    std::fs::write(&script, body).unwrap();
+    std::fs::set_permissions(&script, std::os::unix::fs::PermissionsExt::from_mode(0o755)).unwrap();
+    let server = common::start_opts(common::ServerOptions { sandbox_exe: Some(script), ..Default::default() }).await;
+    take_code(&server, "tiny-2d", Accepts::Both, false).await;
+    assert!(marker.exists(), "the first child ran");
+    let attempts: Vec<i64> = sqlx::query_scalar(
+        "SELECT j.attempts FROM jobs j JOIN datasets d ON d.id = j.dataset_id WHERE d.slug IN ('tiny-a', 'tiny-b')
+           AND j.id IN (SELECT max(id) FROM jobs WHERE kind = 'prepare_dataset' GROUP BY dataset_id)",
+    )
+    .fetch_all(&server.pool)
+    .await
+    .unwrap();
+    assert_eq!(attempts, [1, 1], "each preparation took one attempt");
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_code_submission_is_run_timed_and_ranked_by_the_server() {
     let server = common::start().await;
