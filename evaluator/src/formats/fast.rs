@@ -55,23 +55,26 @@ struct Repeat<T> {
 }
 
 impl<T: Copy> Repeat<T> {
-    /// The matrix of the last block if the rest of the line is its bytes
-    /// (then the scan is at the line's end).
-    fn same(&self, s: &mut Scan<'_>) -> Option<T> {
-        let value = self.value?;
-        let rest = &s.bytes[s.i..];
-        let len = self.bytes.len();
-        let same = rest.get(..len) == Some(&self.bytes[..]) && rest.get(len).is_none_or(|&b| b == b'\n');
-        if same {
+    /// The information block that ends the line at `s`: the last block's
+    /// matrix if the rest of the line is its bytes (then the scan is at the
+    /// line's end), else `parse`'s, kept with its bytes when the line ends
+    /// right after it.
+    fn read(&mut self, s: &mut Scan<'_>, parse: impl FnOnce(&mut Scan<'_>) -> Option<T>) -> Option<T> {
+        let (bytes, start, len) = (s.bytes, s.i, self.bytes.len());
+        let rest = &bytes[start..];
+        if let Some(value) = self.value
+            && rest.get(..len) == Some(&self.bytes[..])
+            && rest.get(len).is_none_or(|&b| b == b'\n')
+        {
             s.i += len;
+            return Some(value);
         }
-        same.then_some(value)
-    }
-
-    fn keep(&mut self, block: &[u8], value: T) {
+        let value = parse(s)?;
+        let block = &bytes[start..s.line_end()?];
         self.bytes.clear();
-        self.bytes.extend_from_slice(block);
+        self.bytes.extend_from_slice(block.strip_suffix(b"\n").unwrap_or(block));
         self.value = Some(value);
+        Some(value)
     }
 }
 
@@ -108,34 +111,14 @@ pub fn line(format: Format, vertices_only: bool, bytes: &[u8], repeats: &mut Rep
         b'E' if s.tag(b"EDGE_SE2") => {
             let (from, to) = (s.id()?, s.id()?);
             let [x, y, th] = s.nums()?;
-            let information = match repeats.planar.same(&mut s) {
-                Some(information) => information,
-                None => {
-                    let start = s.i;
-                    let information = from_upper(&s.nums::<6>()?);
-                    let used = s.line_end()?;
-                    let block = &bytes[start..used];
-                    repeats.planar.keep(block.strip_suffix(b"\n").unwrap_or(block), information);
-                    information
-                }
-            };
+            let information = repeats.planar.read(&mut s, |s| Some(from_upper(&s.nums::<6>()?)))?;
             Record::Edge2 { from, to, measurement: pose2(x, y, th), information }
         }
         b'E' if s.tag(b"EDGE_SE3:QUAT") => {
             let (from, to) = (s.id()?, s.id()?);
             let [x, y, z, qx, qy, qz, qw] = s.nums()?;
             let measurement = pose3([x, y, z], unit_quaternion(qx, qy, qz, qw).ok()?);
-            let information = match repeats.spatial.same(&mut s) {
-                Some(information) => information,
-                None => {
-                    let start = s.i;
-                    let information = from_upper(&s.nums::<21>()?);
-                    let used = s.line_end()?;
-                    let block = &bytes[start..used];
-                    repeats.spatial.keep(block.strip_suffix(b"\n").unwrap_or(block), information);
-                    information
-                }
-            };
+            let information = repeats.spatial.read(&mut s, |s| Some(from_upper(&s.nums::<21>()?)))?;
             Record::Edge3 { from, to, measurement, information }
         }
         _ => return None,
