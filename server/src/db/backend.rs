@@ -252,17 +252,7 @@ impl Pool {
     /// writers take one advisory lock, held to the end of the transaction,
     /// which gives the quota's count-then-insert the same guarantee.
     pub async fn write_tx(&self) -> Result<Tx, sqlx::Error> {
-        Ok(match self {
-            Pool::Sqlite(p, gate, _) => {
-                let turn = turn(gate).await?;
-                Tx(Conn::SqliteTx(p.begin_with("BEGIN IMMEDIATE").await?), Some(turn))
-            }
-            Pool::Postgres(p) => {
-                let mut tx = p.begin().await?;
-                sqlx::query("SELECT pg_advisory_xact_lock($1)").bind(WRITE_LOCK).execute(&mut *tx).await?;
-                Tx(Conn::PostgresTx(tx), None)
-            }
-        })
+        self.begin_write(true).await
     }
 
     /// A write transaction whose commit does not wait for the disk: for the
@@ -280,15 +270,23 @@ impl Pool {
     /// NORMAL on a connection of its own; PostgreSQL: synchronous_commit off
     /// for this transaction.
     pub async fn rerunnable_tx(&self) -> Result<Tx, sqlx::Error> {
+        self.begin_write(false).await
+    }
+
+    /// [`write_tx`](Pool::write_tx) (`durable`) or [`rerunnable_tx`](Pool::rerunnable_tx).
+    async fn begin_write(&self, durable: bool) -> Result<Tx, sqlx::Error> {
         Ok(match self {
-            Pool::Sqlite(_, gate, rerunnable) => {
+            Pool::Sqlite(p, gate, rerunnable) => {
                 let turn = turn(gate).await?;
-                Tx(Conn::SqliteTx(rerunnable.begin_with("BEGIN IMMEDIATE").await?), Some(turn))
+                let pool = if durable { p } else { rerunnable };
+                Tx(Conn::SqliteTx(pool.begin_with("BEGIN IMMEDIATE").await?), Some(turn))
             }
             Pool::Postgres(p) => {
                 let mut tx = p.begin().await?;
                 sqlx::query("SELECT pg_advisory_xact_lock($1)").bind(WRITE_LOCK).execute(&mut *tx).await?;
-                sqlx::query("SET LOCAL synchronous_commit = off").execute(&mut *tx).await?;
+                if !durable {
+                    sqlx::query("SET LOCAL synchronous_commit = off").execute(&mut *tx).await?;
+                }
                 Tx(Conn::PostgresTx(tx), None)
             }
         })
