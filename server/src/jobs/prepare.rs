@@ -27,18 +27,8 @@ impl Worker {
         let has_truth = dataset.has_truth;
         let runner = suite.takes_code().then(|| self.code.clone());
         let online_runner = suite.online.then(|| self.code.clone());
-        // The sandbox's own failure (a child process that died) tries the
-        // preparation again; on its last attempt the row is left out instead,
-        // so that a host whose sandbox keeps failing still gets the dataset.
         let last_attempt = claim.attempts >= MAX_ATTEMPTS;
         let (prepared, wasi, online_rows) = blocking(&self.lanes, move || {
-            let host_error = |row: &str, e: String| match last_attempt {
-                false => Err(JobError::Internal(format!("the {row} row: {e}"))),
-                true => {
-                    warn!(job, dataset = %slug, "no {row} row, the sandbox failed on the last attempt: {e}");
-                    Ok(())
-                }
-            };
             let problem = read_problem(&paths, &file)?;
             truth::remove(&paths, &slug, Hidden::Optimum)
                 .map_err(|e| JobError::Internal(format!("removing an old optimum: {}", e.kind())))?;
@@ -77,13 +67,9 @@ impl Worker {
                             clean_optimum: prepared.clean_optimum.as_ref(),
                         }),
                     };
-                    match wasi_baseline(&runner, &paths, &file, &problem, &slug, refs) {
-                        Ok(row) => row,
-                        Err(e) => {
-                            host_error(code::WASI_BASELINE_KEY, e)?;
-                            None
-                        }
-                    }
+                    sandbox_row(last_attempt, code::WASI_BASELINE_KEY, &slug, || {
+                        wasi_baseline(&runner, &paths, &file, &problem, &slug, refs)
+                    })?
                 }
             };
             // An online dataset: the reference online solvers, each step timed in the sandbox,
@@ -99,13 +85,9 @@ impl Worker {
                 let mut batch = None;
                 for which in online::references_for(&runner, problem_vertices(&problem)) {
                     info!(job, dataset = %slug, "preparing: {} (online)", which.key());
-                    let run = match once_more(|| online::reference_run(&runner, which, &problem, &slug)) {
-                        Ok(run) => run,
-                        Err(e) => {
-                            host_error(which.key(), e)?;
-                            None
-                        }
-                    };
+                    let run = sandbox_row(last_attempt, which.key(), &slug, || {
+                        online::reference_run(&runner, which, &problem, &slug)
+                    })?;
                     let Some(run) = run else { continue };
                     let own = mapbench_evaluator::timing::step_timing(&run.step_seconds);
                     let reference = match which {
@@ -219,8 +201,8 @@ fn wasi_baseline(
             return Ok(None);
         }
     };
-    let read = || std::fs::read(paths.problem(file)).map_err(|e| format!("reading the problem: {}", e.kind()));
-    let outcome = once_more(|| runner.run(module, problem, read()?, slug, false))?;
+    let bytes = std::fs::read(paths.problem(file)).map_err(|e| format!("reading the problem: {}", e.kind()))?;
+    let outcome = runner.run(module, problem, bytes, slug, false)?;
     let scored = outcome.posterior.and_then(|(estimate, posterior)| {
         let scored = scoring::score(problem, code::WASI_BASELINE_KEY, &estimate, refs, None);
         Ok((posterior, scored.map_err(|e| e.to_string())?))
@@ -240,15 +222,32 @@ fn wasi_baseline(
     })
 }
 
-/// A reference row's run in the sandbox, tried once more at once after the
-/// host's error (in a fresh child process): a child killed from outside (an
-/// operator, the out-of-memory killer) costs that run, not the whole
-/// preparation, which is tried again only when the second run fails too.
-fn once_more<T>(mut run: impl FnMut() -> Result<T, String>) -> Result<T, String> {
-    run().or_else(|e| {
-        warn!("the sandbox failed (trying once more): {e}");
-        run()
-    })
+/// A reference row run in the sandbox (`run`'s `Err`: the host's error, a
+/// child process that died, say). After the host's error it runs once more
+/// at once, in a fresh child: a child killed from outside (an operator, the
+/// out-of-memory killer) costs that run, not the preparation's solvers. If
+/// that fails too, the preparation is tried again, except on its last
+/// attempt, where the row is left out so that a host whose sandbox keeps
+/// failing still gets the dataset.
+fn sandbox_row<T>(
+    last_attempt: bool,
+    row: &str,
+    slug: &str,
+    mut run: impl FnMut() -> Result<Option<T>, String>,
+) -> Result<Option<T>, JobError> {
+    let first = match run() {
+        Ok(done) => return Ok(done),
+        Err(e) => e,
+    };
+    warn!(dataset = %slug, "the sandbox failed on the {row} row (trying once more): {first}");
+    match run() {
+        Ok(done) => Ok(done),
+        Err(e) if !last_attempt => Err(JobError::Internal(format!("the {row} row: {e}"))),
+        Err(e) => {
+            warn!(dataset = %slug, "no {row} row, the sandbox failed on the last attempt: {e}");
+            Ok(None)
+        }
+    }
 }
 
 /// How many vertices a problem has (what the naive reference's bound counts).
