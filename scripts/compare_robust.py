@@ -12,7 +12,13 @@ weight files are scored by `mapbench score --inliers --weights
 --clean-optimum`, so the two tools are measured by one definition.
 
   python3 scripts/compare_robust.py --peers-python "$VENV/bin/python" \\
-      --datasets ../shared/datasets [--markdown] [--repeat K]
+      --datasets ../shared/datasets [--markdown] [--repeat K] [--gtsam-tolerance mapbench]
+
+Both tools run the same method (the same kernels on the same error, the
+SE(2) logarithm, with the same update), so what stops them decides how far
+each gets: `--gtsam-tolerance mapbench` gives GTSAM's Levenberg-Marquardt
+mapbench's stopping rule (relative decrease 1e-6, absolute 1e-9 on chi2,
+which is 5e-10 on GTSAM's half of it) in place of its defaults (1e-5 both).
 
 ($VENV: the peers' virtualenv, ../shared/peers/setup.sh; by default the one
 that script makes in the temporary directory.)
@@ -63,6 +69,10 @@ def main():
     ap.add_argument("--methods", default=",".join(METHODS),
                     help="comma-separated methods to run (default: all; the GNC rows take most of the time)")
     ap.add_argument("--only", default=None, help="run only the dataset whose file name contains this")
+    ap.add_argument("--ratios", default=",".join(str(r) for r in RATIOS),
+                    help="comma-separated ratios of false closures to true ones (default: 0.1,0.5)")
+    ap.add_argument("--gtsam-tolerance", choices=["gtsam", "mapbench"], default="gtsam",
+                    help="GTSAM's stopping rule: its defaults, or mapbench's (see above)")
     ap.add_argument("--repeat", type=int, default=1,
                     help="solves per run in one process, both tools (the median's run is reported): "
                          "with more than one, neither pays for a first solve's fresh memory")
@@ -72,13 +82,14 @@ def main():
     if unknown:
         ap.error(f"--methods: unknown {', '.join(unknown)} (known: {', '.join(METHODS)})")
     b, datasets = args.binary, Path(args.datasets)
+    tolerance = ["--rel-tol", "1e-6", "--abs-tol", "5e-10"] if args.gtsam_tolerance == "mapbench" else []
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         for problem, truth in DATASETS:
             if args.only and args.only not in problem:
                 continue
-            for ratio in RATIOS:
+            for ratio in [float(r) for r in args.ratios.split(",") if r]:
                 d = tmp / f"{Path(problem).stem}_{ratio}"
                 cmd = [b, "generate", "outliers", str(datasets / problem), "--ratio", str(ratio), "--kind", "random",
                        "--seed", str(SEED), "--out", str(d), "--quiet"]
@@ -104,7 +115,7 @@ def main():
                                 r = run([args.peers_python, str(here / "scripts" / "gtsam_robust.py"),
                                          str(d / "problem.g2o"), "--method", method, "--out", str(post),
                                          "--repeat", str(args.repeat),
-                                         "--weights", str(weights)] + wide, timeout=args.timeout)
+                                         "--weights", str(weights)] + wide + tolerance, timeout=args.timeout)
                         except subprocess.TimeoutExpired:
                             row[tool] = {"timeout": args.timeout}
                             continue

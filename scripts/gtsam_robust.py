@@ -4,7 +4,8 @@ of `mapbench solve --method huber|cauchy|dcs|gnc-tls` (run it in the peers'
 virtualenv, see ../shared/peers/README.md).
 
     python gtsam_robust.py PROBLEM.g2o --method huber|cauchy|dcs|gnc-tls \
-        [--kernel-width W] [--out POSTERIOR.g2o] [--weights WEIGHTS.csv] [--repeat K]
+        [--kernel-width W] [--out POSTERIOR.g2o] [--weights WEIGHTS.csv] [--repeat K] \
+        [--rel-tol R] [--abs-tol A]
 
 The same model as mapbench's robust methods: odometry (edges between poses
 consecutive in id order) is trusted, every other edge goes through the kernel,
@@ -54,6 +55,10 @@ def main():
     ap.add_argument("--out")
     ap.add_argument("--weights")
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--rel-tol", type=float, default=1e-5,
+                    help="Levenberg-Marquardt's relativeErrorTol (GTSAM's default 1e-5; mapbench's is 1e-6)")
+    ap.add_argument("--abs-tol", type=float, default=1e-5,
+                    help="absoluteErrorTol, on GTSAM's error (half of chi2; GTSAM's default 1e-5)")
     a = ap.parse_args()
 
     three = is_3d(a.problem)
@@ -99,6 +104,8 @@ def main():
     times, result, iterations, weights = [], None, None, None
     for _ in range(max(1, a.repeat)):
         lm = gtsam.LevenbergMarquardtParams()
+        lm.setRelativeErrorTol(a.rel_tol)
+        lm.setAbsoluteErrorTol(a.abs_tol)
         if a.method == "gnc-tls":
             params = gtsam.GncLMParams(lm)
             params.setLossType(gtsam.GncLossType.TLS)

@@ -1,25 +1,53 @@
-//! GNC-TLS on the real M3500 with as many false loop closures as half its
-//! true ones (issue 20's "done means"): the inlier set is recovered and the
-//! clean optimum reached.
+//! The robust methods on the real M3500 with false loop closures: GNC-TLS at
+//! as many as half its true ones (issue 20's "done means") and DCS at a tenth
+//! of them recover the inlier set and reach the clean optimum.
 
 #![allow(clippy::panic, clippy::unwrap_used)]
 
 mod common;
 
-use mapbench_evaluator::generate::outliers::{Corruption, Kind, corrupt};
+use mapbench_evaluator::generate::outliers::{Corrupted, Corruption, Kind, corrupt};
 use mapbench_evaluator::outliers::{clean, outlier_scores};
 use mapbench_evaluator::solve::{Method, Options, solve};
-use mapbench_evaluator::{Named, read_problem};
+use mapbench_evaluator::{Estimate, Named, read_problem};
+
+/// M3500 with `ratio` random false closures (seed 7), and its clean optimum.
+fn corrupted_m3500(ratio: f64) -> Option<(Corrupted, Estimate)> {
+    let dir = common::datasets_dir()?;
+    let text = std::fs::read(dir.join("2d/m3500_carlone.g2o")).unwrap();
+    let problem = read_problem("m3500_carlone.g2o", &text, None).unwrap();
+    let c = Corruption { ratio, kind: Kind::Random, seed: 7, ..Corruption::default() };
+    let out = corrupt(&problem, &c, &mut |_| {}).unwrap();
+    let clean_optimum = solve(&clean(&out.problem, &out.inliers), &Options::new(Method::GaussNewton)).estimate;
+    Some((out, clean_optimum))
+}
+
+#[test]
+fn dcs_recovers_m3500s_inlier_set_and_its_clean_optimum_at_a_tenth_random_false_closures() {
+    let Some((out, clean_optimum)) = corrupted_m3500(0.1) else { return };
+    assert_eq!(out.added, 195);
+    let s = solve(&out.problem, &Options::new(Method::Dcs));
+    let scores = outlier_scores(
+        &out.problem,
+        Named { name: "dcs", estimate: &s.estimate },
+        &out.inliers,
+        Some(Named { name: "clean optimum", estimate: &clean_optimum }),
+        s.report.weights.as_deref(),
+    )
+    .unwrap();
+    let found = scores.classification;
+    assert_eq!(found.outlier_recall, Some(1.0), "every false closure rejected: {scores:?}");
+    assert_eq!(found.outlier_precision, Some(1.0), "and no true one: {scores:?}");
+    // In g2o's chart (the error of chi2, g2o's additive update) DCS stopped in
+    // another minimum of its cost, 10.7 m^2 from the clean optimum; in the SE(2)
+    // logarithm's (GTSAM's) it reaches it, as GTSAM's DCS does (0.03 m^2 both).
+    assert!(scores.mse_xy_clean.unwrap() < 0.1, "the clean optimum reached: {scores:?}");
+}
 
 #[test]
 fn gnc_tls_recovers_m3500s_inlier_set_at_half_random_false_closures() {
-    let Some(dir) = common::datasets_dir() else { return };
-    let text = std::fs::read(dir.join("2d/m3500_carlone.g2o")).unwrap();
-    let problem = read_problem("m3500_carlone.g2o", &text, None).unwrap();
-    let c = Corruption { ratio: 0.5, kind: Kind::Random, seed: 7, ..Corruption::default() };
-    let out = corrupt(&problem, &c, &mut |_| {}).unwrap();
+    let Some((out, clean_optimum)) = corrupted_m3500(0.5) else { return };
     assert_eq!(out.added, 977);
-    let clean_optimum = solve(&clean(&out.problem, &out.inliers), &Options::new(Method::GaussNewton)).estimate;
 
     // M3500's information matrices overstate its noise about elevenfold (chi2
     // per edge at the optimum is 0.025, against 3 for its three degrees of

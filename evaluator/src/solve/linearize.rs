@@ -1,16 +1,88 @@
-//! Residuals and their Jacobians for the solvers, per dimension.
+//! Residuals and their Jacobians for the solvers, per dimension, in two charts.
 //!
-//! The residuals are exactly those of [`crate::graph::Space`] (g2o's), so the
-//! solvers minimise the chi2 that the metrics report. Poses are updated the way
-//! g2o updates them: in the plane additively on (x, y, theta); in space by a
-//! right perturbation X * (exp(phi), rho). Landmarks are updated additively.
+//! [`Chart::G2o`]: the residuals are exactly those of [`crate::graph::Space`]
+//! (g2o's), so the least-squares solvers minimise the chi2 that the metrics
+//! report. Poses are updated the way g2o updates them: in the plane additively
+//! on (x, y, theta); in space by a right perturbation X * (exp(phi), rho).
+//! Landmarks are updated additively.
+//!
+//! [`Chart::Lie`]: the robust solvers' (see `robust.rs`). In the plane an
+//! edge's error is the SE(2) logarithm of g2o's relative pose error, and a
+//! pose moves by X * Exp(d), as GTSAM's Pose2 factors and updates are. In
+//! space it is g2o's chart (its update is already a right perturbation).
 
 use nalgebra::{Matrix3, SMatrix, SVector, Translation3, UnitComplex, UnitQuaternion, Vector2, Vector3};
 
 use crate::geometry::{Point2, Point3, Pose2, Pose3, pose2, wrap_angle};
 use crate::graph::{Planar, Se3Residual, Space, Spatial, se2_residual, se3_residual};
 
+/// How a solver measures an edge's error and moves a pose.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Chart {
+    /// g2o's error (what chi2 sums) and g2o's update.
+    G2o,
+    /// The error's logarithm on the pose's Lie group and the update
+    /// X * Exp(d) (GTSAM's), where [`Linearize`] has them (the plane).
+    ///
+    /// Why the robust solvers take it: at M3500's corrupted start g2o's
+    /// error and the logarithm differ once residuals are large (chi2 16.0e6
+    /// against 20.8e6), and the kernels' down-weighting follows the error.
+    /// In this chart DCS on M3500 with 10 % false closures reaches the clean
+    /// optimum in 8 iterations (0.03 m^2), where g2o's took 18 to stop
+    /// 10.7 m^2 away (BENCHMARKS.md section 13).
+    Lie,
+}
+
+impl Chart {
+    pub(super) fn pose_edge<S: Linearize<P, L>, const P: usize, const L: usize>(
+        self,
+        xi: &S::Pose,
+        xj: &S::Pose,
+        z: &S::Pose,
+    ) -> (SVector<f64, P>, SMatrix<f64, P, P>, SMatrix<f64, P, P>) {
+        match self {
+            Chart::G2o => S::pose_edge(xi, xj, z),
+            Chart::Lie => S::lie_pose_edge(xi, xj, z),
+        }
+    }
+    pub(super) fn pose_residual<S: Linearize<P, L>, const P: usize, const L: usize>(
+        self,
+        xi: &S::Pose,
+        xj: &S::Pose,
+        z: &S::Pose,
+    ) -> SVector<f64, P> {
+        match self {
+            Chart::G2o => S::pose_residual(xi, xj, z),
+            Chart::Lie => S::lie_pose_residual(xi, xj, z),
+        }
+    }
+    pub(super) fn landmark_edge<S: Linearize<P, L>, const P: usize, const L: usize>(
+        self,
+        xi: &S::Pose,
+        offset: &S::Pose,
+        l: &S::Point,
+        z: &S::Point,
+    ) -> (SVector<f64, L>, SMatrix<f64, L, P>, SMatrix<f64, L, L>) {
+        match self {
+            Chart::G2o => S::landmark_edge(xi, offset, l, z),
+            Chart::Lie => S::lie_landmark_edge(xi, offset, l, z),
+        }
+    }
+    pub(super) fn retract_pose<S: Linearize<P, L>, const P: usize, const L: usize>(
+        self,
+        x: &S::Pose,
+        d: &[f64],
+    ) -> S::Pose {
+        match self {
+            Chart::G2o => S::retract_pose(x, d),
+            Chart::Lie => S::lie_retract_pose(x, d),
+        }
+    }
+}
+
 /// A dimension the solvers can work in: `P` degrees of freedom per pose, `L` per landmark.
+/// The plain methods are [`Chart::G2o`]'s; the `lie_` ones [`Chart::Lie`]'s,
+/// g2o's unless a dimension has its own.
 pub trait Linearize<const P: usize, const L: usize>: Space {
     /// e, de/dx_i, de/dx_j of a pose-pose edge.
     fn pose_edge(
@@ -44,6 +116,32 @@ pub trait Linearize<const P: usize, const L: usize>: Space {
     fn retract_point(l: &Self::Point, d: &[f64]) -> Self::Point;
     fn pose_information(info: &Self::PoseInfo) -> SMatrix<f64, P, P>;
     fn point_information(info: &Self::PointInfo) -> SMatrix<f64, L, L>;
+
+    /// [`Self::pose_edge`] in [`Chart::Lie`].
+    fn lie_pose_edge(
+        xi: &Self::Pose,
+        xj: &Self::Pose,
+        z: &Self::Pose,
+    ) -> (SVector<f64, P>, SMatrix<f64, P, P>, SMatrix<f64, P, P>) {
+        Self::pose_edge(xi, xj, z)
+    }
+    /// [`Self::pose_residual`] in [`Chart::Lie`].
+    fn lie_pose_residual(xi: &Self::Pose, xj: &Self::Pose, z: &Self::Pose) -> SVector<f64, P> {
+        Self::pose_residual(xi, xj, z)
+    }
+    /// [`Self::landmark_edge`] in [`Chart::Lie`] (the same residual; the pose's Jacobian for its update).
+    fn lie_landmark_edge(
+        xi: &Self::Pose,
+        offset: &Self::Pose,
+        l: &Self::Point,
+        z: &Self::Point,
+    ) -> (SVector<f64, L>, SMatrix<f64, L, P>, SMatrix<f64, L, L>) {
+        Self::landmark_edge(xi, offset, l, z)
+    }
+    /// [`Self::retract_pose`] in [`Chart::Lie`].
+    fn lie_retract_pose(x: &Self::Pose, d: &[f64]) -> Self::Pose {
+        Self::retract_pose(x, d)
+    }
 }
 
 /// d(R(theta)^T v)/dtheta, from the rotation's own cosine and sine (its
@@ -111,6 +209,82 @@ impl Linearize<3, 2> for Planar {
     fn point_information(info: &nalgebra::Matrix2<f64>) -> SMatrix<f64, 2, 2> {
         *info
     }
+
+    fn lie_pose_edge(xi: &Pose2, xj: &Pose2, z: &Pose2) -> (SVector<f64, 3>, SMatrix<f64, 3, 3>, SMatrix<f64, 3, 3>) {
+        let (e, ji, jj) = Self::pose_edge(xi, xj, z);
+        let d_log = se2_log_jacobian(&e);
+        (se2_log(&e), d_log * ji * right_update(xi), d_log * jj * right_update(xj))
+    }
+    fn lie_pose_residual(xi: &Pose2, xj: &Pose2, z: &Pose2) -> SVector<f64, 3> {
+        se2_log(&se2_residual(xi, xj, z))
+    }
+    fn lie_landmark_edge(
+        xi: &Pose2,
+        offset: &Pose2,
+        l: &Point2,
+        z: &Point2,
+    ) -> (SVector<f64, 2>, SMatrix<f64, 2, 3>, SMatrix<f64, 2, 2>) {
+        let (e, ji, jl) = Self::landmark_edge(xi, offset, l, z);
+        (e, ji * right_update(xi), jl)
+    }
+    fn lie_retract_pose(x: &Pose2, d: &[f64]) -> Pose2 {
+        // X * Exp(d): the translation V(w) (d0, d1) in X's frame, the angle d2.
+        let w = d[2];
+        let (a, b) = if w.abs() < SMALL_ANGLE {
+            let w2 = w * w;
+            (1.0 - w2 / 6.0 + w2 * w2 / 120.0, w * (0.5 - w2 / 24.0))
+        } else {
+            // 1 - cos w as 2 sin^2(w/2), without the cancellation.
+            let h = (0.5 * w).sin();
+            (w.sin() / w, 2.0 * h * h / w)
+        };
+        let t = x.rotation * Vector2::new(a * d[0] - b * d[1], b * d[0] + a * d[1]);
+        pose2(x.translation.x + t.x, x.translation.y + t.y, wrap_angle(x.rotation.angle() + w))
+    }
+}
+
+/// Below this angle the SE(2) exponential and logarithm take their series to
+/// the second term (the first left-out one is below 1e-18).
+const SMALL_ANGLE: f64 = 1e-3;
+
+/// The SE(2) logarithm's parts at angle `theta`: A = (theta/2) cot(theta/2)
+/// and its derivative; log(t, theta) = ([[A, B], [-B, A]] t, theta) with B = theta/2.
+fn se2_log_parts(theta: f64) -> (f64, f64) {
+    if theta.abs() < SMALL_ANGLE {
+        let t2 = theta * theta;
+        return (1.0 - t2 / 12.0 - t2 * t2 / 720.0, -theta * (1.0 / 6.0 + t2 / 180.0));
+    }
+    let h = 0.5 * theta;
+    let (s, c) = h.sin_cos();
+    let cot = c / s;
+    (h * cot, 0.5 * (cot - h / (s * s)))
+}
+
+/// The SE(2) logarithm of the pose whose g2o residual is `e` = (t, theta).
+fn se2_log(e: &SVector<f64, 3>) -> SVector<f64, 3> {
+    let (a, _) = se2_log_parts(e[2]);
+    let b = 0.5 * e[2];
+    SVector::<f64, 3>::new(a * e[0] + b * e[1], -b * e[0] + a * e[1], e[2])
+}
+
+/// d se2_log(e) / d e.
+fn se2_log_jacobian(e: &SVector<f64, 3>) -> SMatrix<f64, 3, 3> {
+    let (a, da) = se2_log_parts(e[2]);
+    let b = 0.5 * e[2];
+    #[rustfmt::skip]
+    let m = SMatrix::<f64, 3, 3>::new(
+        a, b, da * e[0] + 0.5 * e[1],
+        -b, a, -0.5 * e[0] + da * e[1],
+        0.0, 0.0, 1.0,
+    );
+    m
+}
+
+/// d (X * Exp(d)) / d d at d = 0, in g2o's coordinates (x, y, theta): the
+/// translation turns with X's rotation.
+fn right_update(x: &Pose2) -> SMatrix<f64, 3, 3> {
+    let (c, s) = (x.rotation.re, x.rotation.im);
+    SMatrix::<f64, 3, 3>::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
 }
 
 fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
@@ -250,6 +424,63 @@ mod tests {
         let ni = numeric::<2, 3>(|d| Planar::landmark_edge(&Planar::retract_pose(&xi, d), &id, &l, &zl).0);
         let nl = numeric::<2, 2>(|d| Planar::landmark_edge(&xi, &id, &Planar::retract_point(&l, d), &zl).0);
         assert!((ji - ni).norm() < 1e-7 && (jl - nl).norm() < 1e-7);
+    }
+
+    #[test]
+    fn planar_lie_jacobians_match_differences() {
+        let l = Vector2::new(4.0, -1.0);
+        let zl = Vector2::new(0.3, 0.2);
+        let id = Pose2::identity();
+        // A relative error near pi, one near 0 (the series), and one between.
+        for (xj, z) in [
+            (pose2(2.5, 1.0, -2.9), pose2(1.1, -0.8, 2.6)),
+            (pose2(2.0, 2.5, 0.7 + 1e-6), pose2(1.0, 0.5, 0.0)),
+            (pose2(-1.0, 3.0, 1.9), pose2(0.4, 0.3, 0.2)),
+        ] {
+            let xi = pose2(1.0, 2.0, 0.7);
+            let (e, ji, jj) = Planar::lie_pose_edge(&xi, &xj, &z);
+            assert_eq!(e, Planar::lie_pose_residual(&xi, &xj, &z));
+            let ni = numeric::<3, 3>(|d| Planar::lie_pose_residual(&Planar::lie_retract_pose(&xi, d), &xj, &z));
+            let nj = numeric::<3, 3>(|d| Planar::lie_pose_residual(&xi, &Planar::lie_retract_pose(&xj, d), &z));
+            assert!((ji - ni).norm() < 1e-7, "{ji} {ni}");
+            assert!((jj - nj).norm() < 1e-7, "{jj} {nj}");
+            let (_, ji, jl) = Planar::lie_landmark_edge(&xi, &id, &l, &zl);
+            let ni = numeric::<2, 3>(|d| Planar::landmark_residual(&Planar::lie_retract_pose(&xi, d), &id, &l, &zl));
+            let nl = numeric::<2, 2>(|d| Planar::landmark_residual(&xi, &id, &Planar::retract_point(&l, d), &zl));
+            assert!((ji - ni).norm() < 1e-7 && (jl - nl).norm() < 1e-7);
+        }
+    }
+
+    #[test]
+    fn the_planar_lie_error_is_the_se2_logarithm_and_its_update_the_exponential() {
+        let id = Pose2::identity();
+        // GTSAM's Pose2.Logmap of (1.3, -0.7, 2.5).
+        let log = Planar::lie_pose_residual(&id, &pose2(1.3, -0.7, 2.5), &id);
+        assert!((log - SVector::<f64, 3>::new(-0.3350557, -1.91573924, 2.5)).norm() < 1e-7, "{log}");
+        // Exp(log(D)) = D, the series included, and the update composes on the right.
+        for d in [
+            pose2(1.3, -0.7, 2.5),
+            pose2(0.2, 0.1, 3e-4),
+            pose2(0.1, -0.3, 2e-3),
+            pose2(-2.0, 0.5, -3.1),
+            pose2(0.0, 1.0, 0.0),
+        ] {
+            let log = Planar::lie_pose_residual(&id, &d, &id);
+            let back = Planar::lie_retract_pose(&id, log.as_slice());
+            assert!((back.translation.vector - d.translation.vector).norm() < 1e-12, "{back} {d}");
+            assert!((back.rotation.angle() - d.rotation.angle()).abs() < 1e-12);
+            let x = pose2(3.0, -1.0, 1.2);
+            let moved = Planar::lie_retract_pose(&x, log.as_slice());
+            assert!((moved.translation.vector - (x * d).translation.vector).norm() < 1e-12);
+        }
+        // The series and the closed form agree on either side of the switch.
+        for theta in [SMALL_ANGLE * 0.9999, SMALL_ANGLE * 1.0001] {
+            let h = 0.5 * theta;
+            let cot = h.cos() / h.sin();
+            let closed = (h * cot, 0.5 * (cot - h / (h.sin() * h.sin())));
+            let parts = se2_log_parts(theta);
+            assert!((parts.0 - closed.0).abs() < 1e-15 && (parts.1 - closed.1).abs() < 1e-11, "{parts:?} {closed:?}");
+        }
     }
 
     #[test]

@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 use nalgebra::{SMatrix, SVector};
 use serde::Serialize;
 
-pub use linearize::Linearize;
+pub use linearize::{Chart, Linearize};
 pub use system::LinearError;
 use system::{Layout, NONE, System};
 
@@ -277,13 +277,14 @@ impl<const P: usize, const L: usize> Weights<P, L> {
     }
 
     /// Each edge's e^T W e at `values` (pose-pose edges, then pose-landmark
-    /// edges): what [`Self::objective`] sums, for the robust methods.
-    fn costs<S: Linearize<P, L>>(&self, g: &Graph<S>, values: &[Value<S>], out: &mut Vec<f64>) {
+    /// edges), its error e taken in `chart`: in [`Chart::G2o`] what
+    /// [`Self::objective`] sums; for the robust methods.
+    fn costs<S: Linearize<P, L>>(&self, g: &Graph<S>, chart: Chart, values: &[Value<S>], out: &mut Vec<f64>) {
         out.clear();
         for (e, w) in g.pose_edges.iter().zip(&self.pose) {
             out.push(match (&values[e.from as usize], &values[e.to as usize]) {
                 (Value::Pose(xi), Value::Pose(xj)) => {
-                    let r = S::pose_residual(xi, xj, &e.measurement);
+                    let r = chart.pose_residual::<S, P, L>(xi, xj, &e.measurement);
                     r.dot(&(w * r))
                 }
                 _ => 0.0,
@@ -300,7 +301,8 @@ impl<const P: usize, const L: usize> Weights<P, L> {
         }
     }
 
-    /// What the solvers minimise: chi2 itself unless some matrices were replaced.
+    /// What the least-squares solvers minimise: chi2 itself unless some
+    /// matrices were replaced (in [`Chart::G2o`], as chi2).
     fn objective<S: Linearize<P, L>>(&self, g: &Graph<S>, values: &[Value<S>]) -> f64 {
         if self.projected == 0 {
             return chi2(g, values).total;
@@ -346,6 +348,8 @@ struct Normal<'g, S: Linearize<P, L>, const P: usize, const L: usize> {
     /// Per edge (pose edges, then landmark edges): left out of H's pattern
     /// (its factor in `scale` is 0); empty: none is.
     left_out: Vec<bool>,
+    /// The chart of `fill`, `costs` and the solvers' retraction: g2o's but for the robust methods.
+    chart: Chart,
 }
 
 impl<'g, S: Linearize<P, L>, const P: usize, const L: usize> Normal<'g, S, P, L> {
@@ -353,7 +357,17 @@ impl<'g, S: Linearize<P, L>, const P: usize, const L: usize> Normal<'g, S, P, L>
         let sizes = g.vertices.values.iter().map(|v| if v.is_pose() { P } else { L });
         let base = Layout::new(sizes, fixed);
         let (system, pose_slots, landmark_slots) = Self::pattern(g, &base, &[])?;
-        Ok(Normal { g, weights, system, pose_slots, landmark_slots, scale: Vec::new(), base, left_out: Vec::new() })
+        Ok(Normal {
+            g,
+            weights,
+            system,
+            pose_slots,
+            landmark_slots,
+            scale: Vec::new(),
+            base,
+            left_out: Vec::new(),
+            chart: Chart::G2o,
+        })
     }
 
     /// The system of `g`'s edges but the `left_out` ones, and each edge's slot in it.
@@ -414,6 +428,31 @@ impl<'g, S: Linearize<P, L>, const P: usize, const L: usize> Normal<'g, S, P, L>
         self.weights.objective(self.g, values)
     }
 
+    /// Each edge's cost e^T W e at `values`, in this system's chart (see [`Weights::costs`]).
+    fn costs(&self, values: &[Value<S>], out: &mut Vec<f64>) {
+        self.weights.costs(self.g, self.chart, values, out);
+    }
+
+    /// `values` moved by `step` (one block per variable vertex), in this system's chart.
+    fn retract(&self, values: &[Value<S>], step: &[f64]) -> Vec<Value<S>> {
+        let layout = &self.system.layout;
+        values
+            .iter()
+            .enumerate()
+            .map(|(v, value)| {
+                let b = layout.block_of[v];
+                if b == NONE {
+                    return *value;
+                }
+                let s = layout.start[b as usize];
+                match value {
+                    Value::Pose(x) => Value::Pose(self.chart.retract_pose::<S, P, L>(x, &step[s..s + P])),
+                    Value::Landmark(l) => Value::Landmark(S::retract_point(l, &step[s..s + L])),
+                }
+            })
+            .collect()
+    }
+
     /// Adds J_a^T W J_b to the block (a, b), whichever of a and b comes first.
     fn couple<const RA: usize, const RB: usize, const E: usize>(
         &mut self,
@@ -453,7 +492,7 @@ impl<'g, S: Linearize<P, L>, const P: usize, const L: usize> Normal<'g, S, P, L>
                 Some(&f) => self.weights.pose[k] * f,
                 None => self.weights.pose[k],
             };
-            let (r, ji, jj) = S::pose_edge(xi, xj, &e.measurement);
+            let (r, ji, jj) = self.chart.pose_edge::<S, P, L>(xi, xj, &e.measurement);
             let wr = w * r;
             let (wji, wjj) = (w * ji, w * jj);
             let slot = self.pose_slots[k];
@@ -475,7 +514,7 @@ impl<'g, S: Linearize<P, L>, const P: usize, const L: usize> Normal<'g, S, P, L>
                 Some(&f) => self.weights.landmark[k] * f,
                 None => self.weights.landmark[k],
             };
-            let (r, ji, jl) = S::landmark_edge(xi, &e.offset, l, &e.measurement);
+            let (r, ji, jl) = self.chart.landmark_edge::<S, P, L>(xi, &e.offset, l, &e.measurement);
             let wr = w * r;
             let (wji, wjl) = (w * ji, w * jl);
             let slot = self.landmark_slots[k];
@@ -498,29 +537,6 @@ impl<'g, S: Linearize<P, L>, const P: usize, const L: usize> Normal<'g, S, P, L>
         self.system.add_diagonal(block, &(j.transpose() * wj));
         self.system.add_rhs(block, &(-(j.transpose() * wr)));
     }
-}
-
-/// `values` moved by `step` (one block per variable vertex).
-fn retract<S: Linearize<P, L>, const P: usize, const L: usize>(
-    values: &[Value<S>],
-    layout: &Layout,
-    step: &[f64],
-) -> Vec<Value<S>> {
-    values
-        .iter()
-        .enumerate()
-        .map(|(v, value)| {
-            let b = layout.block_of[v];
-            if b == NONE {
-                return *value;
-            }
-            let s = layout.start[b as usize];
-            match value {
-                Value::Pose(x) => Value::Pose(S::retract_pose(x, &step[s..s + P])),
-                Value::Landmark(l) => Value::Landmark(S::retract_point(l, &step[s..s + L])),
-            }
-        })
-        .collect()
 }
 
 /// Keeps the trace (of chi2, the metric), the clock and the limits of one run.
@@ -615,7 +631,7 @@ fn gauss_newton<S: Linearize<P, L>, const P: usize, const L: usize>(
         if normal.system.solve().is_err() {
             break Stop::LinearSolveFailed;
         }
-        let next = retract::<S, P, L>(&values, &normal.system.layout, normal.system.step());
+        let next = normal.retract(&values, normal.system.step());
         // The objective first: the normal equations are filled at the new
         // estimate only when another iteration follows (the last one's fill
         // was 4 % of a small problem's solve).
@@ -722,7 +738,7 @@ fn damped<S: Linearize<P, L>, const P: usize, const L: usize>(
         // Decrease the quadratic model predicts: rhs . step + lambda * |step|^2.
         let predicted: f64 = normal.system.rhs.iter().zip(&step).map(|(r, s)| r * s).sum::<f64>()
             + lambda * scale.iter().zip(&step).map(|(d, s)| d * s * s).sum::<f64>();
-        let next = retract::<S, P, L>(&values, &normal.system.layout, &step);
+        let next = normal.retract(&values, &step);
         let next_objective = objective.value(normal, &next);
         let rho = (current - next_objective) / predicted;
         if next_objective.is_finite() && next_objective < current && rho > 0.0 {

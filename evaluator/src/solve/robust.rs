@@ -27,8 +27,19 @@
 //!   couplings of far-apart poses would only fill the factor in.
 //!
 //! The weight each edge ends with is reported (1 for odometry).
+//!
+//! Every robust method works in [`Chart::Lie`]: in the plane an edge's error
+//! e is the SE(2) logarithm of g2o's relative pose error, and a step moves a
+//! pose by X * Exp(d), as GTSAM's Pose2 factors do (in space the chart is
+//! g2o's). The two errors agree near a fit and part where the false closures
+//! are, and the kernels follow the error. In this chart the methods are
+//! GTSAM's: with GTSAM's damping schedule in this loop (a scratch build) the
+//! robust cost after each accepted step on M3500 at 10 % is GTSAM's to the
+//! digits printed (Cauchy: 55287.2, 26641.5, 18323.6, ...); with this loop's
+//! own schedule the path is near it (BENCHMARKS.md section 13). The chi2
+//! reported is still g2o's.
 
-use super::{Linearize, Normal, Objective, Run, Stop, damped};
+use super::{Chart, Linearize, Normal, Objective, Run, Stop, damped};
 use crate::graph::Value;
 
 /// The chi-square distribution's 0.99 quantile for 1 to 6 degrees of
@@ -121,6 +132,7 @@ pub(super) fn solve<'g, S: Linearize<P, L>, const P: usize, const L: usize>(
         Method::Dcs => Kernel::Dcs,
         _ => Kernel::Tls,
     };
+    normal.chart = Chart::Lie;
     let edges = Edges::new(normal, kernel, run.options.kernel_width);
     let mut iterations = 0;
     let (values, weights, stop) = if kernel == Kernel::Tls {
@@ -129,7 +141,7 @@ pub(super) fn solve<'g, S: Linearize<P, L>, const P: usize, const L: usize>(
         let max = run.options.max_iterations;
         let mut objective = Reweighted { edges: &edges, costs: Vec::new() };
         let (values, stop) = damped(normal, start, &mut run, &mut objective, &mut iterations, max);
-        normal.weights.costs(normal.g, &values, &mut objective.costs);
+        normal.costs(&values, &mut objective.costs);
         let mut weights = Vec::new();
         edges.weights(&objective.costs, &mut weights);
         (values, weights, stop)
@@ -149,12 +161,12 @@ struct Reweighted<'e> {
 
 impl<S: Linearize<P, L>, const P: usize, const L: usize> Objective<S, P, L> for Reweighted<'_> {
     fn fill(&mut self, normal: &mut Normal<'_, S, P, L>, values: &[Value<S>]) {
-        normal.weights.costs(normal.g, values, &mut self.costs);
+        normal.costs(values, &mut self.costs);
         self.edges.weights(&self.costs, &mut normal.scale);
         normal.fill(values);
     }
     fn value(&mut self, normal: &Normal<'_, S, P, L>, values: &[Value<S>]) -> f64 {
-        normal.weights.costs(normal.g, values, &mut self.costs);
+        normal.costs(values, &mut self.costs);
         self.edges.objective(&self.costs)
     }
 }
@@ -175,7 +187,7 @@ impl<S: Linearize<P, L>, const P: usize, const L: usize> Objective<S, P, L> for 
         normal.fill(values);
     }
     fn value(&mut self, normal: &Normal<'_, S, P, L>, values: &[Value<S>]) -> f64 {
-        normal.weights.costs(normal.g, values, &mut self.costs);
+        normal.costs(values, &mut self.costs);
         self.total(&normal.scale)
     }
 }
@@ -206,7 +218,7 @@ fn graduated<S: Linearize<P, L>, const P: usize, const L: usize>(
     let inner = run.options.max_iterations;
     let max = *iterations + inner;
     let (mut values, mut stop) = damped(normal, start.clone(), run, &mut objective, iterations, max);
-    normal.weights.costs(normal.g, &values, &mut objective.costs);
+    normal.costs(&values, &mut objective.costs);
     let largest = objective
         .costs
         .iter()
@@ -253,7 +265,7 @@ fn graduated<S: Linearize<P, L>, const P: usize, const L: usize>(
             stop = why;
             break;
         }
-        normal.weights.costs(normal.g, &values, &mut objective.costs);
+        normal.costs(&values, &mut objective.costs);
         let cost = objective.total(&normal.scale);
         let binary = normal.scale.iter().all(|&w| w <= WEIGHTS_TOLERANCE || w >= 1.0 - WEIGHTS_TOLERANCE);
         let settled = (previous_cost - cost).abs() <= run.options.relative_tolerance * cost;

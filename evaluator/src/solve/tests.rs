@@ -236,13 +236,15 @@ mod robust {
     fn the_kernel_width_is_the_callers() {
         let c = case(0.3, Kind::Random);
         // A width beyond every residual: nothing is down-weighted, so GNC-TLS
-        // is least squares, and Huber's weights are all 1.
+        // is least squares, and Huber's weights are all 1. Least squares on the
+        // robust methods' error (the SE(2) logarithm), whose minimum is g2o's
+        // to 5e-5 of chi2 here, where these residuals are a noise level's.
         let wide = |method| Options { kernel_width: Some(1e9), ..Options::new(method) };
         let tls = solve(&c.problem, &wide(Method::GncTls));
         assert!(tls.report.weights.as_deref().unwrap().iter().all(|&w| w == 1.0));
         let lm = solve(&c.problem, &Options::new(Method::LevenbergMarquardt));
         assert!(
-            (tls.report.chi2 - lm.report.chi2).abs() <= 1e-6 * lm.report.chi2,
+            (tls.report.chi2 - lm.report.chi2).abs() <= 1e-4 * lm.report.chi2,
             "{} {}",
             tls.report.chi2,
             lm.report.chi2
