@@ -17,8 +17,10 @@ weight files are scored by `mapbench score --inliers --weights
 Both tools run the same method (the same kernels on the same error, the
 SE(2) logarithm, with the same update), so what stops them decides how far
 each gets: `--gtsam-tolerance mapbench` gives GTSAM's Levenberg-Marquardt
-mapbench's stopping rule (relative decrease 1e-6, absolute 1e-9 on chi2,
-which is 5e-10 on GTSAM's half of it) in place of its defaults (1e-5 both).
+mapbench's stopping rule in place of its defaults (1e-5 each): a relative
+decrease of 1e-6 and an absolute one of 1e-9 of the cost (the robust cost;
+5e-10 on GTSAM's error, which is half of it), and GNC's outer loop settling
+at a relative change of 1e-6.
 
 ($VENV: the peers' virtualenv, ../shared/peers/setup.sh; by default the one
 that script makes in the temporary directory.)
@@ -70,7 +72,7 @@ def main():
                     help="comma-separated methods to run (default: all; the GNC rows take most of the time)")
     ap.add_argument("--only", default=None, help="run only the dataset whose file name contains this")
     ap.add_argument("--ratios", default=",".join(str(r) for r in RATIOS),
-                    help="comma-separated ratios of false closures to true ones (default: 0.1,0.5)")
+                    help="comma-separated ratios of false closures to true ones (default: %(default)s)")
     ap.add_argument("--gtsam-tolerance", choices=["gtsam", "mapbench"], default="gtsam",
                     help="GTSAM's stopping rule: its defaults, or mapbench's (see above)")
     ap.add_argument("--repeat", type=int, default=1,
@@ -82,7 +84,8 @@ def main():
     if unknown:
         ap.error(f"--methods: unknown {', '.join(unknown)} (known: {', '.join(METHODS)})")
     b, datasets = args.binary, Path(args.datasets)
-    tolerance = ["--rel-tol", "1e-6", "--abs-tol", "5e-10"] if args.gtsam_tolerance == "mapbench" else []
+    tolerance = ["--rel-tol", "1e-6", "--abs-tol", "5e-10", "--gnc-cost-tol", "1e-6"] \
+        if args.gtsam_tolerance == "mapbench" else []
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)

@@ -5,7 +5,7 @@ virtualenv, see ../shared/peers/README.md).
 
     python gtsam_robust.py PROBLEM.g2o --method huber|cauchy|dcs|gnc-tls \
         [--kernel-width W] [--out POSTERIOR.g2o] [--weights WEIGHTS.csv] [--repeat K] \
-        [--rel-tol R] [--abs-tol A]
+        [--rel-tol R] [--abs-tol A] [--gnc-cost-tol G]
 
 The same model as mapbench's robust methods: odometry (edges between poses
 consecutive in id order) is trusted, every other edge goes through the kernel,
@@ -58,7 +58,10 @@ def main():
     ap.add_argument("--rel-tol", type=float, default=1e-5,
                     help="Levenberg-Marquardt's relativeErrorTol (GTSAM's default 1e-5; mapbench's is 1e-6)")
     ap.add_argument("--abs-tol", type=float, default=1e-5,
-                    help="absoluteErrorTol, on GTSAM's error (half of chi2; GTSAM's default 1e-5)")
+                    help="absoluteErrorTol, on GTSAM's error: half the cost mapbench's rule is on "
+                         "(the robust cost here; GTSAM's default 1e-5)")
+    ap.add_argument("--gnc-cost-tol", type=float, default=1e-5,
+                    help="gnc-tls: the outer loop's relativeCostTol (GTSAM's default 1e-5; mapbench's 1e-6)")
     a = ap.parse_args()
 
     three = is_3d(a.problem)
@@ -110,6 +113,7 @@ def main():
             params = gtsam.GncLMParams(lm)
             params.setLossType(gtsam.GncLossType.TLS)
             params.setKnownInliers(inliers)
+            params.setRelativeCostTol(a.gnc_cost_tol)
             opt = gtsam.GncLMOptimizer(robust, initial, params)
             if a.kernel_width:
                 opt.setInlierCostThresholds(0.5 * width * width)

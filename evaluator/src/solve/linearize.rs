@@ -18,11 +18,12 @@ use crate::graph::{Planar, Se3Residual, Space, Spatial, se2_residual, se3_residu
 
 /// How a solver measures an edge's error and moves a pose.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Chart {
+pub(super) enum Chart {
     /// g2o's error (what chi2 sums) and g2o's update.
     G2o,
     /// The error's logarithm on the pose's Lie group and the update
-    /// X * Exp(d) (GTSAM's), where [`Linearize`] has them (the plane).
+    /// X * Exp(d) (GTSAM's, as the peers' GTSAM 4.3.0 is built: its Pose2
+    /// `localCoordinates` is its `Logmap`), where [`Linearize`] has them (the plane).
     ///
     /// Why the robust solvers take it: at M3500's corrupted start g2o's
     /// error and the logarithm differ once residuals are large (chi2 16.0e6
@@ -81,7 +82,7 @@ impl Chart {
 }
 
 /// A dimension the solvers can work in: `P` degrees of freedom per pose, `L` per landmark.
-/// The plain methods are [`Chart::G2o`]'s; the `lie_` ones [`Chart::Lie`]'s,
+/// The plain methods are `Chart::G2o`'s; the `lie_` ones `Chart::Lie`'s,
 /// g2o's unless a dimension has its own.
 pub trait Linearize<const P: usize, const L: usize>: Space {
     /// e, de/dx_i, de/dx_j of a pose-pose edge.
@@ -117,7 +118,7 @@ pub trait Linearize<const P: usize, const L: usize>: Space {
     fn pose_information(info: &Self::PoseInfo) -> SMatrix<f64, P, P>;
     fn point_information(info: &Self::PointInfo) -> SMatrix<f64, L, L>;
 
-    /// [`Self::pose_edge`] in [`Chart::Lie`].
+    /// [`Self::pose_edge`] in `Chart::Lie`.
     fn lie_pose_edge(
         xi: &Self::Pose,
         xj: &Self::Pose,
@@ -125,11 +126,11 @@ pub trait Linearize<const P: usize, const L: usize>: Space {
     ) -> (SVector<f64, P>, SMatrix<f64, P, P>, SMatrix<f64, P, P>) {
         Self::pose_edge(xi, xj, z)
     }
-    /// [`Self::pose_residual`] in [`Chart::Lie`].
+    /// [`Self::pose_residual`] in `Chart::Lie`.
     fn lie_pose_residual(xi: &Self::Pose, xj: &Self::Pose, z: &Self::Pose) -> SVector<f64, P> {
         Self::pose_residual(xi, xj, z)
     }
-    /// [`Self::landmark_edge`] in [`Chart::Lie`] (the same residual; the pose's Jacobian for its update).
+    /// [`Self::landmark_edge`] in `Chart::Lie` (the same residual; the pose's Jacobian for its update).
     fn lie_landmark_edge(
         xi: &Self::Pose,
         offset: &Self::Pose,
@@ -138,7 +139,7 @@ pub trait Linearize<const P: usize, const L: usize>: Space {
     ) -> (SVector<f64, L>, SMatrix<f64, L, P>, SMatrix<f64, L, L>) {
         Self::landmark_edge(xi, offset, l, z)
     }
-    /// [`Self::retract_pose`] in [`Chart::Lie`].
+    /// [`Self::retract_pose`] in `Chart::Lie`.
     fn lie_retract_pose(x: &Self::Pose, d: &[f64]) -> Self::Pose {
         Self::retract_pose(x, d)
     }
@@ -243,8 +244,8 @@ impl Linearize<3, 2> for Planar {
     }
 }
 
-/// Below this angle the SE(2) exponential and logarithm take their series to
-/// the second term (the first left-out one is below 1e-18).
+/// Below this angle the SE(2) exponential and logarithm take their series
+/// (each term left out is below 2e-18 there).
 const SMALL_ANGLE: f64 = 1e-3;
 
 /// The SE(2) logarithm's parts at angle `theta`: A = (theta/2) cot(theta/2)
@@ -428,27 +429,27 @@ mod tests {
 
     #[test]
     fn planar_lie_jacobians_match_differences() {
-        let l = Vector2::new(4.0, -1.0);
-        let zl = Vector2::new(0.3, 0.2);
-        let id = Pose2::identity();
-        // A relative error near pi, one near 0 (the series), and one between.
+        let xi = pose2(1.0, 2.0, 0.7);
+        // Relative errors whose angles are 3.10 (near pi), 1e-6 (the series) and 0.98.
         for (xj, z) in [
-            (pose2(2.5, 1.0, -2.9), pose2(1.1, -0.8, 2.6)),
+            (pose2(2.5, 1.0, -2.9), pose2(1.1, -0.8, -0.4168)),
             (pose2(2.0, 2.5, 0.7 + 1e-6), pose2(1.0, 0.5, 0.0)),
             (pose2(-1.0, 3.0, 1.9), pose2(0.4, 0.3, 0.2)),
         ] {
-            let xi = pose2(1.0, 2.0, 0.7);
             let (e, ji, jj) = Planar::lie_pose_edge(&xi, &xj, &z);
             assert_eq!(e, Planar::lie_pose_residual(&xi, &xj, &z));
             let ni = numeric::<3, 3>(|d| Planar::lie_pose_residual(&Planar::lie_retract_pose(&xi, d), &xj, &z));
             let nj = numeric::<3, 3>(|d| Planar::lie_pose_residual(&xi, &Planar::lie_retract_pose(&xj, d), &z));
-            assert!((ji - ni).norm() < 1e-7, "{ji} {ni}");
-            assert!((jj - nj).norm() < 1e-7, "{jj} {nj}");
-            let (_, ji, jl) = Planar::lie_landmark_edge(&xi, &id, &l, &zl);
-            let ni = numeric::<2, 3>(|d| Planar::landmark_residual(&Planar::lie_retract_pose(&xi, d), &id, &l, &zl));
-            let nl = numeric::<2, 2>(|d| Planar::landmark_residual(&xi, &id, &Planar::retract_point(&l, d), &zl));
-            assert!((ji - ni).norm() < 1e-7 && (jl - nl).norm() < 1e-7);
+            assert!((ji - ni).norm() < 1e-7, "{e} {ji} {ni}");
+            assert!((jj - nj).norm() < 1e-7, "{e} {jj} {nj}");
         }
+        let near_pi = Planar::lie_pose_residual(&xi, &pose2(2.5, 1.0, -2.9), &pose2(1.1, -0.8, -0.4168));
+        assert!((near_pi[2] - 3.1).abs() < 1e-3, "{near_pi}");
+        let (l, zl, id) = (Vector2::new(4.0, -1.0), Vector2::new(0.3, 0.2), Pose2::identity());
+        let (_, ji, jl) = Planar::lie_landmark_edge(&xi, &id, &l, &zl);
+        let ni = numeric::<2, 3>(|d| Planar::landmark_residual(&Planar::lie_retract_pose(&xi, d), &id, &l, &zl));
+        let nl = numeric::<2, 2>(|d| Planar::landmark_residual(&xi, &id, &Planar::retract_point(&l, d), &zl));
+        assert!((ji - ni).norm() < 1e-7 && (jl - nl).norm() < 1e-7);
     }
 
     #[test]
@@ -472,15 +473,20 @@ mod tests {
             let x = pose2(3.0, -1.0, 1.2);
             let moved = Planar::lie_retract_pose(&x, log.as_slice());
             assert!((moved.translation.vector - (x * d).translation.vector).norm() < 1e-12);
+            assert!((moved.rotation.angle() - (x * d).rotation.angle()).abs() < 1e-12);
         }
-        // The series and the closed form agree on either side of the switch.
-        for theta in [SMALL_ANGLE * 0.9999, SMALL_ANGLE * 1.0001] {
-            let h = 0.5 * theta;
-            let cot = h.cos() / h.sin();
-            let closed = (h * cot, 0.5 * (cot - h / (h.sin() * h.sin())));
-            let parts = se2_log_parts(theta);
-            assert!((parts.0 - closed.0).abs() < 1e-15 && (parts.1 - closed.1).abs() < 1e-11, "{parts:?} {closed:?}");
-        }
+        // Just below the switch the series are the closed forms to within their
+        // last kept terms' size (theta^4 / 720, theta^3 / 180, w^4 / 120 are 1.4e-15,
+        // 5.6e-12 and 8.3e-15 there): a term left out would fail.
+        let theta = SMALL_ANGLE * 0.9999;
+        let h = 0.5 * theta;
+        let cot = h.cos() / h.sin();
+        let (a, da) = se2_log_parts(theta);
+        assert!((a - h * cot).abs() < 8e-16, "{a} {}", h * cot);
+        assert!((da - 0.5 * (cot - h / (h.sin() * h.sin()))).abs() < 1e-12, "{da}");
+        let t = Planar::lie_retract_pose(&id, &[1.0, 0.0, theta]).translation.vector;
+        let closed = Vector2::new(theta.sin() / theta, 2.0 * h.sin() * h.sin() / theta);
+        assert!((t - closed).norm() < 2e-15, "{t} {closed}");
     }
 
     #[test]

@@ -1,6 +1,8 @@
 //! Reference solvers: Gauss-Newton and Levenberg-Marquardt on sparse Cholesky
 //! (faer, AMD fill-reducing ordering, symbolic factorisation once), and
-//! Gauss-Seidel relaxation. They minimise exactly the chi2 of [`crate::chi2`].
+//! Gauss-Seidel relaxation, which minimise exactly the chi2 of [`crate::chi2`];
+//! and the robust methods (`robust.rs`), which minimise a kernel's cost of
+//! each edge's error in the Lie chart (`linearize.rs`).
 //!
 //! The gauge is fixed by the problem's FIX vertices, or else by its first pose.
 //! Stopping rules, iteration and time limits are options; every stop says why,
@@ -16,7 +18,8 @@ use std::time::{Duration, Instant};
 use nalgebra::{SMatrix, SVector};
 use serde::Serialize;
 
-pub use linearize::{Chart, Linearize};
+use linearize::Chart;
+pub use linearize::Linearize;
 pub use system::LinearError;
 use system::{Layout, NONE, System};
 
@@ -424,6 +427,8 @@ impl<'g, S: Linearize<P, L>, const P: usize, const L: usize> Normal<'g, S, P, L>
         Ok(())
     }
 
+    /// The least-squares solvers' objective, in g2o's chart whatever `chart`
+    /// is (the robust methods' cost comes from [`Self::costs`]).
     fn objective(&self, values: &[Value<S>]) -> f64 {
         self.weights.objective(self.g, values)
     }

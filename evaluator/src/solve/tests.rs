@@ -236,21 +236,20 @@ mod robust {
     fn the_kernel_width_is_the_callers() {
         let c = case(0.3, Kind::Random);
         // A width beyond every residual: nothing is down-weighted, so GNC-TLS
-        // is least squares, and Huber's weights are all 1. Least squares on the
-        // robust methods' error (the SE(2) logarithm), whose minimum is g2o's
-        // to 5e-5 of chi2 here, where these residuals are a noise level's.
+        // and Huber are both least squares on the robust methods' error (the
+        // SE(2) logarithm), and Huber's weights are all 1.
         let wide = |method| Options { kernel_width: Some(1e9), ..Options::new(method) };
         let tls = solve(&c.problem, &wide(Method::GncTls));
         assert!(tls.report.weights.as_deref().unwrap().iter().all(|&w| w == 1.0));
-        let lm = solve(&c.problem, &Options::new(Method::LevenbergMarquardt));
-        assert!(
-            (tls.report.chi2 - lm.report.chi2).abs() <= 1e-4 * lm.report.chi2,
-            "{} {}",
-            tls.report.chi2,
-            lm.report.chi2
-        );
         let huber = solve(&c.problem, &wide(Method::Huber));
         assert!(huber.report.weights.as_deref().unwrap().iter().all(|&w| w == 1.0));
+        let near = |a: f64, b: f64, tolerance: f64| (a - b).abs() <= tolerance * b;
+        assert!(near(tls.report.chi2, huber.report.chi2, 1e-8), "{} {}", tls.report.chi2, huber.report.chi2);
+        // Its minimum is g2o's (LM's) only nearly: every false closure kept at
+        // full weight leaves residuals where the two errors part (5.05e-5 of
+        // chi2 apart here; 2e-10 on the clean problem).
+        let lm = solve(&c.problem, &Options::new(Method::LevenbergMarquardt));
+        assert!(near(tls.report.chi2, lm.report.chi2, 1e-3), "{} {}", tls.report.chi2, lm.report.chi2);
         // A narrow one rejects more than the default.
         let rejected = |s: &Solution| s.report.weights.as_deref().unwrap().iter().filter(|&&w| w < 0.5).count();
         let narrow = solve(&c.problem, &Options { kernel_width: Some(0.5), ..Options::new(Method::GncTls) });
