@@ -7,7 +7,7 @@
 mod common;
 
 use mapbench_evaluator::generate::outliers::{Corrupted, Corruption, Kind, corrupt};
-use mapbench_evaluator::outliers::{clean, outlier_scores};
+use mapbench_evaluator::outliers::{OutlierScores, clean, outlier_scores};
 use mapbench_evaluator::solve::{Method, Options, solve};
 use mapbench_evaluator::{Estimate, Named, read_problem};
 
@@ -22,19 +22,24 @@ fn corrupted_m3500(ratio: f64) -> Option<(Corrupted, Estimate)> {
     Some((out, clean_optimum))
 }
 
+/// The outlier scores of `options`' solve of `out`, against its clean optimum.
+fn solved_scores(out: &Corrupted, clean_optimum: &Estimate, options: &Options) -> OutlierScores {
+    let s = solve(&out.problem, options);
+    outlier_scores(
+        &out.problem,
+        Named { name: options.method.name(), estimate: &s.estimate },
+        &out.inliers,
+        Some(Named { name: "clean optimum", estimate: clean_optimum }),
+        s.report.weights.as_deref(),
+    )
+    .unwrap()
+}
+
 #[test]
 fn dcs_recovers_m3500s_inlier_set_and_its_clean_optimum_at_a_tenth_random_false_closures() {
     let Some((out, clean_optimum)) = corrupted_m3500(0.1) else { return };
     assert_eq!(out.added, 195);
-    let s = solve(&out.problem, &Options::new(Method::Dcs));
-    let scores = outlier_scores(
-        &out.problem,
-        Named { name: "dcs", estimate: &s.estimate },
-        &out.inliers,
-        Some(Named { name: "clean optimum", estimate: &clean_optimum }),
-        s.report.weights.as_deref(),
-    )
-    .unwrap();
+    let scores = solved_scores(&out, &clean_optimum, &Options::new(Method::Dcs));
     let found = scores.classification;
     assert_eq!(found.outlier_recall, Some(1.0), "every false closure rejected: {scores:?}");
     assert_eq!(found.outlier_precision, Some(1.0), "and no true one: {scores:?}");
@@ -55,15 +60,7 @@ fn gnc_tls_recovers_m3500s_inlier_set_at_half_random_false_closures() {
     // scale (3.4) lets false closures through that bend the map by less than
     // that; half a unit of its Mahalanobis distance is about 5 of the real sigmas.
     let options = Options { kernel_width: Some(0.5), ..Options::new(Method::GncTls) };
-    let s = solve(&out.problem, &options);
-    let scores = outlier_scores(
-        &out.problem,
-        Named { name: "gnc-tls", estimate: &s.estimate },
-        &out.inliers,
-        Some(Named { name: "clean optimum", estimate: &clean_optimum }),
-        s.report.weights.as_deref(),
-    )
-    .unwrap();
+    let scores = solved_scores(&out, &clean_optimum, &options);
     let found = scores.classification;
     assert_eq!(found.outlier_recall, Some(1.0), "every false closure rejected: {scores:?}");
     assert!(found.outlier_precision.unwrap() > 0.95, "few true ones with them: {scores:?}");

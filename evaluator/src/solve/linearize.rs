@@ -213,8 +213,8 @@ impl Linearize<3, 2> for Planar {
 
     fn lie_pose_edge(xi: &Pose2, xj: &Pose2, z: &Pose2) -> (SVector<f64, 3>, SMatrix<f64, 3, 3>, SMatrix<f64, 3, 3>) {
         let (e, ji, jj) = Self::pose_edge(xi, xj, z);
-        let d_log = se2_log_jacobian(&e);
-        (se2_log(&e), d_log * ji * right_update(xi), d_log * jj * right_update(xj))
+        let (log, d_log) = se2_log_with_jacobian(&e);
+        (log, d_log * ji * right_update(xi), d_log * jj * right_update(xj))
     }
     fn lie_pose_residual(xi: &Pose2, xj: &Pose2, z: &Pose2) -> SVector<f64, 3> {
         se2_log(&se2_residual(xi, xj, z))
@@ -263,13 +263,11 @@ fn se2_log_parts(theta: f64) -> (f64, f64) {
 
 /// The SE(2) logarithm of the pose whose g2o residual is `e` = (t, theta).
 fn se2_log(e: &SVector<f64, 3>) -> SVector<f64, 3> {
-    let (a, _) = se2_log_parts(e[2]);
-    let b = 0.5 * e[2];
-    SVector::<f64, 3>::new(a * e[0] + b * e[1], -b * e[0] + a * e[1], e[2])
+    log_of(e, se2_log_parts(e[2]).0)
 }
 
-/// d se2_log(e) / d e.
-fn se2_log_jacobian(e: &SVector<f64, 3>) -> SMatrix<f64, 3, 3> {
+/// [`se2_log`] and its derivative d se2_log(e) / d e, from one [`se2_log_parts`].
+fn se2_log_with_jacobian(e: &SVector<f64, 3>) -> (SVector<f64, 3>, SMatrix<f64, 3, 3>) {
     let (a, da) = se2_log_parts(e[2]);
     let b = 0.5 * e[2];
     #[rustfmt::skip]
@@ -278,7 +276,13 @@ fn se2_log_jacobian(e: &SVector<f64, 3>) -> SMatrix<f64, 3, 3> {
         -b, a, -0.5 * e[0] + da * e[1],
         0.0, 0.0, 1.0,
     );
-    m
+    (log_of(e, a), m)
+}
+
+/// ([[A, B], [-B, A]] t, theta) for e = (t, theta) and B = theta / 2.
+fn log_of(e: &SVector<f64, 3>, a: f64) -> SVector<f64, 3> {
+    let b = 0.5 * e[2];
+    SVector::<f64, 3>::new(a * e[0] + b * e[1], -b * e[0] + a * e[1], e[2])
 }
 
 /// d (X * Exp(d)) / d d at d = 0, in g2o's coordinates (x, y, theta): the
