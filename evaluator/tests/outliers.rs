@@ -1,6 +1,7 @@
 //! The robust methods on the real M3500 with false loop closures: GNC-TLS at
 //! as many as half its true ones (issue 20's "done means") and DCS at a tenth
-//! of them recover the inlier set and reach the clean optimum.
+//! of them recover the inlier set and reach the clean optimum; Huber, which
+//! fails there, fails as GTSAM's does.
 
 #![allow(clippy::panic, clippy::unwrap_used)]
 
@@ -65,4 +66,23 @@ fn gnc_tls_recovers_m3500s_inlier_set_at_half_random_false_closures() {
     assert_eq!(found.outlier_recall, Some(1.0), "every false closure rejected: {scores:?}");
     assert!(found.outlier_precision.unwrap() > 0.95, "few true ones with them: {scores:?}");
     assert!(scores.mse_xy_clean.unwrap() < 1e-2, "the clean optimum reached: {scores:?}");
+}
+
+#[test]
+fn huber_takes_gtsams_path_on_m3500_at_a_tenth_random_false_closures() {
+    let Some((out, clean_optimum)) = corrupted_m3500(0.1) else { return };
+    let scores = solved_scores(&out, &clean_optimum, &Options::new(Method::Huber));
+    let found = scores.classification;
+    // GTSAM 4.3's Levenberg-Marquardt on Huber noise models, from the same
+    // file at the same stopping rule (scripts/compare_robust.py
+    // --gtsam-tolerance mapbench), stops at its limit of 100 iterations having
+    // rejected 243 edges, 164 of the 195 false closures among them. Huber is
+    // far from the clean optimum there (825 m^2), so the classification tells
+    // the path: with Nielsen's damping (this loop's own) it is 184 of 261, and with
+    // GTSAM's damping but every factorisation counted, 161 of 243. One edge
+    // either way is allowed for another CPU's rounding along 100 steps.
+    let rejected_false = found.outlier_recall.unwrap() * 195.0;
+    let rejected = rejected_false / found.outlier_precision.unwrap();
+    assert!((rejected_false - 164.0).abs() < 1.5, "GTSAM's false closures rejected: {scores:?}");
+    assert!((rejected - 243.0).abs() < 1.5, "GTSAM's edges rejected: {scores:?}");
 }

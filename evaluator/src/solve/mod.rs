@@ -674,7 +674,7 @@ fn levenberg_marquardt<S: Linearize<P, L>, const P: usize, const L: usize>(
 ) -> (Vec<Value<S>>, Report) {
     let mut iterations = 0;
     let max = run.options.max_iterations;
-    let (values, stop) = damped(normal, start, &mut run, &mut Chi2Objective, &mut iterations, max);
+    let (values, stop) = damped(normal, start, &mut run, &mut Chi2Objective, Damping::Nielsen, &mut iterations, max);
     let report = run.report(&values, iterations, stop);
     (values, report)
 }
@@ -699,14 +699,29 @@ impl<S: Linearize<P, L>, const P: usize, const L: usize> Objective<S, P, L> for 
     }
 }
 
-/// Levenberg-Marquardt iterations on `objective` from `start`, counted in
-/// `iterations` (each a factorisation) until it reaches `max`: the estimate
-/// and why it stopped. The trace goes to `run`.
+/// How Levenberg-Marquardt's damping follows its steps, and what counts against its limit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Damping {
+    /// Nielsen's: an accepted step shrinks lambda by its gain ratio (at most
+    /// 3x), rejections grow it 2x, 4x, 8x, ...; every factorisation counts.
+    Nielsen,
+    /// GTSAM's default: lambda /10 on an accepted step and x10 on a rejected one,
+    /// converged when it reaches 1e5 (no step of any length lowers the cost), and
+    /// only accepted steps count (GTSAM's iterations), so that a method run here
+    /// takes GTSAM's path to the same point (the robust M-estimators: see
+    /// [`robust`]).
+    Tenfold,
+}
+
+/// Levenberg-Marquardt iterations on `objective` from `start` until `max` of
+/// them count (by `damping`): the estimate and why it stopped. Every
+/// factorisation is added to `iterations` (the report's count); the trace goes to `run`.
 fn damped<S: Linearize<P, L>, const P: usize, const L: usize>(
     normal: &mut Normal<'_, S, P, L>,
     start: Vec<Value<S>>,
     run: &mut Run<'_, S>,
     objective: &mut impl Objective<S, P, L>,
+    damping: Damping,
     iterations: &mut usize,
     max: usize,
 ) -> (Vec<Value<S>>, Stop) {
@@ -721,49 +736,72 @@ fn damped<S: Linearize<P, L>, const P: usize, const L: usize>(
     let scale = vec![1.0; diagonal.len()];
     let mut lambda = 1e-5;
     let mut nu = 2.0;
+    // GTSAM's bound on lambda, and the least gain ratio it accepts a step at.
+    let (largest, least_gain) = match damping {
+        Damping::Nielsen => (1e32, 0.0),
+        Damping::Tenfold => (1e5, 1e-3),
+    };
+    let mut counted = 0;
     let stop = loop {
-        if *iterations >= max {
+        if counted >= max {
             break Stop::MaxIterations;
         }
         if run.out_of_time() {
             break Stop::TimeLimit;
         }
-        if lambda > 1e32 {
-            // No step of any length lowers chi2: a minimum to the precision of the arithmetic.
+        if lambda >= largest {
+            // No step of any length lowers the cost: a minimum to the precision of the arithmetic.
             break Stop::Converged;
         }
         normal.system.set_diagonal(&diagonal, lambda, &scale);
         *iterations += 1;
-        if normal.system.solve().is_err() {
-            lambda *= nu;
-            nu *= 2.0;
-            continue;
+        if damping == Damping::Nielsen {
+            counted += 1;
         }
-        let step = normal.system.step().to_vec();
-        // Decrease the quadratic model predicts: rhs . step + lambda * |step|^2.
-        let predicted: f64 = normal.system.rhs.iter().zip(&step).map(|(r, s)| r * s).sum::<f64>()
-            + lambda * scale.iter().zip(&step).map(|(d, s)| d * s * s).sum::<f64>();
-        let next = normal.retract(&values, &step);
-        let next_objective = objective.value(normal, &next);
-        let rho = (current - next_objective) / predicted;
-        if next_objective.is_finite() && next_objective < current && rho > 0.0 {
-            let previous = current;
-            values = next;
-            current = next_objective;
-            run.record(*iterations, &values, current);
-            // Linearised again only when another iteration follows (see `gauss_newton`).
-            if run.small_decrease(previous, current) {
-                break Stop::Converged;
+        let solved = normal.system.solve().is_ok();
+        let mut accepted = false;
+        if solved {
+            let step = normal.system.step().to_vec();
+            // Decrease the quadratic model predicts: rhs . step + lambda * |step|^2.
+            let predicted: f64 = normal.system.rhs.iter().zip(&step).map(|(r, s)| r * s).sum::<f64>()
+                + lambda * scale.iter().zip(&step).map(|(d, s)| d * s * s).sum::<f64>();
+            let next = normal.retract(&values, &step);
+            let next_objective = objective.value(normal, &next);
+            let gain = (current - next_objective) / predicted;
+            accepted = next_objective.is_finite() && next_objective < current && gain > least_gain;
+            if accepted {
+                let previous = current;
+                values = next;
+                current = next_objective;
+                run.record(*iterations, &values, current);
+                if damping == Damping::Tenfold {
+                    counted += 1;
+                }
+                // Linearised again only when another iteration follows (see `gauss_newton`).
+                if run.small_decrease(previous, current) {
+                    break Stop::Converged;
+                }
+                objective.fill(normal, &values);
+                diagonal = normal.system.diagonal();
+                match damping {
+                    Damping::Nielsen => lambda *= (1.0 - (2.0 * gain - 1.0).powi(3)).max(1.0 / 3.0),
+                    Damping::Tenfold => lambda /= 10.0,
+                }
+                nu = 2.0;
             }
-            objective.fill(normal, &values);
-            diagonal = normal.system.diagonal();
-            lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
-            nu = 2.0;
-        } else {
-            normal.system.set_diagonal(&diagonal, 0.0, &scale);
-            run.record(*iterations, &values, current);
-            lambda *= nu;
-            nu *= 2.0;
+        }
+        if !accepted {
+            if solved {
+                normal.system.set_diagonal(&diagonal, 0.0, &scale);
+                run.record(*iterations, &values, current);
+            }
+            match damping {
+                Damping::Nielsen => {
+                    lambda *= nu;
+                    nu *= 2.0;
+                }
+                Damping::Tenfold => lambda *= 10.0,
+            }
         }
     };
     (values, stop)

@@ -33,13 +33,18 @@
 //! pose by X * Exp(d), as GTSAM's Pose2 factors do (in space the chart is
 //! g2o's). The two errors agree near a fit and part where the false closures
 //! are, and the kernels follow the error. In this chart the methods are
-//! GTSAM's: with GTSAM's damping schedule in this loop (a scratch build) the
-//! robust cost after each accepted step on M3500 at 10 % is GTSAM's to the
-//! digits printed (Cauchy: 55287.2, 26641.5, 18323.6, ...); with this loop's
-//! own schedule the path is near it (BENCHMARKS.md section 13). The chi2
-//! reported is still g2o's.
+//! GTSAM's, and Huber, Cauchy and DCS also take GTSAM's Levenberg-Marquardt
+//! loop ([`Damping::Tenfold`]), so they take its path: the robust cost after
+//! each accepted step on M3500 at 10 % is GTSAM's to the digits printed
+//! (Cauchy: 55287.2, 26641.5, 18323.6, ...), and on M3500 and Intel at 10 %
+//! and 50 % false closures each classifies every edge as GTSAM's does
+//! (BENCHMARKS.md section 13). Where these methods fail (Huber and Cauchy on
+//! M3500) the path decides which edges they keep, and a baseline that is
+//! the field's reference method step for step says more than one a little
+//! better or worse by its own schedule. GNC-TLS keeps this loop's own
+//! schedule (see `graduated`). The chi2 reported is still g2o's.
 
-use super::{Chart, Linearize, Normal, Objective, Run, Stop, damped};
+use super::{Chart, Damping, Linearize, Normal, Objective, Run, Stop, damped};
 use crate::graph::Value;
 
 /// The chi-square distribution's 0.99 quantile for 1 to 6 degrees of
@@ -140,7 +145,7 @@ pub(super) fn solve<'g, S: Linearize<P, L>, const P: usize, const L: usize>(
     } else {
         let max = run.options.max_iterations;
         let mut objective = Reweighted { edges: &edges, costs: Vec::new() };
-        let (values, stop) = damped(normal, start, &mut run, &mut objective, &mut iterations, max);
+        let (values, stop) = damped(normal, start, &mut run, &mut objective, Damping::Tenfold, &mut iterations, max);
         normal.costs(&values, &mut objective.costs);
         let mut weights = Vec::new();
         edges.weights(&objective.costs, &mut weights);
@@ -216,8 +221,13 @@ fn graduated<S: Linearize<P, L>, const P: usize, const L: usize>(
     // Least squares with every edge first: mu starts from its largest cost.
     normal.scale = vec![1.0; edges.robust.len()];
     let inner = run.options.max_iterations;
-    let max = *iterations + inner;
-    let (mut values, mut stop) = damped(normal, start.clone(), run, &mut objective, iterations, max);
+    // Nielsen's damping for GNC's solves, not GTSAM's (which the M-estimators
+    // take): on M3500 with half as many random false closures as true ones,
+    // GTSAM's schedule here ended keeping 2 false closures and rejecting 11 true
+    // ones, 470 m^2 from the clean optimum (GTSAM's own GncOptimizer: 2 and 7,
+    // 21.8 m^2); Nielsen's keeps 1 and rejects none (0.12 m^2).
+    let damping = Damping::Nielsen;
+    let (mut values, mut stop) = damped(normal, start.clone(), run, &mut objective, damping, iterations, inner);
     normal.costs(&values, &mut objective.costs);
     let largest = objective
         .costs
@@ -254,12 +264,11 @@ fn graduated<S: Linearize<P, L>, const P: usize, const L: usize>(
             stop = Stop::LinearSolveFailed;
             break;
         }
-        let max = *iterations + inner;
         // Each solve starts from the initial estimate, as GTSAM's GncOptimizer does: from
         // the last one (cheaper) it stayed in the basin least squares with every
         // edge had bent the map into (M3500 at half as many false closures as true:
         // precision 0.98 against 0.96, but neither reached the clean optimum there).
-        let (next, why) = damped(normal, start.clone(), run, &mut objective, iterations, max);
+        let (next, why) = damped(normal, start.clone(), run, &mut objective, damping, iterations, inner);
         values = next;
         if !matches!(why, Stop::Converged | Stop::MaxIterations) {
             stop = why;

@@ -148,7 +148,9 @@ struct SolveArgs {
     /// (edge,weight) for an archive.
     #[arg(long)]
     weights: Option<PathBuf>,
-    /// Stop after this many iterations (default: 100 for gn and lm, 1000 for gauss-seidel).
+    /// Stop after this many iterations (default: 100 for gn and lm, 1000 for gauss-seidel; for huber,
+    /// cauchy and dcs: accepted steps, as GTSAM counts them; for gnc-tls: the weight updates, and the
+    /// factorisations of each update's solve).
     #[arg(long)]
     max_iters: Option<usize>,
     /// Stop after this many seconds of solver time.
