@@ -16,11 +16,13 @@ weight files are scored by `mapbench score --inliers --weights
 
 Both tools run the same method (the same kernels on the same error, the
 SE(2) logarithm, with the same update), so what stops them decides how far
-each gets: `--gtsam-tolerance mapbench` gives GTSAM's Levenberg-Marquardt
-mapbench's stopping rule in place of its defaults (1e-5 each): a relative
-decrease of 1e-6 and an absolute one of 1e-9 of the cost (the robust cost;
-5e-10 on GTSAM's error, which is half of it), and GNC's outer loop settling
-at a relative change of 1e-6.
+each gets. mapbench's Huber, Cauchy and DCS take GTSAM's Levenberg-Marquardt
+loop and its default stopping rule (1e-5), so they are compared at GTSAM's
+defaults either way. Its GNC-TLS settles at 1e-6: `--gtsam-tolerance
+mapbench` gives GTSAM's GNC that rule in place of its defaults (1e-5 each):
+inner solves stopping at a relative decrease of 1e-6 and an absolute one of
+1e-9 of the cost (5e-10 on GTSAM's error, which is half of it), and the outer
+loop settling at a relative change of 1e-6.
 
 ($VENV: the peers' virtualenv, ../shared/peers/setup.sh; by default the one
 that script makes in the temporary directory.)
@@ -74,7 +76,7 @@ def main():
     ap.add_argument("--ratios", default=",".join(str(r) for r in RATIOS),
                     help="comma-separated ratios of false closures to true ones (default: %(default)s)")
     ap.add_argument("--gtsam-tolerance", choices=["gtsam", "mapbench"], default="gtsam",
-                    help="GTSAM's stopping rule: its defaults, or mapbench's (see above)")
+                    help="GTSAM GNC's stopping rule: its defaults, or mapbench's (see above)")
     ap.add_argument("--repeat", type=int, default=1,
                     help="solves per run in one process, both tools (the median's run is reported): "
                          "with more than one, neither pays for a first solve's fresh memory")
@@ -84,7 +86,9 @@ def main():
     if unknown:
         ap.error(f"--methods: unknown {', '.join(unknown)} (known: {', '.join(METHODS)})")
     b, datasets = args.binary, Path(args.datasets)
-    tolerance = ["--rel-tol", "1e-6", "--abs-tol", "5e-10", "--gnc-cost-tol", "1e-6"] \
+    # mapbench's Huber, Cauchy and DCS stop by GTSAM's default rule; its
+    # GNC-TLS (and every least-squares solver) at 1e-6.
+    gnc_tolerance = ["--rel-tol", "1e-6", "--abs-tol", "5e-10", "--gnc-cost-tol", "1e-6"] \
         if args.gtsam_tolerance == "mapbench" else []
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -118,7 +122,8 @@ def main():
                                 r = run([args.peers_python, str(here / "scripts" / "gtsam_robust.py"),
                                          str(d / "problem.g2o"), "--method", method, "--out", str(post),
                                          "--repeat", str(args.repeat),
-                                         "--weights", str(weights)] + wide + tolerance, timeout=args.timeout)
+                                         "--weights", str(weights)] + wide
+                                        + (gnc_tolerance if method == "gnc-tls" else []), timeout=args.timeout)
                         except subprocess.TimeoutExpired:
                             row[tool] = {"timeout": args.timeout}
                             continue

@@ -104,16 +104,19 @@ impl Options {
     /// converged when chi2 falls by less than 1e-6 of itself in one iteration:
     /// Gauss-Newton converges quadratically, so the chi2 left above the minimum
     /// is then of the order of 1e-12 relative.
+    ///
+    /// Huber, Cauchy and DCS stop as GTSAM's Levenberg-Marquardt does by
+    /// default (the robust cost falling by less than 1e-5 of itself, or by less
+    /// than 2e-5: GTSAM's 1e-5 on its error, half the cost), since they take its
+    /// loop (`Damping::Tenfold`): from the same file they then end where GTSAM
+    /// ends, every edge classified alike (BENCHMARKS.md section 13).
     pub fn new(method: Method) -> Self {
         let max_iterations = if method == Method::GaussSeidel { 1000 } else { 100 };
-        Options {
-            method,
-            max_iterations,
-            time_limit: None,
-            relative_tolerance: 1e-6,
-            absolute_tolerance: 1e-9,
-            kernel_width: None,
-        }
+        let (relative_tolerance, absolute_tolerance) = match method {
+            Method::Huber | Method::Cauchy | Method::Dcs => (1e-5, 2e-5),
+            _ => (1e-6, 1e-9),
+        };
+        Options { method, max_iterations, time_limit: None, relative_tolerance, absolute_tolerance, kernel_width: None }
     }
 }
 

@@ -237,8 +237,14 @@ mod robust {
         let c = case(0.3, Kind::Random);
         // A width beyond every residual: nothing is down-weighted, so GNC-TLS
         // and Huber are both least squares on the robust methods' error (the
-        // SE(2) logarithm), and Huber's weights are all 1.
-        let wide = |method| Options { kernel_width: Some(1e9), ..Options::new(method) };
+        // SE(2) logarithm), and Huber's weights are all 1. Both at one
+        // tolerance: Huber's default is GTSAM's, ten times GNC's.
+        let wide = |method| Options {
+            kernel_width: Some(1e9),
+            relative_tolerance: 1e-6,
+            absolute_tolerance: 1e-9,
+            ..Options::new(method)
+        };
         let tls = solve(&c.problem, &wide(Method::GncTls));
         assert!(tls.report.weights.as_deref().unwrap().iter().all(|&w| w == 1.0));
         let huber = solve(&c.problem, &wide(Method::Huber));
