@@ -74,8 +74,8 @@ fn huber_takes_gtsams_path_on_m3500_at_a_tenth_random_false_closures() {
     let scores = solved_scores(&out, &clean_optimum, &Options::new(Method::Huber));
     let found = scores.classification;
     // GTSAM 4.3's Levenberg-Marquardt on Huber noise models, from the same
-    // file at the same stopping rule (scripts/compare_robust.py
-    // --gtsam-tolerance mapbench), stops at its limit of 100 iterations having
+    // file (scripts/compare_robust.py, at 1e-6 and at its default 1e-5 alike),
+    // stops at its limit of 100 iterations having
     // rejected 243 edges, 164 of the 195 false closures among them. Huber is
     // far from the clean optimum there (825 m^2), so the classification tells
     // the path: with Nielsen's damping (this loop's own) it is 184 of 261, and with
