@@ -56,7 +56,7 @@ def main():
     ap.add_argument("--weights")
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--rel-tol", type=float, default=1e-5,
-                    help="Levenberg-Marquardt's relativeErrorTol (GTSAM's default 1e-5; mapbench's is 1e-6)")
+                    help="Levenberg-Marquardt's relativeErrorTol (GTSAM's default 1e-5, as mapbench's Huber, Cauchy and DCS; its GNC-TLS: 1e-6)")
     ap.add_argument("--abs-tol", type=float, default=1e-5,
                     help="absoluteErrorTol, on GTSAM's error: half the cost mapbench's rule is on "
                          "(the robust cost here; GTSAM's default 1e-5)")

@@ -705,12 +705,16 @@ impl<S: Linearize<P, L>, const P: usize, const L: usize> Objective<S, P, L> for 
 /// How Levenberg-Marquardt's damping follows its steps, and what counts against its limit.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Damping {
-    /// Nielsen's: an accepted step shrinks lambda by its gain ratio (at most
-    /// 3x), rejections grow it 2x, 4x, 8x, ...; every factorisation counts.
+    /// Nielsen's: an accepted step scales lambda by max(1/3, 1 - (2 gain - 1)^3)
+    /// (a third at a perfect model, more at a poor one), rejections grow it 2x, 4x,
+    /// 8x, ...; every factorisation counts.
     Nielsen,
-    /// GTSAM's default: lambda /10 on an accepted step and x10 on a rejected one,
-    /// converged when it reaches 1e5 (no step of any length lowers the cost), and
-    /// only accepted steps count (GTSAM's iterations), so that a method run here
+    /// GTSAM's default: lambda /10 on an accepted step (one whose cost falls by
+    /// more than 1e-3 of the model's prediction) and x10 on a rejected one,
+    /// converged when it reaches 1e5 (no damping up to 1e4 found a step that
+    /// lowers the cost) or when a rejected step moves the cost by less than the
+    /// relative tolerance, and only accepted steps count (GTSAM's iterations;
+    /// the report's count, every factorisation, is larger), so that a method run here
     /// takes GTSAM's path to the same point (the robust M-estimators: see
     /// [`robust`]).
     Tenfold,
@@ -772,6 +776,14 @@ fn damped<S: Linearize<P, L>, const P: usize, const L: usize>(
             let next_objective = objective.value(normal, &next);
             let gain = (current - next_objective) / predicted;
             accepted = next_objective.is_finite() && next_objective < current && gain > least_gain;
+            if !accepted
+                && damping == Damping::Tenfold
+                && (current - next_objective).abs() < run.options.relative_tolerance * current
+            {
+                // GTSAM's other stop: a rejected step that moves the cost by less than the
+                // relative tolerance ends the search (a larger lambda would move it less).
+                break Stop::Converged;
+            }
             if accepted {
                 let previous = current;
                 values = next;
@@ -784,11 +796,18 @@ fn damped<S: Linearize<P, L>, const P: usize, const L: usize>(
                 if run.small_decrease(previous, current) {
                     break Stop::Converged;
                 }
+                if counted >= max {
+                    break Stop::MaxIterations;
+                }
                 objective.fill(normal, &values);
                 diagonal = normal.system.diagonal();
                 match damping {
                     Damping::Nielsen => lambda *= (1.0 - (2.0 * gain - 1.0).powi(3)).max(1.0 / 3.0),
-                    Damping::Tenfold => lambda /= 10.0,
+                    // GTSAM's has no floor. This one changes no bit of a diagonal above
+                    // 1e-13, so the damped systems under it are GTSAM's undamped ones too,
+                    // and it keeps lambda off 0, where rejected steps would retry one
+                    // undamped system for ever (after 319 accepted steps without a floor).
+                    Damping::Tenfold => lambda = (lambda / 10.0).max(1e-30),
                 }
                 nu = 2.0;
             }

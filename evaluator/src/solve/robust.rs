@@ -7,7 +7,8 @@
 //! linearisation weighs each edge's information by rho'(s) at the current
 //! estimate (so the step of the weighted problem follows the robust cost's
 //! gradient), and Levenberg-Marquardt accepts a step when the robust cost
-//! falls (as GTSAM's robust noise models do). Odometry (edges
+//! falls (by more than 1e-3 of the fall the model predicts, as GTSAM's loop
+//! with its robust noise models does). Odometry (edges
 //! between consecutive poses) is trusted, as the robust back-ends in the
 //! literature trust it: only loop closures and landmark edges are
 //! down-weighted, which is also where false edges are. The kernel width c is a

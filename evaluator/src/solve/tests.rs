@@ -238,7 +238,7 @@ mod robust {
         // A width beyond every residual: nothing is down-weighted, so GNC-TLS
         // and Huber are both least squares on the robust methods' error (the
         // SE(2) logarithm), and Huber's weights are all 1. Both at one
-        // tolerance: Huber's default is GTSAM's, ten times GNC's.
+        // tolerance: Huber's default is GTSAM's (1e-5 relative), GNC's 1e-6.
         let wide = |method| Options {
             kernel_width: Some(1e9),
             relative_tolerance: 1e-6,
