@@ -46,7 +46,7 @@ fn dcs_recovers_m3500s_inlier_set_and_its_clean_optimum_at_a_tenth_random_false_
     assert_eq!(found.outlier_precision, Some(1.0), "and no true one: {scores:?}");
     // In g2o's chart (the error of chi2, g2o's additive update) DCS stopped in
     // another minimum of its cost, 10.7 m^2 from the clean optimum; in the SE(2)
-    // logarithm's (GTSAM's) it reaches it, as GTSAM's DCS does (0.03 m^2 both).
+    // logarithm's (GTSAM's) it reaches it, as GTSAM's DCS does (0.04 m^2 both).
     assert!(scores.mse_xy_clean.unwrap() < 0.1, "the clean optimum reached: {scores:?}");
 }
 

@@ -29,8 +29,8 @@ pub(super) enum Chart {
     /// error and the logarithm differ once residuals are large (chi2 16.0e6
     /// against 20.8e6), and the kernels' down-weighting follows the error.
     /// In this chart DCS on M3500 with 10 % false closures reaches the clean
-    /// optimum in 8 iterations (0.03 m^2), where g2o's took 18 to stop
-    /// 10.7 m^2 away (BENCHMARKS.md section 13).
+    /// optimum (0.04 m^2, in 7 factorisations by GTSAM's loop and stop), where
+    /// g2o's chart took 18 to stop 10.7 m^2 away (BENCHMARKS.md section 13).
     Lie,
 }
 
