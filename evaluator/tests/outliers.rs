@@ -9,7 +9,7 @@ mod common;
 
 use mapbench_evaluator::generate::outliers::{Corrupted, Corruption, Kind, corrupt};
 use mapbench_evaluator::outliers::{OutlierScores, clean, outlier_scores};
-use mapbench_evaluator::solve::{Method, Options, solve};
+use mapbench_evaluator::solve::{Method, Options, Solution, Stop, solve};
 use mapbench_evaluator::{Estimate, Named, read_problem};
 
 /// M3500 with `ratio` random false closures (seed 7), and its clean optimum.
@@ -25,10 +25,13 @@ fn corrupted_m3500(ratio: f64) -> Option<(Corrupted, Estimate)> {
 
 /// The outlier scores of `options`' solve of `out`, against its clean optimum.
 fn solved_scores(out: &Corrupted, clean_optimum: &Estimate, options: &Options) -> OutlierScores {
-    let s = solve(&out.problem, options);
+    scores_of(out, clean_optimum, &solve(&out.problem, options))
+}
+
+fn scores_of(out: &Corrupted, clean_optimum: &Estimate, s: &Solution) -> OutlierScores {
     outlier_scores(
         &out.problem,
-        Named { name: options.method.name(), estimate: &s.estimate },
+        Named { name: s.report.method.name(), estimate: &s.estimate },
         &out.inliers,
         Some(Named { name: "clean optimum", estimate: clean_optimum }),
         s.report.weights.as_deref(),
@@ -71,7 +74,14 @@ fn gnc_tls_recovers_m3500s_inlier_set_at_half_random_false_closures() {
 #[test]
 fn huber_takes_gtsams_path_on_m3500_at_a_tenth_random_false_closures() {
     let Some((out, clean_optimum)) = corrupted_m3500(0.1) else { return };
-    let scores = solved_scores(&out, &clean_optimum, &Options::new(Method::Huber));
+    let solution = solve(&out.problem, &Options::new(Method::Huber));
+    // GTSAM's count: 100 accepted steps (the estimate, and so chi2, moves only
+    // at those), and the rejected ones beside them are no iterations.
+    let report = &solution.report;
+    let accepted = report.trace.windows(2).filter(|w| w[1].chi2 != w[0].chi2).count();
+    assert_eq!((report.stop.clone(), accepted), (Stop::MaxIterations, 100), "{:?}", report.iterations);
+    assert!(report.iterations > 100, "rejected steps besides: {}", report.iterations);
+    let scores = scores_of(&out, &clean_optimum, &solution);
     let found = scores.classification;
     // GTSAM 4.3's Levenberg-Marquardt on Huber noise models, from the same
     // file (scripts/compare_robust.py, at 1e-6 and at its default 1e-5 alike),
