@@ -813,8 +813,8 @@ fn damped<S: Linearize<P, L>, const P: usize, const L: usize>(
             }
         }
         if !accepted {
+            // The damped diagonal stays: the next trial sets its own, and a fill clears it.
             if solved {
-                normal.system.set_diagonal(&diagonal, 0.0, &scale);
                 run.record(*iterations, &values, current);
             }
             match damping {
