@@ -746,7 +746,7 @@ fn damped<S: Linearize<P, L>, const P: usize, const L: usize>(
     // GTSAM's bound on lambda, and the least gain ratio it accepts a step at.
     let (largest, least_gain) = match damping {
         Damping::Nielsen => (1e32, 0.0),
-        Damping::Tenfold => (1e5, 1e-3),
+        Damping::Tenfold => (Damping::TENFOLD_LARGEST, 1e-3),
     };
     let mut counted = 0;
     let stop = loop {
@@ -801,15 +801,7 @@ fn damped<S: Linearize<P, L>, const P: usize, const L: usize>(
                 }
                 objective.fill(normal, &values);
                 diagonal = normal.system.diagonal();
-                match damping {
-                    Damping::Nielsen => lambda *= (1.0 - (2.0 * gain - 1.0).powi(3)).max(1.0 / 3.0),
-                    // GTSAM's has no floor. This one changes no bit of a diagonal above
-                    // 1e-13, so the damped systems under it are GTSAM's undamped ones too,
-                    // and it keeps lambda off 0, where rejected steps would retry one
-                    // undamped system for ever (after 319 accepted steps without a floor).
-                    Damping::Tenfold => lambda = (lambda / 10.0).max(1e-30),
-                }
-                nu = 2.0;
+                (lambda, nu) = damping.after_accepted(lambda, gain);
             }
         }
         if !accepted {
@@ -817,16 +809,36 @@ fn damped<S: Linearize<P, L>, const P: usize, const L: usize>(
             if solved {
                 run.record(*iterations, &values, current);
             }
-            match damping {
-                Damping::Nielsen => {
-                    lambda *= nu;
-                    nu *= 2.0;
-                }
-                Damping::Tenfold => lambda *= 10.0,
-            }
+            (lambda, nu) = damping.after_rejected(lambda, nu);
         }
     };
     (values, stop)
+}
+
+impl Damping {
+    /// GTSAM's bound on lambda: at it no step of any length lowers the cost.
+    const TENFOLD_LARGEST: f64 = 1e5;
+    /// Tenfold's floor under lambda. GTSAM's has none; this one changes no bit of
+    /// a diagonal above 1e-13, so the damped systems under it are GTSAM's undamped
+    /// ones too, and it keeps lambda off 0, where rejected steps would retry one
+    /// undamped system for ever (after 319 accepted steps without a floor).
+    const TENFOLD_LEAST: f64 = 1e-30;
+
+    /// Lambda and Nielsen's growth factor after an accepted step of gain ratio `gain`.
+    fn after_accepted(self, lambda: f64, gain: f64) -> (f64, f64) {
+        match self {
+            Damping::Nielsen => (lambda * (1.0 - (2.0 * gain - 1.0).powi(3)).max(1.0 / 3.0), 2.0),
+            Damping::Tenfold => ((lambda / 10.0).max(Self::TENFOLD_LEAST), 2.0),
+        }
+    }
+
+    /// Lambda and Nielsen's growth factor after a rejected step.
+    fn after_rejected(self, lambda: f64, nu: f64) -> (f64, f64) {
+        match self {
+            Damping::Nielsen => (lambda * nu, nu * 2.0),
+            Damping::Tenfold => (lambda * 10.0, nu),
+        }
+    }
 }
 
 /// Nonlinear block Gauss-Seidel relaxation: each sweep visits the vertices in

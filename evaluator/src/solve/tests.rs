@@ -98,6 +98,43 @@ fn solving_from_another_start_uses_it() {
     assert!((s.report.chi2 - G2O_GN_2D).abs() < 1e-6 * G2O_GN_2D);
 }
 
+#[test]
+fn tenfold_damping_stays_off_zero_and_reaches_its_bound() {
+    // Without the floor, lambda is 0 after 319 accepted steps from 1e-5, and no
+    // number of rejections (x10 each) moves it from there.
+    let mut lambda = 1e-5;
+    for _ in 0..400 {
+        (lambda, _) = Damping::Tenfold.after_accepted(lambda, 0.5);
+    }
+    assert_eq!(lambda, Damping::TENFOLD_LEAST);
+    let mut rejected = 0;
+    while lambda < Damping::TENFOLD_LARGEST && rejected < 100 {
+        (lambda, _) = Damping::Tenfold.after_rejected(lambda, 2.0);
+        rejected += 1;
+    }
+    assert_eq!(rejected, 35, "1e-30 to 1e5, ten at a time");
+    // Nielsen's: a third at a perfect model, and rejections that grow 2x, 4x, 8x.
+    assert_eq!(Damping::Nielsen.after_accepted(3.0, 1.0), (1.0, 2.0));
+    assert_eq!(Damping::Nielsen.after_rejected(1.0, 2.0), (2.0, 4.0));
+    assert_eq!(Damping::Nielsen.after_rejected(2.0, 4.0), (8.0, 8.0));
+}
+
+#[test]
+fn tenfold_damping_stops_at_its_bound_where_no_step_lowers_the_cost() {
+    // Every measurement exact: the cost is 0, each step is 0 and lowers nothing,
+    // so lambda climbs from 1e-5 to GTSAM's 1e5 (ten factorisations, none accepted).
+    let exact = problem(
+        "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nVERTEX_SE2 2 1 1 0\n\
+         EDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\nEDGE_SE2 1 2 0 1 0 1 0 0 1 0 1\nEDGE_SE2 0 2 1 1 0 1 0 0 1 0 1\n",
+    );
+    for method in [Method::Huber, Method::Cauchy, Method::Dcs] {
+        let r = solve(&exact, &Options::new(method)).report;
+        assert_eq!((r.stop, r.chi2), (Stop::Converged, 0.0), "{method:?}");
+        assert_eq!(r.iterations, 10, "{method:?}: factorisations at lambda 1e-5 to 1e4");
+        assert!(r.trace.iter().all(|t| t.chi2 == 0.0), "{method:?}: {:?}", r.trace);
+    }
+}
+
 // ---- the robust methods, on a Manhattan world with false loop closures ----
 
 mod robust {
