@@ -257,3 +257,45 @@ fn problem_vertices(problem: &PoseGraph) -> usize {
         PoseGraph::Spatial(g) => g.vertices.len(),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::panic)]
+    use super::*;
+    use std::cell::Cell;
+    use std::rc::Rc;
+
+    /// A run that fails with the host's error `failures` times, then gives 7.
+    fn flaky(failures: usize) -> (impl FnMut() -> Result<Option<i32>, String>, Rc<Cell<usize>>) {
+        let calls = Rc::new(Cell::new(0));
+        let counted = calls.clone();
+        let run = move || {
+            counted.set(counted.get() + 1);
+            if counted.get() <= failures { Err(format!("child died ({})", counted.get())) } else { Ok(Some(7)) }
+        };
+        (run, calls)
+    }
+
+    /// The retry every sandbox row takes (the WASI reference row and each online reference's).
+    #[test]
+    fn a_sandbox_row_runs_once_more_after_the_hosts_error_and_is_left_out_only_on_the_last_attempt() {
+        for last_attempt in [false, true] {
+            let (run, calls) = flaky(0);
+            assert_eq!(sandbox_row(last_attempt, "gn-wasi", "d", run).ok(), Some(Some(7)));
+            assert_eq!(calls.get(), 1, "a run that works runs once");
+
+            let (run, calls) = flaky(1);
+            assert_eq!(sandbox_row(last_attempt, "gn-wasi", "d", run).ok(), Some(Some(7)));
+            assert_eq!(calls.get(), 2, "one failure: a second run, and the row");
+        }
+        let (run, calls) = flaky(2);
+        match sandbox_row(false, "incremental-batch", "d", run) {
+            Err(JobError::Internal(e)) => assert!(e.contains("incremental-batch") && e.contains("(2)"), "{e}"),
+            _ => panic!("two failures before the last attempt: the preparation is tried again"),
+        }
+        assert_eq!(calls.get(), 2);
+        let (run, calls) = flaky(2);
+        assert_eq!(sandbox_row(true, "incremental-batch", "d", run).ok(), Some(None), "left out on the last attempt");
+        assert_eq!(calls.get(), 2);
+    }
+}
