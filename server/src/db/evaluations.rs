@@ -56,6 +56,27 @@ pub async fn clear_scores(db: &mut Conn, submission_id: i64, dataset_id: i64) ->
     Ok(())
 }
 
+/// Clears the scores of every baseline row of a suite on one dataset (the
+/// tables of [`clear_scores`]). A dataset prepared again (a suite's rerun)
+/// replaces its baseline rows, and a row that the preparation does not make
+/// again (a run in the sandbox that failed, an online reference left out, a
+/// robust baseline on a dataset without inliers now) keeps no score against
+/// the old references and the old evaluator.
+pub async fn clear_baseline_scores(db: &mut Conn, suite_id: i64, dataset_id: i64) -> Result<(), sqlx::Error> {
+    for table in ["evaluations", "trace_points", "step_timings", "code_runs"] {
+        on!(db, |db| sqlx::query(sqlx::AssertSqlSafe(format!(
+            "DELETE FROM {table} WHERE dataset_id = $1
+               AND submission_id IN (SELECT id FROM submissions WHERE suite_id = $2 AND baseline IS NOT NULL)"
+        )))
+        .bind(dataset_id)
+        .bind(suite_id)
+        .execute(&mut *db)
+        .await
+        .map(|r| r.rows_affected()))?;
+    }
+    Ok(())
+}
+
 pub async fn insert_posterior(
     db: &mut Conn,
     submission_id: i64,

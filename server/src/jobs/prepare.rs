@@ -107,11 +107,12 @@ impl Worker {
         .await?;
         crash_point("scored");
         let mut tx = db::write_tx(&self.pool).await?;
+        // A dataset prepared again (a suite's rerun) replaces every baseline row's
+        // scores, and a row not made again this time keeps none.
+        db::clear_baseline_scores(&mut tx, dataset.suite_id, dataset_id).await?;
         for b in &prepared.baselines {
             let (key, name) = (b.baseline.key(), b.baseline.method_name());
             let submission_id = db::baseline_submission(&mut tx, dataset.suite_id, key, name).await?;
-            // A dataset prepared again (a suite re-run) replaces its baselines' scores.
-            db::clear_scores(&mut tx, submission_id, dataset_id).await?;
             let seconds = b.baseline.solves().then_some(b.seconds);
             db::insert_posterior(&mut tx, submission_id, dataset_id, b.posterior.as_bytes(), seconds).await?;
             let row = b.scored.clone().evaluation(submission_id, dataset_id, seconds, TimedBy::Server);
@@ -133,11 +134,9 @@ impl Worker {
             }
         }
         if suite.takes_code() {
-            // Cleared even when the run failed: an old score was against the old optimum.
             let submission_id =
                 db::baseline_submission(&mut tx, dataset.suite_id, code::WASI_BASELINE_KEY, code::WASI_BASELINE_NAME)
                     .await?;
-            db::clear_scores(&mut tx, submission_id, dataset_id).await?;
             if let Some(w) = &wasi {
                 db::insert_posterior(&mut tx, submission_id, dataset_id, &w.posterior, Some(w.seconds)).await?;
                 let row = w.scored.clone().sandbox_evaluation(submission_id, dataset_id, Some(w.seconds), w.sandbox);

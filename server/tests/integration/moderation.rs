@@ -133,6 +133,29 @@ async fn a_rerun_scores_again_with_the_current_evaluator() {
     );
     assert_eq!(post(&c, &s, &format!("/api/v1/admin/submissions/{id}/rerun"), &s.token, None).await.0, 403);
 
+    // A baseline row that the suite's preparation no longer makes (here a robust
+    // method's, on datasets without inliers; on a host also a run in the sandbox
+    // that failed, an online reference left out): its old scores must go with the rerun.
+    let suite = "(SELECT id FROM suites WHERE slug = 'tiny-2d')";
+    sqlx::query(sqlx::AssertSqlSafe(format!(
+        "INSERT INTO submissions (suite_id, method, baseline, description, meta, status, created_at, finished_at)
+         SELECT suite_id, 'Huber', 'huber', description, meta, status, created_at, finished_at
+         FROM submissions WHERE suite_id = {suite} AND baseline = 'gn'"
+    )))
+    .execute(&s.pool)
+    .await
+    .unwrap();
+    let stale = sqlx::query(sqlx::AssertSqlSafe(format!(
+        "INSERT INTO evaluations (submission_id, dataset_id, scores, solved, seconds, evaluator_version, created_at)
+         SELECT (SELECT id FROM submissions WHERE suite_id = {suite} AND baseline = 'huber'),
+                dataset_id, scores, solved, seconds, evaluator_version, created_at
+         FROM evaluations WHERE submission_id = (SELECT id FROM submissions WHERE suite_id = {suite} AND baseline = 'gn')"
+    )))
+    .execute(&s.pool)
+    .await
+    .unwrap();
+    assert_eq!(stale.rows_affected(), 2);
+
     // The whole suite: optima, baselines and every submission.
     let (status, v) = post(&c, &s, "/api/v1/admin/suites/tiny-2d/rerun", &boss, None).await;
     assert_eq!(status, StatusCode::ACCEPTED, "{v}");
@@ -145,10 +168,14 @@ async fn a_rerun_scores_again_with_the_current_evaluator() {
     .fetch_all(&s.pool)
     .await
     .unwrap();
-    assert_eq!(versions, [(mapbench_evaluator::VERSION.to_owned(), 12)], "4 baselines and 2 submissions × 2 datasets");
+    assert_eq!(
+        versions,
+        [(mapbench_evaluator::VERSION.to_owned(), 12)],
+        "4 baselines and 2 submissions × 2 datasets, and no row of the old one left"
+    );
     let evaluations_after: i64 =
         sqlx::query_scalar("SELECT count(*) FROM evaluations").fetch_one(&s.pool).await.unwrap();
-    assert_eq!(evaluations_before, evaluations_after, "every score replaced once");
+    assert_eq!(evaluations_before, evaluations_after, "every score replaced once, the stale row's gone");
     assert_eq!(wait_scored(&c, &s, other).await["ranked"], true);
     let board: Value = c.get(s.url("/api/v1/suites/tiny-2d/leaderboard")).send().await.unwrap().json().await.unwrap();
     assert_eq!(board["rows"].as_array().unwrap().len(), 7, "4 baselines, 2 submissions and the truth, as before");
