@@ -74,9 +74,13 @@ pub async fn delete(pool: &Pool, id: i64) -> Result<(), ModerationError> {
 }
 
 /// Clears a submission's scores and queues it to be scored again; false
-/// when it is being scored already.
-async fn requeue(tx: &mut Conn, id: i64) -> Result<bool, sqlx::Error> {
-    if queue::has_open_job(tx, "submission_id", id).await? {
+/// when it has a job already. With `take_back` (a suite's rerun) a job that is
+/// running is taken back from its worker and queued again: it read the
+/// references that the rerun replaces. A queued one is left as it is: its
+/// claim waits for the datasets' new references.
+async fn requeue(tx: &mut Conn, id: i64, take_back: bool) -> Result<bool, sqlx::Error> {
+    let taken_back = take_back && queue::take_back_scoring(tx, id).await?;
+    if !taken_back && queue::has_open_job(tx, "submission_id", id).await? {
         return Ok(false);
     }
     for table in ["evaluations", "trace_points", "step_timings", "code_runs"] {
@@ -93,7 +97,9 @@ async fn requeue(tx: &mut Conn, id: i64) -> Result<bool, sqlx::Error> {
     .execute(&mut *tx)
     .await
     .map(|r| r.rows_affected()))?;
-    queue::enqueue(tx, JobKind::ScoreSubmission(id)).await?;
+    if !taken_back {
+        queue::enqueue(tx, JobKind::ScoreSubmission(id)).await?;
+    }
     Ok(true)
 }
 
@@ -114,7 +120,7 @@ pub async fn rerun(pool: &Pool, id: i64) -> Result<(), ModerationError> {
         }
         Some(None) => {}
     }
-    if !requeue(&mut tx, id).await? {
+    if !requeue(&mut tx, id, false).await? {
         return Err(ModerationError::Conflict(format!("submission {id} is being scored already")));
     }
     tx.commit().await?;
@@ -126,7 +132,8 @@ pub async fn rerun(pool: &Pool, id: i64) -> Result<(), ModerationError> {
 pub struct SuiteRerun {
     pub datasets: usize,
     pub submissions: usize,
-    /// Left to the jobs they already have.
+    /// Left to the jobs they already have: a dataset being prepared, a
+    /// submission queued (whose claim waits for the new references).
     pub skipped: usize,
 }
 
@@ -154,7 +161,7 @@ pub async fn rerun_suite(pool: &Pool, slug: &str) -> Result<SuiteRerun, Moderati
             .fetch_all(&mut *tx)
             .await)?;
     for id in ids {
-        if requeue(&mut tx, id).await? {
+        if requeue(&mut tx, id, true).await? {
             out.submissions += 1;
         } else {
             out.skipped += 1;

@@ -209,6 +209,26 @@ pub async fn renew(db: &Pool, claim: &Claim, lease_for: Duration) -> Result<bool
     Ok(r == 1)
 }
 
+/// Takes a submission's running score job back from its worker: queued again
+/// at once, that claim not counted against its attempts. A suite's rerun does
+/// this, since the running job read the references that the rerun replaces.
+/// The worker's results are then dropped at its commit ([`complete`] finds
+/// the lease gone). True when there was such a job.
+pub async fn take_back_scoring(db: &mut Conn, submission_id: i64) -> Result<bool, sqlx::Error> {
+    let r = on!(db, |db| sqlx::query(
+        "UPDATE jobs SET state = 'queued', attempts = attempts - 1, run_after = $1, lease_owner = NULL,
+             lease_expires_at = NULL
+         WHERE submission_id = $2 AND kind = $3 AND state = 'running'",
+    )
+    .bind(now_ms())
+    .bind(submission_id)
+    .bind(SCORE_SUBMISSION)
+    .execute(db)
+    .await
+    .map(|r| r.rows_affected()))?;
+    Ok(r > 0)
+}
+
 /// Ends the job in the caller's transaction, which also holds its results:
 /// `false` (and the caller rolls back) when the lease is no longer this claim's.
 pub async fn complete(db: &mut Conn, claim: &Claim, state: Ended<'_>) -> Result<bool, sqlx::Error> {

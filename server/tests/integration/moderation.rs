@@ -183,6 +183,64 @@ async fn a_rerun_scores_again_with_the_current_evaluator() {
     s.stop().await;
 }
 
+/// A submission being scored when its suite is rerun read the references the
+/// rerun replaces: its job is taken back from its worker (whose commit then
+/// finds the lease gone and drops what it scored) and runs again once the new
+/// references are there, where it was once left running and counted skipped.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_suite_rerun_takes_back_a_submission_being_scored_and_scores_it_again() {
+    let s = common::start().await;
+    let c = client();
+    let boss = admin_token(&s).await;
+    let id = scored_submission(&c, &s, "Scored while rerun").await;
+    // As if a worker (one that is slow, or gone) had just claimed it to score it again.
+    sqlx::query("UPDATE submissions SET status = 'running' WHERE id = ?").bind(id).execute(&s.pool).await.unwrap();
+    let now = 1_000_000_000_000i64;
+    sqlx::query(
+        "INSERT INTO jobs (kind, submission_id, state, attempts, run_after, lease_owner, lease_expires_at, created_at)
+         VALUES ('score_submission', ?, 'running', 1, ?, 'a-slow-worker', ?, ?)",
+    )
+    .bind(id)
+    .bind(now)
+    .bind(i64::MAX / 2)
+    .bind(now)
+    .execute(&s.pool)
+    .await
+    .unwrap();
+
+    let (status, v) = post(&c, &s, "/api/v1/admin/suites/tiny-2d/rerun", &boss, None).await;
+    assert_eq!(status, StatusCode::ACCEPTED, "{v}");
+    assert_eq!(v["queued"], json!({"datasets": 2, "submissions": 1, "skipped": 0}), "taken back, not skipped");
+    // (The server's worker may have claimed it again already, once the datasets were ready.)
+    let (owner, attempts): (Option<String>, i64) =
+        sqlx::query_as("SELECT lease_owner, attempts FROM jobs WHERE submission_id = ? ORDER BY id DESC LIMIT 1")
+            .bind(id)
+            .fetch_one(&s.pool)
+            .await
+            .unwrap();
+    assert_ne!(owner.as_deref(), Some("a-slow-worker"), "the slow worker's lease is gone");
+    assert!(attempts <= 1, "the claim taken back is not counted: {attempts}");
+    wait_idle(&s).await;
+    let v = wait_scored(&c, &s, id).await;
+    assert_eq!(v["status"], "done", "{v}");
+    let results = v["results"].as_array().unwrap();
+    assert_eq!(results.len(), 2);
+    for r in results {
+        assert_eq!(r["evaluator_version"], mapbench_evaluator::VERSION);
+    }
+    // Scored after the datasets' new references, by the server's own worker.
+    let late: i64 = sqlx::query_scalar(
+        "SELECT count(*) FROM evaluations e JOIN datasets d ON d.id = e.dataset_id
+         WHERE e.submission_id = ? AND e.created_at >= d.ready_at",
+    )
+    .bind(id)
+    .fetch_one(&s.pool)
+    .await
+    .unwrap();
+    assert_eq!(late, 2);
+    s.stop().await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_admin_page_lists_versions_and_acts_with_its_csrf_value() {
     let s = common::start().await;
