@@ -5,8 +5,9 @@
 //! version that made it).
 //!
 //! A re-run clears the old scores and queues the job in one transaction, so
-//! a submission is never half old and half new; one that is being scored
-//! already is left to its job.
+//! a submission is never half old and half new. A submission that is being
+//! scored already is left to its job, except by a suite's re-run, which
+//! takes a running job back (it read the references the re-run replaces).
 
 use crate::db::{Conn, Pool, on};
 

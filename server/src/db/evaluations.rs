@@ -40,7 +40,6 @@ pub async fn insert_evaluation(db: &mut Conn, e: &EvaluationRow) -> Result<(), s
     .map(drop)
 }
 
-/// Stores a posterior computed by the server (a baseline's).
 /// Removes a submission's scores (evaluation, trace) on one dataset.
 pub async fn clear_scores(db: &mut Conn, submission_id: i64, dataset_id: i64) -> Result<(), sqlx::Error> {
     for table in ["evaluations", "trace_points", "step_timings", "code_runs"] {
@@ -77,6 +76,8 @@ pub async fn clear_baseline_scores(db: &mut Conn, suite_id: i64, dataset_id: i64
     Ok(())
 }
 
+/// Stores a posterior the server computed (a baseline's, or a module's run),
+/// in place of one stored before.
 pub async fn insert_posterior(
     db: &mut Conn,
     submission_id: i64,

@@ -85,6 +85,12 @@ impl Worker {
         crash_point("scored");
         // Scores lost to a power loss are scored again (their job is still running on its lease).
         let mut tx = db::rerunnable_tx(&self.pool).await?;
+        // The lease first: a job taken back (a suite's re-run) may be scored by another
+        // worker by now, whose rows these would collide with.
+        if !queue::complete(&mut tx, claim, Ended::Done).await? {
+            warn!(job = claim.job_id, "lease lost before commit: results dropped");
+            return Ok(());
+        }
         for (dataset_id, s, seconds, extras) in scored {
             db::insert_trace(&mut tx, submission_id, &extras.trace).await?;
             if let Some(steps) = &extras.steps {
@@ -94,12 +100,8 @@ impl Worker {
                 .await?;
         }
         db::set_submission_status(&mut tx, submission_id, Status::Done, None).await?;
-        if queue::complete(&mut tx, claim, Ended::Done).await? {
-            tx.commit().await?;
-            info!(job = claim.job_id, submission = submission_id, "submission scored");
-        } else {
-            warn!(job = claim.job_id, "lease lost before commit: results dropped");
-        }
+        tx.commit().await?;
+        info!(job = claim.job_id, submission = submission_id, "submission scored");
         Ok(())
     }
 
@@ -186,6 +188,11 @@ impl Worker {
         let total = runs.len();
         // Lost to a power loss, the module runs again (its times measured anew).
         let mut tx = db::rerunnable_tx(&self.pool).await?;
+        // The lease first, as for uploaded posteriors.
+        if !queue::complete(&mut tx, claim, Ended::Done).await? {
+            warn!(job = claim.job_id, "lease lost before commit: results dropped");
+            return Ok(());
+        }
         // A run again (a re-run) replaces every earlier result of the module.
         db::delete_posteriors(&mut tx, submission_id).await?;
         let mut failed = 0;
@@ -211,12 +218,8 @@ impl Worker {
         }
         let summary = (failed > 0).then(|| format!("the module failed on {failed} of {total} datasets (see each run)"));
         db::set_submission_status(&mut tx, submission_id, Status::Done, summary.as_deref()).await?;
-        if queue::complete(&mut tx, claim, Ended::Done).await? {
-            tx.commit().await?;
-            info!(job = claim.job_id, submission = submission_id, failed, "code submission scored");
-        } else {
-            warn!(job = claim.job_id, "lease lost before commit: results dropped");
-        }
+        tx.commit().await?;
+        info!(job = claim.job_id, submission = submission_id, failed, "code submission scored");
         Ok(())
     }
 }
