@@ -84,13 +84,7 @@ async fn requeue(tx: &mut Conn, id: i64, take_back: bool) -> Result<bool, sqlx::
     if !taken_back && queue::has_open_job(tx, "submission_id", id).await? {
         return Ok(false);
     }
-    for table in ["evaluations", "trace_points", "step_timings", "code_runs"] {
-        on!(tx, |tx| sqlx::query(sqlx::AssertSqlSafe(format!("DELETE FROM {table} WHERE submission_id = $1")))
-            .bind(id)
-            .execute(&mut *tx)
-            .await
-            .map(|r| r.rows_affected()))?;
-    }
+    db::clear_submission_scores(tx, id).await?;
     on!(tx, |tx| sqlx::query(
         "UPDATE submissions SET status = 'queued', error = NULL, finished_at = NULL WHERE id = $1"
     )

@@ -40,9 +40,13 @@ pub async fn insert_evaluation(db: &mut Conn, e: &EvaluationRow) -> Result<(), s
     .map(drop)
 }
 
-/// Removes a submission's scores (evaluation, trace) on one dataset.
+/// What a submission's scores on a dataset are: the tables a rerun clears.
+/// (Its posterior stays: a rerun scores it again.)
+pub const SCORE_TABLES: [&str; 4] = ["evaluations", "trace_points", "step_timings", "code_runs"];
+
+/// Removes a submission's scores ([`SCORE_TABLES`]) on one dataset.
 pub async fn clear_scores(db: &mut Conn, submission_id: i64, dataset_id: i64) -> Result<(), sqlx::Error> {
-    for table in ["evaluations", "trace_points", "step_timings", "code_runs"] {
+    for table in SCORE_TABLES {
         on!(db, |db| sqlx::query(sqlx::AssertSqlSafe(format!(
             "DELETE FROM {table} WHERE submission_id = $1 AND dataset_id = $2"
         )))
@@ -55,14 +59,26 @@ pub async fn clear_scores(db: &mut Conn, submission_id: i64, dataset_id: i64) ->
     Ok(())
 }
 
-/// Clears the scores of every baseline row of a suite on one dataset (the
-/// tables of [`clear_scores`]). A dataset prepared again (a suite's rerun)
+/// Removes a submission's scores ([`SCORE_TABLES`]) on every dataset.
+pub async fn clear_submission_scores(db: &mut Conn, submission_id: i64) -> Result<(), sqlx::Error> {
+    for table in SCORE_TABLES {
+        on!(db, |db| sqlx::query(sqlx::AssertSqlSafe(format!("DELETE FROM {table} WHERE submission_id = $1")))
+            .bind(submission_id)
+            .execute(&mut *db)
+            .await
+            .map(|r| r.rows_affected()))?;
+    }
+    Ok(())
+}
+
+/// Clears the scores ([`SCORE_TABLES`]) of every baseline row of a suite on
+/// one dataset. A dataset prepared again (a suite's rerun)
 /// replaces its baseline rows, and a row that the preparation does not make
 /// again (a run in the sandbox that failed, an online reference left out, a
 /// robust baseline on a dataset without inliers now) keeps no score against
 /// the old references and the old evaluator.
 pub async fn clear_baseline_scores(db: &mut Conn, suite_id: i64, dataset_id: i64) -> Result<(), sqlx::Error> {
-    for table in ["evaluations", "trace_points", "step_timings", "code_runs"] {
+    for table in SCORE_TABLES {
         on!(db, |db| sqlx::query(sqlx::AssertSqlSafe(format!(
             "DELETE FROM {table} WHERE dataset_id = $1
                AND submission_id IN (SELECT id FROM submissions WHERE suite_id = $2 AND baseline IS NOT NULL)"

@@ -217,8 +217,7 @@ pub async fn renew(db: &Pool, claim: &Claim, lease_for: Duration) -> Result<bool
 pub async fn take_back_scoring(db: &mut Conn, submission_id: i64) -> Result<bool, sqlx::Error> {
     let r = on!(db, |db| sqlx::query(
         "UPDATE jobs SET state = 'queued', attempts = CASE WHEN attempts > 0 THEN attempts - 1 ELSE 0 END,
-             run_after = $1, lease_owner = NULL,
-             lease_expires_at = NULL
+             run_after = $1, lease_owner = NULL, lease_expires_at = NULL
          WHERE submission_id = $2 AND kind = $3 AND state = 'running'",
     )
     .bind(now_ms())
