@@ -27,6 +27,7 @@ use std::collections::{BinaryHeap, HashMap};
 use nalgebra::{SMatrix, SVector};
 
 use super::Linearize;
+use super::products::{mul, tr_mul};
 
 /// Steps between two fill-reducing reorderings (each a refactorisation of the whole).
 pub const REORDER_EVERY: usize = 100;
@@ -458,12 +459,12 @@ fn block_at<const P: usize>(below: &[(usize, SMatrix<f64, P, P>)], q: usize) -> 
 /// Linearises an edge at the points `theta`.
 fn linearise<S: Linearize<P, L>, const P: usize, const L: usize>(e: &mut Edge<S, P, L>, theta: &[S::Pose]) {
     let (r, ja, jb) = S::pose_edge(&theta[e.a], &theta[e.b], &e.z);
-    let (wa, wb) = (ja.transpose() * e.omega, jb.transpose() * e.omega);
-    e.haa = wa * ja;
-    e.hbb = wb * jb;
-    e.hab = wa * jb;
-    e.ga = wa * r;
-    e.gb = wb * r;
+    let (wa, wb) = (tr_mul(&ja, &e.omega), tr_mul(&jb, &e.omega));
+    e.haa = mul(&wa, &ja);
+    e.hbb = mul(&wb, &jb);
+    e.hab = mul(&wa, &jb);
+    e.ga = mul(&wa, &r);
+    e.gb = mul(&wb, &r);
 }
 
 #[cfg(test)]

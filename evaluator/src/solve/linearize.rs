@@ -154,6 +154,7 @@ fn d_rot_t(rotation: &UnitComplex<f64>, v: &Vector2<f64>) -> Vector2<f64> {
 }
 
 impl Linearize<3, 2> for Planar {
+    #[inline]
     fn pose_edge(xi: &Pose2, xj: &Pose2, z: &Pose2) -> (SVector<f64, 3>, SMatrix<f64, 3, 3>, SMatrix<f64, 3, 3>) {
         let e = se2_residual(xi, xj, z);
         let rzt = z.rotation.inverse().to_rotation_matrix().into_inner();

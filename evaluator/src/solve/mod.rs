@@ -10,6 +10,7 @@
 
 pub mod incremental;
 mod linearize;
+mod products;
 mod robust;
 mod system;
 
@@ -20,6 +21,7 @@ use serde::Serialize;
 
 use linearize::Chart;
 pub use linearize::Linearize;
+use products::{mul, tr_mul};
 pub use system::LinearError;
 use system::{Layout, NONE, System};
 
@@ -474,9 +476,9 @@ impl<'g, S: Linearize<P, L>, const P: usize, const L: usize> Normal<'g, S, P, L>
             return;
         }
         if slot.a < slot.b {
-            self.system.add_off_diagonal(slot.a, slot.offset, &(ja.transpose() * wjb));
+            self.system.add_off_diagonal(slot.a, slot.offset, &tr_mul(ja, wjb));
         } else {
-            self.system.add_off_diagonal(slot.b, slot.offset, &(jb.transpose() * wja));
+            self.system.add_off_diagonal(slot.b, slot.offset, &tr_mul(jb, wja));
         }
     }
 
@@ -501,14 +503,14 @@ impl<'g, S: Linearize<P, L>, const P: usize, const L: usize> Normal<'g, S, P, L>
                 None => self.weights.pose[k],
             };
             let (r, ji, jj) = self.chart.pose_edge::<S, P, L>(xi, xj, &e.measurement);
-            let wr = w * r;
-            let (wji, wjj) = (w * ji, w * jj);
+            let wr = mul(&w, &r);
+            let (wji, wjj) = (mul(&w, &ji), mul(&w, &jj));
             let slot = self.pose_slots[k];
             self.accumulate(slot.a, &ji, &wji, &wr);
             self.accumulate(slot.b, &jj, &wjj, &wr);
             // A self-loop edge (from == to) adds its cross terms to the diagonal block.
             if slot.a == slot.b && slot.a != NONE {
-                let cross = ji.transpose() * wjj;
+                let cross = tr_mul(&ji, &wjj);
                 self.system.add_diagonal(slot.a, &(cross + cross.transpose()));
             }
             self.couple(slot, &ji, &wjj, &wji, &jj);
@@ -523,8 +525,8 @@ impl<'g, S: Linearize<P, L>, const P: usize, const L: usize> Normal<'g, S, P, L>
                 None => self.weights.landmark[k],
             };
             let (r, ji, jl) = self.chart.landmark_edge::<S, P, L>(xi, &e.offset, l, &e.measurement);
-            let wr = w * r;
-            let (wji, wjl) = (w * ji, w * jl);
+            let wr = mul(&w, &r);
+            let (wji, wjl) = (mul(&w, &ji), mul(&w, &jl));
             let slot = self.landmark_slots[k];
             self.accumulate(slot.a, &ji, &wji, &wr);
             self.accumulate(slot.b, &jl, &wjl, &wr);
@@ -542,8 +544,8 @@ impl<'g, S: Linearize<P, L>, const P: usize, const L: usize> Normal<'g, S, P, L>
         if block == NONE {
             return;
         }
-        self.system.add_diagonal(block, &(j.transpose() * wj));
-        self.system.add_rhs(block, &(-(j.transpose() * wr)));
+        self.system.add_diagonal(block, &tr_mul(j, wj));
+        self.system.add_rhs(block, &(-tr_mul(j, wr)));
     }
 }
 
@@ -887,7 +889,10 @@ fn gauss_seidel<S: Linearize<P, L>, const P: usize, const L: usize>(
     (best, report)
 }
 
-/// h += J^T W J and b += J^T W r for one edge's term at one vertex.
+/// h += J^T W J and b += J^T W r for one edge's term at one vertex. Inlined,
+/// so that J reaches it in registers: through memory, its loads waited on the
+/// Jacobian's stores just made (a sixth of a sweep's time in the plane).
+#[inline(always)]
 fn add_term<const N: usize, const E: usize>(
     h: &mut SMatrix<f64, N, N>,
     b: &mut SVector<f64, N>,
@@ -895,8 +900,8 @@ fn add_term<const N: usize, const E: usize>(
     w: &SMatrix<f64, E, E>,
     r: &SVector<f64, E>,
 ) {
-    *h += j.transpose() * w * j;
-    *b += j.transpose() * (w * r);
+    *h += mul(&tr_mul(j, w), j);
+    *b += tr_mul(j, &mul(w, r));
 }
 
 /// The step -h^-1 b, or none when h is not positive definite (the vertex is not determined by its edges).
