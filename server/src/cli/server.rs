@@ -52,8 +52,8 @@ pub struct WorkerArgs {
     dirs: Dirs,
     /// Workers in this process, each running one job's CPU work at a time and
     /// claiming the next job meanwhile (serve: 0 runs none, for a server beside
-    /// separate `mapbench worker` processes).
-    #[arg(long, env = "MAPBENCH_WORKERS", default_value_t = 1)]
+    /// separate `mapbench worker` processes). Default: one per processor.
+    #[arg(long, env = "MAPBENCH_WORKERS", default_value_t = one_per_processor(), hide_default_value = true)]
     workers: usize,
     /// A claimed job is claimed again by another worker this many seconds after its worker last renewed its lease.
     #[arg(long, env = "MAPBENCH_LEASE_SECONDS", default_value_t = 60.0)]
@@ -76,6 +76,13 @@ pub struct WorkerArgs {
     /// The online reference incremental-naive (a solve from scratch at every step) runs on problems of at most this many vertices.
     #[arg(long, env = "MAPBENCH_ONLINE_NAIVE_MAX_VERTICES", default_value_t = 1000)]
     online_naive_max_vertices: usize,
+}
+
+/// The default number of workers: the jobs are CPU work, one at a time each,
+/// so one per processor keeps the machine busy (a first start's preparations
+/// take half the time on two: BENCHMARKS.md section 5).
+fn one_per_processor() -> usize {
+    std::thread::available_parallelism().map_or(1, std::num::NonZero::get)
 }
 
 fn seconds(what: &str, s: f64) -> Result<Duration, Failure> {
