@@ -106,8 +106,9 @@ async fn a_job_claimed_again_after_a_crash_runs_alone() {
     let first = submit(&c, &base, &token, "alone", &[a]).await;
     let second = submit(&c, &base, &token, "alone", &[a]).await;
     kill_9(&mut p);
-    // Every job stops its worker after scoring, before its commit.
-    let lease = ["--lease-seconds", "1"];
+    // Every job stops its worker after scoring, before its commit. One
+    // worker: the rule is its lanes' (a second worker would claim the second job).
+    let lease = ["--lease-seconds", "1", "--workers", "1"];
     for round in 1..=3 {
         let (mut p, _) = serve(&d, &lease, &[("MAPBENCH_CRASH_AT", "scored")]);
         assert!(!wait_exit(&mut p, Duration::from_secs(30)).success());
