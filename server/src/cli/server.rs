@@ -644,12 +644,24 @@ pub fn restore(a: RestoreArgs) -> Result<(), Failure> {
     let manifest =
         crate::app::backup::restore(&a.file, &paths, a.force).map_err(|e| Failure::Input(format!("{e:#}")))?;
     crate::cli::print(&format!(
-        "restored {} files (backup of {}) into {} and {}\n",
+        "restored {} files (backup of {}) into {} and {}\n{}",
         manifest.files.len(),
         crate::http::web::fmt_time(manifest.created_at),
         paths.data_dir.display(),
-        paths.truth_dir.display()
+        paths.truth_dir.display(),
+        another_evaluator(&manifest.evaluator_version, mapbench_evaluator::VERSION).unwrap_or_default()
     ))
+}
+
+/// What a restore says when the backup was taken by another evaluator than
+/// this binary's: the scores it holds are not this evaluator's numbers.
+fn another_evaluator(archive: &str, this: &str) -> Option<String> {
+    (archive != this).then(|| {
+        format!(
+            "the backup was taken with evaluator {archive}, and this is {this}: /admin flags the suites scored \
+             with another version; re-run them (POST /api/v1/admin/suites/{{slug}}/rerun) to score them with this one\n"
+        )
+    })
 }
 
 #[derive(Debug, clap::Args)]
@@ -690,4 +702,17 @@ pub fn healthcheck(a: HealthcheckArgs) -> Result<(), Failure> {
 fn parse_kind(s: &str) -> Result<mapbench_evaluator::generate::outliers::Kind, String> {
     mapbench_evaluator::generate::outliers::Kind::parse(s)
         .ok_or_else(|| format!("'{s}' is not a kind of false closure (random, local or group)"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::another_evaluator;
+
+    #[test]
+    fn a_restore_says_when_the_backup_is_of_another_evaluator() {
+        assert_eq!(another_evaluator("0.2.0", "0.2.0"), None);
+        let note = another_evaluator("0.1.0", "0.2.0").unwrap_or_default();
+        assert!(note.contains("evaluator 0.1.0, and this is 0.2.0"), "{note}");
+        assert!(note.contains("/api/v1/admin/suites/{slug}/rerun") && note.ends_with('\n'), "{note}");
+    }
 }
