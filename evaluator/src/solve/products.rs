@@ -3,8 +3,8 @@
 //!
 //! Why: nalgebra's product of two fixed-size matrices is a general routine
 //! (a loop of `gemv`s over strided storage) that the compiler does not
-//! inline; it was 30 % of a Gauss-Seidel sweep's time in space (BENCHMARKS.md
-//! section 5). These are the same sums in the same
+//! inline here (its own symbol, 30 % of a Gauss-Seidel sweep's time in space:
+//! BENCHMARKS.md section 5). These are the same sums in the same
 //! order, unrolled at compile time: each entry of A B is
 //! `a[i][0] b[0][j] + a[i][1] b[1][j] + ...`, added left to right from the
 //! first product, as nalgebra's `gemv` adds them. Rust never fuses a
@@ -84,5 +84,23 @@ mod tests {
             reordered_differs |= !same_bits(&backwards, &(w * j));
         }
         assert!(reordered_differs);
+    }
+
+    /// Structural zeros keep their sign as nalgebra's products keep it: a
+    /// column of -0 times positive entries is -0, which a sum started from
+    /// +0 would make +0.
+    #[test]
+    fn negative_zeros_stay_negative() {
+        let mut seed = 11;
+        let a = awkward::<6, 6>(&mut seed).abs();
+        let mut b = awkward::<6, 6>(&mut seed);
+        b.set_column(2, &SMatrix::<f64, 6, 1>::repeat(-0.0));
+        let (ours, theirs) = (mul(&a, &b), a * b);
+        assert!(same_bits(&ours, &theirs));
+        assert!(ours.column(2).iter().all(|x| x.to_bits() == (-0.0f64).to_bits()), "{ours}");
+        let mut j = awkward::<3, 3>(&mut seed);
+        j.set_column(0, &SMatrix::<f64, 3, 1>::zeros());
+        let w = awkward::<3, 3>(&mut seed);
+        assert!(same_bits(&mul(&tr_mul(&j, &w), &j), &(j.transpose() * w * j)));
     }
 }

@@ -52,8 +52,9 @@ pub struct WorkerArgs {
     dirs: Dirs,
     /// Workers in this process, each running one job's CPU work at a time and
     /// claiming the next job meanwhile (serve: 0 runs none, for a server beside
-    /// separate `mapbench worker` processes). Default: one per processor.
-    #[arg(long, env = "MAPBENCH_WORKERS", default_value_t = one_per_processor(), hide_default_value = true)]
+    /// separate `mapbench worker` processes). One by default: the times a
+    /// worker stores are measured with no other job's CPU work beside it.
+    #[arg(long, env = "MAPBENCH_WORKERS", default_value_t = 1)]
     workers: usize,
     /// A claimed job is claimed again by another worker this many seconds after its worker last renewed its lease.
     #[arg(long, env = "MAPBENCH_LEASE_SECONDS", default_value_t = 60.0)]
@@ -76,13 +77,6 @@ pub struct WorkerArgs {
     /// The online reference incremental-naive (a solve from scratch at every step) runs on problems of at most this many vertices.
     #[arg(long, env = "MAPBENCH_ONLINE_NAIVE_MAX_VERTICES", default_value_t = 1000)]
     online_naive_max_vertices: usize,
-}
-
-/// The default number of workers: the jobs are CPU work, one at a time each,
-/// so one per processor keeps the machine busy (a first start's preparations
-/// take half the time on two: BENCHMARKS.md section 5).
-fn one_per_processor() -> usize {
-    std::thread::available_parallelism().map_or(1, std::num::NonZero::get)
 }
 
 fn seconds(what: &str, s: f64) -> Result<Duration, Failure> {
@@ -653,13 +647,14 @@ pub fn restore(a: RestoreArgs) -> Result<(), Failure> {
     ))
 }
 
-/// What a restore says when the backup was taken by another evaluator than
-/// this binary's: the scores it holds are not this evaluator's numbers.
+/// What a restore says when the backup was taken by a binary of another
+/// evaluator version than this one. The scores in it carry their own
+/// versions (a backup may hold older ones still), which /admin lists per suite.
 fn another_evaluator(archive: &str, this: &str) -> Option<String> {
     (archive != this).then(|| {
         format!(
-            "the backup was taken with evaluator {archive}, and this is {this}: /admin flags the suites scored \
-             with another version; re-run them (POST /api/v1/admin/suites/{{slug}}/rerun) to score them with this one\n"
+            "the backup was taken by evaluator {archive}, and this binary's is {this}: /admin flags each suite \
+             that holds scores of another version than the server's\n"
         )
     })
 }
@@ -712,7 +707,7 @@ mod tests {
     fn a_restore_says_when_the_backup_is_of_another_evaluator() {
         assert_eq!(another_evaluator("0.2.0", "0.2.0"), None);
         let note = another_evaluator("0.1.0", "0.2.0").unwrap_or_default();
-        assert!(note.contains("evaluator 0.1.0, and this is 0.2.0"), "{note}");
-        assert!(note.contains("/api/v1/admin/suites/{slug}/rerun") && note.ends_with('\n'), "{note}");
+        assert!(note.contains("evaluator 0.1.0, and this binary's is 0.2.0"), "{note}");
+        assert!(note.contains("/admin flags each suite") && note.ends_with('\n'), "{note}");
     }
 }

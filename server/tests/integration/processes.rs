@@ -107,7 +107,8 @@ async fn a_job_claimed_again_after_a_crash_runs_alone() {
     let second = submit(&c, &base, &token, "alone", &[a]).await;
     kill_9(&mut p);
     // Every job stops its worker after scoring, before its commit. One
-    // worker: the rule is its lanes' (a second worker would claim the second job).
+    // worker, named (the default): the rule is its lanes' (a second worker
+    // would claim the second job).
     let lease = ["--lease-seconds", "1", "--workers", "1"];
     for round in 1..=3 {
         let (mut p, _) = serve(&d, &lease, &[("MAPBENCH_CRASH_AT", "scored")]);
