@@ -46,29 +46,12 @@ pub const SCORE_TABLES: [&str; 4] = ["evaluations", "trace_points", "step_timing
 
 /// Removes a submission's scores ([`SCORE_TABLES`]) on one dataset.
 pub async fn clear_scores(db: &mut Conn, submission_id: i64, dataset_id: i64) -> Result<(), sqlx::Error> {
-    for table in SCORE_TABLES {
-        on!(db, |db| sqlx::query(sqlx::AssertSqlSafe(format!(
-            "DELETE FROM {table} WHERE submission_id = $1 AND dataset_id = $2"
-        )))
-        .bind(submission_id)
-        .bind(dataset_id)
-        .execute(&mut *db)
-        .await
-        .map(|r| r.rows_affected()))?;
-    }
-    Ok(())
+    delete_scores_where(db, "submission_id = $1 AND dataset_id = $2", &[submission_id, dataset_id]).await
 }
 
 /// Removes a submission's scores ([`SCORE_TABLES`]) on every dataset.
 pub async fn clear_submission_scores(db: &mut Conn, submission_id: i64) -> Result<(), sqlx::Error> {
-    for table in SCORE_TABLES {
-        on!(db, |db| sqlx::query(sqlx::AssertSqlSafe(format!("DELETE FROM {table} WHERE submission_id = $1")))
-            .bind(submission_id)
-            .execute(&mut *db)
-            .await
-            .map(|r| r.rows_affected()))?;
-    }
-    Ok(())
+    delete_scores_where(db, "submission_id = $1", &[submission_id]).await
 }
 
 /// Clears the scores ([`SCORE_TABLES`]) of every baseline row of a suite on
@@ -78,16 +61,22 @@ pub async fn clear_submission_scores(db: &mut Conn, submission_id: i64) -> Resul
 /// robust baseline on a dataset without inliers now) keeps no score against
 /// the old references and the old evaluator.
 pub async fn clear_baseline_scores(db: &mut Conn, suite_id: i64, dataset_id: i64) -> Result<(), sqlx::Error> {
+    let baselines = "dataset_id = $1 AND submission_id IN (SELECT id FROM submissions WHERE suite_id = $2 AND baseline IS NOT NULL)";
+    delete_scores_where(db, baselines, &[dataset_id, suite_id]).await
+}
+
+/// Deletes the rows that `condition` picks ($1, $2, ... bound to `args` in
+/// turn) from every one of [`SCORE_TABLES`].
+async fn delete_scores_where(db: &mut Conn, condition: &str, args: &[i64]) -> Result<(), sqlx::Error> {
     for table in SCORE_TABLES {
-        on!(db, |db| sqlx::query(sqlx::AssertSqlSafe(format!(
-            "DELETE FROM {table} WHERE dataset_id = $1
-               AND submission_id IN (SELECT id FROM submissions WHERE suite_id = $2 AND baseline IS NOT NULL)"
-        )))
-        .bind(dataset_id)
-        .bind(suite_id)
-        .execute(&mut *db)
-        .await
-        .map(|r| r.rows_affected()))?;
+        let sql = format!("DELETE FROM {table} WHERE {condition}");
+        on!(db, |db| {
+            let mut query = sqlx::query(sqlx::AssertSqlSafe(sql.as_str()));
+            for &arg in args {
+                query = query.bind(arg);
+            }
+            query.execute(&mut *db).await.map(drop)
+        })?;
     }
     Ok(())
 }
