@@ -5,7 +5,7 @@
 //! (a loop of `gemv`s over strided storage) that the compiler does not
 //! inline here (its own symbol, 30 % of a Gauss-Seidel sweep's time in space:
 //! BENCHMARKS.md section 5). These are the same sums in the same
-//! order, unrolled at compile time: each entry of A B is
+//! order, in loops of fixed length for the compiler to unroll: each entry of A B is
 //! `a[i][0] b[0][j] + a[i][1] b[1][j] + ...`, added left to right from the
 //! first product, as nalgebra's `gemv` adds them. Rust never fuses a
 //! multiply and an add, so every solver's numbers stay the same to the bit
