@@ -1,7 +1,8 @@
 //! The normal equations H dx = -b of one linearisation, in a block-sparse
 //! pattern fixed by the graph, and their solution by sparse Cholesky (faer).
 //!
-//! The pattern and its fill-reducing ordering (AMD) and symbolic factorisation
+//! The pattern and its fill-reducing ordering (AMD, or COLAMD where its
+//! factor is lighter) and symbolic factorisation
 //! are computed once per pattern (a solve builds one; GNC-TLS another when its
 //! set of weightless edges changes); every iteration only refills the values
 //! and factorises numerically.
@@ -11,7 +12,7 @@ use faer::linalg::cholesky::llt::factor::LltRegularization;
 use faer::sparse::linalg::cholesky::{
     CholeskySymbolicParams, SymbolicCholesky, SymmetricOrdering, factorize_symbolic_cholesky,
 };
-use faer::sparse::linalg::{SupernodalThreshold, amd};
+use faer::sparse::linalg::{SupernodalThreshold, amd, colamd};
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
 use faer::{Conj, MatMut, Par, Side};
 use nalgebra::SMatrix;
@@ -104,8 +105,8 @@ impl System {
     /// The pattern of `layout` with the given couplings (pairs of its vertex
     /// blocks; fixed ends are skipped).
     ///
-    /// The blocks are put in a fill-reducing order (AMD of the block graph)
-    /// here, once: the system's layout numbers them in that order, and H is
+    /// The blocks are put in a fill-reducing order (of the block graph, see
+    /// [`block_ordering`]) here, once: the system's layout numbers them in that order, and H is
     /// filled as the factorisation takes it (its lower triangle, by columns).
     /// So faer factorises it in place, where with H in vertex order it copied
     /// and permuted the whole matrix at every factorisation (6 % of an M3500
@@ -114,7 +115,7 @@ impl System {
     pub fn new(layout: Layout, couplings: impl Iterator<Item = (u32, u32)>) -> Result<Self, LinearError> {
         let blocks = layout.start.len();
         let in_vertex_order = sorted_pairs(couplings);
-        let order = block_ordering(blocks, &in_vertex_order)?;
+        let order = block_ordering(&layout.size, &in_vertex_order)?;
         let mut position = vec![0u32; blocks];
         for (k, &b) in order.iter().enumerate() {
             position[b] = k as u32;
@@ -371,11 +372,23 @@ fn sorted_pairs(couplings: impl Iterator<Item = (u32, u32)>) -> Vec<(u32, u32)> 
     pairs
 }
 
-/// A fill-reducing ordering (AMD) of the block graph given by its pairs
-/// (a < b, sorted): position -> block. The blocks of a vertex stay together:
-/// ordering the small block graph is cheaper than the scalars, and gives the
-/// factorisation dense blocks to work on.
-fn block_ordering(blocks: usize, pairs: &[(u32, u32)]) -> Result<Vec<usize>, LinearError> {
+/// A fill-reducing ordering of the block graph given by its pairs (a < b,
+/// sorted) and its blocks' sizes: position -> block. The blocks of a vertex
+/// stay together: ordering the small block graph is cheaper than the scalars,
+/// and gives the factorisation dense blocks to work on.
+///
+/// AMD's order, unless its factorisation is heavy: then COLAMD's of the pairs
+/// taken as a Jacobian's rows (GTSAM's ordering, here without aggressive
+/// absorption) is computed too, and the one whose factorisation takes fewer
+/// flops is kept, as CHOLMOD chooses between its orderings. Neither is
+/// better everywhere: COLAMD's factor of sphere2500 takes 10 % fewer flops,
+/// of sphere_bignoise 23 % fewer, of cubicle 16 % more, of City10000 30 % more
+/// (BENCHMARKS.md section 4). The trial costs about what AMD does, some 200 ns
+/// an entry of the block pattern, or the flops of a factorisation at 13
+/// GFLOP/s of 2,600 per entry; at a few percent saved over a handful of
+/// factorisations it pays only beyond [`HEAVY_FACTOR`] flops per entry.
+fn block_ordering(sizes: &[usize], pairs: &[(u32, u32)]) -> Result<Vec<usize>, LinearError> {
+    let blocks = sizes.len();
     // The upper triangle of the block graph by columns: neighbours a < b, then b itself.
     let mut by_column: Vec<(u32, u32)> = pairs.iter().map(|&(a, b)| (b, a)).collect();
     by_column.sort_unstable();
@@ -391,7 +404,102 @@ fn block_ordering(blocks: usize, pairs: &[(u32, u32)]) -> Result<Vec<usize>, Lin
         row_idx.push(b);
         col_ptr.push(row_idx.len());
     }
-    amd_of_upper(blocks, col_ptr, row_idx)
+    let amd = amd_of_upper(blocks, col_ptr, row_idx)?;
+    let amd_flops = factor_flops(&amd, sizes, pairs);
+    if amd_flops <= HEAVY_FACTOR * (blocks + pairs.len()) as f64 {
+        return Ok(amd);
+    }
+    let colamd = colamd_of_pairs(blocks, pairs)?;
+    Ok(if factor_flops(&colamd, sizes, pairs) < amd_flops { colamd } else { amd })
+}
+
+/// Flops of one factorisation per entry of the block pattern (blocks and
+/// pairs) beyond which [`block_ordering`] tries a second ordering.
+const HEAVY_FACTOR: f64 = 10_000.0;
+
+/// COLAMD of the matrix whose rows are the pairs and whose columns are the
+/// blocks (a Jacobian's pattern, one row per coupling): position -> block.
+fn colamd_of_pairs(blocks: usize, pairs: &[(u32, u32)]) -> Result<Vec<usize>, LinearError> {
+    let mut col_ptr = vec![0usize; blocks + 1];
+    for &(a, b) in pairs {
+        col_ptr[a as usize + 1] += 1;
+        col_ptr[b as usize + 1] += 1;
+    }
+    for b in 0..blocks {
+        col_ptr[b + 1] += col_ptr[b];
+    }
+    let mut next = col_ptr.clone();
+    let mut row_idx = vec![0usize; 2 * pairs.len()];
+    for (row, &(a, b)) in pairs.iter().enumerate() {
+        for end in [a as usize, b as usize] {
+            row_idx[next[end]] = row;
+            next[end] += 1;
+        }
+    }
+    let nnz = row_idx.len();
+    let pattern = SymbolicSparseColMat::new_checked(pairs.len(), blocks, col_ptr, None, row_idx);
+    let mut perm = vec![0usize; blocks];
+    let mut perm_inv = vec![0usize; blocks];
+    let mut buffer = MemBuffer::try_new(colamd::order_scratch::<usize>(pairs.len(), blocks, nnz))
+        .map_err(|e| LinearError::Setup(format!("{e:?}")))?;
+    let control = colamd::Control { aggressive: false, ..Default::default() };
+    colamd::order(&mut perm, &mut perm_inv, pattern.as_ref(), control, MemStack::new(&mut buffer))
+        .map_err(|e| LinearError::Setup(format!("{e:?}")))?;
+    Ok(perm)
+}
+
+/// The flops of a Cholesky factorisation of the block graph (`sizes` per
+/// block, `pairs` a < b) eliminated in `order` (position -> block): each
+/// scalar column with m entries on and below the diagonal counts m^2. The
+/// factor's block pattern comes from its elimination tree, each column's
+/// row subtrees walked once (Liu's algorithm), so the cost is the factor's
+/// number of blocks.
+fn factor_flops(order: &[usize], sizes: &[usize], pairs: &[(u32, u32)]) -> f64 {
+    let n = order.len();
+    let mut position = vec![0usize; n];
+    for (k, &b) in order.iter().enumerate() {
+        position[b] = k;
+    }
+    // Each pair as (later, earlier) in the order, grouped by the later one.
+    let mut lower: Vec<(usize, usize)> = pairs
+        .iter()
+        .map(|&(a, b)| {
+            let (p, q) = (position[a as usize], position[b as usize]);
+            if p > q { (p, q) } else { (q, p) }
+        })
+        .collect();
+    lower.sort_unstable();
+    let mut parent = vec![usize::MAX; n];
+    let mut visited = vec![usize::MAX; n];
+    // Per position: the scalars of the factor's rows below its diagonal block.
+    let mut below = vec![0usize; n];
+    let mut k = 0;
+    for j in 0..n {
+        visited[j] = j;
+        let size_j = sizes[order[j]];
+        while k < lower.len() && lower[k].0 == j {
+            // Row j of the factor holds every column on the path up from
+            // this neighbour to the part of the tree row j already reached.
+            let mut i = lower[k].1;
+            while visited[i] != j {
+                visited[i] = j;
+                below[i] += size_j;
+                if parent[i] == usize::MAX {
+                    parent[i] = j;
+                }
+                i = parent[i];
+            }
+            k += 1;
+        }
+    }
+    let mut flops = 0.0;
+    for (p, &b) in order.iter().enumerate() {
+        for c in 0..sizes[b] {
+            let m = (below[p] + sizes[b] - c) as f64;
+            flops += m * m;
+        }
+    }
+    flops
 }
 
 #[cfg(test)]
@@ -486,5 +594,115 @@ mod tests {
         for (k, d) in diagonal.iter().enumerate() {
             assert_eq!(*d, dense[(k, k)]);
         }
+    }
+
+    /// A random block graph: a chain of `n` blocks of `sizes` (cycled), and
+    /// `closures` pairs between blocks at random, sorted and distinct as
+    /// [`System::new`] keeps them.
+    fn random_graph(n: usize, sizes: &[usize], closures: usize, seed: u64) -> (Vec<usize>, Vec<(u32, u32)>) {
+        let sizes: Vec<usize> = (0..n).map(|b| sizes[b % sizes.len()]).collect();
+        let mut numbers = Numbers(seed);
+        let mut pairs: Vec<(u32, u32)> = (1..n as u32).map(|b| (b - 1, b)).collect();
+        for _ in 0..closures {
+            let a = ((numbers.next() + 1.0) * 0.5 * n as f64) as u32 % n as u32;
+            let b = ((numbers.next() + 1.0) * 0.5 * n as f64) as u32 % n as u32;
+            if a != b {
+                pairs.push((a.min(b), a.max(b)));
+            }
+        }
+        pairs.sort_unstable();
+        pairs.dedup();
+        (sizes, pairs)
+    }
+
+    /// The flops counted from the block elimination tree are those of the
+    /// scalar factor faer's own analysis finds: the sum of its columns'
+    /// counts squared, with blocks of different sizes, in a random order.
+    #[test]
+    fn factor_flops_are_the_scalar_factors() {
+        use faer::sparse::linalg::cholesky::simplicial::prefactorize_symbolic_cholesky;
+        for seed in 1..6 {
+            let (sizes, pairs) = random_graph(60, &[3, 2, 6], 40, seed);
+            let mut numbers = Numbers(seed + 100);
+            let mut order: Vec<usize> = (0..sizes.len()).collect();
+            for k in (1..order.len()).rev() {
+                let j = ((numbers.next() + 1.0) * 0.5 * (k + 1) as f64) as usize % (k + 1);
+                order.swap(k, j);
+            }
+            // The scalar pattern's upper triangle in that order.
+            let mut start = vec![0usize; sizes.len()];
+            let mut n = 0;
+            for &b in &order {
+                start[b] = n;
+                n += sizes[b];
+            }
+            let mut columns: Vec<Vec<usize>> = vec![Vec::new(); n];
+            let mut couple = |a: usize, b: usize| {
+                let end = start[b] + sizes[b];
+                for r in start[a]..start[a] + sizes[a] {
+                    for column in &mut columns[r.clamp(start[b], end)..end] {
+                        column.push(r);
+                    }
+                }
+            };
+            for b in 0..sizes.len() {
+                couple(b, b);
+            }
+            for &(a, b) in &pairs {
+                couple(a as usize, b as usize);
+                couple(b as usize, a as usize);
+            }
+            let mut col_ptr = vec![0usize];
+            let mut row_idx = Vec::new();
+            for mut c in columns {
+                c.sort_unstable();
+                c.dedup();
+                row_idx.extend(c);
+                col_ptr.push(row_idx.len());
+            }
+            let pattern = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx);
+            let (mut etree, mut counts) = (vec![0isize; n], vec![0usize; n]);
+            let mut buffer =
+                MemBuffer::new(faer::sparse::linalg::cholesky::simplicial::prefactorize_symbolic_cholesky_scratch::<
+                    usize,
+                >(n, 0));
+            prefactorize_symbolic_cholesky(&mut etree, &mut counts, pattern.as_ref(), MemStack::new(&mut buffer));
+            let want: f64 = counts.iter().map(|&m| (m * m) as f64).sum();
+            assert_eq!(factor_flops(&order, &sizes, &pairs), want, "seed {seed}");
+        }
+    }
+
+    /// A light factor keeps AMD's order; a heavy one gets the ordering with
+    /// the fewer flops, which is COLAMD's on some graphs and AMD's on others.
+    #[test]
+    fn a_heavy_factor_gets_the_lighter_of_two_orderings() {
+        let (sizes, pairs) = random_graph(400, &[3], 5, 1);
+        let Ok(order) = block_ordering(&sizes, &pairs) else { panic!("an ordering") };
+        assert_eq!(order, amd_of_pairs(&pairs, sizes.len()), "a chain with a few closures is light");
+        let (mut colamd_kept, mut amd_kept) = (0, 0);
+        for seed in 1..13 {
+            let (sizes, pairs) = random_graph(300, &[6], 300, seed);
+            let Ok(order) = block_ordering(&sizes, &pairs) else { panic!("an ordering") };
+            let Ok(colamd) = colamd_of_pairs(sizes.len(), &pairs) else { panic!("an ordering") };
+            let (flops, amd_flops, colamd_flops) = (
+                factor_flops(&order, &sizes, &pairs),
+                factor_flops(&amd_of_pairs(&pairs, sizes.len()), &sizes, &pairs),
+                factor_flops(&colamd, &sizes, &pairs),
+            );
+            assert!(amd_flops > HEAVY_FACTOR * (sizes.len() + pairs.len()) as f64, "seed {seed} is heavy");
+            assert_eq!(flops, amd_flops.min(colamd_flops), "seed {seed}");
+            if colamd_flops < amd_flops {
+                colamd_kept += 1;
+            } else {
+                amd_kept += 1;
+            }
+        }
+        assert!(colamd_kept > 0 && amd_kept > 0, "COLAMD kept {colamd_kept} times, AMD {amd_kept}");
+    }
+
+    fn amd_of_pairs(pairs: &[(u32, u32)], n: usize) -> Vec<usize> {
+        let pairs: Vec<(usize, usize)> = pairs.iter().map(|&(a, b)| (a as usize, b as usize)).collect();
+        let Ok(order) = fill_reducing_order(n, &pairs) else { panic!("an ordering") };
+        order
     }
 }
