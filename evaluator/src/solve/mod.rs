@@ -1,5 +1,6 @@
 //! Reference solvers: Gauss-Newton and Levenberg-Marquardt on sparse Cholesky
-//! (faer, AMD fill-reducing ordering, symbolic factorisation once), and
+//! (faer; AMD fill-reducing ordering, or COLAMD where a heavy factor is lighter
+//! by it; symbolic factorisation once), and
 //! Gauss-Seidel relaxation, which minimise exactly the chi2 of [`crate::chi2`];
 //! and the robust methods (`robust.rs`), which minimise a kernel's cost of
 //! each edge's error in the Lie chart (`linearize.rs`).

@@ -377,10 +377,12 @@ fn sorted_pairs(couplings: impl Iterator<Item = (u32, u32)>) -> Vec<(u32, u32)> 
 /// stay together: ordering the small block graph is cheaper than the scalars,
 /// and gives the factorisation dense blocks to work on.
 ///
-/// AMD's order, unless its factorisation is heavy: then COLAMD's of the pairs
-/// taken as a Jacobian's rows (GTSAM's ordering, here without aggressive
+/// AMD's order, unless its factorisation is heavy: then COLAMD's of the
+/// distinct pairs taken as a Jacobian's rows (GTSAM orders by its constrained
+/// variant, on one row per factor; here faer's defaults but for aggressive
 /// absorption) is computed too, and the one whose factorisation takes fewer
-/// flops is kept, as CHOLMOD chooses between its orderings. Neither is
+/// flops is kept, AMD's on a tie (CHOLMOD likewise tries a second ordering
+/// after a heavy AMD factor, and keeps the smaller factor). Neither is
 /// better everywhere: COLAMD's factor of sphere2500 takes 10 % fewer flops,
 /// of sphere_bignoise 23 % fewer, of cubicle 16 % more, of City10000 30 % more
 /// (BENCHMARKS.md section 4). The trial costs about what AMD does, some 200 ns
@@ -451,9 +453,9 @@ fn colamd_of_pairs(blocks: usize, pairs: &[(u32, u32)]) -> Result<Vec<usize>, Li
 /// The flops of a Cholesky factorisation of the block graph (`sizes` per
 /// block, `pairs` a < b) eliminated in `order` (position -> block): each
 /// scalar column with m entries on and below the diagonal counts m^2. The
-/// factor's block pattern comes from its elimination tree, each column's
-/// row subtrees walked once (Liu's algorithm), so the cost is the factor's
-/// number of blocks.
+/// factor's block pattern comes from its elimination tree, each row's
+/// subtree walked once (Liu's algorithm), so the cost is the factor's
+/// number of blocks (and a sort of the pairs).
 fn factor_flops(order: &[usize], sizes: &[usize], pairs: &[(u32, u32)]) -> f64 {
     let n = order.len();
     let mut position = vec![0usize; n];
@@ -622,7 +624,9 @@ mod tests {
     fn factor_flops_are_the_scalar_factors() {
         use faer::sparse::linalg::cholesky::simplicial::prefactorize_symbolic_cholesky;
         for seed in 1..6 {
-            let (sizes, pairs) = random_graph(60, &[3, 2, 6], 40, seed);
+            let (sizes, mut pairs) = random_graph(60, &[3, 2, 6], 40, seed);
+            // A forest: some chain links out, the last block alone.
+            pairs.retain(|&(a, b)| (b - a != 1 || a % 7 != 3) && b != 59);
             let mut numbers = Numbers(seed + 100);
             let mut order: Vec<usize> = (0..sizes.len()).collect();
             for k in (1..order.len()).rev() {
@@ -672,13 +676,19 @@ mod tests {
         }
     }
 
-    /// A light factor keeps AMD's order; a heavy one gets the ordering with
-    /// the fewer flops, which is COLAMD's on some graphs and AMD's on others.
+    /// A light factor keeps AMD's order even where COLAMD's is lighter (the
+    /// trial would cost more than it saves); a heavy one gets the ordering
+    /// with the fewer flops, which is COLAMD's on some graphs and AMD's on others.
     #[test]
     fn a_heavy_factor_gets_the_lighter_of_two_orderings() {
-        let (sizes, pairs) = random_graph(400, &[3], 5, 1);
+        let (sizes, pairs) = random_graph(40, &[3], 10, 11);
         let Ok(order) = block_ordering(&sizes, &pairs) else { panic!("an ordering") };
-        assert_eq!(order, amd_of_pairs(&pairs, sizes.len()), "a chain with a few closures is light");
+        let amd = amd_of_pairs(&pairs, sizes.len());
+        let Ok(colamd) = colamd_of_pairs(sizes.len(), &pairs) else { panic!("an ordering") };
+        let amd_flops = factor_flops(&amd, &sizes, &pairs);
+        assert!(amd_flops <= HEAVY_FACTOR * (sizes.len() + pairs.len()) as f64, "a chain with a few closures is light");
+        assert!(factor_flops(&colamd, &sizes, &pairs) < amd_flops, "and COLAMD's factor of it lighter");
+        assert_eq!(order, amd);
         let (mut colamd_kept, mut amd_kept) = (0, 0);
         for seed in 1..13 {
             let (sizes, pairs) = random_graph(300, &[6], 300, seed);
