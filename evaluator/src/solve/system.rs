@@ -312,8 +312,15 @@ fn amd_of_upper(n: usize, col_ptr: Vec<usize>, row_idx: Vec<usize>) -> Result<Ve
 
 /// A fill-reducing ordering (AMD) of `n` nodes joined by `pairs`: position -> node.
 pub fn fill_reducing_order(n: usize, pairs: &[(usize, usize)]) -> Result<Vec<usize>, LinearError> {
+    amd_of_pairs(n, pairs.iter().copied())
+}
+
+/// AMD of `n` nodes joined by `pairs` (in any order, either way round,
+/// repeated or not; a node's pair with itself is no coupling): position -> node.
+fn amd_of_pairs(n: usize, pairs: impl Iterator<Item = (usize, usize)>) -> Result<Vec<usize>, LinearError> {
+    // The upper triangle by columns: each column's neighbours before it, then itself.
     let mut upper: Vec<(usize, usize)> =
-        pairs.iter().filter(|(a, b)| a != b).map(|&(a, b)| if a < b { (b, a) } else { (a, b) }).collect();
+        pairs.filter(|(a, b)| a != b).map(|(a, b)| if a < b { (b, a) } else { (a, b) }).collect();
     upper.sort_unstable();
     upper.dedup();
     let mut col_ptr = Vec::with_capacity(n + 1);
@@ -391,22 +398,7 @@ fn sorted_pairs(couplings: impl Iterator<Item = (u32, u32)>) -> Vec<(u32, u32)> 
 /// factorisations it pays only beyond [`HEAVY_FACTOR`] flops per entry.
 fn block_ordering(sizes: &[usize], pairs: &[(u32, u32)]) -> Result<Vec<usize>, LinearError> {
     let blocks = sizes.len();
-    // The upper triangle of the block graph by columns: neighbours a < b, then b itself.
-    let mut by_column: Vec<(u32, u32)> = pairs.iter().map(|&(a, b)| (b, a)).collect();
-    by_column.sort_unstable();
-    let mut col_ptr = Vec::with_capacity(blocks + 1);
-    let mut row_idx = Vec::with_capacity(pairs.len() + blocks);
-    col_ptr.push(0);
-    let mut k = 0;
-    for b in 0..blocks {
-        while k < by_column.len() && by_column[k].0 as usize == b {
-            row_idx.push(by_column[k].1 as usize);
-            k += 1;
-        }
-        row_idx.push(b);
-        col_ptr.push(row_idx.len());
-    }
-    let amd = amd_of_upper(blocks, col_ptr, row_idx)?;
+    let amd = amd_of_pairs(blocks, pairs.iter().map(|&(a, b)| (a as usize, b as usize)))?;
     let amd_flops = factor_flops(&amd, sizes, pairs);
     if amd_flops <= HEAVY_FACTOR * (blocks + pairs.len()) as f64 {
         return Ok(amd);
@@ -683,7 +675,7 @@ mod tests {
     fn a_heavy_factor_gets_the_lighter_of_two_orderings() {
         let (sizes, pairs) = random_graph(40, &[3], 10, 11);
         let Ok(order) = block_ordering(&sizes, &pairs) else { panic!("an ordering") };
-        let amd = amd_of_pairs(&pairs, sizes.len());
+        let amd = amd_of(&pairs, sizes.len());
         let Ok(colamd) = colamd_of_pairs(sizes.len(), &pairs) else { panic!("an ordering") };
         let amd_flops = factor_flops(&amd, &sizes, &pairs);
         assert!(amd_flops <= HEAVY_FACTOR * (sizes.len() + pairs.len()) as f64, "a chain with a few closures is light");
@@ -696,7 +688,7 @@ mod tests {
             let Ok(colamd) = colamd_of_pairs(sizes.len(), &pairs) else { panic!("an ordering") };
             let (flops, amd_flops, colamd_flops) = (
                 factor_flops(&order, &sizes, &pairs),
-                factor_flops(&amd_of_pairs(&pairs, sizes.len()), &sizes, &pairs),
+                factor_flops(&amd_of(&pairs, sizes.len()), &sizes, &pairs),
                 factor_flops(&colamd, &sizes, &pairs),
             );
             assert!(amd_flops > HEAVY_FACTOR * (sizes.len() + pairs.len()) as f64, "seed {seed} is heavy");
@@ -710,9 +702,10 @@ mod tests {
         assert!(colamd_kept > 0 && amd_kept > 0, "COLAMD kept {colamd_kept} times, AMD {amd_kept}");
     }
 
-    fn amd_of_pairs(pairs: &[(u32, u32)], n: usize) -> Vec<usize> {
-        let pairs: Vec<(usize, usize)> = pairs.iter().map(|&(a, b)| (a as usize, b as usize)).collect();
-        let Ok(order) = fill_reducing_order(n, &pairs) else { panic!("an ordering") };
+    fn amd_of(pairs: &[(u32, u32)], n: usize) -> Vec<usize> {
+        let Ok(order) = amd_of_pairs(n, pairs.iter().map(|&(a, b)| (a as usize, b as usize))) else {
+            panic!("an ordering")
+        };
         order
     }
 }
