@@ -14,7 +14,7 @@
 //! Online runs (ONLINE.md, [`Sandbox::run_online`]): the same module and
 //! bounds, but stdin and stdout are in-memory pipes that the server drives a
 //! step at a time from its own thread while the module runs on another; each
-//! step is timed from its last line written to its `DONE` read, a step over
+//! step is timed from before its first line is written to its `DONE` read, a step over
 //! its limit or a broken reply stops the module (a flag its next epoch check
 //! reads, and the pipes closed under it; in a child process, the child's exit).
 //!
@@ -433,7 +433,7 @@ impl Sandbox {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct OnlineLimits {
     pub run: Limits,
-    /// The longest a step may take, from its last line sent to its `DONE` read
+    /// The longest a step may take, from before its first line is sent to its `DONE` read
     /// (also the longest an estimate may take to arrive).
     pub step: Duration,
 }
@@ -486,7 +486,7 @@ impl OnlineRun {
 
 impl Sandbox {
     /// Runs `module` online (ONLINE.md): feeds it `stream` a step at a time,
-    /// times each step from its last line written to its `DONE` read, asks
+    /// times each step from before its first line is written to its `DONE` read, asks
     /// for an estimate after each step of `checkpoints`, and stops at the
     /// first failure. In a child process when the sandbox has them (the
     /// child drives the module, as this thread does otherwise). `quote`:
@@ -679,6 +679,9 @@ fn drive(
             return Err(OnlineFailure::Protocol("the module did not read the header".into()));
         }
         for (k, step) in stream.steps.iter().enumerate() {
+            // The step's clock starts before its first byte is written, not
+            // after the write returns: were this thread descheduled between
+            // the two, a module could do the step's work unseen.
             let started = Instant::now();
             match send(&mut to, step.as_bytes(), within(started)).await {
                 Ok(()) => {}
@@ -688,14 +691,13 @@ fn drive(
                     return Err(OnlineFailure::Protocol(format!("the module stopped reading before step {k}")));
                 }
             }
-            let sent = Instant::now();
-            match read_line(&mut from, &mut line, within(sent)).await {
+            match read_line(&mut from, &mut line, within(started)).await {
                 None => return Err(OnlineFailure::StepLimit { step: k, limit: limits.step }),
                 Some(0) => {
                     *gone = true;
                     return Err(ended(format!("'DONE {k}'")));
                 }
-                Some(_) => step_seconds.push(sent.elapsed().as_secs_f64()),
+                Some(_) => step_seconds.push(started.elapsed().as_secs_f64()),
             }
             check_done(line.trim_end(), k, quote).map_err(|e| OnlineFailure::Protocol(e.to_string()))?;
             if checkpoints.contains(&k) {

@@ -68,7 +68,7 @@ fn the_reference_modules_answer_every_step_and_end_at_the_batch_optimum() {
             let flat = others[others.len() / 2];
             let mut spikes = solving.clone();
             spikes.sort_by(f64::total_cmp);
-            assert!(spikes[1] > 5.0 * flat, "solving steps {solving:?} against a plain step's {flat}");
+            assert!(spikes[1] > 5.0 * flat, "{name}: solving steps {solving:?} against a plain step's {flat}");
         }
     }
 }
