@@ -94,7 +94,17 @@ enum EdgeKind {
 /// Calls `f(kind, a, b, chi2_e)` for every edge of `g` between vertices (by
 /// index) `a` and `b`, with its e^T Omega e at `values`: the one place an
 /// edge's chi2 is computed.
-fn for_each_edge<S: Space>(g: &Graph<S>, values: &[Value<S>], mut f: impl FnMut(EdgeKind, u32, u32, f64)) {
+fn for_each_edge<S: Space>(g: &Graph<S>, values: &[Value<S>], f: impl FnMut(EdgeKind, u32, u32, f64)) {
+    for_each_edge_keeping(g, values, |_| {}, f);
+}
+
+/// [`for_each_edge`], handing each pose-pose edge's residual to `keep` first.
+fn for_each_edge_keeping<S: Space>(
+    g: &Graph<S>,
+    values: &[Value<S>],
+    mut keep: impl FnMut(&S::PoseResidual),
+    mut f: impl FnMut(EdgeKind, u32, u32, f64),
+) {
     assert_eq!(values.len(), g.vertices.len(), "one value per vertex");
     let ranks = PoseRanks::of(g);
     let pose = |i: u32| match &values[i as usize] {
@@ -102,7 +112,9 @@ fn for_each_edge<S: Space>(g: &Graph<S>, values: &[Value<S>], mut f: impl FnMut(
         Value::Landmark(_) => unreachable!("the graph's edges were checked against vertex kinds"),
     };
     for e in &g.pose_edges {
-        let c = S::pose_edge_chi2(pose(e.from), pose(e.to), &e.measurement, &e.information);
+        let r = S::pose_edge_residual(pose(e.from), pose(e.to), &e.measurement);
+        keep(&r);
+        let c = S::pose_residual_chi2(&r, &e.information);
         let kind = if ranks.is_odometry(e.from, e.to) { EdgeKind::Odometry } else { EdgeKind::LoopClosure };
         f(kind, e.from, e.to, c);
     }
@@ -122,9 +134,25 @@ pub fn chi2<S: Space>(g: &Graph<S>, values: &[Value<S>]) -> Chi2 {
 
 /// [`chi2`] and [`edge_counts`] in one pass over the edges (a problem's stats need both).
 pub fn chi2_and_counts<S: Space>(g: &Graph<S>, values: &[Value<S>]) -> (Chi2, EdgeCounts) {
+    chi2_counts_keeping(g, values, |_| {})
+}
+
+/// [`chi2`], with each pose-pose edge's residual pushed onto `kept` (cleared
+/// first) in edge order: Gauss-Seidel's next sweep relaxes each edge's lower
+/// end where these residuals still hold.
+pub fn chi2_keeping_residuals<S: Space>(g: &Graph<S>, values: &[Value<S>], kept: &mut Vec<S::PoseResidual>) -> Chi2 {
+    kept.clear();
+    chi2_counts_keeping(g, values, |r| kept.push(*r)).0
+}
+
+fn chi2_counts_keeping<S: Space>(
+    g: &Graph<S>,
+    values: &[Value<S>],
+    keep: impl FnMut(&S::PoseResidual),
+) -> (Chi2, EdgeCounts) {
     let mut out = Chi2::default();
     let mut counts = EdgeCounts::default();
-    for_each_edge(g, values, |kind, _, _, c| match kind {
+    for_each_edge_keeping(g, values, keep, |kind, _, _, c| match kind {
         EdgeKind::Odometry => {
             out.odometry += c;
             counts.odometry += 1;

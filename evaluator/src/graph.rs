@@ -50,8 +50,19 @@ pub trait Space: Copy + Debug + Send + Sync + 'static {
     fn transform_point(pose: &Self::Pose, point: &Self::Point) -> Self::Point;
     fn position(pose: &Self::Pose) -> Self::Point;
 
+    /// A pose-pose edge's residual as chi2 takes it, with what a solver's
+    /// Jacobian needs of its computation again (Gauss-Seidel keeps one
+    /// sweep's residuals for the next sweep's relaxations).
+    type PoseResidual: Copy + Debug + Send + Sync;
+
+    /// The residual of a pose-pose edge with measurement `z` from `xi` to `xj`.
+    fn pose_edge_residual(xi: &Self::Pose, xj: &Self::Pose, z: &Self::Pose) -> Self::PoseResidual;
+    /// e^T Omega e of a pose-pose edge's residual.
+    fn pose_residual_chi2(r: &Self::PoseResidual, info: &Self::PoseInfo) -> f64;
     /// e^T Omega e of a pose-pose edge with measurement `z` from `xi` to `xj`.
-    fn pose_edge_chi2(xi: &Self::Pose, xj: &Self::Pose, z: &Self::Pose, info: &Self::PoseInfo) -> f64;
+    fn pose_edge_chi2(xi: &Self::Pose, xj: &Self::Pose, z: &Self::Pose, info: &Self::PoseInfo) -> f64 {
+        Self::pose_residual_chi2(&Self::pose_edge_residual(xi, xj, z), info)
+    }
     /// e^T Omega e of a pose-landmark edge: e = (X_i * offset)^-1 * l - z.
     fn point_edge_chi2(
         xi: &Self::Pose,
@@ -78,6 +89,7 @@ impl Space for Planar {
     type Point = Point2;
     type PoseInfo = Matrix3<f64>;
     type PointInfo = Matrix2<f64>;
+    type PoseResidual = Vector3<f64>;
 
     fn identity() -> Pose2 {
         Pose2::identity()
@@ -101,8 +113,10 @@ impl Space for Planar {
         pose.translation.vector
     }
 
-    fn pose_edge_chi2(xi: &Pose2, xj: &Pose2, z: &Pose2, info: &Matrix3<f64>) -> f64 {
-        let e = se2_residual(xi, xj, z);
+    fn pose_edge_residual(xi: &Pose2, xj: &Pose2, z: &Pose2) -> Vector3<f64> {
+        se2_residual(xi, xj, z)
+    }
+    fn pose_residual_chi2(e: &Vector3<f64>, info: &Matrix3<f64>) -> f64 {
         e.dot(&(info * e))
     }
 
@@ -127,6 +141,7 @@ impl Space for Spatial {
     type Point = Point3;
     type PoseInfo = Matrix6<f64>;
     type PointInfo = Matrix3<f64>;
+    type PoseResidual = Se3Residual;
 
     fn identity() -> Pose3 {
         Pose3::identity()
@@ -150,9 +165,11 @@ impl Space for Spatial {
         pose.translation.vector
     }
 
-    fn pose_edge_chi2(xi: &Pose3, xj: &Pose3, z: &Pose3, info: &Matrix6<f64>) -> f64 {
-        let e = se3_residual(xi, xj, z).residual;
-        e.dot(&(info * e))
+    fn pose_edge_residual(xi: &Pose3, xj: &Pose3, z: &Pose3) -> Se3Residual {
+        se3_residual(xi, xj, z)
+    }
+    fn pose_residual_chi2(r: &Se3Residual, info: &Matrix6<f64>) -> f64 {
+        r.residual.dot(&(info * r.residual))
     }
 
     fn point_edge_chi2(xi: &Pose3, offset: &Pose3, l: &Point3, z: &Point3, info: &Matrix3<f64>) -> f64 {

@@ -93,15 +93,27 @@ pub trait Linearize<const P: usize, const L: usize>: Space {
     ) -> (SVector<f64, P>, SMatrix<f64, P, P>, SMatrix<f64, P, P>);
     /// e and the Jacobian at one end of a pose-pose edge (de/dx_i when
     /// `at_from`, else de/dx_j), for solvers that move one vertex at a time.
+    /// The same numbers as [`Self::pose_edge`]'s.
     fn pose_edge_at(
         xi: &Self::Pose,
         xj: &Self::Pose,
         z: &Self::Pose,
         at_from: bool,
     ) -> (SVector<f64, P>, SMatrix<f64, P, P>) {
-        let (e, ji, jj) = Self::pose_edge(xi, xj, z);
-        (e, if at_from { ji } else { jj })
+        let r = Self::pose_edge_residual(xi, xj, z);
+        (Self::residual_vector(&r), Self::pose_jacobian_at(&r, xi, xj, z, at_from))
     }
+    /// The Jacobian of [`Self::pose_edge_at`], from the edge's residual `r` at
+    /// `xi` and `xj` (as [`Space::pose_edge_residual`] gives it).
+    fn pose_jacobian_at(
+        r: &Self::PoseResidual,
+        xi: &Self::Pose,
+        xj: &Self::Pose,
+        z: &Self::Pose,
+        at_from: bool,
+    ) -> SMatrix<f64, P, P>;
+    /// The residual vector e of a pose-pose edge's residual (what chi2 is of).
+    fn residual_vector(r: &Self::PoseResidual) -> SVector<f64, P>;
     /// e, de/dx_i, de/dl of a pose-landmark edge.
     fn landmark_edge(
         xi: &Self::Pose,
@@ -110,7 +122,9 @@ pub trait Linearize<const P: usize, const L: usize>: Space {
         z: &Self::Point,
     ) -> (SVector<f64, L>, SMatrix<f64, L, P>, SMatrix<f64, L, L>);
     /// The residual alone (what [`Self::pose_edge`] returns first).
-    fn pose_residual(xi: &Self::Pose, xj: &Self::Pose, z: &Self::Pose) -> SVector<f64, P>;
+    fn pose_residual(xi: &Self::Pose, xj: &Self::Pose, z: &Self::Pose) -> SVector<f64, P> {
+        Self::residual_vector(&Self::pose_edge_residual(xi, xj, z))
+    }
     /// The residual alone (what [`Self::landmark_edge`] returns first).
     fn landmark_residual(xi: &Self::Pose, offset: &Self::Pose, l: &Self::Point, z: &Self::Point) -> SVector<f64, L>;
     fn retract_pose(x: &Self::Pose, d: &[f64]) -> Self::Pose;
@@ -153,24 +167,47 @@ fn d_rot_t(rotation: &UnitComplex<f64>, v: &Vector2<f64>) -> Vector2<f64> {
     Vector2::new(-s * v.x + c * v.y, -c * v.x - s * v.y)
 }
 
+/// de/dx_i of g2o's EDGE_SE2 residual: [[-A, R_z^T dR_i^T/dtheta (t_j - t_i)], [0, -1]],
+/// A = R_z^T R_i^T.
+#[inline]
+fn se2_jacobian_i(xi: &Pose2, xj: &Pose2, z: &Pose2) -> SMatrix<f64, 3, 3> {
+    let rzt = z.rotation.inverse().to_rotation_matrix().into_inner();
+    let a = rzt * xi.rotation.inverse().to_rotation_matrix().into_inner();
+    let dt = xj.translation.vector - xi.translation.vector;
+    let dth = rzt * d_rot_t(&xi.rotation, &dt);
+    let mut ji = SMatrix::<f64, 3, 3>::zeros();
+    ji.fixed_view_mut::<2, 2>(0, 0).copy_from(&(-a));
+    ji[(0, 2)] = dth.x;
+    ji[(1, 2)] = dth.y;
+    ji[(2, 2)] = -1.0;
+    ji
+}
+
+/// de/dx_j of g2o's EDGE_SE2 residual: [[A, 0], [0, 1]].
+#[inline]
+fn se2_jacobian_j(xi: &Pose2, z: &Pose2) -> SMatrix<f64, 3, 3> {
+    let rzt = z.rotation.inverse().to_rotation_matrix().into_inner();
+    let a = rzt * xi.rotation.inverse().to_rotation_matrix().into_inner();
+    let mut jj = SMatrix::<f64, 3, 3>::zeros();
+    jj.fixed_view_mut::<2, 2>(0, 0).copy_from(&a);
+    jj[(2, 2)] = 1.0;
+    jj
+}
+
 impl Linearize<3, 2> for Planar {
     #[inline]
     fn pose_edge(xi: &Pose2, xj: &Pose2, z: &Pose2) -> (SVector<f64, 3>, SMatrix<f64, 3, 3>, SMatrix<f64, 3, 3>) {
         let e = se2_residual(xi, xj, z);
-        let rzt = z.rotation.inverse().to_rotation_matrix().into_inner();
-        let rit = xi.rotation.inverse().to_rotation_matrix().into_inner();
-        let a = rzt * rit;
-        let dt = xj.translation.vector - xi.translation.vector;
-        let dth = rzt * d_rot_t(&xi.rotation, &dt);
-        let mut ji = SMatrix::<f64, 3, 3>::zeros();
-        ji.fixed_view_mut::<2, 2>(0, 0).copy_from(&(-a));
-        ji[(0, 2)] = dth.x;
-        ji[(1, 2)] = dth.y;
-        ji[(2, 2)] = -1.0;
-        let mut jj = SMatrix::<f64, 3, 3>::zeros();
-        jj.fixed_view_mut::<2, 2>(0, 0).copy_from(&a);
-        jj[(2, 2)] = 1.0;
-        (e, ji, jj)
+        (e, se2_jacobian_i(xi, xj, z), se2_jacobian_j(xi, z))
+    }
+
+    #[inline]
+    fn pose_jacobian_at(_: &Vector3<f64>, xi: &Pose2, xj: &Pose2, z: &Pose2, at_from: bool) -> SMatrix<f64, 3, 3> {
+        // The plane's Jacobians need nothing of the residual (its atan2 least of all).
+        if at_from { se2_jacobian_i(xi, xj, z) } else { se2_jacobian_j(xi, z) }
+    }
+    fn residual_vector(e: &Vector3<f64>) -> SVector<f64, 3> {
+        *e
     }
 
     fn landmark_edge(
@@ -191,9 +228,6 @@ impl Linearize<3, 2> for Planar {
         (e, ji, rit)
     }
 
-    fn pose_residual(xi: &Pose2, xj: &Pose2, z: &Pose2) -> SVector<f64, 3> {
-        se2_residual(xi, xj, z)
-    }
     fn landmark_residual(xi: &Pose2, _offset: &Pose2, l: &Point2, z: &Point2) -> SVector<f64, 2> {
         xi.inverse_transform_vector(&(l - xi.translation.vector)) - z
     }
@@ -345,9 +379,11 @@ impl Linearize<6, 3> for Spatial {
         (e, se3_jacobian_i(z, &delta), se3_jacobian_j(&delta))
     }
 
-    fn pose_edge_at(xi: &Pose3, xj: &Pose3, z: &Pose3, at_from: bool) -> (SVector<f64, 6>, SMatrix<f64, 6, 6>) {
-        let Se3Residual { residual: e, delta } = se3_residual(xi, xj, z);
-        (e, if at_from { se3_jacobian_i(z, &delta) } else { se3_jacobian_j(&delta) })
+    fn pose_jacobian_at(r: &Se3Residual, _: &Pose3, _: &Pose3, z: &Pose3, at_from: bool) -> SMatrix<f64, 6, 6> {
+        if at_from { se3_jacobian_i(z, &r.delta) } else { se3_jacobian_j(&r.delta) }
+    }
+    fn residual_vector(r: &Se3Residual) -> SVector<f64, 6> {
+        r.residual
     }
 
     fn landmark_edge(
@@ -368,9 +404,6 @@ impl Linearize<6, 3> for Spatial {
         (e, ji, rst)
     }
 
-    fn pose_residual(xi: &Pose3, xj: &Pose3, z: &Pose3) -> SVector<f64, 6> {
-        se3_residual(xi, xj, z).residual
-    }
     fn landmark_residual(xi: &Pose3, offset: &Pose3, l: &Point3, z: &Point3) -> SVector<f64, 3> {
         let sensor = xi * offset;
         sensor.inverse_transform_vector(&(l - sensor.translation.vector)) - z

@@ -31,7 +31,7 @@ pub fn fill_reducing_order(n: usize, pairs: &[(usize, usize)]) -> Result<Vec<usi
     system::fill_reducing_order(n, pairs)
 }
 
-use crate::chi2::chi2;
+use crate::chi2::{chi2, chi2_keeping_residuals};
 use crate::graph::{Estimate, Graph, IncidentEdge, PoseGraph, Value, Vertices};
 
 /// A reference solver.
@@ -316,10 +316,41 @@ impl<const P: usize, const L: usize> Weights<P, L> {
         if self.projected == 0 {
             return chi2(g, values).total;
         }
+        self.projected_objective(g, values, |_| {})
+    }
+
+    /// [`Self::objective`], with each pose-pose edge's residual pushed onto
+    /// `kept` (cleared first) in edge order.
+    fn objective_keeping<S: Linearize<P, L>>(
+        &self,
+        g: &Graph<S>,
+        values: &[Value<S>],
+        kept: &mut Vec<S::PoseResidual>,
+    ) -> f64 {
+        if self.projected == 0 {
+            return chi2_keeping_residuals(g, values, kept).total;
+        }
+        kept.clear();
+        let total = self.projected_objective(g, values, |r| kept.push(*r));
+        if kept.len() != g.pose_edges.len() {
+            // An edge without two poses kept nothing: the next sweep computes every residual.
+            kept.clear();
+        }
+        total
+    }
+
+    fn projected_objective<S: Linearize<P, L>>(
+        &self,
+        g: &Graph<S>,
+        values: &[Value<S>],
+        mut keep: impl FnMut(&S::PoseResidual),
+    ) -> f64 {
         let mut total = 0.0;
         for (e, w) in g.pose_edges.iter().zip(&self.pose) {
             if let (Value::Pose(xi), Value::Pose(xj)) = (&values[e.from as usize], &values[e.to as usize]) {
-                let r = S::pose_residual(xi, xj, &e.measurement);
+                let residual = S::pose_edge_residual(xi, xj, &e.measurement);
+                keep(&residual);
+                let r = S::residual_vector(&residual);
                 total += r.dot(&(w * r));
             }
         }
@@ -856,7 +887,11 @@ fn gauss_seidel<S: Linearize<P, L>, const P: usize, const L: usize>(
 ) -> (Vec<Value<S>>, Report) {
     let incidence = g.incidence();
     let mut values = start;
-    let mut current = weights.objective(g, &values);
+    // Each pose-pose edge's residual at the last objective's values: at its
+    // lower end's relaxation in the next sweep neither end has moved yet, so
+    // that relaxation takes it from here (a third of a sweep's residuals).
+    let mut kept = Vec::with_capacity(g.pose_edges.len());
+    let mut current = weights.objective_keeping(g, &values, &mut kept);
     let (mut best, mut best_objective) = (values.clone(), current);
     let mut iterations = 0;
     let stop = loop {
@@ -868,12 +903,12 @@ fn gauss_seidel<S: Linearize<P, L>, const P: usize, const L: usize>(
         }
         for v in 0..values.len() {
             if !fixed[v] {
-                values[v] = relax_vertex(g, weights, &values, v, incidence.at(v));
+                values[v] = relax_vertex(g, weights, &values, &kept, v, incidence.at(v));
             }
         }
         iterations += 1;
         let previous = current;
-        current = weights.objective(g, &values);
+        current = weights.objective_keeping(g, &values, &mut kept);
         run.record(iterations, &values, current);
         if !current.is_finite() {
             break Stop::Diverged;
@@ -910,10 +945,14 @@ fn newton_step<const N: usize>(h: SMatrix<f64, N, N>, b: &SVector<f64, N>) -> Op
     h.cholesky().map(|c| -c.solve(b))
 }
 
+/// Vertex `v` moved to the minimum of its edges' linearised chi2. `kept`:
+/// each pose-pose edge's residual at `values` wherever both of its ends are
+/// at or after `v` (in edge order; empty or short: computed here).
 fn relax_vertex<S: Linearize<P, L>, const P: usize, const L: usize>(
     g: &Graph<S>,
     weights: &Weights<P, L>,
     values: &[Value<S>],
+    kept: &[S::PoseResidual],
     v: usize,
     edges: &[IncidentEdge],
 ) -> Value<S> {
@@ -929,12 +968,17 @@ fn relax_vertex<S: Linearize<P, L>, const P: usize, const L: usize>(
                         else {
                             continue;
                         };
+                        let at_from = e.from as usize == v;
+                        let lower = e.from.min(e.to) as usize == v;
                         let (r, j) = if e.from == e.to {
                             let (r, ji, jj) = S::pose_edge(xi, xj, &e.measurement);
                             (r, ji + jj)
+                        } else if let Some(residual) = kept.get(k as usize).filter(|_| lower) {
+                            let j = S::pose_jacobian_at(residual, xi, xj, &e.measurement, at_from);
+                            (S::residual_vector(residual), j)
                         } else {
                             // Only this end's Jacobian: the other end is held.
-                            S::pose_edge_at(xi, xj, &e.measurement, e.from as usize == v)
+                            S::pose_edge_at(xi, xj, &e.measurement, at_from)
                         };
                         add_term(&mut h, &mut b, &j, &weights.pose[k as usize], &r);
                     }

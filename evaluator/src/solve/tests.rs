@@ -300,3 +300,48 @@ mod robust {
         assert!(rejected(&narrow) > rejected(&default), "{} {}", rejected(&narrow), rejected(&default));
     }
 }
+
+/// One Gauss-Seidel sweep by hand, each vertex relaxed twice from the same
+/// values: with the residuals the objective kept, and with none kept (every
+/// residual computed at the vertex). The two must be the same to the bit,
+/// which holds only where a kept residual is taken at an edge's lower end
+/// (at the upper one, the lower end has moved since it was kept).
+fn kept_residuals_relax_as_computed_ones<S: Linearize<P, L>, const P: usize, const L: usize>(g: &Graph<S>) -> usize {
+    let weights = Weights::new(g);
+    let fixed = fixed_vertices(g);
+    let incidence = g.incidence();
+    let mut values = g.vertices.values.clone();
+    let mut kept = Vec::new();
+    for sweep in 0..3 {
+        let objective = weights.objective_keeping(g, &values, &mut kept);
+        assert_eq!(objective.to_bits(), weights.objective(g, &values).to_bits(), "sweep {sweep}: the same objective");
+        assert_eq!(kept.len(), g.pose_edges.len(), "one kept residual per pose-pose edge");
+        for v in 0..values.len() {
+            if fixed[v] {
+                continue;
+            }
+            let with = relax_vertex(g, &weights, &values, &kept, v, incidence.at(v));
+            let without = relax_vertex(g, &weights, &values, &[], v, incidence.at(v));
+            assert_eq!(format!("{with:?}"), format!("{without:?}"), "sweep {sweep}, vertex {v}");
+            values[v] = with;
+        }
+    }
+    // The sweeps moved the vertices (else the stale residuals would not show).
+    values.iter().zip(&g.vertices.values).filter(|(a, b)| format!("{a:?}") != format!("{b:?}")).count()
+}
+
+#[test]
+fn gauss_seidel_takes_kept_residuals_only_where_they_still_hold() {
+    // The golden problems (poses and landmarks), and one with loop closures both ways and an edge to itself.
+    let closures = "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1.1 0.1 0.2\nVERTEX_SE2 2 2.0 0.3 0.1\nVERTEX_SE2 3 2.9 -0.2 -0.3\n\
+        EDGE_SE2 0 1 1 0 0 100 0 0 100 0 400\nEDGE_SE2 1 2 1 0 0 100 0 0 100 0 400\n\
+        EDGE_SE2 2 3 1 0 0 100 0 0 100 0 400\nEDGE_SE2 3 0 -3 0 0 50 0 0 50 0 200\n\
+        EDGE_SE2 2 0 -2 0.1 0 50 0 0 50 0 200\nEDGE_SE2 3 3 0 0 0.1 10 0 0 10 0 10\n";
+    for text in [PROBLEM_2D, PROBLEM_3D, closures] {
+        let moved = match problem(text) {
+            PoseGraph::Planar(g) => kept_residuals_relax_as_computed_ones(&g),
+            PoseGraph::Spatial(g) => kept_residuals_relax_as_computed_ones(&g),
+        };
+        assert!(moved > 2, "{moved} vertices moved");
+    }
+}
