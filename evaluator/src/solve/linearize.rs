@@ -11,7 +11,7 @@
 //! pose moves by X * Exp(d), as GTSAM's Pose2 factors and updates are. In
 //! space it is g2o's chart (its update is already a right perturbation).
 
-use nalgebra::{Matrix3, SMatrix, SVector, Translation3, UnitComplex, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{Matrix2, Matrix3, SMatrix, SVector, Translation3, UnitComplex, UnitQuaternion, Vector2, Vector3};
 
 use crate::geometry::{Point2, Point3, Pose2, Pose3, pose2, wrap_angle};
 use crate::graph::{Planar, Se3Residual, Space, Spatial, se2_residual, se3_residual};
@@ -167,12 +167,16 @@ fn d_rot_t(rotation: &UnitComplex<f64>, v: &Vector2<f64>) -> Vector2<f64> {
     Vector2::new(-s * v.x + c * v.y, -c * v.x - s * v.y)
 }
 
-/// de/dx_i of g2o's EDGE_SE2 residual: [[-A, R_z^T dR_i^T/dtheta (t_j - t_i)], [0, -1]],
-/// A = R_z^T R_i^T.
+/// R_z^T and A = R_z^T R_i^T, which an EDGE_SE2 residual's Jacobians are made of.
 #[inline]
-fn se2_jacobian_i(xi: &Pose2, xj: &Pose2, z: &Pose2) -> SMatrix<f64, 3, 3> {
+fn se2_rotations(xi: &Pose2, z: &Pose2) -> (Matrix2<f64>, Matrix2<f64>) {
     let rzt = z.rotation.inverse().to_rotation_matrix().into_inner();
-    let a = rzt * xi.rotation.inverse().to_rotation_matrix().into_inner();
+    (rzt, rzt * xi.rotation.inverse().to_rotation_matrix().into_inner())
+}
+
+/// de/dx_i of g2o's EDGE_SE2 residual: [[-A, R_z^T dR_i^T/dtheta (t_j - t_i)], [0, -1]].
+#[inline]
+fn se2_jacobian_i(rzt: &Matrix2<f64>, a: &Matrix2<f64>, xi: &Pose2, xj: &Pose2) -> SMatrix<f64, 3, 3> {
     let dt = xj.translation.vector - xi.translation.vector;
     let dth = rzt * d_rot_t(&xi.rotation, &dt);
     let mut ji = SMatrix::<f64, 3, 3>::zeros();
@@ -185,11 +189,9 @@ fn se2_jacobian_i(xi: &Pose2, xj: &Pose2, z: &Pose2) -> SMatrix<f64, 3, 3> {
 
 /// de/dx_j of g2o's EDGE_SE2 residual: [[A, 0], [0, 1]].
 #[inline]
-fn se2_jacobian_j(xi: &Pose2, z: &Pose2) -> SMatrix<f64, 3, 3> {
-    let rzt = z.rotation.inverse().to_rotation_matrix().into_inner();
-    let a = rzt * xi.rotation.inverse().to_rotation_matrix().into_inner();
+fn se2_jacobian_j(a: &Matrix2<f64>) -> SMatrix<f64, 3, 3> {
     let mut jj = SMatrix::<f64, 3, 3>::zeros();
-    jj.fixed_view_mut::<2, 2>(0, 0).copy_from(&a);
+    jj.fixed_view_mut::<2, 2>(0, 0).copy_from(a);
     jj[(2, 2)] = 1.0;
     jj
 }
@@ -198,13 +200,15 @@ impl Linearize<3, 2> for Planar {
     #[inline]
     fn pose_edge(xi: &Pose2, xj: &Pose2, z: &Pose2) -> (SVector<f64, 3>, SMatrix<f64, 3, 3>, SMatrix<f64, 3, 3>) {
         let e = se2_residual(xi, xj, z);
-        (e, se2_jacobian_i(xi, xj, z), se2_jacobian_j(xi, z))
+        let (rzt, a) = se2_rotations(xi, z);
+        (e, se2_jacobian_i(&rzt, &a, xi, xj), se2_jacobian_j(&a))
     }
 
     #[inline]
     fn pose_jacobian_at(_: &Vector3<f64>, xi: &Pose2, xj: &Pose2, z: &Pose2, at_from: bool) -> SMatrix<f64, 3, 3> {
         // The plane's Jacobians need nothing of the residual (its atan2 least of all).
-        if at_from { se2_jacobian_i(xi, xj, z) } else { se2_jacobian_j(xi, z) }
+        let (rzt, a) = se2_rotations(xi, z);
+        if at_from { se2_jacobian_i(&rzt, &a, xi, xj) } else { se2_jacobian_j(&a) }
     }
     fn residual_vector(e: &Vector3<f64>) -> SVector<f64, 3> {
         *e
@@ -242,7 +246,7 @@ impl Linearize<3, 2> for Planar {
     fn pose_information(info: &Matrix3<f64>) -> SMatrix<f64, 3, 3> {
         *info
     }
-    fn point_information(info: &nalgebra::Matrix2<f64>) -> SMatrix<f64, 2, 2> {
+    fn point_information(info: &Matrix2<f64>) -> SMatrix<f64, 2, 2> {
         *info
     }
 
