@@ -140,7 +140,11 @@ pub fn chi2_and_counts<S: Space>(g: &Graph<S>, values: &[Value<S>]) -> (Chi2, Ed
 /// [`chi2`], with each pose-pose edge's residual pushed onto `kept` (cleared
 /// first) in edge order: Gauss-Seidel's next sweep relaxes each edge's lower
 /// end where these residuals still hold.
-pub fn chi2_keeping_residuals<S: Space>(g: &Graph<S>, values: &[Value<S>], kept: &mut Vec<S::PoseResidual>) -> Chi2 {
+pub(crate) fn chi2_keeping_residuals<S: Space>(
+    g: &Graph<S>,
+    values: &[Value<S>],
+    kept: &mut Vec<S::PoseResidual>,
+) -> Chi2 {
     kept.clear();
     chi2_counts_keeping(g, values, |r| kept.push(*r)).0
 }

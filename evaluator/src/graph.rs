@@ -50,9 +50,11 @@ pub trait Space: Copy + Debug + Send + Sync + 'static {
     fn transform_point(pose: &Self::Pose, point: &Self::Point) -> Self::Point;
     fn position(pose: &Self::Pose) -> Self::Point;
 
-    /// A pose-pose edge's residual as chi2 takes it, with what a solver's
-    /// Jacobian needs of its computation again (Gauss-Seidel keeps one
-    /// sweep's residuals for the next sweep's relaxations).
+    /// A pose-pose edge's residual as chi2 takes it, and in space the relative
+    /// pose it is taken of, which the Jacobians need too (Gauss-Seidel keeps
+    /// one sweep's residuals for the next sweep's relaxations). The solvers'
+    /// `Linearize::residual_vector` reads e out of it, as
+    /// [`Space::pose_residual_chi2`] does.
     type PoseResidual: Copy + Debug + Send + Sync;
 
     /// The residual of a pose-pose edge with measurement `z` from `xi` to `xj`.

@@ -48,7 +48,7 @@ pub struct CodeRunner {
 /// The host's bounds of online runs (ONLINE.md).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct OnlineSettings {
-    /// The longest one step may take, from its last line sent to its `DONE` read.
+    /// The longest one step may take, from before its first line is sent to its `DONE` read.
     pub step_limit: Duration,
     /// `incremental-naive` (a solve from scratch at every step) runs only on
     /// problems of at most this many vertices.

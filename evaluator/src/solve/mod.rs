@@ -946,8 +946,12 @@ fn newton_step<const N: usize>(h: SMatrix<f64, N, N>, b: &SVector<f64, N>) -> Op
 }
 
 /// Vertex `v` moved to the minimum of its edges' linearised chi2. `kept`:
-/// each pose-pose edge's residual at `values` wherever both of its ends are
-/// at or after `v` (in edge order; empty or short: computed here).
+/// each pose-pose edge's residual (in edge order; empty or short: each
+/// computed here), taken at an edge's lower end only. The caller's duty:
+/// those residuals are `values`' wherever both ends of an edge are at or
+/// after `v`, as they are when the last objective kept them and the sweep
+/// since has moved the vertices before `v` only (in index order, as
+/// [`gauss_seidel`]'s).
 fn relax_vertex<S: Linearize<P, L>, const P: usize, const L: usize>(
     g: &Graph<S>,
     weights: &Weights<P, L>,

@@ -330,18 +330,71 @@ fn kept_residuals_relax_as_computed_ones<S: Linearize<P, L>, const P: usize, con
     values.iter().zip(&g.vertices.values).filter(|(a, b)| format!("{a:?}") != format!("{b:?}")).count()
 }
 
+/// A small graph with loop closures both ways (`3 1` is taken at its
+/// `to` end, vertex 1, which is not fixed), an edge to itself, and, when
+/// `indefinite`, an information matrix that the solvers project (the
+/// objective's other path).
+fn closures(indefinite: bool) -> String {
+    let last = if indefinite { "EDGE_SE2 1 3 1.9 0 0 10 0 0 -1 0 10\n" } else { "" };
+    format!(
+        "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1.1 0.1 0.2\nVERTEX_SE2 2 2.0 0.3 0.1\nVERTEX_SE2 3 2.9 -0.2 -0.3\n\
+         EDGE_SE2 0 1 1 0 0 100 0 0 100 0 400\nEDGE_SE2 1 2 1 0 0 100 0 0 100 0 400\n\
+         EDGE_SE2 2 3 1 0 0 100 0 0 100 0 400\nEDGE_SE2 3 0 -3 0 0 50 0 0 50 0 200\n\
+         EDGE_SE2 2 0 -2 0.1 0 50 0 0 50 0 200\nEDGE_SE2 3 1 -1.9 0.2 0.1 50 0 0 50 0 200\n\
+         EDGE_SE2 3 3 0 0 0.1 10 0 0 10 0 10\n{last}"
+    )
+}
+
 #[test]
 fn gauss_seidel_takes_kept_residuals_only_where_they_still_hold() {
-    // The golden problems (poses and landmarks), and one with loop closures both ways and an edge to itself.
-    let closures = "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1.1 0.1 0.2\nVERTEX_SE2 2 2.0 0.3 0.1\nVERTEX_SE2 3 2.9 -0.2 -0.3\n\
-        EDGE_SE2 0 1 1 0 0 100 0 0 100 0 400\nEDGE_SE2 1 2 1 0 0 100 0 0 100 0 400\n\
-        EDGE_SE2 2 3 1 0 0 100 0 0 100 0 400\nEDGE_SE2 3 0 -3 0 0 50 0 0 50 0 200\n\
-        EDGE_SE2 2 0 -2 0.1 0 50 0 0 50 0 200\nEDGE_SE2 3 3 0 0 0.1 10 0 0 10 0 10\n";
-    for text in [PROBLEM_2D, PROBLEM_3D, closures] {
-        let moved = match problem(text) {
+    // The golden problems (poses and landmarks), and the small graph with and without a projected matrix.
+    for text in [PROBLEM_2D.to_owned(), PROBLEM_3D.to_owned(), closures(false), closures(true)] {
+        let moved = match problem(&text) {
             PoseGraph::Planar(g) => kept_residuals_relax_as_computed_ones(&g),
             PoseGraph::Spatial(g) => kept_residuals_relax_as_computed_ones(&g),
         };
         assert!(moved > 2, "{moved} vertices moved");
+    }
+    let PoseGraph::Planar(g) = problem(&closures(true)) else { unreachable!("2D") };
+    assert_eq!(Weights::new(&g).projected, 1, "the indefinite matrix is projected");
+}
+
+/// 25 Gauss-Seidel sweeps that compute every residual where they relax (as
+/// the solver did before it kept them), keeping the lowest objective's values.
+fn plain_sweeps<S: Linearize<P, L>, const P: usize, const L: usize>(g: &Graph<S>) -> String {
+    let weights = Weights::new(g);
+    let fixed = fixed_vertices(g);
+    let incidence = g.incidence();
+    let mut values = g.vertices.values.clone();
+    let (mut best, mut lowest) = (values.clone(), weights.objective(g, &values));
+    for _ in 0..25 {
+        for v in (0..values.len()).filter(|&v| !fixed[v]) {
+            values[v] = relax_vertex(g, &weights, &values, &[], v, incidence.at(v));
+        }
+        let objective = weights.objective(g, &values);
+        if objective < lowest {
+            (best, lowest) = (values.clone(), objective);
+        }
+    }
+    format!("{best:?}")
+}
+
+/// The solver's Gauss-Seidel, which keeps residuals, gives the plain sweeps' values to the bit.
+#[test]
+fn gauss_seidel_with_kept_residuals_gives_its_plain_sweeps_values() {
+    let mut options = Options::new(Method::GaussSeidel);
+    options.max_iterations = 25;
+    // Negative tolerances: no sweep stops it early.
+    (options.relative_tolerance, options.absolute_tolerance) = (-1.0, -1.0);
+    for text in [PROBLEM_2D.to_owned(), PROBLEM_3D.to_owned(), closures(false), closures(true)] {
+        let p = problem(&text);
+        let solved = solve(&p, &options);
+        assert_eq!(solved.report.iterations, 25);
+        let (want, got) = match (&p, &solved.estimate) {
+            (PoseGraph::Planar(g), Estimate::Planar(e)) => (plain_sweeps(g), format!("{:?}", e.values)),
+            (PoseGraph::Spatial(g), Estimate::Spatial(e)) => (plain_sweeps(g), format!("{:?}", e.values)),
+            _ => unreachable!("one dimension"),
+        };
+        assert_eq!(got, want);
     }
 }
