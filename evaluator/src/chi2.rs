@@ -137,16 +137,15 @@ pub fn chi2_and_counts<S: Space>(g: &Graph<S>, values: &[Value<S>]) -> (Chi2, Ed
     chi2_counts_keeping(g, values, |_| {})
 }
 
-/// [`chi2`], with each pose-pose edge's residual pushed onto `kept` (cleared
-/// first) in edge order: Gauss-Seidel's next sweep relaxes each edge's lower
-/// end where these residuals still hold.
-pub(crate) fn chi2_keeping_residuals<S: Space>(
+/// [`chi2`], handing each pose-pose edge's residual to `keep` in edge order:
+/// Gauss-Seidel keeps them, and its next sweep relaxes each edge's lower end
+/// where they still hold.
+pub(crate) fn chi2_handing_out<S: Space>(
     g: &Graph<S>,
     values: &[Value<S>],
-    kept: &mut Vec<S::PoseResidual>,
+    keep: impl FnMut(&S::PoseResidual),
 ) -> Chi2 {
-    kept.clear();
-    chi2_counts_keeping(g, values, |r| kept.push(*r)).0
+    chi2_counts_keeping(g, values, keep).0
 }
 
 fn chi2_counts_keeping<S: Space>(

@@ -31,7 +31,7 @@ pub fn fill_reducing_order(n: usize, pairs: &[(usize, usize)]) -> Result<Vec<usi
     system::fill_reducing_order(n, pairs)
 }
 
-use crate::chi2::{chi2, chi2_keeping_residuals};
+use crate::chi2::{chi2, chi2_handing_out};
 use crate::graph::{Estimate, Graph, IncidentEdge, PoseGraph, Value, Vertices};
 
 /// A reference solver.
@@ -313,10 +313,7 @@ impl<const P: usize, const L: usize> Weights<P, L> {
     /// What the least-squares solvers minimise: chi2 itself unless some
     /// matrices were replaced (in [`Chart::G2o`], as chi2).
     fn objective<S: Linearize<P, L>>(&self, g: &Graph<S>, values: &[Value<S>]) -> f64 {
-        if self.projected == 0 {
-            return chi2(g, values).total;
-        }
-        self.projected_objective(g, values, |_| {})
+        self.objective_handing_out(g, values, |_| {})
     }
 
     /// [`Self::objective`], with each pose-pose edge's residual pushed onto
@@ -327,11 +324,8 @@ impl<const P: usize, const L: usize> Weights<P, L> {
         values: &[Value<S>],
         kept: &mut Vec<S::PoseResidual>,
     ) -> f64 {
-        if self.projected == 0 {
-            return chi2_keeping_residuals(g, values, kept).total;
-        }
         kept.clear();
-        let total = self.projected_objective(g, values, |r| kept.push(*r));
+        let total = self.objective_handing_out(g, values, |r| kept.push(*r));
         if kept.len() != g.pose_edges.len() {
             // An edge without two poses kept nothing: the next sweep computes every residual.
             kept.clear();
@@ -339,12 +333,16 @@ impl<const P: usize, const L: usize> Weights<P, L> {
         total
     }
 
-    fn projected_objective<S: Linearize<P, L>>(
+    /// [`Self::objective`], handing each pose-pose edge's residual to `keep` in edge order.
+    fn objective_handing_out<S: Linearize<P, L>>(
         &self,
         g: &Graph<S>,
         values: &[Value<S>],
         mut keep: impl FnMut(&S::PoseResidual),
     ) -> f64 {
+        if self.projected == 0 {
+            return chi2_handing_out(g, values, keep).total;
+        }
         let mut total = 0.0;
         for (e, w) in g.pose_edges.iter().zip(&self.pose) {
             if let (Value::Pose(xi), Value::Pose(xj)) = (&values[e.from as usize], &values[e.to as usize]) {
