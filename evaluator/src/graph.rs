@@ -52,13 +52,16 @@ pub trait Space: Copy + Debug + Send + Sync + 'static {
 
     /// A pose-pose edge's residual as chi2 takes it, and in space the relative
     /// pose it is taken of, which the Jacobians need too (Gauss-Seidel keeps
-    /// one sweep's residuals for the next sweep's relaxations). The solvers'
-    /// `Linearize::residual_vector` reads e out of it, as
-    /// [`Space::pose_residual_chi2`] does.
+    /// one sweep's residuals for the next sweep's relaxations).
     type PoseResidual: Copy + Debug + Send + Sync;
+    /// A pose-pose edge's error vector e, what chi2 is of.
+    type PoseError: Copy + Debug;
 
     /// The residual of a pose-pose edge with measurement `z` from `xi` to `xj`.
     fn pose_edge_residual(xi: &Self::Pose, xj: &Self::Pose, z: &Self::Pose) -> Self::PoseResidual;
+    /// The error vector e of a residual: the one reading of it that chi2
+    /// ([`Space::pose_residual_chi2`]) and the solvers' linearisations share.
+    fn pose_error(r: &Self::PoseResidual) -> Self::PoseError;
     /// e^T Omega e of a pose-pose edge's residual.
     fn pose_residual_chi2(r: &Self::PoseResidual, info: &Self::PoseInfo) -> f64;
     /// e^T Omega e of a pose-pose edge with measurement `z` from `xi` to `xj`.
@@ -92,6 +95,7 @@ impl Space for Planar {
     type PoseInfo = Matrix3<f64>;
     type PointInfo = Matrix2<f64>;
     type PoseResidual = Vector3<f64>;
+    type PoseError = Vector3<f64>;
 
     fn identity() -> Pose2 {
         Pose2::identity()
@@ -118,7 +122,11 @@ impl Space for Planar {
     fn pose_edge_residual(xi: &Pose2, xj: &Pose2, z: &Pose2) -> Vector3<f64> {
         se2_residual(xi, xj, z)
     }
-    fn pose_residual_chi2(e: &Vector3<f64>, info: &Matrix3<f64>) -> f64 {
+    fn pose_error(e: &Vector3<f64>) -> Vector3<f64> {
+        *e
+    }
+    fn pose_residual_chi2(r: &Vector3<f64>, info: &Matrix3<f64>) -> f64 {
+        let e = Self::pose_error(r);
         e.dot(&(info * e))
     }
 
@@ -144,6 +152,7 @@ impl Space for Spatial {
     type PoseInfo = Matrix6<f64>;
     type PointInfo = Matrix3<f64>;
     type PoseResidual = Se3Residual;
+    type PoseError = Vector6<f64>;
 
     fn identity() -> Pose3 {
         Pose3::identity()
@@ -170,8 +179,12 @@ impl Space for Spatial {
     fn pose_edge_residual(xi: &Pose3, xj: &Pose3, z: &Pose3) -> Se3Residual {
         se3_residual(xi, xj, z)
     }
+    fn pose_error(r: &Se3Residual) -> Vector6<f64> {
+        r.residual
+    }
     fn pose_residual_chi2(r: &Se3Residual, info: &Matrix6<f64>) -> f64 {
-        r.residual.dot(&(info * r.residual))
+        let e = Self::pose_error(r);
+        e.dot(&(info * e))
     }
 
     fn point_edge_chi2(xi: &Pose3, offset: &Pose3, l: &Point3, z: &Point3, info: &Matrix3<f64>) -> f64 {
@@ -184,7 +197,8 @@ impl Space for Spatial {
 /// g2o's EDGE_SE3:QUAT residual and the relative pose it is taken of.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Se3Residual {
-    pub residual: Vector6<f64>,
+    /// e, read through [`Space::pose_error`] only.
+    residual: Vector6<f64>,
     /// D = Z^-1 (X_i^-1 X_j).
     pub delta: Pose3,
 }

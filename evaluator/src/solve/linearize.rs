@@ -84,7 +84,7 @@ impl Chart {
 /// A dimension the solvers can work in: `P` degrees of freedom per pose, `L` per landmark.
 /// The plain methods are `Chart::G2o`'s; the `lie_` ones `Chart::Lie`'s,
 /// g2o's unless a dimension has its own.
-pub trait Linearize<const P: usize, const L: usize>: Space {
+pub trait Linearize<const P: usize, const L: usize>: Space<PoseError = SVector<f64, P>> {
     /// e, de/dx_i, de/dx_j of a pose-pose edge.
     fn pose_edge(
         xi: &Self::Pose,
@@ -101,7 +101,7 @@ pub trait Linearize<const P: usize, const L: usize>: Space {
         at_from: bool,
     ) -> (SVector<f64, P>, SMatrix<f64, P, P>) {
         let r = Self::pose_edge_residual(xi, xj, z);
-        (Self::residual_vector(&r), Self::pose_jacobian_at(&r, xi, xj, z, at_from))
+        (Self::pose_error(&r), Self::pose_jacobian_at(&r, xi, xj, z, at_from))
     }
     /// The Jacobian of [`Self::pose_edge_at`], from the edge's residual `r` at
     /// `xi` and `xj` (as [`Space::pose_edge_residual`] gives it).
@@ -112,8 +112,6 @@ pub trait Linearize<const P: usize, const L: usize>: Space {
         z: &Self::Pose,
         at_from: bool,
     ) -> SMatrix<f64, P, P>;
-    /// The residual vector e of a pose-pose edge's residual (what chi2 is of).
-    fn residual_vector(r: &Self::PoseResidual) -> SVector<f64, P>;
     /// e, de/dx_i, de/dl of a pose-landmark edge.
     fn landmark_edge(
         xi: &Self::Pose,
@@ -123,7 +121,7 @@ pub trait Linearize<const P: usize, const L: usize>: Space {
     ) -> (SVector<f64, L>, SMatrix<f64, L, P>, SMatrix<f64, L, L>);
     /// The residual alone (what [`Self::pose_edge`] returns first).
     fn pose_residual(xi: &Self::Pose, xj: &Self::Pose, z: &Self::Pose) -> SVector<f64, P> {
-        Self::residual_vector(&Self::pose_edge_residual(xi, xj, z))
+        Self::pose_error(&Self::pose_edge_residual(xi, xj, z))
     }
     /// The residual alone (what [`Self::landmark_edge`] returns first).
     fn landmark_residual(xi: &Self::Pose, offset: &Self::Pose, l: &Self::Point, z: &Self::Point) -> SVector<f64, L>;
@@ -209,9 +207,6 @@ impl Linearize<3, 2> for Planar {
         // The plane's Jacobians need nothing of the residual (its atan2 least of all).
         let (rzt, a) = se2_rotations(xi, z);
         if at_from { se2_jacobian_i(&rzt, &a, xi, xj) } else { se2_jacobian_j(&a) }
-    }
-    fn residual_vector(e: &Vector3<f64>) -> SVector<f64, 3> {
-        *e
     }
 
     fn landmark_edge(
@@ -379,15 +374,12 @@ fn se3_jacobian_i(z: &Pose3, delta: &Pose3) -> SMatrix<f64, 6, 6> {
 
 impl Linearize<6, 3> for Spatial {
     fn pose_edge(xi: &Pose3, xj: &Pose3, z: &Pose3) -> (SVector<f64, 6>, SMatrix<f64, 6, 6>, SMatrix<f64, 6, 6>) {
-        let Se3Residual { residual: e, delta } = se3_residual(xi, xj, z);
-        (e, se3_jacobian_i(z, &delta), se3_jacobian_j(&delta))
+        let r = se3_residual(xi, xj, z);
+        (Self::pose_error(&r), se3_jacobian_i(z, &r.delta), se3_jacobian_j(&r.delta))
     }
 
     fn pose_jacobian_at(r: &Se3Residual, _: &Pose3, _: &Pose3, z: &Pose3, at_from: bool) -> SMatrix<f64, 6, 6> {
         if at_from { se3_jacobian_i(z, &r.delta) } else { se3_jacobian_j(&r.delta) }
-    }
-    fn residual_vector(r: &Se3Residual) -> SVector<f64, 6> {
-        r.residual
     }
 
     fn landmark_edge(

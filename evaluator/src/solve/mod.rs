@@ -348,7 +348,7 @@ impl<const P: usize, const L: usize> Weights<P, L> {
             if let (Value::Pose(xi), Value::Pose(xj)) = (&values[e.from as usize], &values[e.to as usize]) {
                 let residual = S::pose_edge_residual(xi, xj, &e.measurement);
                 keep(&residual);
-                let r = S::residual_vector(&residual);
+                let r = S::pose_error(&residual);
                 total += r.dot(&(w * r));
             }
         }
@@ -977,7 +977,7 @@ fn relax_vertex<S: Linearize<P, L>, const P: usize, const L: usize>(
                             (r, ji + jj)
                         } else if let Some(residual) = kept.get(k as usize).filter(|_| lower) {
                             let j = S::pose_jacobian_at(residual, xi, xj, &e.measurement, at_from);
-                            (S::residual_vector(residual), j)
+                            (S::pose_error(residual), j)
                         } else {
                             // Only this end's Jacobian: the other end is held.
                             S::pose_edge_at(xi, xj, &e.measurement, at_from)
