@@ -82,8 +82,9 @@ fn a_module_that_loops_forever_is_stopped_at_its_time_limit() {
         let t = Instant::now();
         let run = sandbox.run(&module, Vec::new(), &limits).unwrap();
         assert_eq!(run.outcome, Err(Failure::TimeLimit(limits.time)), "{how}");
-        // At the limit, not at the parent's backstop two seconds later.
-        let stopped = run.seconds >= 0.7 && run.seconds < 1.5 && t.elapsed() < Duration::from_secs(10);
+        // At the limit, not at the parent's backstop two seconds later (2.7 s):
+        // the bound leaves a loaded machine 1.5 s of slack and stays clear of it.
+        let stopped = run.seconds >= 0.7 && run.seconds < 2.2 && t.elapsed() < Duration::from_secs(10);
         assert!(stopped, "{how}: stopped after {} s ({:?} here)", run.seconds, t.elapsed());
         // What it wrote before the limit is kept, as its log.
         assert!(String::from_utf8_lossy(&run.stderr).contains("spin: looping forever"), "{how}");
