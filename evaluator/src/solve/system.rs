@@ -13,7 +13,7 @@ use faer::sparse::linalg::cholesky::{
     CholeskySymbolicParams, SymbolicCholesky, SymmetricOrdering, factorize_symbolic_cholesky,
 };
 use faer::sparse::linalg::{SupernodalThreshold, amd, colamd};
-use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMat, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
 use nalgebra::SMatrix;
 
@@ -153,26 +153,13 @@ impl System {
         let nnz = row_idx.len();
         let n = layout.n;
         // faer's symbolic analysis reads a pattern in the identity ordering as
-        // an upper triangle whatever side it is told, so it gets H's upper one,
+        // an upper triangle whatever side it is told, so it gets an upper one,
         // built from the blocks as the lower one was (a scalar transpose of the
         // lower one took as long as the analysis itself on small problems).
-        let (upper_col_ptr, upper_row_idx) = upper_pattern(&layout, &offsets, nnz);
+        let (upper_col_ptr, upper_row_idx) = analysed_pattern(&layout, &offsets);
         let upper = SymbolicSparseColMat::new_checked(n, n, upper_col_ptr, None, upper_row_idx);
         let symbolic_pattern = SymbolicSparseColMat::new_checked(n, n, col_ptr.clone(), None, row_idx);
-        let symbolic = factorize_symbolic_cholesky(
-            upper.as_ref(),
-            Side::Upper,
-            SymmetricOrdering::Identity,
-            // Pose graphs have dense 3x3 / 6x6 blocks: the supernodal factorisation
-            // works on them with dense kernels, which faer's automatic choice
-            // does not always see (on parking_garage it picks the simplicial one: 0.087 s
-            // against 0.049 s forced, BENCHMARKS.md section 4).
-            CholeskySymbolicParams {
-                supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
-                ..Default::default()
-            },
-        )
-        .map_err(|e| LinearError::Setup(format!("{e:?}")))?;
+        let symbolic = analyse(upper.as_ref())?;
         let scratch = symbolic
             .factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default())
             .or(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
@@ -338,15 +325,38 @@ fn amd_of_pairs(n: usize, pairs: impl Iterator<Item = (usize, usize)>) -> Result
     amd_of_upper(n, col_ptr, row_idx)
 }
 
-/// The upper triangle by columns of the block pattern with the given pairs
-/// (a < b, sorted, as [`System::new`] keeps them) and `nnz` entries: each
-/// column of block b holds the rows of its neighbours a < b (ascending), then
-/// its own diagonal block's rows down to the diagonal.
-fn upper_pattern(layout: &Layout, pairs: &[(u32, u32, usize)], nnz: usize) -> (Vec<usize>, Vec<usize>) {
+/// faer's symbolic analysis of an upper triangle's pattern, in its order.
+fn analyse(upper: SymbolicSparseColMatRef<'_, usize>) -> Result<SymbolicCholesky<usize>, LinearError> {
+    factorize_symbolic_cholesky(
+        upper,
+        Side::Upper,
+        SymmetricOrdering::Identity,
+        // Pose graphs have dense 3x3 / 6x6 blocks: the supernodal factorisation
+        // works on them with dense kernels, which faer's automatic choice
+        // does not always see (on parking_garage it picks the simplicial one: 0.087 s
+        // against 0.049 s forced, BENCHMARKS.md section 4).
+        CholeskySymbolicParams {
+            supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+            ..Default::default()
+        },
+    )
+    .map_err(|e| LinearError::Setup(format!("{e:?}")))
+}
+
+/// The pattern faer's symbolic analysis gets, by columns of an upper
+/// triangle: each diagonal block whole, and of each pair of blocks (a < b,
+/// sorted, as [`System::new`] keeps them) only the first row of a, against
+/// every column of b. Its factor is H's, entry for entry: a's dense diagonal
+/// block joins a's first scalar to the others, so eliminating it couples them
+/// all to b, and the entries left out come back as fill. The elimination
+/// graph, so the tree, the column counts and the supernodes, are the same;
+/// the analysis reads a block's row once, not once per scalar (on sphere2500
+/// a third of the entries).
+fn analysed_pattern(layout: &Layout, pairs: &[(u32, u32, usize)]) -> (Vec<usize>, Vec<usize>) {
     let mut by_column: Vec<(u32, u32)> = pairs.iter().map(|&(a, b, _)| (b, a)).collect();
     by_column.sort_unstable();
     let mut col_ptr = Vec::with_capacity(layout.n + 1);
-    let mut row_idx = Vec::with_capacity(nnz);
+    let mut row_idx = Vec::new();
     col_ptr.push(0);
     let mut k = 0;
     for b in 0..layout.start.len() {
@@ -356,10 +366,7 @@ fn upper_pattern(layout: &Layout, pairs: &[(u32, u32, usize)], nnz: usize) -> (V
         }
         let s = layout.start[b];
         for c in 0..layout.size[b] {
-            for &(_, a) in &by_column[first..k] {
-                let t = layout.start[a as usize];
-                row_idx.extend(t..t + layout.size[a as usize]);
-            }
+            row_idx.extend(by_column[first..k].iter().map(|&(_, a)| layout.start[a as usize]));
             row_idx.extend(s..=s + c);
             col_ptr.push(row_idx.len());
         }
@@ -665,6 +672,49 @@ mod tests {
             prefactorize_symbolic_cholesky(&mut etree, &mut counts, pattern.as_ref(), MemStack::new(&mut buffer));
             let want: f64 = counts.iter().map(|&m| (m * m) as f64).sum();
             assert_eq!(factor_flops(&order, &sizes, &pairs), want, "seed {seed}");
+        }
+    }
+
+    /// The pattern faer's analysis gets (a block's first row per pair) gives
+    /// the factor of H's whole upper triangle: the same supernodes with the
+    /// same rows, with blocks of different sizes and a fixed vertex.
+    #[test]
+    fn the_analysed_pattern_gives_the_whole_triangles_factor() {
+        use faer::sparse::linalg::cholesky::SymbolicCholeskyRaw;
+        for seed in 1..6 {
+            let (sizes, pairs) = random_graph(80, &[3, 2, 6], 60, seed);
+            let mut fixed = vec![false; sizes.len()];
+            fixed[7] = true;
+            let layout = Layout::new(sizes.iter().copied(), &fixed);
+            let couplings: Vec<(u32, u32)> =
+                pairs.iter().map(|&(a, b)| (layout.block_of[a as usize], layout.block_of[b as usize])).collect();
+            let Ok(sys) = System::new(layout, couplings.into_iter()) else { panic!("a valid pattern") };
+            // H's whole upper triangle: the transpose of the lower one the system fills.
+            let n = sys.layout.n;
+            let mut columns: Vec<Vec<usize>> = vec![Vec::new(); n];
+            for c in 0..n {
+                for &r in &sys.symbolic_pattern.row_idx()[sys.col_ptr[c]..sys.col_ptr[c + 1]] {
+                    columns[r].push(c);
+                }
+            }
+            let mut col_ptr = vec![0usize];
+            let mut row_idx = Vec::new();
+            for c in columns {
+                row_idx.extend(c);
+                col_ptr.push(row_idx.len());
+            }
+            let whole = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx);
+            let Ok(want) = analyse(whole.as_ref()) else { panic!("an analysis") };
+            let (SymbolicCholeskyRaw::Supernodal(got), SymbolicCholeskyRaw::Supernodal(want)) =
+                (sys.symbolic.raw(), want.raw())
+            else {
+                panic!("supernodal, as forced")
+            };
+            assert!(got.n_supernodes() > 1, "seed {seed}: more than one supernode");
+            assert_eq!(got.supernode_begin(), want.supernode_begin(), "seed {seed}");
+            assert_eq!(got.col_ptr_for_row_idx(), want.col_ptr_for_row_idx(), "seed {seed}");
+            assert_eq!(got.row_idx(), want.row_idx(), "seed {seed}");
+            assert_eq!(got.len_val(), want.len_val(), "seed {seed}");
         }
     }
 
