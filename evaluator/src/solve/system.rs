@@ -326,6 +326,16 @@ fn amd_of_pairs(n: usize, pairs: impl Iterator<Item = (usize, usize)>) -> Result
 }
 
 /// faer's symbolic analysis of an upper triangle's pattern, in its order.
+///
+/// [`System::new`] hands it fewer entries than H has ([`analysed_pattern`]),
+/// and faer 0.24's numeric step reads only the factor's structure on the
+/// path taken here: no permutation (the identity ordering) and H given by
+/// its lower triangle, the side the supernodal factor wants. faer keeps the
+/// analysed count of entries, and sizes by it the copies it makes to permute
+/// or transpose H; with another ordering, `Side::Upper` or the simplicial
+/// factor those copies would be too short (a panic, not a wrong factor).
+/// The unit tests run the numeric step on such a system; check them after
+/// a faer upgrade.
 fn analyse(upper: SymbolicSparseColMatRef<'_, usize>) -> Result<SymbolicCholesky<usize>, LinearError> {
     factorize_symbolic_cholesky(
         upper,
@@ -344,12 +354,13 @@ fn analyse(upper: SymbolicSparseColMatRef<'_, usize>) -> Result<SymbolicCholesky
 }
 
 /// The pattern faer's symbolic analysis gets, by columns of an upper
-/// triangle: each diagonal block whole, and of each pair of blocks (a < b,
-/// sorted, as [`System::new`] keeps them) only the first row of a, against
-/// every column of b. Its factor is H's, entry for entry: a's dense diagonal
-/// block joins a's first scalar to the others, so eliminating it couples them
-/// all to b, and the entries left out come back as fill. The elimination
-/// graph, so the tree, the column counts and the supernodes, are the same;
+/// triangle: each diagonal block's upper triangle whole, and of each pair of
+/// blocks (a < b, sorted, as [`System::new`] keeps them) only the first row of
+/// a, against every column of b. Its factor has H's factor's structure, entry
+/// for entry: a's dense diagonal block joins a's first scalar to the others,
+/// so eliminating it couples them all to b, and the entries left out come
+/// back as fill. The filled graph, so the tree, the column counts and the
+/// supernodes, are the same;
 /// the analysis reads a block's row once, not once per scalar (on sphere2500
 /// a third of the entries).
 fn analysed_pattern(layout: &Layout, pairs: &[(u32, u32, usize)]) -> (Vec<usize>, Vec<usize>) {
