@@ -15,21 +15,26 @@ use nalgebra::{ArrayStorage, SMatrix};
 
 /// A B, as nalgebra's `a * b` rounds it.
 #[inline(always)]
+#[allow(clippy::needless_range_loop, reason = "the indices are the sums' order, written out")]
 pub(super) fn mul<const R: usize, const K: usize, const C: usize>(
     a: &SMatrix<f64, R, K>,
     b: &SMatrix<f64, K, C>,
 ) -> SMatrix<f64, R, C> {
     const { assert!(K > 0, "a product over no terms") };
     // Column-major: a[k] is A's column k, b[j][k] is B's entry (k, j).
+    // Index loops over the constant sizes: the compiler unrolls them whatever
+    // it decides about inlining iterator adapters, which it did not always do
+    // in the solvers' larger functions (a zip and a skip left in the loop made
+    // a parking_garage solve count 13 % more instructions in one build).
     let (a, b) = (&a.data.0, &b.data.0);
     let mut c = [[0.0; R]; C];
-    for (column, b_column) in c.iter_mut().zip(b) {
-        for (entry, a_entry) in column.iter_mut().zip(&a[0]) {
-            *entry = a_entry * b_column[0];
+    for j in 0..C {
+        for i in 0..R {
+            c[j][i] = a[0][i] * b[j][0];
         }
-        for (a_column, b_entry) in a.iter().zip(b_column).skip(1) {
-            for (entry, a_entry) in column.iter_mut().zip(a_column) {
-                *entry += a_entry * b_entry;
+        for k in 1..K {
+            for i in 0..R {
+                c[j][i] += a[k][i] * b[j][k];
             }
         }
     }
