@@ -114,7 +114,7 @@ fn for_each_edge_keeping<S: Space>(
     for e in &g.pose_edges {
         let r = S::pose_edge_residual(pose(e.from), pose(e.to), &e.measurement);
         keep(&r);
-        let c = S::pose_residual_chi2(&r, &e.information);
+        let c = S::pose_residual_chi2(&r, g.information(e));
         let kind = if ranks.is_odometry(e.from, e.to) { EdgeKind::Odometry } else { EdgeKind::LoopClosure };
         f(kind, e.from, e.to, c);
     }

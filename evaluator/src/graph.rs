@@ -43,6 +43,8 @@ pub trait Space: Copy + Debug + Send + Sync + 'static {
     fn identity() -> Self::Pose;
     /// Whether an information matrix is positive definite (its Cholesky factor exists).
     fn pose_information_is_positive_definite(info: &Self::PoseInfo) -> bool;
+    /// A pose information matrix's entries (column by column).
+    fn information_entries(info: &Self::PoseInfo) -> &[f64];
     fn point_information_is_positive_definite(info: &Self::PointInfo) -> bool;
     fn compose(a: &Self::Pose, b: &Self::Pose) -> Self::Pose;
     fn inverse(a: &Self::Pose) -> Self::Pose;
@@ -103,6 +105,9 @@ impl Space for Planar {
     fn pose_information_is_positive_definite(info: &Matrix3<f64>) -> bool {
         info.cholesky().is_some()
     }
+    fn information_entries(info: &Matrix3<f64>) -> &[f64] {
+        info.as_slice()
+    }
     fn point_information_is_positive_definite(info: &Matrix2<f64>) -> bool {
         info.cholesky().is_some()
     }
@@ -159,6 +164,9 @@ impl Space for Spatial {
     }
     fn pose_information_is_positive_definite(info: &Matrix6<f64>) -> bool {
         info.cholesky().is_some()
+    }
+    fn information_entries(info: &Matrix6<f64>) -> &[f64] {
+        info.as_slice()
     }
     fn point_information_is_positive_definite(info: &Matrix3<f64>) -> bool {
         info.cholesky().is_some()
@@ -347,7 +355,58 @@ pub struct PoseEdge<S: Space> {
     pub from: u32,
     pub to: u32,
     pub measurement: S::Pose,
-    pub information: S::PoseInfo,
+    /// Its information matrix: an index into the graph's `pose_informations`
+    /// ([`Graph::information`]).
+    pub info: u32,
+}
+
+/// A graph's pose-edge information matrices, each stored once: most files
+/// give their edges a handful of matrices (M3500 one, a million-pose file
+/// one), and a 6x6 matrix takes 288 bytes, an edge without it 72.
+/// A matrix equal bit for bit to one of the last few distinct ones gets that
+/// one's index, so the table never holds more matrices than the edges do.
+#[derive(Debug, Clone)]
+pub struct PoseInformations<S: Space> {
+    table: Vec<S::PoseInfo>,
+    /// Indices of the last distinct matrices, the latest first.
+    recent: [u32; 4],
+    recent_len: usize,
+}
+
+impl<S: Space> Default for PoseInformations<S> {
+    fn default() -> Self {
+        PoseInformations { table: Vec::new(), recent: [0; 4], recent_len: 0 }
+    }
+}
+
+impl<S: Space> PoseInformations<S> {
+    /// The index of `information`: a recent one's if it has the same bits, else a new one.
+    pub fn index(&mut self, information: S::PoseInfo) -> u32 {
+        for k in 0..self.recent_len {
+            let at = self.recent[k];
+            if same_bits(S::information_entries(&self.table[at as usize]), S::information_entries(&information)) {
+                self.recent.copy_within(0..k, 1);
+                self.recent[0] = at;
+                return at;
+            }
+        }
+        let at = self.table.len() as u32;
+        self.table.push(information);
+        let kept = self.recent.len();
+        self.recent.copy_within(0..kept - 1, 1);
+        self.recent[0] = at;
+        self.recent_len = (self.recent_len + 1).min(kept);
+        at
+    }
+
+    /// The table, index by index.
+    pub fn into_table(self) -> Vec<S::PoseInfo> {
+        self.table
+    }
+}
+
+fn same_bits(a: &[f64], b: &[f64]) -> bool {
+    a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
 }
 
 /// A landmark position measured in the frame of pose `pose` (times `offset`).
@@ -366,6 +425,8 @@ pub struct LandmarkEdge<S: Space> {
 pub struct Graph<S: Space> {
     pub vertices: Vertices<S>,
     pub pose_edges: Vec<PoseEdge<S>>,
+    /// The pose edges' information matrices, which their `info` index.
+    pub pose_informations: Vec<S::PoseInfo>,
     pub landmark_edges: Vec<LandmarkEdge<S>>,
     /// Vertices held fixed (g2o FIX lines), dense indices.
     pub fixed: Vec<u32>,
@@ -377,6 +438,11 @@ pub struct Graph<S: Space> {
 }
 
 impl<S: Space> Graph<S> {
+    /// A pose edge's information matrix.
+    pub fn information(&self, e: &PoseEdge<S>) -> &S::PoseInfo {
+        &self.pose_informations[e.info as usize]
+    }
+
     pub fn edge_count(&self) -> usize {
         self.pose_edges.len() + self.landmark_edges.len()
     }
@@ -416,7 +482,7 @@ impl<S: Space> Graph<S> {
 
 /// How many of a graph's edges have an information matrix that is not positive definite.
 pub fn non_positive_definite_edges<S: Space>(g: &Graph<S>) -> usize {
-    g.pose_edges.iter().filter(|e| !S::pose_information_is_positive_definite(&e.information)).count()
+    g.pose_edges.iter().filter(|e| !S::pose_information_is_positive_definite(g.information(e))).count()
         + g.landmark_edges.iter().filter(|e| !S::point_information_is_positive_definite(&e.information)).count()
 }
 
@@ -496,5 +562,33 @@ impl PoseGraph {
             PoseGraph::Planar(g) => Estimate::Planar(g.vertices.clone()),
             PoseGraph::Spatial(g) => Estimate::Spatial(g.vertices.clone()),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Equal matrices share an entry while they are among the last four
+    /// distinct ones; one bit apart (a zero's sign) they do not.
+    #[test]
+    fn pose_informations_share_recent_equal_matrices_bit_for_bit() {
+        let m = |d: f64| Matrix3::from_diagonal(&Vector3::new(1.0, 2.0, d));
+        let mut t = PoseInformations::<Planar>::default();
+        let (a, b) = (t.index(m(3.0)), t.index(m(4.0)));
+        assert_eq!((a, b), (0, 1));
+        assert_eq!([t.index(m(3.0)), t.index(m(4.0)), t.index(m(3.0))], [a, b, a], "alternating matrices share");
+        let mut zero = m(3.0);
+        zero[(0, 1)] = -0.0;
+        assert_eq!(t.index(zero), 2, "-0 is another matrix's bits");
+        // Three more distinct ones push m(4.0) (the least recent) out of the four kept.
+        for d in [5.0, 6.0, 7.0] {
+            t.index(m(d));
+        }
+        assert_eq!(t.index(m(4.0)), 6, "out of the recent ones: stored again");
+        assert_eq!(t.index(m(7.0)), 5);
+        let table = t.into_table();
+        assert_eq!(table.len(), 7);
+        assert_eq!(table[6], m(4.0));
     }
 }

@@ -225,7 +225,7 @@ fn flatten_graph<S: Flat>(g: &Graph<S>, out: &mut Flattened) {
     for e in &g.pose_edges {
         out.ends.extend([e.from, e.to]);
         e.measurement.nums(&mut out.nums);
-        e.information.nums(&mut out.nums);
+        g.information(e).nums(&mut out.nums);
     }
     for e in &g.landmark_edges {
         out.ends.extend([e.pose, e.landmark]);

@@ -9,7 +9,8 @@ use super::records::Record;
 use crate::error::ParseError;
 use crate::geometry::Pose3;
 use crate::graph::{
-    Estimate, Graph, IncidentEdge, LandmarkEdge, Planar, PoseEdge, PoseGraph, Space, Spatial, Value, Vertices,
+    Estimate, Graph, IncidentEdge, LandmarkEdge, Planar, PoseEdge, PoseGraph, PoseInformations, Space, Spatial, Value,
+    Vertices,
 };
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -25,6 +26,7 @@ struct Parts<S: Space> {
     vertex_values: Vec<Value<S>>,
     vertex_lines: Vec<u32>,
     pose_edges: Vec<PoseEdge<S>>,
+    pose_informations: PoseInformations<S>,
     pose_ends: Vec<[u64; 2]>,
     pose_lines: Vec<u32>,
     landmark_edges: Vec<LandmarkEdge<S>>,
@@ -42,6 +44,7 @@ impl<S: Space> Default for Parts<S> {
             vertex_values: Vec::new(),
             vertex_lines: Vec::new(),
             pose_edges: Vec::new(),
+            pose_informations: PoseInformations::default(),
             pose_ends: Vec::new(),
             pose_lines: Vec::new(),
             landmark_edges: Vec::new(),
@@ -219,7 +222,8 @@ impl<S: Space> Parts<S> {
     }
 
     fn push_pose_edge(&mut self, from: u64, to: u64, measurement: S::Pose, information: S::PoseInfo, line: u32) {
-        self.pose_edges.push(PoseEdge { from: 0, to: 0, measurement, information });
+        let info = self.pose_informations.index(information);
+        self.pose_edges.push(PoseEdge { from: 0, to: 0, measurement, info });
         self.pose_ends.push([from, to]);
         self.pose_lines.push(line);
     }
@@ -344,6 +348,7 @@ fn finish_graph<S: Space>(
     let mut graph = Graph {
         vertices,
         pose_edges: parts.pose_edges,
+        pose_informations: parts.pose_informations.into_table(),
         landmark_edges: parts.landmark_edges,
         fixed,
         equivalences,

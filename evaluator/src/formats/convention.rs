@@ -47,8 +47,8 @@ pub fn in_convention(problem: &PoseGraph, convention: Convention) -> PoseGraph {
         (PoseGraph::Spatial(g), Convention::Gtsam) => {
             let half = Matrix6::from_diagonal(&nalgebra::Vector6::new(1.0, 1.0, 1.0, 0.5, 0.5, 0.5));
             let mut g = g.clone();
-            for e in &mut g.pose_edges {
-                e.information = half * e.information * half;
+            for information in &mut g.pose_informations {
+                *information = half * *information * half;
             }
             PoseGraph::Spatial(g)
         }
@@ -69,7 +69,7 @@ mod tests {
         let p = read_problem("p.g2o", text.as_bytes(), None).unwrap();
         let PoseGraph::Spatial(g) = in_convention(&p, Convention::Gtsam) else { panic!("3D") };
         let PoseGraph::Spatial(o) = &p else { panic!("3D") };
-        let (a, b) = (&o.pose_edges[0].information, &g.pose_edges[0].information);
+        let (a, b) = (o.information(&o.pose_edges[0]), g.information(&g.pose_edges[0]));
         for i in 0..6 {
             for j in 0..6 {
                 let scale = match (i < 3, j < 3) {
@@ -88,6 +88,6 @@ mod tests {
                 .unwrap();
         let PoseGraph::Planar(a) = &planar else { panic!("2D") };
         let PoseGraph::Planar(b) = in_convention(&planar, Convention::Gtsam) else { panic!("2D") };
-        assert_eq!(a.pose_edges[0].information, b.pose_edges[0].information);
+        assert_eq!(a.information(&a.pose_edges[0]), b.information(&b.pose_edges[0]));
     }
 }

@@ -86,14 +86,14 @@ fn edge_only_toro_or_isam_files_need_a_format() {
 fn toro_information_order_is_xx_xy_yy_tt_xt_yt() {
     let g = planar("VERTEX2 0 0 0 0\nVERTEX2 1 1 0 0\nEDGE2 0 1 1 0 0 1 2 3 4 5 6\n", None);
     let want = Matrix3::new(1.0, 2.0, 5.0, 2.0, 3.0, 6.0, 5.0, 6.0, 4.0);
-    assert_eq!(g.pose_edges[0].information, want);
+    assert_eq!(*g.information(&g.pose_edges[0]), want);
 }
 
 #[test]
 fn isam_information_is_the_square_of_the_square_root() {
     let g = planar("ODOMETRY 0 1 1 0 0 1 2 3 4 5 6\n", None);
     let r = Matrix3::new(1.0, 2.0, 3.0, 0.0, 4.0, 5.0, 0.0, 0.0, 6.0);
-    assert_eq!(g.pose_edges[0].information, r.transpose() * r);
+    assert_eq!(*g.information(&g.pose_edges[0]), r.transpose() * r);
 }
 
 #[test]
@@ -370,4 +370,17 @@ proptest::proptest! {
             }
         }
     }
+}
+
+/// Edges that repeat a matrix share its one stored copy; each edge reads its own.
+#[test]
+fn edges_share_their_repeated_information_matrices() {
+    let text = "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nVERTEX_SE2 2 2 0 0\n\
+                EDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\nEDGE_SE2 1 2 1 0 0 5 0 0 5 0 5\n\
+                EDGE_SE2 0 2 2 0 0 1 0 0 1 0 1\nEDGE_SE2 2 1 1 0 0 5 0 0 5 0 5\n";
+    let g = planar(text, None);
+    assert_eq!(g.pose_informations.len(), 2, "two distinct matrices");
+    let diagonal: Vec<f64> = g.pose_edges.iter().map(|e| g.information(e)[(0, 0)]).collect();
+    assert_eq!(diagonal, [1.0, 5.0, 1.0, 5.0]);
+    assert_eq!(g.pose_edges.iter().map(|e| e.info).collect::<Vec<_>>(), [0, 1, 0, 1]);
 }

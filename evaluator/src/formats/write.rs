@@ -108,7 +108,7 @@ pub fn write_problem(problem: &PoseGraph) -> String {
             for e in &g.pose_edges {
                 let _ = write!(out, "EDGE_SE2 {} {}", id(e.from), id(e.to));
                 pose2(&mut out, &e.measurement);
-                upper(&mut out, &e.information);
+                upper(&mut out, g.information(e));
                 out.push('\n');
             }
             for e in &g.landmark_edges {
@@ -137,7 +137,7 @@ pub fn write_problem(problem: &PoseGraph) -> String {
             for e in &g.pose_edges {
                 let _ = write!(out, "EDGE_SE3:QUAT {} {}", id(e.from), id(e.to));
                 pose3(&mut out, &e.measurement);
-                upper(&mut out, &e.information);
+                upper(&mut out, g.information(e));
                 out.push('\n');
             }
             for e in &g.landmark_edges {

@@ -181,6 +181,7 @@ pub fn landmarks(cfg: &LandmarksConfig) -> Result<Generated, GenerateError> {
     }
     let mut truth_values: Vec<Value<Planar>> = truth.iter().map(|p| Value::Pose(*p)).collect();
     truth_values.extend(points.iter().map(|l| Value::Landmark(*l)));
-    let (graph, truth) = assemble(initial_values, truth_values, pose_edges, landmark_edges, cfg.fix_first);
+    let (graph, truth) =
+        assemble(initial_values, truth_values, pose_edges, odometry_noise.information, landmark_edges, cfg.fix_first);
     Ok(Generated { problem: PoseGraph::Planar(graph), truth: Estimate::Planar(truth), noise_chi2 })
 }

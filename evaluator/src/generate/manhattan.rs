@@ -336,6 +336,7 @@ pub fn manhattan(cfg: &ManhattanConfig) -> Result<Generated, GenerateError> {
         initial.iter().map(pose).collect(),
         truth.iter().map(pose).collect(),
         edges,
+        noise.information,
         Vec::new(),
         cfg.fix_first,
     );

@@ -266,6 +266,7 @@ pub(crate) fn assemble<S: Space>(
     initial: Vec<Value<S>>,
     truth: Vec<Value<S>>,
     pose_edges: Vec<PoseEdge<S>>,
+    pose_information: S::PoseInfo,
     landmark_edges: Vec<LandmarkEdge<S>>,
     fix_first: bool,
 ) -> (Graph<S>, Vertices<S>) {
@@ -276,6 +277,7 @@ pub(crate) fn assemble<S: Space>(
     let graph = Graph {
         vertices,
         pose_edges,
+        pose_informations: vec![pose_information],
         landmark_edges,
         fixed: if fix_first { vec![0] } else { Vec::new() },
         equivalences: Vec::new(),
@@ -343,7 +345,8 @@ pub(crate) fn se2_edge(
         }
         let t_rel = xi.inv_mul(xj);
         let measurement = t_rel * pose2(n[0], n[1], n[2]).inverse();
-        let edge = PoseEdge { from, to, measurement, information: noise.information };
+        // Every pose edge a generator draws has its noise's matrix: `assemble`'s one.
+        let edge = PoseEdge { from, to, measurement, info: 0 };
         return Ok((edge, noise.chi2(&n)));
     }
     Err(redraws_exhausted())
@@ -367,7 +370,8 @@ pub(crate) fn se3_edge(
         let q = UnitQuaternion::new_unchecked(Quaternion::new((1.0 - r2).sqrt(), n[3], n[4], n[5]));
         let d = Pose3::from_parts(Translation3::new(n[0], n[1], n[2]), q);
         let measurement = xi.inv_mul(xj) * d.inverse();
-        let edge = PoseEdge { from, to, measurement, information: noise.information };
+        // Every pose edge a generator draws has its noise's matrix: `assemble`'s one.
+        let edge = PoseEdge { from, to, measurement, info: 0 };
         return Ok((edge, noise.chi2(&n)));
     }
     Err(redraws_exhausted())

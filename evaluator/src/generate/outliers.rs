@@ -208,11 +208,11 @@ fn corrupt_graph<S: Measurements>(
     };
     let mut fake: Vec<PoseEdge<S>> = Vec::with_capacity(wanted);
     while fake.len() < wanted {
-        let information = closure_edges[rng.below(closure_edges.len() as u64) as usize].information;
+        let info = closure_edges[rng.below(closure_edges.len() as u64) as usize].info;
         let (a, b) = pair(&mut rng);
         let z = S::draw(&measurements, &mut rng);
         if c.kind != Kind::Group {
-            fake.push(PoseEdge { from: poses[a], to: poses[b], measurement: z, information });
+            fake.push(PoseEdge { from: poses[a], to: poses[b], measurement: z, info });
         } else {
             // Pose a + j and pose b + j, for j in the group: each measurement is
             // what the one false relative pose z between a and b implies
@@ -223,7 +223,7 @@ fn corrupt_graph<S: Measurements>(
                 let ai = S::compose(&S::inverse(&xa), &value(i));
                 let bk = S::compose(&S::inverse(&xb), &value(k));
                 let measurement = S::compose(&S::compose(&S::inverse(&ai), &z), &bk);
-                fake.push(PoseEdge { from: i, to: k, measurement, information });
+                fake.push(PoseEdge { from: i, to: k, measurement, info });
             }
         }
         progress(fake.len());

@@ -123,6 +123,7 @@ pub fn sphere(cfg: &SphereConfig) -> Result<Generated, GenerateError> {
         initial.iter().map(pose).collect(),
         truth.iter().map(pose).collect(),
         edges,
+        noise.information,
         Vec::new(),
         cfg.fix_first,
     );

@@ -167,7 +167,7 @@ fn full_information_matrices_give_residuals_with_their_covariance() {
     let (p, t) = planar(&g);
     let at = |i: u32| pose(&t.values[i as usize]);
     let residuals: Vec<_> = p.pose_edges.iter().map(|e| se2_residual(&at(e.from), &at(e.to), &e.measurement)).collect();
-    assert!(p.pose_edges.iter().all(|e| e.information == info2), "every edge declares the given matrix");
+    assert!(p.pose_edges.iter().all(|e| *p.information(e) == info2), "every edge declares the given matrix");
     check_covariance::<3>("manhattan", &residuals, &info2);
 
     // Correlated 6x6 in 3D.
@@ -368,10 +368,10 @@ mod false_closures {
         let first_false = out.inliers.iter().position(|t| !*t).unwrap();
         assert!(first_false < after.pose_edges.len() / 2, "mixed in: the first false edge is at {first_false}");
         // Never between consecutive poses; each information one of the true closures'.
-        let infos: Vec<_> = before.pose_edges.iter().map(|e| e.information).collect();
+        let infos: Vec<_> = before.pose_edges.iter().map(|e| *before.information(e)).collect();
         for (e, _) in after.pose_edges.iter().zip(&out.inliers).filter(|(_, t)| !**t) {
             assert!(e.from.abs_diff(e.to) > 1, "{} {}", e.from, e.to);
-            assert!(infos.contains(&e.information));
+            assert!(infos.contains(after.information(e)));
         }
         // The same seed, the same bytes; another seed, others.
         let again = corrupt(&g.problem, &c, &mut |_| {}).unwrap();

@@ -489,7 +489,7 @@ mod tests {
             for &k in edges {
                 let e = &g.pose_edges[k];
                 let id = |i: u32| g.vertices.ids[i as usize];
-                s.add_edge(id(e.from), id(e.to), e.measurement, &e.information).unwrap();
+                s.add_edge(id(e.from), id(e.to), e.measurement, g.information(e)).unwrap();
             }
             work.push(s.update().unwrap());
         }

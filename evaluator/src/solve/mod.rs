@@ -272,7 +272,7 @@ impl<const P: usize, const L: usize> Weights<P, L> {
         let mut projected = 0;
         let mut pose = Vec::with_capacity(g.pose_edges.len());
         for e in &g.pose_edges {
-            let (m, changed) = nearest_psd(S::pose_information(&e.information));
+            let (m, changed) = nearest_psd(S::pose_information(g.information(e)));
             projected += usize::from(changed);
             pose.push(m);
         }

@@ -78,7 +78,7 @@ impl<S: Linearize<P, L>, const P: usize, const L: usize> Online<S, P, L> {
         self.smoother.add_vertex(id, guess, fixed)?;
         for e in &g.pose_edges {
             let (a, b) = (g.vertices.ids[e.from as usize], g.vertices.ids[e.to as usize]);
-            self.smoother.add_edge(a, b, e.measurement, &e.information)?;
+            self.smoother.add_edge(a, b, e.measurement, g.information(e))?;
         }
         self.last = Some(id);
         self.smoother.update().map(drop)
