@@ -360,9 +360,11 @@ pub struct PoseEdge<S: Space> {
     pub info: u32,
 }
 
-/// A graph's pose-edge information matrices, each stored once: most files
-/// give their edges a handful of matrices (M3500 one, a million-pose file
-/// one), and a 6x6 matrix takes 288 bytes, an edge without it 72.
+/// A graph's pose-edge information matrices, each stored once: many files
+/// give their edges a handful of matrices (city10000 and torus3d one,
+/// M3500 six, the generated suites one), and a 6x6 matrix takes 288 bytes, an
+/// edge without it 72. Files with a matrix per edge (sphere2500,
+/// parking_garage) keep one per edge, as before.
 /// A matrix equal bit for bit to one of the last few distinct ones gets that
 /// one's index, so the table never holds more matrices than the edges do.
 #[derive(Debug, Clone)]
