@@ -484,7 +484,9 @@ impl<S: Space> Graph<S> {
 
 /// How many of a graph's edges have an information matrix that is not positive definite.
 pub fn non_positive_definite_edges<S: Space>(g: &Graph<S>) -> usize {
-    g.pose_edges.iter().filter(|e| !S::pose_information_is_positive_definite(g.information(e))).count()
+    // Each distinct matrix checked once (a million-pose file has one).
+    let refused: Vec<bool> = g.pose_informations.iter().map(|m| !S::pose_information_is_positive_definite(m)).collect();
+    g.pose_edges.iter().filter(|e| refused[e.info as usize]).count()
         + g.landmark_edges.iter().filter(|e| !S::point_information_is_positive_definite(&e.information)).count()
 }
 
@@ -592,5 +594,16 @@ mod tests {
         let table = t.into_table();
         assert_eq!(table.len(), 7);
         assert_eq!(table[6], m(4.0));
+    }
+
+    /// A matrix stored once but used by two edges counts twice.
+    #[test]
+    fn edges_not_positive_definite_count_edges_not_matrices() {
+        let text = "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nVERTEX_SE2 2 2 0 0\n\
+                    EDGE_SE2 0 1 1 0 0 1 0 0 -1 0 1\nEDGE_SE2 1 2 1 0 0 1 0 0 1 0 1\n\
+                    EDGE_SE2 0 2 2 0 0 1 0 0 -1 0 1\n";
+        let Ok(PoseGraph::Planar(g)) = crate::read_problem("p.g2o", text.as_bytes(), None) else { panic!("2D") };
+        assert_eq!(g.pose_informations.len(), 2);
+        assert_eq!(non_positive_definite_edges(&g), 2);
     }
 }

@@ -357,6 +357,13 @@ fn gauss_seidel_takes_kept_residuals_only_where_they_still_hold() {
     }
     let PoseGraph::Planar(g) = problem(&closures(true)) else { unreachable!("2D") };
     assert_eq!(Weights::new(&g).projected, 1, "the indefinite matrix is projected");
+    // Projected once, counted per edge.
+    let twice = "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nVERTEX_SE2 2 2 0 0\n\
+                 EDGE_SE2 0 1 1 0 0 1 0 0 -1 0 1\nEDGE_SE2 1 2 1 0 0 1 0 0 1 0 1\nEDGE_SE2 0 2 2 0 0 1 0 0 -1 0 1\n";
+    let PoseGraph::Planar(g) = problem(twice) else { unreachable!("2D") };
+    let w = Weights::<3, 2>::new(&g);
+    assert_eq!(w.projected, 2, "two edges share the indefinite matrix");
+    assert_eq!(w.pose[0], w.pose[2], "and its projection");
 }
 
 /// 25 Gauss-Seidel sweeps that compute every residual where they relax (as
