@@ -360,24 +360,31 @@ pub struct PoseEdge<S: Space> {
     pub info: u32,
 }
 
-/// A graph's pose-edge information matrices, each stored once: many files
-/// give their edges a handful of matrices (city10000 and torus3d one,
-/// M3500 six, the generated suites one), and a 6x6 matrix takes 288 bytes, an
-/// edge without it 72. Files with a matrix per edge (sphere2500,
+/// How many of the last distinct matrices a new one is compared with: each
+/// comparison costs a file with a matrix per edge (16 made `info` on
+/// sphere2500 count 10 % more instructions, where 4 leave it as it was).
+const RECENT: usize = 4;
+
+/// A graph's table of pose-edge information matrices, built as the edges
+/// are read: many files give their edges a handful of matrices (city10000
+/// and torus3d one, M3500 six, the generated suites one), and a 6x6 matrix
+/// takes 288 bytes, an edge without it 72. A matrix equal bit for bit to one
+/// of the last `RECENT` (four) distinct ones gets that one's index, else a new
+/// entry: a freshly read table has at most one entry per edge, and a matrix
+/// that comes back after more others is stored again (M3500's six take 21
+/// entries for its 5,453 edges). Files with a matrix per edge (sphere2500,
 /// parking_garage) keep one per edge, as before.
-/// A matrix equal bit for bit to one of the last few distinct ones gets that
-/// one's index, so the table never holds more matrices than the edges do.
 #[derive(Debug, Clone)]
 pub struct PoseInformations<S: Space> {
     table: Vec<S::PoseInfo>,
     /// Indices of the last distinct matrices, the latest first.
-    recent: [u32; 4],
+    recent: [u32; RECENT],
     recent_len: usize,
 }
 
 impl<S: Space> Default for PoseInformations<S> {
     fn default() -> Self {
-        PoseInformations { table: Vec::new(), recent: [0; 4], recent_len: 0 }
+        PoseInformations { table: Vec::new(), recent: [0; RECENT], recent_len: 0 }
     }
 }
 
@@ -427,7 +434,8 @@ pub struct LandmarkEdge<S: Space> {
 pub struct Graph<S: Space> {
     pub vertices: Vertices<S>,
     pub pose_edges: Vec<PoseEdge<S>>,
-    /// The pose edges' information matrices, which their `info` index.
+    /// The pose edges' information matrices, into which their `info` points
+    /// (after `outliers::clean` some entries may serve no edge).
     pub pose_informations: Vec<S::PoseInfo>,
     pub landmark_edges: Vec<LandmarkEdge<S>>,
     /// Vertices held fixed (g2o FIX lines), dense indices.
@@ -484,7 +492,7 @@ impl<S: Space> Graph<S> {
 
 /// How many of a graph's edges have an information matrix that is not positive definite.
 pub fn non_positive_definite_edges<S: Space>(g: &Graph<S>) -> usize {
-    // Each distinct matrix checked once (a million-pose file has one).
+    // Each entry of the table checked once (a million-pose file has one).
     let refused: Vec<bool> = g.pose_informations.iter().map(|m| !S::pose_information_is_positive_definite(m)).collect();
     g.pose_edges.iter().filter(|e| refused[e.info as usize]).count()
         + g.landmark_edges.iter().filter(|e| !S::point_information_is_positive_definite(&e.information)).count()
@@ -573,7 +581,7 @@ impl PoseGraph {
 mod tests {
     use super::*;
 
-    /// Equal matrices share an entry while they are among the last four
+    /// Equal matrices share an entry while they are among the last `RECENT`
     /// distinct ones; one bit apart (a zero's sign) they do not.
     #[test]
     fn pose_informations_share_recent_equal_matrices_bit_for_bit() {
@@ -585,15 +593,18 @@ mod tests {
         let mut zero = m(3.0);
         zero[(0, 1)] = -0.0;
         assert_eq!(t.index(zero), 2, "-0 is another matrix's bits");
-        // Three more distinct ones push m(4.0) (the least recent) out of the four kept.
-        for d in [5.0, 6.0, 7.0] {
+        // RECENT - 2 more distinct ones push m(4.0) (the least recent) out of those kept.
+        let more: Vec<f64> = (0..RECENT - 2).map(|k| 5.0 + k as f64).collect();
+        for &d in &more {
             t.index(m(d));
         }
-        assert_eq!(t.index(m(4.0)), 6, "out of the recent ones: stored again");
-        assert_eq!(t.index(m(7.0)), 5);
+        assert_eq!(t.index(m(3.0)), 0, "m(3.0) was used more lately: still shared");
+        let again = (RECENT + 1) as u32;
+        assert_eq!(t.index(m(4.0)), again, "out of the recent ones: stored again");
+        assert_eq!(t.index(m(more[more.len() - 1])), again - 1);
         let table = t.into_table();
-        assert_eq!(table.len(), 7);
-        assert_eq!(table[6], m(4.0));
+        assert_eq!(table.len(), RECENT + 2);
+        assert_eq!(table[RECENT + 1], m(4.0));
     }
 
     /// A matrix stored once but used by two edges counts twice.

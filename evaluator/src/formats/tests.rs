@@ -186,6 +186,10 @@ fn written_g2o_reads_back_to_the_same_graph() {
     assert_eq!(a.vertices.ids, b.vertices.ids);
     assert_eq!(a.vertices.values, b.vertices.values);
     assert_eq!(a.pose_edges, b.pose_edges);
+    let informations = |g: &crate::graph::Graph<crate::graph::Planar>| {
+        g.pose_edges.iter().map(|e| *g.information(e)).collect::<Vec<_>>()
+    };
+    assert_eq!(informations(&a), informations(&b), "each edge's matrix survives");
     assert_eq!(a.landmark_edges, b.landmark_edges);
     assert_eq!(a.fixed, b.fixed);
 }

@@ -270,7 +270,7 @@ fn nearest_psd<const N: usize>(m: SMatrix<f64, N, N>) -> (SMatrix<f64, N, N>, bo
 impl<const P: usize, const L: usize> Weights<P, L> {
     fn new<S: Linearize<P, L>>(g: &Graph<S>) -> Self {
         let mut projected = 0;
-        // Each distinct matrix projected once; `projected` counts edges.
+        // Each entry of the table projected once; `projected` counts edges.
         let table: Vec<_> = g.pose_informations.iter().map(|m| nearest_psd(S::pose_information(m))).collect();
         let mut pose = Vec::with_capacity(g.pose_edges.len());
         for e in &g.pose_edges {
