@@ -244,7 +244,8 @@ fn fixed_vertices<S: crate::graph::Space>(g: &Graph<S>) -> Vec<bool> {
 /// bounded below and no minimum exists; the reported chi2 is always the
 /// problem's own.
 struct Weights<const P: usize, const L: usize> {
-    pose: Vec<SMatrix<f64, P, P>>,
+    /// One per entry of the graph's `pose_informations` (an edge's: [`Self::pose`]).
+    pose_table: Vec<SMatrix<f64, P, P>>,
     landmark: Vec<SMatrix<f64, L, L>>,
     /// How many edges' matrices were replaced.
     projected: usize,
@@ -269,22 +270,22 @@ fn nearest_psd<const N: usize>(m: SMatrix<f64, N, N>) -> (SMatrix<f64, N, N>, bo
 
 impl<const P: usize, const L: usize> Weights<P, L> {
     fn new<S: Linearize<P, L>>(g: &Graph<S>) -> Self {
-        let mut projected = 0;
         // Each entry of the table projected once; `projected` counts edges.
-        let table: Vec<_> = g.pose_informations.iter().map(|m| nearest_psd(S::pose_information(m))).collect();
-        let mut pose = Vec::with_capacity(g.pose_edges.len());
-        for e in &g.pose_edges {
-            let (m, changed) = table[e.info as usize];
-            projected += usize::from(changed);
-            pose.push(m);
-        }
+        let (pose_table, changed): (Vec<_>, Vec<bool>) =
+            g.pose_informations.iter().map(|m| nearest_psd(S::pose_information(m))).unzip();
+        let mut projected = g.pose_edges.iter().filter(|e| changed[e.info as usize]).count();
         let mut landmark = Vec::with_capacity(g.landmark_edges.len());
         for e in &g.landmark_edges {
             let (m, changed) = nearest_psd(S::point_information(&e.information));
             projected += usize::from(changed);
             landmark.push(m);
         }
-        Weights { pose, landmark, projected }
+        Weights { pose_table, landmark, projected }
+    }
+
+    /// The weight of a pose edge of the graph these weights are of.
+    fn pose<S: crate::graph::Space>(&self, e: &crate::graph::PoseEdge<S>) -> &SMatrix<f64, P, P> {
+        &self.pose_table[e.info as usize]
     }
 
     /// Each edge's e^T W e at `values` (pose-pose edges, then pose-landmark
@@ -292,7 +293,8 @@ impl<const P: usize, const L: usize> Weights<P, L> {
     /// [`Self::objective`] sums; for the robust methods.
     fn costs<S: Linearize<P, L>>(&self, g: &Graph<S>, chart: Chart, values: &[Value<S>], out: &mut Vec<f64>) {
         out.clear();
-        for (e, w) in g.pose_edges.iter().zip(&self.pose) {
+        for e in &g.pose_edges {
+            let w = self.pose(e);
             out.push(match (&values[e.from as usize], &values[e.to as usize]) {
                 (Value::Pose(xi), Value::Pose(xj)) => {
                     let r = chart.pose_residual::<S, P, L>(xi, xj, &e.measurement);
@@ -346,7 +348,8 @@ impl<const P: usize, const L: usize> Weights<P, L> {
             return chi2_handing_out(g, values, keep).total;
         }
         let mut total = 0.0;
-        for (e, w) in g.pose_edges.iter().zip(&self.pose) {
+        for e in &g.pose_edges {
+            let w = self.pose(e);
             if let (Value::Pose(xi), Value::Pose(xj)) = (&values[e.from as usize], &values[e.to as usize]) {
                 let residual = S::pose_edge_residual(xi, xj, &e.measurement);
                 keep(&residual);
@@ -531,8 +534,8 @@ impl<'g, S: Linearize<P, L>, const P: usize, const L: usize> Normal<'g, S, P, L>
             let w = match self.scale.get(k) {
                 // Weightless: nothing to add (and perhaps no place for it, see `leave_out_weightless`).
                 Some(&0.0) => continue,
-                Some(&f) => self.weights.pose[k] * f,
-                None => self.weights.pose[k],
+                Some(&f) => self.weights.pose(e) * f,
+                None => *self.weights.pose(e),
             };
             let (r, ji, jj) = self.chart.pose_edge::<S, P, L>(xi, xj, &e.measurement);
             let wr = mul(&w, &r);
@@ -984,7 +987,7 @@ fn relax_vertex<S: Linearize<P, L>, const P: usize, const L: usize>(
                             // Only this end's Jacobian: the other end is held.
                             S::pose_edge_at(xi, xj, &e.measurement, at_from)
                         };
-                        add_term(&mut h, &mut b, &j, &weights.pose[k as usize], &r);
+                        add_term(&mut h, &mut b, &j, weights.pose(e), &r);
                     }
                     IncidentEdge::Landmark(k) => {
                         let e = &g.landmark_edges[k as usize];

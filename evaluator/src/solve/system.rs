@@ -360,9 +360,8 @@ fn analyse(upper: SymbolicSparseColMatRef<'_, usize>) -> Result<SymbolicCholesky
 /// for entry: a's dense diagonal block joins a's first scalar to the others,
 /// so eliminating it couples them all to b, and the entries left out come
 /// back as fill. The filled graph, so the tree, the column counts and the
-/// supernodes, are the same;
-/// the analysis reads a block's row once, not once per scalar (on sphere2500
-/// a third of the entries).
+/// supernodes, are the same; the analysis reads a block's row once, not once
+/// per scalar (on sphere2500 a third of the entries).
 fn analysed_pattern(layout: &Layout, pairs: &[(u32, u32, usize)]) -> (Vec<usize>, Vec<usize>) {
     let mut by_column: Vec<(u32, u32)> = pairs.iter().map(|&(a, b, _)| (b, a)).collect();
     by_column.sort_unstable();

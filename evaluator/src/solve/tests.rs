@@ -363,7 +363,7 @@ fn gauss_seidel_takes_kept_residuals_only_where_they_still_hold() {
     let PoseGraph::Planar(g) = problem(twice) else { unreachable!("2D") };
     let w = Weights::<3, 2>::new(&g);
     assert_eq!(w.projected, 2, "two edges share the indefinite matrix");
-    assert_eq!(w.pose[0], w.pose[2], "and its projection");
+    assert_eq!(w.pose(&g.pose_edges[0]), w.pose(&g.pose_edges[2]), "and its projection");
 }
 
 /// 25 Gauss-Seidel sweeps that compute every residual where they relax (as
