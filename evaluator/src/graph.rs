@@ -453,6 +453,13 @@ impl<S: Space> Graph<S> {
         &self.pose_informations[e.info as usize]
     }
 
+    /// How many pose edges have a table entry for which `per_entry` is true
+    /// (one flag per entry of `pose_informations`): what is checked once per
+    /// matrix is still counted per edge.
+    pub fn pose_edges_flagged(&self, per_entry: &[bool]) -> usize {
+        self.pose_edges.iter().filter(|e| per_entry[e.info as usize]).count()
+    }
+
     pub fn edge_count(&self) -> usize {
         self.pose_edges.len() + self.landmark_edges.len()
     }
@@ -494,7 +501,7 @@ impl<S: Space> Graph<S> {
 pub fn non_positive_definite_edges<S: Space>(g: &Graph<S>) -> usize {
     // Each entry of the table checked once (a million-pose file has one).
     let refused: Vec<bool> = g.pose_informations.iter().map(|m| !S::pose_information_is_positive_definite(m)).collect();
-    g.pose_edges.iter().filter(|e| refused[e.info as usize]).count()
+    g.pose_edges_flagged(&refused)
         + g.landmark_edges.iter().filter(|e| !S::point_information_is_positive_definite(&e.information)).count()
 }
 

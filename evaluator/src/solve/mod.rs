@@ -273,7 +273,7 @@ impl<const P: usize, const L: usize> Weights<P, L> {
         // Each entry of the table projected once; `projected` counts edges.
         let (pose_table, changed): (Vec<_>, Vec<bool>) =
             g.pose_informations.iter().map(|m| nearest_psd(S::pose_information(m))).unzip();
-        let mut projected = g.pose_edges.iter().filter(|e| changed[e.info as usize]).count();
+        let mut projected = g.pose_edges_flagged(&changed);
         let mut landmark = Vec::with_capacity(g.landmark_edges.len());
         for e in &g.landmark_edges {
             let (m, changed) = nearest_psd(S::point_information(&e.information));
